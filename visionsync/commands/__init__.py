@@ -1,0 +1,1 @@
+"""Subcommands of the ``visionsync`` command line (one module each, see visionsync.cli)."""

@@ -1,0 +1,1 @@
+"""Decentralized adaptive (synchronous) sliding controllers; no MuJoCo or OpenCV here."""

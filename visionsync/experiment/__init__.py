@@ -1,0 +1,1 @@
+"""Experiments: the runner that wires plant, sensors and controllers; metrics, plots, results."""

@@ -1,0 +1,1 @@
+"""Sensors: encoders, simulated cameras, marker detection, calibration and estimation."""
