@@ -19,6 +19,21 @@
     <default class="right/main"/>
   </default>
 
+  <asset>
+    <texture type="2d" colorspace="linear" name="aruco/left/base" file="textures/aruco_4x4_50_00.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/left/elbow" file="textures/aruco_4x4_50_01.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/left/ee" file="textures/aruco_4x4_50_02.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/base" file="textures/aruco_4x4_50_03.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/elbow" file="textures/aruco_4x4_50_04.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/ee" file="textures/aruco_4x4_50_05.png"/>
+    <material name="aruco/left/base" texture="aruco/left/base" specular="0" shininess="0"/>
+    <material name="aruco/left/elbow" texture="aruco/left/elbow" specular="0" shininess="0"/>
+    <material name="aruco/left/ee" texture="aruco/left/ee" specular="0" shininess="0"/>
+    <material name="aruco/right/base" texture="aruco/right/base" specular="0" shininess="0"/>
+    <material name="aruco/right/elbow" texture="aruco/right/elbow" specular="0" shininess="0"/>
+    <material name="aruco/right/ee" texture="aruco/right/ee" specular="0" shininess="0"/>
+  </asset>
+
   <worldbody>
     <geom name="table" size="2.5 2.5 0.01" pos="0 0 -0.06" type="box" rgba="0.92 0.92 0.9 1"/>
     <site name="task" size="0.01" group="4"/>
@@ -27,7 +42,11 @@
     <frame pos="-1.25 0 0">
       <body name="left/base">
         <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
+        <geom name="aruco/left/base" size="0.2 0.2 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/base"/>
+        <geom name="blob/left/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
         <site name="left/base" size="0.015" group="4"/>
+        <site name="aruco/left/base" pos="0 0 0.036" group="4"/>
+        <site name="blob/left/base" pos="0 0 0.036" group="4"/>
         <body name="left/link1">
           <inertial pos="0.5 0 0" mass="1" diaginertia="0.12 0.12 0.12"/>
           <joint name="left/shoulder"/>
@@ -36,8 +55,16 @@
             <inertial pos="0.6 0 0" mass="2" diaginertia="0.25 0.25 0.25"/>
             <joint name="left/elbow"/>
             <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
+            <geom name="aruco/left/elbow" size="0.2 0.2 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/elbow"/>
+            <geom name="blob/left/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+            <geom name="aruco/left/ee" size="0.2 0.2 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/ee"/>
+            <geom name="blob/left/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
             <site name="left/elbow" size="0.015" group="4"/>
             <site name="left/ee" size="0.015" pos="1.2 0 0" group="4"/>
+            <site name="aruco/left/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="blob/left/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="aruco/left/ee" pos="1.2 0 0.0456" group="4"/>
+            <site name="blob/left/ee" pos="1.2 0 0.0456" group="4"/>
           </body>
         </body>
       </body>
@@ -45,7 +72,11 @@
     <frame pos="1.25 0 0">
       <body name="right/base">
         <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
+        <geom name="aruco/right/base" size="0.2 0.2 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/base"/>
+        <geom name="blob/right/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0.6 0 1" mass="0"/>
         <site name="right/base" size="0.015" group="4"/>
+        <site name="aruco/right/base" pos="0 0 0.036" group="4"/>
+        <site name="blob/right/base" pos="0 0 0.036" group="4"/>
         <body name="right/link1">
           <inertial pos="0.5 0 0" mass="1" diaginertia="0.12 0.12 0.12"/>
           <joint name="right/shoulder"/>
@@ -54,8 +85,16 @@
             <inertial pos="0.6 0 0" mass="4" diaginertia="0.5 0.5 0.5"/>
             <joint name="right/elbow"/>
             <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
+            <geom name="aruco/right/elbow" size="0.2 0.2 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/elbow"/>
+            <geom name="blob/right/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.3 1" mass="0"/>
+            <geom name="aruco/right/ee" size="0.2 0.2 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/ee"/>
+            <geom name="blob/right/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0 0.6 1" mass="0"/>
             <site name="right/elbow" size="0.015" group="4"/>
             <site name="right/ee" size="0.015" pos="1.2 0 0" group="4"/>
+            <site name="aruco/right/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="blob/right/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="aruco/right/ee" pos="1.2 0 0.0456" group="4"/>
+            <site name="blob/right/ee" pos="1.2 0 0.0456" group="4"/>
           </body>
         </body>
       </body>
@@ -68,4 +107,14 @@
     <general name="right/shoulder" joint="right/shoulder"/>
     <general name="right/elbow" joint="right/elbow"/>
   </actuator>
+
+  <custom>
+    <numeric name="aruco/left/base" size="2" data="0 0.3"/>
+    <numeric name="aruco/left/elbow" size="2" data="1 0.3"/>
+    <numeric name="aruco/left/ee" size="2" data="2 0.3"/>
+    <numeric name="aruco/right/base" size="2" data="3 0.3"/>
+    <numeric name="aruco/right/elbow" size="2" data="4 0.3"/>
+    <numeric name="aruco/right/ee" size="2" data="5 0.3"/>
+    <text name="aruco_dictionary" data="DICT_4X4_50"/>
+  </custom>
 </mujoco>

@@ -19,17 +19,39 @@
     <default class="right/main"/>
   </default>
 
+  <asset>
+    <texture type="2d" colorspace="linear" name="aruco/left/base" file="textures/aruco_4x4_50_00.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/left/elbow" file="textures/aruco_4x4_50_01.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/left/ee" file="textures/aruco_4x4_50_02.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/base" file="textures/aruco_4x4_50_03.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/elbow" file="textures/aruco_4x4_50_04.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/right/ee" file="textures/aruco_4x4_50_05.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/pot" file="textures/aruco_4x4_50_06.png"/>
+    <material name="aruco/left/base" texture="aruco/left/base" specular="0" shininess="0"/>
+    <material name="aruco/left/elbow" texture="aruco/left/elbow" specular="0" shininess="0"/>
+    <material name="aruco/left/ee" texture="aruco/left/ee" specular="0" shininess="0"/>
+    <material name="aruco/right/base" texture="aruco/right/base" specular="0" shininess="0"/>
+    <material name="aruco/right/elbow" texture="aruco/right/elbow" specular="0" shininess="0"/>
+    <material name="aruco/right/ee" texture="aruco/right/ee" specular="0" shininess="0"/>
+    <material name="aruco/pot" texture="aruco/pot" specular="0" shininess="0"/>
+  </asset>
+
   <worldbody>
     <geom name="table" size="2.5 2.5 0.01" pos="0 0 -0.06" type="box" rgba="0.92 0.92 0.9 1"/>
     <site name="task" size="0.01" group="4"/>
     <site name="heater_start" size="0.09 0.004" pos="-0.05 0.4 -0.05" type="cylinder" rgba="0.8 0.15 0.1 1"/>
     <site name="heater_goal" size="0.09 0.004" pos="0.2 0.4 -0.05" type="cylinder" rgba="0.8 0.15 0.1 1"/>
-    <camera name="overhead" pos="0 0.3 1.3" fovy="60"/>
+    <camera name="overhead" pos="0 0.25 1.3"/>
+    <camera name="oblique" quat="0.953717 0.300706 0 0" pos="0 -0.587448 1.196" fovy="40"/>
     <light name="key" castshadow="false" pos="0 0 3" ambient="0.35 0.35 0.35"/>
     <frame pos="-0.4 0 0">
       <body name="left/base">
         <geom size="0.04 0.02" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
+        <geom name="aruco/left/base" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0295" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/base"/>
+        <geom name="blob/left/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
         <site name="left/base" size="0.0125" group="4"/>
+        <site name="aruco/left/base" pos="0 0 0.03" group="4"/>
+        <site name="blob/left/base" pos="0 0 0.03" group="4"/>
         <body name="left/link1">
           <inertial pos="0.158 0 0" mass="3.28" diaginertia="0.014 0.014 0.014"/>
           <joint name="left/shoulder"/>
@@ -38,8 +60,16 @@
             <inertial pos="0.192 0 0" mass="3.6" diaginertia="0.035 0.035 0.035"/>
             <joint name="left/elbow"/>
             <geom size="0.02 0.192" pos="0.192 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
+            <geom name="aruco/left/elbow" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0335" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/elbow"/>
+            <geom name="blob/left/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+            <geom name="aruco/left/ee" size="0.0466667 0.0466667 0.0005" pos="0.384 0 0.0375" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/ee"/>
+            <geom name="blob/left/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
             <site name="left/elbow" size="0.0125" group="4"/>
             <site name="left/ee" size="0.0125" pos="0.384 0 0" group="4"/>
+            <site name="aruco/left/elbow" pos="0 0 0.034" group="4"/>
+            <site name="blob/left/elbow" pos="0 0 0.034" group="4"/>
+            <site name="aruco/left/ee" pos="0.384 0 0.038" group="4"/>
+            <site name="blob/left/ee" pos="0.384 0 0.038" group="4"/>
           </body>
         </body>
       </body>
@@ -47,7 +77,11 @@
     <frame pos="0.4 0 0">
       <body name="right/base">
         <geom size="0.04 0.02" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
+        <geom name="aruco/right/base" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0295" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/base"/>
+        <geom name="blob/right/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0.6 0 1" mass="0"/>
         <site name="right/base" size="0.0125" group="4"/>
+        <site name="aruco/right/base" pos="0 0 0.03" group="4"/>
+        <site name="blob/right/base" pos="0 0 0.03" group="4"/>
         <body name="right/link1">
           <inertial pos="0.158 0 0" mass="3.28" diaginertia="0.014 0.014 0.014"/>
           <joint name="right/shoulder"/>
@@ -56,8 +90,16 @@
             <inertial pos="0.192 0 0" mass="3.6" diaginertia="0.035 0.035 0.035"/>
             <joint name="right/elbow"/>
             <geom size="0.02 0.192" pos="0.192 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
+            <geom name="aruco/right/elbow" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0335" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/elbow"/>
+            <geom name="blob/right/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.3 1" mass="0"/>
+            <geom name="aruco/right/ee" size="0.0466667 0.0466667 0.0005" pos="0.384 0 0.0375" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/ee"/>
+            <geom name="blob/right/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0 0.6 1" mass="0"/>
             <site name="right/elbow" size="0.0125" group="4"/>
             <site name="right/ee" size="0.0125" pos="0.384 0 0" group="4"/>
+            <site name="aruco/right/elbow" pos="0 0 0.034" group="4"/>
+            <site name="blob/right/elbow" pos="0 0 0.034" group="4"/>
+            <site name="aruco/right/ee" pos="0.384 0 0.038" group="4"/>
+            <site name="blob/right/ee" pos="0.384 0 0.038" group="4"/>
           </body>
         </body>
       </body>
@@ -68,10 +110,14 @@
         <joint name="pot_x" type="slide" axis="1 0 0"/>
         <joint name="pot_y" type="slide" axis="0 1 0"/>
         <joint name="pot_yaw"/>
+        <geom name="aruco/pot" size="0.0333333 0.0333333 0.0005" pos="0 0 -0.0185" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/pot"/>
+        <geom name="blob/pot" size="0.025 0.0005" pos="0 0 -0.0185" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0 0.5 1" mass="0"/>
         <geom name="pot_body" size="0.08 0.05" pos="0 0 -0.07" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>
         <geom size="0.01 0.05" pos="-0.05 0 -0.03" quat="0.707107 0 0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>
         <geom size="0.01 0.05" pos="0.05 0 -0.03" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>
         <site name="pot" size="0.01" group="4"/>
+        <site name="aruco/pot" pos="0 0 -0.018" group="4"/>
+        <site name="blob/pot" pos="0 0 -0.018" group="4"/>
         <site name="pot/grasp_left" size="0.01" pos="-0.1 0 0" group="4"/>
         <site name="pot/grasp_right" size="0.01" pos="0.1 0 0" group="4"/>
       </body>
@@ -89,4 +135,15 @@
     <general name="right/shoulder" joint="right/shoulder"/>
     <general name="right/elbow" joint="right/elbow"/>
   </actuator>
+
+  <custom>
+    <numeric name="aruco/left/base" size="2" data="0 0.07"/>
+    <numeric name="aruco/left/elbow" size="2" data="1 0.07"/>
+    <numeric name="aruco/left/ee" size="2" data="2 0.07"/>
+    <numeric name="aruco/right/base" size="2" data="3 0.07"/>
+    <numeric name="aruco/right/elbow" size="2" data="4 0.07"/>
+    <numeric name="aruco/right/ee" size="2" data="5 0.07"/>
+    <numeric name="aruco/pot" size="2" data="6 0.05"/>
+    <text name="aruco_dictionary" data="DICT_4X4_50"/>
+  </custom>
 </mujoco>

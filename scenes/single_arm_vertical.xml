@@ -18,6 +18,15 @@
     <default class="arm/main"/>
   </default>
 
+  <asset>
+    <texture type="2d" colorspace="linear" name="aruco/arm/base" file="textures/aruco_4x4_50_00.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/arm/elbow" file="textures/aruco_4x4_50_01.png"/>
+    <texture type="2d" colorspace="linear" name="aruco/arm/ee" file="textures/aruco_4x4_50_02.png"/>
+    <material name="aruco/arm/base" texture="aruco/arm/base" specular="0" shininess="0"/>
+    <material name="aruco/arm/elbow" texture="aruco/arm/elbow" specular="0" shininess="0"/>
+    <material name="aruco/arm/ee" texture="aruco/arm/ee" specular="0" shininess="0"/>
+  </asset>
+
   <worldbody>
     <geom name="floor" size="3 3 0.1" pos="0 0 -1" type="plane" rgba="0.92 0.92 0.9 1"/>
     <site name="task" size="0.01" quat="0.707107 0.707107 0 0" group="4"/>
@@ -26,7 +35,11 @@
     <frame quat="0.707107 0.707107 0 0">
       <body name="arm/base">
         <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
+        <geom name="aruco/arm/base" size="0.166667 0.166667 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/base"/>
+        <geom name="blob/arm/base" size="0.125 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
         <site name="arm/base" size="0.015" group="4"/>
+        <site name="aruco/arm/base" pos="0 0 0.036" group="4"/>
+        <site name="blob/arm/base" pos="0 0 0.036" group="4"/>
         <body name="arm/link1">
           <inertial pos="0.5 0 0" mass="1" diaginertia="0.12 0.12 0.12"/>
           <joint name="arm/shoulder"/>
@@ -35,8 +48,16 @@
             <inertial pos="0.6 0 0" mass="2" diaginertia="0.25 0.25 0.25"/>
             <joint name="arm/elbow"/>
             <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
+            <geom name="aruco/arm/elbow" size="0.166667 0.166667 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/elbow"/>
+            <geom name="blob/arm/elbow" size="0.125 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+            <geom name="aruco/arm/ee" size="0.166667 0.166667 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/ee"/>
+            <geom name="blob/arm/ee" size="0.125 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
             <site name="arm/elbow" size="0.015" group="4"/>
             <site name="arm/ee" size="0.015" pos="1.2 0 0" group="4"/>
+            <site name="aruco/arm/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="blob/arm/elbow" pos="0 0 0.0408" group="4"/>
+            <site name="aruco/arm/ee" pos="1.2 0 0.0456" group="4"/>
+            <site name="blob/arm/ee" pos="1.2 0 0.0456" group="4"/>
           </body>
         </body>
       </body>
@@ -47,4 +68,11 @@
     <general name="arm/shoulder" joint="arm/shoulder"/>
     <general name="arm/elbow" joint="arm/elbow"/>
   </actuator>
+
+  <custom>
+    <numeric name="aruco/arm/base" size="2" data="0 0.25"/>
+    <numeric name="aruco/arm/elbow" size="2" data="1 0.25"/>
+    <numeric name="aruco/arm/ee" size="2" data="2 0.25"/>
+    <text name="aruco_dictionary" data="DICT_4X4_50"/>
+  </custom>
 </mujoco>

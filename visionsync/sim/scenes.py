@@ -24,8 +24,18 @@ import mujoco
 import numpy as np
 
 from visionsync.dynamics.arm import TABLE_3_1, TABLE_4_1_ARM2, TABLE_5_2, ArmParams
+from visionsync.sim.markers import (
+    ARUCO_DICTIONARY,
+    ARUCO_GROUP,
+    BLOB_GROUP,
+    plate_side,
+    texture_name,
+    write_textures,
+)
 
-__all__ = ["ArmPlacement", "SceneDef", "SCENES", "build_spec", "build_xml", "build_all", "SCENE_DIR"]
+__all__ = [
+    "ArmPlacement", "SceneDef", "SCENES", "build_spec", "build_xml", "build_all", "SCENE_DIR",
+]
 
 SCENE_DIR = Path(__file__).resolve().parents[2] / "scenes"
 
@@ -63,6 +73,19 @@ class SceneDef:
     camera_height: float = 1.3
     camera_target: tuple[float, float] = (0.0, 0.0)
     camera_fovy: float = 60.0
+    #: Side of the black square of the arm markers [m] (sized for >= ~28 px in the camera).
+    marker_size: float = 0.07
+    #: Side of the pot marker [m] (smaller, so it never touches the end-effector plates).
+    pot_marker_size: float = 0.05
+    #: Add an oblique camera ``oblique`` (horizontal scenes) next to the main one.
+    oblique: bool = False
+
+    def marker_ids(self) -> dict[str, int]:
+        """ArUco id of each tracked point, in build order (arms: base, elbow, ee; then pot)."""
+        points = [f"{a.prefix}/{n}" for a in self.arms for n in ("base", "elbow", "ee")]
+        if self.pot != "none":
+            points.append("pot")
+        return {p: i for i, p in enumerate(points)}
 
 
 def _rgba(name: str) -> list[float]:
@@ -74,6 +97,70 @@ def _rgba(name: str) -> list[float]:
         "table": [0.92, 0.92, 0.90, 1.0],
         "heater": [0.80, 0.15, 0.10, 1.0],
     }[name]
+
+
+#: Blob hues [deg], one per tracked point in marker-id order: fully saturated hues away from the
+#: links' blue (~220 deg), orange (~30 deg) and the heaters' red (~5 deg), so hue names the point.
+BLOB_HUES = (60.0, 120.0, 180.0, 90.0, 150.0, 270.0, 310.0)
+#: Blob colour value: lit by at most ~1.55 (ambient + diffuse of key light and headlight), a
+#: value of 0.6 stays below 1, so no channel clips and the rendered hue equals the albedo's.
+BLOB_VALUE = 0.6
+
+
+def _hue_rgba(hue_deg: float) -> list[float]:
+    import colorsys
+
+    r, g, b = colorsys.hsv_to_rgb((hue_deg % 360.0) / 360.0, 1.0, BLOB_VALUE)
+    return [round(r, 4), round(g, 4), round(b, 4), 1.0]
+
+
+def _add_marker(
+    spec: mujoco.MjSpec, body: mujoco.MjsBody, point: str, at: list[float], height: float,
+    marker_id: int, side: float, hue: float,
+) -> None:
+    """ArUco plate (group ARUCO_GROUP) and colour blob (group BLOB_GROUP) over point ``point``.
+
+    ``at`` is the point's position in ``body``; the plate's visible face lies ``height`` above it
+    along the body z axis (the hinge axis: the face stays in one plane while the arm moves).
+    """
+    name = f"aruco/{point}"
+    spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     file=f"textures/{texture_name(marker_id)}")
+    mat = spec.add_material(name=name, specular=0.0, shininess=0.0, reflectance=0.0)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+    half_t = 0.0005
+    face = [at[0], at[1], at[2] + height]
+    plate = plate_side(side)
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[plate / 2, plate / 2, half_t],
+        pos=[face[0], face[1], face[2] - half_t], material=name, group=ARUCO_GROUP,
+        contype=0, conaffinity=0, mass=0,
+    )
+    body.add_site(name=name, pos=face, size=[0.005, 0, 0], group=4)
+    spec.add_numeric(name=name, data=[float(marker_id), side])
+    blob = f"blob/{point}"
+    body.add_geom(
+        name=blob, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[side / 2, half_t, 0],
+        pos=[face[0], face[1], face[2] - half_t], rgba=_hue_rgba(hue), group=BLOB_GROUP,
+        contype=0, conaffinity=0, mass=0,
+    )
+    body.add_site(name=blob, pos=face, size=[0.005, 0, 0], group=4)
+
+
+def _add_arm_markers(spec: mujoco.MjSpec, scene: SceneDef, arm: ArmPlacement) -> None:
+    ids = scene.marker_ids()
+    P, r = f"{arm.prefix}/", arm.link_radius
+    # Plate faces above every link geom (link 1 capsule top at r), stacked so plates that
+    # overlap in the image never share a depth.
+    where = {
+        "base": (spec.body(P + "base"), [0.0, 0.0, 0.0], 1.20 * r),
+        "elbow": (spec.body(P + "link2"), [0.0, 0.0, 0.0], 1.36 * r),
+        "ee": (spec.body(P + "link2"), [arm.params.l2, 0.0, 0.0], 1.52 * r),
+    }
+    for point, (body, at, height) in where.items():
+        marker_id = ids[P + point]
+        _add_marker(spec, body, P + point, at, height, marker_id, scene.marker_size,
+                    BLOB_HUES[marker_id % len(BLOB_HUES)])
 
 
 def arm_spec(params: ArmParams, radius: float = 0.03) -> mujoco.MjSpec:
@@ -173,8 +260,11 @@ def build_spec(scene: SceneDef) -> mujoco.MjSpec:
             pos=_task_to_world(scene.plane, arm.base), quat=_plane_quat(scene.plane, arm.heading)
         )
         frame.attach_body(arm_spec(arm.params, arm.link_radius).body("base"), f"{arm.prefix}/", "")
+    for arm in scene.arms:
+        _add_arm_markers(spec, scene, arm)
+    spec.add_text(name="aruco_dictionary", data=ARUCO_DICTIONARY)
 
-    for name, xy in zip(("heater_start", "heater_goal"), scene.heaters):
+    for name, xy in zip(("heater_start", "heater_goal"), scene.heaters, strict=False):
         pos = _task_to_world(scene.plane, xy, -0.05 if scene.plane == "horizontal" else 0.0)
         if scene.plane == "vertical":
             pos = [xy[0], 0.0, xy[1] - 0.08]
@@ -196,11 +286,32 @@ def build_spec(scene: SceneDef) -> mujoco.MjSpec:
     cam.fovy = scene.camera_fovy
     cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     cam.alt.xyaxes = xyaxes
+    if scene.oblique and scene.plane == "horizontal":
+        _add_oblique_camera(spec, scene)
     return spec
 
 
+def _add_oblique_camera(spec: mujoco.MjSpec, scene: SceneDef) -> None:
+    """Camera ``oblique``: in front of the table (-y), 35 deg off vertical, aimed at the target."""
+    tx, ty = scene.camera_target
+    height = scene.camera_height * 0.92
+    back = height * math.tan(math.radians(35.0))
+    pos = np.array([tx, ty - back, height])
+    view = np.array([tx, ty, 0.0]) - pos
+    view /= np.linalg.norm(view)
+    x_axis = np.array([1.0, 0.0, 0.0])
+    y_axis = np.cross(-view, x_axis)
+    cam = spec.worldbody.add_camera(name="oblique", pos=pos.round(6).tolist())
+    cam.fovy = scene.camera_fovy - 5.0
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = x_axis.tolist() + y_axis.round(9).tolist()
+
+
 def _add_pot(spec: mujoco.MjSpec, scene: SceneDef) -> None:
-    """The case-study pot: a mocap body (``lumped``) or a 6 kg body held at two points (``coupled``)."""
+    """The case-study pot: a mocap body (``lumped``) or a 6 kg body held at two points.
+
+    ``coupled``: the pot is a free planar body held at its grasp points by connect equalities.
+    """
     start = (-0.05, 0.4)  # p_0 of Table 5.1 as corrected (eq. 5.1 at t = 0)
     pos = _task_to_world(scene.plane, start)
     quat = _plane_quat(scene.plane, 0.0)
@@ -220,6 +331,10 @@ def _add_pot(spec: mujoco.MjSpec, scene: SceneDef) -> None:
         izz = POT_MASS * (0.2**2 + 0.2**2) / 12
         pot.inertia = [POT_MASS * (0.2**2 + 0.12**2) / 12, POT_MASS * (0.2**2 + 0.12**2) / 12, izz]
     pot.add_site(name="pot", size=[0.01, 0, 0], group=4)
+    # Marker on the pot's lid (top face of the pot body, 2 mm above it).
+    marker_id = scene.marker_ids()["pot"]
+    _add_marker(spec, pot, "pot", [0.0, 0.0, 0.0], -0.018, marker_id, scene.pot_marker_size,
+                BLOB_HUES[marker_id % len(BLOB_HUES)])
     pot.add_geom(
         name="pot_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.08, 0.05, 0],
         rgba=_rgba("pot"), contype=0, conaffinity=0, mass=0, pos=[0, 0, -0.07],
@@ -255,38 +370,46 @@ _DUAL = (
 )
 _HEATERS = ((-0.05, 0.4), (0.2, 0.4))
 
+#: Pot scenes: camera 1.3 m above (0, 0.25) with fovy 45 deg sees x in [-0.72, 0.72] m and
+#: y in [-0.29, 0.79] m at the arm plane (2.2 mm/px at 640x480): the bases, every elbow and
+#: end-effector position of the pot task, and the heaters.
+_POT_VIEW = dict(camera_target=(0.0, 0.25), camera_fovy=45.0)
+
 SCENES: dict[str, SceneDef] = {
     s.name: s
     for s in [
         SceneDef("single_arm", "Table 3.1 arm, horizontal plane (ch. 3)",
                  (ArmPlacement("arm", TABLE_3_1, (0.0, 0.0)),), camera_height=4.0,
-                 camera_target=(0.3, 0.3)),
+                 camera_target=(0.3, 0.3), marker_size=0.25),
         SceneDef("single_arm_vertical", "Table 3.1 arm, vertical plane with gravity",
                  (ArmPlacement("arm", TABLE_3_1, (0.0, 0.0)),), plane="vertical",
-                 camera_height=4.0, camera_target=(0.3, 0.3)),
+                 camera_height=4.0, camera_target=(0.3, 0.3), marker_size=0.25),
         SceneDef("dual_arm", "Table 4.1 arms, horizontal plane (ch. 4)", _DUAL,
-                 camera_height=5.0, camera_target=(0.0, 0.3)),
+                 camera_height=5.0, camera_target=(0.0, 0.3), marker_size=0.3),
         SceneDef("dual_arm_vertical", "Table 4.1 arms, vertical plane with gravity", _DUAL,
-                 plane="vertical", camera_height=5.0, camera_target=(0.0, 0.3)),
+                 plane="vertical", camera_height=5.0, camera_target=(0.0, 0.3), marker_size=0.3),
         SceneDef("pot_carry", "Table 5.2 arms, pot load lumped into link 2, horizontal (sec. 5.2)",
-                 _pot_arms(TABLE_5_2), pot="lumped", heaters=_HEATERS, camera_target=(0.0, 0.3)),
+                 _pot_arms(TABLE_5_2), pot="lumped", heaters=_HEATERS, oblique=True, **_POT_VIEW),
         SceneDef("pot_carry_vertical", "Table 5.2 arms, pot lumped into link 2, vertical plane",
                  _pot_arms(TABLE_5_2), plane="vertical", pot="lumped", heaters=_HEATERS,
-                 camera_target=(0.0, 0.3)),
-        SceneDef("pot_carry_coupled", "Panda-like arms holding a 6 kg pot at two points, horizontal",
-                 _pot_arms(TABLE_5_2_UNLOADED), pot="coupled", heaters=_HEATERS,
-                 camera_target=(0.0, 0.3)),
+                 **_POT_VIEW),
+        SceneDef("pot_carry_coupled",
+                 "Panda-like arms holding a 6 kg pot at two points, horizontal",
+                 _pot_arms(TABLE_5_2_UNLOADED), pot="coupled", heaters=_HEATERS, oblique=True,
+                 **_POT_VIEW),
         SceneDef("pot_carry_coupled_vertical",
                  "Panda-like arms holding a 6 kg pot at two points, vertical plane",
                  _pot_arms(TABLE_5_2_UNLOADED), plane="vertical", pot="coupled",
-                 heaters=_HEATERS, camera_target=(0.0, 0.3)),
+                 heaters=_HEATERS, **_POT_VIEW),
     ]
 }
 
 
-def build_xml(scene: SceneDef) -> str:
-    """MJCF text of ``scene``."""
+def build_xml(scene: SceneDef, directory: Path = SCENE_DIR) -> str:
+    """MJCF text of ``scene``; writes any missing marker texture into ``directory/textures``."""
+    write_textures(sorted(scene.marker_ids().values()), directory / "textures")
     spec = build_spec(scene)
+    spec.modelfiledir = str(directory)
     spec.compile()
     header = (
         f"<!-- Generated by visionsync.sim.scenes ({scene.name}): {scene.description}.\n"
@@ -301,6 +424,6 @@ def build_all(directory: Path = SCENE_DIR) -> list[Path]:
     written = []
     for scene in SCENES.values():
         path = directory / f"{scene.name}.xml"
-        path.write_text(build_xml(scene))
+        path.write_text(build_xml(scene, directory))
         written.append(path)
     return written
