@@ -1,0 +1,449 @@
+"""Experiment configuration: frozen dataclasses loaded from TOML and validated at once.
+
+Loading rejects unknown keys (naming the valid ones), wrong types, non-positive gains and rates
+that do not divide, each with a one-line :class:`~visionsync.errors.ConfigError` that names the
+offending key by its dotted path. Checks that need the scene (named elements, reachability of the
+trajectories) run when the experiment is set up, still before any simulation step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import sys
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+
+import tomli_w
+
+from visionsync.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "TimingConfig",
+    "AdaptationConfig",
+    "RobustConfig",
+    "CouplingConfig",
+    "ControllerConfig",
+    "FeedbackConfig",
+    "TrajectoryConfig",
+    "ObjectConfig",
+    "ArmConfig",
+    "LinkConfig",
+    "ExperimentConfig",
+    "load_config",
+    "loads_config",
+    "from_dict",
+    "to_dict",
+    "dumps_config",
+]
+
+Vector = tuple[float, ...]
+Gain = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]
+
+
+def _meta(doc: str, **kw: Any) -> dict[str, Any]:
+    return {"doc": doc, **kw}
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Rates: physics step, digital control period and recording period [s].
+
+    ``control_dt`` must be an integer multiple of ``physics_dt``, and ``record_dt`` of
+    ``control_dt``.
+    """
+
+    physics_dt: float = field(default=1e-4, metadata=_meta("physics step [s]", positive=True))
+    control_dt: float = field(default=1e-4, metadata=_meta("control period [s]", positive=True))
+    record_dt: float = field(default=1e-3, metadata=_meta("recording period [s]", positive=True))
+
+    def __post_init__(self) -> None:
+        _divides(self.physics_dt, self.control_dt, "timing.physics_dt", "timing.control_dt")
+        _divides(self.control_dt, self.record_dt, "timing.control_dt", "timing.record_dt")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control tick."""
+        return round(self.control_dt / self.physics_dt)
+
+    @property
+    def record_every(self) -> int:
+        """Control ticks per recorded sample."""
+        return round(self.record_dt / self.control_dt)
+
+
+def _divides(small: float, big: float, small_name: str, big_name: str) -> None:
+    ratio = big / small
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        raise ConfigError(
+            f"{big_name} = {big:g} s must be an integer multiple of {small_name} = {small:g} s "
+            f"(ratio {ratio:.6g})"
+        )
+
+
+@dataclass(frozen=True)
+class AdaptationConfig:
+    """Adaptation law of Θ̂ (eq. 3.24): ``gradient`` or ``none`` (Θ̂ fixed at theta_hat0)."""
+
+    law: Literal["gradient", "none"] = "gradient"
+    gamma: Gain = field(default=(0.03, 0.05, 0.1), metadata=_meta("Γ, diagonal or matrix"))
+    theta_hat0: Vector = (0.0, 0.0, 0.0)
+    dead_zone: float = field(default=0.0, metadata=_meta("‖s‖ below which Θ̂ is frozen [rad/s]", nonneg=True))
+    theta_min: Vector = ()
+    theta_max: Vector = ()
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """Robust term: ``none``, ``sign`` (−k sgn s, eq. 3.17) or ``saturation`` (−k sat(s/Φ))."""
+
+    kind: Literal["none", "sign", "saturation"] = "none"
+    k: Vector = (0.0, 0.0)
+    phi: Vector = (0.05, 0.05)
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    """Cross-coupling of eqs. (4.2)–(4.5): ``none`` or ``cross`` with K_ε and β."""
+
+    kind: Literal["none", "cross"] = "none"
+    k_eps: Gain = (0.0, 0.0)
+    beta: Gain = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The composed controller, shared by every arm of the experiment."""
+
+    space: Literal["joint", "task"] = "task"
+    model: Literal["planar3", "planar5"] = "planar3"
+    lam: Gain = field(default=(200.0, 200.0), metadata=_meta("Λ [1/s]", toml="lambda"))
+    k_d: Gain = (800.0, 800.0)
+    singularity_margin: float = field(default=0.05, metadata=_meta("min |sin q2|", positive=True))
+    torque_limit: float = field(default=1.0e4, metadata=_meta("divergence guard [N m]", positive=True))
+    adaptation: AdaptationConfig = AdaptationConfig()
+    robust: RobustConfig = RobustConfig()
+    coupling: CouplingConfig = CouplingConfig()
+
+
+@dataclass(frozen=True)
+class FeedbackConfig:
+    """Joint feedback: ``ideal`` (true state) or ``encoder`` (quantized, filtered derivative)."""
+
+    kind: Literal["ideal", "encoder"] = "ideal"
+    counts_per_rev: int = field(default=1 << 19, metadata=_meta("encoder counts", positive=True))
+    velocity_cutoff_hz: float = field(default=200.0, metadata=_meta("rate filter [Hz]", positive=True))
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The link between the two controllers (ideal when delay = 0)."""
+
+    delay: float = field(default=0.0, metadata=_meta("one-way delay [s]", nonneg=True))
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """An arm's desired trajectory, in the controller's space and the arm's base frame.
+
+    * ``sinusoid`` (eq. 3.25): ``amplitude`` sin(``omega`` t + ``phase``) + ``offset``, with
+      ``amplitude`` and ``offset`` in degrees in joint space and in metres in task space,
+      ``omega`` in rad/s and ``phase`` in rad.
+    * ``cubic`` (eqs. 3.30–3.32): rest-to-rest from ``start`` to ``end`` in ``t_f`` s.
+    * ``grasp`` (eqs. 5.1–5.3): follows the ``[object]`` path at offset ``grasp`` [m].
+    """
+
+    kind: Literal["sinusoid", "cubic", "grasp"] = "cubic"
+    amplitude: Vector = ()
+    offset: Vector = ()
+    omega: float = math.pi
+    phase: float = 0.0
+    start: Vector = (0.594, 0.078)
+    end: Vector = (0.246, 0.472)
+    t_f: float = 10.0
+    grasp: Vector = ()
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    """Path of a carried object's centre in the task frame O_0 (a cubic, eq. 5.1)."""
+
+    start: Vector = (-0.05, 0.4)
+    end: Vector = (0.2, 0.4)
+    t_f: float = field(default=5.0, metadata=_meta("[s]", positive=True))
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """One arm: its scene prefix, trajectory, elbow branch and initial state.
+
+    The arm starts at rest on its trajectory's start (by inverse kinematics on the ``elbow``
+    branch in task space), shifted by ``q0_offset_deg`` [deg], with rates ``q_dot0`` [rad/s].
+    """
+
+    name: str = "arm"
+    trajectory: TrajectoryConfig = TrajectoryConfig()
+    elbow: Literal["up", "down"] = "up"
+    q0_offset_deg: Vector = (0.0, 0.0)
+    q_dot0: Vector = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A whole experiment (one run of ``visionsync run``)."""
+
+    name: str = "experiment"
+    description: str = ""
+    scene: str = "single_arm"
+    duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
+    seed: int = 0
+    timing: TimingConfig = TimingConfig()
+    controller: ControllerConfig = ControllerConfig()
+    feedback: FeedbackConfig = FeedbackConfig()
+    link: LinkConfig = LinkConfig()
+    object: ObjectConfig | None = None
+    arms: tuple[ArmConfig, ...] = (ArmConfig(),)
+
+    def __post_init__(self) -> None:
+        _validate_experiment(self)
+
+
+# ------------------------------------------------------------------ semantic validation
+def _validate_experiment(cfg: ExperimentConfig) -> None:
+    from visionsync.control.mat2 import mat2  # layer-1 helper, numpy only
+
+    c = cfg.controller
+    if not cfg.arms:
+        raise ConfigError("arms: at least one arm is needed")
+    names = [a.name for a in cfg.arms]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"arms: names must be unique, got {names}")
+    mat2(c.lam, "controller.lambda")
+    mat2(c.k_d, "controller.k_d")
+    n_params = 3 if c.model == "planar3" else 5
+    ad = c.adaptation
+    if len(ad.theta_hat0) != n_params:
+        raise ConfigError(
+            f"controller.adaptation.theta_hat0 must have {n_params} entries for model "
+            f"{c.model!r}, got {len(ad.theta_hat0)}"
+        )
+    if ad.law == "gradient":
+        _check_spd(ad.gamma, n_params, "controller.adaptation.gamma")
+    for key in ("theta_min", "theta_max"):
+        v = getattr(ad, key)
+        if v and len(v) != n_params:
+            raise ConfigError(f"controller.adaptation.{key} must be empty or have {n_params} entries")
+    r = c.robust
+    if len(r.k) != 2 or any(k < 0 for k in r.k):
+        raise ConfigError(f"controller.robust.k must be 2 numbers >= 0, got {list(r.k)}")
+    if len(r.phi) != 2 or any(not p > 0 for p in r.phi):
+        raise ConfigError(f"controller.robust.phi must be 2 numbers > 0, got {list(r.phi)}")
+    cp = c.coupling
+    if cp.kind == "cross":
+        if len(cfg.arms) != 2:
+            raise ConfigError(f"controller.coupling 'cross' needs exactly 2 arms, got {len(cfg.arms)}")
+        from visionsync.control.coupling import lyapunov_gain_check
+
+        why = lyapunov_gain_check(
+            mat2(c.lam, "controller.lambda"),
+            mat2(cp.k_eps, "controller.coupling.k_eps", allow_zero=True),
+            mat2(cp.beta, "controller.coupling.beta", allow_zero=True),
+        )
+        if why:
+            raise ConfigError(f"controller.coupling: {why}")
+    for arm in cfg.arms:
+        _validate_arm(arm, cfg)
+
+
+def _check_spd(value: Gain, n: int, name: str) -> None:
+    import numpy as np
+
+    a = np.asarray(value, dtype=float)
+    if a.shape == (n,):
+        a = np.diag(a)
+    if a.shape != (n, n):
+        raise ConfigError(f"{name} must have {n} entries (a diagonal) or be {n}x{n}, got shape {a.shape}")
+    if not np.allclose(a, a.T):
+        raise ConfigError(f"{name} must be symmetric")
+    if not np.linalg.eigvalsh(a).min() > 0:
+        raise ConfigError(f"{name} must be positive definite, got {a.tolist()}")
+
+
+def _validate_arm(arm: ArmConfig, cfg: ExperimentConfig) -> None:
+    where = f"arms[{arm.name}]"
+    tr = arm.trajectory
+    space = cfg.controller.space
+    if len(arm.q0_offset_deg) != 2 or len(arm.q_dot0) != 2:
+        raise ConfigError(f"{where}: q0_offset_deg and q_dot0 must have 2 entries")
+    if tr.kind == "sinusoid":
+        if len(tr.amplitude) != 2:
+            raise ConfigError(f"{where}.trajectory: sinusoid needs amplitude = [a1, a2]")
+        if tr.offset and len(tr.offset) != 2:
+            raise ConfigError(f"{where}.trajectory: offset must have 2 entries")
+    elif tr.kind == "cubic":
+        if len(tr.start) != 2 or len(tr.end) != 2:
+            raise ConfigError(f"{where}.trajectory: cubic needs start = [x, y] and end = [x, y]")
+        if not tr.t_f > 0:
+            raise ConfigError(f"{where}.trajectory.t_f must be > 0, got {tr.t_f}")
+    else:  # grasp
+        if space != "task":
+            raise ConfigError(f"{where}.trajectory: 'grasp' needs controller.space = 'task'")
+        if cfg.object is None:
+            raise ConfigError(f"{where}.trajectory: 'grasp' needs an [object] table")
+        if len(tr.grasp) != 2:
+            raise ConfigError(f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)")
+
+
+# ------------------------------------------------------------------ generic loading
+def _toml_name(f: dataclasses.Field[Any]) -> str:
+    return f.metadata.get("toml", f.name)
+
+
+def from_dict(cls: type, data: Any, path: str = "") -> Any:
+    """Build dataclass ``cls`` from a TOML mapping, rejecting unknown keys and wrong types."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or 'config'} must be a table, got {type(data).__name__}")
+    hints = get_type_hints(cls)
+    fields_by_key = {_toml_name(f): f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields_by_key))
+    if unknown:
+        where = f" in [{path}]" if path else ""
+        raise ConfigError(
+            f"unknown key {unknown[0]!r}{where}; valid keys: {', '.join(sorted(fields_by_key))}"
+        )
+    kwargs = {}
+    for key, value in data.items():
+        f = fields_by_key[key]
+        sub = f"{path}.{key}" if path else key
+        kwargs[f.name] = _convert(hints[f.name], value, sub)
+        _check_range(f, kwargs[f.name], sub)
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path or 'config'}: {exc}") from exc
+
+
+def _check_range(f: dataclasses.Field[Any], value: Any, path: str) -> None:
+    if f.metadata.get("positive") and not value > 0:
+        raise ConfigError(f"{path} must be > 0, got {value}")
+    if f.metadata.get("nonneg") and not value >= 0:
+        raise ConfigError(f"{path} must be >= 0, got {value}")
+
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    if origin is tuple:
+        return "array"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp: Any, value: Any, path: str) -> Any:
+    origin = get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if value is None and type(None) in get_args(tp):
+            return None
+        errors = []
+        for a in args:
+            try:
+                return _convert(a, value, path)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
+    if origin is Literal:
+        if value not in get_args(tp):
+            raise ConfigError(f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, path)  # type: ignore[arg-type]
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path} must be an array, got {value!r}")
+        inner = args[0]
+        if dataclasses.is_dataclass(inner):
+            out = []
+            for i, v in enumerate(value):
+                name = v.get("name", i) if isinstance(v, dict) else i
+                out.append(from_dict(inner, v, f"{path}[{name}]"))  # type: ignore[arg-type]
+            return tuple(out)
+        return tuple(_convert(inner, v, f"{path}[{i}]") for i, v in enumerate(value))
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{path} must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path} must be an integer, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path} must be a string, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path} must be true or false, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {tp!r} at {path}")  # pragma: no cover
+
+
+def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:
+    """Parse and validate an experiment config from TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+    return from_dict(ExperimentConfig, data)
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment config file (TOML)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist")
+    return loads_config(p.read_text(), str(p))
+
+
+def to_dict(obj: Any) -> Any:
+    """A dataclass as a TOML-ready mapping (TOML key names, None fields dropped)."""
+    if dataclasses.is_dataclass(obj):
+        out = {}
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if v is None:
+                continue
+            out[_toml_name(f)] = to_dict(v)
+        return out
+    if isinstance(obj, tuple):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+_ARRAY = re.compile(r"\[\n((?:\s+[^\[\]\n]+,\n)+)\s*\]")
+
+
+def dumps_config(cfg: ExperimentConfig) -> str:
+    """TOML text of a config; :func:`loads_config` reads it back to an equal config."""
+    text = tomli_w.dumps(to_dict(cfg))
+    # tomli_w writes one array entry per line; put short arrays of numbers on one line.
+    while True:
+        new = _ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text)
+        if new == text:
+            return text
+        text = new
+
+

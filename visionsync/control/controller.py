@@ -1,0 +1,215 @@
+"""One arm's adaptive (synchronous) sliding controller, composed from parts.
+
+The joint-space (sec. 3.1), task-space (sec. 3.3) and adaptive synchronous (sec. 4.1)
+controllers of the thesis are configurations of :class:`ArmController`:
+
+=====================  ===============  =================  ===========================
+controller             surface          coupling           eq.
+=====================  ===============  =================  ===========================
+joint-space adaptive   JointSurface     NoCoupling         3.1, 3.2, 3.22, 3.24
+task-space adaptive    TaskSurface      NoCoupling         3.27–3.29, 3.22, 3.24
+adaptive synchronous   TaskSurface      CrossCoupling      4.2–4.9
+=====================  ===============  =================  ===========================
+
+One control tick is two calls, so that two decentralized controllers can exchange errors over a
+:class:`~visionsync.control.link.Link` in between:
+
+1. :meth:`ArmController.measure` — own tracking error from the arm's own observation, returned
+   as the timestamped message for the peer;
+2. :meth:`ArmController.torque` — the torque law, given the newest message from the peer, then
+   the state update (adaptation law, ∫ε).
+
+Torque law (sign convention x̃ = x − x_d, s = q̇ − q̇_r, Θ̃ = Θ̂ − Θ)::
+
+    τ = Y(q, q̇, q̇_r, q̈_r) Θ̂ − K_d s + robust(s) + Mᵀ(−K_ε ε)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Protocol
+
+from visionsync.control.coupling import CrossCoupling, NoCoupling
+from visionsync.control.mat2 import Mat2, is_zero, mv
+from visionsync.dynamics.regressor import RegressorModel
+from visionsync.errors import ConfigError
+from visionsync.messages import Observation, SyncMessage
+
+__all__ = ["ArmController", "ControllerState"]
+
+
+class Surface(Protocol):
+    space: str
+
+    def error(self, obs: Observation) -> tuple[float, ...]: ...
+
+    def reference(
+        self, obs: Observation, vr1: float, vr2: float, ar1: float, ar2: float
+    ) -> tuple[float, float, float, float]: ...
+
+    def to_torque(self, obs: Observation, f1: float, f2: float) -> tuple[float, float]: ...
+
+
+class Adaptation(Protocol):
+    theta_hat: list[float]
+
+    def update(
+        self, y1: tuple[float, ...], y2: tuple[float, ...], s1: float, s2: float, dt: float
+    ) -> None: ...
+
+
+class Robust(Protocol):
+    def __call__(self, s1: float, s2: float) -> tuple[float, float]: ...
+
+
+class ControllerState(NamedTuple):
+    """What a controller computed in its last tick (for recording and analysis).
+
+    Attributes:
+        e: own tracking error x̃ or q̃ in the base frame, shape (2,).
+        e_dot: its rate, shape (2,).
+        eps: synchronization error ε = e_own − e_peer (4.1), base frame, shape (2,).
+        eps_int: ∫ε, shape (2,).
+        s: sliding variable s = q̇ − q̇_r, shape (2,), [rad/s].
+        q_r_dot: reference joint velocity, shape (2,), [rad/s].
+        tau: commanded torque, shape (2,), [N m].
+        theta_hat: parameter estimate used for ``tau``, shape (p,).
+        peer_age: age of the peer message used [s] (NaN without one).
+    """
+
+    e: tuple[float, float]
+    e_dot: tuple[float, float]
+    eps: tuple[float, float]
+    eps_int: tuple[float, float]
+    s: tuple[float, float]
+    q_r_dot: tuple[float, float]
+    tau: tuple[float, float]
+    theta_hat: tuple[float, ...]
+    peer_age: float
+
+
+class ArmController:
+    """Decentralized controller of one arm.
+
+    Args:
+        name: the arm's name (sender of its messages).
+        surface: :class:`~visionsync.control.surface.JointSurface` or ``TaskSurface``.
+        lam: Λ (2×2 as a flat tuple), symmetric positive definite [1/s].
+        k_d: K_d, symmetric positive definite [N m s/rad].
+        model: regressor model Y Θ known to the controller.
+        adaptation: the law for Θ̂ (its ``theta_hat`` must have ``model.n_params`` entries).
+        robust: robust term.
+        coupling: :class:`NoCoupling` or :class:`CrossCoupling`.
+        heading: base heading in the task frame [rad]; task-space errors are exchanged in the
+            task frame and rotated into the base frame here.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        surface: Surface,
+        lam: Mat2,
+        k_d: Mat2,
+        model: RegressorModel,
+        adaptation: Adaptation,
+        robust: Robust,
+        coupling: NoCoupling | CrossCoupling,
+        heading: float = 0.0,
+    ) -> None:
+        if len(adaptation.theta_hat) != model.n_params:
+            raise ConfigError(
+                f"theta_hat0 has {len(adaptation.theta_hat)} entries; model {model.name!r} "
+                f"has {model.n_params} parameters"
+            )
+        self.name = name
+        self.surface = surface
+        self.lam = lam
+        self.k_d = k_d
+        self.model = model
+        self.adaptation = adaptation
+        self.robust = robust
+        self.coupling = coupling
+        self._rot = (math.cos(heading), math.sin(heading))
+        self._rotate = surface.space == "task" and heading != 0.0
+        self._obs: Observation | None = None
+        self._err: tuple[float, ...] = ()
+        self.state: ControllerState | None = None
+
+    # -------------------------------------------------------------- frames
+    def _to_task(self, a: float, b: float) -> tuple[float, float]:
+        c, s = self._rot
+        return c * a - s * b, s * a + c * b
+
+    def _from_task(self, a: float, b: float) -> tuple[float, float]:
+        c, s = self._rot
+        return c * a + s * b, -s * a + c * b
+
+    # -------------------------------------------------------------- one tick
+    def measure(self, obs: Observation) -> SyncMessage:
+        """Compute the own tracking error of ``obs``; return it as the message for the peer."""
+        self._obs = obs
+        err = self._err = self.surface.error(obs)
+        e1, e2, ed1, ed2 = err[0], err[1], err[2], err[3]
+        if self._rotate:
+            e1, e2 = self._to_task(e1, e2)
+            ed1, ed2 = self._to_task(ed1, ed2)
+        return SyncMessage(self.name, obs.t, e1, e2, ed1, ed2)
+
+    def torque(self, peer: SyncMessage | None, dt: float) -> tuple[float, float]:
+        """Torque for the last measured observation, then advance Θ̂ and ∫ε by ``dt`` [s].
+
+        Without a peer message (none yet delivered) the synchronization error is taken as zero.
+        """
+        obs = self._obs
+        if obs is None:
+            raise RuntimeError("measure() must be called before torque()")
+        e1, e2, ed1, ed2, vd1, vd2, ad1, ad2 = self._err
+        lam = self.lam
+        cp = self.coupling
+        if cp.active and peer is not None:
+            p1, p2, pd1, pd2 = peer.e1, peer.e2, peer.e1_dot, peer.e2_dot
+            if self._rotate:
+                p1, p2 = self._from_task(p1, p2)
+                pd1, pd2 = self._from_task(pd1, pd2)
+            eps1, eps2 = e1 - p1, e2 - p2
+            epsd1, epsd2 = ed1 - pd1, ed2 - pd2
+            peer_age = obs.t - peer.t_capture
+        else:
+            eps1 = eps2 = epsd1 = epsd2 = 0.0
+            peer_age = float("nan")
+        ei1, ei2 = cp.eps_int
+        if cp.active:
+            b = cp.beta
+            be1, be2 = mv(b, eps1, eps2)
+            bed1, bed2 = mv(b, epsd1, epsd2)
+            bi1, bi2 = mv(b, ei1, ei2)
+            E1, E2 = e1 + bi1, e2 + bi2  # (4.2)
+            l1, l2 = mv(lam, E1, E2)
+            vr1, vr2 = vd1 - be1 - l1, vd2 - be2 - l2  # (4.3)
+            m1, m2 = mv(lam, ed1 + be1, ed2 + be2)
+            ar1, ar2 = ad1 - bed1 - m1, ad2 - bed2 - m2
+        else:
+            l1, l2 = mv(lam, e1, e2)
+            vr1, vr2 = vd1 - l1, vd2 - l2  # (3.2) / (3.27)
+            m1, m2 = mv(lam, ed1, ed2)
+            ar1, ar2 = ad1 - m1, ad2 - m2  # (3.28)
+        qr1, qr2, qrr1, qrr2 = self.surface.reference(obs, vr1, vr2, ar1, ar2)
+        s1, s2 = obs.q1_dot - qr1, obs.q2_dot - qr2  # (3.1)
+        y1, y2 = self.model.rows(obs.q1, obs.q2, obs.q1_dot, obs.q2_dot, qr1, qr2, qrr1, qrr2)
+        th = self.adaptation.theta_hat
+        kd1, kd2 = mv(self.k_d, s1, s2)
+        r1, r2 = self.robust(s1, s2)
+        tau1 = sum(a * t for a, t in zip(y1, th)) - kd1 + r1  # (3.22)/(4.5)
+        tau2 = sum(a * t for a, t in zip(y2, th)) - kd2 + r2
+        if cp.active and not is_zero(cp.k_eps):
+            f1, f2 = mv(cp.k_eps, eps1, eps2)
+            c1, c2 = self.surface.to_torque(obs, -f1, -f2)
+            tau1 += c1
+            tau2 += c2
+        self.state = ControllerState(
+            (e1, e2), (ed1, ed2), (eps1, eps2), (ei1, ei2), (s1, s2), (qr1, qr2),
+            (tau1, tau2), tuple(th), peer_age,
+        )
+        self.adaptation.update(y1, y2, s1, s2, dt)  # (3.24)/(4.6), sign corrected
+        cp.integrate(eps1, eps2, dt)
+        return tau1, tau2

@@ -1,0 +1,56 @@
+"""2×2 matrices as flat float tuples (a11, a12, a21, a22): the control hot path's linear algebra.
+
+Small-matrix NumPy costs microseconds per call in call overhead; these cost tens of nanoseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from visionsync.errors import ConfigError
+
+__all__ = ["Mat2", "mat2", "mv", "mtv", "ZERO2", "is_zero"]
+
+Mat2 = tuple[float, float, float, float]
+ZERO2: Mat2 = (0.0, 0.0, 0.0, 0.0)
+
+
+def mat2(value: ArrayLike, name: str, *, spd: bool = True, allow_zero: bool = False) -> Mat2:
+    """A 2×2 gain from a diagonal (shape (2,)) or a full matrix (shape (2, 2)).
+
+    Raises:
+        ConfigError: if the shape is wrong, or (``spd``) the matrix is not symmetric positive
+            definite (positive semi-definite zero allowed when ``allow_zero``).
+    """
+    a = np.asarray(value, dtype=float)
+    if a.shape == (2,):
+        a = np.diag(a)
+    if a.shape != (2, 2) or not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name} must be 2 numbers (a diagonal) or a 2x2 matrix, got {value!r}")
+    if spd:
+        if not np.allclose(a, a.T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(a).max()))):
+            raise ConfigError(f"{name} must be symmetric, got {a.tolist()}")
+        eig = np.linalg.eigvalsh(a)
+        if allow_zero and np.all(a == 0):
+            pass
+        elif not eig.min() > 0:
+            raise ConfigError(
+                f"{name} must be positive definite, got eigenvalues {eig.round(6).tolist()}"
+            )
+    return float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
+
+
+def mv(m: Mat2, x: float, y: float) -> tuple[float, float]:
+    """M @ (x, y)."""
+    return m[0] * x + m[1] * y, m[2] * x + m[3] * y
+
+
+def mtv(m: Mat2, x: float, y: float) -> tuple[float, float]:
+    """Mᵀ @ (x, y)."""
+    return m[0] * x + m[2] * y, m[1] * x + m[3] * y
+
+
+def is_zero(m: Mat2) -> bool:
+    """Whether every entry is zero."""
+    return not any(m)

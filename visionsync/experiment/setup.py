@@ -1,0 +1,176 @@
+"""Build an experiment from its config: plant, trajectories, feedback, controllers, link.
+
+Everything that can be checked is checked here, before the first simulation step: the scene and
+its named elements, reachability and singularity margins of every trajectory, the initial state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from visionsync.config import ArmConfig, ExperimentConfig
+from visionsync.control.adaptation import FixedParameters, GradientAdaptation
+from visionsync.control.controller import ArmController
+from visionsync.control.coupling import CrossCoupling, NoCoupling
+from visionsync.control.link import Link
+from visionsync.control.mat2 import mat2
+from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
+from visionsync.control.surface import JointSurface, TaskSurface
+from visionsync.dynamics.arm import PlanarKinematics
+from visionsync.dynamics.regressor import RegressorModel, regressor_model
+from visionsync.errors import SceneError, TrajectoryError
+from visionsync.sensing.encoder import EncoderFeedback, IdealFeedback
+from visionsync.sim.plant import ArmHandle, Plant
+from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
+
+__all__ = ["ArmSetup", "Experiment", "build_experiment", "object_trajectory"]
+
+
+@dataclass
+class ArmSetup:
+    """One arm, wired: its plant handle, desired trajectory, feedback and controller."""
+
+    config: ArmConfig
+    handle: ArmHandle
+    kinematics: PlanarKinematics
+    trajectory: Trajectory
+    sign_q2: float
+    q0: NDArray[np.float64]
+    q_dot0: NDArray[np.float64]
+    feedback: IdealFeedback | EncoderFeedback
+    controller: ArmController
+    model: RegressorModel
+
+
+@dataclass
+class Experiment:
+    """A ready-to-run experiment."""
+
+    config: ExperimentConfig
+    plant: Plant
+    arms: list[ArmSetup]
+    link: Link
+    object_path: Trajectory | None
+
+
+def object_trajectory(cfg: ExperimentConfig) -> Trajectory | None:
+    """The carried object's path in the task frame (eq. 5.1), if the config has one."""
+    if cfg.object is None:
+        return None
+    o = cfg.object
+    return Cubic((o.start[0], o.start[1]), (o.end[0], o.end[1]), o.t_f)
+
+
+def _trajectory(arm: ArmConfig, cfg: ExperimentConfig, handle: ArmHandle) -> Trajectory:
+    tr = arm.trajectory
+    joint = cfg.controller.space == "joint"
+    if tr.kind == "sinusoid":
+        scale = math.pi / 180.0 if joint else 1.0
+        offset = tr.offset or (0.0, 0.0)
+        return Sinusoid(
+            (tr.amplitude[0] * scale, tr.amplitude[1] * scale), tr.omega, tr.phase,
+            (offset[0] * scale, offset[1] * scale),
+        )
+    if tr.kind == "cubic":
+        if joint:
+            s = math.pi / 180.0
+            return Cubic((tr.start[0] * s, tr.start[1] * s), (tr.end[0] * s, tr.end[1] * s), tr.t_f)
+        return Cubic((tr.start[0], tr.start[1]), (tr.end[0], tr.end[1]), tr.t_f)
+    path = object_trajectory(cfg)
+    assert path is not None  # checked by the config
+    x0, y0, heading = handle.base_in_task
+    return GraspPoint(path, (tr.grasp[0], tr.grasp[1]), (x0, y0), heading)
+
+
+def build_experiment(cfg: ExperimentConfig) -> Experiment:
+    """Load the scene, check every trajectory and wire the controllers; no step is taken.
+
+    Raises:
+        SceneError, TrajectoryError, ConfigError: with a one-line message.
+    """
+    plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
+    c = cfg.controller
+    lam, k_d = mat2(c.lam, "controller.lambda"), mat2(c.k_d, "controller.k_d")
+    arms: list[ArmSetup] = []
+    for arm in cfg.arms:
+        h = plant.arms[arm.name]
+        kin = PlanarKinematics(h.params.l1, h.params.l2)
+        traj = _trajectory(arm, cfg, h)
+        offset = np.radians(arm.q0_offset_deg)
+        if c.space == "task":
+            sign = check_task_trajectory(
+                traj, kin, arm=arm.name, elbow=arm.elbow, duration=cfg.duration,
+                min_abs_sin_q2=c.singularity_margin,
+            )
+            p = traj.evaluate(0.0)
+            q0 = kin.ik(np.array(p[:2]), sign) + offset
+            surface: JointSurface | TaskSurface = TaskSurface(traj, kin.l1, kin.l2, c.singularity_margin)
+        else:
+            p = traj.evaluate(0.0)
+            q0 = np.array(p[:2]) + offset
+            sign = math.copysign(1.0, q0[1])
+            surface = JointSurface(traj)
+        if c.space == "task" and abs(math.sin(q0[1])) < c.singularity_margin:
+            raise TrajectoryError(
+                f"arm {arm.name!r}: initial configuration q = {np.degrees(q0).round(3).tolist()} deg "
+                f"is within the singularity margin"
+            )
+        model = regressor_model(c.model, h.gravity_base)
+        ad = c.adaptation
+        if ad.law == "gradient":
+            adaptation: FixedParameters | GradientAdaptation = GradientAdaptation(
+                ad.gamma, ad.theta_hat0, ad.dead_zone, ad.theta_min or None, ad.theta_max or None
+            )
+        else:
+            adaptation = FixedParameters(ad.theta_hat0)
+        r = c.robust
+        robust = (
+            NoRobust() if r.kind == "none"
+            else SignRobust((r.k[0], r.k[1])) if r.kind == "sign"
+            else SaturationRobust((r.k[0], r.k[1]), (r.phi[0], r.phi[1]))
+        )
+        coupling = (
+            CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross"
+            else NoCoupling()
+        )
+        controller = ArmController(
+            arm.name, surface, lam, k_d, model, adaptation, robust, coupling,
+            heading=h.base_in_task[2],
+        )
+        fb = cfg.feedback
+        feedback: IdealFeedback | EncoderFeedback = (
+            IdealFeedback() if fb.kind == "ideal"
+            else EncoderFeedback(fb.counts_per_rev, fb.velocity_cutoff_hz, cfg.timing.control_dt)
+        )
+        arms.append(
+            ArmSetup(arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float),
+                     feedback, controller, model)
+        )
+    for a in arms:
+        plant.set_joint_state(a.config.name, a.q0, a.q_dot0)
+    path = object_trajectory(cfg)
+    if plant.coupled:
+        if path is None:
+            raise SceneError(f"scene {plant.path.name!r} holds a pot: the config needs an [object] table")
+        _place_pot(plant, path)
+    mujoco.mj_forward(plant.model, plant.data)
+    link = Link(tuple(a.config.name for a in arms), cfg.link.delay)
+    return Experiment(cfg, plant, arms, link, path)
+
+
+def _place_pot(plant: Plant, path: Trajectory) -> None:
+    """Coupled scenes: put the pot's planar joints so that its centre is at the path's start."""
+    m, d = plant.model, plant.data
+    mujoco.mj_kinematics(m, d)
+    current = plant.site_in_task(plant.pot_site)
+    start = np.array(path.evaluate(0.0)[:2])
+    for axis, name in enumerate(("pot_x", "pot_y")):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0:
+            raise SceneError("coupled pot scene needs slide joints 'pot_x' and 'pot_y'")
+        d.qpos[m.jnt_qposadr[j]] += start[axis] - current[axis]

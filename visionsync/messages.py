@@ -1,0 +1,44 @@
+"""Timestamped values passed between layers: sensor observations and controller messages."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = ["Observation", "SyncMessage"]
+
+
+class Observation(NamedTuple):
+    """What one arm's controller measures of its own arm at one instant.
+
+    Attributes:
+        t: capture time [s].
+        q1, q2: joint angles [rad].
+        q1_dot, q2_dot: joint rates [rad/s].
+    """
+
+    t: float
+    q1: float
+    q2: float
+    q1_dot: float
+    q2_dot: float
+
+
+class SyncMessage(NamedTuple):
+    """One arm's tracking error, sent to its peer (eq. 4.1 needs the peer's x̃ and its rate).
+
+    Errors are expressed in the task frame O_0 so that arms with differently oriented bases
+    compare like with like.
+
+    Attributes:
+        sender: arm name.
+        t_capture: time of the measurement the error was computed from [s].
+        e1, e2: tracking error x̃ = x - x_d (or q̃ in joint space) [m or rad].
+        e1_dot, e2_dot: its rate [m/s or rad/s].
+    """
+
+    sender: str
+    t_capture: float
+    e1: float
+    e2: float
+    e1_dot: float
+    e2_dot: float

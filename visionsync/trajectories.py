@@ -1,0 +1,170 @@
+"""Desired trajectories with analytic derivatives (eqs. 3.25, 3.30–3.32, 5.1–5.3).
+
+Every trajectory maps time [s] to a planar signal and its first two derivatives. ``evaluate``
+returns six plain floats ``(p1, p2, v1, v2, a1, a2)`` for the control hot path; ``sample``
+returns arrays for checks and plots.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from visionsync.dynamics.arm import PlanarKinematics
+from visionsync.errors import ConfigError, TrajectoryError
+
+__all__ = [
+    "Trajectory",
+    "Sinusoid",
+    "Cubic",
+    "GraspPoint",
+    "check_task_trajectory",
+    "joint_trajectory_of",
+]
+
+Six = tuple[float, float, float, float, float, float]
+
+
+class Trajectory(Protocol):
+    """A planar desired signal with analytic first and second derivatives."""
+
+    def evaluate(self, t: float) -> Six:
+        """(p1, p2, v1, v2, a1, a2) at time ``t``."""
+        ...
+
+
+def sample(traj: Trajectory, t: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """Positions, velocities and accelerations at times ``t``, each shape (N, 2)."""
+    rows = np.array([traj.evaluate(float(ti)) for ti in np.atleast_1d(t)])
+    return rows[:, 0:2], rows[:, 2:4], rows[:, 4:6]
+
+
+@dataclass(frozen=True)
+class Sinusoid:
+    """p(t) = offset + amplitude * sin(omega t + phase) per axis (eq. 3.25: 30°, 45°, omega = pi).
+
+    Attributes:
+        amplitude: shape (2,), in the signal's unit ([rad] in joint space).
+        omega: angular frequency [rad/s].
+        phase: [rad].
+        offset: shape (2,).
+    """
+
+    amplitude: tuple[float, float]
+    omega: float
+    phase: float = 0.0
+    offset: tuple[float, float] = (0.0, 0.0)
+
+    def evaluate(self, t: float) -> Six:
+        w = self.omega
+        s, c = math.sin(w * t + self.phase), math.cos(w * t + self.phase)
+        (a1, a2), (o1, o2) = self.amplitude, self.offset
+        return (o1 + a1 * s, o2 + a2 * s, a1 * w * c, a2 * w * c, -a1 * w * w * s, -a2 * w * w * s)
+
+
+@dataclass(frozen=True)
+class Cubic:
+    """Cubic rest-to-rest move (eqs. 3.30–3.32 as corrected), held at ``end`` after ``t_f``.
+
+    p(t) = A t³ + B t² + p(0) with A = -2Δ/t_f³, B = 3Δ/t_f², Δ = end - start: zero velocity at
+    both ends (a cubic cannot also have zero end accelerations, as the source claims). The source
+    writes the constant term as ``C t``; it is the start point ``p(0)``.
+    """
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    t_f: float
+
+    def __post_init__(self) -> None:
+        if not self.t_f > 0:
+            raise ConfigError(f"cubic trajectory duration t_f must be > 0, got {self.t_f}")
+
+    def coefficients(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(A, B, p0) of eq. (3.30)–(3.32), each shape (2,)."""
+        d = np.subtract(self.end, self.start)
+        return -2 * d / self.t_f**3, 3 * d / self.t_f**2, np.asarray(self.start, dtype=float)
+
+    def evaluate(self, t: float) -> Six:
+        (s1, s2), (e1, e2) = self.start, self.end
+        if t >= self.t_f:
+            return e1, e2, 0.0, 0.0, 0.0, 0.0
+        tau = max(t, 0.0) / self.t_f
+        h = tau * tau * (3.0 - 2.0 * tau)
+        hd = 6.0 * tau * (1.0 - tau) / self.t_f
+        hdd = (6.0 - 12.0 * tau) / self.t_f**2 if t >= 0 else 0.0
+        d1, d2 = e1 - s1, e2 - s2
+        return s1 + d1 * h, s2 + d2 * h, d1 * hd, d2 * hd, d1 * hdd, d2 * hdd
+
+
+@dataclass(frozen=True)
+class GraspPoint:
+    """An arm's end-effector path in its base frame from an object path (eqs. 5.1–5.3).
+
+    The object translates along ``object_path`` (task frame O_0) without rotating; the arm holds
+    it at ``grasp`` (offset from the object centre, [m]); its base O_i sits at ``base`` with
+    ``heading`` [rad] in the task frame.
+    """
+
+    object_path: Trajectory
+    grasp: tuple[float, float]
+    base: tuple[float, float]
+    heading: float = 0.0
+
+    def evaluate(self, t: float) -> Six:
+        p1, p2, v1, v2, a1, a2 = self.object_path.evaluate(t)
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = p1 + self.grasp[0] - self.base[0], p2 + self.grasp[1] - self.base[1]
+        return (
+            c * dx + s * dy, -s * dx + c * dy,
+            c * v1 + s * v2, -s * v1 + c * v2,
+            c * a1 + s * a2, -s * a1 + c * a2,
+        )
+
+
+def check_task_trajectory(
+    traj: Trajectory,
+    kinematics: PlanarKinematics,
+    *,
+    arm: str,
+    elbow: str,
+    duration: float,
+    min_abs_sin_q2: float,
+    n_samples: int = 2001,
+) -> float:
+    """Check that a task-space path is reachable and clear of singularities throughout.
+
+    The elbow branch is chosen at t = 0 from ``elbow`` and kept (q2 cannot change sign without
+    passing a singularity). Returns the sign of q2 on that branch.
+
+    Raises:
+        TrajectoryError: naming the arm, the first offending time and the configuration.
+    """
+    times = np.linspace(0.0, duration, n_samples)
+    x, _, _ = sample(traj, times)
+    sign = kinematics.elbow_sign(x[0], elbow)  # type: ignore[arg-type]
+    for t, xi in zip(times, x):
+        try:
+            q = kinematics.ik(xi, sign)
+        except TrajectoryError as exc:
+            raise TrajectoryError(f"arm {arm!r} at t = {t:.3f} s: {exc}") from None
+        if abs(math.sin(q[1])) < min_abs_sin_q2:
+            raise TrajectoryError(
+                f"arm {arm!r} at t = {t:.3f} s: x_d = ({xi[0]:.4f}, {xi[1]:.4f}) m needs "
+                f"q = ({math.degrees(q[0]):.2f}, {math.degrees(q[1]):.2f}) deg, "
+                f"|sin q2| = {abs(math.sin(q[1])):.4f} < singularity margin {min_abs_sin_q2}"
+            )
+    return sign
+
+
+def joint_trajectory_of(
+    traj: Trajectory, kinematics: PlanarKinematics, sign_q2: float, times: ArrayLike
+) -> NDArray[np.float64]:
+    """Desired joint angles of a task-space path by inverse kinematics, shape (N, 2), [rad]."""
+    x, _, _ = sample(traj, times)
+    q = np.array([kinematics.ik(xi, sign_q2) for xi in x])
+    q[:, 0] = np.unwrap(q[:, 0])
+    return q
