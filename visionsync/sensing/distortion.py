@@ -1,0 +1,281 @@
+"""Synthetic lens distortion: OpenCV's (k1, k2, p1, p2, k3) model applied to rendered frames.
+
+MuJoCo renders an ideal pinhole. A real lens bends rays; OpenCV models it on normalised image
+coordinates (x, y) = (X/Z, Y/Z) with r^2 = x^2 + y^2 ("plumb_bob", Brown-Conrady)::
+
+    x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
+    y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
+    u = fx x_d + cx,   v = fy y_d + cy
+
+A distorted frame is made by *remapping*: every output pixel (u, v) looks up the ideal image at
+the undistorted point of (u, v). Barrel distortion (k1 < 0) pulls the scene inwards, so the output
+border sees rays outside the ideal field of view; the ideal image is therefore rendered on a
+larger *canvas* with the same focal length (``Remap.canvas_*``), as a real lens with a wider
+field would. The maps are built once per camera.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, replace
+
+import cv2
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from visionsync.errors import ConfigError
+from visionsync.sensing.camera import CameraModel
+from visionsync.sensing.render import CameraRenderer, RenderSettings
+
+__all__ = ["LensDistortion", "DistortionRemap", "DistortingRenderer", "parse_distortion"]
+
+
+def parse_distortion(text: str) -> tuple[float, float, float, float, float]:
+    """``"k1,k2,p1,p2,k3"`` (fewer values are padded with zeros) as a 5-tuple.
+
+    Raises:
+        ConfigError: non-numeric values or more than five of them.
+    """
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError as exc:
+        raise ConfigError(f"distortion must be numbers k1,k2,p1,p2,k3; got {text!r}") from exc
+    if not 1 <= len(values) <= 5:
+        raise ConfigError(f"distortion takes 1 to 5 values k1,k2,p1,p2,k3; got {len(values)}")
+    values += [0.0] * (5 - len(values))
+    return (values[0], values[1], values[2], values[3], values[4])
+
+
+@dataclass(frozen=True)
+class LensDistortion:
+    """OpenCV lens distortion on normalised image coordinates.
+
+    Attributes:
+        coeffs: (k1, k2, p1, p2, k3), shape (5,), dimensionless.
+    """
+
+    coeffs: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        c = np.array(self.coeffs, dtype=float).reshape(-1)
+        if c.shape != (5,) or not np.all(np.isfinite(c)):
+            raise ConfigError(f"distortion needs 5 finite coefficients k1,k2,p1,p2,k3; got {c}")
+        c.setflags(write=False)
+        object.__setattr__(self, "coeffs", c)
+
+    @property
+    def is_identity(self) -> bool:
+        """Whether every coefficient is zero (an ideal pinhole)."""
+        return not np.any(self.coeffs)
+
+    def distort(self, xn: ArrayLike) -> NDArray[np.float64]:
+        """Distorted normalised coordinates, shape (N, 2), of ideal ones, shape (N, 2)."""
+        k1, k2, p1, p2, k3 = self.coeffs
+        p = np.asarray(xn, dtype=float).reshape(-1, 2)
+        x, y = p[:, 0], p[:, 1]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        return np.stack([xd, yd], axis=1)
+
+    def _jacobian(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+        k1, k2, p1, p2, k3 = self.coeffs
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        d_radial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
+        J = np.empty(x.shape + (2, 2))
+        J[..., 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
+        J[..., 0, 1] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+        J[..., 1, 0] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+        J[..., 1, 1] = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
+        return J
+
+    def undistort(
+        self, xd: ArrayLike, tol: float = 1e-13, max_iter: int = 50
+    ) -> NDArray[np.float64]:
+        """Ideal normalised coordinates, shape (N, 2), of distorted ones, shape (N, 2).
+
+        Newton's method on ``distort(x) = x_d`` from ``x = x_d`` (quadratic convergence; OpenCV's
+        default ``undistortPoints`` runs 5 fixed-point steps, which leaves tenths of a pixel at
+        the corners of a strongly distorted image).
+
+        Raises:
+            ConfigError: if the model is not invertible there (the point lies beyond the radius
+                where the distortion folds back).
+        """
+        target = np.asarray(xd, dtype=float).reshape(-1, 2)
+        if self.is_identity:
+            return target.copy()
+        x = target.copy()
+        for _ in range(max_iter):
+            residual = self.distort(x) - target
+            if np.max(np.abs(residual), initial=0.0) < tol:
+                break
+            J = self._jacobian(x[:, 0], x[:, 1])
+            x = x - np.linalg.solve(J, residual[..., None])[..., 0]
+        residual = self.distort(x) - target
+        if not np.all(np.abs(residual) < 1e-9):
+            raise ConfigError(
+                f"distortion {self.coeffs.tolist()} cannot be inverted over the image: "
+                "it folds back inside the field of view (reduce |k1|, |k2| or |k3|)"
+            )
+        return x
+
+
+@dataclass(frozen=True)
+class DistortionRemap:
+    """Remap maps from an ideal canvas render to a distorted ``width`` x ``height`` frame.
+
+    Attributes:
+        K: intrinsics of the distorted camera (and of the ideal one), shape (3, 3), [px].
+        lens: the distortion applied.
+        width, height: output image size [px].
+        pad: canvas margin on each side (x, y) [px]; the canvas is
+            ``(width + 2 pad_x) x (height + 2 pad_y)`` with the same focal length.
+        map_x, map_y: for each output pixel, the canvas pixel it samples, shape (H, W), float32.
+    """
+
+    K: NDArray[np.float64]
+    lens: LensDistortion
+    width: int
+    height: int
+    pad: tuple[int, int] = field(init=False)
+    map_x: NDArray[np.float32] = field(init=False, repr=False)
+    map_y: NDArray[np.float32] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        K = np.array(self.K, dtype=float)
+        object.__setattr__(self, "K", K)
+        u, v = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
+        pix = np.stack([u.ravel(), v.ravel()], axis=1)
+        xd = (pix - K[:2, 2]) / np.diag(K)[:2]
+        ideal = self.lens.undistort(xd) * np.diag(K)[:2] + K[:2, 2]
+        # Canvas margin: how far outside the output frame the ideal sample points reach (+1 px
+        # for the bilinear neighbour).
+        over_x = max(-ideal[:, 0].min(), ideal[:, 0].max() - (self.width - 1), 0.0)
+        over_y = max(-ideal[:, 1].min(), ideal[:, 1].max() - (self.height - 1), 0.0)
+        pad = (0, 0)
+        if not self.lens.is_identity:
+            pad = (int(math.ceil(over_x)) + 1, int(math.ceil(over_y)) + 1)
+        object.__setattr__(self, "pad", pad)
+        mx = (ideal[:, 0] + pad[0]).reshape(self.height, self.width).astype(np.float32)
+        my = (ideal[:, 1] + pad[1]).reshape(self.height, self.width).astype(np.float32)
+        object.__setattr__(self, "map_x", mx)
+        object.__setattr__(self, "map_y", my)
+
+    @property
+    def canvas_size(self) -> tuple[int, int]:
+        """(width, height) of the ideal canvas to render [px]."""
+        return (self.width + 2 * self.pad[0], self.height + 2 * self.pad[1])
+
+    @property
+    def canvas_K(self) -> NDArray[np.float64]:
+        """Intrinsics of the ideal canvas: same focal length, principal point shifted by pad."""
+        K = self.K.copy()
+        K[0, 2] += self.pad[0]
+        K[1, 2] += self.pad[1]
+        return K
+
+    def apply(self, canvas: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """Distorted frame, shape (height, width[, C]), from an ideal canvas render."""
+        expected = self.canvas_size
+        if canvas.shape[1] != expected[0] or canvas.shape[0] != expected[1]:
+            got = f"{canvas.shape[1]}x{canvas.shape[0]}"
+            raise ConfigError(f"canvas must be {expected[0]}x{expected[1]} px; got {got}")
+        if self.lens.is_identity:
+            return canvas
+        return cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+
+
+class DistortingRenderer:
+    """A camera that renders through a known lens distortion (composes :class:`CameraRenderer`).
+
+    The ideal canvas is rendered from a private copy of ``model`` whose camera has a wider field
+    of view at the same focal length (``fovy``, or ``sensorsize`` for cameras given by their
+    intrinsics), then remapped to ``settings.width`` x ``settings.height``. With all-zero
+    coefficients it is a plain :class:`CameraRenderer`.
+
+    Args:
+        model: the compiled scene (not modified).
+        camera: camera name.
+        dist: (k1, k2, p1, p2, k3) of the lens.
+        settings: render settings of the *output* frame.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        camera: str,
+        dist: ArrayLike = (0.0, 0.0, 0.0, 0.0, 0.0),
+        settings: RenderSettings | None = None,
+    ) -> None:
+        self.settings = settings or RenderSettings()
+        self.lens = LensDistortion(np.asarray(dist, dtype=float))
+        self.camera = camera
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        ideal = CameraModel.from_mujoco(model, data, camera, self.settings.width,
+                                        self.settings.height)
+        self.remap = DistortionRemap(ideal.K, self.lens, self.settings.width, self.settings.height)
+        w, h = self.remap.canvas_size
+        canvas_model = model
+        if (w, h) != (self.settings.width, self.settings.height):
+            cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            canvas_model = copy.deepcopy(model)
+            sensor = canvas_model.cam_sensorsize[cam_id]
+            if sensor[0] > 0 and sensor[1] > 0:
+                sensor[0] *= w / self.settings.width
+                sensor[1] *= h / self.settings.height
+            else:
+                fy = ideal.K[1, 1]
+                canvas_model.cam_fovy[cam_id] = math.degrees(2 * math.atan(0.5 * h / fy))
+            g = canvas_model.vis.global_
+            g.offwidth, g.offheight = max(g.offwidth, w), max(g.offheight, h)
+        self._canvas_model = canvas_model
+        self._renderer = CameraRenderer(
+            canvas_model, camera, replace(self.settings, width=w, height=h)
+        )
+
+    @property
+    def width(self) -> int:
+        """Output image width [px]."""
+        return self.settings.width
+
+    @property
+    def height(self) -> int:
+        """Output image height [px]."""
+        return self.settings.height
+
+    def true_camera(self, model: mujoco.MjModel, data: mujoco.MjData) -> CameraModel:
+        """Ground-truth model of this camera: MuJoCo's pinhole with the lens's coefficients."""
+        ideal = CameraModel.from_mujoco(model, data, self.camera, self.width, self.height)
+        return replace(ideal, dist=self.lens.coeffs.copy())
+
+    def render(self, data: mujoco.MjData) -> NDArray[np.uint8]:
+        """Distorted RGB frame, shape (H, W, 3), uint8 (a new array each call)."""
+        canvas = self._renderer.render(data)
+        out = self.remap.apply(canvas)
+        return out.copy() if out is canvas else out
+
+    def segmentation(self, data: mujoco.MjData) -> NDArray[np.int32]:
+        """Geom id seen at each distorted pixel, shape (H, W), int32; -1 where none."""
+        seg = self._renderer.segmentation(data)
+        if self.lens.is_identity:
+            return seg
+        return cv2.remap(seg.astype(np.float32), self.remap.map_x, self.remap.map_y,
+                         cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE).astype(np.int32)
+
+    def close(self) -> None:
+        """Free the GL context."""
+        self._renderer.close()
+
+    def __enter__(self) -> DistortingRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
