@@ -75,7 +75,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     """
     cfg = exp.config
     plant = exp.plant
-    m, d = plant.model, plant.data
+    d = plant.data
     timing = cfg.timing
     n_ticks = int(round(cfg.duration / timing.control_dt))
     rec_every = timing.record_every

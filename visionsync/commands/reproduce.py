@@ -1,0 +1,33 @@
+"""``visionsync reproduce --out DIR``: the thesis's four studies, figures and summary."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from visionsync.experiment.reproduce import reproduce, summary_table
+from visionsync.experiment.results import check_output_dir
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("reproduce", help="re-run the thesis's studies of ch. 3-5 (figures, summary.json)")
+    p.add_argument("--out", type=Path, required=True, help="new output folder")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    check_output_dir(args.out)
+    t0 = time.perf_counter()
+    summ = reproduce(args.out, workers=args.workers, progress=sys.stderr.isatty(),
+                     figures=not args.no_figures)
+    print(summary_table(summ))
+    print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")
+    bad = [f"{sid}/{run}" for sid, s in summ.items() for run, st in s["status"].items() if st != "ok"]
+    if bad:
+        print(f"visionsync reproduce: diverged runs: {', '.join(bad)}", file=sys.stderr)
+        return 3
+    return 0

@@ -1,0 +1,336 @@
+"""Calibrate a scene camera as one calibrates a real one, and score it against MuJoCo's truth.
+
+The driver adds a ChArUco board (a mocap body) to the scene at run time, moves it through
+planned poses, renders each view through the camera's (optionally distorted) lens, detects the
+board and calibrates intrinsics and distortion. The camera's pose in the world comes from two
+independent routes: the board placed at a known world pose, and the arm-base markers at their
+known world positions. Everything estimated is compared with the ground truth.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from visionsync.errors import CalibrationError, ConfigError, SceneError
+from visionsync.sensing.calibration import (
+    CALIBRATION_DIR,
+    BoardPose,
+    CameraCalibration,
+    IntrinsicCalibration,
+    calibrate_intrinsics,
+    default_calibration_name,
+    plan_views,
+    pose_from_board,
+    pose_from_points,
+    rotation_error_deg,
+    write_calibration,
+)
+from visionsync.sensing.camera import CameraModel, camera_names
+from visionsync.sensing.charuco import BoardDetection, CharucoSpec, CharucoTarget, add_board_body
+from visionsync.sensing.distortion import DistortingRenderer
+from visionsync.sensing.render import RenderSettings
+from visionsync.sim.plant import resolve_scene_path
+
+__all__ = ["CalibrateConfig", "CalibrationRun", "build_board_scene", "run_calibration"]
+
+log = logging.getLogger(__name__)
+
+BOARD_NAME = "calib_board"
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    """What to calibrate and how.
+
+    Attributes:
+        scene: scene name or MJCF path.
+        camera: camera name in the scene.
+        views: number of board views to render.
+        width, height: image size [px].
+        dist: lens distortion (k1, k2, p1, p2, k3) applied to every frame.
+        seed: seed of the view planner.
+        max_tilt_deg: largest board tilt [deg] (0: fronto-parallel views, a degenerate set).
+        board: board layout.
+        min_views: fewest usable views accepted.
+        out: calibration file to write; ``None``: ``calibration/<scene>_<camera>.yaml``.
+        fmt: file layout(s): ``"opencv"``, ``"ros"`` or ``"both"``.
+        figure: write the coverage figure next to the file.
+        write: write the file at all.
+    """
+
+    scene: str
+    camera: str
+    views: int = 30
+    width: int = 640
+    height: int = 480
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    seed: int = 0
+    max_tilt_deg: float = 40.0
+    board: CharucoSpec = field(default_factory=CharucoSpec)
+    min_views: int = 8
+    out: Path | None = None
+    fmt: str = "both"
+    figure: bool = True
+    write: bool = True
+
+    def __post_init__(self) -> None:
+        if self.views < 1:
+            raise ConfigError(f"views must be positive; got {self.views}")
+        if len(self.dist) != 5:
+            raise ConfigError(f"dist needs 5 coefficients k1,k2,p1,p2,k3; got {len(self.dist)}")
+        if self.fmt not in ("opencv", "ros", "both"):
+            raise ConfigError(f"unknown calibration format {self.fmt!r}; valid: opencv, ros, both")
+
+
+def build_board_scene(scene: str | Path, target: CharucoTarget) -> mujoco.MjModel:
+    """The scene compiled with the calibration board added as mocap body ``calib_board``."""
+    path = resolve_scene_path(scene)
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+        add_board_body(spec, target, name=BOARD_NAME)
+        return spec.compile()
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+        raise SceneError(f"scene {str(path)!r} with the calibration board does not compile: {first}") from exc
+
+
+@dataclass
+class CalibrationRun:
+    """Outcome of :func:`run_calibration`.
+
+    Attributes:
+        report: the JSON-ready report (see :func:`run_calibration`).
+        calibration: what the file holds.
+        intrinsics: the intrinsic solve (used views, per-view errors, board poses).
+        detections: the detection of every view.
+        paths: files written.
+    """
+
+    report: dict[str, Any]
+    calibration: CameraCalibration
+    intrinsics: IntrinsicCalibration
+    detections: list[BoardDetection]
+    paths: list[Path]
+
+
+class _Stage:
+    """The scene, the board body and the distorted camera, wired for calibration."""
+
+    def __init__(self, cfg: CalibrateConfig, target: CharucoTarget):
+        self.model = build_board_scene(cfg.scene, target)
+        if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cfg.camera) < 0:
+            listed = ", ".join(camera_names(self.model)) or "none"
+            raise ConfigError(f"unknown camera {cfg.camera!r}; available cameras: {listed}")
+        self.data = mujoco.MjData(self.model)
+        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, BOARD_NAME)
+        self.mocap = int(self.model.body_mocapid[body])
+        self.park()
+        self.renderer = DistortingRenderer(
+            self.model, cfg.camera, cfg.dist, RenderSettings(width=cfg.width, height=cfg.height)
+        )
+        self.truth = self.renderer.true_camera(self.model, self.data)
+
+    def park(self) -> None:
+        """Move the board far out of every camera's view."""
+        self.data.mocap_pos[self.mocap] = [0.0, 0.0, -100.0]
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def show(self, pose: BoardPose) -> np.ndarray:
+        self.data.mocap_pos[self.mocap] = pose.p_world_board
+        self.data.mocap_quat[self.mocap] = pose.quat_wxyz()
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        return self.renderer.render(self.data)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _known_board_pose(camera: CameraModel, board: CharucoSpec) -> BoardPose:
+    """The 'surveyed' board pose of the board-route extrinsics: under the camera, tilted 20 deg.
+
+    The board's centre sits on the optical axis at the distance where it spans 55 % of the
+    image width, tilted 20 deg about the image x axis and 10 deg about y (a board on a wedge of
+    known shape, placed at a known spot: its world pose is known exactly).
+    """
+    w = board.squares_x * board.square_length
+    h = board.squares_y * board.square_length
+    depth = camera.K[0, 0] * w / (0.55 * camera.width)
+    R_cam_board = (
+        _rodrigues([1.0, 0.0, 0.0], math.radians(20.0)) @ _rodrigues([0.0, 1.0, 0.0], math.radians(10.0))
+    )
+    p_cam_board = np.array([0.0, 0.0, depth]) - R_cam_board @ np.array([w / 2, h / 2, 0.0])
+    return BoardPose(
+        R_world_board=camera.R_world_cam @ R_cam_board,
+        p_world_board=camera.p_world_cam + camera.R_world_cam @ p_cam_board,
+    )
+
+
+def _rodrigues(axis: list[float], angle: float) -> NDArray[np.float64]:
+    import cv2
+
+    return cv2.Rodrigues(np.asarray(axis) * angle)[0]
+
+
+def _intrinsic_errors(est: CameraModel, truth: CameraModel) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, (i, j) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items():
+        diff = float(est.K[i, j] - truth.K[i, j])
+        out[f"{key}_px"] = diff
+        out[f"{key}_pct"] = 100.0 * diff / float(truth.K[i, j])
+    out["dist"] = (np.asarray(est.dist) - np.asarray(truth.dist)).tolist()
+    return out
+
+
+def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
+    return {
+        "fx": float(cam.K[0, 0]), "fy": float(cam.K[1, 1]),
+        "cx": float(cam.K[0, 2]), "cy": float(cam.K[1, 2]),
+        "dist": [float(v) for v in cam.dist],
+    }
+
+
+def _base_marker_route(stage: _Stage, K: NDArray[np.float64], dist: NDArray[np.float64]) -> dict[str, Any]:
+    """Camera pose from the arm-base markers (their known world positions and detected centres)."""
+    from visionsync.experiment import base_markers
+
+    points_world, pixels = base_markers.observe(stage.model, stage.data, stage.renderer, stage.truth)
+    R, p = pose_from_points(points_world, pixels, K, dist)
+    return {"R_world_cam": R, "p_world_cam": p, "points": int(points_world.shape[0])}
+
+
+def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
+    """Render, detect, calibrate, score against the truth and (optionally) write the file.
+
+    The report holds ``rms_px``, ``per_view_rms_px``, ``views_used`` and ``rejected`` (view ->
+    reason), ``estimated`` and ``truth`` (``fx``, ``fy``, ``cx``, ``cy`` [px], ``dist``),
+    ``errors`` (differences in px and %), ``extrinsics`` per route with
+    ``camera_position_error_mm`` and ``camera_orientation_error_deg`` (also gathered at the top
+    level by route), ``file`` and ``wall_time_s``.
+
+    Raises:
+        SceneError, ConfigError: unknown scene or camera.
+        CalibrationError: board never visible, too few usable views, degenerate poses.
+    """
+    t0 = time.perf_counter()
+    target = CharucoTarget(cfg.board)
+    stage = _Stage(cfg, target)
+    try:
+        truth = stage.truth
+        rng = np.random.default_rng(cfg.seed)
+        poses = plan_views(truth, cfg.board, cfg.views, rng, max_tilt_deg=cfg.max_tilt_deg)
+        detections: list[BoardDetection] = []
+        collinear: list[bool] = []
+        for pose in tqdm(poses, desc=f"render+detect {cfg.camera}", unit="view",
+                         disable=not progress, leave=False):
+            det = target.detect(stage.show(pose))
+            detections.append(det)
+            collinear.append(
+                det.count > 0
+                and bool(target.board.checkCharucoCornersCollinear(det.ids.reshape(-1, 1)))
+            )
+        intr = calibrate_intrinsics(detections, (cfg.width, cfg.height), collinear,
+                                    min_views=cfg.min_views)
+        t_intr = time.perf_counter() - t0
+
+        # Route 1: the board at a known world pose.
+        known = _known_board_pose(truth, cfg.board)
+        det_known = target.detect(stage.show(known))
+        R_b, p_b = pose_from_board(det_known, known, intr.K, intr.dist)
+        routes: dict[str, dict[str, Any]] = {
+            "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
+        }
+        # Route 2: the arm-base markers at their known world positions.
+        stage.park()
+        try:
+            routes["base_markers"] = _base_marker_route(stage, intr.K, intr.dist)
+        except (CalibrationError, ImportError) as exc:
+            routes["base_markers"] = {"error": str(exc)}
+            log.warning("base-marker extrinsics unavailable: %s", exc)
+    finally:
+        stage.close()
+
+    extrinsics: dict[str, Any] = {}
+    for name, r in routes.items():
+        if "error" in r:
+            extrinsics[name] = {"error": r["error"]}
+            continue
+        extrinsics[name] = {
+            "points": r["points"],
+            "p_world_cam": [float(v) for v in r["p_world_cam"]],
+            "camera_position_error_mm": 1e3 * float(np.linalg.norm(r["p_world_cam"] - truth.p_world_cam)),
+            "camera_orientation_error_deg": rotation_error_deg(r["R_world_cam"], truth.R_world_cam),
+        }
+    est = CameraModel(name=cfg.camera, width=cfg.width, height=cfg.height, K=intr.K,
+                      dist=intr.dist, R_world_cam=routes["board"]["R_world_cam"],
+                      p_world_cam=routes["board"]["p_world_cam"])
+    scene_name = Path(cfg.scene).stem
+    meta: dict[str, object] = {
+        "produced_by": "visionsync calibrate",
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "scene": scene_name,
+        "views_requested": cfg.views,
+        "views_used": int(intr.used.size),
+        "seed": cfg.seed,
+        "board": cfg.board.to_dict(),
+        "rms_px": intr.rms_px,
+        "per_view_rms_px": intr.per_view_rms_px.tolist(),
+        "applied_distortion": list(cfg.dist),
+        "extrinsics_route": "board",
+    }
+    calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
+    paths: list[Path] = []
+    out = cfg.out or CALIBRATION_DIR / default_calibration_name(scene_name, cfg.camera)
+    if cfg.write:
+        paths = write_calibration(calibration, out, fmt=cfg.fmt)  # type: ignore[arg-type]
+        if cfg.figure:
+            from visionsync.experiment.calibration_plot import coverage_figure
+
+            fig_path = out.with_name(out.stem + "_coverage.png")
+            coverage_figure(detections, intr, (cfg.width, cfg.height), fig_path,
+                            title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
+                                  f"RMS {intr.rms_px:.3f} px")
+            paths.append(fig_path)
+
+    report: dict[str, Any] = {
+        "scene": scene_name,
+        "camera": cfg.camera,
+        "image_size": [cfg.width, cfg.height],
+        "applied_distortion": list(cfg.dist),
+        "views_requested": cfg.views,
+        "views_used": int(intr.used.size),
+        "rejected": {str(k): v for k, v in sorted(intr.rejected.items())},
+        "rms_px": intr.rms_px,
+        "per_view_rms_px": {
+            str(int(i)): float(e) for i, e in zip(intr.used, intr.per_view_rms_px, strict=True)
+        },
+        "estimated": _intrinsics_dict(est),
+        "truth": _intrinsics_dict(truth),
+        "errors": _intrinsic_errors(est, truth),
+        "std_intrinsics": dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"),
+                                   intr.std_intrinsics.tolist(), strict=False)),
+        "extrinsics": extrinsics,
+        "camera_position_error_mm": {
+            k: v.get("camera_position_error_mm") for k, v in extrinsics.items()
+        },
+        "camera_orientation_error_deg": {
+            k: v.get("camera_orientation_error_deg") for k, v in extrinsics.items()
+        },
+        "file": str(paths[0]) if paths else None,
+        "files": [str(p) for p in paths],
+        "intrinsics_time_s": t_intr,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    return CalibrationRun(report, calibration, intr, detections, paths)
