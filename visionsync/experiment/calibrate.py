@@ -76,7 +76,7 @@ class CalibrateConfig:
     height: int = 480
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     seed: int = 0
-    max_tilt_deg: float = 40.0
+    max_tilt_deg: float = 30.0
     board: CharucoSpec = field(default_factory=CharucoSpec)
     min_views: int = 8
     out: Path | None = None

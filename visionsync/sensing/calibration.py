@@ -98,8 +98,9 @@ def plan_views(
     board: CharucoSpec,
     n: int,
     rng: np.random.Generator,
-    max_tilt_deg: float = 40.0,
-    fill: tuple[float, float] = (0.4, 0.65),
+    max_tilt_deg: float = 30.0,
+    fill: tuple[float, float] = (0.5, 0.8),
+    spread: float = 0.28,
 ) -> list[BoardPose]:
     """``n`` board poses that cover the image of ``camera`` and tilt in several directions.
 
@@ -116,6 +117,8 @@ def plan_views(
         rng: the random source (seeded by the caller).
         max_tilt_deg: largest tilt of the board out of the image plane [deg].
         fill: range of the board's width over the image width.
+        spread: offset of the outer grid points from the image centre, as a fraction of the
+            image size.
     """
     if n < 1:
         raise ConfigError(f"the number of views must be positive; got {n}")
@@ -123,7 +126,8 @@ def plan_views(
     height_m = board.squares_y * board.square_length
     centre_board = np.array([width_m / 2, height_m / 2, 0.0])
     fx = camera.K[0, 0]
-    grid = [(gx, gy) for gy in (0.22, 0.5, 0.78) for gx in (0.22, 0.5, 0.78)]
+    ticks = (0.5 - spread, 0.5, 0.5 + spread)
+    grid = [(gx, gy) for gy in ticks for gx in ticks]
     golden = math.pi * (3.0 - math.sqrt(5.0))
     poses = []
     for i in range(n):

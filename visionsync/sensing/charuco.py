@@ -48,11 +48,11 @@ class CharucoSpec:
         margin_squares: white quiet zone around the board, in squares.
     """
 
-    squares_x: int = 8
-    squares_y: int = 6
-    square_length: float = 0.06
-    marker_length: float = 0.045
-    dictionary: str = "DICT_4X4_100"
+    squares_x: int = 10
+    squares_y: int = 8
+    square_length: float = 0.045
+    marker_length: float = 0.034
+    dictionary: str = "DICT_5X5_100"
     px_per_square: int = 128
     margin_squares: float = 0.5
 

@@ -219,6 +219,7 @@ class DistortingRenderer:
         self.camera = camera
         data = mujoco.MjData(model)
         mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
         ideal = CameraModel.from_mujoco(model, data, camera, self.settings.width,
                                         self.settings.height)
         self.remap = DistortionRemap(ideal.K, self.lens, self.settings.width, self.settings.height)
