@@ -109,12 +109,12 @@
   </actuator>
 
   <custom>
-    <numeric name="aruco/left/base" size="2" data="0 0.3"/>
-    <numeric name="aruco/left/elbow" size="2" data="1 0.3"/>
-    <numeric name="aruco/left/ee" size="2" data="2 0.3"/>
-    <numeric name="aruco/right/base" size="2" data="3 0.3"/>
-    <numeric name="aruco/right/elbow" size="2" data="4 0.3"/>
-    <numeric name="aruco/right/ee" size="2" data="5 0.3"/>
+    <numeric name="aruco/left/base" size="3" data="0 0.3 1"/>
+    <numeric name="aruco/left/elbow" size="3" data="1 0.3 1"/>
+    <numeric name="aruco/left/ee" size="3" data="2 0.3 1"/>
+    <numeric name="aruco/right/base" size="3" data="3 0.3 1"/>
+    <numeric name="aruco/right/elbow" size="3" data="4 0.3 1"/>
+    <numeric name="aruco/right/ee" size="3" data="5 0.3 1"/>
     <text name="aruco_dictionary" data="DICT_4X4_50"/>
   </custom>
 </mujoco>

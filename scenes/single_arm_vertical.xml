@@ -70,9 +70,9 @@
   </actuator>
 
   <custom>
-    <numeric name="aruco/arm/base" size="2" data="0 0.25"/>
-    <numeric name="aruco/arm/elbow" size="2" data="1 0.25"/>
-    <numeric name="aruco/arm/ee" size="2" data="2 0.25"/>
+    <numeric name="aruco/arm/base" size="3" data="0 0.25 1"/>
+    <numeric name="aruco/arm/elbow" size="3" data="1 0.25 1"/>
+    <numeric name="aruco/arm/ee" size="3" data="2 0.25 1"/>
     <text name="aruco_dictionary" data="DICT_4X4_50"/>
   </custom>
 </mujoco>

@@ -179,6 +179,43 @@ def bare_render_ms(model: mujoco.MjModel, data: mujoco.MjData, camera: str, widt
     return 1e3 * float(np.median(times))
 
 
+def _timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
+            renderers: dict[str, CameraRenderer], detector: ArucoMarkerDetector,
+            model: mujoco.MjModel, data: mujoco.MjData, cfg: VisionCheckConfig,
+            rounds: int = 2) -> tuple[dict[str, list[float]], dict[str, list[float]],
+                                      dict[str, float]]:
+    """Render+detect and bare-render times [ms], in alternating blocks over the same poses.
+
+    Timed apart from the scoring loop, whose segmentation and blob renders switch GL contexts
+    between frames (a context switch costs as much as a frame on a software rasteriser).
+    """
+    render_ms: dict[str, list[float]] = defaultdict(list)
+    detect_ms: dict[str, list[float]] = defaultdict(list)
+    bare_ms: dict[str, list[float]] = defaultdict(list)
+    for c, r in renderers.items():
+        bare = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+        try:
+            for _ in range(rounds):
+                for pose in poses:
+                    set_pose(plant, pose)
+                    t0 = time.perf_counter()
+                    img = r.render(data)
+                    t1 = time.perf_counter()
+                    detector.detect(img)
+                    t2 = time.perf_counter()
+                    render_ms[c].append(1e3 * (t1 - t0))
+                    detect_ms[c].append(1e3 * (t2 - t1))
+                for pose in poses:
+                    set_pose(plant, pose)
+                    t0 = time.perf_counter()
+                    bare.update_scene(data, camera=c)
+                    bare.render()
+                    bare_ms[c].append(1e3 * (time.perf_counter() - t0))
+        finally:
+            bare.close()
+    return render_ms, detect_ms, {c: float(np.median(v)) for c, v in bare_ms.items()}
+
+
 # --------------------------------------------------------------------------- scoring helpers
 def _stats_mm(errors_m: list[float]) -> dict[str, float | None]:
     e = np.asarray([x for x in errors_m if np.isfinite(x)]) * 1e3
@@ -293,11 +330,11 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
     err: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     seen = defaultdict(lambda: defaultdict(int))
     full = defaultdict(lambda: defaultdict(int))
+    full_any: dict[str, set[int]] = defaultdict(set)
+    seen_any: dict[str, set[int]] = defaultdict(set)
     fused_err: dict[str, list[float]] = defaultdict(list)
     q_err: dict[str, list[NDArray[np.float64]]] = defaultdict(list)
     q_err_cam: dict[str, dict[str, list[NDArray[np.float64]]]] = defaultdict(lambda: defaultdict(list))
-    render_ms: dict[str, list[float]] = defaultdict(list)
-    detect_ms: dict[str, list[float]] = defaultdict(list)
     corner_fit: dict[str, list[NDArray[np.float64]]] = defaultdict(list)
     edge_fit: dict[str, list[NDArray[np.float64]]] = defaultdict(list)
     wrong_ids = 0
@@ -315,23 +352,22 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
             drawn = []
             for c, r in renderers.items():
                 cam = cams[c]
-                t0 = time.perf_counter()
                 img = r.render(d)
-                t1 = time.perf_counter()
                 dets = detector.detect(img)
-                t2 = time.perf_counter()
-                render_ms[c].append(1e3 * (t1 - t0))
-                detect_ms[c].append(1e3 * (t2 - t1))
                 gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
                 seg = r.segmentation(d)
                 counts = np.bincount(seg[seg >= 0].ravel(), minlength=m.ngeom)
                 meas = measure_markers(layout, cam, dets, t_capture)
                 per_cam[c] = meas
                 det_by_id = {x.marker_id: x for x in dets}
+                fully_now: set[str] = set()
                 for mk in layout.markers:
                     area, inside = _plate_area_px(cam, m, d, mk.geom)
                     fully = inside and counts[mk.geom] >= FULL_VIEW_FRACTION * area
                     full[c][mk.point] += int(fully)
+                    if fully:
+                        fully_now.add(mk.point)
+                        full_any[mk.point].add(k)
                     mres = meas[mk.point]
                     det = det_by_id.get(mk.marker_id)
                     true_uv = cam.project(mk.corners_world(d))
@@ -342,6 +378,7 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                             continue
                         if fully:
                             seen[c][mk.point] += 1
+                            seen_any[mk.point].add(k)
                             nrm, off = corner_offsets(det.corners, true_uv)
                             corner_fit[c].append(np.column_stack([nrm, off]))
                             side = det.side_px
@@ -359,6 +396,8 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                     bimg = blob_renderers[c].render(d)
                     bmeas = measure_blobs(layout, cam, blob_detector.detect(bimg), t_capture, d)
                     for p, bm in bmeas.items():
+                        if p not in fully_now:
+                            continue
                         if bm.seen:
                             err[c][p + "#blob"].append(
                                 float(np.linalg.norm(bm.p_world - truth[p])))
@@ -391,14 +430,17 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                 if writer is None:
                     writer = _Video(video, (frame.shape[1], frame.shape[0]), fps=4.0)
                 writer.write(frame)
-        bare = {c: bare_render_ms(m, d, c, cfg.width, cfg.height) for c in names}
+        render_ms, detect_ms, bare = _timing(plant, poses, renderers, detector, m, d, cfg)
     finally:
         for r in list(renderers.values()) + list(blob_renderers.values()):
             r.close()
         if writer is not None:
             writer.close()
 
-    report = _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, q_err,
+    any_rate = {p: (len(seen_any[p] & full_any[p]) / len(full_any[p])) if full_any[p] else None
+                for p in layout.by_point}
+    report = _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, any_rate,
+                     q_err,
                      q_err_cam, render_ms, detect_ms, bare, corner_fit, edge_fit, wrong_ids,
                      detector.rejected_ids, writer)
     arrays = {"rows": np.array(fig_rows).reshape(-1, 7), "cameras": np.array(names)}
@@ -418,7 +460,8 @@ def _fit(chunks: list[NDArray[np.float64]]) -> dict[str, Any]:
             "n": int(len(a))}
 
 
-def _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, q_err, q_err_cam,
+def _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, any_rate, q_err,
+            q_err_cam,
             render_ms, detect_ms, bare, corner_fit, edge_fit, wrong_ids, rejected, writer
             ) -> dict[str, Any]:
     n = len(poses)
@@ -443,7 +486,7 @@ def _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, q
         best = min((per_camera[c]["error_mm_mean"] for c in names
                     if per_camera[c]["error_mm_mean"] is not None), default=None)
         points[p] = {
-            "detection_rate": (len(fused_err[p]) / n),
+            "detection_rate": any_rate[p],
             "error_mm_mean": fz["mean"], "error_mm_p95": fz["p95"], "error_mm_max": fz["max"],
             "best_single_camera_error_mm_mean": best,
             "frames_fully_visible_in_some_camera": any_full,

@@ -137,7 +137,8 @@ def _add_marker(
         contype=0, conaffinity=0, mass=0,
     )
     body.add_site(name=name, pos=face, size=[0.005, 0, 0], group=4)
-    spec.add_numeric(name=name, data=[float(marker_id), side])
+    # (id, side [m], planar): the face moves only within its plane (hinges about its normal).
+    spec.add_numeric(name=name, data=[float(marker_id), side, 1.0])
     blob = f"blob/{point}"
     body.add_geom(
         name=blob, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[side / 2, half_t, 0],
