@@ -38,7 +38,9 @@ from visionsync.sensing.calibration import (
 )
 from visionsync.sensing.camera import CameraModel, camera_names
 from visionsync.sensing.charuco import BoardDetection, CharucoSpec, CharucoTarget, add_board_body
-from visionsync.sensing.distortion import DistortingRenderer
+from visionsync.sensing.detect import ArucoMarkerDetector, diagonal_centre
+from visionsync.sensing.distortion import DistortingRenderer, LensDistortion
+from visionsync.sensing.markers import MarkerLayout
 from visionsync.sensing.render import RenderSettings
 from visionsync.sim.plant import resolve_scene_path
 
@@ -202,13 +204,76 @@ def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
     }
 
 
-def _base_marker_route(stage: _Stage, K: NDArray[np.float64], dist: NDArray[np.float64]) -> dict[str, Any]:
-    """Camera pose from the arm-base markers (their known world positions and detected centres)."""
-    from visionsync.experiment import base_markers
+#: Joint angles (shoulder, elbow) [rad] at which the arms are parked for the arm-marker route: a
+#: known configuration (encoders read it exactly), chosen so that the markers do not lie on one
+#: line.
+PARK_Q = (0.9, -1.6)
 
-    points_world, pixels = base_markers.observe(stage.model, stage.data, stage.renderer, stage.truth)
-    R, p = pose_from_points(points_world, pixels, K, dist)
-    return {"R_world_cam": R, "p_world_cam": p, "points": int(points_world.shape[0])}
+
+def _undistorted(pixels: NDArray[np.float64], K: NDArray[np.float64],
+                 dist: NDArray[np.float64]) -> NDArray[np.float64]:
+    xn = LensDistortion(dist).undistort((pixels - K[:2, 2]) / np.diag(K)[:2])
+    return xn * np.diag(K)[:2] + K[:2, 2]
+
+
+def _marker_routes(
+    stage: _Stage, K: NDArray[np.float64], dist: NDArray[np.float64]
+) -> dict[str, dict[str, Any]]:
+    """Camera pose from scene markers at known world positions (two routes).
+
+    * ``base_markers``: the arm-base markers (fixed to the world): their detected centres and
+      corners against the base sites' known world positions and the markers' known size.
+    * ``arm_markers``: every arm marker's centre, with the arms parked at the known joint
+      configuration :data:`PARK_Q` (base, elbow and end-effector markers: no three collinear).
+
+    Marker corners are undistorted with the calibrated lens before the centre is taken (the
+    diagonals' intersection is projective-exact only in the undistorted image).
+    """
+    m, d = stage.model, stage.data
+    layout = MarkerLayout(m, d)
+    if not layout.markers:
+        raise CalibrationError("the scene has no ArUco markers for the marker routes")
+    detector = ArucoMarkerDetector(layout.dictionary, ids=set(layout.by_id))
+    out: dict[str, dict[str, Any]] = {}
+
+    base = [mk for mk in layout.markers if mk.point.endswith("/base")]
+    seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
+    pts, pix = [], []
+    for mk in base:
+        if mk.marker_id not in seen:
+            continue
+        corners = _undistorted(seen[mk.marker_id].corners, K, dist)
+        pts += [d.site_xpos[mk.site].copy(), *mk.corners_world(d)]
+        pix += [diagonal_centre(corners), *corners]
+    if pts:
+        R, p = pose_from_points(np.array(pts), np.array(pix), K, np.zeros(5))
+        out["base_markers"] = {"R_world_cam": R, "p_world_cam": p, "points": len(pts)}
+    else:
+        out["base_markers"] = {"error": f"no base marker seen by camera {stage.truth.name!r}"}
+
+    qpos0 = d.qpos.copy()
+    try:
+        for arm in layout.arms:
+            for joint, q in zip(("shoulder", "elbow"), PARK_Q, strict=True):
+                j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
+                d.qpos[m.jnt_qposadr[j]] = q
+        mujoco.mj_kinematics(m, d)
+        seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
+        pts, pix = [], []
+        for mk in layout.markers:
+            if mk.marker_id in seen and any(mk.point.startswith(f"{a}/") for a in layout.arms):
+                pts.append(d.site_xpos[mk.site].copy())
+                pix.append(diagonal_centre(_undistorted(seen[mk.marker_id].corners, K, dist)))
+    finally:
+        d.qpos[:] = qpos0
+        mujoco.mj_kinematics(m, d)
+    try:
+        R, p = pose_from_points(np.array(pts).reshape(-1, 3), np.array(pix).reshape(-1, 2), K,
+                                np.zeros(5))
+        out["arm_markers"] = {"R_world_cam": R, "p_world_cam": p, "points": len(pts)}
+    except CalibrationError as exc:
+        out["arm_markers"] = {"error": str(exc)}
+    return out
 
 
 def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
@@ -252,13 +317,15 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         routes: dict[str, dict[str, Any]] = {
             "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
         }
-        # Route 2: the arm-base markers at their known world positions.
+        # Route 2: scene markers at their known world positions.
         stage.park()
         try:
-            routes["base_markers"] = _base_marker_route(stage, intr.K, intr.dist)
-        except (CalibrationError, ImportError) as exc:
+            routes.update(_marker_routes(stage, intr.K, intr.dist))
+        except CalibrationError as exc:
             routes["base_markers"] = {"error": str(exc)}
-            log.warning("base-marker extrinsics unavailable: %s", exc)
+        for name, r in routes.items():
+            if "error" in r:
+                log.warning("%s extrinsics unavailable: %s", name, r["error"])
     finally:
         stage.close()
 

@@ -47,7 +47,9 @@ def plot_coverage(
 
 def plot_view_errors(ax: Axes, intrinsics: IntrinsicCalibration) -> Axes:
     """Bar chart of each used view's RMS reprojection error [px]."""
-    ax.bar([str(int(i)) for i in intrinsics.used], intrinsics.per_view_rms_px, color="tab:blue")
+    x = np.arange(intrinsics.used.size)
+    ax.bar(x, intrinsics.per_view_rms_px, color="tab:blue")
+    ax.set_xticks(x, [str(int(i)) for i in intrinsics.used])
     ax.axhline(intrinsics.rms_px, color="k", lw=1, ls="--", label=f"all: {intrinsics.rms_px:.3f} px")
     ax.set_xlabel("view")
     ax.set_ylabel("RMS reprojection error [px]")

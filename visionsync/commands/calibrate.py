@@ -1,0 +1,83 @@
+"""``visionsync calibrate``: calibrate a scene camera from rendered ChArUco views."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from visionsync.experiment.calibrate import CalibrateConfig, run_calibration
+from visionsync.sensing.distortion import parse_distortion
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "calibrate",
+        help="calibrate a scene camera (intrinsics, distortion, pose) from rendered ChArUco views",
+        description="Move a ChArUco board through planned poses, render and detect it, "
+        "calibrate with cv2.calibrateCamera, estimate the camera pose by two routes and score "
+        "every parameter against MuJoCo's ground truth.",
+    )
+    p.add_argument("--scene", required=True, help="scene name (see `visionsync scenes`) or MJCF")
+    p.add_argument("--camera", required=True, help="camera name in the scene")
+    p.add_argument("--views", type=int, default=30, help="board views to render (default 30)")
+    p.add_argument("--distortion", default="0,0,0,0,0", metavar="k1,k2,p1,p2,k3",
+                   help="lens distortion applied to every frame (default none)")
+    p.add_argument("--width", type=int, default=640, help="image width [px] (default 640)")
+    p.add_argument("--height", type=int, default=480, help="image height [px] (default 480)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the view planner")
+    p.add_argument("--max-tilt", type=float, default=30.0, metavar="DEG",
+                   help="largest board tilt [deg] (0 gives a degenerate, fronto-parallel set)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="calibration file (default calibration/<scene>_<camera>.yaml)")
+    p.add_argument("--format", choices=("opencv", "ros", "both"), default="both",
+                   help="file layout: OpenCV FileStorage YAML, ROS camera_info YAML, or both "
+                   "(<stem>.ros.yaml next to the OpenCV file)")
+    p.add_argument("--no-write", action="store_true", help="report only; write no file")
+    p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = CalibrateConfig(
+        scene=args.scene, camera=args.camera, views=args.views, width=args.width,
+        height=args.height, dist=parse_distortion(args.distortion), seed=args.seed,
+        max_tilt_deg=args.max_tilt, out=args.out, fmt=args.format, write=not args.no_write,
+    )
+    result = run_calibration(cfg, progress=not args.quiet and sys.stderr.isatty())
+    report = result.report
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(_summary(report))
+    return 0
+
+
+def _summary(r: dict[str, Any]) -> str:
+    e, est, tru = r["errors"], r["estimated"], r["truth"]
+    lines = [
+        f"{r['scene']} / {r['camera']} {r['image_size'][0]}x{r['image_size'][1]}: "
+        f"{r['views_used']} of {r['views_requested']} views used, RMS {r['rms_px']:.4f} px, "
+        f"{r['wall_time_s']:.1f} s",
+    ]
+    for view, why in r["rejected"].items():
+        lines.append(f"  rejected view {view}: {why}")
+    for k in ("fx", "fy", "cx", "cy"):
+        lines.append(f"  {k}: {est[k]:10.4f} px   truth {tru[k]:10.4f}   error "
+                     f"{e[k + '_px']:+8.4f} px ({e[k + '_pct']:+.4f} %)")
+    names = ("k1", "k2", "p1", "p2", "k3")
+    for k, a, b in zip(names, est["dist"], tru["dist"], strict=True):
+        lines.append(f"  {k}: {a:+.5f}   truth {b:+.5f}   error {a - b:+.5f}")
+    for route, x in r["extrinsics"].items():
+        if "error" in x:
+            lines.append(f"  pose by {route}: unavailable ({x['error']})")
+        else:
+            lines.append(f"  pose by {route} ({x['points']} points): position error "
+                         f"{x['camera_position_error_mm']:.3f} mm, orientation error "
+                         f"{x['camera_orientation_error_deg']:.4f} deg")
+    for path in r["files"]:
+        lines.append(f"  wrote {path}")
+    return "\n".join(lines)
