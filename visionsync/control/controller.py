@@ -30,7 +30,7 @@ import math
 from typing import NamedTuple, Protocol
 
 from visionsync.control.coupling import CrossCoupling, NoCoupling
-from visionsync.control.mat2 import Mat2, is_zero, mv
+from visionsync.control.mat2 import Mat2, is_zero
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.errors import ConfigError
 from visionsync.messages import Observation, SyncMessage
@@ -131,9 +131,11 @@ class ArmController:
         self.coupling = coupling
         self._rot = (math.cos(heading), math.sin(heading))
         self._rotate = surface.space == "task" and heading != 0.0
+        self._k_eps_active = coupling.active and not is_zero(coupling.k_eps)
         self._obs: Observation | None = None
         self._err: tuple[float, ...] = ()
-        self.state: ControllerState | None = None
+        self._last: tuple[float, ...] | None = None
+        self._theta_used: tuple[float, ...] = ()
 
     # -------------------------------------------------------------- frames
     def _to_task(self, a: float, b: float) -> tuple[float, float]:
@@ -164,52 +166,70 @@ class ArmController:
         if obs is None:
             raise RuntimeError("measure() must be called before torque()")
         e1, e2, ed1, ed2, vd1, vd2, ad1, ad2 = self._err
-        lam = self.lam
+        L0, L1, L2, L3 = self.lam
         cp = self.coupling
+        ei1, ei2 = cp.eps_int
         if cp.active and peer is not None:
             p1, p2, pd1, pd2 = peer.e1, peer.e2, peer.e1_dot, peer.e2_dot
             if self._rotate:
                 p1, p2 = self._from_task(p1, p2)
                 pd1, pd2 = self._from_task(pd1, pd2)
-            eps1, eps2 = e1 - p1, e2 - p2
+            eps1, eps2 = e1 - p1, e2 - p2  # (4.1)
             epsd1, epsd2 = ed1 - pd1, ed2 - pd2
             peer_age = obs.t - peer.t_capture
         else:
             eps1 = eps2 = epsd1 = epsd2 = 0.0
-            peer_age = float("nan")
-        ei1, ei2 = cp.eps_int
+            peer_age = math.nan
         if cp.active:
-            b = cp.beta
-            be1, be2 = mv(b, eps1, eps2)
-            bed1, bed2 = mv(b, epsd1, epsd2)
-            bi1, bi2 = mv(b, ei1, ei2)
-            E1, E2 = e1 + bi1, e2 + bi2  # (4.2)
-            l1, l2 = mv(lam, E1, E2)
-            vr1, vr2 = vd1 - be1 - l1, vd2 - be2 - l2  # (4.3)
-            m1, m2 = mv(lam, ed1 + be1, ed2 + be2)
-            ar1, ar2 = ad1 - bed1 - m1, ad2 - bed2 - m2
+            B0, B1, B2, B3 = cp.beta
+            be1, be2 = B0 * eps1 + B1 * eps2, B2 * eps1 + B3 * eps2
+            bed1, bed2 = B0 * epsd1 + B1 * epsd2, B2 * epsd1 + B3 * epsd2
+            E1 = e1 + B0 * ei1 + B1 * ei2  # (4.2)
+            E2 = e2 + B2 * ei1 + B3 * ei2
+            vr1 = vd1 - be1 - (L0 * E1 + L1 * E2)  # (4.3), for x̃ = x − x_d
+            vr2 = vd2 - be2 - (L2 * E1 + L3 * E2)
+            g1, g2 = ed1 + be1, ed2 + be2  # d/dt E
+            ar1 = ad1 - bed1 - (L0 * g1 + L1 * g2)
+            ar2 = ad2 - bed2 - (L2 * g1 + L3 * g2)
         else:
-            l1, l2 = mv(lam, e1, e2)
-            vr1, vr2 = vd1 - l1, vd2 - l2  # (3.2) / (3.27)
-            m1, m2 = mv(lam, ed1, ed2)
-            ar1, ar2 = ad1 - m1, ad2 - m2  # (3.28)
+            vr1 = vd1 - (L0 * e1 + L1 * e2)  # (3.2) / (3.27)
+            vr2 = vd2 - (L2 * e1 + L3 * e2)
+            ar1 = ad1 - (L0 * ed1 + L1 * ed2)  # (3.28)
+            ar2 = ad2 - (L2 * ed1 + L3 * ed2)
         qr1, qr2, qrr1, qrr2 = self.surface.reference(obs, vr1, vr2, ar1, ar2)
         s1, s2 = obs.q1_dot - qr1, obs.q2_dot - qr2  # (3.1)
         y1, y2 = self.model.rows(obs.q1, obs.q2, obs.q1_dot, obs.q2_dot, qr1, qr2, qrr1, qrr2)
         th = self.adaptation.theta_hat
-        kd1, kd2 = mv(self.k_d, s1, s2)
+        K0, K1, K2, K3 = self.k_d
         r1, r2 = self.robust(s1, s2)
-        tau1 = sum(a * t for a, t in zip(y1, th)) - kd1 + r1  # (3.22)/(4.5)
-        tau2 = sum(a * t for a, t in zip(y2, th)) - kd2 + r2
-        if cp.active and not is_zero(cp.k_eps):
-            f1, f2 = mv(cp.k_eps, eps1, eps2)
-            c1, c2 = self.surface.to_torque(obs, -f1, -f2)
+        tau1 = _dot(y1, th) - (K0 * s1 + K1 * s2) + r1  # (3.22) / (4.5)
+        tau2 = _dot(y2, th) - (K2 * s1 + K3 * s2) + r2
+        if self._k_eps_active:
+            C0, C1, C2, C3 = cp.k_eps
+            c1, c2 = self.surface.to_torque(obs, -(C0 * eps1 + C1 * eps2), -(C2 * eps1 + C3 * eps2))
             tau1 += c1
             tau2 += c2
-        self.state = ControllerState(
-            (e1, e2), (ed1, ed2), (eps1, eps2), (ei1, ei2), (s1, s2), (qr1, qr2),
-            (tau1, tau2), tuple(th), peer_age,
-        )
-        self.adaptation.update(y1, y2, s1, s2, dt)  # (3.24)/(4.6), sign corrected
-        cp.integrate(eps1, eps2, dt)
+        self._last = (e1, e2, ed1, ed2, eps1, eps2, ei1, ei2, s1, s2, qr1, qr2, tau1, tau2, peer_age)
+        self._theta_used = tuple(th)
+        self.adaptation.update(y1, y2, s1, s2, dt)  # (3.24) / (4.6), sign corrected
+        if cp.active:
+            cp.integrate(eps1, eps2, dt)
         return tau1, tau2
+
+    @property
+    def state(self) -> ControllerState | None:
+        """What the last :meth:`torque` computed (None before the first)."""
+        if self._last is None:
+            return None
+        v = self._last
+        return ControllerState(
+            (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), (v[10], v[11]),
+            (v[12], v[13]), self._theta_used, v[14],
+        )
+
+
+def _dot(y: tuple[float, ...], th: list[float]) -> float:
+    """Y-row · Θ̂ for the 3- and 5-parameter models (unrolled: the hot path)."""
+    if len(y) == 3:
+        return y[0] * th[0] + y[1] * th[1] + y[2] * th[2]
+    return sum([a * b for a, b in zip(y, th)])

@@ -11,12 +11,7 @@ from __future__ import annotations
 
 import math
 
-from visionsync.dynamics.arm import (
-    fk,
-    jacobian_dot_entries,
-    jacobian_entries,
-    jacobian_inverse_entries,
-)
+from visionsync.dynamics.arm import jacobian_inverse_entries
 from visionsync.messages import Observation
 from visionsync.trajectories import Trajectory
 
@@ -52,6 +47,9 @@ class JointSurface:
 class TaskSurface:
     """Task-space surface (eqs. 3.27–3.29, 4.8–4.9): error x̃ = x − x_d of the end effector.
 
+    ``error`` evaluates the trigonometry of the observation once; ``reference`` and
+    ``to_torque`` of the same tick reuse it (J, J⁻¹ and J̇ of eqs. 3.5–3.7, corrected).
+
     Args:
         trajectory: desired end-effector path in the arm's base frame.
         l1, l2: link lengths known to the controller [m].
@@ -64,33 +62,51 @@ class TaskSurface:
         self.trajectory = trajectory
         self.l1, self.l2 = l1, l2
         self.min_abs_sin_q2 = min_abs_sin_q2
-        self._J: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._trig = (1.0, 0.0, 1.0, 0.0, 0.0)  # c1, s1, c12, s12, s2 of the last error()
 
     def error(self, obs: Observation) -> Error:
         """(x̃1, x̃2, x̃̇1, x̃̇2, ẋ_d1, ẋ_d2, ẍ_d1, ẍ_d2) in the base frame [m, m/s, m/s²]."""
         p1, p2, v1, v2, a1, a2 = self.trajectory.evaluate(obs.t)
-        x1, x2 = fk(self.l1, self.l2, obs.q1, obs.q2)
-        J = self._J = jacobian_entries(self.l1, self.l2, obs.q1, obs.q2)
-        xd1 = J[0] * obs.q1_dot + J[1] * obs.q2_dot
-        xd2 = J[2] * obs.q1_dot + J[3] * obs.q2_dot
+        l1, l2 = self.l1, self.l2
+        q1 = obs.q1
+        q12 = q1 + obs.q2
+        c1, s1, c12, s12 = math.cos(q1), math.sin(q1), math.cos(q12), math.sin(q12)
+        self._trig = (c1, s1, c12, s12, math.sin(obs.q2))
+        # x = fk(q) (eq. 3.4), x_dot = J q_dot (eq. 3.5)
+        x1 = l1 * c1 + l2 * c12
+        x2 = l1 * s1 + l2 * s12
+        w1, w12 = obs.q1_dot, obs.q1_dot + obs.q2_dot
+        xd1 = -l1 * s1 * w1 - l2 * s12 * w12
+        xd2 = l1 * c1 * w1 + l2 * c12 * w12
         return x1 - p1, x2 - p2, xd1 - v1, xd2 - v2, v1, v2, a1, a2
 
     def reference(
         self, obs: Observation, vr1: float, vr2: float, ar1: float, ar2: float
     ) -> tuple[float, float, float, float]:
         """q̇_r = J⁻¹ ẋ_r (4.9), q̈_r = J⁻¹ (ẍ_r − J̇ q̇_r) (4.8)."""
-        A = jacobian_inverse_entries(self.l1, self.l2, obs.q1, obs.q2, self.min_abs_sin_q2)
-        qr1 = A[0] * vr1 + A[1] * vr2
-        qr2 = A[2] * vr1 + A[3] * vr2
-        Jd = jacobian_dot_entries(self.l1, self.l2, obs.q1, obs.q2, obs.q1_dot, obs.q2_dot)
-        b1 = ar1 - (Jd[0] * qr1 + Jd[1] * qr2)
-        b2 = ar2 - (Jd[2] * qr1 + Jd[3] * qr2)
-        return qr1, qr2, A[0] * b1 + A[1] * b2, A[2] * b1 + A[3] * b2
+        c1, s1, c12, s12, s2 = self._trig
+        if not abs(s2) > self.min_abs_sin_q2:
+            jacobian_inverse_entries(self.l1, self.l2, obs.q1, obs.q2, self.min_abs_sin_q2)  # raises
+        l1, l2 = self.l1, self.l2
+        inv = 1.0 / (l1 * l2 * s2)
+        A0, A1 = l2 * c12 * inv, l2 * s12 * inv
+        A2, A3 = (-l1 * c1 - l2 * c12) * inv, (-l1 * s1 - l2 * s12) * inv
+        qr1 = A0 * vr1 + A1 * vr2
+        qr2 = A2 * vr1 + A3 * vr2
+        w1, w12 = obs.q1_dot, obs.q1_dot + obs.q2_dot
+        # J_dot q_r_dot, J_dot of eq. (3.6) with l2 in place of lc2
+        jd1 = -(l1 * c1 * w1 + l2 * c12 * w12) * qr1 - l2 * c12 * w12 * qr2
+        jd2 = -(l1 * s1 * w1 + l2 * s12 * w12) * qr1 - l2 * s12 * w12 * qr2
+        b1, b2 = ar1 - jd1, ar2 - jd2
+        return qr1, qr2, A0 * b1 + A1 * b2, A2 * b1 + A3 * b2
 
     def to_torque(self, obs: Observation, f1: float, f2: float) -> tuple[float, float]:
         """τ = Jᵀ f for an end-effector force f [N] (J of the last ``error`` call)."""
-        J = self._J
-        return J[0] * f1 + J[2] * f2, J[1] * f1 + J[3] * f2
+        c1, s1, c12, s12, _ = self._trig
+        l1, l2 = self.l1, self.l2
+        j11, j12 = -l1 * s1 - l2 * s12, -l2 * s12
+        j21, j22 = l1 * c1 + l2 * c12, l2 * c12
+        return j11 * f1 + j21 * f2, j12 * f1 + j22 * f2
 
 
 def rotation(heading: float) -> tuple[float, float]:

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from visionsync.config import ExperimentConfig
 from visionsync.errors import SingularityError
 from visionsync.experiment.setup import Experiment, build_experiment
+from visionsync.trajectories import sample
 
 __all__ = ["RunResult", "run_experiment", "simulate"]
 
@@ -79,7 +80,6 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     timing = cfg.timing
     n_ticks = int(round(cfg.duration / timing.control_dt))
     rec_every = timing.record_every
-    n_rec = n_ticks // rec_every + 1
     substeps = timing.substeps
     dt = timing.control_dt
     arms = exp.arms
@@ -87,27 +87,8 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     two = len(arms) == 2
     torque_limit = cfg.controller.torque_limit
 
-    arrays: dict[str, NDArray[np.float64]] = {"t": np.zeros(n_rec)}
-    for a in arms:
-        P = a.config.name
-        for key in ("q", "q_dot", "q_meas", "q_dot_meas", "x", "ref", "error", "x_task",
-                    "x_d_task", "tau", "s", "eps", "eps_int"):
-            arrays[f"{P}/{key}"] = np.zeros((n_rec, 2))
-        arrays[f"{P}/theta_hat"] = np.zeros((n_rec, a.model.n_params))
-    if two:
-        arrays["sync_error"] = np.zeros((n_rec, 2))
-    has_object = exp.object_path is not None
-    if has_object:
-        arrays["object"] = np.zeros((n_rec, 2))
-        arrays["object_d"] = np.zeros((n_rec, 2))
-    if plant.coupled:
-        for P in names:
-            arrays[f"{P}/grasp_force"] = np.zeros((n_rec, 2))
-        arrays["internal_force"] = np.zeros(n_rec)
-
     link = exp.link
     status, message = "ok", ""
-    k_rec = 0
     bar = None
     if progress:
         from tqdm import tqdm
@@ -115,27 +96,28 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         bar = tqdm(total=n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False,
                    mininterval=0.5)
     chunk = max(1, n_ticks // 200)
-    obs_list: list[Any] = [None] * len(arms)
-    taus: list[tuple[float, float]] = [(0.0, 0.0)] * len(arms)
+    rows: list[tuple[float, ...]] = []  # raw samples; derived signals are computed afterwards
+    extras: list[tuple[float, ...]] = []
+    coupled = plant.coupled
     qpos, qvel = d.qpos, d.qvel
     idx = [(a.handle.qpos[0], a.handle.qpos[1], a.handle.dof[0], a.handle.dof[1]) for a in arms]
+    ctrls = [a.controller for a in arms]
+    feedbacks = [a.feedback for a in arms]
+    obs_list: list[Any] = [None] * len(arms)
+    taus: list[tuple[float, float]] = [(0.0, 0.0)] * len(arms)
     k = 0
     try:
         for k in range(n_ticks + 1):
             t = d.time
-            msgs = []
-            for i, a in enumerate(arms):
+            for i in range(len(arms)):
                 i1, i2, j1, j2 = idx[i]
                 q1, q2, w1, w2 = qpos[i1], qpos[i2], qvel[j1], qvel[j2]
                 if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
-                    raise FloatingPointError(f"non-finite state of arm {a.config.name!r}")
-                obs = a.feedback.measure(t, q1, q2, w1, w2)
-                obs_list[i] = obs
-                msg = a.controller.measure(obs)
-                msgs.append(msg)
-                link.post(msg)
-            for i, a in enumerate(arms):
-                tau = a.controller.torque(link.latest(names[i], t), dt)
+                    raise FloatingPointError(f"non-finite state of arm {names[i]!r}")
+                obs = obs_list[i] = feedbacks[i].measure(t, q1, q2, w1, w2)
+                link.post(ctrls[i].measure(obs))
+            for i in range(len(arms)):
+                tau = ctrls[i].torque(link.latest(names[i], t), dt)
                 if not (abs(tau[0]) <= torque_limit and abs(tau[1]) <= torque_limit):
                     raise OverflowError(
                         f"runaway torque on arm {names[i]!r}: |tau| = "
@@ -144,8 +126,15 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 taus[i] = tau
                 plant.set_torque(names[i], tau[0], tau[1])
             if k % rec_every == 0:
-                _record(arrays, k_rec, exp, obs_list, taus, t)
-                k_rec += 1
+                row: tuple[float, ...] = (t,)
+                for i in range(len(arms)):
+                    i1, i2, j1, j2 = idx[i]
+                    c = ctrls[i]
+                    row += (qpos[i1], qpos[i2], qvel[j1], qvel[j2]) + tuple(obs_list[i][1:])
+                    row += c._last + c._theta_used  # type: ignore[operator]
+                rows.append(row)
+                if coupled:
+                    extras.append(_coupled_sample(plant, names))
             if k == n_ticks:
                 break
             plant.step(substeps)
@@ -158,8 +147,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     finally:
         if bar is not None:
             bar.close()
-    if k_rec < n_rec:
-        arrays = {key: v[:k_rec] for key, v in arrays.items()}
+    arrays = _derive(exp, rows, extras)
     info = {
         "arms": {
             a.config.name: {
@@ -179,65 +167,79 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     return RunResult(cfg, arrays, status, message, info)
 
 
-def _record(arrays: dict[str, NDArray[np.float64]], r: int, exp: Experiment,
-            obs_list: list[Any], taus: list[tuple[float, float]], t: float) -> None:
-    plant = exp.plant
-    d = plant.data
-    mujoco.mj_kinematics(plant.model, d)
-    arrays["t"][r] = t
+#: Columns per arm of a raw sample: true state (4), measured state (4), controller state (15).
+_STATE = ("e1", "e2", "ed1", "ed2", "eps1", "eps2", "ei1", "ei2", "s1", "s2", "qr1", "qr2", "tau1", "tau2", "age")
+
+
+def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
+    """Pot centre (task frame) and grasp forces of a coupled scene at the current state."""
+    mujoco.mj_kinematics(plant.model, plant.data)
+    pot = plant.site_in_task(plant.pot_site)
+    forces = plant.grasp_forces()
+    out = (float(pot[0]), float(pot[1]))
+    for P in names:
+        f = forces.get(P, np.zeros(2))
+        out += (float(f[0]), float(f[1]))
+    if len(names) == 2:
+        u = plant.site_in_task(plant.grasp_sites[names[1]]) - plant.site_in_task(plant.grasp_sites[names[0]])
+        n = float(np.linalg.norm(u))
+        diff = forces.get(names[1], np.zeros(2)) - forces.get(names[0], np.zeros(2))
+        # Tension (> 0) pulls the grasp points apart, compression (< 0) pushes them together.
+        out += (0.5 * float(diff @ u) / n if n > 0 else 0.0,)
+    return out
+
+
+def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[float, ...]]) -> dict[str, NDArray[np.float64]]:
+    """Named arrays from the raw samples: kinematics and references evaluated vectorized."""
+    raw = np.array(rows, dtype=float) if rows else np.zeros((0, 1 + sum(23 + a.model.n_params for a in exp.arms)))
+    t = raw[:, 0]
+    arrays: dict[str, NDArray[np.float64]] = {"t": t}
+    col = 1
     errors_task = []
-    for i, a in enumerate(exp.arms):
+    for a in exp.arms:
         P = a.config.name
-        q1, q2, w1, w2 = plant.joint_state(P)
-        st = a.controller.state
-        obs = obs_list[i]
-        ref = a.trajectory.evaluate(t)
-        x = a.kinematics.fk(np.array([q1, q2]))
-        arrays[f"{P}/q"][r] = q1, q2
-        arrays[f"{P}/q_dot"][r] = w1, w2
-        arrays[f"{P}/q_meas"][r] = obs.q1, obs.q2
-        arrays[f"{P}/q_dot_meas"][r] = obs.q1_dot, obs.q2_dot
-        arrays[f"{P}/x"][r] = x
-        arrays[f"{P}/ref"][r] = ref[0], ref[1]
+        p = a.model.n_params
+        block = raw[:, col:col + 23 + p]
+        col += 23 + p
+        q, q_dot = block[:, 0:2], block[:, 2:4]
+        arrays[f"{P}/q"], arrays[f"{P}/q_dot"] = q, q_dot
+        arrays[f"{P}/q_meas"], arrays[f"{P}/q_dot_meas"] = block[:, 4:6], block[:, 6:8]
+        st = block[:, 8:23]
+        arrays[f"{P}/eps"], arrays[f"{P}/eps_int"] = st[:, 4:6], st[:, 6:8]
+        arrays[f"{P}/s"], arrays[f"{P}/tau"] = st[:, 8:10], st[:, 12:14]
+        arrays[f"{P}/theta_hat"] = block[:, 23:23 + p]
+        l1, l2 = a.kinematics.l1, a.kinematics.l2
+        x = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 0] + q[:, 1]),
+                      l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 0] + q[:, 1])], axis=-1)
+        arrays[f"{P}/x"] = x
+        ref = sample(a.trajectory, t)[0] if t.size else np.zeros((0, 2))
+        arrays[f"{P}/ref"] = ref
         if a.controller.surface.space == "task":
-            err = x - np.array(ref[:2])
-            x_d_task = a.handle.to_task(np.array(ref[:2]))
+            err = x - ref
+            x_d_base = ref
         else:
-            err = np.array([q1 - ref[0], q2 - ref[1]])
-            x_d_task = a.handle.to_task(a.kinematics.fk(np.array(ref[:2])))
-        arrays[f"{P}/error"][r] = err
-        arrays[f"{P}/x_task"][r] = a.handle.to_task(x)
-        arrays[f"{P}/x_d_task"][r] = x_d_task
-        arrays[f"{P}/tau"][r] = taus[i]
-        if st is not None:
-            arrays[f"{P}/s"][r] = st.s
-            arrays[f"{P}/eps"][r] = st.eps
-            arrays[f"{P}/eps_int"][r] = st.eps_int
-            arrays[f"{P}/theta_hat"][r] = st.theta_hat
-        c, s = math.cos(a.handle.base_in_task[2]), math.sin(a.handle.base_in_task[2])
-        errors_task.append((c * err[0] - s * err[1], s * err[0] + c * err[1]))
+            err = q - ref
+            x_d_base = np.stack([l1 * np.cos(ref[:, 0]) + l2 * np.cos(ref[:, 0] + ref[:, 1]),
+                                 l1 * np.sin(ref[:, 0]) + l2 * np.sin(ref[:, 0] + ref[:, 1])], axis=-1)
+        arrays[f"{P}/error"] = err
+        arrays[f"{P}/x_task"] = a.handle.to_task(x)
+        arrays[f"{P}/x_d_task"] = a.handle.to_task(x_d_base)
+        h = a.handle.base_in_task[2]
+        c, s = math.cos(h), math.sin(h)
+        errors_task.append(np.stack([c * err[:, 0] - s * err[:, 1], s * err[:, 0] + c * err[:, 1]], -1))
     if len(exp.arms) == 2:
-        arrays["sync_error"][r] = (errors_task[0][0] - errors_task[1][0],
-                                   errors_task[0][1] - errors_task[1][1])
+        arrays["sync_error"] = errors_task[0] - errors_task[1]
     if exp.object_path is not None:
-        arrays["object_d"][r] = exp.object_path.evaluate(t)[:2]
-        if plant.coupled:
-            arrays["object"][r] = plant.site_in_task(plant.pot_site)
+        arrays["object_d"] = sample(exp.object_path, t)[0] if t.size else np.zeros((0, 2))
+        if exp.plant.coupled:
+            ex = np.array(extras, dtype=float).reshape(len(extras), -1)
+            arrays["object"] = ex[:, 0:2]
+            for i, a in enumerate(exp.arms):
+                arrays[f"{a.config.name}/grasp_force"] = ex[:, 2 + 2 * i:4 + 2 * i]
+            if len(exp.arms) == 2:
+                arrays["internal_force"] = ex[:, 6]
         else:
-            centre = np.zeros(2)
-            for a in exp.arms:
-                g = a.config.trajectory.grasp
-                centre += arrays[f"{a.config.name}/x_task"][r] - np.asarray(g if g else (0.0, 0.0))
-            arrays["object"][r] = centre / len(exp.arms)
-    if plant.coupled:
-        forces = plant.grasp_forces()
-        for P, f in forces.items():
-            arrays[f"{P}/grasp_force"][r] = f
-        if len(forces) == 2:
-            (pl, fl), (pr, fr) = list(forces.items())
-            u = plant.site_in_task(plant.grasp_sites[pr]) - plant.site_in_task(plant.grasp_sites[pl])
-            n = np.linalg.norm(u)
-            # Tension (> 0) pulls the grasp points apart, compression (< 0) pushes them together.
-            arrays["internal_force"][r] = 0.5 * float((fr - fl) @ (u / n)) if n > 0 else 0.0
-    if plant.pot_mocap >= 0 and len(exp.arms) == 2:
-        plant.place_lumped_pot(exp.arms[0].config.name, exp.arms[1].config.name)
+            grasps = [np.asarray(a.config.trajectory.grasp or (0.0, 0.0)) for a in exp.arms]
+            centre = sum(arrays[f"{a.config.name}/x_task"] - g for a, g in zip(exp.arms, grasps))
+            arrays["object"] = np.asarray(centre) / len(exp.arms)
+    return arrays
