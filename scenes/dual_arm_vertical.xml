@@ -27,11 +27,17 @@
     <texture type="2d" colorspace="linear" name="aruco/right/elbow" file="textures/aruco_4x4_50_04.png"/>
     <texture type="2d" colorspace="linear" name="aruco/right/ee" file="textures/aruco_4x4_50_05.png"/>
     <material name="aruco/left/base" texture="aruco/left/base" specular="0" shininess="0"/>
+    <material name="blob/left/base" specular="0" shininess="0" rgba="0.6 0.6 0 1"/>
     <material name="aruco/left/elbow" texture="aruco/left/elbow" specular="0" shininess="0"/>
+    <material name="blob/left/elbow" specular="0" shininess="0" rgba="0 0.6 0 1"/>
     <material name="aruco/left/ee" texture="aruco/left/ee" specular="0" shininess="0"/>
+    <material name="blob/left/ee" specular="0" shininess="0" rgba="0 0.6 0.6 1"/>
     <material name="aruco/right/base" texture="aruco/right/base" specular="0" shininess="0"/>
+    <material name="blob/right/base" specular="0" shininess="0" rgba="0.3 0.6 0 1"/>
     <material name="aruco/right/elbow" texture="aruco/right/elbow" specular="0" shininess="0"/>
+    <material name="blob/right/elbow" specular="0" shininess="0" rgba="0 0.6 0.3 1"/>
     <material name="aruco/right/ee" texture="aruco/right/ee" specular="0" shininess="0"/>
+    <material name="blob/right/ee" specular="0" shininess="0" rgba="0.3 0 0.6 1"/>
   </asset>
 
   <worldbody>
@@ -43,7 +49,7 @@
       <body name="left/base">
         <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
         <geom name="aruco/left/base" size="0.2 0.2 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/base"/>
-        <geom name="blob/left/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
+        <geom name="blob/left/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/base"/>
         <site name="left/base" size="0.015" group="4"/>
         <site name="aruco/left/base" pos="0 0 0.036" group="4"/>
         <site name="blob/left/base" pos="0 0 0.036" group="4"/>
@@ -56,9 +62,9 @@
             <joint name="left/elbow"/>
             <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
             <geom name="aruco/left/elbow" size="0.2 0.2 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/elbow"/>
-            <geom name="blob/left/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+            <geom name="blob/left/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/elbow"/>
             <geom name="aruco/left/ee" size="0.2 0.2 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/ee"/>
-            <geom name="blob/left/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
+            <geom name="blob/left/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/ee"/>
             <site name="left/elbow" size="0.015" group="4"/>
             <site name="left/ee" size="0.015" pos="1.2 0 0" group="4"/>
             <site name="aruco/left/elbow" pos="0 0 0.0408" group="4"/>
@@ -73,7 +79,7 @@
       <body name="right/base">
         <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
         <geom name="aruco/right/base" size="0.2 0.2 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/base"/>
-        <geom name="blob/right/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0.6 0 1" mass="0"/>
+        <geom name="blob/right/base" size="0.15 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/base"/>
         <site name="right/base" size="0.015" group="4"/>
         <site name="aruco/right/base" pos="0 0 0.036" group="4"/>
         <site name="blob/right/base" pos="0 0 0.036" group="4"/>
@@ -86,9 +92,9 @@
             <joint name="right/elbow"/>
             <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
             <geom name="aruco/right/elbow" size="0.2 0.2 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/elbow"/>
-            <geom name="blob/right/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.3 1" mass="0"/>
+            <geom name="blob/right/elbow" size="0.15 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/elbow"/>
             <geom name="aruco/right/ee" size="0.2 0.2 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/ee"/>
-            <geom name="blob/right/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0 0.6 1" mass="0"/>
+            <geom name="blob/right/ee" size="0.15 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/ee"/>
             <site name="right/elbow" size="0.015" group="4"/>
             <site name="right/ee" size="0.015" pos="1.2 0 0" group="4"/>
             <site name="aruco/right/elbow" pos="0 0 0.0408" group="4"/>

@@ -28,12 +28,19 @@
     <texture type="2d" colorspace="linear" name="aruco/right/ee" file="textures/aruco_4x4_50_05.png"/>
     <texture type="2d" colorspace="linear" name="aruco/pot" file="textures/aruco_4x4_50_06.png"/>
     <material name="aruco/left/base" texture="aruco/left/base" specular="0" shininess="0"/>
+    <material name="blob/left/base" specular="0" shininess="0" rgba="0.6 0.6 0 1"/>
     <material name="aruco/left/elbow" texture="aruco/left/elbow" specular="0" shininess="0"/>
+    <material name="blob/left/elbow" specular="0" shininess="0" rgba="0 0.6 0 1"/>
     <material name="aruco/left/ee" texture="aruco/left/ee" specular="0" shininess="0"/>
+    <material name="blob/left/ee" specular="0" shininess="0" rgba="0 0.6 0.6 1"/>
     <material name="aruco/right/base" texture="aruco/right/base" specular="0" shininess="0"/>
+    <material name="blob/right/base" specular="0" shininess="0" rgba="0.3 0.6 0 1"/>
     <material name="aruco/right/elbow" texture="aruco/right/elbow" specular="0" shininess="0"/>
+    <material name="blob/right/elbow" specular="0" shininess="0" rgba="0 0.6 0.3 1"/>
     <material name="aruco/right/ee" texture="aruco/right/ee" specular="0" shininess="0"/>
+    <material name="blob/right/ee" specular="0" shininess="0" rgba="0.3 0 0.6 1"/>
     <material name="aruco/pot" texture="aruco/pot" specular="0" shininess="0"/>
+    <material name="blob/pot" specular="0" shininess="0" rgba="0.6 0 0.5 1"/>
   </asset>
 
   <worldbody>
@@ -47,7 +54,7 @@
       <body name="left/base">
         <geom size="0.04 0.02" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
         <geom name="aruco/left/base" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0295" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/base"/>
-        <geom name="blob/left/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
+        <geom name="blob/left/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/base"/>
         <site name="left/base" size="0.0125" group="4"/>
         <site name="aruco/left/base" pos="0 0 0.03" group="4"/>
         <site name="blob/left/base" pos="0 0 0.03" group="4"/>
@@ -60,9 +67,9 @@
             <joint name="left/elbow"/>
             <geom size="0.02 0.192" pos="0.192 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
             <geom name="aruco/left/elbow" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0335" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/elbow"/>
-            <geom name="blob/left/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+            <geom name="blob/left/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/elbow"/>
             <geom name="aruco/left/ee" size="0.0466667 0.0466667 0.0005" pos="0.384 0 0.0375" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/left/ee"/>
-            <geom name="blob/left/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
+            <geom name="blob/left/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/left/ee"/>
             <site name="left/elbow" size="0.0125" group="4"/>
             <site name="left/ee" size="0.0125" pos="0.384 0 0" group="4"/>
             <site name="aruco/left/elbow" pos="0 0 0.034" group="4"/>
@@ -77,7 +84,7 @@
       <body name="right/base">
         <geom size="0.04 0.02" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
         <geom name="aruco/right/base" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0295" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/base"/>
-        <geom name="blob/right/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0.6 0 1" mass="0"/>
+        <geom name="blob/right/base" size="0.035 0.0005" pos="0 0 0.0295" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/base"/>
         <site name="right/base" size="0.0125" group="4"/>
         <site name="aruco/right/base" pos="0 0 0.03" group="4"/>
         <site name="blob/right/base" pos="0 0 0.03" group="4"/>
@@ -90,9 +97,9 @@
             <joint name="right/elbow"/>
             <geom size="0.02 0.192" pos="0.192 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
             <geom name="aruco/right/elbow" size="0.0466667 0.0466667 0.0005" pos="0 0 0.0335" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/elbow"/>
-            <geom name="blob/right/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.3 1" mass="0"/>
+            <geom name="blob/right/elbow" size="0.035 0.0005" pos="0 0 0.0335" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/elbow"/>
             <geom name="aruco/right/ee" size="0.0466667 0.0466667 0.0005" pos="0.384 0 0.0375" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/right/ee"/>
-            <geom name="blob/right/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.3 0 0.6 1" mass="0"/>
+            <geom name="blob/right/ee" size="0.035 0.0005" pos="0.384 0 0.0375" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/right/ee"/>
             <site name="right/elbow" size="0.0125" group="4"/>
             <site name="right/ee" size="0.0125" pos="0.384 0 0" group="4"/>
             <site name="aruco/right/elbow" pos="0 0 0.034" group="4"/>
@@ -105,7 +112,7 @@
     </frame>
     <body name="pot" pos="-0.05 0 0.4" quat="0.707107 0.707107 0 0" mocap="true">
       <geom name="aruco/pot" size="0.0333333 0.0333333 0.0005" pos="0 0 -0.0185" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/pot"/>
-      <geom name="blob/pot" size="0.025 0.0005" pos="0 0 -0.0185" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0 0.5 1" mass="0"/>
+      <geom name="blob/pot" size="0.025 0.0005" pos="0 0 -0.0185" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/pot"/>
       <geom name="pot_body" size="0.08 0.05" pos="0 0 -0.07" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>
       <geom size="0.01 0.05" pos="-0.05 0 -0.03" quat="0.707107 0 0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>
       <geom size="0.01 0.05" pos="0.05 0 -0.03" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.55 0.55 0.6 1" mass="0"/>

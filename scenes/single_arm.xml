@@ -23,8 +23,11 @@
     <texture type="2d" colorspace="linear" name="aruco/arm/elbow" file="textures/aruco_4x4_50_01.png"/>
     <texture type="2d" colorspace="linear" name="aruco/arm/ee" file="textures/aruco_4x4_50_02.png"/>
     <material name="aruco/arm/base" texture="aruco/arm/base" specular="0" shininess="0"/>
+    <material name="blob/arm/base" specular="0" shininess="0" rgba="0.6 0.6 0 1"/>
     <material name="aruco/arm/elbow" texture="aruco/arm/elbow" specular="0" shininess="0"/>
+    <material name="blob/arm/elbow" specular="0" shininess="0" rgba="0 0.6 0 1"/>
     <material name="aruco/arm/ee" texture="aruco/arm/ee" specular="0" shininess="0"/>
+    <material name="blob/arm/ee" specular="0" shininess="0" rgba="0 0.6 0.6 1"/>
   </asset>
 
   <worldbody>
@@ -35,7 +38,7 @@
     <body name="arm/base">
       <geom size="0.048 0.024" type="cylinder" contype="0" conaffinity="0" rgba="0.25 0.25 0.25 1" mass="0"/>
       <geom name="aruco/arm/base" size="0.166667 0.166667 0.0005" pos="0 0 0.0355" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/base"/>
-      <geom name="blob/arm/base" size="0.125 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0.6 0.6 0 1" mass="0"/>
+      <geom name="blob/arm/base" size="0.125 0.0005" pos="0 0 0.0355" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/arm/base"/>
       <site name="arm/base" size="0.015" group="4"/>
       <site name="aruco/arm/base" pos="0 0 0.036" group="4"/>
       <site name="blob/arm/base" pos="0 0 0.036" group="4"/>
@@ -48,9 +51,9 @@
           <joint name="arm/elbow"/>
           <geom size="0.024 0.6" pos="0.6 0 0" quat="0.707107 0 -0.707107 0" type="capsule" contype="0" conaffinity="0" rgba="0.85 0.55 0.2 1" mass="0"/>
           <geom name="aruco/arm/elbow" size="0.166667 0.166667 0.0005" pos="0 0 0.0403" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/elbow"/>
-          <geom name="blob/arm/elbow" size="0.125 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0 1" mass="0"/>
+          <geom name="blob/arm/elbow" size="0.125 0.0005" pos="0 0 0.0403" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/arm/elbow"/>
           <geom name="aruco/arm/ee" size="0.166667 0.166667 0.0005" pos="1.2 0 0.0451" type="box" contype="0" conaffinity="0" group="2" mass="0" material="aruco/arm/ee"/>
-          <geom name="blob/arm/ee" size="0.125 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" rgba="0 0.6 0.6 1" mass="0"/>
+          <geom name="blob/arm/ee" size="0.125 0.0005" pos="1.2 0 0.0451" type="cylinder" contype="0" conaffinity="0" group="3" mass="0" material="blob/arm/ee"/>
           <site name="arm/elbow" size="0.015" group="4"/>
           <site name="arm/ee" size="0.015" pos="1.2 0 0" group="4"/>
           <site name="aruco/arm/elbow" pos="0 0 0.0408" group="4"/>

@@ -114,7 +114,7 @@ class BlobDetector:
     """
 
     def __init__(self, hues: dict[str, float], hue_tolerance: float = 12.0,
-                 min_saturation: float = 0.8, min_area_px: int = 20):
+                 min_saturation: float = 0.6, min_area_px: int = 20):
         self.hues = dict(hues)
         self.hue_tolerance = hue_tolerance
         self.min_saturation = min_saturation

@@ -140,7 +140,9 @@ class MarkerLayout:
                 site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
                 if site < 0:
                     raise SceneError(f"blob geom {name!r} has no site {name!r}")
-                r, gg, b = (float(c) for c in model.geom_rgba[g, :3])
+                mat = int(model.geom_matid[g])
+                rgba = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
+                r, gg, b = (float(c) for c in rgba[:3])
                 hue = colorsys.rgb_to_hsv(r, gg, b)[0] * 360.0
                 self.blobs[point] = BlobSpec(point, hue, float(model.geom_size[g, 0]), site, g,
                                              int(model.geom_group[g]))

@@ -34,13 +34,11 @@ __all__ = [
 
 Method = Literal["plane", "pnp", "blob", "fused"]
 
-#: 1-sigma error of a detected marker centre [px] for a marker :data:`REF_SIDE_PX` wide, seen
-#: face-on (rendered 640x480 frames, overhead camera: ~0.07 px rms).
+#: 1-sigma error of a marker centre [px] for a marker :data:`REF_SIDE_PX` wide, seen face-on
+#: (rendered 640x480 frames, overhead camera: ~0.05 px rms).
 CENTRE_SIGMA_PX = 0.1
-#: Marker side at which :data:`CENTRE_SIGMA_PX` holds [px]. The centre error comes mostly from
-#: the corners' inward bias (~0.3-0.4 px), which cancels at the centre of a square seen face-on
-#: and does not under foreshortening; its uncancelled part grows as the side shrinks, so the
-#: expected centre error is modelled as sigma_px = CENTRE_SIGMA_PX * (REF_SIDE_PX / side)^2.
+#: Marker side at which :data:`CENTRE_SIGMA_PX` holds [px]; the expected error scales as
+#: REF_SIDE_PX / side (fewer edge pixels per corner).
 REF_SIDE_PX = 30.0
 #: 1-sigma error of a blob centroid [px] (anti-aliased rim, perspective of a disc).
 BLOB_SIGMA_PX = 0.2
@@ -85,16 +83,20 @@ class PointMeasurement:
                    np.full(2, np.nan), _NAN3.copy())
 
 
-def _plane_sigma(camera: CameraModel, pixel: NDArray[np.float64], p: NDArray[np.float64],
-                 normal: NDArray[np.float64], sigma_px: float) -> float:
-    """1-sigma [m] on the plane for ``sigma_px`` in the image: range / f / |cos(incidence)|."""
+def _plane_sigma(camera: CameraModel, p: NDArray[np.float64], normal: NDArray[np.float64],
+                 sigma_px: float) -> float:
+    """Expected 1-sigma [m] on the plane: sigma_px * range / f / cos^2(incidence).
+
+    One pixel covers range / (f cos) on the plane along the tilt; the centre error in pixels
+    itself grows as the marker is foreshortened (its corner biases no longer cancel), which
+    the second 1 / cos models. On rendered frames this ranks overhead and oblique cameras in
+    the ratio of their measured errors (~1 : 2.5), which inverse-variance fusion needs.
+    """
     ray = p - camera.p_world_cam
     rng = float(np.linalg.norm(ray))
-    cos_inc = abs(float(ray @ normal)) / rng
+    cos_inc = max(abs(float(ray @ normal)) / rng, 1e-3)
     f = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
-    # The footprint of a pixel is range / f across the ray and range / (f cos) along the tilt;
-    # the rms over both axes is used.
-    return sigma_px * rng / f * math.sqrt(0.5 * (1.0 + 1.0 / max(cos_inc, 1e-3) ** 2))
+    return sigma_px * rng / f / cos_inc**2
 
 
 def _pnp_point(camera: CameraModel, mk: MarkerSpec, det: MarkerDetection) -> NDArray[np.float64]:
@@ -126,10 +128,14 @@ def measure_markers(
             continue
         p_pnp = _pnp_point(camera, mk, det) if (pnp or not mk.planar) else _NAN3.copy()
         if mk.planar:
-            face = camera.intersect_plane(det.centre[None], mk.plane_point, mk.plane_normal)[0]
+            # Centre = mean of the four corners intersected with the plane: the corners' inward
+            # bias (~0.3-0.4 px) cancels in pairs there, better than at the diagonals' crossing
+            # in the image (0.09 vs 0.15 mm mean on the overhead camera).
+            corners = camera.intersect_plane(det.corners, mk.plane_point, mk.plane_normal)
+            face = corners.mean(axis=0)
             p = face - mk.height * mk.plane_normal
-            s_px = sigma_px * (REF_SIDE_PX / max(det.side_px, 1.0)) ** 2
-            sigma = _plane_sigma(camera, det.centre, face, mk.plane_normal, s_px)
+            s_px = sigma_px * REF_SIDE_PX / max(det.side_px, 1.0)
+            sigma = _plane_sigma(camera, face, mk.plane_normal, s_px)
             method: Method = "plane"
         else:
             p = p_pnp
@@ -164,7 +170,7 @@ def measure_blobs(
             continue
         face = camera.intersect_plane(det.centre[None], mk.plane_point, mk.plane_normal)[0]
         p = face - mk.height * mk.plane_normal
-        sigma = _plane_sigma(camera, det.centre, face, mk.plane_normal, sigma_px)
+        sigma = _plane_sigma(camera, face, mk.plane_normal, sigma_px)
         out[point] = PointMeasurement(point, camera.name, t_capture, p, sigma, "blob",
                                       det.centre.copy(), _NAN3.copy())
     return out

@@ -140,9 +140,12 @@ def _add_marker(
     # (id, side [m], planar): the face moves only within its plane (hinges about its normal).
     spec.add_numeric(name=name, data=[float(marker_id), side, 1.0])
     blob = f"blob/{point}"
+    # Matte (no specular highlight, which would wash the hue out towards white).
+    spec.add_material(name=blob, rgba=_hue_rgba(hue), specular=0.0, shininess=0.0,
+                      reflectance=0.0)
     body.add_geom(
         name=blob, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[side / 2, half_t, 0],
-        pos=[face[0], face[1], face[2] - half_t], rgba=_hue_rgba(hue), group=BLOB_GROUP,
+        pos=[face[0], face[1], face[2] - half_t], material=blob, group=BLOB_GROUP,
         contype=0, conaffinity=0, mass=0,
     )
     body.add_site(name=blob, pos=face, size=[0.005, 0, 0], group=4)
