@@ -1,0 +1,37 @@
+"""``visionsync bench``: speed ratios measured side by side in one run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from visionsync.experiment.bench import bench_control_loop, bench_reproduce
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("bench", help="benchmark the control loop against bare mj_step (and reproduce)")
+    p.add_argument("--ticks", type=int, default=5000, help="control ticks per repeat")
+    p.add_argument("--repeats", type=int, default=3, help="repeats (the fastest is reported)")
+    p.add_argument("--reproduce", action="store_true", help="also time `visionsync reproduce`")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    report = {"control_loop": bench_control_loop(args.ticks, args.repeats)}
+    if args.reproduce:
+        report["reproduce"] = bench_reproduce()
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    c = report["control_loop"]
+    print(f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
+          f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):")
+    print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)")
+    print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick")
+    print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
+    if "reproduce" in report:
+        r = report["reproduce"]
+        print(f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
+              f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)")
+    return 0
