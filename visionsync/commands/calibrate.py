@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--format", choices=("opencv", "ros", "both"), default="both",
                    help="file layout: OpenCV FileStorage YAML, ROS camera_info YAML, or both "
                    "(<stem>.ros.yaml next to the OpenCV file)")
+    p.add_argument("--check-poses", type=int, default=20, metavar="N",
+                   help="workspace poses for the world-error comparison true vs calibrated "
+                   "model (default 20, 0 skips it)")
     p.add_argument("--no-write", action="store_true", help="report only; write no file")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -46,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         scene=args.scene, camera=args.camera, views=args.views, width=args.width,
         height=args.height, dist=parse_distortion(args.distortion), seed=args.seed,
         max_tilt_deg=args.max_tilt, out=args.out, fmt=args.format, write=not args.no_write,
+        check_poses=args.check_poses,
     )
     result = run_calibration(cfg, progress=not args.quiet and sys.stderr.isatty())
     report = result.report
@@ -78,6 +82,13 @@ def _summary(r: dict[str, Any]) -> str:
             lines.append(f"  pose by {route} ({x['points']} points): position error "
                          f"{x['camera_position_error_mm']:.3f} mm, orientation error "
                          f"{x['camera_orientation_error_deg']:.4f} deg")
+    check = r.get("world_error_mm")
+    if check:
+        for label, s in check["end_effector"].items():
+            if s["mean"] is not None:
+                lines.append(f"  end-effector world error through the {label} model: mean "
+                             f"{s['mean']:.3f} mm, p95 {s['p95']:.3f} mm, max {s['max']:.3f} mm "
+                             f"({s['n']} detections in {check['poses']} poses)")
     for path in r["files"]:
         lines.append(f"  wrote {path}")
     return "\n".join(lines)

@@ -69,6 +69,8 @@ class CalibrateConfig:
         fmt: file layout(s): ``"opencv"``, ``"ros"`` or ``"both"``.
         figure: write the coverage figure next to the file.
         write: write the file at all.
+        check_poses: workspace poses over which marker world positions are compared through the
+            true and the calibrated model (0: skip).
     """
 
     scene: str
@@ -85,6 +87,7 @@ class CalibrateConfig:
     fmt: str = "both"
     figure: bool = True
     write: bool = True
+    check_poses: int = 20
 
     def __post_init__(self) -> None:
         if self.views < 1:
@@ -204,10 +207,10 @@ def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
     }
 
 
-#: Joint angles (shoulder, elbow) [rad] at which the arms are parked for the arm-marker route: a
-#: known configuration (encoders read it exactly), chosen so that the markers do not lie on one
-#: line.
-PARK_Q = (0.9, -1.6)
+#: Joint angles (shoulder, elbow) [rad] at which the arms are parked, in turn, for the
+#: arm-marker route: known configurations (encoders read them exactly), chosen so that the
+#: markers do not lie on one line and spread over the image.
+PARK_Q = ((0.9, -1.6), (2.3, 1.5), (0.3, 1.3), (1.6, -0.6))
 
 
 def _undistorted(pixels: NDArray[np.float64], K: NDArray[np.float64],
@@ -223,8 +226,8 @@ def _marker_routes(
 
     * ``base_markers``: the arm-base markers (fixed to the world): their detected centres and
       corners against the base sites' known world positions and the markers' known size.
-    * ``arm_markers``: every arm marker's centre, with the arms parked at the known joint
-      configuration :data:`PARK_Q` (base, elbow and end-effector markers: no three collinear).
+    * ``arm_markers``: every arm marker's centre, with the arms parked in turn at the known
+      joint configurations :data:`PARK_Q` (base, elbow and end-effector markers).
 
     Marker corners are undistorted with the calibrated lens before the centre is taken (the
     diagonals' intersection is projective-exact only in the undistorted image).
@@ -252,18 +255,20 @@ def _marker_routes(
         out["base_markers"] = {"error": f"no base marker seen by camera {stage.truth.name!r}"}
 
     qpos0 = d.qpos.copy()
+    pts, pix = [], []
     try:
-        for arm in layout.arms:
-            for joint, q in zip(("shoulder", "elbow"), PARK_Q, strict=True):
-                j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
-                d.qpos[m.jnt_qposadr[j]] = q
-        mujoco.mj_kinematics(m, d)
-        seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
-        pts, pix = [], []
-        for mk in layout.markers:
-            if mk.marker_id in seen and any(mk.point.startswith(f"{a}/") for a in layout.arms):
-                pts.append(d.site_xpos[mk.site].copy())
-                pix.append(diagonal_centre(_undistorted(seen[mk.marker_id].corners, K, dist)))
+        for park in PARK_Q:
+            for arm in layout.arms:
+                for joint, q in zip(("shoulder", "elbow"), park, strict=True):
+                    j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
+                    d.qpos[m.jnt_qposadr[j]] = q
+            mujoco.mj_kinematics(m, d)
+            seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
+            for mk in layout.markers:
+                on_arm = any(mk.point.startswith(f"{a}/") for a in layout.arms)
+                if mk.marker_id in seen and on_arm:
+                    pts.append(d.site_xpos[mk.site].copy())
+                    pix.append(diagonal_centre(_undistorted(seen[mk.marker_id].corners, K, dist)))
     finally:
         d.qpos[:] = qpos0
         mujoco.mj_kinematics(m, d)
@@ -371,6 +376,13 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
                                   f"RMS {intr.rms_px:.3f} px")
             paths.append(fig_path)
 
+    check = None
+    if cfg.check_poses > 0:
+        from visionsync.experiment.calibration_check import compare_camera_models
+
+        check = compare_camera_models(cfg.scene, cfg.camera, {"calibrated": est}, dist=cfg.dist,
+                                      n_poses=cfg.check_poses, seed=cfg.seed)
+
     report: dict[str, Any] = {
         "scene": scene_name,
         "camera": cfg.camera,
@@ -395,6 +407,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         "camera_orientation_error_deg": {
             k: v.get("camera_orientation_error_deg") for k, v in extrinsics.items()
         },
+        "world_error_mm": check,
         "file": str(paths[0]) if paths else None,
         "files": [str(p) for p in paths],
         "intrinsics_time_s": t_intr,

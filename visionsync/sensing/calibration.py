@@ -544,8 +544,9 @@ def read_calibration(path: Path | str) -> CameraCalibration:
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         ok = fs.isOpened()
-    except cv2.error as exc:
-        raise CalibrationError(f"calibration file {str(path)!r} is malformed: {exc.err}") from exc
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError from Python
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"calibration file {str(path)!r} is malformed YAML: {first}") from exc
     if not ok:
         raise CalibrationError(f"calibration file {str(path)!r} cannot be parsed as YAML")
     try:
@@ -555,6 +556,7 @@ def read_calibration(path: Path | str) -> CameraCalibration:
             raise CalibrationError(
                 f"calibration file {str(path)!r} lacks integer image_width / image_height"
             )
+        width, height = int(w_node.real()), int(h_node.real())
         K = _read_matrix(fs, "camera_matrix", (3, 3), path)
         dist = _read_matrix(fs, "distortion_coefficients", (1, 5), path).reshape(5)
         model = fs.getNode("distortion_model")
@@ -576,7 +578,7 @@ def read_calibration(path: Path | str) -> CameraCalibration:
     if not (np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 and np.all(np.isfinite(dist))):
         raise CalibrationError(f"calibration file {str(path)!r}: camera_matrix is not valid")
     try:
-        camera = CameraModel(name=name, width=int(w_node.real()), height=int(h_node.real()), K=K,
+        camera = CameraModel(name=name, width=width, height=height, K=K,
                              dist=dist, R_world_cam=R, p_world_cam=p)
     except ConfigError as exc:
         raise CalibrationError(f"calibration file {str(path)!r}: {exc}") from exc
