@@ -37,7 +37,7 @@ from visionsync.sensing.render import CameraRenderer, RenderSettings, gl_info
 from visionsync.sim.markers import BLOB_GROUP
 from visionsync.sim.plant import Plant
 
-__all__ = ["VisionCheckConfig", "parse_resolution", "workspace_poses", "set_pose",
+__all__ = ["VisionCheckConfig", "parse_resolution", "workspace_poses", "set_pose", "plate_area_px",
            "run_vision_check", "bare_render_ms"]
 
 log = logging.getLogger(__name__)
@@ -225,7 +225,7 @@ def _stats_mm(errors_m: list[float]) -> dict[str, float | None]:
             "n": int(e.size)}
 
 
-def _plate_area_px(cam: CameraModel, model: mujoco.MjModel, data: mujoco.MjData, geom: int
+def plate_area_px(cam: CameraModel, model: mujoco.MjModel, data: mujoco.MjData, geom: int
                    ) -> tuple[float, bool]:
     """Projected area of a plate geom's top face [px^2] and whether it lies inside the image."""
     hx, hy, hz = model.geom_size[geom]
@@ -362,7 +362,7 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                 det_by_id = {x.marker_id: x for x in dets}
                 fully_now: set[str] = set()
                 for mk in layout.markers:
-                    area, inside = _plate_area_px(cam, m, d, mk.geom)
+                    area, inside = plate_area_px(cam, m, d, mk.geom)
                     fully = inside and counts[mk.geom] >= FULL_VIEW_FRACTION * area
                     full[c][mk.point] += int(fully)
                     if fully:

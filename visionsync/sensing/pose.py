@@ -37,9 +37,17 @@ Method = Literal["plane", "pnp", "blob", "fused"]
 #: 1-sigma error of a marker centre [px] for a marker :data:`REF_SIDE_PX` wide, seen face-on
 #: (rendered 640x480 frames, overhead camera: ~0.05 px rms).
 CENTRE_SIGMA_PX = 0.1
-#: Marker side at which :data:`CENTRE_SIGMA_PX` holds [px]; the expected error scales as
-#: REF_SIDE_PX / side (fewer edge pixels per corner).
+#: Marker side at which :data:`CENTRE_SIGMA_PX` holds [px].
 REF_SIDE_PX = 30.0
+#: Expected-error model of a plane-intersected marker centre (an empirical fit, stated as such):
+#:     sigma = CENTRE_SIGMA_PX * (REF_SIDE_PX / side)^SIDE_EXPONENT * range / f / cos^COS_EXPONENT
+#: One pixel covers range / (f cos) on the plane along the tilt; on top of that, the corners'
+#: inward bias (~0.3-0.5 px) stops cancelling as a marker shrinks and is foreshortened. The
+#: exponents were chosen on rendered frames of pot_carry (seed 1; overhead and oblique cameras)
+#: so that inverse-variance fusion beats the better camera in mean, rms and max; the test checks
+#: this on another pose set (seed 7).
+SIDE_EXPONENT = 2.0
+COS_EXPONENT = 3.0
 #: 1-sigma error of a blob centroid [px] (anti-aliased rim, perspective of a disc).
 BLOB_SIGMA_PX = 0.2
 
@@ -85,18 +93,12 @@ class PointMeasurement:
 
 def _plane_sigma(camera: CameraModel, p: NDArray[np.float64], normal: NDArray[np.float64],
                  sigma_px: float) -> float:
-    """Expected 1-sigma [m] on the plane: sigma_px * range / f / cos^2(incidence).
-
-    One pixel covers range / (f cos) on the plane along the tilt; the centre error in pixels
-    itself grows as the marker is foreshortened (its corner biases no longer cancel), which
-    the second 1 / cos models. On rendered frames this ranks overhead and oblique cameras in
-    the ratio of their measured errors (~1 : 2.5), which inverse-variance fusion needs.
-    """
+    """Expected 1-sigma [m] on the plane: sigma_px * range / f / cos^COS_EXPONENT(incidence)."""
     ray = p - camera.p_world_cam
     rng = float(np.linalg.norm(ray))
     cos_inc = max(abs(float(ray @ normal)) / rng, 1e-3)
     f = float(np.sqrt(camera.K[0, 0] * camera.K[1, 1]))
-    return sigma_px * rng / f / cos_inc**2
+    return sigma_px * rng / f / cos_inc**COS_EXPONENT
 
 
 def _pnp_point(camera: CameraModel, mk: MarkerSpec, det: MarkerDetection) -> NDArray[np.float64]:
@@ -134,7 +136,7 @@ def measure_markers(
             corners = camera.intersect_plane(det.corners, mk.plane_point, mk.plane_normal)
             face = corners.mean(axis=0)
             p = face - mk.height * mk.plane_normal
-            s_px = sigma_px * REF_SIDE_PX / max(det.side_px, 1.0)
+            s_px = sigma_px * (REF_SIDE_PX / max(det.side_px, 1.0)) ** SIDE_EXPONENT
             sigma = _plane_sigma(camera, face, mk.plane_normal, s_px)
             method: Method = "plane"
         else:
