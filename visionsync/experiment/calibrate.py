@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +48,7 @@ __all__ = ["CalibrateConfig", "CalibrationRun", "build_board_scene", "run_calibr
 log = logging.getLogger(__name__)
 
 BOARD_NAME = "calib_board"
+SURVEY_NAME = "survey_board"
 
 
 @dataclass(frozen=True)
@@ -98,12 +98,17 @@ class CalibrateConfig:
             raise ConfigError(f"unknown calibration format {self.fmt!r}; valid: opencv, ros, both")
 
 
-def build_board_scene(scene: str | Path, target: CharucoTarget) -> mujoco.MjModel:
-    """The scene compiled with the calibration board added as mocap body ``calib_board``."""
+def build_board_scene(
+    scene: str | Path, target: CharucoTarget, survey: CharucoTarget | None = None
+) -> mujoco.MjModel:
+    """The scene compiled with the calibration board added as mocap body ``calib_board`` (and
+    the survey board as ``survey_board``)."""
     path = resolve_scene_path(scene)
     try:
         spec = mujoco.MjSpec.from_file(str(path))
         add_board_body(spec, target, name=BOARD_NAME)
+        if survey is not None:
+            add_board_body(spec, survey, name=SURVEY_NAME)
         return spec.compile()
     except ValueError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
@@ -133,13 +138,23 @@ class _Stage:
     """The scene, the board body and the distorted camera, wired for calibration."""
 
     def __init__(self, cfg: CalibrateConfig, target: CharucoTarget):
-        self.model = build_board_scene(cfg.scene, target)
-        if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cfg.camera) < 0:
-            listed = ", ".join(camera_names(self.model)) or "none"
+        plain = build_board_scene(cfg.scene, target)
+        if mujoco.mj_name2id(plain, mujoco.mjtObj.mjOBJ_CAMERA, cfg.camera) < 0:
+            listed = ", ".join(camera_names(plain)) or "none"
             raise ConfigError(f"unknown camera {cfg.camera!r}; available cameras: {listed}")
+        d0 = mujoco.MjData(plain)
+        mujoco.mj_kinematics(plain, d0)
+        mujoco.mj_camlight(plain, d0)
+        nominal = CameraModel.from_mujoco(plain, d0, cfg.camera, cfg.width, cfg.height)
+        survey_spec, self.survey_pose = survey_board(plain, d0, nominal)
+        self.survey = CharucoTarget(survey_spec)
+        self.model = build_board_scene(cfg.scene, target, self.survey)
         self.data = mujoco.MjData(self.model)
-        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, BOARD_NAME)
-        self.mocap = int(self.model.body_mocapid[body])
+        self.mocaps = {
+            name: int(self.model.body_mocapid[
+                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)])
+            for name in (BOARD_NAME, SURVEY_NAME)
+        }
         self.park()
         self.renderer = DistortingRenderer(
             self.model, cfg.camera, cfg.dist, RenderSettings(width=cfg.width, height=cfg.height)
@@ -147,14 +162,18 @@ class _Stage:
         self.truth = self.renderer.true_camera(self.model, self.data)
 
     def park(self) -> None:
-        """Move the board far out of every camera's view."""
-        self.data.mocap_pos[self.mocap] = [0.0, 0.0, -100.0]
+        """Move the boards far out of every camera's view."""
+        for k, mocap in enumerate(self.mocaps.values()):
+            self.data.mocap_pos[mocap] = [10.0 * k, 0.0, -100.0]
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
 
-    def show(self, pose: BoardPose) -> np.ndarray:
-        self.data.mocap_pos[self.mocap] = pose.p_world_board
-        self.data.mocap_quat[self.mocap] = pose.quat_wxyz()
+    def show(self, pose: BoardPose, board: str = BOARD_NAME) -> np.ndarray:
+        """Render with ``board`` at ``pose`` (the other board parked)."""
+        self.park()
+        mocap = self.mocaps[board]
+        self.data.mocap_pos[mocap] = pose.p_world_board
+        self.data.mocap_quat[mocap] = pose.quat_wxyz()
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
         return self.renderer.render(self.data)
@@ -163,30 +182,43 @@ class _Stage:
         self.renderer.close()
 
 
-def _known_board_pose(camera: CameraModel, board: CharucoSpec) -> BoardPose:
-    """The 'surveyed' board pose of the board-route extrinsics: under the camera, tilted 20 deg.
+#: Height of the survey board above the task plane [m] (clear of the arms and their markers).
+SURVEY_HEIGHT = 0.07
 
-    The board's centre sits on the optical axis at the distance where it spans 55 % of the
-    image width, tilted 20 deg about the image x axis and 10 deg about y (a board on a wedge of
-    known shape, placed at a known spot: its world pose is known exactly).
+
+def survey_board(model: mujoco.MjModel, data: mujoco.MjData, camera: CameraModel
+                 ) -> tuple[CharucoSpec, BoardPose]:
+    """A large board laid over the working plane at a known pose (the board route's extrinsics).
+
+    The board lies :data:`SURVEY_HEIGHT` above the plane of the scene's ``task`` site (the plane
+    the tracked markers move in), centred where the optical axis meets that plane, its x axis
+    along the image x axis, printed face towards the camera; 8 x 6 squares spanning 70 % of the
+    image width. Estimating the pose at the working plane makes the residual focal-length error
+    cancel in the plane intersections the vision pipeline does there.
     """
-    w = board.squares_x * board.square_length
-    h = board.squares_y * board.square_length
-    depth = camera.K[0, 0] * w / (0.55 * camera.width)
-    R_cam_board = (
-        _rodrigues([1.0, 0.0, 0.0], math.radians(20.0)) @ _rodrigues([0.0, 1.0, 0.0], math.radians(10.0))
-    )
-    p_cam_board = np.array([0.0, 0.0, depth]) - R_cam_board @ np.array([w / 2, h / 2, 0.0])
-    return BoardPose(
-        R_world_board=camera.R_world_cam @ R_cam_board,
-        p_world_board=camera.p_world_cam + camera.R_world_cam @ p_cam_board,
-    )
-
-
-def _rodrigues(axis: list[float], angle: float) -> NDArray[np.float64]:
-    import cv2
-
-    return cv2.Rodrigues(np.asarray(axis) * angle)[0]
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "task")
+    if site < 0:
+        raise SceneError("the board route needs the scene's 'task' site (the working plane)")
+    n = data.site_xmat[site].reshape(3, 3)[:, 2].copy()
+    if n @ (camera.p_world_cam - data.site_xpos[site]) < 0:
+        n = -n  # towards the camera
+    origin = data.site_xpos[site] + SURVEY_HEIGHT * n
+    axis = camera.R_world_cam[:, 2]
+    denom = float(axis @ n)
+    if abs(denom) < 0.2:
+        raise CalibrationError(f"camera {camera.name!r} views the working plane too obliquely "
+                               "for the board route")
+    centre = camera.p_world_cam + float((origin - camera.p_world_cam) @ n) / denom * axis
+    distance = float(np.linalg.norm(centre - camera.p_world_cam))
+    square = 0.7 * camera.width * distance / camera.K[0, 0] / 8
+    spec = CharucoSpec(squares_x=8, squares_y=6, square_length=round(square, 4),
+                       marker_length=round(0.75 * square, 4), dictionary="DICT_5X5_100")
+    x = camera.R_world_cam[:, 0] - (camera.R_world_cam[:, 0] @ n) * n
+    x /= np.linalg.norm(x)
+    z = -n
+    R = np.column_stack([x, np.cross(z, x), z])
+    half = np.array([4 * spec.square_length, 3 * spec.square_length, 0.0])
+    return spec, BoardPose(R_world_board=R, p_world_board=centre - R @ half)
 
 
 def _intrinsic_errors(est: CameraModel, truth: CameraModel) -> dict[str, Any]:
@@ -315,9 +347,9 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
                                     min_views=cfg.min_views)
         t_intr = time.perf_counter() - t0
 
-        # Route 1: the board at a known world pose.
-        known = _known_board_pose(truth, cfg.board)
-        det_known = target.detect(stage.show(known))
+        # Route 1: a board laid over the working plane at a known world pose.
+        known = stage.survey_pose
+        det_known = stage.survey.detect(stage.show(known, SURVEY_NAME))
         R_b, p_b = pose_from_board(det_known, known, intr.K, intr.dist)
         routes: dict[str, dict[str, Any]] = {
             "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
