@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from visionsync.experiment.reproduce import reproduce, summary_table
+from visionsync.experiment.reproduce import reproduce, sensitivity, summary_table
 from visionsync.experiment.results import check_output_dir
 
 
@@ -16,12 +16,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", type=Path, required=True, help="new output folder")
     p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--sensitivity", action="store_true",
+                   help="instead: re-run every study under each interpretation variant (docs/reproduction.md)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     check_output_dir(args.out)
     t0 = time.perf_counter()
+    if args.sensitivity:
+        sensitivity(args.out, workers=args.workers, progress=sys.stderr.isatty())
+        print((args.out / "sensitivity.md").read_text())
+        print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
+        return 0
     summ = reproduce(args.out, workers=args.workers, progress=sys.stderr.isatty(),
                      figures=not args.no_figures)
     print(summary_table(summ))

@@ -225,3 +225,118 @@ def reproduce(out: Path, workers: int = 2, progress: bool = True, figures: bool 
     return summ
 
 
+
+
+# ---------------------------------------------------------------------------- sensitivity
+def _timing(physics_dt: float, control_dt: float) -> Variant:
+    def apply(cfg: ExperimentConfig) -> ExperimentConfig:
+        return dc.replace(cfg, timing=dc.replace(cfg.timing, physics_dt=physics_dt, control_dt=control_dt,
+                                                 record_dt=max(control_dt, cfg.timing.record_dt)))
+    return apply
+
+
+def _gravity_model(cfg: ExperimentConfig) -> ExperimentConfig:
+    c = cfg.controller
+    ad = c.adaptation
+    gamma = tuple(ad.gamma) + (0.1, 0.1)  # type: ignore[operator]
+    return dc.replace(cfg, controller=dc.replace(c, model="planar5", adaptation=dc.replace(
+        ad, gamma=gamma, theta_hat0=tuple(ad.theta_hat0) + (0.0, 0.0))))
+
+
+def _arms(**changes: Any) -> Variant:
+    def apply(cfg: ExperimentConfig) -> ExperimentConfig:
+        return dc.replace(cfg, arms=tuple(dc.replace(a, **changes) for a in cfg.arms))
+    return apply
+
+
+def _moving_start(cfg: ExperimentConfig) -> ExperimentConfig:
+    """Start with the desired joint rates (matters for the sinusoid only; the cubics start at rest)."""
+    if cfg.controller.space != "joint":
+        return cfg
+    arms = []
+    for a in cfg.arms:
+        tr = a.trajectory
+        rate = tuple(v * tr.omega * 3.141592653589793 / 180.0 for v in tr.amplitude) if tr.kind == "sinusoid" else (0.0, 0.0)
+        arms.append(dc.replace(a, q_dot0=rate))
+    return dc.replace(cfg, arms=tuple(arms))
+
+
+def _encoder(cfg: ExperimentConfig) -> ExperimentConfig:
+    return dc.replace(cfg, feedback=dc.replace(cfg.feedback, kind="encoder", counts_per_rev=1 << 19,
+                                               velocity_cutoff_hz=200.0))
+
+
+#: Interpretation variants: name → (what changes, transform of the reproduction configs).
+VARIANTS: dict[str, tuple[str, Variant]] = {
+    "horizontal": ("horizontal plane: eq. (3.9) literally, no gravity on the plant", horizontal),
+    "gravity_model": ("vertical plane, gravity-extended regressor planar5 (Γ4 = Γ5 = 0.1)", _gravity_model),
+    "step_50us": ("physics and control at 20 kHz (half the step)", _timing(5e-5, 5e-5)),
+    "step_200us": ("physics and control at 5 kHz", _timing(2e-4, 2e-4)),
+    "control_1khz": ("control at 1 kHz, physics at 10 kHz", _timing(1e-4, 1e-3)),
+    "moving_start": ("start with the desired joint rates (sinusoid)", _moving_start),
+    "elbow_down": ("elbow-down inverse-kinematics branch", _arms(elbow="down")),
+    "offset_1deg": ("start 1 deg off the trajectory on every joint", _arms(q0_offset_deg=(1.0, 1.0))),
+    "encoder": ("encoders of 2^19 counts/rev, rate by filtered difference (200 Hz)", _encoder),
+}
+
+#: Metrics shown per study in the sensitivity tables.
+KEY_METRICS: dict[str, tuple[str, ...]] = {
+    "joint_space": ("rmse_q1_deg_all", "rmse_q1_deg_after_1s", "rmse_q2_deg_all", "rmse_q2_deg_after_1s"),
+    "task_space": ("rmse_x1_m_all", "rmse_x2_m_all", "rmse_x2_m_after_1s", "peak_torque_Nm"),
+    "dual_arm": ("rmse_x1_left_m_all", "rmse_x2_right_m_all", "max_abs_sync_error_m_sync",
+                 "max_abs_sync_error_m_nosync"),
+    "pot_carry": ("max_abs_sync_error_m_sync", "max_abs_sync_error_m_nosync", "max_abs_pot_error_m"),
+}
+
+
+def sensitivity(out: Path, workers: int = 2, progress: bool = True,
+                variants: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Summaries of the reproduction under each interpretation variant; writes JSON and Markdown."""
+    names = ("baseline",) + tuple(variants or VARIANTS)
+    configs: dict[Any, ExperimentConfig] = {}
+    for v in names:
+        transform = None if v == "baseline" else VARIANTS[v][1]
+        for key, cfg in study_configs(transform).items():
+            configs[(v,) + key] = cfg
+    with atomic_dir(out) as tmp:
+        results = run_all(configs, workers=workers, progress=progress)
+        table: dict[str, Any] = {}
+        for v in names:
+            res = {k[1:]: r for k, r in results.items() if k[0] == v}
+            summ = summary(res)
+            table[v] = {
+                "description": "as reproduced" if v == "baseline" else VARIANTS[v][0],
+                "status": {sid: s["status"] for sid, s in summ.items()},
+                "messages": {f"{k[1]}/{k[2]}": r.message for k, r in results.items() if k[0] == v and r.message},
+                "metrics": {sid: {m: s["metrics"][m]["ours"] for m in KEY_METRICS[sid]} for sid, s in summ.items()},
+            }
+        write_json(tmp / "sensitivity.json", table)
+        write_text(tmp / "sensitivity.md", sensitivity_markdown(table))
+    return table
+
+
+def sensitivity_markdown(table: dict[str, Any]) -> str:
+    """Markdown tables (one per study) of a sensitivity study."""
+    lines = []
+    for sid, keys in KEY_METRICS.items():
+        lines.append(f"#### {sid}\n")
+        lines.append("| variant | " + " | ".join(f"`{k}`" for k in keys) + " |")
+        lines.append("|---|" + "---:|" * len(keys))
+        thesis = THESIS[sid]
+        lines.append("| **thesis** | " + " | ".join(
+            f"{thesis[k]:.4g}" if thesis.get(k) is not None else "–" for k in keys) + " |")
+        for v, row in table.items():
+            diverged = [r for r, st in row["status"][sid].items() if st != "ok"]
+            cells = []
+            for k in keys:
+                val = row["metrics"][sid][k]
+                cells.append("diverged" if diverged and val is None else (f"{val:.4g}" if val is not None else "–"))
+            note = f" (diverged: {', '.join(diverged)})" if diverged else ""
+            lines.append(f"| {v}{note} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines.append("Variants:\n")
+    for v, row in table.items():
+        lines.append(f"- `{v}`: {row['description']}")
+        for run, msg in row["messages"].items():
+            lines.append(f"  - {run}: {msg}")
+    return "\n".join(lines) + "\n"

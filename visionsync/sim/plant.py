@@ -7,6 +7,7 @@ controllers only what they are allowed to know.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,14 @@ from visionsync.sim.scenes import SCENE_DIR
 __all__ = ["ArmHandle", "Plant", "available_scenes", "resolve_scene_path"]
 
 _TOL = 1e-9
+
+log = logging.getLogger(__name__)
+
+
+def _route_mujoco_warnings() -> None:
+    """Send MuJoCo's warnings to logging instead of MUJOCO_LOG.TXT in the working directory."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(lambda msg: log.warning("mujoco: %s", msg))
 
 
 def available_scenes(directory: Path = SCENE_DIR) -> list[str]:
@@ -129,6 +138,9 @@ class Plant:
             raise SceneError(f"scene {str(self.path)!r} does not compile: {first}") from exc
         if timestep is not None:
             self.model.opt.timestep = timestep
+        # A diverging run must show up as non-finite state, not as MuJoCo silently resetting it.
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        _route_mujoco_warnings()
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         m = self.model

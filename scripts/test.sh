@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Install what the tests need and run them:
+#  1. Debian's Mesa libraries for headless OpenGL (EGL, and OSMesa as the fallback), so the
+#     render tests run on a machine without a display or GPU;
+#  2. the package with its dev extra (pytest, ruff, mypy);
+#  3. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+gl_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0 libosmesa6)
+missing=()
+if command -v dpkg >/dev/null 2>&1; then
+  for pkg in "${gl_packages[@]}"; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
+  done
+fi
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "installing Debian packages for headless rendering: ${missing[*]}"
+  if [ "$(id -u)" -eq 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  elif command -v sudo >/dev/null 2>&1; then
+    sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  else
+    echo "warning: cannot install ${missing[*]} (not root, no sudo): render tests will be skipped" >&2
+  fi
+fi
+
+python3 -m pip install -q -e '.[dev]'
+python3 -m pytest "$@"
