@@ -128,7 +128,7 @@ class ControllerConfig:
     lam: Gain = field(default=(200.0, 200.0), metadata=_meta("Λ [1/s]", toml="lambda"))
     k_d: Gain = (800.0, 800.0)
     singularity_margin: float = field(default=0.05, metadata=_meta("min |sin q2|", positive=True))
-    torque_limit: float = field(default=1.0e4, metadata=_meta("divergence guard [N m]", positive=True))
+    torque_limit: float = field(default=1.0e6, metadata=_meta("divergence guard [N m]", positive=True))
     adaptation: AdaptationConfig = AdaptationConfig()
     robust: RobustConfig = RobustConfig()
     coupling: CouplingConfig = CouplingConfig()
@@ -345,7 +345,8 @@ def _type_name(tp: Any) -> str:
     if origin is Literal:
         return " | ".join(repr(a) for a in get_args(tp))
     if origin is tuple:
-        return "array"
+        args = get_args(tp)
+        return "array of arrays (a matrix)" if args and get_origin(args[0]) is tuple else "array of numbers"
     return getattr(tp, "__name__", str(tp))
 
 
