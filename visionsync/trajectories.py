@@ -38,8 +38,16 @@ class Trajectory(Protocol):
 
 
 def sample(traj: Trajectory, t: ArrayLike) -> tuple[NDArray[np.float64], ...]:
-    """Positions, velocities and accelerations at times ``t``, each shape (N, 2)."""
-    rows = np.array([traj.evaluate(float(ti)) for ti in np.atleast_1d(t)])
+    """Positions, velocities and accelerations at times ``t``, each shape (N, 2).
+
+    Uses the trajectory's vectorized ``sample`` when it has one (the built-in ones do; a test
+    checks it against ``evaluate``), else evaluates point by point.
+    """
+    ts = np.atleast_1d(np.asarray(t, dtype=float))
+    vectorized = getattr(traj, "sample", None)
+    if vectorized is not None:
+        return vectorized(ts)  # type: ignore[no-any-return]
+    rows = np.array([traj.evaluate(float(ti)) for ti in ts]).reshape(-1, 6)
     return rows[:, 0:2], rows[:, 2:4], rows[:, 4:6]
 
 
@@ -65,6 +73,14 @@ class Sinusoid:
         (a1, a2), (o1, o2) = self.amplitude, self.offset
         return (o1 + a1 * s, o2 + a2 * s, a1 * w * c, a2 * w * c, -a1 * w * w * s, -a2 * w * w * s)
 
+    def sample(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """Vectorized :meth:`evaluate`: (p, v, a), each shape (N, 2)."""
+        w = self.omega
+        s = np.sin(w * t + self.phase)[:, None]
+        c = np.cos(w * t + self.phase)[:, None]
+        amp, off = np.asarray(self.amplitude), np.asarray(self.offset)
+        return off + amp * s, amp * w * c, -amp * w * w * s
+
 
 @dataclass(frozen=True)
 class Cubic:
@@ -89,15 +105,29 @@ class Cubic:
         return -2 * d / self.t_f**3, 3 * d / self.t_f**2, np.asarray(self.start, dtype=float)
 
     def evaluate(self, t: float) -> Six:
-        (s1, s2), (e1, e2) = self.start, self.end
+        s1, s2 = self.start
         if t >= self.t_f:
-            return e1, e2, 0.0, 0.0, 0.0, 0.0
-        tau = max(t, 0.0) / self.t_f
+            return self.end[0], self.end[1], 0.0, 0.0, 0.0, 0.0
+        d1, d2 = self.end[0] - s1, self.end[1] - s2
+        T = self.t_f
+        if t < 0.0:
+            return s1, s2, 0.0, 0.0, 0.0, 0.0
+        tau = t / T
         h = tau * tau * (3.0 - 2.0 * tau)
-        hd = 6.0 * tau * (1.0 - tau) / self.t_f
-        hdd = (6.0 - 12.0 * tau) / self.t_f**2 if t >= 0 else 0.0
-        d1, d2 = e1 - s1, e2 - s2
+        hd = 6.0 * tau * (1.0 - tau) / T
+        hdd = (6.0 - 12.0 * tau) / (T * T)
         return s1 + d1 * h, s2 + d2 * h, d1 * hd, d2 * hd, d1 * hdd, d2 * hdd
+
+    def sample(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """Vectorized :meth:`evaluate`: (p, v, a), each shape (N, 2)."""
+        T = self.t_f
+        tau = np.clip(t / T, 0.0, 1.0)[:, None]
+        moving = ((t >= 0.0) & (t < T))[:, None]
+        d = np.subtract(self.end, self.start)
+        p = np.asarray(self.start, dtype=float) + d * tau * tau * (3.0 - 2.0 * tau)
+        v = np.where(moving, d * 6.0 * tau * (1.0 - tau) / T, 0.0)
+        a = np.where(moving, d * (6.0 - 12.0 * tau) / (T * T), 0.0)
+        return p, v, a
 
 
 @dataclass(frozen=True)
@@ -114,15 +144,30 @@ class GraspPoint:
     base: tuple[float, float]
     heading: float = 0.0
 
+    def __post_init__(self) -> None:
+        # Constants of the hot path: the base-frame offset and the rotation task -> base.
+        object.__setattr__(self, "_c", math.cos(self.heading))
+        object.__setattr__(self, "_s", math.sin(self.heading))
+        object.__setattr__(self, "_dx", self.grasp[0] - self.base[0])
+        object.__setattr__(self, "_dy", self.grasp[1] - self.base[1])
+
     def evaluate(self, t: float) -> Six:
         p1, p2, v1, v2, a1, a2 = self.object_path.evaluate(t)
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        dx, dy = p1 + self.grasp[0] - self.base[0], p2 + self.grasp[1] - self.base[1]
+        dx, dy = p1 + self._dx, p2 + self._dy  # type: ignore[attr-defined]
+        if self.heading == 0.0:
+            return dx, dy, v1, v2, a1, a2
+        c, s = self._c, self._s  # type: ignore[attr-defined]
         return (
             c * dx + s * dy, -s * dx + c * dy,
             c * v1 + s * v2, -s * v1 + c * v2,
             c * a1 + s * a2, -s * a1 + c * a2,
         )
+
+    def sample(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """Vectorized :meth:`evaluate`: (p, v, a), each shape (N, 2)."""
+        p, v, a = sample(self.object_path, t)
+        R = np.array([[self._c, self._s], [-self._s, self._c]])  # type: ignore[attr-defined]
+        return (p + [self._dx, self._dy]) @ R.T, v @ R.T, a @ R.T  # type: ignore[attr-defined]
 
 
 def check_task_trajectory(

@@ -71,12 +71,19 @@ class GradientAdaptation:
         if self.lower is not None and self.upper is not None:
             if any(lo > hi for lo, hi in zip(self.lower, self.upper)):
                 raise ConfigError("theta_min must be <= theta_max entry by entry")
+        self._diag3 = self._diag and p == 3 and self.lower is None and self.upper is None
 
     def update(self, y1: tuple[float, ...], y2: tuple[float, ...], s1: float, s2: float, dt: float) -> None:
         """One Euler step of Θ̂ with rows ``y1``, ``y2`` of Y and the surface s."""
         if s1 * s1 + s2 * s2 <= self.dead_zone2:
             return
         th = self.theta_hat
+        if self._diag3:  # the thesis's case, unrolled (hot path)
+            g0, g1, g2 = self._g_diag
+            th[0] -= dt * g0 * (y1[0] * s1 + y2[0] * s2)
+            th[1] -= dt * g1 * (y1[1] * s1 + y2[1] * s2)
+            th[2] -= dt * g2 * (y1[2] * s1 + y2[2] * s2)
+            return
         grad = [a * s1 + b * s2 for a, b in zip(y1, y2)]  # Yᵀ s
         if self._diag:
             for j, gj in enumerate(self._g_diag):

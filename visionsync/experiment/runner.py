@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import chain
 from typing import Any
 
 import mujoco
@@ -96,48 +98,50 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         bar = tqdm(total=n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False,
                    mininterval=0.5)
     chunk = max(1, n_ticks // 200)
-    rows: list[tuple[float, ...]] = []  # raw samples; derived signals are computed afterwards
+    rows: list[tuple[Any, ...]] = []  # raw samples; derived signals are computed afterwards
     extras: list[tuple[float, ...]] = []
     coupled = plant.coupled
-    qpos, qvel = d.qpos, d.qvel
+    m, qpos, qvel, ctrl = plant.model, d.qpos, d.qvel, d.ctrl
+    n_arms = len(arms)
     idx = [(a.handle.qpos[0], a.handle.qpos[1], a.handle.dof[0], a.handle.dof[1]) for a in arms]
+    acts = [a.handle.actuators for a in arms]
     ctrls = [a.controller for a in arms]
-    feedbacks = [a.feedback for a in arms]
-    obs_list: list[Any] = [None] * len(arms)
-    taus: list[tuple[float, float]] = [(0.0, 0.0)] * len(arms)
+    sense = [a.feedback.measure for a in arms]
+    measure = [c.measure for c in ctrls]
+    torque = [c.torque for c in ctrls]
+    post, latest = link.post, link.latest
+    obs_list: list[Any] = [None] * n_arms
+    step = mujoco.mj_step
     k = 0
     try:
         for k in range(n_ticks + 1):
             t = d.time
-            for i in range(len(arms)):
+            # One conversion per tick: the hot path computes on Python floats, not NumPy scalars.
+            ql, vl = qpos.tolist(), qvel.tolist()
+            if not math.isfinite(sum(ql) + sum(vl)):
+                raise FloatingPointError(f"non-finite state of {_nonfinite(ql, vl, idx, names)}")
+            for i in range(n_arms):
                 i1, i2, j1, j2 = idx[i]
-                q1, q2, w1, w2 = qpos[i1], qpos[i2], qvel[j1], qvel[j2]
-                if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
-                    raise FloatingPointError(f"non-finite state of arm {names[i]!r}")
-                obs = obs_list[i] = feedbacks[i].measure(t, q1, q2, w1, w2)
-                link.post(ctrls[i].measure(obs))
-            for i in range(len(arms)):
-                tau = ctrls[i].torque(link.latest(names[i], t), dt)
-                if not (abs(tau[0]) <= torque_limit and abs(tau[1]) <= torque_limit):
+                obs = obs_list[i] = sense[i](t, ql[i1], ql[i2], vl[j1], vl[j2])
+                post(measure[i](obs))
+            for i in range(n_arms):
+                tau1, tau2 = torque[i](latest(names[i], t), dt)
+                if not (abs(tau1) <= torque_limit and abs(tau2) <= torque_limit):
                     raise OverflowError(
                         f"runaway torque on arm {names[i]!r}: |tau| = "
-                        f"{max(abs(tau[0]), abs(tau[1])):.3g} N m > torque_limit {torque_limit:g}"
+                        f"{max(abs(tau1), abs(tau2)):.3g} N m > torque_limit {torque_limit:g}"
                     )
-                taus[i] = tau
-                plant.set_torque(names[i], tau[0], tau[1])
+                a1, a2 = acts[i]
+                ctrl[a1] = tau1
+                ctrl[a2] = tau2
             if k % rec_every == 0:
-                row: tuple[float, ...] = (t,)
-                for i in range(len(arms)):
-                    i1, i2, j1, j2 = idx[i]
-                    c = ctrls[i]
-                    row += (qpos[i1], qpos[i2], qvel[j1], qvel[j2]) + tuple(obs_list[i][1:])
-                    row += c._last + c._theta_used  # type: ignore[operator]
-                rows.append(row)
+                rows.append((t, ql, vl, tuple(obs_list), tuple([c._last for c in ctrls]),
+                             tuple([c._theta_used for c in ctrls])))
                 if coupled:
                     extras.append(_coupled_sample(plant, names))
             if k == n_ticks:
                 break
-            plant.step(substeps)
+            step(m, d, substeps)
             if bar is not None and k % chunk == 0:
                 bar.update(chunk)
     except (FloatingPointError, OverflowError, SingularityError) as exc:
@@ -171,6 +175,14 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
 _STATE = ("e1", "e2", "ed1", "ed2", "eps1", "eps2", "ei1", "ei2", "s1", "s2", "qr1", "qr2", "tau1", "tau2", "age")
 
 
+def _nonfinite(ql: list[float], vl: list[float], idx: list[tuple[int, int, int, int]],
+               names: list[str]) -> str:
+    for (i1, i2, j1, j2), name in zip(idx, names):
+        if not all(math.isfinite(v) for v in (ql[i1], ql[i2], vl[j1], vl[j2])):
+            return f"arm {name!r}"
+    return "an unactuated body"
+
+
 def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
     """Pot centre (task frame) and grasp forces of a coupled scene at the current state."""
     mujoco.mj_kinematics(plant.model, plant.data)
@@ -191,16 +203,26 @@ def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
 
 def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[float, ...]]) -> dict[str, NDArray[np.float64]]:
     """Named arrays from the raw samples: kinematics and references evaluated vectorized."""
-    raw = np.array(rows, dtype=float) if rows else np.zeros((0, 1 + sum(23 + a.model.n_params for a in exp.arms)))
-    t = raw[:, 0]
+    n = len(rows)
+
+    def column(get: Callable[[tuple[Any, ...]], Any], width: int) -> NDArray[np.float64]:
+        """Stack one field of every sample into shape (n, width) (fromiter: no nested lists)."""
+        flat = np.fromiter(chain.from_iterable(get(r) for r in rows), dtype=float, count=n * width)
+        return flat.reshape(n, width)
+
+    t = np.fromiter((r[0] for r in rows), dtype=float, count=n)
+    ql = column(lambda r: r[1], exp.plant.model.nq)
+    vl = column(lambda r: r[2], exp.plant.model.nv)
     arrays: dict[str, NDArray[np.float64]] = {"t": t}
-    col = 1
     errors_task = []
-    for a in exp.arms:
+    for i, a in enumerate(exp.arms):
         P = a.config.name
         p = a.model.n_params
-        block = raw[:, col:col + 23 + p]
-        col += 23 + p
+        h = a.handle
+        obs = column(lambda r: r[3][i][1:], 4)  # noqa: B023 - used at once
+        st = column(lambda r: r[4][i], 15)  # noqa: B023
+        theta = column(lambda r: r[5][i], p)  # noqa: B023
+        block = np.concatenate([ql[:, list(h.qpos)], vl[:, list(h.dof)], obs, st, theta], axis=1)
         q, q_dot = block[:, 0:2], block[:, 2:4]
         arrays[f"{P}/q"], arrays[f"{P}/q_dot"] = q, q_dot
         arrays[f"{P}/q_meas"], arrays[f"{P}/q_dot_meas"] = block[:, 4:6], block[:, 6:8]
@@ -224,8 +246,8 @@ def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[f
         arrays[f"{P}/error"] = err
         arrays[f"{P}/x_task"] = a.handle.to_task(x)
         arrays[f"{P}/x_d_task"] = a.handle.to_task(x_d_base)
-        h = a.handle.base_in_task[2]
-        c, s = math.cos(h), math.sin(h)
+        heading = h.base_in_task[2]
+        c, s = math.cos(heading), math.sin(heading)
         errors_task.append(np.stack([c * err[:, 0] - s * err[:, 1], s * err[:, 0] + c * err[:, 1]], -1))
     if len(exp.arms) == 2:
         arrays["sync_error"] = errors_task[0] - errors_task[1]
