@@ -158,9 +158,12 @@ class GraspPoint:
             return dx, dy, v1, v2, a1, a2
         c, s = self._c, self._s  # type: ignore[attr-defined]
         return (
-            c * dx + s * dy, -s * dx + c * dy,
-            c * v1 + s * v2, -s * v1 + c * v2,
-            c * a1 + s * a2, -s * a1 + c * a2,
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            c * v1 + s * v2,
+            -s * v1 + c * v2,
+            c * a1 + s * a2,
+            -s * a1 + c * a2,
         )
 
     def sample(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:

@@ -25,13 +25,19 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     c = report["control_loop"]
-    print(f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
-          f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):")
-    print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)")
+    print(
+        f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
+        f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
+    )
+    print(
+        f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)"
+    )
     print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick")
     print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
     if "reproduce" in report:
         r = report["reproduce"]
-        print(f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
-              f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)")
+        print(
+            f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
+            f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)"
+        )
     return 0

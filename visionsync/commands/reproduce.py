@@ -16,8 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", type=Path, required=True, help="new output folder")
     p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--sensitivity", action="store_true",
-                   help="instead: re-run every study under each interpretation variant (docs/reproduction.md)")
+    p.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="instead: re-run every study under each interpretation variant (docs/reproduction.md)",
+    )
     p.set_defaults(func=run)
 
 
@@ -29,8 +32,9 @@ def run(args: argparse.Namespace) -> int:
         print((args.out / "sensitivity.md").read_text())
         print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
         return 0
-    summ = reproduce(args.out, workers=args.workers, progress=sys.stderr.isatty(),
-                     figures=not args.no_figures)
+    summ = reproduce(
+        args.out, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures
+    )
     print(summary_table(summ))
     print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")
     bad = [f"{sid}/{run}" for sid, s in summ.items() for run, st in s["status"].items() if st != "ok"]

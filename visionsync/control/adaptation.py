@@ -50,7 +50,9 @@ class GradientAdaptation:
         if g.shape == (p,):
             g = np.diag(g)
         if g.shape != (p, p):
-            raise ConfigError(f"gamma must have {p} entries or be {p}x{p} for this model, got shape {g.shape}")
+            raise ConfigError(
+                f"gamma must have {p} entries or be {p}x{p} for this model, got shape {g.shape}"
+            )
         if not np.allclose(g, g.T) or not np.linalg.eigvalsh(g).min() > 0:
             raise ConfigError(f"gamma must be symmetric positive definite, got {g.tolist()}")
         if not dead_zone >= 0:

@@ -223,8 +223,15 @@ class ArmController:
             return None
         v = self._last
         return ControllerState(
-            (v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), (v[10], v[11]),
-            (v[12], v[13]), self._theta_used, v[14],
+            (v[0], v[1]),
+            (v[2], v[3]),
+            (v[4], v[5]),
+            (v[6], v[7]),
+            (v[8], v[9]),
+            (v[10], v[11]),
+            (v[12], v[13]),
+            self._theta_used,
+            v[14],
         )
 
 

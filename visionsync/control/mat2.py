@@ -35,9 +35,7 @@ def mat2(value: ArrayLike, name: str, *, spd: bool = True, allow_zero: bool = Fa
         if allow_zero and np.all(a == 0):
             pass
         elif not eig.min() > 0:
-            raise ConfigError(
-                f"{name} must be positive definite, got eigenvalues {eig.round(6).tolist()}"
-            )
+            raise ConfigError(f"{name} must be positive definite, got eigenvalues {eig.round(6).tolist()}")
     return float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
 
 

@@ -58,7 +58,9 @@ class ArmParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if isinstance(value, bool) or not (
+                isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+            ):
                 raise ConfigError(f"arm parameter {f.name} must be a positive number, got {value!r}")
 
 
@@ -79,9 +81,7 @@ def fk(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float]:
     return l1 * math.cos(q1) + l2 * math.cos(q12), l1 * math.sin(q1) + l2 * math.sin(q12)
 
 
-def jacobian_entries(
-    l1: float, l2: float, q1: float, q2: float
-) -> tuple[float, float, float, float]:
+def jacobian_entries(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float, float, float]:
     """J = dx/dq (eq. 3.5) as (J11, J12, J21, J22)."""
     s1, c1 = math.sin(q1), math.cos(q1)
     s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
@@ -161,9 +161,7 @@ class PlanarKinematics:
     def jacobian_dot(self, q: ArrayLike, q_dot: ArrayLike) -> NDArray[np.float64]:
         """dJ/dt, shape (2, 2), [m/(rad s)] (eq. 3.6, corrected)."""
         q, q_dot = _vec2(q, "q"), _vec2(q_dot, "q_dot")
-        return np.array(
-            jacobian_dot_entries(self.l1, self.l2, q[0], q[1], q_dot[0], q_dot[1])
-        ).reshape(2, 2)
+        return np.array(jacobian_dot_entries(self.l1, self.l2, q[0], q[1], q_dot[0], q_dot[1])).reshape(2, 2)
 
     def jacobian_inv(self, q: ArrayLike, min_abs_sin_q2: float = 0.0) -> NDArray[np.float64]:
         """J^-1, shape (2, 2) (eq. 3.7, corrected); raises SingularityError near q2 = k*pi."""

@@ -34,7 +34,9 @@ def _theta(fig_no: str, title: str, res: dict[str, RunResult], arms: list[str]) 
 
 
 def _joint_tracking(fig_no: str, j: int, r: RunResult) -> Figure:
-    fig, (ax,) = signal_axes(1, f"Fig. {fig_no} (ours): joint {j + 1}, actual and desired (joint space)", height=3.2)
+    fig, (ax,) = signal_axes(
+        1, f"Fig. {fig_no} (ours): joint {j + 1}, actual and desired (joint space)", height=3.2
+    )
     t = r.arrays["t"]
     plot_pair(ax, t, r.arrays["arm/q"][:, j] * DEG, r.arrays["arm/ref"][:, j] * DEG, f"q{j + 1} [deg]")
     return fig
@@ -73,7 +75,9 @@ def _desired(fig_no: str, r: RunResult, P: str, what: str) -> Figure:
 
 
 def _task_error(fig_no: str, j: int, r: RunResult) -> Figure:
-    fig, (ax,) = signal_axes(1, f"Fig. {fig_no} (ours): end-effector error in {_XY[j]} (task space)", height=3.2)
+    fig, (ax,) = signal_axes(
+        1, f"Fig. {fig_no} (ours): end-effector error in {_XY[j]} (task space)", height=3.2
+    )
     ax.plot(r.arrays["t"], r.arrays["arm/error"][:, j] * 1e3)
     ax.set_ylabel(f"x̃{j + 1} [mm]")
     return fig
@@ -124,21 +128,42 @@ FIGURES: dict[str, tuple[str, Any]] = {
     "3.7": ("task_space", lambda res: _task_error("3.7", 0, res["main"])),
     "3.8": ("task_space", lambda res: _task_error("3.8", 1, res["main"])),
     "3.9": ("task_space", lambda res: _theta("3.9", "parameter estimates (task space)", res, ["arm"])),
-    "3.10": ("task_space", lambda res: _torques("3.10", "applied torques (task space)", res["main"], ["arm"])),
+    "3.10": (
+        "task_space",
+        lambda res: _torques("3.10", "applied torques (task space)", res["main"], ["arm"]),
+    ),
     "4.3": ("dual_arm", lambda res: _desired("4.3", res["sync"], "left", "task")),
     "4.4": ("dual_arm", lambda res: _desired("4.4", res["sync"], "left", "joint")),
     "4.5": ("dual_arm", lambda res: _desired("4.5", res["sync"], "right", "task")),
     "4.6": ("dual_arm", lambda res: _desired("4.6", res["sync"], "right", "joint")),
     "4.7": ("dual_arm", lambda res: _ee_tracking("4.7", res["sync"], "left")),
     "4.8": ("dual_arm", lambda res: _ee_tracking("4.8", res["sync"], "right")),
-    "4.9": ("dual_arm", lambda res: _theta("4.9", "parameter estimates (synchronous)", {"sync": res["sync"]},
-                                             ["left", "right"])),
-    "4.10": ("dual_arm", lambda res: _torques("4.10", "applied torques (synchronous)", res["sync"],
-                                              ["left", "right"])),
-    "4.11": ("dual_arm", lambda res: _sync("4.11", "synchronization error, adaptive synchronous", res["sync"])),
-    "4.12": ("dual_arm", lambda res: _sync("4.12", "synchronization error, adaptive task space", res["nosync"])),
-    "5.5": ("pot_carry", lambda res: _sync("5.5", "pot: synchronization error, adaptive task space", res["nosync"])),
-    "5.6": ("pot_carry", lambda res: _sync("5.6", "pot: synchronization error, adaptive synchronous", res["sync"])),
+    "4.9": (
+        "dual_arm",
+        lambda res: _theta(
+            "4.9", "parameter estimates (synchronous)", {"sync": res["sync"]}, ["left", "right"]
+        ),
+    ),
+    "4.10": (
+        "dual_arm",
+        lambda res: _torques("4.10", "applied torques (synchronous)", res["sync"], ["left", "right"]),
+    ),
+    "4.11": (
+        "dual_arm",
+        lambda res: _sync("4.11", "synchronization error, adaptive synchronous", res["sync"]),
+    ),
+    "4.12": (
+        "dual_arm",
+        lambda res: _sync("4.12", "synchronization error, adaptive task space", res["nosync"]),
+    ),
+    "5.5": (
+        "pot_carry",
+        lambda res: _sync("5.5", "pot: synchronization error, adaptive task space", res["nosync"]),
+    ),
+    "5.6": (
+        "pot_carry",
+        lambda res: _sync("5.6", "pot: synchronization error, adaptive synchronous", res["sync"]),
+    ),
     "5.7": ("pot_carry", lambda res: _pot_error("5.7", 0, res)),
     "5.8": ("pot_carry", lambda res: _pot_error("5.8", 1, res)),
 }

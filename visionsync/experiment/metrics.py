@@ -24,7 +24,12 @@ from numpy.typing import NDArray
 __all__ = ["WINDOWS", "compute_metrics", "rmse"]
 
 #: RMSE windows of the thesis: (name, start time [s]).
-WINDOWS: tuple[tuple[str, float], ...] = (("all", 0.0), ("after_1s", 1.0), ("after_2s", 2.0), ("after_6s", 6.0))
+WINDOWS: tuple[tuple[str, float], ...] = (
+    ("all", 0.0),
+    ("after_1s", 1.0),
+    ("after_2s", 2.0),
+    ("after_6s", 6.0),
+)
 
 
 def rmse(t: NDArray[np.float64], e: NDArray[np.float64], t0: float) -> NDArray[np.float64]:

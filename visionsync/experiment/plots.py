@@ -33,8 +33,14 @@ def signal_axes(n: int, title: str, width: float = 7.0, height: float = 2.4) -> 
     return fig, axes
 
 
-def plot_pair(ax: Axes, t: NDArray[np.float64], actual: NDArray[np.float64] | None,
-              desired: NDArray[np.float64] | None, ylabel: str, label: str = "") -> Axes:
+def plot_pair(
+    ax: Axes,
+    t: NDArray[np.float64],
+    actual: NDArray[np.float64] | None,
+    desired: NDArray[np.float64] | None,
+    ylabel: str,
+    label: str = "",
+) -> Axes:
     """Actual (solid) and desired (dashed) of one signal."""
     if desired is not None:
         ax.plot(t, desired, "--", color="k", lw=1.2, label=f"desired {label}".strip())
@@ -47,6 +53,7 @@ def plot_pair(ax: Axes, t: NDArray[np.float64], actual: NDArray[np.float64] | No
 
 def save_figure(fig: Figure, path: Path) -> Path:
     """Save a Figure as PNG atomically."""
+
     def write(p: Path) -> None:
         fig.savefig(p, dpi=110, format="png")
 
@@ -54,8 +61,13 @@ def save_figure(fig: Figure, path: Path) -> Path:
     return Path(path)
 
 
-def _theta_axes(fig_title: str, t: NDArray[np.float64], theta_hat: NDArray[np.float64],
-                theta_true: Sequence[float] | None, label: str = "") -> Figure:
+def _theta_axes(
+    fig_title: str,
+    t: NDArray[np.float64],
+    theta_hat: NDArray[np.float64],
+    theta_true: Sequence[float] | None,
+    label: str = "",
+) -> Figure:
     fig, (ax,) = signal_axes(1, fig_title, height=3.2)
     for k in range(theta_hat.shape[1]):
         line = ax.plot(t, theta_hat[:, k], label=f"Θ̂{k + 1}{label}")[0]
@@ -66,8 +78,13 @@ def _theta_axes(fig_title: str, t: NDArray[np.float64], theta_hat: NDArray[np.fl
     return fig
 
 
-def run_figures(arrays: dict[str, NDArray[np.float64]], arm_names: list[str],
-                spaces: dict[str, str], info: dict, title: str) -> dict[str, Figure]:
+def run_figures(
+    arrays: dict[str, NDArray[np.float64]],
+    arm_names: list[str],
+    spaces: dict[str, str],
+    info: dict,
+    title: str,
+) -> dict[str, Figure]:
     """The standard figures of a run, by file stem."""
     t = arrays["t"]
     figs: dict[str, Figure] = {}
@@ -94,7 +111,9 @@ def run_figures(arrays: dict[str, NDArray[np.float64]], arm_names: list[str],
         axes[0].legend(fontsize=8)
         figs[f"{P}_torque"] = fig
         figs[f"{P}_theta_hat"] = _theta_axes(
-            f"{title}: {P} parameter estimates (dotted: true)", t, arrays[f"{P}/theta_hat"],
+            f"{title}: {P} parameter estimates (dotted: true)",
+            t,
+            arrays[f"{P}/theta_hat"],
             info.get("arms", {}).get(P, {}).get("theta_true"),
         )
     if "sync_error" in arrays:

@@ -24,7 +24,6 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-
 from visionsync.config import ExperimentConfig, loads_config
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
@@ -60,23 +59,39 @@ STUDIES: dict[str, Study] = {
 #: The thesis's published numbers, by study and summary metric (None: stated only as a shape).
 THESIS: dict[str, dict[str, float | None]] = {
     "joint_space": {  # Table 3.2 [deg]
-        "rmse_q1_deg_all": 0.9907, "rmse_q1_deg_after_1s": 0.0357, "rmse_q1_deg_after_2s": 0.0333,
-        "rmse_q2_deg_all": 0.2566, "rmse_q2_deg_after_1s": 0.0185, "rmse_q2_deg_after_2s": 0.0176,
+        "rmse_q1_deg_all": 0.9907,
+        "rmse_q1_deg_after_1s": 0.0357,
+        "rmse_q1_deg_after_2s": 0.0333,
+        "rmse_q2_deg_all": 0.2566,
+        "rmse_q2_deg_after_1s": 0.0185,
+        "rmse_q2_deg_after_2s": 0.0176,
     },
     "task_space": {  # Table 3.3 [m]; Fig. 3.10: "maximum torque applied is less than 100 Nm"
-        "rmse_x1_m_all": 8.231e-5, "rmse_x1_m_after_1s": 7.572e-5, "rmse_x1_m_after_2s": 7.531e-5,
-        "rmse_x2_m_all": 2.519e-4, "rmse_x2_m_after_1s": 8.994e-5, "rmse_x2_m_after_2s": 7.988e-5,
+        "rmse_x1_m_all": 8.231e-5,
+        "rmse_x1_m_after_1s": 7.572e-5,
+        "rmse_x1_m_after_2s": 7.531e-5,
+        "rmse_x2_m_all": 2.519e-4,
+        "rmse_x2_m_after_1s": 8.994e-5,
+        "rmse_x2_m_after_2s": 7.988e-5,
         "peak_torque_Nm": 100.0,
     },
     "dual_arm": {  # Table 4.2 [m] (manipulator 1 = left, 2 = right); Figs. 4.11, 4.12
-        "rmse_x1_left_m_all": 7.072e-4, "rmse_x1_left_m_after_1s": 7.022e-4,
-        "rmse_x1_left_m_after_2s": 6.998e-4, "rmse_x1_left_m_after_6s": 5.009e-4,
-        "rmse_x2_left_m_all": 1.156e-4, "rmse_x2_left_m_after_1s": 1.149e-4,
-        "rmse_x2_left_m_after_2s": 1.144e-4, "rmse_x2_left_m_after_6s": 8.26e-5,
-        "rmse_x1_right_m_all": 0.001, "rmse_x1_right_m_after_1s": 0.001,
-        "rmse_x1_right_m_after_2s": 0.001, "rmse_x1_right_m_after_6s": 8.636e-4,
-        "rmse_x2_right_m_all": 0.002, "rmse_x2_right_m_after_1s": 0.001,
-        "rmse_x2_right_m_after_2s": 9.378e-4, "rmse_x2_right_m_after_6s": 7.083e-4,
+        "rmse_x1_left_m_all": 7.072e-4,
+        "rmse_x1_left_m_after_1s": 7.022e-4,
+        "rmse_x1_left_m_after_2s": 6.998e-4,
+        "rmse_x1_left_m_after_6s": 5.009e-4,
+        "rmse_x2_left_m_all": 1.156e-4,
+        "rmse_x2_left_m_after_1s": 1.149e-4,
+        "rmse_x2_left_m_after_2s": 1.144e-4,
+        "rmse_x2_left_m_after_6s": 8.26e-5,
+        "rmse_x1_right_m_all": 0.001,
+        "rmse_x1_right_m_after_1s": 0.001,
+        "rmse_x1_right_m_after_2s": 0.001,
+        "rmse_x1_right_m_after_6s": 8.636e-4,
+        "rmse_x2_right_m_all": 0.002,
+        "rmse_x2_right_m_after_1s": 0.001,
+        "rmse_x2_right_m_after_2s": 9.378e-4,
+        "rmse_x2_right_m_after_6s": 7.083e-4,
         "max_abs_sync_error_m_sync": None,  # "practically settles to zero"
         "max_abs_sync_error_y_m_nosync": 0.0025,  # "around 2.5 mm in the y axis"
         "max_abs_sync_error_m_nosync": None,
@@ -98,8 +113,9 @@ def _preset(name: str) -> ExperimentConfig:
 def without_sync(cfg: ExperimentConfig) -> ExperimentConfig:
     """The same experiment with K_ε = β = 0 (the task-space controller, sec. 5.2.2)."""
     c = cfg.controller
-    return dc.replace(cfg, name=f"{cfg.name}_nosync",
-                      controller=dc.replace(c, coupling=dc.replace(c.coupling, kind="none")))
+    return dc.replace(
+        cfg, name=f"{cfg.name}_nosync", controller=dc.replace(c, coupling=dc.replace(c.coupling, kind="none"))
+    )
 
 
 def vertical(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -130,7 +146,9 @@ def _run(cfg: ExperimentConfig) -> RunResult:
     return run_experiment(cfg, progress=False)
 
 
-def run_all(configs: dict[Any, ExperimentConfig], workers: int = 2, progress: bool = True) -> dict[Any, RunResult]:
+def run_all(
+    configs: dict[Any, ExperimentConfig], workers: int = 2, progress: bool = True
+) -> dict[Any, RunResult]:
     """Run configs in ``workers`` spawned processes (1: in this process)."""
     keys = list(configs)
     if workers <= 1:
@@ -225,13 +243,19 @@ def reproduce(out: Path, workers: int = 2, progress: bool = True, figures: bool 
     return summ
 
 
-
-
 # ---------------------------------------------------------------------------- sensitivity
 def _timing(physics_dt: float, control_dt: float) -> Variant:
     def apply(cfg: ExperimentConfig) -> ExperimentConfig:
-        return dc.replace(cfg, timing=dc.replace(cfg.timing, physics_dt=physics_dt, control_dt=control_dt,
-                                                 record_dt=max(control_dt, cfg.timing.record_dt)))
+        return dc.replace(
+            cfg,
+            timing=dc.replace(
+                cfg.timing,
+                physics_dt=physics_dt,
+                control_dt=control_dt,
+                record_dt=max(control_dt, cfg.timing.record_dt),
+            ),
+        )
+
     return apply
 
 
@@ -239,13 +263,20 @@ def _gravity_model(cfg: ExperimentConfig) -> ExperimentConfig:
     c = cfg.controller
     ad = c.adaptation
     gamma = tuple(ad.gamma) + (0.1, 0.1)  # type: ignore[operator]
-    return dc.replace(cfg, controller=dc.replace(c, model="planar5", adaptation=dc.replace(
-        ad, gamma=gamma, theta_hat0=tuple(ad.theta_hat0) + (0.0, 0.0))))
+    return dc.replace(
+        cfg,
+        controller=dc.replace(
+            c,
+            model="planar5",
+            adaptation=dc.replace(ad, gamma=gamma, theta_hat0=tuple(ad.theta_hat0) + (0.0, 0.0)),
+        ),
+    )
 
 
 def _arms(**changes: Any) -> Variant:
     def apply(cfg: ExperimentConfig) -> ExperimentConfig:
         return dc.replace(cfg, arms=tuple(dc.replace(a, **changes) for a in cfg.arms))
+
     return apply
 
 
@@ -256,14 +287,20 @@ def _moving_start(cfg: ExperimentConfig) -> ExperimentConfig:
     arms = []
     for a in cfg.arms:
         tr = a.trajectory
-        rate = tuple(v * tr.omega * 3.141592653589793 / 180.0 for v in tr.amplitude) if tr.kind == "sinusoid" else (0.0, 0.0)
+        rate = (
+            tuple(v * tr.omega * 3.141592653589793 / 180.0 for v in tr.amplitude)
+            if tr.kind == "sinusoid"
+            else (0.0, 0.0)
+        )
         arms.append(dc.replace(a, q_dot0=rate))
     return dc.replace(cfg, arms=tuple(arms))
 
 
 def _encoder(cfg: ExperimentConfig) -> ExperimentConfig:
-    return dc.replace(cfg, feedback=dc.replace(cfg.feedback, kind="encoder", counts_per_rev=1 << 19,
-                                               velocity_cutoff_hz=200.0))
+    return dc.replace(
+        cfg,
+        feedback=dc.replace(cfg.feedback, kind="encoder", counts_per_rev=1 << 19, velocity_cutoff_hz=200.0),
+    )
 
 
 #: Interpretation variants: name → (what changes, transform of the reproduction configs).
@@ -283,14 +320,19 @@ VARIANTS: dict[str, tuple[str, Variant]] = {
 KEY_METRICS: dict[str, tuple[str, ...]] = {
     "joint_space": ("rmse_q1_deg_all", "rmse_q1_deg_after_1s", "rmse_q2_deg_all", "rmse_q2_deg_after_1s"),
     "task_space": ("rmse_x1_m_all", "rmse_x2_m_all", "rmse_x2_m_after_1s", "peak_torque_Nm"),
-    "dual_arm": ("rmse_x1_left_m_all", "rmse_x2_right_m_all", "max_abs_sync_error_m_sync",
-                 "max_abs_sync_error_m_nosync"),
+    "dual_arm": (
+        "rmse_x1_left_m_all",
+        "rmse_x2_right_m_all",
+        "max_abs_sync_error_m_sync",
+        "max_abs_sync_error_m_nosync",
+    ),
     "pot_carry": ("max_abs_sync_error_m_sync", "max_abs_sync_error_m_nosync", "max_abs_pot_error_m"),
 }
 
 
-def sensitivity(out: Path, workers: int = 2, progress: bool = True,
-                variants: tuple[str, ...] | None = None) -> dict[str, Any]:
+def sensitivity(
+    out: Path, workers: int = 2, progress: bool = True, variants: tuple[str, ...] | None = None
+) -> dict[str, Any]:
     """Summaries of the reproduction under each interpretation variant; writes JSON and Markdown."""
     names = ("baseline",) + tuple(variants or VARIANTS)
     configs: dict[Any, ExperimentConfig] = {}
@@ -307,8 +349,12 @@ def sensitivity(out: Path, workers: int = 2, progress: bool = True,
             table[v] = {
                 "description": "as reproduced" if v == "baseline" else VARIANTS[v][0],
                 "status": {sid: s["status"] for sid, s in summ.items()},
-                "messages": {f"{k[1]}/{k[2]}": r.message for k, r in results.items() if k[0] == v and r.message},
-                "metrics": {sid: {m: s["metrics"][m]["ours"] for m in KEY_METRICS[sid]} for sid, s in summ.items()},
+                "messages": {
+                    f"{k[1]}/{k[2]}": r.message for k, r in results.items() if k[0] == v and r.message
+                },
+                "metrics": {
+                    sid: {m: s["metrics"][m]["ours"] for m in KEY_METRICS[sid]} for sid, s in summ.items()
+                },
             }
         write_json(tmp / "sensitivity.json", table)
         write_text(tmp / "sensitivity.md", sensitivity_markdown(table))
@@ -323,14 +369,19 @@ def sensitivity_markdown(table: dict[str, Any]) -> str:
         lines.append("| variant | " + " | ".join(f"`{k}`" for k in keys) + " |")
         lines.append("|---|" + "---:|" * len(keys))
         thesis = THESIS[sid]
-        lines.append("| **thesis** | " + " | ".join(
-            f"{thesis[k]:.4g}" if thesis.get(k) is not None else "–" for k in keys) + " |")
+        lines.append(
+            "| **thesis** | "
+            + " | ".join(f"{thesis[k]:.4g}" if thesis.get(k) is not None else "–" for k in keys)
+            + " |"
+        )
         for v, row in table.items():
             diverged = [r for r, st in row["status"][sid].items() if st != "ok"]
             cells = []
             for k in keys:
                 val = row["metrics"][sid][k]
-                cells.append("diverged" if diverged and val is None else (f"{val:.4g}" if val is not None else "–"))
+                cells.append(
+                    "diverged" if diverged and val is None else (f"{val:.4g}" if val is not None else "–")
+                )
             note = f" (diverged: {', '.join(diverged)})" if diverged else ""
             lines.append(f"| {v}{note} | " + " | ".join(cells) + " |")
         lines.append("")

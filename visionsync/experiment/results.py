@@ -91,6 +91,7 @@ def _clean(obj: Any) -> Any:
 
 def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Save named arrays to an ``.npz`` atomically (names keep their '/' separators)."""
+
     def write(p: Path) -> None:
         with open(p, "wb") as f:
             np.savez_compressed(f, **arrays)  # type: ignore[arg-type]

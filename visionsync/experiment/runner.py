@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from itertools import chain
 from typing import Any
 
 import mujoco
@@ -86,7 +84,6 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     dt = timing.control_dt
     arms = exp.arms
     names = [a.config.name for a in arms]
-    two = len(arms) == 2
     torque_limit = cfg.controller.torque_limit
 
     link = exp.link
@@ -95,10 +92,9 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False,
-                   mininterval=0.5)
+        bar = tqdm(total=n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False, mininterval=0.5)
     chunk = max(1, n_ticks // 200)
-    rows: list[tuple[Any, ...]] = []  # raw samples; derived signals are computed afterwards
+    buf: list[float] = []  # raw samples, flat (layout: _derive); derived signals come afterwards
     extras: list[tuple[float, ...]] = []
     coupled = plant.coupled
     m, qpos, qvel, ctrl = plant.model, d.qpos, d.qvel, d.ctrl
@@ -135,8 +131,13 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 ctrl[a1] = tau1
                 ctrl[a2] = tau2
             if k % rec_every == 0:
-                rows.append((t, ql, vl, tuple(obs_list), tuple([c._last for c in ctrls]),
-                             tuple([c._theta_used for c in ctrls])))
+                buf.append(t)
+                buf.extend(ql)
+                buf.extend(vl)
+                for i in range(n_arms):
+                    buf.extend(obs_list[i])
+                    buf.extend(ctrls[i]._last)
+                    buf.extend(ctrls[i]._theta_used)
                 if coupled:
                     extras.append(_coupled_sample(plant, names))
             if k == n_ticks:
@@ -151,7 +152,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     finally:
         if bar is not None:
             bar.close()
-    arrays = _derive(exp, rows, extras)
+    arrays = _derive(exp, buf, extras)
     info = {
         "arms": {
             a.config.name: {
@@ -172,11 +173,28 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
 
 
 #: Columns per arm of a raw sample: true state (4), measured state (4), controller state (15).
-_STATE = ("e1", "e2", "ed1", "ed2", "eps1", "eps2", "ei1", "ei2", "s1", "s2", "qr1", "qr2", "tau1", "tau2", "age")
+_STATE = (
+    "e1",
+    "e2",
+    "ed1",
+    "ed2",
+    "eps1",
+    "eps2",
+    "ei1",
+    "ei2",
+    "s1",
+    "s2",
+    "qr1",
+    "qr2",
+    "tau1",
+    "tau2",
+    "age",
+)
 
 
-def _nonfinite(ql: list[float], vl: list[float], idx: list[tuple[int, int, int, int]],
-               names: list[str]) -> str:
+def _nonfinite(
+    ql: list[float], vl: list[float], idx: list[tuple[int, int, int, int]], names: list[str]
+) -> str:
     for (i1, i2, j1, j2), name in zip(idx, names):
         if not all(math.isfinite(v) for v in (ql[i1], ql[i2], vl[j1], vl[j2])):
             return f"arm {name!r}"
@@ -201,27 +219,29 @@ def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
     return out
 
 
-def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[float, ...]]) -> dict[str, NDArray[np.float64]]:
-    """Named arrays from the raw samples: kinematics and references evaluated vectorized."""
-    n = len(rows)
+def _derive(
+    exp: Experiment, buf: list[float], extras: list[tuple[float, ...]]
+) -> dict[str, NDArray[np.float64]]:
+    """Named arrays from the flat raw samples: kinematics and references evaluated vectorized.
 
-    def column(get: Callable[[tuple[Any, ...]], Any], width: int) -> NDArray[np.float64]:
-        """Stack one field of every sample into shape (n, width) (fromiter: no nested lists)."""
-        flat = np.fromiter(chain.from_iterable(get(r) for r in rows), dtype=float, count=n * width)
-        return flat.reshape(n, width)
-
-    t = np.fromiter((r[0] for r in rows), dtype=float, count=n)
-    ql = column(lambda r: r[1], exp.plant.model.nq)
-    vl = column(lambda r: r[2], exp.plant.model.nv)
+    One raw sample is ``t, qpos (nq), qvel (nv)`` then per arm ``observation (5), controller
+    state (15, ControllerState order) and Θ̂ (p)``.
+    """
+    m = exp.plant.model
+    widths = [5 + 15 + a.model.n_params for a in exp.arms]
+    width = 1 + m.nq + m.nv + sum(widths)
+    raw = np.array(buf, dtype=float).reshape(-1, width)
+    t = raw[:, 0]
+    ql, vl = raw[:, 1 : 1 + m.nq], raw[:, 1 + m.nq : 1 + m.nq + m.nv]
     arrays: dict[str, NDArray[np.float64]] = {"t": t}
     errors_task = []
-    for i, a in enumerate(exp.arms):
+    col = 1 + m.nq + m.nv
+    for a, w in zip(exp.arms, widths):
         P = a.config.name
         p = a.model.n_params
         h = a.handle
-        obs = column(lambda r: r[3][i][1:], 4)  # noqa: B023 - used at once
-        st = column(lambda r: r[4][i], 15)  # noqa: B023
-        theta = column(lambda r: r[5][i], p)  # noqa: B023
+        obs, st, theta = raw[:, col + 1 : col + 5], raw[:, col + 5 : col + 20], raw[:, col + 20 : col + w]
+        col += w
         block = np.concatenate([ql[:, list(h.qpos)], vl[:, list(h.dof)], obs, st, theta], axis=1)
         q, q_dot = block[:, 0:2], block[:, 2:4]
         arrays[f"{P}/q"], arrays[f"{P}/q_dot"] = q, q_dot
@@ -229,10 +249,15 @@ def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[f
         st = block[:, 8:23]
         arrays[f"{P}/eps"], arrays[f"{P}/eps_int"] = st[:, 4:6], st[:, 6:8]
         arrays[f"{P}/s"], arrays[f"{P}/tau"] = st[:, 8:10], st[:, 12:14]
-        arrays[f"{P}/theta_hat"] = block[:, 23:23 + p]
+        arrays[f"{P}/theta_hat"] = block[:, 23 : 23 + p]
         l1, l2 = a.kinematics.l1, a.kinematics.l2
-        x = np.stack([l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 0] + q[:, 1]),
-                      l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 0] + q[:, 1])], axis=-1)
+        x = np.stack(
+            [
+                l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 0] + q[:, 1]),
+                l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 0] + q[:, 1]),
+            ],
+            axis=-1,
+        )
         arrays[f"{P}/x"] = x
         ref = sample(a.trajectory, t)[0] if t.size else np.zeros((0, 2))
         arrays[f"{P}/ref"] = ref
@@ -241,8 +266,13 @@ def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[f
             x_d_base = ref
         else:
             err = q - ref
-            x_d_base = np.stack([l1 * np.cos(ref[:, 0]) + l2 * np.cos(ref[:, 0] + ref[:, 1]),
-                                 l1 * np.sin(ref[:, 0]) + l2 * np.sin(ref[:, 0] + ref[:, 1])], axis=-1)
+            x_d_base = np.stack(
+                [
+                    l1 * np.cos(ref[:, 0]) + l2 * np.cos(ref[:, 0] + ref[:, 1]),
+                    l1 * np.sin(ref[:, 0]) + l2 * np.sin(ref[:, 0] + ref[:, 1]),
+                ],
+                axis=-1,
+            )
         arrays[f"{P}/error"] = err
         arrays[f"{P}/x_task"] = a.handle.to_task(x)
         arrays[f"{P}/x_d_task"] = a.handle.to_task(x_d_base)
@@ -257,7 +287,7 @@ def _derive(exp: Experiment, rows: list[tuple[float, ...]], extras: list[tuple[f
             ex = np.array(extras, dtype=float).reshape(len(extras), -1)
             arrays["object"] = ex[:, 0:2]
             for i, a in enumerate(exp.arms):
-                arrays[f"{a.config.name}/grasp_force"] = ex[:, 2 + 2 * i:4 + 2 * i]
+                arrays[f"{a.config.name}/grasp_force"] = ex[:, 2 + 2 * i : 4 + 2 * i]
             if len(exp.arms) == 2:
                 arrays["internal_force"] = ex[:, 6]
         else:

@@ -73,7 +73,9 @@ def _trajectory(arm: ArmConfig, cfg: ExperimentConfig, handle: ArmHandle) -> Tra
         scale = math.pi / 180.0 if joint else 1.0
         offset = tr.offset or (0.0, 0.0)
         return Sinusoid(
-            (tr.amplitude[0] * scale, tr.amplitude[1] * scale), tr.omega, tr.phase,
+            (tr.amplitude[0] * scale, tr.amplitude[1] * scale),
+            tr.omega,
+            tr.phase,
             (offset[0] * scale, offset[1] * scale),
         )
     if tr.kind == "cubic":
@@ -104,7 +106,11 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
         offset = np.radians(arm.q0_offset_deg)
         if c.space == "task":
             sign = check_task_trajectory(
-                traj, kin, arm=arm.name, elbow=arm.elbow, duration=cfg.duration,
+                traj,
+                kin,
+                arm=arm.name,
+                elbow=arm.elbow,
+                duration=cfg.duration,
                 min_abs_sin_q2=c.singularity_margin,
             )
             p = traj.evaluate(0.0)
@@ -130,26 +136,36 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
             adaptation = FixedParameters(ad.theta_hat0)
         r = c.robust
         robust = (
-            NoRobust() if r.kind == "none"
-            else SignRobust((r.k[0], r.k[1])) if r.kind == "sign"
+            NoRobust()
+            if r.kind == "none"
+            else SignRobust((r.k[0], r.k[1]))
+            if r.kind == "sign"
             else SaturationRobust((r.k[0], r.k[1]), (r.phi[0], r.phi[1]))
         )
         coupling = (
-            CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross"
-            else NoCoupling()
+            CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross" else NoCoupling()
         )
         controller = ArmController(
-            arm.name, surface, lam, k_d, model, adaptation, robust, coupling,
+            arm.name,
+            surface,
+            lam,
+            k_d,
+            model,
+            adaptation,
+            robust,
+            coupling,
             heading=h.base_in_task[2],
         )
         fb = cfg.feedback
         feedback: IdealFeedback | EncoderFeedback = (
-            IdealFeedback() if fb.kind == "ideal"
+            IdealFeedback()
+            if fb.kind == "ideal"
             else EncoderFeedback(fb.counts_per_rev, fb.velocity_cutoff_hz, cfg.timing.control_dt)
         )
         arms.append(
-            ArmSetup(arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float),
-                     feedback, controller, model)
+            ArmSetup(
+                arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float), feedback, controller, model
+            )
         )
     for a in arms:
         plant.set_joint_state(a.config.name, a.q0, a.q_dot0)

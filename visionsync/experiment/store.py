@@ -30,17 +30,22 @@ def write_run(result: RunResult, out: Path, figures: bool = True) -> Path:
     with atomic_dir(out) as tmp:
         write_text(tmp / "config.toml", dumps_config(result.config))
         save_arrays(tmp / "timeseries.npz", result.arrays)
-        write_json(tmp / "metrics.json", {
-            "name": result.config.name,
-            "status": result.status,
-            "message": result.message,
-            "metrics": metrics,
-            "info": result.info,
-        })
+        write_json(
+            tmp / "metrics.json",
+            {
+                "name": result.config.name,
+                "status": result.status,
+                "message": result.message,
+                "metrics": metrics,
+                "info": result.info,
+            },
+        )
         if figures and result.arrays["t"].size > 1:
             names = [a.name for a in result.config.arms]
             spaces = {n: result.config.controller.space for n in names}
-            for stem, fig in run_figures(result.arrays, names, spaces, result.info, result.config.name).items():
+            for stem, fig in run_figures(
+                result.arrays, names, spaces, result.info, result.config.name
+            ).items():
                 save_figure(fig, tmp / "figures" / f"{stem}.png")
     log.info("wrote %s", out)
     return out

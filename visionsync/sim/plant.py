@@ -151,12 +151,8 @@ class Plant:
         self.pot_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pot")
         self.pot_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pot")
         self.pot_mocap = int(m.body_mocapid[self.pot_body]) if self.pot_body >= 0 else -1
-        self.grasp_sites = {
-            p: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"pot/grasp_{p}") for p in arms
-        }
-        self.grasp_eqs = {
-            p: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp_{p}") for p in arms
-        }
+        self.grasp_sites = {p: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"pot/grasp_{p}") for p in arms}
+        self.grasp_eqs = {p: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp_{p}") for p in arms}
         self.coupled = self.pot_body >= 0 and all(e >= 0 for e in self.grasp_eqs.values())
 
     # ----------------------------------------------------------------- resolution
@@ -169,7 +165,9 @@ class Plant:
         links = [_id(m, mujoco.mjtObj.mjOBJ_BODY, P + n, "body") for n in ("link1", "link2")]
         for j in joints:
             if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
-                raise SceneError(f"joint {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)!r} must be a hinge")
+                raise SceneError(
+                    f"joint {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)!r} must be a hinge"
+                )
             if not np.allclose(np.abs(m.jnt_axis[j]), [0, 0, 1], atol=_TOL):
                 raise SceneError(f"arm {prefix!r}: hinge axes must be the z axis of their link bodies")
         for a, j in zip(acts, joints):
