@@ -18,22 +18,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    report = {"control_loop": bench_control_loop(args.ticks, args.repeats)}
+    report = {
+        "control_loop": bench_control_loop(args.ticks, args.repeats),
+        "control_loop_fine_physics": bench_control_loop(args.ticks, args.repeats, physics_dt=1e-4),
+    }
     if args.reproduce:
         report["reproduce"] = bench_reproduce()
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    c = report["control_loop"]
-    print(
-        f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
-        f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
-    )
-    print(
-        f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)"
-    )
-    print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick")
-    print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
+    for key in ("control_loop", "control_loop_fine_physics"):
+        c = report[key]
+        print(
+            f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
+            f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
+        )
+        print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)")
+        print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick   (same simulated time)")
+        print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
     if "reproduce" in report:
         r = report["reproduce"]
         print(

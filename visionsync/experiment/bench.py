@@ -30,11 +30,19 @@ def _preset(name: str) -> ExperimentConfig:
     return loads_config(preset_text(name), name)
 
 
-def bench_control_loop(ticks: int = 5000, repeats: int = 3, scene: str | None = None) -> dict[str, Any]:
-    """Per-tick cost of the closed loop and of a bare mj_step loop of the same scene [µs]."""
+def bench_control_loop(
+    ticks: int = 5000, repeats: int = 3, scene: str | None = None, physics_dt: float | None = None
+) -> dict[str, Any]:
+    """Per-tick cost of the closed loop and of a bare mj_step loop of the same scene [µs].
+
+    The bare loop advances the same simulated time per tick: ``substeps`` mj_step calls when the
+    physics step is finer than the control period.
+    """
     cfg = _preset("pot_carry_encoder")
     if scene:
         cfg = dc.replace(cfg, scene=scene)
+    if physics_dt:
+        cfg = dc.replace(cfg, timing=dc.replace(cfg.timing, physics_dt=physics_dt))
     cfg = dc.replace(cfg, duration=ticks * cfg.timing.control_dt)
     loop, bare = [], []
     for _ in range(repeats):
