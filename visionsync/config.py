@@ -299,7 +299,9 @@ def _validate_arm(arm: ArmConfig, cfg: ExperimentConfig) -> None:
         if cfg.object is None:
             raise ConfigError(f"{where}.trajectory: 'grasp' needs an [object] table")
         if len(tr.grasp) != 2:
-            raise ConfigError(f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)")
+            raise ConfigError(
+                f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)"
+            )
 
 
 # ------------------------------------------------------------------ generic loading
@@ -362,10 +364,16 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 return _convert(a, value, path)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
+        raise ConfigError(
+            errors[0]
+            if len(errors) == 1
+            else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}"
+        )
     if origin is Literal:
         if value not in get_args(tp):
-            raise ConfigError(f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}")
+            raise ConfigError(
+                f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}"
+            )
         return value
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, path)  # type: ignore[arg-type]
@@ -442,9 +450,118 @@ def dumps_config(cfg: ExperimentConfig) -> str:
     text = tomli_w.dumps(to_dict(cfg))
     # tomli_w writes one array entry per line; put short arrays of numbers on one line.
     while True:
-        new = _ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text)
+        new = _ARRAY.sub(
+            lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text
+        )
         if new == text:
             return text
         text = new
 
 
+# ------------------------------------------------------------------ vision (vision-check)
+#: Where a camera model may come from (besides the path of a calibration file).
+CAMERA_MODEL_SOURCES = ("auto", "truth", "calibration")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One scene camera as the vision pipeline renders and models it.
+
+    The lens distortion travels with the camera: every frame of the camera is rendered through
+    it (``DistortingRenderer``), and the ground-truth model carries the same coefficients.
+
+    Attributes:
+        name: camera name in the scene.
+        width: image width [px].
+        height: image height [px].
+        shadows: render shadows (slow on a CPU).
+        distortion: OpenCV lens distortion (k1, k2, p1, p2, k3) of the rendered frames, shape (5,),
+            dimensionless; zeros for MuJoCo's ideal pinhole.
+        model: where the pipeline's camera model comes from: ``"truth"`` (MuJoCo's camera with
+            ``distortion``), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which must
+            exist), ``"auto"`` (that file when present, else truth) or the path of a calibration
+            file.
+    """
+
+    name: str = "overhead"
+    width: int = field(default=640, metadata=_meta("image width [px]", positive=True))
+    height: int = field(default=480, metadata=_meta("image height [px]", positive=True))
+    shadows: bool = False
+    distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
+    model: str = "auto"
+
+    def __post_init__(self) -> None:
+        where = f"cameras[{self.name}]"
+        if not self.name:
+            raise ConfigError("cameras: a camera needs a name")
+        if self.width <= 0 or self.height <= 0:
+            raise ConfigError(f"{where}: width and height must be > 0, got {self.width}x{self.height}")
+        if len(self.distortion) != 5:
+            raise ConfigError(
+                f"{where}.distortion must have 5 entries k1, k2, p1, p2, k3; got {len(self.distortion)}"
+            )
+        if not all(math.isfinite(v) for v in self.distortion):
+            raise ConfigError(f"{where}.distortion must be finite, got {list(self.distortion)}")
+        if not self.model:
+            raise ConfigError(
+                f"{where}.model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or a calibration "
+                "file path; got an empty string"
+            )
+
+    @property
+    def distorted(self) -> bool:
+        """Whether the frames are rendered through a non-ideal lens."""
+        return any(v != 0.0 for v in self.distortion)
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    """What ``visionsync vision-check`` renders and scores.
+
+    Attributes:
+        scene: scene name or MJCF path.
+        cameras: the cameras used; empty: every camera of the scene with :class:`CameraConfig`'s
+            defaults (640 x 480, no distortion, model ``"auto"``).
+        poses: number of arm poses (half on the pot task, half random in view).
+        seed: seed of the pose sampler.
+        blobs: also run the colour-blob detector (a second render per camera).
+    """
+
+    scene: str = "pot_carry"
+    cameras: tuple[CameraConfig, ...] = ()
+    poses: int = field(default=60, metadata=_meta("arm poses", positive=True))
+    seed: int = 0
+    blobs: bool = True
+
+    def __post_init__(self) -> None:
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"cameras: names must be unique, got {names}")
+        if self.poses < 1:
+            raise ConfigError(f"poses must be > 0, got {self.poses}")
+
+
+def loads_vision_config(text: str, source: str = "<string>") -> VisionConfig:
+    """Parse and validate a ``vision-check`` config from TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
+    return from_dict(VisionConfig, data)
+
+
+def load_vision_config(path: str | Path) -> VisionConfig:
+    """Read and validate a ``vision-check`` config file (TOML)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist")
+    return loads_vision_config(p.read_text(), str(p))
+
+
+__all__ += [
+    "CAMERA_MODEL_SOURCES",
+    "CameraConfig",
+    "VisionConfig",
+    "load_vision_config",
+    "loads_vision_config",
+]
