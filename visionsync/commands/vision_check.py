@@ -1,4 +1,19 @@
-"""``visionsync vision-check``: how well the simulated cameras see the markers, in millimetres."""
+"""``visionsync vision-check``: how well the simulated cameras see the markers, in millimetres.
+
+Report (``report.json``, and stdout with ``--json``), besides the per-point detection rates and
+errors through the pipeline's own camera model (``points``), timing and diagnostics:
+
+* ``camera_setup``: per camera ``resolution`` [px], ``shadows``, ``distortion`` (k1, k2, p1, p2,
+  k3 of the rendered frames), ``model_source`` (``auto`` / ``truth`` / ``calibration`` / path as
+  configured), ``pipeline_model`` (``truth`` or ``calibrated``: what ``points`` was measured with)
+  and ``calibration_file`` (the file behind ``calibrated``, or null).
+* ``model_comparison``: per camera, the same frames measured through every available model:
+  ``models`` (``["truth"]`` or ``["truth", "calibrated"]``), ``pipeline_model``,
+  ``calibration_file``; ``points`` -> point -> ``truth`` / ``calibrated`` -> ``n``, ``mean``,
+  ``p95``, ``max`` [mm] of the world-position error in the frames where the marker is fully
+  visible, and ``ratio_mean`` (calibrated mean / truth mean; null without a calibration); and the
+  same pooled over ``all_points`` and over the ``end_effector`` points.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +26,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
 from visionsync.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -24,17 +40,35 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "Render the scene from its camera(s) over arm poses covering the workspace, detect "
             "every ArUco marker (and colour blob), convert to world positions and report, per "
             "point, the detection rate and the position error against MuJoCo's ground truth, "
-            "plus render/detect time per frame next to a bare Renderer.render()."
+            "plus render/detect time per frame next to a bare Renderer.render(). The pipeline "
+            "measures with the camera model --camera-model chooses, and the report also gives "
+            "every point's world error through the ground-truth model and through the "
+            "calibrated one (when a calibration file exists): the cost of calibration error. "
+            "Settings come from --config FILE.toml (a [[cameras]] table per camera: name, "
+            "width, height, shadows, distortion, model); flags given on the command line "
+            "override the file."
         ),
+        epilog=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scene", default="pot_carry", help="scene name or MJCF path")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE.toml",
+                   help="vision config (scene, poses, seed, blobs, [[cameras]])")
+    p.add_argument("--scene", default=None, help="scene name or MJCF path (default pot_carry)")
     p.add_argument("--camera", action="append", default=[],
-                   help="camera to use (repeatable; default: every camera of the scene)")
-    p.add_argument("--resolution", default="640x480", help="WxH (default 640x480)")
-    p.add_argument("--poses", type=int, default=60, help="number of arm poses (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the pose sampler")
-    p.add_argument("--shadows", action="store_true", help="render shadows (slow on a CPU)")
+                   help="camera to use (repeatable; default: the config's cameras, else every "
+                   "camera of the scene)")
+    p.add_argument("--resolution", default=None, help="WxH for every camera (default 640x480)")
+    p.add_argument("--poses", type=int, default=None, help="number of arm poses (default 60)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the pose sampler (default 0)")
+    p.add_argument("--shadows", action="store_true", default=None,
+                   help="render shadows (slow on a CPU)")
     p.add_argument("--no-blobs", action="store_true", help="skip the colour-blob detector")
+    p.add_argument("--distortion", default=None, metavar="k1,k2,p1,p2,k3",
+                   help="lens distortion of every camera's frames (default none)")
+    p.add_argument("--camera-model", default=None, metavar="{auto,truth,calibration,PATH}",
+                   help="camera model of the pipeline: auto (calibration/<scene>_<camera>.yaml "
+                   "when present, else truth; the default), truth, calibration (that file, "
+                   "required) or the path of a calibration file")
     p.add_argument("--out", type=Path, default=Path("results/vision_check"),
                    help="folder for report.json and error_vs_position.png")
     p.add_argument("--video", action="store_true", help="also write video.mp4 (H.264)")
@@ -69,6 +103,22 @@ def _summary(report: dict[str, Any]) -> str:
         lines.append(f"{p:14s} {'fused':9s} {f(e['detection_rate'], 8)} {f(e['error_mm_mean'])} "
                      f"{f(e['error_mm_p95'])} {f(e['error_mm_max'])}")
     lines.append(f"wrong ids: {report['wrong_ids']}")
+    for c, cmp in report.get("model_comparison", {}).items():
+        setup = report["camera_setup"][c]
+        dist = ", ".join(f"{v:g}" for v in setup["distortion"])
+        lines.append(f"{c}: world error through each camera model (lens distortion {dist}; "
+                     f"pipeline uses {cmp['pipeline_model']}"
+                     + (f", file {cmp['calibration_file']}" if cmp["calibration_file"] else "")
+                     + ")")
+        labels = cmp["models"]
+        head = "".join(f" {lab + ' mean':>15s} {lab + ' max':>14s}" for lab in labels)
+        lines.append(f"  {'point':14s}{head} {'ratio':>6s}  [mm]")
+        rows = list(cmp["points"].items()) + [("all points", cmp["all_points"]),
+                                              ("end effectors", cmp["end_effector"])]
+        for p, e in rows:
+            vals = "".join(f" {f(e[lab]['mean'], 15)} {f(e[lab]['max'], 14)}" for lab in labels)
+            ratio = f"{e['ratio_mean']:6.2f}" if e["ratio_mean"] is not None else "     -"
+            lines.append(f"  {p:14s}{vals} {ratio}")
     for c in report["cameras"]:
         cf, ef = report["corner_fit"][c], report["edge_fit"][c]
         if cf["n"] and ef["n"]:
@@ -91,16 +141,60 @@ def _summary(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _vision_config(args: argparse.Namespace) -> VisionConfig:
+    """The config file (or the defaults), with every flag given on the command line applied."""
+    from dataclasses import replace
+
+    from visionsync.config import load_vision_config
+    from visionsync.experiment.vision_check import parse_resolution
+    from visionsync.sensing.distortion import parse_distortion
+
+    cfg = load_vision_config(args.config) if args.config is not None else VisionConfig()
+    top: dict[str, Any] = {}
+    if args.scene is not None:
+        top["scene"] = args.scene
+    if args.poses is not None:
+        if args.poses < 1:
+            raise ConfigError(f"--poses must be >= 1, got {args.poses}")
+        top["poses"] = args.poses
+    if args.seed is not None:
+        top["seed"] = args.seed
+    if args.no_blobs:
+        top["blobs"] = False
+    cam: dict[str, Any] = {}
+    if args.resolution is not None:
+        cam["width"], cam["height"] = parse_resolution(args.resolution)
+    if args.shadows:
+        cam["shadows"] = True
+    if args.distortion is not None:
+        cam["distortion"] = parse_distortion(args.distortion)
+    if args.camera_model is not None:
+        if not args.camera_model.strip():
+            raise ConfigError(f"--camera-model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or "
+                              "a calibration file path")
+        cam["model"] = args.camera_model
+    cameras = list(cfg.cameras)
+    if args.camera:
+        by_name = {c.name: c for c in cameras}
+        cameras = [by_name.get(n, CameraConfig(name=n)) for n in args.camera]
+    if cam and not cameras:
+        # Every camera of the scene, each with the flags applied.
+        import mujoco
+
+        from visionsync.sensing.camera import camera_names
+        from visionsync.sim.plant import resolve_scene_path
+
+        model = mujoco.MjModel.from_xml_path(str(resolve_scene_path(top.get("scene", cfg.scene))))
+        cameras = [CameraConfig(name=n) for n in camera_names(model)]
+    cameras = [replace(c, **cam) for c in cameras]
+    return replace(cfg, cameras=tuple(cameras), **top)
+
+
 def run(args: argparse.Namespace) -> int:
-    from visionsync.experiment.vision_check import VisionCheckConfig, parse_resolution, run_vision_check
+    from visionsync.experiment.vision_check import run_vision_check
     from visionsync.experiment.vision_plots import error_vs_position
 
-    width, height = parse_resolution(args.resolution)
-    if args.poses < 1:
-        raise ConfigError(f"--poses must be >= 1, got {args.poses}")
-    cfg = VisionCheckConfig(scene=args.scene, cameras=tuple(args.camera), width=width,
-                            height=height, n_poses=args.poses, seed=args.seed,
-                            shadows=args.shadows, blobs=not args.no_blobs)
+    cfg = _vision_config(args)
     video = args.out / "video.mp4" if args.video else None
     if video is not None:
         video.parent.mkdir(parents=True, exist_ok=True)

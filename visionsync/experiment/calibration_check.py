@@ -1,9 +1,9 @@
 """What calibration error costs: marker world positions through the true vs a calibrated model.
 
 The scene is rendered through the camera's (distorted) lens over workspace poses; the same
-ArUco detections are turned into world positions twice, once with the ground-truth camera model
-(MuJoCo's pinhole plus the applied lens distortion) and once with the calibrated one, and both
-are scored against MuJoCo's true site positions.
+frames go through the marker pipeline (rectify, detect, measure) once with the ground-truth camera
+model (MuJoCo's pinhole plus the applied lens distortion) and once with the calibrated one, and
+both are scored against MuJoCo's true site positions.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.detect import ArucoMarkerDetector
 from visionsync.sensing.distortion import DistortingRenderer
 from visionsync.sensing.markers import MarkerLayout
-from visionsync.sensing.pose import measure_markers
+from visionsync.sensing.pipeline import MarkerPipeline
 from visionsync.sensing.render import RenderSettings
 from visionsync.sim.plant import Plant
 
@@ -67,15 +67,17 @@ def compare_camera_models(
         truth = renderer.true_camera(m, d)
         models = {"truth": truth, **models}
         detector = ArucoMarkerDetector(layout.dictionary, set(layout.by_id))
+        pipes = {label: MarkerPipeline(layout, cam, detector, pnp=False)
+                 for label, cam in models.items()}
         rng = np.random.default_rng(seed)
         poses = workspace_poses(plant, layout.arms, [truth], layout, rng, n_poses)
         ee: dict[str, list[float]] = {k: [] for k in models}
         every: dict[str, list[float]] = {k: [] for k in models}
         for k, pose in enumerate(poses):
             set_pose(plant, pose)
-            dets = detector.detect(renderer.render(d))
-            for label, cam in models.items():
-                meas = measure_markers(layout, cam, dets, float(k), pnp=False)
+            frame = renderer.render(d)
+            for label, pipe in pipes.items():
+                meas = pipe.observe(frame, float(k)).measurements
                 for mk in layout.markers:
                     mres = meas[mk.point]
                     if not mres.seen:

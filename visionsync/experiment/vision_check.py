@@ -2,6 +2,12 @@
 
 This module wires the plant (``visionsync.sim``) to the sensors (``visionsync.sensing``); neither
 of those imports the other.
+
+Each camera is configured by a :class:`~visionsync.config.CameraConfig`: its frames are rendered
+through its lens distortion (``DistortingRenderer``), and the pipeline
+(:class:`~visionsync.sensing.pipeline.MarkerPipeline`: rectify, detect, measure) runs with the
+camera model the config chooses (ground truth or calibration file). The same frames also go
+through the pipeline with the other model, so the report prices calibration error per point.
 """
 
 from __future__ import annotations
@@ -10,7 +16,7 @@ import logging
 import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,26 +25,29 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.config import CameraConfig, VisionConfig
 from visionsync.dynamics.arm import PlanarKinematics
-from visionsync.errors import ConfigError, TrajectoryError
+from visionsync.errors import CalibrationError, ConfigError, TrajectoryError
+from visionsync.sensing.calibration import CALIBRATION_DIR, default_calibration_name, load_camera_model
 from visionsync.sensing.camera import CameraModel, camera_names
 from visionsync.sensing.detect import ArucoMarkerDetector, BlobDetector, MarkerDetection
+from visionsync.sensing.distortion import DistortingRenderer, LensDistortion
 from visionsync.sensing.edges import corner_offsets, edge_offsets, fit_shift_inset
 from visionsync.sensing.markers import MarkerLayout
+from visionsync.sensing.pipeline import MarkerPipeline, Observation
 from visionsync.sensing.pose import (
     ArmFrame,
     PointMeasurement,
     fuse,
     joint_angles_from_points,
     measure_blobs,
-    measure_markers,
 )
 from visionsync.sensing.render import CameraRenderer, RenderSettings, gl_info
 from visionsync.sim.markers import BLOB_GROUP
 from visionsync.sim.plant import Plant
 
-__all__ = ["VisionCheckConfig", "parse_resolution", "workspace_poses", "set_pose", "plate_area_px",
-           "run_vision_check", "bare_render_ms"]
+__all__ = ["CameraSetup", "camera_setup", "parse_resolution", "workspace_poses", "set_pose",
+           "plate_area_px", "run_vision_check", "bare_render_ms"]
 
 log = logging.getLogger(__name__)
 
@@ -48,30 +57,88 @@ WRONG_ID_PX = 10.0
 FULL_VIEW_FRACTION = 0.97
 
 
+#: Lens models that move an image point by more than this [px] count as different lenses.
+LENS_MISMATCH_PX = 1.0
+
+
 @dataclass(frozen=True)
-class VisionCheckConfig:
-    """What ``vision-check`` renders.
+class CameraSetup:
+    """One camera of the check: its configuration and the models its frames are measured with.
 
     Attributes:
-        scene: scene name or MJCF path.
-        cameras: cameras to use; empty = every camera of the scene.
-        width: image width [px].
-        height: image height [px].
-        n_poses: number of arm poses (half on the pot task, half random in view).
-        seed: seed of the pose sampler.
-        shadows: render shadows.
-        blobs: also run the colour-blob detector (second render per camera).
+        cfg: the camera's configuration.
+        truth: ground-truth model (MuJoCo's camera with ``cfg.distortion``).
+        models: label -> model the frames are measured with: ``"truth"`` always, ``"calibrated"``
+            when a calibration file is chosen or (for ``truth``/``auto``) exists.
+        chosen: label of the pipeline's own model (``"truth"`` or ``"calibrated"``).
+        calibration_file: the file behind ``"calibrated"``, if any.
     """
 
-    scene: str = "pot_carry"
-    cameras: tuple[str, ...] = ()
-    width: int = 640
-    height: int = 480
-    n_poses: int = 60
-    seed: int = 0
-    shadows: bool = False
-    blobs: bool = True
-    extra: dict[str, Any] = field(default_factory=dict)
+    cfg: CameraConfig
+    truth: CameraModel
+    models: dict[str, CameraModel]
+    chosen: str
+    calibration_file: Path | None
+
+
+def _lens_mismatch_px(a: CameraModel, b: CameraModel) -> float:
+    """Largest distance [px] between where two lens models put points of ``b``'s image."""
+    u, v = np.meshgrid(np.linspace(0, b.width - 1, 9), np.linspace(0, b.height - 1, 7))
+    xn = (np.column_stack([u.ravel(), v.ravel()]) - b.K[:2, 2]) / np.diag(b.K)[:2]
+    da = LensDistortion(np.asarray(a.dist)).distort(xn)
+    db = LensDistortion(np.asarray(b.dist)).distort(xn)
+    return float(np.max(np.linalg.norm(da - db, axis=1)) * b.K[0, 0])
+
+
+def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSetup:
+    """Resolve ``cfg.model`` into the pipeline's model and the models compared.
+
+    ``"auto"`` uses ``calibration/<scene>_<camera>.yaml`` when it exists and fits the camera; a
+    file that does not fit (other image size or camera) is logged and the truth used. An explicit
+    ``"calibration"`` or path must load.
+
+    Raises:
+        CalibrationError: the chosen calibration file is missing, malformed or for another
+            camera or image size.
+    """
+    src = cfg.model
+    default = CALIBRATION_DIR / default_calibration_name(scene, cfg.name)
+    models: dict[str, CameraModel] = {"truth": truth}
+    file: Path | None = None
+    chosen = "truth"
+    if src == "truth" or src == "auto":
+        if default.is_file():
+            try:
+                models["calibrated"] = load_camera_model(default, truth=truth, scene=scene)
+                file = default
+            except CalibrationError as exc:
+                log.warning("camera %r: calibration file not usable, using the ground truth (%s)",
+                            cfg.name, exc)
+        if src == "auto" and "calibrated" in models:
+            chosen = "calibrated"
+    else:
+        file = default if src == "calibration" else Path(src)
+        models["calibrated"] = load_camera_model(file, truth=truth, scene=scene)
+        chosen = "calibrated"
+    if "calibrated" in models:
+        mismatch = _lens_mismatch_px(models["calibrated"], truth)
+        if mismatch > LENS_MISMATCH_PX:
+            log.warning(
+                "camera %r: the calibration %s describes another lens than the frames are rendered "
+                "with (distortion %s vs %s moves points by up to %.1f px); recalibrate with "
+                "`visionsync calibrate --distortion`", cfg.name, file,
+                np.round(models["calibrated"].dist, 4).tolist(), list(cfg.distortion), mismatch)
+    log.info("camera %r: pipeline uses the %s model%s", cfg.name, chosen,
+             f" ({file})" if chosen == "calibrated" else "")
+    return CameraSetup(cfg, truth, models, chosen, file)
+
+
+def _renderer(model: mujoco.MjModel, cfg: CameraConfig, settings: RenderSettings
+              ) -> CameraRenderer | DistortingRenderer:
+    """A plain renderer for an ideal lens, a distorting one otherwise."""
+    if cfg.distorted:
+        return DistortingRenderer(model, cfg.name, cfg.distortion, settings)
+    return CameraRenderer(model, cfg.name, settings)
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -180,11 +247,14 @@ def bare_render_ms(model: mujoco.MjModel, data: mujoco.MjData, camera: str, widt
 
 
 def _timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
-            renderers: dict[str, CameraRenderer], detector: ArucoMarkerDetector,
-            model: mujoco.MjModel, data: mujoco.MjData, cfg: VisionCheckConfig,
+            renderers: dict[str, CameraRenderer | DistortingRenderer],
+            pipes: dict[str, MarkerPipeline], model: mujoco.MjModel, data: mujoco.MjData,
             rounds: int = 2) -> tuple[dict[str, list[float]], dict[str, list[float]],
                                       dict[str, float]]:
     """Render+detect and bare-render times [ms], in alternating blocks over the same poses.
+
+    "Detect" includes rectifying the frame with the pipeline's model (a remap when it has lens
+    distortion); "render" includes the distortion remap of a distorted camera.
 
     Timed apart from the scoring loop, whose segmentation and blob renders switch GL contexts
     between frames (a context switch costs as much as a frame on a software rasteriser).
@@ -193,7 +263,7 @@ def _timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
     detect_ms: dict[str, list[float]] = defaultdict(list)
     bare_ms: dict[str, list[float]] = defaultdict(list)
     for c, r in renderers.items():
-        bare = mujoco.Renderer(model, height=cfg.height, width=cfg.width)
+        bare = mujoco.Renderer(model, height=r.height, width=r.width)
         try:
             for _ in range(rounds):
                 for pose in poses:
@@ -201,7 +271,7 @@ def _timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
                     t0 = time.perf_counter()
                     img = r.render(data)
                     t1 = time.perf_counter()
-                    detector.detect(img)
+                    pipes[c].detector.detect(pipes[c].rectifier.rectify(img))
                     t2 = time.perf_counter()
                     render_ms[c].append(1e3 * (t1 - t0))
                     detect_ms[c].append(1e3 * (t2 - t1))
@@ -292,13 +362,51 @@ class _Video:
 
 
 # --------------------------------------------------------------------------- the check
-def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
+def _compare(cmp_err: dict[str, dict[str, dict[str, list[float]]]], setups: dict[str, CameraSetup],
+             layout: MarkerLayout) -> dict[str, Any]:
+    """The ``model_comparison`` section: per camera and point, error stats through each model."""
+    out: dict[str, Any] = {}
+    for c, s in setups.items():
+        labels = list(s.models)
+        points = {}
+        for mk in sorted(layout.markers, key=lambda x: x.marker_id):
+            entry: dict[str, Any] = {lab: _stats_mm(cmp_err[c][lab][mk.point]) for lab in labels}
+            entry["ratio_mean"] = _ratio(entry, labels)
+            points[mk.point] = entry
+        pooled: dict[str, Any] = {}
+        for group, keep in (("all_points", lambda p: True), ("end_effector", lambda p: p.endswith("/ee"))):
+            g: dict[str, Any] = {
+                lab: _stats_mm([e for p, v in cmp_err[c][lab].items() if keep(p) for e in v])
+                for lab in labels
+            }
+            g["ratio_mean"] = _ratio(g, labels)
+            pooled[group] = g
+        out[c] = {
+            "models": labels,
+            "pipeline_model": s.chosen,
+            "calibration_file": str(s.calibration_file) if s.calibration_file else None,
+            "points": points,
+            **pooled,
+        }
+    return out
+
+
+def _ratio(entry: dict[str, Any], labels: list[str]) -> float | None:
+    """Mean error through the calibrated model over that through the truth (None if absent)."""
+    if "calibrated" not in labels:
+        return None
+    a, b = entry["calibrated"]["mean"], entry["truth"]["mean"]
+    return float(a / b) if a is not None and b else None
+
+
+def run_vision_check(cfg: VisionConfig, video: Path | None = None
                      ) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
     """Run the check; returns (JSON-able report, arrays for the figure).
 
     Raises:
         SceneError / ConfigError / RenderError: unknown scene or camera, resolution above the
             offscreen buffer, no GL backend, duplicated marker id.
+        CalibrationError: a chosen calibration file is missing, malformed or does not fit.
     """
     plant = Plant(cfg.scene, ())
     m, d = plant.model, plant.data
@@ -307,27 +415,47 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
     plant = Plant(cfg.scene, tuple(arms))
     m, d = plant.model, plant.data
     available = camera_names(m)
-    names = list(cfg.cameras) or available
+    cam_cfgs = list(cfg.cameras) or [CameraConfig(name=c) for c in available]
+    names = [c.name for c in cam_cfgs]
     for c in names:
         if c not in available:
             raise ConfigError(f"unknown camera {c!r} in scene {cfg.scene!r}; available cameras: "
                               f"{', '.join(available)}")
-    settings = RenderSettings(width=cfg.width, height=cfg.height, shadows=cfg.shadows)
-    renderers = {c: CameraRenderer(m, c, settings) for c in names}
-    blob_settings = RenderSettings(width=cfg.width, height=cfg.height, shadows=cfg.shadows,
-                                   geom_groups=(0, 1, BLOB_GROUP))
-    blob_renderers = ({c: CameraRenderer(m, c, blob_settings) for c in names}
-                      if cfg.blobs and layout.blobs else {})
-    cams = {c: CameraModel.from_mujoco(m, d, c, cfg.width, cfg.height) for c in names}
+    scene_name = Path(cfg.scene).stem
+    setups: dict[str, CameraSetup] = {}
+    for cc in cam_cfgs:
+        ideal = CameraModel.from_mujoco(m, d, cc.name, cc.width, cc.height)
+        setups[cc.name] = camera_setup(cc, replace(ideal, dist=np.asarray(cc.distortion)),
+                                       scene_name)
+    cams = {c: s.truth for c, s in setups.items()}
     for cam in cams.values():
         layout.check_pixel_size(cam, d)
     detector = ArucoMarkerDetector(layout.dictionary, set(layout.by_id))
+    pipes = {c: {lab: MarkerPipeline(layout, model, detector) for lab, model in s.models.items()}
+             for c, s in setups.items()}
+    chosen = {c: pipes[c][s.chosen] for c, s in setups.items()}
+    renderers: dict[str, CameraRenderer | DistortingRenderer] = {}
+    blob_renderers: dict[str, CameraRenderer | DistortingRenderer] = {}
+    try:
+        for cc in cam_cfgs:
+            renderers[cc.name] = _renderer(
+                m, cc, RenderSettings(width=cc.width, height=cc.height, shadows=cc.shadows))
+            if cfg.blobs and layout.blobs:
+                blob_renderers[cc.name] = _renderer(
+                    m, cc, RenderSettings(width=cc.width, height=cc.height, shadows=cc.shadows,
+                                          geom_groups=(0, 1, BLOB_GROUP)))
+    except Exception:
+        for r in list(renderers.values()) + list(blob_renderers.values()):
+            r.close()
+        raise
     blob_detector = BlobDetector({p: b.hue for p, b in layout.blobs.items()})
     frames = {p: ArmFrame.from_model(m, d, p) for p in arms}
     rng = np.random.default_rng(cfg.seed)
-    poses = workspace_poses(plant, arms, list(cams.values()), layout, rng, cfg.n_poses)
+    poses = workspace_poses(plant, arms, list(cams.values()), layout, rng, cfg.poses)
 
     err: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    cmp_err: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(list)))
     seen = defaultdict(lambda: defaultdict(int))
     full = defaultdict(lambda: defaultdict(int))
     full_any: dict[str, set[int]] = defaultdict(set)
@@ -351,13 +479,19 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
             per_cam: dict[str, dict[str, PointMeasurement]] = {}
             drawn = []
             for c, r in renderers.items():
-                cam = cams[c]
-                img = r.render(d)
-                dets = detector.detect(img)
-                gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+                cam, setup, pipe = cams[c], setups[c], chosen[c]
+                frame = r.render(d)
+                # One pipeline, run once per camera model on the same frame.
+                obs: dict[str, Observation] = {
+                    lab: (pipes[c][lab].observe(frame, t_capture)) for lab in setup.models
+                }
+                own, ref = obs[setup.chosen], obs["truth"]
+                view, dets, meas = own.camera, own.detections, own.measurements
+                # Diagnostics of the rendering against the true model: the truth-rectified image.
+                gray = cv2.cvtColor(ref.image, cv2.COLOR_RGB2GRAY)
+                ref_by_id = {x.marker_id: x for x in ref.detections}
                 seg = r.segmentation(d)
                 counts = np.bincount(seg[seg >= 0].ravel(), minlength=m.ngeom)
-                meas = measure_markers(layout, cam, dets, t_capture)
                 per_cam[c] = meas
                 det_by_id = {x.marker_id: x for x in dets}
                 fully_now: set[str] = set()
@@ -368,33 +502,40 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                     if fully:
                         fully_now.add(mk.point)
                         full_any[mk.point].add(k)
+                        for lab, ob in obs.items():
+                            om = ob.measurements[mk.point]
+                            if om.seen:
+                                cmp_err[c][lab][mk.point].append(
+                                    float(np.linalg.norm(om.p_world - truth[mk.point])))
                     mres = meas[mk.point]
                     det = det_by_id.get(mk.marker_id)
-                    true_uv = cam.project(mk.corners_world(d))
                     if det is not None:
-                        centre_true = cam.project(d.site_xpos[mk.site][None])[0]
+                        centre_true = view.project(d.site_xpos[mk.site][None])[0]
                         if np.linalg.norm(det.centre - centre_true) > WRONG_ID_PX:
                             wrong_ids += 1
                             continue
                         if fully:
                             seen[c][mk.point] += 1
                             seen_any[mk.point].add(k)
-                            nrm, off = corner_offsets(det.corners, true_uv)
-                            corner_fit[c].append(np.column_stack([nrm, off]))
-                            side = det.side_px
-                            es = edge_offsets(gray, true_uv, side / cells)
-                            if len(es.offsets):
-                                edge_fit[c].append(np.column_stack([es.normals, es.offsets]))
+                            rdet = ref_by_id.get(mk.marker_id)
+                            if rdet is not None:
+                                true_uv = ref.camera.project(mk.corners_world(d))
+                                nrm, off = corner_offsets(rdet.corners, true_uv)
+                                corner_fit[c].append(np.column_stack([nrm, off]))
+                                es = edge_offsets(gray, true_uv, rdet.side_px / cells)
+                                if len(es.offsets):
+                                    edge_fit[c].append(np.column_stack([es.normals, es.offsets]))
                     if fully and mres.seen:
                         e = float(np.linalg.norm(mres.p_world - truth[mk.point]))
                         err[c][mk.point].append(e)
                         err[c][mk.point + "#pnp"].append(
                             float(np.linalg.norm(mres.p_world_pnp - truth[mk.point])))
+                        uv = pipe.rectifier.to_frame(mres.pixel[None])[0]
                         fig_rows.append([list(cams).index(c), mk.marker_id,
-                                         *truth[mk.point][:2], e, *mres.pixel])
+                                         *truth[mk.point][:2], e, *uv])
                 if c in blob_renderers:
-                    bimg = blob_renderers[c].render(d)
-                    bmeas = measure_blobs(layout, cam, blob_detector.detect(bimg), t_capture, d)
+                    bimg = pipe.rectifier.rectify(blob_renderers[c].render(d))
+                    bmeas = measure_blobs(layout, view, blob_detector.detect(bimg), t_capture, d)
                     for p, bm in bmeas.items():
                         if p not in fully_now:
                             continue
@@ -411,7 +552,10 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                         dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
                         q_err_cam[arm][c].append(np.degrees(np.abs(dq)))
                 if video is not None:
-                    drawn.append(_draw(img, cam, dets, truth, layout))
+                    in_frame = [replace(x, corners=pipe.rectifier.to_frame(x.corners),
+                                        centre=pipe.rectifier.to_frame(x.centre[None])[0])
+                                for x in dets]
+                    drawn.append(_draw(frame, cam, in_frame, truth, layout))
             fused = {}
             for mk in layout.markers:
                 fm = fuse([per_cam[c][mk.point] for c in names])
@@ -426,11 +570,14 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
                     dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
                     q_err[arm].append(np.degrees(np.abs(dq)))
             if video is not None:
-                frame = np.concatenate(drawn, axis=1)
+                tallest = max(x.shape[0] for x in drawn)
+                drawn = [np.pad(x, ((0, tallest - x.shape[0]), (0, 0), (0, 0)), constant_values=255)
+                         for x in drawn]
+                frame_all = np.concatenate(drawn, axis=1)
                 if writer is None:
-                    writer = _Video(video, (frame.shape[1], frame.shape[0]), fps=4.0)
-                writer.write(frame)
-        render_ms, detect_ms, bare = _timing(plant, poses, renderers, detector, m, d, cfg)
+                    writer = _Video(video, (frame_all.shape[1], frame_all.shape[0]), fps=4.0)
+                writer.write(frame_all)
+        render_ms, detect_ms, bare = _timing(plant, poses, renderers, chosen, m, d)
     finally:
         for r in list(renderers.values()) + list(blob_renderers.values()):
             r.close()
@@ -439,10 +586,10 @@ def run_vision_check(cfg: VisionCheckConfig, video: Path | None = None
 
     any_rate = {p: (len(seen_any[p] & full_any[p]) / len(full_any[p])) if full_any[p] else None
                 for p in layout.by_point}
-    report = _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, any_rate,
-                     q_err,
-                     q_err_cam, render_ms, detect_ms, bare, corner_fit, edge_fit, wrong_ids,
-                     detector.rejected_ids, writer)
+    report = _report(cfg, setups, names, cams, layout, arms, poses, err, seen, full, fused_err,
+                     any_rate, q_err, q_err_cam, render_ms, detect_ms, bare, corner_fit, edge_fit,
+                     wrong_ids, detector.rejected_ids, writer)
+    report["model_comparison"] = _compare(cmp_err, setups, layout)
     arrays = {"rows": np.array(fig_rows).reshape(-1, 7), "cameras": np.array(names)}
     return report, arrays
 
@@ -460,10 +607,9 @@ def _fit(chunks: list[NDArray[np.float64]]) -> dict[str, Any]:
             "n": int(len(a))}
 
 
-def _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, any_rate, q_err,
-            q_err_cam,
-            render_ms, detect_ms, bare, corner_fit, edge_fit, wrong_ids, rejected, writer
-            ) -> dict[str, Any]:
+def _report(cfg, setups, names, cams, layout, arms, poses, err, seen, full, fused_err, any_rate,
+            q_err, q_err_cam, render_ms, detect_ms, bare, corner_fit, edge_fit, wrong_ids,
+            rejected, writer) -> dict[str, Any]:
     n = len(poses)
     points: dict[str, Any] = {}
     for mk in sorted(layout.markers, key=lambda x: x.marker_id):
@@ -513,10 +659,17 @@ def _report(cfg, names, cams, layout, arms, poses, err, seen, full, fused_err, a
         joint[arm] = entry
     return {
         "scene": cfg.scene,
-        "resolution": [cfg.width, cfg.height],
+        "resolution": [cams[names[0]].width, cams[names[0]].height],
         "cameras": names,
         "frames": n,
-        "shadows": cfg.shadows,
+        "shadows": any(s.cfg.shadows for s in setups.values()),
+        "camera_setup": {
+            c: {"resolution": [s.cfg.width, s.cfg.height], "shadows": s.cfg.shadows,
+                "distortion": list(s.cfg.distortion), "model_source": s.cfg.model,
+                "pipeline_model": s.chosen,
+                "calibration_file": str(s.calibration_file) if s.calibration_file else None}
+            for c, s in setups.items()
+        },
         "gl": gl_info(),
         "points": points,
         "render_ms": render[first],

@@ -23,7 +23,6 @@ def error_vs_position(arrays: dict[str, NDArray[Any]], report: dict[str, Any]) -
     rows = arrays["rows"]
     names = list(arrays["cameras"])
     fig, axes = plt.subplots(len(names), 2, figsize=(11, 3.6 * len(names)), squeeze=False)
-    w, h = report["resolution"]
     vmax = float(np.percentile(rows[:, 4] * 1e3, 99)) if len(rows) else 1.0
     for i, c in enumerate(names):
         r = rows[rows[:, 0] == i]
@@ -36,6 +35,7 @@ def error_vs_position(arrays: dict[str, NDArray[Any]], report: dict[str, Any]) -
         ax.set_title(f"{c}: plane-intersection error at the true point")
         fig.colorbar(sc, ax=ax, label="error [mm]")
         ax = axes[i, 1]
+        w, h = report.get("camera_setup", {}).get(c, {}).get("resolution", report["resolution"])
         radius = np.hypot(r[:, 5] - (w - 1) / 2, r[:, 6] - (h - 1) / 2)
         ax.scatter(radius, r[:, 4] * 1e3, s=8)
         ax.set_xlabel("distance of the marker centre from the image centre [px]")

@@ -12,6 +12,12 @@ the undistorted point of (u, v). Barrel distortion (k1 < 0) pulls the scene inwa
 border sees rays outside the ideal field of view; the ideal image is therefore rendered on a
 larger *canvas* with the same focal length (``Remap.canvas_*``), as a real lens with a wider
 field would. The maps are built once per camera.
+
+The vision pipeline goes the other way (:class:`Rectifier`): it remaps a distorted frame, with the
+camera model it *believes* (true or calibrated), onto an ideal pinhole image and detects markers
+there. Detecting in the distorted frame and undistorting the corners afterwards is biased: the
+marker's edges are curved there and the corner refinement fits straight lines (measured on the
+pot_carry base markers at k1 = -0.2: 1.0 px rms corner error against 0.3 px after rectifying).
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from visionsync.errors import ConfigError
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.render import CameraRenderer, RenderSettings
 
-__all__ = ["LensDistortion", "DistortionRemap", "DistortingRenderer", "parse_distortion"]
+__all__ = ["LensDistortion", "DistortionRemap", "DistortingRenderer", "Rectifier", "parse_distortion"]
 
 
 def parse_distortion(text: str) -> tuple[float, float, float, float, float]:
@@ -280,3 +286,81 @@ class DistortingRenderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class Rectifier:
+    """Undistorts frames of a camera with a given model onto an ideal pinhole canvas.
+
+    The canvas keeps the model's focal length (K_new = K, principal point shifted by the pad) and
+    is padded so that every pixel of the distorted frame lands inside it: barrel distortion
+    (k1 < 0) pushes the rectified image outwards, and a canvas of the frame's own size would cut
+    off markers near the frame's border. With zero coefficients it is the identity.
+
+    Args:
+        camera: the model the pipeline uses (its ``dist`` is undone).
+
+    Attributes:
+        camera: that model.
+        pinhole: the canvas as a camera: same pose, ``dist`` zero, intrinsics of the canvas.
+        pad: canvas margin (x, y) [px] on each side.
+    """
+
+    def __init__(self, camera: CameraModel) -> None:
+        self.camera = camera
+        self.lens = LensDistortion(np.asarray(camera.dist, dtype=float))
+        if self.lens.is_identity:
+            self.pad = (0, 0)
+            self.pinhole = camera
+            self._maps: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None
+            return
+        K, w, h = np.asarray(camera.K), camera.width, camera.height
+        f, c = np.diag(K)[:2], K[:2, 2]
+        # Where the border of the distorted frame falls in the ideal image.
+        edge_u = np.arange(-0.5, w, 1.0)
+        edge_v = np.arange(-0.5, h, 1.0)
+        border = np.vstack([
+            np.column_stack([edge_u, np.full_like(edge_u, -0.5)]),
+            np.column_stack([edge_u, np.full_like(edge_u, h - 0.5)]),
+            np.column_stack([np.full_like(edge_v, -0.5), edge_v]),
+            np.column_stack([np.full_like(edge_v, w - 0.5), edge_v]),
+        ])
+        ideal = self.lens.undistort((border - c) / f) * f + c
+        pad_x = int(math.ceil(max(-0.5 - ideal[:, 0].min(), ideal[:, 0].max() - (w - 0.5), 0.0)))
+        pad_y = int(math.ceil(max(-0.5 - ideal[:, 1].min(), ideal[:, 1].max() - (h - 0.5), 0.0)))
+        self.pad = (pad_x, pad_y)
+        K_new = K.copy()
+        K_new[0, 2] += pad_x
+        K_new[1, 2] += pad_y
+        self.pinhole = replace(camera, width=w + 2 * pad_x, height=h + 2 * pad_y, K=K_new,
+                               dist=np.zeros(5))
+        u, v = np.meshgrid(np.arange(self.pinhole.width, dtype=float),
+                           np.arange(self.pinhole.height, dtype=float))
+        xn = (np.stack([u.ravel(), v.ravel()], axis=1) - K_new[:2, 2]) / f
+        src = self.lens.distort(xn) * f + c
+        shape = (self.pinhole.height, self.pinhole.width)
+        self._maps = (src[:, 0].reshape(shape).astype(np.float32),
+                      src[:, 1].reshape(shape).astype(np.float32))
+
+    @property
+    def is_identity(self) -> bool:
+        """Whether the model has no distortion (frames pass through unchanged)."""
+        return self._maps is None
+
+    def rectify(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """The ideal-pinhole image of :attr:`pinhole` from a frame of :attr:`camera`."""
+        if self._maps is None:
+            return image
+        if image.shape[0] != self.camera.height or image.shape[1] != self.camera.width:
+            got = f"{image.shape[1]}x{image.shape[0]}"
+            raise ConfigError(f"frame must be {self.camera.width}x{self.camera.height} px; got {got}")
+        return cv2.remap(image, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+
+    def to_frame(self, pixels: ArrayLike) -> NDArray[np.float64]:
+        """Canvas pixels, shape (N, 2), as pixels of the distorted frame, shape (N, 2)."""
+        uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if self._maps is None:
+            return uv.copy()
+        f = np.diag(self.camera.K)[:2]
+        xn = (uv - self.pinhole.K[:2, 2]) / f
+        return self.lens.distort(xn) * f + self.camera.K[:2, 2]

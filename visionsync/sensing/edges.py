@@ -93,22 +93,18 @@ def fit_shift_inset(
 def corner_offsets(
     detected: NDArray[np.float64], true: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Corner errors as fit inputs: per coordinate, the axis as 'normal' and the displacement.
+    """Corner errors as fit inputs: the inward diagonal direction as 'normal' and the
+    displacement along it.
 
-    Returns ``(normals (8, 2), offsets (8,))`` for :func:`fit_shift_inset`, where the inset term
-    is the displacement along the inward diagonal, split into its x and y components.
+    With ``d = s + i u`` (u: unit inward diagonal direction of the corner), ``d . u = s . u + i``
+    has the form :func:`fit_shift_inset` fits. (Splitting ``d`` per image axis and dividing by
+    ``u_e`` instead weights a corner by ``1 / u_e^2``, which blows up for a marker turned by
+    ~45 deg, where one component of ``u`` nearly vanishes.)
+
+    Returns ``(normals (4, 2), offsets (4,))`` for :func:`fit_shift_inset`.
     """
     centre = true.mean(axis=0)
-    normals, offsets = [], []
-    for d, c in zip(detected, true, strict=True):
-        u = (centre - c) / np.linalg.norm(centre - c)
-        disp = d - c
-        # d = s + i u  =>  along each axis e: d_e = s_e + i u_e. Scale so the inset column is 1.
-        for e in range(2):
-            if abs(u[e]) < 1e-6:
-                continue
-            basis = np.zeros(2)
-            basis[e] = 1.0 / u[e]
-            normals.append(basis)
-            offsets.append(disp[e] / u[e])
-    return np.array(normals), np.array(offsets)
+    u = centre - true
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    offsets = np.sum((detected - true) * u, axis=1)
+    return u, offsets
