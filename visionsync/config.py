@@ -299,9 +299,7 @@ def _validate_arm(arm: ArmConfig, cfg: ExperimentConfig) -> None:
         if cfg.object is None:
             raise ConfigError(f"{where}.trajectory: 'grasp' needs an [object] table")
         if len(tr.grasp) != 2:
-            raise ConfigError(
-                f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)"
-            )
+            raise ConfigError(f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)")
 
 
 # ------------------------------------------------------------------ generic loading
@@ -364,16 +362,10 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 return _convert(a, value, path)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(
-            errors[0]
-            if len(errors) == 1
-            else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}"
-        )
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
     if origin is Literal:
         if value not in get_args(tp):
-            raise ConfigError(
-                f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}"
-            )
+            raise ConfigError(f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}")
         return value
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, path)  # type: ignore[arg-type]
@@ -450,9 +442,7 @@ def dumps_config(cfg: ExperimentConfig) -> str:
     text = tomli_w.dumps(to_dict(cfg))
     # tomli_w writes one array entry per line; put short arrays of numbers on one line.
     while True:
-        new = _ARRAY.sub(
-            lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text
-        )
+        new = _ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text)
         if new == text:
             return text
         text = new
