@@ -23,7 +23,7 @@ from visionsync.control.adaptation import GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.link import Link
-from visionsync.control.mat2 import mat2
+from visionsync.gains import mat2
 from visionsync.control.robust import NoRobust
 from visionsync.control.surface import TaskSurface
 from visionsync.dynamics import PLANAR3, TABLE_3_1, ArmParams, PlanarArm, PlanarKinematics

@@ -3,23 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from importlib import resources
 
-from visionsync.config import loads_config
 from visionsync.errors import ConfigError
-
-
-def preset_names() -> list[str]:
-    """Names of the built-in presets."""
-    root = resources.files("visionsync") / "presets"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
-
-
-def preset_text(name: str) -> str:
-    """TOML text of a preset (as shipped, with its comments)."""
-    if name not in preset_names():
-        raise ConfigError(f"unknown preset {name!r}; available: {', '.join(preset_names())}")
-    return (resources.files("visionsync") / "presets" / f"{name}.toml").read_text()
+from visionsync.presets import load_preset, preset_names, preset_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -36,6 +22,5 @@ def run(args: argparse.Namespace) -> int:
         print(preset_text(args.name), end="")
         return 0
     for name in preset_names():
-        cfg = loads_config(preset_text(name), name)
-        print(f"{name:24s} {cfg.description}")
+        print(f"{name:24s} {load_preset(name).description}")
     return 0

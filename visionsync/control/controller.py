@@ -30,9 +30,9 @@ import math
 from typing import NamedTuple, Protocol
 
 from visionsync.control.coupling import CrossCoupling, NoCoupling
-from visionsync.control.mat2 import Mat2, is_zero
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.errors import ConfigError
+from visionsync.gains import Mat2, is_zero
 from visionsync.messages import Observation, SyncMessage
 
 __all__ = ["ArmController", "ControllerState"]

@@ -13,9 +13,7 @@ The Lyapunov function of (4.10), corrected, is then non-increasing (docs/reprodu
 
 from __future__ import annotations
 
-import numpy as np
-
-from visionsync.control.mat2 import ZERO2, Mat2, mat2
+from visionsync.gains import ZERO2, Mat2, mat2
 
 __all__ = ["NoCoupling", "CrossCoupling"]
 
@@ -53,19 +51,3 @@ class CrossCoupling:
         """∫ε += ε dt (forward Euler at the control rate)."""
         self.eps_int[0] += eps1 * dt
         self.eps_int[1] += eps2 * dt
-
-
-def lyapunov_gain_check(lam: Mat2, k_eps: Mat2, beta: Mat2) -> str | None:
-    """Why the gains break the Lyapunov proof (4.10)–(4.16), or None if they satisfy it.
-
-    The corrected proof needs K_ε Λ β symmetric positive semi-definite and K_ε (2β + Λ) positive
-    semi-definite (both hold for diagonal gains).
-    """
-    L, K, B = (np.array(m).reshape(2, 2) for m in (lam, k_eps, beta))
-    klb = K @ L @ B
-    if not np.allclose(klb, klb.T, atol=1e-9 * max(1.0, float(np.abs(klb).max()))):
-        return "K_eps Lambda beta must be symmetric (use diagonal gains)"
-    sym = 0.5 * (K @ (2 * B + L) + (K @ (2 * B + L)).T)
-    if np.linalg.eigvalsh(klb).min() < -1e-9 or np.linalg.eigvalsh(sym).min() < -1e-9:
-        return "K_eps Lambda beta and K_eps (2 beta + Lambda) must be positive semi-definite"
-    return None

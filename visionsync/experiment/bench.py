@@ -17,17 +17,13 @@ from typing import Any
 
 import mujoco
 
-from visionsync.config import ExperimentConfig, loads_config
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
+from visionsync.presets import load_preset
 
 __all__ = ["bench_control_loop", "bench_reproduce"]
 
 
-def _preset(name: str) -> ExperimentConfig:
-    from visionsync.commands.presets import preset_text
-
-    return loads_config(preset_text(name), name)
 
 
 def bench_control_loop(
@@ -38,7 +34,7 @@ def bench_control_loop(
     The bare loop advances the same simulated time per tick: ``substeps`` mj_step calls when the
     physics step is finer than the control period.
     """
-    cfg = _preset("pot_carry_encoder")
+    cfg = load_preset("pot_carry_encoder")
     if scene:
         cfg = dc.replace(cfg, scene=scene)
     if physics_dt:

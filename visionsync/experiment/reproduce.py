@@ -24,10 +24,11 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from visionsync.config import ExperimentConfig, loads_config
+from visionsync.config import ExperimentConfig
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.store import result_metrics
+from visionsync.presets import load_preset
 
 __all__ = ["STUDIES", "THESIS", "Study", "study_configs", "reproduce", "summary_table", "Variant"]
 
@@ -104,10 +105,6 @@ THESIS: dict[str, dict[str, float | None]] = {
 }
 
 
-def _preset(name: str) -> ExperimentConfig:
-    from visionsync.commands.presets import preset_text
-
-    return loads_config(preset_text(name), name)
 
 
 def without_sync(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -134,7 +131,7 @@ def study_configs(variant: Variant | None = None) -> dict[tuple[str, str], Exper
     """Every run of every study under the chosen interpretation, by (study id, run name)."""
     out = {}
     for study in STUDIES.values():
-        base = vertical(_preset(study.preset))
+        base = vertical(load_preset(study.preset))
         if variant is not None:
             base = variant(base)
         for run in study.runs:

@@ -18,7 +18,7 @@ from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.link import Link
-from visionsync.control.mat2 import mat2
+from visionsync.gains import mat2
 from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
 from visionsync.control.surface import JointSurface, TaskSurface
 from visionsync.dynamics.arm import PlanarKinematics

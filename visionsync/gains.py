@@ -1,4 +1,6 @@
-"""2×2 matrices as flat float tuples (a11, a12, a21, a22): the control hot path's linear algebra.
+"""Gain matrices: 2×2 gains as flat float tuples (a11, a12, a21, a22) and their checks.
+
+The flat tuples are the control hot path's linear algebra.
 
 Small-matrix NumPy costs microseconds per call in call overhead; these cost tens of nanoseconds.
 """
@@ -10,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from visionsync.errors import ConfigError
 
-__all__ = ["Mat2", "mat2", "mv", "mtv", "ZERO2", "is_zero"]
+__all__ = ["Mat2", "mat2", "mv", "mtv", "ZERO2", "is_zero", "lyapunov_gain_check"]
 
 Mat2 = tuple[float, float, float, float]
 ZERO2: Mat2 = (0.0, 0.0, 0.0, 0.0)
@@ -52,3 +54,19 @@ def mtv(m: Mat2, x: float, y: float) -> tuple[float, float]:
 def is_zero(m: Mat2) -> bool:
     """Whether every entry is zero."""
     return not any(m)
+
+
+def lyapunov_gain_check(lam: Mat2, k_eps: Mat2, beta: Mat2) -> str | None:
+    """Why the gains break the Lyapunov proof (4.10)–(4.16), or None if they satisfy it.
+
+    The corrected proof needs K_ε Λ β symmetric positive semi-definite and K_ε (2β + Λ) positive
+    semi-definite (both hold for diagonal gains).
+    """
+    L, K, B = (np.array(m).reshape(2, 2) for m in (lam, k_eps, beta))
+    klb = K @ L @ B
+    if not np.allclose(klb, klb.T, atol=1e-9 * max(1.0, float(np.abs(klb).max()))):
+        return "K_eps Lambda beta must be symmetric (use diagonal gains)"
+    sym = 0.5 * (K @ (2 * B + L) + (K @ (2 * B + L)).T)
+    if np.linalg.eigvalsh(klb).min() < -1e-9 or np.linalg.eigvalsh(sym).min() < -1e-9:
+        return "K_eps Lambda beta and K_eps (2 beta + Lambda) must be positive semi-definite"
+    return None
