@@ -218,7 +218,7 @@ class ExperimentConfig:
 
 # ------------------------------------------------------------------ semantic validation
 def _validate_experiment(cfg: ExperimentConfig) -> None:
-    from visionsync.control.mat2 import mat2  # layer-1 helper, numpy only
+    from visionsync.gains import mat2  # layer-1 helper, numpy only
 
     c = cfg.controller
     if not cfg.arms:
@@ -250,7 +250,7 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
     if cp.kind == "cross":
         if len(cfg.arms) != 2:
             raise ConfigError(f"controller.coupling 'cross' needs exactly 2 arms, got {len(cfg.arms)}")
-        from visionsync.control.coupling import lyapunov_gain_check
+        from visionsync.gains import lyapunov_gain_check
 
         why = lyapunov_gain_check(
             mat2(c.lam, "controller.lambda"),
@@ -299,7 +299,9 @@ def _validate_arm(arm: ArmConfig, cfg: ExperimentConfig) -> None:
         if cfg.object is None:
             raise ConfigError(f"{where}.trajectory: 'grasp' needs an [object] table")
         if len(tr.grasp) != 2:
-            raise ConfigError(f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)")
+            raise ConfigError(
+                f"{where}.trajectory: grasp needs grasp = [dx, dy] (offset from the object centre)"
+            )
 
 
 # ------------------------------------------------------------------ generic loading
@@ -362,10 +364,16 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 return _convert(a, value, path)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
+        raise ConfigError(
+            errors[0]
+            if len(errors) == 1
+            else f"{path}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}"
+        )
     if origin is Literal:
         if value not in get_args(tp):
-            raise ConfigError(f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}")
+            raise ConfigError(
+                f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}"
+            )
         return value
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, path)  # type: ignore[arg-type]
@@ -442,7 +450,9 @@ def dumps_config(cfg: ExperimentConfig) -> str:
     text = tomli_w.dumps(to_dict(cfg))
     # tomli_w writes one array entry per line; put short arrays of numbers on one line.
     while True:
-        new = _ARRAY.sub(lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text)
+        new = _ARRAY.sub(
+            lambda m: "[" + ", ".join(v.strip().rstrip(",") for v in m.group(1).splitlines()) + "]", text
+        )
         if new == text:
             return text
         text = new
