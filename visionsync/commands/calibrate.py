@@ -82,6 +82,14 @@ def _summary(r: dict[str, Any]) -> str:
             lines.append(f"  pose by {route} ({x['points']} points): position error "
                          f"{x['camera_position_error_mm']:.3f} mm, orientation error "
                          f"{x['camera_orientation_error_deg']:.4f} deg")
+            for key, what in (("uncertainty", "residuals"),
+                              ("uncertainty_at_corner_sigma", "corner sigma")):
+                u = x.get(key)
+                if u:
+                    axis = ", ".join(f"{v:+.2f}" for v in u["weakest_rotation_axis_world"])
+                    lines.append(f"    1-sigma ({what}, {u['sigma_px']:.3f} px): position "
+                                 f"{u['sigma_position_mm_norm']:.3f} mm, weakest rotation "
+                                 f"{u['sigma_weakest_rotation_deg']:.4f} deg about ({axis})")
     check = r.get("world_error_mm")
     if check:
         for label, s in check["end_effector"].items():

@@ -5,6 +5,18 @@ planned poses, renders each view through the camera's (optionally distorted) len
 board and calibrates intrinsics and distortion. The camera's pose in the world comes from two
 independent routes: the board placed at a known world pose, and the arm-base markers at their
 known world positions. Everything estimated is compared with the ground truth.
+
+Marker routes (measured on pot_carry's overhead camera, 640 x 480, 1.3 m above the table):
+frames are rectified with the calibrated lens before detection (ArUco corners found in a
+barrel-distorted frame and undistorted afterwards were 1.0 px rms off, 0.3 px after rectifying),
+ArUco's corners are replaced by intersections of lines fitted to the rendered edges (0.27 ->
+0.05 px rms; ArUco's sit ~0.3 px inside the square), every corner enters ``solvePnP`` at its
+known world position (site pose and marker size), and each pose comes with its covariance.
+Two bases 0.8 m apart are a weak target for the rotation about the line joining them: only the
+foreshortening inside each 31 px marker tells that tilt from a sideways shift, so 0.05 px of
+corner error leaves ~0.1 deg and ~2 mm there (``sigma_weakest_rotation_deg``). Adding the arm
+markers with the arms parked at known joint angles (what a real cell does at start-up) spreads
+the points over the image and brings it to ~0.02 deg and ~0.4 mm.
 """
 
 from __future__ import annotations
@@ -16,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -32,13 +45,15 @@ from visionsync.sensing.calibration import (
     plan_views,
     pose_from_board,
     pose_from_points,
+    pose_uncertainty,
     rotation_error_deg,
     write_calibration,
 )
 from visionsync.sensing.camera import CameraModel, camera_names
 from visionsync.sensing.charuco import BoardDetection, CharucoSpec, CharucoTarget, add_board_body
-from visionsync.sensing.detect import ArucoMarkerDetector, diagonal_centre
-from visionsync.sensing.distortion import DistortingRenderer, LensDistortion
+from visionsync.sensing.detect import ArucoMarkerDetector
+from visionsync.sensing.distortion import DistortingRenderer, Rectifier
+from visionsync.sensing.edges import refine_square_corners
 from visionsync.sensing.markers import MarkerLayout
 from visionsync.sensing.render import RenderSettings
 from visionsync.sim.plant import resolve_scene_path
@@ -245,10 +260,48 @@ def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
 PARK_Q = ((0.9, -1.6), (2.3, 1.5), (0.3, 1.3), (1.6, -0.6))
 
 
-def _undistorted(pixels: NDArray[np.float64], K: NDArray[np.float64],
-                 dist: NDArray[np.float64]) -> NDArray[np.float64]:
-    xn = LensDistortion(dist).undistort((pixels - K[:2, 2]) / np.diag(K)[:2])
-    return xn * np.diag(K)[:2] + K[:2, 2]
+def _marker_corners(
+    frame: NDArray[np.uint8], rectifier: Rectifier, detector: ArucoMarkerDetector,
+    layout: MarkerLayout, cells: int,
+) -> dict[int, NDArray[np.float64]]:
+    """Edge-refined corners (4, 2) of every marker seen, in the rectified canvas [px], by id."""
+    image = rectifier.rectify(frame)
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    out = {}
+    for det in detector.detect(image):
+        if det.marker_id not in layout.by_id:
+            continue
+        c = refine_square_corners(gray, det.corners, det.side_px / cells)
+        if c is not None:
+            out[det.marker_id] = c
+    return out
+
+
+#: Corner accuracy of edge-refined marker corners [px rms per corner], measured against their true
+#: projection in frames rectified with the true lens (pot_carry overhead, 640 x 480: 0.03-0.05 px
+#: on the base markers, 0.045-0.07 px over all markers, with and without k1 = -0.2). The
+#: residuals of a route underestimate it where the pose absorbs part of the error (the weak
+#: rotation of the base route), so each route is also reported at this noise.
+CORNER_SIGMA_PX = 0.05
+
+
+def _solve_route(points: list[NDArray[np.float64]], pixels: list[NDArray[np.float64]],
+                 camera: CameraModel) -> dict[str, Any]:
+    """Camera pose and its covariance from corners at known world positions (pinhole canvas).
+
+    ``uncertainty`` scales the covariance with the residuals' own noise estimate (what a real
+    cell can compute); ``uncertainty_at_corner_sigma`` with :data:`CORNER_SIGMA_PX`.
+    """
+    P, uv = np.vstack(points), np.vstack(pixels)
+    if P.shape[0] < 4:
+        raise CalibrationError(f"the camera pose needs 4 or more points; got {P.shape[0]}")
+    R, p = pose_from_points(P, uv, camera.K, np.zeros(5))
+    return {
+        "R_world_cam": R, "p_world_cam": p, "points": int(P.shape[0]),
+        "uncertainty": pose_uncertainty(P, uv, camera.K, R, p).as_dict(),
+        "uncertainty_at_corner_sigma": pose_uncertainty(P, uv, camera.K, R, p,
+                                                        sigma_px=CORNER_SIGMA_PX).as_dict(),
+    }
 
 
 def _marker_routes(
@@ -256,59 +309,87 @@ def _marker_routes(
 ) -> dict[str, dict[str, Any]]:
     """Camera pose from scene markers at known world positions (two routes).
 
-    * ``base_markers``: the arm-base markers (fixed to the world): their detected centres and
-      corners against the base sites' known world positions and the markers' known size.
-    * ``arm_markers``: every arm marker's centre, with the arms parked in turn at the known
-      joint configurations :data:`PARK_Q` (base, elbow and end-effector markers).
+    Every frame is rectified with the calibrated lens (``K``, ``dist``) onto an ideal pinhole
+    canvas, markers are detected there and their corners refined on the rendered edges
+    (:func:`~visionsync.sensing.edges.refine_square_corners`); each corner's world position
+    follows from the marker's site pose and side.
 
-    Marker corners are undistorted with the calibrated lens before the centre is taken (the
-    diagonals' intersection is projective-exact only in the undistorted image).
+    * ``base_markers``: the corners of the arm-base markers (fixed to the world), accumulated
+      over the frames of the start-up sequence (parked arms, then each :data:`PARK_Q`
+      configuration): per corner the median over the frames where the marker was found, so a
+      frame where a moving arm covers a base does not spoil it. ``corner_scatter_px`` is the
+      largest deviation of a frame from that median (zero for an unoccluded base in a
+      deterministic renderer: accumulating removes noise, not the corners' bias).
+    * ``arm_markers``: the base corners plus the corners of every arm marker, with the arms
+      parked in turn at the known joint configurations :data:`PARK_Q`.
+
+    Each route reports the PnP covariance (``uncertainty``), scaled by the a-posteriori pixel
+    noise of its own residuals.
     """
     m, d = stage.model, stage.data
     layout = MarkerLayout(m, d)
     if not layout.markers:
         raise CalibrationError("the scene has no ArUco markers for the marker routes")
     detector = ArucoMarkerDetector(layout.dictionary, ids=set(layout.by_id))
-    out: dict[str, dict[str, Any]] = {}
-
+    cells = int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary)).markerSize) + 2
+    calibrated = CameraModel(stage.truth.name, stage.truth.width, stage.truth.height, K, dist,
+                             np.eye(3), np.zeros(3))
+    rectifier = Rectifier(calibrated)
+    canvas = rectifier.pinhole
     base = [mk for mk in layout.markers if mk.point.endswith("/base")]
-    seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
-    pts, pix = [], []
-    for mk in base:
-        if mk.marker_id not in seen:
-            continue
-        corners = _undistorted(seen[mk.marker_id].corners, K, dist)
-        pts += [d.site_xpos[mk.site].copy(), *mk.corners_world(d)]
-        pix += [diagonal_centre(corners), *corners]
-    if pts:
-        R, p = pose_from_points(np.array(pts), np.array(pix), K, np.zeros(5))
-        out["base_markers"] = {"R_world_cam": R, "p_world_cam": p, "points": len(pts)}
-    else:
-        out["base_markers"] = {"error": f"no base marker seen by camera {stage.truth.name!r}"}
+    on_arm = [mk for mk in layout.markers if any(mk.point.startswith(f"{a}/") for a in layout.arms)]
+    moving = [mk for mk in on_arm if mk not in base]
 
+    base_seen: dict[int, list[NDArray[np.float64]]] = {mk.marker_id: [] for mk in base}
+    arm_pts: list[NDArray[np.float64]] = []
+    arm_pix: list[NDArray[np.float64]] = []
     qpos0 = d.qpos.copy()
-    pts, pix = [], []
+    frames = 0
     try:
-        for park in PARK_Q:
-            for arm in layout.arms:
-                for joint, q in zip(("shoulder", "elbow"), park, strict=True):
-                    j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
-                    d.qpos[m.jnt_qposadr[j]] = q
+        for park in (None, *PARK_Q):
+            if park is not None:
+                for arm in layout.arms:
+                    for joint, q in zip(("shoulder", "elbow"), park, strict=True):
+                        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
+                        d.qpos[m.jnt_qposadr[j]] = q
             mujoco.mj_kinematics(m, d)
-            seen = {det.marker_id: det for det in detector.detect(stage.renderer.render(d))}
-            for mk in layout.markers:
-                on_arm = any(mk.point.startswith(f"{a}/") for a in layout.arms)
-                if mk.marker_id in seen and on_arm:
-                    pts.append(d.site_xpos[mk.site].copy())
-                    pix.append(diagonal_centre(_undistorted(seen[mk.marker_id].corners, K, dist)))
+            seen = _marker_corners(stage.renderer.render(d), rectifier, detector, layout, cells)
+            frames += 1
+            for mk in base:
+                if mk.marker_id in seen:
+                    base_seen[mk.marker_id].append(seen[mk.marker_id])
+            if park is None:
+                continue
+            for mk in moving:
+                if mk.marker_id in seen:
+                    arm_pts.append(mk.corners_world(d))
+                    arm_pix.append(seen[mk.marker_id])
     finally:
         d.qpos[:] = qpos0
         mujoco.mj_kinematics(m, d)
+
+    base_pts, base_pix, scatter = [], [], 0.0
+    for mk in base:
+        obs = base_seen[mk.marker_id]
+        if obs:
+            med = np.median(np.array(obs), axis=0)
+            scatter = max(scatter, float(np.max(np.linalg.norm(np.array(obs) - med, axis=2))))
+            base_pts.append(mk.corners_world(d))
+            base_pix.append(med)
+    out: dict[str, dict[str, Any]] = {}
     try:
-        R, p = pose_from_points(np.array(pts).reshape(-1, 3), np.array(pix).reshape(-1, 2), K,
-                                np.zeros(5))
-        out["arm_markers"] = {"R_world_cam": R, "p_world_cam": p, "points": len(pts)}
+        out["base_markers"] = _solve_route(base_pts, base_pix, canvas) if base_pts else {
+            "error": f"no base marker seen by camera {stage.truth.name!r}"}
+        if base_pts:
+            out["base_markers"].update(
+                frames=frames, markers=len(base_pts), corner_scatter_px=scatter,
+                frames_per_marker=[len(base_seen[mk.marker_id]) for mk in base])
     except CalibrationError as exc:
+        out["base_markers"] = {"error": str(exc)}
+    try:
+        out["arm_markers"] = _solve_route(base_pts + arm_pts, base_pix + arm_pix, canvas)
+        out["arm_markers"]["configurations"] = len(PARK_Q)
+    except (CalibrationError, ValueError) as exc:
         out["arm_markers"] = {"error": str(exc)}
     return out
 
@@ -376,6 +457,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
             "p_world_cam": [float(v) for v in r["p_world_cam"]],
             "camera_position_error_mm": 1e3 * float(np.linalg.norm(r["p_world_cam"] - truth.p_world_cam)),
             "camera_orientation_error_deg": rotation_error_deg(r["R_world_cam"], truth.R_world_cam),
+            **{k: v for k, v in r.items() if k not in ("R_world_cam", "p_world_cam", "points")},
         }
     est = CameraModel(name=cfg.camera, width=cfg.width, height=cfg.height, K=intr.K,
                       dist=intr.dist, R_world_cam=routes["board"]["R_world_cam"],
