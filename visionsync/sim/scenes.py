@@ -23,6 +23,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from visionsync import paths as _paths
 from visionsync.dynamics.arm import TABLE_3_1, TABLE_4_1_ARM2, TABLE_5_2, ArmParams
 from visionsync.sim.markers import (
     ARUCO_DICTIONARY,
@@ -37,7 +38,7 @@ __all__ = [
     "ArmPlacement", "SceneDef", "SCENES", "build_spec", "build_xml", "build_all", "SCENE_DIR",
 ]
 
-SCENE_DIR = Path(__file__).resolve().parents[2] / "scenes"
+SCENE_DIR = _paths.SCENE_DIR  # the repository's scenes/ or the installed copy
 
 Plane = Literal["horizontal", "vertical"]
 PotKind = Literal["none", "lumped", "coupled"]
