@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from visionsync import paths as _paths
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.charuco import BoardDetection, CharucoSpec
@@ -54,7 +55,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Where calibration files are kept (``calibration/`` at the repository root).
-CALIBRATION_DIR = Path(__file__).resolve().parents[2] / "calibration"
+CALIBRATION_DIR = _paths.CALIBRATION_DIR  # the repository's calibration/ or the installed copy
 
 #: Fewest chessboard corners a view needs to enter the calibration.
 MIN_CORNERS = 8

@@ -1,0 +1,170 @@
+"""The command line as a user meets it: exit codes, one-line errors, nothing overwritten."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from visionsync.cli import main
+from visionsync.config import load_config
+from visionsync.presets import load_preset, preset_names, preset_text
+
+SHORT_TASK = """
+name = "short"
+scene = "single_arm"
+duration = 0.2
+
+[[arms]]
+name = "arm"
+
+[arms.trajectory]
+kind = "cubic"
+start = [0.594, 0.078]
+end = [0.246, 0.472]
+t_f = 10.0
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    errors = [line for line in err if "error:" in line]
+    assert len(errors) == 1, err
+    return errors[0]
+
+
+def test_presets_list_and_show_round_trip(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["presets"]) == 0
+    listed = capsys.readouterr().out
+    for name in preset_names():
+        assert name in listed
+        assert main(["presets", "show", name]) == 0
+        assert capsys.readouterr().out == preset_text(name)
+    assert main(["presets", "show", "nope"]) == 2
+    assert "available: " in _one_line_error(capsys)
+
+
+def test_run_writes_a_complete_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert main(["run", str(_write(tmp_path, SHORT_TASK)), "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config.toml",
+        "figures",
+        "metrics.json",
+        "timeseries.npz",
+    ]
+    assert load_config(out / "config.toml") == load_config(tmp_path / "cfg.toml")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "ok" and metrics["message"] == ""
+    with np.load(out / "timeseries.npz", allow_pickle=False) as z:
+        t = z["t"]
+        assert t.shape == (201,) and np.allclose(np.diff(t), 1e-3)
+        assert z["arm/error"].shape == (201, 2)
+    # started on the trajectory, the arm stays within a micrometre of it (horizontal plane)
+    assert metrics["metrics"]["rmse_x1_m_all"] < 1e-6
+    assert len(list((out / "figures").glob("*.png"))) == 4
+    assert not list(tmp_path.glob(".run.*"))  # no partial folder left behind
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("bogus = 1\n" + SHORT_TASK, "unknown key 'bogus'; valid keys: arms, controller"),
+        (SHORT_TASK.replace('"single_arm"', '"no_such_scene"'), "unknown scene 'no_such_scene'; available: "),
+        (
+            SHORT_TASK.replace("[0.246, 0.472]", "[3.0, 0.0]").replace("t_f = 10.0", "t_f = 0.2"),
+            "arm 'arm' at t = .* (out of reach|singularity margin)",
+        ),
+        (
+            SHORT_TASK.replace("[[arms]]", "[timing]\nphysics_dt = 0.0003\ncontrol_dt = 0.001\n[[arms]]"),
+            "integer multiple",
+        ),
+        (SHORT_TASK.replace("[[arms]]", "[controller]\nk_d = [800.0, -1.0]\n[[arms]]"), "positive definite"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, match: str
+) -> None:
+    out = tmp_path / "run"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(out), "--quiet"]) == 2
+    assert re.search(match, _one_line_error(capsys))
+    assert not out.exists()
+
+
+def test_existing_output_is_never_overwritten(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert main(["run", str(_write(tmp_path, SHORT_TASK)), "--out", str(out), "--quiet"]) == 2
+    assert "already exists" in _one_line_error(capsys)
+    assert [p.name for p in out.iterdir()] == ["precious.txt"]
+    assert (out / "precious.txt").read_text() == "keep me"
+
+
+def test_diverging_run_reports_and_keeps_what_it_computed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The joint-space gains of eq. (3.26) at a 5 ms control period: the digital loop is unstable
+    # (K_d T / lambda_min(D) >> 2), the torque runs away within a few periods.
+    text = (
+        preset_text("joint_space")
+        .replace("control_dt = 0.0001", "control_dt = 0.005")
+        .replace("physics_dt = 0.0001", "physics_dt = 0.0005")
+        .replace("record_dt = 0.001", "record_dt = 0.005")
+    )
+    out = tmp_path / "run"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(out), "--quiet"]) == 3
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "diverged"
+    assert "stopped at t = " in metrics["message"]
+    stop = float(metrics["message"].split("t = ")[1].split(" s")[0])
+    with np.load(out / "timeseries.npz", allow_pickle=False) as z:
+        assert 0 < z["t"].size and z["t"][-1] <= stop + 1e-12
+    assert "visionsync run: stopped at t = " in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_reproduce_writes_summary_and_every_figure(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"joint_space", "task_space", "dual_arm", "pot_carry"}
+    for study in summary.values():
+        assert all(v == "ok" for v in study["status"].values())
+        for entry in study["metrics"].values():
+            assert set(entry) == {"thesis", "ours"}
+            assert isinstance(entry["ours"], float)
+    # every number of Tables 3.2, 3.3 and 4.2 is there
+    assert len([k for k in summary["joint_space"]["metrics"] if k.startswith("rmse")]) == 6
+    assert len([k for k in summary["task_space"]["metrics"] if k.startswith("rmse")]) == 6
+    assert len([k for k in summary["dual_arm"]["metrics"] if k.startswith("rmse")]) == 16
+    pot = summary["pot_carry"]["metrics"]
+    # the point of ch. 5: synchronization cuts the synchronization error (here by > 10x)
+    assert pot["max_abs_sync_error_m_sync"]["ours"] < 0.1 * pot["max_abs_sync_error_m_nosync"]["ours"]
+    figures = sorted(p.stem for p in (out / "figures").glob("fig_*.png"))
+    expected = (
+        [f"fig_3_{i}" for i in range(3, 11)]
+        + [f"fig_4_{i}" for i in range(3, 13)]
+        + [f"fig_5_{i}" for i in range(5, 9)]
+    )
+    assert sorted(figures) == sorted(expected)
+    table = capsys.readouterr().out
+    assert "rmse_q1_deg_all" in table and "thesis" in table
+
+
+def test_every_preset_is_valid_for_its_scene() -> None:
+    from visionsync.experiment.setup import build_experiment
+
+    for name in preset_names():
+        build_experiment(load_preset(name))
