@@ -23,13 +23,13 @@ from visionsync.control.adaptation import GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.link import Link
-from visionsync.gains import mat2
 from visionsync.control.robust import NoRobust
 from visionsync.control.surface import TaskSurface
 from visionsync.dynamics import PLANAR3, TABLE_3_1, ArmParams, PlanarArm, PlanarKinematics
 from visionsync.errors import ConfigError
 from visionsync.experiment.runner import RunResult, run_experiment, simulate
 from visionsync.experiment.setup import build_experiment
+from visionsync.gains import mat2
 from visionsync.messages import Observation, SyncMessage
 from visionsync.sensing.encoder import EncoderFeedback, IdealFeedback
 from visionsync.trajectories import Cubic

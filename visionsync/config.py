@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 Vector = tuple[float, ...]
-Gain = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]
+Gain = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]  # noqa: UP007 - evaluated at runtime on 3.10
 
 
 def _meta(doc: str, **kw: Any) -> dict[str, Any]:

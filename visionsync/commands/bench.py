@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
             f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
             f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
         )
-        print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({c['real_time_factor']:.0f}x real time)")
+        rtf = c["real_time_factor"]
+        print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({rtf:.0f}x real time)")
         print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick   (same simulated time)")
         print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
     if "reproduce" in report:

@@ -18,12 +18,12 @@ from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.link import Link
-from visionsync.gains import mat2
 from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
 from visionsync.control.surface import JointSurface, TaskSurface
 from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.dynamics.regressor import RegressorModel, regressor_model
 from visionsync.errors import SceneError, TrajectoryError
+from visionsync.gains import mat2
 from visionsync.sensing.encoder import EncoderFeedback, IdealFeedback
 from visionsync.sim.plant import ArmHandle, Plant
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
