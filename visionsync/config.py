@@ -15,11 +15,13 @@ import sys
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
+import numpy as np
 import tomli_w
 
 from visionsync.errors import ConfigError
+from visionsync.gains import lyapunov_gain_check, mat2
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -45,6 +47,7 @@ __all__ = [
     "dumps_config",
 ]
 
+T = TypeVar("T")
 Vector = tuple[float, ...]
 Gain = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]  # noqa: UP007 - evaluated at runtime on 3.10
 
@@ -218,8 +221,6 @@ class ExperimentConfig:
 
 # ------------------------------------------------------------------ semantic validation
 def _validate_experiment(cfg: ExperimentConfig) -> None:
-    from visionsync.gains import mat2  # layer-1 helper, numpy only
-
     c = cfg.controller
     if not cfg.arms:
         raise ConfigError("arms: at least one arm is needed")
@@ -250,8 +251,6 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
     if cp.kind == "cross":
         if len(cfg.arms) != 2:
             raise ConfigError(f"controller.coupling 'cross' needs exactly 2 arms, got {len(cfg.arms)}")
-        from visionsync.gains import lyapunov_gain_check
-
         why = lyapunov_gain_check(
             mat2(c.lam, "controller.lambda"),
             mat2(cp.k_eps, "controller.coupling.k_eps", allow_zero=True),
@@ -264,7 +263,6 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
 
 
 def _check_spd(value: Gain, n: int, name: str) -> None:
-    import numpy as np
 
     a = np.asarray(value, dtype=float)
     if a.shape == (n,):
@@ -410,21 +408,31 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     raise TypeError(f"unsupported config type {tp!r} at {path}")  # pragma: no cover
 
 
-def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:
-    """Parse and validate an experiment config from TOML text."""
+def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
+    """Parse TOML text into the validated dataclass ``cls``."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
-    return from_dict(ExperimentConfig, data)
+    return from_dict(cls, data)  # type: ignore[no-any-return]
+
+
+def read_toml(cls: type[T], path: str | Path) -> T:
+    """Read a TOML file into the validated dataclass ``cls``."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file {str(p)!r} does not exist")
+    return parse_toml(cls, p.read_text(), str(p))
+
+
+def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:
+    """Parse and validate an experiment config from TOML text."""
+    return parse_toml(ExperimentConfig, text, source)
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
     """Read and validate an experiment config file (TOML)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"config file {str(p)!r} does not exist")
-    return loads_config(p.read_text(), str(p))
+    return read_toml(ExperimentConfig, path)
 
 
 def to_dict(obj: Any) -> Any:
@@ -543,19 +551,12 @@ class VisionConfig:
 
 def loads_vision_config(text: str, source: str = "<string>") -> VisionConfig:
     """Parse and validate a ``vision-check`` config from TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
-    return from_dict(VisionConfig, data)
+    return parse_toml(VisionConfig, text, source)
 
 
 def load_vision_config(path: str | Path) -> VisionConfig:
     """Read and validate a ``vision-check`` config file (TOML)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"config file {str(p)!r} does not exist")
-    return loads_vision_config(p.read_text(), str(p))
+    return read_toml(VisionConfig, path)
 
 
 __all__ += [
