@@ -70,9 +70,8 @@ def _theta_axes(
 ) -> Figure:
     fig, (ax,) = signal_axes(1, fig_title, height=3.2)
     for k in range(theta_hat.shape[1]):
-        line = ax.plot(t, theta_hat[:, k], label=f"Θ̂{k + 1}{label}")[0]
-        if theta_true is not None:
-            ax.axhline(theta_true[k], ls=":", color=line.get_color(), lw=1)
+        true = f" (true {theta_true[k]:.3g})" if theta_true is not None else ""
+        ax.plot(t, theta_hat[:, k], label=f"Θ̂{k + 1}{label}{true}")
     ax.set_ylabel("estimate")
     ax.legend(loc="best", fontsize=8, ncol=2)
     return fig
@@ -111,7 +110,7 @@ def run_figures(
         axes[0].legend(fontsize=8)
         figs[f"{P}_torque"] = fig
         figs[f"{P}_theta_hat"] = _theta_axes(
-            f"{title}: {P} parameter estimates (dotted: true)",
+            f"{title}: {P} parameter estimates",
             t,
             arrays[f"{P}/theta_hat"],
             info.get("arms", {}).get(P, {}).get("theta_true"),
