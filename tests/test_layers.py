@@ -19,7 +19,7 @@ LAYER = {
     "messages": 1,
     "gains": 1,
     "config": 1,
-    "presets": 1, "paths": 1,
+    "presets": 1, "paths": 1, "atomic": 1,
     "dynamics": 2,
     "trajectories": 2,
     "sim": 3,

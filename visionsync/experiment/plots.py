@@ -15,7 +15,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from visionsync.experiment.results import _atomic_write
+from visionsync.atomic import atomic_write
 
 __all__ = ["signal_axes", "plot_pair", "save_figure", "run_figures"]
 
@@ -57,7 +57,7 @@ def save_figure(fig: Figure, path: Path) -> Path:
     def write(p: Path) -> None:
         fig.savefig(p, dpi=110, format="png")
 
-    _atomic_write(Path(path), write)
+    atomic_write(Path(path), write)
     return Path(path)
 
 

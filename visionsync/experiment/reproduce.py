@@ -189,6 +189,9 @@ def study_metrics(study_id: str, results: dict[str, RunResult]) -> dict[str, flo
     if study_id == "pot_carry":
         out["max_abs_pot_error_m"] = sync["max_abs_object_error_m"]
         out["max_abs_pot_error_m_nosync"] = nosync["max_abs_object_error_m"]
+        if "max_abs_internal_force_N" in sync:  # coupled scenes: the pot is a body held at two points
+            out["max_abs_internal_force_N_sync"] = sync["max_abs_internal_force_N"]
+            out["max_abs_internal_force_N_nosync"] = nosync["max_abs_internal_force_N"]
     return out
 
 
@@ -293,6 +296,12 @@ def _moving_start(cfg: ExperimentConfig) -> ExperimentConfig:
     return dc.replace(cfg, arms=tuple(arms))
 
 
+def _coupled_pot(cfg: ExperimentConfig) -> ExperimentConfig:
+    if not cfg.scene.startswith("pot_carry") or "coupled" in cfg.scene:
+        return cfg
+    return dc.replace(cfg, scene=cfg.scene.replace("pot_carry", "pot_carry_coupled", 1))
+
+
 def _encoder(cfg: ExperimentConfig) -> ExperimentConfig:
     return dc.replace(
         cfg,
@@ -311,6 +320,7 @@ VARIANTS: dict[str, tuple[str, Variant]] = {
     "elbow_down": ("elbow-down inverse-kinematics branch", _arms(elbow="down")),
     "offset_1deg": ("start 1 deg off the trajectory on every joint", _arms(q0_offset_deg=(1.0, 1.0))),
     "encoder": ("encoders of 2^19 counts/rev, rate by filtered difference (200 Hz)", _encoder),
+    "coupled_pot": ("case study with the 6 kg pot a body held at both grasp points", _coupled_pot),
 }
 
 #: Metrics shown per study in the sensitivity tables.
@@ -323,7 +333,8 @@ KEY_METRICS: dict[str, tuple[str, ...]] = {
         "max_abs_sync_error_m_sync",
         "max_abs_sync_error_m_nosync",
     ),
-    "pot_carry": ("max_abs_sync_error_m_sync", "max_abs_sync_error_m_nosync", "max_abs_pot_error_m"),
+    "pot_carry": ("max_abs_sync_error_m_sync", "max_abs_sync_error_m_nosync", "max_abs_pot_error_m",
+                  "max_abs_internal_force_N_sync", "max_abs_internal_force_N_nosync"),
 }
 
 
@@ -350,7 +361,8 @@ def sensitivity(
                     f"{k[1]}/{k[2]}": r.message for k, r in results.items() if k[0] == v and r.message
                 },
                 "metrics": {
-                    sid: {m: s["metrics"][m]["ours"] for m in KEY_METRICS[sid]} for sid, s in summ.items()
+                    sid: {m: s["metrics"].get(m, {}).get("ours") for m in KEY_METRICS[sid]}
+                    for sid, s in summ.items()
                 },
             }
         write_json(tmp / "sensitivity.json", table)

@@ -8,17 +8,16 @@ renamed into place at the end; an existing non-empty destination is never overwr
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from visionsync.atomic import atomic_write, write_json, write_text
 from visionsync.errors import OutputExistsError
 
 __all__ = ["check_output_dir", "atomic_dir", "write_json", "write_text", "save_arrays", "load_arrays"]
@@ -34,8 +33,7 @@ def check_output_dir(path: Path) -> None:
 def atomic_dir(dest: Path) -> Iterator[Path]:
     """Yield a temporary directory that replaces ``dest`` when the block finishes.
 
-    If the block raises, the temporary directory is kept beside ``dest`` (its name is logged by
-    the caller) only when it holds something; ``dest`` is never touched.
+    If the block raises, the temporary directory is removed and ``dest`` is never touched.
     """
     dest = Path(dest)
     check_output_dir(dest)
@@ -51,44 +49,6 @@ def atomic_dir(dest: Path) -> Iterator[Path]:
     os.replace(tmp, dest)
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically."""
-    _atomic_write(Path(path), lambda p: p.write_text(text))
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON atomically (NaN written as null)."""
-    write_text(Path(path), json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n")
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if np.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    return obj
-
-
 def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Save named arrays to an ``.npz`` atomically (names keep their '/' separators)."""
 
@@ -96,7 +56,7 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
         with open(p, "wb") as f:
             np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
 
-    _atomic_write(Path(path), write)
+    atomic_write(Path(path), write)
 
 
 def load_arrays(path: Path) -> dict[str, np.ndarray]:
