@@ -207,6 +207,8 @@ class ExperimentConfig:
     description: str = ""
     scene: str = "single_arm"
     duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
+    #: Seed of the run's random generator. Ideal and encoder feedback are deterministic, so it
+    #: changes nothing yet; stochastic sensors (camera noise, dropped frames) draw from it.
     seed: int = 0
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
