@@ -202,7 +202,6 @@ def test_hand_made_scene_follows_contract(tmp_path: Path) -> None:
     ("remove", "kind", "name", "available"),
     [
         ('          <site name="a/ee" pos="0.5 0 0"/>\n', "site", "a/ee", "task, a/base, a/elbow"),
-        ('    <site name="task"/>\n', "site", "task", "a/base, a/elbow, a/ee"),
         ('    <motor name="a/elbow" joint="a/elbow"/>\n', "actuator", "a/elbow", "a/shoulder"),
     ],
 )
@@ -215,6 +214,20 @@ def test_scene_lacking_required_element(
     expected = rf"scene has no {kind} named '{name}'; available {kind}s: {available}$"
     with pytest.raises(SceneError, match=expected):
         Plant(path, ("a",))
+
+
+def test_scene_without_task_site_uses_world_origin_and_first_base_axes(tmp_path: Path) -> None:
+    # A vertical-plane arm (base rotated +90 deg about world x) and no task site: the task frame
+    # is the world origin with the base's axes, so the arm still moves in the task plane.
+    text = _MJCF.replace('    <site name="task"/>\n', "").replace(
+        '<body name="a/base" pos="0.1 0.2 0">',
+        '<body name="a/base" pos="0.1 0 0.2" quat="0.7071068 0.7071068 0 0">',
+    )
+    path = tmp_path / "no_task.xml"
+    path.write_text(text)
+    plant = Plant(path, ("a",))
+    np.testing.assert_allclose(plant.arms["a"].base_in_task, (0.1, 0.2, 0.0), atol=1e-7)
+    np.testing.assert_allclose(plant.arms["a"].gravity_base, (0.0, -9.81), atol=1e-6)
 
 
 def test_scene_that_does_not_compile(tmp_path: Path) -> None:

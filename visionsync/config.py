@@ -160,7 +160,8 @@ class TrajectoryConfig:
     * ``sinusoid`` (eq. 3.25): ``amplitude`` sin(``omega`` t + ``phase``) + ``offset``, with
       ``amplitude`` and ``offset`` in degrees in joint space and in metres in task space,
       ``omega`` in rad/s and ``phase`` in rad.
-    * ``cubic`` (eqs. 3.30–3.32): rest-to-rest from ``start`` to ``end`` in ``t_f`` s.
+    * ``cubic`` (eqs. 3.30–3.32): rest-to-rest from ``start`` to ``end`` in ``t_f`` s (degrees in
+      joint space, metres in task space).
     * ``grasp`` (eqs. 5.1–5.3): follows the ``[object]`` path at offset ``grasp`` [m].
     """
 

@@ -144,9 +144,19 @@ class Plant:
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         m = self.model
-        self.task_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, "task", "site")
-        self.R_world_task = self.data.site_xmat[self.task_site].reshape(3, 3).copy()
-        self.p_world_task = self.data.site_xpos[self.task_site].copy()
+        self.task_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "task")
+        if self.task_site >= 0:
+            self.R_world_task = self.data.site_xmat[self.task_site].reshape(3, 3).copy()
+            self.p_world_task = self.data.site_xpos[self.task_site].copy()
+        else:
+            # No task frame in the scene: the world origin, with the axes of the first arm's base.
+            base = _id(m, mujoco.mjtObj.mjOBJ_SITE, f"{arms[0]}/base", "site") if arms else -1
+            self.R_world_task = (
+                self.data.site_xmat[base].reshape(3, 3).copy() if base >= 0 else np.eye(3)
+            )
+            self.p_world_task = np.zeros(3)
+            log.info("scene %s has no 'task' site: task frame = world origin, axes of %s/base",
+                     self.path.name, arms[0] if arms else "world")
         self.arms: dict[str, ArmHandle] = {p: self._resolve_arm(p) for p in arms}
         self.pot_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "pot")
         self.pot_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pot")

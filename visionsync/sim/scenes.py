@@ -7,7 +7,8 @@ the naming contract below runs as well:
 * arm ``P`` (prefix ``"P/"``): bodies ``P/base``, ``P/link1``, ``P/link2``; hinge joints
   ``P/shoulder`` (q1) and ``P/elbow`` (q2); motors ``P/shoulder``, ``P/elbow``; sites ``P/base``
   (frame O_i: x along link 1 at q1 = 0, z along the hinge axes), ``P/elbow`` and ``P/ee``;
-* site ``task``: the task frame O_0 (x0, y0) in which object paths and metrics are expressed;
+* site ``task`` (optional): the task frame O_0 (x0, y0) in which object paths and metrics are
+  expressed; without it, the world origin with the axes of the first arm's base;
 * optional pot: body ``pot`` with site ``pot`` and grasp sites ``pot/grasp_<arm>``; in the
   coupled variant, connect equalities ``grasp_<arm>`` hold each grasp point to ``<arm>/ee``;
 * optional heater sites ``heater_start`` and ``heater_goal``.
