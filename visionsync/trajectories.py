@@ -46,7 +46,7 @@ def sample(traj: Trajectory, t: ArrayLike) -> tuple[NDArray[np.float64], ...]:
     ts = np.atleast_1d(np.asarray(t, dtype=float))
     vectorized = getattr(traj, "sample", None)
     if vectorized is not None:
-        return vectorized(ts)  # type: ignore[no-any-return]
+        return vectorized(ts)  # duck-typed: any trajectory object with a sample() method
     rows = np.array([traj.evaluate(float(ti)) for ti in ts]).reshape(-1, 6)
     return rows[:, 0:2], rows[:, 2:4], rows[:, 4:6]
 

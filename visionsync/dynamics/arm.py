@@ -260,4 +260,4 @@ class PlanarArm:
     def forward_dynamics(self, q: ArrayLike, q_dot: ArrayLike, tau: ArrayLike) -> NDArray[np.float64]:
         """q_ddot = D^-1 (tau - C q_dot - g), shape (2,), [rad/s^2]."""
         rhs = _vec2(tau, "tau") - self.coriolis(q, q_dot) @ _vec2(q_dot, "q_dot") - self.gravity_torque(q)
-        return np.linalg.solve(self.mass_matrix(q), rhs)
+        return np.asarray(np.linalg.solve(self.mass_matrix(q), rhs), dtype=np.float64)

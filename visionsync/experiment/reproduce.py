@@ -262,7 +262,9 @@ def _timing(physics_dt: float, control_dt: float) -> Variant:
 def _gravity_model(cfg: ExperimentConfig) -> ExperimentConfig:
     c = cfg.controller
     ad = c.adaptation
-    gamma = tuple(ad.gamma) + (0.1, 0.1)  # type: ignore[operator]
+    if not all(isinstance(g, float) for g in ad.gamma):
+        raise ValueError("the gravity-model variant needs a diagonal gamma")
+    gamma = tuple(float(g) for g in ad.gamma) + (0.1, 0.1)  # type: ignore[arg-type]
     return dc.replace(
         cfg,
         controller=dc.replace(

@@ -136,7 +136,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 buf.extend(vl)
                 for i in range(n_arms):
                     buf.extend(obs_list[i])
-                    buf.extend(ctrls[i]._last)
+                    buf.extend(ctrls[i]._last or ())
                     buf.extend(ctrls[i]._theta_used)
                 if coupled:
                     extras.append(_coupled_sample(plant, names))
@@ -206,7 +206,7 @@ def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
     mujoco.mj_kinematics(plant.model, plant.data)
     pot = plant.site_in_task(plant.pot_site)
     forces = plant.grasp_forces()
-    out = (float(pot[0]), float(pot[1]))
+    out: tuple[float, ...] = (float(pot[0]), float(pot[1]))
     for P in names:
         f = forces.get(P, np.zeros(2))
         out += (float(f[0]), float(f[1]))
