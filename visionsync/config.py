@@ -379,10 +379,9 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, path)  # type: ignore[arg-type]
     if origin is tuple:
-        args = get_args(tp)
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{path} must be an array, got {value!r}")
-        inner = args[0]
+        inner = get_args(tp)[0]
         if dataclasses.is_dataclass(inner):
             out = []
             for i, v in enumerate(value):
@@ -417,7 +416,7 @@ def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
-    return from_dict(cls, data)  # type: ignore[no-any-return]
+    return from_dict(cls, data)
 
 
 def read_toml(cls: type[T], path: str | Path) -> T:

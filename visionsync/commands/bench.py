@@ -8,7 +8,7 @@ import json
 from visionsync.experiment.bench import bench_control_loop, bench_reproduce
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("bench", help="benchmark the control loop against bare mj_step (and reproduce)")
     p.add_argument("--ticks", type=int, default=5000, help="control ticks per repeat")
     p.add_argument("--repeats", type=int, default=3, help="repeats (the fastest is reported)")

@@ -12,7 +12,7 @@ from visionsync.experiment.calibrate import CalibrateConfig, run_calibration
 from visionsync.sensing.distortion import parse_distortion
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "calibrate",
         help="calibrate a scene camera (intrinsics, distortion, pose) from rendered ChArUco views",

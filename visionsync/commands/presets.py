@@ -8,7 +8,7 @@ from visionsync.errors import ConfigError
 from visionsync.presets import load_preset, preset_names, preset_text
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("presets", help="list built-in experiment configs, or print one")
     p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
     p.add_argument("name", nargs="?", help="preset to print (with `show`)")

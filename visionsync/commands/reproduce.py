@@ -11,7 +11,7 @@ from visionsync.experiment.reproduce import reproduce, sensitivity, summary_tabl
 from visionsync.experiment.results import check_output_dir
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("reproduce", help="re-run the thesis's studies of ch. 3-5 (figures, summary.json)")
     p.add_argument("--out", type=Path, required=True, help="new output folder")
     p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")

@@ -17,7 +17,7 @@ from visionsync.experiment.store import result_metrics, write_run
 EXIT_DIVERGED = 3
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("run", help="run one experiment config and write its results")
     p.add_argument("config", type=Path, help="experiment config (TOML); see `visionsync presets`")
     p.add_argument("--out", type=Path, required=True, help="new output folder")

@@ -8,7 +8,7 @@ from visionsync.sim.plant import available_scenes
 from visionsync.sim.scenes import SCENES, build_all
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenes", help="list the scenes, or regenerate scenes/*.xml (--build)")
     p.add_argument("--build", action="store_true", help="regenerate scenes/*.xml from the code")
     p.set_defaults(func=run)

@@ -32,7 +32,7 @@ from visionsync.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "vision-check",
         help="render a scene over workspace poses, detect markers, score against ground truth",

@@ -26,7 +26,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import mujoco
@@ -39,6 +39,7 @@ from visionsync.sensing.calibration import (
     CALIBRATION_DIR,
     BoardPose,
     CameraCalibration,
+    Format,
     IntrinsicCalibration,
     calibrate_intrinsics,
     default_calibration_name,
@@ -99,7 +100,7 @@ class CalibrateConfig:
     board: CharucoSpec = field(default_factory=CharucoSpec)
     min_views: int = 8
     out: Path | None = None
-    fmt: str = "both"
+    fmt: Format = "both"
     figure: bool = True
     write: bool = True
     check_poses: int = 20
@@ -271,7 +272,7 @@ def _marker_corners(
     for det in detector.detect(image):
         if det.marker_id not in layout.by_id:
             continue
-        c = refine_square_corners(gray, det.corners, det.side_px / cells)
+        c = refine_square_corners(cast(NDArray[np.uint8], gray), det.corners, det.side_px / cells)
         if c is not None:
             out[det.marker_id] = c
     return out
@@ -480,7 +481,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     paths: list[Path] = []
     out = cfg.out or CALIBRATION_DIR / default_calibration_name(scene_name, cfg.camera)
     if cfg.write:
-        paths = write_calibration(calibration, out, fmt=cfg.fmt)  # type: ignore[arg-type]
+        paths = write_calibration(calibration, out, fmt=cfg.fmt)
         if cfg.figure:
             from visionsync.experiment.calibration_plot import coverage_figure
 

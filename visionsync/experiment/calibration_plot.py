@@ -32,9 +32,10 @@ def plot_coverage(
     for i, det in enumerate(detections):
         if det.count == 0:
             continue
-        style = {"color": cmap(i / n), "s": 6} if i in used else {"color": "0.6", "s": 6,
-                                                                  "marker": "x"}
-        ax.scatter(det.pixels[:, 0], det.pixels[:, 1], **style)
+        if i in used:
+            ax.scatter(det.pixels[:, 0], det.pixels[:, 1], color=cmap(i / n), s=6)
+        else:
+            ax.scatter(det.pixels[:, 0], det.pixels[:, 1], color="0.6", s=6, marker="x")
     ax.add_patch(plt.Rectangle((-0.5, -0.5), w, h, fill=False, color="k", lw=1))
     ax.set_xlim(-0.5 - 0.02 * w, w - 0.5 + 0.02 * w)
     ax.set_ylim(h - 0.5 + 0.02 * h, -0.5 - 0.02 * h)

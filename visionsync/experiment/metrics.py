@@ -17,6 +17,7 @@ Joint-space errors are reported in degrees, task-space errors in metres.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,7 +40,7 @@ def rmse(t: NDArray[np.float64], e: NDArray[np.float64], t0: float) -> NDArray[n
 
 
 def compute_metrics(
-    arrays: dict[str, NDArray[np.float64]], arm_names: list[str], spaces: dict[str, str]
+    arrays: dict[str, NDArray[np.float64]], arm_names: list[str], spaces: Mapping[str, str]
 ) -> dict[str, float]:
     """All metrics of a run from its recorded arrays (see :func:`visionsync.experiment.runner.simulate`)."""
     t = arrays["t"]

@@ -7,7 +7,7 @@ backend), so they work headless and in worker processes.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -80,7 +80,7 @@ def _theta_axes(
 def run_figures(
     arrays: dict[str, NDArray[np.float64]],
     arm_names: list[str],
-    spaces: dict[str, str],
+    spaces: Mapping[str, str],
     info: dict,
     title: str,
 ) -> dict[str, Figure]:

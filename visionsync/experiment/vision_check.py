@@ -18,7 +18,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypedDict, cast
 
 import cv2
 import mujoco
@@ -207,7 +207,7 @@ def workspace_poses(
                 for p in arms:
                     target = centre + offs[p] * np.array([math.cos(yaw), math.sin(yaw)])
                     x_base = plant.arms[p].from_task(target)
-                    elbow = "up" if rng.random() < 0.7 else "down"
+                    elbow: Literal["up", "down"] = "up" if rng.random() < 0.7 else "down"
                     sign = kin[p].elbow_sign(x_base, elbow)
                     pose[p] = kin[p].ik(x_base, sign)
             except TrajectoryError:
@@ -287,7 +287,16 @@ def _timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
 
 
 # --------------------------------------------------------------------------- scoring helpers
-def _stats_mm(errors_m: list[float]) -> dict[str, float | None]:
+class ErrorStats(TypedDict):
+    """Statistics of position errors [mm] (``None`` without samples); ``n`` samples."""
+
+    mean: float | None
+    p95: float | None
+    max: float | None
+    n: int
+
+
+def _stats_mm(errors_m: list[float]) -> ErrorStats:
     e = np.asarray([x for x in errors_m if np.isfinite(x)]) * 1e3
     if e.size == 0:
         return {"mean": None, "p95": None, "max": None, "n": 0}
@@ -341,17 +350,17 @@ class _Video:
                 macro_block_size=8, ffmpeg_log_level="error",
             )
             self._gen.send(None)
-            self._cv = None
+            self._cv: cv2.VideoWriter | None = None
         except Exception as exc:  # noqa: BLE001 - fall back, and say so
             log.warning("H.264 unavailable (%s); writing mp4v, which few browsers play", exc)
             self.codec = "mp4v"
             self._gen = None
-            self._cv = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+            self._cv = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, size)
 
     def write(self, rgb: NDArray[np.uint8]) -> None:
         if self._gen is not None:
             self._gen.send(np.ascontiguousarray(rgb))
-        else:
+        elif self._cv is not None:
             self._cv.write(np.ascontiguousarray(rgb[:, :, ::-1]))
 
     def close(self) -> None:
@@ -456,8 +465,8 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
     err: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     cmp_err: dict[str, dict[str, dict[str, list[float]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(list)))
-    seen = defaultdict(lambda: defaultdict(int))
-    full = defaultdict(lambda: defaultdict(int))
+    seen: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    full: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     full_any: dict[str, set[int]] = defaultdict(set)
     seen_any: dict[str, set[int]] = defaultdict(set)
     fused_err: dict[str, list[float]] = defaultdict(list)
@@ -488,7 +497,7 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
                 own, ref = obs[setup.chosen], obs["truth"]
                 view, dets, meas = own.camera, own.detections, own.measurements
                 # Diagnostics of the rendering against the true model: the truth-rectified image.
-                gray = cv2.cvtColor(ref.image, cv2.COLOR_RGB2GRAY)
+                gray = cast(NDArray[np.uint8], cv2.cvtColor(ref.image, cv2.COLOR_RGB2GRAY))
                 ref_by_id = {x.marker_id: x for x in ref.detections}
                 seg = r.segmentation(d)
                 counts = np.bincount(seg[seg >= 0].ravel(), minlength=m.ngeom)
@@ -645,7 +654,7 @@ def _report(cfg, setups, names, cams, layout, arms, poses, err, seen, full, fuse
     joint = {}
     for arm in arms:
         qe = np.array(q_err[arm]).reshape(-1, 2)
-        entry = {"q1_deg_mean": float(qe[:, 0].mean()) if len(qe) else None,
+        entry: dict[str, Any] = {"q1_deg_mean": float(qe[:, 0].mean()) if len(qe) else None,
                  "q1_deg_max": float(qe[:, 0].max()) if len(qe) else None,
                  "q2_deg_mean": float(qe[:, 1].mean()) if len(qe) else None,
                  "q2_deg_max": float(qe[:, 1].max()) if len(qe) else None,

@@ -23,7 +23,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import cv2
 import numpy as np
@@ -86,7 +86,7 @@ class BoardPose:
 
 def _rot(axis: ArrayLike, angle: float) -> NDArray[np.float64]:
     R, _ = cv2.Rodrigues(np.asarray(axis, dtype=float).reshape(3) * angle)
-    return R
+    return cast(NDArray[np.float64], R)  # float64 in, float64 out
 
 
 def rotation_error_deg(R_a: ArrayLike, R_b: ArrayLike) -> float:
@@ -164,9 +164,10 @@ def _depth_ratio(det: BoardDetection) -> tuple[float, NDArray[np.float64]]:
     H, _ = cv2.findHomography(det.points_board[:, :2], det.pixels, 0)
     if H is None:
         return 0.0, np.zeros(2)
-    w = det.points_board[:, :2] @ H[2, :2] + H[2, 2]
+    h = cast(NDArray[np.float64], H)  # findHomography returns float64
+    w = det.points_board[:, :2] @ h[2, :2] + h[2, 2]
     mean = float(np.mean(w))
-    return float(np.max(np.abs(w / mean - 1.0))), H[2, :2] / mean
+    return float(np.max(np.abs(w / mean - 1.0))), h[2, :2] / mean
 
 
 def check_pose_diversity(detections: Sequence[BoardDetection]) -> None:
@@ -284,7 +285,8 @@ def calibrate_intrinsics(
     for _ in range(4):
         obj = [detections[i].points_board.astype(np.float32) for i in usable]
         img = [detections[i].pixels.astype(np.float32).reshape(-1, 1, 2) for i in usable]
-        rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(
+        # The stubs require cameraMatrix / distCoeffs; None (OpenCV allocates them) is valid.
+        rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
             obj, img, (width, height), None, None, flags=flags, criteria=criteria
         )
         per_view = np.asarray(per_view, dtype=float).reshape(-1)
@@ -365,7 +367,7 @@ def pose_from_points(
     if not ok:
         raise CalibrationError("solvePnP found no camera pose for the given points")
     rvec, tvec = cv2.solvePnPRefineLM(P, uv, K, d, rvec, tvec)
-    R_cam_world = cv2.Rodrigues(rvec)[0]
+    R_cam_world = cast(NDArray[np.float64], cv2.Rodrigues(rvec)[0])  # float64 in, float64 out
     R_world_cam = R_cam_world.T
     return R_world_cam, -R_world_cam @ tvec.reshape(3)
 
@@ -449,7 +451,7 @@ def pose_uncertainty(
     rms = float(np.sqrt(np.mean(r**2)))
     if sigma_px is None:
         sigma_px = float(np.sqrt(np.sum(r**2) / dof)) if dof > 0 else float("nan")
-    cov = np.linalg.inv(J.T @ J) * sigma_px**2
+    cov = cast(NDArray[np.float64], np.linalg.inv(J.T @ J) * sigma_px**2)  # stubs: floating[Any]
     w, V = np.linalg.eigh(cov[3:, 3:])
     axis = R0 @ V[:, -1]
     axis = axis * np.sign(axis[np.argmax(np.abs(axis))])

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import mujoco
@@ -160,7 +161,7 @@ class CameraModel:
             ``(rvec, tvec)``, each shape (3,): Rodrigues vector [rad] and translation [m].
         """
         R_cam_world = self.R_world_cam.T
-        rvec, _ = cv2.Rodrigues(R_cam_world)
+        rvec = cast(NDArray[np.float64], cv2.Rodrigues(R_cam_world)[0])  # float64 in, float64 out
         return rvec.reshape(3), -R_cam_world @ self.p_world_cam
 
     def project(self, points_world: ArrayLike) -> NDArray[np.float64]:
@@ -193,7 +194,7 @@ class CameraModel:
         uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
         if not np.any(self.dist):
             return (uv - self.K[:2, 2]) / np.diag(self.K)[:2]
-        out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.dist)
+        out = cast(NDArray[np.float64], cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.dist))
         return out.reshape(-1, 2)
 
     def pixel_rays(self, pixels: ArrayLike) -> NDArray[np.float64]:

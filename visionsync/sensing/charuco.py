@@ -12,8 +12,10 @@ consistent).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING, cast
 
 import cv2
 import mujoco
@@ -21,6 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.errors import ConfigError
+
+if TYPE_CHECKING:
+    from cv2.typing import MatLike
 
 __all__ = ["CharucoSpec", "BoardDetection", "CharucoTarget", "DICTIONARIES"]
 
@@ -170,7 +175,10 @@ class CharucoTarget:
             mids = empty if marker_ids is None else np.asarray(marker_ids, np.int32).reshape(-1)
             return BoardDetection(empty, np.zeros((0, 2)), np.zeros((0, 3)), mids)
         ids = np.asarray(ch_ids, dtype=np.int32).reshape(-1)
-        obj, img = self.board.matchImagePoints(ch_corners, ch_ids.reshape(-1, 1))
+        # The stubs give Board's signature (a sequence of marker-corner arrays); a CharucoBoard
+        # takes the (N, 1, 2) array of ChArUco corners itself (OpenCV's documentation).
+        corners = cast("Sequence[MatLike]", ch_corners)
+        obj, img = self.board.matchImagePoints(corners, ch_ids.reshape(-1, 1))
         return BoardDetection(
             ids=ids,
             pixels=np.asarray(img, dtype=np.float64).reshape(-1, 2),

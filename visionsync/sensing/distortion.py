@@ -25,6 +25,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import cv2
 import mujoco
@@ -194,8 +195,9 @@ class DistortionRemap:
             raise ConfigError(f"canvas must be {expected[0]}x{expected[1]} px; got {got}")
         if self.lens.is_identity:
             return canvas
-        return cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE)
+        out = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return cast(NDArray[np.uint8], out)  # remap keeps the source's dtype
 
 
 class DistortingRenderer:
@@ -353,8 +355,9 @@ class Rectifier:
         if image.shape[0] != self.camera.height or image.shape[1] != self.camera.width:
             got = f"{image.shape[1]}x{image.shape[0]}"
             raise ConfigError(f"frame must be {self.camera.width}x{self.camera.height} px; got {got}")
-        return cv2.remap(image, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE)
+        out = cv2.remap(image, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return cast(NDArray[np.uint8], out)  # remap keeps the source's dtype
 
     def to_frame(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Canvas pixels, shape (N, 2), as pixels of the distorted frame, shape (N, 2)."""

@@ -22,6 +22,7 @@ few small markers needs. It assumes straight edges: rectify a distorted image fi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -149,7 +150,7 @@ def fit_shift_inset(
     if len(offsets) < 3:
         return np.full(2, np.nan), float("nan"), float("nan")
     A = np.column_stack([normals, np.ones(len(offsets))])
-    x, *_ = np.linalg.lstsq(A, offsets, rcond=None)
+    x = cast(NDArray[np.float64], np.linalg.lstsq(A, offsets, rcond=None)[0])  # stubs: floating[Any]
     res = offsets - A @ x
     return x[:2], float(x[2]), float(np.sqrt(np.mean(res**2)))
 

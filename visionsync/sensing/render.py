@@ -221,7 +221,7 @@ class CameraRenderer:
             )
         backend = ensure_gl_backend()
         try:
-            self._renderer = mujoco.Renderer(model, height=s.height, width=s.width)
+            self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, height=s.height, width=s.width)
         except Exception as exc:
             raise RenderError(
                 f"could not create an offscreen {backend!r} context ({type(exc).__name__}: {exc}); "
@@ -251,8 +251,13 @@ class CameraRenderer:
         """Image height [px]."""
         return self.settings.height
 
-    def _update(self, data: mujoco.MjData) -> None:
-        r = self._renderer
+    def _open(self) -> mujoco.Renderer:
+        """The live ``mujoco.Renderer``; RenderError once closed."""
+        if self._renderer is None:
+            raise RenderError(f"renderer of camera {self.camera!r} is closed")
+        return self._renderer
+
+    def _update(self, r: mujoco.Renderer, data: mujoco.MjData) -> None:
         r.update_scene(data, camera=self._mjv_camera, scene_option=self._option)
         scene = r.scene
         scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self.settings.shadows
@@ -274,24 +279,22 @@ class CameraRenderer:
 
         The returned array is a buffer reused by the next call unless ``out`` is given.
         """
-        if self._renderer is None:
-            raise RenderError(f"renderer of camera {self.camera!r} is closed")
+        r = self._open()
         if self._segmenting:
-            self._renderer.disable_segmentation_rendering()
+            r.disable_segmentation_rendering()
             self._segmenting = False
-        self._update(data)
+        self._update(r, data)
         buf = self._rgb if out is None else out
-        return self._renderer.render(out=buf)
+        return r.render(out=buf)
 
     def segmentation(self, data: mujoco.MjData) -> NDArray[np.int32]:
         """Geom id seen at each pixel, shape (H, W), int32; -1 where no geom is seen."""
-        if self._renderer is None:
-            raise RenderError(f"renderer of camera {self.camera!r} is closed")
+        r = self._open()
         if not self._segmenting:
-            self._renderer.enable_segmentation_rendering()
+            r.enable_segmentation_rendering()
             self._segmenting = True
-        self._update(data)
-        seg = self._renderer.render(out=self._seg)
+        self._update(r, data)
+        seg = r.render(out=self._seg)
         ids = seg[..., 0].copy()
         ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
         return ids
@@ -300,7 +303,7 @@ class CameraRenderer:
         """Free the GL context; the renderer cannot be used afterwards."""
         if self._renderer is not None:
             self._renderer.close()
-            self._renderer = None  # type: ignore[assignment]
+            self._renderer = None
 
     def __enter__(self) -> CameraRenderer:
         return self

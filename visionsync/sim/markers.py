@@ -66,7 +66,7 @@ def plate_side(marker_side: float, dictionary: str = ARUCO_DICTIONARY) -> float:
 def aruco_texture(marker_id: int, dictionary: str = ARUCO_DICTIONARY) -> NDArray[np.uint8]:
     """RGB texture (H, W, 3), uint8, of marker ``marker_id`` with its quiet zone; row 0 on top."""
     cells = _cells(dictionary)
-    marker = cv2.aruco.generateImageMarker(_dictionary(dictionary), marker_id, cells * CELL_PX, 1)
+    marker = cv2.aruco.generateImageMarker(_dictionary(dictionary), marker_id, cells * CELL_PX, borderBits=1)
     pad = QUIET_CELLS * CELL_PX
     img = cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
     return np.repeat(img[:, :, None], 3, axis=2)

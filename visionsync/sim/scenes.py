@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TypedDict
 
 import mujoco
 import numpy as np
@@ -376,10 +376,18 @@ _DUAL = (
 )
 _HEATERS = ((-0.05, 0.4), (0.2, 0.4))
 
+
+class _View(TypedDict):
+    """Camera placement shared by scenes (keyword arguments of :class:`SceneDef`)."""
+
+    camera_target: tuple[float, float]
+    camera_fovy: float
+
+
 #: Pot scenes: camera 1.3 m above (0, 0.25) with fovy 45 deg sees x in [-0.72, 0.72] m and
 #: y in [-0.29, 0.79] m at the arm plane (2.2 mm/px at 640x480): the bases, every elbow and
 #: end-effector position of the pot task, and the heaters.
-_POT_VIEW = dict(camera_target=(0.0, 0.25), camera_fovy=45.0)
+_POT_VIEW: _View = {"camera_target": (0.0, 0.25), "camera_fovy": 45.0}
 
 SCENES: dict[str, SceneDef] = {
     s.name: s
