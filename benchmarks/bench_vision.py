@@ -17,7 +17,8 @@ import time
 import mujoco
 import numpy as np
 
-from visionsync.experiment.vision_check import parse_resolution, set_pose, workspace_poses
+from visionsync.experiment.poses import set_pose, workspace_poses
+from visionsync.experiment.vision_setup import parse_resolution
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.detect import ArucoMarkerDetector
 from visionsync.sensing.markers import MarkerLayout

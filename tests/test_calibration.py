@@ -9,18 +9,17 @@ import numpy as np
 import pytest
 
 from visionsync.errors import CalibrationError, ConfigError
-from visionsync.sensing.calibration import (
+from visionsync.sensing.board_views import plan_views
+from visionsync.sensing.calibration_file import (
     CameraCalibration,
-    calibrate_intrinsics,
-    check_pose_diversity,
     load_camera_model,
-    plan_views,
     read_calibration,
     write_calibration,
 )
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.charuco import BoardDetection, CharucoSpec, CharucoTarget
 from visionsync.sensing.distortion import DistortionRemap, LensDistortion, parse_distortion
+from visionsync.sensing.intrinsics import calibrate_intrinsics, check_pose_diversity
 
 W, H = 640, 480
 K_TRUE = np.array([[579.41, 0.0, 319.5], [0.0, 579.41, 239.5], [0.0, 0.0, 1.0]])

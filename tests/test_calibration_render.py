@@ -84,8 +84,8 @@ def test_calibration_recovers_barrel_distortion(gl: str, tmp_path: Path) -> None
 def test_undistorting_rendered_corners_with_the_true_lens(gl: str) -> None:
     """Corners detected in a distorted frame, undistorted with the true coefficients, land where
     the same corners fall in the ideal frame: no systematic shift (mean offset <= 0.05 px)."""
-    from visionsync.experiment.calibrate import BOARD_NAME, build_board_scene
-    from visionsync.sensing.calibration import plan_views
+    from visionsync.experiment.calibration_stage import BOARD_NAME, build_board_scene
+    from visionsync.sensing.board_views import plan_views
     from visionsync.sensing.charuco import CharucoTarget
     from visionsync.sensing.distortion import DistortingRenderer
     from visionsync.sensing.render import RenderSettings
@@ -129,7 +129,7 @@ def test_cli_json_report_and_file(gl: str, tmp_path: Path, capsys: pytest.Captur
     assert set(r["camera_orientation_error_deg"]) >= {"board", "base_markers"}
     assert r["file"] == str(out) and out.is_file()
     assert (tmp_path / "cal_coverage.png").is_file()
-    from visionsync.sensing.calibration import read_calibration
+    from visionsync.sensing.calibration_file import read_calibration
 
     back = read_calibration(out)
     assert back.camera.K[0, 0] == r["estimated"]["fx"]
@@ -151,13 +151,15 @@ def test_cli_errors_are_one_line(gl: str, capsys: pytest.CaptureFixture[str]) ->
 @pytest.mark.render
 def test_board_never_visible_from_the_camera(gl: str) -> None:
     """Views planned for one camera, seen by another that looks elsewhere: a clear error."""
-    from visionsync.experiment.calibrate import CalibrateConfig, _Stage
-    from visionsync.sensing.calibration import BoardPose, calibrate_intrinsics, plan_views
+    from visionsync.experiment.calibrate import CalibrateConfig
+    from visionsync.experiment.calibration_stage import CalibrationStage
+    from visionsync.sensing.board_views import BoardPose, plan_views
     from visionsync.sensing.charuco import CharucoTarget
+    from visionsync.sensing.intrinsics import calibrate_intrinsics
 
     cfg = CalibrateConfig("pot_carry", "overhead")
     target = CharucoTarget(cfg.board)
-    stage = _Stage(cfg, target)
+    stage = CalibrationStage(cfg, target)
     try:
         behind = stage.truth
         lift = np.array([0.0, 0.0, behind.p_world_cam[2] + 0.5])  # above the downward camera

@@ -51,7 +51,7 @@ class Rig:
         self.detector = ArucoMarkerDetector(self.layout.dictionary, set(self.layout.by_id))
 
     def pose(self, q: dict[str, tuple[float, float]]) -> None:
-        from visionsync.experiment.vision_check import set_pose
+        from visionsync.experiment.poses import set_pose
 
         set_pose(self.plant, {k: np.array(v) for k, v in q.items()})
 
@@ -178,11 +178,8 @@ def test_fusion_of_two_cameras_no_worse_than_the_better(rig: Rig) -> None:
     expectation (not frame by frame: the max is only held to the 1 mm budget); 5 % covers the
     sampling noise of 12 poses x 6 arm markers.
     """
-    from visionsync.experiment.vision_check import (
-        FULL_VIEW_FRACTION,
-        plate_area_px,
-        workspace_poses,
-    )
+    from visionsync.experiment.poses import workspace_poses
+    from visionsync.experiment.vision_check import FULL_VIEW_FRACTION, plate_area_px
 
     rng = np.random.default_rng(7)
     poses = workspace_poses(rig.plant, ["left", "right"], list(rig.cams.values()), rig.layout,

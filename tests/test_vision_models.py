@@ -21,9 +21,10 @@ import pytest
 from visionsync.cli import build_parser, main
 from visionsync.config import CameraConfig, VisionConfig, load_vision_config, loads_vision_config
 from visionsync.errors import ConfigError, RenderError
-from visionsync.sensing.calibration import CALIBRATION_DIR, pose_from_points, pose_uncertainty
+from visionsync.sensing.calibration_file import CALIBRATION_DIR
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.distortion import Rectifier
+from visionsync.sensing.extrinsics import pose_from_points, pose_uncertainty
 
 BARREL = (-0.2, 0.05, 0.0, 0.0, 0.0)
 K_TRUE = np.array([[579.41, 0.0, 319.5], [0.0, 579.41, 239.5], [0.0, 0.0, 1.0]])

@@ -146,7 +146,7 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
     from dataclasses import replace
 
     from visionsync.config import load_vision_config
-    from visionsync.experiment.vision_check import parse_resolution
+    from visionsync.experiment.vision_setup import parse_resolution
     from visionsync.sensing.distortion import parse_distortion
 
     cfg = load_vision_config(args.config) if args.config is not None else VisionConfig()

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from visionsync.experiment.vision_check import set_pose, workspace_poses
+from visionsync.experiment.poses import set_pose, workspace_poses
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.detect import ArucoMarkerDetector
 from visionsync.sensing.distortion import DistortingRenderer

@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 
-from visionsync.sensing.calibration import IntrinsicCalibration  # noqa: E402
 from visionsync.sensing.charuco import BoardDetection  # noqa: E402
+from visionsync.sensing.intrinsics import IntrinsicCalibration  # noqa: E402
 
 __all__ = ["plot_coverage", "plot_view_errors", "coverage_figure"]
 
