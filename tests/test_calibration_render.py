@@ -15,19 +15,9 @@ import numpy as np
 import pytest
 
 from visionsync.cli import main
-from visionsync.errors import CalibrationError, RenderError
+from visionsync.errors import CalibrationError
 
 BARREL = (-0.2, 0.05, 0.0, 0.0, 0.0)
-
-
-@pytest.fixture(scope="module")
-def gl() -> str:
-    from visionsync.sensing.render import ensure_gl_backend
-
-    try:
-        return ensure_gl_backend()
-    except RenderError as exc:
-        pytest.skip(f"no OpenGL backend: {exc}")
 
 
 def _run(dist: tuple[float, ...], tmp: Path, check_poses: int = 0) -> Any:

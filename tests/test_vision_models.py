@@ -20,7 +20,7 @@ import pytest
 
 from visionsync.cli import build_parser, main
 from visionsync.config import CameraConfig, VisionConfig, load_vision_config, loads_vision_config
-from visionsync.errors import ConfigError, RenderError
+from visionsync.errors import ConfigError
 from visionsync.sensing.calibration_file import CALIBRATION_DIR
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.distortion import Rectifier
@@ -166,16 +166,6 @@ def test_pose_covariance_matches_monte_carlo_and_names_the_weak_axis() -> None:
 
 
 # --------------------------------------------------------------------------- rendered
-@pytest.fixture(scope="module")
-def gl() -> str:
-    from visionsync.sensing.render import ensure_gl_backend
-
-    try:
-        return ensure_gl_backend()
-    except RenderError as exc:
-        pytest.skip(f"no OpenGL backend: {exc}")
-
-
 def _vision_check(args: list[str], tmp: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, Any]:
     assert main(["vision-check", "--no-blobs", "--json", "--out", str(tmp), *args]) == 0
     return json.loads(capsys.readouterr().out)

@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from visionsync.errors import CalibrationError, ConfigError, SceneError
+from visionsync.errors import CalibrationError, SceneError
 from visionsync.sensing.board_views import BoardPose
-from visionsync.sensing.camera import CameraModel, camera_names
+from visionsync.sensing.camera import CameraModel, camera_id
 from visionsync.sensing.charuco import CharucoSpec, CharucoTarget, add_board_body
 from visionsync.sensing.distortion import DistortingRenderer
 from visionsync.sensing.render import RenderSettings
@@ -49,9 +49,7 @@ class CalibrationStage:
 
     def __init__(self, cfg: CalibrateConfig, target: CharucoTarget) -> None:
         plain = build_board_scene(cfg.scene, target)
-        if mujoco.mj_name2id(plain, mujoco.mjtObj.mjOBJ_CAMERA, cfg.camera) < 0:
-            listed = ", ".join(camera_names(plain)) or "none"
-            raise ConfigError(f"unknown camera {cfg.camera!r}; available cameras: {listed}")
+        camera_id(plain, cfg.camera)  # ConfigError for an unknown camera, before any rendering
         d0 = mujoco.MjData(plain)
         mujoco.mj_kinematics(plain, d0)
         mujoco.mj_camlight(plain, d0)

@@ -110,7 +110,7 @@ def marker_routes(
     if not layout.markers:
         raise CalibrationError("the scene has no ArUco markers for the marker routes")
     detector = ArucoMarkerDetector(layout.dictionary, ids=set(layout.by_id))
-    cells = int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary)).markerSize) + 2
+    cells = layout.square_cells
     calibrated = CameraModel(stage.truth.name, stage.truth.width, stage.truth.height, K, dist,
                              np.eye(3), np.zeros(3))
     rectifier = Rectifier(calibrated)

@@ -33,12 +33,11 @@ from visionsync.experiment.vision_timing import render_timing
 from visionsync.experiment.vision_video import VideoFile, draw_overlay
 from visionsync.sensing.camera import CameraModel, camera_names
 from visionsync.sensing.detect import ArucoMarkerDetector, BlobDetector
-from visionsync.sensing.distortion import DistortingRenderer
 from visionsync.sensing.edges import corner_offsets, edge_offsets
 from visionsync.sensing.markers import MarkerLayout
 from visionsync.sensing.pipeline import MarkerPipeline, Observation
 from visionsync.sensing.pose import ArmFrame, PointMeasurement, fuse, joint_angles_from_points, measure_blobs
-from visionsync.sensing.render import CameraRenderer, RenderSettings
+from visionsync.sensing.render import FrameRenderer, RenderSettings
 from visionsync.sim.markers import BLOB_GROUP
 from visionsync.sim.plant import Plant
 
@@ -59,6 +58,19 @@ def plate_area_px(cam: CameraModel, model: mujoco.MjModel, data: mujoco.MjData, 
     uv = cam.project(data.geom_xpos[geom] + local @ R.T)
     inside = bool(cam.in_image(uv).all())
     return float(abs(cv2.contourArea(uv.astype(np.float32)))), inside
+
+
+def _joint_error_deg(plant: Plant, frame: ArmFrame, arm: str,
+                     points: dict[str, PointMeasurement]) -> NDArray[np.float64] | None:
+    """|q - q_true| (shoulder, elbow) of ``arm`` [deg], wrapped to +-180 deg, from its measured base,
+    elbow and end-effector points; None unless all three are finite."""
+    pts = [points[f"{arm}/{n}"].p_world for n in ("base", "elbow", "ee")]
+    if not all(np.all(np.isfinite(p)) for p in pts):
+        return None
+    q = joint_angles_from_points(frame, *pts)
+    q_true = np.array(plant.joint_state(arm)[:2])
+    dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
+    return np.degrees(np.abs(dq))
 
 
 def run_vision_check(cfg: VisionConfig, video: Path | None = None
@@ -96,8 +108,8 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
     pipes = {c: {lab: MarkerPipeline(layout, model, detector) for lab, model in s.models.items()}
              for c, s in setups.items()}
     chosen = {c: pipes[c][s.chosen] for c, s in setups.items()}
-    renderers: dict[str, CameraRenderer | DistortingRenderer] = {}
-    blob_renderers: dict[str, CameraRenderer | DistortingRenderer] = {}
+    renderers: dict[str, FrameRenderer] = {}
+    blob_renderers: dict[str, FrameRenderer] = {}
     try:
         for cc in cam_cfgs:
             renderers[cc.name] = camera_renderer(
@@ -117,8 +129,7 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
 
     tally = VisionTally()
     writer: VideoFile | None = None
-    # Cells across the black square: data bits + 2 border cells (6 for 4x4 dictionaries).
-    cells = int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary)).markerSize) + 2
+    cells = layout.square_cells
 
     try:
         for k, pose in enumerate(poses):
@@ -194,30 +205,24 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
                         else:
                             tally.err[c][p + "#blob_missing"].append(1.0)
                 for arm in arms:
-                    pts = [meas[f"{arm}/{n}"].p_world for n in ("base", "elbow", "ee")]
-                    if all(np.all(np.isfinite(p)) for p in pts):
-                        q = joint_angles_from_points(frames[arm], *pts)
-                        q_true = np.array(plant.joint_state(arm)[:2])
-                        dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
-                        tally.q_err_cam[arm][c].append(np.degrees(np.abs(dq)))
+                    dq_deg = _joint_error_deg(plant, frames[arm], arm, meas)
+                    if dq_deg is not None:
+                        tally.q_err_cam[arm][c].append(dq_deg)
                 if video is not None:
                     in_frame = [replace(x, corners=pipe.rectifier.to_frame(x.corners),
                                         centre=pipe.rectifier.to_frame(x.centre[None])[0])
                                 for x in dets]
                     drawn.append(draw_overlay(frame, cam, in_frame, truth, layout))
-            fused = {}
+            fused: dict[str, PointMeasurement] = {}
             for mk in layout.markers:
                 fm = fuse([per_cam[c][mk.point] for c in names])
                 fused[mk.point] = fm
                 if fm.seen:
                     tally.fused_err[mk.point].append(float(np.linalg.norm(fm.p_world - truth[mk.point])))
             for arm in arms:
-                pts = [fused[f"{arm}/{n}"].p_world for n in ("base", "elbow", "ee")]
-                if all(np.all(np.isfinite(p)) for p in pts):
-                    q = joint_angles_from_points(frames[arm], *pts)
-                    q_true = np.array(plant.joint_state(arm)[:2])
-                    dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
-                    tally.q_err[arm].append(np.degrees(np.abs(dq)))
+                dq_deg = _joint_error_deg(plant, frames[arm], arm, fused)
+                if dq_deg is not None:
+                    tally.q_err[arm].append(dq_deg)
             if video is not None:
                 tallest = max(x.shape[0] for x in drawn)
                 drawn = [np.pad(x, ((0, tallest - x.shape[0]), (0, 0), (0, 0)), constant_values=255)

@@ -21,7 +21,7 @@ from visionsync.errors import CalibrationError, ConfigError
 from visionsync.sensing.calibration_file import CALIBRATION_DIR, default_calibration_name, load_camera_model
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.distortion import DistortingRenderer, LensDistortion
-from visionsync.sensing.render import CameraRenderer, RenderSettings
+from visionsync.sensing.render import CameraRenderer, FrameRenderer, RenderSettings
 
 __all__ = ["CameraSetup", "camera_setup", "camera_renderer", "parse_resolution", "LENS_MISMATCH_PX"]
 
@@ -104,7 +104,7 @@ def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSet
 
 
 def camera_renderer(model: mujoco.MjModel, cfg: CameraConfig, settings: RenderSettings
-                    ) -> CameraRenderer | DistortingRenderer:
+                    ) -> FrameRenderer:
     """A plain renderer for an ideal lens, a distorting one otherwise."""
     if cfg.distorted:
         return DistortingRenderer(model, cfg.name, cfg.distortion, settings)

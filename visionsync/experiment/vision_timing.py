@@ -11,9 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.experiment.poses import set_pose
-from visionsync.sensing.distortion import DistortingRenderer
 from visionsync.sensing.pipeline import MarkerPipeline
-from visionsync.sensing.render import CameraRenderer
+from visionsync.sensing.render import FrameRenderer
 from visionsync.sim.plant import Plant
 
 __all__ = ["FrameTimes", "bare_render_ms", "render_timing"]
@@ -46,7 +45,7 @@ def bare_render_ms(model: mujoco.MjModel, data: mujoco.MjData, camera: str, widt
 
 
 def render_timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
-                  renderers: dict[str, CameraRenderer | DistortingRenderer],
+                  renderers: dict[str, FrameRenderer],
                   pipes: dict[str, MarkerPipeline], model: mujoco.MjModel, data: mujoco.MjData,
                   rounds: int = 2) -> FrameTimes:
     """Render+detect and bare-render times [ms], in alternating blocks over the same poses.

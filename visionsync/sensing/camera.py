@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from visionsync.errors import ConfigError
 
-__all__ = ["CameraModel", "R_MJ_CV", "camera_names"]
+__all__ = ["CameraModel", "R_MJ_CV", "camera_names", "camera_id"]
 
 #: OpenCV camera axes expressed in the MuJoCo camera frame (x right, y down, z forward).
 R_MJ_CV = np.diag([1.0, -1.0, -1.0])
@@ -47,7 +47,12 @@ def camera_names(model: mujoco.MjModel) -> list[str]:
     return out
 
 
-def _camera_id(model: mujoco.MjModel, camera: str) -> int:
+def camera_id(model: mujoco.MjModel, camera: str) -> int:
+    """Id of camera ``camera`` in ``model``.
+
+    Raises:
+        ConfigError: unknown camera (lists the available ones).
+    """
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
     if cam_id < 0:
         listed = ", ".join(camera_names(model)) or "none"
@@ -111,7 +116,7 @@ class CameraModel:
             ConfigError: unknown camera (lists the available ones), orthographic camera, or a
                 principal-point offset, which this model does not represent.
         """
-        cam_id = _camera_id(model, camera)
+        cam_id = camera_id(model, camera)
         if int(model.cam_projection[cam_id]) != int(mujoco.mjtProjection.mjPROJ_PERSPECTIVE):
             raise ConfigError(f"camera {camera!r} is orthographic; only perspective is modelled")
         sensor = model.cam_sensorsize[cam_id]

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from visionsync.errors import ConfigError
 from visionsync.sensing.camera import CameraModel
-from visionsync.sensing.render import CameraRenderer, RenderSettings
+from visionsync.sensing.render import CameraRenderer, FrameRenderer, RenderSettings
 
 __all__ = ["LensDistortion", "DistortionRemap", "DistortingRenderer", "Rectifier", "parse_distortion"]
 
@@ -200,7 +200,7 @@ class DistortionRemap:
         return cast(NDArray[np.uint8], out)  # remap keeps the source's dtype
 
 
-class DistortingRenderer:
+class DistortingRenderer(FrameRenderer):
     """A camera that renders through a known lens distortion (composes :class:`CameraRenderer`).
 
     The ideal canvas is rendered from a private copy of ``model`` whose camera has a wider field
@@ -250,16 +250,6 @@ class DistortingRenderer:
             canvas_model, camera, replace(self.settings, width=w, height=h)
         )
 
-    @property
-    def width(self) -> int:
-        """Output image width [px]."""
-        return self.settings.width
-
-    @property
-    def height(self) -> int:
-        """Output image height [px]."""
-        return self.settings.height
-
     def true_camera(self, model: mujoco.MjModel, data: mujoco.MjData) -> CameraModel:
         """Ground-truth model of this camera: MuJoCo's pinhole with the lens's coefficients."""
         ideal = CameraModel.from_mujoco(model, data, self.camera, self.width, self.height)
@@ -282,12 +272,6 @@ class DistortingRenderer:
     def close(self) -> None:
         """Free the GL context."""
         self._renderer.close()
-
-    def __enter__(self) -> DistortingRenderer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 class Rectifier:

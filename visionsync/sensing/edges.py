@@ -21,6 +21,7 @@ few small markers needs. It assumes straight edges: rectify a distorted image fi
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import cast
 
@@ -44,6 +45,21 @@ class EdgeSamples:
     offsets: NDArray[np.float64]
 
 
+def _edges(
+    corners: NDArray[np.float64],
+) -> Iterator[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
+    """Each edge of a square with corners (4, 2): its ends ``a`` (corner k), ``b`` (corner k + 1)
+    and its unit normal ``n`` pointing into the square."""
+    centre = corners.mean(axis=0)
+    for k in range(4):
+        a, b = corners[k], corners[(k + 1) % 4]
+        t_dir = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-t_dir[1], t_dir[0]])
+        if (centre - a) @ n < 0:
+            n = -n
+        yield a, b, n
+
+
 def edge_offsets(
     gray: NDArray[np.uint8], corners: NDArray[np.float64], cell_px: float,
     samples_per_edge: int = 7,
@@ -55,16 +71,10 @@ def edge_offsets(
     ends (white quiet zone, black border) is located by linear interpolation.
     """
     img = gray.astype(np.float32)
-    centre = corners.mean(axis=0)
     normals, offsets = [], []
     half = 0.5 * cell_px
     steps = np.linspace(-half, half, max(9, int(4 * half) + 1))
-    for k in range(4):
-        a, b = corners[k], corners[(k + 1) % 4]
-        t_dir = (b - a) / np.linalg.norm(b - a)
-        n = np.array([-t_dir[1], t_dir[0]])
-        if (centre - a) @ n < 0:
-            n = -n
+    for a, b, n in _edges(corners):
         for s in np.linspace(0.2, 0.8, samples_per_edge):
             off = _crossing(img, a + s * (b - a), n, steps)
             if off is not None:
@@ -113,14 +123,8 @@ def refine_square_corners(
     half = 0.5 * cell_px
     steps = np.linspace(-half, half, max(9, int(8 * half) + 1))
     for _ in range(iterations):
-        centre = c.mean(axis=0)
         lines = []
-        for k in range(4):
-            a, b = c[k], c[(k + 1) % 4]
-            t_dir = (b - a) / np.linalg.norm(b - a)
-            n = np.array([-t_dir[1], t_dir[0]])
-            if (centre - a) @ n < 0:
-                n = -n
+        for a, b, n in _edges(c):
             pts = []
             for s in np.linspace(0.15, 0.85, samples_per_edge):
                 p = a + s * (b - a)

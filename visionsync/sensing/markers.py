@@ -13,6 +13,7 @@ import colorsys
 import logging
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -177,6 +178,11 @@ class MarkerLayout:
             height=float(offset[2]), planar=planar,
             plane_point=data.site_xpos[site].copy(), plane_normal=R[:, 2].copy(),
         )
+
+    @property
+    def square_cells(self) -> int:
+        """Cells across a marker's black square: data bits + 2 border cells (6 for 4x4 dictionaries)."""
+        return int(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)).markerSize) + 2
 
     @property
     def points(self) -> list[str]:

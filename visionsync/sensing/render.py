@@ -22,7 +22,9 @@ import logging
 import os
 import subprocess
 import sys
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TypeVar
 
 import mujoco
 import numpy as np
@@ -34,6 +36,7 @@ __all__ = [
     "BACKENDS",
     "DEBIAN_PACKAGES",
     "RenderSettings",
+    "FrameRenderer",
     "CameraRenderer",
     "ensure_gl_backend",
     "gl_info",
@@ -186,7 +189,49 @@ class RenderSettings:
             raise ConfigError(f"geom groups must be in 0..{mujoco.mjNGROUP - 1}, got {bad}")
 
 
-class CameraRenderer:
+_R = TypeVar("_R", bound="FrameRenderer")
+
+
+class FrameRenderer(ABC):
+    """A camera that renders frames of ``settings``' size: what the renderers share.
+
+    Subclasses set :attr:`settings` and :attr:`camera` and implement :meth:`render`,
+    :meth:`segmentation` and :meth:`close`; a renderer is a context manager that closes itself.
+    """
+
+    settings: RenderSettings
+    camera: str
+
+    @property
+    def width(self) -> int:
+        """Width of the frames :meth:`render` returns [px]."""
+        return self.settings.width
+
+    @property
+    def height(self) -> int:
+        """Height of the frames :meth:`render` returns [px]."""
+        return self.settings.height
+
+    @abstractmethod
+    def render(self, data: mujoco.MjData) -> NDArray[np.uint8]:
+        """RGB frame of the camera, shape (H, W, 3), uint8."""
+
+    @abstractmethod
+    def segmentation(self, data: mujoco.MjData) -> NDArray[np.int32]:
+        """Geom id seen at each pixel, shape (H, W), int32; -1 where no geom is seen."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Free the GL context; the renderer cannot be used afterwards."""
+
+    def __enter__(self: _R) -> _R:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class CameraRenderer(FrameRenderer):
     """One offscreen ``mujoco.Renderer`` for one camera, reused across frames.
 
     Args:
@@ -205,12 +250,9 @@ class CameraRenderer:
         self.settings = settings or RenderSettings()
         self.model = model
         self.camera = camera
-        self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if self.camera_id < 0:
-            from visionsync.sensing.camera import camera_names
+        from visionsync.sensing.camera import camera_id
 
-            listed = ", ".join(camera_names(model)) or "none"
-            raise ConfigError(f"unknown camera {camera!r}; available cameras: {listed}")
+        self.camera_id = camera_id(model, camera)
         s = self.settings
         off_w, off_h = model.vis.global_.offwidth, model.vis.global_.offheight
         if s.width > off_w or s.height > off_h:
@@ -240,16 +282,6 @@ class CameraRenderer:
         self._segmenting = False
         self._renderer.render(out=self._rgb)  # makes the context current once
         _log_gl_renderer()
-
-    @property
-    def width(self) -> int:
-        """Image width [px]."""
-        return self.settings.width
-
-    @property
-    def height(self) -> int:
-        """Image height [px]."""
-        return self.settings.height
 
     def _open(self) -> mujoco.Renderer:
         """The live ``mujoco.Renderer``; RenderError once closed."""
@@ -304,9 +336,3 @@ class CameraRenderer:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-    def __enter__(self) -> CameraRenderer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
