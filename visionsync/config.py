@@ -376,17 +376,17 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 f"{path} must be one of {', '.join(repr(a) for a in get_args(tp))}; got {value!r}"
             )
         return value
-    if dataclasses.is_dataclass(tp):
-        return from_dict(tp, value, path)  # type: ignore[arg-type]
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return from_dict(tp, value, path)
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{path} must be an array, got {value!r}")
         inner = get_args(tp)[0]
-        if dataclasses.is_dataclass(inner):
+        if isinstance(inner, type) and dataclasses.is_dataclass(inner):
             out = []
             for i, v in enumerate(value):
                 name = v.get("name", i) if isinstance(v, dict) else i
-                out.append(from_dict(inner, v, f"{path}[{name}]"))  # type: ignore[arg-type]
+                out.append(from_dict(inner, v, f"{path}[{name}]"))
             return tuple(out)
         return tuple(_convert(inner, v, f"{path}[{i}]") for i, v in enumerate(value))
     if tp is float:

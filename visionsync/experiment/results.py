@@ -54,6 +54,7 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
     def write(p: Path) -> None:
         with open(p, "wb") as f:
+            # The stubs type **kwds like allow_pickle (bool); the arrays are what they take.
             np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
 
     atomic_write(Path(path), write)
