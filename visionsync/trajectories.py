@@ -8,13 +8,13 @@ returns arrays for checks and plots.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from visionsync.dynamics.arm import PlanarKinematics
+from visionsync.dynamics.arm import Elbow, PlanarKinematics
 from visionsync.errors import ConfigError, TrajectoryError
 
 __all__ = [
@@ -143,6 +143,10 @@ class GraspPoint:
     grasp: tuple[float, float]
     base: tuple[float, float]
     heading: float = 0.0
+    _c: float = field(init=False, repr=False, compare=False)
+    _s: float = field(init=False, repr=False, compare=False)
+    _dx: float = field(init=False, repr=False, compare=False)
+    _dy: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Constants of the hot path: the base-frame offset and the rotation task -> base.
@@ -153,10 +157,10 @@ class GraspPoint:
 
     def evaluate(self, t: float) -> Six:
         p1, p2, v1, v2, a1, a2 = self.object_path.evaluate(t)
-        dx, dy = p1 + self._dx, p2 + self._dy  # type: ignore[attr-defined]
+        dx, dy = p1 + self._dx, p2 + self._dy
         if self.heading == 0.0:
             return dx, dy, v1, v2, a1, a2
-        c, s = self._c, self._s  # type: ignore[attr-defined]
+        c, s = self._c, self._s
         return (
             c * dx + s * dy,
             -s * dx + c * dy,
@@ -169,8 +173,8 @@ class GraspPoint:
     def sample(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
         """Vectorized :meth:`evaluate`: (p, v, a), each shape (N, 2)."""
         p, v, a = sample(self.object_path, t)
-        R = np.array([[self._c, self._s], [-self._s, self._c]])  # type: ignore[attr-defined]
-        return (p + [self._dx, self._dy]) @ R.T, v @ R.T, a @ R.T  # type: ignore[attr-defined]
+        R = np.array([[self._c, self._s], [-self._s, self._c]])
+        return (p + [self._dx, self._dy]) @ R.T, v @ R.T, a @ R.T
 
 
 def check_task_trajectory(
@@ -178,7 +182,7 @@ def check_task_trajectory(
     kinematics: PlanarKinematics,
     *,
     arm: str,
-    elbow: str,
+    elbow: Elbow,
     duration: float,
     min_abs_sin_q2: float,
     n_samples: int = 2001,
@@ -193,7 +197,7 @@ def check_task_trajectory(
     """
     times = np.linspace(0.0, duration, n_samples)
     x, _, _ = sample(traj, times)
-    sign = kinematics.elbow_sign(x[0], elbow)  # type: ignore[arg-type]
+    sign = kinematics.elbow_sign(x[0], elbow)
     for t, xi in zip(times, x):
         try:
             q = kinematics.ik(xi, sign)

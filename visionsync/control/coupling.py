@@ -13,6 +13,8 @@ The Lyapunov function of (4.10), corrected, is then non-increasing (docs/reprodu
 
 from __future__ import annotations
 
+from numpy.typing import ArrayLike
+
 from visionsync.gains import ZERO2, Mat2, mat2
 
 __all__ = ["NoCoupling", "CrossCoupling"]
@@ -42,9 +44,9 @@ class CrossCoupling:
 
     active = True
 
-    def __init__(self, k_eps: object, beta: object) -> None:
-        self.k_eps = mat2(k_eps, "coupling.k_eps", allow_zero=True)  # type: ignore[arg-type]
-        self.beta = mat2(beta, "coupling.beta", allow_zero=True)  # type: ignore[arg-type]
+    def __init__(self, k_eps: ArrayLike, beta: ArrayLike) -> None:
+        self.k_eps = mat2(k_eps, "coupling.k_eps", allow_zero=True)
+        self.beta = mat2(beta, "coupling.beta", allow_zero=True)
         self.eps_int = [0.0, 0.0]
 
     def integrate(self, eps1: float, eps2: float, dt: float) -> None:

@@ -262,9 +262,10 @@ def _timing(physics_dt: float, control_dt: float) -> Variant:
 def _gravity_model(cfg: ExperimentConfig) -> ExperimentConfig:
     c = cfg.controller
     ad = c.adaptation
-    if not all(isinstance(g, float) for g in ad.gamma):
+    diagonal = [g for g in ad.gamma if isinstance(g, float)]
+    if len(diagonal) != len(ad.gamma):
         raise ValueError("the gravity-model variant needs a diagonal gamma")
-    gamma = tuple(float(g) for g in ad.gamma) + (0.1, 0.1)  # type: ignore[arg-type]
+    gamma = tuple(diagonal) + (0.1, 0.1)
     return dc.replace(
         cfg,
         controller=dc.replace(
