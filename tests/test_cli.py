@@ -168,3 +168,34 @@ def test_every_preset_is_valid_for_its_scene() -> None:
 
     for name in preset_names():
         build_experiment(load_preset(name))
+
+
+@pytest.mark.render
+def test_run_video_replays_the_recorded_states(tmp_path: Path, gl: str) -> None:
+    out = tmp_path / "run"
+    cfg = _write(tmp_path, SHORT_TASK)
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures", "--video"]) == 0
+    import cv2
+
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    cap.release()
+    # 0.2 s at 30 frames/s, both ends included
+    assert ok and frame.shape == (480, 640, 3) and frames == 7
+    assert not list(out.glob(".*partial*"))
+
+
+def test_run_video_with_an_unknown_camera_fails_before_the_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    args = ["run", str(_write(tmp_path, SHORT_TASK)), "--out", str(out), "--video", "--camera", "nope"]
+    assert main(args) == 2
+    assert "unknown camera 'nope'; available cameras: overhead" in _one_line_error(capsys)
+    assert not out.exists()
+
+
+def test_run_accepts_a_preset_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "no_such_preset", "--out", str(tmp_path / "r")]) == 2
+    assert "presets: dual_arm, joint_space" in _one_line_error(capsys)

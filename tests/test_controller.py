@@ -38,7 +38,13 @@ PRESETS = Path(visionsync.__file__).parent / "presets"
 
 
 def preset(name: str) -> ExperimentConfig:
-    return load_config(PRESETS / f"{name}.toml")
+    """A preset in the horizontal plane, where the regressor models the plant exactly.
+
+    The theory below (convergence, Lyapunov decrease) holds for an exact parameterisation; the
+    presets' vertical-plane scenes add gravity, which the three-parameter model leaves out.
+    """
+    cfg = load_config(PRESETS / f"{name}.toml")
+    return dc.replace(cfg, scene=cfg.scene.removesuffix("_vertical"))
 
 
 def with_offsets(cfg: ExperimentConfig, *offsets: tuple[float, float], **kw: object) -> ExperimentConfig:

@@ -103,7 +103,7 @@ def _ours(cfg: ExperimentConfig, dt: float, duration: float) -> dict[str, np.nda
 )
 def test_mujoco_closed_loop_matches_continuous_time_reference(preset: str, offset_arm: str | None) -> None:
     cfg = load_preset(preset)
-    cfg = dc.replace(cfg, scene=f"{cfg.scene}_vertical")  # gravity on: a real disturbance to track
+    assert cfg.scene.endswith("_vertical")  # gravity on: a real disturbance to track
     if offset_arm:
         cfg = dc.replace(cfg, arms=tuple(
             dc.replace(a, q0_offset_deg=(2.0, -1.0)) if a.name == offset_arm else a for a in cfg.arms))

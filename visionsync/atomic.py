@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "write_text", "write_bytes", "write_json", "to_json"]
+__all__ = ["atomic_write", "write_text", "write_bytes", "write_json", "to_json", "ordinary_dir_mode"]
 
 
 def atomic_write(path: Path | str, write: Callable[[Path], object]) -> Path:
@@ -29,11 +29,23 @@ def atomic_write(path: Path | str, write: Callable[[Path], object]) -> Path:
     tmp = Path(name)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are ordinary files
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def ordinary_dir_mode(path: Path) -> None:
+    """Give a directory made by ``tempfile.mkdtemp`` (0700) the usual permissions."""
+    os.chmod(path, 0o777 & ~_umask())
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text(path: Path | str, text: str) -> Path:

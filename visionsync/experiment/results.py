@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from visionsync.atomic import atomic_write, write_json, write_text
+from visionsync.atomic import atomic_write, ordinary_dir_mode, write_json, write_text
 from visionsync.errors import OutputExistsError
 
 __all__ = ["check_output_dir", "atomic_dir", "write_json", "write_text", "save_arrays", "load_arrays"]
@@ -39,6 +39,7 @@ def atomic_dir(dest: Path) -> Iterator[Path]:
     check_output_dir(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".partial", dir=dest.parent))
+    ordinary_dir_mode(tmp)
     try:
         yield tmp
     except BaseException:

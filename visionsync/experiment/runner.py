@@ -61,7 +61,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
 
     Arrays (N samples at ``timing.record_dt``; P is an arm name):
 
-    * ``t`` (N,) [s];
+    * ``t`` (N,) [s]; ``qpos`` (N, nq): the whole recorded MuJoCo state (for replays, videos);
     * ``P/q``, ``P/q_dot`` (N, 2): true joint state [rad, rad/s];
     * ``P/q_meas``, ``P/q_dot_meas`` (N, 2): what the controller measured;
     * ``P/x`` (N, 2): true end-effector position in the base frame [m];
@@ -233,7 +233,7 @@ def _derive(
     raw = np.array(buf, dtype=float).reshape(-1, width)
     t = raw[:, 0]
     ql, vl = raw[:, 1 : 1 + m.nq], raw[:, 1 + m.nq : 1 + m.nq + m.nv]
-    arrays: dict[str, NDArray[np.float64]] = {"t": t}
+    arrays: dict[str, NDArray[np.float64]] = {"t": t, "qpos": ql}
     errors_task = []
     col = 1 + m.nq + m.nv
     for a, w in zip(exp.arms, widths):
