@@ -167,7 +167,10 @@ def test_every_preset_is_valid_for_its_scene() -> None:
     from visionsync.experiment.setup import build_experiment
 
     for name in preset_names():
-        build_experiment(load_preset(name))
+        cfg = load_preset(name)
+        exp = build_experiment(cfg)
+        assert [a.config.name for a in exp.arms] == [a.name for a in cfg.arms]
+        assert exp.plant.timestep == cfg.timing.physics_dt
 
 
 @pytest.mark.render

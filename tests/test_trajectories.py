@@ -80,7 +80,7 @@ def test_cubic_rejects_non_positive_duration() -> None:
 
 
 # ------------------------------------------------------------------ derivatives
-def _fd_check(traj: object, times: np.ndarray, h: float, third: float, size: float) -> None:
+def assert_matches_finite_differences(traj: object, times: np.ndarray, h: float, third: float, size: float) -> None:
     """Analytic v, a against central differences of p and v.
 
     Truncation h²/6 · |p'''| (resp. |p''''|, bounded by ``third`` · ω-like factors folded in the
@@ -103,7 +103,7 @@ def test_sinusoid_derivatives() -> None:
         s = Sinusoid(amp, omega, float(rng.uniform(-3, 3)), tuple(rng.uniform(-1, 1, 2)))  # type: ignore[arg-type]
         a = max(abs(amp[0]), abs(amp[1]))
         # |p'''| = a ω³, |v'''| = a ω⁴.
-        _fd_check(s, rng.uniform(0, 10, 10), 1e-4, a * max(omega**3, omega**4), a * omega**2 + 2)
+        assert_matches_finite_differences(s, rng.uniform(0, 10, 10), 1e-4, a * max(omega**3, omega**4), a * omega**2 + 2)
 
 
 def test_sinusoid_eq_3_25() -> None:
@@ -122,7 +122,7 @@ def test_cubic_derivatives() -> None:
         d = float(np.abs(np.subtract(end, start)).max())
         # p''' = 6A = 12Δ/t_f³ exactly (no truncation error on p beyond round-off); v''' = 0.
         times = rng.uniform(0.01 * t_f, 0.99 * t_f, 10)
-        _fd_check(c, times, 1e-4, 12 * d / t_f**3, 2.0)
+        assert_matches_finite_differences(c, times, 1e-4, 12 * d / t_f**3, 2.0)
 
 
 def test_grasp_point_derivatives() -> None:
@@ -135,7 +135,7 @@ def test_grasp_point_derivatives() -> None:
             tuple(rng.uniform(-0.5, 0.5, 2)),  # type: ignore[arg-type]
             heading,
         )
-        _fd_check(g, rng.uniform(0, 5, 10), 1e-4, 0.3 * 2.0**4, 0.3 * 4 + 2)
+        assert_matches_finite_differences(g, rng.uniform(0, 5, 10), 1e-4, 0.3 * 2.0**4, 0.3 * 4 + 2)
 
 
 def test_grasp_point_is_rigid_transform_of_object_path() -> None:
