@@ -80,7 +80,9 @@ def test_cubic_rejects_non_positive_duration() -> None:
 
 
 # ------------------------------------------------------------------ derivatives
-def assert_matches_finite_differences(traj: object, times: np.ndarray, h: float, third: float, size: float) -> None:
+def assert_matches_finite_differences(
+    traj: object, times: np.ndarray, h: float, third: float, size: float
+) -> None:
     """Analytic v, a against central differences of p and v.
 
     Truncation h²/6 · |p'''| (resp. |p''''|, bounded by ``third`` · ω-like factors folded in the
@@ -103,7 +105,9 @@ def test_sinusoid_derivatives() -> None:
         s = Sinusoid(amp, omega, float(rng.uniform(-3, 3)), tuple(rng.uniform(-1, 1, 2)))  # type: ignore[arg-type]
         a = max(abs(amp[0]), abs(amp[1]))
         # |p'''| = a ω³, |v'''| = a ω⁴.
-        assert_matches_finite_differences(s, rng.uniform(0, 10, 10), 1e-4, a * max(omega**3, omega**4), a * omega**2 + 2)
+        assert_matches_finite_differences(
+            s, rng.uniform(0, 10, 10), 1e-4, a * max(omega**3, omega**4), a * omega**2 + 2
+        )
 
 
 def test_sinusoid_eq_3_25() -> None:
@@ -167,14 +171,23 @@ _T_MSG = re.compile(r"at t = ([0-9.]+) s")
 def test_check_task_trajectory_accepts_thesis_paths() -> None:
     kin = PlanarKinematics(TABLE_3_1.l1, TABLE_3_1.l2)
     sign = check_task_trajectory(
-        Cubic((0.594, 0.078), (0.246, 0.472), 10.0), kin, arm="arm", elbow="up",
-        duration=10.0, min_abs_sin_q2=0.05,
+        Cubic((0.594, 0.078), (0.246, 0.472), 10.0),
+        kin,
+        arm="arm",
+        elbow="up",
+        duration=10.0,
+        min_abs_sin_q2=0.05,
     )
     assert sign == -1.0  # x > 0: the elbow above the line needs q2 < 0
     kin5 = PlanarKinematics(TABLE_5_2.l1, TABLE_5_2.l2)
     for grasp, base in (((-0.1, 0.0), (-0.4, 0.0)), ((0.1, 0.0), (0.4, 0.0))):
         check_task_trajectory(
-            GraspPoint(POT, grasp, base), kin5, arm="x", elbow="up", duration=5.0, min_abs_sin_q2=0.05,
+            GraspPoint(POT, grasp, base),
+            kin5,
+            arm="x",
+            elbow="up",
+            duration=5.0,
+            min_abs_sin_q2=0.05,
         )
 
 
@@ -211,8 +224,11 @@ def test_check_task_trajectory_singularity_margin(end: tuple[float, float], whic
     kin = PlanarKinematics(TABLE_3_1.l1, TABLE_3_1.l2)
     path = Cubic((1.2, 0.8), end, 4.0)
     margin = 0.3
-    with pytest.raises(TrajectoryError, match=r"arm 'right' at t = [0-9.]+ s: x_d = .* needs q = .* deg, "
-                       r"\|sin q2\| = [0-9.]+ < singularity margin 0\.3") as info:
+    with pytest.raises(
+        TrajectoryError,
+        match=r"arm 'right' at t = [0-9.]+ s: x_d = .* needs q = .* deg, "
+        r"\|sin q2\| = [0-9.]+ < singularity margin 0\.3",
+    ) as info:
         check_task_trajectory(path, kin, arm="right", elbow="up", duration=4.0, min_abs_sin_q2=margin)
     msg = str(info.value)
     t = float(_T_MSG.search(msg).group(1))  # type: ignore[union-attr]
