@@ -242,3 +242,17 @@ def test_scene_with_off_axis_centre_of_mass(tmp_path: Path) -> None:
     path.write_text(_MJCF.replace('<inertial pos="0.3 0 0"', '<inertial pos="0.3 0.01 0"'))
     with pytest.raises(SceneError, match=r"arm 'a': centre of mass of link1 must lie on the link x axis"):
         Plant(path, ("a",))
+
+
+def test_task_frame_round_trip_and_named_torques() -> None:
+    plant = Plant("pot_carry_vertical", ("left", "right"))
+    rng = np.random.default_rng(5)
+    p_task = rng.uniform(-1, 1, (10, 2))
+    p_world = plant.task_to_world(p_task)
+    # the vertical task plane is the world x-z plane through the origin
+    np.testing.assert_allclose(p_world[:, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(plant.world_to_task(p_world), p_task, atol=1e-12)
+    plant.set_torque("right", 1.5, -2.5)
+    h = plant.arms["right"]
+    assert (plant.data.ctrl[h.actuators[0]], plant.data.ctrl[h.actuators[1]]) == (1.5, -2.5)
+    assert not plant.data.ctrl[list(plant.arms["left"].actuators)].any()

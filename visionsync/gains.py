@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from visionsync.errors import ConfigError
 
-__all__ = ["Mat2", "mat2", "mv", "mtv", "ZERO2", "is_zero", "lyapunov_gain_check"]
+__all__ = ["Mat2", "mat2", "ZERO2", "is_zero", "lyapunov_gain_check"]
 
 Mat2 = tuple[float, float, float, float]
 ZERO2: Mat2 = (0.0, 0.0, 0.0, 0.0)
@@ -39,16 +39,6 @@ def mat2(value: ArrayLike, name: str, *, spd: bool = True, allow_zero: bool = Fa
         elif not eig.min() > 0:
             raise ConfigError(f"{name} must be positive definite, got eigenvalues {eig.round(6).tolist()}")
     return float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
-
-
-def mv(m: Mat2, x: float, y: float) -> tuple[float, float]:
-    """M @ (x, y)."""
-    return m[0] * x + m[1] * y, m[2] * x + m[3] * y
-
-
-def mtv(m: Mat2, x: float, y: float) -> tuple[float, float]:
-    """Mᵀ @ (x, y)."""
-    return m[0] * x + m[2] * y, m[1] * x + m[3] * y
 
 
 def is_zero(m: Mat2) -> bool:

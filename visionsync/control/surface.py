@@ -107,8 +107,3 @@ class TaskSurface:
         j11, j12 = -l1 * s1 - l2 * s12, -l2 * s12
         j21, j22 = l1 * c1 + l2 * c12, l2 * c12
         return j11 * f1 + j21 * f2, j12 * f1 + j22 * f2
-
-
-def rotation(heading: float) -> tuple[float, float]:
-    """(cos, sin) of a base heading [rad]."""
-    return math.cos(heading), math.sin(heading)

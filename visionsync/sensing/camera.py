@@ -228,10 +228,6 @@ class CameraModel:
         t = np.where((np.abs(denom) > 1e-12) & (t > 0), t, np.nan)
         return self.p_world_cam + t[:, None] * d
 
-    def metres_per_pixel(self, distance: float) -> float:
-        """Footprint of one pixel [m] at ``distance`` [m] along the optical axis."""
-        return float(distance / self.K[1, 1])
-
     def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
         """Whether pixels (N, 2) lie inside the image, at least ``margin`` [px] from its edge."""
         uv = np.asarray(pixels, dtype=float).reshape(-1, 2)
