@@ -1,8 +1,10 @@
 """Where the shipped data lives: the repository's ``scenes/`` and ``calibration/`` folders.
 
-In a checkout (or an editable install) these are the folders at the repository's top; a regular
-install carries copies inside the package (``visionsync/_data/``). The environment variables
-``VISIONSYNC_SCENES`` and ``VISIONSYNC_CALIBRATION`` point elsewhere.
+In a checkout (or an editable install) these are the folders at the repository's top. A regular
+install carries copies inside the package (``visionsync/_data/``): scenes are read from there,
+and calibration files are written to ``./calibration`` of the working directory and looked up
+there first, then among the shipped ones. ``VISIONSYNC_SCENES`` and ``VISIONSYNC_CALIBRATION``
+point elsewhere.
 """
 
 from __future__ import annotations
@@ -10,20 +12,33 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["SCENE_DIR", "CALIBRATION_DIR", "data_dir"]
+__all__ = ["SCENE_DIR", "CALIBRATION_DIR", "IN_CHECKOUT", "calibration_file"]
 
 _PACKAGE = Path(__file__).resolve().parent
+_SHIPPED = _PACKAGE / "_data"
+#: Whether the package runs from a source checkout (editable install or PYTHONPATH).
+IN_CHECKOUT = (_PACKAGE.parent / "pyproject.toml").is_file() and (_PACKAGE.parent / "scenes").is_dir()
 
 
-def data_dir(name: str, env: str) -> Path:
-    """``$env`` if set, else ``<repository>/<name>`` if present, else the installed copy."""
+def _dir(name: str, env: str, installed: Path) -> Path:
     if os.environ.get(env):
         return Path(os.environ[env])
-    checkout = _PACKAGE.parent / name
-    if checkout.is_dir() and (_PACKAGE.parent / "pyproject.toml").is_file():
-        return checkout
-    return _PACKAGE / "_data" / name
+    return _PACKAGE.parent / name if IN_CHECKOUT else installed
 
 
-SCENE_DIR = data_dir("scenes", "VISIONSYNC_SCENES")
-CALIBRATION_DIR = data_dir("calibration", "VISIONSYNC_CALIBRATION")
+#: Scenes (MJCF) by name.
+SCENE_DIR = _dir("scenes", "VISIONSYNC_SCENES", _SHIPPED / "scenes")
+#: Where ``visionsync calibrate`` writes and ``auto`` camera models look first.
+CALIBRATION_DIR = _dir("calibration", "VISIONSYNC_CALIBRATION", Path.cwd() / "calibration")
+
+
+def calibration_file(name: str) -> Path:
+    """Path of calibration file ``name``: in :data:`CALIBRATION_DIR`, else a shipped one.
+
+    Returns the :data:`CALIBRATION_DIR` path when neither exists (the file to be written).
+    """
+    path = CALIBRATION_DIR / name
+    shipped = _SHIPPED / "calibration" / name
+    if not path.is_file() and not IN_CHECKOUT and shipped.is_file():
+        return shipped
+    return path

@@ -18,7 +18,8 @@ import numpy as np
 
 from visionsync.config import CameraConfig
 from visionsync.errors import CalibrationError, ConfigError
-from visionsync.sensing.calibration_file import CALIBRATION_DIR, default_calibration_name, load_camera_model
+from visionsync.paths import calibration_file
+from visionsync.sensing.calibration_file import default_calibration_name, load_camera_model
 from visionsync.sensing.camera import CameraModel
 from visionsync.sensing.distortion import DistortingRenderer, LensDistortion
 from visionsync.sensing.render import CameraRenderer, FrameRenderer, RenderSettings
@@ -72,7 +73,7 @@ def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSet
             camera or image size.
     """
     src = cfg.model
-    default = CALIBRATION_DIR / default_calibration_name(scene, cfg.name)
+    default = calibration_file(default_calibration_name(scene, cfg.name))
     models: dict[str, CameraModel] = {"truth": truth}
     file: Path | None = None
     chosen = "truth"

@@ -34,7 +34,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Where calibration files are kept (``calibration/`` at the repository root).
-CALIBRATION_DIR = _paths.CALIBRATION_DIR  # the repository's calibration/ or the installed copy
+CALIBRATION_DIR = _paths.CALIBRATION_DIR  # where calibrations are written (see visionsync.paths)
 
 
 @dataclass(frozen=True)
@@ -262,7 +262,8 @@ def load_camera_model(
     src = str(source)
     if src == "truth":
         return truth
-    default = Path(calibration_dir) / default_calibration_name(scene or "scene", truth.name)
+    name = default_calibration_name(scene or "scene", truth.name)
+    default = _paths.calibration_file(name) if calibration_dir == CALIBRATION_DIR else calibration_dir / name
     if src == "auto":
         if not default.is_file():
             log.info("no calibration file %s; using the ground-truth camera model", default)
