@@ -102,6 +102,12 @@ class ArmController:
         coupling: :class:`NoCoupling` or :class:`CrossCoupling`.
         heading: base heading in the task frame [rad]; task-space errors are exchanged in the
             task frame and rotated into the base frame here.
+
+    Attributes:
+        raw_state: what the last :meth:`torque` computed, as the flat tuple of
+            :class:`ControllerState`'s fields without Θ̂ (15 floats; None before the first tick):
+            the recorder's cheap view, :attr:`state` the readable one.
+        theta_used: Θ̂ used by the last :meth:`torque`, shape (p,).
     """
 
     def __init__(
@@ -134,8 +140,8 @@ class ArmController:
         self._k_eps_active = coupling.active and not is_zero(coupling.k_eps)
         self._obs: Observation | None = None
         self._err: tuple[float, ...] = ()
-        self._last: tuple[float, ...] | None = None
-        self._theta_used: tuple[float, ...] = ()
+        self.raw_state: tuple[float, ...] | None = None
+        self.theta_used: tuple[float, ...] = ()
 
     # -------------------------------------------------------------- frames
     def _to_task(self, a: float, b: float) -> tuple[float, float]:
@@ -209,8 +215,8 @@ class ArmController:
             c1, c2 = self.surface.to_torque(obs, -(C0 * eps1 + C1 * eps2), -(C2 * eps1 + C3 * eps2))
             tau1 += c1
             tau2 += c2
-        self._last = (e1, e2, ed1, ed2, eps1, eps2, ei1, ei2, s1, s2, qr1, qr2, tau1, tau2, peer_age)
-        self._theta_used = tuple(th)
+        self.raw_state = (e1, e2, ed1, ed2, eps1, eps2, ei1, ei2, s1, s2, qr1, qr2, tau1, tau2, peer_age)
+        self.theta_used = tuple(th)
         self.adaptation.update(y1, y2, s1, s2, dt)  # (3.24) / (4.6), sign corrected
         if cp.active:
             cp.integrate(eps1, eps2, dt)
@@ -219,9 +225,9 @@ class ArmController:
     @property
     def state(self) -> ControllerState | None:
         """What the last :meth:`torque` computed (None before the first)."""
-        if self._last is None:
+        if self.raw_state is None:
             return None
-        v = self._last
+        v = self.raw_state
         return ControllerState(
             (v[0], v[1]),
             (v[2], v[3]),
@@ -230,7 +236,7 @@ class ArmController:
             (v[8], v[9]),
             (v[10], v[11]),
             (v[12], v[13]),
-            self._theta_used,
+            self.theta_used,
             v[14],
         )
 

@@ -136,8 +136,8 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 buf.extend(vl)
                 for i in range(n_arms):
                     buf.extend(obs_list[i])
-                    buf.extend(ctrls[i]._last or ())
-                    buf.extend(ctrls[i]._theta_used)
+                    buf.extend(ctrls[i].raw_state or ())
+                    buf.extend(ctrls[i].theta_used)
                 if coupled:
                     extras.append(_coupled_sample(plant, names))
             if k == n_ticks:
