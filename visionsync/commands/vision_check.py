@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     video = args.out / "video.mp4" if args.video else None
     if video is not None:
         video.parent.mkdir(parents=True, exist_ok=True)
-    report, arrays = run_vision_check(cfg, video=video)
+    report, arrays = run_vision_check(cfg, video=video, progress=sys.stderr.isatty() and not args.json)
     text = json.dumps(report, indent=2, allow_nan=False)
     _atomic_write(args.out / "report.json", text.encode())
     fig = error_vs_position(arrays, report)

@@ -73,7 +73,7 @@ def _joint_error_deg(plant: Plant, frame: ArmFrame, arm: str,
     return np.degrees(np.abs(dq))
 
 
-def run_vision_check(cfg: VisionConfig, video: Path | None = None
+def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: bool = False
                      ) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
     """Run the check; returns (JSON-able report, arrays for the figure).
 
@@ -132,7 +132,12 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None
     cells = layout.square_cells
 
     try:
-        for k, pose in enumerate(poses):
+        iterator = enumerate(poses)
+        if progress:
+            from tqdm import tqdm
+
+            iterator = tqdm(iterator, total=len(poses), desc="vision-check", unit="pose", leave=False)
+        for k, pose in iterator:
             set_pose(plant, pose)
             t_capture = float(k)  # poses are set, not simulated: the index is the capture time
             truth = {mk.point: d.site_xpos[mk.point_site].copy() for mk in layout.markers}
