@@ -11,6 +11,7 @@ import importlib
 import logging
 import sys
 
+from visionsync import __version__
 from visionsync.errors import VisionSyncError
 
 __all__ = ["main", "COMMAND_MODULES"]
@@ -34,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Adaptive synchronous control of two arms in MuJoCo, with simulated cameras.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"visionsync {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
