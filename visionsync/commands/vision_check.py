@@ -20,14 +20,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from visionsync.atomic import write_text
 from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
 from visionsync.errors import ConfigError
+from visionsync.experiment.plots import save_figure
 
 log = logging.getLogger(__name__)
 
@@ -74,15 +74,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--video", action="store_true", help="also write video.mp4 (H.264)")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=run)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def _summary(report: dict[str, Any]) -> str:
@@ -200,12 +191,8 @@ def run(args: argparse.Namespace) -> int:
         video.parent.mkdir(parents=True, exist_ok=True)
     report, arrays = run_vision_check(cfg, video=video, progress=sys.stderr.isatty() and not args.json)
     text = json.dumps(report, indent=2, allow_nan=False)
-    _atomic_write(args.out / "report.json", text.encode())
-    fig = error_vs_position(arrays, report)
-    fig_path = args.out / "error_vs_position.png"
-    tmp = fig_path.with_name(".error_vs_position.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, fig_path)
+    write_text(args.out / "report.json", text)
+    fig_path = save_figure(error_vs_position(arrays, report), args.out / "error_vs_position.png")
     log.info("wrote %s, %s%s", args.out / "report.json", fig_path,
              f", {video}" if video is not None else "")
     if args.json:

@@ -7,7 +7,6 @@ have seen, with the time, the synchronization error and the object error written
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 import cv2
@@ -52,9 +51,8 @@ def write_run_video(
     times = np.arange(t[0], t[-1] + 1e-9, 1.0 / fps)
     frames = np.minimum(np.searchsorted(t, times - 1e-9), t.size - 1)  # the sample at or after each frame
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix or '.mp4'}")
     with CameraRenderer(m, cam, RenderSettings(width=size[0], height=size[1])) as renderer:
-        video = VideoFile(tmp, size, fps)
+        video = VideoFile(path, size, fps)
         try:
             for k in frames:
                 d.qpos[:] = qpos[k]
@@ -64,11 +62,9 @@ def write_run_video(
                     mujoco.mj_kinematics(m, d)
                 video.write(_annotate(renderer.render(d), arrays, int(k)))
         except BaseException:
-            video.close()
-            tmp.unlink(missing_ok=True)
+            video.abort()
             raise
         video.close()
-    os.replace(tmp, path)
     log.info("wrote %s (%d frames, camera %r, %s)", path, len(frames), cam, video.codec)
     return path
 

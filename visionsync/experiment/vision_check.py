@@ -237,6 +237,11 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
                     writer = VideoFile(video, (frame_all.shape[1], frame_all.shape[0]), fps=4.0)
                 writer.write(frame_all)
         times = render_timing(plant, poses, renderers, chosen, m, d)
+    except BaseException:
+        if writer is not None:
+            writer.abort()  # no half-written video left behind
+            writer = None
+        raise
     finally:
         for r in list(renderers.values()) + list(blob_renderers.values()):
             r.close()

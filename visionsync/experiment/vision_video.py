@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import cv2
@@ -42,10 +43,16 @@ def draw_overlay(img: NDArray[np.uint8], cam: CameraModel, dets: list[MarkerDete
 
 
 class VideoFile:
-    """H.264 MP4 through imageio-ffmpeg (plays in browsers); mp4v through OpenCV otherwise."""
+    """H.264 MP4 through imageio-ffmpeg (plays in browsers); mp4v through OpenCV otherwise.
+
+    Frames go to a temporary file beside ``path``; :meth:`close` renames it into place,
+    :meth:`abort` discards it, so a video that exists is a finished one.
+    """
 
     def __init__(self, path: Path, size: tuple[int, int], fps: float) -> None:
-        self.path, self.size = path, size
+        self.path, self.size = Path(path), size
+        self._tmp = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix or '.mp4'}")
+        path = self._tmp
         self.codec = "h264"
         try:
             import imageio_ffmpeg
@@ -69,9 +76,18 @@ class VideoFile:
         elif self._cv is not None:
             self._cv.write(np.ascontiguousarray(rgb[:, :, ::-1]))
 
-    def close(self) -> None:
-        """Finish the file."""
+    def _finish(self) -> None:
         if self._gen is not None:
             self._gen.close()
         elif self._cv is not None:
             self._cv.release()
+
+    def close(self) -> None:
+        """Finish the file and move it to its path."""
+        self._finish()
+        os.replace(self._tmp, self.path)
+
+    def abort(self) -> None:
+        """Stop writing and remove the unfinished file."""
+        self._finish()
+        self._tmp.unlink(missing_ok=True)

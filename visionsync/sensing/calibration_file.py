@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync import paths as _paths
+from visionsync.atomic import write_text
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.sensing.camera import CameraModel
 
@@ -98,10 +99,7 @@ def write_calibration(
         written.append(path)
     if fmt in ("ros", "both"):
         ros = _ros_path(path) if fmt == "both" else path
-        tmp = ros.with_name(ros.name + ".tmp")
-        tmp.write_text(_ros_text(cam))
-        tmp.replace(ros)
-        written.append(ros)
+        written.append(write_text(ros, _ros_text(cam)))
     return written
 
 
