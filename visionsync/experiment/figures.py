@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from visionsync.experiment.plots import plot_pair, save_figure, signal_axes
+from visionsync.experiment.plots import plot_pair, plot_theta, save_figure, signal_axes
 from visionsync.experiment.runner import RunResult
 from visionsync.trajectories import sample
 
@@ -20,16 +20,12 @@ _XY = ("x", "y")
 
 
 def _theta(fig_no: str, title: str, res: dict[str, RunResult], arms: list[str]) -> Figure:
-    """Θ̂(t) on its own scale (it may stay far from Θ: the law tracks, it does not identify)."""
     fig, axes = signal_axes(len(arms), f"Fig. {fig_no} (ours): {title}", height=3.0)
-    for ax, (run, P) in zip(axes, [(next(iter(res)), a) for a in arms]):
-        r = res[run]
-        th = r.arrays[f"{P}/theta_hat"]
-        true = r.info["arms"][P]["theta_true"]
-        for k in range(th.shape[1]):
-            ax.plot(r.arrays["t"], th[:, k], label=f"Θ̂{k + 1} (true Θ{k + 1} = {true[k]:.3g})")
-        ax.set_ylabel(f"{P}: estimate")
-        ax.legend(fontsize=8)
+    r = next(iter(res.values()))
+    for ax, P in zip(axes, arms):
+        plot_theta(
+            ax, r.arrays["t"], r.arrays[f"{P}/theta_hat"], r.info["arms"][P]["theta_true"], f"{P}: estimate"
+        )
     return fig
 
 

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from visionsync.atomic import atomic_write
 
-__all__ = ["signal_axes", "plot_pair", "save_figure", "run_figures"]
+__all__ = ["signal_axes", "plot_pair", "plot_theta", "save_figure", "run_figures"]
 
 _AXIS = ("x", "y")
 
@@ -61,20 +61,20 @@ def save_figure(fig: Figure, path: Path) -> Path:
     return Path(path)
 
 
-def _theta_axes(
-    fig_title: str,
+def plot_theta(
+    ax: Axes,
     t: NDArray[np.float64],
     theta_hat: NDArray[np.float64],
     theta_true: Sequence[float] | None,
-    label: str = "",
-) -> Figure:
-    fig, (ax,) = signal_axes(1, fig_title, height=3.2)
+    ylabel: str = "estimate",
+) -> Axes:
+    """Θ̂(t) on its own scale, the true Θ in the legend (the law tracks; it need not identify)."""
     for k in range(theta_hat.shape[1]):
-        true = f" (true {theta_true[k]:.3g})" if theta_true is not None else ""
-        ax.plot(t, theta_hat[:, k], label=f"Θ̂{k + 1}{label}{true}")
-    ax.set_ylabel("estimate")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-    return fig
+        true = f" (true Θ{k + 1} = {theta_true[k]:.3g})" if theta_true is not None else ""
+        ax.plot(t, theta_hat[:, k], label=f"Θ̂{k + 1}{true}")
+    ax.set_ylabel(ylabel)
+    ax.legend(loc="best", fontsize=8)
+    return ax
 
 
 def run_figures(
@@ -109,12 +109,9 @@ def run_figures(
         axes[0].set_ylabel("τ [N m]")
         axes[0].legend(fontsize=8)
         figs[f"{P}_torque"] = fig
-        figs[f"{P}_theta_hat"] = _theta_axes(
-            f"{title}: {P} parameter estimates",
-            t,
-            arrays[f"{P}/theta_hat"],
-            info.get("arms", {}).get(P, {}).get("theta_true"),
-        )
+        fig, (ax,) = signal_axes(1, f"{title}: {P} parameter estimates", height=3.2)
+        plot_theta(ax, t, arrays[f"{P}/theta_hat"], info.get("arms", {}).get(P, {}).get("theta_true"))
+        figs[f"{P}_theta_hat"] = fig
     if "sync_error" in arrays:
         fig, axes = signal_axes(2, f"{title}: synchronization error ε = x̃₁ − x̃₂")
         for j, ax in enumerate(axes):
