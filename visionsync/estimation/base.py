@@ -1,0 +1,61 @@
+"""The estimator protocol and the pass-through estimator of joint sensors.
+
+An estimator is fed every measurement that has *arrived* (through the sensor's delay line,
+ordered by capture time) and is asked, once per control tick, for the arm's state at the control
+time::
+
+    est.predict(t)          # advance to the control time t [s]
+    est.update(m)           # fold in each measurement that arrived by t (capture time m.t <= t)
+    state = est.state(t)    # ArmState for the controller
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from visionsync.errors import DivergenceError
+from visionsync.measurements import ArmState, JointMeasurement, Measurement
+
+__all__ = ["Estimator", "PassThrough", "EstimatorLost"]
+
+
+class EstimatorLost(DivergenceError):
+    """An estimator lost its arm (every point coasted too long) and its fallback is ``stop``."""
+
+
+class Estimator(Protocol):
+    """What the runner asks of an arm's estimator."""
+
+    def predict(self, t: float) -> None:
+        """Advance the estimate to time ``t`` [s] (no-op for a pass-through)."""
+
+    def update(self, m: Measurement) -> None:
+        """Fold in one delivered measurement (``m.q`` or ``m.p`` None: not seen)."""
+
+    def state(self, t: float) -> ArmState | None:
+        """The arm's state for the controller at ``t``; None before the first measurement."""
+
+
+class PassThrough:
+    """The newest joint measurement, as it is: what the controllers saw before estimators.
+
+    The state's time is the capture time of that measurement; a measurement without a value
+    (``q is None``) keeps the previous state (hold last), and a measurement without rates keeps
+    the previous rates. ``x``/``x_dot`` are left to the controller (computed from ``q``).
+    """
+
+    def __init__(self) -> None:
+        self._state: ArmState | None = None
+
+    def predict(self, t: float) -> None:
+        return None
+
+    def update(self, m: Measurement) -> None:
+        if not isinstance(m, JointMeasurement) or m.q is None:
+            return
+        prev = self._state
+        q_dot = m.q_dot if m.q_dot is not None else (prev.q_dot if prev is not None else (0.0, 0.0))
+        self._state = ArmState(m.t, m.q, q_dot)
+
+    def state(self, t: float) -> ArmState | None:
+        return self._state
