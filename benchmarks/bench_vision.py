@@ -17,13 +17,13 @@ import time
 import mujoco
 import numpy as np
 
-from visionsync.experiment.poses import set_pose, workspace_poses
-from visionsync.experiment.vision_setup import parse_resolution
-from visionsync.sensing.camera import CameraModel
-from visionsync.sensing.detect import ArucoMarkerDetector
-from visionsync.sensing.markers import MarkerLayout
-from visionsync.sensing.render import CameraRenderer, RenderSettings, gl_info
+from visionsync.geometry.camera import CameraModel
+from visionsync.perception.detect import ArucoMarkerDetector
+from visionsync.perception.markers import MarkerLayout
+from visionsync.rendering.render import CameraRenderer, RenderSettings, gl_info
+from visionsync.sensors.camera_setup import parse_resolution
 from visionsync.sim.plant import Plant
+from visionsync.vision_check.poses import set_pose, workspace_poses
 
 
 def main() -> None:

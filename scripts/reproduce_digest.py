@@ -21,7 +21,7 @@ import numpy as np
 
 
 def _configs():  # type: ignore[no-untyped-def]
-    from visionsync.experiment.reproduce import VARIANTS, study_configs
+    from visionsync.reproduction.reproduce import VARIANTS, study_configs
 
     out = {}
     for v in ("baseline", *VARIANTS):

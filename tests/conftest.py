@@ -10,7 +10,7 @@ from visionsync.errors import RenderError
 @pytest.fixture(scope="module")
 def gl() -> str:
     """The OpenGL backend in use; skips the test where none works."""
-    from visionsync.sensing.render import ensure_gl_backend
+    from visionsync.rendering.render import ensure_gl_backend
 
     try:
         return ensure_gl_backend()

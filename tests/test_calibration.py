@@ -8,18 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from visionsync.errors import CalibrationError, ConfigError
-from visionsync.sensing.board_views import plan_views
-from visionsync.sensing.calibration_file import (
+from visionsync.calibration.board_views import plan_views
+from visionsync.calibration.charuco import BoardDetection, CharucoSpec, CharucoTarget
+from visionsync.calibration.files import (
     CameraCalibration,
     load_camera_model,
     read_calibration,
     write_calibration,
 )
-from visionsync.sensing.camera import CameraModel
-from visionsync.sensing.charuco import BoardDetection, CharucoSpec, CharucoTarget
-from visionsync.sensing.distortion import DistortionRemap, LensDistortion, parse_distortion
-from visionsync.sensing.intrinsics import calibrate_intrinsics, check_pose_diversity
+from visionsync.calibration.intrinsics import calibrate_intrinsics, check_pose_diversity
+from visionsync.errors import CalibrationError, ConfigError
+from visionsync.geometry.camera import CameraModel
+from visionsync.geometry.lens import DistortionRemap, LensDistortion, parse_distortion
 
 W, H = 640, 480
 K_TRUE = np.array([[579.41, 0.0, 319.5], [0.0, 579.41, 239.5], [0.0, 0.0, 1.0]])

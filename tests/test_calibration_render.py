@@ -21,7 +21,7 @@ BARREL = (-0.2, 0.05, 0.0, 0.0, 0.0)
 
 
 def _run(dist: tuple[float, ...], tmp: Path, check_poses: int = 0) -> Any:
-    from visionsync.experiment.calibrate import CalibrateConfig, run_calibration
+    from visionsync.calibrate.driver import CalibrateConfig, run_calibration
 
     cfg = CalibrateConfig("pot_carry", "overhead", views=30, dist=dist, out=tmp / "c.yaml",
                           check_poses=check_poses, figure=False)
@@ -56,7 +56,7 @@ def test_calibration_recovers_barrel_distortion(gl: str, tmp_path: Path) -> None
     # k1 to 2 %; k2 and k3 trade off against each other, so compare the radial profile: the
     # estimated model moves no image point by more than 0.3 px from where the truth puts it.
     assert abs(r["errors"]["dist"][0]) < 0.004
-    from visionsync.sensing.distortion import LensDistortion
+    from visionsync.geometry.lens import LensDistortion
 
     fx = r["truth"]["fx"]
     u, v = np.meshgrid(np.linspace(0, 639, 17), np.linspace(0, 479, 13))
@@ -74,11 +74,11 @@ def test_calibration_recovers_barrel_distortion(gl: str, tmp_path: Path) -> None
 def test_undistorting_rendered_corners_with_the_true_lens(gl: str) -> None:
     """Corners detected in a distorted frame, undistorted with the true coefficients, land where
     the same corners fall in the ideal frame: no systematic shift (mean offset <= 0.05 px)."""
-    from visionsync.experiment.calibration_stage import BOARD_NAME, build_board_scene
-    from visionsync.sensing.board_views import plan_views
-    from visionsync.sensing.charuco import CharucoTarget
-    from visionsync.sensing.distortion import DistortingRenderer
-    from visionsync.sensing.render import RenderSettings
+    from visionsync.calibrate.stage import BOARD_NAME, build_board_scene
+    from visionsync.calibration.board_views import plan_views
+    from visionsync.calibration.charuco import CharucoTarget
+    from visionsync.rendering.distorting import DistortingRenderer
+    from visionsync.rendering.render import RenderSettings
 
     target = CharucoTarget()
     model = build_board_scene("pot_carry", target)
@@ -119,7 +119,7 @@ def test_cli_json_report_and_file(gl: str, tmp_path: Path, capsys: pytest.Captur
     assert set(r["camera_orientation_error_deg"]) >= {"board", "base_markers"}
     assert r["file"] == str(out) and out.is_file()
     assert (tmp_path / "cal_coverage.png").is_file()
-    from visionsync.sensing.calibration_file import read_calibration
+    from visionsync.calibration.files import read_calibration
 
     back = read_calibration(out)
     assert back.camera.K[0, 0] == r["estimated"]["fx"]
@@ -141,11 +141,11 @@ def test_cli_errors_are_one_line(gl: str, capsys: pytest.CaptureFixture[str]) ->
 @pytest.mark.render
 def test_board_never_visible_from_the_camera(gl: str) -> None:
     """Views planned for one camera, seen by another that looks elsewhere: a clear error."""
-    from visionsync.experiment.calibrate import CalibrateConfig
-    from visionsync.experiment.calibration_stage import CalibrationStage
-    from visionsync.sensing.board_views import BoardPose, plan_views
-    from visionsync.sensing.charuco import CharucoTarget
-    from visionsync.sensing.intrinsics import calibrate_intrinsics
+    from visionsync.calibrate.driver import CalibrateConfig
+    from visionsync.calibrate.stage import CalibrationStage
+    from visionsync.calibration.board_views import BoardPose, plan_views
+    from visionsync.calibration.charuco import CharucoTarget
+    from visionsync.calibration.intrinsics import calibrate_intrinsics
 
     cfg = CalibrateConfig("pot_carry", "overhead")
     target = CharucoTarget(cfg.board)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from visionsync.errors import ConfigError
-from visionsync.sensing.camera import CameraModel
+from visionsync.geometry.camera import CameraModel
 
 SCENE = "scenes/pot_carry.xml"
 

@@ -31,7 +31,7 @@ from visionsync.experiment.runner import RunResult, run_experiment, simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.gains import mat2
 from visionsync.messages import Observation, SyncMessage
-from visionsync.sensing.encoder import EncoderFeedback, IdealFeedback
+from visionsync.sensors.joint import EncoderFeedback, IdealFeedback
 from visionsync.trajectories import Cubic
 
 PRESETS = Path(visionsync.__file__).parent / "presets"

@@ -1,8 +1,12 @@
-"""The codebase keeps its layers (README "Design"): imports point down only.
+"""The codebase keeps its layers (README "Design"): imports point down only, and no cycles.
 
-1. errors, messages, gains, config;  2. dynamics, trajectories;
-3. sim | sensing | control (not each other; control imports neither mujoco nor cv2);
-4. experiment;  5. commands, cli.
+1. errors, messages, measurements, gains, config, presets, paths, atomic, video;
+2. dynamics, trajectories, geometry (camera model, lens);
+3. sim | rendering | perception | calibration | control | estimation (siblings: none imports
+   another; control and estimation import neither mujoco nor cv2; perception never reads MjData);
+4. sensors (joint sensors, cameras), plots;
+5. experiment (setup, runner, recorder, metrics, results), calibrate, vision_check;
+6. reproduction;  7. commands, cli.
 """
 
 from __future__ import annotations
@@ -15,22 +19,22 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "visionsync"
 
 LAYER = {
-    "errors": 1,
-    "messages": 1,
-    "gains": 1,
-    "config": 1,
-    "presets": 1, "paths": 1, "atomic": 1,
-    "dynamics": 2,
-    "trajectories": 2,
-    "sim": 3,
-    "sensing": 3,
-    "control": 3,
-    "experiment": 4,
-    "commands": 5,
-    "cli": 5,
+    **dict.fromkeys(
+        ("errors", "messages", "measurements", "gains", "config", "presets", "paths", "atomic", "video",
+         "delay"),
+        1,
+    ),
+    **dict.fromkeys(("dynamics", "trajectories", "geometry", "schedule"), 2),
+    **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
+    **dict.fromkeys(("sensors", "plots"), 4),
+    **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),
+    **dict.fromkeys(("reproduction", "bench"), 6),
+    **dict.fromkeys(("commands", "cli"), 7),
 }
 #: Layer-3 siblings that must not import each other.
-SIBLINGS = {"sim", "sensing", "control"}
+SIBLINGS = {"sim", "rendering", "perception", "calibration", "control", "estimation"}
+#: Groups that must stay free of the simulator and of OpenCV (what a controller sees is a value).
+PURE = {"control", "estimation"}
 
 
 def _modules() -> list[Path]:
@@ -61,10 +65,8 @@ def test_imports_point_down(path: Path) -> None:
     assert group in LAYER, f"{path}: module group {group!r} has no layer; add it to LAYER"
     for name in _imports(path):
         parts = name.split(".")
-        if parts[0] in ("mujoco", "cv2") and group == "control":
-            pytest.fail(
-                f"{path.name}: control must not import {parts[0]} (a controller sees only its observations)"
-            )
+        if parts[0] in ("mujoco", "cv2") and group in PURE:
+            pytest.fail(f"{path.name}: {group} must not import {parts[0]} (it sees only measurements)")
         if parts[0] != "visionsync" or len(parts) < 2:
             continue
         target = parts[1]
@@ -75,3 +77,43 @@ def test_imports_point_down(path: Path) -> None:
             f"{path}: layer {LAYER[group]} ({group}) imports {name} (layer {LAYER[target]})"
         )
         assert not (group in SIBLINGS and target in SIBLINGS), f"{path}: {group} must not import {name}"
+
+
+#: The scene's marker description: read once from the compiled scene at its initial state (what a
+#: real cell knows of its markers from its drawings); its truth helpers serve scoring only.
+SCENE_DESCRIPTION = {"markers.py"}
+
+
+def test_perception_never_reads_the_simulator_state() -> None:
+    """Perception sees images and a camera model; MjData (the true state) never reaches it."""
+    for path in sorted((PACKAGE / "perception").rglob("*.py")):
+        if path.name not in SCENE_DESCRIPTION:
+            assert "MjData" not in path.read_text(), f"{path.name} reads MjData"
+
+
+def test_no_import_cycle() -> None:
+    """Module-level imports between visionsync modules form no cycle (none hidden by TYPE_CHECKING)."""
+    graph: dict[str, set[str]] = {}
+    for path in _modules():
+        rel = path.relative_to(PACKAGE).with_suffix("")
+        name = ".".join(("visionsync", *rel.parts)).removesuffix(".__init__")
+        graph[name] = {m for m in _imports(path) if m.startswith("visionsync.")}
+        text = path.read_text()
+        hidden = any(f"if TYPE_CHECKING:\n    {kw} visionsync" in text for kw in ("from", "import"))
+        assert not hidden, f"{path.name}: an import of visionsync kept quiet by TYPE_CHECKING"
+    state: dict[str, int] = {}
+
+    def visit(n: str, stack: list[str]) -> None:
+        state[n] = 1
+        for m in graph.get(n, ()):
+            if m not in graph:
+                continue
+            if state.get(m) == 1:
+                pytest.fail("import cycle: " + " -> ".join(stack[stack.index(m):] + [m]) if m in stack else m)
+            if m not in state:
+                visit(m, stack + [m])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from visionsync.errors import ConfigError, RenderError
-from visionsync.sensing.render import CameraRenderer, RenderSettings, ensure_gl_backend, gl_info
+from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend, gl_info
 
 SCENE = "scenes/pot_carry.xml"
 
@@ -36,7 +36,7 @@ def test_render_shape_rows_top_first_and_gl_logged(model_data) -> None:
         assert img.shape == (240, 320, 3) and img.dtype == np.uint8
         # The arms' bases sit at y = 0, below the image centre (y = 0.25 m) of an overhead
         # camera whose image "up" is world +y: their dark plates must be in the lower half.
-        from visionsync.sensing.camera import CameraModel
+        from visionsync.geometry.camera import CameraModel
 
         cam = CameraModel.from_mujoco(model, data, "overhead", 320, 240)
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "aruco/left/base")
@@ -104,7 +104,7 @@ def test_no_backend_error_names_both_and_packages() -> None:
     """With EGL made to fail (a device id that does not exist) and no OSMesa, one clear error."""
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     env["MUJOCO_EGL_DEVICE_ID"] = "99"
-    code = "from visionsync.sensing.render import ensure_gl_backend; print(ensure_gl_backend())"
+    code = "from visionsync.rendering.render import ensure_gl_backend; print(ensure_gl_backend())"
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                           timeout=120)
     if proc.returncode == 0:
@@ -117,7 +117,7 @@ def test_no_backend_error_names_both_and_packages() -> None:
 def test_invalid_mujoco_gl_value() -> None:
     env = dict(os.environ, MUJOCO_GL="vulkan")
     code = ("import os; os.environ['MUJOCO_GL']='vulkan'\n"
-            "from visionsync.sensing import render\n"
+            "from visionsync.rendering import render\n"
             "render._state.clear()\n"
             "try:\n    render.ensure_gl_backend()\nexcept Exception as e:\n    print(type(e).__name__, e)")
     # mujoco itself rejects unknown values at import; either way the message names the value.

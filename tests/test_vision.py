@@ -19,18 +19,17 @@ import pytest
 
 from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.errors import RenderError, SceneError
-from visionsync.sensing.camera import CameraModel
-from visionsync.sensing.detect import ArucoMarkerDetector, BlobDetector
-from visionsync.sensing.edges import corner_offsets, edge_offsets, fit_shift_inset
-from visionsync.sensing.markers import MarkerLayout
-from visionsync.sensing.pose import (
-    ArmFrame,
+from visionsync.geometry.camera import CameraModel
+from visionsync.perception.detect import ArucoMarkerDetector, BlobDetector
+from visionsync.perception.edges import corner_offsets, edge_offsets, fit_shift_inset
+from visionsync.perception.markers import MarkerLayout
+from visionsync.perception.pose import (
     fuse,
     joint_angles_from_points,
     measure_blobs,
     measure_markers,
 )
-from visionsync.sensing.render import CameraRenderer, RenderSettings, ensure_gl_backend
+from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
 from visionsync.sim.markers import BLOB_GROUP, aruco_texture, texture_name
 from visionsync.sim.plant import Plant
 from visionsync.sim.scenes import SCENE_DIR, SCENES
@@ -51,7 +50,7 @@ class Rig:
         self.detector = ArucoMarkerDetector(self.layout.dictionary, set(self.layout.by_id))
 
     def pose(self, q: dict[str, tuple[float, float]]) -> None:
-        from visionsync.experiment.poses import set_pose
+        from visionsync.vision_check.poses import set_pose
 
         set_pose(self.plant, {k: np.array(v) for k, v in q.items()})
 
@@ -178,8 +177,8 @@ def test_fusion_of_two_cameras_no_worse_than_the_better(rig: Rig) -> None:
     expectation (not frame by frame: the max is only held to the 1 mm budget); 5 % covers the
     sampling noise of 12 poses x 6 arm markers.
     """
-    from visionsync.experiment.poses import workspace_poses
-    from visionsync.experiment.vision_check import FULL_VIEW_FRACTION, plate_area_px
+    from visionsync.vision_check.check import FULL_VIEW_FRACTION, plate_area_px
+    from visionsync.vision_check.poses import workspace_poses
 
     rng = np.random.default_rng(7)
     poses = workspace_poses(rig.plant, ["left", "right"], list(rig.cams.values()), rig.layout,
@@ -217,7 +216,7 @@ def test_vision_only_joint_angles_within_bound(rig: Rig) -> None:
     rig.pose(_task_pose(rig))
     _, _, meas = rig.measure("overhead")
     for arm in ("left", "right"):
-        frame = ArmFrame.from_model(rig.m, rig.d, arm)
+        frame = rig.layout.arm_frame(arm)
         q = joint_angles_from_points(frame, *(meas[f"{arm}/{n}"].p_world
                                               for n in ("base", "elbow", "ee")))
         q_true = np.array(rig.plant.joint_state(arm)[:2])
@@ -233,7 +232,7 @@ def test_blob_detector_finds_every_blob(rig: Rig) -> None:
     with CameraRenderer(rig.m, "overhead", RenderSettings(geom_groups=(0, 1, BLOB_GROUP))) as r:
         img = r.render(rig.d)
     det = BlobDetector({p: b.hue for p, b in rig.layout.blobs.items()})
-    meas = measure_blobs(rig.layout, rig.cams["overhead"], det.detect(img), 0.0, rig.d)
+    meas = measure_blobs(rig.layout, rig.cams["overhead"], det.detect(img), 0.0)
     assert set(meas) == set(rig.layout.by_point)
     for p, m in meas.items():
         assert m.seen and m.method == "blob", p

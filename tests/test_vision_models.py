@@ -18,13 +18,13 @@ import cv2
 import numpy as np
 import pytest
 
+from visionsync.calibration.extrinsics import pose_from_points, pose_uncertainty
+from visionsync.calibration.files import CALIBRATION_DIR
 from visionsync.cli import build_parser, main
 from visionsync.config import CameraConfig, VisionConfig, load_vision_config, loads_vision_config
 from visionsync.errors import ConfigError
-from visionsync.sensing.calibration_file import CALIBRATION_DIR
-from visionsync.sensing.camera import CameraModel
-from visionsync.sensing.distortion import Rectifier
-from visionsync.sensing.extrinsics import pose_from_points, pose_uncertainty
+from visionsync.geometry.camera import CameraModel
+from visionsync.geometry.lens import Rectifier
 
 BARREL = (-0.2, 0.05, 0.0, 0.0, 0.0)
 K_TRUE = np.array([[579.41, 0.0, 319.5], [0.0, 579.41, 239.5], [0.0, 0.0, 1.0]])
@@ -217,7 +217,7 @@ def test_distortion_travels_with_the_camera_config(
 
 @pytest.fixture(scope="module")
 def extrinsics(gl: str) -> dict[str, dict[str, Any]]:
-    from visionsync.experiment.calibrate import CalibrateConfig, run_calibration
+    from visionsync.calibrate.driver import CalibrateConfig, run_calibration
 
     out = {}
     for label, dist in (("ideal", (0.0,) * 5), ("barrel", BARREL)):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from visionsync.experiment.bench import bench_control_loop, bench_reproduce
+from visionsync.bench import bench_control_loop, bench_reproduce
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from visionsync.experiment.calibrate import CalibrateConfig, run_calibration
-from visionsync.sensing.distortion import parse_distortion
+from visionsync.calibrate.driver import CalibrateConfig, run_calibration
+from visionsync.geometry.lens import parse_distortion
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

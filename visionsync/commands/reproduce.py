@@ -7,8 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from visionsync.experiment.reproduce import reproduce, sensitivity, summary_table
 from visionsync.experiment.results import check_output_dir
+from visionsync.reproduction.reproduce import reproduce, sensitivity, summary_table
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

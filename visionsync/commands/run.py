@@ -46,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
     if args.video:  # the camera and a GL backend are checked before the run, too
         from visionsync.experiment.run_video import default_camera
-        from visionsync.sensing.camera import camera_id
-        from visionsync.sensing.render import ensure_gl_backend
+        from visionsync.geometry.camera import camera_id
+        from visionsync.rendering.render import ensure_gl_backend
 
         camera = args.camera or default_camera(exp.plant.model)
         camera_id(exp.plant.model, camera)

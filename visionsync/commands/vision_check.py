@@ -27,7 +27,7 @@ from typing import Any
 from visionsync.atomic import write_text
 from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
 from visionsync.errors import ConfigError
-from visionsync.experiment.plots import save_figure
+from visionsync.plots.run import save_figure
 
 log = logging.getLogger(__name__)
 
@@ -137,8 +137,8 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
     from dataclasses import replace
 
     from visionsync.config import load_vision_config
-    from visionsync.experiment.vision_setup import parse_resolution
-    from visionsync.sensing.distortion import parse_distortion
+    from visionsync.geometry.lens import parse_distortion
+    from visionsync.sensors.camera_setup import parse_resolution
 
     cfg = load_vision_config(args.config) if args.config is not None else VisionConfig()
     top: dict[str, Any] = {}
@@ -172,7 +172,7 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
         # Every camera of the scene, each with the flags applied.
         import mujoco
 
-        from visionsync.sensing.camera import camera_names
+        from visionsync.geometry.camera import camera_names
         from visionsync.sim.plant import resolve_scene_path
 
         model = mujoco.MjModel.from_xml_path(str(resolve_scene_path(top.get("scene", cfg.scene))))
@@ -182,8 +182,8 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from visionsync.experiment.vision_check import run_vision_check
-    from visionsync.experiment.vision_plots import error_vs_position
+    from visionsync.plots.vision import error_vs_position
+    from visionsync.vision_check.check import run_vision_check
 
     cfg = _vision_config(args)
     video = args.out / "video.mp4" if args.video else None

@@ -2,6 +2,21 @@
 controller acts on (pass-through of joint sensors; Kalman filters for late, missing camera points).
 """
 
+from visionsync.estimation.arm import BasePose, CameraArmEstimator, joints_from_points
 from visionsync.estimation.base import Estimator, PassThrough
+from visionsync.estimation.baseline import FiniteDifferenceLowPass
+from visionsync.estimation.kalman import Counters, FusedKalman, PointEstimate, PointFilter, PointKalman
 
-__all__ = ["Estimator", "PassThrough"]
+__all__ = [
+    "Estimator",
+    "PassThrough",
+    "PointKalman",
+    "FusedKalman",
+    "FiniteDifferenceLowPass",
+    "PointEstimate",
+    "PointFilter",
+    "Counters",
+    "CameraArmEstimator",
+    "BasePose",
+    "joints_from_points",
+]

@@ -15,9 +15,9 @@ import numpy as np
 
 from visionsync.errors import RenderError
 from visionsync.experiment.runner import RunResult
-from visionsync.experiment.vision_video import VideoFile
-from visionsync.sensing.render import CameraRenderer, RenderSettings
+from visionsync.rendering.render import CameraRenderer, RenderSettings
 from visionsync.sim.plant import Plant
+from visionsync.video import VideoFile
 
 __all__ = ["write_run_video", "default_camera"]
 

@@ -24,7 +24,7 @@ from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.dynamics.regressor import RegressorModel, regressor_model
 from visionsync.errors import SceneError, TrajectoryError
 from visionsync.gains import mat2
-from visionsync.sensing.encoder import EncoderFeedback, IdealFeedback
+from visionsync.sensors.joint import EncoderFeedback, IdealFeedback
 from visionsync.sim.plant import ArmHandle, Plant
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 from visionsync.config import dumps_config
 from visionsync.experiment.metrics import compute_metrics
-from visionsync.experiment.plots import run_figures, save_figure
 from visionsync.experiment.results import atomic_dir, save_arrays, write_json, write_text
 from visionsync.experiment.runner import RunResult
+from visionsync.plots.run import run_figures, save_figure
 
 __all__ = ["result_metrics", "write_run"]
 

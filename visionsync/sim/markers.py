@@ -5,7 +5,7 @@ cells) surrounded by a white quiet zone of :data:`QUIET_CELLS` cells, drawn at
 :data:`CELL_PX` texels per cell. The same ``cv2.aruco`` dictionary object that detects the marker
 draws it, so generator and detector cannot disagree.
 
-Marker naming contract in a scene (read by :mod:`visionsync.sensing.markers`):
+Marker naming contract in a scene (read by :mod:`visionsync.perception.markers`):
 
 * custom text ``aruco_dictionary``: the OpenCV dictionary name, e.g. ``DICT_4X4_50``;
 * for each tracked point ``NAME`` (a site of the scene, e.g. ``left/ee`` or ``pot``):

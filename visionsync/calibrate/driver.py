@@ -1,0 +1,216 @@
+"""Calibrate a scene camera as one calibrates a real one, and score it against MuJoCo's truth.
+
+The driver adds a ChArUco board (a mocap body) to the scene at run time
+(:class:`~visionsync.calibrate.stage.CalibrationStage`), moves it through planned
+poses, renders each view through the camera's (optionally distorted) lens, detects the board and
+calibrates intrinsics and distortion. The camera's pose in the world comes from two independent
+routes: the board placed at a known world pose, and the scene's markers at their known world
+positions (:mod:`~visionsync.calibrate.marker_routes`). Everything estimated is compared with
+the ground truth.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from visionsync.calibrate.marker_routes import marker_routes
+from visionsync.calibrate.settings import CalibrateConfig
+from visionsync.calibrate.stage import SURVEY_NAME, CalibrationStage
+from visionsync.calibration.board_views import plan_views
+from visionsync.calibration.charuco import BoardDetection, CharucoTarget
+from visionsync.calibration.extrinsics import pose_from_board
+from visionsync.calibration.files import (
+    CALIBRATION_DIR,
+    CameraCalibration,
+    default_calibration_name,
+    write_calibration,
+)
+from visionsync.calibration.intrinsics import IntrinsicCalibration, calibrate_intrinsics
+from visionsync.errors import CalibrationError
+from visionsync.geometry.camera import CameraModel
+from visionsync.geometry.rotations import rotation_error_deg
+
+__all__ = ["CalibrateConfig", "CalibrationRun", "run_calibration"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CalibrationRun:
+    """Outcome of :func:`run_calibration`.
+
+    Attributes:
+        report: the JSON-ready report (see :func:`run_calibration`).
+        calibration: what the file holds.
+        intrinsics: the intrinsic solve (used views, per-view errors, board poses).
+        detections: the detection of every view.
+        paths: files written.
+    """
+
+    report: dict[str, Any]
+    calibration: CameraCalibration
+    intrinsics: IntrinsicCalibration
+    detections: list[BoardDetection]
+    paths: list[Path]
+
+
+def _intrinsic_errors(est: CameraModel, truth: CameraModel) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, (i, j) in {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}.items():
+        diff = float(est.K[i, j] - truth.K[i, j])
+        out[f"{key}_px"] = diff
+        out[f"{key}_pct"] = 100.0 * diff / float(truth.K[i, j])
+    out["dist"] = (np.asarray(est.dist) - np.asarray(truth.dist)).tolist()
+    return out
+
+
+def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
+    return {
+        "fx": float(cam.K[0, 0]), "fy": float(cam.K[1, 1]),
+        "cx": float(cam.K[0, 2]), "cy": float(cam.K[1, 2]),
+        "dist": [float(v) for v in cam.dist],
+    }
+
+
+def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
+    """Render, detect, calibrate, score against the truth and (optionally) write the file.
+
+    The report holds ``rms_px``, ``per_view_rms_px``, ``views_used`` and ``rejected`` (view ->
+    reason), ``estimated`` and ``truth`` (``fx``, ``fy``, ``cx``, ``cy`` [px], ``dist``),
+    ``errors`` (differences in px and %), ``extrinsics`` per route with
+    ``camera_position_error_mm`` and ``camera_orientation_error_deg`` (also gathered at the top
+    level by route), ``file`` and ``wall_time_s``.
+
+    Raises:
+        SceneError, ConfigError: unknown scene or camera.
+        CalibrationError: board never visible, too few usable views, degenerate poses.
+    """
+    t0 = time.perf_counter()
+    target = CharucoTarget(cfg.board)
+    stage = CalibrationStage(cfg, target)
+    try:
+        truth = stage.truth
+        rng = np.random.default_rng(cfg.seed)
+        poses = plan_views(truth, cfg.board, cfg.views, rng, max_tilt_deg=cfg.max_tilt_deg)
+        detections: list[BoardDetection] = []
+        collinear: list[bool] = []
+        for pose in tqdm(poses, desc=f"render+detect {cfg.camera}", unit="view",
+                         disable=not progress, leave=False):
+            det = target.detect(stage.show(pose))
+            detections.append(det)
+            collinear.append(
+                det.count > 0
+                and bool(target.board.checkCharucoCornersCollinear(det.ids.reshape(-1, 1)))
+            )
+        intr = calibrate_intrinsics(detections, (cfg.width, cfg.height), collinear,
+                                    min_views=cfg.min_views)
+        t_intr = time.perf_counter() - t0
+
+        # Route 1: a board laid over the working plane at a known world pose.
+        known = stage.survey_pose
+        det_known = stage.survey.detect(stage.show(known, SURVEY_NAME))
+        R_b, p_b = pose_from_board(det_known, known, intr.K, intr.dist)
+        routes: dict[str, dict[str, Any]] = {
+            "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
+        }
+        # Route 2: scene markers at their known world positions.
+        stage.park()
+        try:
+            routes.update(marker_routes(stage, intr.K, intr.dist))
+        except CalibrationError as exc:
+            routes["base_markers"] = {"error": str(exc)}
+        for name, r in routes.items():
+            if "error" in r:
+                log.warning("%s extrinsics unavailable: %s", name, r["error"])
+    finally:
+        stage.close()
+
+    extrinsics: dict[str, Any] = {}
+    for name, r in routes.items():
+        if "error" in r:
+            extrinsics[name] = {"error": r["error"]}
+            continue
+        extrinsics[name] = {
+            "points": r["points"],
+            "p_world_cam": [float(v) for v in r["p_world_cam"]],
+            "camera_position_error_mm": 1e3 * float(np.linalg.norm(r["p_world_cam"] - truth.p_world_cam)),
+            "camera_orientation_error_deg": rotation_error_deg(r["R_world_cam"], truth.R_world_cam),
+            **{k: v for k, v in r.items() if k not in ("R_world_cam", "p_world_cam", "points")},
+        }
+    est = CameraModel(name=cfg.camera, width=cfg.width, height=cfg.height, K=intr.K,
+                      dist=intr.dist, R_world_cam=routes["board"]["R_world_cam"],
+                      p_world_cam=routes["board"]["p_world_cam"])
+    scene_name = Path(cfg.scene).stem
+    meta: dict[str, object] = {
+        "produced_by": "visionsync calibrate",
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "scene": scene_name,
+        "views_requested": cfg.views,
+        "views_used": int(intr.used.size),
+        "seed": cfg.seed,
+        "board": cfg.board.to_dict(),
+        "rms_px": intr.rms_px,
+        "per_view_rms_px": intr.per_view_rms_px.tolist(),
+        "applied_distortion": list(cfg.dist),
+        "extrinsics_route": "board",
+    }
+    calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
+    paths: list[Path] = []
+    out = cfg.out or CALIBRATION_DIR / default_calibration_name(scene_name, cfg.camera)
+    if cfg.write:
+        paths = write_calibration(calibration, out, fmt=cfg.fmt)
+        if cfg.figure:
+            from visionsync.plots.calibration import coverage_figure
+
+            fig_path = out.with_name(out.stem + "_coverage.png")
+            coverage_figure(detections, intr, (cfg.width, cfg.height), fig_path,
+                            title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
+                                  f"RMS {intr.rms_px:.3f} px")
+            paths.append(fig_path)
+
+    check = None
+    if cfg.check_poses > 0:
+        from visionsync.calibrate.check import compare_camera_models
+
+        check = compare_camera_models(cfg.scene, cfg.camera, {"calibrated": est}, dist=cfg.dist,
+                                      n_poses=cfg.check_poses, seed=cfg.seed)
+
+    report: dict[str, Any] = {
+        "scene": scene_name,
+        "camera": cfg.camera,
+        "image_size": [cfg.width, cfg.height],
+        "applied_distortion": list(cfg.dist),
+        "views_requested": cfg.views,
+        "views_used": int(intr.used.size),
+        "rejected": {str(k): v for k, v in sorted(intr.rejected.items())},
+        "rms_px": intr.rms_px,
+        "per_view_rms_px": {
+            str(int(i)): float(e) for i, e in zip(intr.used, intr.per_view_rms_px, strict=True)
+        },
+        "estimated": _intrinsics_dict(est),
+        "truth": _intrinsics_dict(truth),
+        "errors": _intrinsic_errors(est, truth),
+        "std_intrinsics": dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"),
+                                   intr.std_intrinsics.tolist(), strict=False)),
+        "extrinsics": extrinsics,
+        "camera_position_error_mm": {
+            k: v.get("camera_position_error_mm") for k, v in extrinsics.items()
+        },
+        "camera_orientation_error_deg": {
+            k: v.get("camera_orientation_error_deg") for k, v in extrinsics.items()
+        },
+        "world_error_mm": check,
+        "file": str(paths[0]) if paths else None,
+        "files": [str(p) for p in paths],
+        "intrinsics_time_s": t_intr,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    return CalibrationRun(report, calibration, intr, detections, paths)

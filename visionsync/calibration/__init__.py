@@ -1,0 +1,1 @@
+"""Camera calibration: ChArUco boards, view planning, intrinsics, extrinsics, calibration files."""

@@ -1,0 +1,295 @@
+"""Calibration files: what a calibration holds, written and read back, and the model to use.
+
+:class:`CameraCalibration` is what a calibration file holds; :func:`write_calibration` writes it
+as OpenCV FileStorage YAML and (optionally) ROS ``camera_info`` YAML, :func:`read_calibration`
+reads both back losslessly, and :func:`load_camera_model` picks the ground-truth or calibrated
+model for the vision pipeline.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from visionsync import paths as _paths
+from visionsync.atomic import write_text
+from visionsync.errors import CalibrationError, ConfigError
+from visionsync.geometry.camera import CameraModel
+
+__all__ = [
+    "CameraCalibration",
+    "Format",
+    "write_calibration",
+    "read_calibration",
+    "load_camera_model",
+    "default_calibration_name",
+    "CALIBRATION_DIR",
+]
+
+log = logging.getLogger(__name__)
+
+#: Where calibration files are kept (``calibration/`` at the repository root).
+CALIBRATION_DIR = _paths.CALIBRATION_DIR  # where calibrations are written (see visionsync.paths)
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Contents of a calibration file.
+
+    Attributes:
+        camera: the calibrated model (intrinsics, distortion and, when known, pose).
+        has_pose: whether the file holds the camera's pose (ROS ``camera_info`` does not).
+        meta: how it was produced (scene, board, views, date, RMS ...), plain values.
+    """
+
+    camera: CameraModel
+    has_pose: bool = True
+    meta: dict[str, object] = field(default_factory=dict)
+
+
+#: File layouts: OpenCV FileStorage YAML, ROS ``camera_info`` YAML, or both.
+Format = Literal["opencv", "ros", "both"]
+
+
+def _ros_path(path: Path) -> Path:
+    return path.with_name(path.stem + ".ros.yaml")
+
+
+def write_calibration(
+    calibration: CameraCalibration, path: Path, fmt: Format = "both"
+) -> list[Path]:
+    """Write ``calibration`` to ``path`` (OpenCV FileStorage YAML) and/or ``<stem>.ros.yaml``.
+
+    The write is atomic (a temporary file renamed). Doubles are written with 17 significant
+    digits, so :func:`read_calibration` returns exactly the same numbers.
+
+    Returns:
+        The paths written.
+    """
+    if fmt not in ("opencv", "ros", "both"):
+        raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    cam = calibration.camera
+    if fmt in ("opencv", "both"):
+        tmp = path.with_name(path.name + ".tmp.yaml")
+        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
+        fs.write("camera_name", cam.name)
+        fs.write("image_width", int(cam.width))
+        fs.write("image_height", int(cam.height))
+        fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
+        fs.write("distortion_model", "plumb_bob")
+        fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
+        if calibration.has_pose:
+            fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
+            fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
+        fs.startWriteStruct("meta", cv2.FileNode_MAP)
+        for key, value in calibration.meta.items():
+            _write_value(fs, key, value)
+        fs.endWriteStruct()
+        fs.release()
+        tmp.replace(path)
+        written.append(path)
+    if fmt in ("ros", "both"):
+        ros = _ros_path(path) if fmt == "both" else path
+        written.append(write_text(ros, _ros_text(cam)))
+    return written
+
+
+def _write_value(fs: cv2.FileStorage, key: str, value: object) -> None:
+    if isinstance(value, dict):
+        fs.startWriteStruct(key, cv2.FileNode_MAP)
+        for k, v in value.items():
+            _write_value(fs, str(k), v)
+        fs.endWriteStruct()
+    elif isinstance(value, bool):
+        fs.write(key, int(value))
+    elif isinstance(value, (int, float, str)):
+        fs.write(key, value)
+    elif isinstance(value, (list, tuple, np.ndarray)):
+        arr = np.asarray(value, dtype=np.float64)
+        fs.write(key, arr.reshape(1, -1) if arr.ndim <= 1 else arr)
+    else:
+        kind = type(value).__name__
+        raise ConfigError(f"calibration metadata {key!r} has unsupported type {kind}")
+
+
+def _fmt(values: ArrayLike) -> str:
+    return ", ".join(repr(float(v)) for v in np.asarray(values, dtype=float).reshape(-1))
+
+
+def _ros_text(cam: CameraModel) -> str:
+    P = np.hstack([cam.K, np.zeros((3, 1))])
+    return (
+        f"image_width: {cam.width}\n"
+        f"image_height: {cam.height}\n"
+        f"camera_name: {cam.name}\n"
+        f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: [{_fmt(cam.K)}]\n"
+        "distortion_model: plumb_bob\n"
+        f"distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [{_fmt(cam.dist)}]\n"
+        f"rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [{_fmt(np.eye(3))}]\n"
+        f"projection_matrix:\n  rows: 3\n  cols: 4\n  data: [{_fmt(P)}]\n"
+    )
+
+
+def _read_matrix(
+    fs: cv2.FileStorage, key: str, shape: tuple[int, int], path: Path
+) -> NDArray[np.float64]:
+    node = fs.getNode(key)
+    if node.empty():
+        raise CalibrationError(f"calibration file {str(path)!r} lacks {key!r}")
+    if node.isMap() and node.getNode("dt").empty():  # ROS layout: rows, cols, data
+        data = node.getNode("data")
+        values = [data.at(i).real() for i in range(data.size())]
+        arr = np.array(values, dtype=np.float64)
+    else:
+        mat = node.mat()
+        if mat is None:
+            raise CalibrationError(f"calibration file {str(path)!r}: {key!r} is not a matrix")
+        arr = np.asarray(mat, dtype=np.float64)
+    if arr.size != shape[0] * shape[1]:
+        raise CalibrationError(
+            f"calibration file {str(path)!r}: {key!r} has {arr.size} values; expected "
+            f"{shape[0]}x{shape[1]}"
+        )
+    return arr.reshape(shape)
+
+
+def _read_value(node: cv2.FileNode) -> object:
+    if node.isMap():
+        if not node.getNode("dt").empty():
+            return np.asarray(node.mat(), dtype=float).reshape(-1).tolist()
+        return {k: _read_value(node.getNode(k)) for k in node.keys()}
+    if node.isInt():
+        return int(node.real())
+    if node.isReal():
+        return float(node.real())
+    if node.isString():
+        return node.string()
+    if node.isSeq():
+        return [_read_value(node.at(i)) for i in range(node.size())]
+    return None
+
+
+def read_calibration(path: Path | str) -> CameraCalibration:
+    """Read a calibration file written by :func:`write_calibration` (either layout).
+
+    Raises:
+        CalibrationError: the file is missing, is not YAML OpenCV can parse, or lacks or
+            malforms a field (the message names the file and the field).
+    """
+    path = Path(path)
+    if not path.is_file():
+        listed = sorted(p.name for p in CALIBRATION_DIR.glob("*.yaml"))
+        raise CalibrationError(
+            f"calibration file {str(path)!r} does not exist; files in {CALIBRATION_DIR}: "
+            f"{', '.join(listed) or 'none'}"
+        )
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        ok = fs.isOpened()
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError from Python
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"calibration file {str(path)!r} is malformed YAML: {first}") from exc
+    if not ok:
+        raise CalibrationError(f"calibration file {str(path)!r} cannot be parsed as YAML")
+    try:
+        name = fs.getNode("camera_name").string() or path.stem
+        w_node, h_node = fs.getNode("image_width"), fs.getNode("image_height")
+        if w_node.empty() or h_node.empty() or not (w_node.isInt() and h_node.isInt()):
+            raise CalibrationError(
+                f"calibration file {str(path)!r} lacks integer image_width / image_height"
+            )
+        width, height = int(w_node.real()), int(h_node.real())
+        K = _read_matrix(fs, "camera_matrix", (3, 3), path)
+        dist = _read_matrix(fs, "distortion_coefficients", (1, 5), path).reshape(5)
+        model = fs.getNode("distortion_model")
+        if not model.empty() and model.string() != "plumb_bob":
+            raise CalibrationError(
+                f"calibration file {str(path)!r}: distortion_model {model.string()!r} is not "
+                "supported; valid: plumb_bob"
+            )
+        has_pose = not fs.getNode("R_world_cam").empty()
+        if has_pose:
+            R = _read_matrix(fs, "R_world_cam", (3, 3), path)
+            p = _read_matrix(fs, "p_world_cam", (3, 1), path).reshape(3)
+        else:
+            R, p = np.eye(3), np.zeros(3)
+        meta_node = fs.getNode("meta")
+        meta = _read_value(meta_node) if not meta_node.empty() else {}
+    finally:
+        fs.release()
+    if not (np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 and np.all(np.isfinite(dist))):
+        raise CalibrationError(f"calibration file {str(path)!r}: camera_matrix is not valid")
+    try:
+        camera = CameraModel(name=name, width=width, height=height, K=K,
+                             dist=dist, R_world_cam=R, p_world_cam=p)
+    except ConfigError as exc:
+        raise CalibrationError(f"calibration file {str(path)!r}: {exc}") from exc
+    return CameraCalibration(camera=camera, has_pose=has_pose,
+                             meta=meta if isinstance(meta, dict) else {})
+
+
+def load_camera_model(
+    source: str | Path,
+    truth: CameraModel,
+    calibration_dir: Path = CALIBRATION_DIR,
+    scene: str | None = None,
+) -> CameraModel:
+    """The camera model the vision pipeline uses.
+
+    Args:
+        source: ``"truth"`` (MuJoCo's camera with the configured lens distortion), ``"auto"``
+            (the calibration file ``<scene>_<camera>.yaml`` when present, else truth),
+            ``"calibration"`` (that file, which must exist) or the path of a calibration file.
+        truth: the ground-truth model (name and image size are checked against the file).
+        calibration_dir: where ``"auto"`` and ``"calibration"`` look.
+        scene: scene name, for the default file name.
+
+    Raises:
+        CalibrationError: missing or malformed file, a file without the camera pose, or one whose
+            image size or camera name does not match the camera.
+    """
+    src = str(source)
+    if src == "truth":
+        return truth
+    name = default_calibration_name(scene or "scene", truth.name)
+    default = _paths.calibration_file(name) if calibration_dir == CALIBRATION_DIR else calibration_dir / name
+    if src == "auto":
+        if not default.is_file():
+            log.info("no calibration file %s; using the ground-truth camera model", default)
+            return truth
+        path = default
+    elif src == "calibration":
+        path = default
+    else:
+        path = Path(src)
+    calib = read_calibration(path)
+    cam = calib.camera
+    if (cam.width, cam.height) != (truth.width, truth.height):
+        raise CalibrationError(
+            f"calibration file {str(path)!r} is for a {cam.width}x{cam.height} image but camera "
+            f"{truth.name!r} renders {truth.width}x{truth.height}; recalibrate at that size"
+        )
+    if cam.name != truth.name:
+        raise CalibrationError(
+            f"calibration file {str(path)!r} is for camera {cam.name!r}, not {truth.name!r}"
+        )
+    if not calib.has_pose:
+        raise CalibrationError(
+            f"calibration file {str(path)!r} holds intrinsics only (ROS camera_info layout); the "
+            "vision pipeline also needs the camera pose: use the OpenCV file"
+        )
+    return cam
+
+
+def default_calibration_name(scene: str, camera: str) -> str:
+    """File name of a scene camera's calibration: ``<scene>_<camera>.yaml``."""
+    return f"{Path(scene).stem}_{camera}.yaml"

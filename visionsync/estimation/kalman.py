@@ -1,0 +1,561 @@
+"""Kalman filters of tracked points: late, out-of-order and missing camera measurements.
+
+A camera point reaches the controller ``latency`` seconds after its capture time, sometimes out of
+order, sometimes missing (occluded: ``z is None``). The filters here
+
+* fold every measurement in at its *capture time*: one older than the newest folded in is
+  inserted into a stored history of ``window`` seconds and the measurements after it are
+  re-applied (re-filtering); older than the window it is counted in ``too_late`` and dropped;
+* predict the committed posterior to any later time (the control time) without changing it;
+* gate each measurement by its squared Mahalanobis distance (eq. ``d^2 = y^T S^-1 y``,
+  ``y = z - H x^-``, ``S = H P^- H^T + R``) against a chi-square quantile;
+* coast over missing measurements (the covariance grows with the prediction) and call the point
+  *lost* once it has coasted longer than ``max_coast`` [s].
+
+:class:`PointKalman` is a filterpy ``KalmanFilter`` per point (model ``"cv"`` or ``"ca"``);
+:class:`FusedKalman` fuses encoder kinematics (fast, biased) with the camera (slow, late, unbiased).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from bisect import bisect_left, bisect_right
+from collections.abc import Collection
+from functools import lru_cache
+from typing import NamedTuple, Protocol
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from visionsync.errors import ConfigError
+
+__all__ = ["PointEstimate", "Counters", "PointFilter", "PointKalman", "FusedKalman", "MODELS"]
+
+log = logging.getLogger(__name__)
+
+#: Motion models of :class:`PointKalman`, with the number of states per axis.
+MODELS = {"cv": 2, "ca": 3}
+
+
+class PointEstimate(NamedTuple):
+    """A point filter's estimate at time ``t``.
+
+    Attributes:
+        t: time of the estimate [s].
+        p: position, shape (n,), [m].
+        v: velocity, shape (n,), [m/s].
+        P: state covariance at ``t`` (None unless asked for): :class:`PointKalman`, shape
+            (n k, n k) in the order [x, x', (x''), y, y', ...]; :class:`FusedKalman`, shape (3, 3),
+            of [x, v, b], the same for every axis.
+    """
+
+    t: float
+    p: NDArray[np.float64]
+    v: NDArray[np.float64]
+    P: NDArray[np.float64] | None = None
+
+
+class Counters(NamedTuple):
+    """What a point filter did with the measurements it was given (counts)."""
+
+    accepted: int
+    rejected: int
+    too_late: int
+    missing: int
+
+
+class PointFilter(Protocol):
+    """What an arm estimator asks of the filter of one tracked point."""
+
+    @property
+    def t_last(self) -> float | None:
+        """Capture time of the newest accepted measurement [s]; None before the first."""
+
+    @property
+    def counters(self) -> Counters: ...
+
+    def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
+        """Fold in the measurement ``z`` [m] captured at ``t`` [s] (None: not seen)."""
+
+    def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
+        """The estimate at ``t`` [s]; None before the first measurement."""
+
+    def coast_time(self, t: float) -> float:
+        """``t`` minus the capture time of the newest accepted measurement [s] (inf before)."""
+
+    def lost(self, t: float) -> bool:
+        """Coasted longer than ``max_coast`` at ``t`` (or never acquired)."""
+
+    def status(self, t: float) -> str:
+        """``"tracking"``, ``"coasting"`` or ``"lost"`` at ``t``."""
+
+
+# --------------------------------------------------------------------------- validation
+def _positive(name: str, value: object, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+        math.isfinite(value) and value > 0
+    ):
+        raise ConfigError(f"{name} must be a positive finite number [{unit}], got {value!r}")
+    return float(value)
+
+
+def _choice(name: str, value: object, valid: Collection[str]) -> str:
+    if value not in valid:
+        raise ConfigError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+    return str(value)
+
+
+def _gate_threshold(gate: float | None, dof: int) -> float:
+    """chi2.ppf(gate, dof): the squared Mahalanobis distance above which a measurement is rejected."""
+    if gate is None:
+        return math.inf
+    if isinstance(gate, bool) or not isinstance(gate, (int, float)) or not 0.0 < gate < 1.0:
+        raise ConfigError(f"gate must be a probability in (0, 1) or None, got {gate!r}")
+    return float(chi2.ppf(gate, dof))
+
+
+def _covariance(R: ArrayLike, n: int) -> NDArray[np.float64]:
+    a = np.array(R, dtype=float)
+    if a.shape != (n, n) or not np.all(np.isfinite(a)):
+        raise ConfigError(f"R must be a finite ({n}, {n}) covariance [m^2], got shape {a.shape}")
+    eig = np.linalg.eigvalsh(0.5 * (a + a.T))
+    if not np.allclose(a, a.T) or eig.min() <= 0.0:
+        raise ConfigError(f"R must be symmetric positive definite; eigenvalues {np.round(eig, 12).tolist()}")
+    a.setflags(write=False)
+    return a
+
+
+# --------------------------------------------------------------------------- the history
+class _Entry:
+    """One folded measurement and the posterior after it (x, P)."""
+
+    __slots__ = ("t", "kind", "z", "R", "x", "P")
+
+    def __init__(self, t: float, kind: int, z: NDArray[np.float64], R: NDArray[np.float64] | float) -> None:
+        self.t, self.kind, self.z, self.R = t, kind, z, R
+        self.x: NDArray[np.float64] = z
+        self.P: NDArray[np.float64] = z
+
+
+CAMERA, ENCODER = 0, 1
+
+
+class _ReplayFilter:
+    """Shared plumbing: the time-ordered history, insertion with re-filtering, coasting, counters.
+
+    Subclasses hold the math: ``_initialize(entry)`` (posterior from a first measurement) and
+    ``_fold(x, P, dt, entry, gate)`` (predict ``dt`` [s], gate, update; None when gated out).
+    Only camera entries (``kind == CAMERA``) count as acquiring the point.
+    """
+
+    def __init__(self, window: float, max_coast: float, gate: float | None, dof: int) -> None:
+        self.window = _positive("window", window, "s")
+        self.max_coast = _positive("max_coast", max_coast, "s")
+        self._gate_d2 = _gate_threshold(gate, dof)
+        self._hist: list[_Entry] = []
+        self._times: list[float] = []
+        self._anchor: _Entry | None = None  # the newest entry pruned from the window
+        self._t_last: float | None = None  # newest accepted camera capture time
+        self._t_seen = -math.inf  # newest camera capture time delivered (seen or not)
+        self._seen_ok = False  # ... and whether it was accepted
+        self._n = [0, 0, 0, 0]  # accepted, rejected, too_late, missing
+
+    # -- subclass hooks
+    def _initialize(self, e: _Entry) -> None:
+        raise NotImplementedError
+
+    def _fold(
+        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        raise NotImplementedError
+
+    # -- public, shared
+    @property
+    def t_last(self) -> float | None:
+        """Capture time of the newest accepted camera measurement [s]; None before the first."""
+        return self._t_last
+
+    @property
+    def counters(self) -> Counters:
+        """accepted, rejected (gated out), too_late (older than the window), missing (None)."""
+        return Counters(*self._n)
+
+    def coast_time(self, t: float) -> float:
+        """``t`` minus the newest accepted camera capture time [s]; inf before the first."""
+        return math.inf if self._t_last is None else t - self._t_last
+
+    def lost(self, t: float) -> bool:
+        """True once the point has coasted longer than ``max_coast`` (and before it is acquired)."""
+        return self.coast_time(t) > self.max_coast
+
+    def status(self, t: float) -> str:
+        """``"lost"`` (coasted > max_coast), ``"coasting"`` (the newest camera measurement delivered
+        was missing or gated out) or ``"tracking"``."""
+        if self.lost(t):
+            return "lost"
+        return "tracking" if self._seen_ok else "coasting"
+
+    # -- plumbing
+    def _missing(self, t: float) -> None:
+        self._n[3] += 1
+        if t >= self._t_seen:
+            self._t_seen, self._seen_ok = t, False
+
+    def _camera_result(self, t: float, ok: bool) -> None:
+        if ok:
+            self._t_last = t if self._t_last is None else max(self._t_last, t)
+        if t >= self._t_seen:
+            self._t_seen, self._seen_ok = t, ok
+
+    def _reset(self) -> None:
+        self._hist.clear()
+        self._times.clear()
+        self._anchor = None
+
+    def _insert(self, e: _Entry, gate: bool) -> bool:
+        """Fold ``e`` in at its capture time; False if too late or gated out."""
+        hist, times = self._hist, self._times
+        if not hist:
+            self._initialize(e)
+            hist.append(e)
+            times.append(e.t)
+            return True
+        if e.t < times[-1] - self.window:
+            self._n[2] += 1
+            return False
+        i = bisect_right(times, e.t)
+        if i > 0 or self._anchor is not None:
+            prev = hist[i - 1] if i > 0 else self._anchor
+            assert prev is not None
+            post = self._fold(prev.x, prev.P, e.t - prev.t, e, gate)
+            if post is None:
+                self._n[1] += 1
+                return False
+            e.x, e.P = post
+        else:  # older than everything kept, and nothing was pruned: it becomes the first
+            self._initialize(e)
+        hist.insert(i, e)
+        times.insert(i, e.t)
+        for j in range(i + 1, len(hist)):  # re-apply the later ones (already accepted: no gate)
+            prev, cur = hist[j - 1], hist[j]
+            post = self._fold(prev.x, prev.P, cur.t - prev.t, cur, False)
+            assert post is not None
+            cur.x, cur.P = post
+        k = bisect_left(times, times[-1] - self.window)
+        if k > 0:
+            self._anchor = hist[k - 1]
+            del hist[:k], times[:k]
+        return True
+
+    def _posterior(self) -> _Entry | None:
+        return self._hist[-1] if self._hist else None
+
+
+# --------------------------------------------------------------------------- PointKalman
+@lru_cache(maxsize=512)
+def _cv_ca(k: int, n: int, dt: float, q: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """F(dt), Q(dt) of a k-th order integrator per axis, n axes, ordered by axis (read-only)."""
+    f = np.eye(k)
+    for i in range(1, k):
+        f += np.diag(np.full(k - i, dt**i / math.factorial(i)), i)
+    F = np.kron(np.eye(n), f).astype(np.float64)
+    Q: NDArray[np.float64] = Q_continuous_white_noise(k, dt, q, block_size=n, order_by_dim=True)
+    F.setflags(write=False)
+    Q.setflags(write=False)
+    return F, Q
+
+
+class PointKalman(_ReplayFilter):
+    """A filterpy ``KalmanFilter`` of one point's n-D position, with history and gating.
+
+    State per axis [x, x'] (``"cv"``) or [x, x', x''] (``"ca"``), ordered by axis. The process noise
+    is the white-noise derivative of the highest state (white acceleration for ``"cv"``, white jerk
+    for ``"ca"``) of spectral density ``q``, discretised exactly over each step by filterpy's
+    ``Q_continuous_white_noise`` (e.g. Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis for cv).
+    This departs from the piecewise-constant ``Q_discrete_white_noise``: here dt varies (frame
+    jitter, re-filtering, predictions to any control time) and the continuous model composes
+    (two steps of dt/2 give exactly the covariance of one step of dt), the discrete one does not.
+
+    Args:
+        model: ``"cv"`` (constant velocity) or ``"ca"`` (constant acceleration).
+        dim: number of position axes n.
+        q: spectral density of the process noise per axis: [m^2/s^3] (cv) or [m^2/s^5] (ca).
+        sigma: configured measurement 1-sigma per axis [m]; None: each measurement's own sigma.
+        R: configured measurement covariance, shape (n, n), [m^2] (instead of ``sigma``).
+        window: history length [s]: a measurement captured more than ``window`` before the newest
+            one folded in is counted in ``too_late`` and dropped; later ones are re-filtered in.
+        max_coast: coast time [s] after which the point is lost (include the camera latency and
+            a frame period); the next measurement then re-initialises the filter.
+        gate: chi-square probability of the gate (0.9999: threshold chi2.ppf(0.9999, n)); None:
+            no gating.
+        v0_sigma: initial velocity 1-sigma [m/s] (the velocity starts at zero).
+        a0_sigma: initial acceleration 1-sigma [m/s^2] (``"ca"`` only; starts at zero).
+    """
+
+    def __init__(
+        self,
+        model: str = "cv",
+        *,
+        dim: int = 2,
+        q: float = 1.0,
+        sigma: float | None = None,
+        R: ArrayLike | None = None,
+        window: float = 0.5,
+        max_coast: float = 0.25,
+        gate: float | None = 0.9999,
+        v0_sigma: float = 1.0,
+        a0_sigma: float = 10.0,
+    ) -> None:
+        self.model = _choice("model", model, MODELS)
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
+            raise ConfigError(f"dim must be a positive integer, got {dim!r}")
+        super().__init__(window, max_coast, gate, dim)
+        self.dim, self._k = dim, MODELS[model]
+        self.q = _positive("q", q, "m^2/s^3" if model == "cv" else "m^2/s^5")
+        if sigma is not None and R is not None:
+            raise ConfigError("give sigma or R, not both")
+        self._R: NDArray[np.float64] | None = None
+        if sigma is not None:
+            self._R = _covariance(np.eye(dim) * _positive("sigma", sigma, "m") ** 2, dim)
+        elif R is not None:
+            self._R = _covariance(R, dim)
+        init = [0.0, _positive("v0_sigma", v0_sigma, "m/s") ** 2]
+        if self._k == 3:
+            init.append(_positive("a0_sigma", a0_sigma, "m/s^2") ** 2)
+        self._init_var = np.array(init)
+        self._pos = np.arange(dim) * self._k  # state indices of the positions
+        self._kf = KalmanFilter(dim_x=dim * self._k, dim_z=dim)
+        self._kf.H = np.zeros((dim, dim * self._k))
+        self._kf.H[np.arange(dim), self._pos] = 1.0
+        self._H = self._kf.H
+
+    def _meas_cov(self, t: float, sigma: float | None) -> NDArray[np.float64]:
+        if self._R is not None:
+            return self._R
+        if sigma is None or not (math.isfinite(sigma) and sigma > 0):
+            raise ConfigError(
+                f"measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
+                "and the filter has no configured sigma or R"
+            )
+        return np.eye(self.dim) * (sigma * sigma)
+
+    def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
+        """Fold in the position ``z``, shape (n,), [m] captured at ``t`` [s]; None keeps the prior.
+
+        ``sigma`` [m] is the measurement's 1-sigma per axis (ignored when the filter has a
+        configured ``sigma``/``R``).
+        """
+        t = float(t)
+        if z is None:
+            self._missing(t)
+            return
+        zv = np.asarray(z, dtype=float).reshape(self.dim)
+        e = _Entry(t, CAMERA, zv, self._meas_cov(t, sigma))
+        if self._hist and self.lost(t):
+            log.info("point filter re-initialised at t = %.4f s after coasting %.3f s", t, self.coast_time(t))
+            self._reset()
+        ok = self._insert(e, gate=True)
+        if ok:
+            self._n[0] += 1
+        self._camera_result(t, ok)
+
+    def _initialize(self, e: _Entry) -> None:
+        k, n = self._k, self.dim
+        x = np.zeros(n * k)
+        x[self._pos] = e.z
+        P = np.diag(np.tile(self._init_var, n))
+        P[np.ix_(self._pos, self._pos)] = e.R  # the position covariance is the measurement's
+        e.x, e.P = x, P
+
+    def _fold(
+        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        F, Q = _cv_ca(self._k, self.dim, dt, self.q)
+        kf = self._kf
+        kf.x, kf.P = x, P
+        kf.predict(F=F, Q=Q)
+        if gate:
+            y = e.z - self._H @ kf.x
+            S = self._H @ kf.P @ self._H.T + e.R
+            if float(y @ np.linalg.solve(S, y)) > self._gate_d2:
+                return None
+        kf.update(e.z, R=e.R)
+        x_post: NDArray[np.float64] = kf.x
+        P_post: NDArray[np.float64] = kf.P
+        return x_post, P_post
+
+    def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
+        """The estimate at ``t`` [s] (>= the newest capture time folded in) from the posterior.
+
+        The committed posterior is not changed. The mean costs a few flops (x + x' dt
+        (+ x'' dt^2 / 2)); ``cov=True`` adds P(t) = F P F^T + Q. None before the first measurement.
+        """
+        post = self._posterior()
+        if post is None:
+            return None
+        dt = float(t) - post.t
+        if dt < -1e-9:
+            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
+        xr = post.x.reshape(self.dim, self._k)
+        if self._k == 2:
+            p, v = xr[:, 0] + dt * xr[:, 1], xr[:, 1].copy()
+        else:
+            p = xr[:, 0] + dt * xr[:, 1] + (0.5 * dt * dt) * xr[:, 2]
+            v = xr[:, 1] + dt * xr[:, 2]
+        P = None
+        if cov:
+            F, Q = _cv_ca(self._k, self.dim, max(dt, 0.0), self.q)
+            P = F @ post.P @ F.T + Q
+        return PointEstimate(float(t), p, v, P)
+
+
+# --------------------------------------------------------------------------- FusedKalman
+@lru_cache(maxsize=512)
+def _xvb(dt: float, q: float, q_bias: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """F(dt), Q(dt) of one axis of [x, v, b]: white acceleration (q) and random-walk bias (q_bias)."""
+    F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    Q = np.zeros((3, 3))
+    Q[:2, :2] = Q_continuous_white_noise(2, dt, q)
+    Q[2, 2] = q_bias * dt
+    F.setflags(write=False)
+    Q.setflags(write=False)
+    return F, Q
+
+
+_H_CAM = np.array([1.0, 0.0, 0.0])
+_H_ENC = np.array([1.0, 0.0, 1.0])
+
+
+class FusedKalman(_ReplayFilter):
+    """Encoder kinematics and camera in one linear Kalman filter of [x, v, b] per axis.
+
+    The encoder kinematics x_enc = FK(q_enc), read as believed-base coordinates, is x + b (the base
+    pose that places the arm is hand-measured; b drifts as a random walk): H_enc = [1 0 1], every
+    tick. The camera measures x: H_cam = [1 0 0], folded in at its capture time by re-filtering the
+    history, the encoder samples after it re-applied. Every axis has the same F, Q, H and (isotropic)
+    R, so one 3x3 covariance serves all axes and the update is a scalar division (NumPy, not
+    filterpy: at 1 kHz plus the replays, filterpy's per-call copies would dominate).
+
+    Args:
+        dim: number of position axes n.
+        q: spectral density of the white acceleration [m^2/s^3].
+        q_bias: spectral density of the bias random walk [m^2/s].
+        sigma_enc: 1-sigma of the encoder kinematics per axis [m].
+        sigma: configured camera 1-sigma per axis [m]; None: each measurement's own sigma.
+        bias_sigma0: prior 1-sigma of the bias [m] (the bias starts at zero).
+        v0_sigma: initial velocity 1-sigma [m/s].
+        window, max_coast, gate: as :class:`PointKalman` (coasting and gating concern the camera;
+            after the camera was lost its next measurement is taken without the gate).
+    """
+
+    def __init__(
+        self,
+        *,
+        dim: int = 2,
+        q: float = 1.0,
+        q_bias: float = 1e-8,
+        sigma_enc: float = 1e-5,
+        sigma: float | None = None,
+        bias_sigma0: float = 0.02,
+        v0_sigma: float = 1.0,
+        window: float = 0.5,
+        max_coast: float = 0.25,
+        gate: float | None = 0.9999,
+    ) -> None:
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
+            raise ConfigError(f"dim must be a positive integer, got {dim!r}")
+        super().__init__(window, max_coast, gate, dim)
+        self.dim = dim
+        self.q = _positive("q", q, "m^2/s^3")
+        self.q_bias = _positive("q_bias", q_bias, "m^2/s")
+        self._r_enc = _positive("sigma_enc", sigma_enc, "m") ** 2
+        self._r_cam = None if sigma is None else _positive("sigma", sigma, "m") ** 2
+        self._b0 = _positive("bias_sigma0", bias_sigma0, "m") ** 2
+        self._v0 = _positive("v0_sigma", v0_sigma, "m/s") ** 2
+
+    def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
+        """Fold in the camera position ``z``, shape (n,), [m] captured at ``t`` [s]; None: not seen."""
+        t = float(t)
+        if z is None:
+            self._missing(t)
+            return
+        r = self._r_cam
+        if r is None:
+            if sigma is None or not (math.isfinite(sigma) and sigma > 0):
+                raise ConfigError(
+                    f"camera measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
+                    "and the filter has no configured sigma"
+                )
+            r = sigma * sigma
+        e = _Entry(t, CAMERA, np.asarray(z, dtype=float).reshape(self.dim), r)
+        ok = self._insert(e, gate=not self.lost(t))
+        if ok:
+            self._n[0] += 1
+        self._camera_result(t, ok)
+
+    def update_encoder(self, t: float, z: ArrayLike) -> None:
+        """Fold in the encoder kinematics FK(q_enc), shape (n,), [m] at capture time ``t`` [s]."""
+        e = _Entry(float(t), ENCODER, np.asarray(z, dtype=float).reshape(self.dim), self._r_enc)
+        self._insert(e, gate=False)
+
+    def _initialize(self, e: _Entry) -> None:
+        # Bias prior N(0, b0), position diffuse: one measurement gives x = z (camera) or
+        # x = z - b (encoder, so var x = r + b0 and cov(x, b) = -b0).
+        X = np.zeros((3, self.dim))
+        X[0] = e.z
+        P = np.diag([float(e.R), self._v0, self._b0])
+        if e.kind == ENCODER:
+            P[0, 0] += self._b0
+            P[0, 2] = P[2, 0] = -self._b0
+        e.x, e.P = X, P
+
+    def _fold(
+        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        F, Q = _xvb(dt, self.q, self.q_bias)
+        X = F @ x
+        P = F @ P @ F.T + Q
+        h = _H_CAM if e.kind == CAMERA else _H_ENC
+        r = float(e.R)
+        y = e.z - h @ X  # (n,)
+        Ph = P @ h
+        s = float(h @ Ph) + r
+        if gate and float(y @ y) / s > self._gate_d2:
+            return None
+        k = Ph / s
+        X = X + np.outer(k, y)
+        IKH = np.eye(3) - np.outer(k, h)
+        P = IKH @ P @ IKH.T + r * np.outer(k, k)  # Joseph form: sigma_enc is tiny
+        return X, P
+
+    def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
+        """Position x and velocity v at ``t`` [s] from the posterior (not changed); None before any
+        measurement. ``cov=True`` adds the 3x3 covariance of [x, v, b] (every axis)."""
+        post = self._posterior()
+        if post is None:
+            return None
+        dt = float(t) - post.t
+        if dt < -1e-9:
+            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
+        X = post.x
+        P = None
+        if cov:
+            F, Q = _xvb(max(dt, 0.0), self.q, self.q_bias)
+            P = F @ post.P @ F.T + Q
+        return PointEstimate(float(t), X[0] + dt * X[1], X[1].copy(), P)
+
+    @property
+    def bias(self) -> NDArray[np.float64] | None:
+        """Estimated bias b of the encoder kinematics, shape (n,), [m]; None before any measurement."""
+        post = self._posterior()
+        return None if post is None else post.x[2].copy()
+
+    @property
+    def bias_sigma(self) -> float:
+        """Posterior 1-sigma of each axis of the bias [m] (inf before any measurement)."""
+        post = self._posterior()
+        return math.inf if post is None else math.sqrt(post.P[2, 2])

@@ -1,0 +1,1 @@
+"""The thesis's studies of chapters 3–5, reproduced in one command (``visionsync reproduce``)."""

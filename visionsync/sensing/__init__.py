@@ -1,1 +1,0 @@
-"""Sensors: encoders, simulated cameras, marker detection, calibration and estimation."""

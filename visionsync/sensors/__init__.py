@@ -1,0 +1,2 @@
+"""Sensors of the loop: joint sensors (ideal, encoders) and cameras (render + perception),
+behind one protocol."""

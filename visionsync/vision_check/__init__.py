@@ -1,0 +1,1 @@
+"""``visionsync vision-check``: render workspace poses, measure the markers, score against MuJoCo."""
