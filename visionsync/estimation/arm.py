@@ -258,10 +258,9 @@ class CameraArmEstimator:
         if not acquired:
             return None
         if self.fallback == "stop":
-            max_coast = getattr(f, "max_coast", float("nan"))
             raise EstimatorLost(
                 f"arm {self.arm!r}: point {name!r} lost at t = {t:.4f} s "
-                f"(coasted {f.coast_time(t):.4f} s > max_coast {max_coast:.4f} s)"
+                f"(coasted {f.coast_time(t):.4f} s > max_coast {f.max_coast:.4f} s)"
             )
         last = self._last
         if last is None or last.x is None:

@@ -7,8 +7,8 @@ order, sometimes missing (occluded: ``z is None``). The filters here
   inserted into a stored history of ``window`` seconds and the measurements after it are
   re-applied (re-filtering); older than the window it is counted in ``too_late`` and dropped;
 * predict the committed posterior to any later time (the control time) without changing it;
-* gate each measurement by its squared Mahalanobis distance (eq. ``d^2 = y^T S^-1 y``,
-  ``y = z - H x^-``, ``S = H P^- H^T + R``) against a chi-square quantile;
+* gate each measurement by its squared Mahalanobis distance d^2 = y^T S^-1 y (innovation
+  y = z - H x^-, its covariance S = H P^- H^T + R) against a chi-square quantile;
 * coast over missing measurements (the covariance grows with the prediction) and call the point
   *lost* once it has coasted longer than ``max_coast`` [s].
 
@@ -23,7 +23,7 @@ import math
 from bisect import bisect_left, bisect_right
 from collections.abc import Collection
 from functools import lru_cache
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
@@ -70,6 +70,9 @@ class Counters(NamedTuple):
 
 class PointFilter(Protocol):
     """What an arm estimator asks of the filter of one tracked point."""
+
+    #: Coast time after which the point is lost [s].
+    max_coast: float
 
     @property
     def t_last(self) -> float | None:
@@ -122,23 +125,29 @@ def _covariance(R: ArrayLike, n: int) -> NDArray[np.float64]:
     a = np.array(R, dtype=float)
     if a.shape != (n, n) or not np.all(np.isfinite(a)):
         raise ConfigError(f"R must be a finite ({n}, {n}) covariance [m^2], got shape {a.shape}")
-    eig = np.linalg.eigvalsh(0.5 * (a + a.T))
-    if not np.allclose(a, a.T) or eig.min() <= 0.0:
-        raise ConfigError(f"R must be symmetric positive definite; eigenvalues {np.round(eig, 12).tolist()}")
+    if not np.array_equal(a, a.T):
+        raise ConfigError(f"R must be symmetric, got {a.tolist()}")
+    eig = np.linalg.eigvalsh(a)
+    if eig.min() <= 0.0:
+        listed = ", ".join(f"{e:.3g}" for e in eig)
+        raise ConfigError(f"R must be positive definite; eigenvalues {listed} [m^2]")
     a.setflags(write=False)
     return a
 
 
 # --------------------------------------------------------------------------- the history
 class _Entry:
-    """One folded measurement and the posterior after it (x, P)."""
+    """One folded measurement (capture time [s], kind, z, R) and the posterior after it (x, P).
+
+    The types of z, R, x and P are the subclass's (NumPy arrays, or floats and tuples).
+    """
 
     __slots__ = ("t", "kind", "z", "R", "x", "P")
 
-    def __init__(self, t: float, kind: int, z: NDArray[np.float64], R: NDArray[np.float64] | float) -> None:
+    def __init__(self, t: float, kind: int, z: Any, R: Any) -> None:
         self.t, self.kind, self.z, self.R = t, kind, z, R
-        self.x: NDArray[np.float64] = z
-        self.P: NDArray[np.float64] = z
+        self.x: Any = None
+        self.P: Any = None
 
 
 CAMERA, ENCODER = 0, 1
@@ -168,9 +177,7 @@ class _ReplayFilter:
     def _initialize(self, e: _Entry) -> None:
         raise NotImplementedError
 
-    def _fold(
-        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    def _fold(self, x: Any, P: Any, dt: float, e: _Entry, gate: bool) -> tuple[Any, Any] | None:
         raise NotImplementedError
 
     # -- public, shared
@@ -291,7 +298,9 @@ class PointKalman(_ReplayFilter):
         max_coast: coast time [s] after which the point is lost (include the camera latency and
             a frame period); the next measurement then re-initialises the filter.
         gate: chi-square probability of the gate (0.9999: threshold chi2.ppf(0.9999, n)); None:
-            no gating.
+            no gating. The first 2 (cv) or 3 (ca) measurements after an initialisation pass
+            ungated: until then the velocity (acceleration) is not observed, only assumed zero,
+            and a target faster than ~3 ``v0_sigma`` would be gated out for ever.
         v0_sigma: initial velocity 1-sigma [m/s] (the velocity starts at zero).
         a0_sigma: initial acceleration 1-sigma [m/s^2] (``"ca"`` only; starts at zero).
     """
@@ -332,6 +341,7 @@ class PointKalman(_ReplayFilter):
         self._kf.H = np.zeros((dim, dim * self._k))
         self._kf.H[np.arange(dim), self._pos] = 1.0
         self._H = self._kf.H
+        self._since_init = 0  # measurements accepted since the filter was (re)initialised
 
     def _meas_cov(self, t: float, sigma: float | None) -> NDArray[np.float64]:
         if self._R is not None:
@@ -358,10 +368,15 @@ class PointKalman(_ReplayFilter):
         if self._hist and self.lost(t):
             log.info("point filter re-initialised at t = %.4f s after coasting %.3f s", t, self.coast_time(t))
             self._reset()
-        ok = self._insert(e, gate=True)
+        ok = self._insert(e, gate=self._since_init >= self._k)
         if ok:
             self._n[0] += 1
+            self._since_init += 1
         self._camera_result(t, ok)
+
+    def _reset(self) -> None:
+        super()._reset()
+        self._since_init = 0
 
     def _initialize(self, e: _Entry) -> None:
         k, n = self._k, self.dim
@@ -414,20 +429,15 @@ class PointKalman(_ReplayFilter):
 
 
 # --------------------------------------------------------------------------- FusedKalman
-@lru_cache(maxsize=512)
-def _xvb(dt: float, q: float, q_bias: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """F(dt), Q(dt) of one axis of [x, v, b]: white acceleration (q) and random-walk bias (q_bias)."""
-    F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    Q = np.zeros((3, 3))
-    Q[:2, :2] = Q_continuous_white_noise(2, dt, q)
-    Q[2, 2] = q_bias * dt
-    F.setflags(write=False)
-    Q.setflags(write=False)
-    return F, Q
+# One axis of [x, v, b]: F = [[1, dt, 0], [0, 1, 0], [0, 0, 1]], Q = [[q dt^3/3, q dt^2/2, 0],
+# [q dt^2/2, q dt, 0], [0, 0, q_b dt]]; P kept as its upper triangle (p00, p01, p02, p11, p12, p22).
+_Cov6 = tuple[float, float, float, float, float, float]
+_State = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]  # (x, v, b), n axes each
 
 
-_H_CAM = np.array([1.0, 0.0, 0.0])
-_H_ENC = np.array([1.0, 0.0, 1.0])
+def _cov3(P: _Cov6) -> NDArray[np.float64]:
+    p00, p01, p02, p11, p12, p22 = P
+    return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
 
 
 class FusedKalman(_ReplayFilter):
@@ -437,8 +447,11 @@ class FusedKalman(_ReplayFilter):
     pose that places the arm is hand-measured; b drifts as a random walk): H_enc = [1 0 1], every
     tick. The camera measures x: H_cam = [1 0 0], folded in at its capture time by re-filtering the
     history, the encoder samples after it re-applied. Every axis has the same F, Q, H and (isotropic)
-    R, so one 3x3 covariance serves all axes and the update is a scalar division (NumPy, not
-    filterpy: at 1 kHz plus the replays, filterpy's per-call copies would dominate).
+    R, so one 3x3 covariance serves all axes and the gain is a scalar division: the filter runs on
+    Python floats, not filterpy (1 kHz plus a latency's worth of replayed samples per camera frame,
+    where NumPy's per-call cost on 3x3 matrices would dominate). The update is the textbook
+    P - K S K^T on the symmetric triangle (well conditioned for the noise ratios of a camera and
+    an encoder; the tests check P stays positive definite).
 
     Args:
         dim: number of position axes n.
@@ -457,7 +470,7 @@ class FusedKalman(_ReplayFilter):
         *,
         dim: int = 2,
         q: float = 1.0,
-        q_bias: float = 1e-8,
+        q_bias: float = 1e-10,
         sigma_enc: float = 1e-5,
         sigma: float | None = None,
         bias_sigma0: float = 0.02,
@@ -491,7 +504,7 @@ class FusedKalman(_ReplayFilter):
                     "and the filter has no configured sigma"
                 )
             r = sigma * sigma
-        e = _Entry(t, CAMERA, np.asarray(z, dtype=float).reshape(self.dim), r)
+        e = _Entry(t, CAMERA, self._vec(z), r)
         ok = self._insert(e, gate=not self.lost(t))
         if ok:
             self._n[0] += 1
@@ -499,38 +512,52 @@ class FusedKalman(_ReplayFilter):
 
     def update_encoder(self, t: float, z: ArrayLike) -> None:
         """Fold in the encoder kinematics FK(q_enc), shape (n,), [m] at capture time ``t`` [s]."""
-        e = _Entry(float(t), ENCODER, np.asarray(z, dtype=float).reshape(self.dim), self._r_enc)
-        self._insert(e, gate=False)
+        self._insert(_Entry(float(t), ENCODER, self._vec(z), self._r_enc), gate=False)
+
+    def _vec(self, z: ArrayLike) -> tuple[float, ...]:
+        v = tuple(float(c) for c in np.asarray(z, dtype=float).ravel())
+        if len(v) != self.dim:
+            raise ValueError(f"expected a position of {self.dim} axes, got {len(v)}")
+        return v
 
     def _initialize(self, e: _Entry) -> None:
         # Bias prior N(0, b0), position diffuse: one measurement gives x = z (camera) or
         # x = z - b (encoder, so var x = r + b0 and cov(x, b) = -b0).
-        X = np.zeros((3, self.dim))
-        X[0] = e.z
-        P = np.diag([float(e.R), self._v0, self._b0])
+        zero = (0.0,) * self.dim
+        e.x = (e.z, zero, zero)
         if e.kind == ENCODER:
-            P[0, 0] += self._b0
-            P[0, 2] = P[2, 0] = -self._b0
-        e.x, e.P = X, P
+            e.P = (e.R + self._b0, 0.0, -self._b0, self._v0, 0.0, self._b0)
+        else:
+            e.P = (e.R, 0.0, 0.0, self._v0, 0.0, self._b0)
 
-    def _fold(
-        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        F, Q = _xvb(dt, self.q, self.q_bias)
-        X = F @ x
-        P = F @ P @ F.T + Q
-        h = _H_CAM if e.kind == CAMERA else _H_ENC
-        r = float(e.R)
-        y = e.z - h @ X  # (n,)
-        Ph = P @ h
-        s = float(h @ Ph) + r
-        if gate and float(y @ y) / s > self._gate_d2:
+    def _fold(self, x: _State, P: _Cov6, dt: float, e: _Entry, gate: bool) -> tuple[_State, _Cov6] | None:
+        p00, p01, p02, p11, p12, p22 = P
+        qdt = self.q * dt
+        p00 += dt * (2.0 * p01 + dt * p11) + qdt * dt * dt / 3.0
+        p01 += dt * p11 + 0.5 * qdt * dt
+        p02 += dt * p12
+        p11 += qdt
+        p22 += self.q_bias * dt
+        xs = [xi + dt * vi for xi, vi in zip(x[0], x[1])]
+        vs, bs = x[1], x[2]
+        r = e.R
+        if e.kind == CAMERA:  # h = [1 0 0]
+            h0, h1, h2 = p00, p01, p02
+            ys = [zi - xi for zi, xi in zip(e.z, xs)]
+        else:  # h = [1 0 1]
+            h0, h1, h2 = p00 + p02, p01 + p12, p02 + p22
+            ys = [zi - xi - bi for zi, xi, bi in zip(e.z, xs, bs)]
+        s = (h0 + h2 if e.kind == ENCODER else h0) + r
+        if gate and sum(y * y for y in ys) / s > self._gate_d2:
             return None
-        k = Ph / s
-        X = X + np.outer(k, y)
-        IKH = np.eye(3) - np.outer(k, h)
-        P = IKH @ P @ IKH.T + r * np.outer(k, k)  # Joseph form: sigma_enc is tiny
-        return X, P
+        k0, k1, k2 = h0 / s, h1 / s, h2 / s
+        X = (
+            tuple(xi + k0 * y for xi, y in zip(xs, ys)),
+            tuple(vi + k1 * y for vi, y in zip(vs, ys)),
+            tuple(bi + k2 * y for bi, y in zip(bs, ys)),
+        )
+        P6 = (p00 - k0 * h0, p01 - k0 * h1, p02 - k0 * h2, p11 - k1 * h1, p12 - k1 * h2, p22 - k2 * h2)
+        return X, P6
 
     def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
         """Position x and velocity v at ``t`` [s] from the posterior (not changed); None before any
@@ -541,21 +568,25 @@ class FusedKalman(_ReplayFilter):
         dt = float(t) - post.t
         if dt < -1e-9:
             raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
-        X = post.x
+        xs, vs, _ = post.x
         P = None
         if cov:
-            F, Q = _xvb(max(dt, 0.0), self.q, self.q_bias)
-            P = F @ post.P @ F.T + Q
-        return PointEstimate(float(t), X[0] + dt * X[1], X[1].copy(), P)
+            d = max(dt, 0.0)
+            F = np.array([[1.0, d, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+            Q = np.zeros((3, 3))
+            Q[:2, :2] = Q_continuous_white_noise(2, d, self.q)
+            Q[2, 2] = self.q_bias * d
+            P = F @ _cov3(post.P) @ F.T + Q
+        return PointEstimate(float(t), np.array([xi + dt * vi for xi, vi in zip(xs, vs)]), np.array(vs), P)
 
     @property
     def bias(self) -> NDArray[np.float64] | None:
         """Estimated bias b of the encoder kinematics, shape (n,), [m]; None before any measurement."""
         post = self._posterior()
-        return None if post is None else post.x[2].copy()
+        return None if post is None else np.array(post.x[2])
 
     @property
     def bias_sigma(self) -> float:
         """Posterior 1-sigma of each axis of the bias [m] (inf before any measurement)."""
         post = self._posterior()
-        return math.inf if post is None else math.sqrt(post.P[2, 2])
+        return math.inf if post is None else math.sqrt(post.P[5])
