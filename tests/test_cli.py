@@ -57,7 +57,9 @@ def test_run_writes_a_complete_folder(tmp_path: Path, capsys: pytest.CaptureFixt
     out = tmp_path / "run"
     assert main(["run", str(_write(tmp_path, SHORT_TASK)), "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == [
+        "channels.json",
         "config.toml",
+        "control.csv",
         "figures",
         "metrics.json",
         "timeseries.npz",

@@ -111,7 +111,7 @@ BAD = {
     # unknown keys: the message lists the valid ones
     "unknown_top_key": (
         _set("nme", "x"),
-        r"^unknown key 'nme'; valid keys: arms, controller, description, duration, feedback, link, "
+        r"^unknown key 'nme'; valid keys: arms, controller, description, duration, estimator, feedback, link, "
         r"name, object, scene, seed, timing$",
     ),
     "unknown_nested_key": (

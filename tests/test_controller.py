@@ -22,16 +22,14 @@ from visionsync.config import ExperimentConfig, load_config
 from visionsync.control.adaptation import GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
-from visionsync.control.link import Link
 from visionsync.control.robust import NoRobust
 from visionsync.control.surface import TaskSurface
 from visionsync.dynamics import PLANAR3, TABLE_3_1, ArmParams, PlanarArm, PlanarKinematics
-from visionsync.errors import ConfigError
 from visionsync.experiment.runner import RunResult, run_experiment, simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.gains import mat2
-from visionsync.messages import Observation, SyncMessage
-from visionsync.sensors.joint import EncoderFeedback, IdealFeedback
+from visionsync.measurements import ArmState
+from visionsync.messages import SyncMessage
 from visionsync.trajectories import Cubic
 
 PRESETS = Path(visionsync.__file__).parent / "presets"
@@ -90,8 +88,8 @@ def test_zero_coupling_gains_reproduce_task_space_controller_bit_for_bit() -> No
     dt = 1e-4  # 0.2 s at the thesis control rate: covers the whole start transient
     for k in range(2000):
         t = k * dt
-        obs = Observation(t, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
-        m1, m2 = plain.measure(obs), zero.measure(obs)
+        obs = ArmState(t, (float(q[0]), float(q[1])), (float(qd[0]), float(qd[1])))
+        m1, m2 = plain.measure(obs, t), zero.measure(obs, t)
         assert m1 == m2
         # A peer whose errors are random: ε ≠ 0 reaches the zero-gain coupling every tick.
         e = rng.normal(0.0, 0.01, 4)
@@ -119,9 +117,9 @@ def test_zero_coupling_gains_in_the_runner_bit_for_bit() -> None:
     a, b = run_experiment(none), run_experiment(zero)
     assert a.status == b.status == "ok"
     for key in a.arrays:
-        if key.endswith(("/eps", "/eps_int")):
-            continue  # NoCoupling does not compute ε
-        assert np.array_equal(a.arrays[key], b.arrays[key]), key
+        if key.endswith(("/eps", "/eps_int", "/peer_age")):
+            continue  # NoCoupling does not compute ε (nor use the peer's message)
+        assert np.array_equal(a.arrays[key], b.arrays[key], equal_nan=True), key
     assert np.abs(b.arrays["left/eps"]).max() > 1e-3
 
 
@@ -318,40 +316,11 @@ def test_same_seed_same_arrays(name: str) -> None:
     assert a.status == b.status == "ok"
     assert a.arrays.keys() == b.arrays.keys()
     for key in a.arrays:
-        assert np.array_equal(a.arrays[key], b.arrays[key]), key
+        assert np.array_equal(a.arrays[key], b.arrays[key], equal_nan=True), key
     assert a.info == b.info
 
 
 # ------------------------------------------------------------------ (e) link with delay
-def _msg(sender: str, t: float, e: float = 0.0) -> SyncMessage:
-    return SyncMessage(sender, t, e, -e, 0.0, 0.0)
-
-
-def test_link_delivers_at_capture_plus_delay_out_of_order_safe() -> None:
-    link = Link(("a", "b"), delay=0.05)
-    link.post(_msg("a", 0.2, 2.0))
-    link.post(_msg("a", 0.1, 1.0))  # posted later, captured earlier
-    assert link.latest("b", 0.1499) is None
-    assert link.latest("a", 10.0) is None  # a sender never receives its own messages
-    got = link.latest("b", 0.15)
-    assert got is not None and got.t_capture == 0.1
-    assert link.latest("b", 0.2499).t_capture == 0.1  # type: ignore[union-attr]
-    assert link.latest("b", 0.25).t_capture == 0.2  # type: ignore[union-attr]
-    link.post(_msg("a", 0.15, 1.5))  # a stale message arriving after a newer one
-    assert link.latest("b", 0.3).t_capture == 0.2  # type: ignore[union-attr]
-
-
-def test_ideal_link_delivers_at_once() -> None:
-    link = Link(("a", "b"))
-    link.post(_msg("b", 0.3))
-    assert link.latest("a", 0.3).t_capture == 0.3  # type: ignore[union-attr]
-
-
-def test_link_rejects_negative_delay() -> None:
-    with pytest.raises(ConfigError, match=r"link delay must be >= 0 s, got -0.001"):
-        Link(("a", "b"), delay=-0.001)
-
-
 def test_link_delay_in_closed_loop() -> None:
     """ε_left(t) = x̃_left(t) − x̃_right(t − delay), zero before the first message arrives."""
     delay = 2e-3
@@ -368,57 +337,6 @@ def test_link_delay_in_closed_loop() -> None:
     for a in exp.arms:
         assert a.controller.state is not None
         assert a.controller.state.peer_age == pytest.approx(delay, abs=1e-9)
-
-
-# ------------------------------------------------------------------ (f) encoder
-def test_encoder_quantizes_to_resolution() -> None:
-    rng = np.random.default_rng(43)
-    counts = 4096
-    enc = EncoderFeedback(counts, 50.0, 1e-3)
-    res = 2 * math.pi / counts
-    assert enc.resolution == res
-    for k, q in enumerate(rng.uniform(-10, 10, (200, 2))):
-        obs = enc.measure(k * 1e-3, q[0], q[1], 0.0, 0.0)
-        for m, true in ((obs.q1, q[0]), (obs.q2, q[1])):
-            n = m / res
-            assert abs(n - round(n)) < 1e-9  # an integer number of counts
-            assert abs(m - true) <= res / 2 * (1 + 1e-12)
-
-
-def test_encoder_rate_converges_to_true_constant_rate() -> None:
-    """For q = ω t the filtered backward difference tends to ω.
-
-    The difference of quantized angles has error (n_k − n_{k−1})/T with |n| <= Δ/2; through the
-    low-pass r_k = r_{k−1} + α (d_k − r_{k−1}) (summation by parts) that leaves |r_k − ω| <= α Δ / T,
-    plus the start transient (1 − α)^k |ω| from r_0 = 0.
-    """
-    T, counts, fc = 1e-3, 4096, 5.0
-    res = 2 * math.pi / counts
-    omega = (1.3, -0.7)
-    enc = EncoderFeedback(counts, fc, T)
-    alpha = 1 - math.exp(-2 * math.pi * fc * T)
-    first = enc.measure(0.0, 0.1, 0.2, *omega)
-    assert (first.q1_dot, first.q2_dot) == (0.0, 0.0)  # the first sample reports zero rate
-    for k in range(1, 3000):
-        t = k * T
-        obs = enc.measure(t, 0.1 + omega[0] * t, 0.2 + omega[1] * t, *omega)
-        for r, w in ((obs.q1_dot, omega[0]), (obs.q2_dot, omega[1])):
-            assert abs(r - w) <= alpha * res / T + (1 - alpha) ** k * abs(w) + 1e-9
-    # Averaged over the last second the quantization error cancels further.
-    assert abs(obs.q1_dot - omega[0]) < 0.05 * abs(omega[0])
-
-
-def test_encoder_rejects_bad_arguments() -> None:
-    with pytest.raises(ConfigError, match=r"counts_per_rev must be an integer >= 1, got 0"):
-        EncoderFeedback(0, 100.0, 1e-3)
-    with pytest.raises(ConfigError, match=r"counts_per_rev must be an integer >= 1, got 1.5"):
-        EncoderFeedback(1.5, 100.0, 1e-3)  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match=r"velocity_cutoff_hz and the sampling period must be > 0"):
-        EncoderFeedback(1024, 0.0, 1e-3)
-
-
-def test_ideal_feedback_is_the_true_state() -> None:
-    assert IdealFeedback().measure(0.5, 1.0, 2.0, 3.0, 4.0) == Observation(0.5, 1.0, 2.0, 3.0, 4.0)
 
 
 # ------------------------------------------------------------------ (g) divergence
@@ -443,7 +361,11 @@ def test_coarse_control_period_diverges_and_reports_it() -> None:
     n_full = round(cfg.duration / cfg.timing.record_dt) + 1
     assert 0 < len(t) < n_full
     assert {len(v) for v in r.arrays.values()} == {len(t)}
-    assert t[-1] < t_stop <= t[-1] + cfg.timing.record_dt + 1e-9
+    # The tick that stopped the run is the last sample, with the torque that stopped it.
+    assert t[-1] == pytest.approx(t_stop, abs=5e-5)
+    assert t[-2] < t[-1]
+    assert np.abs(r.arrays["arm/tau"][-1]).max() > cfg.controller.torque_limit
+    assert np.abs(r.arrays["arm/tau"][:-1]).max() <= cfg.controller.torque_limit
     assert np.all(np.isfinite(r.arrays["arm/q"]))
 
 

@@ -1,6 +1,7 @@
 """The codebase keeps its layers (README "Design"): imports point down only, and no cycles.
 
-1. errors, messages, measurements, gains, config, presets, paths, atomic, video;
+1. errors, messages, measurements, gains, config, presets, paths, atomic, video, signals, inputs,
+   environment;
 2. dynamics, trajectories, geometry (camera model, lens);
 3. sim | rendering | perception | calibration | control | estimation (siblings: none imports
    another; control and estimation import neither mujoco nor cv2; perception never reads MjData);
@@ -21,10 +22,10 @@ PACKAGE = Path(__file__).resolve().parents[1] / "visionsync"
 LAYER = {
     **dict.fromkeys(
         ("errors", "messages", "measurements", "gains", "config", "presets", "paths", "atomic", "video",
-         "delay"),
+         "delay", "schedule", "signals", "inputs", "environment"),
         1,
     ),
-    **dict.fromkeys(("dynamics", "trajectories", "geometry", "schedule"), 2),
+    **dict.fromkeys(("dynamics", "trajectories", "geometry"), 2),
     **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
     **dict.fromkeys(("sensors", "plots"), 4),
     **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),

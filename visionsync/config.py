@@ -22,6 +22,8 @@ import tomli_w
 
 from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
+from visionsync.inputs import read_text
+from visionsync.schedule import Schedule
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -35,6 +37,7 @@ __all__ = [
     "CouplingConfig",
     "ControllerConfig",
     "FeedbackConfig",
+    "EstimatorConfig",
     "TrajectoryConfig",
     "ObjectConfig",
     "ArmConfig",
@@ -139,18 +142,55 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class FeedbackConfig:
-    """Joint feedback: ``ideal`` (true state) or ``encoder`` (quantized, filtered derivative)."""
+    """Joint feedback: ``ideal`` (true state) or ``encoder`` (quantized, filtered derivative).
+
+    One joint sensor per arm samples every ``period`` s (0: the control period) from ``phase``
+    and its measurements reach the arm's estimator ``latency`` s after capture.
+    """
 
     kind: Literal["ideal", "encoder"] = "ideal"
     counts_per_rev: int = field(default=1 << 19, metadata=_meta("encoder counts", positive=True))
     velocity_cutoff_hz: float = field(default=200.0, metadata=_meta("rate filter [Hz]", positive=True))
+    period: float = field(default=0.0, metadata=_meta("sampling period [s]; 0: control period", nonneg=True))
+    phase: float = field(default=0.0, metadata=_meta("time of the first sample [s]", nonneg=True))
+    latency: float = field(default=0.0, metadata=_meta("capture to arrival [s]", nonneg=True))
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """How each arm's controller turns delivered measurements into its state.
+
+    ``passthrough``: the newest joint measurement as it is (hold last when one is missing).
+    """
+
+    kind: Literal["passthrough"] = "passthrough"
 
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """The link between the two controllers (ideal when delay = 0)."""
+    """The link between the two controllers: delay, jitter and losses of their messages.
+
+    The delay is ``delay`` + a log-normal jitter of median ``jitter`` (shape ``jitter_sigma``);
+    messages are lost independently with probability ``loss``, or in bursts when
+    ``p_good_bad`` > 0 (Gilbert–Elliott: loss ``burst_loss`` in the bad state). ``missing``: what
+    a controller assumes of its peer while no newer message has arrived (``hold`` the last one,
+    or ``extrapolate`` it with its rate). Ideal when all are zero.
+    """
 
     delay: float = field(default=0.0, metadata=_meta("one-way delay [s]", nonneg=True))
+    jitter: float = field(default=0.0, metadata=_meta("median extra delay [s]", nonneg=True))
+    jitter_sigma: float = field(default=0.5, metadata=_meta("log-normal shape", positive=True))
+    loss: float = field(default=0.0, metadata=_meta("loss probability", probability=True))
+    burst_loss: float = field(default=1.0, metadata=_meta("loss in the bad state", probability=True))
+    p_good_bad: float = field(default=0.0, metadata=_meta("good -> bad per message", probability=True))
+    p_bad_good: float = field(default=1.0, metadata=_meta("bad -> good per message", probability=True))
+    missing: Literal["hold", "extrapolate"] = "hold"
+
+    def __post_init__(self) -> None:
+        if self.p_good_bad > 0 and self.p_bad_good == 0:
+            raise ConfigError(
+                "link.p_bad_good must be > 0 when link.p_good_bad > 0 (the link would never recover)"
+            )
 
 
 @dataclass(frozen=True)
@@ -206,7 +246,7 @@ class ExperimentConfig:
 
     name: str = "experiment"
     description: str = ""
-    scene: str = "single_arm"
+    scene: str = field(default="single_arm", metadata=_meta("scene name or MJCF path", required=True))
     duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
     #: Seed of the run's random generator. Ideal and encoder feedback are deterministic, so it
     #: changes nothing yet; stochastic sensors (camera noise, dropped frames) draw from it.
@@ -214,9 +254,10 @@ class ExperimentConfig:
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
     feedback: FeedbackConfig = FeedbackConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
     link: LinkConfig = LinkConfig()
     object: ObjectConfig | None = None
-    arms: tuple[ArmConfig, ...] = (ArmConfig(),)
+    arms: tuple[ArmConfig, ...] = field(default=(ArmConfig(),), metadata=_meta("[[arms]]", required=True))
 
     def __post_init__(self) -> None:
         _validate_experiment(self)
@@ -263,6 +304,18 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"controller.coupling: {why}")
     for arm in cfg.arms:
         _validate_arm(arm, cfg)
+    schedule(cfg)
+    if cfg.feedback.latency >= cfg.duration:
+        raise ConfigError(
+            f"feedback.latency = {cfg.feedback.latency:g} s is not shorter than the run ({cfg.duration:g} s)"
+        )
+
+
+def schedule(cfg: ExperimentConfig) -> Schedule:
+    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid)."""
+    t = cfg.timing
+    fb = cfg.feedback
+    return Schedule.build(t.physics_dt, t.control_dt, {"feedback": (fb.period or t.control_dt, fb.phase)})
 
 
 def _check_spd(value: Gain, n: int, name: str) -> None:
@@ -322,6 +375,12 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
         raise ConfigError(
             f"unknown key {unknown[0]!r}{where}; valid keys: {', '.join(sorted(fields_by_key))}"
         )
+    missing = [k for k, f in fields_by_key.items() if f.metadata.get("required") and k not in data]
+    if missing:
+        where = f" in [{path}]" if path else ""
+        empty = " (the config is empty)" if not data else ""
+        raise ConfigError(f"missing required key{'s' if len(missing) > 1 else ''} "
+                          f"{', '.join(repr(k) for k in missing)}{where}{empty}")
     kwargs = {}
     for key, value in data.items():
         f = fields_by_key[key]
@@ -341,6 +400,8 @@ def _check_range(f: dataclasses.Field[Any], value: Any, path: str) -> None:
         raise ConfigError(f"{path} must be > 0, got {value}")
     if f.metadata.get("nonneg") and not value >= 0:
         raise ConfigError(f"{path} must be >= 0, got {value}")
+    if f.metadata.get("probability") and not 0 <= value <= 1:
+        raise ConfigError(f"{path} must be a probability in [0, 1], got {value}")
 
 
 def _type_name(tp: Any) -> str:
@@ -422,9 +483,7 @@ def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
 def read_toml(cls: type[T], path: str | Path) -> T:
     """Read a TOML file into the validated dataclass ``cls``."""
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"config file {str(p)!r} does not exist")
-    return parse_toml(cls, p.read_text(), str(p))
+    return parse_toml(cls, read_text(p, "config file", ConfigError), str(p))
 
 
 def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:
@@ -493,7 +552,7 @@ class CameraConfig:
             file.
     """
 
-    name: str = "overhead"
+    name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))
     width: int = field(default=640, metadata=_meta("image width [px]", positive=True))
     height: int = field(default=480, metadata=_meta("image height [px]", positive=True))
     shadows: bool = False

@@ -14,8 +14,9 @@ adaptive synchronous   TaskSurface      CrossCoupling      4.2–4.9
 One control tick is two calls, so that two decentralized controllers can exchange errors over a
 :class:`~visionsync.control.link.Link` in between:
 
-1. :meth:`ArmController.measure` — own tracking error from the arm's own observation, returned
-   as the timestamped message for the peer;
+1. :meth:`ArmController.measure` — own tracking error from the arm's state (what its estimator
+   knows, :class:`~visionsync.measurements.ArmState`) against the desired trajectory at the
+   current control time, returned as the timestamped message for the peer;
 2. :meth:`ArmController.torque` — the torque law, given the newest message from the peer, then
    the state update (adaptation law, ∫ε).
 
@@ -33,7 +34,8 @@ from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.errors import ConfigError
 from visionsync.gains import Mat2, is_zero
-from visionsync.messages import Observation, SyncMessage
+from visionsync.measurements import ArmState
+from visionsync.messages import SyncMessage
 
 __all__ = ["ArmController", "ControllerState"]
 
@@ -41,13 +43,13 @@ __all__ = ["ArmController", "ControllerState"]
 class Surface(Protocol):
     space: str
 
-    def error(self, obs: Observation) -> tuple[float, ...]: ...
+    def error(self, state: ArmState, now: float) -> tuple[float, ...]: ...
 
     def reference(
-        self, obs: Observation, vr1: float, vr2: float, ar1: float, ar2: float
+        self, state: ArmState, vr1: float, vr2: float, ar1: float, ar2: float
     ) -> tuple[float, float, float, float]: ...
 
-    def to_torque(self, obs: Observation, f1: float, f2: float) -> tuple[float, float]: ...
+    def to_torque(self, state: ArmState, f1: float, f2: float) -> tuple[float, float]: ...
 
 
 class Adaptation(Protocol):
@@ -138,7 +140,8 @@ class ArmController:
         self._rot = (math.cos(heading), math.sin(heading))
         self._rotate = surface.space == "task" and heading != 0.0
         self._k_eps_active = coupling.active and not is_zero(coupling.k_eps)
-        self._obs: Observation | None = None
+        self._state: ArmState | None = None
+        self._now = 0.0
         self._err: tuple[float, ...] = ()
         self.raw_state: tuple[float, ...] | None = None
         self.theta_used: tuple[float, ...] = ()
@@ -153,23 +156,27 @@ class ArmController:
         return c * a + s * b, -s * a + c * b
 
     # -------------------------------------------------------------- one tick
-    def measure(self, obs: Observation) -> SyncMessage:
-        """Compute the own tracking error of ``obs``; return it as the message for the peer."""
-        self._obs = obs
-        err = self._err = self.surface.error(obs)
+    def measure(self, state: ArmState, now: float) -> SyncMessage:
+        """Own tracking error of ``state`` at the control time ``now`` [s], as the peer's message.
+
+        The message carries the state's time as its capture time (how old the information is).
+        """
+        self._state = state
+        self._now = now
+        err = self._err = self.surface.error(state, now)
         e1, e2, ed1, ed2 = err[0], err[1], err[2], err[3]
         if self._rotate:
             e1, e2 = self._to_task(e1, e2)
             ed1, ed2 = self._to_task(ed1, ed2)
-        return SyncMessage(self.name, obs.t, e1, e2, ed1, ed2)
+        return SyncMessage(self.name, state.t, e1, e2, ed1, ed2)
 
     def torque(self, peer: SyncMessage | None, dt: float) -> tuple[float, float]:
-        """Torque for the last measured observation, then advance Θ̂ and ∫ε by ``dt`` [s].
+        """Torque for the last measured state, then advance Θ̂ and ∫ε by ``dt`` [s].
 
         Without a peer message (none yet delivered) the synchronization error is taken as zero.
         """
-        obs = self._obs
-        if obs is None:
+        st = self._state
+        if st is None:
             raise RuntimeError("measure() must be called before torque()")
         e1, e2, ed1, ed2, vd1, vd2, ad1, ad2 = self._err
         L0, L1, L2, L3 = self.lam
@@ -182,7 +189,7 @@ class ArmController:
                 pd1, pd2 = self._from_task(pd1, pd2)
             eps1, eps2 = e1 - p1, e2 - p2  # (4.1)
             epsd1, epsd2 = ed1 - pd1, ed2 - pd2
-            peer_age = obs.t - peer.t_capture
+            peer_age = self._now - peer.t_capture
         else:
             eps1 = eps2 = epsd1 = epsd2 = 0.0
             peer_age = math.nan
@@ -202,9 +209,11 @@ class ArmController:
             vr2 = vd2 - (L2 * e1 + L3 * e2)
             ar1 = ad1 - (L0 * ed1 + L1 * ed2)  # (3.28)
             ar2 = ad2 - (L2 * ed1 + L3 * ed2)
-        qr1, qr2, qrr1, qrr2 = self.surface.reference(obs, vr1, vr2, ar1, ar2)
-        s1, s2 = obs.q1_dot - qr1, obs.q2_dot - qr2  # (3.1)
-        y1, y2 = self.model.rows(obs.q1, obs.q2, obs.q1_dot, obs.q2_dot, qr1, qr2, qrr1, qrr2)
+        qr1, qr2, qrr1, qrr2 = self.surface.reference(st, vr1, vr2, ar1, ar2)
+        q1, q2 = st.q
+        w1, w2 = st.q_dot
+        s1, s2 = w1 - qr1, w2 - qr2  # (3.1)
+        y1, y2 = self.model.rows(q1, q2, w1, w2, qr1, qr2, qrr1, qrr2)
         th = self.adaptation.theta_hat
         K0, K1, K2, K3 = self.k_d
         r1, r2 = self.robust(s1, s2)
@@ -212,7 +221,7 @@ class ArmController:
         tau2 = _dot(y2, th) - (K2 * s1 + K3 * s2) + r2
         if self._k_eps_active:
             C0, C1, C2, C3 = cp.k_eps
-            c1, c2 = self.surface.to_torque(obs, -(C0 * eps1 + C1 * eps2), -(C2 * eps1 + C3 * eps2))
+            c1, c2 = self.surface.to_torque(st, -(C0 * eps1 + C1 * eps2), -(C2 * eps1 + C3 * eps2))
             tau1 += c1
             tau2 += c2
         self.raw_state = (e1, e2, ed1, ed2, eps1, eps2, ei1, ei2, s1, s2, qr1, qr2, tau1, tau2, peer_age)

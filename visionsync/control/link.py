@@ -1,52 +1,104 @@
-"""The link between two decentralized controllers: a delay line of timestamped messages.
+"""The link between two decentralized controllers: a delay line of their synchronization messages.
 
-A message posted with capture time ``t`` arrives at ``t + delay``; ``latest`` returns the newest
-message (by capture time) that has arrived by the asking time, out-of-order safe. With
-``delay = 0`` (the default) the link is ideal.
+A controller sends its tracking error when it has computed it (``t_sent``, the control time);
+the message arrives at ``t_sent`` + delay (fixed, jitter, losses: :class:`~visionsync.delay.DelayModel`)
+and the receiver uses the newest message by capture time that has arrived. When no newer message
+has arrived (late or lost), ``missing`` says what the receiver assumes of its peer:
+
+* ``"hold"`` — the last message as it is (zero-order hold);
+* ``"extrapolate"`` — the last error moved on with its rate: x̃(t) = x̃ + (t − t_capture) x̃̇.
+
+With the default model (no delay, no jitter, no loss) the link is ideal.
 """
 
 from __future__ import annotations
 
-import heapq
+from typing import Literal
 
+import numpy as np
+
+from visionsync.delay import DelayLine, DelayModel
 from visionsync.errors import ConfigError
 from visionsync.messages import SyncMessage
 
-__all__ = ["Link"]
+__all__ = ["Link", "MISSING_POLICIES"]
+
+MissingPolicy = Literal["hold", "extrapolate"]
+MISSING_POLICIES: tuple[str, ...] = ("hold", "extrapolate")
+
+
+def _capture(m: SyncMessage) -> float:
+    return m.t_capture
 
 
 class Link:
-    """A two-way link between named endpoints.
+    """A link between named endpoints; every message goes to every other endpoint.
 
     Args:
         endpoints: names of the controllers that talk over it.
-        delay: one-way transport delay [s], >= 0.
+        model: delay and loss of each direction.
+        rngs: one generator per receiver (needed when ``model.random``), by receiver name.
+        missing: what a receiver assumes while no newer message has arrived.
+
+    Attributes:
+        lines: the delay line into each receiver (their counts tell what was sent, lost, late).
+        log: when a list, every delivered message appends (t delivered [s], receiver index,
+            t_capture [s], e1, e2) to it (a non-ideal link only; the recorder's ``link`` stream).
     """
 
-    def __init__(self, endpoints: tuple[str, ...], delay: float = 0.0) -> None:
-        if not delay >= 0.0:
-            raise ConfigError(f"link delay must be >= 0 s, got {delay}")
-        self.delay = float(delay)
+    def __init__(
+        self,
+        endpoints: tuple[str, ...],
+        model: DelayModel | None = None,
+        rngs: dict[str, np.random.Generator] | None = None,
+        missing: MissingPolicy = "hold",
+    ) -> None:
+        if missing not in MISSING_POLICIES:
+            valid = ", ".join(MISSING_POLICIES)
+            raise ConfigError(f"unknown missing-message policy {missing!r}; valid: {valid}")
+        self.model = model or DelayModel()
         self.endpoints = tuple(endpoints)
-        self._in_flight: dict[str, list[tuple[float, int, SyncMessage]]] = {e: [] for e in endpoints}
-        self._latest: dict[str, SyncMessage | None] = {e: None for e in endpoints}
-        self._seq = 0
+        self.missing = missing
+        rngs = rngs or {}
+        self.lines: dict[str, DelayLine[SyncMessage]] = {
+            e: DelayLine(self.model, _capture, rngs.get(e)) for e in self.endpoints
+        }
+        self._ideal = self.model.ideal
+        self._latest: dict[str, SyncMessage | None] = {e: None for e in self.endpoints}
+        self._index = {e: float(i) for i, e in enumerate(self.endpoints)}
+        self.log: list[float] | None = None
 
-    def post(self, msg: SyncMessage) -> None:
-        """Send ``msg`` from ``msg.sender`` to every other endpoint."""
-        arrival = msg.t_capture + self.delay
+    @property
+    def delay(self) -> float:
+        """The fixed part of the one-way delay [s]."""
+        return self.model.fixed
+
+    def post(self, msg: SyncMessage, t_sent: float) -> None:
+        """Send ``msg`` from ``msg.sender`` at ``t_sent`` [s] to every other endpoint."""
         for e in self.endpoints:
             if e != msg.sender:
-                self._seq += 1
-                heapq.heappush(self._in_flight[e], (arrival, self._seq, msg))
+                if self._ideal:  # arrives at once: the identity line, without its queue
+                    self.lines[e].sent += 1
+                    self.lines[e].delivered += 1
+                    best = self._latest[e]
+                    if best is None or msg.t_capture >= best.t_capture:
+                        self._latest[e] = msg
+                else:
+                    self.lines[e].post(msg, t_sent)
 
     def latest(self, receiver: str, t: float) -> SyncMessage | None:
-        """Newest message (by capture time) delivered to ``receiver`` by time ``t``; None if none."""
-        queue = self._in_flight[receiver]
+        """The peer message ``receiver`` acts on at ``t`` [s]; None before the first arrives."""
         best = self._latest[receiver]
-        while queue and queue[0][0] <= t + 1e-12:
-            msg = heapq.heappop(queue)[2]
-            if best is None or msg.t_capture >= best.t_capture:
-                best = msg
-        self._latest[receiver] = best
+        if not self._ideal:
+            log = self.log
+            for msg in self.lines[receiver].deliver(t):
+                if log is not None:
+                    log.extend((t, self._index[receiver], msg.t_capture, msg.e1, msg.e2))
+                if best is None or msg.t_capture >= best.t_capture:
+                    best = msg
+            self._latest[receiver] = best
+        if best is not None and self.missing == "extrapolate":
+            age = t - best.t_capture
+            if age > 0.0:
+                return best._replace(e1=best.e1 + age * best.e1_dot, e2=best.e2 + age * best.e2_dot)
         return best

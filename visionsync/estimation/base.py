@@ -11,6 +11,7 @@ time::
 
 from __future__ import annotations
 
+from math import isfinite
 from typing import Protocol
 
 from visionsync.errors import DivergenceError
@@ -40,8 +41,8 @@ class PassThrough:
     """The newest joint measurement, as it is: what the controllers saw before estimators.
 
     The state's time is the capture time of that measurement; a measurement without a value
-    (``q is None``) keeps the previous state (hold last), and a measurement without rates keeps
-    the previous rates. ``x``/``x_dot`` are left to the controller (computed from ``q``).
+    (``q`` None or not finite) keeps the previous state (hold last), and a measurement without
+    finite rates keeps the previous rates. ``x``/``x_dot`` are left to the controller (computed from ``q``).
     """
 
     def __init__(self) -> None:
@@ -53,8 +54,13 @@ class PassThrough:
     def update(self, m: Measurement) -> None:
         if not isinstance(m, JointMeasurement) or m.q is None:
             return
+        q1, q2 = m.q
+        if not (isfinite(q1) and isfinite(q2)):  # a NaN is a missing value, never a state
+            return
         prev = self._state
-        q_dot = m.q_dot if m.q_dot is not None else (prev.q_dot if prev is not None else (0.0, 0.0))
+        q_dot = m.q_dot
+        if q_dot is None or not (isfinite(q_dot[0]) and isfinite(q_dot[1])):
+            q_dot = prev.q_dot if prev is not None else (0.0, 0.0)
         self._state = ArmState(m.t, m.q, q_dot)
 
     def state(self, t: float) -> ArmState | None:

@@ -1,14 +1,19 @@
-"""The multi-rate loop: physics at its step, controllers at the control period, a recorder.
+"""The multi-rate loop: physics at its step, sensors and controllers at theirs, a recorder.
 
-One control tick (DESIGN.md's data flow)::
+One control tick (DESIGN.md's sensor seam)::
 
-    plant state ─► feedback (per arm) ─► controller.measure ─► link.post
-                                             link.latest ─► controller.torque ─► plant ctrl
-    plant.step(substeps)   (torque held: zero-order hold)
+    sensors due now ─► sample(t, view) ─► delay line (latency) ─┐
+    delay lines ─► deliver(t) ─► estimator.update ─► estimator.state(t) = ArmState
+    controller.measure(state, t) ─► link.post(message, t)
+    link.latest(t) ─► controller.torque ─► plant ctrl (zero-order hold)
+    physics to the next event (a sensor tick between control ticks, or the next control tick)
 
-A run that diverges (non-finite state, torque above ``controller.torque_limit``, a singular
-Jacobian) stops at once and returns what it recorded, with ``status = "diverged"`` and the
-time and cause in ``message``.
+Every rate is a whole number of physics steps (:class:`~visionsync.schedule.Schedule`), counted
+as integers. An arm whose estimator has no state yet (its first measurement has not arrived)
+gets zero torque. A run that diverges (non-finite state or torque, torque above
+``controller.torque_limit``, a singular Jacobian) stops at once and returns what it recorded —
+the tick that stopped it included — with ``status = "diverged"`` and the time and cause in
+``message``.
 """
 
 from __future__ import annotations
@@ -24,10 +29,12 @@ from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig
 from visionsync.errors import SingularityError
+from visionsync.experiment.recorder import Channel, Recorder, Stream
 from visionsync.experiment.setup import Experiment, build_experiment
+from visionsync.measurements import ArmState
 from visionsync.trajectories import sample
 
-__all__ = ["RunResult", "run_experiment", "simulate"]
+__all__ = ["RunResult", "run_experiment", "simulate", "control_channels"]
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +49,7 @@ class RunResult:
         status: ``"ok"`` or ``"diverged"``.
         message: the cause and time of a divergence ("" when ok).
         info: scene facts (true parameters, base poses) for metrics and plots.
+        channels: the recorded channels (stream, name, shape, unit), for ``channels.json``.
     """
 
     config: ExperimentConfig
@@ -49,6 +57,7 @@ class RunResult:
     status: str = "ok"
     message: str = ""
     info: dict[str, Any] = field(default_factory=dict)
+    channels: list[dict[str, object]] = field(default_factory=list)
 
 
 def run_experiment(cfg: ExperimentConfig, progress: bool = False) -> RunResult:
@@ -56,23 +65,68 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = False) -> RunResult:
     return simulate(build_experiment(cfg), progress=progress)
 
 
+#: The controller's signals of one tick, in :attr:`ArmController.raw_state` order.
+_CONTROLLER = (
+    ("error_meas", 2, "m or rad"),
+    ("error_dot_meas", 2, "m/s or rad/s"),
+    ("eps", 2, "m or rad"),
+    ("eps_int", 2, "m s or rad s"),
+    ("s", 2, "rad/s"),
+    ("q_r_dot", 2, "rad/s"),
+    ("tau", 2, "N m"),
+    ("peer_age", 1, "s"),
+)
+
+
+def control_channels(exp: Experiment) -> list[Channel]:
+    """The row layout of the ``control`` stream of ``exp``."""
+    m = exp.plant.model
+    ch = [Channel("t", (), "s"), Channel("qpos", (m.nq,), "rad or m"),
+          Channel("qvel", (m.nv,), "rad/s or m/s")]
+    for a in exp.arms:
+        P = a.config.name
+        ch += [
+            Channel(f"{P}/q_meas", (2,), "rad"),
+            Channel(f"{P}/q_dot_meas", (2,), "rad/s"),
+            Channel(f"{P}/x_est", (2,), "m"),
+            Channel(f"{P}/x_dot_est", (2,), "m/s"),
+        ]
+        ch += [Channel(f"{P}/{n}", (w,) if w > 1 else (), u) for n, w, u in _CONTROLLER]
+        ch.append(Channel(f"{P}/theta_hat", (a.model.n_params,), "mixed (Θ layout)"))
+    if exp.plant.coupled:
+        ch.append(Channel("object", (2,), "m"))
+        ch += [Channel(f"{a.config.name}/grasp_force", (2,), "N") for a in exp.arms]
+        if len(exp.arms) == 2:
+            ch.append(Channel("internal_force", (), "N"))
+    return ch
+
+
+_NAN2 = (math.nan, math.nan)
+
+
 def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     """Run ``exp`` to its duration; returns the recorded arrays.
 
-    Arrays (N samples at ``timing.record_dt``; P is an arm name):
+    Arrays (N samples at ``timing.record_dt``, plus the stopping tick of a diverged run; P is an
+    arm name):
 
-    * ``t`` (N,) [s]; ``qpos`` (N, nq): the whole recorded MuJoCo state (for replays, videos);
+    * ``t`` (N,) [s]; ``qpos`` (N, nq), ``qvel`` (N, nv): the whole MuJoCo state (replays, videos);
     * ``P/q``, ``P/q_dot`` (N, 2): true joint state [rad, rad/s];
-    * ``P/q_meas``, ``P/q_dot_meas`` (N, 2): what the controller measured;
+    * ``P/q_meas``, ``P/q_dot_meas`` (N, 2): the joint state the controller acted on;
+    * ``P/x_est``, ``P/x_dot_est`` (N, 2): the end effector the estimator gave (NaN: computed
+      by the controller from q);
     * ``P/x`` (N, 2): true end-effector position in the base frame [m];
     * ``P/ref`` (N, 2): desired position in the controller's space (q_d [rad] or x_d [m]);
-    * ``P/error`` (N, 2): true tracking error q − q_d or x − x_d;
+    * ``P/error`` (N, 2): true tracking error q − q_d or x − x_d; ``P/error_meas``,
+      ``P/error_dot_meas``: the controller's own;
     * ``P/x_task``, ``P/x_d_task`` (N, 2): actual and desired end effector in the task frame;
-    * ``P/tau`` (N, 2) [N m]; ``P/theta_hat`` (N, p); ``P/s`` (N, 2) [rad/s];
+    * ``P/tau`` (N, 2) [N m]; ``P/theta_hat`` (N, p); ``P/s`` (N, 2) [rad/s]; ``P/q_r_dot``;
     * ``P/eps``, ``P/eps_int`` (N, 2): the controller's synchronization error and its integral;
+      ``P/peer_age`` (N,) [s]: age of the peer message used (NaN without one);
     * ``sync_error`` (N, 2): true ε = x̃_1 − x̃_2 (task frame; two-arm runs);
     * ``object``, ``object_d`` (N, 2): carried object centre, actual and desired (task frame);
-    * ``P/grasp_force`` (N, 2), ``internal_force`` (N,): coupled pot scenes [N].
+    * ``P/grasp_force`` (N, 2), ``internal_force`` (N,): coupled pot scenes [N];
+    * ``link/…``: messages as delivered, when the link is not ideal.
     """
     cfg = exp.config
     plant = exp.plant
@@ -80,13 +134,24 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     timing = cfg.timing
     n_ticks = int(round(cfg.duration / timing.control_dt))
     rec_every = timing.record_every
-    substeps = timing.substeps
     dt = timing.control_dt
     arms = exp.arms
     names = [a.config.name for a in arms]
     torque_limit = cfg.controller.torque_limit
 
+    control = Stream("control", control_channels(exp), prefix="")
+    streams = [control]
     link = exp.link
+    if not link.model.ideal:
+        link_stream = Stream(
+            "link",
+            [Channel("t", (), "s"), Channel("receiver", (), "arm index"), Channel("t_capture", (), "s"),
+             Channel("e", (2,), "m or rad")],
+        )
+        link.log = link_stream.buffer
+        streams.append(link_stream)
+    recorder = Recorder(streams)
+    recorder.check_memory(n_ticks // rec_every + 2, control.width, cfg.name)
     status, message = "ok", ""
     bar = None
     if progress:
@@ -94,65 +159,110 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
 
         bar = tqdm(total=n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False, mininterval=0.5)
     chunk = max(1, n_ticks // 200)
-    buf: list[float] = []  # raw samples, flat (layout: _derive); derived signals come afterwards
-    extras: list[tuple[float, ...]] = []
+    buf = control.buffer
     coupled = plant.coupled
-    m, qpos, qvel, ctrl = plant.model, d.qpos, d.qvel, d.ctrl
+    m, ctrl = plant.model, d.ctrl
     n_arms = len(arms)
+    view = exp.view
     idx = [(a.handle.qpos[0], a.handle.qpos[1], a.handle.dof[0], a.handle.dof[1]) for a in arms]
     acts = [a.handle.actuators for a in arms]
     ctrls = [a.controller for a in arms]
-    sense = [a.feedback.measure for a in arms]
+    ests = [a.estimator for a in arms]
     measure = [c.measure for c in ctrls]
     torque = [c.torque for c in ctrls]
     post, latest = link.post, link.latest
-    obs_list: list[Any] = [None] * n_arms
+    sched = exp.schedule
+    c_steps = sched.control_steps
+    # Sensors: (period, phase) in physics steps, sample, delay line, receiving estimators.
+    sensors = [
+        (*sched.sensors[s.key], s.sensor.sample, s.line, [ests[i] for i in s.arms], s.line.ideal)
+        for s in exp.sensors
+    ]
+    lines = [(s.line, [ests[i] for i in s.arms]) for s in exp.sensors if not s.line.ideal]
+    aligned = sched.aligned
+    states: list[ArmState | None] = [None] * n_arms
+    taus: list[tuple[float, float]] = [(0.0, 0.0)] * n_arms
     step = mujoco.mj_step
+    nan_ctrl = (math.nan,) * 15
     k = 0
+    failure: Exception | None = None
     try:
         for k in range(n_ticks + 1):
             t = d.time
-            # One conversion per tick: the hot path computes on Python floats, not NumPy scalars.
-            ql, vl = qpos.tolist(), qvel.tolist()
+            n = k * c_steps
+            view.refresh()
+            ql, vl = view.qpos, view.qvel
             if not math.isfinite(sum(ql) + sum(vl)):
-                raise FloatingPointError(f"non-finite state of {_nonfinite(ql, vl, idx, names)}")
-            for i in range(n_arms):
-                i1, i2, j1, j2 = idx[i]
-                obs = obs_list[i] = sense[i](t, ql[i1], ql[i2], vl[j1], vl[j2])
-                post(measure[i](obs))
-            for i in range(n_arms):
-                tau1, tau2 = torque[i](latest(names[i], t), dt)
-                if not (abs(tau1) <= torque_limit and abs(tau2) <= torque_limit):
-                    raise OverflowError(
-                        f"runaway torque on arm {names[i]!r}: |tau| = "
-                        f"{max(abs(tau1), abs(tau2)):.3g} N m > torque_limit {torque_limit:g}"
-                    )
-                a1, a2 = acts[i]
-                ctrl[a1] = tau1
-                ctrl[a2] = tau2
+                failure = FloatingPointError(f"non-finite state of {_nonfinite(ql, vl, idx, names)}")
+                ran = [False] * n_arms
+                states = [None] * n_arms
+            else:
+                ran = []
+                _sample_due(sensors, n, t, view)
+                for line, receivers in lines:
+                    for meas in line.deliver(t):
+                        for est in receivers:
+                            est.update(meas)
+                for i in range(n_arms):
+                    est = ests[i]
+                    est.predict(t)
+                    st = states[i] = est.state(t)
+                    if st is not None:
+                        post(measure[i](st, t), t)
+                for i in range(n_arms):
+                    if states[i] is None:
+                        taus[i] = (0.0, 0.0)
+                        continue
+                    tau1, tau2 = taus[i] = torque[i](latest(names[i], t), dt)
+                    ran.append(i)
+                    if not (abs(tau1) <= torque_limit and abs(tau2) <= torque_limit):
+                        failure = _torque_failure(names[i], tau1, tau2, torque_limit, states[i], ctrls[i])
+                        break
+            if failure is not None:
+                _failure_row(buf, t, ql, vl, states, ctrls, ran, coupled and _coupled_sample(plant, names))
+                raise failure
             if k % rec_every == 0:
                 buf.append(t)
                 buf.extend(ql)
                 buf.extend(vl)
                 for i in range(n_arms):
-                    buf.extend(obs_list[i])
-                    buf.extend(ctrls[i].raw_state or ())
-                    buf.extend(ctrls[i].theta_used)
+                    st = states[i]
+                    c = ctrls[i]
+                    if st is None:
+                        buf.extend(_NAN2 * 4)
+                        buf.extend(nan_ctrl)
+                        buf.extend((math.nan,) * c.model.n_params)
+                        continue
+                    buf.extend(st.q)
+                    buf.extend(st.q_dot)
+                    buf.extend(st.x or _NAN2)
+                    buf.extend(st.x_dot or _NAN2)
+                    buf.extend(c.raw_state or nan_ctrl)
+                    buf.extend(c.theta_used)
                 if coupled:
-                    extras.append(_coupled_sample(plant, names))
+                    buf.extend(_coupled_sample(plant, names))
+            for i in range(n_arms):
+                a1, a2 = acts[i]
+                ctrl[a1], ctrl[a2] = taus[i]
             if k == n_ticks:
                 break
-            step(m, d, substeps)
+            if aligned:
+                step(m, d, c_steps)
+            else:
+                _advance(m, d, sched, n, n + c_steps, sensors, view)
             if bar is not None and k % chunk == 0:
                 bar.update(chunk)
     except (FloatingPointError, OverflowError, SingularityError) as exc:
         status = "diverged"
         message = f"stopped at t = {d.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
+        if failure is None:  # raised inside a controller (a singular Jacobian): record the tick
+            _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [],
+                         coupled and _coupled_sample(plant, names))
     finally:
         if bar is not None:
             bar.close()
-    arrays = _derive(exp, buf, extras)
+    arrays = _derive(exp, recorder.arrays())
     info = {
         "arms": {
             a.config.name: {
@@ -168,28 +278,92 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         "scene": str(plant.path),
         "coupled": plant.coupled,
         "ticks": k,
+        "link": {
+            e: {"sent": ln.sent, "dropped": ln.dropped, "delivered": ln.delivered}
+            for e, ln in link.lines.items()
+        },
+        "sensors": {
+            s.sensor.name: {"sent": s.line.sent, "dropped": s.line.dropped, "in_flight": s.line.in_flight}
+            for s in exp.sensors
+        },
     }
-    return RunResult(cfg, arrays, status, message, info)
+    return RunResult(cfg, arrays, status, message, info, recorder.table())
 
 
-#: Columns per arm of a raw sample: true state (4), measured state (4), controller state (15).
-_STATE = (
-    "e1",
-    "e2",
-    "ed1",
-    "ed2",
-    "eps1",
-    "eps2",
-    "ei1",
-    "ei2",
-    "s1",
-    "s2",
-    "qr1",
-    "qr2",
-    "tau1",
-    "tau2",
-    "age",
-)
+def _sample_due(sensors: list[Any], n: int, t: float, view: Any) -> None:
+    """Sample every sensor whose tick is physics step ``n``; pass or post what it measured."""
+    for period, phase, sample_fn, line, receivers, ideal in sensors:
+        if n < phase or (n - phase) % period:
+            continue
+        for meas in sample_fn(t, view):
+            if ideal:  # no latency: the estimator has it at once
+                for est in receivers:
+                    est.update(meas)
+            else:
+                line.post(meas, t)
+
+
+def _advance(m: Any, d: Any, sched: Any, n: int, end: int, sensors: list[Any], view: Any) -> None:
+    """Physics from step ``n`` to ``end``, sampling the sensors whose ticks fall in between."""
+    while True:
+        nxt = min(sched.next_event(n), end)
+        mujoco.mj_step(m, d, nxt - n)
+        n = nxt
+        if n >= end:
+            return
+        view.refresh()
+        _sample_due(sensors, n, d.time, view)
+
+
+def _failure_row(
+    buf: list[float], t: float, ql: list[float], vl: list[float], states: list[ArmState | None],
+    ctrls: list[Any], ran: list[int], extras: tuple[float, ...] | bool,
+) -> None:
+    """The row of the tick that stopped a run: the state as it was, the controllers that ran
+    this tick with what they computed (the runaway torque included), NaN for the others."""
+    buf.append(t)
+    buf.extend(ql)
+    buf.extend(vl)
+    for i, c in enumerate(ctrls):
+        st = states[i]
+        if st is None:
+            buf.extend(_NAN2 * 4)
+        else:
+            buf.extend(st.q)
+            buf.extend(st.q_dot)
+            buf.extend(st.x or _NAN2)
+            buf.extend(st.x_dot or _NAN2)
+        if i in ran and c.raw_state is not None:
+            buf.extend(c.raw_state)
+            buf.extend(c.theta_used)
+        else:
+            buf.extend((math.nan,) * (15 + c.model.n_params))
+    if extras:
+        assert isinstance(extras, tuple)
+        buf.extend(extras)
+
+
+def _torque_failure(
+    name: str, tau1: float, tau2: float, limit: float, state: ArmState | None, controller: Any
+) -> Exception:
+    """The error of a torque that must not reach the plant, naming its real cause."""
+    if math.isfinite(tau1) and math.isfinite(tau2):
+        return OverflowError(
+            f"runaway torque on arm {name!r}: |tau| = {max(abs(tau1), abs(tau2)):.3g} N m > "
+            f"torque_limit {limit:g}"
+        )
+    cause = "the controller's gains or parameter estimate"
+    if state is not None:
+        bad = [f for f in ("q", "q_dot", "x", "x_dot") if getattr(state, f) is not None
+               and not all(math.isfinite(v) for v in getattr(state, f))]
+        if bad:
+            cause = f"a non-finite estimator state ({', '.join(bad)} = "
+            cause += ", ".join(str(getattr(state, f)) for f in bad) + ")"
+        elif not all(math.isfinite(v) for v in controller.theta_used):
+            cause = f"a non-finite parameter estimate {controller.theta_used}"
+        elif controller.raw_state is not None and not all(map(math.isfinite, controller.raw_state[4:8])):
+            cause = "a non-finite peer message (synchronization error)"
+    return FloatingPointError(f"non-finite torque on arm {name!r} from {cause}")
 
 
 def _nonfinite(
@@ -219,37 +393,16 @@ def _coupled_sample(plant: Any, names: list[str]) -> tuple[float, ...]:
     return out
 
 
-def _derive(
-    exp: Experiment, buf: list[float], extras: list[tuple[float, ...]]
-) -> dict[str, NDArray[np.float64]]:
-    """Named arrays from the flat raw samples: kinematics and references evaluated vectorized.
-
-    One raw sample is ``t, qpos (nq), qvel (nv)`` then per arm ``observation (5), controller
-    state (15, ControllerState order) and Θ̂ (p)``.
-    """
-    m = exp.plant.model
-    widths = [5 + 15 + a.model.n_params for a in exp.arms]
-    width = 1 + m.nq + m.nv + sum(widths)
-    raw = np.array(buf, dtype=float).reshape(-1, width)
-    t = raw[:, 0]
-    ql, vl = raw[:, 1 : 1 + m.nq], raw[:, 1 + m.nq : 1 + m.nq + m.nv]
-    arrays: dict[str, NDArray[np.float64]] = {"t": t, "qpos": ql}
+def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+    """The recorded channels plus derived signals: kinematics and references, vectorized."""
+    arrays = dict(raw)
+    t, ql, vl = raw["t"], raw["qpos"], raw["qvel"]
     errors_task = []
-    col = 1 + m.nq + m.nv
-    for a, w in zip(exp.arms, widths):
+    for a in exp.arms:
         P = a.config.name
-        p = a.model.n_params
         h = a.handle
-        obs, st, theta = raw[:, col + 1 : col + 5], raw[:, col + 5 : col + 20], raw[:, col + 20 : col + w]
-        col += w
-        block = np.concatenate([ql[:, list(h.qpos)], vl[:, list(h.dof)], obs, st, theta], axis=1)
-        q, q_dot = block[:, 0:2], block[:, 2:4]
+        q, q_dot = ql[:, list(h.qpos)], vl[:, list(h.dof)]
         arrays[f"{P}/q"], arrays[f"{P}/q_dot"] = q, q_dot
-        arrays[f"{P}/q_meas"], arrays[f"{P}/q_dot_meas"] = block[:, 4:6], block[:, 6:8]
-        st = block[:, 8:23]
-        arrays[f"{P}/eps"], arrays[f"{P}/eps_int"] = st[:, 4:6], st[:, 6:8]
-        arrays[f"{P}/s"], arrays[f"{P}/tau"] = st[:, 8:10], st[:, 12:14]
-        arrays[f"{P}/theta_hat"] = block[:, 23 : 23 + p]
         l1, l2 = a.kinematics.l1, a.kinematics.l2
         x = np.stack(
             [
@@ -283,14 +436,7 @@ def _derive(
         arrays["sync_error"] = errors_task[0] - errors_task[1]
     if exp.object_path is not None:
         arrays["object_d"] = sample(exp.object_path, t)[0] if t.size else np.zeros((0, 2))
-        if exp.plant.coupled:
-            ex = np.array(extras, dtype=float).reshape(len(extras), -1)
-            arrays["object"] = ex[:, 0:2]
-            for i, a in enumerate(exp.arms):
-                arrays[f"{a.config.name}/grasp_force"] = ex[:, 2 + 2 * i : 4 + 2 * i]
-            if len(exp.arms) == 2:
-                arrays["internal_force"] = ex[:, 6]
-        else:
+        if not exp.plant.coupled:
             grasps = [np.asarray(a.config.trajectory.grasp or (0.0, 0.0)) for a in exp.arms]
             centre = sum(arrays[f"{a.config.name}/x_task"] - g for a, g in zip(exp.arms, grasps))
             arrays["object"] = np.asarray(centre) / len(exp.arms)

@@ -1,4 +1,4 @@
-"""Build an experiment from its config: plant, trajectories, feedback, controllers, link.
+"""Build an experiment from its config: plant, trajectories, sensors, estimators, controllers, link.
 
 Everything that can be checked is checked here, before the first simulation step: the scene and
 its named elements, reachability and singularity margins of every trajectory, the initial state.
@@ -13,27 +13,49 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from visionsync.config import ArmConfig, ExperimentConfig
+from visionsync.config import ArmConfig, ExperimentConfig, schedule
 from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.link import Link
 from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
 from visionsync.control.surface import JointSurface, TaskSurface
+from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.dynamics.regressor import RegressorModel, regressor_model
 from visionsync.errors import SceneError, TrajectoryError
+from visionsync.estimation.base import Estimator, PassThrough
 from visionsync.gains import mat2
-from visionsync.sensors.joint import EncoderFeedback, IdealFeedback
+from visionsync.measurements import Measurement
+from visionsync.schedule import Schedule
+from visionsync.sensors.joint import EncoderSensor, IdealSensor, Sensor
 from visionsync.sim.plant import ArmHandle, Plant
+from visionsync.sim.view import SimView
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
 
-__all__ = ["ArmSetup", "Experiment", "build_experiment", "object_trajectory"]
+__all__ = ["ArmSetup", "SensorSetup", "Experiment", "build_experiment", "object_trajectory"]
+
+
+@dataclass
+class SensorSetup:
+    """A sensor of the loop, the delay line its measurements travel and who receives them.
+
+    Attributes:
+        key: the sensor's key on the run's schedule.
+        sensor: the sensor.
+        line: capture → arrival (the sensor's latency, jitter, drops).
+        arms: indices of the arms whose estimators receive its measurements.
+    """
+
+    key: str
+    sensor: Sensor
+    line: DelayLine[Measurement]
+    arms: tuple[int, ...]
 
 
 @dataclass
 class ArmSetup:
-    """One arm, wired: its plant handle, desired trajectory, feedback and controller."""
+    """One arm, wired: its plant handle, desired trajectory, estimator and controller."""
 
     config: ArmConfig
     handle: ArmHandle
@@ -42,7 +64,7 @@ class ArmSetup:
     sign_q2: float
     q0: NDArray[np.float64]
     q_dot0: NDArray[np.float64]
-    feedback: IdealFeedback | EncoderFeedback
+    estimator: Estimator
     controller: ArmController
     model: RegressorModel
 
@@ -56,6 +78,9 @@ class Experiment:
     arms: list[ArmSetup]
     link: Link
     object_path: Trajectory | None
+    view: SimView
+    schedule: Schedule
+    sensors: list[SensorSetup]
 
 
 def object_trajectory(cfg: ExperimentConfig) -> Trajectory | None:
@@ -156,15 +181,10 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
             coupling,
             heading=h.base_in_task[2],
         )
-        fb = cfg.feedback
-        feedback: IdealFeedback | EncoderFeedback = (
-            IdealFeedback()
-            if fb.kind == "ideal"
-            else EncoderFeedback(fb.counts_per_rev, fb.velocity_cutoff_hz, cfg.timing.control_dt)
-        )
         arms.append(
             ArmSetup(
-                arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float), feedback, controller, model
+                arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float), PassThrough(), controller,
+                model,
             )
         )
     for a in arms:
@@ -175,8 +195,36 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
             raise SceneError(f"scene {plant.path.name!r} holds a pot: the config needs an [object] table")
         _place_pot(plant, path)
     mujoco.mj_forward(plant.model, plant.data)
-    link = Link(tuple(a.config.name for a in arms), cfg.link.delay)
-    return Experiment(cfg, plant, arms, link, path)
+    names = tuple(a.config.name for a in arms)
+    lk = cfg.link
+    link_model = DelayModel(lk.delay, lk.jitter, lk.jitter_sigma, lk.loss, lk.burst_loss, lk.p_good_bad,
+                            lk.p_bad_good)
+    rngs = {n: component_rng(cfg.seed, f"link/{n}") for n in names} if link_model.random else None
+    link = Link(names, link_model, rngs, lk.missing)
+    view = SimView(plant)
+    sched = schedule(cfg)
+    return Experiment(cfg, plant, arms, link, path, view, sched, _joint_sensors(cfg, view, names))
+
+
+def _stamp(m: Measurement) -> float:
+    return m.t
+
+
+def _joint_sensors(cfg: ExperimentConfig, view: SimView, names: tuple[str, ...]) -> list[SensorSetup]:
+    """One joint sensor per arm, sampling on the ``feedback`` ticks of the schedule."""
+    fb = cfg.feedback
+    period = fb.period or cfg.timing.control_dt
+    out = []
+    for i, name in enumerate(names):
+        sname = f"{fb.kind}/{name}"
+        sensor: Sensor = (
+            IdealSensor(sname, name, view, period, fb.phase, fb.latency)
+            if fb.kind == "ideal"
+            else EncoderSensor(sname, name, view, fb.counts_per_rev, fb.velocity_cutoff_hz, period,
+                               fb.phase, fb.latency)
+        )
+        out.append(SensorSetup("feedback", sensor, DelayLine(DelayModel(fb.latency), _stamp), (i,)))
+    return out
 
 
 def _place_pot(plant: Plant, path: Trajectory) -> None:

@@ -2,18 +2,50 @@
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
+import numpy as np
+
+from visionsync.atomic import OutputTarget
 from visionsync.config import dumps_config
 from visionsync.experiment.metrics import compute_metrics
 from visionsync.experiment.results import atomic_dir, save_arrays, write_json, write_text
 from visionsync.experiment.runner import RunResult
 from visionsync.plots.run import run_figures, save_figure
 
-__all__ = ["result_metrics", "write_run"]
+__all__ = ["RUN_FILES", "result_metrics", "write_run"]
 
 log = logging.getLogger(__name__)
+
+#: What a run folder holds (``--force`` replaces a folder that holds nothing else).
+RUN_FILES = ("config.toml", "timeseries.npz", "channels.json", "control.csv", "frames.csv", "link.csv",
+             "metrics.json", "figures", "video.mp4")
+
+
+def stream_csvs(result: RunResult) -> dict[str, str]:
+    """One CSV text per recorded stream: a header ``name[index] [unit]``, one row per sample."""
+    by_stream: dict[str, list[dict[str, object]]] = {}
+    for ch in result.channels:
+        by_stream.setdefault(str(ch["stream"]), []).append(ch)
+    out = {}
+    for stream, chans in by_stream.items():
+        cols, header = [], []
+        for ch in chans:
+            a = np.asarray(result.arrays[str(ch["name"])])
+            a2 = a.reshape(len(a), -1)
+            unit = f" [{ch['unit']}]" if ch["unit"] else ""
+            if a.ndim == 1:
+                header.append(f"{ch['name']}{unit}")
+            else:
+                header += [f"{ch['name']}[{i}]{unit}" for i in range(a2.shape[1])]
+            cols.append(a2)
+        table = np.hstack(cols) if cols else np.zeros((0, 0))
+        buf = io.StringIO()
+        np.savetxt(buf, table, delimiter=",", fmt="%.17g", header=",".join(header), comments="")
+        out[stream] = buf.getvalue()
+    return out
 
 
 def result_metrics(result: RunResult) -> dict[str, float]:
@@ -23,13 +55,31 @@ def result_metrics(result: RunResult) -> dict[str, float]:
     return compute_metrics(result.arrays, names, spaces)
 
 
-def write_run(result: RunResult, out: Path, figures: bool = True) -> Path:
-    """Write config, arrays, metrics and figures of ``result`` to the new folder ``out``."""
-    out = Path(out)
+def write_run(
+    result: RunResult,
+    out: Path | OutputTarget,
+    figures: bool = True,
+    video_camera: str | None = None,
+) -> Path:
+    """Write config, arrays, metrics, figures (and the video) of ``result`` as the folder ``out``.
+
+    Everything, the video included, is written into a temporary folder that is renamed to
+    ``out`` only when complete: an interrupted write leaves nothing that looks finished.
+
+    Args:
+        result: the run.
+        out: the new folder (or its checked target, which may allow ``--force``).
+        figures: write ``figures/*.png``.
+        video_camera: also render ``video.mp4`` through this camera (None: no video).
+    """
+    target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir", owns=frozenset(RUN_FILES))
     metrics = result_metrics(result)
-    with atomic_dir(out) as tmp:
+    with atomic_dir(target) as tmp:
         write_text(tmp / "config.toml", dumps_config(result.config))
         save_arrays(tmp / "timeseries.npz", result.arrays)
+        write_json(tmp / "channels.json", result.channels)
+        for stream, text in stream_csvs(result).items():
+            write_text(tmp / f"{stream}.csv", text)
         write_json(
             tmp / "metrics.json",
             {
@@ -47,5 +97,9 @@ def write_run(result: RunResult, out: Path, figures: bool = True) -> Path:
                 result.arrays, names, spaces, result.info, result.config.name
             ).items():
                 save_figure(fig, tmp / "figures" / f"{stem}.png")
-    log.info("wrote %s", out)
-    return out
+        if video_camera is not None:
+            from visionsync.experiment.run_video import write_run_video
+
+            write_run_video(result, tmp / "video.mp4", camera=video_camera)
+    log.info("wrote %s", target.path)
+    return target.path

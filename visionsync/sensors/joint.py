@@ -1,55 +1,103 @@
-"""Joint feedback: the true state (ideal) or quantized encoders with a filtered derivative.
+"""Joint sensors: the true state (ideal) or quantized encoders with a filtered derivative.
 
-A feedback object turns the plant's joint state at capture time ``t`` into the
-:class:`~visionsync.messages.Observation` a controller sees.
+A sensor samples at its own ticks (``period``, ``phase`` on the run's :class:`~visionsync.schedule.Schedule`)
+and returns :class:`~visionsync.measurements.JointMeasurement` values stamped with the capture
+time; they reach the arm's estimator ``latency`` seconds later through a delay line.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Protocol
 
 from visionsync.errors import ConfigError
-from visionsync.messages import Observation
+from visionsync.measurements import JointMeasurement, Measurement
+from visionsync.sim.view import SimView
 
-__all__ = ["IdealFeedback", "EncoderFeedback"]
+__all__ = ["Sensor", "IdealSensor", "EncoderSensor", "SENSOR_KINDS"]
+
+#: Kinds of joint sensor a config may name.
+SENSOR_KINDS = ("ideal", "encoder")
 
 
-class IdealFeedback:
+class Sensor(Protocol):
+    """What the runner asks of every sensor.
+
+    Attributes:
+        name: the sensor's name (stamped on its measurements).
+        period: sampling period [s] (an integer multiple of the physics step).
+        phase: time of the first sample [s].
+        latency: processing delay from capture to sending [s].
+    """
+
+    name: str
+    period: float
+    phase: float
+    latency: float
+
+    def sample(self, t: float, view: SimView) -> Sequence[Measurement]:
+        """Measure at capture time ``t`` [s] from the simulator's current state."""
+        ...
+
+
+class _JointSensor:
+    def __init__(self, name: str, arm: str, view: SimView, period: float, phase: float, latency: float):
+        if not period > 0:
+            raise ConfigError(f"sensor {name!r}: period must be > 0 s, got {period!r}")
+        self.name, self.arm = name, arm
+        self.period, self.phase, self.latency = float(period), float(phase), float(latency)
+        self._idx = view.joint_index(arm)  # raises SceneError naming the arms that exist
+
+
+class IdealSensor(_JointSensor):
     """The true joint angles and rates."""
 
-    def measure(self, t: float, q1: float, q2: float, q1_dot: float, q2_dot: float) -> Observation:
-        return Observation(t, q1, q2, q1_dot, q2_dot)
+    def sample(self, t: float, view: SimView) -> tuple[JointMeasurement]:
+        i1, i2, j1, j2 = self._idx
+        ql, vl = view.qpos, view.qvel
+        return (JointMeasurement(t, self.name, self.arm, (ql[i1], ql[i2]), (vl[j1], vl[j2])),)
 
 
-class EncoderFeedback:
+class EncoderSensor(_JointSensor):
     """Incremental encoders: angle quantized to 2π/counts, rate by a filtered backward difference.
 
     q_meas = Δ · round(q / Δ), Δ = 2π / counts_per_rev. The rate is the backward difference of
     q_meas over the sampling period, passed through a first-order low-pass filter of cut-off
     ``velocity_cutoff_hz`` (discretized exactly: α = 1 − exp(−2π f_c T)). The first sample
-    reports zero rate.
+    reports zero rate. The true rates are never read.
 
     Args:
         counts_per_rev: encoder counts per revolution (after quadrature), >= 1.
         velocity_cutoff_hz: cut-off of the rate filter [Hz], > 0.
-        period: sampling period [s] (the control period), > 0.
     """
 
-    def __init__(self, counts_per_rev: int, velocity_cutoff_hz: float, period: float) -> None:
+    def __init__(
+        self,
+        name: str,
+        arm: str,
+        view: SimView,
+        counts_per_rev: int,
+        velocity_cutoff_hz: float,
+        period: float,
+        phase: float = 0.0,
+        latency: float = 0.0,
+    ) -> None:
+        super().__init__(name, arm, view, period, phase, latency)
         if not (isinstance(counts_per_rev, int) and counts_per_rev >= 1):
             raise ConfigError(f"counts_per_rev must be an integer >= 1, got {counts_per_rev!r}")
-        if not velocity_cutoff_hz > 0 or not period > 0:
-            raise ConfigError("velocity_cutoff_hz and the sampling period must be > 0")
+        if not velocity_cutoff_hz > 0:
+            raise ConfigError(f"velocity_cutoff_hz must be > 0, got {velocity_cutoff_hz!r}")
         self.resolution = 2.0 * math.pi / counts_per_rev
-        self.period = period
-        self.alpha = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_hz * period)
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_hz * self.period)
         self._prev: tuple[float, float] | None = None
         self._rate = (0.0, 0.0)
 
-    def measure(self, t: float, q1: float, q2: float, q1_dot: float, q2_dot: float) -> Observation:
-        """Observation from the true angles (the true rates are not used)."""
+    def sample(self, t: float, view: SimView) -> tuple[JointMeasurement]:
+        i1, i2, _, _ = self._idx
+        ql = view.qpos
         res = self.resolution
-        m1, m2 = res * round(q1 / res), res * round(q2 / res)
+        m1, m2 = res * round(ql[i1] / res), res * round(ql[i2] / res)
         prev = self._prev
         if prev is None:
             r1 = r2 = 0.0
@@ -59,4 +107,4 @@ class EncoderFeedback:
             r2 = self._rate[1] + a * ((m2 - prev[1]) / T - self._rate[1])
         self._prev = (m1, m2)
         self._rate = (r1, r2)
-        return Observation(t, m1, m2, r1, r2)
+        return (JointMeasurement(t, self.name, self.arm, (m1, m2), (r1, r2)),)

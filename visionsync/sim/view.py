@@ -1,0 +1,69 @@
+"""What a sensor may read of the simulator: one read-only view, refreshed by the runner.
+
+Sensors never hold the plant or ``MjData``; they read joint state through :class:`SimView`
+(one list conversion per physics event, shared by every sensor) and, for a camera, render the
+scene through :meth:`SimView.render_into` — perception code downstream sees only pixels.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import mujoco
+
+from visionsync.errors import SceneError
+from visionsync.sim.plant import Plant
+
+__all__ = ["SimView", "FrameSource"]
+
+
+class FrameSource(Protocol):
+    """Anything that renders the scene's state to an image (a camera's renderer)."""
+
+    def render(self, data: mujoco.MjData) -> object: ...
+
+
+class SimView:
+    """A read-only window on a running plant.
+
+    Attributes:
+        t: simulation time of the current values [s].
+        qpos, qvel: the whole joint state as Python floats (lists; do not modify).
+        model: the compiled scene (its description: names, sizes, cameras).
+    """
+
+    def __init__(self, plant: Plant) -> None:
+        self._plant = plant
+        self.model = plant.model
+        self.t = 0.0
+        self.qpos: list[float] = []
+        self.qvel: list[float] = []
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Read the plant's current state (the runner calls this; a sensor never does)."""
+        d = self._plant.data
+        self.t = d.time
+        self.qpos = d.qpos.tolist()
+        self.qvel = d.qvel.tolist()
+
+    def joint_index(self, arm: str) -> tuple[int, int, int, int]:
+        """(qpos shoulder, qpos elbow, dof shoulder, dof elbow) of ``arm``.
+
+        Raises:
+            SceneError: ``arm`` is not an arm of the run (the arms that are, listed).
+        """
+        h = self._plant.arms.get(arm)
+        if h is None:
+            raise SceneError(f"no arm {arm!r} in the run; arms: {', '.join(self._plant.arms) or 'none'}")
+        return h.qpos[0], h.qpos[1], h.dof[0], h.dof[1]
+
+    def render_into(self, source: FrameSource) -> object:
+        """Render the current state with ``source`` (the only way a sensor sees ``MjData``)."""
+        mujoco.mj_kinematics(self.model, self._plant.data)
+        return source.render(self._plant.data)
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        """Names of the arms in the run."""
+        return tuple(self._plant.arms)
