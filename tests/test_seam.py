@@ -15,7 +15,7 @@ import re
 import numpy as np
 import pytest
 
-from visionsync.config import loads_config
+from visionsync.config import ExperimentConfig, from_dict, to_dict
 from visionsync.control.link import Link
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.errors import ConfigError, SceneError
@@ -141,7 +141,8 @@ def test_ideal_link_delivers_at_once() -> None:
     link = Link(("a", "b"))
     link.post(_msg("b", 0.3), 0.3)
     assert link.latest("a", 0.3).t_capture == 0.3  # type: ignore[union-attr]
-    assert link.lines["a"].sent == link.lines["a"].delivered == 1
+    assert link.counts("a") == {"sent": 1, "dropped": 0, "delivered": 1}
+    assert link.counts("b") == {"sent": 0, "dropped": 0, "delivered": 0}
 
 
 def test_link_missing_policy_extrapolates_with_the_rate() -> None:
@@ -188,17 +189,30 @@ def test_schedule_errors_name_the_rate_and_the_nearest_valid(period: float, phas
         Schedule.build(1e-4, 1e-3, {"cam": (period, phase)})
 
 
-def test_config_rejects_a_sensor_period_off_the_physics_grid() -> None:
-    with pytest.raises(ConfigError, match=r"^feedback.period = 0.00125 s .* nearest valid: 0.0012 s .* 0.0013 s"):
-        loads_config("[feedback]\nperiod = 0.00125\n")
-    with pytest.raises(ConfigError, match=r"^feedback.latency must be >= 0, got -0.01$"):
-        loads_config("[feedback]\nlatency = -0.01\n")
-    with pytest.raises(ConfigError, match=r"^link.loss must be a probability in \[0, 1\], got 2.0$"):
-        loads_config("[link]\nloss = 2.0\n")
-    with pytest.raises(ConfigError, match=r"^estimator.kind must be one of 'passthrough'; got 'magic'$"):
-        loads_config("[estimator]\nkind = 'magic'\n")
-    with pytest.raises(ConfigError, match=r"feedback.latency = 20 s is not shorter than the run \(10 s\)"):
-        loads_config("[feedback]\nlatency = 20.0\n")
+def _load_with(table: str, **values: object) -> object:
+    """The task_space preset through the config loader, with ``values`` set in ``[table]``."""
+    data = to_dict(load_preset("task_space"))
+    data.setdefault(table, {}).update(values)
+    return from_dict(ExperimentConfig, data)
+
+
+@pytest.mark.parametrize(
+    "table, values, msg",
+    [
+        ("feedback", {"period": 0.00125}, r"^feedback.period = 0.00125 s .* valid: 0.0012 s .* 0.0013"),
+        ("feedback", {"latency": -0.01}, r"^feedback.latency must be >= 0, got -0.01$"),
+        ("feedback", {"latency": 20.0}, r"^feedback.latency = 20 s is not shorter than the run \(10 s\)$"),
+        ("link", {"loss": 2.0}, r"^link.loss must be a probability in \[0, 1\], got 2.0$"),
+        ("link", {"delay": -1e-3}, r"^link.delay must be >= 0, got -0.001$"),
+        ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
+        ("estimator", {"kind": "magic"}, r"^estimator.kind must be one of 'passthrough'; got 'magic'$"),
+    ],
+)
+def test_config_rejects_bad_sensor_link_and_estimator_values(
+    table: str, values: dict[str, object], msg: str
+) -> None:
+    with pytest.raises(ConfigError, match=msg):
+        _load_with(table, **values)
 
 
 # ------------------------------------------------------------------ joint sensors

@@ -1,26 +1,13 @@
-"""Timestamped values passed between layers: sensor observations and controller messages."""
+"""Timestamped messages between the two decentralized controllers.
+
+What sensors measure is in :mod:`visionsync.measurements`.
+"""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-__all__ = ["Observation", "SyncMessage"]
-
-
-class Observation(NamedTuple):
-    """What one arm's controller measures of its own arm at one instant.
-
-    Attributes:
-        t: capture time [s].
-        q1, q2: joint angles [rad].
-        q1_dot, q2_dot: joint rates [rad/s].
-    """
-
-    t: float
-    q1: float
-    q2: float
-    q1_dot: float
-    q2_dot: float
+__all__ = ["SyncMessage"]
 
 
 class SyncMessage(NamedTuple):

@@ -31,6 +31,7 @@ import math
 from typing import NamedTuple, Protocol
 
 from visionsync.control.coupling import CrossCoupling, NoCoupling
+from visionsync.control.robust import NoRobust
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.errors import ConfigError
 from visionsync.gains import Mat2, is_zero
@@ -38,6 +39,8 @@ from visionsync.measurements import ArmState
 from visionsync.messages import SyncMessage
 
 __all__ = ["ArmController", "ControllerState"]
+
+_ZERO2 = (0.0, 0.0)
 
 
 class Surface(Protocol):
@@ -140,6 +143,7 @@ class ArmController:
         self._rot = (math.cos(heading), math.sin(heading))
         self._rotate = surface.space == "task" and heading != 0.0
         self._k_eps_active = coupling.active and not is_zero(coupling.k_eps)
+        self._robust_active = not isinstance(robust, NoRobust)
         self._state: ArmState | None = None
         self._now = 0.0
         self._err: tuple[float, ...] = ()
@@ -216,9 +220,14 @@ class ArmController:
         y1, y2 = self.model.rows(q1, q2, w1, w2, qr1, qr2, qrr1, qrr2)
         th = self.adaptation.theta_hat
         K0, K1, K2, K3 = self.k_d
-        r1, r2 = self.robust(s1, s2)
-        tau1 = _dot(y1, th) - (K0 * s1 + K1 * s2) + r1  # (3.22) / (4.5)
-        tau2 = _dot(y2, th) - (K2 * s1 + K3 * s2) + r2
+        r1, r2 = self.robust(s1, s2) if self._robust_active else _ZERO2
+        if len(th) == 3:  # Y Θ̂ unrolled for the three-parameter model (the hot path)
+            yt1 = y1[0] * th[0] + y1[1] * th[1] + y1[2] * th[2]
+            yt2 = y2[0] * th[0] + y2[1] * th[1] + y2[2] * th[2]
+        else:
+            yt1, yt2 = _dot(y1, th), _dot(y2, th)
+        tau1 = yt1 - (K0 * s1 + K1 * s2) + r1  # (3.22) / (4.5)
+        tau2 = yt2 - (K2 * s1 + K3 * s2) + r2
         if self._k_eps_active:
             C0, C1, C2, C3 = cp.k_eps
             c1, c2 = self.surface.to_torque(st, -(C0 * eps1 + C1 * eps2), -(C2 * eps1 + C3 * eps2))

@@ -67,6 +67,17 @@ class Link:
         self._latest: dict[str, SyncMessage | None] = {e: None for e in self.endpoints}
         self._index = {e: float(i) for i, e in enumerate(self.endpoints)}
         self.log: list[float] | None = None
+        self._others = {s: tuple(e for e in self.endpoints if e != s) for s in self.endpoints}
+        self._posted = 0  # messages posted on an ideal link (each reaches every other endpoint)
+        self._own = dict.fromkeys(self.endpoints, 0)  # of those, posted by each endpoint
+
+    def counts(self, receiver: str) -> dict[str, int]:
+        """Messages sent to, dropped on the way to and delivered to ``receiver``."""
+        ln = self.lines[receiver]
+        if self._ideal:
+            n = self._posted - self._own[receiver]
+            return {"sent": n, "dropped": 0, "delivered": n}
+        return {"sent": ln.sent, "dropped": ln.dropped, "delivered": ln.delivered}
 
     @property
     def delay(self) -> float:
@@ -75,16 +86,17 @@ class Link:
 
     def post(self, msg: SyncMessage, t_sent: float) -> None:
         """Send ``msg`` from ``msg.sender`` at ``t_sent`` [s] to every other endpoint."""
-        for e in self.endpoints:
-            if e != msg.sender:
-                if self._ideal:  # arrives at once: the identity line, without its queue
-                    self.lines[e].sent += 1
-                    self.lines[e].delivered += 1
-                    best = self._latest[e]
-                    if best is None or msg.t_capture >= best.t_capture:
-                        self._latest[e] = msg
-                else:
-                    self.lines[e].post(msg, t_sent)
+        if self._ideal:  # arrives at once: the identity line, without its queue
+            latest = self._latest
+            for e in self._others[msg.sender]:
+                best = latest[e]
+                if best is None or msg[1] >= best[1]:
+                    latest[e] = msg
+            self._posted += 1
+            self._own[msg[0]] += 1
+            return
+        for e in self._others[msg.sender]:
+            self.lines[e].post(msg, t_sent)
 
     def latest(self, receiver: str, t: float) -> SyncMessage | None:
         """The peer message ``receiver`` acts on at ``t`` [s]; None before the first arrives."""

@@ -37,6 +37,11 @@ class Estimator(Protocol):
         """The arm's state for the controller at ``t``; None before the first measurement."""
 
 
+#: ``tuple.__new__`` builds a NamedTuple without its Python-level ``__new__`` (half the cost on
+#: the 1 kHz path; the fields are positional, in declaration order).
+_new = tuple.__new__
+
+
 class PassThrough:
     """The newest joint measurement, as it is: what the controllers saw before estimators.
 
@@ -45,6 +50,10 @@ class PassThrough:
     finite rates keeps the previous rates. ``x``/``x_dot`` are left to the controller (computed from ``q``).
     """
 
+    #: ``predict`` is a no-op (the runner skips it); no ``x``/``x_dot`` is ever given.
+    predicts = False
+    gives_x = False
+
     def __init__(self) -> None:
         self._state: ArmState | None = None
 
@@ -52,16 +61,16 @@ class PassThrough:
         return None
 
     def update(self, m: Measurement) -> None:
-        if not isinstance(m, JointMeasurement) or m.q is None:
+        if type(m) is not JointMeasurement or m[3] is None:
             return
-        q1, q2 = m.q
+        q1, q2 = m[3]
         if not (isfinite(q1) and isfinite(q2)):  # a NaN is a missing value, never a state
             return
-        prev = self._state
-        q_dot = m.q_dot
+        q_dot = m[4]
         if q_dot is None or not (isfinite(q_dot[0]) and isfinite(q_dot[1])):
+            prev = self._state
             q_dot = prev.q_dot if prev is not None else (0.0, 0.0)
-        self._state = ArmState(m.t, m.q, q_dot)
+        self._state = _new(ArmState, (m[0], m[3], q_dot, None, None))
 
     def state(self, t: float) -> ArmState | None:
         return self._state

@@ -85,12 +85,9 @@ def control_channels(exp: Experiment) -> list[Channel]:
           Channel("qvel", (m.nv,), "rad/s or m/s")]
     for a in exp.arms:
         P = a.config.name
-        ch += [
-            Channel(f"{P}/q_meas", (2,), "rad"),
-            Channel(f"{P}/q_dot_meas", (2,), "rad/s"),
-            Channel(f"{P}/x_est", (2,), "m"),
-            Channel(f"{P}/x_dot_est", (2,), "m/s"),
-        ]
+        ch += [Channel(f"{P}/q_meas", (2,), "rad"), Channel(f"{P}/q_dot_meas", (2,), "rad/s")]
+        if _gives_x(a.estimator):
+            ch += [Channel(f"{P}/x_est", (2,), "m"), Channel(f"{P}/x_dot_est", (2,), "m/s")]
         ch += [Channel(f"{P}/{n}", (w,) if w > 1 else (), u) for n, w, u in _CONTROLLER]
         ch.append(Channel(f"{P}/theta_hat", (a.model.n_params,), "mixed (Θ layout)"))
     if exp.plant.coupled:
@@ -102,6 +99,11 @@ def control_channels(exp: Experiment) -> list[Channel]:
 
 
 _NAN2 = (math.nan, math.nan)
+
+
+def _gives_x(est: Any) -> bool:
+    """Whether an estimator may give the end effector (recorded as ``P/x_est``, ``P/x_dot_est``)."""
+    return bool(getattr(est, "gives_x", True))
 
 
 def simulate(exp: Experiment, progress: bool = False) -> RunResult:
@@ -178,10 +180,18 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         (*sched.sensors[s.key], s.sensor.sample, s.line, [ests[i] for i in s.arms], s.line.ideal)
         for s in exp.sensors
     ]
-    lines = [(s.line, [ests[i] for i in s.arms]) for s in exp.sensors if not s.line.ideal]
+    # The hot path's view of the sensors: bound methods, split by whether a latency applies.
+    direct = [(*sched.sensors[s.key], s.sensor.sample, tuple(ests[i].update for i in s.arms))
+              for s in exp.sensors if s.line.ideal]
+    delayed = [(*sched.sensors[s.key], s.sensor.sample, s.line.post)
+               for s in exp.sensors if not s.line.ideal]
+    arrivals = [(s.line.deliver, tuple(ests[i].update for i in s.arms))
+                for s in exp.sensors if not s.line.ideal]
     aligned = sched.aligned
+    predicting = [e for e in ests if getattr(e, "predicts", True)]
+    state_of = [e.state for e in ests]
+    gives_x = [_gives_x(e) for e in ests]
     states: list[ArmState | None] = [None] * n_arms
-    taus: list[tuple[float, float]] = [(0.0, 0.0)] * n_arms
     step = mujoco.mj_step
     nan_ctrl = (math.nan,) * 15
     k = 0
@@ -194,32 +204,43 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
             ql, vl = view.qpos, view.qvel
             if not math.isfinite(sum(ql) + sum(vl)):
                 failure = FloatingPointError(f"non-finite state of {_nonfinite(ql, vl, idx, names)}")
-                ran = [False] * n_arms
+                ran: list[int] = []
                 states = [None] * n_arms
             else:
-                ran = []
-                _sample_due(sensors, n, t, view)
-                for line, receivers in lines:
-                    for meas in line.deliver(t):
-                        for est in receivers:
-                            est.update(meas)
-                for i in range(n_arms):
-                    est = ests[i]
+                for period, phase, sample_fn, updates in direct:  # sensors without latency
+                    if n >= phase and not (n - phase) % period:
+                        for meas in sample_fn(t, view):
+                            for update in updates:
+                                update(meas)
+                for period, phase, sample_fn, send in delayed:  # sensors with latency
+                    if n >= phase and not (n - phase) % period:
+                        for meas in sample_fn(t, view):
+                            send(meas, t)
+                for deliver, updates in arrivals:
+                    for meas in deliver(t):
+                        for update in updates:
+                            update(meas)
+                for est in predicting:
                     est.predict(t)
-                    st = states[i] = est.state(t)
+                for i in range(n_arms):
+                    st = states[i] = state_of[i](t)
                     if st is not None:
                         post(measure[i](st, t), t)
                 for i in range(n_arms):
-                    if states[i] is None:
-                        taus[i] = (0.0, 0.0)
+                    a1, a2 = acts[i]
+                    if states[i] is None:  # nothing measured yet: no torque
+                        ctrl[a1] = ctrl[a2] = 0.0
                         continue
-                    tau1, tau2 = taus[i] = torque[i](latest(names[i], t), dt)
-                    ran.append(i)
+                    tau1, tau2 = torque[i](latest(names[i], t), dt)
                     if not (abs(tau1) <= torque_limit and abs(tau2) <= torque_limit):
                         failure = _torque_failure(names[i], tau1, tau2, torque_limit, states[i], ctrls[i])
+                        ran = [j for j in range(i + 1) if states[j] is not None]
                         break
+                    ctrl[a1] = tau1
+                    ctrl[a2] = tau2
             if failure is not None:
-                _failure_row(buf, t, ql, vl, states, ctrls, ran, coupled and _coupled_sample(plant, names))
+                _failure_row(buf, t, ql, vl, states, ctrls, ran, gives_x,
+                             coupled and _coupled_sample(plant, names))
                 raise failure
             if k % rec_every == 0:
                 buf.append(t)
@@ -229,21 +250,19 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                     st = states[i]
                     c = ctrls[i]
                     if st is None:
-                        buf.extend(_NAN2 * 4)
+                        buf.extend(_NAN2 * (4 if gives_x[i] else 2))
                         buf.extend(nan_ctrl)
                         buf.extend((math.nan,) * c.model.n_params)
                         continue
-                    buf.extend(st.q)
-                    buf.extend(st.q_dot)
-                    buf.extend(st.x or _NAN2)
-                    buf.extend(st.x_dot or _NAN2)
+                    buf.extend(st[1])
+                    buf.extend(st[2])
+                    if gives_x[i]:
+                        buf.extend(st[3] or _NAN2)
+                        buf.extend(st[4] or _NAN2)
                     buf.extend(c.raw_state or nan_ctrl)
                     buf.extend(c.theta_used)
                 if coupled:
                     buf.extend(_coupled_sample(plant, names))
-            for i in range(n_arms):
-                a1, a2 = acts[i]
-                ctrl[a1], ctrl[a2] = taus[i]
             if k == n_ticks:
                 break
             if aligned:
@@ -257,7 +276,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         message = f"stopped at t = {d.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
         if failure is None:  # raised inside a controller (a singular Jacobian): record the tick
-            _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [],
+            _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [], gives_x,
                          coupled and _coupled_sample(plant, names))
     finally:
         if bar is not None:
@@ -278,10 +297,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         "scene": str(plant.path),
         "coupled": plant.coupled,
         "ticks": k,
-        "link": {
-            e: {"sent": ln.sent, "dropped": ln.dropped, "delivered": ln.delivered}
-            for e, ln in link.lines.items()
-        },
+        "link": {e: link.counts(e) for e in link.endpoints},
         "sensors": {
             s.sensor.name: {"sent": s.line.sent, "dropped": s.line.dropped, "in_flight": s.line.in_flight}
             for s in exp.sensors
@@ -317,7 +333,7 @@ def _advance(m: Any, d: Any, sched: Any, n: int, end: int, sensors: list[Any], v
 
 def _failure_row(
     buf: list[float], t: float, ql: list[float], vl: list[float], states: list[ArmState | None],
-    ctrls: list[Any], ran: list[int], extras: tuple[float, ...] | bool,
+    ctrls: list[Any], ran: list[int], gives_x: list[bool], extras: tuple[float, ...] | bool,
 ) -> None:
     """The row of the tick that stopped a run: the state as it was, the controllers that ran
     this tick with what they computed (the runaway torque included), NaN for the others."""
@@ -327,12 +343,13 @@ def _failure_row(
     for i, c in enumerate(ctrls):
         st = states[i]
         if st is None:
-            buf.extend(_NAN2 * 4)
+            buf.extend(_NAN2 * (4 if gives_x[i] else 2))
         else:
             buf.extend(st.q)
             buf.extend(st.q_dot)
-            buf.extend(st.x or _NAN2)
-            buf.extend(st.x_dot or _NAN2)
+            if gives_x[i]:
+                buf.extend(st.x or _NAN2)
+                buf.extend(st.x_dot or _NAN2)
         if i in ran and c.raw_state is not None:
             buf.extend(c.raw_state)
             buf.extend(c.theta_used)

@@ -21,11 +21,11 @@ from visionsync.perception.detect import ArucoMarkerDetector, MarkerDetection
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pose import PointMeasurement, measure_markers
 
-__all__ = ["Observation", "MarkerPipeline"]
+__all__ = ["FrameObservation", "MarkerPipeline"]
 
 
 @dataclass(frozen=True)
-class Observation:
+class FrameObservation:
     """What one frame gave through one camera model.
 
     Attributes:
@@ -66,9 +66,9 @@ class MarkerPipeline:
         """The ideal pinhole the detections and measurements refer to."""
         return self.rectifier.pinhole
 
-    def observe(self, frame: NDArray[np.uint8], t_capture: float) -> Observation:
+    def observe(self, frame: NDArray[np.uint8], t_capture: float) -> FrameObservation:
         """Measure every tracked point in one (distorted) frame of the camera."""
         image = self.rectifier.rectify(frame)
         dets = self.detector.detect(image)
         meas = measure_markers(self.layout, self.camera, dets, t_capture, pnp=self.pnp)
-        return Observation(image, self.camera, dets, meas)
+        return FrameObservation(image, self.camera, dets, meas)

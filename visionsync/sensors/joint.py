@@ -21,6 +21,10 @@ __all__ = ["Sensor", "IdealSensor", "EncoderSensor", "SENSOR_KINDS"]
 SENSOR_KINDS = ("ideal", "encoder")
 
 
+#: NamedTuple construction without its Python-level ``__new__`` (the encoder runs every tick).
+_new = tuple.__new__
+
+
 class Sensor(Protocol):
     """What the runner asks of every sensor.
 
@@ -107,4 +111,4 @@ class EncoderSensor(_JointSensor):
             r2 = self._rate[1] + a * ((m2 - prev[1]) / T - self._rate[1])
         self._prev = (m1, m2)
         self._rate = (r1, r2)
-        return (JointMeasurement(t, self.name, self.arm, (m1, m2), (r1, r2)),)
+        return (_new(JointMeasurement, (t, self.name, self.arm, (m1, m2), (r1, r2))),)

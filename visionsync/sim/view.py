@@ -34,6 +34,8 @@ class SimView:
 
     def __init__(self, plant: Plant) -> None:
         self._plant = plant
+        self._data = plant.data
+        self._qpos_array, self._qvel_array = plant.data.qpos, plant.data.qvel
         self.model = plant.model
         self.t = 0.0
         self.qpos: list[float] = []
@@ -42,10 +44,9 @@ class SimView:
 
     def refresh(self) -> None:
         """Read the plant's current state (the runner calls this; a sensor never does)."""
-        d = self._plant.data
-        self.t = d.time
-        self.qpos = d.qpos.tolist()
-        self.qvel = d.qvel.tolist()
+        self.t = self._data.time
+        self.qpos = self._qpos_array.tolist()
+        self.qvel = self._qvel_array.tolist()
 
     def joint_index(self, arm: str) -> tuple[int, int, int, int]:
         """(qpos shoulder, qpos elbow, dof shoulder, dof elbow) of ``arm``.

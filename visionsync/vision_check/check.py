@@ -30,10 +30,10 @@ from visionsync.geometry.camera import CameraModel, camera_names
 from visionsync.perception.detect import ArucoMarkerDetector, BlobDetector
 from visionsync.perception.edges import corner_offsets, edge_offsets
 from visionsync.perception.markers import ArmFrame, MarkerLayout
-from visionsync.perception.pipeline import MarkerPipeline, Observation
+from visionsync.perception.pipeline import MarkerPipeline, FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse, joint_angles_from_points, measure_blobs
 from visionsync.plots.overlay import draw_overlay
-from visionsync.rendering.render import FrameRenderer, RenderSettings
+from visionsync.rendering.render import FrameRenderer, RenderSettings, check_offscreen_size
 from visionsync.sensors.camera_setup import CameraSetup, camera_renderer, camera_setup
 from visionsync.sim.markers import BLOB_GROUP
 from visionsync.sim.plant import Plant
@@ -96,6 +96,8 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
         if c not in available:
             raise ConfigError(f"unknown camera {c!r} in scene {cfg.scene!r}; available cameras: "
                               f"{', '.join(available)}")
+    for cc in cam_cfgs:  # before any image-sized map or buffer is allocated
+        check_offscreen_size(m, cc.width, cc.height)
     scene_name = Path(cfg.scene).stem
     setups: dict[str, CameraSetup] = {}
     for cc in cam_cfgs:
@@ -148,7 +150,7 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
                 cam, setup, pipe = cams[c], setups[c], chosen[c]
                 frame = r.render(d)
                 # One pipeline, run once per camera model on the same frame.
-                obs: dict[str, Observation] = {
+                obs: dict[str, FrameObservation] = {
                     lab: (pipes[c][lab].observe(frame, t_capture)) for lab in setup.models
                 }
                 own, ref = obs[setup.chosen], obs["truth"]
