@@ -243,3 +243,54 @@ def test_check_task_trajectory_singularity_margin(end: tuple[float, float], whic
     t_prev = t - 4.0 / 2000
     q_prev = kin.ik(np.array(path.evaluate(t_prev)[:2]), sign)
     assert abs(math.sin(q_prev[1])) >= margin - 1e-3
+
+
+# ------------------------------------------------------------------ singularities between samples
+def _between_samples(touch: float, sign: float, n: int = 2001, duration: float = 2.0) -> Sinusoid:
+    """A periodic path along x whose every extreme falls midway between two of the n samples.
+
+    Period 20 samples: extremes at t = (10.5 + 20 k) dt, where the samples sit at ±dt/2, a phase
+    of ±0.157 rad away. ``sign`` +1: the maxima reach |x| = ``touch``; -1: the minima do.
+    """
+    dt = duration / (n - 1)
+    omega = 2 * math.pi / (20 * dt)
+    amp = 0.5
+    phase = math.pi / 2 - omega * 10.5 * dt  # a maximum of sin at the first midpoint
+    return Sinusoid((sign * amp, 0.0), omega, phase, (touch - sign * amp, 0.0))
+
+
+def _sampled_min_abs_sin_q2(path: Sinusoid, kin: PlanarKinematics, n: int = 2001,
+                            duration: float = 2.0) -> float:
+    x, _, _ = sample(path, np.linspace(0.0, duration, n))
+    c = (np.sum(x * x, axis=1) - kin.l1**2 - kin.l2**2) / (2 * kin.l1 * kin.l2)
+    return float(np.sqrt(np.min(1 - c * c)))
+
+
+@pytest.mark.parametrize(
+    ("touch", "sign", "margin", "expect"),
+    [
+        (2.1999, 1.0, 0.05, r"\|sin q2\| = 0\.019\d < singularity margin 0\.05"),  # inside the margin
+        (2.2, 1.0, 0.05, r"(out of reach|\|sin q2\| = 0\.0000 < singularity margin)"),  # touches
+        (2.201, 1.0, 0.05, r"point \(2\.2010, 0\.0000\) m is out of reach"),  # 1 mm beyond reach
+        (0.2, -1.0, 0.02, r"(out of reach|\|sin q2\| = 0\.0000 < singularity margin 0\.02)"),  # folded
+    ],
+)
+def test_a_singularity_between_two_samples_is_found(
+    touch: float, sign: float, margin: float, expect: str
+) -> None:
+    """Every one of the 2001 samples is clear of the margin; the path between them is not."""
+    kin = PlanarKinematics(TABLE_3_1.l1, TABLE_3_1.l2)  # reach 0.2 .. 2.2 m
+    path = _between_samples(touch, sign)
+    if touch <= 2.2:
+        assert _sampled_min_abs_sin_q2(path, kin) > 2 * margin  # the samples alone pass
+    with pytest.raises(TrajectoryError, match=rf"^arm 'a' at t = [0-9.]+ s: .*{expect}") as info:
+        check_task_trajectory(path, kin, arm="a", elbow="up", duration=2.0, min_abs_sin_q2=margin)
+    t = float(_T_MSG.search(str(info.value)).group(1))  # type: ignore[union-attr]
+    assert abs(t - 10.5 * 0.001) < 0.001  # the first extreme, between samples 10 and 11
+
+
+def test_a_path_that_stays_clear_between_samples_passes() -> None:
+    """The same periodic path, its peaks 1 mm short of full stretch: |sin q2| >= 0.0605 > 0.05."""
+    kin = PlanarKinematics(TABLE_3_1.l1, TABLE_3_1.l2)
+    check_task_trajectory(_between_samples(2.199, 1.0), kin, arm="a", elbow="up", duration=2.0,
+                          min_abs_sin_q2=0.05)

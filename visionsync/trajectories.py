@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize_scalar
 
 from visionsync.dynamics.arm import Elbow, PlanarKinematics
 from visionsync.errors import ConfigError, TrajectoryError
@@ -187,29 +188,86 @@ def check_task_trajectory(
     min_abs_sin_q2: float,
     n_samples: int = 2001,
 ) -> float:
-    """Check that a task-space path is reachable and clear of singularities throughout.
+    """Check that a task-space path is reachable and clear of singularities at every instant.
+
+    The measure is g(t) = sin² q2 = 1 − c(t)², with c = cos q2 = (|x|² − l1² − l2²) / (2 l1 l2)
+    by the law of cosines; g < 0 means out of reach, and the margin requires g ≥ m². g is
+    sampled at ``n_samples`` instants, and every stretch where it may dip between two samples is
+    refined by a bounded scalar minimisation: around each sampled local minimum, and in every
+    interval where the analytic rate ġ = −2 c ċ, ċ = x·ẋ / (l1 l2), turns from falling to rising
+    (a minimum inside the interval even when neither sample shows it). A periodic path whose
+    closest approach falls between two samples is caught; only a path that passes a singularity
+    and turns back more than once between two samples could slip through, which needs a
+    frequency near the sampling rate (raise ``n_samples`` for such paths).
 
     The elbow branch is chosen at t = 0 from ``elbow`` and kept (q2 cannot change sign without
     passing a singularity). Returns the sign of q2 on that branch.
 
     Raises:
-        TrajectoryError: naming the arm, the first offending time and the configuration.
+        TrajectoryError: naming the arm, the earliest offending time found and the configuration.
     """
     times = np.linspace(0.0, duration, n_samples)
-    x, _, _ = sample(traj, times)
+    x, v, _ = sample(traj, times)
     sign = kinematics.elbow_sign(x[0], elbow)
-    for t, xi in zip(times, x):
-        try:
-            q = kinematics.ik(xi, sign)
-        except TrajectoryError as exc:
-            raise TrajectoryError(f"arm {arm!r} at t = {t:.3f} s: {exc}") from None
-        if abs(math.sin(q[1])) < min_abs_sin_q2:
-            raise TrajectoryError(
-                f"arm {arm!r} at t = {t:.3f} s: x_d = ({xi[0]:.4f}, {xi[1]:.4f}) m needs "
-                f"q = ({math.degrees(q[0]):.2f}, {math.degrees(q[1]):.2f}) deg, "
-                f"|sin q2| = {abs(math.sin(q[1])):.4f} < singularity margin {min_abs_sin_q2}"
-            )
+    l1, l2 = kinematics.l1, kinematics.l2
+    margin2 = min_abs_sin_q2 * min_abs_sin_q2
+
+    def measure(t: float) -> float:
+        p = traj.evaluate(t)
+        c = (p[0] * p[0] + p[1] * p[1] - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+        return 1.0 - c * c
+
+    c = (np.einsum("ij,ij->i", x, x) - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    g = 1.0 - c * c
+    g_dot = -2.0 * c * np.einsum("ij,ij->i", x, v) / (l1 * l2)
+    bad = np.flatnonzero(g < margin2)
+    first = times[bad[0]] if bad.size else math.inf
+    for lo, hi in _dips(times, g, g_dot):
+        if times[lo] >= first:
+            break
+        res = minimize_scalar(measure, bounds=(times[lo], times[hi]), method="bounded",
+                              options={"xatol": 1e-9 * max(duration, 1.0)})
+        t_min = float(res.x)
+        if measure(t_min) < margin2 and t_min < first:
+            first = t_min
+    if math.isfinite(first):
+        _raise_at(traj, kinematics, float(first), sign, arm, min_abs_sin_q2)
     return sign
+
+
+def _dips(times: NDArray[np.float64], g: NDArray[np.float64], g_dot: NDArray[np.float64]
+          ) -> list[tuple[int, int]]:
+    """Sample index brackets, in time order, that may hold a minimum of g between samples."""
+    n = g.size
+    if n < 2:
+        return []
+    out: set[tuple[int, int]] = set()
+    # Sampled local minima (an endpoint counts when g rises away from it), bracketed by their
+    # neighbours; a flat stretch holds no minimum the samples miss.
+    left = np.r_[True, g[1:-1] <= g[:-2], True] if n > 2 else np.array([True, True])
+    right = np.r_[g[:-1] <= g[1:], True]
+    flat = np.r_[False, (g[1:-1] == g[:-2]) & (g[1:-1] == g[2:]), False] if n > 2 else np.zeros(n, bool)
+    for i in np.flatnonzero(left & right & ~flat):
+        out.add((max(int(i) - 1, 0), min(int(i) + 1, n - 1)))
+    # Intervals where the analytic rate turns from falling to rising.
+    for i in np.flatnonzero((g_dot[:-1] < 0.0) & (g_dot[1:] > 0.0)):
+        out.add((int(i), int(i) + 1))
+    return sorted(out)
+
+
+def _raise_at(traj: Trajectory, kinematics: PlanarKinematics, t: float, sign: float, arm: str,
+              min_abs_sin_q2: float) -> None:
+    p = traj.evaluate(t)
+    xi = np.array(p[:2])
+    try:
+        q = kinematics.ik(xi, sign)
+    except TrajectoryError as exc:
+        raise TrajectoryError(f"arm {arm!r} at t = {t:.3f} s: {exc}") from None
+    raise TrajectoryError(
+        f"arm {arm!r} at t = {t:.3f} s: x_d = ({xi[0]:.4f}, {xi[1]:.4f}) m needs "
+        f"q = ({math.degrees(q[0]):.2f}, {math.degrees(q[1]):.2f}) deg, "
+        f"|sin q2| = {abs(math.sin(q[1])):.4f} < singularity margin {min_abs_sin_q2}"
+    )
 
 
 def joint_trajectory_of(
