@@ -111,7 +111,7 @@ BAD = {
     # unknown keys: the message lists the valid ones
     "unknown_top_key": (
         _set("nme", "x"),
-        r"^unknown key 'nme'; valid keys: arms, controller, description, duration, estimator, feedback, link, "
+        r"^unknown key 'nme'; valid keys: arms, cameras, controller, description, duration, estimator, feedback, link, "
         r"name, object, scene, seed, timing$",
     ),
     "unknown_nested_key": (
@@ -121,7 +121,7 @@ BAD = {
     ),
     "unknown_arm_key": (
         _set("arms.0.elbw", "up"),
-        r"^unknown key 'elbw' in \[arms\[arm\]\]; valid keys: elbow, ",
+        r"^unknown key 'elbw' in \[arms\[arm\]\]; valid keys: base_error, elbow, ",
     ),
     # wrong types
     "string_for_number": (_set("duration", "ten"), r"^duration must be a number, got 'ten'$"),

@@ -205,7 +205,12 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"loss": 2.0}, r"^link.loss must be a probability in \[0, 1\], got 2.0$"),
         ("link", {"delay": -1e-3}, r"^link.delay must be >= 0, got -0.001$"),
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
-        ("estimator", {"kind": "magic"}, r"^estimator.kind must be one of 'passthrough'; got 'magic'$"),
+        ("estimator", {"kind": "magic"},
+         r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference'; got 'magic'$"),
+        ("estimator", {"kind": "kalman"}, r"^estimator.kind 'kalman' filters camera points; feedback 'ideal'"),
+        ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),
+        ("feedback", {"kind": "radar"},
+         r"^feedback.kind must be one of 'ideal', 'encoder', 'vision', 'vision_only', 'fused'; got 'radar'$"),
     ],
 )
 def test_config_rejects_bad_sensor_link_and_estimator_values(

@@ -23,7 +23,7 @@ import tomli_w
 from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
 from visionsync.inputs import read_text
-from visionsync.schedule import Schedule
+from visionsync.schedule import Schedule, steps_of
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -38,6 +38,10 @@ __all__ = [
     "ControllerConfig",
     "FeedbackConfig",
     "EstimatorConfig",
+    "LoopCameraConfig",
+    "FEEDBACK_KINDS",
+    "CAMERA_FEEDBACK",
+    "subframe_offsets",
     "TrajectoryConfig",
     "ObjectConfig",
     "ArmConfig",
@@ -140,15 +144,30 @@ class ControllerConfig:
     coupling: CouplingConfig = CouplingConfig()
 
 
+#: Feedback modes: what each controller measures of its arm.
+FEEDBACK_KINDS = ("ideal", "encoder", "vision", "vision_only", "fused")
+#: Modes that need the ``[[cameras]]`` of the loop.
+CAMERA_FEEDBACK = ("vision", "vision_only", "fused")
+
+
 @dataclass(frozen=True)
 class FeedbackConfig:
-    """Joint feedback: ``ideal`` (true state) or ``encoder`` (quantized, filtered derivative).
+    """What each controller measures of its own arm.
 
-    One joint sensor per arm samples every ``period`` s (0: the control period) from ``phase``
-    and its measurements reach the arm's estimator ``latency`` s after capture.
+    * ``ideal`` — the true joint state (the reference);
+    * ``encoder`` — quantized joint angles with a filtered difference for the rates; positions
+      in the task frame come from the hand-measured base poses (``arms[].base_error``);
+    * ``vision`` — the cameras give the end effectors' world positions (tracking and
+      synchronization errors), the encoders the joint angles the model needs;
+    * ``vision_only`` — the joint angles too come from the elbow and end-effector markers;
+    * ``fused`` — encoder kinematics every tick (fast, biased by the hand-measured base pose)
+      and the cameras (slow, late, unbiased) in one filter that also estimates the bias.
+
+    The joint sensor of each arm (encoders, or the ideal one) samples every ``period`` s (0: the
+    control period) from ``phase``; its measurements reach the estimator ``latency`` s later.
     """
 
-    kind: Literal["ideal", "encoder"] = "ideal"
+    kind: Literal["ideal", "encoder", "vision", "vision_only", "fused"] = "ideal"
     counts_per_rev: int = field(default=1 << 19, metadata=_meta("encoder counts", positive=True))
     velocity_cutoff_hz: float = field(default=200.0, metadata=_meta("rate filter [Hz]", positive=True))
     period: float = field(default=0.0, metadata=_meta("sampling period [s]; 0: control period", nonneg=True))
@@ -160,10 +179,31 @@ class FeedbackConfig:
 class EstimatorConfig:
     """How each arm's controller turns delivered measurements into its state.
 
-    ``passthrough``: the newest joint measurement as it is (hold last when one is missing).
+    * ``passthrough`` — the newest joint measurement as it is (hold last when one is missing);
+      joint feedback only;
+    * ``kalman`` — a Kalman filter per tracked camera point (``model`` ``cv``: constant
+      velocity, ``ca``: constant acceleration; white-noise spectral density ``q`` [m²/s³ or
+      m²/s⁵]), predicted to the control time (latency compensation), late measurements
+      re-filtered from a ``window`` [s] of history, outliers gated at the chi-square
+      probability ``gate``; a point that coasts longer than ``max_coast`` [s] is lost and
+      ``fallback`` acts (``encoder``: joint kinematics; ``hold``: last estimate; ``stop``: the run
+      stops with its cause);
+    * ``finite_difference`` — the baseline: newest camera point, its rate by a backward
+      difference through a first-order low-pass of ``cutoff_hz``.
+
+    ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
     """
 
-    kind: Literal["passthrough"] = "passthrough"
+    kind: Literal["passthrough", "kalman", "finite_difference"] = "passthrough"
+    model: Literal["cv", "ca"] = "cv"
+    q: float = field(default=1.0, metadata=_meta("white-noise spectral density", positive=True))
+    sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
+    window: float = field(default=0.5, metadata=_meta("history for late measurements [s]", positive=True))
+    max_coast: float = field(default=0.25, metadata=_meta("coasting before lost [s]", positive=True))
+    gate: float = field(default=0.9999, metadata=_meta("chi-square gate probability", probability=True))
+    fallback: Literal["encoder", "hold", "stop"] = "encoder"
+    cutoff_hz: float = field(default=5.0, metadata=_meta("baseline low-pass [Hz]", positive=True))
+    q_bias: float = field(default=1e-10, metadata=_meta("fused: bias random walk [m²/s]", positive=True))
 
 
 @dataclass(frozen=True)
@@ -238,6 +278,107 @@ class ArmConfig:
     elbow: Literal["up", "down"] = "up"
     q0_offset_deg: Vector = (0.0, 0.0)
     q_dot0: Vector = (0.0, 0.0)
+    #: Error of the hand-measured base pose (x [m], y [m], heading [deg], task frame): where the
+    #: ``encoder`` and ``fused`` modes believe the base is when they place the arm's path.
+    base_error: Vector = (0.0, 0.0, 0.0)
+
+
+# ------------------------------------------------------------------ cameras
+#: Where a camera model may come from (besides the path of a calibration file).
+CAMERA_MODEL_SOURCES = ("auto", "truth", "calibration")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One scene camera as the vision pipeline renders and models it.
+
+    The lens distortion travels with the camera: every frame of the camera is rendered through
+    it (``DistortingRenderer``), and the ground-truth model carries the same coefficients.
+
+    Attributes:
+        name: camera name in the scene.
+        width: image width [px].
+        height: image height [px].
+        shadows: render shadows (slow on a CPU).
+        distortion: OpenCV lens distortion (k1, k2, p1, p2, k3) of the rendered frames, shape (5,),
+            dimensionless; zeros for MuJoCo's ideal pinhole.
+        model: where the pipeline's camera model comes from: ``"truth"`` (MuJoCo's camera with
+            ``distortion``), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which must
+            exist), ``"auto"`` (that file when present, else truth) or the path of a calibration
+            file.
+    """
+
+    name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))
+    width: int = field(default=640, metadata=_meta("image width [px]", positive=True))
+    height: int = field(default=480, metadata=_meta("image height [px]", positive=True))
+    shadows: bool = False
+    distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
+    model: str = "auto"
+
+    def __post_init__(self) -> None:
+        where = f"cameras[{self.name}]"
+        if not self.name:
+            raise ConfigError("cameras: a camera needs a name")
+        if self.width <= 0 or self.height <= 0:
+            raise ConfigError(f"{where}: width and height must be > 0, got {self.width}x{self.height}")
+        if len(self.distortion) != 5:
+            raise ConfigError(
+                f"{where}.distortion must have 5 entries k1, k2, p1, p2, k3; got {len(self.distortion)}"
+            )
+        if not all(math.isfinite(v) for v in self.distortion):
+            raise ConfigError(f"{where}.distortion must be finite, got {list(self.distortion)}")
+        if not self.model:
+            raise ConfigError(
+                f"{where}.model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or a calibration "
+                "file path; got an empty string"
+            )
+
+    @property
+    def distorted(self) -> bool:
+        """Whether the frames are rendered through a non-ideal lens."""
+        return any(v != 0.0 for v in self.distortion)
+
+
+@dataclass(frozen=True)
+class LoopCameraConfig(CameraConfig):
+    """A camera in the control loop (``[[cameras]]`` of an experiment): a scene camera rendered
+    at its own rate, its measurements late by its processing latency.
+
+    Attributes (besides :class:`CameraConfig`'s):
+        rate: frame rate [Hz]; 1/rate must be a whole number of physics steps.
+        phase: time of the first frame [s].
+        latency: capture to arrival at the controllers [s] (processing + transport), fixed part.
+        jitter: median of an extra log-normal latency [s] (0: none).
+        frame_loss: probability that a frame is lost on the way.
+        pixel_noise: Gaussian noise added to every pixel, σ in grey levels (0–255 scale).
+        exposure: exposure time [s]; > 0 averages ``subframes`` renders over it (motion blur).
+        subframes: renders averaged over an exposure (>= 2 when ``exposure`` > 0).
+    """
+
+    model: str = "truth"
+    rate: float = field(default=60.0, metadata=_meta("frame rate [Hz]", positive=True))
+    phase: float = field(default=0.0, metadata=_meta("first frame [s]", nonneg=True))
+    latency: float = field(default=1.0 / 60.0, metadata=_meta("capture to arrival [s]", nonneg=True))
+    jitter: float = field(default=0.0, metadata=_meta("median extra latency [s]", nonneg=True))
+    frame_loss: float = field(default=0.0, metadata=_meta("frame loss probability", probability=True))
+    pixel_noise: float = field(default=0.0, metadata=_meta("σ [grey levels]", nonneg=True))
+    exposure: float = field(default=0.0, metadata=_meta("exposure [s]", nonneg=True))
+    subframes: int = field(default=4, metadata=_meta("renders per exposure", positive=True))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.exposure > 0 and self.subframes < 2:
+            raise ConfigError(f"cameras[{self.name}].subframes must be >= 2 with an exposure, got {self.subframes}")
+        if self.exposure >= 1.0 / self.rate:
+            raise ConfigError(
+                f"cameras[{self.name}].exposure = {self.exposure:g} s must be shorter than the frame "
+                f"period {1.0 / self.rate:g} s"
+            )
+
+    @property
+    def period(self) -> float:
+        """Frame period [s]."""
+        return 1.0 / self.rate
 
 
 @dataclass(frozen=True)
@@ -255,6 +396,7 @@ class ExperimentConfig:
     controller: ControllerConfig = ControllerConfig()
     feedback: FeedbackConfig = FeedbackConfig()
     estimator: EstimatorConfig = EstimatorConfig()
+    cameras: tuple[LoopCameraConfig, ...] = ()
     link: LinkConfig = LinkConfig()
     object: ObjectConfig | None = None
     arms: tuple[ArmConfig, ...] = field(default=(ArmConfig(),), metadata=_meta("[[arms]]", required=True))
@@ -304,6 +446,7 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"controller.coupling: {why}")
     for arm in cfg.arms:
         _validate_arm(arm, cfg)
+    _validate_feedback(cfg)
     schedule(cfg)
     if cfg.feedback.latency >= cfg.duration:
         raise ConfigError(
@@ -312,10 +455,64 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
 
 
 def schedule(cfg: ExperimentConfig) -> Schedule:
-    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid)."""
+    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid).
+
+    Keys: ``feedback`` (the joint sensors), ``cameras[NAME]`` (each camera of a camera mode) and
+    ``cameras[NAME]#k`` (the k-th sub-frame of an exposure).
+    """
     t = cfg.timing
     fb = cfg.feedback
-    return Schedule.build(t.physics_dt, t.control_dt, {"feedback": (fb.period or t.control_dt, fb.phase)})
+    sensors = {"feedback": (fb.period or t.control_dt, fb.phase)}
+    if fb.kind in CAMERA_FEEDBACK:
+        for cam in cfg.cameras:
+            key = f"cameras[{cam.name}]"
+            sensors[key] = (cam.period, cam.phase)
+            for k, offset in enumerate(subframe_offsets(cam)):
+                sensors[f"{key}#{k}"] = (cam.period, cam.phase + cam.period - offset)
+    return Schedule.build(t.physics_dt, t.control_dt, sensors)
+
+
+def subframe_offsets(cam: LoopCameraConfig) -> list[float]:
+    """How long before each frame's capture its earlier sub-frames are rendered [s] (exposure
+    split evenly; the last sub-frame is the frame's own tick)."""
+    if cam.exposure <= 0:
+        return []
+    n = cam.subframes
+    return [cam.exposure * (n - 1 - k) / (n - 1) for k in range(n - 1)]
+
+
+def _validate_feedback(cfg: ExperimentConfig) -> None:
+    fb, est = cfg.feedback, cfg.estimator
+    if fb.kind in CAMERA_FEEDBACK:
+        if not cfg.cameras:
+            raise ConfigError(f"feedback {fb.kind!r} needs at least one [[cameras]] table")
+        names = [c.name for c in cfg.cameras]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"cameras: names must be unique, got {names}")
+        valid = ("kalman",) if fb.kind == "fused" else ("kalman", "finite_difference")
+        if est.kind not in valid:
+            raise ConfigError(
+                f"feedback {fb.kind!r} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}"
+            )
+        if fb.kind == "vision_only" and est.fallback == "encoder":
+            raise ConfigError(
+                "estimator.fallback 'encoder' needs encoders; feedback 'vision_only' has none "
+                "(use 'hold' or 'stop')"
+            )
+        for cam in cfg.cameras:
+            if cam.exposure > 0:
+                steps_of(cam.exposure / (cam.subframes - 1), cfg.timing.physics_dt,
+                         f"cameras[{cam.name}].exposure / (subframes - 1)")
+            if cam.latency + cam.jitter >= cfg.duration:
+                raise ConfigError(
+                    f"cameras[{cam.name}].latency = {cam.latency:g} s is not shorter than the run "
+                    f"({cfg.duration:g} s)"
+                )
+    elif est.kind != "passthrough":
+        raise ConfigError(
+            f"estimator.kind {est.kind!r} filters camera points; feedback {fb.kind!r} has none "
+            f"(use 'passthrough', or feedback {', '.join(map(repr, CAMERA_FEEDBACK))})"
+        )
 
 
 def _check_spd(value: Gain, n: int, name: str) -> None:
@@ -528,61 +725,6 @@ def dumps_config(cfg: ExperimentConfig) -> str:
 
 
 # ------------------------------------------------------------------ vision (vision-check)
-#: Where a camera model may come from (besides the path of a calibration file).
-CAMERA_MODEL_SOURCES = ("auto", "truth", "calibration")
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """One scene camera as the vision pipeline renders and models it.
-
-    The lens distortion travels with the camera: every frame of the camera is rendered through
-    it (``DistortingRenderer``), and the ground-truth model carries the same coefficients.
-
-    Attributes:
-        name: camera name in the scene.
-        width: image width [px].
-        height: image height [px].
-        shadows: render shadows (slow on a CPU).
-        distortion: OpenCV lens distortion (k1, k2, p1, p2, k3) of the rendered frames, shape (5,),
-            dimensionless; zeros for MuJoCo's ideal pinhole.
-        model: where the pipeline's camera model comes from: ``"truth"`` (MuJoCo's camera with
-            ``distortion``), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which must
-            exist), ``"auto"`` (that file when present, else truth) or the path of a calibration
-            file.
-    """
-
-    name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))
-    width: int = field(default=640, metadata=_meta("image width [px]", positive=True))
-    height: int = field(default=480, metadata=_meta("image height [px]", positive=True))
-    shadows: bool = False
-    distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
-    model: str = "auto"
-
-    def __post_init__(self) -> None:
-        where = f"cameras[{self.name}]"
-        if not self.name:
-            raise ConfigError("cameras: a camera needs a name")
-        if self.width <= 0 or self.height <= 0:
-            raise ConfigError(f"{where}: width and height must be > 0, got {self.width}x{self.height}")
-        if len(self.distortion) != 5:
-            raise ConfigError(
-                f"{where}.distortion must have 5 entries k1, k2, p1, p2, k3; got {len(self.distortion)}"
-            )
-        if not all(math.isfinite(v) for v in self.distortion):
-            raise ConfigError(f"{where}.distortion must be finite, got {list(self.distortion)}")
-        if not self.model:
-            raise ConfigError(
-                f"{where}.model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or a calibration "
-                "file path; got an empty string"
-            )
-
-    @property
-    def distorted(self) -> bool:
-        """Whether the frames are rendered through a non-ideal lens."""
-        return any(v != 0.0 for v in self.distortion)
-
-
 @dataclass(frozen=True)
 class VisionConfig:
     """What ``visionsync vision-check`` renders and scores.
