@@ -39,6 +39,7 @@ __all__ = [
     "FeedbackConfig",
     "EstimatorConfig",
     "LoopCameraConfig",
+    "OccluderConfig",
     "FEEDBACK_KINDS",
     "CAMERA_FEEDBACK",
     "subframe_offsets",
@@ -283,6 +284,28 @@ class ArmConfig:
     base_error: Vector = (0.0, 0.0, 0.0)
 
 
+@dataclass(frozen=True)
+class OccluderConfig:
+    """A body that crosses a camera's view during the run (a mocap body moved on a path).
+
+    It enters the line of sight between ``camera`` and the points ``blocks`` at ``start`` and
+    hides them for ``duration`` seconds, travelling ``distance`` metres in front of the camera.
+
+    Attributes:
+        camera: the camera it blocks.
+        start: when the points disappear [s].
+        duration: how long they stay hidden [s].
+        blocks: tracked points it hides (empty: every arm's end effector).
+        distance: distance from the camera along the line of sight [m].
+    """
+
+    camera: str = "side"
+    start: float = field(default=2.0, metadata=_meta("[s]", nonneg=True))
+    duration: float = field(default=0.5, metadata=_meta("[s]", positive=True))
+    blocks: tuple[str, ...] = ()
+    distance: float = field(default=0.4, metadata=_meta("[m]", positive=True))
+
+
 # ------------------------------------------------------------------ cameras
 #: Where a camera model may come from (besides the path of a calibration file).
 CAMERA_MODEL_SOURCES = ("auto", "truth", "calibration")
@@ -397,6 +420,7 @@ class ExperimentConfig:
     feedback: FeedbackConfig = FeedbackConfig()
     estimator: EstimatorConfig = EstimatorConfig()
     cameras: tuple[LoopCameraConfig, ...] = ()
+    occluder: OccluderConfig | None = None
     link: LinkConfig = LinkConfig()
     object: ObjectConfig | None = None
     arms: tuple[ArmConfig, ...] = field(default=(ArmConfig(),), metadata=_meta("[[arms]]", required=True))
