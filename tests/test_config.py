@@ -112,7 +112,7 @@ BAD = {
     "unknown_top_key": (
         _set("nme", "x"),
         r"^unknown key 'nme'; valid keys: arms, cameras, controller, description, duration, estimator, feedback, link, "
-        r"name, object, scene, seed, timing$",
+        r"name, object, occluder, scene, seed, timing$",
     ),
     "unknown_nested_key": (
         _set("controller.adaptation.gama", 1.0),
