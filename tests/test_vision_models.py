@@ -167,7 +167,7 @@ def test_pose_covariance_matches_monte_carlo_and_names_the_weak_axis() -> None:
 
 # --------------------------------------------------------------------------- rendered
 def _vision_check(args: list[str], tmp: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, Any]:
-    assert main(["vision-check", "--no-blobs", "--json", "--out", str(tmp), *args]) == 0
+    assert main(["vision-check", "--no-blobs", "--json", "--out", str(tmp / "check"), *args]) == 0
     return json.loads(capsys.readouterr().out)
 
 

@@ -2,6 +2,20 @@
 
 Each command lives in a module of :mod:`visionsync.commands` exposing
 ``register(subparsers) -> None``; the parser it adds sets ``func(args) -> int``.
+
+What every command shares is here, once:
+
+* exit statuses (README, "Exit statuses"): 0 done; 2 bad input or an unusable output, found before
+  the work; 3 a run diverged (its results are written); 4 a write failed during the work; 130 /
+  143 interrupted by SIGINT / SIGTERM (nothing half-written is left behind); 1 an internal error
+  (a bug: the traceback is shown);
+* every expected fault is one line ``visionsync <command>: error: ...``; ``--debug`` (or
+  ``VISIONSYNC_DEBUG=1``) shows the traceback instead;
+* SIGTERM and SIGHUP are handled like Ctrl-C (:mod:`visionsync.signals`);
+* an invalid ``MUJOCO_GL`` is set aside before ``mujoco`` is imported, so only rendering commands
+  meet it (:mod:`visionsync.environment`);
+* a comma list that starts with a negative number (``--distortion -0.2,0.05``) is a value, not
+  an option (:class:`ArgumentParser`).
 """
 
 from __future__ import annotations
@@ -9,12 +23,18 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
+import re
 import sys
+from typing import Any
 
 from visionsync import __version__
+from visionsync.environment import debug_requested, sanitize_mujoco_gl
 from visionsync.errors import VisionSyncError
+from visionsync.inputs import os_error_text
+from visionsync.signals import exit_status, handle_signals, signal_name
 
-__all__ = ["main", "COMMAND_MODULES"]
+__all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
 
 #: Modules that add a subcommand, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -27,43 +47,101 @@ COMMAND_MODULES = (
     "visionsync.commands.calibrate",
 )
 
+#: Exit status of an ``OSError`` no check foresaw (disk full, a file removed during the work).
+EXIT_IO = 4
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+#: A negative number, or a comma (or whitespace) separated list whose first entry is one.
+NEGATIVE_VALUES = re.compile(rf"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?:\s*[,\s]\s*{_NUMBER})*\s*$")
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse that reads ``-0.2,0.05,0,0,0`` as a value.
+
+    argparse takes an argument starting with ``-`` for an option unless it is a single negative
+    number; a comma list of numbers starting with a negative one is a value as well (no option
+    of visionsync looks like a number). Subparsers inherit the class.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_VALUES
+
+
+def _import_command(name: str) -> Any | None:
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:  # command not built yet in this checkout
+            return None
+        raise
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every available subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="visionsync",
         description="Adaptive synchronous control of two arms in MuJoCo, with simulated cameras.",
+        epilog="Exit statuses: 0 done, 2 bad input or unusable output (found before the work), "
+        "3 a run diverged (results written), 4 a write failed during the work, 130/143 "
+        "interrupted by SIGINT/SIGTERM (nothing half-written left), 1 internal error.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error (also VISIONSYNC_DEBUG=1)")
     parser.add_argument("--version", action="version", version=f"visionsync {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # command not built yet in this checkout
-                continue
-            raise
-        module.register(sub)
+        module = _import_command(name)
+        if module is not None:
+            module.register(sub)
+    for p in sub.choices.values():  # `visionsync run --debug ...` as well as `visionsync --debug run`
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the traceback of an error (also VISIONSYNC_DEBUG=1)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visionsync`` console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    sanitize_mujoco_gl()  # before anything imports mujoco
+    command = "visionsync"
+    debug = debug_requested()
+    with handle_signals():
+        try:
+            args = build_parser().parse_args(argv)
+            command = f"visionsync {args.command}"
+            debug = debug or args.debug
+            logging.basicConfig(
+                level=logging.DEBUG if args.verbose else logging.INFO,
+                format="%(levelname)s %(name)s: %(message)s",
+            )
+            return int(args.func(args) or 0)
+        except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
+            signum = exit_status(exc) - 128
+            print(f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})",
+                  file=sys.stderr)
+            return exit_status(exc)
+        except VisionSyncError as exc:
+            if debug:
+                raise
+            print(f"{command}: error: {exc}", file=sys.stderr)
+            return exc.exit_status
+        except BrokenPipeError:  # `visionsync ... | head`: the reader left; so do we, quietly
+            _silence_stdout()
+            return 141
+        except OSError as exc:
+            if debug:
+                raise
+            print(f"{command}: error: {os_error_text(exc)}", file=sys.stderr)
+            return EXIT_IO
+
+
+def _silence_stdout() -> None:
     try:
-        return int(args.func(args) or 0)
-    except VisionSyncError as exc:
-        print(f"visionsync {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from visionsync.atomic import OutputTarget
 from visionsync.calibrate.marker_routes import marker_routes
 from visionsync.calibrate.settings import CalibrateConfig
 from visionsync.calibrate.stage import SURVEY_NAME, CalibrationStage
@@ -30,6 +31,7 @@ from visionsync.calibration.extrinsics import pose_from_board
 from visionsync.calibration.files import (
     CALIBRATION_DIR,
     CameraCalibration,
+    calibration_paths,
     default_calibration_name,
     write_calibration,
 )
@@ -38,7 +40,7 @@ from visionsync.errors import CalibrationError
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.rotations import rotation_error_deg
 
-__all__ = ["CalibrateConfig", "CalibrationRun", "run_calibration"]
+__all__ = ["CalibrateConfig", "CalibrationRun", "run_calibration", "output_paths", "output_targets"]
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +82,34 @@ def _intrinsics_dict(cam: CameraModel) -> dict[str, Any]:
     }
 
 
+def _out(cfg: CalibrateConfig) -> Path:
+    return cfg.out or CALIBRATION_DIR / default_calibration_name(Path(cfg.scene).stem, cfg.camera)
+
+
+def _coverage_path(out: Path) -> Path:
+    return out.with_name(out.stem + "_coverage.png")
+
+
+def output_paths(cfg: CalibrateConfig) -> list[Path]:
+    """Every file :func:`run_calibration` writes for ``cfg`` (none without ``cfg.write``)."""
+    if not cfg.write:
+        return []
+    out = _out(cfg)
+    return calibration_paths(out, cfg.fmt) + ([_coverage_path(out)] if cfg.figure else [])
+
+
+def output_targets(cfg: CalibrateConfig) -> list[OutputTarget]:
+    """The checked targets of :func:`output_paths` (before any rendering).
+
+    Raises:
+        OutputExistsError: a file exists and ``cfg.force`` is not set (in a checkout the default
+            path is the shipped calibration the vision check and the tests read).
+        OutputError: a file cannot be written there.
+    """
+    label = "--out" if cfg.out is not None else "calibration file"
+    return [OutputTarget(p, "file", force=cfg.force, label=label).check() for p in output_paths(cfg)]
+
+
 def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
     """Render, detect, calibrate, score against the truth and (optionally) write the file.
 
@@ -94,6 +124,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         CalibrationError: board never visible, too few usable views, degenerate poses.
     """
     t0 = time.perf_counter()
+    output_targets(cfg)  # every file checked before anything is rendered
     target = CharucoTarget(cfg.board)
     stage = CalibrationStage(cfg, target)
     try:
@@ -164,13 +195,13 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     }
     calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
     paths: list[Path] = []
-    out = cfg.out or CALIBRATION_DIR / default_calibration_name(scene_name, cfg.camera)
+    out = _out(cfg)
     if cfg.write:
         paths = write_calibration(calibration, out, fmt=cfg.fmt)
         if cfg.figure:
             from visionsync.plots.calibration import coverage_figure
 
-            fig_path = out.with_name(out.stem + "_coverage.png")
+            fig_path = _coverage_path(out)
             coverage_figure(detections, intr, (cfg.width, cfg.height), fig_path,
                             title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
                                   f"RMS {intr.rms_px:.3f} px")

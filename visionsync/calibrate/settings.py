@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -9,7 +10,13 @@ from visionsync.calibration.charuco import CharucoSpec
 from visionsync.calibration.files import Format
 from visionsync.errors import ConfigError
 
-__all__ = ["CalibrateConfig"]
+__all__ = ["CalibrateConfig", "MAX_TILT_DEG", "MIN_VIEWS"]
+
+#: Largest board tilt [deg]: beyond it the squares foreshorten by more than half and the
+#: ChArUco corners are no longer found reliably.
+MAX_TILT_DEG = 60.0
+#: Fewest usable views accepted by default (8 views x 2 constraints >> the 9 unknowns).
+MIN_VIEWS = 8
 
 
 @dataclass(frozen=True)
@@ -30,6 +37,8 @@ class CalibrateConfig:
         fmt: file layout(s): ``"opencv"``, ``"ros"`` or ``"both"``.
         figure: write the coverage figure next to the file.
         write: write the file at all.
+        force: replace existing files (without it, an existing calibration file is never
+            overwritten: in a checkout the default path holds the shipped calibration).
         check_poses: workspace poses over which marker world positions are compared through the
             true and the calibrated model (0: skip).
     """
@@ -43,16 +52,30 @@ class CalibrateConfig:
     seed: int = 0
     max_tilt_deg: float = 30.0
     board: CharucoSpec = field(default_factory=CharucoSpec)
-    min_views: int = 8
+    min_views: int = MIN_VIEWS
     out: Path | None = None
     fmt: Format = "both"
     figure: bool = True
     write: bool = True
     check_poses: int = 20
+    force: bool = False
 
     def __post_init__(self) -> None:
-        if self.views < 1:
-            raise ConfigError(f"views must be positive; got {self.views}")
+        if self.min_views < 1:
+            raise ConfigError(f"min_views must be >= 1; got {self.min_views}")
+        if self.views < self.min_views:
+            raise ConfigError(f"views must be >= {self.min_views} (the fewest usable views a "
+                              f"calibration accepts); got {self.views}")
+        if self.width < 1 or self.height < 1:
+            raise ConfigError(f"image size must be at least 1x1 px; got {self.width}x{self.height}")
+        if not 0.0 <= self.max_tilt_deg <= MAX_TILT_DEG:
+            raise ConfigError(f"max_tilt_deg must be in 0..{MAX_TILT_DEG:g} deg; got {self.max_tilt_deg}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0; got {self.seed}")
+        if self.check_poses < 0:
+            raise ConfigError(f"check_poses must be >= 0; got {self.check_poses}")
+        if not all(math.isfinite(v) for v in self.dist):
+            raise ConfigError(f"dist must be finite; got {list(self.dist)}")
         if len(self.dist) != 5:
             raise ConfigError(f"dist needs 5 coefficients k1,k2,p1,p2,k3; got {len(self.dist)}")
         if self.fmt not in ("opencv", "ros", "both"):

@@ -9,6 +9,7 @@ model for the vision pipeline.
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -18,9 +19,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync import paths as _paths
-from visionsync.atomic import write_text
+from visionsync.atomic import atomic_write, write_text
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.geometry.camera import CameraModel
+from visionsync.inputs import check_input_file
 
 __all__ = [
     "CameraCalibration",
@@ -29,6 +31,8 @@ __all__ = [
     "read_calibration",
     "load_camera_model",
     "default_calibration_name",
+    "calibration_paths",
+    "lens_mismatch",
     "CALIBRATION_DIR",
 ]
 
@@ -61,6 +65,14 @@ def _ros_path(path: Path) -> Path:
     return path.with_name(path.stem + ".ros.yaml")
 
 
+def calibration_paths(path: Path, fmt: Format = "both") -> list[Path]:
+    """The files :func:`write_calibration` writes for ``path`` in layout ``fmt``."""
+    path = Path(path)
+    if fmt == "both":
+        return [path, _ros_path(path)]
+    return [path]
+
+
 def write_calibration(
     calibration: CameraCalibration, path: Path, fmt: Format = "both"
 ) -> list[Path]:
@@ -75,28 +87,33 @@ def write_calibration(
     if fmt not in ("opencv", "ros", "both"):
         raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     written = []
     cam = calibration.camera
     if fmt in ("opencv", "both"):
-        tmp = path.with_name(path.name + ".tmp.yaml")
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        fs.write("camera_name", cam.name)
-        fs.write("image_width", int(cam.width))
-        fs.write("image_height", int(cam.height))
-        fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
-        fs.write("distortion_model", "plumb_bob")
-        fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
-        if calibration.has_pose:
-            fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
-            fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
-        fs.startWriteStruct("meta", cv2.FileNode_MAP)
-        for key, value in calibration.meta.items():
-            _write_value(fs, key, value)
-        fs.endWriteStruct()
-        fs.release()
-        tmp.replace(path)
-        written.append(path)
+
+        def write(tmp: Path) -> None:
+            # The temporary name does not end in .yaml: the format is given, not inferred.
+            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
+            if not fs.isOpened():
+                raise OSError(f"OpenCV cannot open {str(tmp)!r} for writing")
+            try:
+                fs.write("camera_name", cam.name)
+                fs.write("image_width", int(cam.width))
+                fs.write("image_height", int(cam.height))
+                fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
+                fs.write("distortion_model", "plumb_bob")
+                fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
+                if calibration.has_pose:
+                    fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
+                    fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
+                fs.startWriteStruct("meta", cv2.FileNode_MAP)
+                for key, value in calibration.meta.items():
+                    _write_value(fs, key, value)
+                fs.endWriteStruct()
+            finally:
+                fs.release()
+
+        written.append(atomic_write(path, write))
     if fmt in ("ros", "both"):
         ros = _ros_path(path) if fmt == "both" else path
         written.append(write_text(ros, _ros_text(cam)))
@@ -186,18 +203,28 @@ def read_calibration(path: Path | str) -> CameraCalibration:
             malforms a field (the message names the file and the field).
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():
         listed = sorted(p.name for p in CALIBRATION_DIR.glob("*.yaml"))
         raise CalibrationError(
             f"calibration file {str(path)!r} does not exist; files in {CALIBRATION_DIR}: "
             f"{', '.join(listed) or 'none'}"
         )
+    check_input_file(path, "calibration file", CalibrationError)
+    try:
+        path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(
+            f"calibration file {str(path)!r} is not a YAML text file (byte 0x{exc.object[exc.start]:02x} "
+            f"at offset {exc.start} is not UTF-8)") from None
+    except OSError as exc:
+        raise CalibrationError(f"calibration file {str(path)!r} cannot be read: {exc.strerror or exc}"
+                               ) from exc
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         ok = fs.isOpened()
     except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError from Python
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise CalibrationError(f"calibration file {str(path)!r} is malformed YAML: {first}") from exc
+        raise CalibrationError(f"calibration file {str(path)!r} is malformed: {_parse_error(exc)}"
+                               ) from None
     if not ok:
         raise CalibrationError(f"calibration file {str(path)!r} cannot be parsed as YAML")
     try:
@@ -237,6 +264,48 @@ def read_calibration(path: Path | str) -> CameraCalibration:
                              meta=meta if isinstance(meta, dict) else {})
 
 
+_OPENCV_PARSE = re.compile(r"\(-?\d+:[^)]*\)\s*(\w+)?\s*in function '.*?\((\d+)\): (.*)'\s*$", re.S)
+
+
+def _parse_error(exc: BaseException) -> str:
+    """What OpenCV's YAML parser objects to, with the line: ``line 13: missing ':'``.
+
+    OpenCV raises ``cv2.error`` inside the ``FileStorage`` constructor, which reaches Python as
+    a ``SystemError`` ("returned a result with an exception set") with the ``cv2.error`` as its
+    cause.
+    """
+    cause = exc.__cause__ or exc.__context__ or exc
+    text = str(cause).strip()
+    m = _OPENCV_PARSE.search(text)
+    if m:
+        why = m.group(3).strip()
+        why = why[:1].lower() + why[1:]
+        return f"line {m.group(2)}: {why} (a truncated or hand-edited file?)"
+    last = text.splitlines()[-1] if text else type(cause).__name__
+    return re.sub(r"^OpenCV\([^)]*\) \S+: error: ", "", last)
+
+
+def _lens(values: ArrayLike) -> str:
+    return "(" + ", ".join(f"{float(v):.4g}" for v in np.asarray(values, dtype=float).reshape(-1)) + ")"
+
+
+def lens_mismatch(calibration: CameraCalibration, dist: ArrayLike) -> str | None:
+    """Why ``calibration`` was not made from frames rendered through lens ``dist``, or None.
+
+    A file written by ``visionsync calibrate`` records the lens its frames were rendered with
+    (``meta.applied_distortion``); that is compared with ``dist`` exactly. A file that records
+    none (a real camera's) gives None: nothing to compare.
+    """
+    frames = np.asarray(dist, dtype=float).reshape(5)
+    applied = calibration.meta.get("applied_distortion")
+    if not (isinstance(applied, (list, tuple)) and len(applied) == 5):
+        return None
+    made = np.asarray(applied, dtype=float)
+    if np.allclose(made, frames, rtol=0.0, atol=1e-12):
+        return None
+    return f"it was made from frames through lens {_lens(made)}, these frames go through {_lens(frames)}"
+
+
 def load_camera_model(
     source: str | Path,
     truth: CameraModel,
@@ -265,6 +334,11 @@ def load_camera_model(
     if src == "auto":
         if not default.is_file():
             log.info("no calibration file %s; using the ground-truth camera model", default)
+            return truth
+        why = lens_mismatch(read_calibration(default), truth.dist)
+        if why is not None:
+            log.warning("camera %r: not using %s (%s); measuring with the ground-truth model",
+                        truth.name, default, why)
             return truth
         path = default
     elif src == "calibration":

@@ -6,12 +6,13 @@ import argparse
 import json
 
 from visionsync.bench import bench_control_loop, bench_reproduce
+from visionsync.commands.args import count
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("bench", help="benchmark the control loop against bare mj_step (and reproduce)")
-    p.add_argument("--ticks", type=int, default=5000, help="control ticks per repeat")
-    p.add_argument("--repeats", type=int, default=3, help="repeats (the fastest is reported)")
+    p.add_argument("--ticks", type=count(1), default=5000, help="control ticks per repeat (>= 1)")
+    p.add_argument("--repeats", type=count(1), default=3, help="repeats, >= 1 (the fastest is reported)")
     p.add_argument("--reproduce", action="store_true", help="also time `visionsync reproduce`")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)

@@ -7,14 +7,15 @@ import sys
 import time
 from pathlib import Path
 
-from visionsync.experiment.results import check_output_dir
-from visionsync.reproduction.reproduce import reproduce, sensitivity, summary_table
+from visionsync.commands.args import add_force, count, output_target
+from visionsync.reproduction.reproduce import REPRODUCE_FILES, reproduce, sensitivity, summary_table
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("reproduce", help="re-run the thesis's studies of ch. 3-5 (figures, summary.json)")
     p.add_argument("--out", type=Path, required=True, help="new output folder")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    add_force(p, "an existing reproduce folder (one that holds only its own files)")
+    p.add_argument("--workers", type=count(1), default=2, help="parallel processes, >= 1 (default 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument(
         "--sensitivity",
@@ -25,15 +26,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_output_dir(args.out)
+    target = output_target(args.out, args, owns=REPRODUCE_FILES)
     t0 = time.perf_counter()
     if args.sensitivity:
-        sensitivity(args.out, workers=args.workers, progress=sys.stderr.isatty())
-        print((args.out / "sensitivity.md").read_text())
+        sensitivity(target, workers=args.workers, progress=sys.stderr.isatty())
+        print((args.out / "sensitivity.md").read_text(encoding="utf-8"))
         print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
         return 0
     summ = reproduce(
-        args.out, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures
+        target, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures
     )
     print(summary_table(summ))
     print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")

@@ -4,27 +4,34 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
+from visionsync.commands.args import add_force, output_target
 from visionsync.config import ExperimentConfig, load_config
 from visionsync.errors import ConfigError
-from visionsync.experiment.results import check_output_dir
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
-from visionsync.experiment.store import result_metrics, write_run
+from visionsync.experiment.store import RUN_FILES, result_metrics, write_run
 from visionsync.presets import load_preset, preset_names
 
 #: Exit status of a run that diverged (its results are still written).
 EXIT_DIVERGED = 3
+#: Prefix that names a preset explicitly (``preset:pot_carry``).
+PRESET_PREFIX = "preset:"
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("run", help="run one experiment config and write its results")
     p.add_argument(
-        "config", help="experiment config (TOML file), or the name of a preset (`visionsync presets`)"
+        "config", help="experiment config (TOML file), or the name of a preset (`visionsync presets`; "
+        "preset:NAME when a file of that name is in the way)"
     )
     p.add_argument("--out", type=Path, required=True, help="new output folder")
+    add_force(p, "an existing run folder (one that holds only run files)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--video", action="store_true", help="also render video.mp4 of the run (offscreen)")
     p.add_argument("--camera", help="camera of the video (default: overhead, else the scene's first)")
@@ -32,18 +39,33 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-def _config(arg: str) -> ExperimentConfig:
-    if Path(arg).is_file() or arg.endswith(".toml"):
-        return load_config(arg)
-    if arg in preset_names():
+def config_from_argument(arg: str) -> ExperimentConfig:
+    """The config ``arg`` names: a TOML file, a preset, or ``preset:NAME``.
+
+    A bare name that is both a preset and a file in the working directory is refused: neither
+    silently shadows the other.
+    """
+    presets = preset_names()
+    if arg.startswith(PRESET_PREFIX):
+        return load_preset(arg[len(PRESET_PREFIX):])
+    path = Path(arg)
+    if arg in presets:
+        if path.is_file():  # (a folder of that name, e.g. an earlier run's, is no config)
+            raise ConfigError(
+                f"{arg!r} is both a preset and a file in the working directory; write ./{arg} "
+                f"for the file, or {PRESET_PREFIX}{arg} for the preset"
+            )
         return load_preset(arg)
-    raise ConfigError(f"no config file {arg!r} and no such preset; presets: {', '.join(preset_names())}")
+    if path.exists() or arg.endswith(".toml") or path.parent != Path("."):
+        return load_config(arg)
+    raise ConfigError(f"no config file {arg!r} and no such preset; presets: {', '.join(presets)}")
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = _config(args.config)
-    check_output_dir(args.out)
+    cfg = config_from_argument(args.config)
+    target = output_target(args.out, args, owns=RUN_FILES)
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
+    camera = None
     if args.video:  # the camera and a GL backend are checked before the run, too
         from visionsync.experiment.run_video import default_camera
         from visionsync.geometry.camera import camera_id
@@ -53,11 +75,7 @@ def run(args: argparse.Namespace) -> int:
         camera_id(exp.plant.model, camera)
         ensure_gl_backend()
     result = simulate(exp, progress=not args.quiet and sys.stderr.isatty())
-    write_run(result, args.out, figures=not args.no_figures)
-    if args.video:
-        from visionsync.experiment.run_video import write_run_video
-
-        write_run_video(result, args.out / "video.mp4", camera=camera)
+    write_run(result, target, figures=not args.no_figures, video_camera=camera)
     metrics = result_metrics(result)
     summary = {"status": result.status, "message": result.message, "out": str(args.out)}
     print(json.dumps(summary))

@@ -24,12 +24,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from visionsync.atomic import write_text
+from visionsync.atomic import atomic_dir, write_text
+from visionsync.commands.args import add_force, count, output_target, seed
 from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
 from visionsync.errors import ConfigError
 from visionsync.plots.run import save_figure
 
 log = logging.getLogger(__name__)
+
+#: What a vision-check folder holds (``--force`` replaces one that holds nothing else).
+VISION_FILES = ("report.json", "error_vs_position.png", "video.mp4")
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -58,8 +62,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="camera to use (repeatable; default: the config's cameras, else every "
                    "camera of the scene)")
     p.add_argument("--resolution", default=None, help="WxH for every camera (default 640x480)")
-    p.add_argument("--poses", type=int, default=None, help="number of arm poses (default 60)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the pose sampler (default 0)")
+    p.add_argument("--poses", type=count(1), default=None, help="number of arm poses, >= 1 (default 60)")
+    p.add_argument("--seed", type=seed, default=None, help="seed of the pose sampler, >= 0 (default 0)")
     p.add_argument("--shadows", action="store_true", default=None,
                    help="render shadows (slow on a CPU)")
     p.add_argument("--no-blobs", action="store_true", help="skip the colour-blob detector")
@@ -70,7 +74,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "when present, else truth; the default), truth, calibration (that file, "
                    "required) or the path of a calibration file")
     p.add_argument("--out", type=Path, default=Path("results/vision_check"),
-                   help="folder for report.json and error_vs_position.png")
+                   help="new folder for report.json and error_vs_position.png (default "
+                   "results/vision_check)")
+    add_force(p, "an existing vision-check folder (one that holds only its own files)")
     p.add_argument("--video", action="store_true", help="also write video.mp4 (H.264)")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=run)
@@ -145,8 +151,6 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
     if args.scene is not None:
         top["scene"] = args.scene
     if args.poses is not None:
-        if args.poses < 1:
-            raise ConfigError(f"--poses must be >= 1, got {args.poses}")
         top["poses"] = args.poses
     if args.seed is not None:
         top["seed"] = args.seed
@@ -170,15 +174,47 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
         cameras = [by_name.get(n, CameraConfig(name=n)) for n in args.camera]
     if cam and not cameras:
         # Every camera of the scene, each with the flags applied.
-        import mujoco
-
-        from visionsync.geometry.camera import camera_names
-        from visionsync.sim.plant import resolve_scene_path
-
-        model = mujoco.MjModel.from_xml_path(str(resolve_scene_path(top.get("scene", cfg.scene))))
-        cameras = [CameraConfig(name=n) for n in camera_names(model)]
+        cameras = [CameraConfig(name=n) for n in _scene_cameras(top.get("scene", cfg.scene))]
     cameras = [replace(c, **cam) for c in cameras]
     return replace(cfg, cameras=tuple(cameras), **top)
+
+
+def _scene_cameras(scene: str) -> list[str]:
+    import mujoco
+
+    from visionsync.geometry.camera import camera_names
+    from visionsync.sim.plant import resolve_scene_path
+
+    return camera_names(mujoco.MjModel.from_xml_path(str(resolve_scene_path(scene))))
+
+
+def _auto_models(cfg: VisionConfig) -> tuple[VisionConfig, dict[str, str]]:
+    """``auto`` never measures with a calibration made through another lens than the frames'.
+
+    Such a camera falls back to the ground-truth model, with a note (logged, and in the report
+    as ``camera_setup.<camera>.model_note``); the calibration is still compared. An explicit
+    ``calibration`` or path is used as asked (the vision check warns of the mismatch).
+    """
+    from dataclasses import replace
+
+    from visionsync.calibration.files import default_calibration_name, lens_mismatch, read_calibration
+    from visionsync.paths import calibration_file
+
+    notes: dict[str, str] = {}
+    cameras = []
+    for c in cfg.cameras or [CameraConfig(name=n) for n in _scene_cameras(cfg.scene)]:
+        path = calibration_file(default_calibration_name(cfg.scene, c.name))
+        if c.model == "auto" and path.is_file():
+            why = lens_mismatch(read_calibration(path), c.distortion)
+            if why is not None:
+                notes[c.name] = (f"--camera-model auto: {path} not used ({why}); measuring with the "
+                                 "ground-truth model")
+                log.warning("camera %r: %s", c.name, notes[c.name])
+                c = replace(c, model="truth")
+        cameras.append(c)
+    if not notes:
+        return cfg, notes
+    return replace(cfg, cameras=tuple(cameras)), notes
 
 
 def run(args: argparse.Namespace) -> int:
@@ -186,15 +222,20 @@ def run(args: argparse.Namespace) -> int:
     from visionsync.vision_check.check import run_vision_check
 
     cfg = _vision_config(args)
-    video = args.out / "video.mp4" if args.video else None
-    if video is not None:
-        video.parent.mkdir(parents=True, exist_ok=True)
-    report, arrays = run_vision_check(cfg, video=video, progress=sys.stderr.isatty() and not args.json)
-    text = json.dumps(report, indent=2, allow_nan=False)
-    write_text(args.out / "report.json", text)
-    fig_path = save_figure(error_vs_position(arrays, report), args.out / "error_vs_position.png")
-    log.info("wrote %s, %s%s", args.out / "report.json", fig_path,
-             f", {video}" if video is not None else "")
+    target = output_target(args.out, args, owns=VISION_FILES)  # before anything is rendered
+    cfg, notes = _auto_models(cfg)
+    with atomic_dir(target) as tmp:  # published whole, the video included, or not at all
+        video = tmp / "video.mp4" if args.video else None
+        report, arrays = run_vision_check(cfg, video=video,
+                                          progress=sys.stderr.isatty() and not args.json)
+        for cam, note in notes.items():
+            report["camera_setup"][cam]["model_source"] = "auto"
+            report["camera_setup"][cam]["model_note"] = note
+        text = json.dumps(report, indent=2, allow_nan=False)
+        write_text(tmp / "report.json", text)
+        save_figure(error_vs_position(arrays, report), tmp / "error_vs_position.png")
+    log.info("wrote %s (report.json, error_vs_position.png%s)", args.out,
+             ", video.mp4" if args.video else "")
     if args.json:
         sys.stdout.write(text + "\n")
     else:

@@ -72,7 +72,8 @@ def write_run(
         figures: write ``figures/*.png``.
         video_camera: also render ``video.mp4`` through this camera (None: no video).
     """
-    target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir", owns=frozenset(RUN_FILES))
+    target = (out if isinstance(out, OutputTarget)
+              else OutputTarget(Path(out), "dir", owns=frozenset(RUN_FILES)))
     metrics = result_metrics(result)
     with atomic_dir(target) as tmp:
         write_text(tmp / "config.toml", dumps_config(result.config))

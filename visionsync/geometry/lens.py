@@ -40,7 +40,7 @@ def parse_distortion(text: str) -> tuple[float, float, float, float, float]:
     """``"k1,k2,p1,p2,k3"`` (fewer values are padded with zeros) as a 5-tuple.
 
     Raises:
-        ConfigError: non-numeric values or more than five of them.
+        ConfigError: non-numeric or non-finite values, or more than five of them.
     """
     parts = [p.strip() for p in text.split(",") if p.strip()]
     try:
@@ -49,6 +49,8 @@ def parse_distortion(text: str) -> tuple[float, float, float, float, float]:
         raise ConfigError(f"distortion must be numbers k1,k2,p1,p2,k3; got {text!r}") from exc
     if not 1 <= len(values) <= 5:
         raise ConfigError(f"distortion takes 1 to 5 values k1,k2,p1,p2,k3; got {len(values)}")
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"distortion must be finite numbers k1,k2,p1,p2,k3; got {text!r}")
     values += [0.0] * (5 - len(values))
     return (values[0], values[1], values[2], values[3], values[4])
 

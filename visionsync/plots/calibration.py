@@ -14,6 +14,7 @@ from matplotlib.axes import Axes  # noqa: E402
 
 from visionsync.calibration.charuco import BoardDetection  # noqa: E402
 from visionsync.calibration.intrinsics import IntrinsicCalibration  # noqa: E402
+from visionsync.plots.run import save_figure  # noqa: E402
 
 __all__ = ["plot_coverage", "plot_view_errors", "coverage_figure"]
 
@@ -74,9 +75,7 @@ def coverage_figure(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    try:
+        return save_figure(fig, Path(path))  # atomically, like every output
+    finally:
+        plt.close(fig)

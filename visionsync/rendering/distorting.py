@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import DistortionRemap, LensDistortion
-from visionsync.rendering.render import CameraRenderer, FrameRenderer, RenderSettings
+from visionsync.rendering.render import CameraRenderer, FrameRenderer, RenderSettings, check_offscreen_size
 
 __all__ = ["DistortingRenderer"]
 
@@ -45,6 +45,9 @@ class DistortingRenderer(FrameRenderer):
         settings: RenderSettings | None = None,
     ) -> None:
         self.settings = settings or RenderSettings()
+        # The output size must fit the scene's buffer before any map is built (the canvas
+        # itself may be larger: its model copy gets a larger buffer below).
+        check_offscreen_size(model, self.settings.width, self.settings.height)
         self.lens = LensDistortion(np.asarray(dist, dtype=float))
         self.camera = camera
         data = mujoco.MjData(model)

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.environment import HEADLESS_BACKENDS, installed_gl_backends, rejected_mujoco_gl
 from visionsync.errors import ConfigError, RenderError
 
 __all__ = [
@@ -39,6 +40,7 @@ __all__ = [
     "FrameRenderer",
     "CameraRenderer",
     "ensure_gl_backend",
+    "check_offscreen_size",
     "gl_info",
 ]
 
@@ -48,7 +50,7 @@ log = logging.getLogger(__name__)
 BACKENDS = ("egl", "osmesa")
 #: Debian packages that provide each backend.
 DEBIAN_PACKAGES = {"egl": "libegl1 libgl1-mesa-dri", "osmesa": "libosmesa6"}
-_VALID_ENV = ("egl", "osmesa", "glfw")
+_VALID_ENV = HEADLESS_BACKENDS
 _SOFTWARE = ("llvmpipe", "softpipe", "swrast", "software")
 
 _PROBE = """
@@ -109,13 +111,13 @@ def ensure_gl_backend() -> str:
     """
     if "backend" in _state:
         return _state["backend"]
+    rejected = rejected_mujoco_gl()
+    if rejected is not None:
+        raise RenderError(f"MUJOCO_GL={rejected!r} is not a valid value; {_valid_backends_text()}")
     env = os.environ.get("MUJOCO_GL", "").strip().lower()
     if env:
         if env not in _VALID_ENV:
-            raise RenderError(
-                f"MUJOCO_GL={env!r} is not a headless backend; use one of {', '.join(_VALID_ENV)} "
-                "or unset it to try egl, then osmesa"
-            )
+            raise RenderError(f"MUJOCO_GL={env!r} is not a headless backend; {_valid_backends_text()}")
         backend = env
         log.debug("GL backend %s from MUJOCO_GL", backend)
     else:
@@ -138,6 +140,27 @@ def ensure_gl_backend() -> str:
     _select_mujoco_context(backend)
     _state["backend"] = backend
     return backend
+
+
+def _valid_backends_text() -> str:
+    found = installed_gl_backends()
+    have = [f"{b} ({lib})" for b, lib in found.items() if lib]
+    missing = [b for b, lib in found.items() if not lib]
+    return (f"use one of {', '.join(_VALID_ENV)}, or unset it to try egl, then osmesa; installed "
+            f"here: {', '.join(have) or 'none'}" + (f"; not found: {', '.join(missing)}" if missing else ""))
+
+
+def check_offscreen_size(model: mujoco.MjModel, width: int, height: int) -> None:
+    """RenderError unless ``width`` x ``height`` fits the scene's offscreen buffer (and is >= 1)."""
+    off_w, off_h = model.vis.global_.offwidth, model.vis.global_.offheight
+    if width < 1 or height < 1:
+        raise RenderError(f"resolution {width}x{height} must be at least 1x1")
+    if width > off_w or height > off_h:
+        raise RenderError(
+            f"resolution {width}x{height} exceeds the scene's offscreen buffer "
+            f"{off_w}x{off_h}; raise <visual><global offwidth=\"{max(width, off_w)}\" "
+            f"offheight=\"{max(height, off_h)}\"/> in the scene XML"
+        )
 
 
 def gl_info() -> dict[str, str]:
@@ -254,13 +277,7 @@ class CameraRenderer(FrameRenderer):
 
         self.camera_id = camera_id(model, camera)
         s = self.settings
-        off_w, off_h = model.vis.global_.offwidth, model.vis.global_.offheight
-        if s.width > off_w or s.height > off_h:
-            raise RenderError(
-                f"resolution {s.width}x{s.height} exceeds the scene's offscreen buffer "
-                f"{off_w}x{off_h}; raise <visual><global offwidth=\"{max(s.width, off_w)}\" "
-                f"offheight=\"{max(s.height, off_h)}\"/> in the scene XML"
-            )
+        check_offscreen_size(model, s.width, s.height)
         backend = ensure_gl_backend()
         try:
             self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, height=s.height, width=s.width)

@@ -18,19 +18,23 @@ from __future__ import annotations
 import dataclasses as dc
 import logging
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from visionsync.atomic import OutputTarget
 from visionsync.config import ExperimentConfig
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.store import result_metrics
 from visionsync.presets import load_preset
+from visionsync.signals import worker_pool
 
-__all__ = ["STUDIES", "THESIS", "Study", "study_configs", "reproduce", "summary_table", "Variant"]
+__all__ = ["STUDIES", "THESIS", "Study", "study_configs", "reproduce", "summary_table", "Variant",
+           "REPRODUCE_FILES"]
+
+#: What a reproduce (or sensitivity) folder holds: ``--force`` replaces one that holds nothing else.
+REPRODUCE_FILES = ("summary.json", "summary.txt", "figures", "sensitivity.json", "sensitivity.md")
 
 log = logging.getLogger(__name__)
 
@@ -146,14 +150,18 @@ def _run(cfg: ExperimentConfig) -> RunResult:
 def run_all(
     configs: dict[Any, ExperimentConfig], workers: int = 2, progress: bool = True
 ) -> dict[Any, RunResult]:
-    """Run configs in ``workers`` spawned processes (1: in this process)."""
+    """Run configs in ``workers`` spawned processes (1: in this process).
+
+    The workers end with this process: on an error, Ctrl-C or SIGTERM here they are terminated,
+    and if this process is killed outright they exit on their own (:func:`visionsync.signals.worker_pool`).
+    """
     keys = list(configs)
     if workers <= 1:
         results = {}
         for k in _bar(keys, progress):
             results[k] = _run(configs[k])
         return results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with worker_pool(workers) as pool:
         futures = {k: pool.submit(_run, configs[k]) for k in keys}
         results = {}
         for k in _bar(keys, progress):
@@ -228,8 +236,13 @@ def summary_table(summ: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path, workers: int = 2, progress: bool = True, figures: bool = True) -> dict[str, Any]:
-    """Run all studies and write ``summary.json``, ``summary.txt`` and the numbered figures."""
+def reproduce(out: Path | OutputTarget, workers: int = 2, progress: bool = True, figures: bool = True
+              ) -> dict[str, Any]:
+    """Run all studies and write ``summary.json``, ``summary.txt`` and the numbered figures.
+
+    ``out`` is a new folder (or a checked target, which may allow ``--force``), checked before
+    any run starts.
+    """
     from visionsync.reproduction.figures import thesis_figures
 
     configs = study_configs()
@@ -342,7 +355,8 @@ KEY_METRICS: dict[str, tuple[str, ...]] = {
 
 
 def sensitivity(
-    out: Path, workers: int = 2, progress: bool = True, variants: tuple[str, ...] | None = None
+    out: Path | OutputTarget, workers: int = 2, progress: bool = True,
+    variants: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Summaries of the reproduction under each interpretation variant; writes JSON and Markdown."""
     names = ("baseline",) + tuple(variants or VARIANTS)

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.atomic import write_bytes
+
 __all__ = [
     "ARUCO_DICTIONARY",
     "CELL_PX",
@@ -95,6 +97,9 @@ def write_textures(
             if old is not None and old.shape == img.shape and np.array_equal(old, img):
                 paths.append(path)
                 continue
-        cv2.imwrite(str(path), img)
+        ok, png = cv2.imencode(".png", img)
+        if not ok:  # pragma: no cover - OpenCV always encodes a uint8 image
+            raise RuntimeError(f"could not encode the texture of marker {marker_id}")
+        write_bytes(path, png.tobytes())
         paths.append(path)
     return paths

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from visionsync.dynamics.arm import ArmParams
 from visionsync.errors import SceneError
+from visionsync.inputs import check_input_file
 from visionsync.sim.scenes import SCENE_DIR
 
 __all__ = ["ArmHandle", "Plant", "available_scenes", "resolve_scene_path"]
@@ -42,13 +43,12 @@ def resolve_scene_path(scene: str | Path) -> Path:
     """Path of a scene given by name (``"pot_carry"``) or by file path.
 
     Raises:
-        SceneError: if no such file exists (the message lists the shipped scenes).
+        SceneError: if no such file exists (the message lists the shipped scenes), or the path is
+            a folder or cannot be read.
     """
     path = Path(scene)
     if path.suffix == ".xml" or path.parent != Path("."):
-        if path.is_file():
-            return path
-        raise SceneError(f"scene file {str(path)!r} does not exist")
+        return check_input_file(path, "scene file", SceneError)  # missing, a folder, unreadable
     candidate = SCENE_DIR / f"{scene}.xml"
     if candidate.is_file():
         return candidate

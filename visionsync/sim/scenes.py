@@ -25,6 +25,7 @@ import mujoco
 import numpy as np
 
 from visionsync import paths as _paths
+from visionsync.atomic import write_text
 from visionsync.dynamics.arm import TABLE_3_1, TABLE_4_1_ARM2, TABLE_5_2, ArmParams
 from visionsync.sim.markers import (
     ARUCO_DICTIONARY,
@@ -433,11 +434,15 @@ def build_xml(scene: SceneDef, directory: Path = SCENE_DIR) -> str:
 
 
 def build_all(directory: Path = SCENE_DIR) -> list[Path]:
-    """Write every scene of :data:`SCENES` to ``directory``; returns the paths written."""
+    """Write every scene of :data:`SCENES` to ``directory`` (each file atomically); returns the
+    paths written. A file whose text is already up to date is left untouched (and not listed)."""
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     for scene in SCENES.values():
         path = directory / f"{scene.name}.xml"
-        path.write_text(build_xml(scene, directory))
+        text = build_xml(scene, directory)
+        if path.is_file() and path.read_text(encoding="utf-8") == text:
+            continue
+        write_text(path, text)
         written.append(path)
     return written

@@ -1,0 +1,644 @@
+"""Faults a user meets at the edges (issue 10), each provoked, with its one line and exit status.
+
+Classes: 1 outputs checked before the work; 2 signals; 3 no traceback for an expected fault;
+4 environment (MUJOCO_GL); 5 negative comma lists on the command line; 6 no silent fallback.
+(Class 8, the singularity pre-check, is in test_trajectories.py.) docs/faults.md is the table of
+what the user sees. Faults root also meets are preferred: a path under a regular file, a file
+where a folder must be, an existing result, /sys (read-only even for root), /dev/full.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from visionsync.atomic import OutputTarget, atomic_dir, write_text
+from visionsync.calibration.files import (
+    CALIBRATION_DIR,
+    CameraCalibration,
+    lens_mismatch,
+    load_camera_model,
+    read_calibration,
+    write_calibration,
+)
+from visionsync.cli import NEGATIVE_VALUES, build_parser, main
+from visionsync.config import CameraConfig, VisionConfig
+from visionsync.errors import ConfigError, OutputError, OutputExistsError
+from visionsync.geometry.camera import CameraModel
+from visionsync.presets import preset_text
+from visionsync.signals import Terminated, deferred, handle_signals
+
+SHORT_TASK = """
+name = "short"
+scene = "single_arm"
+duration = 0.2
+
+[[arms]]
+name = "arm"
+
+[arms.trajectory]
+kind = "cubic"
+start = [0.594, 0.078]
+end = [0.246, 0.472]
+t_f = 10.0
+"""
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "calibration" / "pot_carry_overhead.yaml"
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    errors = [line for line in err if "error:" in line]
+    assert len(errors) == 1, err
+    assert not any("Traceback" in line for line in err), err
+    return errors[0]
+
+
+def _leftovers(folder: Path) -> list[str]:
+    """Temporary files and folders left anywhere under ``folder``."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*")
+                  if ".partial" in p.name or p.name.endswith(".tmp.yaml") or "visionsync-probe" in p.name)
+
+
+@pytest.fixture
+def cfg(tmp_path: Path) -> Path:
+    p = tmp_path / "cfg.toml"
+    p.write_text(SHORT_TASK)
+    return p
+
+
+@pytest.fixture
+def a_file(tmp_path: Path) -> Path:
+    p = tmp_path / "a_file"
+    p.write_text("not a folder")
+    return p
+
+
+# ------------------------------------------------------------- 1. outputs checked before the work
+def _writing_commands(cfg: Path, out: Path) -> dict[str, list[str]]:
+    """Every command that writes, with ``out`` as its output (each fails before any work)."""
+    return {
+        "run": ["run", str(cfg), "--out", str(out), "--quiet"],
+        "reproduce": ["reproduce", "--out", str(out)],
+        "reproduce --sensitivity": ["reproduce", "--sensitivity", "--out", str(out)],
+        "vision-check": ["vision-check", "--out", str(out)],
+        "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out",
+                      str(out / "c.yaml" if out.suffix != ".yaml" else out), "--quiet"],
+        "scenes --build": ["scenes", "--build", "--out", str(out)],
+    }
+
+
+COMMANDS = list(_writing_commands(Path("c.toml"), Path("o")))
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_an_output_under_a_regular_file_is_refused_before_the_work(
+    command: str, cfg: Path, a_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t0 = time.perf_counter()
+    assert main(_writing_commands(cfg, a_file / "out")[command]) == 2
+    line = _one_line_error(capsys)
+    assert f"'{a_file}' is a file, not a folder" in line, line
+    assert time.perf_counter() - t0 < 5.0  # nothing simulated, rendered or calibrated
+    assert a_file.read_text() == "not a folder"
+    assert _leftovers(a_file.parent) == []
+
+
+@pytest.mark.parametrize("command", ["run", "reproduce", "vision-check"])
+def test_a_file_where_the_result_folder_must_be(
+    command: str, cfg: Path, a_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(_writing_commands(cfg, a_file)[command]) == 2
+    assert f"--out '{a_file}' is a file; a folder is needed here" in _one_line_error(capsys)
+    assert a_file.read_text() == "not a folder"
+
+
+def test_a_folder_where_the_calibration_file_must_be(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "c.yaml"
+    folder.mkdir()
+    args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out", str(folder)]
+    assert main(args) == 2
+    assert f"--out '{folder}' is a folder; a file is needed here" in _one_line_error(capsys)
+
+
+@pytest.mark.parametrize("command", ["run", "reproduce", "vision-check", "calibrate", "scenes --build"])
+def test_a_folder_nothing_can_be_written_in(
+    command: str, cfg: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """/sys is read-only for root too: the probe file cannot be created there."""
+    probe = Path("/sys/visionsync-test")
+    if not Path("/sys").is_dir() or _can_create(Path("/sys")):
+        pytest.skip("no read-only /sys here")
+    assert main(_writing_commands(cfg, probe / "out")[command]) == 2
+    line = _one_line_error(capsys)
+    assert "cannot be written: no file can be created in '/sys'" in line, line
+
+
+def _can_create(folder: Path) -> bool:
+    try:
+        OutputTarget(folder / "x", "file").check()
+    except OutputError:
+        return False
+    return True
+
+
+def test_vision_check_never_overwrites_an_earlier_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "vc"
+    out.mkdir()
+    (out / "report.json").write_text('{"earlier": true}')
+    assert main(["vision-check", "--out", str(out)]) == 2
+    assert "already exists and is not empty; choose another, or use --force" in _one_line_error(capsys)
+    assert (out / "report.json").read_text() == '{"earlier": true}'
+
+
+@pytest.mark.parametrize("explicit", [True, False])
+def test_calibrate_never_overwrites_a_calibration_file(
+    explicit: bool, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Not a file given with --out, and (in a checkout) not the shipped default either."""
+    if explicit:
+        target = tmp_path / "mine.yaml"
+        target.write_text("precious\n")
+    else:
+        if CALIBRATION_DIR != SHIPPED.parent or not SHIPPED.is_file():
+            pytest.skip("not running from a checkout with the shipped calibration")
+        target = SHIPPED
+    before = (target.read_bytes(), target.stat().st_mtime_ns)
+    args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--quiet"]
+    assert main(args + (["--out", str(target)] if explicit else [])) == 2
+    line = _one_line_error(capsys)
+    assert f"'{target}' already exists; choose another, or use --force to replace it" in line
+    assert (target.read_bytes(), target.stat().st_mtime_ns) == before
+    assert _leftovers(target.parent) == []
+
+
+def test_calibration_files_are_written_atomically(tmp_path: Path) -> None:
+    cam = CameraModel("overhead", 640, 480, np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]]),
+                      np.zeros(5), np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 1.3]))
+    paths = write_calibration(CameraCalibration(cam, True, {"applied_distortion": [0.0] * 5}),
+                              tmp_path / "c.yaml")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]
+    assert paths[0].read_text().startswith("%YAML")  # YAML, though written under a .partial name
+    assert np.array_equal(read_calibration(paths[0]).camera.K, cam.K)
+
+
+def test_a_device_is_never_an_output_file(capsys: pytest.CaptureFixture[str]) -> None:
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out", "/dev/full", "--force"]
+    assert main(args) == 2
+    assert "--out '/dev/full' exists and is not a regular file" in _one_line_error(capsys)
+
+
+def test_force_replaces_a_previous_result_only(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures"]) == 0
+    first = (out / "metrics.json").stat().st_mtime_ns
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures", "--force"]) == 0
+    assert (out / "metrics.json").stat().st_mtime_ns != first
+    assert _leftovers(tmp_path) == []
+    capsys.readouterr()
+    (out / "notes.txt").write_text("mine")  # no longer only a run folder: --force refuses
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--force"]) == 2
+    assert "--force replaces only a previous result, and this folder also holds notes.txt" in (
+        _one_line_error(capsys))
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_a_write_that_fails_during_the_work_leaves_nothing(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Disk full while the arrays are written: exit 4, one line naming the file, no folder."""
+
+    def full(*args: Any, **kwargs: Any) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(np, "savez_compressed", full)
+    out = tmp_path / "run"
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures"]) == 4
+    line = _one_line_error(capsys)
+    assert line == f"visionsync run: error: cannot write '{out / 'timeseries.npz'}': No space left on device"
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+def test_atomic_dir_publishes_only_complete_folders(tmp_path: Path) -> None:
+    out = tmp_path / "res"
+    with pytest.raises(RuntimeError), atomic_dir(out) as tmp:
+        write_text(tmp / "a.txt", "a")
+        raise RuntimeError("the work failed")
+    assert not out.exists() and _leftovers(tmp_path) == []
+    with atomic_dir(out) as tmp:
+        write_text(tmp / "a.txt", "a")
+    with pytest.raises(OutputExistsError):
+        OutputTarget(out, "dir").check()
+    with atomic_dir(OutputTarget(out, "dir", force=True, owns=frozenset({"a.txt", "b.txt"}))) as tmp:
+        write_text(tmp / "b.txt", "b")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"] and _leftovers(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------ 2. signals
+def test_sigterm_is_raised_like_ctrl_c_and_deferred_over_a_publish() -> None:
+    with handle_signals():
+        with pytest.raises(Terminated) as info:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)
+        assert isinstance(info.value, KeyboardInterrupt) and info.value.signum == signal.SIGTERM
+    with handle_signals():
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.2)
+                done.append(True)  # the block finishes first
+        assert done == [True]
+
+
+@pytest.mark.parametrize(("exc", "status", "word"), [
+    (KeyboardInterrupt(), 130, "interrupted (SIGINT)"),
+    (Terminated(signal.SIGTERM), 143, "terminated (SIGTERM)"),
+])
+def test_an_interrupted_command_is_one_line(
+    exc: BaseException, status: int, word: str, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.commands.presets as presets
+
+    def stop(args: Any) -> int:
+        raise exc
+
+    monkeypatch.setattr(presets, "run", stop)
+    assert main(["presets"]) == status
+    assert capsys.readouterr().err.strip() == f"visionsync presets: {word}"
+
+
+def _cli(*args: str, env: dict[str, str] | None = None, cwd: Path | None = None
+         ) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "visionsync.cli", *args], cwd=cwd,
+                            env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _proc_stat(pid: int) -> list[str] | None:
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return text.rsplit(")", 1)[1].split()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            st = _proc_stat(int(d.name))
+            if st is not None and int(st[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    st = _proc_stat(pid)
+    return st is not None and st[0] not in ("Z", "X")
+
+
+def _wait_for(cond: Any, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError("timed out")
+        time.sleep(0.05)
+
+
+linux_only = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+
+
+@linux_only
+@pytest.mark.slow
+def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path) -> None:
+    long = tmp_path / "long.toml"
+    long.write_text(preset_text("pot_carry").replace("duration = 5.0", "duration = 60.0"))
+    out = tmp_path / "run"
+    proc = _cli("run", str(long), "--out", str(out), "--quiet")
+    time.sleep(4.0)  # imports and set-up done: simulating
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "visionsync run: terminated (SIGTERM)"
+    assert "Traceback" not in err
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGTERM to the parent only", "SIGKILL of the parent"])
+def test_reproduce_workers_end_with_their_parent(how: str, tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    proc = _cli("reproduce", "--out", str(out), "--no-figures", "--workers", "2")
+    workers: list[int] = []
+
+    def spawned() -> bool:
+        workers[:] = [p for p in _children(proc.pid)
+                      if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
+        return len(workers) == 2
+
+    _wait_for(spawned)
+    time.sleep(1.0)  # the workers run studies
+    if how.startswith("SIGTERM"):
+        os.kill(proc.pid, signal.SIGTERM)  # the parent only, not the process group
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 143, err
+        assert err.strip().splitlines()[-1] == "visionsync reproduce: terminated (SIGTERM)"
+        assert "Traceback" not in err
+        assert not out.exists() and _leftovers(tmp_path) == []
+    else:  # no handler runs: the workers notice that their parent is gone
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+    _wait_for(lambda: not any(_alive(w) for w in workers), timeout=5.0)
+
+
+def _kill_once_a_video_is_being_written(proc: subprocess.Popen[str], folder: Path) -> str:
+    _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None, timeout=120)
+    assert proc.poll() is None, "finished before the video was written"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    return err.strip().splitlines()[-1]
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.render
+def test_run_video_is_written_before_the_folder_is_published(gl: str, tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(SHORT_TASK.replace("duration = 0.2", "duration = 8.0"))
+    out = tmp_path / "run"
+    proc = _cli("run", str(cfg), "--out", str(out), "--quiet", "--no-figures", "--video")
+    assert _kill_once_a_video_is_being_written(proc, tmp_path) == "visionsync run: terminated (SIGTERM)"
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.render
+def test_sigterm_during_vision_check_video_leaves_nothing(gl: str, tmp_path: Path) -> None:
+    out = tmp_path / "vc"
+    proc = _cli("vision-check", "--camera", "overhead", "--poses", "60", "--no-blobs", "--video",
+                "--out", str(out))
+    line = _kill_once_a_video_is_being_written(proc, tmp_path)
+    assert line == "visionsync vision-check: terminated (SIGTERM)"
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+# ---------------------------------------------------------- 3. no traceback for an expected fault
+@pytest.mark.parametrize(("content", "match"), [
+    (None, "config file '{p}' is a folder, not a file"),
+    (b'name = "\xff"\n', "config file '{p}' is not UTF-8 text: byte 0xff on line 1"),
+    ("missing", "config file '{p}' does not exist"),
+])
+def test_unreadable_config_files(
+    content: bytes | str | None, match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = tmp_path / "cfg.toml"
+    if content is None:
+        p.mkdir()
+    elif isinstance(content, bytes):
+        p.write_bytes(content)
+    assert main(["run", str(p), "--out", str(tmp_path / "out")]) == 2
+    assert match.format(p=p) in _one_line_error(capsys)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_truncated_calibration_file_names_the_file_and_the_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cut = tmp_path / "cut.yaml"
+    cut.write_text(SHIPPED.read_text()[:300])  # ends inside "distortion_coefficients"
+    assert main(["vision-check", "--camera", "overhead", "--camera-model", str(cut),
+                 "--out", str(tmp_path / "vc")]) == 2
+    line = _one_line_error(capsys)
+    assert f"calibration file '{cut}' is malformed: line 13: missing ':'" in line, line
+    assert "exception set" not in line
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["calibrate", "--views", "3"], "argument --views: must be an integer >= 8, got 3"),
+    (["calibrate", "--max-tilt", "95"], "argument --max-tilt: must be a number in 0..60 deg, got 95"),
+    (["calibrate", "--max-tilt", "nan"], "argument --max-tilt: must be a number in 0..60 deg"),
+    (["calibrate", "--width", "0"], "argument --width: must be an integer >= 1, got 0"),
+    (["calibrate", "--seed", "-1"], "argument --seed: must be an integer >= 0, got -1"),
+    (["calibrate", "--check-poses", "-2"], "argument --check-poses: must be an integer >= 0"),
+    (["calibrate", "--distortion", "inf"], "distortion must be finite numbers"),
+    (["vision-check", "--poses", "0"], "argument --poses: must be an integer >= 1, got 0"),
+    (["vision-check", "--seed", "x"], "argument --seed: expected an integer, got 'x'"),
+    (["reproduce", "--workers", "0"], "argument --workers: must be an integer >= 1, got 0"),
+    (["bench", "--ticks", "0"], "argument --ticks: must be an integer >= 1, got 0"),
+    (["bench", "--repeats", "-3"], "argument --repeats: must be an integer >= 1, got -3"),
+])
+def test_numbers_are_range_checked_as_they_are_parsed(
+    args: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    need = {"calibrate": ["--scene", "pot_carry", "--camera", "overhead", "--no-write"],
+            "reproduce": ["--out", str(tmp_path / "r")]}.get(args[0], [])
+    try:
+        rc = main([args[0], *need, *args[1:]])
+    except SystemExit as exc:  # argparse
+        rc = int(exc.code or 0)
+    assert rc == 2
+    assert match in _one_line_error(capsys)
+
+
+@pytest.mark.parametrize("command", ["vision-check", "calibrate"])
+def test_a_resolution_beyond_the_offscreen_buffer_is_refused_before_any_map(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """100000 x 80000 px: a distortion or rectification map would need ~60 GB."""
+    args = {"vision-check": ["vision-check", "--camera", "overhead", "--resolution", "100000x80000",
+                             "--distortion", "-0.2,0.05", "--out", str(tmp_path / "vc")],
+            "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--width",
+                          "100000", "--height", "80000", "--distortion", "-0.2", "--no-write"]}[command]
+    t0 = time.perf_counter()
+    assert main(args) == 2
+    assert "resolution 100000x80000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
+    assert time.perf_counter() - t0 < 10.0
+
+
+def test_debug_shows_the_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    missing = str(tmp_path / "nope.toml")
+    with pytest.raises(ConfigError, match="does not exist"):
+        main(["--debug", "run", missing, "--out", str(tmp_path / "o")])
+    with pytest.raises(ConfigError, match="does not exist"):
+        main(["run", missing, "--out", str(tmp_path / "o"), "--debug"])
+    monkeypatch.setenv("VISIONSYNC_DEBUG", "1")
+    with pytest.raises(ConfigError, match="does not exist"):
+        main(["run", missing, "--out", str(tmp_path / "o")])
+
+
+def test_an_unforeseen_os_error_is_one_line_with_status_4(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.commands.presets as presets
+
+    def broken(args: Any) -> int:
+        raise OSError(errno.EIO, os.strerror(errno.EIO), "/data/somewhere")
+
+    monkeypatch.setattr(presets, "run", broken)
+    assert main(["presets"]) == 4
+    assert _one_line_error(capsys) == "visionsync presets: error: '/data/somewhere': Input/output error"
+
+
+# ------------------------------------------------------------------------------ 4. environment
+@pytest.mark.slow
+def test_an_invalid_mujoco_gl_breaks_only_rendering(tmp_path: Path) -> None:
+    env = {"MUJOCO_GL": "bogus"}
+    version = _cli("--version", env=env)
+    out, err = version.communicate(timeout=60)
+    assert version.returncode == 0 and out.strip().startswith("visionsync ") and err == ""
+    script = (
+        "import sys; from visionsync.cli import main\n"
+        "assert main(['presets']) == 0\n"
+        "sys.exit(main(['vision-check', '--camera', 'overhead', '--poses', '1', '--out', "
+        f"{str(tmp_path / 'v')!r}]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], env={**os.environ, **env},
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1
+    assert ("visionsync vision-check: error: MUJOCO_GL='bogus' is not a valid value; use one of egl, "
+            "osmesa, glfw, or unset it to try egl, then osmesa; installed here: ") in errors[0]
+    assert not (tmp_path / "v").exists()
+
+
+# ------------------------------------------------------------------ 5. negative comma lists
+def _comma_options() -> list[tuple[str, str]]:
+    """(command, option) of every option whose value is a comma list."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.choices and isinstance(a.choices, dict))
+    found = []
+    for name, p in sub.choices.items():  # type: ignore[union-attr]
+        for action in p._actions:
+            if isinstance(action.metavar, str) and "," in action.metavar:
+                found.append((name, action.option_strings[-1]))
+    return found
+
+
+def test_every_comma_list_option_is_found() -> None:
+    assert {("vision-check", "--distortion"), ("calibrate", "--distortion")} <= set(_comma_options())
+
+
+@pytest.mark.parametrize(("command", "option"), _comma_options())
+@pytest.mark.parametrize("value", ["-0.2,0.05,0,0,0", "-0.2", "-1e-3,2e-4", "-.5,-.1", "-0.2, 0.05"])
+def test_a_comma_list_may_start_with_a_negative_number(command: str, option: str, value: str) -> None:
+    need = {"calibrate": ["--scene", "s", "--camera", "c"]}.get(command, [])
+    args = build_parser().parse_args([command, *need, option, value])
+    assert getattr(args, option.lstrip("-").replace("-", "_")) == value
+
+
+def test_options_are_still_options() -> None:
+    for text in ("-v", "--out", "-x", "-0.2x"):
+        assert not NEGATIVE_VALUES.match(text)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["vision-check", "--distortion", "--json"])
+
+
+# ------------------------------------------------------------------------ 6. no silent fallback
+@pytest.mark.parametrize("text", ["", "# only a comment\n", 'name = "x"\n'])
+def test_a_config_without_scene_or_arms_is_refused(
+    text: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
+    line = _one_line_error(capsys)
+    assert "missing required keys 'scene', 'arms'" in line
+    assert ("(the config is empty)" in line) == ("name" not in text)
+
+
+def test_a_file_with_a_preset_name_does_not_shadow_the_preset(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visionsync.commands.run import config_from_argument
+
+    monkeypatch.chdir(tmp_path)
+    Path("joint_space").write_text(SHORT_TASK)
+    assert main(["run", "joint_space", "--out", "o"]) == 2
+    assert ("'joint_space' is both a preset and a file in the working directory; write ./joint_space "
+            "for the file, or preset:joint_space for the preset") in _one_line_error(capsys)
+    assert config_from_argument("./joint_space").name == "short"
+    assert config_from_argument("preset:joint_space").name == "joint_space"
+    Path("joint_space").unlink()
+    Path("joint_space").mkdir()  # a folder of that name (an earlier run's) is no config
+    assert config_from_argument("joint_space").name == "joint_space"
+
+
+def test_a_camera_table_needs_a_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "v.toml"
+    p.write_text("[[cameras]]\nwidth = 320\n")
+    assert main(["vision-check", "--config", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "missing required key 'name' in [cameras[0]]" in _one_line_error(capsys)
+
+
+def _calibration(applied: list[float]) -> CameraCalibration:
+    cam = CameraModel("overhead", 640, 480, np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]]),
+                      np.zeros(5), np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 1.3]))
+    return CameraCalibration(cam, True, {"applied_distortion": applied})
+
+
+def test_auto_never_measures_through_a_calibration_of_another_lens(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    barrel = (-0.2, 0.05, 0.0, 0.0, 0.0)
+    calib = _calibration([0.0] * 5)
+    assert lens_mismatch(calib, (0.0,) * 5) is None
+    why = lens_mismatch(calib, barrel)
+    assert why == ("it was made from frames through lens (0, 0, 0, 0, 0), these frames go through "
+                   "(-0.2, 0.05, 0, 0, 0)")
+    write_calibration(calib, tmp_path / "s_overhead.yaml", fmt="opencv")
+    truth = CameraModel("overhead", 640, 480, calib.camera.K, np.asarray(barrel), calib.camera.R_world_cam,
+                        calib.camera.p_world_cam)
+    assert load_camera_model("auto", truth, calibration_dir=tmp_path, scene="s") is truth
+    assert "not using" in caplog.text and "measuring with the ground-truth model" in caplog.text
+    # Asked for by name, the file is used (the vision check warns of the lens).
+    assert load_camera_model("calibration", truth, calibration_dir=tmp_path, scene="s") is not truth
+
+
+def test_vision_check_auto_falls_back_to_the_truth_with_a_note(caplog: pytest.LogCaptureFixture) -> None:
+    from visionsync.commands.vision_check import _auto_models
+
+    if not SHIPPED.is_file():
+        pytest.skip("no shipped calibration")
+    barrel = (-0.2, 0.05, 0.0, 0.0, 0.0)
+    cfg = VisionConfig(cameras=(CameraConfig(name="overhead", distortion=barrel),
+                                CameraConfig(name="oblique", distortion=barrel)))
+    fixed, notes = _auto_models(cfg)
+    assert [c.model for c in fixed.cameras] == ["truth", "auto"]  # oblique has no calibration
+    assert set(notes) == {"overhead"}
+    assert "not used (it was made from frames through lens" in notes["overhead"]
+    assert "measuring with the ground-truth model" in caplog.text
+    same, none = _auto_models(VisionConfig(cameras=(CameraConfig(name="overhead"),)))
+    assert none == {} and same.cameras[0].model == "auto"
+    explicit = VisionConfig(cameras=(CameraConfig(name="overhead", distortion=barrel, model="calibration"),))
+    assert _auto_models(explicit)[0] == explicit
+
+
+def test_the_fault_table_is_linked_from_the_readme() -> None:
+    assert (ROOT / "docs" / "faults.md").is_file()
+    assert "docs/faults.md" in (ROOT / "README.md").read_text(encoding="utf-8")

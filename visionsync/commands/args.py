@@ -1,0 +1,67 @@
+"""Argument types shared by the commands: numbers range-checked as they are parsed.
+
+A value out of range is refused by argparse itself (one line, exit status 2) before anything
+is allocated, simulated or rendered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from visionsync.atomic import OutputTarget
+
+__all__ = ["count", "number", "seed", "add_force", "output_target"]
+
+
+def count(minimum: int = 1, maximum: int | None = None) -> Callable[[str], int]:
+    """An integer in [minimum, maximum]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
+            raise argparse.ArgumentTypeError(f"must be an integer {bound}, got {value}")
+        return value
+
+    parse.__name__ = "count"
+    return parse
+
+
+def number(lo: float = -math.inf, hi: float = math.inf, unit: str = "") -> Callable[[str], float]:
+    """A finite number in [lo, hi]."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be a number in {lo:g}..{hi:g}{unit}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+#: A seed of numpy's generator: an integer >= 0.
+seed = count(0)
+
+
+def add_force(p: argparse.ArgumentParser, what: str = "an existing result") -> None:
+    """The ``--force`` flag of every command that writes."""
+    p.add_argument("--force", action="store_true",
+                   help=f"replace {what} (never done without it)")
+
+
+def output_target(path: Path, args: argparse.Namespace, kind: str = "dir",
+                  owns: tuple[str, ...] = (), label: str = "--out") -> OutputTarget:
+    """The checked target of ``--out`` (with the command's ``--force``)."""
+    return OutputTarget(Path(path), "file" if kind == "file" else "dir",
+                        force=bool(getattr(args, "force", False)), owns=frozenset(owns),
+                        label=label).check()
