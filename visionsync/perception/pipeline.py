@@ -17,9 +17,9 @@ from numpy.typing import NDArray
 
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import Rectifier
-from visionsync.perception.detect import ArucoMarkerDetector, MarkerDetection
+from visionsync.perception.detect import ArucoMarkerDetector, BlobDetector, MarkerDetection
 from visionsync.perception.markers import MarkerLayout
-from visionsync.perception.pose import PointMeasurement, measure_markers
+from visionsync.perception.pose import PointMeasurement, measure_blobs, measure_markers
 
 __all__ = ["FrameObservation", "MarkerPipeline"]
 
@@ -72,3 +72,10 @@ class MarkerPipeline:
         dets = self.detector.detect(image)
         meas = measure_markers(self.layout, self.camera, dets, t_capture, pnp=self.pnp)
         return FrameObservation(image, self.camera, dets, meas)
+
+    def observe_blobs(self, frame: NDArray[np.uint8], t_capture: float, detector: BlobDetector
+                      ) -> dict[str, PointMeasurement]:
+        """World position of every blob of the layout in one (distorted) frame rendered with the
+        blob group (:func:`~visionsync.perception.pose.measure_blobs` on the rectified image)."""
+        image = self.rectifier.rectify(frame)
+        return measure_blobs(self.layout, self.camera, detector.detect(image), t_capture)

@@ -10,6 +10,7 @@ depth for one small marker is far less accurate (a 0.1 px corner error moves the
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -27,7 +28,9 @@ __all__ = [
     "measure_markers",
     "measure_blobs",
     "fuse",
+    "fuse_cameras",
     "joint_angles_from_points",
+    "arm_joint_angles",
 ]
 
 Method = Literal["plane", "pnp", "blob", "fused"]
@@ -191,6 +194,39 @@ def fuse(measurements: list[PointMeasurement]) -> PointMeasurement:
     p = (w[:, None] * np.array([m.p_world for m in valid])).sum(0) / w.sum()
     return PointMeasurement(point, "fused", t, p, float(1.0 / math.sqrt(w.sum())), "fused",
                             np.full(2, np.nan), _NAN3.copy())
+
+
+def fuse_cameras(
+    per_camera: Mapping[str, Mapping[str, PointMeasurement]], points: Iterable[str] | None = None,
+) -> dict[str, PointMeasurement]:
+    """Every point fused over the cameras that measured it (:func:`fuse`, inverse variance).
+
+    Args:
+        per_camera: camera name -> point name -> that camera's measurement (one frame each).
+        points: the points to fuse; None: every point any camera reports, in first-seen order.
+
+    Returns:
+        point name -> fused measurement (``camera="fused"``); missing where no camera saw it
+        (also for a point that no camera reports at all).
+    """
+    if points is None:
+        points = list(dict.fromkeys(p for meas in per_camera.values() for p in meas))
+    t = max((m.t_capture for meas in per_camera.values() for m in meas.values()), default=math.nan)
+    out: dict[str, PointMeasurement] = {}
+    for point in points:
+        ms = [meas[point] for meas in per_camera.values() if point in meas]
+        out[point] = fuse(ms) if ms else PointMeasurement.missing(point, "fused", t, "fused")
+    return out
+
+
+def arm_joint_angles(frame: ArmFrame, points: Mapping[str, PointMeasurement]
+                     ) -> NDArray[np.float64] | None:
+    """Relative joint angles (q1, q2) [rad] of arm ``frame.prefix`` from its measured base, elbow
+    and end-effector points (:func:`joint_angles_from_points`); None unless all three were seen."""
+    ms = [points.get(f"{frame.prefix}/{n}") for n in ("base", "elbow", "ee")]
+    if any(m is None or not m.seen for m in ms):
+        return None
+    return joint_angles_from_points(frame, *(m.p_world for m in ms if m is not None))
 
 
 def joint_angles_from_points(

@@ -30,8 +30,8 @@ from visionsync.geometry.camera import CameraModel, camera_names
 from visionsync.perception.detect import ArucoMarkerDetector, BlobDetector
 from visionsync.perception.edges import corner_offsets, edge_offsets
 from visionsync.perception.markers import ArmFrame, MarkerLayout
-from visionsync.perception.pipeline import MarkerPipeline, FrameObservation
-from visionsync.perception.pose import PointMeasurement, fuse, joint_angles_from_points, measure_blobs
+from visionsync.perception.pipeline import FrameObservation, MarkerPipeline
+from visionsync.perception.pose import PointMeasurement, arm_joint_angles, fuse_cameras
 from visionsync.plots.overlay import draw_overlay
 from visionsync.rendering.render import FrameRenderer, RenderSettings, check_offscreen_size
 from visionsync.sensors.camera_setup import CameraSetup, camera_renderer, camera_setup
@@ -64,11 +64,10 @@ def plate_area_px(cam: CameraModel, model: mujoco.MjModel, data: mujoco.MjData, 
 def _joint_error_deg(plant: Plant, frame: ArmFrame, arm: str,
                      points: dict[str, PointMeasurement]) -> NDArray[np.float64] | None:
     """|q - q_true| (shoulder, elbow) of ``arm`` [deg], wrapped to +-180 deg, from its measured base,
-    elbow and end-effector points; None unless all three are finite."""
-    pts = [points[f"{arm}/{n}"].p_world for n in ("base", "elbow", "ee")]
-    if not all(np.all(np.isfinite(p)) for p in pts):
+    elbow and end-effector points; None unless all three were seen."""
+    q = arm_joint_angles(frame, points)
+    if q is None:
         return None
-    q = joint_angles_from_points(frame, *pts)
     q_true = np.array(plant.joint_state(arm)[:2])
     dq = (q - q_true + math.pi) % (2 * math.pi) - math.pi
     return np.degrees(np.abs(dq))
@@ -202,8 +201,7 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
                         tally.fig_rows.append([list(cams).index(c), mk.marker_id,
                                                *truth[mk.point][:2], e, *uv])
                 if c in blob_renderers:
-                    bimg = pipe.rectifier.rectify(blob_renderers[c].render(d))
-                    bmeas = measure_blobs(layout, view, blob_detector.detect(bimg), t_capture)
+                    bmeas = pipe.observe_blobs(blob_renderers[c].render(d), t_capture, blob_detector)
                     for p, bm in bmeas.items():
                         if p not in fully_now:
                             continue
@@ -221,10 +219,9 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
                                         centre=pipe.rectifier.to_frame(x.centre[None])[0])
                                 for x in dets]
                     drawn.append(draw_overlay(frame, cam, in_frame, truth, layout))
-            fused: dict[str, PointMeasurement] = {}
+            fused = fuse_cameras(per_cam, [mk.point for mk in layout.markers])
             for mk in layout.markers:
-                fm = fuse([per_cam[c][mk.point] for c in names])
-                fused[mk.point] = fm
+                fm = fused[mk.point]
                 if fm.seen:
                     tally.fused_err[mk.point].append(float(np.linalg.norm(fm.p_world - truth[mk.point])))
             for arm in arms:
