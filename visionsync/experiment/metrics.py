@@ -1,28 +1,65 @@
-"""Scalar metrics of a run: RMSE over the thesis's windows, synchronization, object, torques.
+"""Scalar metrics of a run: RMSE over the thesis's windows, synchronization, object, torques,
+chatter, velocity estimates, frames and grasp.
 
 Names (``P`` is the arm name, omitted in single-arm runs; ``j`` the axis 1 or 2):
 
 * ``rmse_q{j}[_P]_deg_{w}`` (joint space) or ``rmse_x{j}[_P]_m_{w}`` (task space), for the
   windows ``w`` = ``all``, ``after_1s``, ``after_2s``, ``after_6s`` (Tables 3.2, 3.3, 4.2);
+* ``rms_tracking_error[_P]_{m,deg}``, ``max_abs_tracking_error[_P]_{m,deg}`` — the norm of the
+  true tracking error over the whole run;
 * ``max_abs_sync_error_m``, ``max_abs_sync_error_x_m``, ``max_abs_sync_error_y_m``,
   ``rms_sync_error_m`` — true ε = x̃₁ − x̃₂ in the task frame (two-arm runs);
 * ``max_abs_object_error_m`` (and ``_x_m``, ``_y_m``), ``rms_object_error_m`` — carried object;
 * ``peak_torque[_P]_{j}_Nm``;
 * ``max_abs_internal_force_N``, ``rms_internal_force_N`` — coupled pot scenes;
-* ``theta_hat[_P]_{k}_final`` — final parameter estimates.
+* ``theta_hat[_P]_{k}_final`` — final parameter estimates;
+* chatter (issue 8, part 4), over the steady window (:func:`steady_window`: t >= 1 s):
+  ``chatter_tv[_P]_Nm_per_s`` — total variation of τ per second, Σ_j Σ_k |τ_j[k+1] − τ_j[k]| / T;
+  ``chatter_hf_share[_P]_pct`` — share of the power of τ (linearly detrended, Welch, both
+  joints) above :data:`CHATTER_CUTOFF_HZ`; ``s_zero_crossings[_P]_per_s`` — sign changes of
+  s = q̇ − q̇_r per second, summed over its two components;
+* ``rms_velocity_estimate_error[_P]_m_per_s`` — RMS of ‖ẋ̂ − ẋ‖ over the steady window: ẋ̂ is
+  the estimator's ``P/x_dot_est`` where it gives one, else J(q_meas) q̇_meas (what the
+  controller computes from joint feedback, eq. 3.5); ẋ = J(q) q̇ of the true joint state, in the
+  arm's base frame (lag included); needs the link lengths of ``info``;
+* ``frames_lost`` — camera frames that never reached an estimator (sensor counters; 0 without
+  cameras);
+* ``grasp_held`` (1 or 0) and ``max_abs_grasp_distance_change_m`` — two arms with an object:
+  the distance between the two grasp points (the end effectors) stays within
+  :data:`GRASP_TOLERANCE_M` of its start value, and the run did not stop.
 
-Joint-space errors are reported in degrees, task-space errors in metres.
+The unsuffixed chatter and velocity names of a two-arm run are the largest over the arms (the
+worst arm); in a single-arm run they are the arm's own. Joint-space errors are reported in
+degrees, task-space errors in metres. The chatter metrics read the recorded samples
+(``timing.record_dt``): variation faster than the recording is not seen.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.signal import welch
 
-__all__ = ["WINDOWS", "compute_metrics", "rmse"]
+__all__ = [
+    "WINDOWS",
+    "TRANSIENT_S",
+    "CHATTER_CUTOFF_HZ",
+    "GRASP_TOLERANCE_M",
+    "compute_metrics",
+    "rmse",
+    "steady_window",
+    "total_variation_rate",
+    "high_frequency_share",
+    "zero_crossing_rate",
+    "end_effector_velocity",
+    "velocity_estimate_error",
+    "grasp_distance",
+    "frames_lost",
+]
 
 #: RMSE windows of the thesis: (name, start time [s]).
 WINDOWS: tuple[tuple[str, float], ...] = (
@@ -32,6 +69,17 @@ WINDOWS: tuple[tuple[str, float], ...] = (
     ("after_6s", 6.0),
 )
 
+#: Start of the steady window of the chatter and velocity metrics [s]: the adaptation's start-up
+#: transient (Θ̂ from zero, the error's 1/Λ = 0.1 s decay of the case-study gains) is over.
+TRANSIENT_S = 1.0
+#: Cutoff of ``chatter_hf_share`` [Hz]: an order above the task (the pot path is a 5 s cubic, the
+#: tracking loop's Λ = 10 rad/s is 1.6 Hz), below a 60 Hz camera's frame steps.
+CHATTER_CUTOFF_HZ = 20.0
+#: How far the distance between the grasp points may move from its start value [m].
+GRASP_TOLERANCE_M = 0.010
+#: Welch segment length [samples] of ``chatter_hf_share`` (about 1 Hz bins at a 1 ms record).
+_WELCH_SEGMENT = 1024
+
 
 def rmse(t: NDArray[np.float64], e: NDArray[np.float64], t0: float) -> NDArray[np.float64]:
     """Root mean square of ``e`` (shape (N, k)) over samples with t >= t0, shape (k,)."""
@@ -39,16 +87,171 @@ def rmse(t: NDArray[np.float64], e: NDArray[np.float64], t0: float) -> NDArray[n
     return np.sqrt(np.mean(e[sel] ** 2, axis=0))
 
 
+def steady_window(t: NDArray[np.float64], t0: float = TRANSIENT_S) -> NDArray[np.bool_]:
+    """Samples of the steady window: t >= ``t0`` [s]; the second half of a run shorter than 2 t0."""
+    if t.size == 0:
+        return np.zeros(0, dtype=bool)
+    start = t0 if t[-1] >= 2.0 * t0 else 0.5 * (t[0] + t[-1])
+    return t >= start - 1e-9
+
+
+def _columns(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.asarray(x, dtype=float)
+    return a.reshape(len(a), -1)
+
+
+def _finite_rows(t: NDArray[np.float64], x: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    a = _columns(x)
+    keep = np.isfinite(a).all(axis=1) & np.isfinite(t)
+    return t[keep], a[keep]
+
+
+def total_variation_rate(t: NDArray[np.float64], x: NDArray[np.float64]) -> float:
+    """Total variation of ``x`` (shape (N,) or (N, k)) per second: Σ_j Σ_k |x_j[k+1] − x_j[k]|
+    divided by the time spanned [unit/s]; NaN with fewer than two finite samples.
+
+    A square wave of amplitude A (±A) at f Hz gives 4 A f.
+    """
+    t, a = _finite_rows(np.asarray(t, dtype=float), x)
+    if t.size < 2 or not t[-1] > t[0]:
+        return math.nan
+    return float(np.abs(np.diff(a, axis=0)).sum() / (t[-1] - t[0]))
+
+
+def high_frequency_share(t: NDArray[np.float64], x: NDArray[np.float64],
+                         cutoff_hz: float = CHATTER_CUTOFF_HZ) -> float:
+    """Share of the power of ``x`` above ``cutoff_hz`` [%] (all columns together).
+
+    Welch's estimate (Hann window, segments of up to 1024 samples, half overlap, each segment
+    linearly detrended, so a slow trend such as gravity's torque is not counted as power) of
+    uniformly sampled ``x``. A pure tone below the cutoff gives about 0 %, above about 100 %;
+    a constant gives 0. NaN with fewer than 8 finite samples or a cutoff at or above Nyquist.
+    """
+    t, a = _finite_rows(np.asarray(t, dtype=float), x)
+    if t.size < 8:
+        return math.nan
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if not cutoff_hz < 0.5 * fs:
+        return math.nan
+    f, p = welch(a, fs=fs, window="hann", nperseg=min(t.size, _WELCH_SEGMENT), detrend="linear",
+                 axis=0)
+    total = float(p.sum())
+    rms = float(np.sqrt(np.mean(a**2)))
+    if not total * (f[1] - f[0]) > (1e-12 * rms) ** 2:  # round-off of the detrend: no power
+        return 0.0
+    return float(100.0 * p[f > cutoff_hz].sum() / total)
+
+
+def zero_crossing_rate(t: NDArray[np.float64], x: NDArray[np.float64]) -> float:
+    """Sign changes of ``x`` per second, summed over its columns [1/s] (exact zeros are skipped,
+    so a signal that touches zero and turns back does not cross). A sine at f Hz gives 2 f."""
+    t = np.asarray(t, dtype=float)
+    a = _columns(x)
+    if t.size < 2 or not t[-1] > t[0]:
+        return math.nan
+    count = 0
+    for col in a.T:
+        s = np.sign(col[np.isfinite(col)])
+        s = s[s != 0]
+        count += int(np.count_nonzero(s[1:] != s[:-1]))
+    return float(count / (t[-1] - t[0]))
+
+
+def end_effector_velocity(q: NDArray[np.float64], q_dot: NDArray[np.float64], l1: float, l2: float
+                          ) -> NDArray[np.float64]:
+    """ẋ = J(q) q̇ of a planar two-link arm in its base frame (eq. 3.5), shape (N, 2), [m/s]."""
+    q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
+    s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12)
+    w1, w2 = q_dot[:, 0], q_dot[:, 1]
+    return np.stack([-(l1 * s1 + l2 * s12) * w1 - l2 * s12 * w2,
+                     (l1 * c1 + l2 * c12) * w1 + l2 * c12 * w2], axis=-1)
+
+
+def velocity_estimate_error(arrays: Mapping[str, NDArray[np.float64]], arm: str, l1: float, l2: float
+                            ) -> NDArray[np.float64]:
+    """ẋ̂ − ẋ of ``arm``, shape (N, 2), [m/s]: the estimator's ``P/x_dot_est`` where finite, else
+    J(q_meas) q̇_meas; against J(q) q̇ of the true state (NaN where nothing was measured)."""
+    truth = end_effector_velocity(arrays[f"{arm}/q"], arrays[f"{arm}/q_dot"], l1, l2)
+    est = end_effector_velocity(arrays[f"{arm}/q_meas"], arrays[f"{arm}/q_dot_meas"], l1, l2)
+    x_dot_est = arrays.get(f"{arm}/x_dot_est")
+    if x_dot_est is not None:
+        given = np.isfinite(x_dot_est).all(axis=1)
+        est[given] = x_dot_est[given]
+    return est - truth
+
+
+def grasp_distance(arrays: Mapping[str, NDArray[np.float64]], arms: list[str]) -> NDArray[np.float64]:
+    """Distance between the two arms' grasp points (their end effectors, task frame), (N,), [m]."""
+    a, b = (arrays[f"{P}/x_task"] for P in arms)
+    return np.asarray(np.linalg.norm(b - a, axis=1))
+
+
+def frames_lost(arrays: Mapping[str, NDArray[np.float64]], info: Mapping[str, Any] | None) -> int:
+    """Camera frames that never reached an estimator.
+
+    From the sensor counters of ``info["sensors"]``: a sensor's own ``frames_lost`` count where it
+    gives one, else the items its delay line ``dropped`` (joint sensors' lines never drop, so
+    only cameras count). 0 without counters.
+    """
+    sensors = (info or {}).get("sensors") or {}
+    lost = 0
+    for counters in sensors.values():
+        if isinstance(counters, Mapping):
+            lost += int(counters.get("frames_lost", counters.get("dropped", 0)) or 0)
+    return lost
+
+
+def _chatter(t: NDArray[np.float64], tau: NDArray[np.float64], s: NDArray[np.float64],
+             cutoff_hz: float) -> dict[str, float]:
+    return {
+        "tv": total_variation_rate(t, tau),
+        "hf": high_frequency_share(t, tau, cutoff_hz),
+        "zc": zero_crossing_rate(t, s),
+    }
+
+
+_CHATTER_NAMES = {"tv": "chatter_tv{tag}_Nm_per_s", "hf": "chatter_hf_share{tag}_pct",
+                  "zc": "s_zero_crossings{tag}_per_s"}
+
+
+def _worst(values: list[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return max(finite) if finite else math.nan
+
+
 def compute_metrics(
-    arrays: dict[str, NDArray[np.float64]], arm_names: list[str], spaces: Mapping[str, str]
+    arrays: dict[str, NDArray[np.float64]],
+    arm_names: list[str],
+    spaces: Mapping[str, str],
+    info: Mapping[str, Any] | None = None,
+    status: str | None = None,
+    cutoff_hz: float = CHATTER_CUTOFF_HZ,
+    grasp_tolerance: float = GRASP_TOLERANCE_M,
 ) -> dict[str, float]:
-    """All metrics of a run from its recorded arrays (see :func:`visionsync.experiment.runner.simulate`)."""
+    """All metrics of a run from its recorded arrays (see :func:`visionsync.experiment.runner.simulate`).
+
+    Args:
+        arrays: the recorded arrays.
+        arm_names: the arms, in config order.
+        spaces: each arm's controller space (``"joint"`` or ``"task"``).
+        info: the run's ``info`` (link lengths for the velocity metrics, sensor counters for
+            ``frames_lost``); without it those metrics are left out (``frames_lost``: 0).
+        status: the run's status; ``grasp_held`` is 0 unless it is ``"ok"`` (None: unknown, the
+            distance alone decides).
+        cutoff_hz: cutoff of ``chatter_hf_share`` [Hz].
+        grasp_tolerance: tolerance of ``grasp_held`` [m].
+    """
     t = arrays["t"]
     out: dict[str, float] = {}
     if t.size == 0:
         return out
     duration = float(t[-1])
     single = len(arm_names) == 1
+    steady = steady_window(t)
+    t_s = t[steady]
+    chatter: dict[str, list[float]] = {k: [] for k in _CHATTER_NAMES}
+    velocity: list[float] = []
     for P in arm_names:
         tag = "" if single else f"_{P}"
         joint = spaces[P] == "joint"
@@ -67,6 +270,26 @@ def compute_metrics(
         th = arrays[f"{P}/theta_hat"]
         for k in range(th.shape[1]):
             out[f"theta_hat{tag}_{k + 1}_final"] = float(th[-1, k])
+        norm = np.linalg.norm(e, axis=1) * scale
+        out[f"rms_tracking_error{tag}_{unit}"] = float(np.sqrt(np.mean(norm**2)))
+        out[f"max_abs_tracking_error{tag}_{unit}"] = float(norm.max())
+        for key, value in _chatter(t_s, tau[steady], arrays[f"{P}/s"][steady], cutoff_hz).items():
+            chatter[key].append(value)
+            if not single:
+                out[_CHATTER_NAMES[key].format(tag=tag)] = value
+        arm_info = ((info or {}).get("arms") or {}).get(P)
+        if arm_info is not None and f"{P}/q_meas" in arrays:
+            params = arm_info["params"]
+            err = velocity_estimate_error(arrays, P, float(params["l1"]), float(params["l2"]))[steady]
+            err = err[np.isfinite(err).all(axis=1)]
+            v = float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) if len(err) else math.nan
+            velocity.append(v)
+            if not single:
+                out[f"rms_velocity_estimate_error{tag}_m_per_s"] = v
+    for key, values in chatter.items():
+        out[_CHATTER_NAMES[key].format(tag="")] = _worst(values)
+    if velocity:
+        out["rms_velocity_estimate_error_m_per_s"] = _worst(velocity)
     if "sync_error" in arrays:
         se = arrays["sync_error"]
         out["max_abs_sync_error_m"] = float(np.abs(se).max())
@@ -79,8 +302,15 @@ def compute_metrics(
         out["max_abs_object_error_x_m"] = float(np.abs(oe[:, 0]).max())
         out["max_abs_object_error_y_m"] = float(np.abs(oe[:, 1]).max())
         out["rms_object_error_m"] = float(np.sqrt(np.mean(np.sum(oe**2, axis=1))))
+        if len(arm_names) == 2:
+            dist = grasp_distance(arrays, arm_names)
+            change = float(np.max(np.abs(dist - dist[0])))
+            out["max_abs_grasp_distance_change_m"] = change
+            held = change <= grasp_tolerance and status in (None, "ok")
+            out["grasp_held"] = float(held)
     if "internal_force" in arrays:
         f = arrays["internal_force"]
         out["max_abs_internal_force_N"] = float(np.abs(f).max())
         out["rms_internal_force_N"] = float(np.sqrt(np.mean(f**2)))
+    out["frames_lost"] = float(frames_lost(arrays, info))
     return out
