@@ -80,7 +80,7 @@ def test_run_writes_a_complete_folder(tmp_path: Path, capsys: pytest.CaptureFixt
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("bogus = 1\n" + SHORT_TASK, "unknown key 'bogus'; valid keys: arms, controller"),
+        ("bogus = 1\n" + SHORT_TASK, "unknown key 'bogus'; valid keys: arms, cameras, controller"),
         (SHORT_TASK.replace('"single_arm"', '"no_such_scene"'), "unknown scene 'no_such_scene'; available: "),
         (
             SHORT_TASK.replace("[0.246, 0.472]", "[3.0, 0.0]").replace("t_f = 10.0", "t_f = 0.2"),

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig
 from visionsync.errors import SingularityError
+from visionsync.estimation.base import EstimatorLost
 from visionsync.experiment.recorder import Channel, Recorder, Stream
 from visionsync.experiment.setup import Experiment, build_experiment
 from visionsync.measurements import ArmState
@@ -61,8 +62,12 @@ class RunResult:
 
 
 def run_experiment(cfg: ExperimentConfig, progress: bool = False) -> RunResult:
-    """Build (all checks first) and simulate an experiment."""
-    return simulate(build_experiment(cfg), progress=progress)
+    """Build (all checks first) and simulate an experiment; its cameras are closed afterwards."""
+    exp = build_experiment(cfg)
+    try:
+        return simulate(exp, progress=progress)
+    finally:
+        exp.close()
 
 
 #: The controller's signals of one tick, in :attr:`ArmController.raw_state` order.
@@ -152,6 +157,12 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         )
         link.log = link_stream.buffer
         streams.append(link_stream)
+    cameras = [s.sensor for s in exp.sensors if hasattr(s.sensor, "frame_channels")]
+    if cameras:  # every camera logs one row per frame (its index first) into the frames stream
+        frames = Stream("frames", [Channel(n, tuple(sh), u) for n, sh, u in cameras[0].frame_channels()])
+        for cam in cameras:
+            cam.log = frames.buffer  # type: ignore[attr-defined]
+        streams.append(frames)
     recorder = Recorder(streams)
     recorder.check_memory(n_ticks // rec_every + 2, control.width, cfg.name)
     status, message = "ok", ""
@@ -188,6 +199,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     arrivals = [(s.line.deliver, tuple(ests[i].update for i in s.arms))
                 for s in exp.sensors if not s.line.ideal]
     aligned = sched.aligned
+    actors = exp.actors
     predicting = [e for e in ests if getattr(e, "predicts", True)]
     state_of = [e.state for e in ests]
     gives_x = [_gives_x(e) for e in ests]
@@ -200,6 +212,8 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         for k in range(n_ticks + 1):
             t = d.time
             n = k * c_steps
+            for act in actors:  # scene actors (an occluder on its path) move before anything looks
+                act(t)
             view.refresh()
             ql, vl = view.qpos, view.qvel
             if not math.isfinite(sum(ql) + sum(vl)):
@@ -271,6 +285,12 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 _advance(m, d, sched, n, n + c_steps, sensors, view)
             if bar is not None and k % chunk == 0:
                 bar.update(chunk)
+    except EstimatorLost as exc:  # a lost point with fallback 'stop': a clean stop, not a divergence
+        status = "stopped"
+        message = f"stopped at t = {d.time:.4f} s: {exc}"
+        log.warning("%s: %s", cfg.name, message)
+        _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [], gives_x,
+                     coupled and _coupled_sample(plant, names))
     except (FloatingPointError, OverflowError, SingularityError) as exc:
         status = "diverged"
         message = f"stopped at t = {d.time:.4f} s: {exc}"
@@ -300,7 +320,11 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         "link": {e: link.counts(e) for e in link.endpoints},
         "sensors": {
             s.sensor.name: {"sent": s.line.sent, "dropped": s.line.dropped, "in_flight": s.line.in_flight}
-            for s in exp.sensors
+            for s in exp.sensors if not s.key.count("#")
+        },
+        "estimators": {
+            a.config.name: {p: c._asdict() for p, c in a.estimator.counters.items()}  # type: ignore[attr-defined]
+            for a in arms if hasattr(a.estimator, "counters")
         },
     }
     return RunResult(cfg, arrays, status, message, info, recorder.table())

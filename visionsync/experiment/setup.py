@@ -7,13 +7,14 @@ its named elements, reachability and singularity margins of every trajectory, th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from visionsync.config import ArmConfig, ExperimentConfig, schedule
+from visionsync.config import CAMERA_FEEDBACK, ArmConfig, ExperimentConfig, schedule
 from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
@@ -67,6 +68,8 @@ class ArmSetup:
     estimator: Estimator
     controller: ArmController
     model: RegressorModel
+    #: The base pose the arm's path was planned from (x0 [m], y0 [m], heading [rad], task frame).
+    base_in_task: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -81,6 +84,18 @@ class Experiment:
     view: SimView
     schedule: Schedule
     sensors: list[SensorSetup]
+    #: Things to close after the run (renderers).
+    resources: list[object] = field(default_factory=list)
+    #: Called every control tick with the time (scene actors: an occluder on its path).
+    actors: list[Callable[[float], None]] = field(default_factory=list)
+
+    def close(self) -> None:
+        """Free what the experiment holds (GL contexts of its cameras)."""
+        for r in self.resources:
+            close = getattr(r, "close", None)
+            if close is not None:
+                close()
+        self.resources.clear()
 
 
 def object_trajectory(cfg: ExperimentConfig) -> Trajectory | None:
@@ -91,7 +106,10 @@ def object_trajectory(cfg: ExperimentConfig) -> Trajectory | None:
     return Cubic((o.start[0], o.start[1]), (o.end[0], o.end[1]), o.t_f)
 
 
-def _trajectory(arm: ArmConfig, cfg: ExperimentConfig, handle: ArmHandle) -> Trajectory:
+def _trajectory(
+    arm: ArmConfig, cfg: ExperimentConfig, base_in_task: tuple[float, float, float]
+) -> Trajectory:
+    """The arm's desired trajectory; a grasp path is placed from the *believed* base pose."""
     tr = arm.trajectory
     joint = cfg.controller.space == "joint"
     if tr.kind == "sinusoid":
@@ -110,83 +128,97 @@ def _trajectory(arm: ArmConfig, cfg: ExperimentConfig, handle: ArmHandle) -> Tra
         return Cubic((tr.start[0], tr.start[1]), (tr.end[0], tr.end[1]), tr.t_f)
     path = object_trajectory(cfg)
     assert path is not None  # checked by the config
-    x0, y0, heading = handle.base_in_task
+    x0, y0, heading = base_in_task
     return GraspPoint(path, (tr.grasp[0], tr.grasp[1]), (x0, y0), heading)
 
 
+def hand_measured_base(handle: ArmHandle, arm: ArmConfig) -> tuple[float, float, float]:
+    """The base pose in the task frame as measured by hand: the truth plus ``arm.base_error``
+    (x [m], y [m], heading [deg])."""
+    if not any(arm.base_error):
+        return handle.base_in_task
+    x0, y0, h = handle.base_in_task
+    dx, dy, dh = arm.base_error
+    return (x0 + dx, y0 + dy, h + math.radians(dh))
+
+
+def _arm(
+    arm: ArmConfig,
+    cfg: ExperimentConfig,
+    h: ArmHandle,
+    base_in_task: tuple[float, float, float],
+    q0: NDArray[np.float64] | None = None,
+) -> ArmSetup:
+    """One arm wired on the believed base pose; ``q0`` None: start on the trajectory (IK)."""
+    c = cfg.controller
+    lam, k_d = mat2(c.lam, "controller.lambda"), mat2(c.k_d, "controller.k_d")
+    kin = PlanarKinematics(h.params.l1, h.params.l2)
+    traj = _trajectory(arm, cfg, base_in_task)
+    offset = np.radians(arm.q0_offset_deg)
+    if c.space == "task":
+        sign = check_task_trajectory(
+            traj,
+            kin,
+            arm=arm.name,
+            elbow=arm.elbow,
+            duration=cfg.duration,
+            min_abs_sin_q2=c.singularity_margin,
+        )
+        p = traj.evaluate(0.0)
+        start = kin.ik(np.array(p[:2]), sign) + offset
+        surface: JointSurface | TaskSurface = TaskSurface(traj, kin.l1, kin.l2, c.singularity_margin)
+    else:
+        p = traj.evaluate(0.0)
+        start = np.array(p[:2]) + offset
+        sign = math.copysign(1.0, start[1])
+        surface = JointSurface(traj)
+    q0 = start if q0 is None else q0
+    if c.space == "task" and abs(math.sin(q0[1])) < c.singularity_margin:
+        raise TrajectoryError(
+            f"arm {arm.name!r}: initial configuration q = {np.degrees(q0).round(3).tolist()} deg "
+            f"is within the singularity margin"
+        )
+    model = regressor_model(c.model, h.gravity_base)
+    ad = c.adaptation
+    if ad.law == "gradient":
+        adaptation: FixedParameters | GradientAdaptation = GradientAdaptation(
+            ad.gamma, ad.theta_hat0, ad.dead_zone, ad.theta_min or None, ad.theta_max or None
+        )
+    else:
+        adaptation = FixedParameters(ad.theta_hat0)
+    r = c.robust
+    robust = (
+        NoRobust()
+        if r.kind == "none"
+        else SignRobust((r.k[0], r.k[1]))
+        if r.kind == "sign"
+        else SaturationRobust((r.k[0], r.k[1]), (r.phi[0], r.phi[1]))
+    )
+    coupling = (
+        CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross" else NoCoupling()
+    )
+    controller = ArmController(
+        arm.name, surface, lam, k_d, model, adaptation, robust, coupling, heading=base_in_task[2]
+    )
+    return ArmSetup(
+        arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float), PassThrough(), controller, model,
+        base_in_task,
+    )
+
+
 def build_experiment(cfg: ExperimentConfig) -> Experiment:
-    """Load the scene, check every trajectory and wire the controllers; no step is taken.
+    """Load the scene, check every trajectory and wire sensors, estimators and controllers; no
+    step is taken.
+
+    The arms start on their paths as planned from the hand-measured base poses; in the camera
+    modes ``vision`` and ``vision_only`` the cameras then measure the bases at start-up and the
+    paths are re-planned from those poses (the arms keep their start configuration).
 
     Raises:
         SceneError, TrajectoryError, ConfigError: with a one-line message.
     """
     plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
-    c = cfg.controller
-    lam, k_d = mat2(c.lam, "controller.lambda"), mat2(c.k_d, "controller.k_d")
-    arms: list[ArmSetup] = []
-    for arm in cfg.arms:
-        h = plant.arms[arm.name]
-        kin = PlanarKinematics(h.params.l1, h.params.l2)
-        traj = _trajectory(arm, cfg, h)
-        offset = np.radians(arm.q0_offset_deg)
-        if c.space == "task":
-            sign = check_task_trajectory(
-                traj,
-                kin,
-                arm=arm.name,
-                elbow=arm.elbow,
-                duration=cfg.duration,
-                min_abs_sin_q2=c.singularity_margin,
-            )
-            p = traj.evaluate(0.0)
-            q0 = kin.ik(np.array(p[:2]), sign) + offset
-            surface: JointSurface | TaskSurface = TaskSurface(traj, kin.l1, kin.l2, c.singularity_margin)
-        else:
-            p = traj.evaluate(0.0)
-            q0 = np.array(p[:2]) + offset
-            sign = math.copysign(1.0, q0[1])
-            surface = JointSurface(traj)
-        if c.space == "task" and abs(math.sin(q0[1])) < c.singularity_margin:
-            raise TrajectoryError(
-                f"arm {arm.name!r}: initial configuration q = {np.degrees(q0).round(3).tolist()} deg "
-                f"is within the singularity margin"
-            )
-        model = regressor_model(c.model, h.gravity_base)
-        ad = c.adaptation
-        if ad.law == "gradient":
-            adaptation: FixedParameters | GradientAdaptation = GradientAdaptation(
-                ad.gamma, ad.theta_hat0, ad.dead_zone, ad.theta_min or None, ad.theta_max or None
-            )
-        else:
-            adaptation = FixedParameters(ad.theta_hat0)
-        r = c.robust
-        robust = (
-            NoRobust()
-            if r.kind == "none"
-            else SignRobust((r.k[0], r.k[1]))
-            if r.kind == "sign"
-            else SaturationRobust((r.k[0], r.k[1]), (r.phi[0], r.phi[1]))
-        )
-        coupling = (
-            CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross" else NoCoupling()
-        )
-        controller = ArmController(
-            arm.name,
-            surface,
-            lam,
-            k_d,
-            model,
-            adaptation,
-            robust,
-            coupling,
-            heading=h.base_in_task[2],
-        )
-        arms.append(
-            ArmSetup(
-                arm, h, kin, traj, sign, q0, np.asarray(arm.q_dot0, dtype=float), PassThrough(), controller,
-                model,
-            )
-        )
+    arms = [_arm(a, cfg, plant.arms[a.name], hand_measured_base(plant.arms[a.name], a)) for a in cfg.arms]
     for a in arms:
         plant.set_joint_state(a.config.name, a.q0, a.q_dot0)
     path = object_trajectory(cfg)
@@ -203,7 +235,13 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
     link = Link(names, link_model, rngs, lk.missing)
     view = SimView(plant)
     sched = schedule(cfg)
-    return Experiment(cfg, plant, arms, link, path, view, sched, _joint_sensors(cfg, view, names))
+    sensors = [] if cfg.feedback.kind == "vision_only" else _joint_sensors(cfg, view, names)
+    exp = Experiment(cfg, plant, arms, link, path, view, sched, sensors)
+    if cfg.feedback.kind in CAMERA_FEEDBACK:
+        from visionsync.experiment.camera_loop import wire_cameras
+
+        wire_cameras(exp, _arm)
+    return exp
 
 
 def _stamp(m: Measurement) -> float:

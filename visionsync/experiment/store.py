@@ -20,8 +20,9 @@ __all__ = ["RUN_FILES", "result_metrics", "write_run"]
 log = logging.getLogger(__name__)
 
 #: What a run folder holds (``--force`` replaces a folder that holds nothing else).
-RUN_FILES = ("config.toml", "timeseries.npz", "channels.json", "control.csv", "frames.csv", "link.csv",
-             "metrics.json", "figures", "video.mp4")
+RUN_FILES = ("config.toml", "timeseries.npz", "channels.json", "control.csv", "link.csv", "frames.csv",
+             "metrics.json",
+             "figures", "video.mp4")
 
 
 def stream_csvs(result: RunResult) -> dict[str, str]:
