@@ -312,6 +312,11 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _cpu_seconds(pid: int) -> float:
+    st = _proc_stat(pid)
+    return (int(st[11]) + int(st[12])) / os.sysconf("SC_CLK_TCK") if st else 0.0
+
+
 def _alive(pid: int) -> bool:
     st = _proc_stat(pid)
     return st is not None and st[0] not in ("Z", "X")
@@ -335,7 +340,7 @@ def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path) -> None:
     long.write_text(preset_text("pot_carry").replace("duration = 5.0", "duration = 60.0"))
     out = tmp_path / "run"
     proc = _cli("run", str(long), "--out", str(out), "--quiet")
-    time.sleep(4.0)  # imports and set-up done: simulating
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0)  # imports and set-up done: simulating
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 143, err

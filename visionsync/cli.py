@@ -104,7 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visionsync`` console script; returns the exit status."""
     sanitize_mujoco_gl()  # before anything imports mujoco
-    command = "visionsync"
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    command = f"visionsync {words[0]}" if words else "visionsync"  # named even before parsing
     debug = debug_requested()
     with handle_signals():
         try:
