@@ -38,6 +38,7 @@
     <material name="blob/right/elbow" specular="0" shininess="0" rgba="0 0.6 0.3 1"/>
     <material name="aruco/right/ee" texture="aruco/right/ee" specular="0" shininess="0"/>
     <material name="blob/right/ee" specular="0" shininess="0" rgba="0.3 0 0.6 1"/>
+    <material name="occluder" specular="0" shininess="0" rgba="0.08 0.08 0.09 1"/>
   </asset>
 
   <worldbody>
@@ -105,6 +106,9 @@
         </body>
       </body>
     </frame>
+    <body name="occluder" pos="0 0 20" mocap="true">
+      <geom name="occluder" size="0.09 0.045 0.002" type="box" contype="0" conaffinity="0" mass="0" material="occluder"/>
+    </body>
   </worldbody>
 
   <actuator>

@@ -41,6 +41,7 @@
     <material name="blob/right/ee" specular="0" shininess="0" rgba="0.3 0 0.6 1"/>
     <material name="aruco/pot" texture="aruco/pot" specular="0" shininess="0"/>
     <material name="blob/pot" specular="0" shininess="0" rgba="0.6 0 0.5 1"/>
+    <material name="occluder" specular="0" shininess="0" rgba="0.08 0.08 0.09 1"/>
   </asset>
 
   <worldbody>
@@ -122,6 +123,9 @@
       <site name="blob/pot" pos="0 0 -0.018" group="4"/>
       <site name="pot/grasp_left" size="0.01" pos="-0.1 0 0" group="4"/>
       <site name="pot/grasp_right" size="0.01" pos="0.1 0 0" group="4"/>
+    </body>
+    <body name="occluder" pos="0 0 20" mocap="true">
+      <geom name="occluder" size="0.09 0.045 0.002" type="box" contype="0" conaffinity="0" mass="0" material="occluder"/>
     </body>
   </worldbody>
 

@@ -41,6 +41,7 @@
     <material name="blob/right/ee" specular="0" shininess="0" rgba="0.3 0 0.6 1"/>
     <material name="aruco/pot" texture="aruco/pot" specular="0" shininess="0"/>
     <material name="blob/pot" specular="0" shininess="0" rgba="0.6 0 0.5 1"/>
+    <material name="occluder" specular="0" shininess="0" rgba="0.08 0.08 0.09 1"/>
   </asset>
 
   <worldbody>
@@ -49,6 +50,7 @@
     <site name="heater_start" size="0.09 0.004" pos="-0.05 0 0.32" type="cylinder" rgba="0.8 0.15 0.1 1"/>
     <site name="heater_goal" size="0.09 0.004" pos="0.2 0 0.32" type="cylinder" rgba="0.8 0.15 0.1 1"/>
     <camera name="side" quat="0.707107 0.707107 0 0" pos="0 -1.3 0.25"/>
+    <camera name="side_high" quat="0.887011 0.461749 0 0" pos="0 -1.196 1.08745" fovy="40"/>
     <light name="key" castshadow="false" pos="0 0 3" ambient="0.35 0.35 0.35"/>
     <frame pos="-0.4 0 0" quat="0.707107 0.707107 0 0">
       <body name="left/base">
@@ -121,6 +123,9 @@
       <site name="blob/pot" pos="0 0 -0.018" group="4"/>
       <site name="pot/grasp_left" size="0.01" pos="-0.1 0 0" group="4"/>
       <site name="pot/grasp_right" size="0.01" pos="0.1 0 0" group="4"/>
+    </body>
+    <body name="occluder" pos="0 0 20" mocap="true">
+      <geom name="occluder" size="0.09 0.045 0.002" type="box" contype="0" conaffinity="0" mass="0" material="occluder"/>
     </body>
   </worldbody>
 

@@ -28,6 +28,7 @@
     <material name="blob/arm/elbow" specular="0" shininess="0" rgba="0 0.6 0 1"/>
     <material name="aruco/arm/ee" texture="aruco/arm/ee" specular="0" shininess="0"/>
     <material name="blob/arm/ee" specular="0" shininess="0" rgba="0 0.6 0.6 1"/>
+    <material name="occluder" specular="0" shininess="0" rgba="0.08 0.08 0.09 1"/>
   </asset>
 
   <worldbody>
@@ -62,6 +63,9 @@
           <site name="blob/arm/ee" pos="1.2 0 0.0456" group="4"/>
         </body>
       </body>
+    </body>
+    <body name="occluder" pos="0 0 20" mocap="true">
+      <geom name="occluder" size="0.09 0.045 0.002" type="box" contype="0" conaffinity="0" mass="0" material="occluder"/>
     </body>
   </worldbody>
 

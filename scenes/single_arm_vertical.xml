@@ -28,12 +28,14 @@
     <material name="blob/arm/elbow" specular="0" shininess="0" rgba="0 0.6 0 1"/>
     <material name="aruco/arm/ee" texture="aruco/arm/ee" specular="0" shininess="0"/>
     <material name="blob/arm/ee" specular="0" shininess="0" rgba="0 0.6 0.6 1"/>
+    <material name="occluder" specular="0" shininess="0" rgba="0.08 0.08 0.09 1"/>
   </asset>
 
   <worldbody>
     <geom name="floor" size="3 3 0.1" pos="0 0 -1" type="plane" rgba="0.92 0.92 0.9 1"/>
     <site name="task" size="0.01" quat="0.707107 0.707107 0 0" group="4"/>
     <camera name="side" quat="0.707107 0.707107 0 0" pos="0.3 -4 0.3" fovy="60"/>
+    <camera name="side_high" quat="0.887011 0.461749 0 0" pos="0.3 -3.68 2.87676" fovy="55"/>
     <light name="key" castshadow="false" pos="0 0 3" ambient="0.35 0.35 0.35"/>
     <frame quat="0.707107 0.707107 0 0">
       <body name="arm/base">
@@ -65,6 +67,9 @@
         </body>
       </body>
     </frame>
+    <body name="occluder" pos="0 0 20" mocap="true">
+      <geom name="occluder" size="0.09 0.045 0.002" type="box" contype="0" conaffinity="0" mass="0" material="occluder"/>
+    </body>
   </worldbody>
 
   <actuator>

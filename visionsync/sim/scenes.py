@@ -11,7 +11,12 @@ the naming contract below runs as well:
   expressed; without it, the world origin with the axes of the first arm's base;
 * optional pot: body ``pot`` with site ``pot`` and grasp sites ``pot/grasp_<arm>``; in the
   coupled variant, connect equalities ``grasp_<arm>`` hold each grasp point to ``<arm>/ee``;
-* optional heater sites ``heater_start`` and ``heater_goal``.
+* optional heater sites ``heater_start`` and ``heater_goal``;
+* cameras: ``overhead`` (horizontal scenes) or ``side`` (vertical), and optionally a second one,
+  ``oblique`` (horizontal) or ``side_high`` (vertical), that sees the workspace from another angle;
+* optional occluder: a mocap body ``occluder`` with one dark plate geom ``occluder`` (half extents
+  :data:`OCCLUDER_HALF_SIZE`) that collides with nothing, parked out of every camera's view at
+  :data:`OCCLUDER_PARK`; :class:`visionsync.sim.occluder.Occluder` moves it into a line of sight.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from visionsync.sim.markers import (
 
 __all__ = [
     "ArmPlacement", "SceneDef", "SCENES", "build_spec", "build_xml", "build_all", "SCENE_DIR",
+    "OCCLUDER_PARK", "OCCLUDER_HALF_SIZE",
 ]
 
 SCENE_DIR = _paths.SCENE_DIR  # the repository's scenes/ or the installed copy
@@ -49,6 +55,13 @@ PotKind = Literal["none", "lumped", "coupled"]
 POT_MASS = 6.0
 #: Grasp offsets of Table 5.1 as corrected (p_l = p_0 - 0.1 m, p_r = p_0 + 0.1 m in x0).
 POT_GRASP = {"left": (-0.1, 0.0), "right": (0.1, 0.0)}
+#: Where the occluder waits, out of every camera's view [m] (world): 20 m above the scene, behind
+#: the cameras that look down and far above the field of view of those that look sideways.
+OCCLUDER_PARK = (0.0, 0.0, 20.0)
+#: Half extents of the occluder plate (x, y, thickness) [m]: it covers two end-effector markers
+#: 0.2 m apart from 0.4 m in front of the pot scenes' side camera (and comes closer to the
+#: camera for a wider spread).
+OCCLUDER_HALF_SIZE = (0.09, 0.045, 0.002)
 
 
 @dataclass(frozen=True)
@@ -80,8 +93,11 @@ class SceneDef:
     marker_size: float = 0.07
     #: Side of the pot marker [m] (smaller, so it never touches the end-effector plates).
     pot_marker_size: float = 0.05
-    #: Add an oblique camera ``oblique`` (horizontal scenes) next to the main one.
+    #: Add a second camera next to the main one: ``oblique`` (horizontal scenes) or
+    #: ``side_high`` (vertical scenes).
     oblique: bool = False
+    #: Add the (parked) occluder body.
+    occluder: bool = True
 
     def marker_ids(self) -> dict[str, int]:
         """ArUco id of each tracked point, in build order (arms: base, elbow, ee; then pot)."""
@@ -295,6 +311,10 @@ def build_spec(scene: SceneDef) -> mujoco.MjSpec:
     cam.alt.xyaxes = xyaxes
     if scene.oblique and scene.plane == "horizontal":
         _add_oblique_camera(spec, scene)
+    elif scene.oblique:
+        _add_side_high_camera(spec, scene)
+    if scene.occluder:
+        _add_occluder(spec)
     return spec
 
 
@@ -312,6 +332,34 @@ def _add_oblique_camera(spec: mujoco.MjSpec, scene: SceneDef) -> None:
     cam.fovy = scene.camera_fovy - 5.0
     cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     cam.alt.xyaxes = x_axis.tolist() + y_axis.round(9).tolist()
+
+
+def _add_side_high_camera(spec: mujoco.MjSpec, scene: SceneDef) -> None:
+    """Camera ``side_high``: in front of the vertical plane (-y) like ``side``, raised so that it
+    looks down on the target 35 deg from the horizontal (the vertical scenes' ``oblique``)."""
+    tx, tz = scene.camera_target
+    depth = scene.camera_height * 0.92
+    up = depth * math.tan(math.radians(35.0))
+    pos = np.array([tx, -depth, tz + up])
+    view = np.array([tx, 0.0, tz]) - pos
+    view /= np.linalg.norm(view)
+    x_axis = np.array([1.0, 0.0, 0.0])
+    y_axis = np.cross(-view, x_axis)
+    cam = spec.worldbody.add_camera(name="side_high", pos=pos.round(6).tolist())
+    cam.fovy = scene.camera_fovy - 5.0
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = x_axis.tolist() + y_axis.round(9).tolist()
+
+
+def _add_occluder(spec: mujoco.MjSpec) -> None:
+    """The occluder: a dark plate on a mocap body, parked at :data:`OCCLUDER_PARK`; no contacts."""
+    body = spec.worldbody.add_body(name="occluder", pos=list(OCCLUDER_PARK), mocap=True)
+    spec.add_material(name="occluder", rgba=[0.08, 0.08, 0.09, 1.0], specular=0.0, shininess=0.0,
+                      reflectance=0.0)
+    body.add_geom(
+        name="occluder", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(OCCLUDER_HALF_SIZE),
+        material="occluder", group=0, contype=0, conaffinity=0, mass=0,
+    )
 
 
 def _add_pot(spec: mujoco.MjSpec, scene: SceneDef) -> None:
@@ -398,16 +446,17 @@ SCENES: dict[str, SceneDef] = {
                  camera_target=(0.3, 0.3), marker_size=0.25),
         SceneDef("single_arm_vertical", "Table 3.1 arm, vertical plane with gravity",
                  (ArmPlacement("arm", TABLE_3_1, (0.0, 0.0)),), plane="vertical",
-                 camera_height=4.0, camera_target=(0.3, 0.3), marker_size=0.25),
+                 camera_height=4.0, camera_target=(0.3, 0.3), marker_size=0.25, oblique=True),
         SceneDef("dual_arm", "Table 4.1 arms, horizontal plane (ch. 4)", _DUAL,
                  camera_height=5.0, camera_target=(0.0, 0.3), marker_size=0.3),
         SceneDef("dual_arm_vertical", "Table 4.1 arms, vertical plane with gravity", _DUAL,
-                 plane="vertical", camera_height=5.0, camera_target=(0.0, 0.3), marker_size=0.3),
+                 plane="vertical", camera_height=5.0, camera_target=(0.0, 0.3), marker_size=0.3,
+                 oblique=True),
         SceneDef("pot_carry", "Table 5.2 arms, pot load lumped into link 2, horizontal (sec. 5.2)",
                  _pot_arms(TABLE_5_2), pot="lumped", heaters=_HEATERS, oblique=True, **_POT_VIEW),
         SceneDef("pot_carry_vertical", "Table 5.2 arms, pot lumped into link 2, vertical plane",
                  _pot_arms(TABLE_5_2), plane="vertical", pot="lumped", heaters=_HEATERS,
-                 **_POT_VIEW),
+                 oblique=True, **_POT_VIEW),
         SceneDef("pot_carry_coupled",
                  "Panda-like arms holding a 6 kg pot at two points, horizontal",
                  _pot_arms(TABLE_5_2_UNLOADED), pot="coupled", heaters=_HEATERS, oblique=True,
@@ -415,7 +464,7 @@ SCENES: dict[str, SceneDef] = {
         SceneDef("pot_carry_coupled_vertical",
                  "Panda-like arms holding a 6 kg pot at two points, vertical plane",
                  _pot_arms(TABLE_5_2_UNLOADED), plane="vertical", pot="coupled",
-                 heaters=_HEATERS, **_POT_VIEW),
+                 heaters=_HEATERS, oblique=True, **_POT_VIEW),
     ]
 }
 
