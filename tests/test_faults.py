@@ -380,10 +380,12 @@ def test_reproduce_workers_end_with_their_parent(how: str, tmp_path: Path) -> No
 def _kill_once_a_video_is_being_written(proc: subprocess.Popen[str], folder: Path) -> str:
     _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None, timeout=120)
     assert proc.poll() is None, "finished before the video was written"
+    encoders = _children(proc.pid)  # the ffmpeg that writes the video
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 143, err
     assert "Traceback" not in err
+    _wait_for(lambda: not any(_alive(p) for p in encoders), timeout=5.0)
     return err.strip().splitlines()[-1]
 
 
@@ -592,6 +594,13 @@ def test_a_file_with_a_preset_name_does_not_shadow_the_preset(
     Path("joint_space").unlink()
     Path("joint_space").mkdir()  # a folder of that name (an earlier run's) is no config
     assert config_from_argument("joint_space").name == "joint_space"
+
+
+def test_a_video_camera_without_a_video_is_refused(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["run", str(cfg), "--out", str(tmp_path / "o"), "--camera", "overhead"]) == 2
+    assert "--camera chooses the camera of the video: it needs --video" in _one_line_error(capsys)
 
 
 def test_a_camera_table_needs_a_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

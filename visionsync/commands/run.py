@@ -62,6 +62,8 @@ def config_from_argument(arg: str) -> ExperimentConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.camera is not None and not args.video:
+        raise ConfigError("--camera chooses the camera of the video: it needs --video")
     cfg = config_from_argument(args.config)
     target = output_target(args.out, args, owns=RUN_FILES)
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
