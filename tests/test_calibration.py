@@ -53,7 +53,8 @@ def test_undistort_inverts_distort_over_the_image() -> None:
     u, v = np.meshgrid(np.linspace(0, W - 1, 33), np.linspace(0, H - 1, 25))
     xn = (np.column_stack([u.ravel(), v.ravel()]) - K_TRUE[:2, 2]) / K_TRUE[0, 0]
     back = lens.distort(lens.undistort(xn))
-    assert np.max(np.abs(back - xn)) * K_TRUE[0, 0] < 1e-6  # px
+    # OpenCV's iteration stops at a residual of 1e-14 (normalised) = 6e-12 px: measured 5.7e-12 px.
+    assert np.max(np.abs(back - xn)) * K_TRUE[0, 0] < 1e-10  # px
 
 
 def test_lens_matches_opencv_projection() -> None:
@@ -82,6 +83,36 @@ def test_remap_samples_the_undistorted_point() -> None:
 def test_folding_distortion_is_rejected() -> None:
     with pytest.raises(ConfigError, match="folds back"):
         DistortionRemap(K_TRUE, LensDistortion(np.array([-1.5, 0.0, 0.0, 0.0, 0.0])), W, H)
+
+
+@pytest.mark.parametrize("margin", [1e-2, 1e-3, 1e-4])
+def test_fold_check_finds_the_analytic_fold(margin: float) -> None:
+    """A pure k1 < 0 gives f(r) = r + k1 r^3, which peaks at r = 1/sqrt(-3 k1) with
+    f = (2/3)/sqrt(-3 k1): the frame's corner radius r_c is invertible iff k1 >= -4 / (27 r_c^2).
+    Just inside, undistorting the whole frame converges; just outside, the check refuses."""
+    r_c = math.hypot(W - 1 - K_TRUE[0, 2], H - 1 - K_TRUE[1, 2]) / K_TRUE[0, 0]
+    k1_fold = -4.0 / (27.0 * r_c**2)
+    inside = LensDistortion(np.array([k1_fold * (1 - margin), 0.0, 0.0, 0.0, 0.0]))
+    inside.check_invertible(r_c)
+    remap = DistortionRemap(K_TRUE, inside, W, H)
+    assert np.all(np.isfinite(remap.map_x)) and remap.pad[0] > 0
+    outside = LensDistortion(np.array([k1_fold * (1 + margin), 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ConfigError, match="folds back inside the field of view"):
+        outside.check_invertible(r_c)
+
+
+def test_fold_check_covers_k2_and_k3_and_leaves_small_radii_alone() -> None:
+    # k2 < 0 folds where 1 + 5 k2 r^4 = 0 without k1 (r = 0.5 for k2 = -3.2, f = 0.4 there).
+    lens = LensDistortion(np.array([0.0, -3.2, 0.0, 0.0, 0.0]))
+    lens.check_invertible(0.39)
+    with pytest.raises(ConfigError, match="folds back"):
+        lens.check_invertible(0.41)
+    with pytest.raises(ConfigError, match="folds back"):
+        LensDistortion(np.array([0.0, 0.0, 0.0, 0.0, -2.0])).check_invertible(0.69)
+    # p1 = 2 folds the y axis (y_d = y + 6 y^2 turns at y = -1/12): not radial, so the residual
+    # check after OpenCV's iteration refuses it.
+    with pytest.raises(ConfigError, match="cannot be inverted.*residual"):
+        LensDistortion(np.array([0.0, 0.0, 2.0, 0.0, 0.0])).undistort([[0.0, 0.6]])
 
 
 @pytest.mark.parametrize("text", ["a,b", "1,2,3,4,5,6", ""])

@@ -16,6 +16,7 @@ from typing import cast
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from visionsync.calibration.board_views import BoardPose
 from visionsync.calibration.charuco import BoardDetection
@@ -54,7 +55,7 @@ def pose_from_points(
     if not ok:
         raise CalibrationError("solvePnP found no camera pose for the given points")
     rvec, tvec = cv2.solvePnPRefineLM(P, uv, K, d, rvec, tvec)
-    R_cam_world = cast(NDArray[np.float64], cv2.Rodrigues(rvec)[0])  # float64 in, float64 out
+    R_cam_world = Rotation.from_rotvec(rvec.reshape(3)).as_matrix()
     R_world_cam = R_cam_world.T
     return R_world_cam, -R_world_cam @ tvec.reshape(3)
 

@@ -15,6 +15,7 @@ from typing import cast
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from visionsync.calibration.charuco import BoardDetection
 from visionsync.errors import CalibrationError
@@ -186,7 +187,7 @@ def calibrate_intrinsics(
             f"{100 * rel_f[0]:.2f} %, fy = {100 * rel_f[1]:.2f} %); add views with the board "
             "tilted about two axes"
         )
-    R = np.array([cv2.Rodrigues(r)[0] for r in rvecs])
+    R = Rotation.from_rotvec(np.reshape(rvecs, (-1, 3))).as_matrix()
     return IntrinsicCalibration(
         K=np.asarray(K, dtype=float),
         dist=np.asarray(dist, dtype=float).reshape(-1)[:5],

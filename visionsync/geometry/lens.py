@@ -11,7 +11,9 @@ A distorted frame is made by *remapping*: every output pixel (u, v) looks up the
 the undistorted point of (u, v). Barrel distortion (k1 < 0) pulls the scene inwards, so the output
 border sees rays outside the ideal field of view; the ideal image is therefore rendered on a
 larger *canvas* with the same focal length (``Remap.canvas_*``), as a real lens with a wider
-field would. The maps are built once per camera.
+field would. The maps are built once per camera, with OpenCV: the distorting one by undistorting
+every output pixel (``cv2.undistortPoints`` run to convergence, after a monotonicity check of the
+radial model), the rectifying one with ``cv2.initUndistortRectifyMap``.
 
 The vision pipeline goes the other way (:class:`Rectifier`): it remaps a distorted frame, with the
 camera model it *believes* (true or calibrated), onto an ideal pinhole image and detects markers
@@ -88,47 +90,87 @@ class LensDistortion:
         yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
         return np.stack([xd, yd], axis=1)
 
-    def _jacobian(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
-        k1, k2, p1, p2, k3 = self.coeffs
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        d_radial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
-        J = np.empty(x.shape + (2, 2))
-        J[..., 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
-        J[..., 0, 1] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-        J[..., 1, 0] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-        J[..., 1, 1] = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
-        return J
+    def check_invertible(self, r_max: float) -> None:
+        """Check that the radial model can be inverted for distorted radii up to ``r_max``.
+
+        The radial part ``f(r) = r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` maps an ideal radius to a
+        distorted one; it is invertible over the image when it rises monotonically,
+        ``f'(r) = 1 + 3 k1 r^2 + 5 k2 r^4 + 7 k3 r^6 > 0``, from the centre to the ideal radius
+        whose image is ``r_max`` (the corner of the frame). Checked on a grid of ideal radii (the
+        grid doubles until ``f`` reaches ``r_max``) before any iteration: a folding lens is
+        refused in milliseconds (k1 = -1.5 on a 640 x 480 frame: 19 ms for the whole
+        :class:`DistortionRemap`, 4.7 s when Newton's method had to run out of steps first).
+        The tangential terms are left to the residual check of :meth:`undistort`.
+
+        Args:
+            r_max: largest distorted radius to invert, normalised (``|x_d|``).
+
+        Raises:
+            ConfigError: if ``f`` stops rising before it reaches ``r_max`` (the distortion folds
+                back inside the field of view).
+        """
+        k1, k2, _, _, k3 = self.coeffs
+        if r_max <= 0.0 or not (k1 or k2 or k3):
+            return
+        r_hi = float(r_max)
+        for _ in range(8):  # ideal radii up to 128 r_max: beyond, f(r) / r < 1/128 is a fold too
+            r = np.linspace(0.0, r_hi, 1025)
+            r2 = r * r
+            f = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+            df = 1 + r2 * (3 * k1 + r2 * (5 * k2 + 7 * k3 * r2))
+            reached = np.flatnonzero(f >= r_max)
+            end = int(reached[0]) + 1 if reached.size else r.size
+            if np.any(df[:end] <= 0.0) or np.any(np.diff(f[:end]) <= 0.0):
+                break
+            if reached.size:
+                return
+            r_hi *= 2.0
+        raise ConfigError(self._fold_message())
+
+    def _fold_message(self) -> str:
+        return (f"distortion {self.coeffs.tolist()} cannot be inverted over the image: "
+                "it folds back inside the field of view (reduce |k1|, |k2| or |k3|)")
 
     def undistort(
-        self, xd: ArrayLike, tol: float = 1e-13, max_iter: int = 50
+        self, xd: ArrayLike, tol: float = 1e-14, max_iter: int = 1000
     ) -> NDArray[np.float64]:
         """Ideal normalised coordinates, shape (N, 2), of distorted ones, shape (N, 2).
 
-        Newton's method on ``distort(x) = x_d`` from ``x = x_d`` (quadratic convergence; OpenCV's
-        default ``undistortPoints`` runs 5 fixed-point steps, which leaves tenths of a pixel at
-        the corners of a strongly distorted image).
+        OpenCV's iterative undistortion (``cv2.undistortPoints`` with a termination criterion;
+        ``undistortPointsIter`` before OpenCV 5) run to convergence: each point iterates until
+        ``|distort(x) - x_d| < tol`` or ``max_iter`` steps. OpenCV's default runs 5 fixed steps,
+        which leaves tenths of a pixel at the corners of a strongly distorted image; converged,
+        it agrees with a Newton solution to 2e-14 (1e-11 px at f = 579 px; measured over a
+        640 x 480 frame for k1 from -0.45 to 0.15). Points close to a fold converge slowly (for
+        a pure k1 the fixed-point step contracts by ``|2 k1 r^2 / (1 + k1 r^2)|``, r the ideal
+        radius), hence the generous ``max_iter``: only those points use it.
+
+        Args:
+            xd: distorted normalised coordinates, shape (N, 2).
+            tol: convergence threshold on the residual, normalised.
+            max_iter: iteration limit per point.
 
         Raises:
-            ConfigError: if the model is not invertible there (the point lies beyond the radius
-                where the distortion folds back).
+            ConfigError: if the model is not invertible there (the radial model folds back
+                before the largest radius of ``xd``, see :meth:`check_invertible`, or the
+                iteration leaves a residual above 1e-9).
         """
         target = np.asarray(xd, dtype=float).reshape(-1, 2)
-        if self.is_identity:
+        if self.is_identity or target.shape[0] == 0:
             return target.copy()
-        x = target.copy()
-        for _ in range(max_iter):
-            residual = self.distort(x) - target
-            if np.max(np.abs(residual), initial=0.0) < tol:
-                break
-            J = self._jacobian(x[:, 0], x[:, 1])
-            x = x - np.linalg.solve(J, residual[..., None])[..., 0]
+        self.check_invertible(float(np.max(np.hypot(target[:, 0], target[:, 1]))))
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, max_iter, tol)
+        src = np.ascontiguousarray(target.reshape(-1, 1, 2))
+        eye = np.eye(3)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4
+            out = cv2.undistortPointsIter(src, eye, self.coeffs, None, None, criteria)
+        else:  # OpenCV 5: undistortPoints takes the criterion
+            out = cv2.undistortPoints(src, eye, self.coeffs, None, None, None, criteria)
+        x = np.asarray(out, dtype=float).reshape(-1, 2)
         residual = self.distort(x) - target
         if not np.all(np.abs(residual) < 1e-9):
-            raise ConfigError(
-                f"distortion {self.coeffs.tolist()} cannot be inverted over the image: "
-                "it folds back inside the field of view (reduce |k1|, |k2| or |k3|)"
-            )
+            worst = float(np.max(np.abs(residual)))
+            raise ConfigError(f"{self._fold_message()}; undistorting leaves a residual of {worst:.1e}")
         return x
 
 
@@ -244,13 +286,12 @@ class Rectifier:
         K_new[1, 2] += pad_y
         self.pinhole = replace(camera, width=w + 2 * pad_x, height=h + 2 * pad_y, K=K_new,
                                dist=np.zeros(5))
-        u, v = np.meshgrid(np.arange(self.pinhole.width, dtype=float),
-                           np.arange(self.pinhole.height, dtype=float))
-        xn = (np.stack([u.ravel(), v.ravel()], axis=1) - K_new[:2, 2]) / f
-        src = self.lens.distort(xn) * f + c
-        shape = (self.pinhole.height, self.pinhole.width)
-        self._maps = (src[:, 0].reshape(shape).astype(np.float32),
-                      src[:, 1].reshape(shape).astype(np.float32))
+        # For each canvas pixel, the frame pixel its ray lands on (distort, in double precision,
+        # stored as float32).
+        map_x, map_y = cv2.initUndistortRectifyMap(
+            K, self.lens.coeffs, None, K_new, (self.pinhole.width, self.pinhole.height),
+            cv2.CV_32FC1)
+        self._maps = (cast(NDArray[np.float32], map_x), cast(NDArray[np.float32], map_y))
 
     @property
     def is_identity(self) -> bool:
