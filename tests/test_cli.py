@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
 from visionsync.cli import main
-from visionsync.config import load_config
+from visionsync.config import load_config, loads_config
 from visionsync.presets import load_preset, preset_names, preset_text
 
 SHORT_TASK = """
@@ -43,12 +50,26 @@ def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
 
 
 def test_presets_list_and_show_round_trip(capsys: pytest.CaptureFixture[str]) -> None:
+    """``presets show`` prints the resolved config: it reads back to the preset, and every
+    top-level field with a value (TOML has no null: an absent occluder or object stays absent)
+    is there, each section with all its defaults."""
     assert main(["presets"]) == 0
     listed = capsys.readouterr().out
     for name in preset_names():
         assert name in listed
         assert main(["presets", "show", name]) == 0
-        assert capsys.readouterr().out == preset_text(name)
+        out = capsys.readouterr().out
+        cfg = load_preset(name)
+        assert loads_config(out, name) == cfg
+        shown = tomllib.loads(out)
+        expected = {f.name for f in dataclasses.fields(cfg) if getattr(cfg, f.name) is not None}
+        assert set(shown) == expected
+        for section in ("timing", "controller", "feedback", "estimator", "link"):
+            obj = getattr(cfg, section)
+            n_set = sum(getattr(obj, f.name) is not None for f in dataclasses.fields(obj))
+            assert len(shown[section]) == n_set, section  # every default written out
+        assert {"adaptation", "robust", "coupling"} <= set(shown["controller"])
+        assert out != preset_text(name)  # not the shipped file, which leaves defaults out
     assert main(["presets", "show", "nope"]) == 2
     assert "available: " in _one_line_error(capsys)
 

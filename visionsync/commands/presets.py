@@ -1,11 +1,16 @@
-"""``visionsync presets [show NAME]``: the built-in experiment configs."""
+"""``visionsync presets [show NAME]``: the built-in experiment configs.
+
+``show`` prints the resolved config (every section, every default filled in) as TOML that
+``visionsync run`` accepts, not the shipped file, which leaves the defaults out.
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from visionsync.config import dumps_config
 from visionsync.errors import ConfigError
-from visionsync.presets import load_preset, preset_names, preset_text
+from visionsync.presets import load_preset, preset_names
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -19,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "show":
         if not args.name:
             raise ConfigError(f"`presets show` needs a NAME; available: {', '.join(preset_names())}")
-        print(preset_text(args.name), end="")
+        print(dumps_config(load_preset(args.name)), end="")
         return 0
     for name in preset_names():
         print(f"{name:24s} {load_preset(name).description}")
