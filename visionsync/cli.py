@@ -39,6 +39,7 @@ __all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO
 #: Modules that add a subcommand, in the order ``--help`` lists them.
 COMMAND_MODULES = (
     "visionsync.commands.run",
+    "visionsync.commands.compare",
     "visionsync.commands.reproduce",
     "visionsync.commands.presets",
     "visionsync.commands.scenes",
