@@ -7,8 +7,6 @@ its named elements, reachability and singularity margins of every trajectory, th
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -23,79 +21,19 @@ from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
 from visionsync.control.surface import JointSurface, TaskSurface
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.dynamics.arm import PlanarKinematics
-from visionsync.dynamics.regressor import RegressorModel, regressor_model
+from visionsync.dynamics.regressor import regressor_model
 from visionsync.errors import SceneError, TrajectoryError
-from visionsync.estimation.base import Estimator, PassThrough
+from visionsync.estimation.base import PassThrough
+from visionsync.experiment.camera_loop import wire_cameras
+from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.gains import mat2
 from visionsync.measurements import Measurement
-from visionsync.schedule import Schedule
 from visionsync.sensors.joint import EncoderSensor, IdealSensor, Sensor
 from visionsync.sim.plant import ArmHandle, Plant
 from visionsync.sim.view import SimView
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
 
 __all__ = ["ArmSetup", "SensorSetup", "Experiment", "build_experiment", "object_trajectory"]
-
-
-@dataclass
-class SensorSetup:
-    """A sensor of the loop, the delay line its measurements travel and who receives them.
-
-    Attributes:
-        key: the sensor's key on the run's schedule.
-        sensor: the sensor.
-        line: capture → arrival (the sensor's latency, jitter, drops).
-        arms: indices of the arms whose estimators receive its measurements.
-    """
-
-    key: str
-    sensor: Sensor
-    line: DelayLine[Measurement]
-    arms: tuple[int, ...]
-
-
-@dataclass
-class ArmSetup:
-    """One arm, wired: its plant handle, desired trajectory, estimator and controller."""
-
-    config: ArmConfig
-    handle: ArmHandle
-    kinematics: PlanarKinematics
-    trajectory: Trajectory
-    sign_q2: float
-    q0: NDArray[np.float64]
-    q_dot0: NDArray[np.float64]
-    estimator: Estimator
-    controller: ArmController
-    model: RegressorModel
-    #: The base pose the arm's path was planned from (x0 [m], y0 [m], heading [rad], task frame).
-    base_in_task: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-@dataclass
-class Experiment:
-    """A ready-to-run experiment."""
-
-    config: ExperimentConfig
-    plant: Plant
-    arms: list[ArmSetup]
-    link: Link
-    object_path: Trajectory | None
-    view: SimView
-    schedule: Schedule
-    sensors: list[SensorSetup]
-    #: Things to close after the run (renderers).
-    resources: list[object] = field(default_factory=list)
-    #: Called every control tick with the time (scene actors: an occluder on its path).
-    actors: list[Callable[[float], None]] = field(default_factory=list)
-
-    def close(self) -> None:
-        """Free what the experiment holds (GL contexts of its cameras)."""
-        for r in self.resources:
-            close = getattr(r, "close", None)
-            if close is not None:
-                close()
-        self.resources.clear()
 
 
 def object_trajectory(cfg: ExperimentConfig) -> Trajectory | None:
@@ -238,8 +176,6 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
     sensors = [] if cfg.feedback.kind == "vision_only" else _joint_sensors(cfg, view, names)
     exp = Experiment(cfg, plant, arms, link, path, view, sched, sensors)
     if cfg.feedback.kind in CAMERA_FEEDBACK:
-        from visionsync.experiment.camera_loop import wire_cameras
-
         wire_cameras(exp, _arm)
     return exp
 

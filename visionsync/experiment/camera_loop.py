@@ -1,0 +1,164 @@
+"""The camera loop of an experiment: cameras as sensors, base poses by vision, Kalman estimators.
+
+Wired by :func:`~visionsync.experiment.setup.build_experiment` for the feedback modes that use
+cameras (``vision``, ``vision_only``, ``fused``):
+
+1. one :class:`~visionsync.sensors.camera.CameraSensor` per ``[[cameras]]`` table, on its own
+   ticks of the schedule (plus its exposure's sub-frames), its measurements late by its latency
+   (fixed + jitter, frame loss) through a delay line to every arm's estimator;
+2. ``vision`` and ``vision_only``: the bases measured by the cameras at start-up (base marker
+   and the arm markers at the known start-up joint angles), each arm's path re-planned from that
+   pose; ``fused``: the hand-measured pose, whose error the filter estimates as a bias;
+3. one :class:`~visionsync.estimation.arm.CameraArmEstimator` per arm, its point filters built
+   from ``[estimator]``;
+4. an ``[occluder]`` as a scene actor, moved every control tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offsets
+from visionsync.delay import DelayLine, DelayModel, component_rng
+from visionsync.estimation.arm import BasePose, CameraArmEstimator
+from visionsync.estimation.baseline import FiniteDifferenceLowPass
+from visionsync.estimation.kalman import FusedKalman, PointFilter, PointKalman
+from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
+from visionsync.measurements import Measurement
+from visionsync.sim.plant import Plant
+
+__all__ = ["wire_cameras", "point_filter_factory", "task_pose", "world_pose"]
+
+log = logging.getLogger(__name__)
+
+RewireArm = Callable[..., ArmSetup]
+
+
+def _stamp(m: Measurement) -> float:
+    return m.t
+
+
+def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[], PointFilter]:
+    """The point filter of ``[estimator]`` for the feedback mode (``sigma_enc``: the encoder
+    kinematics' 1-σ position noise [m], for ``fused``)."""
+    e = cfg.estimator
+    sigma = e.sigma or None
+    if e.kind == "finite_difference":
+        return lambda: FiniteDifferenceLowPass(f_c=e.cutoff_hz, max_coast=e.max_coast)
+    if cfg.feedback.kind == "fused":
+        return lambda: FusedKalman(q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
+                                   max_coast=e.max_coast, gate=e.gate)
+    return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
+                               gate=e.gate)
+
+
+def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePose:
+    """A base pose given in the task frame (x0, y0, heading) as a world pose."""
+    x0, y0, h = base_in_task
+    c, s = math.cos(h), math.sin(h)
+    R_task_base = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = plant.R_world_task @ R_task_base
+    p = plant.p_world_task + plant.R_world_task @ np.array([x0, y0, 0.0])
+    return BasePose(R, p)
+
+
+def task_pose(plant: Plant, pose: BasePose) -> tuple[float, float, float]:
+    """A world base pose as (x0, y0, heading) in the task frame (its z along the task's)."""
+    R_task_base = plant.R_world_task.T @ np.asarray(pose.R_world_base)
+    o = plant.R_world_task.T @ (np.asarray(pose.p_world_base) - plant.p_world_task)
+    return float(o[0]), float(o[1]), math.atan2(R_task_base[1, 0], R_task_base[0, 0])
+
+
+class _Exposure:
+    """A camera's sub-frame tick: renders into the exposure, measures nothing."""
+
+    def __init__(self, camera: Any, k: int) -> None:
+        self.camera = camera
+        self.name = f"{camera.name}#{k}"
+        self.period, self.phase, self.latency = camera.period, camera.phase, 0.0
+
+    def sample(self, t: float, view: Any) -> Sequence[Measurement]:
+        return self.camera.expose(t, view)  # type: ignore[no-any-return]
+
+
+def _cameras(exp: Experiment) -> list[Any]:
+    from visionsync.sensors.camera import CameraSensor
+
+    cfg = exp.config
+    out = []
+    for i, cam in enumerate(cfg.cameras):
+        try:
+            sensor = CameraSensor(cam, exp.view, scene=cfg.scene, seed=cfg.seed)
+        except BaseException:
+            for s in out:
+                s.close()
+            raise
+        sensor.index = i
+        out.append(sensor)
+    return out
+
+
+def _line(cfg: ExperimentConfig, cam: LoopCameraConfig) -> DelayLine[Measurement]:
+    model = DelayModel(cam.latency, jitter=cam.jitter, loss=cam.frame_loss)
+    rng = component_rng(cfg.seed, f"camera/{cam.name}/line") if model.random else None
+    return DelayLine(model, _stamp, rng)
+
+
+def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
+    """Add the cameras, base poses and estimators of a camera mode to ``exp`` (see the module)."""
+    from visionsync.sensors.camera import check_initial_visibility, vision_base_poses
+
+    cfg, plant = exp.config, exp.plant
+    mode = cfg.feedback.kind
+    cameras = _cameras(exp)
+    exp.resources.extend(cameras)
+    try:
+        names = [a.config.name for a in exp.arms]
+        points = ("base", "elbow", "ee") if mode != "fused" else ("ee",)
+        needed = [f"{n}/{p}" for n in names for p in points]
+        check_initial_visibility(cameras, exp.view, needed)
+        if mode == "fused":
+            bases = {a.config.name: world_pose(plant, a.base_in_task) for a in exp.arms}
+        else:
+            q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
+            kin = {a.config.name: (a.kinematics.l1, a.kinematics.l2) for a in exp.arms}
+            bases = vision_base_poses(cameras, exp.view, names, q0, kin)
+            for i, a in enumerate(exp.arms):  # re-plan each path from the measured base
+                believed = task_pose(plant, bases[a.config.name])
+                exp.arms[i] = rewire_arm(a.config, cfg, a.handle, believed, q0=a.q0)
+                _log_base_error(a, believed)
+        res = 2.0 * math.pi / cfg.feedback.counts_per_rev
+        for a in exp.arms:
+            reach = a.kinematics.l1 + a.kinematics.l2
+            factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
+            a.estimator = CameraArmEstimator(
+                a.config.name, bases[a.config.name], factory, mode,
+                fallback=cfg.estimator.fallback, kinematics=a.kinematics,
+            )
+        everyone = tuple(range(len(exp.arms)))
+        for cam_cfg, cam in zip(cfg.cameras, cameras):
+            key = f"cameras[{cam_cfg.name}]"
+            exp.sensors.append(SensorSetup(key, cam, _line(cfg, cam_cfg), everyone))
+            for k, _ in enumerate(subframe_offsets(cam_cfg)):
+                ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
+                exp.sensors.append(SensorSetup(f"{key}#{k}", _Exposure(cam, k), ideal, ()))
+        if cfg.occluder is not None:
+            from visionsync.sim.occluder import Occluder
+
+            exp.actors.append(Occluder(plant, cfg.occluder).update)
+    except BaseException:
+        exp.close()
+        raise
+
+
+def _log_base_error(a: ArmSetup, believed: tuple[float, float, float]) -> None:
+    x0, y0, h = a.handle.base_in_task
+    err: NDArray[np.float64] = np.array([believed[0] - x0, believed[1] - y0])
+    log.info("arm %r: base by vision off by %.3f mm, %.4f deg", a.config.name, 1e3 * float(np.hypot(*err)),
+             math.degrees(believed[2] - h))
