@@ -46,6 +46,7 @@ __all__ = [
     "RunOutcome",
     "CompareResult",
     "mode_config",
+    "compare_plan",
     "compare_configs",
     "skipped_modes",
     "camera_loop_missing",
@@ -128,15 +129,36 @@ def skipped_modes(base: ExperimentConfig) -> dict[str, str]:
                "pot_carry_vision)" for m in MODES if m in CAMERA_FEEDBACK}
 
 
-def compare_configs(base: ExperimentConfig) -> dict[tuple[str, str], ExperimentConfig]:
-    """The configs of the comparison by (mode, run), modes of :func:`skipped_modes` left out.
+def compare_plan(base: ExperimentConfig
+                 ) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
+    """The configs of the comparison by (mode, run), and the modes skipped with their reasons
+    (from the configs alone: :func:`skipped_modes`, or a camera mode whose config does not
+    validate, e.g. a camera rate off the physics grid).
 
     Raises:
-        ConfigError: ``base`` is not a two-arm config with cross coupling.
+        ConfigError: ``base`` is not a two-arm config with cross coupling, or a joint-feedback
+            mode's config does not validate.
     """
     _check_base(base)
-    skip = skipped_modes(base)
-    return {(m, r): mode_config(base, m, r) for m in MODES if m not in skip for r in RUNS}
+    skipped = skipped_modes(base)
+    configs: dict[tuple[str, str], ExperimentConfig] = {}
+    for mode in MODES:
+        if mode in skipped:
+            continue
+        try:
+            pair = {(mode, r): mode_config(base, mode, r) for r in RUNS}
+        except ConfigError as exc:
+            if mode not in CAMERA_FEEDBACK:
+                raise
+            skipped[mode] = f"feedback {mode!r} cannot run this config: {exc}"
+            continue
+        configs.update(pair)
+    return configs, skipped
+
+
+def compare_configs(base: ExperimentConfig) -> dict[tuple[str, str], ExperimentConfig]:
+    """The configs of the comparison by (mode, run); skipped modes left out (:func:`compare_plan`)."""
+    return compare_plan(base)[0]
 
 
 def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
@@ -149,6 +171,10 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
     try:
         exp = build_experiment(cfg)
     except NotImplementedError as exc:
+        return f"the camera loop is not wired yet: {exc}"
+    except ImportError as exc:  # a part of the loop this checkout does not have yet
+        if not (exc.name or "").startswith("visionsync"):
+            raise
         return f"the camera loop is not wired yet: {exc}"
     try:
         if not any(s.key.startswith("cameras[") for s in exp.sensors):
@@ -167,8 +193,7 @@ def _plan(base: ExperimentConfig) -> tuple[dict[tuple[str, str], ExperimentConfi
     The joint-feedback modes must build (their errors are the user's input: raised); a camera
     mode that cannot build, or builds without its cameras, is skipped with the reason.
     """
-    configs = compare_configs(base)
-    skipped = skipped_modes(base)
+    configs, skipped = compare_plan(base)
     for mode in MODES:
         if mode in skipped:
             continue

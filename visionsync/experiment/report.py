@@ -118,7 +118,18 @@ def _notes(doc: Mapping[str, Any]) -> list[str]:
         "detrended torque; all from the recorded samples.",
         "Velocity-estimate error: the estimator's ẋ where it gives one, else J(q_meas) q̇_meas, "
         "against J(q) q̇ of the true state (lag included).",
+        "compare.json also holds the worst arm's value of each per-arm chatter and velocity metric "
+        "under its name without the arm: " + ", ".join(f"{n}" for n in _WORST if _present(doc, n)) + ".",
     ]
+
+
+#: The worst-arm names of ``compare.json`` (the table shows each arm's own).
+_WORST = ("chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
+          "rms_velocity_estimate_error_m_per_s")
+
+
+def _present(doc: Mapping[str, Any], name: str) -> bool:
+    return any(name in m for runs in doc["modes"].values() for m in runs.values())
 
 
 def _gain_text(g: float | None) -> str:
@@ -132,7 +143,8 @@ def text_table(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
     lw = max([len(f"{r.label} [{r.unit}]") for r in rows] + [6])
     width = 11
     lines = [f"compare {cfg.name}  (scene {cfg.scene}, {cfg.duration:g} s, seed {cfg.seed})"]
-    head1 = " " * lw + "".join(f"{m if run == 'sync' else '':>{width}s}" for m, run in cols)
+    spans = {m: sum(1 for c in cols if c[0] == m) * width for m in doc["modes"]}
+    head1 = " " * lw + "".join(f"{m:^{spans[m]}s}" for m in doc["modes"])
     head2 = f"{'':{lw}s}" + "".join(f"{run:>{width}s}" for _, run in cols)
     status = f"{'status':{lw}s}" + "".join(
         f"{doc['status'][m][run]['status']:>{width}s}" for m, run in cols)
@@ -162,13 +174,14 @@ def markdown_report(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
     out = [f"# Feedback comparison: {cfg.name}", "",
            f"Scene `{cfg.scene}`, {cfg.duration:g} s, seed {cfg.seed}; every mode runs the same task "
            "with synchronization (`sync`, the config's cross coupling) and without (`nosync`).", ""]
-    out.append("| metric | " + " | ".join(f"{m} {run}" for m, run in cols) + " |")
-    out.append("|---|" + "---:|" * len(cols))
-    out.append("| status | " + " | ".join(doc["status"][m][run]["status"] for m, run in cols) + " |")
+    out.append("| metric | " + " | ".join(f"{m} {run}" for m, run in cols) + " | compare.json (SI) |")
+    out.append("|---|" + "---:|" * len(cols) + "---|")
+    out.append("| status | " + " | ".join(doc["status"][m][run]["status"] for m, run in cols)
+               + " | `status` |")
     for r in rows:
         label = f"{r.label} [{r.unit}]" if r.unit else r.label
         out.append(f"| {_md_escape(label)} | " + " | ".join(
-            _cell(r, doc["modes"][m].get(run)) for m, run in cols) + " |")
+            _cell(r, doc["modes"][m].get(run)) for m, run in cols) + f" | `{r.metric}` |")
     out += ["", "## What synchronization buys", "",
             "Largest synchronization error without synchronization over with it:", "",
             "| mode | nosync / sync |", "|---|---:|"]
@@ -219,14 +232,17 @@ def html_report(doc: Mapping[str, Any], cfg: ExperimentConfig, figures: Mapping[
              "without (<em>nosync</em>).</p>",
              "<table><thead><tr><th rowspan=2>metric</th>"
              + "".join(f"<th colspan={sum(1 for c in cols if c[0] == m)}>{e(m)}</th>" for m in modes)
-             + "</tr><tr>" + "".join(f"<th>{run}</th>" for _, run in cols) + "</tr></thead><tbody>"]
+             + "<th rowspan=2>compare.json (SI)</th></tr><tr>"
+             + "".join(f"<th>{run}</th>" for _, run in cols) + "</tr></thead><tbody>"]
     parts.append("<tr><td>status</td>" + "".join(
         f'<td class="{"ok" if doc["status"][m][run]["status"] == "ok" else "bad"}">'
-        f'{e(doc["status"][m][run]["status"])}</td>' for m, run in cols) + "</tr>")
+        f'{e(doc["status"][m][run]["status"])}</td>' for m, run in cols)
+        + "<td><code>status</code></td></tr>")
     for r in rows:
         label = f"{r.label} [{r.unit}]" if r.unit else r.label
         parts.append(f"<tr><td>{e(label)}</td>" + "".join(
-            f'<td class="num">{e(_cell(r, doc["modes"][m].get(run)))}</td>' for m, run in cols) + "</tr>")
+            f'<td class="num">{e(_cell(r, doc["modes"][m].get(run)))}</td>' for m, run in cols)
+            + f"<td><code>{e(r.metric)}</code></td></tr>")
     parts.append("</tbody></table>")
     parts.append("<h2>What synchronization buys</h2><p>Largest synchronization error without "
                  "synchronization over with it: " + ", ".join(

@@ -1,0 +1,381 @@
+"""``visionsync compare``: the configs it derives, its files and their layout, its table, its refusals."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import html
+import json
+import math
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from visionsync.cli import main
+from visionsync.config import ExperimentConfig, LoopCameraConfig, dumps_config, from_dict, loads_config
+from visionsync.errors import ConfigError
+from visionsync.experiment import compare as cmp
+from visionsync.experiment.compare import (
+    MODES,
+    RUNS,
+    RunOutcome,
+    camera_loop_missing,
+    compare_configs,
+    compare_document,
+    compare_plan,
+    mode_config,
+    run_compare,
+    run_configs,
+)
+from visionsync.experiment.report import html_report, markdown_report, table_rows, text_table
+from visionsync.presets import preset_text
+
+#: The pot carry of sec. 5.2 at 1 kHz (encoders' preset), cut to 1.5 s: four runs in well under 1 s.
+SHORT = preset_text("pot_carry_encoder").replace("duration = 5.0", "duration = 1.5")
+#: Per-arm and global metrics every run of the (uncoupled) pot carry has in compare.json.
+EXPECTED_METRICS = {
+    *(f"{n}_{P}_{u}" for P in ("left", "right") for n, u in (
+        ("rms_tracking_error", "m"), ("max_abs_tracking_error", "m"), ("chatter_tv", "Nm_per_s"),
+        ("chatter_hf_share", "pct"), ("s_zero_crossings", "per_s"),
+        ("rms_velocity_estimate_error", "m_per_s"))),
+    "max_abs_sync_error_m", "rms_sync_error_m", "max_abs_pot_error_m", "rms_pot_error_m", "grasp_held",
+    "max_abs_grasp_distance_change_m", "chatter_tv_Nm_per_s", "chatter_hf_share_pct",
+    "s_zero_crossings_per_s", "rms_velocity_estimate_error_m_per_s", "frames_lost",
+}
+BASE_ERROR = (0.005, -0.002, 0.3)
+
+
+def _short(**changes: object) -> ExperimentConfig:
+    return dc.replace(loads_config(SHORT), **changes)  # type: ignore[arg-type]
+
+
+def _with_base_error(cfg: ExperimentConfig) -> ExperimentConfig:
+    return dc.replace(cfg, arms=tuple(dc.replace(a, base_error=BASE_ERROR) for a in cfg.arms))
+
+
+def _with_camera(cfg: ExperimentConfig) -> ExperimentConfig:
+    # 62.5 Hz: the nearest camera rate that divides into the 1 ms physics step of this preset
+    return dc.replace(cfg, cameras=(LoopCameraConfig(name="side", rate=62.5, latency=0.016),))
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, cmp.CompareResult]:
+    out = tmp_path_factory.mktemp("compare") / "out"
+    return out, run_compare(_with_base_error(_short()), out, workers=1)
+
+
+# ------------------------------------------------------------------ configs
+def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error() -> None:
+    base = _with_camera(_with_base_error(_short()))
+    configs = compare_configs(base)
+    assert set(configs) == {(m, r) for m in MODES for r in RUNS}
+    for (mode, run), c in configs.items():
+        back = dc.replace(c, name=base.name, feedback=base.feedback, estimator=base.estimator,
+                          controller=base.controller, arms=base.arms)
+        assert back == base, (mode, run)
+        assert c.name == f"{base.name}_{mode}_{run}"
+        assert c.seed == base.seed and c.duration == base.duration and c.object == base.object
+        assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback and c.feedback.kind == mode
+        camera = mode in ("vision", "vision_only", "fused")
+        est = c.estimator
+        assert est.kind == ("kalman" if camera else "passthrough")
+        assert est.fallback == ("hold" if mode == "vision_only" else base.estimator.fallback)
+        assert dc.replace(est, kind=base.estimator.kind, fallback=base.estimator.fallback) == base.estimator
+        coupling = c.controller.coupling
+        assert coupling.kind == ("cross" if run == "sync" else "none")
+        assert dc.replace(c.controller, coupling=base.controller.coupling) == base.controller
+        assert dc.replace(coupling, kind="cross") == base.controller.coupling
+        for a, b in zip(c.arms, base.arms):
+            assert a.base_error == ((0.0, 0.0, 0.0) if mode == "ideal" else BASE_ERROR)
+            assert dc.replace(a, base_error=b.base_error) == b
+
+
+def test_camera_modes_are_skipped_with_a_reason_without_cameras() -> None:
+    configs, skipped = compare_plan(_short())
+    assert set(configs) == {(m, r) for m in ("ideal", "encoder") for r in RUNS}
+    assert set(skipped) == {"vision", "vision_only", "fused"}
+    assert all("[[cameras]]" in why for why in skipped.values())
+
+
+def test_a_camera_mode_whose_config_cannot_validate_is_skipped_with_its_error() -> None:
+    base = dc.replace(_short(), cameras=(LoopCameraConfig(name="side", rate=60.0),))  # 16.67 ms off 1 ms
+    configs, skipped = compare_plan(base)
+    assert ("encoder", "sync") in configs and ("vision", "sync") not in configs
+    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision"])
+
+
+def test_compare_refuses_a_config_without_synchronization() -> None:
+    nosync = mode_config(_short(), "ideal", "nosync")
+    with pytest.raises(ConfigError, match=r"coupling kind 'cross'.* got 2 arm\(s\) and coupling 'none'"):
+        compare_configs(nosync)
+    with pytest.raises(ConfigError, match="unknown feedback mode 'sonar'; valid: ideal, encoder, vision"):
+        mode_config(_short(), "sonar", "sync")
+
+
+# ------------------------------------------------------------------ compare.json and the reports
+def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
+    out, res = compared
+    doc = json.loads((out / "compare.json").read_text())
+    assert list(doc) == ["modes", "config", "skipped", "status"]
+    assert list(doc["modes"]) == ["ideal", "encoder"] and list(doc["status"]) == ["ideal", "encoder"]
+    for mode in ("ideal", "encoder"):
+        assert list(doc["modes"][mode]) == ["sync", "nosync"]
+        for run in RUNS:
+            metrics = doc["modes"][mode][run]
+            assert set(metrics) == EXPECTED_METRICS
+            assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in metrics.values())
+            assert set(doc["status"][mode][run]) == {"status", "message", "wall_s"}
+            assert doc["status"][mode][run]["status"] == "ok"
+    assert set(doc["skipped"]) == {"vision", "vision_only", "fused"}
+    assert from_dict(ExperimentConfig, doc["config"]) == _with_base_error(_short())
+    assert doc == json.loads(json.dumps(res.document))
+
+
+def test_compare_numbers_follow_from_the_runs(compared: tuple[Path, cmp.CompareResult]) -> None:
+    doc = compared[1].document
+    ideal, enc = doc["modes"]["ideal"], doc["modes"]["encoder"]
+    # The true state is what the ideal controller acts on: its velocity estimate is exact.
+    assert ideal["sync"]["rms_velocity_estimate_error_m_per_s"] == 0.0
+    assert enc["sync"]["rms_velocity_estimate_error_m_per_s"] > 1e-4  # quantized, filtered rates
+    for m in (ideal, enc):  # synchronization: the case study's ~0.66 mm against ~9 mm without
+        assert m["sync"]["max_abs_sync_error_m"] < 1e-3 < 5e-3 < m["nosync"]["max_abs_sync_error_m"]
+        assert m["sync"]["grasp_held"] == 1.0
+    assert enc["sync"]["chatter_tv_Nm_per_s"] > 20 * ideal["sync"]["chatter_tv_Nm_per_s"]
+
+
+def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.CompareResult]) -> None:
+    out, res = compared
+    doc, base = res.document, _with_base_error(_short())
+    md = (out / "compare.md").read_text()
+    page = (out / "report.html").read_text()
+    rows = table_rows(base, doc)
+    worst = {"chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
+             "rms_velocity_estimate_error_m_per_s"}  # the table shows each arm's own
+    assert {r.metric for r in rows} == EXPECTED_METRICS - worst
+    for r in rows:
+        assert r.label.replace("|", "\\|") in md and html.escape(r.label) in page
+    for name in EXPECTED_METRICS:  # every key of compare.json, named where a reader meets it
+        assert f"`{name}`" in md or name in md
+        assert name in page
+    for mode in doc["modes"]:
+        for run in RUNS:
+            assert f"{mode} {run}" in md
+        assert f">{mode}<" in page
+    for mode in doc["skipped"]:
+        assert f"`{mode}`" in md and f"<code>{mode}</code>" in page
+    assert "## What synchronization buys" in md and "What synchronization buys" in page
+    figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
+    assert figures == ["pot_error", "sync_error", "torque", "tracking_error", "velocity_estimate_error"]
+    assert page.count('src="data:image/png;base64,') == len(figures)
+    _check_html(page)
+    assert sorted(p.name for p in (out / "configs").iterdir()) == [
+        "encoder_nosync.toml", "encoder_sync.toml", "ideal_nosync.toml", "ideal_sync.toml"]
+    assert loads_config((out / "configs" / "encoder_nosync.toml").read_text()) == mode_config(
+        base, "encoder", "nosync")
+
+
+class _TagBalance(HTMLParser):
+    VOID = {"meta", "img", "br", "hr", "link", "source", "input"}
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stack: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: object) -> None:
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag: str) -> None:
+        assert self.stack and self.stack[-1] == tag, (tag, self.stack[-5:])
+        self.stack.pop()
+
+
+def _check_html(page: str) -> None:
+    """Every element of the report is closed in order, and nothing is fetched from elsewhere."""
+    p = _TagBalance()
+    p.feed(page)
+    p.close()
+    assert p.stack == []
+    assert not re.search(r'(src|href)="(https?:|//)', page)
+
+
+def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -> None:
+    res = compared[1]
+    lines = res.table.splitlines()
+    header = next(i for i, line in enumerate(lines) if "ideal" in line and "encoder" in line)
+    assert lines[header + 1].split() == ["sync", "nosync", "sync", "nosync"]
+    assert lines[header + 2].split() == ["status", "ok", "ok", "ok", "ok"]
+    row = next(line for line in lines if line.startswith("max |ε| (largest axis) [mm]"))
+    values = [float(v) for v in row.split()[-4:]]
+    doc = res.document
+    expect = [1e3 * doc["modes"][m][r]["max_abs_sync_error_m"] for m in ("ideal", "encoder") for r in RUNS]
+    assert values == pytest.approx(expect, rel=1e-3)
+    assert "what synchronization buys" in res.table and "skipped vision: " in res.table
+
+
+def test_a_run_that_fails_is_a_row_and_the_comparison_goes_on() -> None:
+    base = _short()
+    ok = run_configs({("ideal", r): mode_config(base, "ideal", r) for r in RUNS}, workers=1)
+    outcomes = {**ok, ("encoder", "sync"): RunOutcome(None, "error", "scene exploded", 0.1),
+                ("encoder", "nosync"): ok[("ideal", "nosync")]}
+    doc = compare_document(base, outcomes, {})
+    assert doc["modes"]["encoder"]["sync"] == {}
+    assert doc["status"]["encoder"]["sync"] == {"status": "error", "message": "scene exploded", "wall_s": 0.1}
+    table = text_table(doc, base)
+    assert "encoder sync: error: scene exploded" in table
+    assert "encoder sync: error: scene exploded" in markdown_report(doc, base)
+    assert "scene exploded" in html_report(doc, base, {})
+
+
+# ------------------------------------------------------------------ the command
+def _cli_config(tmp_path: Path, text: str = SHORT) -> str:
+    p = tmp_path / "short.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_diverging_runs_are_rows_and_exit_3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 10-bit encoders: the rates by difference jump by 6 rad/s per count, the torque past 60 N m at
+    # once; the ideal runs never see the encoders.
+    text = SHORT.replace("counts_per_rev = 524288", "counts_per_rev = 1024").replace(
+        'model = "planar3"', 'model = "planar3"\ntorque_limit = 60.0')
+    out = tmp_path / "cmp"
+    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--quiet", "--workers", "1"]) == 3
+    doc = json.loads((out / "compare.json").read_text())
+    for run in RUNS:
+        assert doc["status"]["ideal"][run]["status"] == "ok"
+        s = doc["status"]["encoder"][run]
+        assert s["status"] == "diverged"
+        assert re.match(r"stopped at t = 0\.0\d+ s: runaway torque", s["message"])
+        assert "max_abs_sync_error_m" in doc["modes"]["encoder"][run]  # what it recorded
+    captured = capsys.readouterr()
+    assert "diverged" in captured.out and "some runs did not finish" in captured.err
+    assert "encoder sync: diverged: stopped at t = " in (out / "compare.md").read_text()
+
+
+def test_existing_output_is_refused_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def no_runs(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(cmp, "run_configs", no_runs)
+    out = tmp_path / "cmp"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already exists and is not empty" in err[0]
+    assert [p.name for p in out.iterdir()] == ["precious.txt"]
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--force", "--quiet"]) == 2
+    assert "also holds precious.txt" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("workers", ["0", "-1", "two"])
+def test_workers_must_be_a_positive_integer(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                            workers: str) -> None:
+    out = tmp_path / "cmp"
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", _cli_config(tmp_path), "--out", str(out), "--workers", workers])
+    assert exc.value.code == 2 and "--workers" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_force_replaces_a_previous_comparison(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cmp"
+    args = ["compare", _cli_config(tmp_path), "--out", str(out), "--quiet", "--workers", "1"]
+    assert main(args) == 0
+    first = json.loads((out / "compare.json").read_text())
+    assert main(args) == 2
+    assert main([*args, "--force"]) == 0
+    again = json.loads((out / "compare.json").read_text())
+    assert again["modes"] == first["modes"]  # same config, same seed: the same numbers, bit for bit
+    assert not list(tmp_path.glob(".cmp.*"))
+
+
+@pytest.mark.slow
+def test_the_pool_gives_the_numbers_of_one_process(compared: tuple[Path, cmp.CompareResult],
+                                                   tmp_path: Path) -> None:
+    pooled = run_compare(_with_base_error(_short()), tmp_path / "pooled", workers=2)
+    assert pooled.document["modes"] == compared[1].document["modes"]
+
+
+# ------------------------------------------------------------------ the camera modes, once wired
+@pytest.mark.slow
+@pytest.mark.render
+def test_camera_modes_run_by_config_alone(tmp_path: Path, gl: str) -> None:
+    base = _with_camera(_short())
+    why = camera_loop_missing(mode_config(base, "vision", "sync"))
+    if why is not None:
+        pytest.skip(f"camera loop absent in this checkout: {why}")
+    res = run_compare(base, tmp_path / "cmp", workers=2, video=True)
+    doc = res.document
+    for mode in ("vision", "fused", "vision_only"):
+        if mode in doc["skipped"]:
+            continue
+        for run in RUNS:
+            assert "frames_lost" in doc["modes"][mode][run]
+    assert res.video is not None and res.video.stat().st_size > 0
+
+
+# ------------------------------------------------------------------ the video
+@pytest.mark.render
+def test_estimate_ellipse_is_drawn_at_its_projected_size(gl: str) -> None:
+    import mujoco
+
+    from visionsync.geometry.camera import CameraModel
+    from visionsync.plots.compare import ESTIMATE_BGR, draw_estimates
+    from visionsync.rendering.render import CameraRenderer, RenderSettings
+    from visionsync.sim.plant import Plant
+
+    plant = Plant("pot_carry_vertical", ("left", "right"))
+    m, d = plant.model, plant.data
+    mujoco.mj_forward(m, d)
+    cam = CameraModel.from_mujoco(m, d, "side", 640, 480)
+    with CameraRenderer(m, "side", RenderSettings(width=640, height=480)) as r:
+        frame = r.render(d).copy()
+    p = d.site_xpos[plant.arms["left"].sites["ee"]].copy()
+    sigma = 0.01  # [m]: 3 sigma along the camera's image x axis, half that along its y axis
+    ex, ey = cam.R_world_cam[:, 0], cam.R_world_cam[:, 1]
+    cov = sigma**2 * np.outer(ex, ex) + (0.5 * sigma) ** 2 * np.outer(ey, ey)
+    with_cov = draw_estimates(frame, cam, {"left/ee": (p, cov)}, n_sigma=3.0)
+    without = draw_estimates(frame, cam, {"left/ee": (p, None)}, n_sigma=3.0)
+    assert with_cov.shape == frame.shape and not np.shares_memory(with_cov, frame)
+    ellipse = np.argwhere(np.abs(with_cov.astype(int) - without).sum(axis=2) > 60)  # its pixels only
+    colour = np.array(ESTIMATE_BGR[::-1])
+    assert np.abs(with_cov[tuple(ellipse.T)].astype(int) - colour).sum(axis=1).min() < 60
+    uv = cam.project(p[None])[0]
+    depth = float(cam.world_to_cam(p[None])[0, 2])
+    a = cam.K[0, 0] * 3 * sigma / depth  # the semi-major axis [px] of a pinhole, fronto-parallel
+    assert a > 10  # large enough that 1.5 px of anti-aliasing is a small part
+    assert np.abs(ellipse[:, 1] - uv[0]).max() == pytest.approx(a, abs=1.5)
+    assert np.abs(ellipse[:, 0] - uv[1]).max() == pytest.approx(0.5 * a, abs=1.5)
+
+
+@pytest.mark.render
+def test_video_replays_the_run_at_the_camera_rate(compared: tuple[Path, cmp.CompareResult], tmp_path: Path,
+                                                  gl: str) -> None:
+    from visionsync.experiment.compare_video import write_compare_video
+
+    base = _short()
+    outcome = run_configs({("encoder", "sync"): mode_config(base, "encoder", "sync")}, workers=1)
+    result = outcome[("encoder", "sync")].result
+    assert result is not None
+    path = write_compare_video(result, tmp_path / "video.mp4", "encoder")
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    frames = 0
+    while cap.read()[0]:
+        frames += 1
+    assert frames == int(base.duration * 60) + 1  # the scene's camera at 60 frames/s, both ends
+    assert b"avc1" in path.read_bytes()[:100_000]  # H.264: plays in browsers
+
+
+def test_dumped_configs_round_trip(compared: tuple[Path, cmp.CompareResult]) -> None:
+    out = compared[0]
+    for p in (out / "configs").iterdir():
+        cfg = loads_config(p.read_text())
+        assert dumps_config(cfg) == p.read_text()
