@@ -7,6 +7,7 @@ scene through :meth:`SimView.render_into` — perception code downstream sees on
 
 from __future__ import annotations
 
+import copy
 from typing import Protocol
 
 import mujoco
@@ -14,13 +15,19 @@ import mujoco
 from visionsync.errors import SceneError
 from visionsync.sim.plant import Plant
 
-__all__ = ["SimView", "FrameSource"]
+__all__ = ["SimView", "FrameSource", "SegmentSource"]
 
 
 class FrameSource(Protocol):
     """Anything that renders the scene's state to an image (a camera's renderer)."""
 
     def render(self, data: mujoco.MjData) -> object: ...
+
+
+class SegmentSource(Protocol):
+    """Anything that renders which geom each pixel shows (a camera's renderer)."""
+
+    def segmentation(self, data: mujoco.MjData) -> object: ...
 
 
 class SimView:
@@ -63,6 +70,23 @@ class SimView:
         """Render the current state with ``source`` (the only way a sensor sees ``MjData``)."""
         mujoco.mj_kinematics(self.model, self._plant.data)
         return source.render(self._plant.data)
+
+    def segment_into(self, source: SegmentSource) -> object:
+        """Segmentation render of the current state with ``source`` (ground-truth visibility)."""
+        mujoco.mj_kinematics(self.model, self._plant.data)
+        return source.segmentation(self._plant.data)
+
+    def kinematics_copy(self) -> mujoco.MjData:
+        """A copy of the current state with positions computed: what a cell knows of its fixed
+        parts at start-up (camera poses, marker planes). Changing it changes nothing in the run."""
+        data = copy.copy(self._plant.data)
+        mujoco.mj_kinematics(self.model, data)
+        return data
+
+    @property
+    def scene(self) -> str:
+        """The scene's name (its file name without ``.xml``), e.g. ``"pot_carry_vertical"``."""
+        return self._plant.path.stem
 
     @property
     def arms(self) -> tuple[str, ...]:

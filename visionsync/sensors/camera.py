@@ -1,0 +1,374 @@
+"""A camera in the control loop: offscreen render -> pixel noise -> ArUco pipeline -> world points.
+
+One :class:`CameraSensor` per ``[[cameras]]`` table (:class:`~visionsync.config.LoopCameraConfig`).
+It renders only at its own ticks (``period``, ``phase`` on the run's schedule) and returns one
+:class:`~visionsync.measurements.PointMeasurement` per tracked point, stamped with the capture
+time; the runner posts them into the camera's delay line (``latency`` + jitter + frame loss).
+
+A frame, step by step:
+
+1. render the scene through the camera's lens (:func:`~visionsync.sensors.camera_setup.camera_renderer`:
+   a plain renderer, or a distorting one for a non-ideal lens);
+2. convert to grey (what the ArUco detector reads) and, with an exposure, average the sub-frames
+   rendered at the ``cameras[NAME]#k`` ticks before the frame (:meth:`CameraSensor.expose`) with
+   the frame's own render: motion blur;
+3. add Gaussian noise of ``pixel_noise`` grey levels to every pixel (one draw per pixel of the grey
+   image: sensor read noise as the detector sees it), round and saturate to uint8;
+4. the marker pipeline (:class:`~visionsync.perception.pipeline.MarkerPipeline`): rectify with the
+   camera model (ground truth or calibration file, :func:`~visionsync.sensors.camera_setup.camera_setup`),
+   detect, intersect each marker's centre ray with its plane; the expected-error model of
+   :func:`~visionsync.perception.pose.measure_markers` gives each point's ``sigma``.
+
+Capture time: the frame's tick. With an exposure the frame integrates over
+[t - exposure, t], so what it shows is, to first order, the scene at t - exposure / 2: the
+measurement is stamped with the end of the exposure and lags the truth by half the exposure
+(``tests/test_camera_sensor.py`` checks this against velocity x exposure / 2).
+
+Noise draws come from ``component_rng(seed, "camera/<name>")``: each frame draws one seed from it
+for OpenCV's ``randn`` (5x faster than NumPy's normal generator at 640x480, ~0.7 vs ~3.4 ms), so
+a run is the same bit for bit for the same seed and adding a sensor changes no other's draws.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, cast
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from visionsync.config import LoopCameraConfig
+from visionsync.delay import component_rng
+from visionsync.errors import CalibrationError, ConfigError, RenderError
+from visionsync.geometry.camera import CameraModel, camera_names
+from visionsync.measurements import PointMeasurement
+from visionsync.perception.detect import ArucoMarkerDetector, MarkerDetection
+from visionsync.perception.markers import MarkerLayout
+from visionsync.perception.pipeline import FrameObservation, MarkerPipeline
+from visionsync.perception.pose import PointMeasurement as MarkerMeasurement
+from visionsync.rendering.render import FrameRenderer, RenderSettings, check_offscreen_size
+from visionsync.sensors.camera_setup import camera_renderer, camera_setup
+from visionsync.sim.markers import ARUCO_GROUP
+from visionsync.sim.view import SimView
+
+__all__ = ["CameraSensor", "FrameHook", "FrameStats", "tracked_points"]
+
+log = logging.getLogger(__name__)
+
+#: Called once per frame with (t_capture [s], rectified grey image (H', W') uint8, the camera
+#: model of that image, the ArUco detections in it, the frame's measurements).
+FrameHook = Callable[[float, NDArray[np.uint8], CameraModel, list[MarkerDetection],
+                      tuple[PointMeasurement, ...]], None]
+
+_NAN4 = (math.nan, math.nan, math.nan, math.nan)
+
+
+def tracked_points(view: SimView, layout: MarkerLayout) -> list[str]:
+    """The points a loop camera tracks by default: each arm's ``ee`` and ``elbow``, and the
+    ``pot`` when the scene has a pot marker (each arm's ``base`` is measured once, at start-up)."""
+    points = [f"{arm}/{n}" for arm in view.arms for n in ("ee", "elbow")]
+    if "pot" in layout.by_point:
+        points.append("pot")
+    return points
+
+
+@dataclass
+class FrameStats:
+    """Per-frame cost of a camera, summed over the run.
+
+    Attributes:
+        frames: frames measured (:meth:`CameraSensor.sample`).
+        subframes: extra exposure renders (:meth:`CameraSensor.expose`).
+        render_s: time in rendering, sub-frames included [s].
+        image_s: grey conversion, exposure average and pixel noise [s].
+        pipeline_s: rectify + detect + plane intersection [s].
+    """
+
+    frames: int = 0
+    subframes: int = 0
+    render_s: float = 0.0
+    image_s: float = 0.0
+    pipeline_s: float = 0.0
+
+    def per_frame_ms(self) -> dict[str, float]:
+        """Mean cost per frame [ms]: ``render`` (sub-frames included), ``image``, ``pipeline``,
+        ``total``; NaN before the first frame."""
+        n = self.frames
+        if n == 0:
+            return dict.fromkeys(("render", "image", "pipeline", "total"), math.nan)
+        r, i, p = (1e3 * v / n for v in (self.render_s, self.image_s, self.pipeline_s))
+        return {"render": r, "image": i, "pipeline": p, "total": r + i + p}
+
+
+@dataclass
+class _Exposure:
+    acc: NDArray[np.float32] | None = None
+    n: int = 0
+    short: int = field(default=0)  # frames that got fewer sub-frames than configured
+
+
+class CameraSensor:
+    """One loop camera: the :class:`~visionsync.sensors.joint.Sensor` protocol over a rendered
+    camera and the marker pipeline.
+
+    Args:
+        cfg: the camera's ``[[cameras]]`` table (rate, phase, latency, resolution, shadows, lens,
+            model, pixel noise, exposure).
+        view: the run's view of the simulator (its current state is what the scene description
+            is read from: camera poses, marker planes).
+        seed: the run's seed (pixel noise: ``component_rng(seed, "camera/<name>")``).
+        points: tracked points it reports every frame; None: :func:`tracked_points`.
+        layout: the scene's markers (shared between cameras); None: read from the scene.
+
+    Attributes:
+        name, period, phase, latency: the Sensor protocol (``period`` = 1 / rate [s]).
+        points: tracked point names, in the order of every frame's measurements.
+        truth: ground-truth camera model (MuJoCo's camera with the configured lens).
+        model: the camera model the pipeline measures with (truth or calibration).
+        model_source: ``"truth"`` or ``"calibrated"``.
+        layout: the scene's markers.
+        log: when set to a list, every frame appends one row laid out by :meth:`frame_channels`.
+        frame_hook: when set, called with every frame (:data:`FrameHook`), e.g. for a video.
+        stats: per-frame costs (:class:`FrameStats`).
+
+    Raises:
+        ConfigError: the camera is not in the scene (the message lists the scene's cameras), or a
+            tracked point has no marker.
+        RenderError: the resolution exceeds the scene's offscreen buffer, or no GL backend.
+        CalibrationError: the chosen calibration file is missing, malformed, or for another
+            camera or image size (the message names the file, its size and the camera's).
+    """
+
+    def __init__(
+        self,
+        cfg: LoopCameraConfig,
+        view: SimView,
+        *,
+        seed: int = 0,
+        points: Sequence[str] | None = None,
+        layout: MarkerLayout | None = None,
+    ) -> None:
+        model = view.model
+        name = cfg.name
+        where = f"cameras[{name}]"
+        available = camera_names(model)
+        if name not in available:
+            raise ConfigError(f"{where}: scene {view.scene!r} has no camera {name!r}; its cameras: "
+                              f"{', '.join(available) or 'none'}")
+        try:
+            check_offscreen_size(model, cfg.width, cfg.height)
+        except RenderError as exc:
+            raise RenderError(f"{where}: {exc}") from None
+        self.cfg = cfg
+        self._scene_model = model
+        self.name = name
+        self.period = cfg.period
+        self.phase = cfg.phase
+        self.latency = cfg.latency
+        data0 = view.kinematics_copy()
+        self.layout = layout if layout is not None else MarkerLayout(model, data0)
+        ideal = CameraModel.from_mujoco(model, data0, name, cfg.width, cfg.height)
+        self.truth = replace(ideal, dist=np.asarray(cfg.distortion, dtype=float))
+        try:
+            setup = camera_setup(cfg, self.truth, view.scene)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+        self.model_source = setup.chosen
+        self.model = setup.models[setup.chosen]
+        self.calibration_file = setup.calibration_file if setup.chosen == "calibrated" else None
+        self.points = list(points) if points is not None else tracked_points(view, self.layout)
+        missing = [p for p in self.points if p not in self.layout.by_point]
+        if missing:
+            raise ConfigError(f"{where}: no marker for tracked point {missing[0]!r}; markers: "
+                              f"{', '.join(self.layout.points)}")
+        self.layout.check_pixel_size(self.truth, data0)
+        self._detector = ArucoMarkerDetector(self.layout.dictionary, set(self.layout.by_id))
+        self.pipeline = MarkerPipeline(self.layout, self.model, self._detector, pnp=False)
+        self._zero, self._sigma = np.zeros(1), np.full(1, float(cfg.pixel_noise))  # randn's mean, std
+        self._rng = component_rng(seed, f"camera/{name}")
+        self._seed = seed
+        self._noise = np.empty((cfg.height, cfg.width), np.float32) if cfg.pixel_noise > 0 else None
+        self._exposure = _Exposure()
+        self.log: list[float] | None = None
+        self.frame_hook: FrameHook | None = None
+        self.stats = FrameStats()
+        self._markers_only: FrameRenderer | None = None
+        self.renderer: FrameRenderer | None = None
+        self.renderer = camera_renderer(
+            model, cfg, RenderSettings(width=cfg.width, height=cfg.height, shadows=cfg.shadows))
+
+    # ----------------------------------------------------------------- the Sensor protocol
+    def sample(self, t: float, view: SimView) -> tuple[PointMeasurement, ...]:
+        """Capture, measure and report one frame at capture time ``t`` [s] (see the module)."""
+        obs = self._observe(t, view, self._rng, self._exposure)
+        meas = self._measurements(t, obs.measurements)
+        if self.log is not None:
+            self._log_row(t, meas)
+        if self.frame_hook is not None:
+            self.frame_hook(t, obs.image, obs.camera, obs.detections, meas)
+        return meas
+
+    def expose(self, t: float, view: SimView) -> tuple[()]:
+        """Render and accumulate one sub-frame of the coming frame's exposure (returns ``()``)."""
+        t0 = time.perf_counter()
+        grey = self._grey(view)
+        t1 = time.perf_counter()
+        ex = self._exposure
+        if ex.acc is None:
+            ex.acc = np.zeros(grey.shape, np.float32)
+        cv2.accumulate(grey, ex.acc)
+        ex.n += 1
+        st = self.stats
+        st.subframes += 1
+        st.render_s += t1 - t0
+        st.image_s += time.perf_counter() - t1
+        return ()
+
+    # ----------------------------------------------------------------- start-up and records
+    def snapshot(self, view: SimView) -> FrameObservation:
+        """One frame of the current state through the lens, the pixel noise and the pipeline,
+        with every marker of the layout (bases included): what the cell sees at start-up.
+
+        Its noise comes from its own stream, ``component_rng(seed, "camera/<name>/startup")``,
+        fresh on every call: the loop's frames do not depend on it, and two calls give the same
+        frame.
+        """
+        rng = component_rng(self._seed, f"camera/{self.name}/startup")
+        return self._observe(view.t, view, rng, None)
+
+    def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
+        """Layout of a :attr:`log` row: (name, shape, unit) per channel.
+
+        ``t`` (capture time [s]); per tracked point ``<point>/p`` (3,) [m] (world frame, NaN when
+        not seen) and ``<point>/sigma`` [m] (expected 1-sigma per axis, NaN when not seen);
+        ``n_seen`` (points seen in the frame).
+        """
+        out: list[tuple[str, tuple[int, ...], str]] = [("t", (), "s")]
+        for p in self.points:
+            out += [(f"{p}/p", (3,), "m"), (f"{p}/sigma", (), "m")]
+        out.append(("n_seen", (), ""))
+        return out
+
+    def close(self) -> None:
+        """Free the GL contexts; the sensor cannot render afterwards."""
+        for r in (self.renderer, self._markers_only):
+            if r is not None:
+                r.close()
+        self.renderer = self._markers_only = None
+
+    def __enter__(self) -> CameraSensor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def visibility(self, view: SimView, points: Sequence[str] | None = None) -> dict[str, float]:
+        """Ground truth, from segmentation: the fraction of each marker plate's footprint in this
+        camera that shows the plate itself (1: fully seen; 0: hidden, e.g. by the occluder; NaN:
+        outside the image).
+
+        The footprint is the plate's pixels in a segmentation render of the markers alone (geom
+        group :data:`~visionsync.sim.markers.ARUCO_GROUP`), so a plate hidden by a nearer plate
+        counts in both. Two segmentation renders: for tests and records, not for the loop.
+
+        Args:
+            points: the markers' points; None: :attr:`points`.
+        """
+        if self._markers_only is None:
+            cfg = self.cfg
+            self._live()
+            self._markers_only = camera_renderer(self._scene_model, cfg, RenderSettings(
+                width=cfg.width, height=cfg.height, geom_groups=(ARUCO_GROUP,)))
+        seen = cast(NDArray[np.int32], view.segment_into(self._live()))
+        alone = cast(NDArray[np.int32], view.segment_into(self._markers_only))
+        n = view.model.ngeom
+        full = np.bincount(seen[seen >= 0].ravel(), minlength=n)
+        foot = np.bincount(alone[alone >= 0].ravel(), minlength=n)
+        out = {}
+        for p in (self.points if points is None else points):
+            g = self.layout.by_point[p].geom
+            out[p] = float(full[g] / foot[g]) if foot[g] else math.nan
+        return out
+
+    # ----------------------------------------------------------------- internals
+    def _live(self) -> FrameRenderer:
+        if self.renderer is None:
+            raise RenderError(f"camera {self.name!r} is closed")
+        return self.renderer
+
+    def _grey(self, view: SimView) -> NDArray[np.uint8]:
+        frame = cast(NDArray[np.uint8], view.render_into(self._live()))
+        return cast(NDArray[np.uint8], cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY))
+
+    def _observe(self, t: float, view: SimView, rng: np.random.Generator,
+                 exposure: _Exposure | None) -> FrameObservation:
+        t0 = time.perf_counter()
+        grey = self._grey(view)
+        t1 = time.perf_counter()
+        if exposure is not None and exposure.acc is not None and exposure.n > 0:
+            cv2.accumulate(grey, exposure.acc)
+            n = exposure.n + 1
+            if n < self.cfg.subframes:
+                exposure.short += 1
+                if exposure.short == 1:
+                    log.debug("camera %r: frame at t = %.4f s averages %d of %d sub-frames (the "
+                              "schedule had no earlier sub-frame ticks)", self.name, t, n,
+                              self.cfg.subframes)
+            image: NDArray[Any] = exposure.acc * np.float32(1.0 / n)
+            exposure.acc[...] = 0.0
+            exposure.n = 0
+        else:
+            if exposure is not None and self.cfg.exposure > 0:
+                exposure.short += 1
+            image = grey
+        if self._noise is not None:
+            # One seed per frame from the sensor's generator; OpenCV's randn fills the frame.
+            cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+            cv2.randn(self._noise, self._zero, self._sigma)
+            frame = cast(NDArray[np.uint8], cv2.add(image.astype(np.float32, copy=False), self._noise,
+                                                    dtype=cv2.CV_8U))
+        elif image.dtype != np.uint8:
+            frame = cast(NDArray[np.uint8], cv2.convertScaleAbs(image))  # >= 0: rounds, saturates
+        else:
+            frame = image
+        t2 = time.perf_counter()
+        obs = self.pipeline.observe(frame, t)
+        st = self.stats
+        if exposure is not None:
+            st.frames += 1
+            st.render_s += t1 - t0
+            st.image_s += t2 - t1
+            st.pipeline_s += time.perf_counter() - t2
+        return obs
+
+    def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
+                      ) -> tuple[PointMeasurement, ...]:
+        out = []
+        name = self.name
+        for p in self.points:
+            m = by_point[p]
+            if m.seen:
+                x, y, z = m.p_world.tolist()
+                out.append(PointMeasurement(t, name, p, (x, y, z), float(m.sigma)))
+            else:
+                out.append(PointMeasurement(t, name, p, None, math.inf))
+        return tuple(out)
+
+    def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
+        row = self.log
+        assert row is not None
+        row.append(t)
+        seen = 0
+        for m in meas:
+            if m.p is None:
+                row.extend(_NAN4)
+            else:
+                row.extend(m.p)
+                row.append(m.sigma)
+                seen += 1
+        row.append(float(seen))

@@ -1,0 +1,156 @@
+"""What the loop's cameras establish at start-up, before the first step: that every marker the loop
+needs is seen, and where each arm's base is.
+
+Both take one :meth:`~visionsync.sensors.camera.CameraSensor.snapshot` per camera (the current
+state through the lens, the pixel noise and the pipeline, every marker including the bases;
+its noise is its own stream, so the loop's frames do not depend on it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from visionsync.errors import ConfigError
+from visionsync.estimation.arm import BasePose
+from visionsync.perception.pipeline import FrameObservation
+from visionsync.perception.pose import PointMeasurement, fuse_cameras
+from visionsync.sensors.camera import CameraSensor
+from visionsync.sim.view import SimView
+
+__all__ = ["startup_observations", "check_initial_visibility", "vision_base_poses"]
+
+
+def startup_observations(sensors: Sequence[CameraSensor], view: SimView) -> dict[str, FrameObservation]:
+    """One start-up frame per camera of the current state, by camera name."""
+    if not sensors:
+        raise ConfigError("no camera to look with: the loop needs at least one [[cameras]] table")
+    return {s.name: s.snapshot(view) for s in sensors}
+
+
+def check_initial_visibility(
+    sensors: Sequence[CameraSensor], view: SimView, needed_points: Sequence[str],
+    observations: Mapping[str, FrameObservation] | None = None,
+) -> dict[str, list[str]]:
+    """Check that every marker the loop needs is seen, at the current state (t = 0), by at least
+    one camera; returns, per needed point, the cameras that see it (the camera-to-point
+    assignment: fusion weighs them by their expected errors).
+
+    Args:
+        sensors: the loop's cameras.
+        view: the simulator at start-up.
+        needed_points: e.g. each arm's ``base`` and ``ee`` (and ``elbow`` for ``vision_only``).
+        observations: start-up frames already taken (:func:`startup_observations`); None: take them.
+
+    Raises:
+        ConfigError: a needed point with no marker, or one that no camera sees (the message names
+            the marker and the cameras tried).
+    """
+    obs = dict(observations) if observations is not None else startup_observations(sensors, view)
+    layout = sensors[0].layout
+    out: dict[str, list[str]] = {}
+    for p in needed_points:
+        if p not in layout.by_point:
+            raise ConfigError(f"the loop needs point {p!r}, which has no marker in scene "
+                              f"{view.scene!r}; markers: {', '.join(layout.points)}")
+        out[p] = [c for c, o in obs.items() if o.measurements[p].seen]
+        if not out[p]:
+            raise ConfigError(
+                f"marker {p!r} (id {layout.by_point[p].marker_id}) is seen by no camera at "
+                f"t = {view.t:g} s; cameras tried: {', '.join(obs)}"
+            )
+    return out
+
+
+def _in_plane_basis(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Two unit vectors (u, v) spanning the plane normal to ``z``, with u x v = z."""
+    e = np.eye(3)[int(np.argmin(np.abs(z)))]
+    u = e - (e @ z) * z
+    u /= np.linalg.norm(u)
+    return u, np.cross(z, u)
+
+
+def vision_base_poses(
+    sensors: Sequence[CameraSensor],
+    view: SimView,
+    arms: Sequence[str],
+    q0: Mapping[str, tuple[float, float]],
+    kinematics: Mapping[str, tuple[float, float]],
+    observations: Mapping[str, FrameObservation] | None = None,
+) -> dict[str, BasePose]:
+    """Each arm's base pose measured by the cameras at start-up, fused over the cameras.
+
+    * Position: the base marker's point (``<arm>/base``, the origin O_i), fused over the cameras by
+      inverse variance.
+    * Heading (rotation about the plane normal z, the markers' face normal, known from the scene's
+      description like the plane itself): with the start-up joint angles q0 known (the encoders
+      at start-up) the elbow and end effector sit at a_el = l1 (cos q1, sin q1) and
+      a_ee = a_el + l2 (cos(q1 + q2), sin(q1 + q2)) in the base frame; their measured offsets
+      b = p - p_base in the plane give the angle by weighted 2-D Procrustes,
+
+          psi = atan2(sum_i w_i (a_i x b_i), sum_i w_i (a_i . b_i)),  w_i = 1 / (sigma_i^2 + sigma_base^2),
+
+      the least-squares rotation of the a_i onto the b_i (each term weighs its vector by |a_i| |b_i|,
+      as the angle of a longer vector is better known: error ~ sigma / |a|).
+
+    Args:
+        sensors: the loop's cameras.
+        view: the simulator at start-up (the arms at ``q0``).
+        arms: the arms to locate.
+        q0: per arm, the start-up relative joint angles (q1, q2) [rad].
+        kinematics: per arm, the link lengths (l1, l2) [m].
+        observations: start-up frames already taken; None: take them.
+
+    Returns:
+        per arm, the measured :class:`~visionsync.estimation.arm.BasePose` (R_world_base with the
+        base z axis along the face normal, p_world_base).
+
+    Raises:
+        ConfigError: an arm's base marker, or both its elbow and end-effector markers, seen by no
+            camera (naming the marker and the cameras tried), or an arm missing from ``q0`` or
+            ``kinematics``.
+    """
+    obs = dict(observations) if observations is not None else startup_observations(sensors, view)
+    layout = sensors[0].layout
+    fused = fuse_cameras({c: o.measurements for c, o in obs.items()})
+    tried = ", ".join(obs)
+    out: dict[str, BasePose] = {}
+    for arm in arms:
+        if arm not in q0 or arm not in kinematics:
+            raise ConfigError(f"vision_base_poses: arm {arm!r} needs its start-up angles q0 and its "
+                              "link lengths")
+        base = fused.get(f"{arm}/base")
+        if base is None or not base.seen:
+            raise ConfigError(f"marker {arm + '/base'!r} is seen by no camera at t = {view.t:g} s; "
+                              f"cameras tried: {tried}")
+        z = np.array(layout.by_point[f"{arm}/base"].plane_normal, dtype=float)  # a copy
+        z /= np.linalg.norm(z)
+        u, v = _in_plane_basis(z)
+        q1, q2 = q0[arm]
+        l1, l2 = kinematics[arm]
+        a_el = np.array([l1 * math.cos(q1), l1 * math.sin(q1)])
+        model = {"elbow": a_el, "ee": a_el + [l2 * math.cos(q1 + q2), l2 * math.sin(q1 + q2)]}
+        cross = dot = 0.0
+        used = 0
+        for name, a in model.items():
+            m: PointMeasurement | None = fused.get(f"{arm}/{name}")
+            if m is None or not m.seen:
+                continue
+            d = m.p_world - base.p_world
+            b = np.array([d @ u, d @ v])
+            w = 1.0 / (m.sigma**2 + base.sigma**2)
+            cross += w * float(a[0] * b[1] - a[1] * b[0])
+            dot += w * float(a @ b)
+            used += 1
+        if used == 0:
+            raise ConfigError(f"markers {arm + '/elbow'!r} and {arm + '/ee'!r} are seen by no camera at "
+                              f"t = {view.t:g} s (the heading of base {arm!r} needs one); cameras "
+                              f"tried: {tried}")
+        psi = math.atan2(cross, dot)
+        x_b = math.cos(psi) * u + math.sin(psi) * v
+        R = np.column_stack([x_b, np.cross(z, x_b), z])
+        out[arm] = BasePose(R, base.p_world.copy())
+    return out
