@@ -66,6 +66,12 @@ def digests(workers: int = 2, ref: dict[str, str] | None = None) -> dict[str, st
         return {k: f.result() for k, f in futs.items()}
 
 
+def read_reference(path: str) -> dict[str, str]:
+    """The stored digests: run name -> ``status:samples:sha256``."""
+    with open(path) as f:
+        return dict(json.load(f))
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     g = p.add_mutually_exclusive_group(required=True)
@@ -73,12 +79,12 @@ def main() -> int:
     g.add_argument("--check")
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args()
-    ref = json.load(open(a.check)) if a.check else None
+    ref = read_reference(a.check) if a.check else None
     d = digests(a.workers, ref)
     if a.write:
-        with open(a.write, "w") as f:
-            json.dump(d, f, indent=1, sort_keys=True)
-            f.write("\n")
+        from visionsync.atomic import write_text
+
+        write_text(a.write, json.dumps(d, indent=1, sort_keys=True) + "\n")
         print(f"wrote {len(d)} digests to {a.write}")
         return 0
     assert ref is not None

@@ -4,8 +4,17 @@
 #     render tests run on a machine without a display or GPU (and python3-venv if missing);
 #  2. a virtual environment .venv (reused when present) with the package and its dev extra;
 #  3. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
+# `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`; under a minute on
+# two cores). Without it, the full suite (what .ci/run calls).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+marker=()
+args=()
+for arg in "$@"; do
+  if [ "$arg" = "--fast" ]; then marker=(-m "not slow"); else args+=("$arg"); fi
+done
+set -- ${marker[@]+"${marker[@]}"} ${args[@]+"${args[@]}"}
 
 packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0 libosmesa6)
 python3 -c "import venv, ensurepip" 2>/dev/null || packages+=(python3-venv)

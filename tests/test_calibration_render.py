@@ -38,6 +38,7 @@ def _assert_targets(report: dict[str, Any], rms_px: float) -> None:
     assert board["camera_orientation_error_deg"] <= 0.1
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_calibration_without_distortion_meets_targets(gl: str, tmp_path: Path) -> None:
     run = _run((0.0,) * 5, tmp_path)
@@ -48,6 +49,7 @@ def test_calibration_without_distortion_meets_targets(gl: str, tmp_path: Path) -
     assert run.report["views_used"] == 30
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_calibration_recovers_barrel_distortion(gl: str, tmp_path: Path) -> None:
     run = _run(BARREL, tmp_path, check_poses=20)
@@ -70,6 +72,7 @@ def test_calibration_recovers_barrel_distortion(gl: str, tmp_path: Path) -> None
     assert ee["calibrated"]["mean"] <= 1.5 * ee["truth"]["mean"]
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_undistorting_rendered_corners_with_the_true_lens(gl: str) -> None:
     """Corners detected in a distorted frame, undistorted with the true coefficients, land where
@@ -105,6 +108,7 @@ def test_undistorting_rendered_corners_with_the_true_lens(gl: str) -> None:
     assert np.sqrt(np.mean(np.sum(off**2, axis=1))) <= 0.15
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_cli_json_report_and_file(gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                   ) -> None:
@@ -126,6 +130,7 @@ def test_cli_json_report_and_file(gl: str, tmp_path: Path, capsys: pytest.Captur
     assert back.meta["views_used"] == r["views_used"]
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_cli_errors_are_one_line(gl: str, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--max-tilt", "0",

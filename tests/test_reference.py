@@ -98,8 +98,8 @@ def _ours(cfg: ExperimentConfig, dt: float, duration: float) -> dict[str, np.nda
 
 @pytest.mark.parametrize(
     ("preset", "offset_arm"),
-    [("task_space", None), ("dual_arm", "left")],
-    ids=["task_space", "dual_arm_synchronous"],
+    [pytest.param("task_space", None, id="task_space"),
+     pytest.param("dual_arm", "left", id="dual_arm_synchronous", marks=pytest.mark.slow)],
 )
 def test_mujoco_closed_loop_matches_continuous_time_reference(preset: str, offset_arm: str | None) -> None:
     cfg = load_preset(preset)

@@ -100,6 +100,7 @@ def test_bad_render_settings() -> None:
         RenderSettings(geom_groups=(7,))
 
 
+@pytest.mark.slow
 def test_no_backend_error_names_both_and_packages() -> None:
     """With EGL made to fail (a device id that does not exist) and no OSMesa, one clear error."""
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}

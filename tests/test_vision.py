@@ -169,6 +169,7 @@ def test_hidden_marker_is_missing_and_segmentation_says_occluded(rig: Rig) -> No
     assert (seg == rig.layout.by_point["left/ee"].geom).sum() > 500
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_fusion_of_two_cameras_no_worse_than_the_better(rig: Rig) -> None:
     """Inverse-variance fusion over 12 poses: mean and rms within 5 % of the better camera.

@@ -171,6 +171,7 @@ def _vision_check(args: list[str], tmp: Path, capsys: pytest.CaptureFixture[str]
     return json.loads(capsys.readouterr().out)
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_vision_check_reports_truth_and_calibrated_errors(
     gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -193,6 +194,7 @@ def test_vision_check_reports_truth_and_calibrated_errors(
                         cmp["points"]["left/ee"]["calibrated"]["mean"])
 
 
+@pytest.mark.slow
 @pytest.mark.render
 def test_distortion_travels_with_the_camera_config(
     gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
@@ -227,6 +229,7 @@ def extrinsics(gl: str) -> dict[str, dict[str, Any]]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.render
 @pytest.mark.parametrize("lens", ["ideal", "barrel"])
 def test_camera_pose_from_base_and_arm_markers(extrinsics: dict[str, Any], lens: str) -> None:
