@@ -232,7 +232,7 @@ def test_motion_blur_moves_the_point_to_the_mid_exposure_position(rig: Rig, gl: 
 
 @pytest.mark.render
 def test_frame_log_rows_follow_frame_channels(rig: Rig, gl: str) -> None:
-    s = CameraSensor(LoopCameraConfig(name="side"), rig.view)
+    s = CameraSensor(LoopCameraConfig(name="side"), rig.view, index=1)
     s.log = []
     occ = Occluder(rig.plant, OccluderConfig(camera="side", start=0.0, duration=0.5))
     seen_by_hook = []
@@ -243,11 +243,12 @@ def test_frame_log_rows_follow_frame_channels(rig: Rig, gl: str) -> None:
     s.close()
     channels = s.frame_channels()
     width = sum(math.prod(shape) for _, shape, _ in channels)
-    assert width == 1 + 4 * len(s.points) + 1
+    assert width == 2 + 4 * len(s.points) + 1
     assert len(s.log) == 2 * width
     rows = np.array(s.log).reshape(2, width)
     names = [n for n, shape, _ in channels for _ in range(math.prod(shape))]
     col = {n: names.index(n) for n in names}
+    assert rows[:, col["camera"]].tolist() == [1.0, 1.0]
     assert rows[:, col["t"]].tolist() == [0.0, 0.1]
     assert rows[:, col["n_seen"]].tolist() == [5.0, 2.0]  # the occluder hides both ee and the pot
     assert np.isnan(rows[1, col["left/ee/p"]: col["left/ee/p"] + 3]).all()

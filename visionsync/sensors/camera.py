@@ -36,6 +36,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, cast
 
 import cv2
@@ -53,10 +54,19 @@ from visionsync.perception.pipeline import FrameObservation, MarkerPipeline
 from visionsync.perception.pose import PointMeasurement as MarkerMeasurement
 from visionsync.rendering.render import FrameRenderer, RenderSettings, check_offscreen_size
 from visionsync.sensors.camera_setup import camera_renderer, camera_setup
+from visionsync.sensors.startup import check_initial_visibility, startup_observations, vision_base_poses
 from visionsync.sim.markers import ARUCO_GROUP
 from visionsync.sim.view import SimView
 
-__all__ = ["CameraSensor", "FrameHook", "FrameStats", "tracked_points"]
+__all__ = [
+    "CameraSensor",
+    "FrameHook",
+    "FrameStats",
+    "tracked_points",
+    "check_initial_visibility",
+    "startup_observations",
+    "vision_base_poses",
+]
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +132,12 @@ class CameraSensor:
         view: the run's view of the simulator (its current state is what the scene description
             is read from: camera poses, marker planes).
         seed: the run's seed (pixel noise: ``component_rng(seed, "camera/<name>")``).
+        scene: the scene's name or path, for the default calibration file
+            ``calibration/<scene>_<camera>.yaml``; None: the view's scene.
         points: tracked points it reports every frame; None: :func:`tracked_points`.
         layout: the scene's markers (shared between cameras); None: read from the scene.
+        index: the camera's index among the run's cameras (first value of every :attr:`log` row,
+            so that several cameras can share one ``frames`` stream).
 
     Attributes:
         name, period, phase, latency: the Sensor protocol (``period`` = 1 / rate [s]).
@@ -150,15 +164,17 @@ class CameraSensor:
         view: SimView,
         *,
         seed: int = 0,
+        scene: str | None = None,
         points: Sequence[str] | None = None,
         layout: MarkerLayout | None = None,
+        index: int = 0,
     ) -> None:
         model = view.model
         name = cfg.name
         where = f"cameras[{name}]"
         available = camera_names(model)
         if name not in available:
-            raise ConfigError(f"{where}: scene {view.scene!r} has no camera {name!r}; its cameras: "
+            raise ConfigError(f"{where}: scene {scene or view.scene!r} has no camera {name!r}; its cameras: "
                               f"{', '.join(available) or 'none'}")
         try:
             check_offscreen_size(model, cfg.width, cfg.height)
@@ -167,6 +183,7 @@ class CameraSensor:
         self.cfg = cfg
         self._scene_model = model
         self.name = name
+        self.index = int(index)
         self.period = cfg.period
         self.phase = cfg.phase
         self.latency = cfg.latency
@@ -175,7 +192,7 @@ class CameraSensor:
         ideal = CameraModel.from_mujoco(model, data0, name, cfg.width, cfg.height)
         self.truth = replace(ideal, dist=np.asarray(cfg.distortion, dtype=float))
         try:
-            setup = camera_setup(cfg, self.truth, view.scene)
+            setup = camera_setup(cfg, self.truth, Path(scene).stem if scene else view.scene)
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
         self.model_source = setup.chosen
@@ -244,11 +261,11 @@ class CameraSensor:
     def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
         """Layout of a :attr:`log` row: (name, shape, unit) per channel.
 
-        ``t`` (capture time [s]); per tracked point ``<point>/p`` (3,) [m] (world frame, NaN when
-        not seen) and ``<point>/sigma`` [m] (expected 1-sigma per axis, NaN when not seen);
-        ``n_seen`` (points seen in the frame).
+        ``camera`` (:attr:`index`), ``t`` (capture time [s]); per tracked point ``<point>/p``
+        (3,) [m] (world frame, NaN when not seen) and ``<point>/sigma`` [m] (expected 1-sigma
+        per axis, NaN when not seen); ``n_seen`` (points seen in the frame).
         """
-        out: list[tuple[str, tuple[int, ...], str]] = [("t", (), "s")]
+        out: list[tuple[str, tuple[int, ...], str]] = [("camera", (), "index"), ("t", (), "s")]
         for p in self.points:
             out += [(f"{p}/p", (3,), "m"), (f"{p}/sigma", (), "m")]
         out.append(("n_seen", (), ""))
@@ -362,6 +379,7 @@ class CameraSensor:
     def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
         row = self.log
         assert row is not None
+        row.append(float(self.index))
         row.append(t)
         seen = 0
         for m in meas:

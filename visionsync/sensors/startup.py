@@ -10,21 +10,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose
+from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse_cameras
-from visionsync.sensors.camera import CameraSensor
 from visionsync.sim.view import SimView
 
-__all__ = ["startup_observations", "check_initial_visibility", "vision_base_poses"]
+__all__ = ["StartupCamera", "startup_observations", "check_initial_visibility", "vision_base_poses"]
 
 
-def startup_observations(sensors: Sequence[CameraSensor], view: SimView) -> dict[str, FrameObservation]:
+class StartupCamera(Protocol):
+    """What start-up asks of a camera (a :class:`~visionsync.sensors.camera.CameraSensor`)."""
+
+    name: str
+    layout: MarkerLayout
+
+    def snapshot(self, view: SimView) -> FrameObservation:
+        """One frame of the current state through the pipeline, every marker measured."""
+        ...
+
+
+def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dict[str, FrameObservation]:
     """One start-up frame per camera of the current state, by camera name."""
     if not sensors:
         raise ConfigError("no camera to look with: the loop needs at least one [[cameras]] table")
@@ -32,7 +44,7 @@ def startup_observations(sensors: Sequence[CameraSensor], view: SimView) -> dict
 
 
 def check_initial_visibility(
-    sensors: Sequence[CameraSensor], view: SimView, needed_points: Sequence[str],
+    sensors: Sequence[StartupCamera], view: SimView, needed_points: Sequence[str],
     observations: Mapping[str, FrameObservation] | None = None,
 ) -> dict[str, list[str]]:
     """Check that every marker the loop needs is seen, at the current state (t = 0), by at least
@@ -74,7 +86,7 @@ def _in_plane_basis(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
 
 
 def vision_base_poses(
-    sensors: Sequence[CameraSensor],
+    sensors: Sequence[StartupCamera],
     view: SimView,
     arms: Sequence[str],
     q0: Mapping[str, tuple[float, float]],
