@@ -331,3 +331,41 @@ def test_base_poses_by_vision(rig: Rig, cams: list[CameraSensor]) -> None:
     assert all(np.array_equal(again[a].R_world_base, poses[a].R_world_base) for a in arms)
     with pytest.raises(ConfigError, match="arm 'middle' needs its start-up angles"):
         vision_base_poses(cams, rig.view, ["middle"], q0, kin, observations=obs)
+
+
+@pytest.mark.render
+@pytest.mark.parametrize("cameras", [("side",), ("side", "side_high")])
+def test_second_camera_takes_over_through_the_occlusion(rig: Rig, gl: str, cameras: tuple[str, ...]) -> None:
+    """Frames at 25 Hz into the left arm's estimator (Kalman, max coast 0.1 s) while the occluder
+    hides the end effectors from ``side`` during [0.1, 0.35) s: with ``side`` alone the point is
+    lost once it has coasted 0.1 s and tracked again at the first frame after the occlusion; with
+    ``side_high`` as well every frame still measures it, so it never even coasts."""
+    from visionsync.estimation.arm import BasePose, CameraArmEstimator
+    from visionsync.estimation.kalman import PointKalman
+    from visionsync.measurements import JointMeasurement
+
+    h = rig.plant.arms["left"]
+    est = CameraArmEstimator("left", BasePose(h.R_world_base, h.p_world_base),
+                             lambda: PointKalman("cv", q=1.0, max_coast=0.1), "vision", fallback="hold")
+    est.update(JointMeasurement(0.0, "encoder", "left", tuple(rig.q0["left"].tolist())))
+    sensors = [CameraSensor(LoopCameraConfig(name=c, rate=25.0), rig.view, points=["left/ee"])
+               for c in cameras]
+    occ = Occluder(rig.plant, OccluderConfig(camera="side", start=0.1, duration=0.25))
+    status = {}
+    try:
+        for k in range(12):
+            t = k * 0.04
+            occ.update(t)
+            for s in sensors:
+                for m in s.sample(t, rig.view):
+                    est.update(m)
+            status[round(t, 2)] = est.status(t)
+    finally:
+        for s in sensors:
+            s.close()
+    if len(cameras) == 2:
+        assert set(status.values()) == {"tracking"}
+    else:
+        # last seen at 0.08 s: coasting from the next frame, lost beyond 0.18 s, back at 0.36 s
+        assert [status[t] for t in (0.08, 0.12, 0.16, 0.2, 0.32, 0.36)] == [
+            "tracking", "coasting", "coasting", "lost", "lost", "tracking"]
