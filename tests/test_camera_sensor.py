@@ -124,6 +124,36 @@ def test_occluder_bad_input(rig: Rig) -> None:
         Occluder(rig.plant, OccluderConfig(distance=3.0))
 
 
+def test_occluder_follows_the_points_every_ms_and_parks_outside(rig: Rig) -> None:
+    """On the line of sight from camera c to the points' centroid, ``distance`` from c; re-placed
+    when the points have moved and 1 ms has passed; parked before and after the interval."""
+    occ = Occluder(rig.plant, OccluderConfig(camera="side", start=1.0, duration=0.5, distance=0.4))
+    d, mocap = rig.plant.data, occ._mocap
+    np.testing.assert_array_equal(d.mocap_pos[mocap], occ.park_pos)
+    occ.update(0.999)
+    np.testing.assert_array_equal(d.mocap_pos[mocap], occ.park_pos)
+
+    def on_line() -> float:
+        """Distance [m] of the plate's centre from the camera -> centroid line."""
+        c = d.cam_xpos[occ.camera]
+        u = d.site_xpos[occ._faces].mean(axis=0) - c  # the marker faces' centroid
+        u /= np.linalg.norm(u)
+        w = d.mocap_pos[mocap] - c
+        return float(np.linalg.norm(w - (w @ u) * u))
+
+    occ.update(1.0)
+    first = d.mocap_pos[mocap].copy()
+    assert np.linalg.norm(first - d.cam_xpos[occ.camera]) == pytest.approx(0.4, abs=1e-9)
+    assert on_line() < 1e-3
+    _carry_pose(rig.plant, PATH_X[2])  # the points move 0.125 m
+    occ.update(1.0005)
+    np.testing.assert_array_equal(d.mocap_pos[mocap], first)  # within 1 ms: not re-placed
+    occ.update(1.001)
+    assert np.linalg.norm(d.mocap_pos[mocap] - first) > 0.03 and on_line() < 1e-3
+    occ.update(1.5)
+    np.testing.assert_array_equal(d.mocap_pos[mocap], occ.park_pos)
+
+
 def test_scene_without_occluder(tmp_path: Path) -> None:
     shipped = Plant(SCENE, ()).path
     path = tmp_path / "bare.xml"

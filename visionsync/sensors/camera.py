@@ -35,7 +35,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -119,7 +119,7 @@ class FrameStats:
 class _Exposure:
     acc: NDArray[np.float32] | None = None
     n: int = 0
-    short: int = field(default=0)  # frames that got fewer sub-frames than configured
+    short: int = 0  # frames that got fewer sub-frames than configured (the first frame)
 
 
 class CameraSensor:

@@ -33,12 +33,15 @@ from visionsync.errors import ConfigError, SceneError
 from visionsync.geometry.camera import camera_id
 from visionsync.sim.plant import Plant
 
-__all__ = ["Occluder", "OCCLUDER_MARGIN"]
+__all__ = ["Occluder", "OCCLUDER_MARGIN", "OCCLUDER_EVERY"]
 
 log = logging.getLogger(__name__)
 
 #: Clearance around each blocked marker plate, at the marker's depth [m].
 OCCLUDER_MARGIN = 0.02
+#: While it blocks, the plate is re-placed at most this often [s]: the points move < 1 mm in it
+#: at <= 1 m/s, far inside the margin, and a 240 Hz camera's frames are 4.2 ms apart.
+OCCLUDER_EVERY = 1e-3
 
 
 class Occluder:
@@ -49,6 +52,8 @@ class Occluder:
         cfg: camera, start [s], duration [s], blocked points (empty: every arm's ``ee``) and
             distance from the camera [m].
         margin: clearance around each blocked marker plate at its depth [m].
+        every: while blocking, re-place the plate at most this often [s] (the runner calls
+            :meth:`update` every control tick).
 
     Raises:
         SceneError: the scene has no mocap body ``occluder`` with a geom ``occluder``.
@@ -56,11 +61,13 @@ class Occluder:
             in front of the blocked points at the current state.
     """
 
-    def __init__(self, plant: Plant, cfg: OccluderConfig, margin: float = OCCLUDER_MARGIN) -> None:
+    def __init__(self, plant: Plant, cfg: OccluderConfig, margin: float = OCCLUDER_MARGIN,
+                 every: float = OCCLUDER_EVERY) -> None:
         m = plant.model
         self.plant = plant
         self.cfg = cfg
         self.margin = float(margin)
+        self.every = float(every)
         body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "occluder")
         geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "occluder")
         if body < 0 or geom < 0 or int(m.body_mocapid[body]) < 0:
@@ -93,11 +100,14 @@ class Occluder:
         self._faces = np.array(faces)
         self._radii = np.array(radii)
         self.half_size = m.geom_size[self.geom][:2].astype(float).copy()
+        self._half = tuple(self.half_size.tolist())
+        self._radii_list = self._radii.tolist()
         self.park_pos = m.body_pos[body].astype(float).copy()
         self.park_quat = m.body_quat[body].astype(float).copy()
         self.distance_used = float(cfg.distance)
         self._closer_logged = False
         self._parked = False
+        self._t_placed: float | None = None  # when the plate was last placed on the line of sight
         mujoco.mj_kinematics(m, plant.data)
         rng = self._ranges(plant.data)
         if not cfg.distance < rng.min():
@@ -113,9 +123,13 @@ class Occluder:
         return self.cfg.start <= t < self.cfg.start + self.cfg.duration
 
     def update(self, t: float) -> None:
-        """Place the occluder for time ``t`` [s] (on the line of sight, or parked)."""
+        """Place the occluder for time ``t`` [s]: on the line of sight (re-placed when it enters
+        and then every ``every`` seconds), or parked."""
         if self.active(t):
-            self._block()
+            last = self._t_placed
+            if last is None or not 0.0 <= t - last < self.every - 1e-12:  # ticks are sums of floats
+                self._block()
+                self._t_placed = t
         elif not self._parked:
             self.park()
 
@@ -125,6 +139,7 @@ class Occluder:
         d.mocap_pos[self._mocap] = self.park_pos
         d.mocap_quat[self._mocap] = self.park_quat
         self._parked = True
+        self._t_placed = None
 
     # ----------------------------------------------------------------- geometry
     def _ranges(self, data: mujoco.MjData) -> NDArray[np.float64]:
@@ -136,40 +151,52 @@ class Occluder:
 
     def pose(self, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         """Where the plate goes for the state of ``data``: (centre (3,) [m], orientation (3, 3)
-        whose columns are the plate's x, y and normal axes, distance from the camera [m])."""
-        c = data.cam_xpos[self.camera].copy()
-        cam_x = data.cam_xmat[self.camera].reshape(3, 3)[:, 0]
-        f = data.site_xpos[self._faces]
-        u = f.mean(axis=0) - c
-        u /= np.linalg.norm(u)
-        depth = (f - c) @ u
-        d0 = min(self.cfg.distance, 0.5 * float(depth.min()))  # never behind the markers
-        scale = d0 / depth  # image of each marker on the plate's plane, per unit length
-        q = c + scale[:, None] * (f - c)  # the face points on the plate's plane
-        centre = c + d0 * u
-        ex = cam_x - (cam_x @ u) * u
-        ex /= np.linalg.norm(ex)
-        ey = np.cross(u, ex)
-        local = np.column_stack([(q - centre) @ ex, (q - centre) @ ey])
-        if len(local) > 1:
-            spread = local - local.mean(axis=0)
-            if float(np.abs(spread).max()) > 1e-9:
-                _, _, vt = np.linalg.svd(spread, full_matrices=False)
-                ang = math.atan2(vt[0, 1], vt[0, 0])
-                ex, ey = (math.cos(ang) * ex + math.sin(ang) * ey,
-                          -math.sin(ang) * ex + math.cos(ang) * ey)
-                local = np.column_stack([(q - centre) @ ex, (q - centre) @ ey])
-        r = scale * (self._radii + self.margin)
-        need = np.array([np.max(np.abs(local[:, 0]) + r), np.max(np.abs(local[:, 1]) + r)])
-        k = float(np.max(need / self.half_size))
+        whose columns are the plate's x, y and normal axes, distance from the camera [m]).
+
+        Plain floats (a few points; NumPy's per-call overhead made it ~1 ms)."""
+        cx, cy, cz = data.cam_xpos[self.camera].tolist()
+        m = data.cam_xmat[self.camera].tolist()  # row-major: the camera's x axis is m[0], m[3], m[6]
+        rel = [(x - cx, y - cy, z - cz) for x, y, z in data.site_xpos[self._faces].tolist()]
+        n = len(rel)
+        ux, uy, uz = (sum(r[i] for r in rel) / n for i in range(3))
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux / norm, uy / norm, uz / norm
+        depth = [r[0] * ux + r[1] * uy + r[2] * uz for r in rel]
+        d0 = min(self.cfg.distance, 0.5 * min(depth))  # never behind the markers
+        scale = [d0 / dp for dp in depth]  # image on the plate's plane per unit length, per marker
+        a = m[0] * ux + m[3] * uy + m[6] * uz
+        ex = (m[0] - a * ux, m[3] - a * uy, m[6] - a * uz)
+        norm = math.sqrt(ex[0] ** 2 + ex[1] ** 2 + ex[2] ** 2)
+        ex = (ex[0] / norm, ex[1] / norm, ex[2] / norm)
+        ey = (uy * ex[2] - uz * ex[1], uz * ex[0] - ux * ex[2], ux * ex[1] - uy * ex[0])  # u x ex
+        # Face points on the plate's plane, relative to its centre c + d0 u (u-component zero).
+        pa = [s * (r[0] * ex[0] + r[1] * ex[1] + r[2] * ex[2]) for s, r in zip(scale, rel)]
+        pb = [s * (r[0] * ey[0] + r[1] * ey[1] + r[2] * ey[2]) for s, r in zip(scale, rel)]
+        if n > 1:  # long side along the principal axis of the spread: 0.5 atan2(2 Sab, Saa - Sbb)
+            ma, mb = sum(pa) / n, sum(pb) / n
+            saa = sum((v - ma) ** 2 for v in pa)
+            sbb = sum((v - mb) ** 2 for v in pb)
+            sab = sum((va - ma) * (vb - mb) for va, vb in zip(pa, pb))
+            if saa + sbb > 1e-18:
+                ang = 0.5 * math.atan2(2.0 * sab, saa - sbb)
+                co, si = math.cos(ang), math.sin(ang)
+                ex, ey = (tuple(co * p + si * q for p, q in zip(ex, ey)),
+                          tuple(co * q - si * p for p, q in zip(ex, ey)))
+                pa, pb = ([co * va + si * vb for va, vb in zip(pa, pb)],
+                          [co * vb - si * va for va, vb in zip(pa, pb)])
+        rad = [s * (r + self.margin) for s, r in zip(scale, self._radii_list)]
+        need_a = max(abs(v) + r for v, r in zip(pa, rad))
+        need_b = max(abs(v) + r for v, r in zip(pb, rad))
+        k = max(need_a / self._half[0], need_b / self._half[1])
         dist = d0 / k if k > 1.0 else d0
         if k > 1.0 and not self._closer_logged:
             log.info("occluder: the plate (%.3g x %.3g m) covers %s from camera %r only %.3g m in "
-                     "front of it (configured %.3g m)", *(2 * self.half_size), ", ".join(self.points),
-                     self.cfg.camera, dist, self.cfg.distance)
+                     "front of it (configured %.3g m)", 2 * self._half[0], 2 * self._half[1],
+                     ", ".join(self.points), self.cfg.camera, dist, self.cfg.distance)
             self._closer_logged = True
-        R = np.column_stack([ex, ey, np.cross(ex, ey)])
-        return c + dist * u, R, dist
+        centre = np.array([cx + dist * ux, cy + dist * uy, cz + dist * uz])
+        R = np.array([[ex[0], ey[0], ux], [ex[1], ey[1], uy], [ex[2], ey[2], uz]])
+        return centre, R, dist
 
     def _block(self) -> None:
         d = self.plant.data
