@@ -139,9 +139,14 @@ def test_compare_numbers_follow_from_the_runs(compared: tuple[Path, cmp.CompareR
     # The true state is what the ideal controller acts on: its velocity estimate is exact.
     assert ideal["sync"]["rms_velocity_estimate_error_m_per_s"] == 0.0
     assert enc["sync"]["rms_velocity_estimate_error_m_per_s"] > 1e-4  # quantized, filtered rates
-    for m in (ideal, enc):  # synchronization: the case study's ~0.66 mm against ~9 mm without
-        assert m["sync"]["max_abs_sync_error_m"] < 1e-3 < 5e-3 < m["nosync"]["max_abs_sync_error_m"]
-        assert m["sync"]["grasp_held"] == 1.0
+    # Synchronization: the case study's ~0.66 mm against ~9 mm without (1.5 s of the carry).
+    assert ideal["sync"]["max_abs_sync_error_m"] < 1e-3 < 5e-3 < ideal["nosync"]["max_abs_sync_error_m"]
+    # The encoders' hand-measured bases, both off by (5, -2) mm and 0.3 deg: the translation is
+    # common to both arms, but the heading turns each arm's believed frame about its own base, so
+    # the arms synchronize believed positions that differ by a few mm (measured 3.18 mm).
+    assert enc["sync"]["max_abs_sync_error_m"] == pytest.approx(3.18e-3, rel=0.05)
+    assert enc["nosync"]["max_abs_sync_error_m"] > 2 * enc["sync"]["max_abs_sync_error_m"]
+    assert ideal["sync"]["grasp_held"] == enc["sync"]["grasp_held"] == 1.0
     assert enc["sync"]["chatter_tv_Nm_per_s"] > 20 * ideal["sync"]["chatter_tv_Nm_per_s"]
 
 
@@ -379,3 +384,51 @@ def test_dumped_configs_round_trip(compared: tuple[Path, cmp.CompareResult]) -> 
     for p in (out / "configs").iterdir():
         cfg = loads_config(p.read_text())
         assert dumps_config(cfg) == p.read_text()
+
+
+def test_position_covariance_of_each_filter_layout() -> None:
+    from visionsync.experiment.compare_video import position_covariance
+
+    P = np.arange(16.0).reshape(4, 4)  # PointKalman cv: [x, x', y, y']
+    assert position_covariance(P).tolist() == [[0.0, 2.0], [8.0, 10.0]]
+    P6 = np.arange(36.0).reshape(6, 6)  # ca: [x, x', x'', y, y', y'']
+    assert position_covariance(P6).tolist() == [[0.0, 3.0], [18.0, 21.0]]
+    assert position_covariance(np.diag([4e-8, 1.0, 2.0])).tolist() == [[4e-8, 0.0], [0.0, 4e-8]]  # fused
+
+
+@pytest.mark.render
+def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path, gl: str) -> None:
+    import mujoco
+
+    from visionsync.estimation.arm import BasePose, CameraArmEstimator
+    from visionsync.estimation.kalman import PointKalman
+    from visionsync.experiment.compare_video import FrameDrawer
+    from visionsync.geometry.camera import CameraModel
+    from visionsync.measurements import PointMeasurement
+    from visionsync.perception.markers import MarkerLayout
+    from visionsync.rendering.render import CameraRenderer, RenderSettings
+    from visionsync.sim.plant import Plant
+
+    plant = Plant("pot_carry_vertical", ("left", "right"))
+    m, d = plant.model, plant.data
+    mujoco.mj_forward(m, d)
+    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "left/base")
+    est = CameraArmEstimator("left", BasePose(d.site_xmat[base].reshape(3, 3), d.site_xpos[base]),
+                             lambda: PointKalman("cv", q=1.0, sigma=2e-4), "vision")
+    ee = d.site_xpos[plant.arms["left"].sites["ee"]]
+    for k in range(5):
+        est.update(PointMeasurement(k / 60, "side", "left/ee", tuple(ee), 2e-4))
+    before = est.filters["left/ee"].predict_to(0.1, cov=True)
+    cam = CameraModel.from_mujoco(m, d, "side", 640, 480)
+    with CameraRenderer(m, "side", RenderSettings(width=640, height=480)) as r:
+        grey = r.render(d).mean(axis=2).astype(np.uint8)
+    drawer = FrameDrawer(tmp_path / "v.mp4", 60.0, MarkerLayout(m, d), d, {"left": base}, {"left": est},
+                         "vision sync")
+    for k in range(3):
+        drawer(0.1 + k / 60, grey, cam, [], ())
+    drawer.close()
+    after = est.filters["left/ee"].predict_to(0.1, cov=True)
+    assert before is not None and after is not None
+    assert np.array_equal(before.p, after.p) and np.array_equal(before.P, after.P)  # only read
+    assert drawer.frames == 3 and (tmp_path / "v.mp4").stat().st_size > 0
+    assert drawer.magnify is not None and drawer.magnify >= 1.0

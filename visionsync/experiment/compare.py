@@ -25,6 +25,7 @@ import logging
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal, cast
 
@@ -53,6 +54,7 @@ __all__ = [
     "compare_metrics",
     "compare_document",
     "run_configs",
+    "video_mode",
     "run_compare",
 ]
 
@@ -243,27 +245,47 @@ def _run_one(cfg: ExperimentConfig) -> RunOutcome:
     return RunOutcome(result, result.status, result.message, time.perf_counter() - t0)
 
 
+def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None) -> RunOutcome:
+    """:func:`_run_one` with the loop camera's frames drawn into ``path`` (where the sensor has a
+    frame hook; see :func:`visionsync.experiment.compare_video.run_with_video`)."""
+    from visionsync.experiment.compare_video import run_with_video
+
+    t0 = time.perf_counter()
+    try:
+        result, _ = run_with_video(cfg, path, camera)
+    except VisionSyncError as exc:
+        log.warning("%s: %s", cfg.name, exc)
+        return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)
+    return RunOutcome(result, result.status, result.message, time.perf_counter() - t0)
+
+
+Runner = Callable[[ExperimentConfig], RunOutcome]
+
+
 def run_configs(
     configs: dict[Any, ExperimentConfig],
     workers: int = 2,
     progress: bool = False,
-    run: Callable[[ExperimentConfig], RunOutcome] = _run_one,
+    runners: dict[Any, Runner] | None = None,
 ) -> dict[Any, RunOutcome]:
     """Run configs in ``workers`` spawned processes (1: in this process), camera modes first
     (they render, so they are the longest); results by the configs' keys.
 
-    The workers end with this process (:func:`visionsync.signals.worker_pool`).
+    ``runners`` gives a key its own run function (picklable: a module-level function or a
+    ``functools.partial`` of one); the others run :func:`_run_one`. The workers end with this
+    process (:func:`visionsync.signals.worker_pool`).
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    runners = runners or {}
     keys = sorted(configs, key=lambda k: configs[k].feedback.kind not in CAMERA_FEEDBACK)
     out: dict[Any, RunOutcome] = {}
     if workers == 1:
         for k in _bar(keys, progress):
-            out[k] = run(configs[k])
+            out[k] = runners.get(k, _run_one)(configs[k])
     else:
         with worker_pool(min(workers, len(keys)) or 1) as pool:
-            futures = {k: pool.submit(run, configs[k]) for k in keys}
+            futures = {k: pool.submit(runners.get(k, _run_one), configs[k]) for k in keys}
             for k in _bar(keys, progress):
                 out[k] = futures[k].result()
     return {k: out[k] for k in configs}
@@ -334,10 +356,11 @@ def figure_series(outcome: RunOutcome) -> dict[str, NDArray[np.float64]]:
     if res is None or res.arrays["t"].size < 2:
         return {}
     arrays = dict(res.arrays)
-    for P in _arms(res.config):
-        params = res.info["arms"][P]["params"]
-        arrays[f"{P}/x_dot_error"] = velocity_estimate_error(arrays, P, float(params["l1"]),
-                                                             float(params["l2"]))
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's last samples
+        for P in _arms(res.config):
+            params = res.info["arms"][P]["params"]
+            arrays[f"{P}/x_dot_error"] = velocity_estimate_error(arrays, P, float(params["l1"]),
+                                                                 float(params["l2"]))
     return arrays
 
 
@@ -363,13 +386,29 @@ class CompareResult:
     video: Path | None
 
 
-def video_run(doc: dict[str, Any]) -> str | None:
-    """The mode whose sync run the video shows: ``vision`` when it ran, else the first camera
-    mode, else ``encoder``, else ``ideal`` (None: no run recorded anything)."""
-    for mode in ("vision", "fused", "vision_only", "encoder", "ideal"):
-        if mode in doc["status"] and doc["status"][mode]["sync"]["status"] != "error":
-            return mode
-    return None
+def video_mode(configs: Iterable[tuple[str, str]]) -> str | None:
+    """The mode whose sync run the video shows: ``vision`` when it runs, else the first camera
+    mode that does, else ``encoder``, else ``ideal``."""
+    modes = {m for m, r in configs if r == "sync"}
+    return next((m for m in ("vision", "fused", "vision_only", "encoder", "ideal") if m in modes), None)
+
+
+def _write_video(path: Path, mode: str, outcome: RunOutcome, skipped: dict[str, str],
+                 camera: str | None) -> str:
+    """The video of ``mode``'s sync run at ``path`` (its live frames, else a replay); returns what
+    it shows, for the report."""
+    from visionsync.experiment.compare_video import write_compare_video
+
+    note = f"the camera view of the {mode!r} sync run"
+    if mode not in CAMERA_FEEDBACK:
+        note += f" (no camera mode ran: {skipped.get('vision', 'vision did not run')})"
+    if path.exists():
+        return note + ": the loop camera's own frames (grey, as measured)"
+    res = outcome.result
+    if res is None or res.arrays["t"].size < 2:
+        return f"no video: the {mode!r} sync run recorded nothing to show ({outcome.message})"
+    write_compare_video(res, path, mode, camera=camera)
+    return note + ": its recorded states re-rendered"
 
 
 def run_compare(
@@ -405,33 +444,30 @@ def run_compare(
         from visionsync.experiment.compare_video import check_video_camera
 
         video_camera = check_video_camera(base, video_camera)
+    shown = video_mode(configs) if video else None
     t0 = time.perf_counter()
-    outcomes = run_configs(configs, workers=workers, progress=progress)
-    doc = compare_document(base, outcomes, skipped)
-    table = text_table(doc, base)
     video_path: Path | None = None
     with atomic_dir(target) as tmp:
+        runners: dict[Any, Runner] = {}
+        if shown in CAMERA_FEEDBACK:  # the loop camera's own frames, drawn while it runs
+            runners[(shown, "sync")] = partial(_run_with_video, path=tmp / "video.mp4", camera=video_camera)
+        outcomes = run_configs(configs, workers=workers, progress=progress, runners=runners)
+        doc = compare_document(base, outcomes, skipped)
+        table = text_table(doc, base)
         write_json(tmp / "compare.json", doc)
         for (mode, run), cfg in configs.items():
             write_text(tmp / "configs" / f"{mode}_{run}.toml", dumps_config(cfg))
         series = {k: figure_series(o) for k, o in outcomes.items()}
         pngs: dict[str, bytes] = {}
-        for stem, fig in compare_figures({k: s for k, s in series.items() if s}, _arms(base)).items():
+        stopped = frozenset(k for k, o in outcomes.items() if o.status != "ok")
+        drawn = {k: s for k, s in series.items() if s}
+        for stem, fig in compare_figures(drawn, _arms(base), stopped).items():
             pngs[stem] = save_figure_png(fig, tmp / "figures" / f"{stem}.png")
         video_note = ""
-        if video:
-            from visionsync.experiment.compare_video import write_compare_video
-
-            shown = video_run(doc)
-            result = outcomes[(shown, "sync")].result if shown is not None else None
-            if result is None or shown is None:
-                video_note = "no run recorded anything to show"
-            else:
-                video_note = f"the camera view of the {shown!r} sync run"
-                if shown != "vision":
-                    why = skipped.get("vision", "it did not run")
-                    video_note += f" (the 'vision' run is missing: {why})"
-                write_compare_video(result, tmp / "video.mp4", shown, camera=video_camera)
+        if shown is not None:
+            video_note = _write_video(tmp / "video.mp4", shown, outcomes[(shown, "sync")], skipped,
+                                      video_camera)
+            if (tmp / "video.mp4").exists():
                 video_path = target.path / "video.mp4"
         write_text(tmp / "compare.md", markdown_report(doc, base))
         write_text(tmp / "report.html", html_report(doc, base, pngs, tmp / "video.mp4" if video_path

@@ -1,20 +1,24 @@
 """The video of ``visionsync compare --video``: the camera's view of a run, with what it measured.
 
-The run's recorded states are replayed through the camera of the loop (the config's first
-``[[cameras]]``, at its resolution and frame rate; without one, the scene's camera at 640×480
-and 60 frames/s). On each frame: the markers the perception pipeline detects in that very frame
-(green outlines) and the true tracked points (red crosses), as ``vision-check`` draws them, and
-each arm's end-effector estimate (blue dot) with its covariance ellipse where the run recorded one
-(``P/x_est_cov``, (N, 2, 2) [m²] in the arm's base frame).
+Two ways, the same drawing (:func:`~visionsync.plots.compare.draw_estimates` over
+:func:`~visionsync.plots.overlay.draw_overlay`): detections (green outlines), the true tracked
+points (red crosses), and each arm's end-effector estimate (blue dot) with its ``N_SIGMA``
+covariance ellipse (magnified by one power of ten for the whole video, written on the frame).
 
-The estimate is the controller's own: ``P/x_est`` where the estimator gave one, else the forward
-kinematics of the joint measurement ``P/q_meas``; it is drawn in the world through the base pose
-of the replayed scene.
+* **Live** (:func:`run_with_video`, a camera mode): the loop camera's own frames through its
+  ``frame_hook`` — the grey image the pipeline measured (pixel noise, blur and all), its
+  detections, and each arm's point filter predicted to the frame's capture time with its
+  covariance (the filter is only read: ``predict_to`` leaves its posterior as it was, so the run's
+  numbers are those of a run without video).
+* **Replay** (:func:`write_compare_video`, any run, e.g. ``encoder`` while the camera modes are
+  skipped): the recorded states re-rendered through the camera (the config's first
+  ``[[cameras]]``, else the scene's camera at 640×480, 60 frames/s), the markers re-detected in
+  that noise-free render; the estimate is the controller's own (``P/x_est`` where the estimator
+  gave one, else the forward kinematics of ``P/q_meas``), with a covariance ellipse only where the
+  run recorded ``P/x_est_cov`` ((N, 2, 2) [m²], base frame).
 
-Wiring left for the camera loop: the replay re-detects the markers in a noise-free render, so a
-loop with pixel noise, blur or frame loss shows its own measurements only once the camera sensor
-exposes its frames (a frame hook that hands over the image, its detections and the estimator's
-covariance at each frame); the ellipses appear as soon as the loop records ``P/x_est_cov``.
+Estimates are in the arm's believed base frame; both ways draw them in the world through the
+scene's true base pose, so an error of the believed base shows as an offset from the red cross.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -30,7 +35,8 @@ from numpy.typing import NDArray
 from visionsync.config import ExperimentConfig
 from visionsync.errors import RenderError
 from visionsync.experiment.run_video import default_camera
-from visionsync.experiment.runner import RunResult
+from visionsync.experiment.runner import RunResult, simulate
+from visionsync.experiment.setup import build_experiment
 from visionsync.geometry.camera import CameraModel, camera_id
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
@@ -41,7 +47,8 @@ from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_g
 from visionsync.sim.plant import Plant
 from visionsync.video import VideoFile
 
-__all__ = ["check_video_camera", "write_compare_video", "estimate_magnification", "N_SIGMA"]
+__all__ = ["check_video_camera", "write_compare_video", "run_with_video", "FrameDrawer",
+           "estimate_magnification", "position_covariance", "N_SIGMA"]
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +146,7 @@ def write_compare_video(result: RunResult, path: Path, mode: str, camera: str | 
             video.abort()
             raise
         video.close()
-    log.info("wrote %s (%d frames, camera %r, %s)", path, len(rows), cam_name, video.codec)
+    log.debug("rendered %s (%d frames, camera %r, %s)", path, len(rows), cam_name, video.codec)
     return path
 
 
@@ -186,3 +193,113 @@ def _lines(arrays: dict[str, NDArray[np.float64]], k: int, mode: str, magnify: f
         lines.append(f"ellipses: {N_SIGMA:g} sigma x {magnify:g}")
     return lines
 
+
+
+# ------------------------------------------------------------------ live: the camera's frame hook
+def position_covariance(P: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The (2, 2) position block of a point filter's covariance [m²]: ``PointKalman`` orders its
+    state [x, x', (x''), y, y', ...]; ``FusedKalman`` gives one (3, 3) of [x, v, b] for every axis."""
+    P = np.asarray(P, dtype=float)
+    if P.shape == (3, 3):
+        return float(P[0, 0]) * np.eye(2)
+    k = P.shape[0] // 2
+    return P[np.ix_([0, k], [0, k])]
+
+
+class FrameDrawer:
+    """A camera sensor's ``frame_hook`` that writes every frame, drawn on, to a video.
+
+    Args:
+        path: the video file (H.264 MP4, renamed into place by :meth:`close`).
+        fps: its frame rate (the camera's).
+        layout: the scene's markers (truth crosses, detection labels).
+        data: the live simulator state (the true points and base poses at each capture).
+        base_sites: each arm's base site id.
+        estimators: each arm's estimator (its ``filters`` read, never fed).
+        label: the first line written on each frame.
+    """
+
+    def __init__(self, path: Path, fps: float, layout: MarkerLayout, data: mujoco.MjData,
+                 base_sites: dict[str, int], estimators: dict[str, object], label: str) -> None:
+        self.path, self.fps, self.layout, self.data = Path(path), fps, layout, data
+        self.base_sites, self.estimators, self.label = base_sites, estimators, label
+        self.video: VideoFile | None = None
+        self.magnify: float | None = None
+        self.frames = 0
+
+    def _estimates(self, t: float, cam: CameraModel
+                   ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64] | None]]:
+        out = {}
+        for P, est in self.estimators.items():
+            f = getattr(est, "filters", {}).get(f"{P}/ee")
+            try:
+                pe = f.predict_to(t, cov=True) if f is not None else None
+            except ValueError:  # a posterior newer than the frame (it is drawn next frame)
+                pe = None
+            if pe is None:
+                continue
+            p0, R2 = _base_pose(self.data, self.base_sites[P])
+            cov = None
+            if pe.P is not None:
+                cov = R2 @ position_covariance(pe.P) @ R2.T
+                if self.magnify is None:
+                    sigma = math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov))), 0.0))
+                    depth = float(cam.world_to_cam(p0[None])[0, 2])
+                    self.magnify = estimate_magnification(sigma, depth / float(cam.K[0, 0]))
+            out[f"{P}/ee"] = (p0 + R2 @ np.asarray(pe.p[:2], dtype=float), cov)
+        return out
+
+    def __call__(self, t: float, image: NDArray[np.uint8], cam: CameraModel, detections: list[Any],
+                 measurements: Any) -> None:
+        rgb = np.repeat(image[:, :, None], 3, axis=2) if image.ndim == 2 else image
+        truth = {mk.point: self.data.site_xpos[mk.point_site].copy() for mk in self.layout.markers}
+        img = draw_overlay(rgb, cam, list(detections), truth, self.layout)
+        est = self._estimates(t, cam)
+        magnify = self.magnify or 1.0
+        lines = [f"{self.label}   t = {t:6.3f} s", f"ellipses: {N_SIGMA:g} sigma x {magnify:g}"]
+        img = draw_estimates(img, cam, est, N_SIGMA, magnify, lines)
+        if self.video is None:
+            self.video = VideoFile(self.path, (img.shape[1], img.shape[0]), self.fps)
+        self.video.write(img)
+        self.frames += 1
+
+    def close(self) -> None:
+        """Finish the video (none is written when no frame came)."""
+        if self.video is not None:
+            self.video.close()
+
+    def abort(self) -> None:
+        """Discard the unfinished video."""
+        if self.video is not None:
+            self.video.abort()
+
+
+def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None) -> tuple[RunResult, bool]:
+    """Run ``cfg`` with its loop camera's frames drawn into a video at ``path``.
+
+    Returns the run and whether a video was written: False when the camera sensor has no
+    ``frame_hook`` (the video is then made by :func:`write_compare_video` from the recorded
+    states) or gave no frame.
+    """
+    exp = build_experiment(cfg)
+    try:
+        name = camera or (cfg.cameras[0].name if cfg.cameras else None)
+        sensor = next((s.sensor for s in exp.sensors if s.key == f"cameras[{name}]"), None)
+        if sensor is None or not hasattr(sensor, "frame_hook"):
+            return simulate(exp), False
+        m, d = exp.plant.model, exp.plant.data
+        layout = getattr(sensor, "layout", None) or MarkerLayout(m, d)
+        names = [a.config.name for a in exp.arms]
+        base_sites = {P: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{P}/base") for P in names}
+        drawer = FrameDrawer(path, 1.0 / sensor.period, layout, d, base_sites,
+                             {a.config.name: a.estimator for a in exp.arms}, f"{cfg.feedback.kind} sync")
+        sensor.frame_hook = drawer
+        try:
+            result = simulate(exp)
+        except BaseException:
+            drawer.abort()
+            raise
+        drawer.close()
+        return result, drawer.frames > 0
+    finally:
+        exp.close()

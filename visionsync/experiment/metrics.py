@@ -241,7 +241,23 @@ def compute_metrics(
             distance alone decides).
         cutoff_hz: cutoff of ``chatter_hf_share`` [Hz].
         grasp_tolerance: tolerance of ``grasp_held`` [m].
+
+    A diverged run's last samples may be huge: a metric that overflows is inf (JSON null), not a
+    warning.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _metrics(arrays, arm_names, spaces, info, status, cutoff_hz, grasp_tolerance)
+
+
+def _metrics(
+    arrays: dict[str, NDArray[np.float64]],
+    arm_names: list[str],
+    spaces: Mapping[str, str],
+    info: Mapping[str, Any] | None,
+    status: str | None,
+    cutoff_hz: float,
+    grasp_tolerance: float,
+) -> dict[str, float]:
     t = arrays["t"]
     out: dict[str, float] = {}
     if t.size == 0:

@@ -92,13 +92,19 @@ def _columns(doc: Mapping[str, Any]) -> list[tuple[str, str]]:
     return [(mode, run) for mode in doc["modes"] for run in _RUNS if run in doc["modes"][mode]]
 
 
-def sync_gain(doc: Mapping[str, Any]) -> dict[str, float | None]:
-    """What synchronization buys, per mode: max sync error without / with synchronization."""
-    out: dict[str, float | None] = {}
+def sync_gain(doc: Mapping[str, Any]) -> dict[str, float | str]:
+    """What synchronization buys, per mode: max sync error without / with synchronization, or why
+    there is no ratio (a run that did not finish: its maximum covers only part of the task)."""
+    out: dict[str, float | str] = {}
     for mode, runs in doc["modes"].items():
+        bad = [r for r in _RUNS if doc["status"][mode][r]["status"] != "ok"]
+        if bad:
+            out[mode] = f"n/a ({' and '.join(bad)} {doc['status'][mode][bad[0]]['status']})"
+            continue
         a = runs.get("nosync", {}).get("max_abs_sync_error_m")
         b = runs.get("sync", {}).get("max_abs_sync_error_m")
-        out[mode] = a / b if a is not None and b and math.isfinite(a) and math.isfinite(b) else None
+        ok = a is not None and b and math.isfinite(a) and math.isfinite(b)
+        out[mode] = a / b if ok else "n/a"
     return out
 
 
@@ -132,8 +138,8 @@ def _present(doc: Mapping[str, Any], name: str) -> bool:
     return any(name in m for runs in doc["modes"].values() for m in runs.values())
 
 
-def _gain_text(g: float | None) -> str:
-    return "–" if g is None else f"{g:.3g}×"
+def _gain_text(g: float | str) -> str:
+    return g if isinstance(g, str) else f"{g:.3g}×"
 
 
 def text_table(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:

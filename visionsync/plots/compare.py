@@ -41,88 +41,129 @@ def _z(mode: str) -> float:
     return 3.0 if mode == "ideal" else 2.0
 
 
-def _lines(ax: Axes, runs: Runs, value: str, scale: float, only: str | None = None) -> None:
-    """One line per run of ``value`` (an array name, its norm over axis 1 when 2-D)."""
+def _norm(y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Row norms without overflow (a diverged run's last samples may be near the float limit)."""
+    return np.asarray(np.hypot(y[:, 0], y[:, 1]) if y.shape[1] == 2 else np.abs(y).max(axis=1))
+
+
+class _Axes:
+    """Lines on one Axes; the y range follows the runs that finished, so a run that diverged is
+    drawn up to where it stopped (its end marked) without flattening the others."""
+
+    def __init__(self, ax: Axes, stopped: frozenset[tuple[str, str]], signed: bool = False) -> None:
+        self.ax, self.stopped, self.signed = ax, stopped, signed
+        self.ok_max = 0.0
+        self.any_stopped = False
+
+    def line(self, key: tuple[str, str], t: NDArray[np.float64], y: NDArray[np.float64], label: str,
+             style: str | None = None, lw: float = 1.0) -> None:
+        mode, run = key
+        colour = MODE_COLOURS.get(mode, "k")
+        stopped = key in self.stopped
+        self.ax.plot(t, y, style or _STYLE[run], color=colour, lw=lw, zorder=_z(mode),
+                     label=f"{label} (stopped)" if stopped else label)
+        finite = y[np.isfinite(y)]
+        if stopped:
+            self.any_stopped = True
+            if t.size:
+                self.ax.plot(t[-1:], np.clip(y[-1:], -self._top(), self._top()), "x", color=colour, ms=7)
+        elif finite.size:
+            self.ok_max = max(self.ok_max, float(np.abs(finite).max()))
+
+    def _top(self) -> float:
+        return 1.25 * self.ok_max if self.ok_max > 0 else 1.0
+
+    def finish(self, ylabel: str, ncol: int = 2) -> None:
+        if self.any_stopped and self.ok_max > 0:
+            top = self._top()
+            self.ax.set_ylim(-top if self.signed else -0.05 * top, top)
+        self.ax.set_ylabel(ylabel)
+        if self.ax.lines:
+            self.ax.legend(loc="best", fontsize=7, ncol=ncol)
+
+
+def _norm_lines(axes: _Axes, runs: Runs, value: str, scale: float, only: str | None = None) -> None:
+    """One line per run of ‖``value``‖ (an (N, 2) array of the run)."""
     for (mode, run), s in runs.items():
-        if only is not None and run != only or value not in s:
+        if (only is not None and run != only) or value not in s:
             continue
-        y = np.asarray(s[value], dtype=float)
-        if y.ndim == 2:
-            y = np.linalg.norm(y, axis=1)
-        ax.plot(s["t"], y * scale, _STYLE[run], color=MODE_COLOURS.get(mode, "k"), lw=1.0,
-                label=f"{mode} {run}" if only is None else mode, zorder=_z(mode))
-    if ax.lines:
-        ax.legend(loc="best", fontsize=7, ncol=2)
+        axes.line((mode, run), s["t"], _norm(np.asarray(s[value], dtype=float)) * scale,
+                  f"{mode} {run}" if only is None else mode)
 
 
-def _sync_error(runs: Runs) -> Figure:
+def _sync_error(runs: Runs, stopped: frozenset[tuple[str, str]]) -> Figure:
     fig, (a, b) = signal_axes(2, "Synchronization error ‖ε₁₂‖ under each feedback")
-    _lines(a, runs, "sync_error", 1e3, only="sync")
-    a.set_ylabel("with sync [mm]")
-    _lines(b, runs, "sync_error", 1e3, only="nosync")
-    b.set_ylabel("without sync [mm]")
+    for ax, run, label in ((a, "sync", "with sync [mm]"), (b, "nosync", "without sync [mm]")):
+        ax_ = _Axes(ax, stopped)
+        _norm_lines(ax_, runs, "sync_error", 1e3, only=run)
+        ax_.finish(label)
     return fig
 
 
-def _per_arm(runs: Runs, arms: Sequence[str], value: str, title: str, ylabel: str, scale: float,
-             only: str | None = None) -> Figure:
+def _per_arm(runs: Runs, stopped: frozenset[tuple[str, str]], arms: Sequence[str], value: str, title: str,
+             ylabel: str, scale: float, only: str | None = None) -> Figure:
     fig, axes = signal_axes(len(arms), title)
     for ax, P in zip(axes, arms):
-        _lines(ax, runs, f"{P}/{value}", scale, only=only)
-        ax.set_ylabel(f"{P}: {ylabel}")
+        ax_ = _Axes(ax, stopped)
+        _norm_lines(ax_, runs, f"{P}/{value}", scale, only=only)
+        ax_.finish(f"{P}: {ylabel}")
     return fig
 
 
-def _torque(runs: Runs, arms: Sequence[str]) -> Figure:
+def _torque(runs: Runs, stopped: frozenset[tuple[str, str]], arms: Sequence[str]) -> Figure:
     fig, axes = signal_axes(2 * len(arms), "Joint torques, with synchronization", height=1.9)
     for i, P in enumerate(arms):
         for j in range(2):
-            ax = axes[2 * i + j]
+            ax_ = _Axes(axes[2 * i + j], stopped, signed=True)
             for (mode, run), s in runs.items():
                 if run == "sync" and f"{P}/tau" in s:
-                    ax.plot(s["t"], s[f"{P}/tau"][:, j], color=MODE_COLOURS.get(mode, "k"), lw=0.8,
-                            label=mode, zorder=_z(mode))
-            ax.set_ylabel(f"{P} τ{j + 1} [N m]")
-            if ax.lines and i == j == 0:
-                ax.legend(loc="best", fontsize=7, ncol=3)
+                    ax_.line((mode, run), s["t"], np.asarray(s[f"{P}/tau"][:, j], dtype=float), mode,
+                             style="-", lw=0.8)
+            ax_.finish(f"{P} τ{j + 1} [N m]", ncol=3)
+            if i or j:
+                legend = ax_.ax.get_legend()
+                if legend is not None:
+                    legend.remove()
     return fig
 
 
-def _pot_error(runs: Runs) -> Figure:
+def _pot_error(runs: Runs, stopped: frozenset[tuple[str, str]]) -> Figure:
     fig, (ax,) = signal_axes(1, "Pot position error ‖p − p_d‖")
+    ax_ = _Axes(ax, stopped)
     for (mode, run), s in runs.items():
         if "object" in s:
-            e = np.linalg.norm(s["object"] - s["object_d"], axis=1)
-            ax.plot(s["t"], 1e3 * e, _STYLE[run], color=MODE_COLOURS.get(mode, "k"), lw=1.0,
-                    label=f"{mode} {run}")
-    ax.set_ylabel("[mm]")
-    if ax.lines:
-        ax.legend(loc="best", fontsize=7, ncol=2)
+            e = np.asarray(s["object"], dtype=float) - np.asarray(s["object_d"], dtype=float)
+            ax_.line((mode, run), s["t"], 1e3 * _norm(e), f"{mode} {run}")
+    ax_.finish("[mm]")
     return fig
 
 
-def compare_figures(runs: Runs, arms: Sequence[str]) -> dict[str, Figure]:
+def compare_figures(runs: Runs, arms: Sequence[str],
+                    stopped: frozenset[tuple[str, str]] = frozenset()) -> dict[str, Figure]:
     """The overlaid figures, by file stem.
 
     Args:
         runs: by (mode, run): arrays of the run (``t``, ``sync_error``, ``P/error``, ``P/tau``,
             ``object``, ``object_d``) and ``P/x_dot_error`` (ẋ̂ − ẋ, (N, 2) [m/s]).
         arms: the arm names.
+        stopped: the runs that did not finish: drawn up to their stop (marked ×, "(stopped)" in
+            the legend), the y range set by the others.
 
     Returns:
         ``sync_error``, ``tracking_error``, ``torque``, ``velocity_estimate_error`` and, with a
         carried object, ``pot_error``.
     """
-    figs = {
-        "sync_error": _sync_error(runs),
-        "tracking_error": _per_arm(runs, arms, "error", "Tracking error ‖x̃‖", "[mm]", 1e3),
-        "torque": _torque(runs, arms),
-        "velocity_estimate_error": _per_arm(
-            runs, arms, "x_dot_error", "Velocity-estimate error ‖ẋ̂ − ẋ‖ (lag included), with sync",
-            "[mm/s]", 1e3, only="sync"),
-    }
-    if any("object" in s for s in runs.values()):
-        figs["pot_error"] = _pot_error(runs)
+    with np.errstate(over="ignore", invalid="ignore"):
+        figs = {
+            "sync_error": _sync_error(runs, stopped),
+            "tracking_error": _per_arm(runs, stopped, arms, "error", "Tracking error ‖x̃‖", "[mm]", 1e3),
+            "torque": _torque(runs, stopped, arms),
+            "velocity_estimate_error": _per_arm(
+                runs, stopped, arms, "x_dot_error",
+                "Velocity-estimate error ‖ẋ̂ − ẋ‖ (lag included), with sync", "[mm/s]", 1e3, only="sync"),
+        }
+        if any("object" in s for s in runs.values()):
+            figs["pot_error"] = _pot_error(runs, stopped)
     return figs
 
 
