@@ -183,3 +183,11 @@ def test_single_arm_names_carry_no_arm_and_need_info_for_velocities() -> None:
     assert "rms_velocity_estimate_error_m_per_s" not in m  # no link lengths without info
     assert m["frames_lost"] == 0.0
     assert frames_lost(arrays, {"sensors": {"side": {"frames_lost": 3, "dropped": 12}}}) == 3
+
+
+def test_frames_lost_counts_dropped_measurements_in_frames() -> None:
+    """31 frames of 5 points each: 23 measurements dropped on the camera's line are 4.6 frames."""
+    arrays = {"frames/t": np.arange(31) / 60}
+    info = {"sensors": {"vision/left": {"sent": 0, "dropped": 0}, "side": {"sent": 155, "dropped": 23}}}
+    assert frames_lost(arrays, info) == pytest.approx(4.6)
+    assert frames_lost({}, info) == 23.0  # no frame stream: the measurements themselves

@@ -22,8 +22,8 @@ Names (``P`` is the arm name, omitted in single-arm runs; ``j`` the axis 1 or 2)
   the estimator's ``P/x_dot_est`` where it gives one, else J(q_meas) q̇_meas (what the
   controller computes from joint feedback, eq. 3.5); ẋ = J(q) q̇ of the true joint state, in the
   arm's base frame (lag included); needs the link lengths of ``info``;
-* ``frames_lost`` — camera frames that never reached an estimator (sensor counters; 0 without
-  cameras);
+* ``frames_lost`` — camera frames that never reached an estimator, in frames (sensor counters,
+  :func:`frames_lost`; 0 without cameras);
 * ``grasp_held`` (1 or 0) and ``max_abs_grasp_distance_change_m`` — two arms with an object:
   the distance between the two grasp points (the end effectors) stays within
   :data:`GRASP_TOLERANCE_M` of its start value, and the run did not stop.
@@ -187,19 +187,26 @@ def grasp_distance(arrays: Mapping[str, NDArray[np.float64]], arms: list[str]) -
     return np.asarray(np.linalg.norm(b - a, axis=1))
 
 
-def frames_lost(arrays: Mapping[str, NDArray[np.float64]], info: Mapping[str, Any] | None) -> int:
-    """Camera frames that never reached an estimator.
+def frames_lost(arrays: Mapping[str, NDArray[np.float64]], info: Mapping[str, Any] | None) -> float:
+    """Camera frames that never reached an estimator, in frames.
 
     From the sensor counters of ``info["sensors"]``: a sensor's own ``frames_lost`` count where it
-    gives one, else the items its delay line ``dropped`` (joint sensors' lines never drop, so
-    only cameras count). 0 without counters.
+    gives one; else the measurements its delay line ``dropped``, divided by the measurements one
+    frame sends (``sent`` over the frames of the ``frames`` stream) — a line drops each point's
+    measurement on its own, so a frame may be lost in part. Joint sensors (named ``kind/arm``)
+    never drop. 0 without counters.
     """
     sensors = (info or {}).get("sensors") or {}
-    lost = 0
-    for counters in sensors.values():
-        if isinstance(counters, Mapping):
-            lost += int(counters.get("frames_lost", counters.get("dropped", 0)) or 0)
-    return lost
+    counters = [c for c in sensors.values() if isinstance(c, Mapping)]
+    explicit = [c["frames_lost"] for c in counters if "frames_lost" in c]
+    if explicit:
+        return float(sum(explicit))
+    dropped = sum(int(c.get("dropped", 0) or 0) for c in counters)
+    if not dropped:
+        return 0.0
+    sent = sum(int(c.get("sent", 0) or 0) for n, c in sensors.items() if "/" not in str(n))
+    frames = len(arrays.get("frames/t", ()))
+    return float(dropped * frames / sent) if frames and sent >= frames else float(dropped)
 
 
 def _chatter(t: NDArray[np.float64], tau: NDArray[np.float64], s: NDArray[np.float64],
@@ -328,5 +335,5 @@ def _metrics(
         f = arrays["internal_force"]
         out["max_abs_internal_force_N"] = float(np.abs(f).max())
         out["rms_internal_force_N"] = float(np.sqrt(np.mean(f**2)))
-    out["frames_lost"] = float(frames_lost(arrays, info))
+    out["frames_lost"] = frames_lost(arrays, info)
     return out

@@ -84,7 +84,7 @@ def _cell(row: Row, metrics: Mapping[str, Any] | None) -> str:
     if row.flag:
         return "yes" if v >= 0.5 else "no"
     if row.metric == "frames_lost":
-        return f"{int(v)}"
+        return f"{v:.3g}"
     return f"{v * row.scale:.4g}"
 
 
