@@ -29,7 +29,7 @@ LAYER = {
     **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
     **dict.fromkeys(("sensors", "plots"), 4),
     **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),
-    **dict.fromkeys(("reproduction", "bench"), 6),
+    **dict.fromkeys(("reproduction", "bench", "sweep"), 6),
     **dict.fromkeys(("commands", "cli"), 7),
 }
 #: Layer-3 siblings that must not import each other.

@@ -2,7 +2,9 @@
 
 * control loop: the encoder-feedback two-arm pot-carry loop at 1 kHz control (physics at the
   same 1 ms step, one ``mj_step`` per tick) against a bare ``mj_step`` loop of the same scene;
-* reproduce: wall time of ``visionsync reproduce`` (all four studies).
+* reproduce: wall time of ``visionsync reproduce`` (all four studies);
+* sweep: cases per minute of the local spawn pool on 2 workers against 1, the same cases side by
+  side in one run (:func:`bench_sweep`).
 
 Each measurement is repeated and the fastest repeat is reported (the least disturbed one).
 """
@@ -10,6 +12,8 @@ Each measurement is repeated and the fastest repeat is reported (the least distu
 from __future__ import annotations
 
 import dataclasses as dc
+import math
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -21,7 +25,7 @@ from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.presets import load_preset
 
-__all__ = ["bench_control_loop", "bench_reproduce"]
+__all__ = ["bench_control_loop", "bench_reproduce", "bench_sweep", "SWEEP_BENCH_CASES"]
 
 
 
@@ -79,3 +83,67 @@ def bench_reproduce(workers: int = 2) -> dict[str, Any]:
             reproduce(Path(tmp) / f"r{int(figures)}", workers=workers, progress=False, figures=figures)
             out["seconds_with_figures" if figures else "seconds_without_figures"] = time.perf_counter() - t0
     return out
+
+
+#: Case families of the sweep benchmark: name -> spec mapping (fast-sensing cases join later).
+SWEEP_BENCH_CASES: dict[str, dict[str, Any]] = {
+    "encoder": {"base": "pot_carry_encoder", "seeds": [0]},
+}
+
+
+def _bench_jobs(kind: str, cases: int) -> list[Any]:
+    from visionsync.config import to_dict
+    from visionsync.sweep.spec import expand, parse_spec
+    from visionsync.sweep.task import CaseJob
+
+    # distinct stable cases of equal cost: one-way link delays 0, 1, 2, ... ms
+    spec = parse_spec({**SWEEP_BENCH_CASES[kind], "name": f"bench_{kind}",
+                       "grid": {"link.delay": [round(i * 1e-3, 6) for i in range(cases)]}}, "bench")
+    return [CaseJob(c.key, to_dict(c.config)) for c in expand(spec)]
+
+
+def bench_sweep(cases: int = 40, repeats: int = 1, workers: tuple[int, ...] = (1, 2),
+                kind: str = "encoder") -> dict[str, Any]:
+    """Cases per minute of :class:`~visionsync.sweep.backends.LocalBackend` for each worker count.
+
+    The same jobs run on each pool in turn (repeated ``repeats`` times, alternating, the fastest
+    kept). Two rates per pool: end to end (pool start-up included: spawned workers import numpy,
+    MuJoCo, SciPy, ... before their first case) and steady (from the moment every worker has
+    returned its first case to the last case: what a long sweep sees). Speed-ups are against the
+    first worker count.
+    """
+    from visionsync.sweep.backends import LocalBackend
+
+    jobs = _bench_jobs(kind, cases)
+    best: dict[int, dict[str, float]] = {}
+    for _ in range(repeats):
+        for w in workers:
+            be = LocalBackend(w)
+            stamps: list[float] = []
+            statuses: list[str] = []
+
+            def on_row(
+                row: dict[str, Any], stamps: list[float] = stamps, statuses: list[str] = statuses
+            ) -> None:
+                stamps.append(time.perf_counter())
+                statuses.append(row["status"])
+
+            t0 = time.perf_counter()
+            be.run(jobs, on_row)
+            if any(s != "ok" for s in statuses):
+                raise RuntimeError(f"sweep benchmark: {statuses.count('ok')} of {len(jobs)} cases ok")
+            total = stamps[-1] - t0
+            steady = (len(jobs) - w) / (stamps[-1] - stamps[w - 1]) * 60.0 if len(jobs) > w else math.nan
+            run = {"wall_s": total, "cases_per_min": len(jobs) / total * 60.0, "steady_cases_per_min": steady,
+                   "startup_s": stamps[w - 1] - t0}
+            if w not in best or run["steady_cases_per_min"] > best[w]["steady_cases_per_min"]:
+                best[w] = run
+    ref = best[workers[0]]
+    return {
+        "kind": kind, "cases": len(jobs), "repeats": repeats, "cpus": os.cpu_count(),
+        "pools": {str(w): best[w] for w in workers},
+        "speedup": {str(w): best[w]["cases_per_min"] / ref["cases_per_min"] for w in workers},
+        "steady_speedup": {
+            str(w): best[w]["steady_cases_per_min"] / ref["steady_cases_per_min"] for w in workers
+        },
+    }

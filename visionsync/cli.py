@@ -40,6 +40,7 @@ __all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO
 COMMAND_MODULES = (
     "visionsync.commands.run",
     "visionsync.commands.compare",
+    "visionsync.commands.sweep",
     "visionsync.commands.reproduce",
     "visionsync.commands.presets",
     "visionsync.commands.scenes",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from visionsync.bench import bench_control_loop, bench_reproduce
+from visionsync.bench import bench_control_loop, bench_reproduce, bench_sweep
 from visionsync.commands.args import count
 
 
@@ -14,6 +14,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--ticks", type=count(1), default=5000, help="control ticks per repeat (>= 1)")
     p.add_argument("--repeats", type=count(1), default=3, help="repeats, >= 1 (the fastest is reported)")
     p.add_argument("--reproduce", action="store_true", help="also time `visionsync reproduce`")
+    p.add_argument("--sweep", action="store_true",
+                   help="also measure sweep cases per minute on 2 workers against 1 "
+                   "(ends with 'speed-up X.XX')")
+    p.add_argument("--sweep-cases", type=count(4), default=40, help="cases per pool with --sweep (>= 4)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
 
@@ -25,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.reproduce:
         report["reproduce"] = bench_reproduce()
+    if args.sweep:
+        report["sweep"] = bench_sweep(args.sweep_cases, repeats=1)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -44,4 +50,14 @@ def run(args: argparse.Namespace) -> int:
             f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
             f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)"
         )
+    if "sweep" in report:
+        s = report["sweep"]
+        print(f"sweep ({s['kind']} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} CPUs):")
+        for w, r in s["pools"].items():
+            print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to end "
+                  f"({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
+                  f"{r['steady_cases_per_min']:7.1f} cases/min steady")
+        print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
+        print("  steady (after every worker's first case; target >= 1.8):")
+        print(f"speed-up {s['steady_speedup']['2']:.2f}")
     return 0

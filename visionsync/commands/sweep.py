@@ -1,0 +1,152 @@
+"""``visionsync sweep SWEEP.toml --out DIR``: many experiments from one spec, resumable;
+``--study NAME`` runs a built-in study, ``--list`` lists them."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shlex
+import sys
+from pathlib import Path
+
+from visionsync.commands.args import add_force, count
+from visionsync.commands.run import EXIT_DIVERGED
+from visionsync.errors import ConfigError
+from visionsync.sweep.backends import BACKENDS
+from visionsync.sweep.run import SweepResult, run_sweep
+from visionsync.sweep.spec import load_spec
+from visionsync.sweep.studies import STUDIES, get_study, update_docs, write_report
+
+__all__ = ["register", "sweep"]
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a sweep spec (grid, list, random or Sobol sample over config keys, x seeds) "
+        "on a local pool or Ray; or a built-in study (--study, --list)",
+    )
+    p.add_argument("spec", nargs="?", help="sweep spec (TOML; see docs/studies.md, 'Sweep specs')")
+    p.add_argument(
+        "--study", metavar="NAME", help="run a built-in study instead of a spec (--list names them)"
+    )
+    p.add_argument("--list", action="store_true", help="list the built-in studies and exit")
+    p.add_argument("--quick", action="store_true", help="with --study: its few-case variant")
+    p.add_argument("--out", type=Path, help="the sweep's folder (new, or one to --resume)")
+    p.add_argument("--workers", type=count(1), default=2, help="cases at once (default 2)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local: a spawn process pool here (default); ray: a Ray cluster (--address) or a "
+        "local Ray instance",
+    )
+    p.add_argument("--address", help="with --backend ray: the cluster's head, host:port")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in --out (the same spec): finished cases are skipped",
+    )
+    add_force(p, "the results in --out (a folder that holds only sweep files)")
+    p.add_argument("--no-figures", action="store_true", help="skip figures/*.png")
+    p.add_argument(
+        "--docs",
+        type=Path,
+        metavar="FILE",
+        help="with --study: also replace the study's section of FILE (docs/studies.md) and copy "
+        "its figures beside it",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=sweep)
+
+
+def _list() -> int:
+    width = max(len(n) for n in STUDIES)
+    for s in STUDIES.values():
+        print(f"{s.name:<{width}}  {s.summary}")
+    return 0
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.list:
+        return
+    if (args.spec is None) == (args.study is None):
+        raise ConfigError(
+            "give a sweep spec (SWEEP.toml) or --study NAME (one of them; --list names the studies)"
+        )
+    if args.out is None:
+        raise ConfigError("--out DIR is required: the folder the sweep writes (or resumes)")
+    if args.address and args.backend != "ray":
+        raise ConfigError("--address names a Ray cluster: it needs --backend ray")
+    if args.study is None and (args.quick or args.docs):
+        raise ConfigError(f"{'--quick' if args.quick else '--docs'} goes with --study NAME")
+
+
+def _summary(res: SweepResult) -> str:
+    counts = ", ".join(f"{s} {n}" for s, n in res.counts.items())
+    return (
+        f"sweep {res.spec.name}: {len(res.cases)} cases ({res.ran} run now, {res.skipped} done before): "
+        f"{counts}; {res.wall_s:.1f} s on {res.backend} ({res.workers} workers)"
+    )
+
+
+def sweep(args: argparse.Namespace) -> int:
+    _check(args)
+    if args.list:
+        return _list()
+    study = get_study(args.study) if args.study else None
+    spec = study.spec(args.quick) if study else load_spec(args.spec)
+    progress = not args.quiet and sys.stderr.isatty()
+    try:
+        res = run_sweep(
+            spec,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            resume=args.resume,
+            force=args.force,
+            progress=progress,
+            figures=not args.no_figures and study is None,
+        )
+    except KeyboardInterrupt:
+        if (args.out / "cases").is_dir():
+            print(
+                f"visionsync sweep: the finished cases are kept in {args.out}; run the same command with "
+                "--resume to continue",
+                file=sys.stderr,
+            )
+        raise
+    print(_summary(res))
+    files = [str(p) for p in res.files] + (
+        [f"{len(res.figures)} figures in {args.out / 'figures'}"] if res.figures else []
+    )
+    if study is not None:
+        rep = study.report(res, args.out / "figures")
+        files += [str(p) for p in write_report(study, rep, args.out, args.quick)]
+        files.append(f"{len(rep.figures)} figures in {args.out / 'figures'}")
+        if args.docs is not None:
+            command = (
+                "visionsync sweep --study "
+                + shlex.quote(study.name)
+                + (" --quick" if args.quick else "")
+                + " --out DIR --docs "
+                + shlex.quote(str(args.docs))
+            )
+            files.append(str(update_docs(args.docs, study, rep, command)))
+        print()
+        print(rep.paragraph)
+        print()
+    print("wrote " + ", ".join(files))
+    counts = res.counts
+    bad = counts["error"] + counts["failed"] + (0 if study is not None else counts["diverged"])
+    if bad:
+        print(
+            f"visionsync sweep: {bad} of {len(res.cases)} cases did not finish ok; their rows say why "
+            "(status, message)",
+            file=sys.stderr,
+        )
+        return EXIT_DIVERGED
+    return 0

@@ -1,0 +1,263 @@
+"""Where the cases run: in this process, on a local spawn pool, or on a Ray cluster.
+
+Every backend runs the same task (:func:`visionsync.sweep.task.run_case`) on each job and calls
+``on_row`` in this process, once per job, as results come in (in completion order). A case's own
+failure is a row, never an exception; a worker that dies is a ``failed`` row for the case it ran,
+and the sweep goes on.
+
+* :class:`SerialBackend` — in this process (for the API and tests; a crash ends the sweep).
+* :class:`LocalBackend` — :func:`visionsync.signals.worker_pool`: spawned workers that ignore
+  SIGINT and die with this process. A dead worker breaks the whole pool
+  (``BrokenProcessPool``): the jobs that were in flight are then re-run one at a time, each in a
+  fresh single-worker pool, so the one that kills its worker is found and marked, and a new pool
+  takes the remaining jobs.
+* :class:`RayBackend` — the same task as a Ray remote function (no retries), on the cluster at
+  ``address`` or on a local Ray instance started for the run (``num_cpus`` = workers). Ray is an
+  optional extra (``pip install 'visionsync[cluster]'``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from visionsync.errors import ConfigError, VisionSyncError
+from visionsync.signals import worker_pool
+from visionsync.sweep.task import CaseJob, Task, failed_row, quiet_worker, run_case
+
+__all__ = [
+    "Backend",
+    "SerialBackend",
+    "LocalBackend",
+    "RayBackend",
+    "BackendError",
+    "make_backend",
+    "BACKENDS",
+    "RAY_INSTALL",
+]
+
+log = logging.getLogger(__name__)
+
+#: The backends ``visionsync sweep --backend`` offers.
+BACKENDS = ("local", "ray")
+#: How to install the Ray backend.
+RAY_INSTALL = "pip install 'visionsync[cluster]' (or pip install 'ray[default]')"
+
+OnRow = Callable[[dict[str, Any]], None]
+
+
+class BackendError(VisionSyncError, RuntimeError):
+    """A backend cannot start: Ray missing, a cluster that cannot be reached."""
+
+
+class Backend(ABC):
+    """Runs jobs and hands back their rows.
+
+    Attributes:
+        name: the backend's name (in the sweep's log and summary).
+        workers: how many cases run at once.
+    """
+
+    name = "backend"
+
+    def __init__(self, workers: int = 1, task: Task = run_case) -> None:
+        if workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self.task = task
+
+    def start(self, env: Mapping[str, str]) -> None:  # noqa: B027 - optional hook
+        """Connect or check before any job (called once, before :meth:`run`)."""
+
+    @abstractmethod
+    def run(self, jobs: Sequence[CaseJob], on_row: OnRow) -> None:
+        """Run every job; ``on_row(row)`` for each as it finishes."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release what :meth:`start` took."""
+
+
+class SerialBackend(Backend):
+    """Every job in this process, one after the other."""
+
+    name = "serial"
+
+    def run(self, jobs: Sequence[CaseJob], on_row: OnRow) -> None:
+        for job in jobs:
+            on_row(self.task(job))
+
+
+def _died(job: CaseJob, exc: object, exitcode: int | None = None) -> dict[str, Any]:
+    code = f" (exit status {exitcode})" if exitcode is not None else ""
+    return failed_row(job.key, f"the worker process died while running this case{code}: {exc}")
+
+
+class LocalBackend(Backend):
+    """A spawn process pool on this machine (:func:`visionsync.signals.worker_pool`).
+
+    Args:
+        workers: processes.
+        task: the task (a module-level function).
+        window: jobs in flight per worker (submitted ahead, so no worker waits for the next).
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int = 2, task: Task = run_case, window: int = 2) -> None:
+        super().__init__(workers, task)
+        self.window = max(1, window)
+
+    def start(self, env: Mapping[str, str]) -> None:
+        os.environ.update(env)  # spawned workers inherit it before their first import
+
+    def run(self, jobs: Sequence[CaseJob], on_row: OnRow) -> None:
+        queue: deque[CaseJob] = deque(jobs)
+        suspects: deque[CaseJob] = deque()
+        while queue or suspects:
+            if suspects:
+                on_row(self._isolated(suspects.popleft()))
+                continue
+            inflight: dict[Future[dict[str, Any]], CaseJob] = {}
+            try:
+                with worker_pool(self.workers, quiet_worker) as pool:
+                    self._drain(pool, queue, inflight, on_row)
+            except BrokenProcessPool as exc:
+                log.warning(
+                    "sweep: a worker process died (%s); re-running the %d case(s) it may have "
+                    "held one at a time",
+                    exc,
+                    len(inflight),
+                )
+                for f, job in inflight.items():
+                    if f.done() and not f.cancelled() and f.exception() is None:
+                        on_row(f.result())
+                    else:
+                        suspects.append(job)
+
+    def _drain(
+        self, pool: Any, queue: deque[CaseJob], inflight: dict[Future[dict[str, Any]], CaseJob], on_row: OnRow
+    ) -> None:
+        limit = self.workers * self.window
+        while queue or inflight:
+            while queue and len(inflight) < limit:
+                job = queue.popleft()
+                inflight[pool.submit(self.task, job)] = job
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+            for f in done:
+                row = f.result()  # BrokenProcessPool propagates: run() sorts the in-flight jobs
+                del inflight[f]
+                on_row(row)
+
+    def _isolated(self, job: CaseJob) -> dict[str, Any]:
+        """Run one job alone in a fresh single-worker pool; a dead worker is that job's fault."""
+        processes: list[Any] = []
+        try:
+            with worker_pool(1, quiet_worker) as pool:
+                f = pool.submit(self.task, job)
+                processes = list(getattr(pool, "_processes", {}).values())
+                return f.result()
+        except BrokenProcessPool as exc:
+            codes = [p.exitcode for p in processes if getattr(p, "exitcode", None) is not None]
+            row = _died(job, exc, codes[0] if codes else None)
+            log.warning("sweep: case %s: %s", job.key, row["message"])
+            return row
+
+
+class RayBackend(Backend):
+    """The task on a Ray cluster (``address``), or on a local Ray instance started for the run.
+
+    Args:
+        workers: CPUs of the local instance (ignored with ``address``: the cluster decides).
+        address: ``host:port`` of a running cluster's head (``ray://host:port`` for Ray Client), or
+            None for a local instance.
+        task: the task.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int = 2, address: str | None = None, task: Task = run_case) -> None:
+        super().__init__(workers, task)
+        self.address = address
+        self._ray: Any = None
+
+    def start(self, env: Mapping[str, str]) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise BackendError(
+                f"--backend ray needs Ray, which is not installed: {RAY_INSTALL}; or run on "
+                "this machine with --backend local"
+            ) from None
+        runtime_env = {"env_vars": dict(env)} if env else None
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "logging_level": logging.WARNING,
+            "runtime_env": runtime_env,
+            "configure_logging": True,
+        }
+        try:
+            if self.address:
+                ray.init(address=self.address, **kwargs)
+            else:
+                ray.init(num_cpus=self.workers, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError, ...
+            where = f"the Ray cluster at {self.address!r}" if self.address else "a local Ray instance"
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise BackendError(
+                f"cannot reach {where}: {first}; check the address (the head's host:port), "
+                "or run on this machine with --backend local"
+            ) from None
+        self._ray = ray
+        log.info("sweep: Ray %s, %s CPUs", ray.__version__, ray.cluster_resources().get("CPU", "?"))
+
+    def run(self, jobs: Sequence[CaseJob], on_row: OnRow) -> None:
+        ray = self._ray
+        if ray is None:
+            raise RuntimeError("RayBackend.start() was not called")
+        remote = ray.remote(num_cpus=1, max_retries=0)(self.task)
+        queue: deque[CaseJob] = deque(jobs)
+        limit = 2 * max(self.workers, int(ray.cluster_resources().get("CPU", self.workers)))
+        inflight: dict[Any, CaseJob] = {}
+        try:
+            while queue or inflight:
+                while queue and len(inflight) < limit:
+                    job = queue.popleft()
+                    inflight[remote.remote(job)] = job
+                done, _ = ray.wait(list(inflight), num_returns=1)
+                for ref in done:
+                    job = inflight.pop(ref)
+                    try:
+                        row = ray.get(ref)
+                    except ray.exceptions.RayError as exc:  # the worker died, or the task raised
+                        text = str(exc).strip().splitlines()
+                        row = _died(job, type(exc).__name__ + (f": {text[0]}" if text else ""))
+                    on_row(row)
+        except BaseException:
+            for ref in inflight:
+                ray.cancel(ref, force=True)
+            raise
+
+    def close(self) -> None:
+        if self._ray is not None:
+            self._ray.shutdown()
+            self._ray = None
+
+
+def make_backend(name: str, workers: int, address: str | None = None, task: Task = run_case) -> Backend:
+    """The backend called ``name`` (``local``, ``ray``; ``serial`` for in-process)."""
+    if address and name != "ray":
+        raise ConfigError("--address names a Ray cluster: it needs --backend ray")
+    if name == "local":
+        return LocalBackend(workers, task)
+    if name == "ray":
+        return RayBackend(workers, address, task)
+    if name == "serial":
+        return SerialBackend(workers, task)
+    raise ConfigError(f"unknown backend {name!r}; valid: {', '.join(BACKENDS)}")

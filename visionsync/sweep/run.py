@@ -1,0 +1,196 @@
+"""Running a sweep: expand and check everything, then run what is not done yet, row by row."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from visionsync import __version__
+from visionsync.config import dumps_config, to_dict
+from visionsync.sweep.backends import Backend, make_backend
+from visionsync.sweep.spec import Case, SweepSpec, expand, spec_document, spec_hash
+from visionsync.sweep.table import SweepFolder
+from visionsync.sweep.task import STATUSES, CaseJob, Task, needs_rendering, prepare_environment, run_case
+
+__all__ = ["SweepResult", "run_sweep", "plan", "TABLE_EVERY_S"]
+
+log = logging.getLogger(__name__)
+
+#: The table is rebuilt at most this often while a sweep runs [s] (and always at its end).
+TABLE_EVERY_S = 10.0
+
+
+@dataclass
+class SweepResult:
+    """What a sweep left in its folder.
+
+    Attributes:
+        path: the folder.
+        spec: the spec.
+        cases: every case, in table order.
+        rows: the finished rows, by case hash (this run's and a resumed run's earlier ones).
+        ran: cases run now.
+        skipped: cases found finished (``--resume``).
+        wall_s: wall time of this run [s].
+        backend: the backend's name; workers: how many ran at once.
+        files: the table files written; figures: the figure files.
+    """
+
+    path: Path
+    spec: SweepSpec
+    cases: list[Case]
+    rows: dict[str, dict[str, Any]]
+    ran: int = 0
+    skipped: int = 0
+    wall_s: float = 0.0
+    backend: str = ""
+    workers: int = 1
+    files: list[Path] = field(default_factory=list)
+    figures: list[Path] = field(default_factory=list)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Rows per status (every status named, zeros included)."""
+        c = Counter(str(r["status"]) for r in self.rows.values())
+        return {s: c.get(s, 0) for s in STATUSES} | {s: n for s, n in c.items() if s not in STATUSES}
+
+    def ordered_rows(self) -> list[dict[str, Any]]:
+        """The finished rows in the sweep's case order."""
+        return [self.rows[c.key] for c in self.cases if c.key in self.rows]
+
+
+def plan(spec: SweepSpec) -> tuple[list[Case], str]:
+    """The cases (validated) and the spec's hash; ConfigError before any work."""
+    return expand(spec), spec_hash(spec)
+
+
+def _spec_toml(spec: SweepSpec) -> str:
+    doc = spec_document(spec)
+    doc["base"] = "base.toml"
+    for k in ("set", "grid", "cases"):
+        if not doc[k]:
+            doc.pop(k)
+    return tomli_w.dumps({k: v for k, v in doc.items() if v != ""})
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: Path | str,
+    workers: int = 2,
+    backend: str | Backend = "local",
+    address: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = False,
+    figures: bool = True,
+    task: Task = run_case,
+) -> SweepResult:
+    """Run ``spec`` into the folder ``out`` (see :mod:`visionsync.sweep.table` for its layout).
+
+    Every check comes first — each case's config, ``--out`` (another sweep's results are refused
+    unless ``resume`` matches its spec, or ``force``), the backend (Ray installed, the cluster
+    reachable) — and only then does the folder change. Rows are written as cases finish, the table
+    every :data:`TABLE_EVERY_S` and at the end (also when interrupted), the figures at the end.
+
+    Args:
+        spec: the sweep.
+        out: its folder.
+        workers: cases at once (processes of the local pool, CPUs of a local Ray instance).
+        backend: ``"local"``, ``"ray"``, ``"serial"``, or a :class:`Backend`.
+        address: a Ray cluster's address (``backend="ray"``).
+        resume: continue the sweep in ``out`` (same spec): finished cases are skipped.
+        force: replace the results in ``out``.
+        progress: a progress bar with ETA on stderr.
+        figures: draw ``figures/*.png`` at the end.
+        task: the task each case runs (tests swap it).
+    """
+    t0 = time.perf_counter()
+    cases, digest = plan(spec)
+    be = backend if isinstance(backend, Backend) else make_backend(backend, workers, address, task)
+    folder, resumed = SweepFolder.open(out, digest, resume=resume, force=force)
+    env = prepare_environment(needs_rendering(c.config for c in cases))
+    be.start(env)
+    try:
+        known = {c.key for c in cases}
+        rows = {k: r for k, r in folder.finished().items() if k in known} if resumed else {}
+        folder.begin(resumed)
+        keys = spec.swept_keys
+        folder.write_manifest(
+            {
+                "name": spec.name,
+                "spec_hash": digest,
+                "visionsync": __version__,
+                "swept_keys": keys,
+                "spec": spec_document(spec),
+                "cases": [
+                    {"case": c.key, "index": c.number, "params": c.params, "seed": c.seed} for c in cases
+                ],
+            },
+            _spec_toml(spec),
+            dumps_config(spec.base),
+        )
+        todo = [c for c in cases if c.key not in rows]
+        result = SweepResult(
+            folder.path,
+            spec,
+            cases,
+            rows,
+            skipped=len(cases) - len(todo),
+            backend=be.name,
+            workers=be.workers,
+        )
+        log.info(
+            "sweep %s: %d cases, %d done before, %d to run (%s backend, %d workers)",
+            spec.name,
+            len(cases),
+            result.skipped,
+            len(todo),
+            be.name,
+            be.workers,
+        )
+        by_key = {c.key: c for c in todo}
+        bar = _bar(len(cases), result.skipped, spec.name, progress)
+        last_table = [time.perf_counter()]
+
+        def on_row(row: dict[str, Any]) -> None:
+            case = by_key[row["case"]]
+            rows[case.key] = folder.write_row(case, row)
+            result.ran += 1
+            if row["status"] != "ok":
+                log.debug("case %s %s: %s", case.key, row["status"], row["message"])
+            if bar is not None:
+                bar.update(1)
+            if time.perf_counter() - last_table[0] > TABLE_EVERY_S:
+                folder.write_table(keys, cases, rows)
+                last_table[0] = time.perf_counter()
+
+        try:
+            be.run([CaseJob(c.key, to_dict(c.config)) for c in todo], on_row)
+        finally:
+            if bar is not None:
+                bar.close()
+            if rows:
+                result.files = folder.write_table(keys, cases, rows)
+    finally:
+        be.close()
+    if figures and rows:
+        from visionsync.sweep.figures import sweep_figures
+
+        result.figures = sweep_figures(result, folder.path / "figures")
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def _bar(total: int, initial: int, name: str, progress: bool) -> Any:
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=name, unit="case", file=sys.stderr, dynamic_ncols=True)
