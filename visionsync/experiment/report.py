@@ -202,15 +202,18 @@ def markdown_report(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
 
 
 _CSS = """
-body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
+p, ul, h1, h2, details { max-width: 75em; }
+.scroll { overflow-x: auto; }
 table { border-collapse: collapse; font-size: 0.85em; margin: 1em 0; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; white-space: nowrap; }
+td code { font-size: 0.85em; color: #555; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 th { background: #f2f2f2; }
 tr:nth-child(even) td { background: #fafafa; }
 .ok { color: #1a7f37; } .bad { color: #b42318; font-weight: bold; }
-figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-video { max-width: 100%; } pre { background: #f6f6f6; padding: 1em; overflow-x: auto; }
+figure { margin: 1.5em 0; } figure img { max-width: min(100%, 900px); border: 1px solid #ddd; }
+video { max-width: min(100%, 900px); } pre { background: #f6f6f6; padding: 1em; overflow-x: auto; }
 """
 
 
@@ -236,7 +239,7 @@ def html_report(doc: Mapping[str, Any], cfg: ExperimentConfig, figures: Mapping[
              f"<p>Scene <code>{e(cfg.scene)}</code>, {cfg.duration:g} s, seed {cfg.seed}. Every mode runs "
              "the same task with synchronization (<em>sync</em>, the config's cross coupling) and "
              "without (<em>nosync</em>).</p>",
-             "<table><thead><tr><th rowspan=2>metric</th>"
+             '<div class="scroll"><table><thead><tr><th rowspan=2>metric</th>'
              + "".join(f"<th colspan={sum(1 for c in cols if c[0] == m)}>{e(m)}</th>" for m in modes)
              + "<th rowspan=2>compare.json (SI)</th></tr><tr>"
              + "".join(f"<th>{run}</th>" for _, run in cols) + "</tr></thead><tbody>"]
@@ -249,7 +252,7 @@ def html_report(doc: Mapping[str, Any], cfg: ExperimentConfig, figures: Mapping[
         parts.append(f"<tr><td>{e(label)}</td>" + "".join(
             f'<td class="num">{e(_cell(r, doc["modes"][m].get(run)))}</td>' for m, run in cols)
             + f"<td><code>{e(r.metric)}</code></td></tr>")
-    parts.append("</tbody></table>")
+    parts.append("</tbody></table></div>")
     parts.append("<h2>What synchronization buys</h2><p>Largest synchronization error without "
                  "synchronization over with it: " + ", ".join(
                      f"<b>{e(m)}</b> {e(_gain_text(g))}" for m, g in sync_gain(doc).items()) + "</p>")
