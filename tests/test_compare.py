@@ -278,6 +278,26 @@ def test_existing_output_is_refused_before_any_run(
     assert "also holds precious.txt" in capsys.readouterr().err
 
 
+def test_camera_without_video_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cmp"
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--camera", "side"]) == 2
+    assert "--camera chooses the camera of the video: it needs --video" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_unknown_video_camera_is_refused_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def no_runs(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(cmp, "run_configs", no_runs)
+    out = tmp_path / "cmp"
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--video", "--camera", "nope"]) == 2
+    assert re.search(r"unknown camera 'nope'.*available.*side", capsys.readouterr().err)
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("workers", ["0", "-1", "two"])
 def test_workers_must_be_a_positive_integer(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                             workers: str) -> None:

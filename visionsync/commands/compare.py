@@ -12,6 +12,7 @@ from pathlib import Path
 from visionsync.commands.args import add_force, count, output_target
 from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
 from visionsync.config import ExperimentConfig
+from visionsync.errors import ConfigError
 from visionsync.experiment.compare import COMPARE_FILES, all_ok, run_compare
 from visionsync.presets import load_preset, preset_names
 
@@ -57,6 +58,8 @@ def default_config() -> ExperimentConfig:
 
 
 def compare(args: argparse.Namespace) -> int:
+    if args.camera is not None and not args.video:
+        raise ConfigError("--camera chooses the camera of the video: it needs --video")
     cfg = default_config() if args.config is None else config_from_argument(args.config)
     target = output_target(args.out, args, owns=COMPARE_FILES)
     t0 = time.perf_counter()
