@@ -252,8 +252,7 @@ def test_serial_sweep_writes_rows_table_and_resumes(tmp_path: Path) -> None:
     # the stored spec runs again to the same hash
     from visionsync.sweep import load_spec
 
-    assert spec_hash(load_spec(out / "sweep.toml")) != ""  # name differs ('sweep' kept), content equal:
-    assert load_spec(out / "sweep.toml").grid == spec.grid
+    assert spec_hash(load_spec(out / "sweep.toml")) == spec_hash(spec)  # the stored spec reruns as is
 
     # killed half-way: remove some rows; --resume runs only those
     for f in sorted((out / "cases").glob("*.json"))[:5]:
@@ -557,3 +556,42 @@ def test_cli_sweep_runs_and_refuses_another_sweeps_folder(
     spec.write_text(BASE + "[set]\nduration = 0.5\n'object.t_f' = 0.5\n[grid]\n'link.delay' = [0.0, 0.02]\n")
     assert main(["sweep", str(spec), "--out", str(out), "--resume"]) == 2
     assert "holds the results of another sweep" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not _have_ray(), reason="Ray not installed (pip install '.[cluster]')")
+def test_ray_address_where_nothing_listens_says_so() -> None:
+    import socket
+
+    with socket.socket() as s:  # a free port on the loopback, closed again: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(BackendError, match=rf"cannot reach the Ray cluster at '127.0.0.1:{port}': .*--backend local"):
+        RayBackend(2, address=f"127.0.0.1:{port}").start({})
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(BASE + "[set]\nduration = 1.0\n'object.t_f' = 1.0\n[grid]\n"
+                    "'link.delay' = {start = 0.0, stop = 0.029, step = 0.001}\n")
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "visionsync.cli", "sweep", str(spec), "--out", str(out), "--no-figures"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((out / "cases").glob("*.json"))) < 3:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    assert "--resume to continue" in err
+    done = len(list((out / "cases").glob("*.json")))
+    assert 3 <= done < 30
+    assert not [f for f in out.rglob("*") if f.name.endswith(".partial")]
+    assert len(read_csv(out / "results.csv")) == done  # the table of what finished
+    r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"({30 - done} run now, {done} done before)" in r.stdout
+    assert len(read_csv(out / "results.csv")) == 30

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -110,11 +111,13 @@ def bench_sweep(cases: int = 40, repeats: int = 1, workers: tuple[int, ...] = (1
     kept). Two rates per pool: end to end (pool start-up included: spawned workers import numpy,
     MuJoCo, SciPy, ... before their first case) and steady (from the moment every worker has
     returned its first case to the last case: what a long sweep sees). Speed-ups are against the
-    first worker count.
+    first worker count. ``cpus_used`` (the workers' CPU time over the wall time) and the load
+    average before the run show when other processes took the cores the pool was given.
     """
     from visionsync.sweep.backends import LocalBackend
 
     jobs = _bench_jobs(kind, cases)
+    load = os.getloadavg()[0]
     best: dict[int, dict[str, float]] = {}
     for _ in range(repeats):
         for w in workers:
@@ -128,19 +131,23 @@ def bench_sweep(cases: int = 40, repeats: int = 1, workers: tuple[int, ...] = (1
                 stamps.append(time.perf_counter())
                 statuses.append(row["status"])
 
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
-            be.run(jobs, on_row)
+            be.run(jobs, on_row)  # returns once the pool's workers have exited (their CPU time counted)
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             if any(s != "ok" for s in statuses):
                 raise RuntimeError(f"sweep benchmark: {statuses.count('ok')} of {len(jobs)} cases ok")
             total = stamps[-1] - t0
             steady = (len(jobs) - w) / (stamps[-1] - stamps[w - 1]) * 60.0 if len(jobs) > w else math.nan
+            cpu = (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
             run = {"wall_s": total, "cases_per_min": len(jobs) / total * 60.0, "steady_cases_per_min": steady,
-                   "startup_s": stamps[w - 1] - t0}
+                   "startup_s": stamps[w - 1] - t0, "cpus_used": cpu / (time.perf_counter() - t0)}
             if w not in best or run["steady_cases_per_min"] > best[w]["steady_cases_per_min"]:
                 best[w] = run
     ref = best[workers[0]]
     return {
         "kind": kind, "cases": len(jobs), "repeats": repeats, "cpus": os.cpu_count(),
+        "load_before": load,
         "pools": {str(w): best[w] for w in workers},
         "speedup": {str(w): best[w]["cases_per_min"] / ref["cases_per_min"] for w in workers},
         "steady_speedup": {

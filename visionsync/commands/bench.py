@@ -52,12 +52,17 @@ def run(args: argparse.Namespace) -> int:
         )
     if "sweep" in report:
         s = report["sweep"]
-        print(f"sweep ({s['kind']} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} CPUs):")
+        print(f"sweep ({s['kind']} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} CPUs, "
+              f"load average {s['load_before']:.1f} before):")
         for w, r in s["pools"].items():
             print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to end "
                   f"({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
-                  f"{r['steady_cases_per_min']:7.1f} cases/min steady")
+                  f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used")
         print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
+        got = s["pools"]["2"]["cpus_used"]
+        if got < 1.6:
+            print(f"  note: the 2-worker pool got {got:.2f} CPUs (other processes were running): the "
+                  "speed-up below is bounded by that, not by the pool")
         print("  steady (after every worker's first case; target >= 1.8):")
         print(f"speed-up {s['steady_speedup']['2']:.2f}")
     return 0

@@ -135,7 +135,13 @@ def sweep(args: argparse.Namespace) -> int:
                 + " --out DIR --docs "
                 + shlex.quote(str(args.docs))
             )
-            files.append(str(update_docs(args.docs, study, rep, command)))
+            counts = ", ".join(f"{n} {s}" for s, n in res.counts.items() if n)
+            note = f"{len(res.cases)} cases ({counts})" + (
+                f", {res.wall_s:.0f} s on the {res.backend} backend with {res.workers} workers."
+                if res.ran == len(res.cases)
+                else "."
+            )
+            files.append(str(update_docs(args.docs, study, rep, command, note)))
         print()
         print(rep.paragraph)
         print()

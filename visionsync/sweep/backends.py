@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -194,6 +195,8 @@ class RayBackend(Backend):
                 f"--backend ray needs Ray, which is not installed: {RAY_INSTALL}; or run on "
                 "this machine with --backend local"
             ) from None
+        if self.address:
+            _check_reachable(self.address)
         runtime_env = {"env_vars": dict(env)} if env else None
         kwargs: dict[str, Any] = {
             "include_dashboard": False,
@@ -248,6 +251,27 @@ class RayBackend(Backend):
         if self._ray is not None:
             self._ray.shutdown()
             self._ray = None
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """BackendError unless something accepts a TCP connection at ``host:port`` (``ray://host:port``).
+
+    Ray's own error for an address where nothing listens can be about something else (a missing
+    auth token, a timeout after a minute); a plain connection attempt says what is wrong at once.
+    ``auto`` and addresses without a port are left to Ray.
+    """
+    rest = address.split("://", 1)[-1]
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise BackendError(
+            f"cannot reach the Ray cluster at {address!r}: {why} (is a Ray head running there? `ray start "
+            "--head` prints its address); or run on this machine with --backend local"
+        ) from None
 
 
 def make_backend(name: str, workers: int, address: str | None = None, task: Task = run_case) -> Backend:

@@ -81,9 +81,10 @@ def _markers(name: str) -> tuple[str, str]:
     return f"<!-- study:{name}:begin -->", f"<!-- study:{name}:end -->"
 
 
-def update_docs(doc: Path, study: Study, report: StudyReport, command: str) -> Path:
+def update_docs(doc: Path, study: Study, report: StudyReport, command: str, note: str = "") -> Path:
     """Replace the study's section of ``doc`` (between its markers; appended when missing) with the
-    report, its figures copied to ``DOC_FIGURES`` beside ``doc``."""
+    report, its figures copied to ``DOC_FIGURES`` beside ``doc``; ``note`` (how the run went) goes
+    before the command that regenerates it."""
     doc = Path(doc)
     try:
         text = read_text(doc, "studies document", InputError)
@@ -94,10 +95,10 @@ def update_docs(doc: Path, study: Study, report: StudyReport, command: str) -> P
     fig_dir = doc.parent / DOC_FIGURES
     body = [f"## {study.title}", "", report.paragraph.strip(), ""]
     for fig in report.figures:
-        dest = fig_dir / f"{study.name}_{fig.name}"
+        dest = fig_dir / (fig.name if fig.name.startswith(study.name) else f"{study.name}_{fig.name}")
         atomic_write(dest, functools.partial(_copy, fig))
         body += [f"![{study.name}: {fig.stem}]({(DOC_FIGURES / dest.name).as_posix()})", ""]
-    body += [f"Regenerate: `{command}`", ""]
+    body += [f"{note + ' ' if note else ''}Regenerate: `{command}`", ""]
     begin, end = _markers(study.name)
     section = begin + "\n" + "\n".join(body) + end
     if begin in text and end in text:

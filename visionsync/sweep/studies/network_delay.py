@@ -108,8 +108,19 @@ def _line(rows: list[dict[str, Any]], k: float, b: float, nosync: Curve) -> dict
         "crossing_delay_s": crossing(c.x, c.mean, ref),
         "crossing_delay_rms_s": crossing(r.x, r.mean, ref_rms),
         "unstable_delay_s": first_bad(c),
+        "closest_ratio_to_nosync": _closest(c, ref)[0],
+        "closest_delay_s": _closest(c, ref)[1],
         "_curve": c,
     }
+
+
+def _closest(c: Curve, ref: np.ndarray) -> tuple[float | None, float | None]:
+    """The largest ratio of the line to no-sync over the delays where it finished ok, and where."""
+    ratio = np.where(c.bad | ~np.isfinite(c.mean), -np.inf, c.mean / ref)
+    if not ratio.size or not np.isfinite(ratio.max()):
+        return None, None
+    i = int(np.argmax(ratio))
+    return float(ratio[i]), float(c.x[i])
 
 
 def _rms_nosync(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
@@ -154,20 +165,29 @@ def _optimum(lines: list[dict[str, Any]], gain: str) -> dict[str, Any]:
             }
         )
     inner = [p["best_times_delay"] for p in per if not p["best_at_edge"]]
-    bounds = [p["unstable_times_delay"] for p in per if p["unstable_times_delay"] is not None]
-    below = [
-        p["stable_times_delay"]
-        for p in per
-        if p["unstable_times_delay"] is not None and p["stable_times_delay"] is not None
-    ]
+    brackets: list[dict[str, Any]] = []  # runs of delays with the same stable/unstable bracket
+    for p in per:
+        if p["smallest_unstable"] is None:
+            continue
+        key = (p["largest_stable"], p["smallest_unstable"])
+        if brackets and (brackets[-1]["largest_stable"], brackets[-1]["smallest_unstable"]) == key:
+            brackets[-1]["to_s"] = p["delay_s"]
+        else:
+            brackets.append(
+                {
+                    "from_s": p["delay_s"],
+                    "to_s": p["delay_s"],
+                    "largest_stable": key[0],
+                    "smallest_unstable": key[1],
+                }
+            )
     return {
         "per_delay": per,
         "best_times_delay_median": float(np.median(inner)) if inner else None,
         "best_times_delay_range": [float(min(inner)), float(max(inner))] if inner else None,
         "interior_optima": len(inner),
-        "boundary_times_delay_range": (
-            [float(max(below)) if below else None, float(min(bounds))] if bounds else None
-        ),
+        "interior_delays_s": [p["delay_s"] for p in per if not p["best_at_edge"]],
+        "boundary": brackets,
     }
 
 
@@ -281,94 +301,136 @@ def _at(line: dict[str, Any], delay_s: float) -> float | None:
     return None
 
 
+def _ms_range(a: float, b: float) -> str:
+    return f"{a * 1e3:.0f} ms" if math.isclose(a, b) else f"{a * 1e3:.0f}–{b * 1e3:.0f} ms"
+
+
+def _k_onset(lines: list[dict[str, Any]], tol: float = 0.05) -> float | None:
+    """The smallest K_ε whose no-delay error differs from the smallest K_ε's by more than ``tol``."""
+    ref = lines[0]["max_sync_error_m_at_0"] if lines else None
+    for ln in lines[1:]:
+        v = ln["max_sync_error_m_at_0"]
+        if ref and v is not None and abs(v - ref) > tol * ref:
+            return float(ln["k_eps"])
+    return None
+
+
 def paragraph(f: dict[str, Any]) -> str:
     """The study's section text, every number from ``f``."""
     cs = f["case_study"]
     delays = cs["delays_s"]
     d_max = max(delays) if delays else 0.0
     mid = min(delays, key=lambda d: abs(d - 0.03)) if delays else 0.0
-    out = [
+    first = [
         f"With the case study's gains (K_ε = {K0:g} N/m, β = {B0:g} 1/s) and encoders at 1 kHz, the "
         f"max synchronization error of the pot carry grows from {mm(cs['max_sync_error_m_at_0'])} "
         f"without delay to {mm(_at(cs, mid))} at {mid * 1e3:.0f} ms one way; without synchronization it "
-        f"is {mm(f['nosync_max_sync_error_m'])} whatever the delay."
+        f"is {mm(f['nosync_max_sync_error_m'])} whatever the delay (the link is not used)."
     ]
+    lines = f["k_eps_lines"] + f["beta_lines"]
+    crossed = [ln for ln in lines if ln["crossing_delay_s"] is not None]
     if cs["crossing_delay_s"] is None:
-        out.append(
-            f"Synchronization keeps paying on this measure up to {d_max * 1e3:.0f} ms: the line stays "
-            "below the no-synchronization one"
+        first.append(
+            f"On this measure synchronization never stops paying up to {d_max * 1e3:.0f} ms: the line comes "
+            f"closest to the no-synchronization error at {_ms(cs['closest_delay_s'])} "
+            f"({(cs['closest_ratio_to_nosync'] or 0) * 100:.0f} % of it) and falls again at longer delays"
             + (
-                f" (on the RMS sync error it crosses at {_ms(cs['crossing_delay_rms_s'])})."
+                f", and its RMS crosses at {_ms(cs['crossing_delay_rms_s'])}."
                 if cs["crossing_delay_rms_s"] is not None
-                else ", on the RMS sync error too."
+                else ", its RMS staying below as well."
             )
         )
     else:
-        out.append(
+        first.append(
             f"It stops paying at {_ms(cs['crossing_delay_s'])}, where it crosses the "
             "no-synchronization error."
         )
-    out.append(
-        "The loop "
+    if not crossed:
+        first.append(
+            "No line of the sweep crosses the no-synchronization error while it is stable: where "
+            "synchronization stops paying, it is by going unstable."
+        )
+    first.append(
+        "The case study's loop "
         + (
             f"goes unstable at {_ms(cs['unstable_delay_s'])}."
             if cs["unstable_delay_s"] is not None
-            else f"stays stable up to {d_max * 1e3:.0f} ms with these gains."
+            else f"stays stable up to {d_max * 1e3:.0f} ms."
         )
     )
+    out = [" ".join(first)]
 
-    def describe(lines: list[dict[str, Any]], name: str, unit: str) -> str:
-        parts = []
-        for ln in lines:
-            g = ln["k_eps" if name == "K_ε" else "beta"]
-            bits = []
-            if ln["crossing_delay_s"] is not None:
-                bits.append(f"crosses no-sync at {_ms(ln['crossing_delay_s'])}")
-            if ln["unstable_delay_s"] is not None:
-                bits.append(f"unstable from {_ms(ln['unstable_delay_s'])}")
-            parts.append(
-                f"{name} = {g:g}{unit}: {mm(ln['max_sync_error_m_at_0'])} at 0 ms"
-                + (", " + ", ".join(bits) if bits else ", stable and below no-sync throughout")
-            )
-        return "; ".join(parts)
-
-    out.append("\n\nAlong the K_ε lines (β = 75): " + describe(f["k_eps_lines"], "K_ε", " N/m") + ".")
-    out.append("\n\nAlong the β lines (K_ε = 10): " + describe(f["beta_lines"], "β", " 1/s") + ".")
+    bl = f["beta_lines"]
+    stable_b = [ln["beta"] for ln in bl if ln["unstable_delay_s"] is None]
+    unstable_b = [ln for ln in bl if ln["unstable_delay_s"] is not None]
+    beta_text = (
+        "β sets both the benefit and the risk: without delay a larger β synchronizes better ("
+        + ", ".join(f"{mm(ln['max_sync_error_m_at_0'])} at β = {ln['beta']:g}" for ln in (bl[0], bl[-1]))
+        + ")"
+    )
+    if unstable_b:
+        beta_text += "; " + ", ".join(
+            f"β = {ln['beta']:g} is unstable from {_ms(ln['unstable_delay_s'])}" for ln in unstable_b
+        )
+    if stable_b:
+        beta_text += f", while β ≤ {max(stable_b):g} stays stable to {d_max * 1e3:.0f} ms"
     ob = f["beta_times_delay"]
-    ok_ = f["k_eps_times_delay"]
-    lit = ["\n\nThe literature's optimum of coupling gain × delay near 0.74:"]
+    if ob["boundary"]:
+        parts = [
+            f"{_ms_range(b['from_s'], b['to_s'])}: "
+            f"{b['largest_stable']:g} < β_crit ≤ {b['smallest_unstable']:g}"
+            if b["largest_stable"] is not None
+            else f"{_ms_range(b['from_s'], b['to_s'])}: β_crit ≤ {b['smallest_unstable']:g}"
+            for b in ob["boundary"]
+        ]
+        beta_text += (
+            ". The stability boundary (" + "; ".join(parts) + ") is a gain threshold more than a "
+            "constant β τ: the smallest unstable β τ is "
+            + ", ".join(
+                f"{b['smallest_unstable'] * b['from_s']:.2g} at {b['from_s'] * 1e3:.0f} ms"
+                for b in ob["boundary"]
+            )
+            + " (π/2 ≈ 1.57 bounds the scalar loop ẋ = −β x(t − τ))"
+        )
+    out.append(beta_text + ".")
+
+    lit = ["The literature's optimum of coupling gain × delay near 0.74:"]
     if ob["best_times_delay_median"] is not None:
         lo, hi = ob["best_times_delay_range"]
+        ds = ob["interior_delays_s"]
+        grid_b = ", ".join(f"{ln['beta']:g}" for ln in bl)
         lit.append(
             f"with β (a rate, so β τ is a number) the β of least max sync error at each delay gives "
             f"β τ = {ob['best_times_delay_median']:.2f} (median over the {ob['interior_optima']} delays "
-            f"whose optimum lies inside the grid; range {lo:.2f}–{hi:.2f})."
+            f"{_ms_range(min(ds), max(ds))} whose optimum lies inside the β grid; range {lo:.2f}–{hi:.2f}; "
+            f"the β grid is coarse, {grid_b} 1/s), "
+            f"{ob['best_times_delay_median'] / 0.74:.1f}× the literature's value; beyond "
+            f"{max(ds) * 1e3:.0f} ms the least error is at the smallest β of the grid."
         )
     else:
         lit.append(
             "no delay of the grid has its least-error β inside the β grid, so β τ at the optimum "
             "cannot be read from this sweep."
         )
-    if ob["boundary_times_delay_range"] is not None:
-        lo_b, hi_b = ob["boundary_times_delay_range"]
-        lit.append(
-            f"The stability boundary lies at β τ between {lo_b:.2f} and {hi_b:.2f} (largest stable, "
-            "smallest unstable product over the delays; π/2 ≈ 1.57 bounds the scalar loop "
-            "ẋ = −β x(t − τ))."
+    kl = f["k_eps_lines"]
+    onset = _k_onset(kl)
+    ok_ = f["k_eps_times_delay"]
+    ktext = (
+        "K_ε acts only at large values: without delay the error changes by less than 5 % below "
+        f"K_ε = {onset:g} N/m"
+        if onset is not None
+        else "K_ε barely changes the error on this grid"
+    )
+    if ok_["best_times_delay_range"] is not None:
+        lo_k, hi_k = ok_["best_times_delay_range"]
+        ktext += (
+            f"; the K_ε of least error jumps between the ends and the middle of the grid from one delay "
+            f"to the next (K_ε τ at the {ok_['interior_optima']} interior optima: {lo_k:.3g}–{hi_k:.3g} "
+            "N s/m, a dimensional product), so no K_ε × delay optimum shows here"
         )
-    if ok_["best_times_delay_median"] is not None:
-        lit.append(
-            f"With K_ε the product at the optimum is {ok_['best_times_delay_median']:.3g} N s/m, a "
-            "dimensional number, so the 0.74 does not transfer to it."
-        )
-    else:
-        lit.append(
-            "Along K_ε the least error sits at the grid's edge at every delay (K_ε barely acts below "
-            "about 1000 N/m: its force K_ε ε is small next to the sliding term), so K_ε τ has no "
-            "optimum here."
-        )
+    lit.append(ktext + ".")
     out.append(" ".join(lit))
-    return " ".join(out).replace(" \n\n", "\n\n")
+    return "\n\n".join(out)
 
 
 STUDY = Study(

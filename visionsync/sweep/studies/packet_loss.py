@@ -161,6 +161,14 @@ def _value(line: dict[str, Any], rate: float) -> float | None:
     return None
 
 
+def _compare(ind: dict[str, Any], other: dict[str, Any], rate: float) -> str | None:
+    a, b = _value(ind, rate), _value(other, rate)
+    if a is None or b is None:
+        return None
+    word = "more" if b > a else "less"
+    return f"{other['kind']} raise it {word} ({mm(b, 3)} against {mm(a, 3)})"
+
+
 def paragraph(f: dict[str, Any]) -> str:
     """The study's section text, every number from ``f``."""
     lines = f["lines"]
@@ -176,34 +184,27 @@ def paragraph(f: dict[str, Any]) -> str:
         ]
         marks = [r for r in (0.5, 0.9, 0.98) if _value(ind, r) is not None]
         if marks:
+            doubled = ind["rate_at_which_error_doubles"]
             text.append(
                 "Independent losses raise it to "
                 + ", ".join(f"{mm(_value(ind, r), 3)} at {r * 100:.0f} %" for r in marks)
                 + " of messages lost"
                 + (
-                    f" (it doubles from {ind['rate_at_which_error_doubles'] * 100:.0f} % on)."
-                    if ind["rate_at_which_error_doubles"] is not None
-                    else "; it never doubles on this grid."
+                    f"; it first reaches twice the lossless error at {doubled * 100:.0f} % on this grid."
+                    if doubled is not None
+                    else "; it never reaches twice the lossless error on this grid."
                 )
             )
-        for ln in group:
-            if ln is ind:
-                continue
-            marks_b = [r for r in (0.5, 0.9) if _value(ln, r) is not None]
-            if marks_b:
-                text.append(
-                    f"With {ln['kind']} at the same rates: "
-                    + ", ".join(
-                        f"{mm(_value(ln, r), 3)} at {r * 100:.0f} % (independent: {mm(_value(ind, r), 3)})"
-                        for r in marks_b
-                    )
-                    + "."
-                )
+        cmp = [c for ln in group if ln is not ind for c in [_compare(ind, ln, 0.9)] if c is not None]
+        if cmp:
+            text.append(
+                "Against independent losses at the same long-run rate of 90 %, " + "; ".join(cmp) + "."
+            )
         out.append(" ".join(text))
     out.append(
-        f"Each point is the mean over {f['seeds']} seeds; the band in the figure spans their minimum "
-        "and maximum. A lost message holds the peer's last error, so at 1 kHz a loss costs one "
-        "tick of staleness and a burst costs its length: bursts act like an intermittent delay."
+        f"Each point is the mean over {f['seeds']} seeds (the band in the figure spans their minimum and "
+        "maximum; at high loss rates the seeds spread widely). A lost message leaves the receiver holding "
+        "its peer's last error."
     )
     return "\n\n".join(out)
 
