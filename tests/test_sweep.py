@@ -502,7 +502,8 @@ def test_quick_studies_report_from_their_rows(tmp_path: Path, name: str) -> None
     update_docs(doc, study, rep, "cmd")  # replaces its section, does not add a second
     text = doc.read_text()
     assert text.count(f"<!-- study:{name}:begin -->") == 1 and text.startswith("# Studies\n\nintro\n")
-    assert all((doc.parent / "figures" / "studies" / f"{name}_{p.name}").is_file() for p in rep.figures)
+    assert all((doc.parent / "figures" / "studies" / p.name).is_file() for p in rep.figures)  # named after it
+    assert all(p.name.startswith(name) for p in rep.figures)
 
 
 # ------------------------------------------------------------------ command line
