@@ -201,10 +201,14 @@ class EstimatorConfig:
     sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
     window: float = field(default=0.5, metadata=_meta("history for late measurements [s]", positive=True))
     max_coast: float = field(default=0.25, metadata=_meta("coasting before lost [s]", positive=True))
-    gate: float = field(default=0.9999, metadata=_meta("chi-square gate probability", probability=True))
+    gate: float = field(default=0.9999, metadata=_meta("chi-square gate probability; 1: none", probability=True,
+                                                       positive=True))
     fallback: Literal["encoder", "hold", "stop"] = "encoder"
     cutoff_hz: float = field(default=5.0, metadata=_meta("baseline low-pass [Hz]", positive=True))
     q_bias: float = field(default=1e-10, metadata=_meta("fused: bias random walk [m²/s]", positive=True))
+    #: ``vision``: where the end effector's velocity comes from: ``filter`` (the camera point's
+    #: filter) or ``encoder`` (J(q) q̇: the camera gives the position, the encoders its rate).
+    velocity: Literal["filter", "encoder"] = "filter"
 
 
 @dataclass(frozen=True)

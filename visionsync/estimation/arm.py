@@ -9,6 +9,7 @@ a point filter (:class:`~visionsync.estimation.kalman.PointKalman`, the baseline
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -136,7 +137,12 @@ class CameraArmEstimator:
             ``lambda: PointKalman("cv", q=2.0)``; ``"fused"`` needs one that builds FusedKalman.
         mode: ``"vision"``, ``"vision_only"`` or ``"fused"``.
         fallback: ``"encoder"``, ``"hold"`` or ``"stop"``.
-        kinematics: link lengths (needed by ``"fused"`` for FK(q_enc)).
+        kinematics: link lengths (needed by ``"fused"`` for FK(q_enc), and by ``velocity``
+            ``"encoder"``).
+        velocity: how ``"vision"`` carries the camera to the control time: ``"filter"`` (the point
+            filter's own prediction and velocity) or ``"encoder"`` (the camera gives the position at
+            its capture time t_c, the encoder kinematics the motion since:
+            x(t) = x̂(t_c) + FK(q(t)) − FK(q(t_c)), and x' = J(q) q').
     """
 
     def __init__(
@@ -148,6 +154,7 @@ class CameraArmEstimator:
         *,
         fallback: str = "encoder",
         kinematics: PlanarKinematics | None = None,
+        velocity: str = "filter",
     ) -> None:
         if not isinstance(arm, str) or not arm:
             raise ConfigError(f"arm must be a non-empty name, got {arm!r}")
@@ -160,6 +167,9 @@ class CameraArmEstimator:
             )
         if mode == "fused" and kinematics is None:
             raise ConfigError("mode 'fused' needs the arm's kinematics (link lengths) for FK(q_enc)")
+        self.velocity = _choice("velocity", velocity, ("filter", "encoder"))
+        if velocity == "encoder" and (mode != "vision" or kinematics is None):
+            raise ConfigError("velocity 'encoder' needs mode 'vision' and the arm's kinematics")
         if not callable(point_filter_factory):
             raise ConfigError(f"point_filter_factory must be callable, got {point_filter_factory!r}")
         if isinstance(base_pose, BasePose):
@@ -177,6 +187,7 @@ class CameraArmEstimator:
                 "mode 'fused' needs a point_filter_factory that builds FusedKalman, "
                 f"got {type(self._ee).__name__}"
             )
+        self._fk_hist: list[tuple[float, float, float]] = []  # (t, FK(q_enc)) for velocity 'encoder'
         self._t_q: float | None = None
         self._q: tuple[float, float] | None = None
         self._q_dot: tuple[float, float] = (0.0, 0.0)
@@ -197,6 +208,14 @@ class CameraArmEstimator:
                 self._t_q, self._q = m.t, (float(m.q[0]), float(m.q[1]))
                 if m.q_dot is not None:
                     self._q_dot = (float(m.q_dot[0]), float(m.q_dot[1]))
+            if self.velocity == "encoder":
+                kin = self._kin
+                assert kin is not None
+                fx, fy = fk(kin.l1, kin.l2, float(m.q[0]), float(m.q[1]))
+                hist = self._fk_hist
+                hist.append((m.t, fx, fy))
+                if len(hist) > 4096:  # a few seconds at 1 kHz: far more than any latency
+                    del hist[:2048]
             if self.mode == "fused":
                 kin = self._kin
                 assert kin is not None and isinstance(self._ee, FusedKalman)
@@ -218,6 +237,8 @@ class CameraArmEstimator:
         ee = self._ee.predict_to(t)
         assert ee is not None
         x, x_dot = (float(ee.p[0]), float(ee.p[1])), (float(ee.v[0]), float(ee.v[1]))
+        if self.velocity == "encoder" and self._fk_hist:
+            x = self._carried(t) or x
         if self._elbow is not None:
             el = self._elbow.predict_to(t)
             assert el is not None
@@ -226,8 +247,31 @@ class CameraArmEstimator:
             return None
         else:
             q, q_dot = self._q, self._q_dot
+            if self.velocity == "encoder":  # x' = J(q) q' (eq. 3.5) in the base frame
+                kin = self._kin
+                assert kin is not None
+                q12, w12 = q[0] + q[1], q_dot[0] + q_dot[1]
+                s1, c1, s12, c12 = math.sin(q[0]), math.cos(q[0]), math.sin(q12), math.cos(q12)
+                x_dot = (-kin.l1 * s1 * q_dot[0] - kin.l2 * s12 * w12,
+                         kin.l1 * c1 * q_dot[0] + kin.l2 * c12 * w12)
         self._last = ArmState(t, q, q_dot, x, x_dot)
         return self._last
+
+    def _carried(self, t: float) -> tuple[float, float] | None:
+        """x̂(t_c) + FK(q(t)) − FK(q(t_c)): the camera's position carried to ``t`` by the encoders."""
+        t_c = getattr(self._ee, "t_posterior", None)
+        if t_c is None:
+            return None
+        hist = self._fk_hist
+        times = [h[0] for h in hist[-256:]]
+        i = bisect.bisect_right(times, t_c + 1e-12) - 1
+        if i < 0:
+            return None
+        base = hist[len(hist) - len(times) + i]
+        now = hist[-1]
+        at = self._ee.predict_to(t_c)
+        assert at is not None
+        return float(at.p[0]) + now[1] - base[1], float(at.p[1]) + now[2] - base[2]
 
     # -- status
     def status(self, t: float) -> str:

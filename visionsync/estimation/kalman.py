@@ -261,6 +261,12 @@ class _ReplayFilter:
     def _posterior(self) -> _Entry | None:
         return self._hist[-1] if self._hist else None
 
+    @property
+    def t_posterior(self) -> float | None:
+        """Time of the newest posterior (the newest capture time folded in) [s]; None before."""
+        post = self._posterior()
+        return None if post is None else post.t
+
 
 # --------------------------------------------------------------------------- PointKalman
 @lru_cache(maxsize=512)

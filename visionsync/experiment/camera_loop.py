@@ -30,7 +30,7 @@ from visionsync.estimation.arm import BasePose, CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
 from visionsync.estimation.kalman import FusedKalman, PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
-from visionsync.measurements import Measurement
+from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
 
 __all__ = ["wire_cameras", "point_filter_factory", "task_pose", "world_pose"]
@@ -49,13 +49,14 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
     kinematics' 1-σ position noise [m], for ``fused``)."""
     e = cfg.estimator
     sigma = e.sigma or None
+    gate = None if e.gate >= 1.0 else e.gate  # 1: no gating
     if e.kind == "finite_difference":
         return lambda: FiniteDifferenceLowPass(f_c=e.cutoff_hz, max_coast=e.max_coast)
     if cfg.feedback.kind == "fused":
         return lambda: FusedKalman(q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
-                                   max_coast=e.max_coast, gate=e.gate)
+                                   max_coast=e.max_coast, gate=gate)
     return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
-                               gate=e.gate)
+                               gate=gate)
 
 
 def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePose:
@@ -140,7 +141,9 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             a.estimator = CameraArmEstimator(
                 a.config.name, bases[a.config.name], factory, mode,
                 fallback=cfg.estimator.fallback, kinematics=a.kinematics,
+                velocity=cfg.estimator.velocity if mode == "vision" else "filter",
             )
+        _seed_with_startup_frames(cameras, exp)
         everyone = tuple(range(len(exp.arms)))
         for cam_cfg, cam in zip(cfg.cameras, cameras):
             key = f"cameras[{cam_cfg.name}]"
@@ -155,6 +158,22 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
     except BaseException:
         exp.close()
         raise
+
+
+def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment) -> None:
+    """Feed every estimator the cameras' start-up frame (captured at t = 0 before the run starts,
+    as a cell looks at its arms before moving them): the loop starts with its points known."""
+    t0 = exp.plant.data.time
+    for cam in cameras:
+        obs = cam.snapshot(exp.view)
+        for point in cam.points:
+            m = obs.measurements.get(point)
+            if m is None:
+                continue
+            p = (float(m.p_world[0]), float(m.p_world[1]), float(m.p_world[2])) if m.seen else None
+            meas = PointMeasurement(t0, cam.name, point, p, float(m.sigma) if m.seen else math.inf)
+            for a in exp.arms:
+                a.estimator.update(meas)
 
 
 def _log_base_error(a: ArmSetup, believed: tuple[float, float, float]) -> None:

@@ -467,9 +467,19 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
                 ],
                 axis=-1,
             )
-        arrays[f"{P}/error"] = err
         arrays[f"{P}/x_task"] = a.handle.to_task(x)
-        arrays[f"{P}/x_d_task"] = a.handle.to_task(x_d_base)
+        if a.base_in_task != h.base_in_task and a.config.trajectory.kind == "grasp" and exp.object_path:
+            # The path was planned from a believed base pose: the task defines the target in the
+            # task frame (object path + grasp offset), so the true error is taken there.
+            grasp = np.asarray(a.config.trajectory.grasp, dtype=float)
+            x_d_task = sample(exp.object_path, t)[0] + grasp
+            arrays[f"{P}/x_d_task"] = x_d_task
+            d = arrays[f"{P}/x_task"] - x_d_task
+            c0, s0 = math.cos(h.base_in_task[2]), math.sin(h.base_in_task[2])
+            err = np.stack([c0 * d[:, 0] + s0 * d[:, 1], -s0 * d[:, 0] + c0 * d[:, 1]], -1)  # true base
+        else:
+            arrays[f"{P}/x_d_task"] = a.handle.to_task(x_d_base)
+        arrays[f"{P}/error"] = err
         heading = h.base_in_task[2]
         c, s = math.cos(heading), math.sin(heading)
         errors_task.append(np.stack([c * err[:, 0] - s * err[:, 1], s * err[:, 0] + c * err[:, 1]], -1))

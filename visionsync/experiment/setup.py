@@ -148,15 +148,23 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
     """Load the scene, check every trajectory and wire sensors, estimators and controllers; no
     step is taken.
 
-    The arms start on their paths as planned from the hand-measured base poses; in the camera
-    modes ``vision`` and ``vision_only`` the cameras then measure the bases at start-up and the
-    paths are re-planned from those poses (the arms keep their start configuration).
+    The arms start at rest on their paths' start as the task defines it; each controller plans
+    its path from the base pose it believes: the hand-measured one (the truth plus
+    ``base_error``) for joint feedback and ``fused``, the one the cameras measure at start-up for
+    ``vision`` and ``vision_only``.
 
     Raises:
         SceneError, TrajectoryError, ConfigError: with a one-line message.
     """
     plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
-    arms = [_arm(a, cfg, plant.arms[a.name], hand_measured_base(plant.arms[a.name], a)) for a in cfg.arms]
+    arms = []
+    for a in cfg.arms:
+        h = plant.arms[a.name]
+        believed = hand_measured_base(h, a)
+        # The arm is placed on its path's start as the task defines it (the true base); its
+        # controller plans from the base it believes.
+        q0 = None if believed == h.base_in_task else _arm(a, cfg, h, h.base_in_task).q0
+        arms.append(_arm(a, cfg, h, believed, q0=q0))
     for a in arms:
         plant.set_joint_state(a.config.name, a.q0, a.q_dot0)
     path = object_trajectory(cfg)
