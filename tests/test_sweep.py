@@ -66,6 +66,13 @@ def crash_task(job: CaseJob) -> dict[str, Any]:
     return fake_task(job)
 
 
+def env_task(job: CaseJob) -> dict[str, Any]:
+    """Reports the worker's MUJOCO_GL, and whether mujoco was imported by the time the task ran."""
+    row = fake_task(job)
+    row["message"] = f"{os.environ.get('MUJOCO_GL')} {'mujoco' in sys.modules}"
+    return row
+
+
 def _spec(extra: str = "", grid: str = '"link.delay" = [0.0, 0.01, 0.04]') -> Any:
     return loads_spec(BASE + extra + f"\n[grid]\n{grid}\n")
 
@@ -383,8 +390,15 @@ duration = 1.0
 "controller.coupling.beta" = [75.0, 600.0]
 """
     )
+    import visionsync.experiment.runner as runner
+
+    def never(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("the parent built an experiment")
+
+    with pytest.MonkeyPatch.context() as mp:  # the workers build every model; the parent none
+        mp.setattr(runner, "build_experiment", never)
+        run_sweep(spec, tmp_path / "b", backend="local", workers=2, figures=False)
     a = run_sweep(spec, tmp_path / "a", backend="serial", figures=False)
-    run_sweep(spec, tmp_path / "b", backend="local", workers=2, figures=False)
     assert (tmp_path / "a" / "results.csv").read_text() == (tmp_path / "b" / "results.csv").read_text()
     assert a.counts["diverged"] == 2 and a.counts["ok"] == 6
     ok = [
@@ -408,6 +422,20 @@ def test_a_worker_that_dies_fails_its_case_and_the_sweep_goes_on(tmp_path: Path)
     assert by_delay[0.002]["status"] == "failed"
     assert "worker process died while running this case (exit status 7)" in by_delay[0.002]["message"]
     assert all(by_delay[d]["status"] == "ok" for d in by_delay if d != 0.002)
+
+
+@pytest.mark.slow
+def test_workers_get_mujoco_gl_before_their_first_import(monkeypatch: pytest.MonkeyPatch) -> None:
+    from visionsync.sweep.task import needs_rendering
+
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")  # restored afterwards
+    be = LocalBackend(1, env_task)
+    be.start({"MUJOCO_GL": "egl"})  # what prepare_environment returns for a sweep that renders
+    rows: list[dict[str, Any]] = []
+    be.run([CaseJob("k", to_dict(load_preset("pot_carry_encoder")))], rows.append)
+    # in the worker's environment from its start: set before anything there imported mujoco
+    assert rows[0]["message"].split()[0] == "egl"
+    assert not needs_rendering([load_preset("pot_carry_encoder")])
 
 
 # ------------------------------------------------------------------ Ray
