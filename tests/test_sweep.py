@@ -604,8 +604,7 @@ def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) 
     import time
 
     spec = tmp_path / "s.toml"
-    spec.write_text(BASE + "[set]\nduration = 1.0\n'object.t_f' = 1.0\n[grid]\n"
-                    "'link.delay' = {start = 0.0, stop = 0.029, step = 0.001}\n")
+    spec.write_text(BASE + "[grid]\n'link.delay' = {start = 0.0, stop = 0.039, step = 0.001}\n")
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "visionsync.cli", "sweep", str(spec), "--out", str(out), "--no-figures"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -617,10 +616,10 @@ def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) 
     assert p.returncode == 143, err
     assert "--resume to continue" in err
     done = len(list((out / "cases").glob("*.json")))
-    assert 3 <= done < 30
+    assert 3 <= done < 40
     assert not [f for f in out.rglob("*") if f.name.endswith(".partial")]
     assert len(read_csv(out / "results.csv")) == done  # the table of what finished
     r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert f"({30 - done} run now, {done} done before)" in r.stdout
-    assert len(read_csv(out / "results.csv")) == 30
+    assert f"({40 - done} run now, {done} done before)" in r.stdout
+    assert len(read_csv(out / "results.csv")) == 40
