@@ -53,7 +53,7 @@ def result_metrics(result: RunResult) -> dict[str, float]:
     """Metrics of a result (see :mod:`visionsync.experiment.metrics`)."""
     names = [a.name for a in result.config.arms]
     spaces = {n: result.config.controller.space for n in names}
-    return compute_metrics(result.arrays, names, spaces)
+    return compute_metrics(result.arrays, names, spaces, info=result.info, status=result.status)
 
 
 def write_run(
