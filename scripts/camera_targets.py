@@ -103,6 +103,22 @@ def cases() -> dict[str, ExperimentConfig]:
         ),
         "fused_60hz_33ms": _with(b, mode="fused", cam={"latency": 0.033}, **lumped),
         "fused_60hz_33ms_coupled": _with(b, mode="fused", cam={"latency": 0.033}),
+        "vision_60hz_beta10": _with(
+            b, mode="vision", gains={**SLOW, "beta": (10.0, 10.0), "k_eps": (5.0, 5.0)}, **lumped
+        ),
+        "vision_60hz_beta3": _with(
+            b, mode="vision", gains={**SLOW, "beta": (3.0, 3.0), "k_eps": (1.0, 1.0)}, **lumped
+        ),
+        "velocity_kalman_q0.01": _with(b, mode="vision", gains=SLOW, est={"q": 0.01}, **lumped),
+        "velocity_kalman_q0.1": _with(b, mode="vision", gains=SLOW, est={"q": 0.1}, **lumped),
+        "chatter_saturation_phi0.5": _with(
+            b,
+            mode="vision",
+            est={"velocity": "encoder"},
+            robust={"kind": "saturation", "k": (20.0, 20.0), "phi": (0.5, 0.5)},
+            cam={"pixel_noise": 8.0},
+            **lumped,
+        ),
         "velocity_kalman": _with(b, mode="vision", gains=SLOW, **lumped),
         "velocity_finite_difference": _with(
             b, mode="vision", gains=SLOW, est={"kind": "finite_difference"}, **lumped
@@ -176,6 +192,9 @@ def _run(item: tuple[str, str, ExperimentConfig]) -> tuple[str, str, dict[str, A
                 "max_abs_tracking",
                 "grasp",
                 "frames_lost",
+                "theta_hat",
+                "s_zero",
+                "peak_torque",
             )
         )
     }

@@ -241,13 +241,13 @@ def _cli_config(tmp_path: Path, text: str = SHORT) -> str:
     return str(p)
 
 
-def test_diverging_runs_are_rows_and_exit_3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_diverging_runs_are_rows_and_exit_0(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # 10-bit encoders: the rates by difference jump by 6 rad/s per count, the torque past 60 N m at
     # once; the ideal runs never see the encoders.
     text = SHORT.replace("counts_per_rev = 524288", "counts_per_rev = 1024").replace(
         'model = "planar3"', 'model = "planar3"\ntorque_limit = 60.0')
     out = tmp_path / "cmp"
-    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--quiet", "--workers", "1"]) == 3
+    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--quiet", "--workers", "1"]) == 0
     doc = json.loads((out / "compare.json").read_text())
     for run in RUNS:
         assert doc["status"]["ideal"][run]["status"] == "ok"

@@ -18,6 +18,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="also measure sweep cases per minute on 2 workers against 1 "
                    "(ends with 'speed-up X.XX')")
     p.add_argument("--sweep-cases", type=count(4), default=40, help="cases per pool with --sweep (>= 4)")
+    p.add_argument("--vision", action="store_true",
+                   help="also time a camera-loop run against its frames (render + detect) + the encoder run")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
 
@@ -31,6 +33,10 @@ def run(args: argparse.Namespace) -> int:
         report["reproduce"] = bench_reproduce()
     if args.sweep:
         report["sweep"] = bench_sweep(args.sweep_cases, repeats=1)
+    if args.vision:
+        from visionsync.experiment.vision_bench import bench_vision_loop
+
+        report["vision_loop"] = bench_vision_loop()
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -50,6 +56,14 @@ def run(args: argparse.Namespace) -> int:
             f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
             f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)"
         )
+    if "vision_loop" in report:
+        v = report["vision_loop"]
+        print(f"vision loop (pot carry, side camera 60 Hz, {v['duration_s']:g} s, {v['frames']} frames):")
+        print(f"  vision run                       {v['vision_run_s']:7.2f} s")
+        print(f"  frames x (render + detect)       {v['frames_render_detect_s']:7.2f} s   "
+              f"({v['per_frame_ms']:.1f} ms per frame)")
+        print(f"  encoder run of the same task     {v['encoder_run_s']:7.2f} s")
+        print(f"  ratio                            {v['ratio']:7.2f}   (target <= 1.15)")
     if "sweep" in report:
         s = report["sweep"]
         print(f"sweep ({s['kind']} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} CPUs, "

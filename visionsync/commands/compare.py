@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from visionsync.commands.args import add_force, count, output_target
-from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
+from visionsync.commands.run import config_from_argument
 from visionsync.config import ExperimentConfig
 from visionsync.errors import ConfigError
 from visionsync.experiment.compare import COMPARE_FILES, all_ok, run_compare
@@ -68,7 +68,7 @@ def compare(args: argparse.Namespace) -> int:
     print(res.table)
     print(f"\nwrote {res.path} in {time.perf_counter() - t0:.1f} s")
     if not all_ok(res.document):
-        print("visionsync compare: some runs did not finish; their rows hold what they recorded",
-              file=sys.stderr)
-        return EXIT_DIVERGED
+        # A mode that diverges is a finding of the comparison, not a failure of the command.
+        print("visionsync compare: note: some runs did not finish; their rows hold what they recorded "
+              "and why they stopped", file=sys.stderr)
     return 0
