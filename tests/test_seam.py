@@ -207,7 +207,7 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
         ("estimator", {"kind": "magic"},
          r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference'; got 'magic'$"),
-        ("estimator", {"kind": "kalman"}, r"^estimator.kind 'kalman' filters camera points; feedback 'ideal'"),
+        ("estimator", {"kind": "kalman"}, r"^estimator.kind 'kalman' filters camera points; feedback"),
         ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),
         ("feedback", {"kind": "radar"},
          r"^feedback.kind must be one of 'ideal', 'encoder', 'vision', 'vision_only', 'fused'; got 'radar'$"),
@@ -468,3 +468,14 @@ def test_run_folder_reads_back_by_channel_name(tmp_path: object) -> None:
     # Messages arrive 2 ms after they were sent (= captured, for joint sensors without latency).
     np.testing.assert_allclose(link[:, 0] - link[:, 2], 2e-3, atol=1e-9)
     assert json.loads((out / "metrics.json").read_text())["info"]["link"]["left"]["dropped"] == 0
+
+
+def test_a_recording_that_would_not_fit_in_memory_is_refused_before_the_run() -> None:
+    """Recorder.check_memory: rows x values x 32 B against half the available memory."""
+    cfg = load_preset("task_space")
+    cfg = dc.replace(cfg, duration=1e7, timing=dc.replace(cfg.timing, record_dt=1e-4))
+    exp = build_experiment(cfg)
+    with pytest.raises(ConfigError, match=r"^task_space: recording 1000000000\d\d samples x \d+ values needs "
+                                          r"~\d+\.\d GiB, more than half the \d+\.\d GiB available"):
+        simulate(exp)
+    assert exp.plant.data.time == 0.0  # refused before the first step
