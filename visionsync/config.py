@@ -380,6 +380,11 @@ class LoopCameraConfig(CameraConfig):
         pixel_noise: Gaussian noise added to every pixel, σ in grey levels (0–255 scale).
         exposure: exposure time [s]; > 0 averages ``subframes`` renders over it (motion blur).
         subframes: renders averaged over an exposure (>= 2 when ``exposure`` > 0).
+        sensing: ``"rendered"`` (offscreen render, pixel noise, ArUco pipeline) or ``"fast"``
+            (no rendering: marker corners projected through the camera model with a detector
+            noise and bias fitted on rendered frames, dropout, occlusion by the occluder plate;
+            :class:`~visionsync.sensors.fast_camera.FastCameraSensor`). Exposure blur is not
+            modelled in ``"fast"``.
     """
 
     model: str = "truth"
@@ -391,6 +396,7 @@ class LoopCameraConfig(CameraConfig):
     pixel_noise: float = field(default=0.0, metadata=_meta("σ [grey levels]", nonneg=True))
     exposure: float = field(default=0.0, metadata=_meta("exposure [s]", nonneg=True))
     subframes: int = field(default=4, metadata=_meta("renders per exposure", positive=True))
+    sensing: Literal["rendered", "fast"] = "rendered"
 
     def __post_init__(self) -> None:
         super().__post_init__()

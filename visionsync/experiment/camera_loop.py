@@ -90,12 +90,14 @@ class _Exposure:
 
 def _cameras(exp: Experiment) -> list[Any]:
     from visionsync.sensors.camera import CameraSensor
+    from visionsync.sensors.fast_camera import FastCameraSensor
 
     cfg = exp.config
     out = []
     for i, cam in enumerate(cfg.cameras):
         try:
-            sensor = CameraSensor(cam, exp.view, scene=cfg.scene, seed=cfg.seed)
+            kind = FastCameraSensor if cam.sensing == "fast" else CameraSensor
+            sensor = kind(cam, exp.view, scene=cfg.scene, seed=cfg.seed)
         except BaseException:
             for s in out:
                 s.close()
