@@ -88,13 +88,13 @@ class DetectorModel:
 
 
 #: Fitted on rendered 640x480 frames, no pixel noise, ground-truth model, 60 workspace poses
-#: (``workspace_poses`` seed 1) per camera, Mesa llvmpipe: corners of every detected marker
+#: (random arm poses, seed 1) per camera, Mesa llvmpipe: corners of every detected marker
 #: (>= MIN_MARKER_PX) against the analytic projection; bias = median inward component, sigma =
 #: 2 x robust sigma of the markers' mean corner error (see :func:`fit_detector_model`). Re-fit:
 #:     .venv/bin/python -m visionsync.sensors.fast_camera --poses 60
 DETECTOR_MODELS: dict[tuple[str, str], DetectorModel] = {
-    ("pot_carry_vertical", "side"): DetectorModel(sigma_px=0.0423, bias_px=0.2234),
-    ("pot_carry_vertical", "side_high"): DetectorModel(sigma_px=0.1504, bias_px=0.3376),
+    ("pot_carry_vertical", "side"): DetectorModel(sigma_px=0.0404, bias_px=0.2221),
+    ("pot_carry_vertical", "side_high"): DetectorModel(sigma_px=0.1600, bias_px=0.3376),
 }
 #: For a scene camera not fitted: the mean of the fitted ones.
 DEFAULT_DETECTOR = DetectorModel(
@@ -102,9 +102,9 @@ DEFAULT_DETECTOR = DetectorModel(
     bias_px=float(np.mean([d.bias_px for d in DETECTOR_MODELS.values()])),
 )
 #: Added corner noise per grey level of pixel noise [px / grey level], in quadrature with
-#: sigma_px: fitted on pot_carry_vertical/side with pixel_noise = 8 (same poses: 0.0929 px against
-#: 0.0423 px without; the sub-pixel refinement averages the noise over its window).
-NOISE_GAIN_PX = 0.0103
+#: sigma_px: fitted on pot_carry_vertical/side with pixel_noise = 8 (same poses: 0.0845 px against
+#: 0.0404 px without; the sub-pixel refinement averages the noise over its window).
+NOISE_GAIN_PX = 0.0093
 
 _NAN4 = (math.nan, math.nan, math.nan, math.nan)
 
@@ -403,7 +403,7 @@ def corner_errors(scene: str, camera: str, poses: int = 60, *, pixel_noise: floa
                   seed: int = 1, width: int = 640, height: int = 480
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Detected minus analytic corners of every marker the rendered sensor detects over ``poses``
-    workspace poses (:func:`~visionsync.vision_check.poses.workspace_poses`, seed ``seed``).
+    random arm poses with every marker in view (seed ``seed``; the pot between the grippers).
 
     Returns:
         (errors, inward): both shape (N, 2) [px] and unit: each corner's error and the unit vector
@@ -411,7 +411,6 @@ def corner_errors(scene: str, camera: str, poses: int = 60, *, pixel_noise: floa
     """
     from visionsync.sensors.camera import CameraSensor
     from visionsync.sim.plant import Plant
-    from visionsync.vision_check.poses import set_pose, workspace_poses
 
     arms = MarkerLayout(*(lambda p: (p.model, p.data))(Plant(scene, ()))).arms
     plant = Plant(scene, tuple(arms))
@@ -425,8 +424,20 @@ def corner_errors(scene: str, camera: str, poses: int = 60, *, pixel_noise: floa
         frames: list[tuple[CameraModel, list[MarkerDetection]]] = []
         cam.frame_hook = lambda t, img, model, dets, meas: frames.append((model, dets))
         rng = np.random.default_rng(seed)
-        for k, pose in enumerate(workspace_poses(plant, arms, [cam.truth], layout, rng, poses)):
-            set_pose(plant, pose)
+        k = tries = 0
+        while k < poses and tries < 200 * poses:  # random arm poses with every marker in view
+            tries += 1
+            for arm in arms:
+                q = np.array([rng.uniform(-math.pi, math.pi), rng.uniform(-2.6, 2.6)])
+                plant.set_joint_state(arm, q, np.zeros(2))
+            plant.forward()
+            if plant.has_pot and plant.pot_mocap >= 0 and len(arms) >= 2:
+                plant.place_lumped_pot(arms[0], arms[1])
+                plant.forward()
+            uv = cam.truth.project(np.vstack([mk.corners_world(plant.data) for mk in layout.markers]))
+            if not cam.truth.in_image(uv, margin=10).all():
+                continue
+            k += 1
             view.refresh()
             cam.sample(float(k), view)
             model, dets = frames[-1]
