@@ -319,7 +319,11 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         "ticks": k,
         "link": {e: link.counts(e) for e in link.endpoints},
         "sensors": {
-            s.sensor.name: {"sent": s.line.sent, "dropped": s.line.dropped, "in_flight": s.line.in_flight}
+            s.sensor.name: (
+                {"latency_s": 0.0, "every_sample_delivered": True} if s.line.ideal else
+                {"sent": s.line.sent, "dropped": s.line.dropped, "in_flight": s.line.in_flight,
+                 "latency_s": s.line.model.fixed}
+            ) | ({"sensing": s.sensor.sensing} if hasattr(s.sensor, "sensing") else {})
             for s in exp.sensors if not s.key.count("#")
         },
         "estimators": {

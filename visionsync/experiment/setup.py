@@ -198,7 +198,7 @@ def _joint_sensors(cfg: ExperimentConfig, view: SimView, names: tuple[str, ...])
     period = fb.period or cfg.timing.control_dt
     out = []
     for i, name in enumerate(names):
-        sname = f"{fb.kind}/{name}"
+        sname = f"{'ideal' if fb.kind == 'ideal' else 'encoder'}/{name}"
         sensor: Sensor = (
             IdealSensor(sname, name, view, period, fb.phase, fb.latency)
             if fb.kind == "ideal"

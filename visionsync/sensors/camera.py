@@ -158,6 +158,9 @@ class CameraSensor:
             camera or image size (the message names the file, its size and the camera's).
     """
 
+    #: How the frames are made (named in every result: ``info["sensors"][name]["sensing"]``).
+    sensing = "rendered"
+
     def __init__(
         self,
         cfg: LoopCameraConfig,
