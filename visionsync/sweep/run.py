@@ -110,6 +110,9 @@ def run_sweep(
         progress: a progress bar with ETA on stderr.
         figures: draw ``figures/*.png`` at the end.
         task: the task each case runs (tests swap it).
+
+    The local backend spawns its workers, which import the calling script's main module: a
+    script that calls this needs the ``if __name__ == "__main__":`` guard (as for any spawn pool).
     """
     t0 = time.perf_counter()
     cases, digest = plan(spec)
