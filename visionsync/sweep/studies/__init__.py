@@ -23,6 +23,8 @@ from visionsync.atomic import atomic_write, write_json, write_text
 from visionsync.errors import ConfigError, InputError
 from visionsync.inputs import read_text
 from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.camera_latency import STUDY as CAMERA_LATENCY
+from visionsync.sweep.studies.camera_rate import STUDY as CAMERA_RATE
 from visionsync.sweep.studies.network_delay import STUDY as NETWORK_DELAY
 from visionsync.sweep.studies.packet_loss import STUDY as PACKET_LOSS
 
@@ -42,7 +44,7 @@ DOC_FIGURES = Path("figures") / "studies"
 
 
 #: The built-in studies by name, in ``--list`` order.
-STUDIES: Mapping[str, Study] = {s.name: s for s in (NETWORK_DELAY, PACKET_LOSS)}
+STUDIES: Mapping[str, Study] = {s.name: s for s in (NETWORK_DELAY, PACKET_LOSS, CAMERA_LATENCY, CAMERA_RATE)}
 
 
 def study_names() -> list[str]:

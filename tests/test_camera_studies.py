@@ -1,0 +1,63 @@
+"""The camera studies: specs that validate, quick variants that run and report from their rows."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from visionsync.sweep.run import run_sweep
+from visionsync.sweep.spec import expand
+from visionsync.sweep.studies import STUDIES, get_study
+from visionsync.sweep.studies.analysis import Curve
+from visionsync.sweep.studies.base import StudyReport
+from visionsync.sweep.studies.camera_latency import LATENCIES_MS, VARIANTS, limit, variant_of
+
+NAMES = ["camera_latency", "camera_rate"]
+
+
+def test_camera_study_specs_validate_and_expand() -> None:
+    for name in NAMES:
+        s = get_study(name)
+        assert s.name in STUDIES and s.title and s.summary
+        assert 0 < len(expand(s.spec(True))) <= 16
+    assert len(expand(STUDIES["camera_latency"].spec(False))) == len(VARIANTS) * len(LATENCIES_MS) * 3
+    assert len(expand(STUDIES["camera_rate"].spec(False))) == (10 * 2 + 3) * 2
+    for c in expand(STUDIES["camera_latency"].spec(False)):
+        assert variant_of(c.params) in VARIANTS
+
+
+def test_latency_limit_reads_exceeding_and_stopping() -> None:
+    x = np.array([0.0, 0.01, 0.02, 0.03])
+    nan = np.full(4, np.nan)
+    c = Curve(x, np.array([1e-3, 2e-3, 4e-3, 5e-3]), nan, nan, nan, np.zeros(4, bool))
+    assert limit(c) == {"latency_s": pytest.approx(0.015), "how": "exceeds"}
+    c = Curve(x, np.array([1e-3, 2e-3, np.nan, np.nan]), nan, nan, nan, np.array([False, False, True, True]))
+    assert limit(c) == {"latency_s": 0.02, "how": "stops"}
+    c = Curve(x, np.full(4, 1e-3), nan, nan, nan, np.zeros(4, bool))
+    assert limit(c) == {"latency_s": None, "how": None}
+
+
+def _numbers(text: str) -> set[str]:
+    return set(re.findall(r"\d+\.\d+ mm", text))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_quick_camera_study_writes_its_table_figure_and_paragraph(tmp_path: Path, name: str) -> None:
+    study = STUDIES[name]
+    res = run_sweep(study.spec(True), tmp_path / name, backend="serial", figures=False)
+    assert (tmp_path / name / "results.csv").is_file()
+    rep = study.report(res, tmp_path / name / "figures")
+    assert isinstance(rep, StudyReport) and rep.figures and all(p.is_file() for p in rep.figures)
+    assert all(p.name.startswith(name) for p in rep.figures)
+    json.dumps(rep.findings)  # plain data
+    ok = [r for r in res.ordered_rows() if r["status"] == "ok"]
+    assert ok
+    # a number measured in the quick table appears in the paragraph
+    v = ok[0]["metrics"]["max_abs_sync_error_m"]
+    assert f"{v * 1e3:.2f} mm" in rep.paragraph
+    assert _numbers(rep.paragraph)

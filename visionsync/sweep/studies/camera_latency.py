@@ -1,0 +1,229 @@
+"""Study: synchronization error against the camera's latency, with and without its compensation.
+
+The pot carry closed through the `side` camera (preset ``pot_carry_vision``, 60 Hz) on the lumped
+scene (``pot_carry_vertical``) with the fast sensing mode (``cameras.0.sensing = "fast"``: the
+analytic camera, validated against the rendered pipeline in ``tests/test_fast_camera.py``). The
+camera's latency (capture to arrival) runs over 0–100 ms. Variants:
+
+* ``fused`` — encoders and camera in one filter: the camera's delay is compensated by the encoder
+  kinematics (thesis gains);
+* ``vision, encoder-carried`` — ``estimator.velocity = "encoder"``: the camera position at its
+  capture time, carried to the control time by the encoders (thesis gains);
+* ``vision, Kalman prediction`` — the camera-only Kalman filter predicted to the control time
+  (``estimator.velocity = "filter"``);
+* ``vision, no compensation`` — ``estimator.kind = "finite_difference"``: the newest camera point
+  held as it is (a zero-order hold, no prediction).
+
+No config key switches the encoder carry off, so the camera-only Kalman prediction stands for the
+encoder-carried line without its encoders, and the finite-difference hold for no compensation at
+all. The camera-only lines run with the gains suited to the camera (β = 5, K_ε = 2, from
+``docs/camera_loop.md``): with the thesis's gains they stop within 0.2 s at any latency.
+Measured: the latency at which each line first exceeds 3 mm of max sync error or stops.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from visionsync.plots.run import save_figure
+from visionsync.sweep.run import SweepResult
+from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.studies.analysis import Curve, crossing, curve, first_bad, mm
+from visionsync.sweep.studies.base import Study, StudyReport
+
+__all__ = ["STUDY", "spec", "report", "paragraph", "VARIANTS", "LATENCIES_MS", "THRESHOLD_M"]
+
+METRIC = "max_abs_sync_error_m"
+LAT = "cameras.0.latency"
+FB, VEL, EST = "feedback.kind", "estimator.velocity", "estimator.kind"
+K, B = "controller.coupling.k_eps", "controller.coupling.beta"
+#: The bound the latency is measured against [m].
+THRESHOLD_M = 3e-3
+#: name -> (label, the keys that make it).
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fused": ("fused (encoder-compensated)", {FB: "fused", VEL: "filter", EST: "kalman", K: 10.0, B: 75.0}),
+    "vision_encoder": (
+        "vision, encoder-carried",
+        {FB: "vision", VEL: "encoder", EST: "kalman", K: 10.0, B: 75.0},
+    ),
+    "vision_kalman": (
+        "vision, camera-only Kalman prediction (beta 5, K_eps 2)",
+        {FB: "vision", VEL: "filter", EST: "kalman", K: 2.0, B: 5.0},
+    ),
+    "vision_hold": (
+        "vision, no compensation (finite difference, beta 5, K_eps 2)",
+        {FB: "vision", VEL: "filter", EST: "finite_difference", K: 2.0, B: 5.0},
+    ),
+}
+#: Camera latencies [ms].
+LATENCIES_MS = tuple(range(0, 101, 5))
+SEEDS = 3
+QUICK: dict[str, Any] = {"latencies_ms": (0, 50, 100), "seeds": 1, "duration": 1.0}
+
+
+def spec(quick: bool = False) -> SweepSpec:
+    """The sweep: each variant over the latencies, the fast camera on the lumped scene."""
+    lats = QUICK["latencies_ms"] if quick else LATENCIES_MS
+    fixed: dict[str, Any] = {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast"}
+    if quick:
+        fixed["duration"] = QUICK["duration"]
+    return parse_spec(
+        {
+            "name": "camera_latency" + ("_quick" if quick else ""),
+            "description": "max synchronization error vs camera latency, with and without its compensation",
+            "base": "pot_carry_vision",
+            "seeds": QUICK["seeds"] if quick else SEEDS,
+            "metrics": [METRIC],
+            "set": fixed,
+            "cases": [dict(keys) for _, keys in VARIANTS.values()],
+            "grid": {LAT: [round(d * 1e-3, 6) for d in lats]},
+        },
+        source="study camera_latency",
+    )
+
+
+def variant_of(params: dict[str, Any]) -> str | None:
+    """The variant a row's params belong to."""
+    for name, (_, keys) in VARIANTS.items():
+        if all(_eq(params.get(k), v) for k, v in keys.items()):
+            return name
+    return None
+
+
+def _eq(a: Any, b: Any) -> bool:
+    if isinstance(b, float):
+        vals = a if isinstance(a, (list, tuple)) else [a]
+        return all(isinstance(v, (int, float)) and math.isclose(float(v), b) for v in vals)
+    return bool(a == b)
+
+
+def limit(c: Curve, threshold: float = THRESHOLD_M) -> dict[str, Any]:
+    """Where a line stops holding ``threshold``: the first latency it exceeds it (linear between grid
+    points) or stops; ``how`` says which; None for both when it holds over the whole grid."""
+    stop = first_bad(c)
+    ok = np.where(c.bad, np.nan, c.mean)  # a point with a stopped seed ends the search
+    over = crossing(c.x, ok, np.full(c.x.size, threshold))
+    if over is not None and (stop is None or over <= stop):
+        return {"latency_s": over, "how": "exceeds"}
+    if stop is not None:
+        return {"latency_s": stop, "how": "stops"}
+    return {"latency_s": None, "how": None}
+
+
+def report(result: SweepResult, folder: Path) -> StudyReport:
+    """Figure, findings and the paragraph of the camera-latency study."""
+    rows = result.ordered_rows()
+    folder.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(7.0, 4.4), layout="constrained")
+    ax = fig.subplots()
+    lines: dict[str, dict[str, Any]] = {}
+    for n, (name, (label, _)) in enumerate(VARIANTS.items()):
+        rs = [r for r in rows if variant_of(r["params"]) == name]
+        if not rs:
+            continue
+        c = curve(rs, LAT, METRIC)
+        color = f"C{n}"
+        ok = ~c.bad
+        ax.plot(c.x[ok] * 1e3, c.mean[ok] * 1e3, "o-", ms=3, color=color, label=label)
+        ax.fill_between(c.x[ok] * 1e3, c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=color, alpha=0.2, lw=0)
+        if c.bad.any():
+            ax.plot(
+                c.x[c.bad] * 1e3,
+                np.full(int(c.bad.sum()), 0.97 - 0.03 * n),
+                "x",
+                color=color,
+                transform=ax.get_xaxis_transform(),
+                clip_on=False,
+            )
+        lim = limit(c)
+        lines[name] = {
+            "label": label,
+            "latencies_s": c.x.tolist(),
+            "max_sync_error_m": [None if not math.isfinite(v) else float(v) for v in c.mean],
+            "min_m": [None if not math.isfinite(v) else float(v) for v in c.lo],
+            "max_m": [None if not math.isfinite(v) else float(v) for v in c.hi],
+            "stopped": c.bad.tolist(),
+            "limit_latency_s": lim["latency_s"],
+            "limit_how": lim["how"],
+        }
+    ax.axhline(THRESHOLD_M * 1e3, color="k", ls="--", lw=1.0, label=f"{THRESHOLD_M * 1e3:g} mm")
+    ax.set_yscale("log")
+    ax.set_xlabel("camera latency (capture to arrival) [ms]")
+    ax.set_ylabel("max |sync error| [mm] (mean, band min-max over seeds)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(
+        "pot carry through a 60 Hz camera (fast sensing): sync error vs latency (x: stopped)", fontsize=9
+    )
+    fig_path = save_figure(fig, folder / "camera_latency.png")
+    findings = {
+        "metric": METRIC,
+        "threshold_m": THRESHOLD_M,
+        "seeds": len(result.spec.seeds),
+        "lines": lines,
+        "cases": len(result.cases),
+        "counts": result.counts,
+    }
+    return StudyReport(findings, paragraph(findings), [fig_path])
+
+
+def _at(line: dict[str, Any], lat: float) -> float | None:
+    for x, v, bad in zip(line["latencies_s"], line["max_sync_error_m"], line["stopped"]):
+        if math.isclose(x, lat, abs_tol=1e-9) and v is not None and not bad:
+            return float(v)
+    return None
+
+
+def paragraph(f: dict[str, Any]) -> str:
+    """The study's section text, every number from ``f``."""
+    thr = f"{f['threshold_m'] * 1e3:g} mm"
+    out = []
+    for line in f["lines"].values():
+        xs = line["latencies_s"]
+        if not xs:
+            continue
+        lo, hi = min(xs), max(xs)
+        head = f"**{line['label']}**: {mm(_at(line, lo))} at {lo * 1e3:.0f} ms"
+        if _at(line, hi) is not None:
+            head += f", {mm(_at(line, hi))} at {hi * 1e3:.0f} ms"
+        if line["limit_how"] is None:
+            head += f"; it stays within {thr} up to {hi * 1e3:.0f} ms."
+        elif line["limit_how"] == "exceeds":
+            at = line["limit_latency_s"]
+            head += (
+                f"; it is above {thr} already at {lo * 1e3:.0f} ms"
+                if math.isclose(at, lo)
+                else f"; it exceeds {thr} from {at * 1e3:.1f} ms"
+            )
+            stops = [x for x, bad in zip(xs, line["stopped"]) if bad]
+            head += f", and stops from {min(stops) * 1e3:.0f} ms." if stops else "."
+        else:
+            head += f"; it stops (the run diverges) from {line['limit_latency_s'] * 1e3:.0f} ms."
+        out.append(head)
+    n = f["seeds"]
+    text = (
+        "The pot carry through the 60 Hz `side` camera on the lumped scene, fast sensing mode, "
+        f"max synchronization error (mean over {n} seed{'s' if n != 1 else ''}) against the camera's "
+        f"latency, and the latency at which each line exceeds {thr} or stops:\n\n"
+        + "\n".join(f"- {s}" for s in out)
+        + "\n\nNo config key switches the encoders' latency compensation off, so the camera-only lines "
+        "stand for it: the Kalman prediction to the control time, and the finite-difference hold "
+        "(no prediction at all); they run with the gains suited to the camera (β = 5, K_ε = 2), "
+        "since the thesis's gains stop within 0.2 s through the camera alone at any latency."
+    )
+    return text
+
+
+STUDY = Study(
+    name="camera_latency",
+    title="Synchronization vs camera latency, with and without its compensation",
+    summary="pot carry through the 60 Hz camera (fast sensing): max sync error vs latency 0-100 ms, "
+    "3 seeds; fused and encoder-carried against camera-only prediction and no compensation",
+    spec=spec,
+    report=report,
+)
