@@ -422,8 +422,8 @@ class ExperimentConfig:
     description: str = ""
     scene: str = field(default="single_arm", metadata=_meta("scene name or MJCF path", required=True))
     duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
-    #: Seed of the run's random generator. Ideal and encoder feedback are deterministic, so it
-    #: changes nothing yet; stochastic sensors (camera noise, dropped frames) draw from it.
+    #: Seed of the run: every stochastic part (pixel noise, jitter, losses of the link and of the
+    #: camera frames) draws its own stream from it (:func:`visionsync.delay.component_rng`).
     seed: int = 0
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
