@@ -479,3 +479,17 @@ def test_a_recording_that_would_not_fit_in_memory_is_refused_before_the_run() ->
                                           r"~\d+\.\d GiB, more than half the \d+\.\d GiB available"):
         simulate(exp)
     assert exp.plant.data.time == 0.0  # refused before the first step
+
+
+def test_same_seed_same_run_with_a_jittery_lossy_link() -> None:
+    """Jitter and losses are drawn from the run's seed: same seed, same arrays; another, others."""
+    base = dc.replace(load_preset("dual_arm"), duration=0.1)
+    cfg = dc.replace(base, link=dc.replace(base.link, delay=1e-3, jitter=5e-4, loss=0.2))
+    a, b = run_experiment(cfg), run_experiment(cfg)
+    c = run_experiment(dc.replace(cfg, seed=1))
+    assert a.status == b.status == c.status == "ok"
+    for key in a.arrays:
+        assert np.array_equal(a.arrays[key], b.arrays[key], equal_nan=True), key
+    assert not np.array_equal(a.arrays["left/eps"], c.arrays["left/eps"])
+    lost = a.info["link"]["left"]["dropped"] / a.info["link"]["left"]["sent"]
+    assert abs(lost - 0.2) < 4 * math.sqrt(0.2 * 0.8 / a.info["link"]["left"]["sent"])  # binomial, 4 sigma
