@@ -110,6 +110,8 @@ def cases() -> dict[str, ExperimentConfig]:
             b, mode="vision", gains={**SLOW, "beta": (3.0, 3.0), "k_eps": (1.0, 1.0)}, **lumped
         ),
         "velocity_kalman_q0.01": _with(b, mode="vision", gains=SLOW, est={"q": 0.01}, **lumped),
+        "velocity_kalman_q0.001": _with(b, mode="vision", gains=SLOW, est={"q": 0.001}, **lumped),
+        "velocity_kalman_q0.003": _with(b, mode="vision", gains=SLOW, est={"q": 0.003}, **lumped),
         "velocity_kalman_q0.1": _with(b, mode="vision", gains=SLOW, est={"q": 0.1}, **lumped),
         "chatter_saturation_phi0.5": _with(
             b,
