@@ -594,7 +594,9 @@ def test_ray_address_where_nothing_listens_says_so() -> None:
     with socket.socket() as s:  # a free port on the loopback, closed again: nothing listens there
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    with pytest.raises(BackendError, match=rf"cannot reach the Ray cluster at '127.0.0.1:{port}': .*--backend local"):
+    with pytest.raises(
+        BackendError, match=rf"cannot reach the Ray cluster at '127.0.0.1:{port}': .*--backend local"
+    ):
         RayBackend(2, address=f"127.0.0.1:{port}").start({})
 
 

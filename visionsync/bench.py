@@ -103,7 +103,7 @@ def _bench_jobs(kind: str, cases: int) -> list[Any]:
     return [CaseJob(c.key, to_dict(c.config)) for c in expand(spec)]
 
 
-def bench_sweep(cases: int = 40, repeats: int = 1, workers: tuple[int, ...] = (1, 2),
+def bench_sweep(cases: int = 80, repeats: int = 1, workers: tuple[int, ...] = (1, 2),
                 kind: str = "encoder") -> dict[str, Any]:
     """Cases per minute of :class:`~visionsync.sweep.backends.LocalBackend` for each worker count.
 

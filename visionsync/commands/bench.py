@@ -17,7 +17,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--sweep", action="store_true",
                    help="also measure sweep cases per minute on 2 workers against 1 "
                    "(ends with 'speed-up X.XX')")
-    p.add_argument("--sweep-cases", type=count(4), default=40, help="cases per pool with --sweep (>= 4)")
+    p.add_argument("--sweep-cases", type=count(4), default=80,
+                   help="cases per pool with --sweep (>= 4, default 80)")
     p.add_argument("--vision", action="store_true",
                    help="also time a camera-loop run against its frames (render + detect) + the encoder run")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
