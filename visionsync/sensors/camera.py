@@ -122,7 +122,118 @@ class _Exposure:
     short: int = 0  # frames that got fewer sub-frames than configured (the first frame)
 
 
-class CameraSensor:
+
+def frame_channels(points: Sequence[str]) -> list[tuple[str, tuple[int, ...], str]]:
+    """Layout of a camera's frame-log row: ``camera`` (its index), ``t`` [s]; per point
+    ``<point>/p`` (3,) [m] (NaN when not seen) and ``<point>/sigma`` [m]; ``n_seen``."""
+    out: list[tuple[str, tuple[int, ...], str]] = [("camera", (), "index"), ("t", (), "s")]
+    for p in points:
+        out += [(f"{p}/p", (3,), "m"), (f"{p}/sigma", (), "m")]
+    out.append(("n_seen", (), ""))
+    return out
+
+
+def point_measurements(sensor: str, points: Sequence[str], t: float,
+                       by_point: dict[str, MarkerMeasurement]) -> tuple[PointMeasurement, ...]:
+    """The loop's measurements of one frame, one per tracked point (``p`` None when not seen)."""
+    out = []
+    for p in points:
+        m = by_point[p]
+        if m.seen:
+            x, y, z = m.p_world.tolist()
+            out.append(PointMeasurement(t, sensor, p, (x, y, z), float(m.sigma)))
+        else:
+            out.append(PointMeasurement(t, sensor, p, None, math.inf))
+    return tuple(out)
+
+
+def log_frame(row: list[float], index: int, t: float, meas: tuple[PointMeasurement, ...]) -> None:
+    """Append one frame-log row (:func:`frame_channels`) to ``row``."""
+    row.append(float(index))
+    row.append(t)
+    seen = 0
+    for m in meas:
+        if m.p is None:
+            row.extend(_NAN4)
+        else:
+            row.extend(m.p)
+            row.append(m.sigma)
+            seen += 1
+    row.append(float(seen))
+
+
+
+class LoopCamera:
+    """What every loop camera shares, rendered or analytic: the Sensor protocol's attributes, the
+    scene's markers, the camera models (truth, and the one the pipeline measures with), the
+    tracked points, and the frame log.
+
+    Raises:
+        ConfigError: the camera is not in the scene (the message lists its cameras), or a tracked
+            point has no marker.
+        CalibrationError: the chosen calibration file is missing, malformed, or does not fit.
+    """
+
+    #: How the frames are made (named in every result: ``info["sensors"][name]["sensing"]``).
+    sensing = "rendered"
+
+    def _setup(self, cfg: LoopCameraConfig, view: SimView, seed: int, scene: str | None,
+               points: Sequence[str] | None, layout: MarkerLayout | None, index: int,
+               check_size: Callable[[], None] | None = None) -> Any:
+        """Set the shared attributes; returns the scene's initial kinematics (``MjData`` copy)."""
+        model = view.model
+        name = cfg.name
+        where = f"cameras[{name}]"
+        available = camera_names(model)
+        if name not in available:
+            raise ConfigError(f"{where}: scene {scene or view.scene!r} has no camera {name!r}; its cameras: "
+                              f"{', '.join(available) or 'none'}")
+        if check_size is not None:
+            check_size()
+        self.cfg = cfg
+        self.name = name
+        self.index = int(index)
+        self.period = cfg.period
+        self.phase = cfg.phase
+        self.latency = cfg.latency
+        data0 = view.kinematics_copy()
+        self.layout = layout if layout is not None else MarkerLayout(model, data0)
+        ideal = CameraModel.from_mujoco(model, data0, name, cfg.width, cfg.height)
+        self.truth = replace(ideal, dist=np.asarray(cfg.distortion, dtype=float))
+        self.scene_name = Path(scene).stem if scene else view.scene
+        try:
+            setup = camera_setup(cfg, self.truth, self.scene_name)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+        self.model_source = setup.chosen
+        self.model = setup.models[setup.chosen]
+        self.calibration_file = setup.calibration_file if setup.chosen == "calibrated" else None
+        self.points = list(points) if points is not None else tracked_points(view, self.layout)
+        missing = [p for p in self.points if p not in self.layout.by_point]
+        if missing:
+            raise ConfigError(f"{where}: no marker for tracked point {missing[0]!r}; markers: "
+                              f"{', '.join(self.layout.points)}")
+        self.layout.check_pixel_size(self.truth, data0)
+        self._rng = component_rng(seed, f"camera/{name}")
+        self._seed = seed
+        self.log: list[float] | None = None
+        self.stats = FrameStats()
+        return data0
+
+    def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
+        """Layout of a :attr:`log` row (:func:`frame_channels`)."""
+        return frame_channels(self.points)
+
+    def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
+                      ) -> tuple[PointMeasurement, ...]:
+        return point_measurements(self.name, self.points, t, by_point)
+
+    def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
+        assert self.log is not None
+        log_frame(self.log, self.index, t, meas)
+
+
+class CameraSensor(LoopCamera):
     """One loop camera: the :class:`~visionsync.sensors.joint.Sensor` protocol over a rendered
     camera and the marker pipeline.
 
@@ -158,9 +269,6 @@ class CameraSensor:
             camera or image size (the message names the file, its size and the camera's).
     """
 
-    #: How the frames are made (named in every result: ``info["sensors"][name]["sensing"]``).
-    sensing = "rendered"
-
     def __init__(
         self,
         cfg: LoopCameraConfig,
@@ -175,48 +283,21 @@ class CameraSensor:
         model = view.model
         name = cfg.name
         where = f"cameras[{name}]"
-        available = camera_names(model)
-        if name not in available:
-            raise ConfigError(f"{where}: scene {scene or view.scene!r} has no camera {name!r}; its cameras: "
-                              f"{', '.join(available) or 'none'}")
-        try:
-            check_offscreen_size(model, cfg.width, cfg.height)
-        except RenderError as exc:
-            raise RenderError(f"{where}: {exc}") from None
-        self.cfg = cfg
+
+        def check_size() -> None:
+            try:
+                check_offscreen_size(model, cfg.width, cfg.height)
+            except RenderError as exc:
+                raise RenderError(f"{where}: {exc}") from None
+
+        self._setup(cfg, view, seed, scene, points, layout, index, check_size)
         self._scene_model = model
-        self.name = name
-        self.index = int(index)
-        self.period = cfg.period
-        self.phase = cfg.phase
-        self.latency = cfg.latency
-        data0 = view.kinematics_copy()
-        self.layout = layout if layout is not None else MarkerLayout(model, data0)
-        ideal = CameraModel.from_mujoco(model, data0, name, cfg.width, cfg.height)
-        self.truth = replace(ideal, dist=np.asarray(cfg.distortion, dtype=float))
-        try:
-            setup = camera_setup(cfg, self.truth, Path(scene).stem if scene else view.scene)
-        except CalibrationError as exc:
-            raise CalibrationError(f"{where}: {exc}") from None
-        self.model_source = setup.chosen
-        self.model = setup.models[setup.chosen]
-        self.calibration_file = setup.calibration_file if setup.chosen == "calibrated" else None
-        self.points = list(points) if points is not None else tracked_points(view, self.layout)
-        missing = [p for p in self.points if p not in self.layout.by_point]
-        if missing:
-            raise ConfigError(f"{where}: no marker for tracked point {missing[0]!r}; markers: "
-                              f"{', '.join(self.layout.points)}")
-        self.layout.check_pixel_size(self.truth, data0)
         self._detector = ArucoMarkerDetector(self.layout.dictionary, set(self.layout.by_id))
         self.pipeline = MarkerPipeline(self.layout, self.model, self._detector, pnp=False)
         self._zero, self._sigma = np.zeros(1), np.full(1, float(cfg.pixel_noise))  # randn's mean, std
-        self._rng = component_rng(seed, f"camera/{name}")
-        self._seed = seed
         self._noise = np.empty((cfg.height, cfg.width), np.float32) if cfg.pixel_noise > 0 else None
         self._exposure = _Exposure()
-        self.log: list[float] | None = None
         self.frame_hook: FrameHook | None = None
-        self.stats = FrameStats()
         self._markers_only: FrameRenderer | None = None
         self.renderer: FrameRenderer | None = None
         self.renderer = camera_renderer(
@@ -261,18 +342,6 @@ class CameraSensor:
         rng = component_rng(self._seed, f"camera/{self.name}/startup")
         return self._observe(view.t, view, rng, None)
 
-    def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
-        """Layout of a :attr:`log` row: (name, shape, unit) per channel.
-
-        ``camera`` (:attr:`index`), ``t`` (capture time [s]); per tracked point ``<point>/p``
-        (3,) [m] (world frame, NaN when not seen) and ``<point>/sigma`` [m] (expected 1-sigma
-        per axis, NaN when not seen); ``n_seen`` (points seen in the frame).
-        """
-        out: list[tuple[str, tuple[int, ...], str]] = [("camera", (), "index"), ("t", (), "s")]
-        for p in self.points:
-            out += [(f"{p}/p", (3,), "m"), (f"{p}/sigma", (), "m")]
-        out.append(("n_seen", (), ""))
-        return out
 
     def close(self) -> None:
         """Free the GL contexts; the sensor cannot render afterwards."""
@@ -366,30 +435,4 @@ class CameraSensor:
             st.pipeline_s += time.perf_counter() - t2
         return obs
 
-    def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
-                      ) -> tuple[PointMeasurement, ...]:
-        out = []
-        name = self.name
-        for p in self.points:
-            m = by_point[p]
-            if m.seen:
-                x, y, z = m.p_world.tolist()
-                out.append(PointMeasurement(t, name, p, (x, y, z), float(m.sigma)))
-            else:
-                out.append(PointMeasurement(t, name, p, None, math.inf))
-        return tuple(out)
 
-    def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
-        row = self.log
-        assert row is not None
-        row.append(float(self.index))
-        row.append(t)
-        seen = 0
-        for m in meas:
-            if m.p is None:
-                row.extend(_NAN4)
-            else:
-                row.extend(m.p)
-                row.append(m.sigma)
-                seen += 1
-        row.append(float(seen))

@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -50,17 +50,14 @@ from numpy.typing import NDArray
 
 from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
-from visionsync.errors import CalibrationError, ConfigError
-from visionsync.geometry.camera import CameraModel, camera_names
+from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import Rectifier
 from visionsync.measurements import PointMeasurement
 from visionsync.perception.detect import MarkerDetection, diagonal_centre
 from visionsync.perception.markers import MIN_MARKER_PX, MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
-from visionsync.perception.pose import PointMeasurement as MarkerMeasurement
 from visionsync.perception.pose import measure_markers
-from visionsync.sensors.camera import FrameStats, tracked_points
-from visionsync.sensors.camera_setup import camera_setup
+from visionsync.sensors.camera import LoopCamera
 from visionsync.sim.view import SimView
 
 __all__ = ["DetectorModel", "DETECTOR_MODELS", "DEFAULT_DETECTOR", "NOISE_GAIN_PX", "MIN_COS",
@@ -106,7 +103,6 @@ DEFAULT_DETECTOR = DetectorModel(
 #: 0.0404 px without; the sub-pixel refinement averages the noise over its window).
 NOISE_GAIN_PX = 0.0093
 
-_NAN4 = (math.nan, math.nan, math.nan, math.nan)
 
 
 def detector_model(scene: str, camera: str) -> DetectorModel:
@@ -172,7 +168,7 @@ def _blocked(origin: NDArray[np.float64], targets: NDArray[np.float64],
     return (t_in <= t_out) & (t_out > 0.0) & (t_in < 1.0 - 1e-9)
 
 
-class FastCameraSensor:
+class FastCameraSensor(LoopCamera):
     """One loop camera without rendering (see the module): the
     :class:`~visionsync.sensors.joint.Sensor` protocol and the public surface of
     :class:`~visionsync.sensors.camera.CameraSensor`.
@@ -218,35 +214,8 @@ class FastCameraSensor:
     ) -> None:
         model = view.model
         name = cfg.name
-        where = f"cameras[{name}]"
-        available = camera_names(model)
-        if name not in available:
-            raise ConfigError(f"{where}: scene {scene or view.scene!r} has no camera {name!r}; its cameras: "
-                              f"{', '.join(available) or 'none'}")
-        self.cfg = cfg
-        self.name = name
-        self.index = int(index)
-        self.period = cfg.period
-        self.phase = cfg.phase
-        self.latency = cfg.latency
-        data0 = view.kinematics_copy()
-        self.layout = layout if layout is not None else MarkerLayout(model, data0)
-        ideal = CameraModel.from_mujoco(model, data0, name, cfg.width, cfg.height)
-        self.truth = replace(ideal, dist=np.asarray(cfg.distortion, dtype=float))
-        scene_name = Path(scene).stem if scene else view.scene
-        try:
-            setup = camera_setup(cfg, self.truth, scene_name)
-        except CalibrationError as exc:
-            raise CalibrationError(f"{where}: {exc}") from None
-        self.model_source = setup.chosen
-        self.model = setup.models[setup.chosen]
-        self.calibration_file = setup.calibration_file if setup.chosen == "calibrated" else None
-        self.points = list(points) if points is not None else tracked_points(view, self.layout)
-        missing = [p for p in self.points if p not in self.layout.by_point]
-        if missing:
-            raise ConfigError(f"{where}: no marker for tracked point {missing[0]!r}; markers: "
-                              f"{', '.join(self.layout.points)}")
-        self.layout.check_pixel_size(self.truth, data0)
+        self._setup(cfg, view, seed, scene, points, layout, index)
+        scene_name = self.scene_name
         self._rect = None if not np.any(self.model.dist) else Rectifier(self.model)
         self.pinhole = self.model if self._rect is None else self._rect.pinhole
         self.detector = detector if detector is not None else detector_model(scene_name, name)
@@ -255,12 +224,8 @@ class FastCameraSensor:
         self._index = {mk.point: i for i, mk in enumerate(self.layout.markers)}
         self._tracked = np.array([self._index[p] for p in self.points], dtype=int)
         self._all = np.arange(len(self.layout.markers))
-        self._rng = component_rng(seed, f"camera/{name}")
-        self._seed = seed
         self._image = np.zeros((0, 0), np.uint8)
-        self.log: list[float] | None = None
         self.frame_hook: Any = None
-        self.stats = FrameStats()
         self.dropped: dict[str, int] = {"edge": 0, "angle": 0, "size": 0, "occluded": 0}
 
     # ----------------------------------------------------------------- the Sensor protocol
@@ -296,14 +261,6 @@ class FastCameraSensor:
         meas = measure_markers(self.layout, self.pinhole, dets, view.t, pnp=False)
         return FrameObservation(self._image, self.pinhole, dets, meas)
 
-    def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
-        """Layout of a :attr:`log` row, as :meth:`CameraSensor.frame_channels
-        <visionsync.sensors.camera.CameraSensor.frame_channels>`."""
-        out: list[tuple[str, tuple[int, ...], str]] = [("camera", (), "index"), ("t", (), "s")]
-        for p in self.points:
-            out += [(f"{p}/p", (3,), "m"), (f"{p}/sigma", (), "m")]
-        out.append(("n_seen", (), ""))
-        return out
 
     def describe(self) -> dict[str, Any]:
         """The mode and its model, for a result's metadata: ``sensing``, ``camera``,
@@ -369,33 +326,7 @@ class FastCameraSensor:
             out.append(MarkerDetection(markers[i].marker_id, c, diagonal_centre(c), side))
         return out
 
-    def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
-                      ) -> tuple[PointMeasurement, ...]:
-        out = []
-        name = self.name
-        for p in self.points:
-            m = by_point[p]
-            if m.seen:
-                x, y, z = m.p_world.tolist()
-                out.append(PointMeasurement(t, name, p, (x, y, z), float(m.sigma)))
-            else:
-                out.append(PointMeasurement(t, name, p, None, math.inf))
-        return tuple(out)
 
-    def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
-        row = self.log
-        assert row is not None
-        row.append(float(self.index))
-        row.append(t)
-        seen = 0
-        for m in meas:
-            if m.p is None:
-                row.extend(_NAN4)
-            else:
-                row.extend(m.p)
-                row.append(m.sigma)
-                seen += 1
-        row.append(float(seen))
 
 
 # --------------------------------------------------------------------- fitting on rendered frames
