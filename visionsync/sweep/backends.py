@@ -147,8 +147,9 @@ class LocalBackend(Backend):
         limit = self.workers * self.window
         while queue or inflight:
             while queue and len(inflight) < limit:
-                job = queue.popleft()
-                inflight[pool.submit(self.task, job)] = job
+                job = queue[0]
+                inflight[pool.submit(self.task, job)] = job  # a broken pool raises here: job stays queued
+                queue.popleft()
             done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             for f in done:
                 row = f.result()  # BrokenProcessPool propagates: run() sorts the in-flight jobs
