@@ -201,8 +201,10 @@ class EstimatorConfig:
     sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
     window: float = field(default=0.5, metadata=_meta("history for late measurements [s]", positive=True))
     max_coast: float = field(default=0.25, metadata=_meta("coasting before lost [s]", positive=True))
-    gate: float = field(default=0.9999, metadata=_meta("chi-square gate probability; 1: none", probability=True,
-                                                       positive=True))
+    gate: float = field(
+        default=0.9999,
+        metadata=_meta("chi-square gate probability; 1: none", probability=True, positive=True),
+    )
     fallback: Literal["encoder", "hold", "stop"] = "encoder"
     cutoff_hz: float = field(default=5.0, metadata=_meta("baseline low-pass [Hz]", positive=True))
     q_bias: float = field(default=1e-10, metadata=_meta("fused: bias random walk [m²/s]", positive=True))
@@ -401,7 +403,9 @@ class LoopCameraConfig(CameraConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.exposure > 0 and self.subframes < 2:
-            raise ConfigError(f"cameras[{self.name}].subframes must be >= 2 with an exposure, got {self.subframes}")
+            raise ConfigError(
+                f"cameras[{self.name}].subframes must be >= 2 with an exposure, got {self.subframes}"
+            )
         if self.exposure >= 1.0 / self.rate:
             raise ConfigError(
                 f"cameras[{self.name}].exposure = {self.exposure:g} s must be shorter than the frame "

@@ -135,8 +135,8 @@ def sweep(args: argparse.Namespace) -> int:
                 + " --out DIR --docs "
                 + shlex.quote(str(args.docs))
             )
-            counts = ", ".join(f"{n} {s}" for s, n in res.counts.items() if n)
-            note = f"{len(res.cases)} cases ({counts})" + (
+            tally = ", ".join(f"{n} {s}" for s, n in res.counts.items() if n)
+            note = f"{len(res.cases)} cases ({tally})" + (
                 f", {res.wall_s:.0f} s on the {res.backend} backend with {res.workers} workers."
                 if res.ran == len(res.cases)
                 else "."

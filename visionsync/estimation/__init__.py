@@ -5,7 +5,8 @@ controller acts on (pass-through of joint sensors; Kalman filters for late, miss
 from visionsync.estimation.arm import BasePose, CameraArmEstimator, joints_from_points
 from visionsync.estimation.base import Estimator, PassThrough
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
-from visionsync.estimation.kalman import Counters, FusedKalman, PointEstimate, PointFilter, PointKalman
+from visionsync.estimation.fused import FusedKalman
+from visionsync.estimation.kalman import Counters, PointEstimate, PointFilter, PointKalman
 
 __all__ = [
     "Estimator",

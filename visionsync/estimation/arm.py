@@ -4,7 +4,7 @@ A camera point (``f"{arm}/ee"``, ``f"{arm}/elbow"``) arrives in the world frame;
 the arm's *believed* base frame, x_base = (R_world_base^T (p_world - p_world_base))[:2], filtered by
 a point filter (:class:`~visionsync.estimation.kalman.PointKalman`, the baseline
 :class:`~visionsync.estimation.baseline.FiniteDifferenceLowPass`, or, fused with the encoders,
-:class:`~visionsync.estimation.kalman.FusedKalman`) and predicted to the control time.
+:class:`~visionsync.estimation.fused.FusedKalman`) and predicted to the control time.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from visionsync.dynamics.arm import PlanarKinematics, fk
 from visionsync.errors import ConfigError
 from visionsync.estimation.base import EstimatorLost
-from visionsync.estimation.kalman import Counters, FusedKalman, PointFilter, _choice
+from visionsync.estimation.fused import FusedKalman
+from visionsync.estimation.kalman import Counters, PointFilter, _choice
 from visionsync.measurements import ArmState, JointMeasurement, Measurement, PointMeasurement
 
 __all__ = ["BasePose", "CameraArmEstimator", "joints_from_points", "MODES", "FALLBACKS"]
@@ -118,7 +119,7 @@ class CameraArmEstimator:
       end-effector point filter (``f"{arm}/ee"``) in the believed base frame.
     * ``"vision_only"``: also q, q' from the elbow and end-effector filters
       (:func:`joints_from_points`); no encoders.
-    * ``"fused"``: a :class:`~visionsync.estimation.kalman.FusedKalman` of [x, v, b] fed the encoder
+    * ``"fused"``: a :class:`~visionsync.estimation.fused.FusedKalman` of [x, v, b] fed the encoder
       kinematics FK(q_enc) (every JointMeasurement) and the camera; x = estimated x and
       x' = estimated v, both in the believed base frame at the control time (J q'_enc would be the
       encoders' frame and needs encoder rates; the filter's v is fed by FK(q_enc) at the encoder

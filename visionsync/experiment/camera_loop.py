@@ -28,7 +28,8 @@ from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offse
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.estimation.arm import BasePose, CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
-from visionsync.estimation.kalman import FusedKalman, PointFilter, PointKalman
+from visionsync.estimation.fused import FusedKalman
+from visionsync.estimation.kalman import PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
@@ -85,7 +86,8 @@ class _Exposure:
         self.period, self.phase, self.latency = camera.period, camera.phase, 0.0
 
     def sample(self, t: float, view: Any) -> Sequence[Measurement]:
-        return self.camera.expose(t, view)  # type: ignore[no-any-return]
+        out: Sequence[Measurement] = self.camera.expose(t, view)
+        return out
 
 
 def _cameras(exp: Experiment) -> list[Any]:
@@ -93,7 +95,7 @@ def _cameras(exp: Experiment) -> list[Any]:
     from visionsync.sensors.fast_camera import FastCameraSensor
 
     cfg = exp.config
-    out = []
+    out: list[Any] = []
     for i, cam in enumerate(cfg.cameras):
         try:
             kind = FastCameraSensor if cam.sensing == "fast" else CameraSensor

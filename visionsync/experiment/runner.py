@@ -327,7 +327,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
             for s in exp.sensors if not s.key.count("#")
         },
         "estimators": {
-            a.config.name: {p: c._asdict() for p, c in a.estimator.counters.items()}  # type: ignore[attr-defined]
+            a.config.name: {p: c._asdict() for p, c in a.estimator.counters.items()}
             for a in arms if hasattr(a.estimator, "counters")
         },
     }

@@ -157,14 +157,14 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
         SceneError, TrajectoryError, ConfigError: with a one-line message.
     """
     plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
-    arms = []
-    for a in cfg.arms:
-        h = plant.arms[a.name]
-        believed = hand_measured_base(h, a)
+    arms: list[ArmSetup] = []
+    for arm_cfg in cfg.arms:
+        h = plant.arms[arm_cfg.name]
+        believed = hand_measured_base(h, arm_cfg)
         # The arm is placed on its path's start as the task defines it (the true base); its
         # controller plans from the base it believes.
-        q0 = None if believed == h.base_in_task else _arm(a, cfg, h, h.base_in_task).q0
-        arms.append(_arm(a, cfg, h, believed, q0=q0))
+        q0 = None if believed == h.base_in_task else _arm(arm_cfg, cfg, h, h.base_in_task).q0
+        arms.append(_arm(arm_cfg, cfg, h, believed, q0=q0))
     for a in arms:
         plant.set_joint_state(a.config.name, a.q0, a.q_dot0)
     path = object_trajectory(cfg)

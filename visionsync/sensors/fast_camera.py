@@ -42,7 +42,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import mujoco
 import numpy as np
@@ -299,7 +299,8 @@ class FastCameraSensor(LoopCamera):
         blocked = np.zeros(n, dtype=bool)
         if state.box is not None:
             targets = np.concatenate([state.centres[which][:, None, :], corners], axis=1)
-            blocked = _blocked(cam.p_world_cam, targets.reshape(-1, 3), state.box).reshape(n, 5).any(axis=1)
+            hit = _blocked(cam.p_world_cam, targets.reshape(-1, 3), state.box)
+            blocked = cast(NDArray[np.bool_], np.asarray(hit, dtype=bool).reshape(n, 5).any(axis=1))
         canvas = self.pinhole
         out = []
         markers = self.layout.markers
