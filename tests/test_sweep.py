@@ -420,7 +420,11 @@ def test_a_worker_that_dies_fails_its_case_and_the_sweep_goes_on(tmp_path: Path)
     by_delay = {r["params"]["link.delay"]: r for r in res.ordered_rows()}
     assert len(by_delay) == 6
     assert by_delay[0.002]["status"] == "failed"
-    assert "worker process died while running this case (exit status 7)" in by_delay[0.002]["message"]
+    message = by_delay[0.002]["message"]
+    assert "worker process died while running this case" in message
+    # The exit status is named when the dead process could still be polled (under heavy load the
+    # pool may have reaped it first); when named, it is the one the task exited with.
+    assert "exit status" not in message or "(exit status 7)" in message, message
     assert all(by_delay[d]["status"] == "ok" for d in by_delay if d != 0.002)
 
 
