@@ -117,7 +117,7 @@ def _line(cfg: ExperimentConfig, cam: LoopCameraConfig) -> DelayLine[Measurement
 
 def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
     """Add the cameras, base poses and estimators of a camera mode to ``exp`` (see the module)."""
-    from visionsync.sensors.camera import check_initial_visibility, vision_base_poses
+    from visionsync.sensors.camera import check_initial_visibility, startup_observations, vision_base_poses
 
     cfg, plant = exp.config, exp.plant
     mode = cfg.feedback.kind
@@ -127,13 +127,15 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         names = [a.config.name for a in exp.arms]
         points = ("base", "elbow", "ee") if mode != "fused" else ("ee",)
         needed = [f"{n}/{p}" for n in names for p in points]
-        check_initial_visibility(cameras, exp.view, needed)
+        # One start-up frame per camera serves the visibility check, the bases and the estimators.
+        startup = startup_observations(cameras, exp.view)
+        check_initial_visibility(cameras, exp.view, needed, observations=startup)
         if mode == "fused":
             bases = {a.config.name: world_pose(plant, a.base_in_task) for a in exp.arms}
         else:
             q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
             kin = {a.config.name: (a.kinematics.l1, a.kinematics.l2) for a in exp.arms}
-            bases = vision_base_poses(cameras, exp.view, names, q0, kin)
+            bases = vision_base_poses(cameras, exp.view, names, q0, kin, observations=startup)
             for i, a in enumerate(exp.arms):  # re-plan each path from the measured base
                 believed = task_pose(plant, bases[a.config.name])
                 exp.arms[i] = rewire_arm(a.config, cfg, a.handle, believed, q0=a.q0)
@@ -147,7 +149,7 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
                 fallback=cfg.estimator.fallback, kinematics=a.kinematics,
                 velocity=cfg.estimator.velocity if mode == "vision" else "filter",
             )
-        _seed_with_startup_frames(cameras, exp)
+        _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))
         for cam_cfg, cam in zip(cfg.cameras, cameras):
             key = f"cameras[{cam_cfg.name}]"
@@ -164,12 +166,13 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         raise
 
 
-def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment) -> None:
+def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment,
+                              startup: dict[str, Any]) -> None:
     """Feed every estimator the cameras' start-up frame (captured at t = 0 before the run starts,
     as a cell looks at its arms before moving them): the loop starts with its points known."""
     t0 = exp.plant.data.time
     for cam in cameras:
-        obs = cam.snapshot(exp.view)
+        obs = startup[cam.name]
         for point in cam.points:
             m = obs.measurements.get(point)
             if m is None:

@@ -186,11 +186,6 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     post, latest = link.post, link.latest
     sched = exp.schedule
     c_steps = sched.control_steps
-    # Sensors: (period, phase) in physics steps, sample, delay line, receiving estimators.
-    sensors = [
-        (*sched.sensors[s.key], s.sensor.sample, s.line, [ests[i] for i in s.arms], s.line.ideal)
-        for s in exp.sensors
-    ]
     # The hot path's view of the sensors: bound methods, split by whether a latency applies.
     direct = [(*sched.sensors[s.key], s.sensor.sample, tuple(ests[i].update for i in s.arms))
               for s in exp.sensors if s.line.ideal]
@@ -221,15 +216,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 ran: list[int] = []
                 states = [None] * n_arms
             else:
-                for period, phase, sample_fn, updates in direct:  # sensors without latency
-                    if n >= phase and not (n - phase) % period:
-                        for meas in sample_fn(t, view):
-                            for update in updates:
-                                update(meas)
-                for period, phase, sample_fn, send in delayed:  # sensors with latency
-                    if n >= phase and not (n - phase) % period:
-                        for meas in sample_fn(t, view):
-                            send(meas, t)
+                _sample_due(direct, delayed, n, t, view)
                 for deliver, updates in arrivals:
                     for meas in deliver(t):
                         for update in updates:
@@ -282,7 +269,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
             if aligned:
                 step(m, d, c_steps)
             else:
-                _advance(m, d, sched, n, n + c_steps, sensors, view)
+                _advance(m, d, sched, n, n + c_steps, direct, delayed, view)
             if bar is not None and k % chunk == 0:
                 bar.update(chunk)
     except EstimatorLost as exc:  # a lost point with fallback 'stop': a clean stop, not a divergence
@@ -334,20 +321,23 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     return RunResult(cfg, arrays, status, message, info, recorder.table())
 
 
-def _sample_due(sensors: list[Any], n: int, t: float, view: Any) -> None:
-    """Sample every sensor whose tick is physics step ``n``; pass or post what it measured."""
-    for period, phase, sample_fn, line, receivers, ideal in sensors:
-        if n < phase or (n - phase) % period:
-            continue
-        for meas in sample_fn(t, view):
-            if ideal:  # no latency: the estimator has it at once
-                for est in receivers:
-                    est.update(meas)
-            else:
-                line.post(meas, t)
+def _sample_due(direct: list[Any], delayed: list[Any], n: int, t: float, view: Any) -> None:
+    """Sample every sensor whose tick is physics step ``n``: a sensor without latency hands its
+    measurements to its estimators at once, one with latency posts them into its delay line."""
+    for period, phase, sample_fn, updates in direct:
+        if n >= phase and not (n - phase) % period:
+            for meas in sample_fn(t, view):
+                for update in updates:
+                    update(meas)
+    for period, phase, sample_fn, send in delayed:
+        if n >= phase and not (n - phase) % period:
+            for meas in sample_fn(t, view):
+                send(meas, t)
 
 
-def _advance(m: Any, d: Any, sched: Any, n: int, end: int, sensors: list[Any], view: Any) -> None:
+def _advance(
+    m: Any, d: Any, sched: Any, n: int, end: int, direct: list[Any], delayed: list[Any], view: Any
+) -> None:
     """Physics from step ``n`` to ``end``, sampling the sensors whose ticks fall in between."""
     while True:
         nxt = min(sched.next_event(n), end)
@@ -356,7 +346,7 @@ def _advance(m: Any, d: Any, sched: Any, n: int, end: int, sensors: list[Any], v
         if n >= end:
             return
         view.refresh()
-        _sample_due(sensors, n, d.time, view)
+        _sample_due(direct, delayed, n, d.time, view)
 
 
 def _failure_row(
