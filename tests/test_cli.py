@@ -16,24 +16,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from task_texts import SHORT_TASK
+
 from visionsync.cli import main
 from visionsync.config import load_config, loads_config
 from visionsync.presets import load_preset, preset_names, preset_text
-
-SHORT_TASK = """
-name = "short"
-scene = "single_arm"
-duration = 0.2
-
-[[arms]]
-name = "arm"
-
-[arms.trajectory]
-kind = "cubic"
-start = [0.594, 0.078]
-end = [0.246, 0.472]
-t_f = 10.0
-"""
 
 
 def _write(tmp_path: Path, text: str, name: str = "cfg.toml") -> Path:

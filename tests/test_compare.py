@@ -260,13 +260,20 @@ def test_diverging_runs_are_rows_and_exit_0(tmp_path: Path, capsys: pytest.Captu
     assert "encoder sync: diverged: stopped at t = " in (out / "compare.md").read_text()
 
 
-def test_existing_output_is_refused_before_any_run(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    def no_runs(*args: object, **kwargs: object) -> None:
+@pytest.fixture()
+def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Any run the command would start fails the test: refusals come before the work."""
+
+    def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("a run started")
 
-    monkeypatch.setattr(cmp, "run_configs", no_runs)
+    monkeypatch.setattr(cmp, "run_configs", refuse)
+
+
+@pytest.mark.usefixtures("no_runs")
+def test_existing_output_is_refused_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "cmp"
     out.mkdir()
     (out / "precious.txt").write_text("keep me")
@@ -285,13 +292,10 @@ def test_camera_without_video_is_refused(tmp_path: Path, capsys: pytest.CaptureF
     assert not out.exists()
 
 
+@pytest.mark.usefixtures("no_runs")
 def test_an_unknown_video_camera_is_refused_before_any_run(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    def no_runs(*args: object, **kwargs: object) -> None:
-        raise AssertionError("a run started")
-
-    monkeypatch.setattr(cmp, "run_configs", no_runs)
     out = tmp_path / "cmp"
     assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--video", "--camera", "nope"]) == 2
     assert re.search(r"unknown camera 'nope'.*available.*side", capsys.readouterr().err)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from task_texts import SHORT_TASK
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_text
 from visionsync.calibration.files import (
@@ -36,21 +37,6 @@ from visionsync.errors import ConfigError, OutputError, OutputExistsError
 from visionsync.geometry.camera import CameraModel
 from visionsync.presets import preset_text
 from visionsync.signals import Terminated, deferred, handle_signals
-
-SHORT_TASK = """
-name = "short"
-scene = "single_arm"
-duration = 0.2
-
-[[arms]]
-name = "arm"
-
-[arms.trajectory]
-kind = "cubic"
-start = [0.594, 0.078]
-end = [0.246, 0.472]
-t_f = 10.0
-"""
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "calibration" / "pot_carry_overhead.yaml"

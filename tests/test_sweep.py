@@ -375,11 +375,9 @@ duration = 0.5
     assert rows[2]["metrics"] == {} and rows[2]["message"]
 
 
-@pytest.mark.slow
-def test_local_pool_gives_the_serial_table_row_for_row(tmp_path: Path) -> None:
-    spec = loads_spec(
-        BASE
-        + """
+#: Eight cases (2 delays x 2 betas x 2 seeds, lossy link) that two backends must tabulate alike;
+#: beta = 600 diverges at 20 ms.
+POOL_CASES = """
 seeds = 2
 [set]
 duration = 1.0
@@ -389,7 +387,11 @@ duration = 1.0
 "link.delay" = [0.0, 0.02]
 "controller.coupling.beta" = [75.0, 600.0]
 """
-    )
+
+
+@pytest.mark.slow
+def test_local_pool_gives_the_serial_table_row_for_row(tmp_path: Path) -> None:
+    spec = loads_spec(BASE + POOL_CASES)
     import visionsync.experiment.runner as runner
 
     def never(*args: Any, **kwargs: Any) -> Any:
@@ -470,19 +472,7 @@ def test_ray_missing_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> Non
 @pytest.mark.filterwarnings("ignore::ResourceWarning")
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_ray_local_instance_gives_the_same_table_row_for_row(tmp_path: Path) -> None:
-    spec = loads_spec(
-        BASE
-        + """
-seeds = 2
-[set]
-duration = 1.0
-"object.t_f" = 1.0
-"link.loss" = 0.3
-[grid]
-"link.delay" = [0.0, 0.02]
-"controller.coupling.beta" = [75.0, 600.0]
-"""
-    )
+    spec = loads_spec(BASE + POOL_CASES)
     run_sweep(spec, tmp_path / "local", backend="local", workers=2, figures=False)
     res = run_sweep(spec, tmp_path / "ray", backend="ray", workers=2, figures=False)
     assert res.backend == "ray"

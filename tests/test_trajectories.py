@@ -292,5 +292,7 @@ def test_a_singularity_between_two_samples_is_found(
 def test_a_path_that_stays_clear_between_samples_passes() -> None:
     """The same periodic path, its peaks 1 mm short of full stretch: |sin q2| >= 0.0605 > 0.05."""
     kin = PlanarKinematics(TABLE_3_1.l1, TABLE_3_1.l2)
-    check_task_trajectory(_between_samples(2.199, 1.0), kin, arm="a", elbow="up", duration=2.0,
-                          min_abs_sin_q2=0.05)
+    path = _between_samples(2.199, 1.0)
+    sign = check_task_trajectory(path, kin, arm="a", elbow="up", duration=2.0, min_abs_sin_q2=0.05)
+    assert sign in (-1.0, 1.0)  # it returns the elbow branch instead of raising
+    assert _sampled_min_abs_sin_q2(path, kin, n=20001) >= 0.0605  # clear of the margin, finely sampled
