@@ -41,6 +41,7 @@ COMMAND_MODULES = (
     "visionsync.commands.run",
     "visionsync.commands.compare",
     "visionsync.commands.sweep",
+    "visionsync.commands.tune",
     "visionsync.commands.reproduce",
     "visionsync.commands.presets",
     "visionsync.commands.scenes",
