@@ -102,6 +102,11 @@ def test_infeasible_candidates_are_penalised_and_never_chosen() -> None:
     assert (obj, stable) == (math.inf, True) and "peak torque 100.5 N m > 100 N m" in why
     obj, stable, why = judge(_run([("ok", 1e-3, 50.0), ("ok", 2e-3, 100.0)]), 100.0)
     assert (obj, stable, why) == (2e-3, True, "")  # the worst seed; the bound itself is allowed
+    runs = _run([("ok", 1e-3, 50.0)])
+    runs[0]["metrics"]["max_abs_object_error_m"] = 0.021
+    assert judge(runs, 100.0, object_max=0.03) == (1e-3, True, "")
+    obj, stable, why = judge(runs, 100.0, object_max=0.02)
+    assert (obj, stable) == (math.inf, True) and why == "seed 0: pot error 21 mm > 20 mm"
     # best_of: the least objective among the feasible, whatever the infeasible ones measured
     from visionsync.sweep.tune import Evaluation
 
@@ -197,6 +202,7 @@ def test_a_real_tune_is_never_worse_than_the_thesis_and_repeats_bit_for_bit() ->
     text = tune_table(res)
     assert "margin to instability [ms]" in text and f"{res.best.objective * 1e3:.3f}" in text
     assert "| max sync error [mm] |" in tune_markdown(res)
+    assert f"{res.best.object_error * 1e3:.3f}" in text  # the pot's error, reported beside
 
 
 # --- the command line ---------------------------------------------------------------------------
@@ -223,6 +229,8 @@ def _one_error(capsys: pytest.CaptureFixture[str]) -> str:
     (["--noise", "-1"], "argument --noise: must be a number in 0..inf grey levels, got -1"),
     (["--delay", "inf"], "argument --delay: must be a number in 0..inf s, got inf"),
     (["--torque-max", "0"], "argument --torque-max: must be a number > 0 N m, got 0"),
+    (["--object-max", "0"], "argument --object-max: must be a number > 0 m, got 0"),
+    (["--box", "1"], "argument --box: must be a number > 1, got 1"),
     (["--budget", "0"], "argument --budget: must be an integer >= 1, got 0"),
     (["--seeds", "0"], "argument --seeds: must be an integer >= 1, got 0"),
     (["--workers", "0"], "argument --workers: must be an integer >= 1, got 0"),

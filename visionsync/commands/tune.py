@@ -6,17 +6,20 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from visionsync.commands.args import add_force, count, number, output_target, seed
 from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
 from visionsync.sweep.tune import (
+    BOX_FACTOR,
     DEFAULT_PRESET,
     DEFAULT_TORQUE_MAX,
     MARGIN_FACTOR,
     MARGIN_RESOLUTION_S,
     MARGIN_TOP_S,
     Conditions,
+    SearchSpace,
     base_latency,
     default_base,
     run_tune,
@@ -31,8 +34,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "tune",
         help="search the gains (Λ, K_d, K_ε, β) of least max sync error at a stated latency, "
         "subject to stability and a torque bound; tuned beside the thesis's, with the latency margin",
-        description="Searches Λ, K_d, K_ε, β (both arms alike) in log space, each within 1/10–10× the "
-        "thesis's (Λ 1–100 1/s, K_d 8–800 N m s, K_ε 1–100 N/m, β 7.5–750 1/s): the thesis's gains, a "
+        description="Searches Λ, K_d, K_ε, β (both arms alike) in log space, each within 1/F–F× the "
+        "thesis's (--box F, default 10: Λ 1–100 1/s, K_d 8–800 N m s, K_ε 1–100 N/m, β 7.5–750 1/s): "
+        "the thesis's gains (Λ 10, K_d 80, K_ε 10, β 75), a "
         "seeded Sobol' screen of half the budget, then a compass search. Objective: the worst "
         "max_abs_sync_error_m over the seeds; a candidate whose run does not finish ok, or whose peak "
         f"torque exceeds --torque-max, is never chosen. Margin: the largest latency (bisected over 0 to "
@@ -55,8 +59,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="the loop cameras' pixel_noise [grey levels] (default: the base's)")
     p.add_argument("--delay", type=number(0.0, unit=" s"), metavar="D",
                    help="the link's one-way delay between the controllers [s] (default: the base's)")
-    p.add_argument("--torque-max", type=_positive, default=DEFAULT_TORQUE_MAX, metavar="N",
+    p.add_argument("--torque-max", type=_above(0.0, " N m"), default=DEFAULT_TORQUE_MAX, metavar="N",
                    help=f"peak torque bound [N m] (default {DEFAULT_TORQUE_MAX:g}, the thesis's Fig. 3.10)")
+    p.add_argument("--object-max", type=_above(0.0, " m"), metavar="M",
+                   help="also bound the pot's max position error, max_abs_object_error_m [m] (default: "
+                   "none; without it the search may trade the carry's tracking for synchronization)")
+    p.add_argument("--box", type=_above(1.0), default=BOX_FACTOR, metavar="F",
+                   help=f"each gain within [1/F, F]x the thesis's, in log space (default {BOX_FACTOR:g})")
     p.add_argument("--budget", type=count(1), default=64, metavar="N",
                    help="candidates the search evaluates, the thesis's included (default 64; margins aside)")
     p.add_argument("--seeds", type=count(1), default=1, metavar="N",
@@ -70,12 +79,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=tune)
 
 
-def _positive(text: str) -> float:
-    """A finite number > 0."""
-    value = number(0.0, unit=" N m")(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError(f"must be a number > 0 N m, got {text}")
-    return value
+def _above(lo: float, unit: str = "") -> Callable[[str], float]:
+    """A finite number > ``lo`` (the strict bound :func:`number` does not give)."""
+
+    def parse(text: str) -> float:
+        value = number(lo, unit=unit)(text)
+        if value == lo:
+            raise argparse.ArgumentTypeError(f"must be a number > {lo:g}{unit}, got {text}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
 
 
 def tune(args: argparse.Namespace) -> int:
@@ -86,6 +100,7 @@ def tune(args: argparse.Namespace) -> int:
         noise=args.noise,
         delay=args.delay,
         torque_max=args.torque_max,
+        object_max=args.object_max,
         seeds=tuple(range(args.seed, args.seed + args.seeds)),
     )
     target = output_target(args.out, args, owns=TUNE_FILES) if args.out is not None else None
@@ -95,6 +110,7 @@ def tune(args: argparse.Namespace) -> int:
         budget=args.budget,
         seed=args.seed,
         workers=args.workers,
+        space=SearchSpace(factor=args.box),
         base_name=name,
         progress=not args.quiet and sys.stderr.isatty(),
     )

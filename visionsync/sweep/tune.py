@@ -56,7 +56,9 @@ __all__ = [
     "GAIN_KEYS",
     "GAIN_LABELS",
     "METRIC",
+    "OBJECT_METRIC",
     "DEFAULT_TORQUE_MAX",
+    "BOX_FACTOR",
     "INITIAL_STEP",
     "MIN_STEP",
     "MARGIN_RESOLUTION_S",
@@ -93,8 +95,12 @@ GAIN_LABELS: Mapping[str, tuple[str, str]] = {
     "k_eps": ("K_ε", "N/m"),
     "beta": ("β", "1/s"),
 }
+#: Default half-width of the box, as a ratio: each gain within [1/10, 10]x the thesis's.
+BOX_FACTOR = 10.0
 #: The objective (worst over the seeds) [m].
 METRIC = "max_abs_sync_error_m"
+#: The pot's max position error (reported; bounded with ``object_max``) [m].
+OBJECT_METRIC = "max_abs_object_error_m"
 #: Default torque bound [N m]: the thesis's Fig. 3.10, "maximum torque applied is less than 100 Nm".
 DEFAULT_TORQUE_MAX = 100.0
 #: First step of the compass search, in unit coordinates (0.25 of the box: half a decade at 10×).
@@ -131,7 +137,7 @@ class SearchSpace:
     """
 
     centre: Mapping[str, float] = field(default_factory=lambda: dict(THESIS_GAINS))
-    factor: float = 10.0
+    factor: float = BOX_FACTOR
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.factor) and self.factor > 1):
@@ -180,6 +186,8 @@ class Conditions:
         noise: the cameras' ``pixel_noise`` [grey levels]; None: the base's.
         delay: the link's one-way delay [s]; None: the base's.
         torque_max: the torque bound [N m].
+        object_max: a bound on the pot's max position error (``max_abs_object_error_m``) [m]; None:
+            none (the search then may trade the carry's tracking for synchronization).
         seeds: the run seeds every candidate is run with.
     """
 
@@ -187,6 +195,7 @@ class Conditions:
     noise: float | None = None
     delay: float | None = None
     torque_max: float = DEFAULT_TORQUE_MAX
+    object_max: float | None = None
     seeds: tuple[int, ...] = (0,)
 
     def __post_init__(self) -> None:
@@ -196,6 +205,8 @@ class Conditions:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {v}")
         if not (math.isfinite(self.torque_max) and self.torque_max > 0):
             raise ConfigError(f"torque_max must be a finite number > 0, got {self.torque_max}")
+        if self.object_max is not None and not (math.isfinite(self.object_max) and self.object_max > 0):
+            raise ConfigError(f"object_max must be a finite number > 0, got {self.object_max}")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"seeds must be distinct and at least one, got {list(self.seeds)}")
 
@@ -277,6 +288,11 @@ class Evaluation(NamedTuple):
         return math.isfinite(self.objective)
 
     @property
+    def object_error(self) -> float:
+        """Largest max pot position error over the seeds [m] (nan without the metric)."""
+        return max((r["metrics"].get(OBJECT_METRIC, math.nan) for r in self.runs), default=math.nan)
+
+    @property
     def peak_torque(self) -> float:
         """Largest peak torque over seeds, arms and joints [N m] (nan without metrics)."""
         return max((peak_torque(r["metrics"]) for r in self.runs), default=math.nan)
@@ -288,10 +304,13 @@ def peak_torque(metrics: Mapping[str, float]) -> float:
     return max(peaks) if peaks else math.nan
 
 
-def judge(runs: Sequence[Mapping[str, Any]], torque_max: float) -> tuple[float, bool, str]:
+def judge(
+    runs: Sequence[Mapping[str, Any]], torque_max: float, object_max: float | None = None
+) -> tuple[float, bool, str]:
     """(objective [m], stable, reason) of a candidate's runs; the objective is inf when infeasible.
 
-    Infeasible: a run not ``ok``, a non-finite error, a peak torque above ``torque_max`` [N m].
+    Infeasible: a run not ``ok``, a non-finite error, a peak torque above ``torque_max`` [N m], a
+    pot error above ``object_max`` [m] (when given).
     """
     stable = all(r["status"] == "ok" for r in runs)
     for r in runs:
@@ -304,6 +323,10 @@ def judge(runs: Sequence[Mapping[str, Any]], torque_max: float) -> tuple[float, 
             return math.inf, stable, f"seed {r['seed']}: no finite {METRIC}"
         if not tau <= torque_max:
             return math.inf, stable, f"seed {r['seed']}: peak torque {tau:.4g} N m > {torque_max:g} N m"
+        pot = r["metrics"].get(OBJECT_METRIC, math.nan)
+        if object_max is not None and not pot <= object_max:
+            why = f"pot error {pot * 1e3:.4g} mm > {object_max * 1e3:g} mm"
+            return math.inf, stable, f"seed {r['seed']}: {why}"
         worst = max(worst, err)
     return worst, stable, ""
 
@@ -488,7 +511,7 @@ class _Evaluator:
                 {"seed": s} | {k: rows[f"{first + i}/{s}"][k] for k in ("status", "message", "metrics")}
                 for s in self.cond.seeds
             )
-            objective, stable, reason = judge(runs, self.cond.torque_max)
+            objective, stable, reason = judge(runs, self.cond.torque_max, self.cond.object_max)
             out.append(Evaluation(first + i, phase, dict(g), lat, runs, objective, stable, reason))
         self.evaluations += out
         return out

@@ -39,6 +39,7 @@ def _evaluation(e: Evaluation) -> dict[str, Any]:
         "stable": e.stable,
         "objective_m": e.objective if e.feasible else None,
         "peak_torque_Nm": e.peak_torque,
+        "object_error_m": e.object_error,
         "reason": e.reason,
         "runs": list(e.runs),
     }
@@ -67,10 +68,11 @@ def tune_document(res: TuneResult) -> dict[str, Any]:
                 "pixel_noise": c.noise,
                 "link_delay_s": c.delay,
                 "torque_max_Nm": c.torque_max,
+                "object_max_m": c.object_max,
                 "seeds": list(c.seeds),
             },
-            "objective": f"worst {METRIC} over the seeds; infeasible: a run not ok, or a peak torque "
-            "above torque_max_Nm",
+            "objective": f"worst {METRIC} over the seeds; infeasible: a run not ok, a peak torque "
+            "above torque_max_Nm, or a max_abs_object_error_m above object_max_m",
             "space": {
                 "log": True,
                 "factor": res.space.factor,
@@ -138,6 +140,11 @@ def tune_rows(res: TuneResult) -> list[tuple[str, str, str]]:
     rows += [
         ("max sync error [mm]", _error_cell(t), _error_cell(b)),
         (
+            "max pot error [mm]",
+            f"{t.object_error * 1e3:.3f}" if t.stable else "—",
+            "—" if b is None else f"{b.object_error * 1e3:.3f}",
+        ),
+        (
             "peak torque [N m]",
             _g(t.peak_torque) if t.stable else "—",
             "—" if b is None else _g(b.peak_torque),
@@ -155,7 +162,9 @@ def _conditions(res: TuneResult) -> str:
     phases = Counter(e.phase for e in res.evaluations)
     return (
         f"{res.base_name or 'base'} at latency {c.latency * 1e3:.1f} ms, pixel noise {noise}, link delay "
-        f"{delay}; {len(c.seeds)} seed(s) {list(c.seeds)}, peak torque ≤ {c.torque_max:g} N m; "
+        f"{delay}; {len(c.seeds)} seed(s) {list(c.seeds)}, peak torque ≤ {c.torque_max:g} N m"
+        + ("" if c.object_max is None else f", pot error ≤ {c.object_max * 1e3:g} mm")
+        + "; "
         f"{phases['thesis'] + phases['screen'] + phases['refine']} candidates ({phases['screen']} screened, "
         f"{phases['refine']} refined, search seed {res.seed}), {phases['margin']} margin evaluations; "
         f"runs: {sum(len(e.runs) for e in res.evaluations)}"
