@@ -61,3 +61,26 @@ def test_quick_camera_study_writes_its_table_figure_and_paragraph(tmp_path: Path
     v = ok[0]["metrics"]["max_abs_sync_error_m"]
     assert f"{v * 1e3:.2f} mm" in rep.paragraph
     assert _numbers(rep.paragraph)
+
+
+def test_the_latency_compensation_is_what_holds_the_encoder_carried_loop_at_50_ms() -> None:
+    """Camera 50 ms late (fast sensing, 1 s): carried by the encoders from each frame's capture
+    time the loop holds (measured 0.77 mm over 5 s); with the frames stamped on arrival the carry
+    starts from the wrong time and the loop stops (measured at 0.51 s)."""
+    import dataclasses as dc
+
+    from visionsync.experiment.runner import run_experiment
+    from visionsync.presets import load_preset
+
+    base = load_preset("pot_carry_vision")
+    out = {}
+    for comp in (True, False):
+        cfg = dc.replace(
+            base, scene="pot_carry_vertical", duration=1.0,
+            estimator=dc.replace(base.estimator, velocity="encoder", compensate_latency=comp),
+            cameras=tuple(dc.replace(c, sensing="fast", latency=0.05) for c in base.cameras),
+        )
+        out[comp] = run_experiment(cfg, progress=False)
+    assert out[True].status == "ok"
+    assert out[False].status == "diverged"
+    assert 0.3 < out[False].arrays["t"][-1] < 0.8

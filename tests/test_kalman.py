@@ -140,6 +140,35 @@ def test_prediction_to_the_control_time_removes_the_latency_error() -> None:
     assert compensated == pytest.approx(4.4e-4, rel=0.25)  # measured 0.44 mm = 0.027 lag |v|
 
 
+class _StampedOnArrival:
+    """A filter fed each measurement with its arrival time for its capture time (what
+    ``estimator.compensate_latency = false`` does to the camera's frames)."""
+
+    def __init__(self, filt: PointKalman) -> None:
+        self.filt = filt
+
+    def update(self, t: float, z: np.ndarray, sigma: float) -> None:
+        self.filt.update(t + LATENCY, z, sigma)
+
+    def predict_to(self, t: float):  # noqa: ANN201 - the filter's own estimate type
+        return self.filt.predict_to(t)
+
+
+def test_without_its_compensation_the_filter_lags_by_the_latency() -> None:
+    """Stamped on arrival, a constant-velocity filter tracks the line shifted by the latency:
+    its steady error is |v| LATENCY (16.5 mm here) to within the noise, 40x the compensated one."""
+    v = np.array([0.3, -0.4])
+
+    def line(t: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.3, 0.1]) + v * t, v
+
+    sigma = 1e-4
+    ep, _, _ = _closed_loop(_StampedOnArrival(PointKalman("cv", q=1e-2)), line, 4.0, sigma, seed=3)
+    assert _rms(ep) == pytest.approx(LATENCY * 0.5, rel=0.03)
+    comp, _, _ = _closed_loop(PointKalman("cv", q=1e-2), line, 4.0, sigma, seed=3)
+    assert _rms(comp) < _rms(ep) / 20
+
+
 def test_kalman_velocity_at_the_control_time_beats_the_finite_difference_baseline() -> None:
     """A circle of 0.1 m at 0.5 Hz (|v| = 0.31 m/s, |a| = 0.99 m/s^2), sigma = 0.1 mm."""
     A, w, sigma = 0.1, 2 * math.pi * 0.5, 1e-4

@@ -47,6 +47,17 @@ def test_arrival_is_sent_plus_delay_under_reordering() -> None:
     assert (line.sent, line.delivered, line.dropped, line.in_flight) == (3, 3, 0, 0)
 
 
+def test_a_receiver_that_stamps_on_arrival_restamps_every_delivered_item() -> None:
+    """``restamp``: items leave with the time they were delivered, in capture order."""
+    line: DelayLine[tuple[float, str]] = DelayLine(DelayModel(0.05), _stamp, restamp=lambda x, t: (t, x[1]))
+    line.post((0.2, "b"), 0.21)  # arrives 0.26
+    line.post((0.1, "a"), 0.22)  # arrives 0.27
+    line.post((0.15, "c"), 0.23)  # arrives 0.28
+    assert line.deliver(0.2599) == []
+    assert line.deliver(0.265) == [(0.265, "b")]
+    assert line.deliver(0.30) == [(0.30, "a"), (0.30, "c")]  # capture order, delivery stamps
+
+
 def test_latencies_add_across_stages() -> None:
     """A camera's processing latency and the network delay add (arrival from the send time)."""
     camera: DelayLine[tuple[float, str]] = DelayLine(DelayModel(0.033), _stamp)

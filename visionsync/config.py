@@ -193,6 +193,12 @@ class EstimatorConfig:
       difference through a first-order low-pass of ``cutoff_hz``.
 
     ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
+
+    ``compensate_latency``: the estimators know each camera frame's capture time, and filter it
+    there (``kalman``: re-filtered at its capture time and predicted to the control time;
+    ``velocity = "encoder"`` and ``fused``: carried to the control time by the encoders). With
+    ``false`` a frame is stamped when it arrives, as by a receiver that cannot know the capture
+    time: the camera's latency goes uncompensated.
     """
 
     kind: Literal["passthrough", "kalman", "finite_difference"] = "passthrough"
@@ -211,6 +217,7 @@ class EstimatorConfig:
     #: ``vision``: where the end effector's velocity comes from: ``filter`` (the camera point's
     #: filter) or ``encoder`` (J(q) q̇: the camera gives the position, the encoders its rate).
     velocity: Literal["filter", "encoder"] = "filter"
+    compensate_latency: bool = True
 
 
 @dataclass(frozen=True)

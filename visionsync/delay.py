@@ -112,6 +112,8 @@ class DelayLine(Generic[T]):
         model: delay and loss.
         stamp: capture time of an item [s] (the order of delivery).
         rng: generator of the jitter and the losses (needed when ``model.random``).
+        restamp: ``restamp(item, t)`` -> the item stamped with its delivery time ``t``: a receiver
+            that timestamps on arrival (it cannot know the capture time). None keeps the stamps.
 
     Attributes:
         sent, dropped, delivered: counts of items.
@@ -122,12 +124,14 @@ class DelayLine(Generic[T]):
         model: DelayModel,
         stamp: Callable[[T], float],
         rng: np.random.Generator | None = None,
+        restamp: Callable[[T, float], T] | None = None,
     ) -> None:
         if model.random and rng is None:
             raise ConfigError("a delay line with jitter or loss needs a random generator")
         self.model = model
         self.stamp = stamp
         self.rng = rng
+        self.restamp = restamp
         self.ideal = model.ideal
         self._queue: list[tuple[float, int, T]] = []
         self._seq = 0
@@ -172,6 +176,8 @@ class DelayLine(Generic[T]):
         if len(out) > 1:
             out.sort(key=self.stamp)
         self.delivered += len(out)
+        if self.restamp is not None:
+            return [self.restamp(item, t) for item in out]
         return out
 
     @property

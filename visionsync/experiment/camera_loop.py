@@ -109,10 +109,17 @@ def _cameras(exp: Experiment) -> list[Any]:
     return out
 
 
+def _arrival_stamp(m: Measurement, t: float) -> Measurement:
+    return m._replace(t=t)
+
+
 def _line(cfg: ExperimentConfig, cam: LoopCameraConfig) -> DelayLine[Measurement]:
+    """Capture -> arrival of a camera's measurements; ``estimator.compensate_latency = false``
+    stamps them at arrival (the estimators then take a late frame for a current one)."""
     model = DelayModel(cam.latency, jitter=cam.jitter, loss=cam.frame_loss)
     rng = component_rng(cfg.seed, f"camera/{cam.name}/line") if model.random else None
-    return DelayLine(model, _stamp, rng)
+    restamp = None if cfg.estimator.compensate_latency else _arrival_stamp
+    return DelayLine(model, _stamp, rng, restamp)
 
 
 def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:

@@ -16,12 +16,23 @@ same measurement code after detection. A frame, step by step:
    face centre or to any corner blocked by the occluder plate (geom ``occluder``, a box at its
    current pose: slab test);
 4. the detector model: each corner pulled towards the marker's image centre by ``bias_px`` (ArUco
-   corners sit inside the true ones) plus Gaussian noise of ``sigma_px`` per axis, with
+   corners sit inside the true ones), and the marker as a whole shifted by a centre error drawn
+   from a two-part Gaussian mixture: the core, of ``sigma_px`` per axis with
 
-       sigma_px = hypot(sigma_0, NOISE_GAIN_PX * pixel_noise)          (pixel_noise in grey levels)
+       sigma_px = hypot(sigma_0, NOISE_GAIN_PX * pixel_noise)          (pixel_noise in grey levels),
 
-   ``sigma_0`` and ``bias_px`` fitted per scene camera on rendered frames (:func:`fit_detector_model`,
-   :data:`DETECTOR_MODELS`), ``NOISE_GAIN_PX`` from the same fit with pixel noise on;
+   and with probability ``tail_p`` the tail, of ``tail_sigma_px`` (markers partly covered or seen
+   at a grazing angle: the rendered detector's 1-3 mm frames). A common shift because the
+   pipeline measures a planar marker by the mean of its corners, where the rendered corner
+   errors largely cancel: the corners scatter by ~0.2 px about their common shift, their mean by
+   ~0.02 px. The error belongs to the marker's pose, not to the frame (a still marker keeps it):
+   from one frame to the next a marker's draw (its core and whether it is in the tail) is a
+   first-order Gauss-Markov step of correlation exp(-d / ``corr_px``), d its image motion since
+   its last frame [px]; the pixel-noise part is drawn afresh every frame.
+   ``sigma_0``, ``bias_px``, the tail and ``corr_px`` are fitted per scene camera on
+   the centres of rendered detections (:mod:`visionsync.vision_check.detector_fit`,
+   :data:`DETECTOR_MODELS`),
+   ``NOISE_GAIN_PX`` from the same fit with pixel noise on;
 5. the very same plane intersection and expected-error model as the rendered pipeline (the
    reported ``sigma`` is the pipeline's, from ``CENTRE_SIGMA_PX``, as in rendered runs)
    (:func:`~visionsync.perception.pose.measure_markers` on synthetic
@@ -47,10 +58,10 @@ from typing import Any, Literal, cast
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import erf as _erf
 
 from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
-from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import Rectifier
 from visionsync.measurements import PointMeasurement
 from visionsync.perception.detect import MarkerDetection, diagonal_centre
@@ -61,8 +72,7 @@ from visionsync.sensors.camera import LoopCamera
 from visionsync.sim.view import SimView
 
 __all__ = ["DetectorModel", "DETECTOR_MODELS", "DEFAULT_DETECTOR", "NOISE_GAIN_PX", "MIN_COS",
-           "EDGE_MARGIN_PX", "FastCameraSensor", "detector_model", "fit_detector_model",
-           "corner_errors"]
+           "EDGE_MARGIN_PX", "FastCameraSensor", "detector_model"]
 
 #: Below this |cos| of the viewing angle (face normal vs line of sight) a marker is not detected.
 #: ArUco's quad test and bit sampling fail at ~75-80 deg in rendered frames; 0.2 is ~78 deg.
@@ -73,36 +83,49 @@ EDGE_MARGIN_PX = 2.0
 
 @dataclass(frozen=True)
 class DetectorModel:
-    """Corner error of the ArUco detector in one camera, as fitted on rendered frames.
+    """Error of the ArUco detector in one camera, as fitted on rendered frames.
 
     Attributes:
-        sigma_px: 1-sigma corner noise per axis without pixel noise [px].
+        sigma_px: 1-sigma of the marker centre's error per axis, the mixture's core, without
+            pixel noise [px].
         bias_px: corners' inward shift towards the marker's centre [px] (> 0: inside).
+        tail_p: probability that a marker's centre error comes from the tail.
+        tail_sigma_px: 1-sigma per axis of the tail [px].
+        corr_px: the error's correlation length in the image [px]: a marker's error is a function
+            of its pose, so two frames of a marker that moved d pixels between them have errors
+            correlated by exp(-d / corr_px) (0: independent frames).
     """
 
     sigma_px: float
     bias_px: float
+    tail_p: float = 0.0
+    tail_sigma_px: float = 0.0
+    corr_px: float = 0.0
 
 
-#: Fitted on rendered 640x480 frames, no pixel noise, ground-truth model, 60 workspace poses
-#: (random arm poses, seed 1) per camera, Mesa llvmpipe: corners of every detected marker
-#: (>= MIN_MARKER_PX) against the analytic projection; bias = median inward component, sigma =
-#: 2 x robust sigma of the markers' mean corner error (see :func:`fit_detector_model`). Re-fit:
-#:     .venv/bin/python -m visionsync.sensors.fast_camera --poses 60
+#: Fitted on rendered 640x480 frames, no pixel noise, ground-truth model, 120 poses of
+#: :func:`~visionsync.vision_check.poses.workspace_poses` (seed 1) per camera, Mesa llvmpipe,
+#: every detected marker of a tracked point (>= MIN_MARKER_PX):
+#: bias = median inward component of the corners' errors; of the centre errors (mean corner error
+#: of a marker, median removed) the core = 1.4826 x their median absolute deviation
+#: per axis, the tail = those beyond 3 core sigmas in radius (3 sqrt(2) sigma), its share and RMS
+#: per axis (see :func:`visionsync.vision_check.detector_fit.fit_detector_model`). Re-fit:
+#:     .venv/bin/python -m visionsync.vision_check.detector_fit --poses 120
 DETECTOR_MODELS: dict[tuple[str, str], DetectorModel] = {
-    ("pot_carry_vertical", "side"): DetectorModel(sigma_px=0.0404, bias_px=0.2221),
-    ("pot_carry_vertical", "side_high"): DetectorModel(sigma_px=0.1600, bias_px=0.3376),
+    ("pot_carry_vertical", "side"): DetectorModel(sigma_px=0.0398, bias_px=0.2026, tail_p=0.0773,
+                                                  tail_sigma_px=0.2567, corr_px=0.712),
+    ("pot_carry_vertical", "side_high"): DetectorModel(sigma_px=0.0609, bias_px=0.2755, tail_p=0.1820,
+                                                       tail_sigma_px=0.3624, corr_px=0.097),
 }
 #: For a scene camera not fitted: the mean of the fitted ones.
 DEFAULT_DETECTOR = DetectorModel(
-    sigma_px=float(np.mean([d.sigma_px for d in DETECTOR_MODELS.values()])),
-    bias_px=float(np.mean([d.bias_px for d in DETECTOR_MODELS.values()])),
+    *(float(np.mean([getattr(d, f) for d in DETECTOR_MODELS.values()]))
+      for f in ("sigma_px", "bias_px", "tail_p", "tail_sigma_px", "corr_px"))
 )
-#: Added corner noise per grey level of pixel noise [px / grey level], in quadrature with
-#: sigma_px: fitted on pot_carry_vertical/side with pixel_noise = 8 (same poses: 0.0845 px against
-#: 0.0404 px without; the sub-pixel refinement averages the noise over its window).
-NOISE_GAIN_PX = 0.0093
-
+#: Added centre noise per grey level of pixel noise [px / grey level], in quadrature with the
+#: core: fitted on pot_carry_vertical/side with pixel_noise = 8 (same poses: a core of 0.0538 px
+#: against 0.0398 px without; the sub-pixel refinement averages the noise over its window).
+NOISE_GAIN_PX = 0.00452
 
 
 def detector_model(scene: str, camera: str) -> DetectorModel:
@@ -219,7 +242,9 @@ class FastCameraSensor(LoopCamera):
         self._rect = None if not np.any(self.model.dist) else Rectifier(self.model)
         self.pinhole = self.model if self._rect is None else self._rect.pinhole
         self.detector = detector if detector is not None else detector_model(scene_name, name)
-        self.sigma_px = math.hypot(self.detector.sigma_px, NOISE_GAIN_PX * cfg.pixel_noise)
+        self._noise_px = NOISE_GAIN_PX * cfg.pixel_noise
+        self.sigma_px = math.hypot(self.detector.sigma_px, self._noise_px)
+        self._pose_state: dict[int, tuple[float, float, NDArray[np.float64], float]] = {}
         self._reader = _StateReader(model, self.layout)
         self._index = {mk.point: i for i, mk in enumerate(self.layout.markers)}
         self._tracked = np.array([self._index[p] for p in self.points], dtype=int)
@@ -257,7 +282,7 @@ class FastCameraSensor(LoopCamera):
         noise from ``component_rng(seed, "camera/<name>/startup")`` fresh on every call; the
         observation's ``image`` is empty, shape (0, 0)."""
         rng = component_rng(self._seed, f"camera/{self.name}/startup")
-        dets = self._detect(view, self._all, rng)
+        dets = self._detect(view, self._all, rng, persist=False)
         meas = measure_markers(self.layout, self.pinhole, dets, view.t, pnp=False)
         return FrameObservation(self._image, self.pinhole, dets, meas)
 
@@ -266,7 +291,8 @@ class FastCameraSensor(LoopCamera):
         """The mode and its model, for a result's metadata: ``sensing``, ``camera``,
         ``sigma_px``, ``bias_px``, ``min_cos``, ``min_marker_px`` and the dropout counts."""
         return {"sensing": self.sensing, "camera": self.name, "sigma_px": self.sigma_px,
-                "bias_px": self.detector.bias_px, "min_cos": MIN_COS,
+                "bias_px": self.detector.bias_px, "tail_p": self.detector.tail_p,
+                "tail_sigma_px": self.detector.tail_sigma_px, "min_cos": MIN_COS,
                 "min_marker_px": MIN_MARKER_PX, "dropped": dict(self.dropped)}
 
     def close(self) -> None:
@@ -286,14 +312,46 @@ class FastCameraSensor(LoopCamera):
         K = self.pinhole.K
         return self.model.normalized(uv) * np.diag(K)[:2] + K[:2, 2]
 
-    def _detect(self, view: SimView, which: NDArray[np.int_], rng: np.random.Generator
-                ) -> list[MarkerDetection]:
+    def _centre_errors(self, which: NDArray[np.int_], centres: NDArray[np.float64],
+                       rng: np.random.Generator, persist: bool) -> NDArray[np.float64]:
+        """Each marker's centre error [px], shape (n, 2), its image centre ``centres`` (n, 2) [px]
+        (see the module, step 4).
+
+        The pose part: unit normals z (2 per marker) and y (the tail selector: in the tail when
+        Phi(y) < tail_p), each carried from the marker's previous frame as rho z + sqrt(1 - rho^2) w,
+        rho = exp(-d / corr_px), so that their marginals stay the fitted mixture; then the pixel
+        noise's part, drawn afresh. ``persist`` False (start-up frames) draws from the marginal and
+        keeps no state. Five normals per marker and frame whatever the state: same seed, same draws.
+        """
+        det = self.detector
+        n = len(which)
+        w = rng.standard_normal((n, 5))
+        z, y = w[:, :2], w[:, 2]
+        if persist:
+            state = self._pose_state
+            for k, i in enumerate(which):
+                prev = state.get(int(i))
+                if prev is not None and det.corr_px > 0.0:
+                    d = math.hypot(centres[k, 0] - prev[0], centres[k, 1] - prev[1])
+                    rho = math.exp(-d / det.corr_px) if math.isfinite(d) else 0.0  # NaN: behind
+                    c = math.sqrt(1.0 - rho * rho)
+                    z[k] = rho * prev[2] + c * z[k]
+                    y[k] = rho * prev[3] + c * y[k]
+                state[int(i)] = (float(centres[k, 0]), float(centres[k, 1]), z[k].copy(), float(y[k]))
+        tail = 0.5 * (1.0 + _erf(y / math.sqrt(2.0))) < det.tail_p
+        sigma_pose = np.where(tail, det.tail_sigma_px, det.sigma_px)
+        out: NDArray[np.float64] = sigma_pose[:, None] * z + self._noise_px * w[:, 3:5]
+        return out
+
+    def _detect(self, view: SimView, which: NDArray[np.int_], rng: np.random.Generator,
+                persist: bool = True) -> list[MarkerDetection]:
         state: _State = view.render_into(self._reader)  # type: ignore[assignment]
         cam = self.truth
         corners = state.corners[which]  # (n, 4, 3)
         n = len(which)
-        noise = rng.standard_normal((n, 4, 2))
+        det = self.detector
         uv = self.to_canvas(cam.project(corners.reshape(-1, 3))).reshape(n, 4, 2)
+        noise = self._centre_errors(which, uv.mean(axis=1), rng, persist)
         los = cam.p_world_cam - state.centres[which]
         cos = np.einsum("ij,ij->i", los, state.normals[which]) / np.linalg.norm(los, axis=1)
         blocked = np.zeros(n, dtype=bool)
@@ -322,102 +380,7 @@ class FastCameraSensor(LoopCamera):
             centre = diagonal_centre(c)
             inward = centre - c
             inward /= np.linalg.norm(inward, axis=1, keepdims=True)
-            c = c + self.detector.bias_px * inward + self.sigma_px * noise[k]
+            c = c + det.bias_px * inward + noise[k]
             side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
             out.append(MarkerDetection(markers[i].marker_id, c, diagonal_centre(c), side))
         return out
-
-
-
-
-# --------------------------------------------------------------------- fitting on rendered frames
-def corner_errors(scene: str, camera: str, poses: int = 60, *, pixel_noise: float = 0.0,
-                  seed: int = 1, width: int = 640, height: int = 480
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Detected minus analytic corners of every marker the rendered sensor detects over ``poses``
-    random arm poses with every marker in view (seed ``seed``; the pot between the grippers).
-
-    Returns:
-        (errors, inward): both shape (N, 2) [px] and unit: each corner's error and the unit vector
-        from the true corner towards the true image centre of its marker.
-    """
-    from visionsync.sensors.camera import CameraSensor
-    from visionsync.sim.plant import Plant
-
-    arms = MarkerLayout(*(lambda p: (p.model, p.data))(Plant(scene, ()))).arms
-    plant = Plant(scene, tuple(arms))
-    view = SimView(plant)
-    cfg = LoopCameraConfig(name=camera, width=width, height=height, pixel_noise=pixel_noise,
-                           model="truth")
-    errs: list[NDArray[np.float64]] = []
-    dirs: list[NDArray[np.float64]] = []
-    with CameraSensor(cfg, view, seed=seed, scene=scene) as cam:
-        layout = cam.layout
-        frames: list[tuple[CameraModel, list[MarkerDetection]]] = []
-        cam.frame_hook = lambda t, img, model, dets, meas: frames.append((model, dets))
-        rng = np.random.default_rng(seed)
-        k = tries = 0
-        while k < poses and tries < 200 * poses:  # random arm poses with every marker in view
-            tries += 1
-            for arm in arms:
-                q = np.array([rng.uniform(-math.pi, math.pi), rng.uniform(-2.6, 2.6)])
-                plant.set_joint_state(arm, q, np.zeros(2))
-            plant.forward()
-            if plant.has_pot and plant.pot_mocap >= 0 and len(arms) >= 2:
-                plant.place_lumped_pot(arms[0], arms[1])
-                plant.forward()
-            uv = cam.truth.project(np.vstack([mk.corners_world(plant.data) for mk in layout.markers]))
-            if not cam.truth.in_image(uv, margin=10).all():
-                continue
-            k += 1
-            view.refresh()
-            cam.sample(float(k), view)
-            model, dets = frames[-1]
-            for det in dets:
-                mk = layout.by_id[det.marker_id]
-                uv = model.project(mk.corners_world(plant.data))
-                if np.mean(np.linalg.norm(uv - np.roll(uv, -1, axis=0), axis=1)) < MIN_MARKER_PX:
-                    continue
-                d = diagonal_centre(uv) - uv
-                dirs.append(d / np.linalg.norm(d, axis=1, keepdims=True))
-                errs.append(det.corners - uv)
-    return np.concatenate(errs), np.concatenate(dirs)
-
-
-def fit_detector_model(scene: str, camera: str, poses: int = 60, *, pixel_noise: float = 0.0,
-                       seed: int = 1) -> tuple[float, float]:
-    """Fit the corner model on rendered frames: (sigma_px, bias_px) [px].
-
-    ``bias_px`` is the median inward component of the corner errors (:func:`corner_errors`);
-    ``sigma_px`` twice the robust 1-sigma per axis (1.4826 x the median absolute deviation) of
-    each marker's mean corner error after removing that bias: the plane intersection uses the
-    mean of the four corners, whose errors are partly correlated in rendered frames, so the
-    model's independent corners are scaled to give the centre error that is measured (a corner
-    sigma would overstate it). Robust on purpose: the rendered detector's rare outliers (partly
-    covered markers, 1-3 mm in the world) would otherwise inflate the Gaussian core.
-    """
-    e, u = corner_errors(scene, camera, poses, pixel_noise=pixel_noise, seed=seed)
-    bias = float(np.median(np.einsum("ij,ij->i", e, u)))
-    c = (e - bias * u).reshape(-1, 4, 2).mean(axis=1)
-    return float(2.0 * 1.4826 * np.median(np.abs(c - np.median(c, axis=0)))), bias
-
-
-def _main(argv: Sequence[str] | None = None) -> None:
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Fit the fast camera's detector model on rendered frames")
-    ap.add_argument("--poses", type=int, default=60)
-    ap.add_argument("--noise", type=float, default=8.0, help="pixel noise for NOISE_GAIN_PX [grey levels]")
-    args = ap.parse_args(argv)
-    for scene, camera in DETECTOR_MODELS:
-        s, b = fit_detector_model(scene, camera, args.poses)
-        print(f"{scene}/{camera}: sigma_px = {s:.4f}, bias_px = {b:.4f}")
-    scene, camera = next(iter(DETECTOR_MODELS))
-    s0, _ = fit_detector_model(scene, camera, args.poses)
-    sn, _ = fit_detector_model(scene, camera, args.poses, pixel_noise=args.noise)
-    gain = math.sqrt(max(sn**2 - s0**2, 0.0)) / args.noise
-    print(f"{scene}/{camera}: sigma_px = {sn:.4f} at pixel_noise {args.noise:g}: NOISE_GAIN_PX = {gain:.5f}")
-
-
-if __name__ == "__main__":
-    _main()

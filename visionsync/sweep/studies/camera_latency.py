@@ -5,19 +5,16 @@ scene (``pot_carry_vertical``) with the fast sensing mode (``cameras.0.sensing =
 analytic camera, validated against the rendered pipeline in ``tests/test_fast_camera.py``). The
 camera's latency (capture to arrival) runs over 0–100 ms. Variants:
 
-* ``fused`` — encoders and camera in one filter: the camera's delay is compensated by the encoder
-  kinematics (thesis gains);
+* ``fused`` — encoders and camera in one filter (thesis gains);
 * ``vision, encoder-carried`` — ``estimator.velocity = "encoder"``: the camera position at its
   capture time, carried to the control time by the encoders (thesis gains);
-* ``vision, Kalman prediction`` — the camera-only Kalman filter predicted to the control time
-  (``estimator.velocity = "filter"``);
-* ``vision, no compensation`` — ``estimator.kind = "finite_difference"``: the newest camera point
-  held as it is (a zero-order hold, no prediction).
+* ``vision, camera-only Kalman`` — the camera-only Kalman filter predicted to the control time
+  (``estimator.velocity = "filter"``), with the gains suited to the camera (β = 5, K_ε = 2, from
+  ``docs/camera_loop.md``: with the thesis's gains it stops within 0.2 s at any latency);
 
-No config key switches the encoder carry off, so the camera-only Kalman prediction stands for the
-encoder-carried line without its encoders, and the finite-difference hold for no compensation at
-all. The camera-only lines run with the gains suited to the camera (β = 5, K_ε = 2, from
-``docs/camera_loop.md``): with the thesis's gains they stop within 0.2 s at any latency.
+each with its latency compensation (the frames filtered at their capture time) and without it
+(``estimator.compensate_latency = false``: every frame stamped when it arrives, as by a receiver
+that cannot know the capture time).
 Measured: the latency at which each line first exceeds 3 mm of max sync error or stops.
 """
 
@@ -44,26 +41,32 @@ FB, VEL, EST = "feedback.kind", "estimator.velocity", "estimator.kind"
 K, B = "controller.coupling.k_eps", "controller.coupling.beta"
 #: The bound the latency is measured against [m].
 THRESHOLD_M = 3e-3
-#: name -> (label, the keys that make it).
-VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "fused": ("fused (encoder-compensated)", {FB: "fused", VEL: "filter", EST: "kalman", K: 10.0, B: 75.0}),
+COMP = "estimator.compensate_latency"
+#: The estimators: name -> (label, the keys that make it).
+_ESTIMATORS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fused": ("fused", {FB: "fused", VEL: "filter", EST: "kalman", K: 10.0, B: 75.0}),
     "vision_encoder": (
         "vision, encoder-carried",
         {FB: "vision", VEL: "encoder", EST: "kalman", K: 10.0, B: 75.0},
     ),
     "vision_kalman": (
-        "vision, camera-only Kalman prediction (beta 5, K_eps 2)",
+        "vision, camera-only Kalman (beta 5, K_eps 2)",
         {FB: "vision", VEL: "filter", EST: "kalman", K: 2.0, B: 5.0},
     ),
-    "vision_hold": (
-        "vision, no compensation (finite difference, beta 5, K_eps 2)",
-        {FB: "vision", VEL: "filter", EST: "finite_difference", K: 2.0, B: 5.0},
-    ),
+}
+#: name -> (label, the keys that make it): each estimator with and without its compensation.
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    f"{name}{'' if comp else '_uncompensated'}": (
+        f"{label}{'' if comp else ', uncompensated'}",
+        {**keys, COMP: comp},
+    )
+    for name, (label, keys) in _ESTIMATORS.items()
+    for comp in (True, False)
 }
 #: Camera latencies [ms].
 LATENCIES_MS = tuple(range(0, 101, 5))
 SEEDS = 3
-QUICK: dict[str, Any] = {"latencies_ms": (0, 50, 100), "seeds": 1, "duration": 1.0}
+QUICK: dict[str, Any] = {"latencies_ms": (0, 50), "seeds": 1, "duration": 1.0}
 
 
 def spec(quick: bool = False) -> SweepSpec:
@@ -127,9 +130,10 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
         if not rs:
             continue
         c = curve(rs, LAT, METRIC)
-        color = f"C{n}"
+        color = f"C{n // 2}"  # one colour per estimator, dashed without its compensation
         ok = ~c.bad
-        ax.plot(c.x[ok] * 1e3, c.mean[ok] * 1e3, "o-", ms=3, color=color, label=label)
+        style = "o-" if n % 2 == 0 else "s--"
+        ax.plot(c.x[ok] * 1e3, c.mean[ok] * 1e3, style, ms=3, color=color, label=label)
         ax.fill_between(c.x[ok] * 1e3, c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=color, alpha=0.2, lw=0)
         if c.bad.any():
             ax.plot(
@@ -211,10 +215,12 @@ def paragraph(f: dict[str, Any]) -> str:
         f"max synchronization error (mean over {n} seed{'s' if n != 1 else ''}) against the camera's "
         f"latency, and the latency at which each line exceeds {thr} or stops:\n\n"
         + "\n".join(f"- {s}" for s in out)
-        + "\n\nNo config key switches the encoders' latency compensation off, so the camera-only lines "
-        "stand for it: the Kalman prediction to the control time, and the finite-difference hold "
-        "(no prediction at all); they run with the gains suited to the camera (β = 5, K_ε = 2), "
-        "since the thesis's gains stop within 0.2 s through the camera alone at any latency."
+        + "\n\nWith its compensation an estimator filters each frame at its capture time and carries it "
+        "to the control time (the encoders do for `fused` and the encoder-carried line, the filter's "
+        "own prediction for the camera-only line); uncompensated (`estimator.compensate_latency = "
+        "false`) it stamps each frame when it arrives and takes it for a current one. The camera-only "
+        "line runs with the gains suited to the camera (β = 5, K_ε = 2), since the thesis's gains stop "
+        "within 0.2 s through the camera alone at any latency."
     )
     return text
 
