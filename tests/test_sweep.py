@@ -528,6 +528,27 @@ def test_quick_studies_report_from_their_rows(tmp_path: Path, name: str) -> None
     assert all(p.name.startswith(name) for p in rep.figures)
 
 
+@pytest.mark.slow
+def test_study_all_runs_every_study_into_its_folder_and_section(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--study all``: each registered study into OUT/NAME, each section of --docs replaced."""
+    import visionsync.commands.sweep as cmd
+
+    two = {n: STUDIES[n] for n in ("network_delay", "packet_loss")}
+    monkeypatch.setattr(cmd, "STUDIES", two)
+    doc = tmp_path / "studies.md"
+    doc.write_text("# Studies\n")
+    out = tmp_path / "all"
+    assert main(["sweep", "--study", "all", "--quick", "--workers", "1", "--quiet", "--out", str(out),
+                 "--docs", str(doc)]) == 0
+    text = doc.read_text()
+    for name in two:
+        assert (out / name / "study.md").is_file() and (out / name / "results.csv").is_file()
+        assert text.count(f"<!-- study:{name}:begin -->") == 1
+        assert f"--study {name} --quick --out DIR" in text
+
+
 # ------------------------------------------------------------------ command line
 def test_cli_list_and_input_faults(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", "--list"]) == 0

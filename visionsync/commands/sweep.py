@@ -15,7 +15,7 @@ from visionsync.errors import ConfigError
 from visionsync.sweep.backends import BACKENDS
 from visionsync.sweep.run import SweepResult, run_sweep
 from visionsync.sweep.spec import load_spec
-from visionsync.sweep.studies import STUDIES, get_study, update_docs, write_report
+from visionsync.sweep.studies import STUDIES, Study, get_study, update_docs, write_report
 
 __all__ = ["register", "sweep"]
 
@@ -30,7 +30,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("spec", nargs="?", help="sweep spec (TOML; see docs/studies.md, 'Sweep specs')")
     p.add_argument(
-        "--study", metavar="NAME", help="run a built-in study instead of a spec (--list names them)"
+        "--study",
+        metavar="NAME",
+        help="run a built-in study instead of a spec (--list names them); 'all': every study in "
+        "turn, each into OUT/NAME (with --docs: the whole of docs/studies.md regenerated)",
     )
     p.add_argument("--list", action="store_true", help="list the built-in studies and exit")
     p.add_argument("--quick", action="store_true", help="with --study: its few-case variant")
@@ -92,17 +95,28 @@ def _summary(res: SweepResult) -> str:
     )
 
 
+#: ``--study all``: every built-in study in turn.
+ALL = "all"
+
+
 def sweep(args: argparse.Namespace) -> int:
     _check(args)
     if args.list:
         return _list()
-    study = get_study(args.study) if args.study else None
+    if args.study == ALL:
+        codes = [_sweep(args, STUDIES[name], args.out / name) for name in STUDIES]
+        return max(codes)
+    return _sweep(args, get_study(args.study) if args.study else None, args.out)
+
+
+def _sweep(args: argparse.Namespace, study: Study | None, out: Path) -> int:
+    """One spec or one study into ``out``; the exit status."""
     spec = study.spec(args.quick) if study else load_spec(args.spec)
     progress = not args.quiet and sys.stderr.isatty()
     try:
         res = run_sweep(
             spec,
-            args.out,
+            out,
             workers=args.workers,
             backend=args.backend,
             address=args.address,
@@ -112,21 +126,21 @@ def sweep(args: argparse.Namespace) -> int:
             figures=not args.no_figures and study is None,
         )
     except KeyboardInterrupt:
-        if (args.out / "cases").is_dir():
+        if (out / "cases").is_dir():
             print(
-                f"visionsync sweep: the finished cases are kept in {args.out}; run the same command with "
+                f"visionsync sweep: the finished cases are kept in {out}; run the same command with "
                 "--resume to continue",
                 file=sys.stderr,
             )
         raise
     print(_summary(res))
     files = [str(p) for p in res.files] + (
-        [f"{len(res.figures)} figures in {args.out / 'figures'}"] if res.figures else []
+        [f"{len(res.figures)} figures in {out / 'figures'}"] if res.figures else []
     )
     if study is not None:
-        rep = study.report(res, args.out / "figures")
-        files += [str(p) for p in write_report(study, rep, args.out, args.quick)]
-        files.append(f"{len(rep.figures)} figures in {args.out / 'figures'}")
+        rep = study.report(res, out / "figures")
+        files += [str(p) for p in write_report(study, rep, out, args.quick)]
+        files.append(f"{len(rep.figures)} figures in {out / 'figures'}")
         if args.docs is not None:
             command = (
                 "visionsync sweep --study "

@@ -229,7 +229,8 @@ STUDY = Study(
     name="camera_latency",
     title="Synchronization vs camera latency, with and without its compensation",
     summary="pot carry through the 60 Hz camera (fast sensing): max sync error vs latency 0-100 ms, "
-    "3 seeds; fused and encoder-carried against camera-only prediction and no compensation",
+    "3 seeds; fused, encoder-carried and camera-only Kalman, each with and without its latency "
+    "compensation",
     spec=spec,
     report=report,
 )
