@@ -156,6 +156,17 @@ def test_search_converges_to_the_constrained_optimum_and_never_picks_infeasible(
     assert other.evaluations[1].gains != res.evaluations[1].gains
 
 
+def test_a_screen_without_a_feasible_point_goes_on_until_the_budget_is_spent() -> None:
+    """At 0.6 s nothing is stable (z_beta <= -0.05): 4 Sobol' points, 4 more, the last 1 (budget 10)."""
+    res = run_tune(default_base(), Conditions(latency=0.6), budget=10, backend="serial", task=fake_task)
+    assert res.best is None and [e.phase for e in res.evaluations[:10]] == ["thesis"] + ["screen"] * 9
+    assert len({tuple(e.gains.values()) for e in res.evaluations[:10]}) == 10  # 10 distinct points
+    m = res.margins["thesis"]  # unstable at L, stable at 0: the boundary 0.05 s found below L
+    assert m.last_ok is not None and m.first_bad is not None
+    assert m.last_ok <= 0.05 < m.first_bad and m.first_bad - m.last_ok <= 1e-3
+    assert "no candidate evaluated is feasible" in tune_table(res)
+
+
 # --- the latency bisection ----------------------------------------------------------------------
 
 

@@ -11,7 +11,9 @@ when any seed's run does not finish ``ok`` (it diverged, or stopped) or its peak
 Search, in the box's unit coordinates z ∈ [0, 1]⁴ (z = ½ is the thesis):
 
 1. the thesis's gains (candidate 0: the result is never worse than them) and a scrambled Sobol'
-   screen of the box (``scipy.stats.qmc``, seeded), 2^⌊log₂(budget/2)⌋ points, in one batch;
+   screen of the box (``scipy.stats.qmc``, seeded), 2^⌊log₂(budget/2)⌋ points, in one batch; while
+   no candidate is feasible, the next points of the same sequence, as many again each time, until
+   the budget is spent;
 2. a compass search from the best feasible candidate: all 2 × 4 points ± ``step`` along each axis
    in one batch (the pool runs them at once, which Nelder–Mead's one-point-at-a-time steps would
    not let it do, and an infeasible point is simply not an improvement); move to the best strict
@@ -525,14 +527,19 @@ def _search(
 
     lat = ev.cond.latency
     n = screen_size(budget)
+    sobol = qmc.Sobol(d=len(space.names), scramble=True, seed=seed)
     points = [tuple(0.5 for _ in space.names)]
-    if n:
-        u = qmc.Sobol(d=len(space.names), scramble=True, seed=seed).random_base2(int(math.log2(n)))
-        points += [tuple(float(x) for x in row) for row in u]
+    points += [tuple(float(x) for x in row) for row in (sobol.random_base2(int(math.log2(n))) if n else [])]
     log.info("tune: the thesis's gains and a Sobol' screen of %d, x %d seed(s)", n, len(ev.cond.seeds))
     first = ev.run([("thesis" if i == 0 else "screen", space.decode(z), lat) for i, z in enumerate(points)])
-    seen = dict(zip(points, first))
     thesis, centre = first[0], best_of(first)
+    while centre is None and n and len(points) < budget:  # nothing feasible yet: screen on
+        more = [tuple(float(x) for x in row) for row in sobol.random(min(budget - len(points), n))]
+        log.info("tune: no feasible candidate yet; %d more Sobol' points", len(more))
+        first += ev.run([("screen", space.decode(z), lat) for z in more])
+        points += more
+        centre, n = best_of(first), n + len(more)
+    seen = dict(zip(points, first))
     left, step = budget - len(first), INITIAL_STEP
     if centre is None:
         log.warning("tune: no feasible candidate in the screen; no refinement")

@@ -185,7 +185,8 @@ def _notes(res: TuneResult) -> list[str]:
     if not res.thesis.feasible:
         out.append(f"thesis infeasible: {res.thesis.reason}")
     if res.best is None:
-        out.append("no candidate in the box is feasible: every one stopped or exceeded the torque bound")
+        out.append("no candidate evaluated is feasible: every one stopped or exceeded a bound (tune.json "
+                   "says which); a larger --budget screens more of the box")
     m = next(iter(res.margins.values()), None)
     if m is not None:
         out.append(
