@@ -549,6 +549,37 @@ def test_study_all_runs_every_study_into_its_folder_and_section(
         assert f"--study {name} --quick --out DIR" in text
 
 
+def test_settings_fix_a_key_in_every_case_and_are_validated() -> None:
+    from visionsync.sweep.spec import with_settings
+
+    spec = loads_spec(BASE + "[grid]\n'link.delay' = [0.0, 0.01]\n")
+    fixed = with_settings(spec, {"link.loss": 0.2, "duration": 1.0})
+    cases = expand(fixed)
+    assert len(cases) == 2 and all(c.config.link.loss == 0.2 and c.config.duration == 1.0 for c in cases)
+    assert [c.config.link.delay for c in cases] == [0.0, 0.01]
+    with pytest.raises(ConfigError, match="link.delay"):  # a key the spec varies
+        with_settings(spec, {"link.delay": 0.05})
+    with pytest.raises(ConfigError, match="did you mean 'link.loss'"):
+        with_settings(spec, {"link.los": 0.2})
+
+
+def test_cli_set_parses_toml_values_and_names_a_malformed_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from visionsync.commands.sweep import _setting
+
+    assert _setting("cameras.0.sensing=rendered") == ("cameras.0.sensing", "rendered")
+    assert _setting("link.delay=0.02") == ("link.delay", 0.02)
+    assert _setting("controller.coupling.beta=[5.0, 5.0]") == ("controller.coupling.beta", [5.0, 5.0])
+    good = tmp_path / "good.toml"
+    good.write_text(BASE + "[grid]\n'link.delay' = [0.0]\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", str(good), "--out", str(tmp_path / "o"), "--set", "link.delay"])
+    assert exc.value.code == 2
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
 # ------------------------------------------------------------------ command line
 def test_cli_list_and_input_faults(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", "--list"]) == 0

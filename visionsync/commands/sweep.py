@@ -4,17 +4,24 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
 
 from visionsync.commands.args import add_force, count
 from visionsync.commands.run import EXIT_DIVERGED
 from visionsync.errors import ConfigError
 from visionsync.sweep.backends import BACKENDS
 from visionsync.sweep.run import SweepResult, run_sweep
-from visionsync.sweep.spec import load_spec
+from visionsync.sweep.spec import load_spec, with_settings
 from visionsync.sweep.studies import STUDIES, Study, get_study, update_docs, write_report
 
 __all__ = ["register", "sweep"]
@@ -36,6 +43,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "turn, each into OUT/NAME (with --docs: the whole of docs/studies.md regenerated)",
     )
     p.add_argument("--list", action="store_true", help="list the built-in studies and exit")
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        type=_setting,
+        help="fix a config key in every case of the spec or study (repeatable; VALUE in TOML, a bare "
+        "word is a string), e.g. --set cameras.0.sensing=rendered",
+    )
     p.add_argument("--quick", action="store_true", help="with --study: its few-case variant")
     p.add_argument("--out", type=Path, help="the sweep's folder (new, or one to --resume)")
     p.add_argument("--workers", type=count(1), default=2, help="cases at once (default 2)")
@@ -65,6 +81,18 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=sweep)
 
 
+def _setting(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value): VALUE read as TOML, else taken as a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (a dotted config key), got {text!r}")
+    try:
+        parsed: Any = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value
+    return key.strip(), parsed
+
+
 def _list() -> int:
     width = max(len(n) for n in STUDIES)
     for s in STUDIES.values():
@@ -85,6 +113,10 @@ def _check(args: argparse.Namespace) -> None:
         raise ConfigError("--address names a Ray cluster: it needs --backend ray")
     if args.study is None and (args.quick or args.docs):
         raise ConfigError(f"{'--quick' if args.quick else '--docs'} goes with --study NAME")
+
+
+def _toml_value(v: Any) -> str:
+    return v if isinstance(v, str) else json.dumps(v)
 
 
 def _summary(res: SweepResult) -> str:
@@ -112,6 +144,7 @@ def sweep(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace, study: Study | None, out: Path) -> int:
     """One spec or one study into ``out``; the exit status."""
     spec = study.spec(args.quick) if study else load_spec(args.spec)
+    spec = with_settings(spec, dict(args.set))
     progress = not args.quiet and sys.stderr.isatty()
     try:
         res = run_sweep(
@@ -146,6 +179,7 @@ def _sweep(args: argparse.Namespace, study: Study | None, out: Path) -> int:
                 "visionsync sweep --study "
                 + shlex.quote(study.name)
                 + (" --quick" if args.quick else "")
+                + "".join(f" --set {shlex.quote(f'{k}={_toml_value(v)}')}" for k, v in args.set)
                 + " --out DIR --docs "
                 + shlex.quote(str(args.docs))
             )

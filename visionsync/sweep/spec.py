@@ -70,6 +70,7 @@ __all__ = [
     "load_spec",
     "resolve_base",
     "expand",
+    "with_settings",
     "spec_document",
     "spec_hash",
     "case_hash",
@@ -513,6 +514,20 @@ def spec_document(spec: SweepSpec) -> dict[str, Any]:
         s["log"] = list(spec.sample.log)
         doc["sample"] = s
     return doc
+
+
+def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "--set") -> SweepSpec:
+    """``spec`` with more keys fixed in every case (added to ``[set]``, replacing a value it
+    fixes), validated as a spec is: a key it varies, or an unknown key, is a ConfigError."""
+    if not settings:
+        return spec
+    doc = spec_document(spec)
+    doc["base"] = spec.base
+    doc["set"] = {**doc["set"], **settings}
+    for part in ("cases", "grid"):  # an empty part is absent in a spec's TOML form
+        if not doc[part]:
+            del doc[part]
+    return parse_spec(doc, source=source)
 
 
 def spec_hash(spec: SweepSpec) -> str:

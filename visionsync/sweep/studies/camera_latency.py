@@ -162,10 +162,12 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title(
-        "pot carry through a 60 Hz camera (fast sensing): sync error vs latency (x: stopped)", fontsize=9
+        f"pot carry through a 60 Hz camera ({findings_sensing(result)} sensing): sync error vs latency "
+        "(x: stopped)", fontsize=9
     )
     fig_path = save_figure(fig, folder / "camera_latency.png")
     findings = {
+        "sensing": findings_sensing(result),
         "metric": METRIC,
         "threshold_m": THRESHOLD_M,
         "seeds": len(result.spec.seeds),
@@ -174,6 +176,11 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
         "counts": result.counts,
     }
     return StudyReport(findings, paragraph(findings), [fig_path])
+
+
+def findings_sensing(result: SweepResult) -> str:
+    """The sensing mode the sweep ran its camera with (``fast`` or ``rendered``)."""
+    return str(result.spec.fixed.get("cameras.0.sensing", "rendered"))
 
 
 def _at(line: dict[str, Any], lat: float) -> float | None:
@@ -211,7 +218,9 @@ def paragraph(f: dict[str, Any]) -> str:
         out.append(head)
     n = f["seeds"]
     text = (
-        "The pot carry through the 60 Hz `side` camera on the lumped scene, fast sensing mode, "
+        "The pot carry through the 60 Hz `side` camera on the lumped scene, "
+        + ("fast sensing mode" if f.get("sensing", "fast") == "fast" else "rendered pipeline")
+        + ", "
         f"max synchronization error (mean over {n} seed{'s' if n != 1 else ''}) against the camera's "
         f"latency, and the latency at which each line exceeds {thr} or stops:\n\n"
         + "\n".join(f"- {s}" for s in out)
