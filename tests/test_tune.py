@@ -24,6 +24,7 @@ from visionsync.sweep.tune import (
     HeldPool,
     SearchSpace,
     apply_conditions,
+    base_gains,
     best_of,
     boundaries,
     default_base,
@@ -165,6 +166,24 @@ def test_a_screen_without_a_feasible_point_goes_on_until_the_budget_is_spent() -
     assert m.last_ok is not None and m.first_bad is not None
     assert m.last_ok <= 0.05 < m.first_bad and m.first_bad - m.last_ok <= 1e-3
     assert "no candidate evaluated is feasible" in tune_table(res)
+
+
+def _with(**keys: Any) -> ExperimentConfig:
+    data = to_dict(default_base())
+    for k, v in keys.items():
+        set_key(data, k.replace("__", "."), v)
+    return from_dict(ExperimentConfig, data)
+
+
+def test_the_bases_own_gains_are_candidate_1_when_they_lie_in_the_box() -> None:
+    own = _with(controller__coupling__beta=10.0, controller__coupling__k_eps=2.0)
+    assert base_gains(own, SPACE) == {"lambda": 10.0, "k_d": 80.0, "k_eps": 2.0, "beta": 10.0}
+    res = run_tune(own, Conditions(latency=LATENCY), budget=4, backend="serial", task=fake_task)
+    assert [e.phase for e in res.evaluations if e.phase != "margin"] == ["thesis", "base", "screen", "screen"]
+    assert res.evaluations[1].gains == {"lambda": 10.0, "k_d": 80.0, "k_eps": 2.0, "beta": 10.0}
+    assert base_gains(default_base(), SPACE) is None  # the thesis's own: already candidate 0
+    assert base_gains(_with(controller__coupling__beta=1000.0), SPACE) is None  # outside the box
+    assert base_gains(_with(controller__k_d=[80.0, 90.0]), SPACE) is None  # not one number
 
 
 # --- the latency bisection ----------------------------------------------------------------------

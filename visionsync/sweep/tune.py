@@ -10,7 +10,8 @@ when any seed's run does not finish ``ok`` (it diverged, or stopped) or its peak
 
 Search, in the box's unit coordinates z ∈ [0, 1]⁴ (z = ½ is the thesis):
 
-1. the thesis's gains (candidate 0: the result is never worse than them) and a scrambled Sobol'
+1. the thesis's gains (candidate 0: the result is never worse than them), the base's own gains
+   when they differ and lie in the box (candidate 1: a known-feasible start), and a scrambled Sobol'
    screen of the box (``scipy.stats.qmc``, seeded), 2^⌊log₂(budget/2)⌋ points, in one batch; while
    no candidate is feasible, the next points of the same sequence, as many again each time, until
    the budget is spent;
@@ -49,7 +50,7 @@ from visionsync.errors import ConfigError
 from visionsync.presets import load_preset
 from visionsync.signals import worker_pool
 from visionsync.sweep.backends import Backend, LocalBackend, OnRow, make_backend
-from visionsync.sweep.keys import set_key
+from visionsync.sweep.keys import display_value, get_key, set_key
 from visionsync.sweep.task import CaseJob, Task, prepare_environment, quiet_worker, run_case
 
 __all__ = [
@@ -262,12 +263,31 @@ def apply_conditions(base: ExperimentConfig, cond: Conditions) -> dict[str, Any]
     return data
 
 
+def base_gains(base: ExperimentConfig, space: SearchSpace) -> dict[str, float] | None:
+    """The base's own gains when they differ from the box's centre and can be a candidate: one number
+    per gain (both arms alike, a diagonal), inside the box; None otherwise (logged)."""
+    data = to_dict(base)
+    gains = {k: display_value(get_key(data, GAIN_KEYS[k])) for k in space.names}
+    if not all(isinstance(v, (int, float)) for v in gains.values()):
+        log.info("tune: the base's gains are not one number each (%s); not a candidate", gains)
+        return None
+    if all(float(v) == space.centre[k] for k, v in gains.items()):
+        return None
+    try:
+        space.encode(gains)
+    except ConfigError as exc:
+        log.warning("tune: the base's own gains are not a candidate: %s (widen --box)", exc)
+        return None
+    return {k: float(v) for k, v in gains.items()}
+
+
 class Evaluation(NamedTuple):
     """One candidate, run once per seed.
 
     Attributes:
         number: its place in the tune's evaluations (0 is the thesis's gains).
-        phase: ``"thesis"``, ``"screen"``, ``"refine"`` or ``"margin"``.
+        phase: ``"thesis"``, ``"base"`` (the base's own gains), ``"screen"``, ``"refine"`` or
+            ``"margin"``.
         gains: the gains by name.
         latency: the latency it ran at [s].
         runs: one row per seed: ``seed``, ``status``, ``message``, ``metrics``.
@@ -520,18 +540,24 @@ class _Evaluator:
 
 
 def _search(
-    ev: _Evaluator, space: SearchSpace, budget: int, seed: int
+    ev: _Evaluator, space: SearchSpace, budget: int, seed: int, own: Mapping[str, float] | None = None
 ) -> tuple[Evaluation, Evaluation | None]:
-    """The screen and the compass search; returns the thesis's evaluation and the best."""
+    """The screen and the compass search (from ``own`` gains too, the base's, when given); returns the
+    thesis's evaluation and the best."""
     from scipy.stats import qmc
 
     lat = ev.cond.latency
     n = screen_size(budget)
     sobol = qmc.Sobol(d=len(space.names), scramble=True, seed=seed)
-    points = [tuple(0.5 for _ in space.names)]
+    points = [tuple(0.5 for _ in space.names)] + ([space.encode(own)] if own and budget > 1 else [])
+    phases = ["thesis", "base"][: len(points)]
+    n = min(n, budget - len(points))
     points += [tuple(float(x) for x in row) for row in (sobol.random_base2(int(math.log2(n))) if n else [])]
-    log.info("tune: the thesis's gains and a Sobol' screen of %d, x %d seed(s)", n, len(ev.cond.seeds))
-    first = ev.run([("thesis" if i == 0 else "screen", space.decode(z), lat) for i, z in enumerate(points)])
+    phases += ["screen"] * (len(points) - len(phases))
+    log.info("tune: the thesis's gains%s and a Sobol' screen of %d, x %d seed(s)",
+             ", the base's" if own else "", n, len(ev.cond.seeds))
+    first = ev.run([(ph, dict(own) if ph == "base" and own else space.decode(z), lat)
+                    for ph, z in zip(phases, points)])
     thesis, centre = first[0], best_of(first)
     while centre is None and n and len(points) < budget:  # nothing feasible yet: screen on
         more = [tuple(float(x) for x in row) for row in sobol.random(min(budget - len(points), n))]
@@ -643,6 +669,7 @@ def run_tune(
         raise ConfigError(f"budget must be >= 1, got {budget}")
     t0 = time.perf_counter()
     space = space or SearchSpace()
+    own = base_gains(base, space)
     data = apply_conditions(base, cond)
     top = margin_top(cond.latency, base.duration)
     if top > cond.latency:
@@ -661,7 +688,7 @@ def run_tune(
     try:
         with be.held() if isinstance(be, HeldPool) else _nothing():
             ev = _Evaluator(be, data, cond, bar)
-            thesis, best = _search(ev, space, budget, seed)
+            thesis, best = _search(ev, space, budget, seed, own)
             cands = {"thesis": thesis} | ({"tuned": best} if best is not None and best is not thesis else {})
             log.info("tune: latency margins (bracket 0..%g s, resolution %g s)", top, margin_resolution)
             margins = latency_margins(ev, cands, top, margin_resolution)

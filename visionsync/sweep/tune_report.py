@@ -165,8 +165,10 @@ def _conditions(res: TuneResult) -> str:
         f"{delay}; {len(c.seeds)} seed(s) {list(c.seeds)}, peak torque ≤ {c.torque_max:g} N m"
         + ("" if c.object_max is None else f", pot error ≤ {c.object_max * 1e3:g} mm")
         + "; "
-        f"{phases['thesis'] + phases['screen'] + phases['refine']} candidates ({phases['screen']} screened, "
-        f"{phases['refine']} refined, search seed {res.seed}), {phases['margin']} margin evaluations; "
+        f"{len(res.evaluations) - phases['margin']} candidates ("
+        + ("the base's gains, " if phases["base"] else "")
+        + f"{phases['screen']} screened, {phases['refine']} refined, search seed {res.seed}), "
+        f"{phases['margin']} margin evaluations; "
         f"runs: {sum(len(e.runs) for e in res.evaluations)}"
     )
 
