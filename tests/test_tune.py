@@ -89,6 +89,18 @@ def test_box_bounds_and_log_map_round_trip() -> None:
         SearchSpace(factor=1.0)
 
 
+def test_conditions_set_the_cameras_the_link_and_the_thesis_gains() -> None:
+    data = apply_conditions(default_base(), Conditions(latency=0.04, noise=3.0, delay=0.01))
+    assert [(c["latency"], c["pixel_noise"]) for c in data["cameras"]] == [(0.04, 3.0)]
+    assert data["link"]["delay"] == 0.01 and data["feedback"]["latency"] == 0.0
+    ctl = data["controller"]
+    assert ctl["coupling"]["beta"] == [75.0, 75.0] and ctl["k_d"] == [80.0, 80.0]
+    enc = apply_conditions(load_preset("pot_carry_encoder"), Conditions(latency=0.002))
+    assert enc["feedback"]["latency"] == 0.002 and not enc.get("cameras")
+    with pytest.raises(ConfigError, match="latency must be a finite number >= 0, got -1"):
+        Conditions(latency=-1.0)
+
+
 def test_screen_size_is_a_power_of_two_in_half_the_budget() -> None:
     assert [screen_size(n) for n in (1, 2, 3, 4, 8, 63, 64, 100)] == [0, 1, 1, 2, 4, 16, 32, 32]
 
