@@ -671,3 +671,16 @@ def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) 
     assert r.returncode == 0, r.stderr
     assert f"({40 - done} run now, {done} done before)" in r.stdout
     assert len(read_csv(out / "results.csv")) == 40
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["encoder", "fast"])
+def test_bench_sweep_families_run_ok_on_both_pools(kind: str) -> None:
+    """Each case family of `bench --sweep` is stable on every pool (the bench refuses a row not
+    ok), and each pool ran every case (its workers' CPU time counted)."""
+    from visionsync.bench import bench_sweep
+
+    r = bench_sweep(4, kind=kind, workers=(1, 2))
+    assert r["kind"] == kind and r["cases"] == 4
+    assert set(r["pools"]) == {"1", "2"}
+    assert all(p["cpus_used"] > 0.2 and p["wall_s"] > 0 for p in r["pools"].values())

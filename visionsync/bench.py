@@ -86,9 +86,13 @@ def bench_reproduce(workers: int = 2) -> dict[str, Any]:
     return out
 
 
-#: Case families of the sweep benchmark: name -> spec mapping (fast-sensing cases join later).
+#: Case families of the sweep benchmark: name -> spec mapping. ``encoder``: the pot carry on
+#: encoders, 5 s at 1 kHz (~0.2 s a case); ``fast``: the pot carry closed through the 60 Hz side
+#: camera in the fast sensing mode, fused, on the lumped scene (~1 s a case).
 SWEEP_BENCH_CASES: dict[str, dict[str, Any]] = {
     "encoder": {"base": "pot_carry_encoder", "seeds": [0]},
+    "fast": {"base": "pot_carry_vision", "seeds": [0],
+             "set": {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast", "feedback.kind": "fused"}},
 }
 
 

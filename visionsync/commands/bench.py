@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="also measure sweep cases per minute on 2 workers against 1 "
                    "(ends with 'speed-up X.XX')")
     p.add_argument("--sweep-cases", type=count(4), default=80,
-                   help="cases per pool with --sweep (>= 4, default 80)")
+                   help="encoder cases per pool with --sweep (>= 4, default 80; fast-sensing cases: half "
+                   "as many, each ~5x longer)")
     p.add_argument("--vision", action="store_true",
                    help="also time a camera-loop run against its frames (render + detect) + the encoder run")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -33,7 +34,10 @@ def run(args: argparse.Namespace) -> int:
     if args.reproduce:
         report["reproduce"] = bench_reproduce()
     if args.sweep:
-        report["sweep"] = bench_sweep(args.sweep_cases, repeats=1)
+        report["sweep"] = {
+            "encoder": bench_sweep(args.sweep_cases, repeats=1, kind="encoder"),
+            "fast": bench_sweep(max(4, args.sweep_cases // 2), repeats=1, kind="fast"),
+        }
     if args.vision:
         from visionsync.experiment.vision_bench import bench_vision_loop
 
@@ -66,18 +70,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"  encoder run of the same task     {v['encoder_run_s']:7.2f} s")
         print(f"  ratio                            {v['ratio']:7.2f}   (target <= 1.15)")
     if "sweep" in report:
-        s = report["sweep"]
-        print(f"sweep ({s['kind']} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} CPUs, "
-              f"load average {s['load_before']:.1f} before):")
-        for w, r in s["pools"].items():
-            print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to end "
-                  f"({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
-                  f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used")
-        print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
-        got = s["pools"]["2"]["cpus_used"]
-        if got < 1.6:
-            print(f"  note: the 2-worker pool got {got:.2f} CPUs (other processes were running): the "
-                  "speed-up below is bounded by that, not by the pool")
-        print("  steady (after every worker's first case; target >= 1.8):")
-        print(f"speed-up {s['steady_speedup']['2']:.2f}")
+        label = {"encoder": "encoder", "fast": "fast-sensing camera"}
+        for kind, s in report["sweep"].items():
+            print(f"sweep ({label[kind]} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} "
+                  f"CPUs, load average {s['load_before']:.1f} before):")
+            for w, r in s["pools"].items():
+                print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to "
+                      f"end ({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
+                      f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used")
+            print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
+            print(f"  steady (after every worker's first case): speed-up {s['steady_speedup']['2']:.2f}")
+            got = s["pools"]["2"]["cpus_used"]
+            if got < 1.6:
+                print(f"  note: the 2-worker pool got {got:.2f} CPUs (other processes were running): its "
+                      "speed-up is bounded by that, not by the pool")
+        steady = {k: s["steady_speedup"]["2"] for k, s in report["sweep"].items()}
+        print("steady speed-up of 2 workers against 1, the smaller of "
+              + " and ".join(f"{label[k]} {v:.2f}" for k, v in steady.items()) + " (target >= 1.8 for both):")
+        print(f"speed-up {min(steady.values()):.2f}")
     return 0
