@@ -15,15 +15,13 @@ from visionsync.sweep.tune import (
     BOX_FACTOR,
     DEFAULT_PRESET,
     DEFAULT_TORQUE_MAX,
-    MARGIN_FACTOR,
-    MARGIN_RESOLUTION_S,
-    MARGIN_TOP_S,
     Conditions,
     SearchSpace,
     base_latency,
     default_base,
     run_tune,
 )
+from visionsync.sweep.tune_margin import MARGIN_FACTOR, MARGIN_RESOLUTION_S, MARGIN_TOP_S
 from visionsync.sweep.tune_report import TUNE_FILES, tune_table, write_tune
 
 __all__ = ["register", "tune"]

@@ -25,7 +25,7 @@ Every batch runs on one local pool held open for the whole tune (a spawned worke
 paid once). Same base, conditions and ``seed`` give the same evaluations bit for bit, whatever ran
 them: the runs are deterministic, and the search reads their results by key, not by arrival.
 
-Margin to instability (:func:`latency_margin`): the largest latency at which every seed's run
+Margin to instability (:func:`latency_margins`): the largest latency at which every seed's run
 still finishes ``ok`` (stability only, not the torque bound), by k-section (:func:`boundaries`)
 over the bracket [0, min(max(4 L, 0.2 s), duration / 2)] to :data:`MARGIN_RESOLUTION_S`, assuming
 one boundary (the first failure found bounds it); the margin is that latency − L.
@@ -39,10 +39,10 @@ import math
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, from_dict, to_dict
@@ -50,56 +50,62 @@ from visionsync.errors import ConfigError
 from visionsync.presets import load_preset
 from visionsync.signals import worker_pool
 from visionsync.sweep.backends import Backend, LocalBackend, OnRow, make_backend
-from visionsync.sweep.keys import display_value, get_key, set_key
+from visionsync.sweep.keys import set_key
 from visionsync.sweep.task import CaseJob, Task, prepare_environment, quiet_worker, run_case
+from visionsync.sweep.tune_box import (
+    BOX_FACTOR,
+    GAIN_KEYS,
+    GAIN_LABELS,
+    GAINS,
+    THESIS_GAINS,
+    SearchSpace,
+    base_gains,
+)
+from visionsync.sweep.tune_margin import (
+    MARGIN_RESOLUTION_S,
+    Margin,
+    boundaries,
+    margin_top,
+)
 
 __all__ = [
+    # the search (this module)
+    "METRIC",
+    "OBJECT_METRIC",
+    "DEFAULT_TORQUE_MAX",
+    "INITIAL_STEP",
+    "MIN_STEP",
+    "DEFAULT_PRESET",
+    "Conditions",
+    "Evaluation",
+    "TuneResult",
+    "HeldPool",
+    "default_base",
+    "camera_loop",
+    "base_latency",
+    "apply_conditions",
+    "peak_torque",
+    "judge",
+    "best_of",
+    "screen_size",
+    "latency_margins",
+    "run_tune",
+    # the box (tune_box) and the margin (tune_margin), used here
     "GAINS",
     "THESIS_GAINS",
     "GAIN_KEYS",
     "GAIN_LABELS",
-    "METRIC",
-    "OBJECT_METRIC",
-    "DEFAULT_TORQUE_MAX",
     "BOX_FACTOR",
-    "INITIAL_STEP",
-    "MIN_STEP",
-    "MARGIN_RESOLUTION_S",
     "SearchSpace",
-    "Conditions",
-    "Evaluation",
+    "base_gains",
+    "MARGIN_RESOLUTION_S",
     "Margin",
-    "TuneResult",
-    "default_base",
-    "judge",
-    "best_of",
-    "screen_size",
     "boundaries",
-    "run_tune",
+    "margin_top",
 ]
 
 log = logging.getLogger(__name__)
 
-#: The tuned gains, in the order of the box's coordinates.
-GAINS = ("lambda", "k_d", "k_eps", "beta")
-#: The case study's gains (sec. 5.2; ``pot_carry`` presets).
-THESIS_GAINS: Mapping[str, float] = {"lambda": 10.0, "k_d": 80.0, "k_eps": 10.0, "beta": 75.0}
-#: The dotted config key of each gain (a number sets both arms' entries).
-GAIN_KEYS: Mapping[str, str] = {
-    "lambda": "controller.lambda",
-    "k_d": "controller.k_d",
-    "k_eps": "controller.coupling.k_eps",
-    "beta": "controller.coupling.beta",
-}
-#: Symbol and unit of each gain.
-GAIN_LABELS: Mapping[str, tuple[str, str]] = {
-    "lambda": ("Λ", "1/s"),
-    "k_d": ("K_d", "N m s"),
-    "k_eps": ("K_ε", "N/m"),
-    "beta": ("β", "1/s"),
-}
-#: Default half-width of the box, as a ratio: each gain within [1/10, 10]x the thesis's.
-BOX_FACTOR = 10.0
 #: The objective (worst over the seeds) [m].
 METRIC = "max_abs_sync_error_m"
 #: The pot's max position error (reported; bounded with ``object_max``) [m].
@@ -110,10 +116,6 @@ DEFAULT_TORQUE_MAX = 100.0
 INITIAL_STEP = 0.25
 #: The compass search stops below this step (1/64 of the box: 2 decades / 64, about 7 % in gain).
 MIN_STEP = 1.0 / 64.0
-#: Resolution of the latency margin [s] (the control period of the camera-loop presets).
-MARGIN_RESOLUTION_S = 1e-3
-#: The margin's bracket reaches max(MARGIN_FACTOR × L, MARGIN_TOP_S), at most half the run.
-MARGIN_FACTOR, MARGIN_TOP_S = 4.0, 0.2
 #: The default base: the camera-loop case of the camera_latency study.
 DEFAULT_PRESET = "pot_carry_vision"
 DEFAULT_OVERRIDES: Mapping[str, Any] = {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast"}
@@ -126,57 +128,6 @@ def default_base() -> ExperimentConfig:
     for key, value in DEFAULT_OVERRIDES.items():
         set_key(data, key, value)
     return from_dict(ExperimentConfig, data)
-
-
-@dataclass(frozen=True)
-class SearchSpace:
-    """The box searched: each gain within [centre / factor, centre × factor], in log space.
-
-    Unit coordinates z ∈ [0, 1]^d map to gain = centre × factor^(2 z − 1): z = ½ is the centre.
-
-    Attributes:
-        centre: the gains at the box's centre (the thesis's), by name.
-        factor: the box's half-width as a ratio (> 1).
-    """
-
-    centre: Mapping[str, float] = field(default_factory=lambda: dict(THESIS_GAINS))
-    factor: float = BOX_FACTOR
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.factor) and self.factor > 1):
-            raise ConfigError(f"the box factor must be a number > 1, got {self.factor}")
-        bad = {k: v for k, v in self.centre.items() if not (math.isfinite(v) and v > 0)}
-        if bad or not self.centre:
-            raise ConfigError(f"the box's centre needs gains > 0, got {dict(self.centre)}")
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(self.centre)
-
-    def bounds(self) -> dict[str, tuple[float, float]]:
-        """Low and high of each gain."""
-        return {k: (c / self.factor, c * self.factor) for k, c in self.centre.items()}
-
-    def decode(self, z: Sequence[float]) -> dict[str, float]:
-        """The gains at unit coordinates ``z`` (clipped to the box)."""
-        if len(z) != len(self.centre):
-            raise ValueError(f"expected {len(self.centre)} coordinates, got {len(z)}")
-        return {
-            k: c * self.factor ** (2.0 * min(1.0, max(0.0, float(u))) - 1.0)
-            for (k, c), u in zip(self.centre.items(), z)
-        }
-
-    def encode(self, gains: Mapping[str, float]) -> tuple[float, ...]:
-        """The unit coordinates of ``gains`` (ConfigError outside the box)."""
-        z = []
-        for k, c in self.centre.items():
-            g = float(gains[k])
-            u = (math.log(g / c) / math.log(self.factor) + 1.0) / 2.0 if g > 0 else -1.0
-            if not -1e-12 <= u <= 1 + 1e-12:
-                lo, hi = self.bounds()[k]
-                raise ConfigError(f"gain {k} = {g:g} is outside the box [{lo:g}, {hi:g}]")
-            z.append(min(1.0, max(0.0, u)))
-        return tuple(z)
 
 
 @dataclass(frozen=True)
@@ -263,24 +214,6 @@ def apply_conditions(base: ExperimentConfig, cond: Conditions) -> dict[str, Any]
     return data
 
 
-def base_gains(base: ExperimentConfig, space: SearchSpace) -> dict[str, float] | None:
-    """The base's own gains when they differ from the box's centre and can be a candidate: one number
-    per gain (both arms alike, a diagonal), inside the box; None otherwise (logged)."""
-    data = to_dict(base)
-    gains = {k: display_value(get_key(data, GAIN_KEYS[k])) for k in space.names}
-    if not all(isinstance(v, (int, float)) for v in gains.values()):
-        log.info("tune: the base's gains are not one number each (%s); not a candidate", gains)
-        return None
-    if all(float(v) == space.centre[k] for k, v in gains.items()):
-        return None
-    try:
-        space.encode(gains)
-    except ConfigError as exc:
-        log.warning("tune: the base's own gains are not a candidate: %s (widen --box)", exc)
-        return None
-    return {k: float(v) for k, v in gains.items()}
-
-
 class Evaluation(NamedTuple):
     """One candidate, run once per seed.
 
@@ -362,68 +295,6 @@ def best_of(evaluations: Sequence[Evaluation]) -> Evaluation | None:
 def screen_size(budget: int) -> int:
     """Sobol' points of the screen: 2^⌊log₂(budget / 2)⌋, 0 for a budget of 1 (the thesis alone)."""
     return 0 if budget < 2 else min(budget - 1, 2 ** int(math.floor(math.log2(budget / 2))))
-
-
-Holds = Callable[[list[tuple[int, float]]], list[bool]]
-
-
-def boundaries(
-    brackets: Sequence[tuple[float, float]], holds: Holds, resolution: float, points: int = 1
-) -> list[tuple[float, float]]:
-    """Shrink each bracket (lo holds, hi fails) to width <= ``resolution`` by k-section.
-
-    Each round asks ``holds`` about ``points`` evenly spaced interior points of every bracket still
-    wider than ``resolution``, all in one batch of ``(bracket index, x)``; a bracket becomes
-    [the last point that holds below the first that fails, that first failing point]. With a single
-    boundary this brackets it; with several, it brackets the first failure found.
-    Rounds: ⌈log_{points+1}(width / resolution)⌉.
-    """
-    if not resolution > 0 or points < 1:
-        raise ValueError(f"resolution must be > 0 and points >= 1, got {resolution}, {points}")
-    out = [(float(lo), float(hi)) for lo, hi in brackets]
-    while True:
-        queries = [
-            (i, lo + (hi - lo) * j / (points + 1))
-            for i, (lo, hi) in enumerate(out)
-            if hi - lo > resolution
-            for j in range(1, points + 1)
-        ]
-        if not queries:
-            return out
-        answers = holds(queries)
-        for i in {q[0] for q in queries}:
-            lo, hi = out[i]
-            for (k, x), ok in zip(queries, answers):
-                if k != i:
-                    continue
-                if not ok:
-                    hi = x
-                    break
-                lo = x
-            out[i] = (lo, hi)
-
-
-class Margin(NamedTuple):
-    """The latency margin of one set of gains.
-
-    Attributes:
-        latency: the stated latency L [s].
-        last_ok: the largest latency found stable [s] (None: unstable at 0).
-        first_bad: the smallest latency found unstable [s] (None: stable over the whole bracket).
-        top: the bracket's top [s].
-        resolution: the bisection's resolution [s].
-    """
-
-    latency: float
-    last_ok: float | None
-    first_bad: float | None
-    top: float
-    resolution: float
-
-    @property
-    def margin(self) -> float | None:
-        """last_ok − L [s] (a lower bound when stable over the whole bracket); None: unstable at 0."""
-        return None if self.last_ok is None else self.last_ok - self.latency
 
 
 @dataclass
@@ -592,11 +463,6 @@ def _search(
         else:
             step /= 2.0
     return thesis, centre
-
-
-def margin_top(latency: float, duration: float) -> float:
-    """Top of the margin's bracket: max(4 L, 0.2 s), at most half the run [s]."""
-    return min(max(MARGIN_FACTOR * latency, MARGIN_TOP_S), duration / 2.0)
 
 
 def latency_margins(
