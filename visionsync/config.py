@@ -321,7 +321,7 @@ class OccluderConfig:
 
 # ------------------------------------------------------------------ cameras
 #: Where a camera model may come from (besides the path of a calibration file).
-CAMERA_MODEL_SOURCES = ("auto", "truth", "calibration")
+CAMERA_MODEL_SOURCES = ("auto", "truth", "pinhole", "calibration")
 
 
 @dataclass(frozen=True)
@@ -339,9 +339,10 @@ class CameraConfig:
         distortion: OpenCV lens distortion (k1, k2, p1, p2, k3) of the rendered frames, shape (5,),
             dimensionless; zeros for MuJoCo's ideal pinhole.
         model: where the pipeline's camera model comes from: ``"truth"`` (MuJoCo's camera with
-            ``distortion``), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which must
-            exist), ``"auto"`` (that file when present, else truth) or the path of a calibration
-            file.
+            ``distortion``), ``"pinhole"`` (the same without the lens: an uncalibrated camera that
+            ignores its distortion), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which
+            must exist), ``"auto"`` (that file when present, else truth) or the path of a
+            calibration file.
     """
 
     name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))

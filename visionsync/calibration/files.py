@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -30,6 +30,7 @@ __all__ = [
     "write_calibration",
     "read_calibration",
     "load_camera_model",
+    "pinhole_model",
     "default_calibration_name",
     "calibration_paths",
     "lens_mismatch",
@@ -315,7 +316,8 @@ def load_camera_model(
     """The camera model the vision pipeline uses.
 
     Args:
-        source: ``"truth"`` (MuJoCo's camera with the configured lens distortion), ``"auto"``
+        source: ``"truth"`` (MuJoCo's camera with the configured lens distortion), ``"pinhole"``
+            (the same without the lens: :func:`pinhole_model`), ``"auto"``
             (the calibration file ``<scene>_<camera>.yaml`` when present, else truth),
             ``"calibration"`` (that file, which must exist) or the path of a calibration file.
         truth: the ground-truth model (name and image size are checked against the file).
@@ -329,6 +331,8 @@ def load_camera_model(
     src = str(source)
     if src == "truth":
         return truth
+    if src == "pinhole":
+        return pinhole_model(truth)
     name = default_calibration_name(scene or "scene", truth.name)
     default = _paths.calibration_file(name) if calibration_dir == CALIBRATION_DIR else calibration_dir / name
     if src == "auto":
@@ -362,6 +366,12 @@ def load_camera_model(
             "vision pipeline also needs the camera pose: use the OpenCV file"
         )
     return cam
+
+
+def pinhole_model(truth: CameraModel) -> CameraModel:
+    """The uncalibrated camera: ``truth``'s intrinsics and pose with no lens distortion (an
+    ideal pinhole), as a pipeline that ignores its lens measures with."""
+    return replace(truth, dist=np.zeros(5))
 
 
 def default_calibration_name(scene: str, camera: str) -> str:

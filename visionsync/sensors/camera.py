@@ -254,8 +254,8 @@ class CameraSensor(LoopCamera):
         name, period, phase, latency: the Sensor protocol (``period`` = 1 / rate [s]).
         points: tracked point names, in the order of every frame's measurements.
         truth: ground-truth camera model (MuJoCo's camera with the configured lens).
-        model: the camera model the pipeline measures with (truth or calibration).
-        model_source: ``"truth"`` or ``"calibrated"``.
+        model: the camera model the pipeline measures with (truth, calibration or pinhole).
+        model_source: ``"truth"``, ``"calibrated"`` or ``"pinhole"``.
         layout: the scene's markers.
         log: when set to a list, every frame appends one row laid out by :meth:`frame_channels`.
         frame_hook: when set, called with every frame (:data:`FrameHook`), e.g. for a video.

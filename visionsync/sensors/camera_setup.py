@@ -16,7 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from visionsync.calibration.files import default_calibration_name, load_camera_model
+from visionsync.calibration.files import default_calibration_name, load_camera_model, pinhole_model
 from visionsync.config import CameraConfig
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.geometry.camera import CameraModel
@@ -41,8 +41,9 @@ class CameraSetup:
         cfg: the camera's configuration.
         truth: ground-truth model (MuJoCo's camera with ``cfg.distortion``).
         models: label -> model the frames are measured with: ``"truth"`` always, ``"calibrated"``
-            when a calibration file is chosen or (for ``truth``/``auto``) exists.
-        chosen: label of the pipeline's own model (``"truth"`` or ``"calibrated"``).
+            when a calibration file is chosen or (for ``truth``/``auto``) exists, ``"pinhole"``
+            when chosen.
+        chosen: label of the pipeline's own model (``"truth"``, ``"calibrated"`` or ``"pinhole"``).
         calibration_file: the file behind ``"calibrated"``, if any.
     """
 
@@ -67,7 +68,9 @@ def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSet
 
     ``"auto"`` uses ``calibration/<scene>_<camera>.yaml`` when it exists and fits the camera; a
     file that does not fit (other image size or camera) is logged and the truth used. An explicit
-    ``"calibration"`` or path must load.
+    ``"calibration"`` or path must load. ``"pinhole"`` is the uncalibrated camera: the true
+    intrinsics and pose without the lens (:func:`~visionsync.calibration.files.pinhole_model`),
+    as by a pipeline that ignores the distortion its frames go through.
 
     Raises:
         CalibrationError: the chosen calibration file is missing, malformed or for another
@@ -78,7 +81,10 @@ def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSet
     models: dict[str, CameraModel] = {"truth": truth}
     file: Path | None = None
     chosen = "truth"
-    if src == "truth" or src == "auto":
+    if src == "pinhole":
+        models["pinhole"] = pinhole_model(truth)
+        chosen = "pinhole"
+    elif src == "truth" or src == "auto":
         if default.is_file():
             try:
                 models["calibrated"] = load_camera_model(default, truth=truth, scene=scene)
