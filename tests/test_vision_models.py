@@ -65,7 +65,7 @@ def test_vision_config_loads_cameras_with_distortion_and_model(tmp_path: Path) -
      r"cameras\[o\]\.distortion\[0\] must be a number, got 'a'"),
     ('[[cameras]]\nname = "o"\nwidth = 0', r"cameras\[o\]\.width must be > 0, got 0"),
     ('[[cameras]]\nname = "o"\nshadows = 1', r"cameras\[o\]\.shadows must be true or false"),
-    ('[[cameras]]\nname = "o"\nmodel = ""', r"model must be one of auto, truth, calibration or"),
+    ('[[cameras]]\nname = "o"\nmodel = ""', r"model must be one of auto, truth, pinhole, calibration or"),
     ('[[cameras]]\nname = "a"\n[[cameras]]\nname = "a"', r"names must be unique"),
     ("poses = 0", r"poses must be > 0, got 0"),
     ("poses = 1.5", r"poses must be an integer"),
