@@ -3,8 +3,10 @@
 A study is a :class:`Study`: ``spec(quick)`` builds the sweep (``quick``: a few cases, for tests and
 a first look), ``report(result, folder)`` draws the study's figures into ``folder``, measures its
 findings from the rows and writes the paragraph that ``docs/studies.md`` carries. Adding a study is
-adding a module here that defines one and listing it in :data:`STUDIES`; the camera studies
-(latency, rate, resolution, noise, occlusion, boundary layer) come with the camera loop.
+adding a module here that defines one and listing it in :data:`STUDIES`. The camera studies:
+latency (``camera_latency``), rate and resolution (``camera_rate``), pixel noise and lens
+distortion (``vision_noise``), occlusion (``occlusion``) and the boundary layer's trade-off
+(``boundary_layer``).
 
 ``visionsync sweep --study NAME --out DIR`` runs one and writes ``study.md`` and ``findings.json``
 beside the table; ``--docs docs/studies.md`` also replaces the study's section there (and copies
@@ -23,10 +25,13 @@ from visionsync.atomic import atomic_write, write_json, write_text
 from visionsync.errors import ConfigError, InputError
 from visionsync.inputs import read_text
 from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.boundary_layer import STUDY as BOUNDARY_LAYER
 from visionsync.sweep.studies.camera_latency import STUDY as CAMERA_LATENCY
 from visionsync.sweep.studies.camera_rate import STUDY as CAMERA_RATE
 from visionsync.sweep.studies.network_delay import STUDY as NETWORK_DELAY
+from visionsync.sweep.studies.occlusion import STUDY as OCCLUSION
 from visionsync.sweep.studies.packet_loss import STUDY as PACKET_LOSS
+from visionsync.sweep.studies.vision_noise import STUDY as VISION_NOISE
 
 __all__ = [
     "Study",
@@ -44,7 +49,11 @@ DOC_FIGURES = Path("figures") / "studies"
 
 
 #: The built-in studies by name, in ``--list`` order.
-STUDIES: Mapping[str, Study] = {s.name: s for s in (NETWORK_DELAY, PACKET_LOSS, CAMERA_LATENCY, CAMERA_RATE)}
+STUDIES: Mapping[str, Study] = {
+    s.name: s
+    for s in (NETWORK_DELAY, PACKET_LOSS, CAMERA_LATENCY, CAMERA_RATE, VISION_NOISE, OCCLUSION,
+              BOUNDARY_LAYER)
+}
 
 
 def study_names() -> list[str]:

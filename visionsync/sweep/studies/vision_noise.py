@@ -1,0 +1,428 @@
+"""Study: tracking and synchronization error against the camera's pixel noise and lens distortion.
+
+The pot carry closed through the 60 Hz `side` camera (preset ``pot_carry_vision``, thesis gains,
+one frame late) on the lumped scene (``pot_carry_vertical``), two estimators that hold with the
+thesis's gains: ``fused`` and ``vision`` with the encoders carrying the camera position
+(``estimator.velocity = "encoder"``).
+
+* **Pixel noise**: Gaussian noise of σ grey levels on every pixel. Rendered frames
+  (``cameras.0.sensing = "rendered"``, :data:`RENDERED_NOISE`) so that the ArUco detector itself
+  sees the noise (missed markers, corner jitter, outliers the filters gate); the fast sensing mode
+  beside it on a finer grid (:data:`NOISE_LEVELS`), whose detector model adds centre noise in
+  proportion to σ from a fit at one noise level (``visionsync.sensors.fast_camera``), so the
+  study also shows how far that fit carries. A rendered run costs 5-15 s against 1 s fast: the
+  rendered grid is the coarser one.
+* **Lens distortion**: a barrel lens (:data:`LENS`, OpenCV k1, k2) that every frame goes through,
+  measured with three camera models: ``truth`` (the lens known exactly), ``pinhole`` (the true
+  intrinsics and pose without the lens: an uncalibrated camera) and the calibration of that lens
+  shipped as :data:`CALIBRATION_FILE` (made by ``visionsync calibrate`` from rendered ChArUco views,
+  :data:`CALIBRATE_COMMAND`). Fast sensing only: the fast camera projects through the true lens
+  exactly and maps onto the canvas of the model the pipeline believes, as its rectifier does.
+
+Measured: RMS and max synchronization error, and the RMS tracking error of the worse arm.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from visionsync.calibration.files import read_calibration
+from visionsync.errors import VisionSyncError
+from visionsync.paths import calibration_file
+from visionsync.plots.run import save_figure
+from visionsync.sweep.run import SweepResult
+from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.studies.analysis import curve, mm
+from visionsync.sweep.studies.base import Study, StudyReport
+
+__all__ = [
+    "STUDY",
+    "spec",
+    "report",
+    "paragraph",
+    "worst_arm",
+    "part_of",
+    "NOISE_LEVELS",
+    "RENDERED_NOISE",
+    "LENS",
+    "MODELS",
+    "VARIANTS",
+    "CALIBRATION_FILE",
+]
+
+SYNC, SYNC_RMS = "max_abs_sync_error_m", "rms_sync_error_m"
+#: The worse arm's RMS tracking error, derived per row by :func:`worst_arm`.
+TRACK = "rms_tracking_error_m"
+SENS, NOISE, DIST, MODEL = (
+    "cameras.0.sensing",
+    "cameras.0.pixel_noise",
+    "cameras.0.distortion",
+    "cameras.0.model",
+)
+FB, VEL = "feedback.kind", "estimator.velocity"
+#: Pixel noise σ [grey levels, 0-255].
+NOISE_LEVELS = (0.0, 2.0, 5.0, 10.0, 20.0, 40.0)
+#: The levels run with rendered frames.
+RENDERED_NOISE = (0.0, 10.0, 20.0, 40.0)
+#: The lens of the distortion cases: OpenCV (k1, k2, p1, p2, k3).
+LENS = (-0.2, 0.05, 0.0, 0.0, 0.0)
+NO_LENS = (0.0, 0.0, 0.0, 0.0, 0.0)
+#: The calibration of ``side`` through :data:`LENS` (in ``calibration/``, shipped with the package).
+CALIBRATION_FILE = "pot_carry_vertical_side_barrel.yaml"
+#: How :data:`CALIBRATION_FILE` was made (3-4 s on two cores).
+CALIBRATE_COMMAND = (
+    "visionsync calibrate --scene pot_carry_vertical --camera side --distortion=-0.2,0.05,0,0,0 "
+    f"--format opencv --out calibration/{CALIBRATION_FILE}"
+)
+#: The estimators: name -> (label, keys).
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fused": ("fused", {FB: "fused", VEL: "filter"}),
+    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder"}),
+}
+#: The camera models of the distortion cases: name -> label (the calibration's value is its path).
+MODELS: dict[str, str] = {
+    "truth": "the true lens",
+    "pinhole": "lens ignored (pinhole)",
+    "calibration": "calibrated",
+}
+SEEDS = 2
+QUICK: dict[str, Any] = {
+    "noise": (0.0, 20.0),
+    "variants": ("fused",),
+    "seeds": 1,
+    "duration": 1.0,
+}
+
+
+def _model_value(name: str) -> str:
+    return str(calibration_file(CALIBRATION_FILE)) if name == "calibration" else name
+
+
+def _case(variant: str, sensing: str, noise: float, lens: tuple[float, ...], model: str) -> dict[str, Any]:
+    return {
+        **VARIANTS[variant][1],
+        SENS: sensing,
+        NOISE: noise,
+        DIST: list(lens),
+        MODEL: _model_value(model),
+    }
+
+
+def spec(quick: bool = False) -> SweepSpec:
+    """The sweep: the noise grids (rendered, fast) per estimator, then the lens cases (fast)."""
+    grids = (
+        {"rendered": QUICK["noise"], "fast": QUICK["noise"]}
+        if quick
+        else {"rendered": RENDERED_NOISE, "fast": NOISE_LEVELS}
+    )
+    variants = QUICK["variants"] if quick else tuple(VARIANTS)
+    cases = [
+        _case(v, sensing, s, NO_LENS, "truth")
+        for sensing, noise in grids.items()
+        for v in variants
+        for s in noise
+    ]
+    cases += [_case(v, "fast", 0.0, LENS, m) for v in variants for m in MODELS]
+    fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
+    if quick:
+        fixed["duration"] = QUICK["duration"]
+    return parse_spec(
+        {
+            "name": "vision_noise" + ("_quick" if quick else ""),
+            "description": "sync and tracking error vs pixel noise (rendered and fast) and lens distortion "
+            "with the lens known, ignored and calibrated",
+            "base": "pot_carry_vision",
+            "seeds": QUICK["seeds"] if quick else SEEDS,
+            "metrics": [SYNC, SYNC_RMS],
+            "set": fixed,
+            "cases": cases,
+        },
+        source="study vision_noise",
+    )
+
+
+def part_of(params: dict[str, Any]) -> tuple[str, str, str] | None:
+    """(part, sensing, variant) of a row: part ``"noise"`` (no lens) or ``"lens"``; the
+    distortion cases' camera model is :func:`model_of`."""
+    variant = next(
+        (n for n, (_, keys) in VARIANTS.items() if all(params.get(k) == v for k, v in keys.items())), None
+    )
+    if variant is None:
+        return None
+    lens = params.get(DIST)  # the table shows the lens-free (0, 0, 0, 0, 0) as 0
+    part = "noise" if isinstance(lens, (int, float)) and lens == 0 else "lens"
+    return part, str(params.get(SENS)), variant
+
+
+def model_of(params: dict[str, Any]) -> str:
+    """The camera model name of a row (a calibration file is ``"calibration"``)."""
+    v = str(params.get(MODEL))
+    return v if v in ("truth", "pinhole") else "calibration"
+
+
+def worst_arm(row: dict[str, Any], prefix: str = "rms_tracking_error", unit: str = "m") -> float:
+    """The largest of a per-arm metric ``{prefix}_{arm}_{unit}`` over the row's arms (NaN if none)."""
+    vals = [
+        float(v)
+        for k, v in row.get("metrics", {}).items()
+        if k.startswith(prefix + "_") and k.endswith("_" + unit) and v is not None and math.isfinite(v)
+    ]
+    return max(vals) if vals else math.nan
+
+
+def _with_track(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{**r, "metrics": {**r.get("metrics", {}), TRACK: worst_arm(r)}} for r in rows]
+
+
+def _clean(a: Any) -> list[float | None]:
+    return [None if v is None or not math.isfinite(v) else float(v) for v in a]
+
+
+def _calibration_info() -> dict[str, Any] | None:
+    try:
+        cal = read_calibration(calibration_file(CALIBRATION_FILE))
+    except VisionSyncError:
+        return None
+    rms = cal.meta.get("rms_px")
+    views = cal.meta.get("views_used")
+    return {
+        "file": CALIBRATION_FILE,
+        "dist": [float(v) for v in np.asarray(cal.camera.dist).reshape(-1)],
+        "rms_px": float(rms) if isinstance(rms, (int, float)) else None,
+        "views": int(views) if isinstance(views, (int, float)) else None,
+    }
+
+
+def report(result: SweepResult, folder: Path) -> StudyReport:
+    """Figure, findings and the paragraph of the vision-noise study."""
+    rows = _with_track(result.ordered_rows())
+    folder.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(12.0, 4.2), layout="constrained")
+    a_rms, a_max, a_lens = fig.subplots(1, 3)
+    noise_lines: dict[str, dict[str, Any]] = {}
+    for n, name in enumerate(VARIANTS):
+        for sensing, style in (("rendered", "o-"), ("fast", "s--")):
+            rs = [r for r in rows if part_of(r["params"]) == ("noise", sensing, name)]
+            if not rs:
+                continue
+            c_rms, c_max, c_trk = (curve(rs, NOISE, m) for m in (SYNC_RMS, SYNC, TRACK))
+            label = f"{VARIANTS[name][0]}, {sensing}"
+            ok = ~c_rms.bad
+            for ax, c in ((a_rms, c_rms), (a_max, c_max)):
+                ax.plot(c.x[ok], c.mean[ok] * 1e3, style, ms=3, color=f"C{n}", label=label)
+                ax.fill_between(c.x[ok], c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=f"C{n}", alpha=0.15, lw=0)
+                if c.bad.any():
+                    ax.plot(
+                        c.x[c.bad],
+                        np.full(int(c.bad.sum()), 0.97),
+                        "x",
+                        color=f"C{n}",
+                        transform=ax.get_xaxis_transform(),
+                        clip_on=False,
+                    )
+            noise_lines[f"{sensing}/{name}"] = {
+                "label": label,
+                "variant": name,
+                "sensing": sensing,
+                "pixel_noise": c_rms.x.tolist(),
+                "rms_sync_error_m": _clean(c_rms.mean),
+                "max_sync_error_m": _clean(c_max.mean),
+                "rms_tracking_error_m": _clean(c_trk.mean),
+                "stopped": c_rms.bad.tolist(),
+            }
+    for ax, what in ((a_rms, "RMS"), (a_max, "max")):
+        ax.set_xlabel("pixel noise σ [grey levels]")
+        ax.set_ylabel(f"{what} |sync error| [mm] (mean, band min-max)")
+        ax.grid(True, alpha=0.3)
+    a_rms.legend(fontsize=7, loc="upper left")
+    a_rms.set_title("pixel noise: RMS sync error", fontsize=9)
+    a_max.set_title("pixel noise: max sync error", fontsize=9)
+    lens: dict[str, dict[str, Any]] = {}
+    bars: list[tuple[str, str, float, float]] = []
+    for name in VARIANTS:
+        for sensing in ("fast", "rendered"):
+            rs = [r for r in rows if part_of(r["params"]) == ("lens", sensing, name)]
+            if not rs:
+                continue
+            entry: dict[str, Any] = {"label": f"{VARIANTS[name][0]}, {sensing}", "seeds": 0, "models": {}}
+            for model in MODELS:
+                ms = [r for r in rs if model_of(r["params"]) == model]
+                if not ms:
+                    continue
+                cs = {m: curve(ms, lambda r: 0.0, m) for m in (SYNC, SYNC_RMS, TRACK)}
+                entry["seeds"] = max(entry["seeds"], len(ms))
+                entry["models"][model] = {
+                    "max_sync_error_m": _clean(cs[SYNC].mean)[0],
+                    "rms_sync_error_m": _clean(cs[SYNC_RMS].mean)[0],
+                    "rms_tracking_error_m": _clean(cs[TRACK].mean)[0],
+                    "stopped": bool(cs[SYNC].bad[0]),
+                }
+                bars.append((entry["label"], model, float(cs[SYNC].mean[0]), float(cs[SYNC].hi[0])))
+            lens[f"{sensing}/{name}"] = entry
+    groups = list(dict.fromkeys(b[0] for b in bars))
+    width = 0.8 / max(1, len(MODELS))
+    for j, model in enumerate(MODELS):
+        xs = [groups.index(g) + (j - (len(MODELS) - 1) / 2) * width for g, m, _, _ in bars if m == model]
+        ys = [v * 1e3 for _, m, v, _ in bars if m == model]
+        a_lens.bar(xs, ys, width, color=f"C{j + 2}", label=MODELS[model])
+    a_lens.set_xticks(range(len(groups)), [g.replace(", ", "\n") for g in groups], fontsize=7)
+    a_lens.set_ylabel("max |sync error| [mm] (mean over seeds)")
+    a_lens.set_title(f"lens k1 = {LENS[0]:g}, k2 = {LENS[1]:g}: camera model", fontsize=9)
+    a_lens.grid(True, axis="y", alpha=0.3)
+    a_lens.legend(fontsize=7)
+    fig.suptitle("pot carry through the 60 Hz side camera: pixel noise and lens distortion", fontsize=9)
+    fig_path = save_figure(fig, folder / "vision_noise.png")
+    findings = {
+        "metrics": [SYNC_RMS, SYNC, TRACK],
+        "seeds": len(result.spec.seeds),
+        "noise_lines": noise_lines,
+        "lens": list(LENS),
+        "lens_cases": lens,
+        "calibration": _calibration_info(),
+        "calibrate_command": CALIBRATE_COMMAND,
+        "cases": len(result.cases),
+        "counts": result.counts,
+    }
+    return StudyReport(findings, paragraph(findings), [fig_path])
+
+
+def _values(line: dict[str, Any], key: str) -> str:
+    """``"a / b / c mm at σ = x / y / z"`` over the finished points of a line (and where it stops)."""
+    pts = [
+        (s, v)
+        for s, v, bad in zip(line["pixel_noise"], line[key], line["stopped"])
+        if v is not None and not bad
+    ]
+    stops = [s for s, bad in zip(line["pixel_noise"], line["stopped"]) if bad]
+    text = ""
+    if pts:
+        text = (
+            " / ".join(f"{v * 1e3:.3f}" for _, v in pts)
+            + " mm at σ = "
+            + " / ".join(f"{s:g}" for s, _ in pts)
+        )
+    if stops:
+        text += f" (stops at σ = {', '.join(f'{s:g}' for s in stops)})"
+    return text or "no run finished"
+
+
+def _peak(line: dict[str, Any], key: str) -> tuple[float, float] | None:
+    pts = [
+        (v, s)
+        for s, v, bad in zip(line["pixel_noise"], line[key], line["stopped"])
+        if v is not None and not bad
+    ]
+    return max(pts) if pts else None
+
+
+def paragraph(f: dict[str, Any]) -> str:
+    """The study's section text, every number from ``f``."""
+    n = f["seeds"]
+    lines = f["noise_lines"]
+    out = []
+    for sensing, how in (
+        ("rendered", "rendered frames, the ArUco detector seeing the noise"),
+        (
+            "fast",
+            "fast sensing, whose detector model's noise grows in proportion to σ from a fit at one "
+            "noise level",
+        ),
+    ):
+        parts = []
+        for line in lines.values():
+            if line["sensing"] != sensing:
+                continue
+            p = _peak(line, "max_sync_error_m")
+            parts.append(
+                f"**{VARIANTS[line['variant']][0]}**: RMS sync error {_values(line, 'rms_sync_error_m')}"
+                + (f"; max sync error at most {mm(p[0], 3)} (at σ = {p[1]:g})" if p is not None else "")
+            )
+        if parts:
+            out.append(f"Pixel noise, {how}: " + "; ".join(parts) + ".")
+    for v, (vlabel, _) in VARIANTS.items():
+        r, fa = lines.get(f"rendered/{v}"), lines.get(f"fast/{v}")
+        if r is None or fa is None:
+            continue
+        both = [
+            (s, a, b)
+            for s, a, bad in zip(r["pixel_noise"], r["rms_sync_error_m"], r["stopped"])
+            for t, b, bad2 in zip(fa["pixel_noise"], fa["rms_sync_error_m"], fa["stopped"])
+            if math.isclose(s, t) and a is not None and b is not None and not bad and not bad2 and b > 0
+        ]
+        if both:
+            out.append(
+                f"Rendered against fast, {vlabel}, RMS sync error: "
+                + ", ".join(f"{a / b:.2f}× at σ = {s:g}" for s, a, b in both)
+                + "."
+            )
+    trk = [
+        v
+        for line in lines.values()
+        for v, bad in zip(line["rms_tracking_error_m"], line["stopped"])
+        if v is not None and not bad
+    ]
+    if trk:
+        out.append(
+            f"The RMS tracking error (worse arm) stays within {mm(min(trk))}–{mm(max(trk))} over every noise "
+            "line: it is the offset the unmodelled gravity leaves (docs/camera_loop.md), which the camera "
+            "noise hardly moves."
+        )
+    head = (
+        f"The pot carry through the 60 Hz `side` camera on the lumped scene with the thesis's gains; "
+        f"mean over {n} seed{'s' if n != 1 else ''}."
+    )
+    lens_txt = []
+    cal = f["calibration"]
+    for entry in f["lens_cases"].values():
+        mods = entry["models"]
+        pts = [
+            f"{MODELS[m]} {mm(v['max_sync_error_m'], 3) if not v['stopped'] else 'stops'}"
+            f" (RMS tracking {mm(v['rms_tracking_error_m'])})"
+            for m, v in mods.items()
+        ]
+        txt = (
+            f"**{entry['label']}** ({entry['seeds']} seed{'s' if entry['seeds'] != 1 else ''}): "
+            + ", ".join(pts)
+        )
+        t, p, c = (mods.get(m, {}).get("max_sync_error_m") for m in ("truth", "pinhole", "calibration"))
+        if t and p:
+            txt += f"; ignoring the lens multiplies the max sync error by {p / t:.1f}"
+        if t and c:
+            txt += f", the calibration leaves it {100.0 * (c / t - 1.0):+.0f} % from the true lens's"
+        lens_txt.append(txt)
+    if lens_txt:
+        k = f["lens"]
+        cal_txt = ""
+        if cal is not None:
+            d = cal["dist"]
+            cal_txt = (
+                f" The calibration is `calibration/{cal['file']}`, made by `visionsync calibrate` from "
+                f"{cal['views']} rendered ChArUco views through this lens (k1 = {d[0]:.4f}, k2 = {d[1]:.4f}, "
+                f"k3 = {d[4]:.4f}; reprojection RMS {cal['rms_px']:.3f} px): `{f['calibrate_command']}`."
+            )
+        out.append(
+            f"Lens distortion k1 = {k[0]:g}, k2 = {k[1]:g} (barrel; fast sensing only, which projects "
+            "through the true lens), max sync error by the camera model the "
+            'pipeline measures with — the true lens, the lens ignored (`cameras.0.model = "pinhole"`: the '
+            "true intrinsics and pose without distortion, an uncalibrated camera) and the calibration: "
+            + "; ".join(lens_txt)
+            + "."
+            + cal_txt
+        )
+    return head + "\n\n" + "\n\n".join(out)
+
+
+STUDY = Study(
+    name="vision_noise",
+    title="Tracking and synchronization vs pixel noise and lens distortion",
+    summary="pot carry through the side camera: sync and tracking error vs pixel noise 0-40 grey levels "
+    "(rendered and fast; fused and encoder-carried vision) and a barrel lens with the model true, "
+    "ignored (pinhole) and calibrated",
+    spec=spec,
+    report=report,
+)
