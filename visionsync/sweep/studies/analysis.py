@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from visionsync.sweep.figures import aggregate
 
-__all__ = ["Curve", "curve", "select", "crossing", "first_bad", "mm"]
+__all__ = ["Curve", "curve", "draw_curve", "select", "crossing", "first_bad", "mm"]
 
 Row = Mapping[str, Any]
 
@@ -91,3 +91,15 @@ def mm(v: float | None, digits: int = 2) -> str:
     if v is None or not math.isfinite(v):
         return "n/a"
     return f"{v * 1e3:.{digits}f} mm"
+
+
+def draw_curve(ax: Any, c: Curve, *, color: str, label: str, style: str = "o-", x_scale: float = 1.0,
+               y_scale: float = 1e3, alpha: float = 0.2, bad_y: float = 0.97, bad_marker: str = "x") -> None:
+    """A study's curve on ``ax``: the mean over the seeds that finished ok, a band from their min
+    to max, and a marker at the top (``bad_y``, in axes units) where a seed did not finish ok."""
+    ok = ~c.bad
+    ax.plot(c.x[ok] * x_scale, c.mean[ok] * y_scale, style, ms=3, color=color, label=label)
+    ax.fill_between(c.x[ok] * x_scale, c.lo[ok] * y_scale, c.hi[ok] * y_scale, color=color, alpha=alpha, lw=0)
+    if c.bad.any():
+        ax.plot(c.x[c.bad] * x_scale, np.full(int(c.bad.sum()), bad_y), bad_marker, color=color,
+                transform=ax.get_xaxis_transform(), clip_on=False)

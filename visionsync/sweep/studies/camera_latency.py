@@ -30,7 +30,7 @@ from matplotlib.figure import Figure
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec, parse_spec
-from visionsync.sweep.studies.analysis import Curve, crossing, curve, first_bad, mm
+from visionsync.sweep.studies.analysis import Curve, crossing, curve, draw_curve, first_bad, mm
 from visionsync.sweep.studies.base import Study, StudyReport
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "VARIANTS", "LATENCIES_MS", "THRESHOLD_M"]
@@ -131,19 +131,8 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
             continue
         c = curve(rs, LAT, METRIC)
         color = f"C{n // 2}"  # one colour per estimator, dashed without its compensation
-        ok = ~c.bad
-        style = "o-" if n % 2 == 0 else "s--"
-        ax.plot(c.x[ok] * 1e3, c.mean[ok] * 1e3, style, ms=3, color=color, label=label)
-        ax.fill_between(c.x[ok] * 1e3, c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=color, alpha=0.2, lw=0)
-        if c.bad.any():
-            ax.plot(
-                c.x[c.bad] * 1e3,
-                np.full(int(c.bad.sum()), 0.97 - 0.03 * n),
-                "x",
-                color=color,
-                transform=ax.get_xaxis_transform(),
-                clip_on=False,
-            )
+        draw_curve(ax, c, color=color, label=label, style="o-" if n % 2 == 0 else "s--", x_scale=1e3,
+                   bad_y=0.97 - 0.03 * n, bad_marker="x" if n % 2 == 0 else "+")
         lim = limit(c)
         lines[name] = {
             "label": label,
@@ -161,9 +150,9 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     ax.set_ylabel("max |sync error| [mm] (mean, band min-max over seeds)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
-    ax.set_title(
+    ax.set_title(  # x: a compensated line stopped, +: an uncompensated one
         f"pot carry through a 60 Hz camera ({findings_sensing(result)} sensing): sync error vs latency "
-        "(x: stopped)", fontsize=9
+        "(x, +: a seed stopped)", fontsize=9
     )
     fig_path = save_figure(fig, folder / "camera_latency.png")
     findings = {
@@ -230,6 +219,13 @@ def paragraph(f: dict[str, Any]) -> str:
         "false`) it stamps each frame when it arrives and takes it for a current one. The camera-only "
         "line runs with the gains suited to the camera (β = 5, K_ε = 2), since the thesis's gains stop "
         "within 0.2 s through the camera alone at any latency."
+        + (
+            " In the fast sensing mode the encoder-carried lines are an upper bound: against the "
+            "rendered pipeline the fast mode overstates that estimator's error (docs/studies.md, "
+            "'The fast sensing mode')."
+            if f.get("sensing", "fast") == "fast"
+            else ""
+        )
     )
     return text
 

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec, parse_spec
-from visionsync.sweep.studies.analysis import curve, mm, select
+from visionsync.sweep.studies.analysis import curve, draw_curve, mm, select
 from visionsync.sweep.studies.base import Study, StudyReport
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "RATES", "RESOLUTIONS"]
@@ -106,18 +106,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
         if not rs:
             continue
         c = curve(rs, RATE, METRIC)
-        ok = ~c.bad
-        a1.plot(c.x[ok], c.mean[ok] * 1e3, "o-", ms=3, color=f"C{n}", label=label)
-        a1.fill_between(c.x[ok], c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=f"C{n}", alpha=0.2, lw=0)
-        if c.bad.any():
-            a1.plot(
-                c.x[c.bad],
-                np.full(int(c.bad.sum()), 0.97),
-                "x",
-                color=f"C{n}",
-                transform=a1.get_xaxis_transform(),
-                clip_on=False,
-            )
+        draw_curve(a1, c, color=f"C{n}", label=label)
         rate_lines[name] = {
             "label": label,
             "rates_hz": c.x.tolist(),

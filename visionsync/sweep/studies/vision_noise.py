@@ -37,7 +37,7 @@ from visionsync.paths import calibration_file
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec, parse_spec
-from visionsync.sweep.studies.analysis import curve, mm
+from visionsync.sweep.studies.analysis import curve, draw_curve, mm
 from visionsync.sweep.studies.base import Study, StudyReport
 
 __all__ = [
@@ -212,19 +212,8 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
                 continue
             c_rms, c_max, c_trk = (curve(rs, NOISE, m) for m in (SYNC_RMS, SYNC, TRACK))
             label = f"{VARIANTS[name][0]}, {sensing}"
-            ok = ~c_rms.bad
             for ax, c in ((a_rms, c_rms), (a_max, c_max)):
-                ax.plot(c.x[ok], c.mean[ok] * 1e3, style, ms=3, color=f"C{n}", label=label)
-                ax.fill_between(c.x[ok], c.lo[ok] * 1e3, c.hi[ok] * 1e3, color=f"C{n}", alpha=0.15, lw=0)
-                if c.bad.any():
-                    ax.plot(
-                        c.x[c.bad],
-                        np.full(int(c.bad.sum()), 0.97),
-                        "x",
-                        color=f"C{n}",
-                        transform=ax.get_xaxis_transform(),
-                        clip_on=False,
-                    )
+                draw_curve(ax, c, color=f"C{n}", label=label, style=style, alpha=0.15)
             noise_lines[f"{sensing}/{name}"] = {
                 "label": label,
                 "variant": name,
