@@ -69,7 +69,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-blobs", action="store_true", help="skip the colour-blob detector")
     p.add_argument("--distortion", default=None, metavar="k1,k2,p1,p2,k3",
                    help="lens distortion of every camera's frames (default none)")
-    p.add_argument("--camera-model", default=None, metavar="{auto,truth,calibration,PATH}",
+    p.add_argument("--camera-model", default=None, metavar="{auto,truth,pinhole,calibration,PATH}",
                    help="camera model of the pipeline: auto (calibration/<scene>_<camera>.yaml "
                    "when present, else truth; the default), truth, calibration (that file, "
                    "required) or the path of a calibration file")
