@@ -71,8 +71,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="lens distortion of every camera's frames (default none)")
     p.add_argument("--camera-model", default=None, metavar="{auto,truth,pinhole,calibration,PATH}",
                    help="camera model of the pipeline: auto (calibration/<scene>_<camera>.yaml "
-                   "when present, else truth; the default), truth, calibration (that file, "
-                   "required) or the path of a calibration file")
+                   "when present, else truth; the default), truth, pinhole (the true intrinsics "
+                   "without the lens: an uncalibrated camera), calibration (that file, required) or "
+                   "the path of a calibration file")
     p.add_argument("--out", type=Path, default=Path("results/vision_check"),
                    help="new folder for report.json and error_vs_position.png (default "
                    "results/vision_check)")
