@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
@@ -116,6 +117,9 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
             "stopped": c.bad.tolist(),
         }
     a1.set_xscale("log")
+    a1.xaxis.set_major_locator(FixedLocator([15, 30, 60, 120, 240]))
+    a1.xaxis.set_major_formatter(ScalarFormatter())
+    a1.xaxis.set_minor_formatter(NullFormatter())
     a1.set_xlabel("camera rate [Hz] (latency one frame)")
     a1.set_ylabel("max |sync error| [mm]")
     a1.set_title("fast sensing", fontsize=9)
