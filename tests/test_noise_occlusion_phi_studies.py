@@ -62,16 +62,20 @@ def test_vision_noise_cases_are_what_they_say() -> None:
                 assert Path(cam.model).name == vn.CALIBRATION_FILE and Path(cam.model).is_file()
 
 
-def test_occlusion_cases_have_two_cameras_and_the_plate_on_side() -> None:
+def test_occlusion_cases_have_one_or_two_cameras_and_the_plate_on_side() -> None:
+    side = None
     for c in expand(oc.spec(False)):
         cfg = c.config
-        assert [cam.name for cam in cfg.cameras] == ["side", "side_high"]
-        assert all(cam.sensing == "fast" for cam in cfg.cameras)
+        names = [cam.name for cam in cfg.cameras]
+        assert names in (["side"], ["side", "side_high"])
+        assert c.params[oc.CAMS] == "+".join(names)
+        assert all(cam.sensing == "fast" and cam.frame_loss == 0.0 for cam in cfg.cameras)
+        side = side or cfg.cameras[0]
+        assert cfg.cameras[0] == side  # the same `side` with one camera or two
         assert cfg.occluder is not None and cfg.occluder.camera == "side"
-        assert cfg.cameras[1].frame_loss in (0.0, 1.0)
         if cfg.occluder.start >= cfg.duration:  # the reference: the plate never enters
             assert cfg.estimator.fallback == "encoder"
-        elif cfg.cameras[1].frame_loss == 0.0:  # two cameras: the stop case says if any fallback acts
+        elif len(names) == 2:  # two cameras: the stop case says if any fallback acts
             assert cfg.estimator.fallback in oc.FALLBACKS_TWO
 
 
@@ -94,7 +98,7 @@ def test_classify_outcomes() -> None:
 
 def test_outcomes_read_the_loss_from_the_stop_case_of_the_same_occlusion_and_seed() -> None:
     msg = "stopped at t = 2.2500 s: arm 'left': point 'left/ee' lost at t = 2.2500 s (coasted 0.2500 s)"
-    common = {oc.FB: "vision", oc.VEL: "encoder", oc.LOSS2: 1.0, oc.START: 2.0}
+    common = {oc.FB: "vision", oc.VEL: "encoder", oc.CAMS: "side", oc.START: 2.0}
     rows = [
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "hold"}, held=0.0),
@@ -102,7 +106,7 @@ def test_outcomes_read_the_loss_from_the_stop_case_of_the_same_occlusion_and_see
         _row(**common, **{oc.DUR: 0.1, oc.FALLBACK: "encoder"}),
         _row(**common, **{oc.DUR: 0.1, oc.FALLBACK: "stop"}),
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}, seed=1),  # no stop case of seed 1
-        _row(**{**common, oc.LOSS2: 0.0}, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),  # two cameras
+        _row(**{**common, oc.CAMS: "side+side_high"}, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),  # two cameras
     ]
     assert oc.outcomes(rows) == ["fallback", "dropped", "stopped", "tracking", "tracking", "completes",
                                  "completes"]
@@ -192,7 +196,7 @@ def test_quick_occlusion_runs_and_classifies(tmp_path: Path) -> None:
     assert lines["vision_encoder/two/stop"]["outcome"] == ["tracking", "tracking"]
     delay = rep.findings["loss_delay_s"]
     assert delay is not None and 0.2 < delay[0] <= delay[1] < 0.3
-    ref = next(r for r in rows if float(r["params"][oc.START]) >= 1.0 and r["params"][oc.LOSS2] == 1.0)
+    ref = next(r for r in rows if float(r["params"][oc.START]) >= 1.0 and r["params"][oc.CAMS] == "side")
     assert f"{ref['metrics']['max_abs_sync_error_m'] * 1e3:.2f} mm" in rep.paragraph
 
 

@@ -549,6 +549,25 @@ def test_study_all_runs_every_study_into_its_folder_and_section(
         assert f"--study {name} --quick --out DIR" in text
 
 
+def test_an_array_of_tables_is_set_whole_and_checked_table_by_table() -> None:
+    """``cameras`` takes a list of camera tables (one camera or two); the table shows their names;
+    a key inside the array beside the whole array is refused, and so is a bad key in a table."""
+    spec = loads_spec(
+        "base = 'pot_carry_vision'\n"
+        "[[cases]]\ncameras = [{name = 'side'}]\n"
+        "[[cases]]\ncameras = [{name = 'side'}, {name = 'side_high', rate = 30.0}]\n"
+    )
+    cases = expand(spec)
+    assert [c.params["cameras"] for c in cases] == ["side", "side+side_high"]
+    assert [(cam.name, cam.rate) for cam in cases[1].config.cameras] == [("side", 60.0), ("side_high", 30.0)]
+    with pytest.raises(ConfigError, match=r"'cameras.0.sensing' \(\[set\]\) and 'cameras' .* overlap"):
+        loads_spec("base = 'pot_carry_vision'\n[set]\n'cameras.0.sensing' = 'fast'\n"
+                   "[[cases]]\ncameras = [{name = 'side'}]\n")
+    bad = loads_spec("base = 'pot_carry_vision'\n[[cases]]\ncameras = [{nme = 'side'}]\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'nme' in \[cameras\[0\]\]"):
+        expand(bad)
+
+
 def test_settings_fix_a_key_in_every_case_and_are_validated() -> None:
     from visionsync.sweep.spec import with_settings
 

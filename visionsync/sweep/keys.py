@@ -112,7 +112,9 @@ def _walk(base: dict[str, Any], key: str) -> tuple[list[str | int], Any]:
         inner = _table_array(tp)
         if inner is not None:
             count = len(node) if isinstance(node, list) else 0
-            if i == len(parts) or not parts[i].isdigit():
+            if i == len(parts):  # the whole array: a list of tables, each checked when read back
+                return path, tp
+            if not parts[i].isdigit():
                 raise ConfigError(
                     f"config key {key!r}: {'.'.join(map(str, path))} is an array of tables; "
                     f"index it, e.g. '{'.'.join(map(str, path))}.0.{next(iter(_fields(inner)))}'"
@@ -193,7 +195,10 @@ def set_key(data: dict[str, Any], key: str, value: Any) -> None:
 
 
 def display_value(value: Any) -> Any:
-    """A config value as the results table shows it: a vector of equal numbers as that number."""
+    """A config value as the results table shows it: a vector of equal numbers as that number, an
+    array of named tables (``cameras``) as their names joined by ``+``."""
+    if isinstance(value, list) and value and all(isinstance(v, dict) and "name" in v for v in value):
+        return "+".join(str(v["name"]) for v in value)  # an array of tables set whole: its names
     if isinstance(value, list):
         flat = value
         if value and all(isinstance(v, list) for v in value):  # a matrix: diagonal if diagonal

@@ -357,6 +357,12 @@ def parse_spec(
                     f"{source}: {k!r} is given in both {other} and {part}; a key varies in one "
                     "part of the sweep only"
                 )
+            for o, where in owner.items():  # a whole array (cameras) and a key inside it (cameras.0.x)
+                if o != k and (k.startswith(o + ".") or o.startswith(k + ".")):
+                    raise ConfigError(
+                        f"{source}: {o!r} ({where}) and {k!r} ({part}) overlap: one sets the other's "
+                        "value; give the keys inside it with the whole array"
+                    )
             owner[k] = part
     return SweepSpec(
         sweep_name,

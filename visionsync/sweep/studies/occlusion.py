@@ -8,10 +8,8 @@ scene's plate covers both end effectors in `side`'s view for ``occluder.duration
 
 * the estimator: ``fused``, or ``vision`` with the encoders carrying the camera position
   (``estimator.velocity = "encoder"``) — both hold with the thesis's gains;
-* one camera or two: the base config carries `side` and `side_high` (which looks over the plate);
-  the one-camera cases lose every `side_high` frame on the way (``cameras.1.frame_loss = 1``:
-  the estimators get `side` alone; `side_high`'s start-up frame, taken before the run, still
-  serves the start-up checks and the estimators' first estimate);
+* one camera or two: the cases set the loop's cameras whole (``cameras``: `side` alone, or `side`
+  and `side_high`, which looks over the plate), the same camera tables in both;
 * the fallback once a point has coasted longer than ``estimator.max_coast`` (0.25 s): ``encoder``
   (joint kinematics), ``hold`` (the last estimate, at rest), ``stop`` (the run stops cleanly,
   status ``stopped``). With two cameras only ``stop`` runs (:data:`FALLBACKS_TWO`): a fallback
@@ -38,7 +36,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from visionsync.config import ExperimentConfig
+from visionsync.config import ExperimentConfig, to_dict
 from visionsync.plots.run import save_figure
 from visionsync.presets import load_preset
 from visionsync.sweep.run import SweepResult
@@ -66,7 +64,7 @@ __all__ = [
 
 SYNC = "max_abs_sync_error_m"
 FB, VEL, FALLBACK = "feedback.kind", "estimator.velocity", "estimator.fallback"
-LOSS2, START, DUR = "cameras.1.frame_loss", "occluder.start", "occluder.duration"
+CAMS, START, DUR = "cameras", "occluder.start", "occluder.duration"
 #: Occlusion durations [s].
 DURATIONS_S = (0.1, 0.2, 0.25, 0.5, 1.0, 2.0)
 #: When the plate enters `side`'s view [s] (quick: 0.3 s of a 1 s run).
@@ -76,10 +74,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder"}),
     "fused": ("fused", {FB: "fused", VEL: "filter"}),
 }
-#: One camera or two: name -> (label, the loss of `side_high`'s frames).
-CAMERAS: dict[str, tuple[str, float]] = {
-    "one": ("side only", 1.0),
-    "two": ("side + side_high", 0.0),
+#: One camera or two: name -> (label, the cameras of the loop).
+CAMERAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "one": ("side only", ("side",)),
+    "two": ("side + side_high", ("side", "side_high")),
 }
 FALLBACKS = ("encoder", "hold", "stop")
 #: The fallbacks run with two cameras (the ``stop`` case tells whether any other would act).
@@ -131,9 +129,10 @@ def spec(quick: bool = False) -> SweepSpec:
     start = QUICK["start_s"] if quick else START_S
     run = QUICK["duration"] if quick else base_config().duration
     cases: list[dict[str, Any]] = []
+    tables = {c["name"]: c for c in to_dict(base_config())["cameras"]}
     for v in variants:
         for cams in CAMERAS:
-            keys = {**VARIANTS[v][1], LOSS2: CAMERAS[cams][1]}
+            keys = {**VARIANTS[v][1], CAMS: [tables[n] for n in CAMERAS[cams][1]]}
             cases.append({**keys, FALLBACK: "encoder", START: run, DUR: min(durations)})  # no occlusion
             which = [f for f in fallbacks if cams == "one" or f in FALLBACKS_TWO]
             cases += [{**keys, FALLBACK: f, START: start, DUR: d} for f in which for d in durations]
@@ -187,7 +186,7 @@ def _key(params: Mapping[str, Any], seed: int) -> tuple[Any, ...]:
     return (
         params.get(FB),
         params.get(VEL),
-        params.get(LOSS2),
+        params.get(CAMS),
         params.get(START),
         round(float(params.get(DUR, 0.0)), 9),
         seed,
@@ -217,8 +216,8 @@ def _variant(params: Mapping[str, Any]) -> str | None:
 
 
 def _cams(params: Mapping[str, Any]) -> str | None:
-    v = params.get(LOSS2)
-    return next((n for n, (_, loss) in CAMERAS.items() if isinstance(v, (int, float)) and v == loss), None)
+    v = params.get(CAMS)  # the table shows an array of cameras by their names: "side+side_high"
+    return next((n for n, (_, names) in CAMERAS.items() if v == "+".join(names)), None)
 
 
 def _mean(vals: Sequence[float]) -> float | None:
