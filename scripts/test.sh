@@ -6,7 +6,7 @@
 #     local Ray instance runs; where no Ray wheel installs (e.g. a Python Ray does not support yet)
 #     it says so and those tests are skipped, naming why;
 #  3. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
-# `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`; under a minute on
+# `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`; about a minute on
 # two cores). Without it, the full suite (what .ci/run calls).
 set -euo pipefail
 cd "$(dirname "$0")/.."
