@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec
+from visionsync.sweep.spec import SweepSpec, parse_spec
 
-__all__ = ["Study", "StudyReport"]
+__all__ = ["Study", "StudyReport", "study_spec"]
 
 
 class StudyReport(NamedTuple):
@@ -44,3 +44,33 @@ class Study:
     summary: str
     spec: Callable[[bool], SweepSpec]
     report: Callable[[SweepResult, Path], StudyReport]
+
+
+def study_spec(
+    name: str,
+    quick: bool,
+    *,
+    description: str,
+    base: Any,
+    seeds: int | Sequence[int],
+    metrics: Sequence[str],
+    fixed: Mapping[str, Any] | None = None,
+    cases: Sequence[Mapping[str, Any]] = (),
+    grid: Mapping[str, Sequence[Any]] | None = None,
+) -> SweepSpec:
+    """A study's sweep, validated as a spec file is: named ``name`` (``name_quick`` for the quick
+    variant), its messages naming the study."""
+    data: dict[str, Any] = {
+        "name": name + ("_quick" if quick else ""),
+        "description": description,
+        "base": base,
+        "seeds": seeds if isinstance(seeds, int) else list(seeds),
+        "metrics": list(metrics),
+    }
+    if fixed:
+        data["set"] = dict(fixed)
+    if cases:
+        data["cases"] = [dict(c) for c in cases]
+    if grid:
+        data["grid"] = {k: list(v) for k, v in grid.items()}
+    return parse_spec(data, source=f"study {name}")

@@ -31,9 +31,9 @@ from numpy.typing import ArrayLike
 
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, mm
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 from visionsync.sweep.studies.vision_noise import worst_arm
 
 __all__ = [
@@ -85,18 +85,16 @@ def spec(quick: bool = False) -> SweepSpec:
     }
     if quick:
         fixed["duration"] = QUICK["duration"]
-    return parse_spec(
-        {
-            "name": "boundary_layer" + ("_quick" if quick else ""),
-            "description": "torque chatter and tracking error vs boundary-layer thickness (sat) against sgn, "
-            "through a noisy camera",
-            "base": "pot_carry_vision",
-            "seeds": QUICK["seeds"] if quick else SEEDS,
-            "metrics": [TV, TRACK],
-            "set": fixed,
-            "cases": cases,
-        },
-        source="study boundary_layer",
+    return study_spec(
+        "boundary_layer",
+        quick,
+        description="torque chatter and tracking error vs boundary-layer thickness (sat) against sgn, "
+        "through a noisy camera",
+        base="pot_carry_vision",
+        seeds=QUICK["seeds"] if quick else SEEDS,
+        metrics=[TV, TRACK],
+        fixed=fixed,
+        cases=cases,
     )
 
 

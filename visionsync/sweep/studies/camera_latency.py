@@ -29,9 +29,9 @@ from matplotlib.figure import Figure
 
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, draw_curve, first_bad, mm
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "VARIANTS", "LATENCIES_MS", "THRESHOLD_M"]
 
@@ -75,18 +75,16 @@ def spec(quick: bool = False) -> SweepSpec:
     fixed: dict[str, Any] = {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast"}
     if quick:
         fixed["duration"] = QUICK["duration"]
-    return parse_spec(
-        {
-            "name": "camera_latency" + ("_quick" if quick else ""),
-            "description": "max synchronization error vs camera latency, with and without its compensation",
-            "base": "pot_carry_vision",
-            "seeds": QUICK["seeds"] if quick else SEEDS,
-            "metrics": [METRIC],
-            "set": fixed,
-            "cases": [dict(keys) for _, keys in VARIANTS.values()],
-            "grid": {LAT: [round(d * 1e-3, 6) for d in lats]},
-        },
-        source="study camera_latency",
+    return study_spec(
+        "camera_latency",
+        quick,
+        description="max synchronization error vs camera latency, with and without its compensation",
+        base="pot_carry_vision",
+        seeds=QUICK["seeds"] if quick else SEEDS,
+        metrics=[METRIC],
+        fixed=fixed,
+        cases=[dict(keys) for _, keys in VARIANTS.values()],
+        grid={LAT: [round(d * 1e-3, 6) for d in lats]},
     )
 
 

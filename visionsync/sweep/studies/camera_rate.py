@@ -25,9 +25,9 @@ from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm, select
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "RATES", "RESOLUTIONS"]
 
@@ -75,17 +75,15 @@ def spec(quick: bool = False) -> SweepSpec:
     fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
     if quick:
         fixed["duration"] = QUICK["duration"]
-    return parse_spec(
-        {
-            "name": "camera_rate" + ("_quick" if quick else ""),
-            "description": "max sync error vs camera rate (fast sensing) and resolution (rendered)",
-            "base": "pot_carry_vision",
-            "seeds": QUICK["seeds"] if quick else SEEDS,
-            "metrics": [METRIC],
-            "set": fixed,
-            "cases": cases,
-        },
-        source="study camera_rate",
+    return study_spec(
+        "camera_rate",
+        quick,
+        description="max sync error vs camera rate (fast sensing) and resolution (rendered)",
+        base="pot_carry_vision",
+        seeds=QUICK["seeds"] if quick else SEEDS,
+        metrics=[METRIC],
+        fixed=fixed,
+        cases=cases,
     )
 
 

@@ -27,9 +27,9 @@ from matplotlib.figure import Figure
 from visionsync.plots.run import save_figure
 from visionsync.sweep.figures import plot_map
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, first_bad, mm, select
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 
 __all__ = ["STUDY", "spec", "report", "K_EPS", "BETA", "DELAYS_MS"]
 
@@ -57,17 +57,15 @@ def spec(quick: bool = False) -> SweepSpec:
     cases: list[dict[str, Any]] = [{KIND: "none"}]
     cases += [{KIND: "cross", K: k, B: B0} for k in ks]
     cases += [{KIND: "cross", K: K0, B: b} for b in bs if b != B0]
-    return parse_spec(
-        {
-            "name": "network_delay" + ("_quick" if quick else ""),
-            "description": "max synchronization error vs one-way link delay, for several K_eps and beta",
-            "base": "pot_carry_encoder",
-            "seeds": [0],
-            "metrics": [METRIC, RMS],
-            "cases": cases,
-            "grid": {D: [round(d * 1e-3, 6) for d in ds]},
-        },
-        source="study network_delay",
+    return study_spec(
+        "network_delay",
+        quick,
+        description="max synchronization error vs one-way link delay, for several K_eps and beta",
+        base="pot_carry_encoder",
+        seeds=[0],
+        metrics=[METRIC, RMS],
+        cases=cases,
+        grid={D: [round(d * 1e-3, 6) for d in ds]},
     )
 
 

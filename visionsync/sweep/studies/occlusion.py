@@ -40,9 +40,9 @@ from visionsync.config import ExperimentConfig, to_dict
 from visionsync.plots.run import save_figure
 from visionsync.presets import load_preset
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import mm
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 from visionsync.sweep.studies.vision_noise import worst_arm
 
 __all__ = [
@@ -139,18 +139,16 @@ def spec(quick: bool = False) -> SweepSpec:
     fixed: dict[str, Any] = {"occluder.camera": "side"}
     if quick:
         fixed["duration"] = QUICK["duration"]
-    return parse_spec(
-        {
-            "name": "occlusion" + ("_quick" if quick else ""),
-            "description": "outcome of the carry vs occlusion duration of the side camera: one camera or "
-            "two, fallback encoder / hold / stop",
-            "base": base_config(),
-            "seeds": QUICK["seeds"] if quick else SEEDS,
-            "metrics": [SYNC],
-            "set": fixed,
-            "cases": cases,
-        },
-        source="study occlusion",
+    return study_spec(
+        "occlusion",
+        quick,
+        description="outcome of the carry vs occlusion duration of the side camera: one camera or "
+        "two, fallback encoder / hold / stop",
+        base=base_config(),
+        seeds=QUICK["seeds"] if quick else SEEDS,
+        metrics=[SYNC],
+        fixed=fixed,
+        cases=cases,
     )
 
 

@@ -22,9 +22,9 @@ from matplotlib.figure import Figure
 
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, mm, select
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 
 __all__ = ["STUDY", "spec", "report", "loss_rate", "LOSSES", "BURSTS", "DELAYS"]
 
@@ -74,18 +74,16 @@ def spec(quick: bool = False) -> SweepSpec:
         pbg = 1.0 / n
         for L in q["burst_losses"]:
             cases.append({LOSS: 0.0, PGB: L * pbg / (1 - L), PBG: pbg})
-    return parse_spec(
-        {
-            "name": "packet_loss" + ("_quick" if quick else ""),
-            "description": "max synchronization error vs loss on the link, independent and bursty",
-            "base": "pot_carry_encoder",
-            "seeds": q["seeds"],
-            "metrics": [METRIC],
-            "set": {BURST: 1.0},
-            "cases": cases,
-            "grid": {D: list(q["delays"])},
-        },
-        source="study packet_loss",
+    return study_spec(
+        "packet_loss",
+        quick,
+        description="max synchronization error vs loss on the link, independent and bursty",
+        base="pot_carry_encoder",
+        seeds=q["seeds"],
+        metrics=[METRIC],
+        fixed={BURST: 1.0},
+        cases=cases,
+        grid={D: list(q["delays"])},
     )
 
 

@@ -36,9 +36,9 @@ from visionsync.errors import VisionSyncError
 from visionsync.paths import calibration_file
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
-from visionsync.sweep.spec import SweepSpec, parse_spec
+from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm
-from visionsync.sweep.studies.base import Study, StudyReport
+from visionsync.sweep.studies.base import Study, StudyReport, study_spec
 
 __all__ = [
     "STUDY",
@@ -131,18 +131,16 @@ def spec(quick: bool = False) -> SweepSpec:
     fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
     if quick:
         fixed["duration"] = QUICK["duration"]
-    return parse_spec(
-        {
-            "name": "vision_noise" + ("_quick" if quick else ""),
-            "description": "sync and tracking error vs pixel noise (rendered and fast) and lens distortion "
-            "with the lens known, ignored and calibrated",
-            "base": "pot_carry_vision",
-            "seeds": QUICK["seeds"] if quick else SEEDS,
-            "metrics": [SYNC, SYNC_RMS],
-            "set": fixed,
-            "cases": cases,
-        },
-        source="study vision_noise",
+    return study_spec(
+        "vision_noise",
+        quick,
+        description="sync and tracking error vs pixel noise (rendered and fast) and lens distortion "
+        "with the lens known, ignored and calibrated",
+        base="pot_carry_vision",
+        seeds=QUICK["seeds"] if quick else SEEDS,
+        metrics=[SYNC, SYNC_RMS],
+        fixed=fixed,
+        cases=cases,
     )
 
 
