@@ -162,12 +162,10 @@ class FusedKalman(_ReplayFilter):
     def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
         """Position x and velocity v at ``t`` [s] from the posterior (not changed); None before any
         measurement. ``cov=True`` adds the 3x3 covariance of [x, v, b] (every axis)."""
-        post = self._posterior()
-        if post is None:
+        at = self._posterior_to(t)
+        if at is None:
             return None
-        dt = float(t) - post.t
-        if dt < -1e-9:
-            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
+        post, dt = at
         xs, vs, _ = post.x
         P = None
         if cov:

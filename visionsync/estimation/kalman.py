@@ -262,6 +262,17 @@ class _ReplayFilter:
     def _posterior(self) -> _Entry | None:
         return self._hist[-1] if self._hist else None
 
+    def _posterior_to(self, t: float) -> tuple[_Entry, float] | None:
+        """The posterior and the time ``dt`` [s] from it to ``t``, for a prediction to ``t``; None
+        before any measurement. ValueError for a ``t`` before the posterior's time."""
+        post = self._posterior()
+        if post is None:
+            return None
+        dt = float(t) - post.t
+        if dt < -1e-9:
+            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
+        return post, dt
+
     @property
     def t_posterior(self) -> float | None:
         """Time of the newest posterior (the newest capture time folded in) [s]; None before."""
@@ -416,12 +427,10 @@ class PointKalman(_ReplayFilter):
         The committed posterior is not changed. The mean costs a few flops (x + x' dt
         (+ x'' dt^2 / 2)); ``cov=True`` adds P(t) = F P F^T + Q. None before the first measurement.
         """
-        post = self._posterior()
-        if post is None:
+        at = self._posterior_to(t)
+        if at is None:
             return None
-        dt = float(t) - post.t
-        if dt < -1e-9:
-            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {post.t:.6f} s")
+        post, dt = at
         xr = post.x.reshape(self.dim, self._k)
         if self._k == 2:
             p, v = xr[:, 0] + dt * xr[:, 1], xr[:, 1].copy()
