@@ -188,7 +188,7 @@ log = ["controller.coupling.beta"]
 
 
 def test_case_hash_is_the_resolved_config_and_duplicates_merge() -> None:
-    spec = loads_spec(
+    text = (
         BASE
         + """
 [[cases]]
@@ -199,25 +199,14 @@ def test_case_hash_is_the_resolved_config_and_duplicates_merge() -> None:
 "controller.coupling.k_eps" = 20.0
 """
     )
+    spec = loads_spec(text)
     cases = expand(spec)
     assert len(cases) == 2  # 10 and [10, 10] resolve to the same config
     d = to_dict(cases[0].config)
     assert case_hash(d) == cases[0].key
     assert case_hash({**d, "name": "other", "description": "x"}) == cases[0].key
     assert case_hash({**d, "seed": 1}) != cases[0].key
-    assert spec_hash(spec) == spec_hash(
-        loads_spec(
-            BASE
-            + """
-[[cases]]
-"controller.coupling.k_eps" = 10.0
-[[cases]]
-"controller.coupling.k_eps" = [10.0, 10.0]
-[[cases]]
-"controller.coupling.k_eps" = 20.0
-"""
-        )
-    )
+    assert spec_hash(spec) == spec_hash(loads_spec(text))  # the same spec loaded again
 
 
 def test_base_file_is_read_beside_the_spec(tmp_path: Path) -> None:
