@@ -289,10 +289,12 @@ class FastCameraSensor(LoopCamera):
 
     def describe(self) -> dict[str, Any]:
         """The mode and its model, for a result's metadata: ``sensing``, ``camera``,
-        ``sigma_px``, ``bias_px``, ``min_cos``, ``min_marker_px`` and the dropout counts."""
+        ``sigma_px``, ``bias_px``, ``tail_p``, ``tail_sigma_px``, ``corr_px``, ``min_cos``,
+        ``min_marker_px`` and the dropout counts."""
         return {"sensing": self.sensing, "camera": self.name, "sigma_px": self.sigma_px,
                 "bias_px": self.detector.bias_px, "tail_p": self.detector.tail_p,
-                "tail_sigma_px": self.detector.tail_sigma_px, "min_cos": MIN_COS,
+                "tail_sigma_px": self.detector.tail_sigma_px, "corr_px": self.detector.corr_px,
+                "min_cos": MIN_COS,
                 "min_marker_px": MIN_MARKER_PX, "dropped": dict(self.dropped)}
 
     def close(self) -> None:
