@@ -1,14 +1,26 @@
 #!/usr/bin/env bash
 # Install what visionsync needs on a fresh machine (sourced by scripts/compare.sh and scripts/test.sh):
 #  1. Debian's Mesa libraries for headless OpenGL (EGL, and OSMesa as the fallback), so cameras
-#     render on a machine without a display or GPU (and python3-venv if missing);
-#  2. a virtual environment .venv (reused when present) with the package; EXTRAS (e.g. "[dev]")
-#     adds optional dependencies, EDITABLE=1 installs the checkout in place.
+#     render on a machine without a display or GPU (and CPython 3.11 with venv if missing);
+#  2. a virtual environment .venv on CPython 3.11 (reused when present) holding exactly the locked
+#     versions: LOCK=main (requirements/main.lock, the default) or LOCK=test (requirements/test.lock:
+#     main plus the dev and cluster extras), installed with pip --require-hashes, packages in neither
+#     lock removed; then the checkout itself (EDITABLE=1: in place) without dependencies or build
+#     isolation, built by the locked setuptools.
+# VISIONSYNC_UNLOCKED=1 installs the newest releases the ranges of pyproject.toml admit instead (into
+# .venv-latest; scripts/test.sh --latest); EXTRAS (e.g. "[dev]") then picks the extras.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+LOCKED_PYTHON=3.11
+
+python_ok() { "$1" -c "import sys, venv, ensurepip; sys.exit(sys.version_info[:2] != (3, 11))" 2>/dev/null; }
+PY=""
+for cand in python3.11 python3; do
+  if command -v "$cand" >/dev/null 2>&1 && python_ok "$cand"; then PY=$(command -v "$cand"); break; fi
+done
 
 packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0 libosmesa6)
-python3 -c "import venv, ensurepip" 2>/dev/null || packages+=(python3-venv)
+[ -n "$PY" ] || packages+=(python3.11 python3.11-venv)
 missing=()
 if command -v dpkg >/dev/null 2>&1; then
   for pkg in "${packages[@]}"; do
@@ -25,11 +37,35 @@ if [ ${#missing[@]} -gt 0 ]; then
     echo "warning: cannot install ${missing[*]} (not root, no sudo): camera rendering will not work" >&2
   fi
 fi
+if [ -z "$PY" ] && command -v python3.11 >/dev/null 2>&1 && python_ok python3.11; then PY=$(command -v python3.11); fi
 
-[ -x .venv/bin/python ] || python3 -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
+if [ "${VISIONSYNC_UNLOCKED:-0}" = "1" ]; then
+  # The newest releases the ranges admit: for finding upstream changes on purpose (test.sh --latest).
+  VENV=.venv-latest
+  [ -x "$VENV/bin/python" ] || "${PY:-python3}" -m venv "$VENV"
+  "$VENV/bin/python" -m pip install -q --upgrade pip
+  "$VENV/bin/python" -m pip install -q --upgrade --upgrade-strategy eager -e ".${EXTRAS:-}"
+  exit 0
+fi
+
+if [ -z "$PY" ]; then
+  echo "error: the lock (requirements/*.lock) is for CPython $LOCKED_PYTHON, and no python$LOCKED_PYTHON with venv is" \
+       "installed here (python3 is $(python3 -V 2>&1)); install it (Debian: apt-get install python3.11" \
+       "python3.11-venv), or run with VISIONSYNC_UNLOCKED=1 for the newest releases instead" >&2
+  exit 2
+fi
+LOCK_FILE="requirements/${LOCK:-main}.lock"
+[ -f "$LOCK_FILE" ] || { echo "error: no lock file $LOCK_FILE (LOCK is main or test)" >&2; exit 2; }
+if [ -x .venv/bin/python ] && ! python_ok .venv/bin/python; then
+  echo "note: .venv is not CPython $LOCKED_PYTHON; making it anew"
+  rm -rf .venv
+fi
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+# pip reads the hashes of every file; --no-deps: the lock is the whole environment already.
+.venv/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r "$LOCK_FILE"
+.venv/bin/python scripts/lock_sync.py "$LOCK_FILE" requirements/main.lock requirements/test.lock
 if [ "${EDITABLE:-0}" = "1" ]; then
-  .venv/bin/python -m pip install -q -e ".${EXTRAS:-}"
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 else
-  .venv/bin/python -m pip install -q ".${EXTRAS:-}"
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation .
 fi

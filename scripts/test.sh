@@ -1,27 +1,34 @@
 #!/usr/bin/env bash
 # Install what the tests need and run them:
-#  1. scripts/install.sh: Debian's Mesa libraries for headless OpenGL and a virtual environment
-#     .venv (reused when present) with the package, editable, and its dev extra;
-#  2. for the full suite, Ray (the optional extra "cluster"), so that the test of a sweep on a
-#     local Ray instance runs; where no Ray wheel installs (e.g. a Python Ray does not support yet)
-#     it says so and those tests are skipped, naming why;
-#  3. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
+#  1. scripts/install.sh with LOCK=test: Debian's Mesa libraries for headless OpenGL and a virtual
+#     environment .venv with exactly requirements/test.lock (the package's dependencies, its dev
+#     extra and Ray for the test of --backend ray), then the checkout, editable;
+#  2. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
 # `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`; about a minute on
 # two cores). Without it, the full suite (what .ci/run calls).
+# `--latest` runs the fast lane against the newest releases that pyproject.toml's ranges admit, in
+# .venv-latest, so that an upstream change is found on purpose (the lock is not touched).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 marker=()
 args=()
+latest=0
 for arg in "$@"; do
-  if [ "$arg" = "--fast" ]; then marker=(-m "not slow"); else args+=("$arg"); fi
+  case "$arg" in
+    --fast) marker=(-m "not slow") ;;
+    --latest) latest=1; marker=(-m "not slow") ;;
+    *) args+=("$arg") ;;
+  esac
 done
 set -- ${marker[@]+"${marker[@]}"} ${args[@]+"${args[@]}"}
 
-EXTRAS="[dev]" EDITABLE=1 bash scripts/install.sh
-if [ ${#marker[@]} -eq 0 ] && ! .venv/bin/python -c "import ray" 2>/dev/null; then
-  echo "installing Ray for the Ray backend's tests (the optional extra 'cluster')"
-  .venv/bin/python -m pip install -q -e ".[dev,cluster]" \
-    || echo "note: Ray could not be installed here; the tests of --backend ray are skipped" >&2
+if [ "$latest" = "1" ]; then
+  VISIONSYNC_UNLOCKED=1 EXTRAS="[dev]" bash scripts/install.sh
+  .venv-latest/bin/python -m pip list --format=freeze 2>/dev/null \
+    | grep -iE '^(mujoco|numpy|scipy|opencv-python-headless|filterpy|matplotlib)==' | paste -sd' ' \
+    | sed 's/^/newest releases: /'
+  exec .venv-latest/bin/python -m pytest "$@"
 fi
-.venv/bin/python -m pytest "$@"
+LOCK=test EDITABLE=1 bash scripts/install.sh
+exec .venv/bin/python -m pytest "$@"
