@@ -15,8 +15,9 @@ PYTHON_VERSION=3.11
 PLATFORM=x86_64-manylinux_2_28
 uv=(uv)
 if ! command -v uv >/dev/null 2>&1; then
-  [ -x .venv/bin/uv ] || { python3 -m venv .venv && .venv/bin/python -m pip install -q uv; }
-  uv=(.venv/bin/uv)
+  # a venv of its own, so that .venv stays exactly the lock
+  [ -x .venv-tools/bin/uv ] || { python3 -m venv .venv-tools && .venv-tools/bin/python -m pip install -q uv; }
+  uv=(.venv-tools/bin/uv)
 fi
 upgrade=()
 [ "${1:-}" = "--upgrade" ] && upgrade=(--upgrade)

@@ -1,12 +1,13 @@
 """Make .venv hold exactly a lock's versions: remove what no lock names, then check the rest.
 
-    .venv/bin/python scripts/lock_sync.py LOCK [OTHER_LOCK ...]
+    .venv/bin/python scripts/lock_sync.py [--check] LOCK [OTHER_LOCK ...]
 
 Run by scripts/install.sh after ``pip install --require-hashes -r LOCK``. A distribution that is in
 none of the given lock files (left from an earlier install) is uninstalled; the checkout itself
 (visionsync) is kept. Then every package of LOCK must be installed at its locked version, else the
-script fails naming the first differences. It prints one line saying which lock the environment
-equals. Standard library only: it runs before the package is installed.
+script fails naming the first differences (``--check``: nothing is removed, only checked). It
+prints one line saying which lock the environment equals. Standard library only: it runs before
+the package is installed.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ def installed() -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
+    check_only = bool(argv) and argv[0] == "--check"
+    argv = argv[1:] if check_only else argv
     if not argv:
         print(__doc__, file=sys.stderr)
         return 2
@@ -51,11 +54,12 @@ def main(argv: list[str]) -> int:
     for other in argv[1:]:
         known |= set(read_lock(other))
     stray = sorted(n for n in installed() if n not in known and n != "visionsync")
-    if stray:
+    if stray and not check_only:
         print(f"removing {len(stray)} package(s) that no lock names: {', '.join(stray)}")
         subprocess.run([sys.executable, "-m", "pip", "uninstall", "-q", "-y", *stray], check=True)
     have = installed()
-    wrong = [f"{n} {have.get(n, 'missing')} (locked {v})" for n, v in sorted(wanted.items()) if have.get(n) != v]
+    wrong = [f"{n} {have.get(n, 'missing')} (locked {v})"
+             for n, v in sorted(wanted.items()) if have.get(n) != v]
     if wrong:
         print(f"error: the environment differs from {argv[0]}: {'; '.join(wrong[:5])}", file=sys.stderr)
         return 1

@@ -20,6 +20,7 @@ from task_texts import SHORT_TASK
 
 from visionsync.cli import main
 from visionsync.config import load_config, loads_config
+from visionsync.environment import RECORDED_DISTRIBUTIONS, versions
 from visionsync.presets import load_preset, preset_names, preset_text
 
 
@@ -75,6 +76,7 @@ def test_run_writes_a_complete_folder(tmp_path: Path, capsys: pytest.CaptureFixt
     assert load_config(out / "config.toml") == load_config(tmp_path / "cfg.toml")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["message"] == ""
+    assert metrics["versions"] == json.loads(json.dumps(versions()))
     with np.load(out / "timeseries.npz", allow_pickle=False) as z:
         t = z["t"]
         assert t.shape == (201,) and np.allclose(np.diff(t), 1e-3)
@@ -212,3 +214,20 @@ def test_run_video_with_an_unknown_camera_fails_before_the_run(
 def test_run_accepts_a_preset_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "no_such_preset", "--out", str(tmp_path / "r")]) == 2
     assert "presets: dual_arm, joint_space" in _one_line_error(capsys)
+
+
+def test_version_verbose_prints_what_results_record(capsys: pytest.CaptureFixture[str]) -> None:
+    from importlib import metadata
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"visionsync {versions()['visionsync']}\n"
+    for argv in (["--version", "--verbose"], ["-v", "--version"]):
+        assert main(argv) == 0
+        lines = dict(line.split(None, 1) for line in capsys.readouterr().out.splitlines())
+        assert lines["python"] == ".".join(map(str, sys.version_info[:3]))
+        for key, dist in RECORDED_DISTRIBUTIONS.items():
+            assert lines[key] == metadata.version(dist)
+        commit = versions()["git_commit"]
+        assert lines["git_commit"] == (commit if commit else "none")
+    if versions()["git_commit"] is not None:
+        assert re.fullmatch(r"[0-9a-f]{40}", str(versions()["git_commit"]))

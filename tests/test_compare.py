@@ -15,6 +15,7 @@ import pytest
 
 from visionsync.cli import main
 from visionsync.config import ExperimentConfig, LoopCameraConfig, dumps_config, from_dict, loads_config
+from visionsync.environment import versions
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import (
@@ -118,7 +119,8 @@ def test_compare_refuses_a_config_without_synchronization() -> None:
 def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
     out, res = compared
     doc = json.loads((out / "compare.json").read_text())
-    assert list(doc) == ["modes", "config", "skipped", "status"]
+    assert list(doc) == ["modes", "config", "skipped", "status", "versions"]
+    assert doc["versions"] == json.loads(json.dumps(versions()))
     assert list(doc["modes"]) == ["ideal", "encoder"] and list(doc["status"]) == ["ideal", "encoder"]
     for mode in ("ideal", "encoder"):
         assert list(doc["modes"][mode]) == ["sync", "nosync"]

@@ -80,6 +80,28 @@ def _import_command(name: str) -> Any | None:
         raise
 
 
+def print_version(verbose: bool) -> None:
+    """``visionsync --version``; with ``--verbose``, every version a result records."""
+    if not verbose:
+        print(f"visionsync {__version__}")
+        return
+    from visionsync.environment import RECORDED_DISTRIBUTIONS, versions
+
+    width = max(map(len, versions()))
+    for key, value in versions().items():
+        shown = value if value is not None else "not installed" if key in RECORDED_DISTRIBUTIONS else "none"
+        print(f"{key:<{width}}  {shown}")
+
+
+class _Version(argparse.Action):
+    """``--version`` (``main`` answers ``--version --verbose`` in either order before parsing)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        print_version(bool(getattr(namespace, "verbose", False)))
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every available subcommand."""
     parser = ArgumentParser(
@@ -92,7 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an error (also VISIONSYNC_DEBUG=1)")
-    parser.add_argument("--version", action="version", version=f"visionsync {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="print the version and exit; with -v/--verbose, also Python's, the "
+                        "numerical libraries' and the git commit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         module = _import_command(name)
@@ -107,7 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``visionsync`` console script; returns the exit status."""
     sanitize_mujoco_gl()  # before anything imports mujoco
-    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    given = sys.argv[1:] if argv is None else argv
+    words = [a for a in given if not a.startswith("-")]
+    if not words and "--version" in given:
+        print_version(verbose=bool({"-v", "--verbose"} & set(given)))
+        return 0
     command = f"visionsync {words[0]}" if words else "visionsync"  # named even before parsing
     debug = debug_requested()
     with handle_signals():

@@ -1,4 +1,5 @@
-"""The process environment the commands depend on: ``MUJOCO_GL`` and ``VISIONSYNC_DEBUG``.
+"""The process environment the commands depend on: ``MUJOCO_GL``, ``VISIONSYNC_DEBUG``, and the
+versions every result records (:func:`versions`).
 
 MuJoCo reads ``MUJOCO_GL`` when ``mujoco`` is first imported and raises on a value it does not
 know, so an invalid value would break every command, even those that never render.
@@ -11,8 +12,12 @@ backends installed here. Commands that never render are not affected.
 from __future__ import annotations
 
 import ctypes.util
+import functools
 import os
 import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
 
 __all__ = [
     "HEADLESS_BACKENDS",
@@ -21,7 +26,18 @@ __all__ = [
     "rejected_mujoco_gl",
     "installed_gl_backends",
     "debug_requested",
+    "versions",
+    "RECORDED_DISTRIBUTIONS",
 ]
+
+#: Distributions whose versions every result records (key -> distribution name).
+RECORDED_DISTRIBUTIONS = {
+    "mujoco": "mujoco",
+    "numpy": "numpy",
+    "scipy": "scipy",
+    "opencv": "opencv-python-headless",
+    "filterpy": "filterpy",
+}
 
 #: ``MUJOCO_GL`` values visionsync renders with (offscreen).
 HEADLESS_BACKENDS = ("egl", "osmesa", "glfw")
@@ -70,3 +86,46 @@ def installed_gl_backends() -> dict[str, str | None]:
 def debug_requested() -> bool:
     """Whether ``VISIONSYNC_DEBUG`` asks for tracebacks (set, and not ``0``/``false``/empty)."""
     return os.environ.get("VISIONSYNC_DEBUG", "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
+def _distribution_version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _git(root: Path, *args: str) -> str | None:
+    try:
+        done = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=5,
+                              check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+@functools.lru_cache(maxsize=1)
+def versions() -> dict[str, str | bool | None]:
+    """What a result came from: Python, visionsync, the numerical libraries, and, where the package
+    runs from a git checkout, its commit and whether the checkout had uncommitted changes.
+
+    Recorded in every run folder (``metrics.json``), ``compare.json``, ``summary.json``,
+    ``sensitivity.json``, a sweep's ``sweep.json``, a study's ``findings.json`` and ``tune.json``;
+    printed by ``visionsync --version --verbose``. A library that is not installed is ``None``; the
+    commit is ``None`` outside a checkout. Computed once per process.
+    """
+    from visionsync import __version__
+
+    out: dict[str, str | bool | None] = {
+        "python": platform.python_version(),
+        "visionsync": __version__,
+    }
+    for key, dist in RECORDED_DISTRIBUTIONS.items():
+        out[key] = _distribution_version(dist)
+    root = Path(__file__).resolve().parents[1]
+    commit = _git(root, "rev-parse", "HEAD") if (root / ".git").exists() else None
+    out["git_commit"] = commit
+    if commit is not None:
+        status = _git(root, "status", "--porcelain", "--untracked-files=no")
+        out["git_dirty"] = None if status is None else bool(status)
+    return out

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
 from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, dumps_config, to_dict
+from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
 from visionsync.experiment.metrics import compute_metrics, velocity_estimate_error
 from visionsync.experiment.runner import RunResult, run_experiment
@@ -335,7 +336,8 @@ def compare_document(base: ExperimentConfig, outcomes: dict[tuple[str, str], Run
         {"modes": {MODE: {"sync": {METRIC: value}, "nosync": {...}}},
          "config": the base config (TOML keys),
          "skipped": {MODE: reason},
-         "status": {MODE: {"sync": {"status", "message", "wall_s"}, "nosync": {...}}}}
+         "status": {MODE: {"sync": {"status", "message", "wall_s"}, "nosync": {...}}},
+         "versions": what the results came from (:func:`visionsync.environment.versions`)}
     """
     modes: dict[str, dict[str, dict[str, float]]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
@@ -347,7 +349,8 @@ def compare_document(base: ExperimentConfig, outcomes: dict[tuple[str, str], Run
             modes.setdefault(mode, {})[run] = compare_metrics(o)
             status.setdefault(mode, {})[run] = {"status": o.status, "message": o.message,
                                                 "wall_s": round(o.wall_s, 3)}
-    return {"modes": modes, "config": to_dict(base), "skipped": dict(skipped), "status": status}
+    return {"modes": modes, "config": to_dict(base), "skipped": dict(skipped), "status": status,
+            "versions": versions()}
 
 
 def figure_series(outcome: RunOutcome) -> dict[str, NDArray[np.float64]]:

@@ -10,6 +10,7 @@ import numpy as np
 
 from visionsync.atomic import OutputTarget
 from visionsync.config import dumps_config
+from visionsync.environment import versions
 from visionsync.experiment.metrics import compute_metrics
 from visionsync.experiment.results import atomic_dir, save_arrays, write_json, write_text
 from visionsync.experiment.runner import RunResult
@@ -90,6 +91,7 @@ def write_run(
                 "message": result.message,
                 "metrics": metrics,
                 "info": result.info,
+                "versions": versions(),
             },
         )
         if figures and result.arrays["t"].size > 1:

@@ -24,6 +24,7 @@ from typing import Any
 
 from visionsync.atomic import OutputTarget
 from visionsync.config import ExperimentConfig
+from visionsync.environment import versions
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.store import result_metrics
@@ -249,7 +250,7 @@ def reproduce(out: Path | OutputTarget, workers: int = 2, progress: bool = True,
     with atomic_dir(out) as tmp:
         results = run_all(configs, workers=workers, progress=progress)
         summ = summary(results)
-        write_json(tmp / "summary.json", summ)
+        write_json(tmp / "summary.json", {**summ, "versions": versions()})
         write_text(tmp / "summary.txt", summary_table(summ))
         if figures:
             thesis_figures(results, tmp / "figures")
@@ -382,7 +383,7 @@ def sensitivity(
                     for sid, s in summ.items()
                 },
             }
-        write_json(tmp / "sensitivity.json", table)
+        write_json(tmp / "sensitivity.json", {**table, "versions": versions()})
         write_text(tmp / "sensitivity.md", sensitivity_markdown(table))
     return table
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import tomli_w
 
-from visionsync import __version__
 from visionsync.config import dumps_config, to_dict
+from visionsync.environment import versions
 from visionsync.sweep.backends import Backend, make_backend
 from visionsync.sweep.spec import Case, SweepSpec, expand, spec_document, spec_hash
 from visionsync.sweep.table import SweepFolder
@@ -129,7 +129,7 @@ def run_sweep(
             {
                 "name": spec.name,
                 "spec_hash": digest,
-                "visionsync": __version__,
+                "versions": versions(),
                 "swept_keys": keys,
                 "spec": spec_document(spec),
                 "cases": [

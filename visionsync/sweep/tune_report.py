@@ -10,8 +10,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from visionsync import __version__
 from visionsync.atomic import OutputTarget, atomic_dir, to_json, write_json, write_text
+from visionsync.environment import versions
 from visionsync.sweep.tune import (
     GAIN_LABELS,
     INITIAL_STEP,
@@ -61,7 +61,7 @@ def tune_document(res: TuneResult) -> dict[str, Any]:
     c = res.conditions
     return to_json(
         {
-            "visionsync": __version__,
+            "versions": versions(),
             "base": res.base_name,
             "conditions": {
                 "latency_s": c.latency,

@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from visionsync.atomic import atomic_write, write_json, write_text
+from visionsync.environment import versions
 from visionsync.errors import ConfigError, InputError
 from visionsync.inputs import read_text
 from visionsync.sweep.studies.base import Study, StudyReport
@@ -80,7 +81,8 @@ def write_report(study: Study, report: StudyReport, folder: Path, quick: bool) -
         md += f"\n![{fig.stem}](figures/{fig.name})\n"
     return [
         write_text(folder / "study.md", md),
-        write_json(folder / "findings.json", {"study": study.name, "quick": quick, **report.findings}),
+        write_json(folder / "findings.json", {"study": study.name, "quick": quick, **report.findings,
+                                                 "versions": versions()}),
     ]
 
 
