@@ -151,6 +151,7 @@ def test_reproduce_writes_summary_and_every_figure(
     out = tmp_path / "rep"
     assert main(["reproduce", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    assert summary.pop("versions") == json.loads(json.dumps(versions()))
     assert set(summary) == {"joint_space", "task_space", "dual_arm", "pot_carry"}
     for study in summary.values():
         assert all(v == "ok" for v in study["status"].values())
