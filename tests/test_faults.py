@@ -10,6 +10,7 @@ where a folder must be, an existing result, /sys (read-only even for root), /dev
 from __future__ import annotations
 
 import errno
+import json
 import os
 import signal
 import subprocess
@@ -22,7 +23,7 @@ import numpy as np
 import pytest
 from task_texts import SHORT_TASK
 
-from visionsync.atomic import OutputTarget, atomic_dir, write_text
+from visionsync.atomic import OutputTarget, atomic_dir, atomic_files, unit_targets, write_text
 from visionsync.calibration.files import (
     CALIBRATION_DIR,
     CameraCalibration,
@@ -33,7 +34,7 @@ from visionsync.calibration.files import (
 )
 from visionsync.cli import NEGATIVE_VALUES, build_parser, main
 from visionsync.config import CameraConfig, VisionConfig
-from visionsync.errors import ConfigError, OutputError, OutputExistsError
+from visionsync.errors import ConfigError, OutputError, OutputExistsError, WriteError
 from visionsync.geometry.camera import CameraModel
 from visionsync.presets import preset_text
 from visionsync.signals import Terminated, deferred, handle_signals
@@ -642,3 +643,170 @@ def test_vision_check_auto_falls_back_to_the_truth_with_a_note(caplog: pytest.Lo
 def test_the_fault_table_is_linked_from_the_readme() -> None:
     assert (ROOT / "docs" / "faults.md").is_file()
     assert "docs/faults.md" in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+# ================================================================================================
+# The second round of fault trials (issue 14). Classes: R1 outputs that cannot eat data, R2 no
+# corrupt result reported as success, R3 no work lost to a traceback, R4 no unbounded work, R5
+# signals under every backend, R6 determinism, R7 messages that name the real cause.
+# ================================================================================================
+SPEC = "base = 'pot_carry_encoder'\n[grid]\n'link.delay' = [0.0, 0.01]\n"
+
+
+@pytest.fixture
+def old(tmp_path: Path) -> Path:
+    """A folder of the user's that no command was asked to touch."""
+    p = tmp_path / "old"
+    p.mkdir()
+    (p / "keep.txt").write_text("precious")
+    return p
+
+
+def _through_a_missing_folder(cfg: Path, spec: Path, old: Path) -> dict[str, list[str]]:
+    """Every writing command with an output that resolves to ``old`` only once ``new`` exists."""
+    out = str(old.parent / "new" / ".." / old.name)
+    return {
+        "run": ["run", str(cfg), "--out", out, "--quiet"],
+        "compare": ["compare", "--out", out, "--quiet"],
+        "tune": ["tune", "--budget", "1", "--out", out, "--quiet"],
+        "reproduce": ["reproduce", "--out", out],
+        "vision-check": ["vision-check", "--out", out],
+        "sweep": ["sweep", str(spec), "--out", out, "--quiet"],
+        "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out",
+                      out + "/keep.txt", "--quiet"],
+    }
+
+
+@pytest.mark.parametrize("command", list(_through_a_missing_folder(Path(), Path(), Path("o"))))
+def test_r1_an_output_is_judged_by_its_real_path(
+    command: str, cfg: Path, old: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out new/../old`` is ``old`` (``new`` missing): refused, ``old`` intact, ``new`` never made."""
+    spec = old.parent / "s.toml"
+    spec.write_text(SPEC)
+    t0 = time.perf_counter()
+    assert main(_through_a_missing_folder(cfg, spec, old)[command]) == 2
+    line = _one_line_error(capsys)
+    assert f"(= '{old}" in line and "already exists" in line, line
+    assert time.perf_counter() - t0 < 10.0  # before any work
+    assert sorted(p.name for p in old.iterdir()) == ["keep.txt"]
+    assert (old / "keep.txt").read_text() == "precious"
+    assert not (old.parent / "new").exists() and _leftovers(old.parent) == []
+
+
+def test_r1_a_symlinked_output_folder_is_the_folder_it_points_to(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    results = tmp_path / "results"
+    results.symlink_to(scratch)  # results -> /scratch/...: empty
+    assert main(["run", str(cfg), "--out", str(results), "--quiet", "--no-figures"]) == 0
+    assert results.is_symlink() and (scratch / "metrics.json").is_file()
+    assert main(["run", str(cfg), "--out", str(results / "run2"), "--quiet", "--no-figures"]) == 0
+    assert (scratch / "run2" / "metrics.json").is_file() and _leftovers(tmp_path) == []
+    capsys.readouterr()
+    assert main(["run", str(cfg), "--out", str(results), "--quiet", "--no-figures"]) == 2
+    assert f"--out '{results}' (= '{scratch}') already exists" in _one_line_error(capsys)
+
+
+def test_r1_a_sweep_writes_only_into_its_own_real_folder(old: Path, tmp_path: Path) -> None:
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+    from visionsync.sweep.spec import Case
+
+    def fake(job: Any) -> dict[str, Any]:
+        return {"case": job.key, "status": "ok", "message": "", "metrics": {"max_abs_sync_error_m": 0.0}}
+
+    spec = loads_spec(SPEC)
+    with pytest.raises(OutputExistsError, match=r"\(= '.*old'\) already exists and is not empty"):
+        run_sweep(spec, tmp_path / "new" / ".." / "old", backend=SerialBackend(1, fake), figures=False)
+    assert sorted(p.name for p in old.iterdir()) == ["keep.txt"] and not (tmp_path / "new").exists()
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    (tmp_path / "results").symlink_to(scratch)
+    res = run_sweep(spec, tmp_path / "results", backend=SerialBackend(1, fake), figures=False)
+    assert res.path == scratch and len(list((scratch / "cases").glob("*.json"))) == 2
+    assert isinstance(res.cases[0], Case) and (tmp_path / "results").is_symlink()
+
+
+def test_r1_nothing_is_published_where_the_path_changed_since_the_check(tmp_path: Path) -> None:
+    """Between the check and the publish: a result appears at a new path, or the link to the
+    output folder is turned to another folder. Neither is replaced; nothing is left."""
+    out = tmp_path / "res"
+    with pytest.raises(WriteError, match="something was created there while the result was computed"):
+        with atomic_dir(out) as tmp:
+            write_text(tmp / "a.txt", "mine")
+            out.mkdir()
+            (out / "theirs.txt").write_text("theirs")
+    assert [p.name for p in out.iterdir()] == ["theirs.txt"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (b / "data.txt").write_text("b's")
+    link = tmp_path / "link"
+    link.symlink_to(a)
+    with pytest.raises(WriteError, match=rf"it led to '{a}' when checked and leads to '{b}' now"):
+        with atomic_dir(OutputTarget(link, "dir", force=True)) as tmp:
+            write_text(tmp / "a.txt", "mine")
+            link.unlink()
+            link.symlink_to(b)
+    assert [p.name for p in b.iterdir()] == ["data.txt"] and list(a.iterdir()) == []
+    assert _leftovers(tmp_path) == []
+    target = OutputTarget(tmp_path / "f.txt", "file").check()
+    (tmp_path / "f.txt").write_text("appeared")  # a file where none was: never linked over
+    with pytest.raises(WriteError, match="something was created there"), atomic_files([target]) as tmps:
+        tmps[0].write_text("mine")
+    assert (tmp_path / "f.txt").read_text() == "appeared" and _leftovers(tmp_path) == []
+
+
+def test_r1_a_unit_of_files_is_published_whole_with_its_manifest(tmp_path: Path) -> None:
+    """Calibrate's files: all or none; a unit cut off while being published is replaced without
+    --force, a complete one (or a file of the user's) never."""
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml", tmp_path / "c_coverage.png"]
+    manifest = tmp_path / "c.manifest.json"
+    with pytest.raises(WriteError, match="No space left on device"):
+        with atomic_files(unit_targets(files, manifest), manifest={"produced_by": "test"}) as tmps:
+            tmps[0].write_text("yaml")
+            tmps[1].write_text("ros")
+            raise WriteError(files[2], os.strerror(errno.ENOSPC))  # the figure: the disk is full
+    assert list(tmp_path.iterdir()) == []  # nothing published, no temporary
+    with atomic_files(unit_targets(files, manifest), manifest={"produced_by": "test"}) as tmps:
+        for f, t in zip(files, tmps):
+            t.write_text(f.name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*(f.name for f in files), manifest.name])
+    doc = json.loads(manifest.read_text())
+    assert set(doc["files"]) == {f.name for f in files} and doc["produced_by"] == "test"
+    with pytest.raises(OutputExistsError, match="c.yaml' already exists"):
+        unit_targets(files, manifest)  # a complete calibration
+    files[2].unlink()  # as a kill between two renames leaves it (the manifest is published first)
+    assert len(unit_targets(files, manifest)) == 4  # an unfinished unit: replaced without --force
+    files[0].write_text("edited by hand")
+    with pytest.raises(OutputExistsError, match="c.yaml' already exists"):
+        unit_targets(files, manifest)
+
+
+def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.atomic as atomic
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
+    for f in files:
+        f.write_text("previous")
+    calls = []
+
+    def failing(tmp: Path, dest: Path) -> None:
+        calls.append(dest)
+        if len(calls) == 3:
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+        real_link(tmp, dest)
+
+    real_link = atomic._link_into_place
+    monkeypatch.setattr(atomic, "_link_into_place", failing)
+    targets = unit_targets(files, tmp_path / "c.manifest.json", force=True)
+    with pytest.raises(WriteError, match="Input/output error"):
+        with atomic_files(targets, manifest={}) as tmps:
+            for t in tmps:
+                t.write_text("new")
+    assert [f.read_text() for f in files] == ["previous", "previous"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]

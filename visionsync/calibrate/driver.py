@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from visionsync.atomic import OutputTarget
+from visionsync.atomic import MANIFEST_SUFFIX, OutputTarget, atomic_files, unit_targets
 from visionsync.calibrate.marker_routes import marker_routes
 from visionsync.calibrate.settings import CalibrateConfig
 from visionsync.calibrate.stage import SURVEY_NAME, CalibrationStage
@@ -32,8 +32,8 @@ from visionsync.calibration.files import (
     CALIBRATION_DIR,
     CameraCalibration,
     calibration_paths,
+    calibration_writers,
     default_calibration_name,
-    write_calibration,
 )
 from visionsync.calibration.intrinsics import IntrinsicCalibration, calibrate_intrinsics
 from visionsync.errors import CalibrationError
@@ -90,24 +90,37 @@ def _coverage_path(out: Path) -> Path:
     return out.with_name(out.stem + "_coverage.png")
 
 
+def _manifest_path(out: Path) -> Path:
+    return out.with_name(out.stem + MANIFEST_SUFFIX)
+
+
 def output_paths(cfg: CalibrateConfig) -> list[Path]:
-    """Every file :func:`run_calibration` writes for ``cfg`` (none without ``cfg.write``)."""
+    """Every file :func:`run_calibration` writes for ``cfg`` (none without ``cfg.write``): the
+    calibration file(s), the coverage figure, and last the unit's manifest
+    (``<stem>.manifest.json``: every other file with its SHA-256)."""
     if not cfg.write:
         return []
     out = _out(cfg)
-    return calibration_paths(out, cfg.fmt) + ([_coverage_path(out)] if cfg.figure else [])
+    files = calibration_paths(out, cfg.fmt) + ([_coverage_path(out)] if cfg.figure else [])
+    return [*files, _manifest_path(out)]
 
 
 def output_targets(cfg: CalibrateConfig) -> list[OutputTarget]:
-    """The checked targets of :func:`output_paths` (before any rendering).
+    """The checked targets of :func:`output_paths` (before any rendering), published together
+    by :func:`visionsync.atomic.atomic_files`: all of them, or none.
 
     Raises:
         OutputExistsError: a file exists and ``cfg.force`` is not set (in a checkout the default
-            path is the shipped calibration the vision check and the tests read).
+            path is the shipped calibration the vision check and the tests read); an earlier
+            calibration cut off while it was published (its manifest and some of its files) is
+            replaced.
         OutputError: a file cannot be written there.
     """
+    paths = output_paths(cfg)
+    if not paths:
+        return []
     label = "--out" if cfg.out is not None else "calibration file"
-    return [OutputTarget(p, "file", force=cfg.force, label=label).check() for p in output_paths(cfg)]
+    return unit_targets(paths[:-1], paths[-1], force=cfg.force, label=label)
 
 
 def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
@@ -124,7 +137,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         CalibrationError: board never visible, too few usable views, degenerate poses.
     """
     t0 = time.perf_counter()
-    output_targets(cfg)  # every file checked before anything is rendered
+    targets = output_targets(cfg)  # every file checked before anything is rendered
     target = CharucoTarget(cfg.board)
     stage = CalibrationStage(cfg, target)
     try:
@@ -195,17 +208,19 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     }
     calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
     paths: list[Path] = []
-    out = _out(cfg)
-    if cfg.write:
-        paths = write_calibration(calibration, out, fmt=cfg.fmt)
-        if cfg.figure:
-            from visionsync.plots.calibration import coverage_figure
+    if targets:
+        writers = calibration_writers(calibration, cfg.fmt)
+        with atomic_files(targets, manifest={"produced_by": "visionsync calibrate",
+                                             "date": meta["date"]}) as temps:
+            for write, tmp in zip(writers, temps):
+                write(tmp)
+            if cfg.figure:
+                from visionsync.plots.calibration import coverage_figure
 
-            fig_path = _coverage_path(out)
-            coverage_figure(detections, intr, (cfg.width, cfg.height), fig_path,
-                            title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
-                                  f"RMS {intr.rms_px:.3f} px")
-            paths.append(fig_path)
+                coverage_figure(detections, intr, (cfg.width, cfg.height), temps[len(writers)],
+                                title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
+                                      f"RMS {intr.rms_px:.3f} px")
+        paths = [t.path for t in targets[:-1]]
 
     check = None
     if cfg.check_poses > 0:

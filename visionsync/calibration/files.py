@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -19,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync import paths as _paths
-from visionsync.atomic import atomic_write, write_text
+from visionsync.atomic import atomic_write
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.geometry.camera import CameraModel
 from visionsync.inputs import check_input_file
@@ -28,6 +29,7 @@ __all__ = [
     "CameraCalibration",
     "Format",
     "write_calibration",
+    "calibration_writers",
     "read_calibration",
     "load_camera_model",
     "pinhole_model",
@@ -71,7 +73,48 @@ def calibration_paths(path: Path, fmt: Format = "both") -> list[Path]:
     path = Path(path)
     if fmt == "both":
         return [path, _ros_path(path)]
-    return [path]
+    return [path]  # "opencv", or "ros" at the path itself
+
+
+def calibration_writers(
+    calibration: CameraCalibration, fmt: Format = "both"
+) -> list[Callable[[Path], None]]:
+    """One function per file of layout ``fmt`` (the order of :func:`calibration_paths`), each
+    writing its file to the path it is given (a temporary: the format is given, not inferred from
+    the name)."""
+    if fmt not in ("opencv", "ros", "both"):
+        raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
+    cam = calibration.camera
+
+    def opencv(tmp: Path) -> None:
+        # Written to memory, then by Python: a write that fails (a full disk) raises, where
+        # OpenCV's own file writing would report nothing.
+        flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
+        fs = cv2.FileStorage(".yaml", flags)
+        try:
+            fs.write("camera_name", cam.name)
+            fs.write("image_width", int(cam.width))
+            fs.write("image_height", int(cam.height))
+            fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
+            fs.write("distortion_model", "plumb_bob")
+            fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
+            if calibration.has_pose:
+                fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
+                fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
+            fs.startWriteStruct("meta", cv2.FileNode_MAP)
+            for key, value in calibration.meta.items():
+                _write_value(fs, key, value)
+            fs.endWriteStruct()
+            text = fs.releaseAndGetString()
+        finally:
+            fs.release()
+        tmp.write_text(text, encoding="utf-8")
+
+    def ros(tmp: Path) -> None:
+        tmp.write_text(_ros_text(cam), encoding="utf-8")
+
+    writers: list[Callable[[Path], None]] = [opencv] if fmt in ("opencv", "both") else []
+    return writers + ([ros] if fmt in ("ros", "both") else [])
 
 
 def write_calibration(
@@ -79,46 +122,16 @@ def write_calibration(
 ) -> list[Path]:
     """Write ``calibration`` to ``path`` (OpenCV FileStorage YAML) and/or ``<stem>.ros.yaml``.
 
-    The write is atomic (a temporary file renamed). Doubles are written with 17 significant
-    digits, so :func:`read_calibration` returns exactly the same numbers.
+    Each file is written atomically (a temporary file renamed), replacing one that exists (the
+    command line checks its outputs first and publishes them as one unit: ``visionsync
+    calibrate``). Doubles are written with 17 significant digits, so :func:`read_calibration`
+    returns exactly the same numbers.
 
     Returns:
         The paths written.
     """
-    if fmt not in ("opencv", "ros", "both"):
-        raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
-    path = Path(path)
-    written = []
-    cam = calibration.camera
-    if fmt in ("opencv", "both"):
-
-        def write(tmp: Path) -> None:
-            # The temporary name does not end in .yaml: the format is given, not inferred.
-            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-            if not fs.isOpened():
-                raise OSError(f"OpenCV cannot open {str(tmp)!r} for writing")
-            try:
-                fs.write("camera_name", cam.name)
-                fs.write("image_width", int(cam.width))
-                fs.write("image_height", int(cam.height))
-                fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
-                fs.write("distortion_model", "plumb_bob")
-                fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
-                if calibration.has_pose:
-                    fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
-                    fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
-                fs.startWriteStruct("meta", cv2.FileNode_MAP)
-                for key, value in calibration.meta.items():
-                    _write_value(fs, key, value)
-                fs.endWriteStruct()
-            finally:
-                fs.release()
-
-        written.append(atomic_write(path, write))
-    if fmt in ("ros", "both"):
-        ros = _ros_path(path) if fmt == "both" else path
-        written.append(write_text(ros, _ros_text(cam)))
-    return written
+    writers = calibration_writers(calibration, fmt)
+    return [atomic_write(p, w) for p, w in zip(calibration_paths(Path(path), fmt), writers, strict=True)]
 
 
 def _write_value(fs: cv2.FileStorage, key: str, value: object) -> None:

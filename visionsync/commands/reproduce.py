@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if args.sensitivity:
         sensitivity(target, workers=args.workers, progress=sys.stderr.isatty())
-        print((args.out / "sensitivity.md").read_text(encoding="utf-8"))
+        print((target.dest / "sensitivity.md").read_text(encoding="utf-8"))
         print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
         return 0
     summ = reproduce(

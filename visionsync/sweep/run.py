@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import sys
 import time
 from collections import Counter
@@ -12,6 +14,7 @@ from typing import Any
 
 import tomli_w
 
+from visionsync.atomic import OutputTarget, folder_lock
 from visionsync.config import dumps_config, to_dict
 from visionsync.environment import versions
 from visionsync.sweep.backends import Backend, make_backend
@@ -94,10 +97,13 @@ def run_sweep(
 ) -> SweepResult:
     """Run ``spec`` into the folder ``out`` (see :mod:`visionsync.sweep.table` for its layout).
 
-    Every check comes first — each case's config, ``--out`` (another sweep's results are refused
-    unless ``resume`` matches its spec, or ``force``), the backend (Ray installed, the cluster
-    reachable) — and only then does the folder change. Rows are written as cases finish, the table
-    every :data:`TABLE_EVERY_S` and at the end (also when interrupted), the figures at the end.
+    Every check comes first — each case's config, ``--out`` (its real path: links and ``..``
+    resolved; another sweep's results are refused unless ``resume`` matches its spec, or
+    ``force``), the backend (Ray installed, the cluster reachable) — and only then does the folder
+    change. The folder is locked for the whole sweep (:func:`visionsync.atomic.folder_lock`): a
+    second process on the same folder (two ``--resume``) is refused. Rows are written as cases
+    finish, the table every :data:`TABLE_EVERY_S` and at the end (also when interrupted), the
+    figures at the end.
 
     Args:
         spec: the sweep.
@@ -117,6 +123,21 @@ def run_sweep(
     t0 = time.perf_counter()
     cases, digest = plan(spec)
     be = backend if isinstance(backend, Backend) else make_backend(backend, workers, address, task)
+    place = OutputTarget(Path(out), "dir", update=True, label="--out").check()
+    created = not os.path.lexists(place.dest)
+    try:
+        with folder_lock(place.dest, place.name, "another sweep"):
+            return _run(spec, cases, digest, be, out, resume, force, progress, figures, t0)
+    except BaseException:
+        if created:  # a folder this call made and left empty (a check failed) is removed again
+            with contextlib.suppress(OSError):
+                os.rmdir(place.dest)
+        raise
+
+
+def _run(spec: SweepSpec, cases: list[Case], digest: str, be: Backend, out: Path | str, resume: bool,
+         force: bool, progress: bool, figures: bool, t0: float) -> SweepResult:
+    """:func:`run_sweep` once ``out`` is locked."""
     folder, resumed = SweepFolder.open(out, digest, resume=resume, force=force)
     env = prepare_environment(needs_rendering(c.config for c in cases))
     be.start(env)

@@ -25,8 +25,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from visionsync.atomic import OutputTarget, atomic_write, write_json, write_text
+from visionsync.atomic import OutputTarget, atomic_write, listing, write_json, write_text
 from visionsync.errors import OutputError, OutputExistsError
+from visionsync.inputs import read_text
 from visionsync.sweep.spec import Case
 
 __all__ = [
@@ -64,6 +65,7 @@ class SweepFolder:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.cases = self.path / "cases"
+        self.target: OutputTarget | None = None  # what open() checked
 
     # -------------------------------------------------------------- opening
     @classmethod
@@ -81,13 +83,15 @@ class SweepFolder:
         Raises:
             OutputExistsError, OutputError: the folder cannot be used as asked.
         """
-        folder = cls(Path(path))
+        given = Path(path)
+        place = OutputTarget(given, "dir", update=True, label=label).check()  # links and '..' resolved
+        folder = cls(place.dest)
         p = folder.path
-        name_of = f"{label} {str(p)!r}"
+        name_of = place.name
         manifest = p / "sweep.json"
         if p.is_dir() and manifest.is_file():
             try:
-                old = json.loads(manifest.read_text(encoding="utf-8"))
+                old = json.loads(read_text(manifest, "sweep.json", OutputError))
                 old_hash, old_name = str(old["spec_hash"]), str(old.get("name", "?"))
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise OutputError(
@@ -96,7 +100,7 @@ class SweepFolder:
             same = old_hash == spec_hash
             done = len(list(folder.cases.glob("*.json"))) if folder.cases.is_dir() else 0
             if resume and same:
-                OutputTarget(p, "dir", update=True, label=label).check()  # still writable
+                folder.target = place
                 return folder, True
             if not force:
                 if same:
@@ -109,17 +113,23 @@ class SweepFolder:
                     f"spec is {spec_hash}); --resume continues only the same spec: choose another --out, "
                     "or use --force to replace them"
                 )
-            OutputTarget(p, "dir", force=True, owns=frozenset(SWEEP_FILES), label=label).check()
+            OutputTarget(given, "dir", force=True, owns=frozenset(SWEEP_FILES), label=label).check()
+            folder.target = place
             return folder, False
-        if resume and p.is_dir() and any(p.iterdir()):
+        if resume and p.is_dir() and listing(p):
             raise OutputExistsError(
                 f"{name_of} holds no sweep (no sweep.json) to resume; choose another --out"
             )
-        OutputTarget(p, "dir", force=force, owns=frozenset(SWEEP_FILES), label=label).check()
+        OutputTarget(given, "dir", force=force, owns=frozenset(SWEEP_FILES), label=label).check()
+        folder.target = place
         return folder, False
 
     def begin(self, resumed: bool) -> None:
-        """Start writing: a sweep that does not resume first removes an earlier sweep's files."""
+        """Start writing: the folder is verified to be the one checked (:meth:`OutputTarget.verify`:
+        no link on the way changed, nothing replaced it), then a sweep that does not resume first
+        removes an earlier sweep's files."""
+        if self.target is not None:
+            self.target.verify()
         if not resumed and self.path.is_dir():
             self._clear()
 
