@@ -810,3 +810,75 @@ def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
                 t.write_text("new")
     assert [f.read_text() for f in files] == ["previous", "previous"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]
+
+
+# ----------------------------------------------- R2. no corrupt result reported as success
+def _full_disk_video(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every VideoFile's encoder writes to /dev/full (ENOSPC on every write), as on a full disk."""
+    import visionsync.video as video
+
+    init = video.VideoFile.__init__
+
+    def on_full_disk(self: Any, path: Path, size: tuple[int, int], fps: float) -> None:
+        Path(path).with_name(f".{Path(path).stem}.partial.mp4").symlink_to("/dev/full")
+        init(self, path, size, fps)
+
+    monkeypatch.setattr(video.VideoFile, "__init__", on_full_disk)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_r2_a_video_the_encoder_could_not_finish_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visionsync.video import VideoFile
+
+    _full_disk_video(monkeypatch)
+    frame = np.zeros((48, 64, 3), np.uint8)
+    video = VideoFile(tmp_path / "v.mp4", (64, 48), 30.0)
+    with pytest.raises(WriteError, match=r"cannot write '.*v.mp4': the video encoder failed.*No space left"):
+        for _ in range(300):
+            video.write(frame)
+        video.close()
+    assert list(tmp_path.iterdir()) == []  # no video, no temporary
+
+
+@pytest.mark.render
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_r2_run_video_on_a_full_disk_says_so_and_publishes_nothing(
+    gl: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _full_disk_video(monkeypatch)
+    out = tmp_path / "run"
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures", "--video"]) == 4
+    captured = capsys.readouterr()
+    assert "wrote" not in captured.out + captured.err and '"status"' not in captured.out
+    errors = [ln for ln in captured.err.splitlines() if "error:" in ln]
+    assert errors == [f"visionsync run: error: cannot write '{out / 'video.mp4'}': the video encoder "
+                      "failed" + errors[0].split("failed", 1)[1]] and "No space left on device" in errors[0]
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_r2_calibrate_publishes_all_its_files_or_none(
+    gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The figure fails (disk full): no calibration without its figure; the rerun is not refused."""
+    import visionsync.plots.calibration as plots
+
+    def full(*args: Any, **kwargs: Any) -> None:
+        raise WriteError(args[3], os.strerror(errno.ENOSPC))
+
+    out = tmp_path / "c.yaml"
+    args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--views", "8",
+            "--check-poses", "0", "--out", str(out), "--quiet"]
+    with monkeypatch.context() as m:
+        m.setattr(plots, "coverage_figure", full)
+        assert main(args) == 4
+    assert "No space left on device" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []
+    assert main(args) == 0
+    names = ["c.manifest.json", "c.ros.yaml", "c.yaml", "c_coverage.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
+    printed = capsys.readouterr().out
+    assert all(f"wrote {tmp_path / n}" in printed for n in names)

@@ -86,3 +86,6 @@ class WriteError(VisionSyncError, OSError):
     def __init__(self, path: object, why: str) -> None:
         super().__init__(f"cannot write {str(path)!r}: {why}")
         self.path, self.why = path, why
+
+    def __reduce__(self) -> tuple[type, tuple[object, str]]:  # raised in a worker process too
+        return (type(self), (self.path, self.why))

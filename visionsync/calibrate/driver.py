@@ -220,7 +220,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
                 coverage_figure(detections, intr, (cfg.width, cfg.height), temps[len(writers)],
                                 title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
                                       f"RMS {intr.rms_px:.3f} px")
-        paths = [t.path for t in targets[:-1]]
+        paths = [t.path for t in targets]  # the manifest last
 
     check = None
     if cfg.check_poses > 0:

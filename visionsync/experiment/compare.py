@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
 from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, dumps_config, to_dict
 from visionsync.environment import versions
-from visionsync.errors import ConfigError, VisionSyncError
+from visionsync.errors import ConfigError, VisionSyncError, WriteError
 from visionsync.experiment.metrics import compute_metrics, velocity_estimate_error
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.setup import build_experiment
@@ -254,6 +254,8 @@ def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None) -> Ru
     t0 = time.perf_counter()
     try:
         result, _ = run_with_video(cfg, path, camera)
+    except WriteError:  # the video could not be written: the command fails, no row hides it
+        raise
     except VisionSyncError as exc:
         log.warning("%s: %s", cfg.name, exc)
         return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)
