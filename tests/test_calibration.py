@@ -221,7 +221,7 @@ def test_missing_and_malformed_files(tmp_path: Path) -> None:
     wrong.write_text("image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n"
                      "  cols: 3\n  data: [1, 2, 3]\ndistortion_coefficients:\n  rows: 1\n"
                      "  cols: 5\n  data: [0, 0, 0, 0, 0]\n")
-    with pytest.raises(CalibrationError, match="'camera_matrix' has 3 values; expected 3x3"):
+    with pytest.raises(CalibrationError, match=r"camera_matrix says 3x3 \(9 values\) but its data holds 3"):
         read_calibration(wrong)
 
 

@@ -882,3 +882,115 @@ def test_r2_calibrate_publishes_all_its_files_or_none(
     assert sorted(p.name for p in tmp_path.iterdir()) == names
     printed = capsys.readouterr().out
     assert all(f"wrote {tmp_path / n}" in printed for n in names)
+
+
+# ------------------------------------------------------ R3. no work lost to a traceback
+def _fast_vision(**changes: Any) -> dict[str, Any]:
+    """The vision preset as a TOML mapping, fast sensing, 0.3 s, with ``changes`` (dotted keys)."""
+    from visionsync.config import to_dict
+    from visionsync.presets import load_preset
+    from visionsync.sweep.keys import set_key
+
+    data = to_dict(load_preset("pot_carry_vision"))
+    set_key(data, "duration", 0.3)
+    set_key(data, "object.t_f", 0.3)
+    set_key(data, "cameras.0.sensing", "fast")
+    for k, v in changes.items():
+        set_key(data, k.replace("__", "."), v)
+    return data
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"link__delay": 0.3}, r"^link.delay = 0.3 s is not shorter than the run \(0.3 s\)$"),
+    ({"link__delay": 0.2, "link__jitter": 0.1},
+     r"^link.delay \+ jitter = 0.2 \+ 0.1 = 0.3 s is not shorter than the run \(0.3 s\): it would deliver"),
+    ({"feedback__phase": 0.4}, r"^feedback.phase = 0.4 s is not shorter than the run"),
+    ({"cameras__0__phase": 0.5},
+     r"^cameras\[side\].phase \+ latency = 0.5 \+ 0.0166667 = 0.516667 s is not shorter than the run"),
+    ({"cameras__0__latency": 0.1, "cameras__0__jitter": 0.25},
+     r"^cameras\[side\].latency \+ jitter = 0.1 \+ 0.25 = 0.35 s is not shorter than the run"),
+])
+def test_r3_a_stream_that_would_deliver_nothing_is_refused_at_load(
+    changes: dict[str, Any], match: str
+) -> None:
+    from visionsync.config import ExperimentConfig, from_dict
+
+    with pytest.raises(ConfigError, match=match):
+        from_dict(ExperimentConfig, _fast_vision(**changes))
+
+
+def test_r3_a_stream_that_delivers_nothing_is_an_honest_result(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every link message lost (loss = 1): the run is written, its link table has no row."""
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict
+
+    p = tmp_path / "lost.toml"
+    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(link__loss=1.0))))
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out), "--quiet", "--no-figures"]) in (0, 3)
+    assert (out / "link.csv").read_text().count("\n") == 1  # the header, no message
+    assert json.loads((out / "metrics.json").read_text())["status"] in ("ok", "stopped", "diverged")
+
+
+@pytest.mark.parametrize("command", ["run", "vision-check"])
+def test_r3_config_values_pass_the_command_lines_range_checks(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from visionsync.config import ExperimentConfig, VisionConfig
+
+    p = tmp_path / "seed.toml"
+    if command == "run":
+        p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 0.2\nseed = -1"))
+        args = ["run", str(p), "--out", str(tmp_path / "o")]
+    else:
+        p.write_text("seed = -1\n")
+        args = ["vision-check", "--config", str(p), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    assert _one_line_error(capsys).endswith("error: seed must be >= 0, got -1")
+    for cls in (ExperimentConfig, VisionConfig):  # built in code, too
+        with pytest.raises(ConfigError, match="seed must be >= 0, got -1"):
+            cls(seed=-1)
+
+
+_K_ROW = "camera_matrix: !!opencv-matrix\n   rows: 3"
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    ((_K_ROW, "camera_matrix: !!opencv-matrix\n   rows: 2"),
+     r"camera_matrix says 2x3 \(6 values\) but its data holds 9; the header and the data disagree"),
+    (("   cols: 5", "   cols: 4"), r"distortion_coefficients says 1x4 \(4 values\) but its data holds 5"),
+    (("579.41403178435178", ".nan"), r"camera_matrix holds a non-finite value \(nan at row 1, column 1\)"),
+    (("579.41403178435178", "-579.41403178435178"),
+     r"camera_matrix fx \(row 1, column 1\) = -579.414 must be > 0 \(a focal length in pixels\)"),
+    (("319.56929134032362", "-3.5"), r"camera_matrix cx \(row 1, column 3\) = -3.5 must lie in the image"),
+    (("image_width: 640", "image_width: 0"), "image_width and image_height must be > 0, got 0x480"),
+])
+def test_r3_a_calibration_file_is_checked_for_shape_finiteness_and_sign(
+    edit: tuple[str, str], match: str, tmp_path: Path
+) -> None:
+    from visionsync.errors import CalibrationError
+
+    if not SHIPPED.is_file():
+        pytest.skip("no shipped calibration")
+    text = SHIPPED.read_text()
+    assert edit[0] in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(CalibrationError, match=match):
+        read_calibration(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_r3_compare_video_with_fast_sensing_replays_the_run(
+    gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Fast sensing renders no pixels: the video is the recorded run rendered, not a crash."""
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict
+
+    p = tmp_path / "fast.toml"
+    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(**{"feedback__kind": "fused"}))))
+    out = tmp_path / "cmp"
+    assert main(["compare", str(p), "--out", str(out), "--video", "--quiet"]) == 0
+    assert (out / "video.mp4").stat().st_size > 1000

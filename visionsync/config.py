@@ -436,7 +436,7 @@ class ExperimentConfig:
     duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
     #: Seed of the run: every stochastic part (pixel noise, jitter, losses of the link and of the
     #: camera frames) draws its own stream from it (:func:`visionsync.delay.component_rng`).
-    seed: int = 0
+    seed: int = field(default=0, metadata=_meta("seed of the run, >= 0 (as --seed)", nonneg=True))
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
     feedback: FeedbackConfig = FeedbackConfig()
@@ -454,6 +454,7 @@ class ExperimentConfig:
 # ------------------------------------------------------------------ semantic validation
 def _validate_experiment(cfg: ExperimentConfig) -> None:
     c = cfg.controller
+    _check_fields(cfg)
     if not cfg.arms:
         raise ConfigError("arms: at least one arm is needed")
     names = [a.name for a in cfg.arms]
@@ -494,9 +495,31 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
         _validate_arm(arm, cfg)
     _validate_feedback(cfg)
     schedule(cfg)
-    if cfg.feedback.latency >= cfg.duration:
+    _validate_streams(cfg)
+
+
+def _validate_streams(cfg: ExperimentConfig) -> None:
+    """Every stream delivers something before the run ends: its first item (sent at its phase, 0
+    for the link) arrives after its fixed delay and the median of its jitter. A stream that would
+    deliver nothing is refused, naming each part of the sum that is not zero."""
+    fb, link = cfg.feedback, cfg.link
+    streams: list[tuple[str, list[tuple[str, float]]]] = [
+        ("feedback", [("phase", fb.phase), ("latency", fb.latency)])]
+    if fb.kind in CAMERA_FEEDBACK:
+        streams += [(f"cameras[{c.name}]", [("phase", c.phase), ("latency", c.latency), ("jitter", c.jitter)])
+                    for c in cfg.cameras]
+    streams.append(("link", [("delay", link.delay), ("jitter", link.jitter)]))
+    for where, parts in streams:
+        total = sum(v for _, v in parts)
+        if total < cfg.duration:
+            continue
+        named = [(k, v) for k, v in parts if v > 0]
+        if len(named) == 1:
+            (k, v), = named
+            raise ConfigError(f"{where}.{k} = {v:g} s is not shorter than the run ({cfg.duration:g} s)")
         raise ConfigError(
-            f"feedback.latency = {cfg.feedback.latency:g} s is not shorter than the run ({cfg.duration:g} s)"
+            f"{where}.{' + '.join(k for k, _ in named)} = {' + '.join(f'{v:g}' for _, v in named)} = "
+            f"{total:g} s is not shorter than the run ({cfg.duration:g} s): it would deliver nothing"
         )
 
 
@@ -549,11 +572,6 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
             if cam.exposure > 0:
                 steps_of(cam.exposure / (cam.subframes - 1), cfg.timing.physics_dt,
                          f"cameras[{cam.name}].exposure / (subframes - 1)")
-            if cam.latency + cam.jitter >= cfg.duration:
-                raise ConfigError(
-                    f"cameras[{cam.name}].latency = {cam.latency:g} s is not shorter than the run "
-                    f"({cfg.duration:g} s)"
-                )
     elif est.kind != "passthrough":
         raise ConfigError(
             f"estimator.kind {est.kind!r} filters camera points; feedback {fb.kind!r} has none "
@@ -636,6 +654,15 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
         raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{path or 'config'}: {exc}") from exc
+
+
+def _check_fields(obj: Any) -> None:
+    """The range checks of ``obj``'s own scalar fields, for a config built in code as for one read
+    from TOML (the same bounds as the command line's: a seed >= 0)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            _check_range(f, value, _toml_name(f))
 
 
 def _check_range(f: dataclasses.Field[Any], value: Any, path: str) -> None:
@@ -787,7 +814,7 @@ class VisionConfig:
     scene: str = "pot_carry"
     cameras: tuple[CameraConfig, ...] = ()
     poses: int = field(default=60, metadata=_meta("arm poses", positive=True))
-    seed: int = 0
+    seed: int = field(default=0, metadata=_meta("seed of the pose sampler, >= 0", nonneg=True))
     blobs: bool = True
 
     def __post_init__(self) -> None:
@@ -796,6 +823,7 @@ class VisionConfig:
             raise ConfigError(f"cameras: names must be unique, got {names}")
         if self.poses < 1:
             raise ConfigError(f"poses must be > 0, got {self.poses}")
+        _check_fields(self)
 
 
 def loads_vision_config(text: str, source: str = "<string>") -> VisionConfig:

@@ -173,24 +173,64 @@ def _ros_text(cam: CameraModel) -> str:
 def _read_matrix(
     fs: cv2.FileStorage, key: str, shape: tuple[int, int], path: Path
 ) -> NDArray[np.float64]:
+    """Matrix ``key`` of shape ``shape`` (a vector may be stored as a row or a column), read
+    entry by entry, so that a header that disagrees with its data is a message, not an OpenCV
+    assertion; every entry must be a finite number."""
+    where = f"calibration file {str(path)!r}: {key}"
     node = fs.getNode(key)
     if node.empty():
         raise CalibrationError(f"calibration file {str(path)!r} lacks {key!r}")
-    if node.isMap() and node.getNode("dt").empty():  # ROS layout: rows, cols, data
-        data = node.getNode("data")
-        values = [data.at(i).real() for i in range(data.size())]
-        arr = np.array(values, dtype=np.float64)
-    else:
-        mat = node.mat()
-        if mat is None:
-            raise CalibrationError(f"calibration file {str(path)!r}: {key!r} is not a matrix")
-        arr = np.asarray(mat, dtype=np.float64)
-    if arr.size != shape[0] * shape[1]:
-        raise CalibrationError(
-            f"calibration file {str(path)!r}: {key!r} has {arr.size} values; expected "
-            f"{shape[0]}x{shape[1]}"
-        )
-    return arr.reshape(shape)
+    if not node.isMap():
+        raise CalibrationError(f"{where} is not a matrix (a table with rows, cols and data)")
+    data = node.getNode("data")
+    if data.empty() or not data.isSeq():
+        raise CalibrationError(f"{where} has no data list")
+    values = []
+    for i in range(data.size()):
+        v = data.at(i)
+        if not (v.isReal() or v.isInt()):
+            raise CalibrationError(f"{where}: entry {i + 1} of its data is not a number")
+        values.append(v.real())
+    n = shape[0] * shape[1]
+    rows, cols = node.getNode("rows"), node.getNode("cols")
+    if not (rows.empty() and cols.empty()):
+        if not (rows.isInt() and cols.isInt()):
+            raise CalibrationError(f"{where}: rows and cols must be integers")
+        r, c = int(rows.real()), int(cols.real())
+        if r * c != len(values):
+            raise CalibrationError(f"{where} says {r}x{c} ({r * c} values) but its data holds "
+                                   f"{len(values)}; the header and the data disagree")
+        vector = 1 in shape and 1 in (r, c)
+        if (r, c) != shape and not (vector and r * c == n):
+            raise CalibrationError(f"{where} is {r}x{c}; expected {shape[0]}x{shape[1]}")
+    if len(values) != n:
+        raise CalibrationError(f"{where} has {len(values)} values; expected {shape[0]}x{shape[1]}")
+    arr = np.array(values, dtype=np.float64).reshape(shape)
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        i, j = divmod(int(bad[0]), shape[1])
+        raise CalibrationError(f"{where} holds a non-finite value ({float(arr.flat[bad[0]])} at row {i + 1}, "
+                               f"column {j + 1}); every entry must be a finite number")
+    return arr
+
+
+def _check_intrinsics(K: NDArray[np.float64], width: int, height: int, path: Path) -> None:
+    """A pinhole camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]: focal lengths > 0, the
+    principal point inside the image; each fault its own message."""
+    where = f"calibration file {str(path)!r}: camera_matrix"
+    if width <= 0 or height <= 0:
+        raise CalibrationError(f"calibration file {str(path)!r}: image_width and image_height must "
+                               f"be > 0, got {width}x{height}")
+    for name, v in (("fx (row 1, column 1)", K[0, 0]), ("fy (row 2, column 2)", K[1, 1])):
+        if not v > 0:
+            raise CalibrationError(f"{where} {name} = {v:g} must be > 0 (a focal length in pixels)")
+    centre = (("cx (row 1, column 3)", K[0, 2], width), ("cy (row 2, column 3)", K[1, 2], height))
+    for name, v, size in centre:
+        if not 0.0 <= v <= size:
+            raise CalibrationError(f"{where} {name} = {v:g} must lie in the image, 0..{size} px")
+    if K[1, 0] != 0.0 or list(K[2]) != [0.0, 0.0, 1.0]:
+        raise CalibrationError(f"{where} must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; got rows "
+                               f"{K[1].tolist()} and {K[2].tolist()}")
 
 
 def _read_value(node: cv2.FileNode) -> object:
@@ -267,8 +307,7 @@ def read_calibration(path: Path | str) -> CameraCalibration:
         meta = _read_value(meta_node) if not meta_node.empty() else {}
     finally:
         fs.release()
-    if not (np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 and np.all(np.isfinite(dist))):
-        raise CalibrationError(f"calibration file {str(path)!r}: camera_matrix is not valid")
+    _check_intrinsics(K, width, height, path)
     try:
         camera = CameraModel(name=name, width=width, height=height, K=K,
                              dist=dist, R_world_cam=R, p_world_cam=p)

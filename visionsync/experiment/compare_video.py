@@ -277,15 +277,17 @@ class FrameDrawer:
 def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None) -> tuple[RunResult, bool]:
     """Run ``cfg`` with its loop camera's frames drawn into a video at ``path``.
 
-    Returns the run and whether a video was written: False when the camera sensor has no
+    Returns the run and whether a video was written: False when the camera renders no pixels
+    (``sensing = "fast"``: marker corners projected, nothing rendered), when its sensor has no
     ``frame_hook`` (the video is then made by :func:`write_compare_video` from the recorded
-    states) or gave no frame.
+    states, rendered), or when it gave no frame.
     """
     exp = build_experiment(cfg)
     try:
         name = camera or (cfg.cameras[0].name if cfg.cameras else None)
         sensor = next((s.sensor for s in exp.sensors if s.key == f"cameras[{name}]"), None)
-        if sensor is None or not hasattr(sensor, "frame_hook"):
+        rendered = any(c.name == name and c.sensing == "rendered" for c in cfg.cameras)
+        if sensor is None or not rendered or not hasattr(sensor, "frame_hook"):
             return simulate(exp), False
         m, d = exp.plant.model, exp.plant.data
         layout = getattr(sensor, "layout", None) or MarkerLayout(m, d)

@@ -36,7 +36,7 @@ def stream_csvs(result: RunResult) -> dict[str, str]:
         cols, header = [], []
         for ch in chans:
             a = np.asarray(result.arrays[str(ch["name"])])
-            a2 = a.reshape(len(a), -1)
+            a2 = a.reshape(len(a), int(np.prod(a.shape[1:], dtype=int)))  # a stream with no sample too
             unit = f" [{ch['unit']}]" if ch["unit"] else ""
             if a.ndim == 1:
                 header.append(f"{ch['name']}{unit}")
