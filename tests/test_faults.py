@@ -994,3 +994,156 @@ def test_r3_compare_video_with_fast_sensing_replays_the_run(
     out = tmp_path / "cmp"
     assert main(["compare", str(p), "--out", str(out), "--video", "--quiet"]) == 0
     assert (out / "video.mp4").stat().st_size > 1000
+
+
+# ------------------------------------------------------------- R4. no unbounded work
+def _device_inputs(tmp_path: Path, cfg: Path) -> dict[str, tuple[list[str], str]]:
+    """Each kind of input given a device or a pipe: (arguments, the input's name in the message)."""
+    scene = tmp_path / "scene_zero.toml"
+    scene.write_text(cfg.read_text().replace('scene = "single_arm"', 'scene = "/dev/zero"'))
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    out = str(tmp_path / "o")
+    return {
+        "config": (["run", "/dev/zero", "--out", out], "config file '/dev/zero' is a character device"),
+        "config pipe": (["run", str(fifo), "--out", out], f"config file '{fifo}' is a named pipe"),
+        "vision config": (["vision-check", "--config", "/dev/zero", "--out", out],
+                          "config file '/dev/zero' is a character device"),
+        "sweep spec": (["sweep", "/dev/zero", "--out", out], "sweep spec '/dev/zero' is a character device"),
+        "scene": (["run", str(scene), "--out", out], "scene file '/dev/zero' is a character device"),
+        "calibration": (["vision-check", "--camera", "overhead", "--camera-model", "/dev/zero", "--out", out],
+                        "calibration file '/dev/zero' is a character device"),
+    }
+
+
+@linux_only
+@pytest.mark.parametrize("kind", ["config", "config pipe", "vision config", "sweep spec", "scene",
+                                  "calibration"])
+def test_r4_only_a_regular_file_is_read_as_an_input(
+    kind: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args, match = _device_inputs(tmp_path, cfg)[kind]
+    t0 = time.perf_counter()
+    assert main(args) == 2
+    line = _one_line_error(capsys)
+    assert match + ", not a regular file; only a file is read" in line, line
+    assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "o").exists()
+
+
+def test_r4_an_input_beyond_its_size_cap_is_refused_unread(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from visionsync.inputs import MAX_TEXT_BYTES
+
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as f:  # sparse: no disk used
+        f.truncate(MAX_TEXT_BYTES + 1)
+    assert main(["run", str(big), "--out", str(tmp_path / "o")]) == 2
+    assert (f"config file '{big}' is 16,777,217 bytes (16 MiB), more than the 16,777,216 bytes (16 MiB) "
+            "such a file may be (is it the right file?)") in _one_line_error(capsys)
+
+
+def test_r4_every_output_and_docs_path_is_checked_before_the_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "adir"
+    folder.mkdir()
+    for docs, match in (("/dev/full", "--docs '/dev/full' exists and is not a regular file"),
+                        (str(folder), f"--docs '{folder}' is a folder; a file is needed here")):
+        if docs == "/dev/full" and not Path(docs).exists():
+            continue
+        t0 = time.perf_counter()
+        assert main(["sweep", "--study", "packet_loss", "--quick", "--out", str(tmp_path / "s"),
+                     "--docs", docs]) == 2
+        assert match in _one_line_error(capsys)
+        assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "s").exists()
+    out = tmp_path / "all"
+    out.mkdir()
+    (out / "boundary_layer").write_text("a file where the last study's folder goes")
+    assert main(["sweep", "--study", "all", "--quick", "--out", str(out)]) == 2
+    assert f"--out '{out / 'boundary_layer'}' is a file; a folder is needed here" in _one_line_error(capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["boundary_layer"]  # no study ran first
+
+
+_HUGE = {
+    "a step of 1e-300": ("[grid]\n'link.delay' = {start = 0.0, stop = 0.05, step = 1e-300}\n",
+                         r"\[grid\] 'link.delay': the range 0..0.05 step 1e-300 gives 5e\+298 values"),
+    "a range of 1e9 steps": ("[grid]\n'link.delay' = {start = 0.0, stop = 0.05, num = 1000000000}\n",
+                             r"in 1000000000 steps gives 1,000,000,000 values"),
+    "1e8 seeds": ("seeds = 100000000\n[grid]\n'link.delay' = [0.0]\n",
+                  r"seeds = 100000000 gives 100,000,000 seeds"),
+    "a sample of 1e8": ("[sample]\nn = 100000000\nranges = {'link.delay' = [0.0, 0.05]}\n",
+                        r"\[sample\]: n = 100000000 gives 100,000,000 sample points"),
+    "a grid of 255,000": ("seeds = 100\n[grid]\n'link.delay' = {start = 0.0, stop = 0.05, step = 0.001}\n"
+                          "'controller.coupling.k_eps' = {start = 1.0, stop = 100.0, num = 50}\n",
+                          r"has 255,000 cases \(51 x 50 grid values x 100 seeds\), more than the limit"),
+}
+
+
+@pytest.mark.parametrize("case", list(_HUGE))
+def test_r4_a_sweep_counts_its_cases_before_expanding_them(case: str) -> None:
+    from visionsync.sweep.spec import loads_spec
+
+    text, match = _HUGE[case]
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=match + r".*raise the limit with --max-cases N"):
+        loads_spec("base = 'pot_carry_encoder'\n" + text)
+    assert time.perf_counter() - t0 < 5.0
+    if case == "a grid of 255,000":  # allowed when asked: counted, not built
+        assert loads_spec("base = 'pot_carry_encoder'\n" + text, max_cases=300_000).size == 255_000
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--budget", "100000000"], "the tune would run 100,000,000 runs (--budget 100,000,000 candidates x "
+                                "--seeds 1), more than the limit of 100,000"),
+    (["--seeds", "100000000"], "the tune would run 6,400,000,000 runs (--budget 64 candidates x --seeds "
+                               "100,000,000)"),
+    (["--seeds", "100000000", "--max-cases", "10000000000"], None),
+])
+def test_r4_a_tune_counts_its_runs_first(
+    args: list[str], match: str | None, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.commands.tune as tune
+
+    def stop(*a: Any, **k: Any) -> None:  # allowed: it would go on to the base config
+        raise ConfigError("allowed")
+
+    monkeypatch.setattr(tune, "default_base", stop)
+    t0 = time.perf_counter()
+    assert main(["tune", *args]) == 2
+    line = _one_line_error(capsys)
+    assert (match or "error: allowed") in line, line
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_r4_a_large_expansion_shows_progress(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+
+    import visionsync.sweep.spec as spec_module
+
+    monkeypatch.setattr(spec_module, "PROGRESS_CASES", 4)
+    spec = spec_module.loads_spec("base = 'pot_carry_encoder'\nseeds = 2\n[grid]\n"
+                                  "'link.delay' = [0.0, 0.01]\n")
+    with caplog.at_level(logging.INFO, logger="visionsync.sweep.spec"):
+        assert len(spec_module.expand(spec)) == 4
+    assert "checking 4 cases" in caplog.text
+
+
+@linux_only
+@pytest.mark.slow
+def test_r4_sigterm_is_honoured_within_seconds_while_a_sweep_expands(tmp_path: Path) -> None:
+    spec = tmp_path / "s.toml"
+    spec.write_text("base = 'pot_carry_encoder'\n[grid]\n'link.delay' = {start = 0.0, stop = 0.09999, "
+                    "step = 0.000001}\n")  # 100,000 cases: allowed, minutes to check
+    out = tmp_path / "o"
+    proc = _cli("sweep", str(spec), "--out", str(out))
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0)  # imports done: expanding
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert time.monotonic() - t0 < 5.0
+    assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGTERM)"
+    assert not out.exists()

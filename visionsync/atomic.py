@@ -39,13 +39,13 @@ from typing import Any, Literal
 import numpy as np
 
 from visionsync.errors import OutputError, OutputExistsError, VisionSyncError, WriteError
+from visionsync.inputs import path_fault
 from visionsync.signals import deferred
 
 __all__ = [
     "OutputTarget",
     "check_output",
     "real_path",
-    "path_fault",
     "atomic_write",
     "atomic_dir",
     "atomic_files",
@@ -71,29 +71,6 @@ LOCK_NAME = ".visionsync.lock"
 Kind = Literal["dir", "file"]
 #: What a check saw at a path: (device, inode, file type), or None for nothing.
 Seen = tuple[int, int, int] | None
-
-
-def _limit(name: str, default: int) -> int:
-    try:
-        return int(os.pathconf("/", name))
-    except (OSError, ValueError):
-        return default
-
-
-def path_fault(path: Path | str, exc: OSError) -> str:
-    """Why the system refuses ``path`` (the words after its name): a symbolic link loop, a name
-    or a path too long, or the ``OSError``'s own text."""
-    if exc.errno == errno.ELOOP:
-        return "is a symbolic link loop (it never resolves to a file or a folder)"
-    if exc.errno == errno.ENAMETOOLONG:
-        longest = max((len(os.fsencode(part)) for part in Path(path).parts), default=0)
-        name_max = _limit("PC_NAME_MAX", 255)
-        if longest > name_max:
-            return (f"is too long: it has a name of {longest} bytes, more than the {name_max} the "
-                    "file system allows")
-        return (f"is too long: {len(os.fsencode(str(path)))} bytes, more than the "
-                f"{_limit('PC_PATH_MAX', 4096)} the system allows")
-    return f"cannot be used: {exc.strerror or exc}"
 
 
 def real_path(path: Path | str, name: str, error: type[VisionSyncError] = OutputError) -> Path:

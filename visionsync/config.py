@@ -9,6 +9,7 @@ trajectories) run when the experiment is set up, still before any simulation ste
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -624,11 +625,17 @@ def _toml_name(f: dataclasses.Field[Any]) -> str:
     return f.metadata.get("toml", f.name)
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``get_type_hints`` of a config class, evaluated once (a sweep builds thousands of configs)."""
+    return get_type_hints(cls)
+
+
 def from_dict(cls: type, data: Any, path: str = "") -> Any:
     """Build dataclass ``cls`` from a TOML mapping, rejecting unknown keys and wrong types."""
     if not isinstance(data, dict):
         raise ConfigError(f"{path or 'config'} must be a table, got {type(data).__name__}")
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     fields_by_key = {_toml_name(f): f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields_by_key))
     if unknown:

@@ -9,6 +9,7 @@ model for the vision pipeline.
 from __future__ import annotations
 
 import logging
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -23,7 +24,7 @@ from visionsync import paths as _paths
 from visionsync.atomic import atomic_write
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.geometry.camera import CameraModel
-from visionsync.inputs import check_input_file
+from visionsync.inputs import read_bytes
 
 __all__ = [
     "CameraCalibration",
@@ -257,24 +258,26 @@ def read_calibration(path: Path | str) -> CameraCalibration:
             malforms a field (the message names the file and the field).
     """
     path = Path(path)
-    if not path.exists() and not path.is_symlink():
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
         listed = sorted(p.name for p in CALIBRATION_DIR.glob("*.yaml"))
         raise CalibrationError(
             f"calibration file {str(path)!r} does not exist; files in {CALIBRATION_DIR}: "
             f"{', '.join(listed) or 'none'}"
-        )
-    check_input_file(path, "calibration file", CalibrationError)
+        ) from None
+    except OSError:
+        pass  # a loop, a path too long ...: read_bytes names it
+    data = read_bytes(path, "calibration file", CalibrationError)
     try:
-        path.read_bytes().decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CalibrationError(
             f"calibration file {str(path)!r} is not a YAML text file (byte 0x{exc.object[exc.start]:02x} "
             f"at offset {exc.start} is not UTF-8)") from None
-    except OSError as exc:
-        raise CalibrationError(f"calibration file {str(path)!r} cannot be read: {exc.strerror or exc}"
-                               ) from exc
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:  # parsed from the text read: the file is opened once, as a regular file
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY
+                             | cv2.FILE_STORAGE_FORMAT_YAML)
         ok = fs.isOpened()
     except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError from Python
         raise CalibrationError(f"calibration file {str(path)!r} is malformed: {_parse_error(exc)}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -56,8 +57,8 @@ def config_from_argument(arg: str) -> ExperimentConfig:
                 f"for the file, or {PRESET_PREFIX}{arg} for the preset"
             )
         return load_preset(arg)
-    if path.exists() or arg.endswith(".toml") or path.parent != Path("."):
-        return load_config(arg)
+    if os.path.lexists(arg) or arg.endswith(".toml") or path.parent != Path("."):
+        return load_config(arg)  # (a link that leads nowhere is a file meant: its fault is named)
     raise ConfigError(f"no config file {arg!r} and no such preset; presets: {', '.join(presets)}")
 
 

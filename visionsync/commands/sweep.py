@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import shlex
@@ -16,13 +17,15 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from visionsync.atomic import OutputTarget
 from visionsync.commands.args import add_force, count
 from visionsync.commands.run import EXIT_DIVERGED
 from visionsync.errors import ConfigError
 from visionsync.sweep.backends import BACKENDS
 from visionsync.sweep.run import SweepResult, run_sweep
-from visionsync.sweep.spec import load_spec, with_settings
-from visionsync.sweep.studies import STUDIES, Study, get_study, update_docs, write_report
+from visionsync.sweep.spec import MAX_CASES, SweepSpec, load_spec, spec_hash, with_settings
+from visionsync.sweep.studies import STUDIES, Study, check_docs, get_study, update_docs, write_report
+from visionsync.sweep.table import SweepFolder
 
 __all__ = ["register", "sweep"]
 
@@ -77,6 +80,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="with --study: also replace the study's section of FILE (docs/studies.md) and copy "
         "its figures beside it",
     )
+    p.add_argument("--max-cases", type=count(1), default=MAX_CASES, metavar="N",
+                   help=f"the most cases (x seeds) a sweep may have, counted before it is expanded "
+                   f"(default {MAX_CASES:,})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=sweep)
 
@@ -135,16 +141,31 @@ def sweep(args: argparse.Namespace) -> int:
     _check(args)
     if args.list:
         return _list()
-    if args.study == ALL:
-        codes = [_sweep(args, STUDIES[name], args.out / name) for name in STUDIES]
-        return max(codes)
-    return _sweep(args, get_study(args.study) if args.study else None, args.out)
+    # Every output is checked before the first case runs: the studies' folders and --docs.
+    docs = check_docs(args.docs) if args.docs is not None else None
+    studies: list[Study | None] = (list(STUDIES.values()) if args.study == ALL
+                                   else [get_study(args.study)] if args.study else [None])
+    plans = []
+    for study in studies:
+        spec = _spec(args, study)
+        out = args.out / study.name if args.study == ALL and study is not None else args.out
+        SweepFolder.open(out, spec_hash(spec), resume=args.resume, force=args.force)
+        plans.append((study, spec, out))
+    return max(_sweep(args, study, spec, out, docs) for study, spec, out in plans)
 
 
-def _sweep(args: argparse.Namespace, study: Study | None, out: Path) -> int:
+def _spec(args: argparse.Namespace, study: Study | None) -> SweepSpec:
+    """The spec of ``study`` (or of the spec file), with ``--set`` and ``--max-cases``."""
+    if study is None:
+        spec = load_spec(args.spec, max_cases=args.max_cases)
+    else:
+        spec = dataclasses.replace(study.spec(args.quick), max_cases=args.max_cases)
+    return with_settings(spec, dict(args.set))
+
+
+def _sweep(args: argparse.Namespace, study: Study | None, spec: SweepSpec, out: Path,
+           docs: OutputTarget | None) -> int:
     """One spec or one study into ``out``; the exit status."""
-    spec = study.spec(args.quick) if study else load_spec(args.spec)
-    spec = with_settings(spec, dict(args.set))
     progress = not args.quiet and sys.stderr.isatty()
     try:
         res = run_sweep(
@@ -189,7 +210,7 @@ def _sweep(args: argparse.Namespace, study: Study | None, out: Path) -> int:
                 if res.ran == len(res.cases)
                 else "."
             )
-            files.append(str(update_docs(args.docs, study, rep, command, note)))
+            files.append(str(update_docs(docs or args.docs, study, rep, command, note)))
         print()
         print(rep.paragraph)
         print()

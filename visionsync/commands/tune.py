@@ -11,6 +11,7 @@ from pathlib import Path
 
 from visionsync.commands.args import add_force, count, number, output_target, seed
 from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
+from visionsync.sweep.spec import MAX_CASES
 from visionsync.sweep.tune import (
     BOX_FACTOR,
     DEFAULT_PRESET,
@@ -20,6 +21,7 @@ from visionsync.sweep.tune import (
     base_latency,
     default_base,
     run_tune,
+    tune_size,
 )
 from visionsync.sweep.tune_margin import MARGIN_FACTOR, MARGIN_RESOLUTION_S, MARGIN_TOP_S
 from visionsync.sweep.tune_report import TUNE_FILES, tune_table, write_tune
@@ -71,6 +73,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--seed", type=seed, default=0, metavar="S",
                    help="seed of the Sobol' screen and the first run seed (default 0)")
     p.add_argument("--workers", type=count(1), default=2, help="runs at once (default 2)")
+    p.add_argument("--max-cases", type=count(1), default=MAX_CASES, metavar="N",
+                   help=f"the most runs (--budget x --seeds) the tune may take, counted first "
+                   f"(default {MAX_CASES:,})")
     p.add_argument("--out", type=Path, help="new folder for tune.json and tune.md (default: none)")
     add_force(p, "the results in --out (a folder that holds only tune files)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -91,6 +96,7 @@ def _above(lo: float, unit: str = "") -> Callable[[str], float]:
 
 
 def tune(args: argparse.Namespace) -> int:
+    tune_size(args.budget, args.seeds, args.max_cases)  # before the seeds are even listed
     base = default_base() if args.base is None else config_from_argument(args.base)
     name = args.base or f"{DEFAULT_PRESET} (pot_carry_vertical, fast sensing)"
     cond = Conditions(
@@ -111,6 +117,7 @@ def tune(args: argparse.Namespace) -> int:
         space=SearchSpace(factor=args.box),
         base_name=name,
         progress=not args.quiet and sys.stderr.isatty(),
+        max_cases=args.max_cases,
     )
     print(tune_table(res))
     written = f"; wrote {', '.join(str(p) for p in write_tune(res, target))}" if target is not None else ""

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from visionsync.dynamics.arm import ArmParams
 from visionsync.errors import SceneError
-from visionsync.inputs import check_input_file
+from visionsync.inputs import MAX_SCENE_BYTES, check_input_file
 from visionsync.sim.scenes import SCENE_DIR
 
 __all__ = ["ArmHandle", "Plant", "available_scenes", "resolve_scene_path"]
@@ -48,7 +48,8 @@ def resolve_scene_path(scene: str | Path) -> Path:
     """
     path = Path(scene)
     if path.suffix == ".xml" or path.parent != Path("."):
-        return check_input_file(path, "scene file", SceneError)  # missing, a folder, unreadable
+        # missing, a folder, a device, too large, unreadable
+        return check_input_file(path, "scene file", SceneError, limit=MAX_SCENE_BYTES)
     candidate = SCENE_DIR / f"{scene}.xml"
     if candidate.is_file():
         return candidate

@@ -69,9 +69,9 @@ class SweepResult:
         return [self.rows[c.key] for c in self.cases if c.key in self.rows]
 
 
-def plan(spec: SweepSpec) -> tuple[list[Case], str]:
-    """The cases (validated) and the spec's hash; ConfigError before any work."""
-    return expand(spec), spec_hash(spec)
+def plan(spec: SweepSpec, progress: bool = False) -> tuple[list[Case], str]:
+    """The cases (counted first, then validated) and the spec's hash; ConfigError before any work."""
+    return expand(spec, progress), spec_hash(spec)
 
 
 def _spec_toml(spec: SweepSpec) -> str:
@@ -121,7 +121,7 @@ def run_sweep(
     script that calls this needs the ``if __name__ == "__main__":`` guard (as for any spawn pool).
     """
     t0 = time.perf_counter()
-    cases, digest = plan(spec)
+    cases, digest = plan(spec, progress)
     be = backend if isinstance(backend, Backend) else make_backend(backend, workers, address, task)
     place = OutputTarget(Path(out), "dir", update=True, label="--out").check()
     created = not os.path.lexists(place.dest)

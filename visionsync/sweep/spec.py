@@ -41,6 +41,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -75,11 +76,19 @@ __all__ = [
     "spec_hash",
     "case_hash",
     "MAX_CASES",
+    "PROGRESS_CASES",
+    "check_size",
     "DEFAULT_METRICS",
 ]
 
-#: Largest sweep accepted (cases × seeds): a bigger one is almost surely a typo in a range.
+log = logging.getLogger(__name__)
+
+#: Largest sweep accepted (cases × seeds) unless raised (``--max-cases``): a bigger one is
+#: almost surely a typo in a range. Counted from the spec's sizes before anything is expanded.
 MAX_CASES = 100_000
+#: An expansion at least this large shows its progress.
+PROGRESS_CASES = 2_000
+_RAISE = "narrow it, or raise the limit with --max-cases N"
 #: Figures plot these when the spec names none.
 DEFAULT_METRICS = ("max_abs_sync_error_m", "rms_sync_error_m")
 
@@ -155,6 +164,26 @@ class SweepSpec:
     cases: tuple[Mapping[str, Any], ...] = ()
     grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     sample: SampleSpec | None = None
+    max_cases: int = MAX_CASES
+
+    @property
+    def size(self) -> int:
+        """Cases × seeds before duplicates are merged (an upper bound of ``len(expand(spec))``),
+        counted from the parts' sizes."""
+        return (len(self.cases) or 1) * math.prod(len(v) for v in self.grid.values()) * (
+            self.sample.n if self.sample is not None else 1) * len(self.seeds)
+
+    def size_text(self) -> str:
+        """How :attr:`size` is made: ``3 [[cases]] x 10 x 4 grid values x 2 seeds``."""
+        parts = [f"{len(self.cases)} [[cases]]"] if self.cases else []
+        if self.grid:
+            parts.append(" x ".join(str(len(v)) for v in self.grid.values())
+                         + (" grid values" if len(self.grid) > 1 else " grid value" + "s" * (
+                             len(next(iter(self.grid.values()))) != 1)))
+        if self.sample is not None:
+            parts.append(f"{self.sample.n} sample points")
+        parts.append(f"{len(self.seeds)} seed{'s' * (len(self.seeds) != 1)}")
+        return " x ".join(parts)
 
     @property
     def swept_keys(self) -> list[str]:
@@ -215,7 +244,18 @@ def _number(value: Any, what: str) -> float:
     return float(value)
 
 
-def _range_values(key: str, spec: Mapping[str, Any], where: str) -> tuple[float, ...]:
+def _count(n: float) -> str:
+    return f"{n:,.0f}" if n < 1e12 else f"{n:.3g}"
+
+
+def _too_many(n: float, limit: int, what: str, unit: str = "values") -> None:
+    """ConfigError when one part alone (a range, the seeds, a sample) is beyond ``limit``."""
+    if n > limit:
+        raise ConfigError(f"{what} gives {_count(n)} {unit}, more than the limit of {limit:,} cases a "
+                          f"sweep may have; {_RAISE}")
+
+
+def _range_values(key: str, spec: Mapping[str, Any], where: str, limit: int = MAX_CASES) -> tuple[float, ...]:
     if "start" not in spec or "stop" not in spec or ("step" in spec) == ("num" in spec):
         raise ConfigError(
             f"{where} {key!r}: a range is {{start, stop, step}} or {{start, stop, num}}, got {dict(spec)}"
@@ -228,22 +268,26 @@ def _range_values(key: str, spec: Mapping[str, Any], where: str) -> tuple[float,
         num = spec["num"]
         if isinstance(num, bool) or not isinstance(num, int) or num < 1:
             raise ConfigError(f"{where} {key!r}: num must be an integer >= 1, got {num!r}")
+        _too_many(num, limit, f"{where} {key!r}: the range {start:g}..{stop:g} in {num} steps")
         return tuple(float(v) for v in np.linspace(start, stop, num))
     step = _number(spec["step"], f"{where} {key!r} step")
     if step <= 0 or stop < start:
         raise ConfigError(f"{where} {key!r}: a range needs step > 0 and stop >= start, got {dict(spec)}")
+    count = (stop - start) / step + 1  # counted before anything is built: a step of 1e-300 too
+    _too_many(count, limit, f"{where} {key!r}: the range {start:g}..{stop:g} step {step:g}")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
     # round to the step's decimals so 0.1 + 0.05 shows as 0.15 (and hashes as the value typed)
     decimals = max(0, -int(math.floor(math.log10(step))) + 6)
     return tuple(round(start + i * step, decimals) for i in range(n))
 
 
-def _seeds(value: Any, where: str) -> tuple[int, ...]:
+def _seeds(value: Any, where: str, limit: int = MAX_CASES) -> tuple[int, ...]:
     if isinstance(value, bool):
         raise ConfigError(f"{where}: seeds must be a count >= 1 or a list of integers >= 0, got {value!r}")
     if isinstance(value, int):
         if value < 1:
             raise ConfigError(f"{where}: seeds must be a count >= 1 or a list of integers >= 0, got {value}")
+        _too_many(value, limit, f"{where}: seeds = {value}", "seeds")
         return tuple(range(value))
     if (
         isinstance(value, list)
@@ -279,7 +323,8 @@ def resolve_base(base: Any, root: Path | None, where: str) -> ExperimentConfig:
 
 
 def parse_spec(
-    data: Mapping[str, Any], source: str = "sweep", root: Path | None = None, name: str | None = None
+    data: Mapping[str, Any], source: str = "sweep", root: Path | None = None, name: str | None = None,
+    max_cases: int = MAX_CASES,
 ) -> SweepSpec:
     """Validate a spec mapping (a parsed TOML file, or one built in code).
 
@@ -288,7 +333,11 @@ def parse_spec(
         source: how messages name it (the file).
         root: folder a relative ``base`` file is read from.
         name: the name when ``data`` has none (a file's stem).
+        max_cases: the most cases (× seeds) accepted, counted from the parts' sizes before any
+            is built; a range or a seed count beyond it is refused as soon as it is read.
     """
+    if isinstance(max_cases, bool) or not isinstance(max_cases, int) or max_cases < 1:
+        raise ConfigError(f"max_cases must be an integer >= 1, got {max_cases!r}")
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: a sweep spec is a table, got {type(data).__name__}")
     for k in data:
@@ -304,7 +353,7 @@ def parse_spec(
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{source}: description must be a string, got {description!r}")
-    seeds = _seeds(data.get("seeds", [0]), source)
+    seeds = _seeds(data.get("seeds", [0]), source, max_cases)
     metrics = data.get("metrics", list(DEFAULT_METRICS))
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise ConfigError(f"{source}: metrics must be a non-empty list of metric names, got {metrics!r}")
@@ -325,7 +374,7 @@ def parse_spec(
     grid: dict[str, tuple[Any, ...]] = {}
     for k, v in _flatten(table("grid"), f"{source} [grid]", stop_at_ranges=True).items():
         if isinstance(v, Mapping):
-            values = _range_values(k, v, f"{source} [grid]")
+            values = _range_values(k, v, f"{source} [grid]", max_cases)
         elif isinstance(v, list):
             values = tuple(v)
         else:
@@ -337,7 +386,7 @@ def parse_spec(
         grid[k] = values
     if "grid" in data and not grid:
         raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
-    sample = _parse_sample(data["sample"], source) if "sample" in data else None
+    sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None
     if not cases and not grid and sample is None:
         raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
 
@@ -364,7 +413,7 @@ def parse_spec(
                         "value; give the keys inside it with the whole array"
                     )
             owner[k] = part
-    return SweepSpec(
+    spec = SweepSpec(
         sweep_name,
         base,
         data["base"] if isinstance(data["base"], str) else "",
@@ -375,10 +424,13 @@ def parse_spec(
         cases,
         grid,
         sample,
+        max_cases,
     )
+    check_size(spec)  # counted before any case is built
+    return spec
 
 
-def _parse_sample(raw: Any, source: str) -> SampleSpec:
+def _parse_sample(raw: Any, source: str, limit: int = MAX_CASES) -> SampleSpec:
     where = f"{source} [sample]"
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{where} must be a table, got {raw!r}")
@@ -391,6 +443,7 @@ def _parse_sample(raw: Any, source: str) -> SampleSpec:
     n = raw.get("n")
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ConfigError(f"{where}: n must be an integer >= 1, got {n!r}")
+    _too_many(n, limit, f"{where}: n = {n}", "sample points")
     if method == "sobol" and n & (n - 1):
         below = 1 << (n.bit_length() - 1)
         raise ConfigError(
@@ -425,20 +478,21 @@ def _parse_sample(raw: Any, source: str) -> SampleSpec:
 
 
 def loads_spec(
-    text: str, source: str = "<string>", root: Path | None = None, name: str | None = None
+    text: str, source: str = "<string>", root: Path | None = None, name: str | None = None,
+    max_cases: int = MAX_CASES,
 ) -> SweepSpec:
     """Parse and validate a spec from TOML text."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
-    return parse_spec(data, source, root, name)
+    return parse_spec(data, source, root, name, max_cases)
 
 
-def load_spec(path: str | Path) -> SweepSpec:
+def load_spec(path: str | Path, max_cases: int = MAX_CASES) -> SweepSpec:
     """Read and validate a sweep spec file (TOML); a relative ``base`` is read beside it."""
     p = Path(path)
-    return loads_spec(read_text(p, "sweep spec", ConfigError), str(p), p.parent, p.stem)
+    return loads_spec(read_text(p, "sweep spec", ConfigError), str(p), p.parent, p.stem, max_cases)
 
 
 # ------------------------------------------------------------------ expanding
@@ -464,15 +518,25 @@ def _label(point: Mapping[str, Any], seed: int) -> str:
     return f"({items}{', ' if items else ''}seed {seed})"
 
 
-def expand(spec: SweepSpec) -> list[Case]:
+def check_size(spec: SweepSpec) -> int:
+    """The sweep's size (:attr:`SweepSpec.size`); ConfigError naming it and how it is made when it
+    is beyond ``spec.max_cases``."""
+    total = spec.size
+    if total > spec.max_cases:
+        raise ConfigError(f"sweep {spec.name!r} has {_count(total)} cases ({spec.size_text()}), more "
+                          f"than the limit of {spec.max_cases:,}; {_RAISE}")
+    return total
+
+
+def expand(spec: SweepSpec, progress: bool = False) -> list[Case]:
     """Every case of ``spec``, each resolved and validated, duplicates merged; ConfigError for the
-    first case whose config is invalid (naming the case), before any case is run."""
+    first case whose config is invalid (naming the case), before any case is run.
+
+    The cases are counted first (:func:`check_size`); an expansion of :data:`PROGRESS_CASES` or
+    more is logged, and with ``progress`` shows a bar on stderr."""
+    total = check_size(spec)
     variants = list(spec.cases) or [{}]
-    grid_points = [dict(zip(spec.grid, vals)) for vals in itertools.product(*spec.grid.values())] or [{}]
     sample_points: list[dict[str, Any]] = spec.sample.points() if spec.sample is not None else [{}]
-    total = len(variants) * len(grid_points) * len(sample_points) * len(spec.seeds)
-    if total > MAX_CASES:
-        raise ConfigError(f"sweep {spec.name!r} has {total} cases (more than {MAX_CASES}); narrow its grid")
     base = to_dict(spec.base)
     keys = spec.swept_keys
     fixed = json.loads(json.dumps(base))
@@ -480,26 +544,46 @@ def expand(spec: SweepSpec) -> list[Case]:
         set_key(fixed, k, _coerce(v, key_type(base, k)))
     out: list[Case] = []
     seen: set[str] = set()
-    for variant, gp, sp in itertools.product(variants, grid_points, sample_points):
-        point = {**variant, **gp, **sp}
-        for seed in spec.seeds:
-            data = json.loads(json.dumps(fixed))
-            for k, v in point.items():
-                set_key(data, k, _coerce(v, key_type(base, k)))
-            data["seed"] = seed
-            data["name"] = spec.name
-            try:
-                cfg = from_dict(ExperimentConfig, data)
-            except ConfigError as exc:
-                raise ConfigError(f"sweep {spec.name!r}, case {_label(point, seed)}: {exc}") from None
-            resolved = to_dict(cfg)
-            key = case_hash(resolved)
-            if key in seen:
-                continue
-            seen.add(key)
-            params = {k: display_value(get_key(resolved, k)) for k in keys}
-            out.append(Case(len(out), key, params, seed, cfg))
+    grid_points = (dict(zip(spec.grid, vals)) for vals in itertools.product(*spec.grid.values()))
+    bar = None
+    if total >= PROGRESS_CASES:
+        log.info("sweep %s: checking %d cases", spec.name, total)
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, desc=f"{spec.name}: checking", unit="case", file=sys.stderr,
+                       dynamic_ncols=True, leave=False)
+    try:
+        for variant, gp, sp in itertools.product(variants, grid_points, sample_points):
+            _expand_point(spec, {**variant, **gp, **sp}, base, keys, fixed, seen, out)
+            if bar is not None:
+                bar.update(len(spec.seeds))
+    finally:
+        if bar is not None:
+            bar.close()
     return out
+
+
+def _expand_point(spec: SweepSpec, point: dict[str, Any], base: dict[str, Any], keys: list[str],
+                  fixed: dict[str, Any], seen: set[str], out: list[Case]) -> None:
+    """One point of the sweep, under every seed, appended to ``out`` (duplicates merged)."""
+    for seed in spec.seeds:
+        data = json.loads(json.dumps(fixed))
+        for k, v in point.items():
+            set_key(data, k, _coerce(v, key_type(base, k)))
+        data["seed"] = seed
+        data["name"] = spec.name
+        try:
+            cfg = from_dict(ExperimentConfig, data)
+        except ConfigError as exc:
+            raise ConfigError(f"sweep {spec.name!r}, case {_label(point, seed)}: {exc}") from None
+        resolved = to_dict(cfg)
+        key = case_hash(resolved)
+        if key in seen:
+            continue
+        seen.add(key)
+        params = {k: display_value(get_key(resolved, k)) for k in keys}
+        out.append(Case(len(out), key, params, seed, cfg))
 
 
 def spec_document(spec: SweepSpec) -> dict[str, Any]:
@@ -533,7 +617,7 @@ def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "-
     for part in ("cases", "grid"):  # an empty part is absent in a spec's TOML form
         if not doc[part]:
             del doc[part]
-    return parse_spec(doc, source=source)
+    return parse_spec(doc, source=source, max_cases=spec.max_cases)
 
 
 def spec_hash(spec: SweepSpec) -> str:

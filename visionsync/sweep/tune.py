@@ -51,6 +51,7 @@ from visionsync.presets import load_preset
 from visionsync.signals import worker_pool
 from visionsync.sweep.backends import Backend, LocalBackend, OnRow, make_backend
 from visionsync.sweep.keys import set_key
+from visionsync.sweep.spec import MAX_CASES
 from visionsync.sweep.task import CaseJob, Task, prepare_environment, quiet_worker, run_case
 from visionsync.sweep.tune_box import (
     BOX_FACTOR,
@@ -500,6 +501,19 @@ def latency_margins(
     return {n: Margin(lat, state[n][0], state[n][1], top, resolution) for n in names}
 
 
+def tune_size(budget: int, seeds: int, max_cases: int = MAX_CASES) -> int:
+    """The runs a tune may take: ``budget`` candidates × ``seeds`` (the two margins' k-sections
+    aside, a few dozen runs); ConfigError naming the count and how to raise the limit when it is
+    beyond ``max_cases`` (counted before anything is built)."""
+    runs = budget * seeds
+    if runs > max_cases:
+        raise ConfigError(
+            f"the tune would run {runs:,} runs (--budget {budget:,} candidates x --seeds {seeds:,}), "
+            f"more than the limit of {max_cases:,}; lower --budget or --seeds, or raise the limit with "
+            "--max-cases N")
+    return runs
+
+
 def run_tune(
     base: ExperimentConfig,
     cond: Conditions,
@@ -512,6 +526,7 @@ def run_tune(
     base_name: str = "",
     progress: bool = False,
     task: Task = run_case,
+    max_cases: int = MAX_CASES,
 ) -> TuneResult:
     """Tune the gains of ``base`` under ``cond`` (see the module's docstring).
 
@@ -527,12 +542,15 @@ def run_tune(
         base_name: how the results name the base.
         progress: a progress bar on stderr.
         task: the task each run is (tests swap it).
+        max_cases: the most runs (budget × seeds) accepted (:func:`tune_size`).
 
     Raises:
-        ConfigError: before any run, for a base or conditions the config refuses.
+        ConfigError: before any run, for a base or conditions the config refuses, or a tune
+            beyond ``max_cases``.
     """
     if budget < 1:
         raise ConfigError(f"budget must be >= 1, got {budget}")
+    tune_size(budget, len(cond.seeds), max_cases)
     t0 = time.perf_counter()
     space = space or SearchSpace()
     own = base_gains(base, space)

@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import difflib
 import functools
+import os
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
-from visionsync.atomic import atomic_write, write_json, write_text
+from visionsync.atomic import OutputTarget, atomic_files, atomic_write, write_json, write_text
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, InputError
 from visionsync.inputs import read_text
@@ -42,6 +43,7 @@ __all__ = [
     "get_study",
     "write_report",
     "update_docs",
+    "check_docs",
     "DOC_FIGURES",
 ]
 
@@ -94,18 +96,29 @@ def _markers(name: str) -> tuple[str, str]:
     return f"<!-- study:{name}:begin -->", f"<!-- study:{name}:end -->"
 
 
-def update_docs(doc: Path, study: Study, report: StudyReport, command: str, note: str = "") -> Path:
+def check_docs(doc: Path | str) -> OutputTarget:
+    """``--docs FILE``, checked before any case runs: an existing FILE must be a regular text file
+    of ours to read (not a device, not a folder, within the size cap), FILE and its figures folder
+    must be writable; links and ``..`` are resolved (:class:`~visionsync.atomic.OutputTarget`).
+    FILE is updated in place (its study's section), so an existing one is no conflict."""
+    target = OutputTarget(Path(doc), "file", force=True, label="--docs").check()
+    if target.seen is not None:
+        read_text(target.dest, "studies document", InputError)
+    OutputTarget(Path(doc).parent / DOC_FIGURES, "dir", update=True, label="--docs figures folder").check()
+    return target
+
+
+def update_docs(doc: Path | OutputTarget, study: Study, report: StudyReport, command: str, note: str = ""
+                ) -> Path:
     """Replace the study's section of ``doc`` (between its markers; appended when missing) with the
     report, its figures copied to ``DOC_FIGURES`` beside ``doc``; ``note`` (how the run went) goes
-    before the command that regenerates it."""
-    doc = Path(doc)
-    try:
-        text = read_text(doc, "studies document", InputError)
-    except InputError:
-        if doc.exists():
-            raise
-        text = "# Studies\n"
-    fig_dir = doc.parent / DOC_FIGURES
+    before the command that regenerates it. ``doc`` is checked (:func:`check_docs`) unless it is
+    a target checked already; the document is published only if it is still what was checked."""
+    target = doc if isinstance(doc, OutputTarget) and doc.real is not None else check_docs(
+        doc.path if isinstance(doc, OutputTarget) else doc)
+    real = target.dest
+    text = read_text(real, "studies document", InputError) if os.path.lexists(real) else "# Studies\n"
+    fig_dir = real.parent / DOC_FIGURES
     body = [f"## {study.title}", "", report.paragraph.strip(), ""]
     for fig in report.figures:
         dest = fig_dir / (fig.name if fig.name.startswith(study.name) else f"{study.name}_{fig.name}")
@@ -120,4 +133,7 @@ def update_docs(doc: Path, study: Study, report: StudyReport, command: str, note
         text = head + section + tail
     else:
         text = text.rstrip("\n") + "\n\n" + section + "\n"
-    return write_text(doc, text)
+    with atomic_files([target]) as (tmp,):
+        tmp.write_text(text, encoding="utf-8")
+    target.check()  # what is there now is what the next study's update replaces
+    return target.path
