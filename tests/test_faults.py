@@ -1147,3 +1147,84 @@ def test_r4_sigterm_is_honoured_within_seconds_while_a_sweep_expands(tmp_path: P
     assert time.monotonic() - t0 < 5.0
     assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGTERM)"
     assert not out.exists()
+
+
+# ------------------------------------------------------- R5. signals under every backend
+def _descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        kids = _children(todo.pop())
+        out += kids
+        todo += kids
+    return out
+
+
+def _sweep_until_running(tmp_path: Path, backend: str) -> tuple[subprocess.Popen[str], list[str]]:
+    """A sweep of 40 short cases in its own session, returned once its cases run (stderr so far)."""
+    spec = tmp_path / "s.toml"
+    spec.write_text("base = 'pot_carry_encoder'\n[grid]\n'link.delay' = {start = 0.0, stop = 0.039, "
+                    "step = 0.001}\n")
+    proc = subprocess.Popen([sys.executable, "-m", "visionsync.cli", "sweep", str(spec), "--out",
+                             str(tmp_path / "o"), "--no-figures", "--backend", backend],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "to run (" in line:
+            break
+    time.sleep(2.0)  # cases running
+    return proc, lines
+
+
+@linux_only
+@pytest.mark.slow
+def test_r5_sighup_to_the_process_group_is_sigterm_in_the_pool_and_its_tracker(tmp_path: Path) -> None:
+    """A closed terminal: the command, its workers and multiprocessing's resource tracker all get
+    SIGHUP; no traceback (the tracker used to die and its successor printed five KeyErrors)."""
+    proc, _ = _sweep_until_running(tmp_path, "local")
+    family = _descendants(proc.pid)
+    assert len(family) >= 3  # the resource tracker and two workers
+    os.killpg(proc.pid, signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 129, err
+    assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGHUP)"
+    assert "Traceback" not in err and "KeyError" not in err and "resource_tracker" not in err
+    _wait_for(lambda: not any(_alive(p) for p in family), timeout=10.0)
+
+
+def _have_ray() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.skipif(not _have_ray(), reason="Ray not installed (pip install '.[cluster]')")
+@pytest.mark.parametrize(("how", "status"), [("SIGTERM to the command", 143),
+                                             ("SIGHUP to the process group", 129),
+                                             ("SIGKILL of the command", -9)])
+def test_r5_under_ray_the_command_keeps_its_status_and_its_instance_ends(
+    how: str, status: int, tmp_path: Path
+) -> None:
+    """Ray's own SIGTERM handler (a stack dump, exit 134) never runs; the local instance the
+    command started ends with it, its agents too, whatever signal ends the command — SIGKILL
+    included, through the guard process."""
+    proc, _ = _sweep_until_running(tmp_path, "ray")
+    family = _descendants(proc.pid)
+    assert len(family) >= 4  # GCS, raylet, the agents, the guard
+    sig = {"SIGTERM": signal.SIGTERM, "SIGHUP": signal.SIGHUP, "SIGKILL": signal.SIGKILL}[how.split()[0]]
+    if "group" in how:
+        os.killpg(proc.pid, sig)
+    else:
+        os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    if status > 0:
+        assert err.strip().splitlines()[-1] == f"visionsync sweep: terminated ({how.split()[0]})"
+        assert "SIGTERM received at" not in err and "Traceback" not in err
+    _wait_for(lambda: not any(_alive(p) for p in family), timeout=20.0)

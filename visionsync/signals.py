@@ -31,6 +31,7 @@ __all__ = [
     "Terminated",
     "handle_signals",
     "deferred",
+    "keep_signal_handlers",
     "exit_status",
     "signal_name",
     "worker_pool",
@@ -65,14 +66,19 @@ def signal_name(signum: int) -> str:
 
 
 def exit_status(exc: KeyboardInterrupt) -> int:
-    """128 + the signal number: 130 for SIGINT (a plain ``KeyboardInterrupt``), 143 for SIGTERM."""
-    return 128 + int(getattr(exc, "signum", signal.SIGINT))
+    """128 + the signal number: 130 for SIGINT (a plain ``KeyboardInterrupt``), 143 for SIGTERM.
+
+    A library that turns the exception raised by the handler into a plain ``KeyboardInterrupt``
+    (Ray does, from inside its C++ waits) does not change the status: the signal the handler
+    received is the one counted."""
+    return 128 + int(getattr(exc, "signum", None) or _State.signum or signal.SIGINT)
 
 
 class _State:
     raised = False  # a signal already turned into an exception: later ones are ignored
     deferring = 0
     pending: int | None = None
+    signum: int | None = None  # the signal that was turned into an exception
 
 
 def _exception(signum: int) -> KeyboardInterrupt:
@@ -85,7 +91,7 @@ def _handler(signum: int, frame: FrameType | None) -> None:
     if _State.deferring:
         _State.pending = signum
         return
-    _State.raised = True
+    _State.raised, _State.signum = True, signum
     raise _exception(signum)
 
 
@@ -100,7 +106,7 @@ def handle_signals() -> Iterator[None]:
         yield
         return
     previous: dict[int, Any] = {}
-    _State.raised, _State.deferring, _State.pending = False, 0, None
+    _State.raised, _State.deferring, _State.pending, _State.signum = False, 0, None, None
     try:
         for s in _HANDLED:
             previous[s] = signal.signal(s, _handler)
@@ -108,7 +114,24 @@ def handle_signals() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-        _State.raised, _State.deferring, _State.pending = False, 0, None
+        _State.raised, _State.deferring, _State.pending, _State.signum = False, 0, None, None
+
+
+@contextmanager
+def keep_signal_handlers() -> Iterator[None]:
+    """The handlers of SIGINT, SIGTERM and SIGHUP as they were before the block, put back after it:
+    a library that installs its own (Ray's, which dumps a stack trace and aborts on SIGTERM) does
+    not take the command's signals away from it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in _HANDLED}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            if h is not None:
+                signal.signal(s, h)
 
 
 @contextmanager
@@ -123,7 +146,7 @@ def deferred() -> Iterator[None]:
     _State.deferring -= 1
     if not _State.deferring and _State.pending is not None:
         signum, _State.pending = _State.pending, None
-        _State.raised = True
+        _State.raised, _State.signum = True, signum
         raise _exception(signum)
 
 
@@ -161,6 +184,25 @@ def _end(pool: ProcessPoolExecutor) -> None:
             p.join(1.0)
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (if it is not running) with SIGHUP blocked.
+
+    The tracker ignores SIGINT and SIGTERM, so that it outlives its users' cleanup, but not SIGHUP:
+    a closed terminal killed it, the pool's cleanup started a new one, and that one printed a
+    ``KeyError`` traceback for every semaphore it was told to forget. A signal mask is inherited,
+    and the tracker unblocks only the two it ignores, so SIGHUP stays blocked in it.
+    """
+    if not hasattr(signal, "SIGHUP") or not hasattr(signal, "pthread_sigmask"):
+        return
+    from multiprocessing import resource_tracker
+
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 @contextmanager
 def worker_pool(workers: int, init: Callable[[], None] | None = None) -> Iterator[ProcessPoolExecutor]:
     """A spawn process pool whose workers never outlive the block or the parent process.
@@ -169,6 +211,7 @@ def worker_pool(workers: int, init: Callable[[], None] | None = None) -> Iterato
         workers: number of processes (>= 1).
         init: called in each worker after the signal set-up (a picklable module-level function).
     """
+    _start_resource_tracker()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(), init))
     try:

@@ -18,9 +18,12 @@ and the sweep goes on.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import socket
+import subprocess
+import sys
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -29,7 +32,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from visionsync.errors import ConfigError, VisionSyncError
-from visionsync.signals import worker_pool
+from visionsync.signals import deferred, keep_signal_handlers, worker_pool
 from visionsync.sweep.task import CaseJob, Task, failed_row, quiet_worker, run_case
 
 __all__ = [
@@ -187,6 +190,8 @@ class RayBackend(Backend):
         super().__init__(workers, task)
         self.address = address
         self._ray: Any = None
+        self._started: list[int] = []
+        self._guard: subprocess.Popen[bytes] | None = None
 
     def start(self, env: Mapping[str, str]) -> None:
         try:
@@ -206,11 +211,13 @@ class RayBackend(Backend):
             "runtime_env": runtime_env,
             "configure_logging": True,
         }
+        before = set(_descendants([os.getpid()]))
         try:
-            if self.address:
-                ray.init(address=self.address, **kwargs)
-            else:
-                ray.init(num_cpus=self.workers, **kwargs)
+            with keep_signal_handlers():  # Ray's own would abort the command (a stack dump, 134)
+                if self.address:
+                    ray.init(address=self.address, **kwargs)
+                else:
+                    ray.init(num_cpus=self.workers, **kwargs)
         except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError, ...
             where = f"the Ray cluster at {self.address!r}" if self.address else "a local Ray instance"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -219,6 +226,10 @@ class RayBackend(Backend):
                 "or run on this machine with --backend local"
             ) from None
         self._ray = ray
+        # The processes of a local instance this call started (GCS, raylet, agents): ended at close,
+        # and by a guard process if this one is killed (SIGKILL: no handler runs here).
+        self._started = [] if self.address else [p for p in _descendants([os.getpid()]) if p not in before]
+        self._guard = _start_guard(self._started) if self._started else None
         log.info("sweep: Ray %s, %s CPUs", ray.__version__, ray.cluster_resources().get("CPU", "?"))
 
     def run(self, jobs: Sequence[CaseJob], on_row: OnRow) -> None:
@@ -249,9 +260,125 @@ class RayBackend(Backend):
             raise
 
     def close(self) -> None:
+        """Disconnect; a local instance started by :meth:`start` is shut down, its agents with it
+        (:func:`_end_local_instance`)."""
         if self._ray is not None:
-            self._ray.shutdown()
-            self._ray = None
+            ray, self._ray = self._ray, None
+            with deferred():  # a second signal does not split the shutdown
+                pids = self._started + _descendants(self._started)
+                ray.shutdown()
+                _end_local_instance(pids)
+                self._started = []
+                _stop_guard(self._guard)
+                self._guard = None
+
+
+def _descendants(roots: Sequence[int]) -> list[int]:
+    """Every live descendant of the processes ``roots`` (read from /proc; empty elsewhere)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc") if os.path.isdir("/proc") else []:
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    out, todo = [], [c for r in roots for c in children.get(r, [])]
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo += children.get(pid, [])
+    return out
+
+
+def _end_local_instance(pids: Sequence[int], grace: float = 5.0) -> None:
+    """After ``ray.shutdown()``: end what is left of the instance's processes (its dashboard and
+    runtime-env agents may outlive it), SIGTERM first, SIGKILL after ``grace`` seconds."""
+    import signal
+    import time
+
+    def alive(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+        except OSError:
+            return False
+
+    left = [p for p in pids if alive(p)]
+    for p in left:
+        with contextlib.suppress(OSError):
+            os.kill(p, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    while left and time.monotonic() < deadline:
+        time.sleep(0.05)
+        left = [p for p in left if alive(p)]
+    for p in left:
+        with contextlib.suppress(OSError):
+            os.kill(p, signal.SIGKILL)
+    if left:
+        log.warning("sweep: %d Ray process(es) did not end within %g s of SIGTERM: killed", len(left), grace)
+
+
+#: The guard of a local Ray instance: it waits for its parent (the command) to close its stdin;
+#: if the command ends without saying "done" (killed), it ends the instance's processes that are
+#: still the same processes (their start times checked), SIGTERM then SIGKILL.
+_GUARD = r"""
+import os, signal, sys, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+def started(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            st = f.read().rsplit(")", 1)[1].split()
+        return None if st[0] in ("Z", "X") else st[19]
+    except (OSError, IndexError):
+        return None
+procs = [(int(p), t) for p, t in (a.split(":", 1) for a in sys.argv[1:])]
+if sys.stdin.buffer.read().strip() == b"done":
+    sys.exit(0)
+for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 1.0)):
+    left = [p for p, t in procs if started(p) == t]
+    for p in left:
+        try:
+            os.kill(p, sig)
+        except OSError:
+            pass
+    deadline = time.monotonic() + wait
+    while any(started(p) == t for p, t in procs) and time.monotonic() < deadline:
+        time.sleep(0.05)
+"""
+
+
+def _start_time(pid: int) -> str | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _start_guard(pids: Sequence[int]) -> subprocess.Popen[bytes] | None:
+    """A process, in its own session (no signal to this process group reaches it), that ends
+    ``pids`` when this process dies without :func:`_stop_guard`."""
+    marked = [f"{p}:{t}" for p in pids if (t := _start_time(p)) is not None]
+    try:
+        return subprocess.Popen([sys.executable, "-c", _GUARD, *marked], stdin=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True, close_fds=True)
+    except OSError as exc:
+        log.warning("sweep: no guard for the local Ray instance (%s); if this process is killed, "
+                    "`ray stop` ends what it leaves", exc)
+        return None
+
+
+def _stop_guard(guard: subprocess.Popen[bytes] | None) -> None:
+    if guard is None or guard.stdin is None:
+        return
+    with contextlib.suppress(OSError):
+        guard.stdin.write(b"done\n")
+        guard.stdin.close()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        guard.wait(timeout=5)
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
