@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import os
 import signal
 import subprocess
@@ -1228,3 +1229,43 @@ def test_r5_under_ray_the_command_keeps_its_status_and_its_instance_ends(
         assert err.strip().splitlines()[-1] == f"visionsync sweep: terminated ({how.split()[0]})"
         assert "SIGTERM received at" not in err and "Traceback" not in err
     _wait_for(lambda: not any(_alive(p) for p in family), timeout=20.0)
+
+
+# ----------------------------------------------------------- R6. determinism as promised
+def margin_task(job: Any) -> dict[str, Any]:
+    """A tune's run from its config alone: stable below a latency that grows with Λ (so the thesis's
+    and the tuned gains have margins of their own, found by k-section); error least at Λ = 20."""
+    lam = job.config["controller"]["lambda"][0]
+    latency = job.config["cameras"][0]["latency"]
+    stable = latency <= 0.02 + 0.001 * lam
+    err = 1e-3 * (1.0 + math.log(lam / 20.0) ** 2)
+    return {"case": job.key, "status": "ok" if stable else "diverged", "message": "",
+            "wall_s": 0.0, "metrics": {"max_abs_sync_error_m": err, "peak_torque_left_1_Nm": 10.0}}
+
+
+def _tune_files(backend: Any, tmp: Path) -> dict[str, bytes]:
+    from visionsync.sweep.tune import Conditions, default_base, run_tune
+    from visionsync.sweep.tune_report import write_tune
+
+    res = run_tune(default_base(), Conditions(latency=0.017), budget=6, backend=backend)
+    write_tune(res, OutputTarget(tmp, "dir"))
+    return {p.name: p.read_bytes() for p in tmp.iterdir()}
+
+
+def test_r6_tune_gives_the_same_files_whatever_the_worker_count(tmp_path: Path) -> None:
+    """The margins' k-section takes its points from a fixed batch, not from the pool's size."""
+    from visionsync.sweep import SerialBackend
+
+    files = [_tune_files(SerialBackend(n, margin_task), tmp_path / f"w{n}") for n in (1, 2, 3, 8)]
+    assert all(f == files[0] for f in files[1:])
+    margins = json.loads(files[0]["tune.json"])["margins"]
+    assert margins["thesis"]["first_unstable_s"] < margins["tuned"]["first_unstable_s"] < 0.2  # searched
+
+
+@pytest.mark.slow
+def test_r6_tune_on_one_and_two_worker_processes_writes_the_same_bytes(tmp_path: Path) -> None:
+    from visionsync.sweep.tune import HeldPool
+
+    one = _tune_files(HeldPool(1, margin_task), tmp_path / "one")
+    two = _tune_files(HeldPool(2, margin_task), tmp_path / "two")
+    assert one == two and set(one) == {"tune.json", "tune.md"}

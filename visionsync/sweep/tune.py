@@ -63,6 +63,7 @@ from visionsync.sweep.tune_box import (
     base_gains,
 )
 from visionsync.sweep.tune_margin import (
+    MARGIN_BATCH,
     MARGIN_RESOLUTION_S,
     Margin,
     boundaries,
@@ -489,7 +490,9 @@ def latency_margins(
         else:  # unstable at L: already at 0, or a boundary in (0, L]
             state[name] = (None, 0.0) if end is None or not end.stable else (0.0, lat)
     open_ = [n for n in names if None not in state[n]]
-    per = max(1, ev.backend.workers // max(1, len(ev.cond.seeds) * max(1, len(open_))))
+    # Points per bracket and round from a fixed batch, never from the pool's size: the points
+    # asked decide the bracket found, and the result is the same whatever ran it.
+    per = max(1, MARGIN_BATCH // max(1, len(ev.cond.seeds) * max(1, len(open_))))
 
     def holds(queries: list[tuple[int, float]]) -> list[bool]:
         done = ev.run([("margin", cands[open_[i]].gains, x) for i, x in queries])

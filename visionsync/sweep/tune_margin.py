@@ -5,13 +5,16 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
-__all__ = ["MARGIN_RESOLUTION_S", "MARGIN_FACTOR", "MARGIN_TOP_S", "Holds", "boundaries", "Margin",
-           "margin_top"]
+__all__ = ["MARGIN_RESOLUTION_S", "MARGIN_FACTOR", "MARGIN_TOP_S", "MARGIN_BATCH", "Holds", "boundaries",
+           "Margin", "margin_top"]
 
 #: Resolution of the latency margin [s] (the control period of the camera-loop presets).
 MARGIN_RESOLUTION_S = 1e-3
 #: The margin's bracket reaches max(MARGIN_FACTOR × L, MARGIN_TOP_S), at most half the run.
 MARGIN_FACTOR, MARGIN_TOP_S = 4.0, 0.2
+#: Runs per round of the margins' k-section (over the brackets still open and the seeds): fixed,
+#: so the points asked, and the margins found, do not depend on the number of workers.
+MARGIN_BATCH = 2
 
 Holds = Callable[[list[tuple[int, float]]], list[bool]]
 
