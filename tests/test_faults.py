@@ -1269,3 +1269,174 @@ def test_r6_tune_on_one_and_two_worker_processes_writes_the_same_bytes(tmp_path:
     one = _tune_files(HeldPool(1, margin_task), tmp_path / "one")
     two = _tune_files(HeldPool(2, margin_task), tmp_path / "two")
     assert one == two and set(one) == {"tune.json", "tune.md"}
+
+
+# -------------------------------------------------- R7. messages that name the real cause
+@pytest.mark.parametrize(("gain", "match"), [
+    ("[nan, 1.0]", r"controller.lambda\[0\] must be a finite number, got nan"),
+    ("[[1.0, 0.0], [0.0, inf]]", r"controller.lambda\[1\]\[1\] must be a finite number, got inf"),
+    ('["a", 1.0]', r"controller.lambda: expected array of numbers or array of arrays \(a matrix\)"),
+])
+def test_r7_a_bad_gain_names_the_entry_and_its_value(gain: str, match: str) -> None:
+    from visionsync.config import loads_config
+
+    with pytest.raises(ConfigError, match=match):
+        loads_config(SHORT_TASK + f"\n[controller]\nlambda = {gain}\n")
+
+
+def test_r7_a_path_the_system_refuses_is_named_with_its_cause(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A symbolic link loop, a name too long, a dangling link: exit 2 and what it is, for an input
+    and for an output (a too-long input path was exit 4, a loop 'does not exist')."""
+    monkeypatch.chdir(tmp_path)
+    Path("loop1").symlink_to("loop2")
+    Path("loop2").symlink_to("loop1")
+    Path("gone.toml").symlink_to(tmp_path / "nowhere.toml")
+    long = "a" * 300 + ".toml"
+    cases = [
+        (["run", "loop1", "--out", "o"], "config file 'loop1' is a symbolic link loop"),
+        (["run", long, "--out", "o"], f"config file '{long}' is too long: it has a name of 305 bytes, "
+                                      "more than the 255 the file system allows"),
+        (["run", "gone.toml", "--out", "o"], f"config file 'gone.toml' is a symbolic link to "
+                                             f"'{tmp_path / 'nowhere.toml'}', which does not exist"),
+        (["run", str(cfg), "--out", "loop1/x"], "--out 'loop1/x' is a symbolic link loop"),
+        (["run", str(cfg), "--out", "b" * 300], "is too long: it has a name of 300 bytes"),
+    ]
+    for args, match in cases:
+        assert main(args) == 2, args
+        line = _one_line_error(capsys)
+        assert match in line, line
+    assert sorted(os.listdir(tmp_path)) == ["cfg.toml", "gone.toml", "loop1", "loop2"]
+
+
+def test_r7_a_camera_under_joint_feedback_is_not_silently_ignored(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict, unused_parts
+
+    cfg = from_dict(ExperimentConfig, _fast_vision(feedback__kind="ideal", estimator__kind="passthrough"))
+    notes = unused_parts(cfg)
+    assert notes == ["[[cameras]] 'side' not used: feedback 'ideal' measures the joints (the cameras close "
+                     "the loop under feedback 'vision', 'vision_only', 'fused')"]
+    assert unused_parts(from_dict(ExperimentConfig, _fast_vision())) == []
+    p = tmp_path / "ideal.toml"
+    p.write_text(dumps_config(cfg))
+    with caplog.at_level(logging.WARNING):
+        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-figures"]) in (0, 3)
+    assert notes[0] in caplog.text
+
+
+def test_r7_relative_paths_in_a_config_are_read_against_its_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """scene = "scenes/mine.xml" beside the config: found from any working directory, and the
+    config.toml the run writes runs from anywhere too."""
+    from visionsync.paths import SCENE_DIR
+
+    project = tmp_path / "project"
+    (project / "scenes").mkdir(parents=True)
+    (project / "scenes" / "mine.xml").write_text((SCENE_DIR / "single_arm.xml").read_text())
+    (project / "scenes" / "textures").symlink_to(SCENE_DIR / "textures")
+    (project / "cfg.toml").write_text(SHORT_TASK.replace('"single_arm"', '"scenes/mine.xml"'))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["run", str(project / "cfg.toml"), "--out", "run1", "--quiet", "--no-figures"]) == 0
+    written = (elsewhere / "run1" / "config.toml").read_text()
+    assert f'scene = "{project / "scenes" / "mine.xml"}"' in written
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(elsewhere / "run1" / "config.toml"), "--out", "run2", "--quiet",
+                 "--no-figures"]) == 0
+
+
+def _counting_task(job: Any) -> dict[str, Any]:
+    raise AssertionError("no case may run before the sweep's inputs are checked")
+
+
+_FAST_SIDE = "'cameras.0.sensing' = 'fast'\nscene = 'pot_carry_vertical'\n"
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ("metrics = ['max_sync_error']\n",
+     r"metrics names 'max_sync_error', which no run of this sweep reports; did you mean "
+     r"'max_abs_sync_error_m'"),
+    ("[set]\n" + _FAST_SIDE + "'cameras.0.model' = 'missing.yaml'\n",
+     r"case 0 \(link.delay=0.0\): calibration file '.*missing.yaml' does not exist"),
+    ("[set]\n" + _FAST_SIDE + "'cameras.0.width' = 320\n'cameras.0.height' = 240\n"
+     "'cameras.0.model' = 'calibration'\n",
+     r"calibration file '.*pot_carry_vertical_side.yaml' is for a 640x480 image but camera 'side' "
+     r"renders 320x240"),
+])
+def test_r7_a_sweep_checks_its_metric_names_and_calibration_files_before_running(
+    extra: str, match: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visionsync.errors import CalibrationError
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    calib = tmp_path / "calibration"
+    calib.mkdir()
+    cam = _calibration([0.0] * 5)
+    cam = CameraCalibration(CameraModel("side", 640, 480, cam.camera.K, cam.camera.dist,
+                                        cam.camera.R_world_cam, cam.camera.p_world_cam), True, cam.meta)
+    write_calibration(cam, calib / "pot_carry_vertical_side.yaml", fmt="opencv")
+    monkeypatch.setattr("visionsync.paths.CALIBRATION_DIR", calib)
+    spec = loads_spec("base = 'pot_carry_vision'\n" + extra + "[grid]\n'link.delay' = [0.0, 0.01]\n",
+                      root=tmp_path)
+    with pytest.raises(ConfigError if "metrics" in extra else CalibrationError, match=match):
+        run_sweep(spec, tmp_path / "o", backend=SerialBackend(1, _counting_task))
+    assert not (tmp_path / "o").exists()
+
+
+def test_r7_two_processes_cannot_write_one_sweep_at_once(tmp_path: Path) -> None:
+    from visionsync.atomic import folder_lock
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    spec = loads_spec(SPEC)
+    out = tmp_path / "o"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; from visionsync.atomic import "
+         f"folder_lock\nwith folder_lock(Path({str(out)!r}), 'x'):\n    print('held', flush=True)\n"
+         "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputError, match=rf"--out '{out}' is in use: another sweep \(process "
+                           rf"{holder.pid}\) is writing there; wait until it ends"):
+            run_sweep(spec, out, backend=SerialBackend(1, _counting_task), resume=True)
+    finally:
+        holder.kill()
+        holder.communicate()
+    assert os.listdir(out) == [".visionsync.lock"]  # what a killed holder leaves: nothing counts it
+    with folder_lock(out, "--out"):
+        pass  # the kernel released the killed process's lock
+
+
+@pytest.mark.parametrize("preset", ["joint_space", "dual_arm", "pot_carry_encoder", "pot_carry_vision"])
+def test_r7_the_metric_names_a_sweep_checks_are_those_runs_report(preset: str) -> None:
+    """possible_metrics (what a spec's names are checked against) is what compute_metrics reports."""
+    from visionsync.config import to_dict
+    from visionsync.experiment.metrics import possible_metrics
+    from visionsync.presets import load_preset
+    from visionsync.sweep import CaseJob, run_case
+    from visionsync.sweep.keys import set_key
+
+    data = to_dict(load_preset(preset))
+    set_key(data, "duration", 1.2)
+    if "object" in data:
+        set_key(data, "object.t_f", 1.2)
+    if data.get("cameras"):
+        set_key(data, "cameras.0.sensing", "fast")
+        set_key(data, "feedback.kind", "fused")  # the preset's own feedback stops in 0.2 s
+    row = run_case(CaseJob("m", data))
+    assert row["status"] == "ok", row["message"]
+    reported = set(row["metrics"])
+    arms = [a["name"] for a in data["arms"]]
+    n_params = 3 if data["controller"]["model"] == "planar3" else 5
+    possible = possible_metrics(arms, dict.fromkeys(arms, data["controller"]["space"]), n_params, 1.2,
+                                "object" in data)
+    assert reported <= possible, sorted(reported - possible)
+    force = {"max_abs_internal_force_N", "rms_internal_force_N"}  # a coupled scene's only
+    missing = possible - reported
+    assert missing <= (set() if "coupled" in data["scene"] else force), sorted(missing)

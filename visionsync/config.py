@@ -54,6 +54,8 @@ __all__ = [
     "from_dict",
     "to_dict",
     "dumps_config",
+    "anchor_paths",
+    "unused_parts",
 ]
 
 T = TypeVar("T")
@@ -524,6 +526,24 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
         )
 
 
+def unused_parts(cfg: ExperimentConfig) -> list[str]:
+    """Parts of a valid config that the run will not use, each a sentence naming it and why: the
+    ``[[cameras]]`` (and an ``[occluder]`` that hides points from them) under a feedback that
+    measures no camera. (``compare`` keeps a config's cameras for its camera modes: its joint
+    modes simply do not use them.)"""
+    if cfg.feedback.kind in CAMERA_FEEDBACK:
+        return []
+    notes = []
+    if cfg.cameras:
+        names = ", ".join(repr(c.name) for c in cfg.cameras)
+        notes.append(f"[[cameras]] {names} not used: feedback {cfg.feedback.kind!r} measures the joints "
+                     f"(the cameras close the loop under feedback {', '.join(map(repr, CAMERA_FEEDBACK))})")
+    if cfg.occluder is not None:
+        notes.append(f"[occluder] moves, but hides nothing any controller measures: feedback "
+                     f"{cfg.feedback.kind!r} uses no camera")
+    return notes
+
+
 def schedule(cfg: ExperimentConfig) -> Schedule:
     """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid).
 
@@ -691,12 +711,30 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def _fits(tp: Any, value: Any) -> bool:
+    """Whether ``value`` has the shape and kinds of ``tp``, its ranges aside (NaN is a number)."""
+    origin = get_origin(tp)
+    if origin is tuple:
+        inner = get_args(tp)[0]
+        return isinstance(value, (list, tuple)) and all(_fits(inner, v) for v in value)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return isinstance(value, dict)
+    return isinstance(tp, type) and isinstance(value, tp)
+
+
 def _convert(tp: Any, value: Any, path: str) -> Any:
     origin = get_origin(tp)
     if origin in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
         if value is None and type(None) in get_args(tp):
             return None
+        fitting = [a for a in args if _fits(a, value)]
+        if len(fitting) == 1:  # its shape says which was meant: its own error names the entry
+            return _convert(fitting[0], value, path)
         errors = []
         for a in args:
             try:
@@ -731,7 +769,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path} must be a number, got {value!r}")
         if not math.isfinite(value):
-            raise ConfigError(f"{path} must be finite, got {value!r}")
+            raise ConfigError(f"{path} must be a finite number, got {value!r}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -758,9 +796,45 @@ def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
 
 
 def read_toml(cls: type[T], path: str | Path) -> T:
-    """Read a TOML file into the validated dataclass ``cls``."""
+    """Read a TOML file into the validated dataclass ``cls``; the file paths it holds (``scene``,
+    a camera's calibration file as its ``model``) are read relative to the file's folder, not the
+    working directory, and kept absolute (:func:`anchor_paths`): a config copied into a run folder
+    runs from anywhere."""
     p = Path(path)
-    return parse_toml(cls, read_text(p, "config file", ConfigError), str(p))
+    text = read_text(p, "config file", ConfigError)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    return from_dict(cls, anchor_paths(data, p.absolute().parent))
+
+
+def _is_path(text: str) -> bool:
+    return text.endswith(".xml") or text.endswith((".yaml", ".yml")) or "/" in text
+
+
+def anchor_paths(data: Any, root: Path) -> Any:
+    """``data`` (a config's TOML mapping) with its relative file paths made absolute under ``root``:
+    ``scene`` when it is a path (ends in ``.xml`` or has a ``/``; a bare name is a shipped scene) and
+    each camera's ``model`` when it is a calibration file's path (not auto, truth, pinhole,
+    calibration)."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    scene = out.get("scene")
+    if isinstance(scene, str) and _is_path(scene) and not Path(scene).is_absolute():
+        out["scene"] = str(root / scene)
+    cams = out.get("cameras")
+    if isinstance(cams, list):
+        fixed = []
+        for c in cams:
+            m = c.get("model") if isinstance(c, dict) else None
+            if (isinstance(m, str) and m and m not in CAMERA_MODEL_SOURCES and _is_path(m)
+                    and not Path(m).is_absolute()):
+                c = {**c, "model": str(root / m)}
+            fixed.append(c)
+        out["cameras"] = fixed
+    return out
 
 
 def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:

@@ -32,6 +32,7 @@ __all__ = [
     "write_calibration",
     "calibration_writers",
     "read_calibration",
+    "check_calibration_file",
     "load_camera_model",
     "pinhole_model",
     "default_calibration_name",
@@ -404,23 +405,37 @@ def load_camera_model(
         path = default
     else:
         path = Path(src)
+    return check_calibration_file(path, truth.name, (truth.width, truth.height)).camera
+
+
+def check_calibration_file(path: Path | str, camera: str, size: tuple[int, int]) -> CameraCalibration:
+    """Read ``path`` (:func:`read_calibration`) and check it fits camera ``camera`` rendering
+    ``size`` = (width, height) [px] and holds its pose, as the vision pipeline needs (a sweep checks
+    every case's files so before it runs).
+
+    Raises:
+        CalibrationError: missing or malformed file, a file without the camera pose, or one whose
+            image size or camera name does not match the camera.
+    """
+    path = Path(path)
     calib = read_calibration(path)
     cam = calib.camera
-    if (cam.width, cam.height) != (truth.width, truth.height):
+    width, height = size
+    if (cam.width, cam.height) != (width, height):
         raise CalibrationError(
             f"calibration file {str(path)!r} is for a {cam.width}x{cam.height} image but camera "
-            f"{truth.name!r} renders {truth.width}x{truth.height}; recalibrate at that size"
+            f"{camera!r} renders {width}x{height}; recalibrate at that size"
         )
-    if cam.name != truth.name:
+    if cam.name != camera:
         raise CalibrationError(
-            f"calibration file {str(path)!r} is for camera {cam.name!r}, not {truth.name!r}"
+            f"calibration file {str(path)!r} is for camera {cam.name!r}, not {camera!r}"
         )
     if not calib.has_pose:
         raise CalibrationError(
             f"calibration file {str(path)!r} holds intrinsics only (ROS camera_info layout); the "
             "vision pipeline also needs the camera pose: use the OpenCV file"
         )
-    return cam
+    return calib
 
 
 def pinhole_model(truth: CameraModel) -> CameraModel:

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from visionsync.commands.args import add_force, output_target
-from visionsync.config import ExperimentConfig, load_config
+from visionsync.config import ExperimentConfig, load_config, unused_parts
 from visionsync.errors import ConfigError
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
     cfg = config_from_argument(args.config)
+    for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
+        log.warning("%s", note)
     target = output_target(args.out, args, owns=RUN_FILES)
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
     camera = None

@@ -50,6 +50,7 @@ __all__ = [
     "CHATTER_CUTOFF_HZ",
     "GRASP_TOLERANCE_M",
     "compute_metrics",
+    "possible_metrics",
     "rmse",
     "steady_window",
     "total_variation_rate",
@@ -225,6 +226,44 @@ _CHATTER_NAMES = {"tv": "chatter_tv{tag}_Nm_per_s", "hf": "chatter_hf_share{tag}
 def _worst(values: list[float]) -> float:
     finite = [v for v in values if math.isfinite(v)]
     return max(finite) if finite else math.nan
+
+
+def possible_metrics(arm_names: list[str], spaces: Mapping[str, str], n_params: int, duration: float,
+                     has_object: bool) -> set[str]:
+    """Every metric name a run of this shape may report (the names of :func:`compute_metrics`),
+    without running it: a spec's metric names are checked against these before a sweep runs.
+
+    Args:
+        arm_names: the arms, in config order.
+        spaces: each arm's controller space.
+        n_params: entries of Θ̂ (3 for ``planar3``, 5 for ``planar5``).
+        duration: the run's length [s] (the RMSE windows that start later are left out).
+        has_object: the config carries an object (its errors, and with two arms the grasp's and
+            the internal force's, which only coupled scenes record).
+    """
+    single = len(arm_names) == 1
+    out = {"frames_lost", "rms_velocity_estimate_error_m_per_s"}
+    out |= {name.format(tag="") for name in _CHATTER_NAMES.values()}
+    for P in arm_names:
+        tag = "" if single else f"_{P}"
+        sym, unit = ("q", "deg") if spaces[P] == "joint" else ("x", "m")
+        out |= {f"rmse_{sym}{j}{tag}_{unit}_{w}" for w, t0 in WINDOWS if t0 <= duration for j in (1, 2)}
+        out |= {f"peak_torque{tag}_{j}_Nm" for j in (1, 2)}
+        out |= {f"theta_hat{tag}_{k}_final" for k in range(1, n_params + 1)}
+        out |= {f"rms_tracking_error{tag}_{unit}", f"max_abs_tracking_error{tag}_{unit}"}
+        if not single:
+            out |= {name.format(tag=tag) for name in _CHATTER_NAMES.values()}
+            out.add(f"rms_velocity_estimate_error{tag}_m_per_s")
+    if len(arm_names) == 2:
+        out |= {"max_abs_sync_error_m", "max_abs_sync_error_x_m", "max_abs_sync_error_y_m",
+                "rms_sync_error_m"}
+    if has_object:
+        out |= {"max_abs_object_error_m", "max_abs_object_error_x_m", "max_abs_object_error_y_m",
+                "rms_object_error_m"}
+        if len(arm_names) == 2:
+            out |= {"max_abs_grasp_distance_change_m", "grasp_held", "max_abs_internal_force_N",
+                    "rms_internal_force_N"}
+    return out
 
 
 def compute_metrics(

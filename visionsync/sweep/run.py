@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import difflib
 import logging
 import os
 import sys
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,14 +17,15 @@ from typing import Any
 import tomli_w
 
 from visionsync.atomic import OutputTarget, folder_lock
-from visionsync.config import dumps_config, to_dict
+from visionsync.config import CAMERA_FEEDBACK, dumps_config, to_dict
 from visionsync.environment import versions
+from visionsync.errors import CalibrationError, ConfigError, SceneError
 from visionsync.sweep.backends import Backend, make_backend
 from visionsync.sweep.spec import Case, SweepSpec, expand, spec_document, spec_hash
 from visionsync.sweep.table import SweepFolder
 from visionsync.sweep.task import STATUSES, CaseJob, Task, needs_rendering, prepare_environment, run_case
 
-__all__ = ["SweepResult", "run_sweep", "plan", "TABLE_EVERY_S"]
+__all__ = ["SweepResult", "run_sweep", "plan", "check_inputs", "TABLE_EVERY_S"]
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +72,68 @@ class SweepResult:
         return [self.rows[c.key] for c in self.cases if c.key in self.rows]
 
 
-def plan(spec: SweepSpec, progress: bool = False) -> tuple[list[Case], str]:
-    """The cases (counted first, then validated) and the spec's hash; ConfigError before any work."""
-    return expand(spec, progress), spec_hash(spec)
+def plan(spec: SweepSpec, progress: bool = False, metrics: bool = True) -> tuple[list[Case], str]:
+    """The cases (counted first, then validated, their inputs checked: :func:`check_inputs`) and
+    the spec's hash; ConfigError (or the input's error) before any work."""
+    cases = expand(spec, progress)
+    check_inputs(spec, cases, metrics)
+    return cases, spec_hash(spec)
+
+
+def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -> None:
+    """What each case reads and the spec names, checked before any case runs (each distinct one
+    once): every scene file, every calibration file a loop camera must use (``model`` =
+    ``calibration`` or a path: read, and fitting the camera's name and image size), and with
+    ``metrics`` the spec's metric names, which the figures plot (each one a run of these cases
+    reports; near matches named; a study draws its own figures from metrics it derives).
+
+    Raises:
+        SceneError, CalibrationError: naming the case; ConfigError: an unknown metric.
+    """
+    from visionsync.calibration.files import check_calibration_file, default_calibration_name
+    from visionsync.experiment.metrics import possible_metrics
+    from visionsync.paths import calibration_file
+    from visionsync.sim.plant import resolve_scene_path
+
+    scenes: set[str] = set()
+    files: set[tuple[str, str, int, int]] = set()
+    names: set[str] = set()
+    shapes: set[tuple[Any, ...]] = set()
+    for case in cases:
+        cfg = case.config
+        params = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
+        where = f"sweep {spec.name!r}, case {case.number} ({params})"
+        try:
+            if cfg.scene not in scenes:
+                resolve_scene_path(cfg.scene)
+                scenes.add(cfg.scene)
+            if cfg.feedback.kind in CAMERA_FEEDBACK:
+                for cam in cfg.cameras:
+                    if cam.model in ("auto", "truth", "pinhole"):
+                        continue
+                    path = (calibration_file(default_calibration_name(cfg.scene, cam.name))
+                            if cam.model == "calibration" else Path(cam.model))
+                    key = (str(path), cam.name, cam.width, cam.height)
+                    if key not in files:
+                        check_calibration_file(path, cam.name, (cam.width, cam.height))
+                        files.add(key)
+        except (SceneError, CalibrationError) as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        arms = [a.name for a in cfg.arms]
+        shape = (tuple(arms), cfg.controller.space, cfg.controller.model, cfg.duration,
+                 cfg.object is not None)
+        if shape not in shapes:
+            shapes.add(shape)
+            names |= possible_metrics(arms, dict.fromkeys(arms, cfg.controller.space),
+                                      3 if cfg.controller.model == "planar3" else 5, cfg.duration,
+                                      cfg.object is not None)
+    for m in spec.metrics if metrics else ():
+        if m not in names:
+            near = difflib.get_close_matches(m, sorted(names), n=3)
+            hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
+            raise ConfigError(f"sweep {spec.name!r}: metrics names {m!r}, which no run of this sweep "
+                              f"reports{hint} (the table has every metric; metrics chooses what the "
+                              "figures plot)")
 
 
 def _spec_toml(spec: SweepSpec) -> str:
@@ -121,7 +183,7 @@ def run_sweep(
     script that calls this needs the ``if __name__ == "__main__":`` guard (as for any spawn pool).
     """
     t0 = time.perf_counter()
-    cases, digest = plan(spec, progress)
+    cases, digest = plan(spec, progress, metrics=figures)
     be = backend if isinstance(backend, Backend) else make_backend(backend, workers, address, task)
     place = OutputTarget(Path(out), "dir", update=True, label="--out").check()
     created = not os.path.lexists(place.dest)
