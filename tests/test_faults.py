@@ -1440,3 +1440,22 @@ def test_r7_the_metric_names_a_sweep_checks_are_those_runs_report(preset: str) -
     force = {"max_abs_internal_force_N", "rms_internal_force_N"}  # a coupled scene's only
     missing = possible - reported
     assert missing <= (set() if "coupled" in data["scene"] else force), sorted(missing)
+
+
+def test_r4_a_run_of_hours_is_announced_before_it_starts(
+    cfg: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import logging
+
+    import visionsync.commands.run as run
+
+    def stop(*args: Any, **kwargs: Any) -> None:
+        raise ConfigError("stopped before the first step")
+
+    monkeypatch.setattr(run, "simulate", stop)
+    p = tmp_path / "long.toml"
+    p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 1e5"))
+    with caplog.at_level(logging.WARNING):
+        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert ("short: 1e+09 control ticks (duration 100000 s / timing.control_dt 0.0001 s): a run of hours "
+            "or more") in caplog.text

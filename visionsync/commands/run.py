@@ -19,6 +19,8 @@ from visionsync.presets import load_preset, preset_names
 
 #: Exit status of a run that diverged (its results are still written).
 EXIT_DIVERGED = 3
+#: A run of at least this many control ticks is announced as long before it starts.
+LONG_RUN_TICKS = 10**8
 #: Prefix that names a preset explicitly (``preset:pot_carry``).
 PRESET_PREFIX = "preset:"
 
@@ -79,6 +81,11 @@ def run(args: argparse.Namespace) -> int:
         camera = args.camera or default_camera(exp.plant.model)
         camera_id(exp.plant.model, camera)
         ensure_gl_backend()
+    ticks = round(cfg.duration / cfg.timing.control_dt)
+    if ticks >= LONG_RUN_TICKS:  # said before the work, not found out after hours
+        log.warning("%s: %.3g control ticks (duration %g s / timing.control_dt %g s): a run of hours "
+                    "or more; Ctrl-C stops it, leaving nothing", cfg.name, ticks, cfg.duration,
+                    cfg.timing.control_dt)
     result = simulate(exp, progress=not args.quiet and sys.stderr.isatty())
     write_run(result, target, figures=not args.no_figures, video_camera=camera)
     metrics = result_metrics(result)

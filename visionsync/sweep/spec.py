@@ -43,6 +43,7 @@ import itertools
 import json
 import logging
 import math
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -51,7 +52,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from visionsync.config import ExperimentConfig, from_dict, load_config, to_dict
+from visionsync.config import ExperimentConfig, anchor_paths, from_dict, load_config, to_dict
 from visionsync.errors import ConfigError
 from visionsync.inputs import read_text
 from visionsync.presets import load_preset, preset_names
@@ -255,6 +256,25 @@ def _too_many(n: float, limit: int, what: str, unit: str = "values") -> None:
                           f"sweep may have; {_RAISE}")
 
 
+_PATH_KEYS = re.compile(r"scene|cameras\.\d+\.model")
+
+
+def _anchored(values: dict[str, Any], root: Path | None) -> dict[str, Any]:
+    """``values`` (dotted key -> value) with a relative file path of ``scene`` or a camera's
+    ``model`` read against the spec's folder ``root``, as a config file's own are
+    (:func:`visionsync.config.anchor_paths`)."""
+    if root is None:
+        return values
+    out = {}
+    for k, v in values.items():
+        if _PATH_KEYS.fullmatch(k) and isinstance(v, str) and v:
+            v = anchor_paths({"scene": v} if k == "scene" else {"cameras": [{"model": v}]},
+                             root.absolute())
+            v = v["scene"] if k == "scene" else v["cameras"][0]["model"]
+        out[k] = v
+    return out
+
+
 def _range_values(key: str, spec: Mapping[str, Any], where: str, limit: int = MAX_CASES) -> tuple[float, ...]:
     if "start" not in spec or "stop" not in spec or ("step" in spec) == ("num" in spec):
         raise ConfigError(
@@ -364,13 +384,13 @@ def parse_spec(
             raise ConfigError(f"{source}: [{key}] must be a table, got {v!r}")
         return v
 
-    fixed = _flatten(table("set"), f"{source} [set]")
+    fixed = _anchored(_flatten(table("set"), f"{source} [set]"), root)
     raw_cases = data.get("cases", [])
     if not isinstance(raw_cases, list) or not all(isinstance(c, Mapping) for c in raw_cases):
         raise ConfigError(f"{source}: cases must be an array of tables ([[cases]]), got {raw_cases!r}")
     if "cases" in data and not raw_cases:
         raise ConfigError(f"{source}: cases is empty; give at least one [[cases]] table, or leave it out")
-    cases = tuple(_flatten(c, f"{source} [[cases]] {i}") for i, c in enumerate(raw_cases))
+    cases = tuple(_anchored(_flatten(c, f"{source} [[cases]] {i}"), root) for i, c in enumerate(raw_cases))
     grid: dict[str, tuple[Any, ...]] = {}
     for k, v in _flatten(table("grid"), f"{source} [grid]", stop_at_ranges=True).items():
         if isinstance(v, Mapping):
@@ -383,7 +403,7 @@ def parse_spec(
             )
         if not values:
             raise ConfigError(f"{source} [grid] {k!r} is empty: every grid key needs at least one value")
-        grid[k] = values
+        grid[k] = tuple(_anchored({k: v}, root)[k] for v in values)
     if "grid" in data and not grid:
         raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
     sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None

@@ -170,8 +170,8 @@ class SweepFolder:
         if not self.cases.is_dir():
             return out
         for f in sorted(self.cases.glob("*.json")):
-            try:
-                row = json.loads(f.read_text(encoding="utf-8"))
+            try:  # a regular file of ours only: a pipe or a device there is never read
+                row = json.loads(read_text(f, "case row", OutputError))
                 out[str(row["case"])] = row
             except (OSError, ValueError, KeyError, TypeError):
                 log.warning("sweep: %s cannot be read; its case runs again", f)
