@@ -29,9 +29,12 @@ A spec (TOML, or the same mapping built in code by a study)::
 Every part is optional, but at least one of ``cases``, ``grid`` and ``sample`` must give a case.
 The cases are every variant of ``cases`` × every grid point × every sample point, each run once
 per seed (the config's ``seed``). A key may appear in one part only. Everything is checked when the
-spec is loaded: unknown spec keys and unknown config keys (with near matches), empty grids, and
-each case's resolved config (types, ranges, gains), so no work starts on a spec that would fail
-half-way. Cases that resolve to the same config are run once.
+spec is loaded: unknown spec keys and unknown config keys (with near matches), empty grids, the
+sweep's size (counted from the parts' sizes before anything is built: beyond ``max_cases``,
+:data:`MAX_CASES` unless raised, it is refused with the count), and, when it is expanded, each
+case's resolved config (types, ranges, gains), so no work starts on a spec that would fail
+half-way. Cases that resolve to the same config are run once. A relative file path (the base,
+a ``scene``, a camera's calibration ``model``) is read against the spec's folder.
 """
 
 from __future__ import annotations
