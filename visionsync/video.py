@@ -76,9 +76,10 @@ class VideoFile:
         cmd += ["-v", "error", "-f", "mp4", str(self._tmp)]
         self._messages = tempfile.TemporaryFile()
         try:
-            # Its own process group: Ctrl-C reaches this process, which ends the encoder itself.
+            # Its own session (3.10 has no process_group=): Ctrl-C reaches this process, which ends the
+            # encoder itself.
             self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                          stderr=self._messages, process_group=0)
+                                          stderr=self._messages, start_new_session=True)
         except OSError as exc:
             self._messages.close()
             raise WriteError(self.path, f"the video encoder cannot start: {exc.strerror or exc}") from exc

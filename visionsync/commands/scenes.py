@@ -31,8 +31,8 @@ def run(args: argparse.Namespace) -> int:
                 )
             directory = SCENE_DIR
         # Regenerating is the point of --build: files in the folder are updated, the folder kept.
-        OutputTarget(directory, "dir", update=True, label="--out" if args.out else "scenes folder").check()
-        written = build_all(directory)
+        target = OutputTarget(directory, "dir", update=True, label="--out" if args.out else "scenes folder")
+        written = build_all(target.check().dest)  # into the folder it really is (links, '..')
         for path in written:
             print(f"wrote {path}")
         print(f"{len(SCENES) - len(written)} of {len(SCENES)} scenes already up to date in {directory}")
