@@ -36,6 +36,7 @@ from visionsync.calibration.files import (
     default_calibration_name,
 )
 from visionsync.calibration.intrinsics import IntrinsicCalibration, calibrate_intrinsics
+from visionsync.environment import versions
 from visionsync.errors import CalibrationError
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.rotations import rotation_error_deg
@@ -210,8 +211,8 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     paths: list[Path] = []
     if targets:
         writers = calibration_writers(calibration, cfg.fmt)
-        with atomic_files(targets, manifest={"produced_by": "visionsync calibrate",
-                                             "date": meta["date"]}) as temps:
+        manifest = {"produced_by": "visionsync calibrate", "date": meta["date"], "versions": versions()}
+        with atomic_files(targets, manifest=manifest) as temps:
             for write, tmp in zip(writers, temps):
                 write(tmp)
             if cfg.figure:
