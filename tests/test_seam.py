@@ -217,7 +217,8 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"delay": -1e-3}, r"^link.delay must be >= 0, got -0.001$"),
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
         ("estimator", {"kind": "magic"},
-         r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference'; got 'magic'$"),
+         r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'; "
+        r"got 'magic'$"),
         ("estimator", {"kind": "kalman"}, r"^estimator.kind 'kalman' filters camera points; feedback"),
         ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),
         ("feedback", {"kind": "radar"},

@@ -190,7 +190,17 @@ class EstimatorConfig:
       ``fallback`` acts (``encoder``: joint kinematics; ``hold``: last estimate; ``stop``: the run
       stops with its cause);
     * ``finite_difference`` — the baseline: newest camera point, its rate by a backward
-      difference through a first-order low-pass of ``cutoff_hz``.
+      difference through a first-order low-pass of ``cutoff_hz``;
+    * ``dynamics`` — one extended Kalman filter per arm of [q, q̇, d] (and, for ``fused``, the
+      camera's bias from the hand-measured base) whose process model is the arm's nominal
+      rigid-body dynamics driven by the torque the controller applied, d a joint-torque
+      disturbance (random walk of spectral density ``q_torque`` [N² m²/s], prior 1-σ
+      ``torque_sigma0`` [N m]); the nominal model is the scene's arm table with every inertial
+      parameter off by ``model_error`` (0.1: 10 % heavy) and the plane's gravity when
+      ``gravity``. The camera points (end effector; elbow too for ``vision_only``) and the
+      encoders' angles are folded in at their capture times, late frames by re-filtering the
+      ticks of the last ``window`` s with their stored torques (``sigma``, ``gate``, ``max_coast``,
+      ``fallback`` as for ``kalman``).
 
     ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
 
@@ -201,7 +211,7 @@ class EstimatorConfig:
     time: the camera's latency goes uncompensated.
     """
 
-    kind: Literal["passthrough", "kalman", "finite_difference"] = "passthrough"
+    kind: Literal["passthrough", "kalman", "finite_difference", "dynamics"] = "passthrough"
     model: Literal["cv", "ca"] = "cv"
     q: float = field(default=1.0, metadata=_meta("white-noise spectral density", positive=True))
     sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
@@ -218,6 +228,12 @@ class EstimatorConfig:
     #: filter) or ``encoder`` (J(q) q̇: the camera gives the position, the encoders its rate).
     velocity: Literal["filter", "encoder"] = "filter"
     compensate_latency: bool = True
+    q_torque: float = field(default=1.0, metadata=_meta("dynamics: disturbance random walk [N² m²/s]",
+                                                        positive=True))
+    torque_sigma0: float = field(default=5.0, metadata=_meta("dynamics: prior 1-σ of d [N m]", positive=True))
+    model_error: float = field(default=0.0, metadata=_meta("dynamics: relative error of every inertial "
+                                                           "parameter (0.1: 10 % heavy)"))
+    gravity: bool = True
 
 
 @dataclass(frozen=True)
@@ -535,7 +551,7 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
         names = [c.name for c in cfg.cameras]
         if len(set(names)) != len(names):
             raise ConfigError(f"cameras: names must be unique, got {names}")
-        valid = ("kalman",) if fb.kind == "fused" else ("kalman", "finite_difference")
+        valid = ("kalman", "dynamics") if fb.kind == "fused" else ("kalman", "finite_difference", "dynamics")
         if est.kind not in valid:
             raise ConfigError(
                 f"feedback {fb.kind!r} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}"
@@ -554,11 +570,40 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
                     f"cameras[{cam.name}].latency = {cam.latency:g} s is not shorter than the run "
                     f"({cfg.duration:g} s)"
                 )
+        if est.kind == "dynamics":
+            _validate_dynamics(cfg)
     elif est.kind != "passthrough":
         raise ConfigError(
             f"estimator.kind {est.kind!r} filters camera points; feedback {fb.kind!r} has none "
             f"(use 'passthrough', or feedback {', '.join(map(repr, CAMERA_FEEDBACK))})"
         )
+
+
+def _validate_dynamics(cfg: ExperimentConfig) -> None:
+    """``estimator.kind = "dynamics"``: its numbers, and a window that holds every late frame."""
+    est = cfg.estimator
+    if not (math.isfinite(est.model_error) and est.model_error > -1.0):
+        raise ConfigError(
+            f"estimator.model_error must be a finite number > -1 (a relative error of every mass and "
+            f"inertia: -1 would make them zero), got {est.model_error!r}"
+        )
+    for key in ("q_torque", "torque_sigma0"):
+        value = getattr(est, key)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"estimator.{key} must be a positive number, got {value!r}")
+    if est.velocity != "filter":
+        raise ConfigError(
+            f"estimator.velocity {est.velocity!r} needs estimator.kind 'kalman' (the dynamics filter "
+            "gives its own rates); use 'filter'"
+        )
+    for cam in cfg.cameras:
+        need = cam.latency + cam.jitter + cam.period
+        if est.window < need:
+            raise ConfigError(
+                f"estimator.window = {est.window:g} s is shorter than cameras[{cam.name}]'s latency "
+                f"{cam.latency + cam.jitter:g} s plus its period {cam.period:g} s: its frames would all be "
+                f"too late; set window >= {need:g} s"
+            )
 
 
 def _check_spd(value: Gain, n: int, name: str) -> None:

@@ -4,7 +4,9 @@ A camera point (``f"{arm}/ee"``, ``f"{arm}/elbow"``) arrives in the world frame;
 the arm's *believed* base frame, x_base = (R_world_base^T (p_world - p_world_base))[:2], filtered by
 a point filter (:class:`~visionsync.estimation.kalman.PointKalman`, the baseline
 :class:`~visionsync.estimation.baseline.FiniteDifferenceLowPass`, or, fused with the encoders,
-:class:`~visionsync.estimation.fused.FusedKalman`) and predicted to the control time.
+:class:`~visionsync.estimation.fused.FusedKalman`) and predicted to the control time; or every
+point and the encoders feed one filter of the arm's joint state that knows its dynamics and the
+torque applied (:class:`~visionsync.estimation.dynamics.DynamicsKalman`).
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync.dynamics.arm import PlanarKinematics, fk
+from visionsync.dynamics.transition import point, point_jacobian
 from visionsync.errors import ConfigError
 from visionsync.estimation.base import EstimatorLost
+from visionsync.estimation.dynamics import DynamicsKalman
 from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import Counters, PointFilter, _choice
 from visionsync.measurements import ArmState, JointMeasurement, Measurement, PointMeasurement
@@ -125,6 +129,13 @@ class CameraArmEstimator:
       encoders' frame and needs encoder rates; the filter's v is fed by FK(q_enc) at the encoder
       rate, so it carries no camera lag), q, q' from the encoders.
 
+    With a ``joint_filter`` (:class:`~visionsync.estimation.dynamics.DynamicsKalman`) every mode
+    feeds that one filter: the camera points (the end effector; ``vision_only`` the elbow too), the
+    encoders' angles where the mode has encoders, and the torque applied every control tick
+    (:meth:`command`); q, q' are its estimate at the control time, x = FK(q) (+ b, the camera
+    bias of ``fused``) and x' = J(q) q'. The filter is registered as the end effector's
+    (:attr:`filters`, :attr:`counters`).
+
     Once a point is lost (coasted longer than its filter's ``max_coast``) the state follows
     ``fallback``: ``"encoder"`` (x, x' None: the controller computes them from q), ``"hold"``
     (the last state given while tracking, x' = 0; vision_only also holds q with q' = 0) or
@@ -144,7 +155,12 @@ class CameraArmEstimator:
             filter's own prediction and velocity) or ``"encoder"`` (the camera gives the position at
             its capture time t_c, the encoder kinematics the motion since:
             x(t) = x̂(t_c) + FK(q(t)) − FK(q(t_c)), and x' = J(q) q').
+        joint_filter: the arm's joint-state filter, in place of the point filters (the factory is
+            then not called); ``"fused"`` needs one with the bias state.
     """
+
+    #: Whether :meth:`command` is wanted every control tick (a joint filter is driven by the torque).
+    takes_input = False
 
     def __init__(
         self,
@@ -156,6 +172,7 @@ class CameraArmEstimator:
         fallback: str = "encoder",
         kinematics: PlanarKinematics | None = None,
         velocity: str = "filter",
+        joint_filter: DynamicsKalman | None = None,
     ) -> None:
         if not isinstance(arm, str) or not arm:
             raise ConfigError(f"arm must be a non-empty name, got {arm!r}")
@@ -166,11 +183,13 @@ class CameraArmEstimator:
             raise ConfigError(
                 "fallback 'encoder' needs encoders, which mode 'vision_only' has not; valid: hold, stop"
             )
-        if mode == "fused" and kinematics is None:
+        if mode == "fused" and kinematics is None and joint_filter is None:
             raise ConfigError("mode 'fused' needs the arm's kinematics (link lengths) for FK(q_enc)")
         self.velocity = _choice("velocity", velocity, ("filter", "encoder"))
-        if velocity == "encoder" and (mode != "vision" or kinematics is None):
-            raise ConfigError("velocity 'encoder' needs mode 'vision' and the arm's kinematics")
+        if velocity == "encoder" and (mode != "vision" or kinematics is None or joint_filter is not None):
+            raise ConfigError(
+                "velocity 'encoder' needs mode 'vision', the arm's kinematics and point filters"
+            )
         if not callable(point_filter_factory):
             raise ConfigError(f"point_filter_factory must be callable, got {point_filter_factory!r}")
         if isinstance(base_pose, BasePose):
@@ -180,10 +199,20 @@ class CameraArmEstimator:
             self._base = BasePose(np.asarray(R, dtype=float), np.asarray(p, dtype=float))
         self._kin = kinematics
         names = [f"{arm}/elbow", f"{arm}/ee"] if mode == "vision_only" else [f"{arm}/ee"]
-        self._filters: dict[str, PointFilter] = {n: point_filter_factory() for n in names}
+        self._joint = joint_filter
+        if joint_filter is not None:
+            if not isinstance(joint_filter, DynamicsKalman):
+                raise ConfigError(f"joint_filter must be a DynamicsKalman, got {type(joint_filter).__name__}")
+            if (mode == "fused") != joint_filter.bias:
+                raise ConfigError("mode 'fused' needs a joint filter with the bias state, and only it")
+            self.takes_input = True
+            self._points = {n: (0 if n.endswith("/elbow") else 1) for n in names}
+            self._filters: dict[str, PointFilter] = {f"{arm}/ee": joint_filter}
+        else:
+            self._filters = {n: point_filter_factory() for n in names}
         self._ee = self._filters[f"{arm}/ee"]
         self._elbow = self._filters.get(f"{arm}/elbow")
-        if mode == "fused" and not isinstance(self._ee, FusedKalman):
+        if mode == "fused" and joint_filter is None and not isinstance(self._ee, FusedKalman):
             raise ConfigError(
                 "mode 'fused' needs a point_filter_factory that builds FusedKalman, "
                 f"got {type(self._ee).__name__}"
@@ -197,8 +226,16 @@ class CameraArmEstimator:
 
     # -- the Estimator protocol
     def predict(self, t: float) -> None:
-        """Nothing to advance: :meth:`state` predicts each filter's posterior to ``t``."""
-        return None
+        """The joint filter keeps its prior at the control tick ``t`` [s]; point filters have
+        nothing to advance (:meth:`state` predicts each posterior to ``t``)."""
+        if self._joint is not None:
+            self._joint.predict(t)
+
+    def command(self, t: float, tau: tuple[float, float]) -> None:
+        """The torque ``tau`` [N m] applied from the control tick ``t`` [s] on: the joint filter's
+        input (point filters ignore it)."""
+        if self._joint is not None:
+            self._joint.command(t, tau)
 
     def update(self, m: Measurement) -> None:
         """Fold in a delivered measurement of this arm (others are ignored)."""
@@ -217,11 +254,19 @@ class CameraArmEstimator:
                 hist.append((m.t, fx, fy))
                 if len(hist) > 4096:  # a few seconds at 1 kHz: far more than any latency
                     del hist[:2048]
-            if self.mode == "fused":
+            if self._joint is not None:
+                self._joint.update_encoder(m.t, m.q)
+            elif self.mode == "fused":
                 kin = self._kin
                 assert kin is not None and isinstance(self._ee, FusedKalman)
                 self._ee.update_encoder(m.t, fk(kin.l1, kin.l2, float(m.q[0]), float(m.q[1])))
         elif isinstance(m, PointMeasurement):
+            if self._joint is not None:
+                which = self._points.get(m.point)
+                if which is not None:
+                    self._joint.update_point(m.t, which, None if m.p is None else self._base.to_base(m.p),
+                                             m.sigma)
+                return
             f = self._filters.get(m.point)
             if f is None:
                 return
@@ -235,6 +280,9 @@ class CameraArmEstimator:
         if self._was_lost:
             log.info("arm %r: tracking again at t = %.4f s", self.arm, t)
             self._was_lost = False
+        if self._joint is not None:
+            self._last = self._joint_state(self._joint, t)
+            return self._last
         ee = self._ee.predict_to(t)
         assert ee is not None
         x, x_dot = (float(ee.p[0]), float(ee.p[1])), (float(ee.v[0]), float(ee.v[1]))
@@ -257,6 +305,35 @@ class CameraArmEstimator:
                          kin.l1 * c1 * q_dot[0] + kin.l2 * c12 * w12)
         self._last = ArmState(t, q, q_dot, x, x_dot)
         return self._last
+
+    def _joint_state(self, f: DynamicsKalman, t: float) -> ArmState:
+        """q, q' of the joint filter at ``t``; x = FK(q) (+ b), x' = J(q) q' in the believed base
+        frame."""
+        est = f.estimate(t)
+        assert est is not None
+        (q1, q2), (w1, w2) = est.q, est.q_dot
+        m = f.model
+        px, py = point(m, 1, q1, q2)
+        if est.b is not None:
+            px, py = px + est.b[0], py + est.b[1]
+        j11, j12, j21, j22 = point_jacobian(m, 1, q1, q2)
+        return ArmState(t, est.q, est.q_dot, (px, py), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2))
+
+    @property
+    def joint_filter(self) -> DynamicsKalman | None:
+        """The arm's joint-state filter (None: point filters)."""
+        return self._joint
+
+    # -- what is recorded of the estimator (the joint filter's disturbance, bias and covariance)
+    def record_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
+        """Channels (name after the arm's prefix, shape, unit) of :meth:`record_row`; none for
+        point filters."""
+        return [] if self._joint is None else self._joint.record_channels()
+
+    def record_row(self) -> tuple[float, ...]:
+        """The joint filter's :meth:`~visionsync.estimation.dynamics.DynamicsKalman.record_row`."""
+        assert self._joint is not None
+        return self._joint.record_row()
 
     def _carried(self, t: float) -> tuple[float, float] | None:
         """x̂(t_c) + FK(q(t)) − FK(q(t_c)): the camera's position carried to ``t`` by the encoders."""

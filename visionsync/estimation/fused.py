@@ -130,7 +130,9 @@ class FusedKalman(_ReplayFilter):
         else:
             e.P = (e.R, 0.0, 0.0, self._v0, 0.0, self._b0)
 
-    def _fold(self, x: _State, P: _Cov6, dt: float, e: _Entry, gate: bool) -> tuple[_State, _Cov6] | None:
+    def _fold(
+        self, x: _State, P: _Cov6, dt: float, e: _Entry, gate: bool, u: object = None
+    ) -> tuple[_State, _Cov6] | None:
         p00, p01, p02, p11, p12, p22 = P
         qdt = self.q * dt
         p00 += dt * (2.0 * p01 + dt * p11) + qdt * dt * dt / 3.0

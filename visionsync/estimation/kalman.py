@@ -140,15 +140,19 @@ def _covariance(R: ArrayLike, n: int) -> NDArray[np.float64]:
 class _Entry:
     """One folded measurement (capture time [s], kind, z, R) and the posterior after it (x, P).
 
-    The types of z, R, x and P are the subclass's (NumPy arrays, or floats and tuples).
+    The types of z, R, x and P are the subclass's (NumPy arrays, or floats and tuples). A filter
+    with an input also keeps ``u``, the input in effect from ``t`` on (the one applied at a control
+    tick, else the one before it), and may keep what it measured of the entry in ``info``.
     """
 
-    __slots__ = ("t", "kind", "z", "R", "x", "P")
+    __slots__ = ("t", "kind", "z", "R", "x", "P", "u", "info")
 
     def __init__(self, t: float, kind: int, z: Any, R: Any) -> None:
         self.t, self.kind, self.z, self.R = t, kind, z, R
         self.x: Any = None
         self.P: Any = None
+        self.u: Any = None
+        self.info: Any = None
 
 
 CAMERA, ENCODER = 0, 1
@@ -158,8 +162,14 @@ class _ReplayFilter:
     """Shared plumbing: the time-ordered history, insertion with re-filtering, coasting, counters.
 
     Subclasses hold the math: ``_initialize(entry)`` (posterior from a first measurement) and
-    ``_fold(x, P, dt, entry, gate)`` (predict ``dt`` [s], gate, update; None when gated out).
-    Only camera entries (``kind == CAMERA``) count as acquiring the point.
+    ``_fold(x, P, dt, entry, gate, u)`` (predict ``dt`` [s] under the input ``u`` of the entry
+    before, gate, update; None when gated out). Only camera entries (``kind == CAMERA``) count as
+    acquiring the point.
+
+    A late entry is inserted at its time and the entries after it are folded again from it: at
+    once (``_insert(e, gate)``), or, with ``defer=True``, when the history is next read
+    (:meth:`_posterior`, or an insertion after them), so that the points of one frame that arrive
+    one by one cost one re-filtering, not one each.
     """
 
     def __init__(self, window: float, max_coast: float, gate: float | None, dof: int) -> None:
@@ -169,6 +179,7 @@ class _ReplayFilter:
         self._hist: list[_Entry] = []
         self._times: list[float] = []
         self._anchor: _Entry | None = None  # the newest entry pruned from the window
+        self._dirty = 0  # index of the first entry to fold again (len(hist): none)
         self._t_last: float | None = None  # newest accepted camera capture time
         self._t_seen = -math.inf  # newest camera capture time delivered (seen or not)
         self._seen_ok = False  # ... and whether it was accepted
@@ -178,7 +189,9 @@ class _ReplayFilter:
     def _initialize(self, e: _Entry) -> None:
         raise NotImplementedError
 
-    def _fold(self, x: Any, P: Any, dt: float, e: _Entry, gate: bool) -> tuple[Any, Any] | None:
+    def _fold(
+        self, x: Any, P: Any, dt: float, e: _Entry, gate: bool, u: Any = None
+    ) -> tuple[Any, Any] | None:
         raise NotImplementedError
 
     # -- public, shared
@@ -223,23 +236,28 @@ class _ReplayFilter:
         self._hist.clear()
         self._times.clear()
         self._anchor = None
+        self._dirty = 0
 
-    def _insert(self, e: _Entry, gate: bool) -> bool:
-        """Fold ``e`` in at its capture time; False if too late or gated out."""
+    def _insert(self, e: _Entry, gate: bool, defer: bool = False) -> bool:
+        """Fold ``e`` in at its capture time; False if too late or gated out. The entries after
+        it are folded again at once, or, with ``defer``, when next needed (:meth:`_settle`)."""
         hist, times = self._hist, self._times
         if not hist:
             self._initialize(e)
             hist.append(e)
             times.append(e.t)
+            self._dirty = 1
             return True
         if e.t < times[-1] - self.window:
             self._n[2] += 1
             return False
         i = bisect_right(times, e.t)
+        if i - 1 >= self._dirty:  # its predecessor waits for a deferred re-filtering
+            self._settle(i - 1)
         if i > 0 or self._anchor is not None:
             prev = hist[i - 1] if i > 0 else self._anchor
             assert prev is not None
-            post = self._fold(prev.x, prev.P, e.t - prev.t, e, gate)
+            post = self._fold(prev.x, prev.P, e.t - prev.t, e, gate, prev.u)
             if post is None:
                 self._n[1] += 1
                 return False
@@ -248,19 +266,40 @@ class _ReplayFilter:
             self._initialize(e)
         hist.insert(i, e)
         times.insert(i, e.t)
-        for j in range(i + 1, len(hist)):  # re-apply the later ones (already accepted: no gate)
-            prev, cur = hist[j - 1], hist[j]
-            post = self._fold(prev.x, prev.P, cur.t - prev.t, cur, False)
-            assert post is not None
-            cur.x, cur.P = post
-        k = bisect_left(times, times[-1] - self.window)
-        if k > 0:
-            self._anchor = hist[k - 1]
-            del hist[:k], times[:k]
+        self._dirty = i + 1
+        if not defer:
+            self._settle(len(hist) - 1)
+        self._prune()
         return True
 
+    def _settle(self, upto: int | None = None) -> None:
+        """Fold again (already accepted: no gate) the entries from the first deferred one to
+        index ``upto`` (None: the newest)."""
+        hist = self._hist
+        end = len(hist) - 1 if upto is None else upto
+        for j in range(max(self._dirty, 1), end + 1):
+            prev, cur = hist[j - 1], hist[j]
+            post = self._fold(prev.x, prev.P, cur.t - prev.t, cur, False, prev.u)
+            assert post is not None
+            cur.x, cur.P = post
+        self._dirty = max(self._dirty, end + 1)
+
+    def _prune(self) -> None:
+        """Drop the entries older than the window before the newest (settled ones only); the
+        newest dropped is kept as the anchor a later, older entry is folded from."""
+        times = self._times
+        k = min(bisect_left(times, times[-1] - self.window), self._dirty)
+        if k > 0:
+            self._anchor = self._hist[k - 1]
+            del self._hist[:k], times[:k]
+            self._dirty -= k
+
     def _posterior(self) -> _Entry | None:
-        return self._hist[-1] if self._hist else None
+        if not self._hist:
+            return None
+        if self._dirty < len(self._hist):
+            self._settle()
+        return self._hist[-1]
 
     def _posterior_to(self, t: float) -> tuple[_Entry, float] | None:
         """The posterior and the time ``dt`` [s] from it to ``t``, for a prediction to ``t``; None
@@ -405,7 +444,8 @@ class PointKalman(_ReplayFilter):
         e.x, e.P = x, P
 
     def _fold(
-        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool
+        self, x: NDArray[np.float64], P: NDArray[np.float64], dt: float, e: _Entry, gate: bool,
+        u: Any = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         F, Q = _cv_ca(self._k, self.dim, dt, self.q)
         kf = self._kf

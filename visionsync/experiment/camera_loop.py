@@ -10,7 +10,9 @@ cameras (``vision``, ``vision_only``, ``fused``):
    and the arm markers at the known start-up joint angles), each arm's path re-planned from that
    pose; ``fused``: the hand-measured pose, whose error the filter estimates as a bias;
 3. one :class:`~visionsync.estimation.arm.CameraArmEstimator` per arm, its point filters built
-   from ``[estimator]``;
+   from ``[estimator]`` (``kind = "dynamics"``: one
+   :class:`~visionsync.estimation.dynamics.DynamicsKalman` of the arm's joint state instead, its
+   nominal model the scene's arm table, :func:`nominal_arm_model`);
 4. an ``[occluder]`` as a scene actor, moved every control tick.
 """
 
@@ -26,15 +28,19 @@ from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offsets
 from visionsync.delay import DelayLine, DelayModel, component_rng
+from visionsync.dynamics.transition import NominalModel, nominal_model
+from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose, CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
+from visionsync.estimation.dynamics import DynamicsKalman
 from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
 
-__all__ = ["wire_cameras", "point_filter_factory", "task_pose", "world_pose"]
+__all__ = ["wire_cameras", "point_filter_factory", "dynamics_filter", "nominal_arm_model", "task_pose",
+           "world_pose"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +64,43 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
                                    max_coast=e.max_coast, gate=gate)
     return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
                                gate=gate)
+
+
+def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalModel:
+    """What a dynamics estimator believes of ``arm``: the scene's arm table (the parameters the
+    scene was generated from, :data:`~visionsync.sim.scenes.SCENES`) with ``estimator.model_error``
+    on every inertial parameter, and the gravity of the arm's plane when ``estimator.gravity``.
+
+    Raises:
+        ConfigError: the scene has no arm table (a hand-written MJCF), or none for ``arm``.
+    """
+    from visionsync.sim.scenes import SCENE_DIR, SCENES
+
+    name = cfg.scene
+    if name not in SCENES and plant.path.resolve().parent == SCENE_DIR.resolve():
+        name = plant.path.stem  # a shipped scene given by its path
+    table = {a.prefix: a.params for a in SCENES[name].arms} if name in SCENES else {}
+    if arm not in table:
+        with_tables = ", ".join(sorted(SCENES))
+        raise ConfigError(
+            f"estimator.kind 'dynamics' needs a nominal dynamics table for arm {arm!r}; scene "
+            f"{cfg.scene!r} has none (scenes with one: {with_tables})"
+        )
+    h = plant.arms[arm]
+    gravity = (float(h.gravity_base[0]), float(h.gravity_base[1])) if cfg.estimator.gravity else (0.0, 0.0)
+    return nominal_model(table[arm], gravity, cfg.estimator.model_error)
+
+
+def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],
+                    sigma_enc: float) -> DynamicsKalman:
+    """The joint-state filter of ``[estimator]`` for one arm starting at rest at ``q0`` [rad]
+    (``sigma_enc``: the encoder angle's 1-σ [rad])."""
+    e = cfg.estimator
+    return DynamicsKalman(
+        model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.feedback.kind == "fused",
+        q_bias=e.q_bias, sigma=e.sigma or None, sigma_enc=sigma_enc, window=e.window,
+        max_coast=e.max_coast, gate=None if e.gate >= 1.0 else e.gate,
+    )
 
 
 def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePose:
@@ -151,10 +194,15 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         for a in exp.arms:
             reach = a.kinematics.l1 + a.kinematics.l2
             factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
+            joint = None
+            if cfg.estimator.kind == "dynamics":
+                model = nominal_arm_model(cfg, plant, a.config.name)
+                joint = dynamics_filter(cfg, model, (float(a.q0[0]), float(a.q0[1])),
+                                        sigma_enc=res / math.sqrt(12.0))
             a.estimator = CameraArmEstimator(
                 a.config.name, bases[a.config.name], factory, mode,
                 fallback=cfg.estimator.fallback, kinematics=a.kinematics,
-                velocity=cfg.estimator.velocity if mode == "vision" else "filter",
+                velocity=cfg.estimator.velocity if mode == "vision" else "filter", joint_filter=joint,
             )
         _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))

@@ -5,12 +5,13 @@ One control tick (DESIGN.md's sensor seam)::
     sensors due now ─► sample(t, view) ─► delay line (latency) ─┐
     delay lines ─► deliver(t) ─► estimator.update ─► estimator.state(t) = ArmState
     controller.measure(state, t) ─► link.post(message, t)
-    link.latest(t) ─► controller.torque ─► plant ctrl (zero-order hold)
+    link.latest(t) ─► controller.torque ─► plant ctrl (zero-order hold) ─► estimator.command(t, τ)
     physics to the next event (a sensor tick between control ticks, or the next control tick)
 
 Every rate is a whole number of physics steps (:class:`~visionsync.schedule.Schedule`), counted
 as integers. An arm whose estimator has no state yet (its first measurement has not arrived)
-gets zero torque. A run that diverges (non-finite state or torque, torque above
+gets zero torque. An estimator that takes the input (``takes_input``: a model-based filter) is
+handed the torque its arm received every tick. A run that diverges (non-finite state or torque, torque above
 ``controller.torque_limit``, a singular Jacobian) stops at once and returns what it recorded —
 the tick that stopped it included — with ``status = "diverged"`` and the time and cause in
 ``message``.
@@ -93,6 +94,7 @@ def control_channels(exp: Experiment) -> list[Channel]:
         ch += [Channel(f"{P}/q_meas", (2,), "rad"), Channel(f"{P}/q_dot_meas", (2,), "rad/s")]
         if _gives_x(a.estimator):
             ch += [Channel(f"{P}/x_est", (2,), "m"), Channel(f"{P}/x_dot_est", (2,), "m/s")]
+        ch += [Channel(f"{P}/{n}", sh, u) for n, sh, u in _estimator_channels(a.estimator)]
         ch += [Channel(f"{P}/{n}", (w,) if w > 1 else (), u) for n, w, u in _CONTROLLER]
         ch.append(Channel(f"{P}/theta_hat", (a.model.n_params,), "mixed (Θ layout)"))
     if exp.plant.coupled:
@@ -104,11 +106,42 @@ def control_channels(exp: Experiment) -> list[Channel]:
 
 
 _NAN2 = (math.nan, math.nan)
+_ZERO2 = (0.0, 0.0)
 
 
 def _gives_x(est: Any) -> bool:
     """Whether an estimator may give the end effector (recorded as ``P/x_est``, ``P/x_dot_est``)."""
     return bool(getattr(est, "gives_x", True))
+
+
+def _estimator_channels(est: Any) -> list[tuple[str, tuple[int, ...], str]]:
+    """What an estimator records of itself every recorded tick (``record_channels``: a joint
+    filter's disturbance, bias and covariance); none for the others."""
+    channels = getattr(est, "record_channels", None)
+    return [] if channels is None else list(channels())
+
+
+def _estimator_streams(exp: Experiment) -> tuple[list[Any], list[Any], list[int], list[Stream]]:
+    """Per arm: the estimator's ``command`` (None unless it ``takes_input``), its ``record_row``
+    (None without channels) and that row's width; and the streams where joint filters log each
+    measurement's normalized innovation squared (``nis``) and their estimate with its covariance
+    every 10 ms (``estimates``)."""
+    from visionsync.estimation.dynamics import NIS_CHANNELS, estimate_channels
+
+    ests = [a.estimator for a in exp.arms]
+    commands = [getattr(e, "command", None) if getattr(e, "takes_input", False) else None for e in ests]
+    widths = [sum(math.prod(sh) for _, sh, _ in _estimator_channels(e)) for e in ests]
+    rows = [getattr(e, "record_row", None) if w else None for e, w in zip(ests, widths)]
+    joint = [(i, f) for i, e in enumerate(ests) if (f := getattr(e, "joint_filter", None)) is not None]
+    if not joint:
+        return commands, rows, widths, []
+    nis = Stream("nis", [Channel(n, (), u) for n, u in NIS_CHANNELS])
+    est = Stream("estimates", [Channel(n, sh, u) for n, sh, u in estimate_channels(joint[0][1].bias)])
+    every = max(1, round(0.01 / exp.config.timing.control_dt))
+    for i, f in joint:
+        f.nis_log, f.nis_arm = nis.buffer, i
+        f.estimate_log, f.estimate_every = est.buffer, every
+    return commands, rows, widths, [nis, est]
 
 
 def simulate(exp: Experiment, progress: bool = False) -> RunResult:
@@ -163,6 +196,8 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         for cam in cameras:
             cam.log = frames.buffer  # type: ignore[attr-defined]
         streams.append(frames)
+    commands, est_rows, est_widths, est_streams = _estimator_streams(exp)
+    streams += est_streams
     recorder = Recorder(streams)
     recorder.check_memory(n_ticks // rec_every + 2, control.width, cfg.name)
     status, message = "ok", ""
@@ -231,6 +266,8 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                     a1, a2 = acts[i]
                     if states[i] is None:  # nothing measured yet: no torque
                         ctrl[a1] = ctrl[a2] = 0.0
+                        if commands[i] is not None:
+                            commands[i](t, _ZERO2)
                         continue
                     tau1, tau2 = torque[i](latest(names[i], t), dt)
                     if not (abs(tau1) <= torque_limit and abs(tau2) <= torque_limit):
@@ -239,9 +276,11 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                         break
                     ctrl[a1] = tau1
                     ctrl[a2] = tau2
+                    if commands[i] is not None:  # the controller -> estimator arrow: τ as applied
+                        commands[i](t, (tau1, tau2))
             if failure is not None:
                 _failure_row(buf, t, ql, vl, states, ctrls, ran, gives_x,
-                             coupled and _coupled_sample(plant, names))
+                             coupled and _coupled_sample(plant, names), est_rows, est_widths)
                 raise failure
             if k % rec_every == 0:
                 buf.append(t)
@@ -252,6 +291,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                     c = ctrls[i]
                     if st is None:
                         buf.extend(_NAN2 * (4 if gives_x[i] else 2))
+                        buf.extend((math.nan,) * est_widths[i])
                         buf.extend(nan_ctrl)
                         buf.extend((math.nan,) * c.model.n_params)
                         continue
@@ -260,6 +300,9 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                     if gives_x[i]:
                         buf.extend(st[3] or _NAN2)
                         buf.extend(st[4] or _NAN2)
+                    row = est_rows[i]
+                    if row is not None:
+                        buf.extend(row())
                     buf.extend(c.raw_state or nan_ctrl)
                     buf.extend(c.theta_used)
                 if coupled:
@@ -277,14 +320,14 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         message = f"stopped at t = {d.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
         _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [], gives_x,
-                     coupled and _coupled_sample(plant, names))
+                     coupled and _coupled_sample(plant, names), est_rows, est_widths)
     except (FloatingPointError, OverflowError, SingularityError) as exc:
         status = "diverged"
         message = f"stopped at t = {d.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
         if failure is None:  # raised inside a controller (a singular Jacobian): record the tick
             _failure_row(buf, d.time, view.qpos, view.qvel, states, ctrls, [], gives_x,
-                         coupled and _coupled_sample(plant, names))
+                         coupled and _coupled_sample(plant, names), est_rows, est_widths)
     finally:
         if bar is not None:
             bar.close()
@@ -352,6 +395,7 @@ def _advance(
 def _failure_row(
     buf: list[float], t: float, ql: list[float], vl: list[float], states: list[ArmState | None],
     ctrls: list[Any], ran: list[int], gives_x: list[bool], extras: tuple[float, ...] | bool,
+    est_rows: list[Any], est_widths: list[int],
 ) -> None:
     """The row of the tick that stopped a run: the state as it was, the controllers that ran
     this tick with what they computed (the runaway torque included), NaN for the others."""
@@ -362,12 +406,16 @@ def _failure_row(
         st = states[i]
         if st is None:
             buf.extend(_NAN2 * (4 if gives_x[i] else 2))
+            buf.extend((math.nan,) * est_widths[i])
         else:
             buf.extend(st.q)
             buf.extend(st.q_dot)
             if gives_x[i]:
                 buf.extend(st.x or _NAN2)
                 buf.extend(st.x_dot or _NAN2)
+            row = est_rows[i]
+            if row is not None:
+                buf.extend(row())
         if i in ran and c.raw_state is not None:
             buf.extend(c.raw_state)
             buf.extend(c.theta_used)

@@ -1,0 +1,464 @@
+"""A Kalman filter of an arm's joint state that knows the arm's dynamics and the torque applied.
+
+The state is x = [q1, q2, q1', q2', d1, d2] (joint angles [rad], rates [rad/s], a joint-torque
+disturbance [N m]) and, for the ``fused`` mode, also the bias b = [b_x, b_y] [m] of the camera
+points against the kinematics of the believed base frame (the hand-measured base's error, as
+:class:`~visionsync.estimation.fused.FusedKalman` estimates it). Between measurements it follows
+the nominal rigid-body dynamics D(q) q'' + C(q, q') q' + g(q) = τ + d with the torque τ the
+controller applied (zero-order hold), d a random walk of spectral density ``q_torque``
+[N² m²/s]: :mod:`visionsync.dynamics.transition` holds the step and its Jacobian. It is an
+extended Kalman filter: the covariance is propagated through F = ∂x⁺/∂x, the camera's marker
+points are the nonlinear forward kinematics (elbow, end effector, plus b), the encoders measure q.
+
+Late measurements: the filter keeps, for every control tick within ``window``, its prior and the
+torque applied from that tick on (a *tick* entry, :meth:`DynamicsKalman.predict` and
+:meth:`DynamicsKalman.command`), beside the measurements folded in. A frame captured at t_c that
+arrives later is inserted at t_c and the ticks and measurements after it are folded again with
+their stored torques (the re-filtering history of :mod:`visionsync.estimation.kalman`, extended to
+a filter with an input). A frame older than the window is counted ``too_late`` and dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from visionsync.dynamics.transition import (
+    NominalModel,
+    acceleration_jacobian,
+    point,
+    point_jacobian,
+    transition,
+    transition_jacobian,
+)
+from visionsync.errors import ConfigError
+from visionsync.estimation.kalman import CAMERA, ENCODER, PointEstimate, _Entry, _positive, _ReplayFilter
+
+__all__ = ["DynamicsKalman", "JointEstimate", "TICK", "ELBOW", "NIS_CHANNELS", "estimate_channels"]
+
+#: Entry kinds besides CAMERA (the end effector) and ENCODER: a control tick, the elbow point.
+TICK, ELBOW = 2, 3
+#: The columns of one row of the ``nis`` stream: capture time [s], arm index, sensor (0 camera,
+#: 1 encoder), point (0 elbow, 1 end effector, -1 the joints), NIS, its degrees of freedom.
+NIS_CHANNELS = (("t", "s"), ("arm", "index"), ("sensor", "0 camera, 1 encoder"),
+                ("point", "0 elbow, 1 ee, -1 joints"), ("value", ""), ("dof", ""))
+
+_ZERO2 = (0.0, 0.0)
+
+
+def estimate_channels(bias: bool) -> list[tuple[str, tuple[int, ...], str]]:
+    """The columns of one row of a filter's ``estimate_log``: (name, shape, unit)."""
+    n = 8 if bias else 6
+    names = "q, q_dot, d" + (", b" if bias else "")
+    return [("t", (), "s"), ("arm", (), "index"), ("x", (n,), f"[{names}]"),
+            ("P", (n * (n + 1) // 2,), f"upper triangle of the covariance of [{names}], row by row")]
+
+
+class _Pending(NamedTuple):
+    """A covariance not yet propagated (a control tick without a measurement): ``P`` at ``t``
+    [s] with the mean ``x``, ``steps`` model steps since, the first under the torque ``u``."""
+
+    P: NDArray[np.float64]
+    x: tuple[float, ...]
+    t: float
+    u: tuple[float, float] | None
+    steps: int
+
+
+class JointEstimate(NamedTuple):
+    """The filter's estimate at time ``t``.
+
+    Attributes:
+        t: time [s].
+        q: joint angles, shape (2,), [rad].
+        q_dot: joint rates, shape (2,), [rad/s].
+        d: joint-torque disturbance, shape (2,), [N m].
+        b: camera-point bias, shape (2,), [m] (None without the bias state).
+        P: covariance of the state, shape (n, n) in the order [q, q', d, (b)] (None unless asked).
+    """
+
+    t: float
+    q: tuple[float, float]
+    q_dot: tuple[float, float]
+    d: tuple[float, float]
+    b: tuple[float, float] | None = None
+    P: NDArray[np.float64] | None = None
+
+
+class DynamicsKalman(_ReplayFilter):
+    """Extended Kalman filter of [q, q', d (, b)] driven by the applied torque (see the module).
+
+    Args:
+        model: the nominal dynamics and kinematics (:func:`~visionsync.dynamics.transition.nominal_model`).
+        q_torque: spectral density of the disturbance's random walk [N² m²/s].
+        q0: prior mean of the joint angles [rad] (the arm's start-up configuration); the rates,
+            the disturbance and the bias start at zero.
+        q0_sigma, v0_sigma, d0_sigma: prior 1-sigma of q [rad], q' [rad/s], d [N m].
+        bias: estimate the camera-point bias b (the ``fused`` mode).
+        bias_sigma0: prior 1-sigma of b [m]; q_bias: its random walk [m²/s].
+        sigma: configured camera 1-sigma per axis [m]; None: each measurement's own.
+        sigma_enc: 1-sigma of an encoder angle [rad].
+        encoder_period: the shortest time between two encoder readings folded in [s] (0: every
+            one); the others are skipped. A reading carries q to a few µrad, which is what the
+            model's own prediction adds over a few milliseconds: folding every 1 kHz reading (and
+            again at every replay of a late frame) would cost five times more for nothing the
+            controller sees.
+        window: history kept for late measurements [s].
+        max_coast: camera coast time after which the arm is lost [s] (the model keeps predicting;
+            the next frame is folded in without the gate).
+        gate: chi-square probability of the camera gate (None: none).
+
+    Attributes:
+        nis_log: where each measurement's normalized innovation squared is appended (a flat list
+            of :data:`NIS_CHANNELS` rows, once per measurement, at its first folding); None: not
+            logged.
+        nis_arm: the arm index written in those rows.
+        estimate_log: where every ``estimate_every``-th control tick's estimate is appended (rows
+            of :func:`estimate_channels`: time, arm, the state, its covariance's upper triangle);
+            None: not logged.
+    """
+
+    def __init__(
+        self,
+        model: NominalModel,
+        *,
+        q_torque: float = 1.0,
+        q0: tuple[float, float] = _ZERO2,
+        q0_sigma: float = 0.05,
+        v0_sigma: float = 0.1,
+        d0_sigma: float = 5.0,
+        bias: bool = False,
+        bias_sigma0: float = 0.02,
+        q_bias: float = 1e-10,
+        sigma: float | None = None,
+        sigma_enc: float = 3.5e-6,
+        encoder_period: float = 0.005,
+        window: float = 0.5,
+        max_coast: float = 0.25,
+        gate: float | None = 0.9999,
+    ) -> None:
+        super().__init__(window, max_coast, gate, 2)
+        if not isinstance(model, NominalModel):
+            raise ConfigError(f"model must be a NominalModel, got {type(model).__name__}")
+        self.model = model
+        self.q_torque = _positive("q_torque", q_torque, "N^2 m^2/s")
+        self.bias = bool(bias)
+        self.n = 8 if self.bias else 6
+        self.q_bias = _positive("q_bias", q_bias, "m^2/s")
+        self._r_cam = None if sigma is None else _positive("sigma", sigma, "m") ** 2
+        self._r_enc = _positive("sigma_enc", sigma_enc, "rad") ** 2
+        if isinstance(encoder_period, bool) or not isinstance(encoder_period, (int, float)) or not (
+            math.isfinite(encoder_period) and encoder_period >= 0
+        ):
+            raise ConfigError(f"encoder_period must be a finite number >= 0 [s], got {encoder_period!r}")
+        self.encoder_period = float(encoder_period)
+        self._t_enc = -math.inf  # capture time of the newest encoder reading folded in
+        var = [_positive("q0_sigma", q0_sigma, "rad") ** 2] * 2
+        var += [_positive("v0_sigma", v0_sigma, "rad/s") ** 2] * 2
+        var += [_positive("d0_sigma", d0_sigma, "N m") ** 2] * 2
+        if self.bias:
+            var += [_positive("bias_sigma0", bias_sigma0, "m") ** 2] * 2
+        self._P0 = np.diag(var)
+        q0 = (float(q0[0]), float(q0[1]))
+        if not all(math.isfinite(v) for v in q0):
+            raise ConfigError(f"q0 must be finite, got {q0}")
+        self._x0 = (*q0, 0.0, 0.0, 0.0, 0.0) + ((0.0, 0.0) if self.bias else ())
+        self._iu = np.triu_indices(self.n)
+        self.nis_log: list[float] | None = None
+        self.nis_arm = 0
+        self.estimate_log: list[float] | None = None
+        self.estimate_every = 10
+        self._ticks = 0
+
+    # -- the input and the ticks
+    def predict(self, t: float) -> None:
+        """Keep the prior at the control tick ``t`` [s] (the torque applied from it comes with
+        :meth:`command`)."""
+        t = float(t)
+        hist = self._hist
+        if hist and hist[-1].kind == TICK and hist[-1].t == t:
+            return
+        self._insert(_Entry(t, TICK, None, None), gate=False)
+        log = self.estimate_log
+        if log is not None:
+            if not self._ticks % self.estimate_every:
+                e = self._hist[-1]
+                log.append(t)
+                log.append(float(self.nis_arm))
+                log.extend(e.x)
+                log.extend(self._covariance_at(e, t)[self._iu].tolist())
+            self._ticks += 1
+
+    def command(self, t: float, u: tuple[float, float]) -> None:
+        """The torque ``u`` [N m] applied from the control tick ``t`` [s] on (zero-order hold)."""
+        t = float(t)
+        u = (float(u[0]), float(u[1]))
+        hist = self._hist
+        for j in range(len(hist) - 1, -1, -1):
+            e = hist[j]
+            if e.t < t:
+                break
+            if e.kind == TICK and e.t == t:
+                if e.z != u:
+                    e.z = e.u = u
+                    self._dirty = min(self._dirty, j + 1)
+                return
+        self._insert(_Entry(t, TICK, u, None), gate=False)
+
+    # -- measurements
+    def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
+        """The end effector's camera point ``z`` [m] in the believed base frame captured at ``t``
+        [s] (the :class:`~visionsync.estimation.kalman.PointFilter` protocol); None: not seen."""
+        self.update_point(t, 1, z, sigma)
+
+    def update_point(self, t: float, which: int, z: ArrayLike | None, sigma: float | None = None) -> None:
+        """Camera point ``which`` (0: elbow, 1: end effector) ``z``, shape (2,), [m] in the believed
+        base frame, captured at ``t`` [s]; None: not seen. Late frames are re-filtered in."""
+        t = float(t)
+        if z is None:
+            self._missing(t)
+            return
+        r = self._r_cam
+        if r is None:
+            if sigma is None or not (math.isfinite(sigma) and sigma > 0):
+                raise ConfigError(
+                    f"camera measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
+                    "and the filter has no configured sigma"
+                )
+            r = sigma * sigma
+        zv = np.asarray(z, dtype=float).ravel()
+        if zv.shape != (2,):
+            raise ValueError(f"expected a planar point of 2 axes, got {zv.shape}")
+        e = _Entry(t, CAMERA if which == 1 else ELBOW, (float(zv[0]), float(zv[1])), r)
+        ok = self._insert(e, gate=not self.lost(t), defer=True)
+        if ok:
+            self._n[0] += 1
+        self._camera_result(t, ok)
+
+    def update_encoder(self, t: float, q: tuple[float, float]) -> None:
+        """The encoders' joint angles ``q`` [rad] captured at ``t`` [s] (skipped within
+        ``encoder_period`` of the last one folded in)."""
+        t = float(t)
+        if t < self._t_enc + self.encoder_period - 1e-9 and t >= self._t_enc:
+            return
+        self._t_enc = t
+        self._insert(_Entry(t, ENCODER, (float(q[0]), float(q[1])), self._r_enc), gate=False, defer=True)
+
+    # -- the math
+    def _initialize(self, e: _Entry) -> None:
+        x, P = self._x0, self._P0
+        if e.kind == TICK:
+            e.x, e.P, e.u = x, P, e.z if e.z is not None else _ZERO2
+            return
+        post = self._fold(x, P, 0.0, e, False, _ZERO2)
+        assert post is not None
+        e.x, e.P = post
+
+    def _fold(self, x: Any, P: Any, dt: float, e: _Entry, gate: bool, u: Any = None
+              ) -> tuple[Any, Any] | None:
+        """Predict ``dt`` [s] under ``u`` (the mean by the model's step; the covariance left
+        :class:`_Pending` at a tick), then, for a measurement, gate and update (the covariance
+        propagated from its last value first, :meth:`_covariance`)."""
+        kind = e.kind
+        u = _ZERO2 if u is None else u
+        e.u = (e.z if e.z is not None else u) if kind == TICK else u
+        x0 = x
+        if dt > 0.0:
+            x = transition(self.model, x, u, dt)
+            step = 1
+        else:
+            step = 0
+        if type(P) is _Pending:
+            pend = P if not step else _Pending(P.P, P.x, P.t, P.u if P.u is not None else u, P.steps + 1)
+        else:
+            pend = _Pending(P, x0, e.t - dt, u if step else None, step)
+        if kind == TICK:
+            return x, pend
+        return self._update(x, self._covariance(pend, e.t), e, gate)
+
+    def _covariance(self, pend: _Pending, t: float) -> NDArray[np.float64]:
+        """The covariance at ``t`` [s] from its last value ``pend.P`` at ``pend.t``: P⁺ = Φ P Φᵀ + Q.
+
+        One step of the model since: Φ = F, the step's own Jacobian
+        (:func:`~visionsync.dynamics.transition.transition_jacobian`), and Q = q Δ on d (the
+        random walk's increment over the step; what it adds to q' and q over one control period
+        is O(Δ²) smaller and left to the next step). Several steps (ticks without a measurement):
+        Φ = I + Δ A_c + Δ² A_c² / 2 + Δ³ A_c³ / 6 of the model linearized at ``pend.x`` under the
+        torque of the first step, A_c = [[0, I, 0], [A], [0]], Δ = t - pend.t, and Q the random
+        walk through the chain d -> q'' = D⁻¹ d -> q' -> q over Δ (the triple integrator's exact Q
+        with D⁻¹ held). The bias adds its own random walk q_bias Δ.
+        """
+        span = t - pend.t
+        if pend.steps == 0 or span <= 0.0:
+            return pend.P
+        n = self.n
+        u = pend.u if pend.u is not None else _ZERO2
+        if pend.steps == 1:
+            _, F = transition_jacobian(self.model, pend.x, u, span)
+            Phi = np.array(F).reshape(n, n)
+            P = Phi @ pend.P @ Phi.T
+            qd = self.q_torque * span
+            P[4, 4] += qd
+            P[5, 5] += qd
+            if self.bias:
+                qb = self.q_bias * span
+                P[6, 6] += qb
+                P[7, 7] += qb
+            return P
+        else:
+            _, _, r1, r2 = acceleration_jacobian(self.model, pend.x, u)
+            Ac = np.zeros((n, n))
+            Ac[0, 2] = Ac[1, 3] = 1.0
+            Ac[2, :6] = r1
+            Ac[3, :6] = r2
+            Ac2 = Ac @ Ac
+            Phi = np.eye(n) + span * Ac + (0.5 * span * span) * Ac2 + (span**3 / 6.0) * (Ac2 @ Ac)
+            b = (r1[4], r1[5], r2[4], r2[5])
+        P = Phi @ pend.P @ Phi.T
+        P += self._process_noise(b, span)
+        return P
+
+    def _process_noise(self, b: tuple[float, float, float, float], span: float) -> NDArray[np.float64]:
+        """Q over ``span`` [s] for D⁻¹ = ``b`` (row-major): with B = D⁻¹, W = q B Bᵀ, blocks
+        [[Δ⁵/20 W, Δ⁴/8 W, Δ³/6 q B], [.., Δ³/3 W, Δ²/2 q B], [.., .., Δ q I]] and q_bias Δ I."""
+        q = self.q_torque
+        b11, b12, b21, b22 = b
+        w11, w12, w22 = q * (b11 * b11 + b12 * b12), q * (b11 * b21 + b12 * b22), q * (b21 * b21 + b22 * b22)
+        d2, d3 = span * span, span**3
+        k5, k4, k3, c3, c2 = d2 * d3 / 20.0, d2 * d2 / 8.0, d3 / 3.0, q * d3 / 6.0, q * d2 / 2.0
+        rows = [
+            [k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12],
+            [k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22],
+            [k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12],
+            [k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22],
+            [c3 * b11, c3 * b21, c2 * b11, c2 * b21, q * span, 0.0],
+            [c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, q * span],
+        ]
+        if self.bias:
+            qb = self.q_bias * span
+            for r in rows:
+                r += [0.0, 0.0]
+            rows += [[0.0] * 6 + [qb, 0.0], [0.0] * 7 + [qb]]
+        return np.array(rows)
+
+    def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: _Entry, gate: bool
+                ) -> tuple[tuple[float, ...], NDArray[np.float64]] | None:
+        """Gate and fold in the measurement of ``e`` at the prior (x, P): the encoders' angles
+        (H = [I 0]) or a camera point (H = [∂point/∂q, 0, (I)]); its NIS logged at its first
+        folding. P Hᵀ (n x 2) is formed without H, the 2 x 2 innovation covariance S on floats."""
+        kind = e.kind
+        r = e.R
+        if kind == ENCODER:
+            y0, y1 = e.z[0] - x[0], e.z[1] - x[1]
+            PHt = P[:, :2]
+            s00, s01, s11 = P[0, 0] + r, P[0, 1], P[1, 1] + r
+            which = -1
+        else:
+            which = 1 if kind == CAMERA else 0
+            m = self.model
+            px, py = point(m, which, x[0], x[1])
+            h11, h12, h21, h22 = point_jacobian(m, which, x[0], x[1])
+            PHt = P[:, :2] @ np.array(((h11, h21), (h12, h22)))
+            if self.bias:
+                px, py = px + x[6], py + x[7]
+                PHt += P[:, 6:8]
+            y0, y1 = e.z[0] - px, e.z[1] - py
+            (g00, g01), (g10, g11) = PHt[:2].tolist()
+            s00 = h11 * g00 + h12 * g10 + r
+            s01 = h11 * g01 + h12 * g11
+            s11 = h21 * g01 + h22 * g11 + r
+            if self.bias:
+                (b00, b01), (_, b11) = PHt[6:8].tolist()
+                s00 += b00
+                s01 += b01
+                s11 += b11
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+        w0, w1 = i00 * y0 + i01 * y1, i01 * y0 + i11 * y1  # S⁻¹ y
+        d2 = y0 * w0 + y1 * w1
+        if e.info is None:
+            e.info = d2
+            log = self.nis_log
+            if log is not None:
+                log.extend((e.t, float(self.nis_arm), 1.0 if kind == ENCODER else 0.0, float(which), d2, 2.0))
+        if gate and d2 > self._gate_d2:
+            return None
+        dx = np.dot(PHt, (w0, w1)).tolist()  # K y = P Hᵀ S⁻¹ y
+        x = tuple([a + b for a, b in zip(x, dx)])
+        P = P - (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T
+        if kind != ENCODER:
+            P = 0.5 * (P + P.T)
+        return x, P
+
+    # -- estimates
+    def estimate(self, t: float, cov: bool = False) -> JointEstimate | None:
+        """The joint state at ``t`` [s] (>= the newest entry) from the newest entry, predicted by the
+        model under the torque in effect; the history is not changed. None before any entry."""
+        at = self._posterior_to(t)
+        if at is None:
+            return None
+        e, dt = at
+        x = e.x if dt <= 0.0 else transition(self.model, e.x, e.u, dt)
+        P = None
+        if cov:
+            P = self._covariance_at(e, float(t))
+        b = (x[6], x[7]) if self.bias else None
+        return JointEstimate(float(t), (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), b, P)
+
+    def _covariance_at(self, e: _Entry, t: float) -> NDArray[np.float64]:
+        """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e``."""
+        P = e.P
+        dt = t - e.t
+        if type(P) is _Pending:
+            pend = P if dt <= 0.0 else P._replace(u=P.u if P.u is not None else e.u, steps=P.steps + 1)
+        else:
+            pend = _Pending(P, e.x, e.t, e.u if dt > 0.0 else None, 1 if dt > 0.0 else 0)
+        return self._covariance(pend, t)
+
+    def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
+        """The end effector at ``t`` [s] in the believed base frame (FK(q) + b, velocity J q'),
+        with its (2, 2) covariance when ``cov``; None before any entry."""
+        est = self.estimate(t, cov)
+        if est is None:
+            return None
+        m = self.model
+        q1, q2 = est.q
+        px, py = point(m, 1, q1, q2)
+        if est.b is not None:
+            px, py = px + est.b[0], py + est.b[1]
+        j11, j12, j21, j22 = point_jacobian(m, 1, q1, q2)
+        w1, w2 = est.q_dot
+        P = None
+        if cov and est.P is not None:
+            H = np.zeros((2, self.n))
+            H[:, :2] = [[j11, j12], [j21, j22]]
+            if self.bias:
+                H[:, 6:8] = np.eye(2)
+            P = H @ est.P @ H.T
+        v = np.array([j11 * w1 + j12 * w2, j21 * w1 + j22 * w2])
+        return PointEstimate(float(t), np.array([px, py]), v, P)
+
+    def record_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
+        """The channels of :meth:`record_row`: (name, shape, unit)."""
+        ch: list[tuple[str, tuple[int, ...], str]] = [("d_est", (2,), "N m")]
+        if self.bias:
+            ch.append(("b_est", (2,), "m"))
+        return ch
+
+    def record_row(self) -> tuple[float, ...]:
+        """The newest entry (the control tick after :meth:`predict`): d and, with the bias, b."""
+        post = self._posterior()
+        if post is None:
+            return (math.nan,) * (self.n - 4)
+        return tuple(post.x[4:])
+
+    def covariance_row(self, t: float) -> tuple[float, ...]:
+        """The covariance at ``t`` [s] (>= the newest entry) as its upper triangle, row by row
+        (n (n + 1) / 2 floats; NaN before any entry)."""
+        post = self._posterior()
+        if post is None:
+            return (math.nan,) * (self.n * (self.n + 1) // 2)
+        return tuple(self._covariance_at(post, float(t))[self._iu].tolist())
