@@ -18,10 +18,13 @@ from visionsync.config import ExperimentConfig, LoopCameraConfig, dumps_config, 
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import (
+    ESTIMATORS,
     MODES,
     RUNS,
     RunOutcome,
     camera_loop_missing,
+    column_mode,
+    columns,
     compare_configs,
     compare_document,
     compare_plan,
@@ -70,17 +73,22 @@ def compared(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, cmp.Compar
 def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error() -> None:
     base = _with_camera(_with_base_error(_short()))
     configs = compare_configs(base)
-    assert set(configs) == {(m, r) for m in MODES for r in RUNS}
-    for (mode, run), c in configs.items():
+    assert list(dict.fromkeys(c for c, _ in configs)) == [
+        "ideal", "encoder", "vision:dynamics", "vision:kalman", "vision_only:dynamics", "vision_only:kalman",
+        "fused:dynamics", "fused:kalman"]
+    assert set(configs) == {(c, r) for c in columns(ESTIMATORS) for r in RUNS}
+    assert {column_mode(c)[0] for c, _ in configs} == set(MODES)
+    for (col, run), c in configs.items():
+        mode, kind = column_mode(col)
         back = dc.replace(c, name=base.name, feedback=base.feedback, estimator=base.estimator,
                           controller=base.controller, arms=base.arms)
-        assert back == base, (mode, run)
-        assert c.name == f"{base.name}_{mode}_{run}"
+        assert back == base, (col, run)
+        assert c.name == f"{base.name}_{col.replace(':', '_')}_{run}"
         assert c.seed == base.seed and c.duration == base.duration and c.object == base.object
         assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback and c.feedback.kind == mode
         camera = mode in ("vision", "vision_only", "fused")
         est = c.estimator
-        assert est.kind == ("kalman" if camera else "passthrough")
+        assert est.kind == (kind if camera else "passthrough")
         assert est.fallback == ("hold" if mode == "vision_only" else base.estimator.fallback)
         assert dc.replace(est, kind=base.estimator.kind, fallback=base.estimator.fallback) == base.estimator
         coupling = c.controller.coupling
@@ -95,15 +103,15 @@ def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error(
 def test_camera_modes_are_skipped_with_a_reason_without_cameras() -> None:
     configs, skipped = compare_plan(_short())
     assert set(configs) == {(m, r) for m in ("ideal", "encoder") for r in RUNS}
-    assert set(skipped) == {"vision", "vision_only", "fused"}
+    assert set(skipped) == {f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS}
     assert all("[[cameras]]" in why for why in skipped.values())
 
 
 def test_a_camera_mode_whose_config_cannot_validate_is_skipped_with_its_error() -> None:
     base = dc.replace(_short(), cameras=(LoopCameraConfig(name="side", rate=60.0),))  # 16.67 ms off 1 ms
     configs, skipped = compare_plan(base)
-    assert ("encoder", "sync") in configs and ("vision", "sync") not in configs
-    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision"])
+    assert ("encoder", "sync") in configs and ("vision:kalman", "sync") not in configs
+    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision:kalman"])
 
 
 def test_compare_refuses_a_config_without_synchronization() -> None:
@@ -128,7 +136,7 @@ def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
             assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in metrics.values())
             assert set(doc["status"][mode][run]) == {"status", "message", "wall_s"}
             assert doc["status"][mode][run]["status"] == "ok"
-    assert set(doc["skipped"]) == {"vision", "vision_only", "fused"}
+    assert set(doc["skipped"]) == {f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS}
     assert from_dict(ExperimentConfig, doc["config"]) == _with_base_error(_short())
     assert doc == json.loads(json.dumps(res.document))
 
@@ -217,7 +225,8 @@ def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -
     doc = res.document
     expect = [1e3 * doc["modes"][m][r]["max_abs_sync_error_m"] for m in ("ideal", "encoder") for r in RUNS]
     assert values == pytest.approx(expect, rel=1e-3)
-    assert "what synchronization buys" in res.table and "skipped vision: " in res.table
+    assert "what synchronization buys" in res.table
+    assert "skipped vision:dynamics, vision:kalman, vision_only:dynamics" in res.table
 
 
 def test_a_run_that_fails_is_a_row_and_the_comparison_goes_on() -> None:
@@ -341,7 +350,7 @@ def test_camera_modes_run_by_config_alone(tmp_path: Path, gl: str) -> None:
         pytest.skip(f"camera loop absent in this checkout: {why}")
     res = run_compare(base, tmp_path / "cmp", workers=2, video=True)
     doc = res.document
-    for mode in ("vision", "fused", "vision_only"):
+    for mode in [c for c in columns(ESTIMATORS) if ":" in c]:
         if mode in doc["skipped"]:
             continue
         for run in RUNS:

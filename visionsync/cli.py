@@ -42,6 +42,7 @@ COMMAND_MODULES = (
     "visionsync.commands.compare",
     "visionsync.commands.sweep",
     "visionsync.commands.tune",
+    "visionsync.commands.consistency",
     "visionsync.commands.reproduce",
     "visionsync.commands.presets",
     "visionsync.commands.scenes",

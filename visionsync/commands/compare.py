@@ -13,7 +13,7 @@ from visionsync.commands.args import add_force, count, output_target
 from visionsync.commands.run import config_from_argument
 from visionsync.config import ExperimentConfig
 from visionsync.errors import ConfigError
-from visionsync.experiment.compare import COMPARE_FILES, all_ok, run_compare
+from visionsync.experiment.compare import COMPARE_FILES, ESTIMATORS, all_ok, check_estimators, run_compare
 from visionsync.presets import load_preset, preset_names
 
 __all__ = ["register", "compare", "DEFAULT_PRESET", "FALLBACK_PRESET", "default_config"]
@@ -43,9 +43,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "detections and estimates")
     p.add_argument("--camera", help="camera of the video (default: the config's first loop camera, "
                    "else the scene's)")
+    p.add_argument("--estimators", type=_estimators, default=ESTIMATORS, metavar="NAMES",
+                   help="comma list of the camera modes' estimators, one column each, in this order (default "
+                   f"{','.join(ESTIMATORS)}: the dynamics-model filter and beside it the kinematic point "
+                   "filter; also finite_difference)")
     p.add_argument("--workers", type=count(1), default=2, help="processes running the runs (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=compare)
+
+
+def _estimators(text: str) -> tuple[str, ...]:
+    try:
+        return check_estimators(e.strip() for e in text.split(",") if e.strip())
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def default_config() -> ExperimentConfig:
@@ -64,7 +75,8 @@ def compare(args: argparse.Namespace) -> int:
     target = output_target(args.out, args, owns=COMPARE_FILES)
     t0 = time.perf_counter()
     res = run_compare(cfg, target, workers=args.workers, video=args.video,
-                      progress=not args.quiet and sys.stderr.isatty(), video_camera=args.camera)
+                      progress=not args.quiet and sys.stderr.isatty(), video_camera=args.camera,
+                      estimators=args.estimators)
     print(res.table)
     print(f"\nwrote {res.path} in {time.perf_counter() - t0:.1f} s")
     if not all_ok(res.document):

@@ -18,6 +18,7 @@ cameras (``vision``, ``vision_only``, ``fused``):
 
 from __future__ import annotations
 
+import dataclasses as dc
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offsets
 from visionsync.delay import DelayLine, DelayModel, component_rng
+from visionsync.dynamics.arm import ArmParams
 from visionsync.dynamics.transition import NominalModel, nominal_model
 from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose, CameraArmEstimator
@@ -74,7 +76,7 @@ def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalM
     Raises:
         ConfigError: the scene has no arm table (a hand-written MJCF), or none for ``arm``.
     """
-    from visionsync.sim.scenes import SCENE_DIR, SCENES
+    from visionsync.sim.scenes import POT_MASS, SCENE_DIR, SCENES
 
     name = cfg.scene
     if name not in SCENES and plant.path.resolve().parent == SCENE_DIR.resolve():
@@ -88,7 +90,19 @@ def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalM
         )
     h = plant.arms[arm]
     gravity = (float(h.gravity_base[0]), float(h.gravity_base[1])) if cfg.estimator.gravity else (0.0, 0.0)
-    return nominal_model(table[arm], gravity, cfg.estimator.model_error)
+    params = table[arm]
+    if name in SCENES and SCENES[name].pot == "coupled":  # the arm holds its share of the pot
+        params = carrying(params, POT_MASS / len(SCENES[name].arms))
+    return nominal_model(params, gravity, cfg.estimator.model_error)
+
+
+def carrying(params: ArmParams, mass: float) -> ArmParams:
+    """``params`` with a point ``mass`` [kg] held at the end effector: link 2's mass, centre of
+    mass and inertia about it (parallel axes)."""
+    m2 = params.m2 + mass
+    lc2 = (params.m2 * params.lc2 + mass * params.l2) / m2
+    I2 = params.I2 + params.m2 * (lc2 - params.lc2) ** 2 + mass * (params.l2 - lc2) ** 2
+    return dc.replace(params, m2=m2, lc2=lc2, I2=I2)
 
 
 def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],

@@ -4,11 +4,16 @@ The same experiment (task, gains, seed) runs under each feedback mode of
 :data:`~visionsync.config.FeedbackConfig` — ``ideal`` (the true state, the reference),
 ``encoder``, ``vision``, ``vision_only``, ``fused`` — once with the base config's cross coupling
 (``sync``) and once with coupling ``none`` (``nosync``), so the table shows what synchronization
-buys under each feedback (issue 8). The runs differ only in what :func:`mode_config` changes:
+buys under each feedback (issue 8). Each camera mode runs once per estimator of ``estimators``
+(default: the dynamics-model filter and, beside it, the kinematic point filter), one column each,
+named ``MODE:ESTIMATOR`` (:func:`column_name`). The runs differ only in what :func:`mode_config`
+changes:
 
 * ``feedback.kind`` = the mode;
-* ``estimator.kind``: ``passthrough`` for joint feedback, ``kalman`` for the camera modes
-  (``vision_only`` with ``fallback = "hold"``: it has no encoders to fall back on);
+* ``estimator.kind``: ``passthrough`` for joint feedback, the column's estimator (``dynamics`` or
+  ``kalman``) for the camera modes (``vision_only`` with ``fallback = "hold"``: it has no encoders
+  to fall back on; ``vision`` with ``velocity = "filter"`` under ``dynamics``, whose rates are its
+  own);
 * ``arms[].base_error``: kept for ``encoder`` and the camera modes (the hand-measured base pose
   the encoder and fused modes believe), zeroed for ``ideal``;
 * ``controller.coupling.kind`` = ``none`` for ``nosync``.
@@ -43,6 +48,9 @@ from visionsync.signals import worker_pool
 __all__ = [
     "MODES",
     "RUNS",
+    "ESTIMATORS",
+    "column_name",
+    "column_mode",
     "COMPARE_FILES",
     "RunOutcome",
     "CompareResult",
@@ -61,11 +69,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 FeedbackKind = Literal["ideal", "encoder", "vision", "vision_only", "fused"]
+EstimatorKind = Literal["kalman", "finite_difference", "dynamics"]
 
 #: Feedback modes, in the order of the table's columns.
 MODES = ("ideal", "encoder", "vision", "vision_only", "fused")
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
+#: The camera modes' estimators, in column order (``--estimators``): the dynamics-model filter, and
+#: beside it the kinematic point filter.
+ESTIMATORS = ("dynamics", "kalman")
 #: What a compare folder holds (``--force`` replaces one that holds nothing else).
 COMPARE_FILES = ("compare.json", "compare.md", "report.html", "figures", "configs", "video.mp4")
 #: Where a run's metrics in ``compare.json`` come from, when the name differs (``summary.json``'s
@@ -87,8 +99,38 @@ _PER_ARM = (
 
 
 # ------------------------------------------------------------------ configs
-def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig:
-    """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization.
+def column_name(mode: str, estimator: str) -> str:
+    """The column of ``mode`` under ``estimator``: the mode itself for joint feedback, else
+    ``MODE:ESTIMATOR`` (e.g. ``vision_only:dynamics``)."""
+    return f"{mode}:{estimator}" if mode in CAMERA_FEEDBACK else mode
+
+
+def column_mode(column: str) -> tuple[str, str | None]:
+    """The feedback mode and the estimator of a column (None: joint feedback's pass-through)."""
+    mode, _, est = column.partition(":")
+    return mode, est or None
+
+
+def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
+    """``estimators`` checked: known camera estimators, none twice, at least one.
+
+    Raises:
+        ConfigError: with the valid ones listed.
+    """
+    out = tuple(estimators)
+    valid = ("dynamics", "kalman", "finite_difference")
+    bad = [e for e in out if e not in valid]
+    if bad or not out or len(set(out)) != len(out):
+        got = ", ".join(out) or "none"
+        raise ConfigError(
+            f"estimators must be distinct names from {', '.join(valid)}, at least one; got {got}"
+        )
+    return out
+
+
+def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman") -> ExperimentConfig:
+    """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization, a
+    camera mode under ``estimator``.
 
     Raises:
         ConfigError: an unknown mode or run (the valid ones listed), or a config the mode cannot
@@ -99,11 +141,14 @@ def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig
     if run not in RUNS:
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
     if mode in CAMERA_FEEDBACK:
-        estimator = dc.replace(base.estimator, kind="kalman")
+        kind = cast(EstimatorKind, check_estimators([estimator])[0])
+        estimator_cfg = dc.replace(base.estimator, kind=kind)
         if mode == "vision_only":  # no encoders to fall back on
-            estimator = dc.replace(estimator, fallback="hold")
+            estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
+        if estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
+            estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
-        estimator = dc.replace(base.estimator, kind="passthrough")
+        estimator_cfg = dc.replace(base.estimator, kind="passthrough")
     arms = base.arms
     if mode == "ideal":
         arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in base.arms)
@@ -111,7 +156,8 @@ def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
     feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
-    return dc.replace(base, name=f"{base.name}_{mode}_{run}", feedback=feedback, estimator=estimator,
+    name = f"{base.name}_{column_name(mode, estimator).replace(':', '_')}_{run}"
+    return dc.replace(base, name=name, feedback=feedback, estimator=estimator_cfg,
                       controller=controller, arms=arms)
 
 
@@ -123,17 +169,23 @@ def _check_base(base: ExperimentConfig) -> None:
         )
 
 
-def skipped_modes(base: ExperimentConfig) -> dict[str, str]:
-    """Modes the config cannot run, with the reason (from the config alone)."""
+def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
+    """The comparison's columns in table order: each joint mode, each camera mode per estimator."""
+    ests = check_estimators(estimators)
+    return [column_name(m, e) for m in MODES for e in (ests if m in CAMERA_FEEDBACK else ("",))]
+
+
+def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS) -> dict[str, str]:
+    """Columns the config cannot run, with the reason (from the config alone)."""
     if base.cameras:
         return {}
-    return {m: "the config has no [[cameras]] table; the camera modes need one (see the preset "
-               "pot_carry_vision)" for m in MODES if m in CAMERA_FEEDBACK}
+    return {c: "the config has no [[cameras]] table; the camera modes need one (see the preset "
+               "pot_carry_vision)" for c in columns(estimators) if column_mode(c)[0] in CAMERA_FEEDBACK}
 
 
-def compare_plan(base: ExperimentConfig
+def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
                  ) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
-    """The configs of the comparison by (mode, run), and the modes skipped with their reasons
+    """The configs of the comparison by (column, run), and the columns skipped with their reasons
     (from the configs alone: :func:`skipped_modes`, or a camera mode whose config does not
     validate, e.g. a camera rate off the physics grid).
 
@@ -142,25 +194,28 @@ def compare_plan(base: ExperimentConfig
             mode's config does not validate.
     """
     _check_base(base)
-    skipped = skipped_modes(base)
+    skipped = skipped_modes(base, estimators)
     configs: dict[tuple[str, str], ExperimentConfig] = {}
-    for mode in MODES:
-        if mode in skipped:
+    for col in columns(estimators):
+        if col in skipped:
             continue
+        mode, est = column_mode(col)
         try:
-            pair = {(mode, r): mode_config(base, mode, r) for r in RUNS}
+            pair = {(col, r): mode_config(base, mode, r, est or "kalman") for r in RUNS}
         except ConfigError as exc:
             if mode not in CAMERA_FEEDBACK:
                 raise
-            skipped[mode] = f"feedback {mode!r} cannot run this config: {exc}"
+            skipped[col] = f"feedback {mode!r} cannot run this config: {exc}"
             continue
         configs.update(pair)
     return configs, skipped
 
 
-def compare_configs(base: ExperimentConfig) -> dict[tuple[str, str], ExperimentConfig]:
-    """The configs of the comparison by (mode, run); skipped modes left out (:func:`compare_plan`)."""
-    return compare_plan(base)[0]
+def compare_configs(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
+                    ) -> dict[tuple[str, str], ExperimentConfig]:
+    """The configs of the comparison by (column, run); skipped columns left out
+    (:func:`compare_plan`)."""
+    return compare_plan(base, estimators)[0]
 
 
 def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
@@ -189,17 +244,19 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
             close()
 
 
-def _plan(base: ExperimentConfig) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
-    """Configs that will run and the modes skipped; every run's experiment checked first.
+def _plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
+          ) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
+    """Configs that will run and the columns skipped; every run's experiment checked first.
 
     The joint-feedback modes must build (their errors are the user's input: raised); a camera
-    mode that cannot build, or builds without its cameras, is skipped with the reason.
+    column that cannot build, or builds without its cameras, is skipped with the reason.
     """
-    configs, skipped = compare_plan(base)
-    for mode in MODES:
-        if mode in skipped:
+    configs, skipped = compare_plan(base, estimators)
+    for col in columns(estimators):
+        if col in skipped:
             continue
-        cfg = configs[(mode, "sync")]
+        mode, _ = column_mode(col)
+        cfg = configs[(col, "sync")]
         if mode not in CAMERA_FEEDBACK:
             build_experiment(cfg)
             continue
@@ -208,11 +265,11 @@ def _plan(base: ExperimentConfig) -> tuple[dict[tuple[str, str], ExperimentConfi
         except VisionSyncError as exc:
             why = f"feedback {mode!r} cannot run this config: {exc}"
         if why is not None:
-            skipped[mode] = why
+            skipped[col] = why
             for r in RUNS:
-                del configs[(mode, r)]
-    for mode, why in skipped.items():
-        log.warning("compare: mode %s skipped: %s", mode, why)
+                del configs[(col, r)]
+    for col, why in skipped.items():
+        log.warning("compare: %s skipped: %s", col, why)
     return configs, skipped
 
 
@@ -339,7 +396,8 @@ def compare_document(base: ExperimentConfig, outcomes: dict[tuple[str, str], Run
     """
     modes: dict[str, dict[str, dict[str, float]]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
-    for mode in MODES:
+    order = list(dict.fromkeys([c for c, _ in outcomes]))
+    for mode in order:
         for run in RUNS:
             o = outcomes.get((mode, run))
             if o is None:
@@ -387,10 +445,14 @@ class CompareResult:
 
 
 def video_mode(configs: Iterable[tuple[str, str]]) -> str | None:
-    """The mode whose sync run the video shows: ``vision`` when it runs, else the first camera
-    mode that does, else ``encoder``, else ``ideal``."""
-    modes = {m for m, r in configs if r == "sync"}
-    return next((m for m in ("vision", "fused", "vision_only", "encoder", "ideal") if m in modes), None)
+    """The column whose sync run the video shows: ``vision`` (its first estimator) when it runs,
+    else the first camera mode that does, else ``encoder``, else ``ideal``."""
+    cols = [c for c, r in configs if r == "sync"]
+    for mode in ("vision", "fused", "vision_only", "encoder", "ideal"):
+        hit = next((c for c in cols if column_mode(c)[0] == mode), None)
+        if hit is not None:
+            return hit
+    return None
 
 
 def _write_video(path: Path, mode: str, outcome: RunOutcome, skipped: dict[str, str],
@@ -400,7 +462,7 @@ def _write_video(path: Path, mode: str, outcome: RunOutcome, skipped: dict[str, 
     from visionsync.experiment.compare_video import write_compare_video
 
     note = f"the camera view of the {mode!r} sync run"
-    if mode not in CAMERA_FEEDBACK:
+    if column_mode(mode)[0] not in CAMERA_FEEDBACK:
         note += f" (no camera mode ran: {skipped.get('vision', 'vision did not run')})"
     if path.exists():
         return note + ": the loop camera's own frames (grey, as measured)"
@@ -418,14 +480,16 @@ def run_compare(
     video: bool = False,
     progress: bool = False,
     video_camera: str | None = None,
+    estimators: Iterable[str] = ESTIMATORS,
 ) -> CompareResult:
     """Run the comparison of ``base`` and write it into the new folder ``out``.
 
     ``out`` is checked before any run starts, every run's experiment is built (checked) before
     the pool starts, and the folder is assembled under a temporary name and renamed into place
     when complete: ``compare.json``, ``compare.md``, ``report.html``, ``figures/*.png``,
-    ``configs/<mode>_<run>.toml`` (each run's resolved config, which ``visionsync run``
-    accepts) and, with ``video``, ``video.mp4``.
+    ``configs/<column>_<run>.toml`` (each run's resolved config, which ``visionsync run``
+    accepts; ``:`` of a column written ``-``) and, with ``video``, ``video.mp4``. ``estimators``:
+    the camera modes' estimators, one column each.
 
     Raises:
         ConfigError, SceneError, TrajectoryError: a config the comparison cannot run (before any
@@ -439,7 +503,7 @@ def run_compare(
     target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir",
                                                                     owns=frozenset(COMPARE_FILES))
     target.check()
-    configs, skipped = _plan(base)
+    configs, skipped = _plan(base, estimators)
     if video:
         from visionsync.experiment.compare_video import check_video_camera
 
@@ -449,14 +513,14 @@ def run_compare(
     video_path: Path | None = None
     with atomic_dir(target) as tmp:
         runners: dict[Any, Runner] = {}
-        if shown in CAMERA_FEEDBACK:  # the loop camera's own frames, drawn while it runs
+        if shown is not None and column_mode(shown)[0] in CAMERA_FEEDBACK:  # the loop camera's frames
             runners[(shown, "sync")] = partial(_run_with_video, path=tmp / "video.mp4", camera=video_camera)
         outcomes = run_configs(configs, workers=workers, progress=progress, runners=runners)
         doc = compare_document(base, outcomes, skipped)
         table = text_table(doc, base)
         write_json(tmp / "compare.json", doc)
         for (mode, run), cfg in configs.items():
-            write_text(tmp / "configs" / f"{mode}_{run}.toml", dumps_config(cfg))
+            write_text(tmp / "configs" / f"{mode.replace(':', '-')}_{run}.toml", dumps_config(cfg))
         series = {k: figure_series(o) for k, o in outcomes.items()}
         pngs: dict[str, bytes] = {}
         stopped = frozenset(k for k, o in outcomes.items() if o.status != "ok")

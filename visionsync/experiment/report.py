@@ -108,6 +108,15 @@ def sync_gain(doc: Mapping[str, Any]) -> dict[str, float | str]:
     return out
 
 
+def _skipped(doc: Mapping[str, Any]) -> list[tuple[list[str], str]]:
+    """The skipped columns grouped by their reason (every camera column of a config without
+    cameras shares one), in column order."""
+    groups: dict[str, list[str]] = {}
+    for name, why in doc["skipped"].items():
+        groups.setdefault(why, []).append(name)
+    return [(names, why) for why, names in groups.items()]
+
+
 def _status_lines(doc: Mapping[str, Any]) -> list[str]:
     lines = []
     for mode, runs in doc["status"].items():
@@ -164,8 +173,8 @@ def text_table(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
         f"{m} {_gain_text(g)}" for m, g in sync_gain(doc).items()))
     for line in _status_lines(doc):
         lines.append(f"  {line}")
-    for mode, why in doc["skipped"].items():
-        lines.append(f"skipped {mode}: {why}")
+    for names, why in _skipped(doc):
+        lines.append(f"skipped {', '.join(names)}: {why}")
     return "\n".join(lines)
 
 
@@ -196,7 +205,8 @@ def markdown_report(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
     if status:
         out += ["", "## Runs that did not finish", ""] + [f"- {_md_escape(s)}" for s in status]
     if doc["skipped"]:
-        out += ["", "## Skipped modes", ""] + [f"- `{m}`: {_md_escape(w)}" for m, w in doc["skipped"].items()]
+        out += ["", "## Skipped modes", ""] + [
+            f"- {', '.join(f'`{m}`' for m in names)}: {_md_escape(w)}" for names, w in _skipped(doc)]
     out += ["", "## Notes", ""] + [f"- {n}" for n in _notes(doc)]
     return "\n".join(out) + "\n"
 
@@ -262,7 +272,8 @@ def html_report(doc: Mapping[str, Any], cfg: ExperimentConfig, figures: Mapping[
             f'<li class="bad">{e(s)}</li>' for s in status) + "</ul>")
     if doc["skipped"]:
         parts.append("<h2>Skipped modes</h2><ul>" + "".join(
-            f"<li><code>{e(m)}</code>: {e(w)}</li>" for m, w in doc["skipped"].items()) + "</ul>")
+            f"<li>{', '.join(f'<code>{e(m)}</code>' for m in names)}: {e(w)}</li>"
+            for names, w in _skipped(doc)) + "</ul>")
     if video is not None:
         parts.append(f"<h2>Video</h2><p>{e(video_note)}: detections (green), true points (red), "
                      "estimates and their covariance ellipses (blue).</p>")

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from visionsync.config import ExperimentConfig
 from visionsync.errors import SingularityError
 from visionsync.estimation.base import EstimatorLost
+from visionsync.experiment.consistency import nees_arrays
 from visionsync.experiment.recorder import Channel, Recorder, Stream
 from visionsync.experiment.setup import Experiment, build_experiment
 from visionsync.measurements import ArmState
@@ -527,6 +528,7 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
         errors_task.append(np.stack([c * err[:, 0] - s * err[:, 1], s * err[:, 0] + c * err[:, 1]], -1))
     if len(exp.arms) == 2:
         arrays["sync_error"] = errors_task[0] - errors_task[1]
+    arrays.update(nees_arrays(arrays, [a.config.name for a in exp.arms]))  # a joint filter's NEES
     if exp.object_path is not None:
         arrays["object_d"] = sample(exp.object_path, t)[0] if t.size else np.zeros((0, 2))
         if not exp.plant.coupled:

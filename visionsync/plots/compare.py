@@ -1,7 +1,8 @@
 """Figures of ``visionsync compare``, and the estimate overlay of its video.
 
 Every mode's run is overlaid on the same axes (one colour per mode; with synchronization solid,
-without dashed). Figures are built on :class:`matplotlib.figure.Figure` (no pyplot state), and
+without dashed; a camera mode's second estimator, ``MODE:ESTIMATOR``, lighter and
+thinner). Figures are built on :class:`matplotlib.figure.Figure` (no pyplot state), and
 none is shown.
 """
 
@@ -52,15 +53,19 @@ class _Axes:
 
     def __init__(self, ax: Axes, stopped: frozenset[tuple[str, str]], signed: bool = False) -> None:
         self.ax, self.stopped, self.signed = ax, stopped, signed
+        self.first_estimator: dict[str, str] = {}
         self.ok_max = 0.0
         self.any_stopped = False
 
     def line(self, key: tuple[str, str], t: NDArray[np.float64], y: NDArray[np.float64], label: str,
              style: str | None = None, lw: float = 1.0) -> None:
-        mode, run = key
+        column, run = key
+        mode, _, est = column.partition(":")
         colour = MODE_COLOURS.get(mode, "k")
         stopped = key in self.stopped
-        self.ax.plot(t, y, style or _STYLE[run], color=colour, lw=lw, zorder=_z(mode),
+        first = est in ("", self.first_estimator.setdefault(mode, est))
+        self.ax.plot(t, y, style or _STYLE[run], color=colour, lw=lw if first else 0.6 * lw,
+                     alpha=1.0 if first else 0.5, zorder=_z(mode),
                      label=f"{label} (stopped)" if stopped else label)
         finite = y[np.isfinite(y)]
         if stopped:

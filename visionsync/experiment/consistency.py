@@ -1,0 +1,268 @@
+"""Is a dynamics filter tuned? Its NEES and NIS against their chi-square bounds over N runs.
+
+For a filter whose model and noise densities are right, the normalized estimation error squared
+(NEES) of an n-dimensional state, ε = (x̂ − x)ᵀ P⁻¹ (x̂ − x), is χ²(n) at every instant, and the
+normalized innovation squared (NIS) of an m-dimensional measurement, ν = yᵀ S⁻¹ y, is χ²(m). Over
+N independent runs (seeds) the average ε̄(t) = (1/N) Σ ε_i(t) times N is χ²(N n): its two-sided
+95 % interval is [χ²_{0.025}(N n), χ²_{0.975}(N n)] / N. A filter is consistent where ε̄(t) stays
+inside that interval (about 95 % of the time); above it the filter is overconfident (its process
+noise too small), below it too cautious (Bar-Shalom, Li & Kirubarajan, *Estimation with
+Applications to Tracking and Navigation*, sec. 5.4).
+
+Here x = [q, q̇] of each arm (n = 4) against the simulator's true joint state, at the filter's
+logged ticks (the ``estimates`` stream, every 10 ms); ν per camera point (m = 2, by capture time)
+and per encoder reading (m = 2). The disturbance d has no recorded truth; its reference is what
+the nominal model needs to explain the true motion over each control tick,
+d = D̂(q) q̈ + Ĉ(q, q̇) q̇ + ĝ(q) − τ with q̈ the true rate's change over the tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from visionsync.config import ExperimentConfig
+from visionsync.errors import ConfigError
+
+__all__ = [
+    "NEES_DOF",
+    "chi2_interval",
+    "nees_arrays",
+    "disturbance_reference",
+    "consistency_runs",
+    "summarize",
+    "consistency_table",
+]
+
+#: Degrees of freedom of the NEES: [q1, q2, q1', q2'].
+NEES_DOF = 4
+
+
+def chi2_interval(runs: int, dof: int, probability: float = 0.95) -> tuple[float, float]:
+    """Two-sided ``probability`` interval of the average of ``runs`` independent χ²(``dof``)
+    values: [χ²_{(1-p)/2}(N dof), χ²_{(1+p)/2}(N dof)] / N."""
+    if runs < 1 or dof < 1:
+        raise ValueError(f"runs and dof must be >= 1, got {runs}, {dof}")
+    a = (1.0 - probability) / 2.0
+    lo, hi = chi2.ppf([a, 1.0 - a], runs * dof)
+    return float(lo) / runs, float(hi) / runs
+
+
+def _covariances(tri: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Full covariances, shape (N, n, n), from rows of their upper triangles."""
+    w = tri.shape[1]
+    n = int(round((math.sqrt(8 * w + 1) - 1) / 2))
+    iu = np.triu_indices(n)
+    P = np.zeros((tri.shape[0], n, n))
+    P[:, iu[0], iu[1]] = tri
+    P[:, iu[1], iu[0]] = tri
+    return P
+
+
+def nees_arrays(arrays: Mapping[str, NDArray[np.float64]], arms: Sequence[str]
+                ) -> dict[str, NDArray[np.float64]]:
+    """``estimates/nees`` (N,) and ``estimates/error`` (N, 4): each logged estimate's NEES over
+    [q, q̇] and its error x̂ − x against the true joint state (``P/q``, ``P/q_dot``, interpolated
+    at the row's time, exact where the row is a recorded tick). Empty without an ``estimates``
+    stream."""
+    if "estimates/t" not in arrays or arrays["estimates/t"].size == 0:
+        return {}
+    t, arm = arrays["estimates/t"], arrays["estimates/arm"].astype(int)
+    x, P = arrays["estimates/x"], _covariances(arrays["estimates/P"])
+    tc = arrays["t"]
+    err = np.full((t.size, NEES_DOF), np.nan)
+    for i, name in enumerate(arms):
+        rows = arm == i
+        truth = np.concatenate([arrays[f"{name}/q"], arrays[f"{name}/q_dot"]], axis=1)
+        for j in range(NEES_DOF):
+            err[rows, j] = x[rows, j] - np.interp(t[rows], tc, truth[:, j], right=np.nan)
+    sub = P[:, :NEES_DOF, :NEES_DOF]
+    ok = np.isfinite(err).all(axis=1) & np.isfinite(sub).all(axis=(1, 2))
+    nees = np.full(t.size, np.nan)
+    if ok.any():
+        nees[ok] = np.einsum("ti,ti->t", err[ok], np.linalg.solve(sub[ok], err[ok][..., None])[..., 0])
+    return {"estimates/nees": nees, "estimates/error": err}
+
+
+def disturbance_reference(arrays: Mapping[str, NDArray[np.float64]], arm: str, model: Any,
+                          control_dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The disturbance the nominal ``model`` needs over each recorded control tick (times (N-1,),
+    values (N-1, 2) [N m]); the recording must be at the control rate."""
+    from visionsync.dynamics.transition import acceleration
+
+    t = arrays["t"]
+    if t.size < 2 or not np.allclose(np.diff(t), control_dt, rtol=1e-6, atol=1e-12):
+        raise ConfigError("the disturbance's reference needs timing.record_dt = timing.control_dt")
+    q, v, tau = arrays[f"{arm}/q"], arrays[f"{arm}/q_dot"], arrays[f"{arm}/tau"]
+    qdd = np.diff(v, axis=0) / control_dt
+    th1, th2, th3 = model.theta[:3]
+    out = np.empty((t.size - 1, 2))
+    for k in range(t.size - 1):
+        q1, q2, v1, v2 = q[k, 0], q[k, 1], v[k, 0], v[k, 1]
+        # τ + d = D q̈ + n  <=>  d = D (q̈ - a(q, q̇, τ)) with a the model's acceleration under τ
+        a1, a2 = acceleration(model, q1, q2, v1, v2, tau[k, 0], tau[k, 1])
+        c2 = math.cos(q2)
+        e1, e2 = qdd[k, 0] - a1, qdd[k, 1] - a2
+        d11, d12 = th1 + 2.0 * th3 * c2, th2 + th3 * c2
+        out[k] = (d11 * e1 + d12 * e2, d12 * e1 + th2 * e2)
+    return t[:-1], out
+
+
+# ------------------------------------------------------------------ the runs
+def _one(cfg: ExperimentConfig) -> dict[str, Any]:
+    """One seed's run, reduced to what the statistics need (small arrays: it crosses processes)."""
+    from visionsync.experiment.camera_loop import nominal_arm_model
+    from visionsync.experiment.runner import run_experiment
+    from visionsync.sim.plant import Plant
+
+    res = run_experiment(cfg)
+    a = res.arrays
+    names = [arm.name for arm in cfg.arms]
+    out: dict[str, Any] = {"seed": cfg.seed, "status": res.status, "message": res.message}
+    if "estimates/t" not in a:
+        raise ConfigError(f"{cfg.name}: the run logged no estimates (estimator.kind must be 'dynamics')")
+    out["est"] = {k: a[k] for k in ("estimates/t", "estimates/arm", "estimates/nees", "estimates/error")}
+    out["nis"] = {k: a[k] for k in a if k.startswith("nis/")}
+    plant = Plant(cfg.scene, tuple(names), timestep=cfg.timing.physics_dt)
+    out["d"] = {}
+    for P in names:
+        model = nominal_arm_model(cfg, plant, P)
+        td, d_ref = disturbance_reference(a, P, model, cfg.timing.control_dt)
+        d_est = a[f"{P}/d_est"][:-1]
+        out["d"][P] = (td, d_est - d_ref)
+    return out
+
+
+def consistency_runs(cfg: ExperimentConfig, seeds: Sequence[int], workers: int = 2) -> list[dict[str, Any]]:
+    """Run ``cfg`` once per seed (recorded at the control rate) on ``workers`` processes.
+
+    Raises:
+        ConfigError: fewer than 2 seeds, or a config whose estimator is not ``dynamics``.
+    """
+    if len(seeds) < 2:
+        raise ConfigError(
+            f"consistency needs at least 2 seeds (the chi-square bounds of an average over N runs), "
+            f"got {len(seeds)}"
+        )
+    if cfg.estimator.kind != "dynamics":
+        raise ConfigError(
+            f"consistency measures the dynamics filter: estimator.kind must be 'dynamics', got "
+            f"{cfg.estimator.kind!r}"
+        )
+    timing = dc.replace(cfg.timing, record_dt=cfg.timing.control_dt)
+    configs = [dc.replace(cfg, seed=int(s), timing=timing, name=f"{cfg.name}_seed{s}") for s in seeds]
+    if workers <= 1:
+        return [_one(c) for c in configs]
+    from visionsync.signals import worker_pool
+
+    with worker_pool(min(workers, len(configs))) as pool:
+        return list(pool.map(_one, configs))
+
+
+# ------------------------------------------------------------------ the statistics
+def _averaged(times: list[NDArray[np.float64]], values: list[NDArray[np.float64]]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[Any]]:
+    """The average over the runs at every time some run has a value (times rounded to 1 µs),
+    and how many runs contributed."""
+    keys = [np.round(t * 1e6).astype(np.int64) for t in times]
+    allk = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+    s, c = np.zeros(allk.size), np.zeros(allk.size, dtype=int)
+    for k, v in zip(keys, values):
+        ok = np.isfinite(v)
+        idx = np.searchsorted(allk, k[ok])
+        np.add.at(s, idx, v[ok])
+        np.add.at(c, idx, 1)
+    return np.asarray(allk * 1e-6, dtype=float), s / np.maximum(c, 1), c
+
+
+def _stat(times: list[NDArray[np.float64]], values: list[NDArray[np.float64]], dof: int, skip: float,
+          runs: int) -> dict[str, Any]:
+    t, avg, count = _averaged(times, values)
+    keep = (t >= skip) & (count == runs)
+    lo, hi = chi2_interval(runs, dof)
+    inside = (avg[keep] >= lo) & (avg[keep] <= hi)
+    n = int(keep.sum())
+    samples = sum(int(np.isfinite(v[tt >= skip]).sum()) for tt, v in zip(times, values))
+    mean = float(np.mean(avg[keep])) if n else math.nan
+    tlo, thi = chi2_interval(max(samples, 1), dof)
+    return {
+        "dof": dof, "runs": runs, "instants": n, "mean": mean,
+        "bounds": [lo, hi], "fraction_inside": float(inside.mean()) if n else math.nan,
+        "fraction_above": float((avg[keep] > hi).mean()) if n else math.nan,
+        "fraction_below": float((avg[keep] < lo).mean()) if n else math.nan,
+        "time_average_bounds": [tlo, thi],
+        "series": {"t": t[keep].tolist(), "average": avg[keep].tolist()},
+    }
+
+
+def summarize(runs: list[dict[str, Any]], arms: Sequence[str], skip: float = 0.5) -> dict[str, Any]:
+    """NEES per arm, NIS per arm and sensor (camera points, encoders), the RMS errors of q, q̇, d
+    over the runs after ``skip`` [s]; each statistic with its bounds and its fraction inside."""
+    n = len(runs)
+    out: dict[str, Any] = {"runs": n, "skip_s": skip, "status": [r["status"] for r in runs],
+                           "arms": {}}
+    for i, P in enumerate(arms):
+        e_t, e_v, errs = [], [], []
+        for r in runs:
+            est = r["est"]
+            rows = est["estimates/arm"].astype(int) == i
+            e_t.append(est["estimates/t"][rows])
+            e_v.append(est["estimates/nees"][rows])
+            errs.append(est["estimates/error"][rows][est["estimates/t"][rows] >= skip])
+        err = np.concatenate(errs) if errs else np.zeros((0, NEES_DOF))
+        d_err = np.concatenate([r["d"][P][1][r["d"][P][0] >= skip] for r in runs])
+        arm: dict[str, Any] = {
+            "nees": _stat(e_t, e_v, NEES_DOF, skip, n),
+            "rms_q_rad": np.sqrt(np.nanmean(err[:, :2] ** 2, axis=0)).tolist(),
+            "rms_q_dot_rad_per_s": np.sqrt(np.nanmean(err[:, 2:4] ** 2, axis=0)).tolist(),
+            "rms_d_Nm": np.sqrt(np.nanmean(d_err**2, axis=0)).tolist(),
+            "nis": {},
+        }
+        for sensor, label in ((0, "camera"), (1, "encoder")):
+            n_t, n_v = [], []
+            for r in runs:
+                nis = r["nis"]
+                if "nis/arm" not in nis:
+                    continue
+                rows = (nis["nis/arm"].astype(int) == i) & (nis["nis/sensor"].astype(int) == sensor)
+                # one value per capture time: the points of a frame are folded one after the other,
+                # each χ²(2) on its own; key them apart by their point
+                tt = nis["nis/t"][rows] + 1e-5 * (nis["nis/point"][rows] + 2)
+                n_t.append(tt)
+                n_v.append(nis["nis/value"][rows])
+            if n_t and any(v.size for v in n_v):
+                arm["nis"][label] = _stat(n_t, n_v, 2, skip, n)
+        out["arms"][P] = arm
+    return out
+
+
+def consistency_table(summary: Mapping[str, Any]) -> str:
+    """The summary as the terminal shows it."""
+    lines = [f"{summary['runs']} runs, statistics after t = {summary['skip_s']:g} s; "
+             "bounds: two-sided 95 % chi-square of the average over the runs"]
+    head = (f"{'arm':<6} {'statistic':<14} {'dof':>3} {'mean':>8} {'bounds':>17} {'inside':>7} {'above':>6} "
+            f"{'below':>6}")
+    lines += [head, "-" * len(head)]
+    for P, arm in summary["arms"].items():
+        stats = [("NEES [q, q_dot]", arm["nees"])] + [(f"NIS {k}", v) for k, v in arm["nis"].items()]
+        for label, s in stats:
+            lo, hi = s["bounds"]
+            lines.append(f"{P:<6} {label:<14} {s['dof']:>3} {s['mean']:>8.3f} {f'[{lo:.3f}, {hi:.3f}]':>17} "
+                         f"{100 * s['fraction_inside']:>6.1f}% {100 * s['fraction_above']:>5.1f}% "
+                         f"{100 * s['fraction_below']:>5.1f}%")
+    lines.append("")
+    lines.append(f"{'arm':<6} {'RMS q [mrad]':>22} {'RMS q_dot [mrad/s]':>22} {'RMS d [N m]':>18}")
+    for P, arm in summary["arms"].items():
+        q, qd, d = arm["rms_q_rad"], arm["rms_q_dot_rad_per_s"], arm["rms_d_Nm"]
+        lines.append(f"{P:<6} {1e3 * q[0]:>10.4f} {1e3 * q[1]:>10.4f} {1e3 * qd[0]:>10.3f} "
+                     f"{1e3 * qd[1]:>10.3f} {d[0]:>8.4f} {d[1]:>8.4f}")
+    bad = [f"seed run {i}: {s}" for i, s in enumerate(summary["status"]) if s != "ok"]
+    if bad:
+        lines.append("not ok: " + "; ".join(bad))
+    return "\n".join(lines)
