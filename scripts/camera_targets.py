@@ -1,11 +1,12 @@
-"""The camera loop's targets (issue 8), measured: every case run, its metrics written as JSON.
+"""The camera loop's targets, measured: every case run, its metrics written as JSON.
 
     .venv/bin/python scripts/camera_targets.py --out results/camera_targets.json [--workers 2]
 
 Each case is the ``pot_carry_vision`` preset (the case study's vertical plane, thesis gains,
 the ``side`` camera 640x480 at 60 Hz one frame late, the right base hand-measured 5 mm off)
-with the changes listed in :data:`CASES`, run with and without synchronization. The numbers in
-docs/camera_loop.md come from this script's output.
+with the changes listed in :func:`cases`, run with and without synchronization. The numbers in
+docs/camera_loop.md come from this script's output. The ``dyn_`` cases are the dynamics-model
+filter's (``estimator.kind = "dynamics"``), on rendered frames like every case here.
 """
 
 from __future__ import annotations
@@ -87,11 +88,36 @@ def _with(
     return cfg
 
 
+DYN = {"kind": "dynamics"}
+
+
+def dynamics_cases(b: ExperimentConfig) -> dict[str, ExperimentConfig]:
+    """The dynamics filter's targets: camera only (``vision_only``) on both pot scenes, a model 10 %
+    heavy, 33 ms of latency, the 240 Hz / 4 ms camera; ``fused`` with the right base 5 mm off."""
+    lumped = dict(scene=LUMPED)
+    fast_cam = {"rate": 240.0, "latency": 0.004}
+    return {
+        "dyn_vision_only_60hz": _with(b, mode="vision_only", est=DYN, base_error=False, **lumped),
+        "dyn_vision_only_60hz_model_error_0.1": _with(
+            b, mode="vision_only", est={**DYN, "model_error": 0.1}, base_error=False, **lumped
+        ),
+        "dyn_vision_only_60hz_33ms": _with(
+            b, mode="vision_only", est=DYN, cam={"latency": 0.033}, base_error=False, **lumped
+        ),
+        "dyn_vision_only_coupled": _with(b, mode="vision_only", est=DYN, base_error=False),
+        "dyn_fused_coupled": _with(b, mode="fused", est=DYN),
+        "dyn_vision_only_240hz": _with(
+            b, mode="vision_only", est=DYN, cam=fast_cam, base_error=False, **lumped
+        ),
+        "dyn_vision_240hz": _with(b, mode="vision", est=DYN, cam=fast_cam, base_error=False, **lumped),
+    }
+
+
 def cases() -> dict[str, ExperimentConfig]:
     """Every case of the targets, by name."""
     b = load_preset("pot_carry_vision")
     lumped = dict(scene=LUMPED)
-    return {
+    return dynamics_cases(b) | {
         "encoder": _with(b, mode="encoder", **lumped),
         "encoder_coupled": _with(b, mode="encoder"),
         "vision_60hz_thesis": _with(b, mode="vision", **lumped),
@@ -200,6 +226,9 @@ def _run(item: tuple[str, str, ExperimentConfig]) -> tuple[str, str, dict[str, A
             )
         )
     }
+    for P in ("left", "right"):  # the dynamics filter's bias estimate at the end (fused)
+        if f"{P}/b_est" in r.arrays and len(r.arrays[f"{P}/b_est"]):
+            keep[f"bias_est_{P}_m"] = [float(v) for v in r.arrays[f"{P}/b_est"][-1]]
     return name, sync, {"status": r.status, "message": r.message, "wall_s": time.perf_counter() - t0, **keep}
 
 

@@ -14,9 +14,9 @@ from visionsync.sweep.spec import expand
 from visionsync.sweep.studies import STUDIES, get_study
 from visionsync.sweep.studies.analysis import Curve
 from visionsync.sweep.studies.base import StudyReport
-from visionsync.sweep.studies.camera_latency import LATENCIES_MS, VARIANTS, limit, variant_of
+from visionsync.sweep.studies.camera_latency import VARIANTS, latencies_ms, limit, variant_of
 
-NAMES = ["camera_latency", "camera_rate"]
+NAMES = ["camera_latency", "camera_rate", "model_error"]
 
 
 def test_camera_study_specs_validate_and_expand() -> None:
@@ -24,10 +24,26 @@ def test_camera_study_specs_validate_and_expand() -> None:
         s = get_study(name)
         assert s.name in STUDIES and s.title and s.summary
         assert 0 < len(expand(s.spec(True))) <= 16
-    assert len(expand(STUDIES["camera_latency"].spec(False))) == len(VARIANTS) * len(LATENCIES_MS) * 3
-    assert len(expand(STUDIES["camera_rate"].spec(False))) == (10 * 2 + 3) * 2
+    n_latency = sum(len(latencies_ms(v)) for v in VARIANTS) * 3
+    assert len(expand(STUDIES["camera_latency"].spec(False))) == n_latency
+    assert len(expand(STUDIES["camera_rate"].spec(False))) == (10 * 2 + 3 + 5 * 2) * 2
+    assert len(expand(STUDIES["model_error"].spec(False))) == 7 * 2 * 2
     for c in expand(STUDIES["camera_latency"].spec(False)):
         assert variant_of(c.params) in VARIANTS
+        dynamics = c.config.estimator.kind == "dynamics"
+        assert c.config.cameras[0].sensing == ("rendered" if dynamics else "fast")
+    for c in expand(STUDIES["model_error"].spec(False)):  # the dynamics filter on rendered frames
+        assert c.config.estimator.kind == "dynamics" and c.config.cameras[0].sensing == "rendered"
+        assert c.config.estimator.torque_sigma0 == (1.0 if c.config.estimator.gravity else 30.0)
+
+
+def test_set_fixes_a_key_the_cases_set_in_every_case() -> None:
+    """``sweep --study camera_latency --set cameras.0.sensing=rendered`` runs every line rendered."""
+    from visionsync.sweep.spec import with_settings
+
+    spec = with_settings(STUDIES["camera_latency"].spec(True), {"cameras.0.sensing": "rendered"})
+    assert {c.config.cameras[0].sensing for c in expand(spec)} == {"rendered"}
+    assert len(expand(spec)) == len(expand(STUDIES["camera_latency"].spec(True)))
 
 
 def test_latency_limit_reads_exceeding_and_stopping() -> None:

@@ -198,9 +198,11 @@ class EstimatorConfig:
       ``torque_sigma0`` [N m]); the nominal model is the scene's arm table with every inertial
       parameter off by ``model_error`` (0.1: 10 % heavy) and the plane's gravity when
       ``gravity``. The camera points (end effector; elbow too for ``vision_only``) and the
-      encoders' angles are folded in at their capture times, late frames by re-filtering the
-      ticks of the last ``window`` s with their stored torques (``sigma``, ``gate``, ``max_coast``,
-      ``fallback`` as for ``kalman``).
+      encoders' angles (at most one every ``encoder_period`` s) are folded in at their capture
+      times, late frames by re-filtering the ticks of the last ``window`` s with their stored
+      torques (``sigma``, ``max_coast``, ``fallback`` as for ``kalman``; every frame is folded
+      in: ``gate`` is the point filters', since a model error shows as innovations a gate would
+      refuse until the arm is lost).
 
     ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
 
@@ -230,7 +232,9 @@ class EstimatorConfig:
     compensate_latency: bool = True
     q_torque: float = field(default=1.0, metadata=_meta("dynamics: disturbance random walk [N² m²/s]",
                                                         positive=True))
-    torque_sigma0: float = field(default=5.0, metadata=_meta("dynamics: prior 1-σ of d [N m]", positive=True))
+    torque_sigma0: float = field(default=1.0, metadata=_meta("dynamics: prior 1-σ of d [N m]", positive=True))
+    encoder_period: float = field(default=0.005, metadata=_meta("dynamics: least time between encoder "
+                                                                "readings folded in [s]", nonneg=True))
     model_error: float = field(default=0.0, metadata=_meta("dynamics: relative error of every inertial "
                                                            "parameter (0.1: 10 % heavy)"))
     gravity: bool = True
@@ -591,6 +595,8 @@ def _validate_dynamics(cfg: ExperimentConfig) -> None:
         value = getattr(est, key)
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"estimator.{key} must be a positive number, got {value!r}")
+    if not (math.isfinite(est.encoder_period) and est.encoder_period >= 0):
+        raise ConfigError(f"estimator.encoder_period must be a number >= 0 [s], got {est.encoder_period!r}")
     if est.velocity != "filter":
         raise ConfigError(
             f"estimator.velocity {est.velocity!r} needs estimator.kind 'kalman' (the dynamics filter "

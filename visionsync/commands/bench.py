@@ -39,9 +39,15 @@ def run(args: argparse.Namespace) -> int:
             "fast": bench_sweep(max(4, args.sweep_cases // 2), repeats=1, kind="fast"),
         }
     if args.vision:
-        from visionsync.experiment.vision_bench import bench_vision_loop
+        from visionsync.experiment.vision_bench import (
+            bench_estimators,
+            bench_vision_loop,
+            dynamics_loop_config,
+        )
 
         report["vision_loop"] = bench_vision_loop()
+        report["dynamics_loop"] = bench_vision_loop(cfg=dynamics_loop_config(2.0))
+        report["estimators"] = bench_estimators()
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -61,14 +67,25 @@ def run(args: argparse.Namespace) -> int:
             f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
             f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)"
         )
-    if "vision_loop" in report:
-        v = report["vision_loop"]
-        print(f"vision loop (pot carry, side camera 60 Hz, {v['duration_s']:g} s, {v['frames']} frames):")
-        print(f"  vision run                       {v['vision_run_s']:7.2f} s")
+    for key, what in (("vision_loop", "vision, encoder-carried, point filter"),
+                      ("dynamics_loop", "vision_only, dynamics filter")):
+        if key not in report:
+            continue
+        v = report[key]
+        print(f"camera loop ({what}; pot carry, side camera 60 Hz, {v['duration_s']:g} s, "
+              f"{v['frames']} frames):")
+        print(f"  camera-loop run                  {v['vision_run_s']:7.2f} s")
         print(f"  frames x (render + detect)       {v['frames_render_detect_s']:7.2f} s   "
               f"({v['per_frame_ms']:.1f} ms per frame)")
         print(f"  encoder run of the same task     {v['encoder_run_s']:7.2f} s")
+        print(f"  its estimators' calls, replayed  {v['estimator_s']:7.2f} s")
         print(f"  ratio                            {v['ratio']:7.2f}   (target <= 1.15)")
+    if "estimators" in report:
+        print("estimator cost per arm per control tick (1 kHz), its calls of a run replayed, late frames' "
+              "re-filtering included (process time):")
+        for name, e in report["estimators"].items():
+            print(f"  {name:<40s} {e['us_per_arm_tick']:7.1f} us   ({e['ticks']} ticks, {e['status']})")
+        print("  (target for the dynamics filter: <= 50 us)")
     if "sweep" in report:
         label = {"encoder": "encoder", "fast": "fast-sensing camera"}
         for kind, s in report["sweep"].items():

@@ -109,7 +109,11 @@ class DynamicsKalman(_ReplayFilter):
         window: history kept for late measurements [s].
         max_coast: camera coast time after which the arm is lost [s] (the model keeps predicting;
             the next frame is folded in without the gate).
-        gate: chi-square probability of the camera gate (None: none).
+        gate: chi-square probability of the camera gate (None, the default: none). A filter that
+            predicts with a model sees a model error as innovations beyond the gate: refusing those
+            frames lets the prediction drift until the arm is lost (measured: a model 50 % heavy
+            or light holds the pot carry without the gate and loses both arms within 0.35 s with
+            it at 0.9999).
 
     Attributes:
         nis_log: where each measurement's normalized innovation squared is appended (a flat list
@@ -128,8 +132,8 @@ class DynamicsKalman(_ReplayFilter):
         q_torque: float = 1.0,
         q0: tuple[float, float] = _ZERO2,
         q0_sigma: float = 0.05,
-        v0_sigma: float = 0.1,
-        d0_sigma: float = 5.0,
+        v0_sigma: float = 0.01,
+        d0_sigma: float = 1.0,
         bias: bool = False,
         bias_sigma0: float = 0.02,
         q_bias: float = 1e-10,
@@ -138,7 +142,7 @@ class DynamicsKalman(_ReplayFilter):
         encoder_period: float = 0.005,
         window: float = 0.5,
         max_coast: float = 0.25,
-        gate: float | None = 0.9999,
+        gate: float | None = None,
     ) -> None:
         super().__init__(window, max_coast, gate, 2)
         if not isinstance(model, NominalModel):

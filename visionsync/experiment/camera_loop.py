@@ -108,12 +108,13 @@ def carrying(params: ArmParams, mass: float) -> ArmParams:
 def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],
                     sigma_enc: float) -> DynamicsKalman:
     """The joint-state filter of ``[estimator]`` for one arm starting at rest at ``q0`` [rad]
-    (``sigma_enc``: the encoder angle's 1-σ [rad])."""
+    (``sigma_enc``: the encoder angle's 1-σ [rad]). It folds every frame: ``estimator.gate`` is
+    the point filters' (:class:`~visionsync.estimation.dynamics.DynamicsKalman`, ``gate``)."""
     e = cfg.estimator
     return DynamicsKalman(
         model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.feedback.kind == "fused",
         q_bias=e.q_bias, sigma=e.sigma or None, sigma_enc=sigma_enc, window=e.window,
-        max_coast=e.max_coast, gate=None if e.gate >= 1.0 else e.gate,
+        max_coast=e.max_coast, encoder_period=e.encoder_period,
     )
 
 
@@ -185,12 +186,20 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
 
     cfg, plant = exp.config, exp.plant
     mode = cfg.feedback.kind
+    models = ({a.config.name: nominal_arm_model(cfg, plant, a.config.name) for a in exp.arms}
+              if cfg.estimator.kind == "dynamics" else {})  # checked before any camera renders
     cameras = _cameras(exp)
     exp.resources.extend(cameras)
     try:
         names = [a.config.name for a in exp.arms]
         points = ("base", "elbow", "ee") if mode != "fused" else ("ee",)
         needed = [f"{n}/{p}" for n in names for p in points]
+        if cfg.occluder is not None:  # an occluder that is in place at t = 0 is in the start-up frame
+            from visionsync.sim.occluder import Occluder
+
+            occluder = Occluder(plant, cfg.occluder)
+            occluder.update(plant.data.time)
+            exp.actors.append(occluder.update)
         # One start-up frame per camera serves the visibility check, the bases and the estimators.
         startup = startup_observations(cameras, exp.view)
         check_initial_visibility(cameras, exp.view, needed, observations=startup)
@@ -209,9 +218,8 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             reach = a.kinematics.l1 + a.kinematics.l2
             factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
             joint = None
-            if cfg.estimator.kind == "dynamics":
-                model = nominal_arm_model(cfg, plant, a.config.name)
-                joint = dynamics_filter(cfg, model, (float(a.q0[0]), float(a.q0[1])),
+            if models:
+                joint = dynamics_filter(cfg, models[a.config.name], (float(a.q0[0]), float(a.q0[1])),
                                         sigma_enc=res / math.sqrt(12.0))
             a.estimator = CameraArmEstimator(
                 a.config.name, bases[a.config.name], factory, mode,
@@ -226,10 +234,6 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             for k, _ in enumerate(subframe_offsets(cam_cfg)):
                 ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
                 exp.sensors.append(SensorSetup(f"{key}#{k}", _Exposure(cam, k), ideal, ()))
-        if cfg.occluder is not None:
-            from visionsync.sim.occluder import Occluder
-
-            exp.actors.append(Occluder(plant, cfg.occluder).update)
     except BaseException:
         exp.close()
         raise

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from visionsync.config import ExperimentConfig
 from visionsync.errors import SingularityError
 from visionsync.estimation.base import EstimatorLost
-from visionsync.experiment.consistency import nees_arrays
+from visionsync.experiment.estimates import nees_arrays
 from visionsync.experiment.recorder import Channel, Recorder, Stream
 from visionsync.experiment.setup import Experiment, build_experiment
 from visionsync.measurements import ArmState

@@ -2,13 +2,21 @@
 
 The vision run's wall time against what it cannot avoid: its frames, each rendered and measured
 (the camera sensor's own ``sample`` on a fixed state, outside any loop), plus the same run with
-encoders. Measured side by side in one process; the fastest of ``repeats``.
+encoders, plus its estimators' own work. Measured side by side in one process; the fastest of
+``repeats``.
+
+An estimator's cost is measured on the calls it received in a real run, replayed: the run logs
+every call to each arm's estimator (``update`` with what was delivered, ``predict``, ``state``,
+``command`` with the torque), then a fresh estimator of the same experiment (built again: the same
+start-up frames) receives the same calls outside the loop, timed (:func:`estimator_cost`). So the
+per-tick cost includes every replay of a late frame, and nothing of the loop around it.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
 import time
+from collections.abc import Callable
 from typing import Any
 
 from visionsync.config import ExperimentConfig
@@ -17,7 +25,8 @@ from visionsync.experiment.setup import build_experiment
 from visionsync.presets import load_preset
 from visionsync.sensors.camera import CameraSensor
 
-__all__ = ["bench_vision_loop", "vision_bench_config"]
+__all__ = ["bench_vision_loop", "vision_bench_config", "dynamics_loop_config", "estimator_cost",
+           "estimator_bench_configs", "bench_estimators"]
 
 
 def vision_bench_config(duration: float) -> ExperimentConfig:
@@ -28,9 +37,113 @@ def vision_bench_config(duration: float) -> ExperimentConfig:
                       estimator=dc.replace(cfg.estimator, velocity="encoder"))
 
 
-def bench_vision_loop(duration: float = 2.0, repeats: int = 2) -> dict[str, Any]:
-    """Wall time of a vision run against frames x (render + detect) + the encoder run [s]."""
+def dynamics_loop_config(duration: float) -> ExperimentConfig:
+    """The pot carry closed through the 60 Hz ``side`` camera alone (``vision_only``), the dynamics
+    filter, rendered frames, the lumped scene, thesis gains."""
+    cfg = load_preset("pot_carry_vision")
+    return dc.replace(
+        cfg, scene="pot_carry_vertical", duration=duration,
+        feedback=dc.replace(cfg.feedback, kind="vision_only"),
+        estimator=dc.replace(cfg.estimator, kind="dynamics", fallback="hold"),
+        arms=tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms),
+    )
+
+
+class _CallLog:
+    """An arm's estimator whose every call is logged (and passed on): the runner sees the
+    estimator itself (its flags and channels through ``__getattr__``)."""
+
+    def __init__(self, est: Any) -> None:
+        self._est = est
+        self.calls: list[tuple[int, Any, Any]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._est, name)
+
+    def predict(self, t: float) -> None:
+        self.calls.append((0, t, None))
+        self._est.predict(t)
+
+    def update(self, m: Any) -> None:
+        self.calls.append((1, m, None))
+        self._est.update(m)
+
+    def state(self, t: float) -> Any:
+        self.calls.append((2, t, None))
+        return self._est.state(t)
+
+    def command(self, t: float, tau: tuple[float, float]) -> None:
+        self.calls.append((3, t, tau))
+        self._est.command(t, tau)
+
+
+def _replay(est: Any, calls: list[tuple[int, Any, Any]]) -> float:
+    """The seconds ``est`` takes for ``calls`` (process time: the other processes of a loaded
+    machine are not counted)."""
+    noop: Callable[..., None] = lambda *a: None  # noqa: E731 - an estimator without an input
+    fns: list[Callable[..., Any]] = [est.predict, est.update, est.state, getattr(est, "command", noop)]
+    t0 = time.process_time()
+    for kind, a, b in calls:
+        if kind == 3:
+            fns[3](a, b)
+        else:
+            fns[kind](a)
+    return time.process_time() - t0
+
+
+def estimator_cost(cfg: ExperimentConfig, repeats: int = 3) -> dict[str, Any]:
+    """Per arm per control tick, what ``cfg``'s estimators cost [µs]: their calls of one run,
+    replayed into fresh estimators (the fastest of ``repeats``)."""
+    exp = build_experiment(cfg)
+    try:
+        logs = [_CallLog(a.estimator) for a in exp.arms]
+        for a, log in zip(exp.arms, logs):
+            a.estimator = log
+        r = simulate(exp)
+    finally:
+        exp.close()
+    ticks = r.info["ticks"] + 1
+    best = float("inf")
+    for _ in range(repeats):
+        fresh = build_experiment(cfg)
+        try:
+            best = min(best, sum(_replay(a.estimator, log.calls) for a, log in zip(fresh.arms, logs)))
+        finally:
+            fresh.close()
+    return {"feedback": cfg.feedback.kind, "estimator": cfg.estimator.kind, "status": r.status,
+            "ticks": ticks, "arms": len(exp.arms), "calls": sum(len(x.calls) for x in logs),
+            "us_per_arm_tick": 1e6 * best / (ticks * len(exp.arms))}
+
+
+def estimator_bench_configs(duration: float) -> dict[str, ExperimentConfig]:
+    """The estimators ``bench --vision`` times, on the lumped pot carry through the 60 Hz camera
+    (one frame late) in the fast sensing mode (the measurements' values do not change the cost):
+    the point filter as it closes the loop (``vision``, encoder-carried), the dynamics filter
+    camera-only (``vision_only``) and with the encoders (``fused``, the right base 5 mm off)."""
     cfg = vision_bench_config(duration)
+    cams = tuple(dc.replace(c, sensing="fast") for c in cfg.cameras)
+    point = dc.replace(cfg, cameras=cams)
+    dyn = dc.replace(point, estimator=dc.replace(point.estimator, kind="dynamics", velocity="filter"))
+    zero = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)
+    return {
+        "point filter (vision, encoder-carried)": point,
+        "dynamics filter (vision_only)": dc.replace(
+            dyn, feedback=dc.replace(cfg.feedback, kind="vision_only"),
+            estimator=dc.replace(dyn.estimator, fallback="hold"), arms=zero),
+        "dynamics filter (fused)": dc.replace(dyn, feedback=dc.replace(cfg.feedback, kind="fused")),
+    }
+
+
+def bench_estimators(duration: float = 2.0, repeats: int = 3) -> dict[str, Any]:
+    """:func:`estimator_cost` of each of :func:`estimator_bench_configs`."""
+    return {name: estimator_cost(c, repeats) for name, c in estimator_bench_configs(duration).items()}
+
+
+def bench_vision_loop(duration: float = 2.0, repeats: int = 2,
+                      cfg: ExperimentConfig | None = None) -> dict[str, Any]:
+    """Wall time of a camera-loop run against frames x (render + detect) + the encoder run + its
+    estimators' replayed calls [s] (``cfg`` None: :func:`vision_bench_config`)."""
+    cfg = vision_bench_config(duration) if cfg is None else dc.replace(cfg, duration=duration)
     enc = dc.replace(cfg, feedback=dc.replace(cfg.feedback, kind="encoder"),
                      estimator=dc.replace(cfg.estimator, kind="passthrough"))
     loop, frames_s, encoder = [], [], []
@@ -61,13 +174,18 @@ def bench_vision_loop(duration: float = 2.0, repeats: int = 2) -> dict[str, Any]
             cam.close()
         finally:
             exp2.close()
-    floor = min(frames_s) + min(encoder)
+    est = estimator_cost(cfg, repeats=repeats)
+    est_s = est["us_per_arm_tick"] * 1e-6 * est["ticks"] * est["arms"]
+    floor = min(frames_s) + min(encoder) + est_s
     return {
         "duration_s": duration,
+        "feedback": cfg.feedback.kind,
+        "estimator": cfg.estimator.kind,
         "frames": n_frames,
         "vision_run_s": min(loop),
         "frames_render_detect_s": min(frames_s),
         "per_frame_ms": 1e3 * min(frames_s) / max(n_frames, 1),
         "encoder_run_s": min(encoder),
+        "estimator_s": est_s,
         "ratio": min(loop) / floor,
     }

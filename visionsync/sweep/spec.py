@@ -524,12 +524,16 @@ def spec_document(spec: SweepSpec) -> dict[str, Any]:
 
 def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "--set") -> SweepSpec:
     """``spec`` with more keys fixed in every case (added to ``[set]``, replacing a value it
-    fixes), validated as a spec is: a key it varies, or an unknown key, is a ConfigError."""
+    fixes or a ``[[cases]]`` table sets), validated as a spec is: a key its grid or sample varies,
+    or an unknown key, is a ConfigError."""
     if not settings:
         return spec
     doc = spec_document(spec)
     doc["base"] = spec.base
     doc["set"] = {**doc["set"], **settings}
+    doc["cases"] = [{k: v for k, v in c.items() if k not in settings} for c in doc["cases"]]
+    if doc["cases"] and not any(doc["cases"]):
+        doc["cases"] = []
     for part in ("cases", "grid"):  # an empty part is absent in a spec's TOML form
         if not doc[part]:
             del doc[part]

@@ -5,8 +5,8 @@ a first look), ``report(result, folder)`` draws the study's figures into ``folde
 findings from the rows and writes the paragraph that ``docs/studies.md`` carries. Adding a study is
 adding a module here that defines one and listing it in :data:`STUDIES`. The camera studies:
 latency (``camera_latency``), rate and resolution (``camera_rate``), pixel noise and lens
-distortion (``vision_noise``), occlusion (``occlusion``) and the boundary layer's trade-off
-(``boundary_layer``).
+distortion (``vision_noise``), occlusion (``occlusion``), the boundary layer's trade-off
+(``boundary_layer``) and the dynamics filter's model error (``model_error``).
 
 ``visionsync sweep --study NAME --out DIR`` runs one and writes ``study.md`` and ``findings.json``
 beside the table; ``--docs docs/studies.md`` also replaces the study's section there (and copies
@@ -28,6 +28,7 @@ from visionsync.sweep.studies.base import Study, StudyReport
 from visionsync.sweep.studies.boundary_layer import STUDY as BOUNDARY_LAYER
 from visionsync.sweep.studies.camera_latency import STUDY as CAMERA_LATENCY
 from visionsync.sweep.studies.camera_rate import STUDY as CAMERA_RATE
+from visionsync.sweep.studies.model_error import STUDY as MODEL_ERROR
 from visionsync.sweep.studies.network_delay import STUDY as NETWORK_DELAY
 from visionsync.sweep.studies.occlusion import STUDY as OCCLUSION
 from visionsync.sweep.studies.packet_loss import STUDY as PACKET_LOSS
@@ -52,7 +53,7 @@ DOC_FIGURES = Path("figures") / "studies"
 STUDIES: Mapping[str, Study] = {
     s.name: s
     for s in (NETWORK_DELAY, PACKET_LOSS, CAMERA_LATENCY, CAMERA_RATE, VISION_NOISE, OCCLUSION,
-              BOUNDARY_LAYER)
+              BOUNDARY_LAYER, MODEL_ERROR)
 }
 
 

@@ -14,7 +14,11 @@ camera's latency (capture to arrival) runs over 0–100 ms. Variants:
 
 each with its latency compensation (the frames filtered at their capture time) and without it
 (``estimator.compensate_latency = false``: every frame stamped when it arrives, as by a receiver
-that cannot know the capture time).
+that cannot know the capture time); and the dynamics-model filter (``estimator.kind =
+"dynamics"``, thesis gains, compensated), camera only (``vision_only``) and with the encoders
+(``fused``), on rendered frames (``cameras.0.sensing = "rendered"``: the fast mode is not validated
+for the dynamics filter, whose NIS it shows heavy-tailed where the rendered detector's is not),
+over fewer latencies (:data:`DYNAMICS_LATENCIES_MS`).
 Measured: the latency at which each line first exceeds 3 mm of max sync error or stops.
 """
 
@@ -37,7 +41,8 @@ __all__ = ["STUDY", "spec", "report", "paragraph", "VARIANTS", "LATENCIES_MS", "
 
 METRIC = "max_abs_sync_error_m"
 LAT = "cameras.0.latency"
-FB, VEL, EST = "feedback.kind", "estimator.velocity", "estimator.kind"
+SENS = "cameras.0.sensing"
+FB, VEL, EST, FALLBACK = "feedback.kind", "estimator.velocity", "estimator.kind", "estimator.fallback"
 K, B = "controller.coupling.k_eps", "controller.coupling.beta"
 #: The bound the latency is measured against [m].
 THRESHOLD_M = 3e-3
@@ -54,25 +59,46 @@ _ESTIMATORS: dict[str, tuple[str, dict[str, Any]]] = {
         {FB: "vision", VEL: "filter", EST: "kalman", K: 2.0, B: 5.0},
     ),
 }
-#: name -> (label, the keys that make it): each estimator with and without its compensation.
+#: The dynamics-model filter's lines, rendered: name -> (label, keys).
+_DYNAMICS: dict[str, tuple[str, dict[str, Any]]] = {
+    "vision_only_dynamics": (
+        "vision_only, dynamics filter (rendered)",
+        {FB: "vision_only", VEL: "filter", EST: "dynamics", FALLBACK: "hold", K: 10.0, B: 75.0},
+    ),
+    "fused_dynamics": (
+        "fused, dynamics filter (rendered)",
+        {FB: "fused", VEL: "filter", EST: "dynamics", K: 10.0, B: 75.0},
+    ),
+}
+#: name -> (label, the keys that make it): each kinematic estimator with and without its
+#: compensation (fast sensing), then the dynamics filter's lines (rendered, compensated).
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     f"{name}{'' if comp else '_uncompensated'}": (
         f"{label}{'' if comp else ', uncompensated'}",
-        {**keys, COMP: comp},
+        {**keys, COMP: comp, SENS: "fast"},
     )
     for name, (label, keys) in _ESTIMATORS.items()
     for comp in (True, False)
-}
-#: Camera latencies [ms].
+} | {name: (label, {**keys, COMP: True, SENS: "rendered"}) for name, (label, keys) in _DYNAMICS.items()}
+#: Camera latencies [ms] of the fast-sensing lines.
 LATENCIES_MS = tuple(range(0, 101, 5))
+#: ... and of the rendered dynamics lines (a rendered run costs ~5x a fast one).
+DYNAMICS_LATENCIES_MS = (0, 17, 33, 50, 67, 83, 100)
 SEEDS = 3
-QUICK: dict[str, Any] = {"latencies_ms": (0, 50), "seeds": 1, "duration": 1.0}
+QUICK: dict[str, Any] = {"latencies_ms": (0, 50), "dynamics_latencies_ms": (17,), "seeds": 1, "duration": 1.0}
+
+
+def latencies_ms(variant: str, quick: bool = False) -> tuple[int, ...]:
+    """The latencies [ms] a variant runs at."""
+    dyn = variant in _DYNAMICS
+    if quick:
+        return tuple(QUICK["dynamics_latencies_ms" if dyn else "latencies_ms"])
+    return DYNAMICS_LATENCIES_MS if dyn else LATENCIES_MS
 
 
 def spec(quick: bool = False) -> SweepSpec:
-    """The sweep: each variant over the latencies, the fast camera on the lumped scene."""
-    lats = QUICK["latencies_ms"] if quick else LATENCIES_MS
-    fixed: dict[str, Any] = {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast"}
+    """The sweep: each variant over its latencies on the lumped scene."""
+    fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
     if quick:
         fixed["duration"] = QUICK["duration"]
     return study_spec(
@@ -83,8 +109,8 @@ def spec(quick: bool = False) -> SweepSpec:
         seeds=QUICK["seeds"] if quick else SEEDS,
         metrics=[METRIC],
         fixed=fixed,
-        cases=[dict(keys) for _, keys in VARIANTS.values()],
-        grid={LAT: [round(d * 1e-3, 6) for d in lats]},
+        cases=[{**keys, LAT: round(d * 1e-3, 6)} for name, (_, keys) in VARIANTS.items()
+               for d in latencies_ms(name, quick)],
     )
 
 
@@ -128,9 +154,10 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
         if not rs:
             continue
         c = curve(rs, LAT, METRIC)
-        color = f"C{n // 2}"  # one colour per estimator, dashed without its compensation
-        draw_curve(ax, c, color=color, label=label, style="o-" if n % 2 == 0 else "s--", x_scale=1e3,
-                   bad_y=0.97 - 0.03 * n, bad_marker="x" if n % 2 == 0 else "+")
+        dyn = name in _DYNAMICS
+        color = f"C{n // 2}" if not dyn else f"C{3 + n - 2 * len(_ESTIMATORS)}"  # dashed: uncompensated
+        draw_curve(ax, c, color=color, label=label, style="o-" if n % 2 == 0 or dyn else "s--",
+                   x_scale=1e3, bad_y=0.97 - 0.03 * n, bad_marker="x" if n % 2 == 0 or dyn else "+")
         lim = limit(c)
         lines[name] = {
             "label": label,
@@ -149,12 +176,12 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title(  # x: a compensated line stopped, +: an uncompensated one
-        f"pot carry through a 60 Hz camera ({findings_sensing(result)} sensing): sync error vs latency "
-        "(x, +: a seed stopped)", fontsize=9
+        "pot carry through a 60 Hz camera: sync error vs latency (x, +: a seed stopped)", fontsize=9
     )
     fig_path = save_figure(fig, folder / "camera_latency.png")
     findings = {
         "sensing": findings_sensing(result),
+        "sensing_by_line": {name: keys[SENS] for name, (_, keys) in VARIANTS.items() if name in lines},
         "metric": METRIC,
         "threshold_m": THRESHOLD_M,
         "seeds": len(result.spec.seeds),
@@ -166,8 +193,9 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
 
 
 def findings_sensing(result: SweepResult) -> str:
-    """The sensing mode the sweep ran its camera with (``fast`` or ``rendered``)."""
-    return str(result.spec.fixed.get("cameras.0.sensing", "rendered"))
+    """The sensing mode of the kinematic lines (``fast``, or ``rendered`` with ``--set
+    cameras.0.sensing=rendered``)."""
+    return str(result.spec.fixed.get(SENS, "fast"))
 
 
 def _at(line: dict[str, Any], lat: float) -> float | None:

@@ -8,9 +8,11 @@ lumped scene (``pot_carry_vertical``), the camera one frame late at every rate (
   camera position (``estimator.velocity = "encoder"``).
 * Resolution line: 320×240, 640×480, 1280×720 at 60 Hz with the rendered pipeline
   (``cameras.0.sensing = "rendered"``, the frames rendered and their markers detected), ``fused``.
+* The dynamics-model filter (``estimator.kind = "dynamics"``): ``vision_only`` (camera only) and
+  ``fused``, over :data:`DYNAMICS_RATES`, rendered (the fast mode is not validated for it).
 
-The default size (10 rates × 2 variants + 3 resolutions, 2 seeds: 46 runs, 6 of them rendered)
-runs in minutes on two cores.
+The default size (10 rates × 2 variants + 3 resolutions + 5 rates × 2 dynamics lines, 2 seeds:
+66 runs, 26 of them rendered) runs in about a quarter of an hour on two cores.
 """
 
 from __future__ import annotations
@@ -39,20 +41,32 @@ RATE, LAT, SENS, W, H = (
     "cameras.0.width",
     "cameras.0.height",
 )
-FB, VEL = "feedback.kind", "estimator.velocity"
+FB, VEL, EST = "feedback.kind", "estimator.velocity", "estimator.kind"
 #: Frame rates [Hz] (each a whole number of physics steps per frame).
 RATES = (15.0, 20.0, 30.0, 40.0, 60.0, 100.0, 120.0, 150.0, 200.0, 240.0)
 #: Rendered resolutions (width, height) [px], at 60 Hz.
 RESOLUTIONS = ((320, 240), (640, 480), (1280, 720))
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "fused": ("fused", {FB: "fused", VEL: "filter"}),
-    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder"}),
+    "fused": ("fused", {FB: "fused", VEL: "filter", EST: "kalman"}),
+    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder", EST: "kalman"}),
 }
+#: The dynamics filter's lines (rendered).
+DYNAMICS_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "vision_only_dynamics": (
+        "vision_only, dynamics filter (rendered)",
+        {FB: "vision_only", VEL: "filter", EST: "dynamics", "estimator.fallback": "hold"},
+    ),
+    "fused_dynamics": ("fused, dynamics filter (rendered)", {FB: "fused", VEL: "filter", EST: "dynamics"}),
+}
+#: ... over these rates [Hz] (a rendered run costs its frames: 240 Hz renders 1200 in 5 s).
+DYNAMICS_RATES = (15.0, 30.0, 60.0, 120.0, 240.0)
 SEEDS = 2
 QUICK: dict[str, Any] = {
     "rates": (30.0, 120.0),
     "variants": ("fused",),
     "resolutions": ((320, 240),),
+    "dynamics": ("vision_only_dynamics",),
+    "dynamics_rates": (60.0,),
     "seeds": 1,
     "duration": 1.0,
 }
@@ -71,6 +85,12 @@ def spec(quick: bool = False) -> SweepSpec:
     cases += [
         {**VARIANTS["fused"][1], SENS: "rendered", RATE: 60.0, LAT: 1.0 / 60.0, W: w, H: h}
         for w, h in resolutions
+    ]
+    dyn = QUICK["dynamics"] if quick else tuple(DYNAMICS_VARIANTS)
+    cases += [
+        {**DYNAMICS_VARIANTS[v][1], SENS: "rendered", RATE: r, LAT: 1.0 / r, W: 640, H: 480}
+        for v in dyn
+        for r in (QUICK["dynamics_rates"] if quick else DYNAMICS_RATES)
     ]
     fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
     if quick:
@@ -98,16 +118,18 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     fig = Figure(figsize=(10.0, 4.2), layout="constrained")
     a1, a2 = fig.subplots(1, 2)
     rate_lines: dict[str, dict[str, Any]] = {}
-    for n, (name, (label, keys)) in enumerate(VARIANTS.items()):
-        rs = select(
-            select(rows, cameras__0__sensing="fast"), feedback__kind=keys[FB], estimator__velocity=keys[VEL]
-        )
+    lines = [(name, label, keys, "fast") for name, (label, keys) in VARIANTS.items()]
+    lines += [(name, label, keys, "rendered") for name, (label, keys) in DYNAMICS_VARIANTS.items()]
+    for n, (name, label, keys, sensing) in enumerate(lines):
+        rs = select(select(rows, cameras__0__sensing=sensing), feedback__kind=keys[FB],
+                    estimator__velocity=keys[VEL], estimator__kind=keys[EST])
         if not rs:
             continue
         c = curve(rs, RATE, METRIC)
         draw_curve(a1, c, color=f"C{n}", label=label)
         rate_lines[name] = {
             "label": label,
+            "sensing": sensing,
             "rates_hz": c.x.tolist(),
             "max_sync_error_m": _clean(c.mean),
             "min_m": _clean(c.lo),
@@ -120,10 +142,10 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     a1.xaxis.set_minor_formatter(NullFormatter())
     a1.set_xlabel("camera rate [Hz] (latency one frame)")
     a1.set_ylabel("max |sync error| [mm]")
-    a1.set_title("fast sensing", fontsize=9)
+    a1.set_title("fast sensing (point filters), rendered (dynamics filter)", fontsize=9)
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=7)
-    rend = select(rows, cameras__0__sensing="rendered")
+    rend = select(rows, cameras__0__sensing="rendered", estimator__kind="kalman")
     c = curve(rend, lambda r: float(r["params"][W]) * float(r["params"][H]), METRIC)
     res_by_px = {w * h: (w, h) for r in rend for w, h in [(int(r["params"][W]), int(r["params"][H]))]}
     res_line = {
@@ -178,7 +200,8 @@ def paragraph(f: dict[str, Any]) -> str:
             for r, v, bad in zip(line["rates_hz"], line["max_sync_error_m"], line["stopped"])
         ]
         if pts:
-            out.append(f"Fast sensing, {line['label']}: " + ", ".join(pts) + ".")
+            sensing = "Rendered" if line.get("sensing") == "rendered" else "Fast sensing"
+            out.append(f"{sensing}, {line['label']}: " + ", ".join(pts) + ".")
     rl = f["resolution_line"]
     if rl["resolutions"]:
         out.append(
@@ -192,6 +215,9 @@ def paragraph(f: dict[str, Any]) -> str:
             )
             + "."
         )
+    if any(line.get("sensing") == "rendered" for line in f["rate_lines"].values()):
+        out.append("The dynamics filter's lines run on rendered frames: the fast sensing mode is validated "
+                   "for the point filters' lines, not for it.")
     return " ".join(out)
 
 
@@ -199,7 +225,8 @@ STUDY = Study(
     name="camera_rate",
     title="Synchronization vs camera rate and resolution",
     summary="pot carry through the side camera: max sync error vs rate 15-240 Hz (fast sensing; fused and "
-    "encoder-carried vision) and vs resolution 320x240-1280x720 (rendered, 60 Hz)",
+    "encoder-carried vision; rendered: the dynamics filter camera-only and fused) and vs resolution "
+    "320x240-1280x720 (rendered, 60 Hz)",
     spec=spec,
     report=report,
 )
