@@ -24,6 +24,7 @@ from visionsync.dynamics.transition import (
     point_jacobian,
     transition,
     transition_jacobian,
+    transition_series,
 )
 from visionsync.errors import ConfigError
 from visionsync.estimation.dynamics import DynamicsKalman
@@ -103,6 +104,39 @@ def test_acceleration_jacobian_against_finite_differences() -> None:
             An = _fd(lambda y, m=m, u=u: acceleration(m, *y[:4], u[0] + y[4], u[1] + y[5]), x)
             A = np.array([r1, r2])
             assert np.abs(A - An).max() <= 1e-6 * max(1.0, np.abs(A).max())
+
+
+@pytest.mark.parametrize("n", [6, 8])
+def test_multi_step_transition_against_finite_differences_of_the_flow(n: int) -> None:
+    """Φ over Δ = 5..50 ms, linearized midway along the span, against central differences of the
+    model's flow (1000 steps of Δ/1000 under a constant torque), the arm held near its gravity
+    torque as a controller holds it: the series' truncation (Δ⁴ |A_c|⁴ / 24) and the drift of A_c
+    along the span (second order about the midpoint, ~Δ²) stay below the stated fractions of |Φ|
+    (measured at most 1.9e-5, 9.6e-4 and 1.2e-3 over these states)."""
+    rng = np.random.default_rng(6)
+    m = nominal_model(TABLE_5_2, (0.0, -9.81))
+    th = m.theta
+    for span, tol in ((0.005, 1e-4), (0.0167, 3e-3), (0.05, 1e-2)):
+        for _ in range(4):
+            q = rng.uniform(-2, 2, 2)
+            x = np.concatenate([q, rng.uniform(-0.3, 0.3, 2), rng.uniform(-1, 1, 2), np.zeros(n - 6)])
+            g12 = 9.81 * math.cos(q[0] + q[1])
+            u = (th[3] * 9.81 * math.cos(q[0]) + th[4] * g12 + rng.normal(), th[4] * g12 + rng.normal())
+
+            def flow(y: np.ndarray, u: tuple = u, span: float = span) -> np.ndarray:
+                z = tuple(y)
+                for _ in range(1000):
+                    z = transition(m, z, u, span / 1000)
+                return np.array(z)
+
+            mid = tuple(0.5 * (x + flow(x)))
+            Phi, Dinv = transition_series(m, mid, u, span)
+            Phi = np.array(Phi).reshape(n, n)
+            Fn = _fd(flow, x)
+            err = np.abs(Phi - Fn).max() / np.abs(Phi).max()
+            assert err <= tol, (span, err)
+            _, _, r1, r2 = acceleration_jacobian(m, mid, u)
+            assert Dinv == (r1[4], r1[5], r2[4], r2[5])  # D⁻¹, for the process noise
 
 
 @pytest.mark.parametrize("which", [0, 1])

@@ -44,6 +44,7 @@ __all__ = [
     "transition",
     "transition_jacobian",
     "acceleration_jacobian",
+    "transition_series",
     "POINTS",
     "point",
     "point_jacobian",
@@ -208,6 +209,54 @@ def acceleration_jacobian(
         i12, i22,
     )
     return a1, a2, row1, row2
+
+
+def _mul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+         ) -> tuple[float, float, float, float]:
+    """2 x 2 product, row-major."""
+    return (a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3],
+            a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3])
+
+
+def transition_series(
+    m: NominalModel, x: tuple[float, ...], u: tuple[float, float], span: float
+) -> tuple[list[float], tuple[float, float, float, float]]:
+    """Φ = exp(A_c Δ) to third order, Φ = I + Δ A_c + Δ² A_c²/2 + Δ³ A_c³/6, of the model linearized
+    at ``x`` under ``u`` over ``span`` = Δ [s] (several control periods, no measurement between);
+    flat row-major n x n for a state of n >= 6 entries; and D⁻¹ (row-major), for the process noise.
+
+    A_c = [[0, I, 0], [A_q, A_v, A_d], [0, 0, 0]] in 2 x 2 blocks (A of
+    :func:`acceleration_jacobian`); with A_c² = [[A_q, A_v, A_d], [A_v A_q, A_q + A_v², A_v A_d], 0]
+    and A_c³'s rows [A_v A_q, A_q + A_v², A_v A_d] and [(A_q + A_v²) A_q, A_v A_q + (A_q + A_v²) A_v,
+    (A_q + A_v²) A_d], the blocks of Φ follow on floats (the truncation, Δ⁴ A_c⁴ / 24, is 1e-5 of Φ
+    for the pot arms over 50 ms).
+    """
+    _, _, r1, r2 = acceleration_jacobian(m, x, u)
+    Aq = (r1[0], r1[1], r2[0], r2[1])
+    Av = (r1[2], r1[3], r2[2], r2[3])
+    Ad = (r1[4], r1[5], r2[4], r2[5])
+    d1, d2, d3 = span, 0.5 * span * span, span**3 / 6.0
+    AvAq, AvAv, AvAd = _mul(Av, Aq), _mul(Av, Av), _mul(Av, Ad)
+    S = (Aq[0] + AvAv[0], Aq[1] + AvAv[1], Aq[2] + AvAv[2], Aq[3] + AvAv[3])  # A_q + A_v²
+    SAq, SAv, SAd = _mul(S, Aq), _mul(S, Av), _mul(S, Ad)
+    eye = (1.0, 0.0, 0.0, 1.0)
+    qq = [e + d2 * a + d3 * b for e, a, b in zip(eye, Aq, AvAq)]
+    qv = [d1 * e + d2 * a + d3 * b for e, a, b in zip(eye, Av, S)]
+    qd = [d2 * a + d3 * b for a, b in zip(Ad, AvAd)]
+    vq = [d1 * a + d2 * b + d3 * c for a, b, c in zip(Aq, AvAq, SAq)]
+    vv = [e + d1 * a + d2 * b + d3 * (c + g) for e, a, b, c, g in zip(eye, Av, S, AvAq, SAv)]
+    vd = [d1 * a + d2 * b + d3 * c for a, b, c in zip(Ad, AvAd, SAd)]
+    n = len(x)
+    pad = [0.0] * (n - 6)
+    Phi = [qq[0], qq[1], qv[0], qv[1], qd[0], qd[1], *pad,
+           qq[2], qq[3], qv[2], qv[3], qd[2], qd[3], *pad,
+           vq[0], vq[1], vv[0], vv[1], vd[0], vd[1], *pad,
+           vq[2], vq[3], vv[2], vv[3], vd[2], vd[3], *pad]
+    for i in range(4, n):
+        row = [0.0] * n
+        row[i] = 1.0
+        Phi += row
+    return Phi, Ad
 
 
 def point(m: NominalModel, which: int, q1: float, q2: float) -> tuple[float, float]:

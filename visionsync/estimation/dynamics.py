@@ -28,11 +28,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from visionsync.dynamics.transition import (
     NominalModel,
-    acceleration_jacobian,
     point,
     point_jacobian,
     transition,
     transition_jacobian,
+    transition_series,
 )
 from visionsync.errors import ConfigError
 from visionsync.estimation.kalman import CAMERA, ENCODER, PointEstimate, _Entry, _positive, _ReplayFilter
@@ -193,7 +193,7 @@ class DynamicsKalman(_ReplayFilter):
                 log.append(t)
                 log.append(float(self.nis_arm))
                 log.extend(e.x)
-                log.extend(self._covariance_at(e, t)[self._iu].tolist())
+                log.extend(self._covariance_at(e, t, e.x)[self._iu].tolist())
             self._ticks += 1
 
     def command(self, t: float, u: tuple[float, float]) -> None:
@@ -281,19 +281,20 @@ class DynamicsKalman(_ReplayFilter):
             pend = _Pending(P, x0, e.t - dt, u if step else None, step)
         if kind == TICK:
             return x, pend
-        return self._update(x, self._covariance(pend, e.t), e, gate)
+        return self._update(x, self._covariance(pend, e.t, x), e, gate)
 
-    def _covariance(self, pend: _Pending, t: float) -> NDArray[np.float64]:
+    def _covariance(self, pend: _Pending, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` [s] from its last value ``pend.P`` at ``pend.t``: P⁺ = Φ P Φᵀ + Q.
 
         One step of the model since: Φ = F, the step's own Jacobian
         (:func:`~visionsync.dynamics.transition.transition_jacobian`), and Q = q Δ on d (the
         random walk's increment over the step; what it adds to q' and q over one control period
         is O(Δ²) smaller and left to the next step). Several steps (ticks without a measurement):
-        Φ = I + Δ A_c + Δ² A_c² / 2 + Δ³ A_c³ / 6 of the model linearized at ``pend.x`` under the
-        torque of the first step, A_c = [[0, I, 0], [A], [0]], Δ = t - pend.t, and Q the random
-        walk through the chain d -> q'' = D⁻¹ d -> q' -> q over Δ (the triple integrator's exact Q
-        with D⁻¹ held). The bias adds its own random walk q_bias Δ.
+        Φ = I + Δ A_c + Δ² A_c² / 2 + Δ³ A_c³ / 6 of the model linearized midway, at the mean of
+        ``pend.x`` and the mean ``x`` at ``t``, under the torque of the first step, Δ = t - pend.t
+        (:func:`~visionsync.dynamics.transition.transition_series`), and Q the random walk through
+        the chain d -> q'' = D⁻¹ d -> q' -> q over Δ (the triple integrator's exact Q with D⁻¹
+        held). The bias adds its own random walk q_bias Δ.
         """
         span = t - pend.t
         if pend.steps == 0 or span <= 0.0:
@@ -312,15 +313,9 @@ class DynamicsKalman(_ReplayFilter):
                 P[6, 6] += qb
                 P[7, 7] += qb
             return P
-        else:
-            _, _, r1, r2 = acceleration_jacobian(self.model, pend.x, u)
-            Ac = np.zeros((n, n))
-            Ac[0, 2] = Ac[1, 3] = 1.0
-            Ac[2, :6] = r1
-            Ac[3, :6] = r2
-            Ac2 = Ac @ Ac
-            Phi = np.eye(n) + span * Ac + (0.5 * span * span) * Ac2 + (span**3 / 6.0) * (Ac2 @ Ac)
-            b = (r1[4], r1[5], r2[4], r2[5])
+        mid = tuple([0.5 * (a + b) for a, b in zip(pend.x, x)])
+        flat, b = transition_series(self.model, mid, u, span)
+        Phi = np.array(flat).reshape(n, n)
         P = Phi @ pend.P @ Phi.T
         P += self._process_noise(b, span)
         return P
@@ -408,19 +403,20 @@ class DynamicsKalman(_ReplayFilter):
         x = e.x if dt <= 0.0 else transition(self.model, e.x, e.u, dt)
         P = None
         if cov:
-            P = self._covariance_at(e, float(t))
+            P = self._covariance_at(e, float(t), x)
         b = (x[6], x[7]) if self.bias else None
         return JointEstimate(float(t), (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), b, P)
 
-    def _covariance_at(self, e: _Entry, t: float) -> NDArray[np.float64]:
-        """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e``."""
+    def _covariance_at(self, e: _Entry, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
+        """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e`` (to the mean
+        ``x``)."""
         P = e.P
         dt = t - e.t
         if type(P) is _Pending:
             pend = P if dt <= 0.0 else P._replace(u=P.u if P.u is not None else e.u, steps=P.steps + 1)
         else:
             pend = _Pending(P, e.x, e.t, e.u if dt > 0.0 else None, 1 if dt > 0.0 else 0)
-        return self._covariance(pend, t)
+        return self._covariance(pend, t, x)
 
     def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
         """The end effector at ``t`` [s] in the believed base frame (FK(q) + b, velocity J q'),
@@ -465,4 +461,6 @@ class DynamicsKalman(_ReplayFilter):
         post = self._posterior()
         if post is None:
             return (math.nan,) * (self.n * (self.n + 1) // 2)
-        return tuple(self._covariance_at(post, float(t))[self._iu].tolist())
+        est = self.estimate(t, cov=True)
+        assert est is not None and est.P is not None
+        return tuple(est.P[self._iu].tolist())
