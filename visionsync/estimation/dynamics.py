@@ -35,7 +35,15 @@ from visionsync.dynamics.transition import (
     transition_series,
 )
 from visionsync.errors import ConfigError
-from visionsync.estimation.kalman import CAMERA, ENCODER, PointEstimate, _Entry, _positive, _ReplayFilter
+from visionsync.estimation.kalman import (
+    CAMERA,
+    ENCODER,
+    PointEstimate,
+    _camera_variance,
+    _Entry,
+    _positive,
+    _ReplayFilter,
+)
 
 __all__ = ["DynamicsKalman", "JointEstimate", "TICK", "ELBOW", "NIS_CHANNELS", "estimate_channels"]
 
@@ -225,14 +233,7 @@ class DynamicsKalman(_ReplayFilter):
         if z is None:
             self._missing(t)
             return
-        r = self._r_cam
-        if r is None:
-            if sigma is None or not (math.isfinite(sigma) and sigma > 0):
-                raise ConfigError(
-                    f"camera measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
-                    "and the filter has no configured sigma"
-                )
-            r = sigma * sigma
+        r = _camera_variance(t, sigma, self._r_cam)
         zv = np.asarray(z, dtype=float).ravel()
         if zv.shape != (2,):
             raise ValueError(f"expected a planar point of 2 axes, got {zv.shape}")

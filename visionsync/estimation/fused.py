@@ -20,6 +20,7 @@ from visionsync.estimation.kalman import (
     CAMERA,
     ENCODER,
     PointEstimate,
+    _camera_variance,
     _Entry,
     _positive,
     _ReplayFilter,
@@ -96,15 +97,7 @@ class FusedKalman(_ReplayFilter):
         if z is None:
             self._missing(t)
             return
-        r = self._r_cam
-        if r is None:
-            if sigma is None or not (math.isfinite(sigma) and sigma > 0):
-                raise ConfigError(
-                    f"camera measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
-                    "and the filter has no configured sigma"
-                )
-            r = sigma * sigma
-        e = _Entry(t, CAMERA, self._vec(z), r)
+        e = _Entry(t, CAMERA, self._vec(z), _camera_variance(t, sigma, self._r_cam))
         ok = self._insert(e, gate=not self.lost(t))
         if ok:
             self._n[0] += 1

@@ -122,6 +122,19 @@ def _gate_threshold(gate: float | None, dof: int) -> float:
     return float(chi2.ppf(gate, dof))
 
 
+def _camera_variance(t: float, sigma: float | None, configured: float | None) -> float:
+    """The variance [m²] of a camera measurement captured at ``t``: the filter's ``configured``
+    one, else its own ``sigma`` [m] squared (ConfigError when it has none)."""
+    if configured is not None:
+        return configured
+    if sigma is None or not (math.isfinite(sigma) and sigma > 0):
+        raise ConfigError(
+            f"camera measurement at t = {t:.6f} s has no finite positive sigma ({sigma!r}) "
+            "and the filter has no configured sigma"
+        )
+    return sigma * sigma
+
+
 def _covariance(R: ArrayLike, n: int) -> NDArray[np.float64]:
     a = np.array(R, dtype=float)
     if a.shape != (n, n) or not np.all(np.isfinite(a)):
