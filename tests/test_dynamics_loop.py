@@ -161,3 +161,27 @@ def test_the_runner_hands_the_applied_torque_to_the_filter_and_records_its_consi
     latency = exp.config.cameras[0].latency
     arrived = int(np.sum(res.arrays["frames/t"] + latency <= res.arrays["t"][-1] + 1e-9))
     assert res.arrays["nis/value"].size == 2 * 2 * arrived
+
+
+def test_compare_refuses_an_unknown_estimator_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--estimators", "dynamics,sonar", "--out", str(tmp_path / "c")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --estimators: estimators must be distinct names from dynamics, kalman, " in err
+    assert "got dynamics, sonar" in err and not (tmp_path / "c").exists()
+
+
+@pytest.mark.slow
+def test_tune_runs_unchanged_on_the_dynamics_filter() -> None:
+    """``tune`` changes the gains only: a base closed through the dynamics filter is searched like
+    any other (2 candidates of a 0.4 s camera-only carry, their runs real)."""
+    from visionsync.sweep.tune import Conditions, run_tune
+
+    res = run_tune(_vision_only(duration=0.4), Conditions(latency=1.0 / 60.0), budget=2, backend="serial",
+                   margin_resolution=0.05)
+    assert res.thesis.stable and res.thesis.feasible and res.thesis.runs[0]["status"] == "ok"
+    assert res.best is not None and res.best.objective <= res.thesis.objective
+    assert all(e.gains for e in res.evaluations)

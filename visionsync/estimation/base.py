@@ -4,9 +4,15 @@ An estimator is fed every measurement that has *arrived* (through the sensor's d
 ordered by capture time) and is asked, once per control tick, for the arm's state at the control
 time::
 
-    est.predict(t)          # advance to the control time t [s]
     est.update(m)           # fold in each measurement that arrived by t (capture time m.t <= t)
+    est.predict(t)          # advance to the control time t [s]
     state = est.state(t)    # ArmState for the controller
+    est.command(t, tau)     # only where est.takes_input: the torque the arm received from t on
+
+The last is the controller → estimator arrow: a model-based estimator
+(:class:`~visionsync.estimation.dynamics.DynamicsKalman` in a
+:class:`~visionsync.estimation.arm.CameraArmEstimator`) is driven by the torque applied; those
+that ignore it (:class:`PassThrough`, the point filters) are never called.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ from typing import Protocol
 from visionsync.errors import DivergenceError
 from visionsync.measurements import ArmState, JointMeasurement, Measurement
 
-__all__ = ["Estimator", "PassThrough", "EstimatorLost"]
+__all__ = ["Estimator", "TakesInput", "PassThrough", "EstimatorLost"]
 
 
 class EstimatorLost(DivergenceError):
@@ -25,7 +31,8 @@ class EstimatorLost(DivergenceError):
 
 
 class Estimator(Protocol):
-    """What the runner asks of an arm's estimator."""
+    """What the runner asks of an arm's estimator (and, where its ``takes_input`` is true,
+    ``command(t, tau)`` every control tick: :class:`TakesInput`)."""
 
     def predict(self, t: float) -> None:
         """Advance the estimate to time ``t`` [s] (no-op for a pass-through)."""
@@ -35,6 +42,16 @@ class Estimator(Protocol):
 
     def state(self, t: float) -> ArmState | None:
         """The arm's state for the controller at ``t``; None before the first measurement."""
+
+
+class TakesInput(Protocol):
+    """An estimator driven by its arm's input: the runner hands it the torque every tick."""
+
+    #: True when :meth:`command` is wanted (a class may define it and not want it).
+    takes_input: bool
+
+    def command(self, t: float, tau: tuple[float, float]) -> None:
+        """The torque ``tau`` [N m] the arm received from the control tick ``t`` [s] on."""
 
 
 #: ``tuple.__new__`` builds a NamedTuple without its Python-level ``__new__`` (half the cost on

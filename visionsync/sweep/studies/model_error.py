@@ -121,10 +121,12 @@ def paragraph(f: dict[str, Any]) -> str:
         "thesis's gains) with the dynamics filter, rendered frames, every inertial parameter of its "
         "nominal model off by the model error; max synchronization error:\n\n"
         + "\n".join(f"- {s}" for s in out)
-        + "\n\nThe disturbance state d absorbs what the model lacks, but as a random walk it follows a "
-        "torque offset, not an error that scales with the arm's acceleration: the inertia's share of "
-        "the error grows with the controller's own torque. Without gravity the filter starts d's prior "
-        f"at {f['gravity_sigma0_Nm']:g} N m (the gravity torque it must carry)."
+        + "\n\nThe disturbance state d (a random walk, `q_torque` = 1 N² m²/s) absorbs what the model "
+        "lacks where that changes slowly: a gravity left out entirely is carried. A scale error of every "
+        "mass and inertia is not an offset: the model then mispredicts the response to each torque the "
+        "controller applies, an error that changes with the torque at the loop's own rate; the likely "
+        "reason, not measured apart here, why the runs stop beyond ±25 % to 50 %. Without gravity the "
+        f"filter starts d's prior at {f['gravity_sigma0_Nm']:g} N m (the gravity torque it must carry)."
     )
 
 
