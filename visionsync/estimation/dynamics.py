@@ -112,8 +112,8 @@ class DynamicsKalman(_ReplayFilter):
         encoder_period: the shortest time between two encoder readings folded in [s] (0: every
             one); the others are skipped. A reading carries q to a few µrad, which is what the
             model's own prediction adds over a few milliseconds: folding every 1 kHz reading (and
-            again at every replay of a late frame) would cost five times more for nothing the
-            controller sees.
+            again at every replay of a late frame) costs about twice as much per tick for nothing
+            the controller sees.
         window: history kept for late measurements [s].
         max_coast: camera coast time after which the arm is lost [s] (the model keeps predicting;
             the next frame is folded in without the gate).

@@ -11,10 +11,10 @@ One control tick (DESIGN.md's sensor seam)::
 Every rate is a whole number of physics steps (:class:`~visionsync.schedule.Schedule`), counted
 as integers. An arm whose estimator has no state yet (its first measurement has not arrived)
 gets zero torque. An estimator that takes the input (``takes_input``: a model-based filter) is
-handed the torque its arm received every tick. A run that diverges (non-finite state or torque, torque above
-``controller.torque_limit``, a singular Jacobian) stops at once and returns what it recorded —
-the tick that stopped it included — with ``status = "diverged"`` and the time and cause in
-``message``.
+handed the torque its arm received every tick. A run that diverges (non-finite state or torque,
+torque above ``controller.torque_limit``, a singular Jacobian) stops at once and returns what it
+recorded — the tick that stopped it included — with ``status = "diverged"`` and the time and
+cause in ``message``.
 """
 
 from __future__ import annotations

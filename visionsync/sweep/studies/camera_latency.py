@@ -232,19 +232,27 @@ def paragraph(f: dict[str, Any]) -> str:
             head += f"; it stops (the run diverges) from {line['limit_latency_s'] * 1e3:.0f} ms."
         out.append(head)
     n = f["seeds"]
+    kinematic = "fast sensing mode" if f.get("sensing", "fast") == "fast" else "rendered pipeline"
+    dynamics = [line for name, line in f["lines"].items() if name in _DYNAMICS]
     text = (
         "The pot carry through the 60 Hz `side` camera on the lumped scene, "
-        + ("fast sensing mode" if f.get("sensing", "fast") == "fast" else "rendered pipeline")
-        + ", "
         f"max synchronization error (mean over {n} seed{'s' if n != 1 else ''}) against the camera's "
-        f"latency, and the latency at which each line exceeds {thr} or stops:\n\n"
+        f"latency, and the latency at which each line exceeds {thr} or stops; the point filters' lines "
+        f"on the {kinematic}"
+        + (", the dynamics filter's on rendered frames (the fast mode is not validated for it)"
+           if dynamics else "")
+        + ":\n\n"
         + "\n".join(f"- {s}" for s in out)
         + "\n\nWith its compensation an estimator filters each frame at its capture time and carries it "
         "to the control time (the encoders do for `fused` and the encoder-carried line, the filter's "
-        "own prediction for the camera-only line); uncompensated (`estimator.compensate_latency = "
+        "own prediction for the camera-only lines); uncompensated (`estimator.compensate_latency = "
         "false`) it stamps each frame when it arrives and takes it for a current one. The camera-only "
-        "line runs with the gains suited to the camera (β = 5, K_ε = 2), since the thesis's gains stop "
-        "within 0.2 s through the camera alone at any latency."
+        "point filter runs with the gains suited to the camera (β = 5, K_ε = 2), since with the "
+        "thesis's gains it stops within 0.2 s at any latency"
+        + ("; the dynamics filter, whose model carries each frame across its latency with the torques "
+           "applied since, closes the camera-only loop (`vision_only`) with the thesis's gains"
+           if dynamics else "")
+        + "."
         + (
             " In the fast sensing mode the encoder-carried lines are an upper bound: against the "
             "rendered pipeline the fast mode overstates that estimator's error (docs/studies.md, "
@@ -259,9 +267,9 @@ def paragraph(f: dict[str, Any]) -> str:
 STUDY = Study(
     name="camera_latency",
     title="Synchronization vs camera latency, with and without its compensation",
-    summary="pot carry through the 60 Hz camera (fast sensing): max sync error vs latency 0-100 ms, "
+    summary="pot carry through the 60 Hz camera: max sync error vs latency 0-100 ms, "
     "3 seeds; fused, encoder-carried and camera-only Kalman, each with and without its latency "
-    "compensation",
+    "compensation (fast sensing); the dynamics filter camera-only and fused (rendered)",
     spec=spec,
     report=report,
 )

@@ -53,10 +53,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 #: The dynamics filter's lines (rendered).
 DYNAMICS_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "vision_only_dynamics": (
-        "vision_only, dynamics filter (rendered)",
+        "vision_only, dynamics filter",
         {FB: "vision_only", VEL: "filter", EST: "dynamics", "estimator.fallback": "hold"},
     ),
-    "fused_dynamics": ("fused, dynamics filter (rendered)", {FB: "fused", VEL: "filter", EST: "dynamics"}),
+    "fused_dynamics": ("fused, dynamics filter", {FB: "fused", VEL: "filter", EST: "dynamics"}),
 }
 #: ... over these rates [Hz] (a rendered run costs its frames: 240 Hz renders 1200 in 5 s).
 DYNAMICS_RATES = (15.0, 30.0, 60.0, 120.0, 240.0)
