@@ -10,12 +10,15 @@ cameras (``vision``, ``vision_only``, ``fused``):
    and the arm markers at the known start-up joint angles), each arm's path re-planned from that
    pose; ``fused``: the hand-measured pose, whose error the filter estimates as a bias;
 3. one :class:`~visionsync.estimation.arm.CameraArmEstimator` per arm, its point filters built
-   from ``[estimator]``;
+   from ``[estimator]`` (``kind = "dynamics"``: one
+   :class:`~visionsync.estimation.dynamics.DynamicsKalman` of the arm's joint state instead, its
+   nominal model the scene's arm table, :func:`nominal_arm_model`);
 4. an ``[occluder]`` as a scene actor, moved every control tick.
 """
 
 from __future__ import annotations
 
+import dataclasses as dc
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -26,15 +29,20 @@ from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offsets
 from visionsync.delay import DelayLine, DelayModel, component_rng
+from visionsync.dynamics.arm import ArmParams
+from visionsync.dynamics.transition import NominalModel, nominal_model
+from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose, CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
+from visionsync.estimation.dynamics import DynamicsKalman
 from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
 
-__all__ = ["wire_cameras", "point_filter_factory", "task_pose", "world_pose"]
+__all__ = ["wire_cameras", "point_filter_factory", "dynamics_filter", "nominal_arm_model", "task_pose",
+           "world_pose"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +66,56 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
                                    max_coast=e.max_coast, gate=gate)
     return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
                                gate=gate)
+
+
+def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalModel:
+    """What a dynamics estimator believes of ``arm``: the scene's arm table (the parameters the
+    scene was generated from, :data:`~visionsync.sim.scenes.SCENES`) with ``estimator.model_error``
+    on every inertial parameter, and the gravity of the arm's plane when ``estimator.gravity``.
+
+    Raises:
+        ConfigError: the scene has no arm table (a hand-written MJCF), or none for ``arm``.
+    """
+    from visionsync.sim.scenes import POT_MASS, SCENE_DIR, SCENES
+
+    name = cfg.scene
+    if name not in SCENES and plant.path.resolve().parent == SCENE_DIR.resolve():
+        name = plant.path.stem  # a shipped scene given by its path
+    table = {a.prefix: a.params for a in SCENES[name].arms} if name in SCENES else {}
+    if arm not in table:
+        with_tables = ", ".join(sorted(SCENES))
+        raise ConfigError(
+            f"estimator.kind 'dynamics' needs a nominal dynamics table for arm {arm!r}; scene "
+            f"{cfg.scene!r} has none (scenes with one: {with_tables})"
+        )
+    h = plant.arms[arm]
+    gravity = (float(h.gravity_base[0]), float(h.gravity_base[1])) if cfg.estimator.gravity else (0.0, 0.0)
+    params = table[arm]
+    if name in SCENES and SCENES[name].pot == "coupled":  # the arm holds its share of the pot
+        params = carrying(params, POT_MASS / len(SCENES[name].arms))
+    return nominal_model(params, gravity, cfg.estimator.model_error)
+
+
+def carrying(params: ArmParams, mass: float) -> ArmParams:
+    """``params`` with a point ``mass`` [kg] held at the end effector: link 2's mass, centre of
+    mass and inertia about it (parallel axes)."""
+    m2 = params.m2 + mass
+    lc2 = (params.m2 * params.lc2 + mass * params.l2) / m2
+    I2 = params.I2 + params.m2 * (lc2 - params.lc2) ** 2 + mass * (params.l2 - lc2) ** 2
+    return dc.replace(params, m2=m2, lc2=lc2, I2=I2)
+
+
+def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],
+                    sigma_enc: float) -> DynamicsKalman:
+    """The joint-state filter of ``[estimator]`` for one arm starting at rest at ``q0`` [rad]
+    (``sigma_enc``: the encoder angle's 1-σ [rad]). It folds every frame: ``estimator.gate`` is
+    the point filters' (:class:`~visionsync.estimation.dynamics.DynamicsKalman`, ``gate``)."""
+    e = cfg.estimator
+    return DynamicsKalman(
+        model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.feedback.kind == "fused",
+        q_bias=e.q_bias, sigma=e.sigma or None, sigma_enc=sigma_enc, window=e.window,
+        max_coast=e.max_coast, encoder_period=e.encoder_period,
+    )
 
 
 def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePose:
@@ -128,12 +186,20 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
 
     cfg, plant = exp.config, exp.plant
     mode = cfg.feedback.kind
+    models = ({a.config.name: nominal_arm_model(cfg, plant, a.config.name) for a in exp.arms}
+              if cfg.estimator.kind == "dynamics" else {})  # checked before any camera renders
     cameras = _cameras(exp)
     exp.resources.extend(cameras)
     try:
         names = [a.config.name for a in exp.arms]
         points = ("base", "elbow", "ee") if mode != "fused" else ("ee",)
         needed = [f"{n}/{p}" for n in names for p in points]
+        if cfg.occluder is not None:  # an occluder that is in place at t = 0 is in the start-up frame
+            from visionsync.sim.occluder import Occluder
+
+            occluder = Occluder(plant, cfg.occluder)
+            occluder.update(plant.data.time)
+            exp.actors.append(occluder.update)
         # One start-up frame per camera serves the visibility check, the bases and the estimators.
         startup = startup_observations(cameras, exp.view)
         check_initial_visibility(cameras, exp.view, needed, observations=startup)
@@ -151,10 +217,14 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         for a in exp.arms:
             reach = a.kinematics.l1 + a.kinematics.l2
             factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
+            joint = None
+            if models:
+                joint = dynamics_filter(cfg, models[a.config.name], (float(a.q0[0]), float(a.q0[1])),
+                                        sigma_enc=res / math.sqrt(12.0))
             a.estimator = CameraArmEstimator(
                 a.config.name, bases[a.config.name], factory, mode,
                 fallback=cfg.estimator.fallback, kinematics=a.kinematics,
-                velocity=cfg.estimator.velocity if mode == "vision" else "filter",
+                velocity=cfg.estimator.velocity if mode == "vision" else "filter", joint_filter=joint,
             )
         _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))
@@ -164,10 +234,6 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             for k, _ in enumerate(subframe_offsets(cam_cfg)):
                 ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
                 exp.sensors.append(SensorSetup(f"{key}#{k}", _Exposure(cam, k), ideal, ()))
-        if cfg.occluder is not None:
-            from visionsync.sim.occluder import Occluder
-
-            exp.actors.append(Occluder(plant, cfg.occluder).update)
     except BaseException:
         exp.close()
         raise
