@@ -47,8 +47,8 @@ def _toml(cfg: ExperimentConfig, **estimator: str) -> str:
 @pytest.mark.parametrize(("key", "value", "msg"), [
     ("model_error", "-1.0", r"^estimator\.model_error must be a finite number > -1 .*got -1\.0$"),
     ("model_error", "-3.0", r"^estimator\.model_error must be a finite number > -1"),
-    ("model_error", "nan", r"^estimator\.model_error must be finite, got nan$"),
-    ("model_error", "inf", r"^estimator\.model_error must be finite, got inf$"),
+    ("model_error", "nan", r"^estimator\.model_error must be a finite number, got nan$"),
+    ("model_error", "inf", r"^estimator\.model_error must be a finite number, got inf$"),
     ("q_torque", "0.0", r"^estimator\.q_torque must be > 0, got 0\.0$"),
     ("q_torque", "-2.0", r"^estimator\.q_torque must be > 0, got -2\.0$"),
     ("window", "0.02", r"^estimator\.window = 0\.02 s is shorter than cameras\[side\]'s latency "
