@@ -19,10 +19,13 @@ from visionsync.environment import versions
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import (
+    ESTIMATORS,
     MODES,
     RUNS,
     RunOutcome,
     camera_loop_missing,
+    column_mode,
+    columns,
     compare_configs,
     compare_document,
     compare_plan,
@@ -30,7 +33,9 @@ from visionsync.experiment.compare import (
     run_compare,
     run_configs,
 )
-from visionsync.experiment.report import html_report, markdown_report, table_rows, text_table
+from visionsync.experiment.compare_rows import document_rows
+from visionsync.experiment.report import all_metrics, markdown_report, text_report
+from visionsync.experiment.report_html import html_report
 from visionsync.presets import preset_text
 
 #: The pot carry of sec. 5.2 at 1 kHz (encoders' preset), cut to 1.5 s: four runs in well under 1 s.
@@ -71,17 +76,21 @@ def compared(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, cmp.Compar
 def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error() -> None:
     base = _with_camera(_with_base_error(_short()))
     configs = compare_configs(base)
-    assert set(configs) == {(m, r) for m in MODES for r in RUNS}
-    for (mode, run), c in configs.items():
+    assert list(dict.fromkeys(c for c, _ in configs)) == ["ideal", "encoder"] + [
+        f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS]
+    assert set(configs) == {(c, r) for c in columns(ESTIMATORS) for r in RUNS}
+    assert {column_mode(c)[0] for c, _ in configs} == set(MODES)
+    for (col, run), c in configs.items():
+        mode, kind = column_mode(col)
         back = dc.replace(c, name=base.name, feedback=base.feedback, estimator=base.estimator,
                           controller=base.controller, arms=base.arms)
-        assert back == base, (mode, run)
-        assert c.name == f"{base.name}_{mode}_{run}"
+        assert back == base, (col, run)
+        assert c.name == f"{base.name}_{col.replace(':', '_')}_{run}"
         assert c.seed == base.seed and c.duration == base.duration and c.object == base.object
         assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback and c.feedback.kind == mode
         camera = mode in ("vision", "vision_only", "fused")
         est = c.estimator
-        assert est.kind == ("kalman" if camera else "passthrough")
+        assert est.kind == (kind if camera else "passthrough")
         assert est.fallback == ("hold" if mode == "vision_only" else base.estimator.fallback)
         assert dc.replace(est, kind=base.estimator.kind, fallback=base.estimator.fallback) == base.estimator
         coupling = c.controller.coupling
@@ -96,21 +105,25 @@ def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error(
 def test_camera_modes_are_skipped_with_a_reason_without_cameras() -> None:
     configs, skipped = compare_plan(_short())
     assert set(configs) == {(m, r) for m in ("ideal", "encoder") for r in RUNS}
-    assert set(skipped) == {"vision", "vision_only", "fused"}
+    assert set(skipped) == {f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS}
     assert all("[[cameras]]" in why for why in skipped.values())
 
 
 def test_a_camera_mode_whose_config_cannot_validate_is_skipped_with_its_error() -> None:
     base = dc.replace(_short(), cameras=(LoopCameraConfig(name="side", rate=60.0),))  # 16.67 ms off 1 ms
     configs, skipped = compare_plan(base)
-    assert ("encoder", "sync") in configs and ("vision", "sync") not in configs
-    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision"])
+    assert ("encoder", "sync") in configs and ("vision:kalman", "sync") not in configs
+    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision:kalman"])
 
 
 def test_compare_refuses_a_config_without_synchronization() -> None:
     nosync = mode_config(_short(), "ideal", "nosync")
-    with pytest.raises(ConfigError, match=r"coupling kind 'cross'.* got 2 arm\(s\) and coupling 'none'"):
+    with pytest.raises(ConfigError, match=r"config 'pot_carry_encoder_ideal_nosync' needs "
+                       r"controller.coupling kind 'cross' \(it has 'none'\)$"):
         compare_configs(nosync)
+    one = dc.replace(nosync, arms=nosync.arms[:1])
+    with pytest.raises(ConfigError, match=r"needs two arms \(it has 1: left\) and controller.coupling kind"):
+        compare_configs(one)
     with pytest.raises(ConfigError, match="unknown feedback mode 'sonar'; valid: ideal, encoder, vision"):
         mode_config(_short(), "sonar", "sync")
 
@@ -119,7 +132,7 @@ def test_compare_refuses_a_config_without_synchronization() -> None:
 def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
     out, res = compared
     doc = json.loads((out / "compare.json").read_text())
-    assert list(doc) == ["modes", "config", "skipped", "status", "versions"]
+    assert list(doc) == ["modes", "config", "skipped", "status", "versions", "provenance", "headline"]
     assert doc["versions"] == json.loads(json.dumps(versions()))
     assert list(doc["modes"]) == ["ideal", "encoder"] and list(doc["status"]) == ["ideal", "encoder"]
     for mode in ("ideal", "encoder"):
@@ -128,9 +141,14 @@ def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
             metrics = doc["modes"][mode][run]
             assert set(metrics) == EXPECTED_METRICS
             assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in metrics.values())
-            assert set(doc["status"][mode][run]) == {"status", "message", "wall_s"}
+            assert set(doc["status"][mode][run]) == {"status", "message", "wall_s", "t_end", "lost_points",
+                                                     "base_error"}
+            assert doc["status"][mode][run]["t_end"] == pytest.approx(1.5)
+            assert doc["status"][mode][run]["lost_points"] == []
+            expect = [0.0, 0.0, 0.0] if mode == "ideal" else [5.0, -2.0, 0.3]  # the hand-measured bases
+            assert all(e == pytest.approx(expect) for e in doc["status"][mode][run]["base_error"].values())
             assert doc["status"][mode][run]["status"] == "ok"
-    assert set(doc["skipped"]) == {"vision", "vision_only", "fused"}
+    assert set(doc["skipped"]) == {f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS}
     assert from_dict(ExperimentConfig, doc["config"]) == _with_base_error(_short())
     assert doc == json.loads(json.dumps(res.document))
 
@@ -157,10 +175,10 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
     doc, base = res.document, _with_base_error(_short())
     md = (out / "compare.md").read_text()
     page = (out / "report.html").read_text()
-    rows = table_rows(base, doc)
+    rows = all_metrics(base, document_rows(doc, compare_configs(base)))
     worst = {"chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
              "rms_velocity_estimate_error_m_per_s"}  # the table shows each arm's own
-    assert {r.metric for r in rows} == EXPECTED_METRICS - worst
+    assert {r.name for r in rows} == EXPECTED_METRICS - worst | {"points_lost"}
     for r in rows:
         assert r.label.replace("|", "\\|") in md and html.escape(r.label) in page
     for name in EXPECTED_METRICS:  # every key of compare.json, named where a reader meets it
@@ -172,10 +190,13 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
         assert f">{mode}<" in page
     for mode in doc["skipped"]:
         assert f"`{mode}`" in md and f"<code>{mode}</code>" in page
-    assert "## What synchronization buys" in md and "What synchronization buys" in page
+    assert "## What synchronization buys" in md and "what synchronization buys: max sync error" in page
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
-    assert figures == ["pot_error", "sync_error", "torque", "tracking_error", "velocity_estimate_error"]
+    assert figures == ["pot_error", "sync_error", "theta_hat", "torque", "tracking_error",
+                       "velocity_estimate_error"]  # the lumped pot: no internal force; no camera
     assert page.count('src="data:image/png;base64,') == len(figures)
+    for stem in figures:  # each linked beside its embedded copy, and in the provenance
+        assert page.count(f'href="figures/{stem}.png"') == 2
     _check_html(page)
     assert sorted(p.name for p in (out / "configs").iterdir()) == [
         "encoder_nosync.toml", "encoder_sync.toml", "ideal_nosync.toml", "ideal_sync.toml"]
@@ -211,15 +232,19 @@ def _check_html(page: str) -> None:
 def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -> None:
     res = compared[1]
     lines = res.table.splitlines()
-    header = next(i for i, line in enumerate(lines) if "ideal" in line and "encoder" in line)
+    assert all(len(line) <= 100 for line in lines), max(lines, key=len)
+    assert res.document["headline"][0] in " ".join(res.table.split())  # the headline, wrapped
+    header = next(i for i, line in enumerate(lines) if line.split() == ["ideal", "encoder"])
     assert lines[header + 1].split() == ["sync", "nosync", "sync", "nosync"]
     assert lines[header + 2].split() == ["status", "ok", "ok", "ok", "ok"]
-    row = next(line for line in lines if line.startswith("max |ε| (largest axis) [mm]"))
-    values = [float(v) for v in row.split()[-4:]]
+    row = next(line for line in lines if line.startswith("max sync error [mm]"))
+    values = [float(v.rstrip("*")) for v in row.split()[-4:]]
     doc = res.document
     expect = [1e3 * doc["modes"][m][r]["max_abs_sync_error_m"] for m in ("ideal", "encoder") for r in RUNS]
-    assert values == pytest.approx(expect, rel=1e-3)
-    assert "what synchronization buys" in res.table and "skipped vision: " in res.table
+    assert values == pytest.approx(expect, abs=0.005)  # two decimals
+    assert row.split()[-2].endswith("*") and not row.split()[-4].endswith("*")  # encoder sync; never ideal
+    skipped = ", ".join(f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS)
+    assert f"skipped {skipped}: " in res.table
 
 
 def test_a_run_that_fails_is_a_row_and_the_comparison_goes_on() -> None:
@@ -230,10 +255,10 @@ def test_a_run_that_fails_is_a_row_and_the_comparison_goes_on() -> None:
     doc = compare_document(base, outcomes, {})
     assert doc["modes"]["encoder"]["sync"] == {}
     assert doc["status"]["encoder"]["sync"] == {"status": "error", "message": "scene exploded", "wall_s": 0.1}
-    table = text_table(doc, base)
-    assert "encoder sync: error: scene exploded" in table
-    assert "encoder sync: error: scene exploded" in markdown_report(doc, base)
-    assert "scene exploded" in html_report(doc, base, {})
+    rows = document_rows(doc, compare_configs(base))
+    assert "encoder sync: error: scene exploded" in text_report(doc, rows, base)
+    assert "encoder sync: error: scene exploded" in markdown_report(doc, rows, base)
+    assert "scene exploded" in html_report(doc, rows, base)
 
 
 # ------------------------------------------------------------------ the command
@@ -243,13 +268,14 @@ def _cli_config(tmp_path: Path, text: str = SHORT) -> str:
     return str(p)
 
 
-def test_diverging_runs_are_rows_and_exit_0(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_diverging_runs_are_rows_and_exit_3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # 10-bit encoders: the rates by difference jump by 6 rad/s per count, the torque past 60 N m at
     # once; the ideal runs never see the encoders.
     text = SHORT.replace("counts_per_rev = 524288", "counts_per_rev = 1024").replace(
         'model = "planar3"', 'model = "planar3"\ntorque_limit = 60.0')
     out = tmp_path / "cmp"
-    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--quiet", "--workers", "1"]) == 0
+    args = ["compare", _cli_config(tmp_path, text), "--out", str(out), "--workers", "1"]
+    assert main(args) == 3  # a run stopped: what it computed is written
     doc = json.loads((out / "compare.json").read_text())
     for run in RUNS:
         assert doc["status"]["ideal"][run]["status"] == "ok"
@@ -258,8 +284,11 @@ def test_diverging_runs_are_rows_and_exit_0(tmp_path: Path, capsys: pytest.Captu
         assert re.match(r"stopped at t = 0\.0\d+ s: runaway torque", s["message"])
         assert "max_abs_sync_error_m" in doc["modes"]["encoder"][run]  # what it recorded
     captured = capsys.readouterr()
-    assert "diverged" in captured.out and "some runs did not finish" in captured.err
+    assert "encoder sync: diverged: stopped at t = 0.0" in captured.out
+    assert "some runs stopped" in captured.err and "--allow-stopped makes it 0" in captured.err
     assert "encoder sync: diverged: stopped at t = " in (out / "compare.md").read_text()
+    assert main([*args, "--force", "--allow-stopped"]) == 0
+    assert json.loads((out / "compare.json").read_text())["modes"] == doc["modes"]
 
 
 @pytest.fixture()
@@ -343,7 +372,7 @@ def test_camera_modes_run_by_config_alone(tmp_path: Path, gl: str) -> None:
         pytest.skip(f"camera loop absent in this checkout: {why}")
     res = run_compare(base, tmp_path / "cmp", workers=2, video=True)
     doc = res.document
-    for mode in ("vision", "fused", "vision_only"):
+    for mode in [c for c in columns(ESTIMATORS) if ":" in c]:
         if mode in doc["skipped"]:
             continue
         for run in RUNS:

@@ -6,7 +6,8 @@ Each command lives in a module of :mod:`visionsync.commands` exposing
 What every command shares is here, once:
 
 * exit statuses (README, "Exit statuses"): 0 done; 2 bad input or an unusable output, found before
-  the work; 3 a run diverged (its results are written); 4 a write failed during the work; 130 /
+  the work; 3 a run diverged (its results are written; ``compare``: a run of the comparison
+  stopped, 0 with ``--allow-stopped``); 4 a write failed during the work; 130 /
   143 interrupted by SIGINT / SIGTERM (nothing half-written is left behind); 1 an internal error
   (a bug: the traceback is shown);
 * every expected fault is one line ``visionsync <command>: error: ...``; ``--debug`` (or
@@ -108,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="visionsync",
         description="Adaptive synchronous control of two arms in MuJoCo, with simulated cameras.",
         epilog="Exit statuses: 0 done, 2 bad input or unusable output (found before the work), "
-        "3 a run diverged (results written), 4 a write failed during the work, 130/143 "
+        "3 a run diverged (results written; compare: a run of the comparison stopped, 0 with "
+        "--allow-stopped), 4 a write failed during the work, 130/143 "
         "interrupted by SIGINT/SIGTERM (nothing half-written left), 1 internal error.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -141,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     with handle_signals():
         try:
             args = build_parser().parse_args(argv)
+            args.argv = list(given)  # the command line as given (a result's provenance)
             command = f"visionsync {args.command}"
             debug = debug or args.debug
             logging.basicConfig(

@@ -14,6 +14,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,7 +26,7 @@ from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import Counters, PointFilter, _choice
 from visionsync.measurements import ArmState, JointMeasurement, Measurement, PointMeasurement
 
-__all__ = ["BasePose", "CameraArmEstimator", "joints_from_points", "MODES", "FALLBACKS"]
+__all__ = ["BasePose", "CameraArmEstimator", "LostPoint", "joints_from_points", "MODES", "FALLBACKS"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +34,22 @@ log = logging.getLogger(__name__)
 MODES = ("vision", "vision_only", "fused")
 #: What the state becomes once a point is lost.
 FALLBACKS = ("encoder", "hold", "stop")
+
+
+class LostPoint(NamedTuple):
+    """A tracked point lost: it coasted longer than its filter's ``max_coast``.
+
+    Attributes:
+        point: the point's name (``left/ee``).
+        t_lost: when the estimator gave it up [s].
+        t_regained: when tracking came back [s] (None: not before the run ended).
+        fallback: what the state followed meanwhile (``encoder``, ``hold`` or ``stop``).
+    """
+
+    point: str
+    t_lost: float
+    t_regained: float | None
+    fallback: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,6 +211,7 @@ class CameraArmEstimator:
         self._q_dot: tuple[float, float] = (0.0, 0.0)
         self._last: ArmState | None = None  # the last state given while tracking
         self._was_lost = False
+        self._lost_events: list[LostPoint] = []
 
     # -- the Estimator protocol
     def predict(self, t: float) -> None:
@@ -235,6 +253,7 @@ class CameraArmEstimator:
         if self._was_lost:
             log.info("arm %r: tracking again at t = %.4f s", self.arm, t)
             self._was_lost = False
+            self._lost_events[-1] = self._lost_events[-1]._replace(t_regained=t)
         ee = self._ee.predict_to(t)
         assert ee is not None
         x, x_dot = (float(ee.p[0]), float(ee.p[1])), (float(ee.v[0]), float(ee.v[1]))
@@ -289,6 +308,12 @@ class CameraArmEstimator:
         return {n: f.counters for n, f in self._filters.items()}
 
     @property
+    def lost_points(self) -> list[LostPoint]:
+        """Every time a point was lost (coasted past its ``max_coast``), in order: when, and when
+        tracking came back (None: it did not before the run ended)."""
+        return list(self._lost_events)
+
+    @property
     def filters(self) -> dict[str, PointFilter]:
         """The point filters, by point name (read them; feed them through :meth:`update`)."""
         return dict(self._filters)
@@ -298,6 +323,7 @@ class CameraArmEstimator:
         if acquired and not self._was_lost:
             log.warning("arm %r: point %r lost at t = %.4f s (fallback %s)", self.arm, name, t, self.fallback)
             self._was_lost = True
+            self._lost_events.append(LostPoint(name, t, None, self.fallback))
         if self.fallback == "encoder":
             return None if self._q is None else ArmState(t, self._q, self._q_dot)
         if not acquired:

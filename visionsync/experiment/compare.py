@@ -4,11 +4,16 @@ The same experiment (task, gains, seed) runs under each feedback mode of
 :data:`~visionsync.config.FeedbackConfig` — ``ideal`` (the true state, the reference),
 ``encoder``, ``vision``, ``vision_only``, ``fused`` — once with the base config's cross coupling
 (``sync``) and once with coupling ``none`` (``nosync``), so the table shows what synchronization
-buys under each feedback (issue 8). The runs differ only in what :func:`mode_config` changes:
+buys under each feedback (issue 8). Each camera mode runs once per estimator of ``estimators``
+(default: the dynamics-model filter and, beside it, the kinematic point filter), one column each,
+named ``MODE:ESTIMATOR`` (:func:`column_name`). The runs differ only in what :func:`mode_config`
+changes:
 
 * ``feedback.kind`` = the mode;
-* ``estimator.kind``: ``passthrough`` for joint feedback, ``kalman`` for the camera modes
-  (``vision_only`` with ``fallback = "hold"``: it has no encoders to fall back on);
+* ``estimator.kind``: ``passthrough`` for joint feedback, the column's estimator (``dynamics`` or
+  ``kalman``) for the camera modes (``vision_only`` with ``fallback = "hold"``: it has no encoders
+  to fall back on; ``vision`` with ``velocity = "filter"`` under ``dynamics``, whose rates are its
+  own);
 * ``arms[].base_error``: kept for ``encoder`` and the camera modes (the hand-measured base pose
   the encoder and fused modes believe), zeroed for ``ideal``;
 * ``controller.coupling.kind`` = ``none`` for ``nosync``.
@@ -22,9 +27,12 @@ from __future__ import annotations
 
 import dataclasses as dc
 import logging
+import math
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+import typing
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from functools import partial
 from pathlib import Path
 from typing import Any, Literal, cast
@@ -33,9 +41,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
-from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, dumps_config, to_dict
+from visionsync.config import CAMERA_FEEDBACK, EstimatorConfig, ExperimentConfig, dumps_config, to_dict
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
+from visionsync.experiment.compare_video import VideoPlan
 from visionsync.experiment.metrics import compute_metrics, velocity_estimate_error
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.setup import build_experiment
@@ -44,6 +53,12 @@ from visionsync.signals import worker_pool
 __all__ = [
     "MODES",
     "RUNS",
+    "ESTIMATORS",
+    "column_name",
+    "column_mode",
+    "columns",
+    "estimator_kinds",
+    "check_estimators",
     "COMPARE_FILES",
     "RunOutcome",
     "CompareResult",
@@ -55,20 +70,22 @@ __all__ = [
     "compare_metrics",
     "compare_document",
     "run_configs",
-    "video_mode",
     "run_compare",
 ]
 
 log = logging.getLogger(__name__)
 
 FeedbackKind = Literal["ideal", "encoder", "vision", "vision_only", "fused"]
+EstimatorKind = Literal["kalman", "finite_difference"]
 
 #: Feedback modes, in the order of the table's columns.
 MODES = ("ideal", "encoder", "vision", "vision_only", "fused")
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
+#: The camera modes' estimators, in column order (``--estimators``; valid: :func:`estimator_kinds`).
+ESTIMATORS = ("kalman",)
 #: What a compare folder holds (``--force`` replaces one that holds nothing else).
-COMPARE_FILES = ("compare.json", "compare.md", "report.html", "figures", "configs", "video.mp4")
+COMPARE_FILES = ("compare.json", "compare.md", "report.html", "figures", "configs", "videos", "video.mp4")
 #: Where a run's metrics in ``compare.json`` come from, when the name differs (``summary.json``'s
 #: names: the carried object of the case study is the pot).
 _RENAMED = {"max_abs_pot_error_m": "max_abs_object_error_m", "rms_pot_error_m": "rms_object_error_m"}
@@ -88,8 +105,46 @@ _PER_ARM = (
 
 
 # ------------------------------------------------------------------ configs
-def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig:
-    """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization.
+def column_name(mode: str, estimator: str) -> str:
+    """The column of ``mode`` under ``estimator``: the mode itself for joint feedback, else
+    ``MODE:ESTIMATOR`` (e.g. ``vision_only:dynamics``)."""
+    return f"{mode}:{estimator}" if mode in CAMERA_FEEDBACK else mode
+
+
+def column_mode(column: str) -> tuple[str, str | None]:
+    """The feedback mode and the estimator of a column (None: joint feedback's pass-through)."""
+    mode, _, est = column.partition(":")
+    return mode, est or None
+
+
+def estimator_kinds() -> tuple[str, ...]:
+    """The camera modes' estimator kinds: ``estimator.kind``'s values less ``passthrough`` (which
+    passes joint feedback through and filters no camera point)."""
+    kinds = typing.get_args(typing.get_type_hints(EstimatorConfig)["kind"])
+    return tuple(k for k in kinds if k != "passthrough")
+
+
+def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
+    """``estimators`` checked: known camera estimators, none twice, at least one.
+
+    Raises:
+        ConfigError: with the valid ones listed.
+    """
+    out = tuple(estimators)
+    valid = estimator_kinds()
+    bad = [e for e in out if e not in valid]
+    if bad:
+        raise ConfigError(f"unknown estimator {bad[0]!r}; valid: {', '.join(valid)}")
+    if not out or len(set(out)) != len(out):
+        got = ", ".join(out) or "none"
+        raise ConfigError(f"estimators must be distinct names from {', '.join(valid)}, at least one; "
+                          f"got {got}")
+    return out
+
+
+def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman") -> ExperimentConfig:
+    """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization, a
+    camera mode under ``estimator``.
 
     Raises:
         ConfigError: an unknown mode or run (the valid ones listed), or a config the mode cannot
@@ -100,11 +155,14 @@ def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig
     if run not in RUNS:
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
     if mode in CAMERA_FEEDBACK:
-        estimator = dc.replace(base.estimator, kind="kalman")
+        kind = cast(EstimatorKind, check_estimators([estimator])[0])
+        estimator_cfg = dc.replace(base.estimator, kind=kind)
         if mode == "vision_only":  # no encoders to fall back on
-            estimator = dc.replace(estimator, fallback="hold")
+            estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
+        if estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
+            estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
-        estimator = dc.replace(base.estimator, kind="passthrough")
+        estimator_cfg = dc.replace(base.estimator, kind="passthrough")
     arms = base.arms
     if mode == "ideal":
         arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in base.arms)
@@ -112,29 +170,41 @@ def mode_config(base: ExperimentConfig, mode: str, run: str) -> ExperimentConfig
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
     feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
-    return dc.replace(base, name=f"{base.name}_{mode}_{run}", feedback=feedback, estimator=estimator,
+    name = f"{base.name}_{column_name(mode, estimator).replace(':', '_')}_{run}"
+    return dc.replace(base, name=name, feedback=feedback, estimator=estimator_cfg,
                       controller=controller, arms=arms)
 
 
 def _check_base(base: ExperimentConfig) -> None:
-    if len(base.arms) != 2 or base.controller.coupling.kind != "cross":
-        raise ConfigError(
-            "compare needs a two-arm config with controller.coupling kind 'cross' (its sync run); "
-            f"got {len(base.arms)} arm(s) and coupling {base.controller.coupling.kind!r}"
-        )
+    """A comparison of synchronization needs two arms and the cross coupling to switch off."""
+    missing = []
+    if len(base.arms) != 2:
+        names = ", ".join(a.name for a in base.arms)
+        missing.append(f"two arms (it has {len(base.arms)}: {names})")
+    if base.controller.coupling.kind != "cross":
+        missing.append(f"controller.coupling kind 'cross' (it has {base.controller.coupling.kind!r})")
+    if missing:
+        raise ConfigError(f"compare runs each mode with and without synchronization: config "
+                          f"{base.name!r} needs {' and '.join(missing)}")
 
 
-def skipped_modes(base: ExperimentConfig) -> dict[str, str]:
-    """Modes the config cannot run, with the reason (from the config alone)."""
+def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
+    """The comparison's columns in table order: each joint mode, each camera mode per estimator."""
+    ests = check_estimators(estimators)
+    return [column_name(m, e) for m in MODES for e in (ests if m in CAMERA_FEEDBACK else ("",))]
+
+
+def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS) -> dict[str, str]:
+    """Columns the config cannot run, with the reason (from the config alone)."""
     if base.cameras:
         return {}
-    return {m: "the config has no [[cameras]] table; the camera modes need one (see the preset "
-               "pot_carry_vision)" for m in MODES if m in CAMERA_FEEDBACK}
+    return {c: "the config has no [[cameras]] table; the camera modes need one (see the preset "
+               "pot_carry_vision)" for c in columns(estimators) if column_mode(c)[0] in CAMERA_FEEDBACK}
 
 
-def compare_plan(base: ExperimentConfig
+def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
                  ) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
-    """The configs of the comparison by (mode, run), and the modes skipped with their reasons
+    """The configs of the comparison by (column, run), and the columns skipped with their reasons
     (from the configs alone: :func:`skipped_modes`, or a camera mode whose config does not
     validate, e.g. a camera rate off the physics grid).
 
@@ -143,25 +213,28 @@ def compare_plan(base: ExperimentConfig
             mode's config does not validate.
     """
     _check_base(base)
-    skipped = skipped_modes(base)
+    skipped = skipped_modes(base, estimators)
     configs: dict[tuple[str, str], ExperimentConfig] = {}
-    for mode in MODES:
-        if mode in skipped:
+    for col in columns(estimators):
+        if col in skipped:
             continue
+        mode, est = column_mode(col)
         try:
-            pair = {(mode, r): mode_config(base, mode, r) for r in RUNS}
+            pair = {(col, r): mode_config(base, mode, r, est or "kalman") for r in RUNS}
         except ConfigError as exc:
             if mode not in CAMERA_FEEDBACK:
                 raise
-            skipped[mode] = f"feedback {mode!r} cannot run this config: {exc}"
+            skipped[col] = f"feedback {mode!r} cannot run this config: {exc}"
             continue
         configs.update(pair)
     return configs, skipped
 
 
-def compare_configs(base: ExperimentConfig) -> dict[tuple[str, str], ExperimentConfig]:
-    """The configs of the comparison by (mode, run); skipped modes left out (:func:`compare_plan`)."""
-    return compare_plan(base)[0]
+def compare_configs(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
+                    ) -> dict[tuple[str, str], ExperimentConfig]:
+    """The configs of the comparison by (column, run); skipped columns left out
+    (:func:`compare_plan`)."""
+    return compare_plan(base, estimators)[0]
 
 
 def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
@@ -190,17 +263,19 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
             close()
 
 
-def _plan(base: ExperimentConfig) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
-    """Configs that will run and the modes skipped; every run's experiment checked first.
+def _plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
+          ) -> tuple[dict[tuple[str, str], ExperimentConfig], dict[str, str]]:
+    """Configs that will run and the columns skipped; every run's experiment checked first.
 
     The joint-feedback modes must build (their errors are the user's input: raised); a camera
-    mode that cannot build, or builds without its cameras, is skipped with the reason.
+    column that cannot build, or builds without its cameras, is skipped with the reason.
     """
-    configs, skipped = compare_plan(base)
-    for mode in MODES:
-        if mode in skipped:
+    configs, skipped = compare_plan(base, estimators)
+    for col in columns(estimators):
+        if col in skipped:
             continue
-        cfg = configs[(mode, "sync")]
+        mode, _ = column_mode(col)
+        cfg = configs[(col, "sync")]
         if mode not in CAMERA_FEEDBACK:
             build_experiment(cfg)
             continue
@@ -209,11 +284,11 @@ def _plan(base: ExperimentConfig) -> tuple[dict[tuple[str, str], ExperimentConfi
         except VisionSyncError as exc:
             why = f"feedback {mode!r} cannot run this config: {exc}"
         if why is not None:
-            skipped[mode] = why
+            skipped[col] = why
             for r in RUNS:
-                del configs[(mode, r)]
-    for mode, why in skipped.items():
-        log.warning("compare: mode %s skipped: %s", mode, why)
+                del configs[(col, r)]
+    for col, why in skipped.items():
+        log.warning("compare: %s skipped: %s", col, why)
     return configs, skipped
 
 
@@ -246,14 +321,15 @@ def _run_one(cfg: ExperimentConfig) -> RunOutcome:
     return RunOutcome(result, result.status, result.message, time.perf_counter() - t0)
 
 
-def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None) -> RunOutcome:
+def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None, label: str | None = None
+                    ) -> RunOutcome:
     """:func:`_run_one` with the loop camera's frames drawn into ``path`` (where the sensor has a
     frame hook; see :func:`visionsync.experiment.compare_video.run_with_video`)."""
     from visionsync.experiment.compare_video import run_with_video
 
     t0 = time.perf_counter()
     try:
-        result, _ = run_with_video(cfg, path, camera)
+        result, _ = run_with_video(cfg, path, camera, label)
     except VisionSyncError as exc:
         log.warning("%s: %s", cfg.name, exc)
         return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)
@@ -261,6 +337,14 @@ def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None) -> Ru
 
 
 Runner = Callable[[ExperimentConfig], RunOutcome]
+
+_LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
+
+
+def _worker_logging(level: int) -> None:
+    """Worker initializer: log at the parent's level and in its format (``--quiet``: errors only)."""
+    logging.basicConfig(level=level, format=_LOG_FORMAT)
+    logging.getLogger().setLevel(level)
 
 
 def run_configs(
@@ -274,7 +358,7 @@ def run_configs(
 
     ``runners`` gives a key its own run function (picklable: a module-level function or a
     ``functools.partial`` of one); the others run :func:`_run_one`. The workers end with this
-    process (:func:`visionsync.signals.worker_pool`).
+    process (:func:`visionsync.signals.worker_pool`) and log at this process's level.
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
@@ -285,7 +369,8 @@ def run_configs(
         for k in _bar(keys, progress):
             out[k] = runners.get(k, _run_one)(configs[k])
     else:
-        with worker_pool(min(workers, len(keys)) or 1) as pool:
+        level = logging.getLogger().getEffectiveLevel()
+        with worker_pool(min(workers, len(keys)) or 1, partial(_worker_logging, level)) as pool:
             futures = {k: pool.submit(runners.get(k, _run_one), configs[k]) for k in keys}
             for k in _bar(keys, progress):
                 out[k] = futures[k].result()
@@ -329,42 +414,83 @@ def compare_metrics(outcome: RunOutcome) -> dict[str, float]:
     return out
 
 
+def run_facts(outcome: RunOutcome) -> dict[str, Any]:
+    """What ``compare.json`` keeps of a run besides its metrics: status, message, wall time, the
+    time it reached (``t_end`` [s]), its lost camera points (:class:`~visionsync.estimation.arm.
+    LostPoint` as mappings, with the arm) and the error of each arm's believed base pose against
+    the true one (``base_error``: [x mm, y mm, heading deg], task frame)."""
+    facts: dict[str, Any] = {"status": outcome.status, "message": outcome.message,
+                             "wall_s": round(outcome.wall_s, 3)}
+    res = outcome.result
+    if res is None:
+        return facts
+    t = res.arrays["t"]
+    facts["t_end"] = float(t[-1]) if t.size else 0.0
+    facts["lost_points"] = list(res.info.get("lost_points", []))
+    errors = {}
+    for P, arm in res.info.get("arms", {}).items():
+        true, believed = arm.get("base_in_task"), arm.get("believed_base_in_task")
+        if true is not None and believed is not None:
+            errors[P] = [round(1e3 * (believed[0] - true[0]), 6), round(1e3 * (believed[1] - true[1]), 6),
+                         round(math.degrees(believed[2] - true[2]), 6)]
+    facts["base_error"] = errors
+    return facts
+
+
 def compare_document(base: ExperimentConfig, outcomes: dict[tuple[str, str], RunOutcome],
-                     skipped: dict[str, str]) -> dict[str, Any]:
+                     skipped: dict[str, str], provenance: dict[str, Any] | None = None) -> dict[str, Any]:
     """The ``compare.json`` mapping::
 
-        {"modes": {MODE: {"sync": {METRIC: value}, "nosync": {...}}},
+        {"modes": {COLUMN: {"sync": {METRIC: value}, "nosync": {...}}},
          "config": the base config (TOML keys),
-         "skipped": {MODE: reason},
-         "status": {MODE: {"sync": {"status", "message", "wall_s"}, "nosync": {...}}},
-         "versions": what the results came from (:func:`visionsync.environment.versions`)}
+         "skipped": {COLUMN: reason},
+         "status": {COLUMN: {"sync": run_facts(...), "nosync": {...}}},
+         "versions": what the results came from (:func:`visionsync.environment.versions`),
+         "provenance": {"command", "date", "wall_s", "estimators", ...} (as given)}
+
+    ``COLUMN`` is a feedback mode, or ``MODE:ESTIMATOR`` for a camera mode (:func:`column_name`).
     """
     modes: dict[str, dict[str, dict[str, float]]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
-    for mode in MODES:
+    order = list(dict.fromkeys([c for c, _ in outcomes]))
+    for mode in order:
         for run in RUNS:
             o = outcomes.get((mode, run))
             if o is None:
                 continue
             modes.setdefault(mode, {})[run] = compare_metrics(o)
-            status.setdefault(mode, {})[run] = {"status": o.status, "message": o.message,
-                                                "wall_s": round(o.wall_s, 3)}
+            status.setdefault(mode, {})[run] = run_facts(o)
     return {"modes": modes, "config": to_dict(base), "skipped": dict(skipped), "status": status,
-            "versions": versions()}
+            "versions": versions(), "provenance": dict(provenance or {})}
 
 
 def figure_series(outcome: RunOutcome) -> dict[str, NDArray[np.float64]]:
-    """The arrays the comparison figures draw: the run's, plus ``P/x_dot_error`` (ẋ̂ − ẋ [m/s])."""
+    """The arrays the comparison figures draw: the run's, plus ``P/x_dot_error`` (ẋ̂ − ẋ [m/s]),
+    ``P/x_est_error`` (x̂ − x in the arm's believed base frame [m], where the estimator gave x̂)
+    and ``P/theta_true`` (the arm's own Θ, shape (p,))."""
     res = outcome.result
     if res is None or res.arrays["t"].size < 2:
         return {}
     arrays = dict(res.arrays)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's last samples
         for P in _arms(res.config):
-            params = res.info["arms"][P]["params"]
+            arm = res.info["arms"][P]
+            params = arm["params"]
             arrays[f"{P}/x_dot_error"] = velocity_estimate_error(arrays, P, float(params["l1"]),
                                                                  float(params["l2"]))
+            arrays[f"{P}/theta_true"] = np.asarray(arm["theta_true"], dtype=float)
+            x_est = arrays.get(f"{P}/x_est")
+            if x_est is not None and np.isfinite(x_est).any():
+                arrays[f"{P}/x_est_error"] = x_est - _in_believed_frame(arrays[f"{P}/x_task"], arm)
     return arrays
+
+
+def _in_believed_frame(x_task: NDArray[np.float64], arm: dict[str, Any]) -> NDArray[np.float64]:
+    """Task-frame points in the base frame an arm believes (where its estimator works)."""
+    x0, y0, h = arm.get("believed_base_in_task", arm["base_in_task"])
+    c, s = math.cos(h), math.sin(h)
+    d = x_task - np.array([x0, y0])
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=-1)
 
 
 def all_ok(doc: dict[str, Any]) -> bool:
@@ -379,102 +505,129 @@ class CompareResult:
     Attributes:
         path: the compare folder.
         document: the ``compare.json`` mapping.
-        table: the side-by-side text table (what the terminal shows).
-        video: the video's path in the folder, or None.
+        table: what the terminal shows: the headline and the key metrics (100 columns).
+        videos: the videos' paths in the folder (``videos/COLUMN_RUN.mp4``), the default first.
+        all_metrics: the table of every metric (``--all-metrics``).
     """
 
     path: Path
     document: dict[str, Any]
     table: str
-    video: Path | None
+    videos: list[Path] = field(default_factory=list)
+    all_metrics: str = ""
 
-
-def video_mode(configs: Iterable[tuple[str, str]]) -> str | None:
-    """The mode whose sync run the video shows: ``vision`` when it runs, else the first camera
-    mode that does, else ``encoder``, else ``ideal``."""
-    modes = {m for m, r in configs if r == "sync"}
-    return next((m for m in ("vision", "fused", "vision_only", "encoder", "ideal") if m in modes), None)
-
-
-def _write_video(path: Path, mode: str, outcome: RunOutcome, skipped: dict[str, str],
-                 camera: str | None) -> str:
-    """The video of ``mode``'s sync run at ``path`` (its live frames, else a replay); returns what
-    it shows, for the report."""
-    from visionsync.experiment.compare_video import write_compare_video
-
-    note = f"the camera view of the {mode!r} sync run"
-    if mode not in CAMERA_FEEDBACK:
-        note += f" (no camera mode ran: {skipped.get('vision', 'vision did not run')})"
-    if path.exists():
-        return note + ": the loop camera's own frames (grey, as measured)"
-    res = outcome.result
-    if res is None or res.arrays["t"].size < 2:
-        return f"no video: the {mode!r} sync run recorded nothing to show ({outcome.message})"
-    write_compare_video(res, path, mode, camera=camera)
-    return note + ": its recorded states re-rendered"
+    @property
+    def video(self) -> Path | None:
+        """The first video, or None."""
+        return self.videos[0] if self.videos else None
 
 
 def run_compare(
     base: ExperimentConfig,
     out: Path | OutputTarget,
     workers: int = 2,
-    video: bool = False,
+    video: bool | Sequence[str] = False,
     progress: bool = False,
     video_camera: str | None = None,
+    estimators: Iterable[str] = ESTIMATORS,
+    command: Sequence[str] | None = None,
 ) -> CompareResult:
     """Run the comparison of ``base`` and write it into the new folder ``out``.
 
     ``out`` is checked before any run starts, every run's experiment is built (checked) before
     the pool starts, and the folder is assembled under a temporary name and renamed into place
     when complete: ``compare.json``, ``compare.md``, ``report.html``, ``figures/*.png``,
-    ``configs/<mode>_<run>.toml`` (each run's resolved config, which ``visionsync run``
-    accepts) and, with ``video``, ``video.mp4``.
+    ``configs/<column>_<run>.toml`` (each run's resolved config, which ``visionsync run``
+    accepts; ``:`` of a column written ``-``) and the videos, ``videos/<column>_<run>.mp4`` with
+    a poster frame ``.png`` each. ``estimators``: the camera modes' estimators, one column each.
+
+    Args:
+        video: False: none; True: the best camera mode's sync run
+            (:func:`~visionsync.experiment.compare_rows.best_row`); a list of ``MODE[:sync|nosync]``
+            (:func:`~visionsync.experiment.compare_video.video_requests`).
+        command: the command line, for the report's provenance.
 
     Raises:
-        ConfigError, SceneError, TrajectoryError: a config the comparison cannot run (before any
-            run).
+        ConfigError, SceneError, TrajectoryError: a config the comparison cannot run, an unknown
+            estimator or video (before any run).
         OutputError: ``out`` cannot be written (before any run).
         RenderError: ``video`` and no GL backend or no such camera (before any run).
     """
-    from visionsync.experiment.report import html_report, markdown_report, text_table
-    from visionsync.plots.compare import compare_figures, save_figure_png
+    from visionsync.experiment.compare_video import check_video_camera, video_requests
 
+    estimators = check_estimators(estimators)
     target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir",
                                                                     owns=frozenset(COMPARE_FILES))
     target.check()
-    configs, skipped = _plan(base)
-    if video:
-        from visionsync.experiment.compare_video import check_video_camera
-
+    configs, skipped = _plan(base, estimators)
+    plan = video_requests(video, configs, skipped, estimators)
+    if plan is not None:
         video_camera = check_video_camera(base, video_camera)
-    shown = video_mode(configs) if video else None
+    started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
-    video_path: Path | None = None
     with atomic_dir(target) as tmp:
-        runners: dict[Any, Runner] = {}
-        if shown in CAMERA_FEEDBACK:  # the loop camera's own frames, drawn while it runs
-            runners[(shown, "sync")] = partial(_run_with_video, path=tmp / "video.mp4", camera=video_camera)
+        runners: dict[Any, Runner] = {
+            key: partial(_run_with_video, path=tmp / "videos" / f"{video_stem(key)}.mp4", camera=video_camera,
+                         label=f"{key[0]} {key[1]}")
+            for key in (plan.live(configs) if plan is not None else [])}
         outcomes = run_configs(configs, workers=workers, progress=progress, runners=runners)
-        doc = compare_document(base, outcomes, skipped)
-        table = text_table(doc, base)
-        write_json(tmp / "compare.json", doc)
-        for (mode, run), cfg in configs.items():
-            write_text(tmp / "configs" / f"{mode}_{run}.toml", dumps_config(cfg))
-        series = {k: figure_series(o) for k, o in outcomes.items()}
-        pngs: dict[str, bytes] = {}
-        stopped = frozenset(k for k, o in outcomes.items() if o.status != "ok")
-        drawn = {k: s for k, s in series.items() if s}
-        for stem, fig in compare_figures(drawn, _arms(base), stopped).items():
-            pngs[stem] = save_figure_png(fig, tmp / "figures" / f"{stem}.png")
-        video_note = ""
-        if shown is not None:
-            video_note = _write_video(tmp / "video.mp4", shown, outcomes[(shown, "sync")], skipped,
-                                      video_camera)
-            if (tmp / "video.mp4").exists():
-                video_path = target.path / "video.mp4"
-        write_text(tmp / "compare.md", markdown_report(doc, base))
-        write_text(tmp / "report.html", html_report(doc, base, pngs, tmp / "video.mp4" if video_path
-                                                    else None, video_note))
+        provenance = {"command": list(command) if command is not None else None,
+                      "date": started.isoformat(timespec="seconds"),
+                      "runs_wall_s": round(time.perf_counter() - t0, 3), "estimators": list(estimators),
+                      "workers": workers}
+        doc, table, every = write_compare(tmp, base, configs, skipped, outcomes, provenance, plan,
+                                          video_camera)
     log.info("compare: %d runs in %.1f s, written to %s", len(configs), time.perf_counter() - t0,
              target.path)
-    return CompareResult(target.path, doc, table, video_path)
+    videos = [target.path / "videos" / v["file"] for v in doc.get("videos", []) if v.get("file")]
+    return CompareResult(target.path, doc, table, videos, every)
+
+
+def write_compare(folder: Path, base: ExperimentConfig, configs: dict[tuple[str, str], ExperimentConfig],
+                  skipped: dict[str, str], outcomes: dict[tuple[str, str], RunOutcome],
+                  provenance: dict[str, Any],
+                  plan: VideoPlan | None = None, video_camera: str | None = None
+                  ) -> tuple[dict[str, Any], str, str]:
+    """Write a comparison's files into ``folder`` from its runs (:func:`run_compare`'s second half):
+    ``compare.json`` (with the headline), ``compare.md``, ``report.html``, ``configs/``, ``figures/``
+    and, with a :class:`~visionsync.experiment.compare_video.VideoPlan`, ``videos/``. Returns the
+    ``compare.json`` mapping, the terminal's text and the table of every metric."""
+    from visionsync.experiment.compare_rows import document_rows
+    from visionsync.experiment.compare_video import write_videos
+    from visionsync.experiment.headline import headline
+    from visionsync.experiment.report import all_metrics, markdown_report, text_report, text_table
+    from visionsync.experiment.report_html import html_report
+
+    doc = compare_document(base, outcomes, skipped, provenance)
+    rows = document_rows(doc, configs)
+    doc["headline"] = headline(rows, skipped)
+    for (col, run), cfg in configs.items():
+        write_text(folder / "configs" / f"{video_stem((col, run))}.toml", dumps_config(cfg))
+    if plan is not None:
+        doc["videos"] = write_videos(folder / "videos", plan, outcomes, rows, video_camera)
+    figures = _figures(folder / "figures", outcomes, rows, base)
+    write_json(folder / "compare.json", doc)
+    write_text(folder / "compare.md", markdown_report(doc, rows, base))
+    write_text(folder / "report.html", html_report(doc, rows, base, figures, folder))
+    return doc, text_report(doc, rows, base), text_table(all_metrics(base, rows), rows, short=False)
+
+
+def _figures(folder: Path, outcomes: dict[tuple[str, str], RunOutcome], rows: Sequence[Any],
+             base: ExperimentConfig) -> dict[str, tuple[bytes, str, str]]:
+    """The figures of the comparison, saved into ``folder``: by stem, (PNG, title, caption)."""
+    from visionsync.experiment.headline import display_names
+    from visionsync.plots.compare_figures import FIGURES, compare_figures, save_figure_png
+
+    series = {k: figure_series(o) for k, o in outcomes.items()}
+    stopped = {r.key: r.stopped_at for r in rows if not r.finished and r.stopped_at is not None}
+    drawn = {k: s for k, s in series.items() if s}
+    out = {}
+    for stem, fig in compare_figures(drawn, _arms(base), stopped, display_names(rows)).items():
+        title, caption = FIGURES[stem]
+        out[stem] = (save_figure_png(fig, folder / f"{stem}.png"), title, caption)
+    return out
+
+
+def video_stem(key: tuple[str, str]) -> str:
+    """A run's file stem in the compare folder: ``COLUMN_RUN``, ``:`` of a column written ``-``."""
+    return f"{key[0].replace(':', '-')}_{key[1]}"

@@ -25,15 +25,21 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from visionsync.config import ExperimentConfig
-from visionsync.errors import RenderError
+from visionsync.atomic import write_bytes
+from visionsync.config import CAMERA_FEEDBACK, FEEDBACK_KINDS, ExperimentConfig
+from visionsync.errors import ConfigError, RenderError
+from visionsync.experiment.compare_rows import RunRow, best_row
+from visionsync.experiment.headline import what_stopped
 from visionsync.experiment.run_video import default_camera
 from visionsync.experiment.runner import RunResult, simulate
 from visionsync.experiment.setup import build_experiment
@@ -41,14 +47,14 @@ from visionsync.geometry.camera import CameraModel, camera_id
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline
-from visionsync.plots.compare import draw_estimates
-from visionsync.plots.overlay import draw_overlay
+from visionsync.plots.compare import annotate_frame
 from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
 from visionsync.sim.plant import Plant
 from visionsync.video import VideoFile
 
 __all__ = ["check_video_camera", "write_compare_video", "run_with_video", "FrameDrawer",
-           "estimate_magnification", "position_covariance", "N_SIGMA"]
+           "estimate_magnification", "position_covariance", "N_SIGMA", "VideoPlan", "parse_video",
+           "video_requests", "write_videos"]
 
 log = logging.getLogger(__name__)
 
@@ -97,9 +103,9 @@ def _fk(q: NDArray[np.float64], l1: float, l2: float) -> NDArray[np.float64]:
                      l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1])])
 
 
-def write_compare_video(result: RunResult, path: Path, mode: str, camera: str | None = None) -> Path:
+def write_compare_video(result: RunResult, path: Path, label: str, camera: str | None = None) -> Path:
     """Render the camera's view of ``result`` with its detections and estimates to ``path``
-    (H.264 MP4, written atomically).
+    (H.264 MP4, written atomically); ``label`` (the run, e.g. ``encoder sync``) heads each frame's text.
 
     Raises:
         RenderError: the run recorded fewer than two states, or no GL backend.
@@ -137,11 +143,10 @@ def write_compare_video(result: RunResult, path: Path, mode: str, camera: str | 
                 frame = renderer.render(d).copy()
                 obs = pipe.observe(frame, float(t[k]))
                 truth = {mk.point: d.site_xpos[mk.point_site].copy() for mk in layout.markers}
-                img = draw_overlay(frame, obs.camera, obs.detections, truth, layout)
                 est = {f"{P}/ee": _estimate(arrays, P, int(k), d, base_sites[P], lengths[P]) for P in names}
-                img = draw_estimates(img, obs.camera, est, N_SIGMA, magnify, _lines(arrays, int(k), mode,
-                                                                                   magnify))
-                video.write(img)
+                video.write(annotate_frame(frame, obs.camera, obs.detections, truth, layout, est,
+                                           _lines(arrays, int(k), label), magnify, N_SIGMA,
+                                           ellipses=f"{names[0]}/x_est_cov" in arrays))
         except BaseException:
             video.abort()
             raise
@@ -185,14 +190,11 @@ def _magnification(arrays: dict[str, NDArray[np.float64]], names: list[str], cam
     return estimate_magnification(float(np.median(values)), depth / float(cam.K[0, 0]))
 
 
-def _lines(arrays: dict[str, NDArray[np.float64]], k: int, mode: str, magnify: float) -> list[str]:
-    lines = [f"{mode} sync   t = {arrays['t'][k]:6.3f} s"]
+def _lines(arrays: dict[str, NDArray[np.float64]], k: int, label: str) -> list[str]:
+    lines = [f"{label}   t = {arrays['t'][k]:6.3f} s"]
     if "sync_error" in arrays:
         lines.append(f"|eps| = {1e3 * float(np.linalg.norm(arrays['sync_error'][k])):6.2f} mm")
-    if any(n.endswith("/x_est_cov") for n in arrays):
-        lines.append(f"ellipses: {N_SIGMA:g} sigma x {magnify:g}")
     return lines
-
 
 
 # ------------------------------------------------------------------ live: the camera's frame hook
@@ -251,13 +253,11 @@ class FrameDrawer:
 
     def __call__(self, t: float, image: NDArray[np.uint8], cam: CameraModel, detections: list[Any],
                  measurements: Any) -> None:
-        rgb = np.repeat(image[:, :, None], 3, axis=2) if image.ndim == 2 else image
         truth = {mk.point: self.data.site_xpos[mk.point_site].copy() for mk in self.layout.markers}
-        img = draw_overlay(rgb, cam, list(detections), truth, self.layout)
         est = self._estimates(t, cam)
-        magnify = self.magnify or 1.0
-        lines = [f"{self.label}   t = {t:6.3f} s", f"ellipses: {N_SIGMA:g} sigma x {magnify:g}"]
-        img = draw_estimates(img, cam, est, N_SIGMA, magnify, lines)
+        lines = [f"{self.label}   t = {t:6.3f} s"]
+        img = annotate_frame(image, cam, list(detections), truth, self.layout, est, lines,
+                             self.magnify or 1.0, N_SIGMA)
         if self.video is None:
             self.video = VideoFile(self.path, (img.shape[1], img.shape[0]), self.fps)
         self.video.write(img)
@@ -274,25 +274,29 @@ class FrameDrawer:
             self.video.abort()
 
 
-def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None) -> tuple[RunResult, bool]:
-    """Run ``cfg`` with its loop camera's frames drawn into a video at ``path``.
+def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
+                   label: str | None = None) -> tuple[RunResult, bool]:
+    """Run ``cfg`` with its loop camera's frames drawn into a video at ``path`` (``label``, e.g.
+    ``fused:kalman sync``, heads each frame's text).
 
     Returns the run and whether a video was written: False when the camera sensor has no
-    ``frame_hook`` (the video is then made by :func:`write_compare_video` from the recorded
-    states) or gave no frame.
+    ``frame_hook`` or renders no pixels (``sensing = "fast"``; the video is then made by
+    :func:`write_compare_video` from the recorded states) or gave no frame.
     """
     exp = build_experiment(cfg)
     try:
         name = camera or (cfg.cameras[0].name if cfg.cameras else None)
         sensor = next((s.sensor for s in exp.sensors if s.key == f"cameras[{name}]"), None)
-        if sensor is None or not hasattr(sensor, "frame_hook"):
-            return simulate(exp), False
+        if sensor is None or not hasattr(sensor, "frame_hook") or getattr(sensor, "sensing", "") == "fast":
+            return simulate(exp), False  # no pixels to film (fast sensing projects, renders nothing)
         m, d = exp.plant.model, exp.plant.data
         layout = getattr(sensor, "layout", None) or MarkerLayout(m, d)
         names = [a.config.name for a in exp.arms]
         base_sites = {P: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{P}/base") for P in names}
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         drawer = FrameDrawer(path, 1.0 / sensor.period, layout, d, base_sites,
-                             {a.config.name: a.estimator for a in exp.arms}, f"{cfg.feedback.kind} sync")
+                             {a.config.name: a.estimator for a in exp.arms},
+                             label or f"{cfg.feedback.kind} sync")
         sensor.frame_hook = drawer
         try:
             result = simulate(exp)
@@ -303,3 +307,151 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None)
         return result, drawer.frames > 0
     finally:
         exp.close()
+
+
+# ------------------------------------------------------------------ which runs, and the files
+Key = tuple[str, str]
+
+
+@dataclass(frozen=True)
+class VideoPlan:
+    """The videos a comparison makes.
+
+    Attributes:
+        requested: the runs asked for by ``--video MODE[:sync|nosync]``, in order.
+        best: also the default, the best camera mode's sync run (known only once every run has
+            finished, so every camera column's sync run is filmed and the others' films dropped).
+    """
+
+    requested: tuple[Key, ...] = ()
+    best: bool = True
+
+    def live(self, configs: Mapping[Key, ExperimentConfig]) -> list[Key]:
+        """The runs to film while they run (camera modes: the loop camera's own frames)."""
+        keys = list(self.requested) + ([k for k in configs if k[1] == "sync"] if self.best else [])
+        return [k for k in dict.fromkeys(keys)
+                if k in configs and configs[k].feedback.kind in CAMERA_FEEDBACK]
+
+
+def _camera_columns(configs: Mapping[Key, ExperimentConfig]) -> list[str]:
+    return list(dict.fromkeys(c for (c, _), cfg in configs.items() if cfg.feedback.kind in CAMERA_FEEDBACK))
+
+
+def parse_video(spec: str, configs: Mapping[Key, ExperimentConfig], skipped: Mapping[str, str],
+                estimators: Sequence[str]) -> Key:
+    """The run ``--video SPEC`` names: ``MODE[:ESTIMATOR][:sync|nosync]`` (sync by default; a camera
+    mode without an estimator: the first of ``estimators``).
+
+    Raises:
+        ConfigError: an unknown mode, a mode without a camera in its loop, or a skipped one; the
+            valid ones listed.
+    """
+    cams = _camera_columns(configs)
+    valid = ", ".join(cams) if cams else "none (no camera mode runs)"
+    parts = spec.split(":")
+    run = parts.pop() if len(parts) > 1 and parts[-1] in ("sync", "nosync") else "sync"
+    mode = parts[0]
+    est = parts[1] if len(parts) > 1 else (estimators[0] if estimators else "")
+    column = f"{mode}:{est}" if mode in CAMERA_FEEDBACK else mode
+    tail = " (each MODE[:sync|nosync], sync by default)"
+    if mode not in FEEDBACK_KINDS or len(parts) > 2:
+        raise ConfigError(f"--video {spec!r}: unknown mode; valid: {valid}{tail}")
+    if mode not in CAMERA_FEEDBACK:
+        raise ConfigError(f"--video {spec!r}: feedback {mode!r} has no camera in its loop; "
+                          f"valid: {valid}{tail}")
+    if column in skipped:
+        raise ConfigError(f"--video {spec!r}: {column} is skipped ({skipped[column]}); valid: {valid}")
+    if (column, run) not in configs:
+        raise ConfigError(f"--video {spec!r}: no run {column} {run}; valid: {valid}{tail}")
+    return column, run
+
+
+def video_requests(video: bool | Sequence[str], configs: Mapping[Key, ExperimentConfig],
+                   skipped: Mapping[str, str], estimators: Sequence[str]) -> VideoPlan | None:
+    """The :class:`VideoPlan` of ``compare``'s ``video`` argument: False, None; True, the default
+    (the best camera mode's sync run); a list of names (:func:`parse_video`, each checked before
+    any run), those, and the default too where the list holds an empty name."""
+    if video is False:
+        return None
+    if video is True:
+        return VideoPlan()
+    names = [v for v in video if v]
+    keys = tuple(dict.fromkeys(parse_video(v, configs, skipped, estimators) for v in names))
+    return VideoPlan(keys, best=not names or any(not v for v in video))
+
+
+def _poster(video: Path, poster: Path) -> tuple[int, float, tuple[int, int]]:
+    """Write the middle frame of ``video`` as the PNG ``poster``; returns (frames, fps, size)."""
+    cap = cv2.VideoCapture(str(video))
+    try:
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        fps = float(cap.get(cv2.CAP_PROP_FPS)) or 60.0
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        cap.set(cv2.CAP_PROP_POS_FRAMES, max(0, frames // 2))
+        ok, img = cap.read()
+    finally:
+        cap.release()
+    if ok:
+        ok, png = cv2.imencode(".png", img)
+        if ok:
+            write_bytes(poster, png.tobytes())
+    return frames, fps, size
+
+
+def _caption(row: RunRow, how: str, duration: float, default: bool) -> str:
+    which = "the best camera mode's synchronized run" if default else "as asked"
+    text = f"{row.column} {row.run} ({which}): {how}, {duration:.2f} s"
+    if not row.finished:
+        text += (f". The run stopped at {row.stopped_at or 0.0:.2f} s ({what_stopped(row)}); the video "
+                 "ends there")
+    else:
+        text += ", the whole run"
+    return text + ". Green: detected markers with their labels; red crosses: the true points; blue: each " \
+        "arm's end-effector estimate with its covariance ellipse (the key in the frame)."
+
+
+def write_videos(folder: Path, plan: VideoPlan, outcomes: Mapping[Key, Any], rows: Sequence[RunRow],
+                 camera: str | None) -> list[dict[str, Any]]:
+    """The videos of ``plan`` in ``folder`` (``COLUMN_RUN.mp4`` and its poster ``.png``), each
+    run's live film kept where it was filmed, else its recorded states replayed; the default's
+    unchosen films removed. Returns ``compare.json``'s ``videos`` entries (file, poster, column,
+    run, caption, frames, duration_s, width, height, how)."""
+    by_key = {r.key: r for r in rows}
+    chosen = list(plan.requested)
+    best = None
+    if plan.best:
+        best = (best_row(rows, camera=True) or best_row(rows, camera=True, finished=False)
+                or best_row(rows) or next((r for r in rows if r.run == "sync"), None))
+        if best is not None and best.key not in chosen:
+            chosen.insert(0, best.key)
+    for p in folder.glob("*.mp4") if folder.is_dir() else []:
+        if p.stem not in {_stem(k) for k in chosen}:
+            p.unlink()
+    out: list[dict[str, Any]] = []
+    for key in chosen:
+        row = by_key[key]
+        path = folder / f"{_stem(key)}.mp4"
+        how = "the loop camera's own frames (grey, as measured)"
+        if not path.exists():
+            res = outcomes[key].result
+            if res is None or res.arrays["t"].size < 2:
+                out.append({"file": None, "column": key[0], "run": key[1],
+                            "caption": f"No video of {key[0]} {key[1]}: it recorded nothing "
+                                       f"({row.message})."})
+                continue
+            folder.mkdir(parents=True, exist_ok=True)
+            write_compare_video(res, path, f"{key[0]} {key[1]}", camera=camera)
+            how = "its recorded states re-rendered through the camera"
+        poster = path.with_suffix(".png")
+        frames, fps, size = _poster(path, poster)
+        out.append({"file": path.name, "poster": poster.name if poster.exists() else None, "column": key[0],
+                    "run": key[1],
+                    "caption": _caption(row, how, frames / fps, best is not None and key == best.key),
+                    "frames": frames,
+                    "duration_s": round(frames / fps, 3), "width": size[0], "height": size[1],
+                    "how": "live" if how.startswith("the loop") else "replay"})
+    return out
+
+
+def _stem(key: Key) -> str:
+    return f"{key[0].replace(':', '-')}_{key[1]}"

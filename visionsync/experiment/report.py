@@ -1,287 +1,439 @@
-"""The comparison as people read it: the side-by-side table (terminal, Markdown) and ``report.html``.
+"""The comparison as people read it: the headline, the mode lines and the tables (terminal, Markdown).
 
-One table: a row per metric (per arm where it is the arm's), a column per run — each feedback
-mode with synchronization (``sync``) and without (``nosync``). Values are shown in readable units
-(mm, mm/s); ``compare.json`` keeps SI. Below the table: what synchronization buys (the ratio
-nosync / sync of the largest synchronization error, per mode), the status of every run that did
-not finish, and the skipped modes with their reasons. ``report.html`` is one self-contained file:
-the table, the figures as embedded PNG and the video (embedded when small, else linked).
+Two tables, a row per metric and a column per run (each column's two runs, with
+synchronization and without, side by side):
+
+* the **key metrics** (:data:`KEY`): largest and RMS synchronization error, largest pot error,
+  peak internal force, grasp held, chatter, camera points lost — what answers the question;
+* **all metrics** (:func:`all_metrics`): every metric of ``compare.json``, per arm where it is
+  the arm's.
+
+Every row has a unit and a fixed number of decimals (values of 10⁵ and more, which only a run that
+ran away reaches, as a power of ten). A run that did not finish shows its largest values up to the
+stop (a bound: the run would only have grown them) and, for a metric that needs the whole run
+(an RMS, the chatter of the steady window t ≥ 1 s), "stopped at 0.17 s". "—" is a metric that
+does not apply (points lost without a camera). Each row's best value among the finished runs of
+real feedback is marked (``ideal`` is the reference and is never marked). The page itself is
+:mod:`visionsync.experiment.report_html`.
 """
 
 from __future__ import annotations
 
-import base64
-import html
 import math
-from collections.abc import Mapping
+import textwrap
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from visionsync.config import ExperimentConfig, dumps_config
+from visionsync.config import ExperimentConfig
+from visionsync.experiment.compare_modes import mode_lines
+from visionsync.experiment.compare_rows import REFERENCE, RunRow, columns_of
+from visionsync.experiment.headline import display_names, headline
 from visionsync.experiment.metrics import CHATTER_CUTOFF_HZ, GRASP_TOLERANCE_M, TRANSIENT_S
 
-__all__ = ["Row", "table_rows", "sync_gain", "text_table", "markdown_report", "html_report",
-           "EMBED_VIDEO_BYTES"]
+__all__ = ["Metric", "Cell", "KEY", "KEY_NOTES", "all_metrics", "cell", "best_marks", "lost_text",
+           "text_report", "text_table", "markdown_report", "stopped_lines", "notes", "WIDTH"]
 
-#: Largest video embedded in ``report.html`` (a larger one is linked as ``video.mp4``) [bytes].
-EMBED_VIDEO_BYTES = 8 * 1024 * 1024
-
-_RUNS = ("sync", "nosync")
+#: Terminal width the headline and the key table fit [columns].
+WIDTH = 100
+_LABEL_W, _CELL_W = 20, 8
 
 
 @dataclass(frozen=True)
-class Row:
-    """One row of the table: a label with its display unit, the metric, the display scale."""
+class Metric:
+    """One row of a table.
+
+    Attributes:
+        label: what a person reads (``short`` in the terminal's key table, else ``label``).
+        name: the metric's name in ``compare.json`` (``points_lost``: the run's lost points).
+        unit: the display unit ("" for a count or yes/no).
+        scale: display value = SI value × ``scale``.
+        decimals: fixed decimals of the row.
+        lower_is_better: False: higher is better; None: no best is marked.
+        whole_run: the metric needs the whole run (an RMS, the steady window): a run that stopped
+            shows "stopped at …" instead of its value.
+        flag: a yes/no metric (1 / 0).
+        camera: applies only to runs with a camera in the loop ("—" for the others).
+        short: the label in the terminal's key table (at most 20 columns with the unit).
+    """
 
     label: str
-    metric: str
-    unit: str
+    name: str
+    unit: str = ""
     scale: float = 1.0
-    flag: bool = False  # a yes/no metric (1 / 0)
+    decimals: int = 2
+    lower_is_better: bool | None = True
+    whole_run: bool = False
+    flag: bool = False
+    camera: bool = False
+    short: str = ""
+
+    def heading(self, short: bool = False) -> str:
+        text = (self.short or self.label) if short else self.label
+        return f"{text} [{self.unit}]" if self.unit else text
 
 
-def table_rows(cfg: ExperimentConfig, doc: Mapping[str, Any]) -> list[Row]:
-    """The rows of the table, in order; a row no run has (the internal force of an uncoupled
+#: The metrics that answer the question, in order.
+KEY = (
+    Metric("max sync error |ε₁₂|", "max_abs_sync_error_m", "mm", 1e3, short="max sync error"),
+    Metric("RMS sync error ‖ε₁₂‖", "rms_sync_error_m", "mm", 1e3, whole_run=True, short="RMS sync error"),
+    Metric("max pot error", "max_abs_pot_error_m", "mm", 1e3, short="max pot error"),
+    Metric("peak internal force", "max_abs_internal_force_N", "N", decimals=1, short="int. force"),
+    Metric(f"grasp held (±{GRASP_TOLERANCE_M * 1e3:g} mm)", "grasp_held", flag=True, lower_is_better=None,
+           short="grasp held"),
+    Metric(f"chatter: TV of τ (t ≥ {TRANSIENT_S:g} s)", "chatter_tv_Nm_per_s", "N m/s", decimals=0,
+           whole_run=True, short="chatter TV"),
+    Metric("camera points lost", "points_lost", camera=True, lower_is_better=None, short="points lost"),
+)
+#: What each key metric is, for the page's key and the notes.
+KEY_NOTES = (
+    "max sync error: the largest |ε₁₂| of either axis (eq. 4.1, task frame); RMS sync error: of ‖ε₁₂‖",
+    "max pot error: the largest error of either axis of the pot's centre against its path (eq. 5.1)",
+    "peak internal force: the largest tension or compression between the grasps of the welded pot",
+    f"grasp held: the distance between the grasps stayed within ±{GRASP_TOLERANCE_M * 1e3:g} mm of its start "
+    "and the run finished",
+    f"chatter: the total variation of τ per second of the worse arm over t ≥ {TRANSIENT_S:g} s",
+    "camera points lost: points that coasted past estimator.max_coast, with the fallback they fell to",
+)
+
+
+def all_metrics(cfg: ExperimentConfig, rows: Sequence[RunRow]) -> list[Metric]:
+    """Every metric of the runs, in order; one no run has (the internal force of an uncoupled
     scene, the velocity error of runs without joint measurements) is left out."""
     arms = [a.name for a in cfg.arms]
     joint = cfg.controller.space == "joint"
     u, s, tu = ("deg", 1.0, "deg") if joint else ("m", 1e3, "mm")
-    rows: list[Row] = []
+    out: list[Metric] = []
     for P in arms:
-        rows.append(Row(f"RMS tracking error, {P}", f"rms_tracking_error_{P}_{u}", tu, s))
-        rows.append(Row(f"max tracking error, {P}", f"max_abs_tracking_error_{P}_{u}", tu, s))
-    rows += [
-        Row("max |ε| (largest axis)", "max_abs_sync_error_m", "mm", 1e3),
-        Row("RMS ‖ε‖", "rms_sync_error_m", "mm", 1e3),
-        Row("max pot error (largest axis)", "max_abs_pot_error_m", "mm", 1e3),
-        Row("RMS pot error", "rms_pot_error_m", "mm", 1e3),
-        Row("peak internal force", "max_abs_internal_force_N", "N"),
-        Row(f"grasp held (±{GRASP_TOLERANCE_M * 1e3:g} mm, no stop)", "grasp_held", "", flag=True),
-        Row("max grasp-distance change", "max_abs_grasp_distance_change_m", "mm", 1e3),
+        out.append(Metric(f"RMS tracking error, {P}", f"rms_tracking_error_{P}_{u}", tu, s, whole_run=True))
+        out.append(Metric(f"max tracking error, {P}", f"max_abs_tracking_error_{P}_{u}", tu, s))
+    out += [
+        Metric("max |ε| (largest axis)", "max_abs_sync_error_m", "mm", 1e3),
+        Metric("RMS ‖ε‖", "rms_sync_error_m", "mm", 1e3, whole_run=True),
+        Metric("max pot error (largest axis)", "max_abs_pot_error_m", "mm", 1e3),
+        Metric("RMS pot error", "rms_pot_error_m", "mm", 1e3, whole_run=True),
+        Metric("peak internal force", "max_abs_internal_force_N", "N", decimals=1),
+        Metric(f"grasp held (±{GRASP_TOLERANCE_M * 1e3:g} mm, no stop)", "grasp_held", flag=True,
+               lower_is_better=None),
+        Metric("max grasp-distance change", "max_abs_grasp_distance_change_m", "mm", 1e3, decimals=3),
     ]
     for P in arms:
-        rows.append(Row(f"chatter: TV of τ, {P}", f"chatter_tv_{P}_Nm_per_s", "N m/s"))
+        out.append(Metric(f"chatter: TV of τ, {P}", f"chatter_tv_{P}_Nm_per_s", "N m/s", decimals=0,
+                          whole_run=True))
     for P in arms:
-        rows.append(Row(f"chatter: τ power > {CHATTER_CUTOFF_HZ:g} Hz, {P}", f"chatter_hf_share_{P}_pct",
-                        "%"))
+        out.append(Metric(f"chatter: τ power > {CHATTER_CUTOFF_HZ:g} Hz, {P}", f"chatter_hf_share_{P}_pct",
+                          "%", decimals=1, whole_run=True))
     for P in arms:
-        rows.append(Row(f"chatter: zero crossings of s, {P}", f"s_zero_crossings_{P}_per_s", "1/s"))
+        out.append(Metric(f"chatter: zero crossings of s, {P}", f"s_zero_crossings_{P}_per_s", "1/s",
+                          whole_run=True))
     for P in arms:
-        rows.append(Row(f"velocity-estimate error (RMS), {P}", f"rms_velocity_estimate_error_{P}_m_per_s",
-                        "mm/s", 1e3))
-    rows.append(Row("frames lost", "frames_lost", ""))
-    present = {k for runs in doc["modes"].values() for m in runs.values() for k in m}
-    return [r for r in rows if r.metric in present]
+        out.append(Metric(f"velocity-estimate error (RMS), {P}", f"rms_velocity_estimate_error_{P}_m_per_s",
+                          "mm/s", 1e3, decimals=1, whole_run=True))
+    out.append(Metric("frames lost", "frames_lost", decimals=0, camera=True, lower_is_better=None))
+    out.append(KEY[-1])
+    present = {k for r in rows for k in r.metrics} | {"points_lost"}
+    return [m for m in out if m.name in present]
 
 
-def _cell(row: Row, metrics: Mapping[str, Any] | None) -> str:
-    if metrics is None:
-        return ""
-    v = metrics.get(row.metric)
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    if row.flag:
-        return "yes" if v >= 0.5 else "no"
-    if row.metric == "frames_lost":
-        return f"{v:.3g}"
-    return f"{v * row.scale:.4g}"
+# ------------------------------------------------------------------ cells
+@dataclass(frozen=True)
+class Cell:
+    """A table cell: its text, and whether the run behind it stopped (greyed)."""
+
+    text: str
+    stopped: bool = False
+    best: bool = False
+    numeric: bool = True
 
 
-def _columns(doc: Mapping[str, Any]) -> list[tuple[str, str]]:
-    return [(mode, run) for mode in doc["modes"] for run in _RUNS if run in doc["modes"][mode]]
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
 
 
-def sync_gain(doc: Mapping[str, Any]) -> dict[str, float | str]:
-    """What synchronization buys, per mode: max sync error without / with synchronization, or why
-    there is no ratio (a run that did not finish: its maximum covers only part of the task)."""
-    out: dict[str, float | str] = {}
-    for mode, runs in doc["modes"].items():
-        bad = [r for r in _RUNS if doc["status"][mode][r]["status"] != "ok"]
-        if bad:
-            out[mode] = f"n/a ({' and '.join(bad)} {doc['status'][mode][bad[0]]['status']})"
-            continue
-        a = runs.get("nosync", {}).get("max_abs_sync_error_m")
-        b = runs.get("sync", {}).get("max_abs_sync_error_m")
-        ok = a is not None and b and math.isfinite(a) and math.isfinite(b)
-        out[mode] = a / b if ok else "n/a"
+def number(v: float, decimals: int) -> str:
+    """``v`` with ``decimals`` fixed decimals (thousands grouped); 10⁵ and above as m·10ᵏ."""
+    if not math.isfinite(v):
+        return "∞" if v > 0 else "−∞" if v < 0 else "n/a"
+    if abs(v) >= 1e5:
+        e = int(math.floor(math.log10(abs(v))))
+        m = v / 10**e
+        if round(m, 1) >= 10:
+            m, e = m / 10, e + 1
+        return f"{m:.1f}·10{str(e).translate(_SUPERSCRIPT)}"
+    return f"{v:,.{decimals}f}"
+
+
+def lost_text(row: RunRow) -> str:
+    """``2 (hold)``: the camera points a run lost and the fallback they fell to; ``0``."""
+    if not row.lost_points:
+        return "0"
+    fallbacks = sorted({str(p.get("fallback", "?")) for p in row.lost_points})
+    return f"{len(row.lost_points)} ({', '.join(fallbacks)})"
+
+
+def cell(metric: Metric, row: RunRow) -> Cell:
+    """The cell of ``metric`` for ``row``."""
+    stopped = not row.finished
+    if metric.camera and not row.camera:
+        return Cell("—", stopped)
+    if metric.name == "points_lost":
+        return Cell(lost_text(row), stopped)
+    if stopped and metric.whole_run:
+        at = row.stopped_at
+        return Cell(f"stopped at {at:.2f} s" if at is not None else "stopped", True, numeric=False)
+    v = row.metrics.get(metric.name)
+    if v is None:
+        return Cell("—" if not row.metrics else "n/a", stopped)
+    if metric.flag:
+        return Cell("yes" if v >= 0.5 else "no", stopped)
+    return Cell(number(float(v) * metric.scale, metric.decimals), stopped)
+
+
+def best_marks(metric: Metric, rows: Sequence[RunRow]) -> set[tuple[str, str]]:
+    """Keys of the runs holding ``metric``'s best value: among the finished runs of real
+    feedback, marked only where some other finished run is worse."""
+    if metric.lower_is_better is None:
+        return set()
+    values = {}
+    for r in rows:
+        v = r.metric(metric.name)
+        if r.finished and r.mode != REFERENCE and v is not None:
+            values[r.key] = round(v * metric.scale, metric.decimals)
+    if len(set(values.values())) < 2:
+        return set()
+    best = min(values.values()) if metric.lower_is_better else max(values.values())
+    return {k for k, v in values.items() if v == best}
+
+
+def table_cells(metrics: Sequence[Metric], rows: Sequence[RunRow]) -> list[tuple[Metric, list[Cell]]]:
+    """Every row's cells in the order of ``rows``, best values marked."""
+    out = []
+    for m in metrics:
+        marks = best_marks(m, rows)
+        out.append((m, [Cell(c.text, c.stopped, r.key in marks, c.numeric) for r, c in
+                        ((r, cell(m, r)) for r in rows)]))
     return out
 
 
-def _status_lines(doc: Mapping[str, Any]) -> list[str]:
-    lines = []
-    for mode, runs in doc["status"].items():
-        for run, s in runs.items():
-            if s["status"] != "ok":
-                lines.append(f"{mode} {run}: {s['status']}: {s['message']}")
-    return lines
+def ordered(rows: Sequence[RunRow]) -> list[RunRow]:
+    """Rows by column, sync before nosync."""
+    cols = columns_of(rows)
+    return sorted(rows, key=lambda r: (cols.index(r.column), r.run != "sync"))
 
 
-def _notes(doc: Mapping[str, Any]) -> list[str]:
+def stopped_lines(rows: Sequence[RunRow]) -> list[str]:
+    """``encoder sync: diverged: stopped at t = 1.0110 s: …``: each run that did not finish with
+    its recorded cause, as the run wrote it."""
+    names = display_names(rows)
+    return [f"{names[r.column]} {r.run}: {r.status}: {r.message}" for r in ordered(rows) if not r.finished]
+
+
+def lost_lines(rows: Sequence[RunRow]) -> list[str]:
+    """Each lost camera point: run, point, when lost, when regained, fallback."""
+    names = display_names(rows)
+    out = []
+    for r in ordered(rows):
+        for p in r.lost_points:
+            back = (f"tracked again at {p['t_regained']:.3f} s" if p.get("t_regained") is not None
+                    else "not regained")
+            t_lost = p.get("t_lost", math.nan)
+            out.append(f"{names[r.column]} {r.run}: {p.get('point')} lost at {t_lost:.3f} s, "
+                       f"{back}; fallback {p.get('fallback')}")
+    return out
+
+
+def notes() -> list[str]:
+    """How the metrics are taken."""
     return [
+        "Largest errors are the largest absolute value of either axis over the run; a run that stopped "
+        "shows its largest value up to the stop.",
         f"Chatter and velocity-estimate metrics over t >= {TRANSIENT_S:g} s (after the start-up "
         f"transient); τ's power share above {CHATTER_CUTOFF_HZ:g} Hz by Welch's estimate of the "
         "detrended torque; all from the recorded samples.",
         "Velocity-estimate error: the estimator's ẋ where it gives one, else J(q_meas) q̇_meas, "
         "against J(q) q̇ of the true state (lag included).",
         "compare.json also holds the worst arm's value of each per-arm chatter and velocity metric "
-        "under its name without the arm: " + ", ".join(f"{n}" for n in _WORST if _present(doc, n)) + ".",
+        "under its name without the arm: chatter_tv_Nm_per_s, chatter_hf_share_pct, "
+        "s_zero_crossings_per_s, rms_velocity_estimate_error_m_per_s.",
     ]
 
 
-#: The worst-arm names of ``compare.json`` (the table shows each arm's own).
-_WORST = ("chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
-          "rms_velocity_estimate_error_m_per_s")
+# ------------------------------------------------------------------ terminal
+def _blocks(rows: Sequence[RunRow], label_w: int, width: int, cell_w: int) -> list[list[RunRow]]:
+    """``rows`` cut into blocks of whole columns that fit ``width`` beside the label column."""
+    per = max(2, (width - label_w) // cell_w)
+    blocks: list[list[RunRow]] = [[]]
+    for col in columns_of(rows):
+        group = [r for r in rows if r.column == col]
+        if len(blocks[-1]) + len(group) > per and blocks[-1]:
+            blocks.append([])
+        blocks[-1].extend(group)
+    return blocks
 
 
-def _present(doc: Mapping[str, Any], name: str) -> bool:
-    return any(name in m for runs in doc["modes"].values() for m in runs.values())
+def _narrow(metric: Metric, row: RunRow, text: str, w: int) -> str:
+    """A terminal cell's text in ``w`` columns: without its parenthesis, then with fewer decimals
+    (only a run that ran away reaches values that need it)."""
+    text = text.partition(" (")[0]
+    v = row.metric(metric.name)
+    if len(text) <= w or v is None or metric.flag:
+        return text
+    for d in range(metric.decimals - 1, -1, -1):
+        t = number(v * metric.scale, d).replace(",", "")
+        if len(t) <= w:
+            return t
+    return text
 
 
-def _gain_text(g: float | str) -> str:
-    return g if isinstance(g, str) else f"{g:.3g}×"
+def _fit(text: str, w: int) -> str:
+    return text if len(text) <= w else text[: w - 1] + "…"
 
 
-def text_table(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
-    """The side-by-side table for a terminal."""
-    rows = table_rows(cfg, doc)
-    cols = _columns(doc)
-    lw = max([len(f"{r.label} [{r.unit}]") for r in rows] + [6])
-    width = 11
-    lines = [f"compare {cfg.name}  (scene {cfg.scene}, {cfg.duration:g} s, seed {cfg.seed})"]
-    spans = {m: sum(1 for c in cols if c[0] == m) * width for m in doc["modes"]}
-    head1 = " " * lw + "".join(f"{m:^{spans[m]}s}" for m in doc["modes"])
-    head2 = f"{'':{lw}s}" + "".join(f"{run:>{width}s}" for _, run in cols)
-    status = f"{'status':{lw}s}" + "".join(
-        f"{doc['status'][m][run]['status']:>{width}s}" for m, run in cols)
-    lines += [head1, head2, status]
-    for r in rows:
-        label = f"{r.label} [{r.unit}]" if r.unit else r.label
-        lines.append(f"{label:{lw}s}" + "".join(
-            f"{_cell(r, doc['modes'][m].get(run)):>{width}s}" for m, run in cols))
-    lines.append("")
-    lines.append("what synchronization buys (max sync error, nosync / sync): " + ", ".join(
-        f"{m} {_gain_text(g)}" for m, g in sync_gain(doc).items()))
-    for line in _status_lines(doc):
-        lines.append(f"  {line}")
-    for mode, why in doc["skipped"].items():
-        lines.append(f"skipped {mode}: {why}")
+def text_table(metrics: Sequence[Metric], rows: Sequence[RunRow], short: bool = True,
+               width: int = WIDTH) -> str:
+    """The table for a terminal, in blocks of columns no wider than ``width`` (``*`` marks the
+    best; a stopped run's whole-run metrics read ``stopped``)."""
+    rows = ordered(rows)
+    several = len({r.estimator for r in rows if r.estimator}) > 1
+    label_w = max(_LABEL_W, *(len(m.heading(short)) + 1 for m in metrics)) if not short else _LABEL_W
+    cells = table_cells(metrics, rows)
+    cw = _CELL_W if short else _CELL_W + 1  # every metric: room for 1,234.56
+    out: list[str] = []
+    for block in _blocks(rows, label_w, width, cw):
+        idx = [rows.index(r) for r in block]
+        spans: list[tuple[str, int]] = []
+        for r in block:
+            if spans and spans[-1][0] == r.column:
+                spans[-1] = (r.column, spans[-1][1] + 1)
+            else:
+                spans.append((r.column, 1))
+        head = " " * label_w + "".join(
+            f"{_fit(c.partition(':')[0], n * cw - 1):^{n * cw}s}" for c, n in spans)
+        out.append(head.rstrip())
+        if several:
+            out.append((" " * label_w + "".join(
+                f"{_fit(c.partition(':')[2], n * cw - 1):^{n * cw}s}" for c, n in spans)).rstrip())
+        out.append(f"{'':{label_w}s}" + "".join(f"{r.run:>{cw}s}" for r in block))
+        out.append(f"{'status':{label_w}s}" + "".join(
+            f"{('ok' if r.finished else 'error' if r.status == 'error' else 'stopped'):>{cw}s}"
+            for r in block))
+        out.append(f"{'ran to [s]':{label_w}s}" + "".join(
+            f"{(r.t_end if r.finished else r.stopped_at) or 0.0:>{cw}.2f}" for r in block))
+        for m, row_cells in cells:
+            texts = []
+            for r, i in zip(block, idx):
+                c = row_cells[i]
+                t = "stopped" if not c.numeric else _narrow(m, r, c.text, cw - 2) + ("*" if c.best else "")
+                texts.append(f"{_fit(t, cw - 1):>{cw}s}")
+            out.append(f"{_fit(m.heading(short), label_w - 1):{label_w}s}" + "".join(texts))
+        out.append("")
+    return "\n".join(out).rstrip("\n")
+
+
+def _wrap(text: str, width: int, indent: str = "") -> str:
+    return textwrap.fill(text, width=width, initial_indent=indent, subsequent_indent=indent + "  ",
+                         break_on_hyphens=False)
+
+
+def text_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentConfig,
+                width: int = WIDTH) -> str:
+    """What the terminal shows: the headline, the mode lines, the key table, the stopped runs'
+    recorded causes and the lost points — every line at most ``width`` columns."""
+    title = f"compare {base.name} (scene {base.scene}, {base.duration:g} s, seed {base.seed})"
+    lines = [_wrap(title, width), ""]
+    lines += [_wrap(s, width) for s in doc.get("headline") or headline(rows, doc.get("skipped"))]
+    lines += ["", "Modes (each with synchronization, sync, and without it, nosync: coupling none):"]
+    lines += [_wrap(m.text(), width, "  ") for m in mode_lines(rows, base)]
+    lines += ["", _wrap("Key metrics (* the best of the finished runs of real feedback, ideal being the "
+                        "reference; a stopped run's largest values are those up to its stop, and \"stopped\" "
+                        "where a metric needs the whole run):", width), ""]
+    lines.append(text_table(KEY, rows, width=width))
+    stopped = stopped_lines(rows)
+    if stopped:
+        lines += ["", "Runs that did not finish (as recorded):"] + [_wrap(s, width, "  ") for s in stopped]
+    lost = lost_lines(rows)
+    if lost:
+        lines += ["", "Camera points lost:"] + [_wrap(s, width, "  ") for s in lost]
+    for names, why in _skipped(doc):
+        lines.append(_wrap(f"skipped {', '.join(names)}: {why}", width))
     return "\n".join(lines)
 
 
+def _skipped(doc: Mapping[str, Any]) -> list[tuple[list[str], str]]:
+    """The skipped columns grouped by their reason (every camera column of a config without
+    cameras shares one), in column order."""
+    groups: dict[str, list[str]] = {}
+    for name, why in doc.get("skipped", {}).items():
+        groups.setdefault(why, []).append(name)
+    return [(names, why) for why, names in groups.items()]
+
+
+# ------------------------------------------------------------------ Markdown
 def _md_escape(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def markdown_report(doc: Mapping[str, Any], cfg: ExperimentConfig) -> str:
-    """``compare.md``: the table, what synchronization buys, runs that did not finish, skips."""
-    rows = table_rows(cfg, doc)
-    cols = _columns(doc)
-    out = [f"# Feedback comparison: {cfg.name}", "",
-           f"Scene `{cfg.scene}`, {cfg.duration:g} s, seed {cfg.seed}; every mode runs the same task "
-           "with synchronization (`sync`, the config's cross coupling) and without (`nosync`).", ""]
-    out.append("| metric | " + " | ".join(f"{m} {run}" for m, run in cols) + " | compare.json (SI) |")
-    out.append("|---|" + "---:|" * len(cols) + "---|")
-    out.append("| status | " + " | ".join(doc["status"][m][run]["status"] for m, run in cols)
-               + " | `status` |")
-    for r in rows:
-        label = f"{r.label} [{r.unit}]" if r.unit else r.label
-        out.append(f"| {_md_escape(label)} | " + " | ".join(
-            _cell(r, doc["modes"][m].get(run)) for m, run in cols) + f" | `{r.metric}` |")
+def _md_table(metrics: Sequence[Metric], rows: Sequence[RunRow],
+              extra: Callable[[Metric], str] | None = None) -> list[str]:
+    rows = ordered(rows)
+    head = "| metric | " + " | ".join(f"{r.column} {r.run}" for r in rows) + " |"
+    out = [head + (" compare.json (SI) |" if extra else ""),
+           "|---|" + "---:|" * len(rows) + ("---|" if extra else "")]
+    out.append("| status | " + " | ".join(
+        "ok" if r.finished else f"{r.status} at {r.stopped_at or 0:.2f} s" for r in rows) + " |"
+        + (" `status` |" if extra else ""))
+    for m, cells in table_cells(metrics, rows):
+        texts = [f"**{c.text}**" if c.best else c.text for c in cells]
+        out.append(f"| {_md_escape(m.heading())} | " + " | ".join(texts) + " |"
+                   + (f" {extra(m)} |" if extra else ""))
+    return out
+
+
+def markdown_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentConfig) -> str:
+    """``compare.md``: the headline, the modes, both tables, the stops, the lost points, the skips."""
+    out = [f"# Feedback comparison: {base.name}", ""]
+    out += [" ".join(doc.get("headline") or headline(rows, doc.get("skipped"))), ""]
+    out += [f"Scene `{base.scene}`, {base.duration:g} s, seed {base.seed}; every mode runs the same task "
+            "with synchronization (`sync`, the config's cross coupling) and without (`nosync`).", "",
+            "## Modes", ""]
+    for line in mode_lines(rows, base):
+        diff = ", ".join(f"`{d}`" for d in line.differences) or "nothing"
+        out.append(f"- **{line.column}**: sensors {line.sensors}; estimator {line.estimator}; believed base "
+                   f"{line.base}; fallback {line.fallback}. Differs from the base config in {diff}.")
+    out += ["", "## Key metrics", "", "Bold: the best of the finished runs of real feedback (`ideal` is the "
+            "reference). A run that stopped shows its largest values up to the stop, and \"stopped at\" "
+            "where a metric needs the whole run.", ""]
+    out += _md_table(KEY, rows)
+    out += ["", "## All metrics", ""]
+    out += _md_table(all_metrics(base, rows), rows,
+                     extra=lambda m: f"`{m.name}`" if m.name != "points_lost" else "")
     out += ["", "## What synchronization buys", "",
             "Largest synchronization error without synchronization over with it:", "",
             "| mode | nosync / sync |", "|---|---:|"]
-    out += [f"| {m} | {_gain_text(g)} |" for m, g in sync_gain(doc).items()]
-    status = _status_lines(doc)
-    if status:
-        out += ["", "## Runs that did not finish", ""] + [f"- {_md_escape(s)}" for s in status]
-    if doc["skipped"]:
-        out += ["", "## Skipped modes", ""] + [f"- `{m}`: {_md_escape(w)}" for m, w in doc["skipped"].items()]
-    out += ["", "## Notes", ""] + [f"- {n}" for n in _notes(doc)]
+    out += [f"| {m} | {g} |" for m, g in sync_gain(rows).items()]
+    stopped = stopped_lines(rows)
+    if stopped:
+        out += ["", "## Runs that did not finish", ""] + [f"- {_md_escape(s)}" for s in stopped]
+    lost = lost_lines(rows)
+    if lost:
+        out += ["", "## Camera points lost", ""] + [f"- {_md_escape(s)}" for s in lost]
+    if doc.get("skipped"):
+        out += ["", "## Skipped modes", ""] + [
+            f"- {', '.join(f'`{m}`' for m in names)}: {_md_escape(w)}" for names, w in _skipped(doc)]
+    out += ["", "## Notes", ""] + [f"- {n}" for n in notes()]
     return "\n".join(out) + "\n"
 
 
-_CSS = """
-body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
-p, ul, h1, h2, details { max-width: 75em; }
-.scroll { overflow-x: auto; }
-table { border-collapse: collapse; font-size: 0.85em; margin: 1em 0; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; white-space: nowrap; }
-td code { font-size: 0.85em; color: #555; }
-td.num { text-align: right; font-variant-numeric: tabular-nums; }
-th { background: #f2f2f2; }
-tr:nth-child(even) td { background: #fafafa; }
-.ok { color: #1a7f37; } .bad { color: #b42318; font-weight: bold; }
-figure { margin: 1.5em 0; } figure img { max-width: min(100%, 900px); border: 1px solid #ddd; }
-video { max-width: min(100%, 900px); } pre { background: #f6f6f6; padding: 1em; overflow-x: auto; }
-"""
-
-
-def html_report(doc: Mapping[str, Any], cfg: ExperimentConfig, figures: Mapping[str, bytes],
-                video: Path | None = None, video_note: str = "") -> str:
-    """``report.html``: one file that opens in a browser, with nothing to fetch.
-
-    Args:
-        doc: the ``compare.json`` mapping.
-        cfg: the base config.
-        figures: PNG bytes by figure stem (embedded as base64).
-        video: the video file; embedded up to :data:`EMBED_VIDEO_BYTES`, else linked by its name
-            (it sits beside the report).
-        video_note: what the video shows.
-    """
-    e = html.escape
-    rows = table_rows(cfg, doc)
-    cols = _columns(doc)
-    modes = list(doc["modes"])
-    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             f"<title>visionsync compare: {e(cfg.name)}</title><style>{_CSS}</style></head><body>",
-             f"<h1>Feedback comparison: {e(cfg.name)}</h1>",
-             f"<p>Scene <code>{e(cfg.scene)}</code>, {cfg.duration:g} s, seed {cfg.seed}. Every mode runs "
-             "the same task with synchronization (<em>sync</em>, the config's cross coupling) and "
-             "without (<em>nosync</em>).</p>",
-             '<div class="scroll"><table><thead><tr><th rowspan=2>metric</th>'
-             + "".join(f"<th colspan={sum(1 for c in cols if c[0] == m)}>{e(m)}</th>" for m in modes)
-             + "<th rowspan=2>compare.json (SI)</th></tr><tr>"
-             + "".join(f"<th>{run}</th>" for _, run in cols) + "</tr></thead><tbody>"]
-    parts.append("<tr><td>status</td>" + "".join(
-        f'<td class="{"ok" if doc["status"][m][run]["status"] == "ok" else "bad"}">'
-        f'{e(doc["status"][m][run]["status"])}</td>' for m, run in cols)
-        + "<td><code>status</code></td></tr>")
-    for r in rows:
-        label = f"{r.label} [{r.unit}]" if r.unit else r.label
-        parts.append(f"<tr><td>{e(label)}</td>" + "".join(
-            f'<td class="num">{e(_cell(r, doc["modes"][m].get(run)))}</td>' for m, run in cols)
-            + f"<td><code>{e(r.metric)}</code></td></tr>")
-    parts.append("</tbody></table></div>")
-    parts.append("<h2>What synchronization buys</h2><p>Largest synchronization error without "
-                 "synchronization over with it: " + ", ".join(
-                     f"<b>{e(m)}</b> {e(_gain_text(g))}" for m, g in sync_gain(doc).items()) + "</p>")
-    status = _status_lines(doc)
-    if status:
-        parts.append("<h2>Runs that did not finish</h2><ul>" + "".join(
-            f'<li class="bad">{e(s)}</li>' for s in status) + "</ul>")
-    if doc["skipped"]:
-        parts.append("<h2>Skipped modes</h2><ul>" + "".join(
-            f"<li><code>{e(m)}</code>: {e(w)}</li>" for m, w in doc["skipped"].items()) + "</ul>")
-    if video is not None:
-        parts.append(f"<h2>Video</h2><p>{e(video_note)}: detections (green), true points (red), "
-                     "estimates and their covariance ellipses (blue).</p>")
-        size = video.stat().st_size
-        if size <= EMBED_VIDEO_BYTES:
-            data = base64.b64encode(video.read_bytes()).decode()
-            parts.append(f'<video controls muted src="data:video/mp4;base64,{data}"></video>')
-        else:
-            parts.append(f'<video controls muted src="{e(video.name)}"></video>'
-                         f'<p><a href="{e(video.name)}">{e(video.name)}</a> '
-                         f"({size / 1e6:.1f} MB, beside this report)</p>")
-    elif video_note:
-        parts.append(f"<h2>Video</h2><p>{e(video_note)}</p>")
-    parts.append("<h2>Figures</h2>")
-    for stem, png in figures.items():
-        data = base64.b64encode(png).decode()
-        parts.append(f'<figure><img alt="{e(stem)}" src="data:image/png;base64,{data}">'
-                     f"<figcaption>{e(stem)}.png</figcaption></figure>")
-    parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{e(n)}</li>" for n in _notes(doc)) + "</ul>")
-    parts.append(f"<details><summary>Base config</summary><pre>{e(dumps_config(cfg))}</pre></details>")
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+def sync_gain(rows: Sequence[RunRow]) -> dict[str, str]:
+    """What synchronization buys, per column: max sync error without / with synchronization, or
+    why there is no ratio (a run that did not finish: its maximum covers only part of the task)."""
+    out: dict[str, str] = {}
+    for col in columns_of(rows):
+        runs = {r.run: r for r in rows if r.column == col}
+        bad = [r for r in ("sync", "nosync") if r in runs and not runs[r].finished]
+        if bad:
+            out[col] = f"n/a ({' and '.join(bad)} {runs[bad[0]].status})"
+            continue
+        a = runs["nosync"].metric("max_abs_sync_error_m") if "nosync" in runs else None
+        b = runs["sync"].metric("max_abs_sync_error_m") if "sync" in runs else None
+        out[col] = f"{a / b:.3g}×" if a is not None and b else "n/a"
+    return out

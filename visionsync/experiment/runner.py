@@ -296,6 +296,7 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
                 "theta_true": a.model.theta(a.handle.params).tolist(),
                 "model": a.model.name,
                 "base_in_task": list(a.handle.base_in_task),
+                "believed_base_in_task": list(a.base_in_task),
                 "gravity_base": a.handle.gravity_base.tolist(),
                 "sign_q2": a.sign_q2,
             }
@@ -317,6 +318,10 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
             a.config.name: {p: c._asdict() for p, c in a.estimator.counters.items()}
             for a in arms if hasattr(a.estimator, "counters")
         },
+        "lost_points": [
+            {"arm": a.config.name} | lost._asdict()
+            for a in arms for lost in getattr(a.estimator, "lost_points", ())
+        ],
     }
     return RunResult(cfg, arrays, status, message, info, recorder.table())
 

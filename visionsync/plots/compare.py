@@ -1,179 +1,26 @@
-"""Figures of ``visionsync compare``, and the estimate overlay of its video.
-
-Every mode's run is overlaid on the same axes (one colour per mode; with synchronization solid,
-without dashed). Figures are built on :class:`matplotlib.figure.Figure` (no pyplot state), and
-none is shown.
-"""
+"""The estimate overlay of ``visionsync compare``'s video; the comparison's figures are
+:mod:`visionsync.plots.compare_figures` (re-exported here)."""
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Mapping, Sequence
-from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from visionsync.atomic import write_bytes
 from visionsync.geometry.camera import CameraModel
-from visionsync.plots.run import signal_axes
+from visionsync.perception.markers import MarkerLayout
+from visionsync.plots.compare_figures import MODE_COLOURS, compare_figures, save_figure_png
+from visionsync.plots.overlay import DETECTION_BGR, TRUTH_BGR, Labels, draw_key, draw_overlay, text_box
 
 __all__ = ["MODE_COLOURS", "compare_figures", "save_figure_png", "ellipse_points", "draw_estimates",
-           "ESTIMATE_BGR"]
+           "ESTIMATE_BGR", "colour_key", "annotate_frame"]
 
-#: Colour of each feedback mode in every figure (matplotlib's tab10).
-MODE_COLOURS = {"ideal": "tab:gray", "encoder": "tab:blue", "vision": "tab:orange",
-                "vision_only": "tab:green", "fused": "tab:purple"}
-_STYLE = {"sync": "-", "nosync": "--"}
 #: Colour of an estimate and its covariance ellipse in the video (BGR, cv2's order).
 ESTIMATE_BGR = (255, 120, 0)
-
-Series = Mapping[str, NDArray[np.float64]]
-Runs = Mapping[tuple[str, str], Series]
-
-
-def _z(mode: str) -> float:
-    """The reference (``ideal``) is drawn over the others, so it stays visible under noise."""
-    return 3.0 if mode == "ideal" else 2.0
-
-
-def _norm(y: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Row norms without overflow (a diverged run's last samples may be near the float limit)."""
-    return np.asarray(np.hypot(y[:, 0], y[:, 1]) if y.shape[1] == 2 else np.abs(y).max(axis=1))
-
-
-class _Axes:
-    """Lines on one Axes; the y range follows the runs that finished, so a run that diverged is
-    drawn up to where it stopped (its end marked) without flattening the others."""
-
-    def __init__(self, ax: Axes, stopped: frozenset[tuple[str, str]], signed: bool = False) -> None:
-        self.ax, self.stopped, self.signed = ax, stopped, signed
-        self.ok_max = 0.0
-        self.any_stopped = False
-
-    def line(self, key: tuple[str, str], t: NDArray[np.float64], y: NDArray[np.float64], label: str,
-             style: str | None = None, lw: float = 1.0) -> None:
-        mode, run = key
-        colour = MODE_COLOURS.get(mode, "k")
-        stopped = key in self.stopped
-        self.ax.plot(t, y, style or _STYLE[run], color=colour, lw=lw, zorder=_z(mode),
-                     label=f"{label} (stopped)" if stopped else label)
-        finite = y[np.isfinite(y)]
-        if stopped:
-            self.any_stopped = True
-            if t.size:
-                self.ax.plot(t[-1:], np.clip(y[-1:], -self._top(), self._top()), "x", color=colour, ms=7)
-        elif finite.size:
-            self.ok_max = max(self.ok_max, float(np.abs(finite).max()))
-
-    def _top(self) -> float:
-        return 1.25 * self.ok_max if self.ok_max > 0 else 1.0
-
-    def finish(self, ylabel: str, ncol: int = 2) -> None:
-        if self.any_stopped and self.ok_max > 0:
-            top = self._top()
-            self.ax.set_ylim(-top if self.signed else -0.05 * top, top)
-        self.ax.set_ylabel(ylabel)
-        if self.ax.lines:
-            self.ax.legend(loc="best", fontsize=7, ncol=ncol)
-
-
-def _norm_lines(axes: _Axes, runs: Runs, value: str, scale: float, only: str | None = None) -> None:
-    """One line per run of ‖``value``‖ (an (N, 2) array of the run)."""
-    for (mode, run), s in runs.items():
-        if (only is not None and run != only) or value not in s:
-            continue
-        axes.line((mode, run), s["t"], _norm(np.asarray(s[value], dtype=float)) * scale,
-                  f"{mode} {run}" if only is None else mode)
-
-
-def _sync_error(runs: Runs, stopped: frozenset[tuple[str, str]]) -> Figure:
-    fig, (a, b) = signal_axes(2, "Synchronization error ‖ε₁₂‖ under each feedback")
-    for ax, run, label in ((a, "sync", "with sync [mm]"), (b, "nosync", "without sync [mm]")):
-        ax_ = _Axes(ax, stopped)
-        _norm_lines(ax_, runs, "sync_error", 1e3, only=run)
-        ax_.finish(label)
-    return fig
-
-
-def _per_arm(runs: Runs, stopped: frozenset[tuple[str, str]], arms: Sequence[str], value: str, title: str,
-             ylabel: str, scale: float, only: str | None = None) -> Figure:
-    fig, axes = signal_axes(len(arms), title)
-    for ax, P in zip(axes, arms):
-        ax_ = _Axes(ax, stopped)
-        _norm_lines(ax_, runs, f"{P}/{value}", scale, only=only)
-        ax_.finish(f"{P}: {ylabel}")
-    return fig
-
-
-def _torque(runs: Runs, stopped: frozenset[tuple[str, str]], arms: Sequence[str]) -> Figure:
-    fig, axes = signal_axes(2 * len(arms), "Joint torques, with synchronization", height=1.9)
-    for i, P in enumerate(arms):
-        for j in range(2):
-            ax_ = _Axes(axes[2 * i + j], stopped, signed=True)
-            for (mode, run), s in runs.items():
-                if run == "sync" and f"{P}/tau" in s:
-                    ax_.line((mode, run), s["t"], np.asarray(s[f"{P}/tau"][:, j], dtype=float), mode,
-                             style="-", lw=0.8)
-            ax_.finish(f"{P} τ{j + 1} [N m]", ncol=3)
-            if i or j:
-                legend = ax_.ax.get_legend()
-                if legend is not None:
-                    legend.remove()
-    return fig
-
-
-def _pot_error(runs: Runs, stopped: frozenset[tuple[str, str]]) -> Figure:
-    fig, (ax,) = signal_axes(1, "Pot position error ‖p − p_d‖")
-    ax_ = _Axes(ax, stopped)
-    for (mode, run), s in runs.items():
-        if "object" in s:
-            e = np.asarray(s["object"], dtype=float) - np.asarray(s["object_d"], dtype=float)
-            ax_.line((mode, run), s["t"], 1e3 * _norm(e), f"{mode} {run}")
-    ax_.finish("[mm]")
-    return fig
-
-
-def compare_figures(runs: Runs, arms: Sequence[str],
-                    stopped: frozenset[tuple[str, str]] = frozenset()) -> dict[str, Figure]:
-    """The overlaid figures, by file stem.
-
-    Args:
-        runs: by (mode, run): arrays of the run (``t``, ``sync_error``, ``P/error``, ``P/tau``,
-            ``object``, ``object_d``) and ``P/x_dot_error`` (ẋ̂ − ẋ, (N, 2) [m/s]).
-        arms: the arm names.
-        stopped: the runs that did not finish: drawn up to their stop (marked ×, "(stopped)" in
-            the legend), the y range set by the others.
-
-    Returns:
-        ``sync_error``, ``tracking_error``, ``torque``, ``velocity_estimate_error`` and, with a
-        carried object, ``pot_error``.
-    """
-    with np.errstate(over="ignore", invalid="ignore"):
-        figs = {
-            "sync_error": _sync_error(runs, stopped),
-            "tracking_error": _per_arm(runs, stopped, arms, "error", "Tracking error ‖x̃‖", "[mm]", 1e3),
-            "torque": _torque(runs, stopped, arms),
-            "velocity_estimate_error": _per_arm(
-                runs, stopped, arms, "x_dot_error",
-                "Velocity-estimate error ‖ẋ̂ − ẋ‖ (lag included), with sync", "[mm/s]", 1e3, only="sync"),
-        }
-        if any("object" in s for s in runs.values()):
-            figs["pot_error"] = _pot_error(runs, stopped)
-    return figs
-
-
-def save_figure_png(fig: Figure, path: Path) -> bytes:
-    """Save ``fig`` as PNG at ``path`` (atomically); returns the PNG bytes."""
-    buf = io.BytesIO()
-    fig.savefig(buf, dpi=110, format="png")
-    data = buf.getvalue()
-    write_bytes(path, data)
-    return data
 
 
 # ------------------------------------------------------------------ the video's overlay
@@ -193,10 +40,11 @@ def ellipse_points(p: NDArray[np.float64], cov: NDArray[np.float64], n_sigma: fl
 
 def draw_estimates(img: NDArray[np.uint8], cam: CameraModel,
                    estimates: Mapping[str, tuple[NDArray[np.float64], NDArray[np.float64] | None]],
-                   n_sigma: float = 3.0, magnify: float = 1.0, lines: Sequence[str] = ()
-                   ) -> NDArray[np.uint8]:
+                   n_sigma: float = 3.0, magnify: float = 1.0, lines: Sequence[str] = (),
+                   labels: Labels | None = None) -> NDArray[np.uint8]:
     """``img`` (RGB) with each estimate drawn: a dot at the position and, with a covariance, its
-    ``n_sigma`` ellipse magnified ``magnify`` times (:data:`ESTIMATE_BGR`), and ``lines`` of text.
+    ``n_sigma`` ellipse magnified ``magnify`` times (:data:`ESTIMATE_BGR`), and ``lines`` of text
+    on dark boxes at the bottom left (reserved in ``labels``).
 
     Args:
         img: the camera frame, RGB, shape (H, W, 3) (a copy is drawn on).
@@ -206,9 +54,10 @@ def draw_estimates(img: NDArray[np.uint8], cam: CameraModel,
         n_sigma: ellipse size in standard deviations.
         magnify: scale of the ellipse about the position (a 0.1 mm σ is a fraction of a pixel).
         lines: text written at the bottom left.
+        labels: the frame's label placer (its reserved areas grow by the text lines).
     """
     out = np.ascontiguousarray(img[:, :, ::-1])  # BGR for cv2 drawing
-    for name, (p, cov) in estimates.items():
+    for p, cov in estimates.values():
         p = np.asarray(p, dtype=float)
         if not np.all(np.isfinite(p)):
             continue
@@ -221,12 +70,38 @@ def draw_estimates(img: NDArray[np.uint8], cam: CameraModel,
             if np.all(np.isfinite(px)):
                 cv2.polylines(out, [np.round(px * 4).astype(np.int32)], True, ESTIMATE_BGR, 1,
                               cv2.LINE_AA, shift=2)
-        cv2.circle(out, (int(round(uv[0] * 4)), int(round(uv[1] * 4))), 8, ESTIMATE_BGR, -1,
+        cv2.circle(out, (int(round(uv[0] * 4)), int(round(uv[1] * 4))), 10, ESTIMATE_BGR, -1,
                    cv2.LINE_AA, shift=2)
-        cv2.putText(out, name, (int(uv[0]) + 8, int(uv[1]) + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
-                    ESTIMATE_BGR, 1, cv2.LINE_AA)
     h = out.shape[0]
     for i, text in enumerate(reversed(list(lines))):
-        cv2.putText(out, text, (8, h - 10 - 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1,
-                    cv2.LINE_AA)
+        rect = text_box(out, text, (6, h - 6 - 22 * (i + 1)), (235, 235, 235))
+        if labels is not None:
+            labels.reserve(rect)
     return out[:, :, ::-1].copy()
+
+
+def colour_key(magnify: float, n_sigma: float = 3.0, ellipses: bool = True
+               ) -> list[tuple[str, tuple[int, int, int], str]]:
+    """The video's colour key (:func:`~visionsync.plots.overlay.draw_key` entries)."""
+    ellipse = ("estimate, " + f"{n_sigma:g} sigma ellipse" + (f" x{magnify:g}" if magnify != 1 else "")
+               if ellipses else "estimate")
+    return [("box", DETECTION_BGR, "detected marker"), ("cross", TRUTH_BGR, "true point"),
+            ("dot", ESTIMATE_BGR, ellipse)]
+
+
+def annotate_frame(frame: NDArray[np.uint8], cam: CameraModel, detections: list[Any],
+                   truth: dict[str, NDArray[np.float64]], layout: MarkerLayout,
+                   estimates: Mapping[str, tuple[NDArray[np.float64], NDArray[np.float64] | None]],
+                   lines: Sequence[str], magnify: float, n_sigma: float = 3.0, ellipses: bool = True
+                   ) -> NDArray[np.uint8]:
+    """A video frame (RGB): the colour key (top right; ``ellipses``: the estimates have covariance
+    ellipses) and ``lines`` (top left, under the camera's name) first, so the detection labels placed
+    after them avoid both; then detections, true points and estimates."""
+    rgb = np.repeat(frame[:, :, None], 3, axis=2) if frame.ndim == 2 else frame
+    labels = Labels(rgb.shape)
+    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    draw_key(bgr, colour_key(magnify, n_sigma, ellipses), labels)
+    for i, text in enumerate(lines):  # under the camera's name, clear of a player's controls
+        labels.reserve(text_box(bgr, text, (6, 32 + 22 * i), (235, 235, 235)))
+    img = draw_overlay(np.ascontiguousarray(bgr[:, :, ::-1]), cam, detections, truth, layout, labels)
+    return draw_estimates(img, cam, estimates, n_sigma, magnify)

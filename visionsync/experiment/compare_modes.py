@@ -1,0 +1,163 @@
+"""What each mode of a comparison is, in one line, from its resolved config.
+
+For every column: the sensors it uses, its estimator, the base pose its controllers believe, its
+fallback when a camera point is lost, and the keys in which its config differs from the base
+config (:func:`config_differences`). Everything is read from the run's resolved config and what
+the run recorded (the base pose the cameras measured), not from the mode's name alone.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
+from visionsync.experiment.compare_rows import RunRow
+from visionsync.experiment.headline import display_names
+
+__all__ = ["ModeLine", "mode_lines", "config_differences", "camera_text"]
+
+
+@dataclass(frozen=True)
+class ModeLine:
+    """One column described (each field a phrase; ``column`` as the prose names it)."""
+
+    column: str
+    sensors: str
+    estimator: str
+    base: str
+    fallback: str
+    differences: tuple[str, ...]
+
+    def text(self) -> str:
+        """The line as a sentence."""
+        diff = ", ".join(self.differences) if self.differences else "nothing"
+        return (f"{self.column}: sensors {self.sensors}; estimator {self.estimator}; believed base "
+                f"{self.base}; fallback {self.fallback}. Differs from the base config in {diff}.")
+
+
+def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(value, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flatten(v, f"{prefix}[{i}]"))
+        return out
+    return {prefix: value}
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def config_differences(cfg: ExperimentConfig, base: ExperimentConfig) -> list[str]:
+    """``key = value`` of every key (TOML names, dotted; ``arms[1].base_error``) in which ``cfg``
+    differs from ``base``, the name aside."""
+    a, b = _flatten(to_dict(cfg)), _flatten(to_dict(base))
+    return [f"{k} = {_value(a.get(k))}" for k in a if k != "name" and a.get(k) != b.get(k)]
+
+
+def camera_text(cam: LoopCameraConfig) -> str:
+    """``'side' (640×480, 60 Hz, one frame late)``."""
+    frames = cam.latency * cam.rate
+    late = ("one frame late" if abs(frames - 1) < 1e-6 else "no latency" if cam.latency == 0
+            else f"{1e3 * cam.latency:.0f} ms late")
+    extra = f", {cam.sensing} sensing" if cam.sensing != "rendered" else ""
+    return f"'{cam.name}' ({cam.width}×{cam.height}, {cam.rate:g} Hz, {late}{extra})"
+
+
+def _encoders(cfg: ExperimentConfig) -> str:
+    n = cfg.feedback.counts_per_rev
+    bits = math.log2(n)
+    counts = f"{bits:.0f}-bit" if bits == int(bits) else f"{n}-count"
+    return f"{counts} encoders"
+
+
+def _sensors(row: RunRow) -> str:
+    cfg = row.config
+    cams = " and ".join(camera_text(c) for c in cfg.cameras)
+    enc = _encoders(cfg)
+    return {
+        "ideal": "none (the true joint state)",
+        "encoder": f"{enc}, rates by a filtered difference ({cfg.feedback.velocity_cutoff_hz:g} Hz)",
+        "vision": f"camera {cams} for the end effectors, {enc} for the joint angles",
+        "vision_only": f"camera {cams} alone (elbow and end-effector markers)",
+        "fused": f"{enc} every tick and camera {cams}, fused",
+    }.get(row.mode, row.mode)
+
+
+def _estimator(row: RunRow) -> str:
+    e = row.config.estimator
+    if e.kind == "passthrough":
+        return "none (measurements passed through)"
+    if e.kind == "finite_difference":
+        return f"finite difference through a {e.cutoff_hz:g} Hz low-pass"
+    if e.kind == "kalman":
+        if row.mode == "fused":
+            return "a Kalman filter of [x, v, b] per arm (b: the hand-measured base's bias)"
+        unit = "m²/s³" if e.model == "cv" else "m²/s⁵"
+        text = f"a Kalman filter per camera point ({e.model}, q = {e.q:g} {unit})"
+        if row.mode == "vision" and e.velocity == "encoder":
+            text += ", the position carried by the encoders"
+        return text
+    return f"{e.kind}"
+
+
+def _offsets(cfg: ExperimentConfig) -> list[str]:
+    out = []
+    for a in cfg.arms:
+        dx, dy, dh = a.base_error
+        if any(a.base_error):
+            text = f"{a.name} ({1e3 * dx:g}, {1e3 * dy:g}) mm"
+            out.append(text + (f", {dh:g}°" if dh else ""))
+    return out
+
+
+def _base(row: RunRow, base: ExperimentConfig) -> str:
+    off = _offsets(row.config)
+    if row.mode == "ideal":
+        removed = _offsets(base)
+        return ("the true poses (ideal also removes the base error of the config: " + "; ".join(removed) + ")"
+                if removed else "the true poses")
+    if row.mode in ("vision", "vision_only"):
+        measured = [math.hypot(e[0], e[1]) for e in row.base_error.values()] if row.base_error else []
+        tail = f" ({max(measured):.2f} mm off at most)" if measured else ""
+        return "the poses the camera measured at start-up" + tail
+    hand = "hand-measured, " + ("; ".join(off) + " off" if off else "exact")
+    if row.mode == "fused":
+        return hand + " (the filter estimates the error as a bias)"
+    return hand
+
+
+def _fallback(row: RunRow) -> str:
+    if not row.camera:
+        return "— (no camera)"
+    e = row.config.estimator
+    what = {"encoder": "the encoders", "hold": "hold the last estimate", "stop": "stop the run"}[e.fallback]
+    return f"{what} once a point is unseen for {e.max_coast:g} s"
+
+
+def mode_lines(rows: Sequence[RunRow], base: ExperimentConfig) -> list[ModeLine]:
+    """One :class:`ModeLine` per column of ``rows`` (from its sync run's config)."""
+    names = display_names(rows)
+    out = []
+    seen: set[str] = set()
+    for r in rows:
+        if r.column in seen or r.run != "sync":
+            continue
+        seen.add(r.column)
+        out.append(ModeLine(names[r.column], _sensors(r), _estimator(r), _base(r, base), _fallback(r),
+                            tuple(config_differences(r.config, base))))
+    return out
