@@ -120,8 +120,17 @@ def _estimators(text: str) -> tuple[str, ...]:
 
 
 def compare(args: argparse.Namespace) -> int:
+    root = logging.getLogger()
+    level = root.level
     if args.quiet:  # errors only, here and in the workers (they log at this process's level)
-        logging.getLogger().setLevel(logging.ERROR)
+        root.setLevel(logging.ERROR)
+    try:
+        return _compare(args)
+    finally:
+        root.setLevel(level)
+
+
+def _compare(args: argparse.Namespace) -> int:
     videos = args.video or []
     if args.camera is not None and not videos:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")

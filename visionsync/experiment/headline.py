@@ -329,7 +329,7 @@ def _skipped_sentence(skipped: Mapping[str, str]) -> str | None:
         groups.setdefault(why, []).append(col)
     parts = [f"{_join(cols)} {'was' if len(cols) == 1 else 'were'} skipped: {why.rstrip('.')}"
              for why, cols in groups.items()]
-    return "; ".join(parts)[0].upper() + "; ".join(parts)[1:] + "."
+    return "; ".join(parts) + "."  # a mode's name, as written, starts the sentence
 
 
 def headline(rows: Sequence[RunRow], skipped: Mapping[str, str] | None = None) -> list[str]:
