@@ -298,7 +298,9 @@ def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_mark
     sync_axes = figs["sync_error"].axes
     assert sync_axes[0].get_ylabel() == "‖ε₁₂‖, with sync [mm]"
     assert sync_axes[1].get_yscale() == "log" and sync_axes[1].get_xlim() == (0.0, 0.5)  # the zoom panel
-    assert sync_axes[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲ where a stopped run leaves")
+    assert sync_axes[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲▼ where a stopped run leaves")
+    force = figs["internal_force"].axes[0]  # 40 sin t over 2 s: 0 to 40 N, a tenth added at each end
+    assert force.get_ylim() == pytest.approx((-4.0, 44.0), abs=1e-3)
     assert figs["velocity_estimate_error"].axes[0].get_ylabel() == "‖ẋ̂ − ẋ‖, left [mm/s]"
     assert figs["theta_hat"].axes[0].get_ylabel() == "Θ̂₁, left [kg m²]"
 
@@ -422,3 +424,21 @@ def test_a_stopped_run_reads_as_stopped_in_every_output(tmp_path: Path) -> None:
     assert "<code>visionsync compare --out x</code>" in page and "no git commit" in page
     assert page.index('id="headline"') < page.index('id="key"') < page.index('id="modes"')
     assert "<video" not in page  # no video asked for
+
+
+def test_video_labels_are_legible_and_never_overlap() -> None:
+    from visionsync.plots.overlay import Labels, draw_key, text_box
+
+    img = np.zeros((480, 640, 3), np.uint8)
+    labels = Labels(img.shape)
+    key = draw_key(img, [("box", (0, 255, 0), "detected marker"), ("dot", (255, 0, 0), "estimate")], labels)
+    assert key[2] == 634 and key[0] > 320  # the top-right corner
+    grasp = [(300.0, 150.0), (306.0, 152.0), (312.0, 149.0), (318.0, 151.0)]  # four points within 20 px
+    rects = [labels.place(img, f"left/ee {i}", p, (0, 255, 0)) for i, p in enumerate(grasp)]
+    for i, a in enumerate(rects):
+        assert a[3] - a[1] >= 12 + 6  # 14 px capitals and descenders, on a 3 px margin
+        assert 0 <= a[0] and a[2] <= 640 and 0 <= a[1] and a[3] <= 480
+        for b in rects[i + 1:] + [key]:
+            assert min(a[2], b[2]) <= max(a[0], b[0]) or min(a[3], b[3]) <= max(a[1], b[1]), (a, b)
+    box = text_box(img, "fused sync   t = 1.000 s", (6, 32), (235, 235, 235))
+    assert img[box[1] + 1, box[0] + 1].max() <= 20  # the dark background under the text

@@ -21,6 +21,13 @@ changes:
 A mode the base cannot run is skipped with its reason (:func:`skipped_modes`,
 :func:`camera_loop_missing`): the camera modes need ``[[cameras]]`` and a wired camera loop. A run
 that diverges is a row with its status and message; the comparison goes on.
+
+What the runs show is written by :func:`write_compare` from their rows
+(:mod:`~visionsync.experiment.compare_rows`): the headline (:mod:`~visionsync.experiment.headline`),
+the mode lines (:mod:`~visionsync.experiment.compare_modes`), the tables
+(:mod:`~visionsync.experiment.report`), the page (:mod:`~visionsync.experiment.report_html`), the
+figures (:mod:`visionsync.plots.compare_figures`) and the videos
+(:mod:`~visionsync.experiment.compare_video`).
 """
 
 from __future__ import annotations
@@ -571,14 +578,15 @@ def run_compare(
                          label=f"{key[0]} {key[1]}")
             for key in (plan.live(configs) if plan is not None else [])}
         outcomes = run_configs(configs, workers=workers, progress=progress, runners=runners)
-        provenance = {"command": list(command) if command is not None else None,
-                      "date": started.isoformat(timespec="seconds"),
-                      "runs_wall_s": round(time.perf_counter() - t0, 3), "estimators": list(estimators),
-                      "workers": workers}
+        runs_s = time.perf_counter() - t0
+        provenance: dict[str, Any] = {"command": list(command) if command is not None else None,
+                                      "date": started.isoformat(timespec="seconds"),
+                                      "runs_wall_s": round(runs_s, 3), "estimators": list(estimators),
+                                      "workers": workers}
         doc, table, every = write_compare(tmp, base, configs, skipped, outcomes, provenance, plan,
                                           video_camera)
-    log.info("compare: %d runs in %.1f s, written to %s", len(configs), time.perf_counter() - t0,
-             target.path)
+    log.info("compare: %d runs in %.1f s, the report in %.1f s more, written to %s", len(configs),
+             runs_s, time.perf_counter() - t0 - runs_s, target.path)
     videos = [target.path / "videos" / v["file"] for v in doc.get("videos", []) if v.get("file")]
     return CompareResult(target.path, doc, table, videos, every)
 

@@ -19,6 +19,14 @@ covariance ellipse (magnified by one power of ten for the whole video, written o
 
 Estimates are in the arm's believed base frame; both ways draw them in the world through the
 scene's true base pose, so an error of the believed base shows as an offset from the red cross.
+Every frame carries its colour key (top right) and the run's name and time (top left); the labels
+are placed where they overlap nothing (:class:`~visionsync.plots.overlay.Labels`).
+
+Which runs are filmed (:class:`VideoPlan`): those ``--video MODE[:sync|nosync]`` names, checked
+before any run (:func:`parse_video`), and by default the best camera mode's sync run
+(:func:`~visionsync.experiment.compare_rows.best_row`) — known only when every run has finished, so
+every camera column's sync run is filmed live and the others' films are dropped
+(:func:`write_videos`, which also writes each video's poster frame).
 """
 
 from __future__ import annotations

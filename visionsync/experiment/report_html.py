@@ -126,7 +126,8 @@ def _td(c: Cell) -> str:
     if c.best:
         cls.append("best")
     mark = " ★" if c.best else ""
-    return f'<td class="{" ".join(cls)}">{_e(c.text)}{mark}</td>'
+    text = _e(c.text).replace(" s", "&nbsp;s")  # "stopped at 0.17 s" breaks before the time, not in it
+    return f'<td class="{" ".join(cls)}">{text}{mark}</td>'
 
 
 def _table(metrics: Sequence[Metric], rows: Sequence[RunRow], key: bool) -> str:

@@ -162,6 +162,7 @@ class _Panel:
                  zoom: Axes | None = None) -> None:
         self.ax, self.style, self.unit, self.signed, self.zoom = ax, style, unit, signed, zoom
         self.ok_max = 0.0
+        self.ok_lo, self.ok_hi = math.inf, -math.inf  # the finished runs' range (signed panels)
         self.lines: list[tuple[Key, NDArray[np.float64], NDArray[np.float64]]] = []
 
     def line(self, key: Key, t: NDArray[np.float64], y: NDArray[np.float64],
@@ -177,6 +178,8 @@ class _Panel:
                 self.ax.plot(t[-1:], y[-1:], "x", color=colour, ms=7, zorder=4)
         elif finite.size:
             self.ok_max = max(self.ok_max, float(np.abs(finite).max()))
+            self.ok_lo = min(self.ok_lo, float(finite.min()))
+            self.ok_hi = max(self.ok_hi, float(finite.max()))
         if self.zoom is not None:
             sel = t <= ZOOM_S + 1e-9
             z = np.abs(y[sel]) if not self.signed else y[sel]
@@ -192,23 +195,26 @@ class _Panel:
             self._finish_zoom()
         if not self.ok_max > 0 or not any(k in self.style.stopped for k, _, _ in self.lines):
             return
-        top = 1.25 * self.ok_max
-        ax.set_ylim(-top if self.signed else -0.04 * top, top)
+        if self.signed:  # the finished runs' range, a tenth of it added at each end
+            pad = 0.1 * max(self.ok_hi - self.ok_lo, 0.05 * self.ok_max)
+            lo, hi = self.ok_lo - pad, self.ok_hi + pad
+        else:
+            hi = 1.25 * self.ok_max
+            lo = -0.04 * hi
+        ax.set_ylim(lo, hi)
         clipped = False
         for key, t, y in self.lines:
             if key not in self.style.stopped:
                 continue
-            for sign in ((1.0, -1.0) if self.signed else (1.0,)):
-                out = np.nonzero(sign * y > top)[0]
+            for out, edge, marker in ((np.nonzero(y > hi)[0], hi, "^"), (np.nonzero(y < lo)[0], lo, "v")):
                 if out.size:
                     clipped = True
                     colour = self.style.of(key)[0]
-                    ax.plot([t[out[0]]], [sign * top], "^" if sign > 0 else "v", color=colour, ms=8,
-                            clip_on=False, zorder=5)
+                    ax.plot([t[out[0]]], [edge], marker, color=colour, ms=8, clip_on=False, zorder=5)
         if clipped:
             where = ", whole in the 0–0.5 s panel" if self.zoom is not None else ""
-            pm = "±" if self.signed else ""
-            ax.set_title(f"clipped at {pm}{top:.3g} {self.unit} (▲ where a stopped run leaves{where})",
+            span = f"{lo:.3g} to {hi:.3g}" if self.signed else f"{hi:.3g}"
+            ax.set_title(f"clipped at {span} {self.unit} (▲▼ where a stopped run leaves{where})",
                          loc="right", fontsize=7.5, color="0.3", pad=3)
 
     def _finish_zoom(self) -> None:
@@ -218,7 +224,7 @@ class _Panel:
         if self.signed:  # the finished runs in the linear part, what ran away in the logarithmic
             finite = [np.abs(y[np.isfinite(y)]) for _, _, y in self.lines]
             small = max((float(np.percentile(f, 90)) for f in finite if f.size), default=1.0)
-            z.set_yscale("symlog", linthresh=max(self.ok_max or small, 1e-9))
+            z.set_yscale("symlog", linthresh=max(self.ok_max or small, 1e-9), linscale=2.0)
             z.yaxis.set_major_formatter(FuncFormatter(_plain))
         else:
             z.set_yscale("log")
@@ -347,7 +353,7 @@ def _theta(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
     for j, P in enumerate(arms):
         for i in range(n):
             ax = axes[i * len(arms) + j]
-            p = _Panel(ax, style, "kg m²")
+            p = _Panel(ax, style, "kg m²", signed=True)
             true = None
             for key in keys:
                 s = runs[key]
