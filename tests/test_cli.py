@@ -151,8 +151,9 @@ def test_reproduce_writes_summary_and_every_figure(
     out = tmp_path / "rep"
     assert main(["reproduce", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) == {"joint_space", "task_space", "dual_arm", "pot_carry"}
-    for study in summary.values():
+    assert set(summary) == {"joint_space", "task_space", "dual_arm", "pot_carry", "versions"}
+    assert summary["versions"] == json.loads(json.dumps(versions()))  # what the results came from
+    for study in (v for k, v in summary.items() if k != "versions"):
         assert all(v == "ok" for v in study["status"].values())
         for entry in study["metrics"].values():
             assert set(entry) == {"thesis", "ours"}
