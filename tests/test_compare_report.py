@@ -298,7 +298,7 @@ def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_mark
     sync_axes = figs["sync_error"].axes
     assert sync_axes[0].get_ylabel() == "‖ε₁₂‖, with sync [mm]"
     assert sync_axes[1].get_yscale() == "log" and sync_axes[1].get_xlim() == (0.0, 0.5)  # the zoom panel
-    assert sync_axes[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲▼ where a stopped run leaves")
+    assert sync_axes[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲ where a stopped run leaves")
     force = figs["internal_force"].axes[0]  # 40 sin t over 2 s: 0 to 40 N, a tenth added at each end
     assert force.get_ylim() == pytest.approx((-4.0, 44.0), abs=1e-3)
     assert figs["velocity_estimate_error"].axes[0].get_ylabel() == "‖ẋ̂ − ẋ‖, left [mm/s]"

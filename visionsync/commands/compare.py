@@ -70,8 +70,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "compare", help="one task under every feedback mode (ideal, encoder, vision, vision_only, "
         "fused), with and without synchronization; a result page (report.html), tables, figures",
-        description="Run one task under every feedback mode, each with and without synchronization "
-        "(same task, gains and seed), and write what it shows: which feedback holds the pot best, "
+        description="Run one task under every feedback mode, each with and without synchronization\n"
+        "(same task, gains and seed), and write what it shows: which feedback holds the pot best,\n"
         "what synchronization buys and costs, and why a mode stops.",
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -214,7 +214,8 @@ class _Panel:
         if clipped:
             where = ", whole in the 0–0.5 s panel" if self.zoom is not None else ""
             span = f"{lo:.3g} to {hi:.3g}" if self.signed else f"{hi:.3g}"
-            ax.set_title(f"clipped at {span} {self.unit} (▲▼ where a stopped run leaves{where})",
+            marks = "▲▼" if self.signed else "▲"
+            ax.set_title(f"clipped at {span} {self.unit} ({marks} where a stopped run leaves{where})",
                          loc="right", fontsize=7.5, color="0.3", pad=3)
 
     def _finish_zoom(self) -> None:
@@ -312,8 +313,13 @@ def _norm_figure(runs: Runs, style: _Style, stem: str, value: str | Sequence[str
     return fig
 
 
+def _keys(runs: Runs, names: Sequence[str], only: str | None = None) -> list[Key]:
+    """The runs (of run ``only``, if given) that hold any of the arrays ``names``."""
+    return [k for k, s in runs.items() if (only is None or k[1] == only) and any(n in s for n in names)]
+
+
 def _internal_force(runs: Runs, style: _Style) -> Figure | None:
-    keys = [k for k, s in runs.items() if "internal_force" in s]
+    keys = _keys(runs, ["internal_force"])
     if not keys:
         return None
     fig, axes, zooms = _figure(2, FIGURES["internal_force"][0], _early(style.stopped, keys))
@@ -328,7 +334,7 @@ def _internal_force(runs: Runs, style: _Style) -> Figure | None:
 
 
 def _velocity(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
-    keys = [k for k in runs if k[1] == "sync" and any(f"{P}/x_dot_error" in runs[k] for P in arms)]
+    keys = _keys(runs, [f"{P}/x_dot_error" for P in arms], "sync")
     if not keys:
         return None
     fig, axes, zooms = _figure(len(arms), FIGURES["velocity_estimate_error"][0], _early(style.stopped, keys))
@@ -344,7 +350,7 @@ def _velocity(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
 
 
 def _theta(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
-    keys = [k for k in runs if k[1] == "sync" and any(f"{P}/theta_hat" in runs[k] for P in arms)]
+    keys = _keys(runs, [f"{P}/theta_hat" for P in arms], "sync")
     if not keys:
         return None
     n = max(np.asarray(runs[k][f"{P}/theta_hat"]).shape[1] for k in keys for P in arms
@@ -377,7 +383,7 @@ def _sub(i: int) -> str:
 
 
 def _torque(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
-    keys = [k for k in runs if k[1] == "sync" and any(f"{P}/tau" in runs[k] for P in arms)]
+    keys = _keys(runs, [f"{P}/tau" for P in arms], "sync")
     if not keys:
         return None
     fig, axes, zooms = _figure(2 * len(arms), FIGURES["torque"][0], _early(style.stopped, keys), height=1.8)
