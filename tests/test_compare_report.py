@@ -291,10 +291,10 @@ def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_mark
         legend_box = fig.legends[0].get_window_extent(renderer)
         for ax in fig.axes:
             assert not legend_box.overlaps(ax.get_window_extent(renderer)), stem  # outside every axes
-        assert all(ax.get_ylabel() or ax.get_yscale() != "linear" for ax in fig.axes[:1]), stem
-        png = save_figure_png(fig, tmp_path / f"{stem}.png")
-        width = struct.unpack(">I", png[16:20])[0]
-        assert width == 9 * DPI >= 1200
+        assert fig.axes[0].get_ylabel(), stem
+        assert fig.get_figwidth() * fig.dpi == 9 * DPI >= 1200
+    png = save_figure_png(figs["sync_error"], tmp_path / "sync_error.png")
+    assert struct.unpack(">II", png[16:24]) == (1350, round(figs["sync_error"].get_figheight() * DPI))
     sync_axes = figs["sync_error"].axes
     assert sync_axes[0].get_ylabel() == "‖ε₁₂‖, with sync [mm]"
     assert sync_axes[1].get_yscale() == "log" and sync_axes[1].get_xlim() == (0.0, 0.5)  # the zoom panel
