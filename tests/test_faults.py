@@ -10,6 +10,8 @@ where a folder must be, an existing result, /sys (read-only even for root), /dev
 from __future__ import annotations
 
 import errno
+import json
+import math
 import os
 import signal
 import subprocess
@@ -22,7 +24,7 @@ import numpy as np
 import pytest
 from task_texts import SHORT_TASK
 
-from visionsync.atomic import OutputTarget, atomic_dir, write_text
+from visionsync.atomic import OutputTarget, atomic_dir, atomic_files, unit_targets, write_text
 from visionsync.calibration.files import (
     CALIBRATION_DIR,
     CameraCalibration,
@@ -33,7 +35,7 @@ from visionsync.calibration.files import (
 )
 from visionsync.cli import NEGATIVE_VALUES, build_parser, main
 from visionsync.config import CameraConfig, VisionConfig
-from visionsync.errors import ConfigError, OutputError, OutputExistsError
+from visionsync.errors import ConfigError, OutputError, OutputExistsError, WriteError
 from visionsync.geometry.camera import CameraModel
 from visionsync.presets import preset_text
 from visionsync.signals import Terminated, deferred, handle_signals
@@ -642,3 +644,818 @@ def test_vision_check_auto_falls_back_to_the_truth_with_a_note(caplog: pytest.Lo
 def test_the_fault_table_is_linked_from_the_readme() -> None:
     assert (ROOT / "docs" / "faults.md").is_file()
     assert "docs/faults.md" in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+# ================================================================================================
+# The second round of fault trials (issue 14). Classes: R1 outputs that cannot eat data, R2 no
+# corrupt result reported as success, R3 no work lost to a traceback, R4 no unbounded work, R5
+# signals under every backend, R6 determinism, R7 messages that name the real cause.
+# ================================================================================================
+SPEC = "base = 'pot_carry_encoder'\n[grid]\n'link.delay' = [0.0, 0.01]\n"
+
+
+@pytest.fixture
+def old(tmp_path: Path) -> Path:
+    """A folder of the user's that no command was asked to touch."""
+    p = tmp_path / "old"
+    p.mkdir()
+    (p / "keep.txt").write_text("precious")
+    return p
+
+
+def _through_a_missing_folder(cfg: Path, spec: Path, old: Path) -> dict[str, list[str]]:
+    """Every writing command with an output that resolves to ``old`` only once ``new`` exists."""
+    out = str(old.parent / "new" / ".." / old.name)
+    return {
+        "run": ["run", str(cfg), "--out", out, "--quiet"],
+        "compare": ["compare", "--out", out, "--quiet"],
+        "tune": ["tune", "--budget", "1", "--out", out, "--quiet"],
+        "reproduce": ["reproduce", "--out", out],
+        "vision-check": ["vision-check", "--out", out],
+        "sweep": ["sweep", str(spec), "--out", out, "--quiet"],
+        "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out",
+                      out + "/keep.txt", "--quiet"],
+    }
+
+
+@pytest.mark.parametrize("command", list(_through_a_missing_folder(Path(), Path(), Path("o"))))
+def test_r1_an_output_is_judged_by_its_real_path(
+    command: str, cfg: Path, old: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out new/../old`` is ``old`` (``new`` missing): refused, ``old`` intact, ``new`` never made."""
+    spec = old.parent / "s.toml"
+    spec.write_text(SPEC)
+    t0 = time.perf_counter()
+    assert main(_through_a_missing_folder(cfg, spec, old)[command]) == 2
+    line = _one_line_error(capsys)
+    assert f"(= '{old}" in line and "already exists" in line, line
+    assert time.perf_counter() - t0 < 10.0  # before any work
+    assert sorted(p.name for p in old.iterdir()) == ["keep.txt"]
+    assert (old / "keep.txt").read_text() == "precious"
+    assert not (old.parent / "new").exists() and _leftovers(old.parent) == []
+
+
+def test_r1_a_symlinked_output_folder_is_the_folder_it_points_to(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    results = tmp_path / "results"
+    results.symlink_to(scratch)  # results -> /scratch/...: empty
+    assert main(["run", str(cfg), "--out", str(results), "--quiet", "--no-figures"]) == 0
+    assert results.is_symlink() and (scratch / "metrics.json").is_file()
+    assert main(["run", str(cfg), "--out", str(results / "run2"), "--quiet", "--no-figures"]) == 0
+    assert (scratch / "run2" / "metrics.json").is_file() and _leftovers(tmp_path) == []
+    capsys.readouterr()
+    assert main(["run", str(cfg), "--out", str(results), "--quiet", "--no-figures"]) == 2
+    assert f"--out '{results}' (= '{scratch}') already exists" in _one_line_error(capsys)
+
+
+def test_r1_a_sweep_writes_only_into_its_own_real_folder(old: Path, tmp_path: Path) -> None:
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+    from visionsync.sweep.spec import Case
+
+    def fake(job: Any) -> dict[str, Any]:
+        return {"case": job.key, "status": "ok", "message": "", "metrics": {"max_abs_sync_error_m": 0.0}}
+
+    spec = loads_spec(SPEC)
+    with pytest.raises(OutputExistsError, match=r"\(= '.*old'\) already exists and is not empty"):
+        run_sweep(spec, tmp_path / "new" / ".." / "old", backend=SerialBackend(1, fake), figures=False)
+    assert sorted(p.name for p in old.iterdir()) == ["keep.txt"] and not (tmp_path / "new").exists()
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    (tmp_path / "results").symlink_to(scratch)
+    res = run_sweep(spec, tmp_path / "results", backend=SerialBackend(1, fake), figures=False)
+    assert res.path == scratch and len(list((scratch / "cases").glob("*.json"))) == 2
+    assert isinstance(res.cases[0], Case) and (tmp_path / "results").is_symlink()
+
+
+def test_r1_nothing_is_published_where_the_path_changed_since_the_check(tmp_path: Path) -> None:
+    """Between the check and the publish: a result appears at a new path, or the link to the
+    output folder is turned to another folder. Neither is replaced; nothing is left."""
+    out = tmp_path / "res"
+    with pytest.raises(WriteError, match="something was created there while the result was computed"):
+        with atomic_dir(out) as tmp:
+            write_text(tmp / "a.txt", "mine")
+            out.mkdir()
+            (out / "theirs.txt").write_text("theirs")
+    assert [p.name for p in out.iterdir()] == ["theirs.txt"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (b / "data.txt").write_text("b's")
+    link = tmp_path / "link"
+    link.symlink_to(a)
+    with pytest.raises(WriteError, match=rf"it led to '{a}' when checked and leads to '{b}' now"):
+        with atomic_dir(OutputTarget(link, "dir", force=True)) as tmp:
+            write_text(tmp / "a.txt", "mine")
+            link.unlink()
+            link.symlink_to(b)
+    assert [p.name for p in b.iterdir()] == ["data.txt"] and list(a.iterdir()) == []
+    assert _leftovers(tmp_path) == []
+    target = OutputTarget(tmp_path / "f.txt", "file").check()
+    (tmp_path / "f.txt").write_text("appeared")  # a file where none was: never linked over
+    with pytest.raises(WriteError, match="something was created there"), atomic_files([target]) as tmps:
+        tmps[0].write_text("mine")
+    assert (tmp_path / "f.txt").read_text() == "appeared" and _leftovers(tmp_path) == []
+
+
+def test_r1_a_unit_of_files_is_published_whole_with_its_manifest(tmp_path: Path) -> None:
+    """Calibrate's files: all or none; a unit cut off while being published is replaced without
+    --force, a complete one (or a file of the user's) never."""
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml", tmp_path / "c_coverage.png"]
+    manifest = tmp_path / "c.manifest.json"
+    with pytest.raises(WriteError, match="No space left on device"):
+        with atomic_files(unit_targets(files, manifest), manifest={"produced_by": "test"}) as tmps:
+            tmps[0].write_text("yaml")
+            tmps[1].write_text("ros")
+            raise WriteError(files[2], os.strerror(errno.ENOSPC))  # the figure: the disk is full
+    assert list(tmp_path.iterdir()) == []  # nothing published, no temporary
+    with atomic_files(unit_targets(files, manifest), manifest={"produced_by": "test"}) as tmps:
+        for f, t in zip(files, tmps):
+            t.write_text(f.name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*(f.name for f in files), manifest.name])
+    doc = json.loads(manifest.read_text())
+    assert set(doc["files"]) == {f.name for f in files} and doc["produced_by"] == "test"
+    with pytest.raises(OutputExistsError, match="c.yaml' already exists"):
+        unit_targets(files, manifest)  # a complete calibration
+    files[2].unlink()  # as a kill between two renames leaves it (the manifest is published first)
+    assert len(unit_targets(files, manifest)) == 4  # an unfinished unit: replaced without --force
+    files[0].write_text("edited by hand")
+    with pytest.raises(OutputExistsError, match="c.yaml' already exists"):
+        unit_targets(files, manifest)
+
+
+def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.atomic as atomic
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
+    for f in files:
+        f.write_text("previous")
+    calls = []
+
+    def failing(tmp: Path, dest: Path) -> None:
+        calls.append(dest)
+        if len(calls) == 3:
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+        real_link(tmp, dest)
+
+    real_link = atomic._link_into_place
+    monkeypatch.setattr(atomic, "_link_into_place", failing)
+    targets = unit_targets(files, tmp_path / "c.manifest.json", force=True)
+    with pytest.raises(WriteError, match="Input/output error"):
+        with atomic_files(targets, manifest={}) as tmps:
+            for t in tmps:
+                t.write_text("new")
+    assert [f.read_text() for f in files] == ["previous", "previous"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]
+
+
+# ----------------------------------------------- R2. no corrupt result reported as success
+def _full_disk_video(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every VideoFile's encoder writes to /dev/full (ENOSPC on every write), as on a full disk."""
+    import visionsync.video as video
+
+    init = video.VideoFile.__init__
+
+    def on_full_disk(self: Any, path: Path, size: tuple[int, int], fps: float) -> None:
+        Path(path).with_name(f".{Path(path).stem}.partial.mp4").symlink_to("/dev/full")
+        init(self, path, size, fps)
+
+    monkeypatch.setattr(video.VideoFile, "__init__", on_full_disk)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_r2_a_video_the_encoder_could_not_finish_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visionsync.video import VideoFile
+
+    _full_disk_video(monkeypatch)
+    frame = np.zeros((48, 64, 3), np.uint8)
+    video = VideoFile(tmp_path / "v.mp4", (64, 48), 30.0)
+    with pytest.raises(WriteError, match=r"cannot write '.*v.mp4': the video encoder failed.*No space left"):
+        for _ in range(300):
+            video.write(frame)
+        video.close()
+    assert list(tmp_path.iterdir()) == []  # no video, no temporary
+
+
+@pytest.mark.render
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_r2_run_video_on_a_full_disk_says_so_and_publishes_nothing(
+    gl: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _full_disk_video(monkeypatch)
+    out = tmp_path / "run"
+    assert main(["run", str(cfg), "--out", str(out), "--quiet", "--no-figures", "--video"]) == 4
+    captured = capsys.readouterr()
+    assert "wrote" not in captured.out + captured.err and '"status"' not in captured.out
+    errors = [ln for ln in captured.err.splitlines() if "error:" in ln]
+    assert errors == [f"visionsync run: error: cannot write '{out / 'video.mp4'}': the video encoder "
+                      "failed" + errors[0].split("failed", 1)[1]] and "No space left on device" in errors[0]
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_r2_calibrate_publishes_all_its_files_or_none(
+    gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The figure fails (disk full): no calibration without its figure; the rerun is not refused."""
+    import visionsync.plots.calibration as plots
+
+    def full(*args: Any, **kwargs: Any) -> None:
+        raise WriteError(args[3], os.strerror(errno.ENOSPC))
+
+    out = tmp_path / "c.yaml"
+    args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--views", "8",
+            "--check-poses", "0", "--out", str(out), "--quiet"]
+    with monkeypatch.context() as m:
+        m.setattr(plots, "coverage_figure", full)
+        assert main(args) == 4
+    assert "No space left on device" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []
+    assert main(args) == 0
+    names = ["c.manifest.json", "c.ros.yaml", "c.yaml", "c_coverage.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
+    printed = capsys.readouterr().out
+    assert all(f"wrote {tmp_path / n}" in printed for n in names)
+
+
+# ------------------------------------------------------ R3. no work lost to a traceback
+def _fast_vision(**changes: Any) -> dict[str, Any]:
+    """The vision preset as a TOML mapping, fast sensing, 0.3 s, with ``changes`` (dotted keys)."""
+    from visionsync.config import to_dict
+    from visionsync.presets import load_preset
+    from visionsync.sweep.keys import set_key
+
+    data = to_dict(load_preset("pot_carry_vision"))
+    set_key(data, "duration", 0.3)
+    set_key(data, "object.t_f", 0.3)
+    set_key(data, "cameras.0.sensing", "fast")
+    for k, v in changes.items():
+        set_key(data, k.replace("__", "."), v)
+    return data
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"link__delay": 0.3}, r"^link.delay = 0.3 s is not shorter than the run \(0.3 s\)$"),
+    ({"link__delay": 0.2, "link__jitter": 0.1},
+     r"^link.delay \+ jitter = 0.2 \+ 0.1 = 0.3 s is not shorter than the run \(0.3 s\): it would deliver"),
+    ({"feedback__phase": 0.4}, r"^feedback.phase = 0.4 s is not shorter than the run"),
+    ({"cameras__0__phase": 0.5},
+     r"^cameras\[side\].phase \+ latency = 0.5 \+ 0.0166667 = 0.516667 s is not shorter than the run"),
+    ({"cameras__0__latency": 0.1, "cameras__0__jitter": 0.25},
+     r"^cameras\[side\].latency \+ jitter = 0.1 \+ 0.25 = 0.35 s is not shorter than the run"),
+])
+def test_r3_a_stream_that_would_deliver_nothing_is_refused_at_load(
+    changes: dict[str, Any], match: str
+) -> None:
+    from visionsync.config import ExperimentConfig, from_dict
+
+    with pytest.raises(ConfigError, match=match):
+        from_dict(ExperimentConfig, _fast_vision(**changes))
+
+
+def test_r3_a_stream_that_delivers_nothing_is_an_honest_result(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every link message lost (loss = 1): the run is written, its link table has no row."""
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict
+
+    p = tmp_path / "lost.toml"
+    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(link__loss=1.0))))
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out), "--quiet", "--no-figures"]) in (0, 3)
+    assert (out / "link.csv").read_text().count("\n") == 1  # the header, no message
+    assert json.loads((out / "metrics.json").read_text())["status"] in ("ok", "stopped", "diverged")
+
+
+@pytest.mark.parametrize("command", ["run", "vision-check"])
+def test_r3_config_values_pass_the_command_lines_range_checks(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from visionsync.config import ExperimentConfig, VisionConfig
+
+    p = tmp_path / "seed.toml"
+    if command == "run":
+        p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 0.2\nseed = -1"))
+        args = ["run", str(p), "--out", str(tmp_path / "o")]
+    else:
+        p.write_text("seed = -1\n")
+        args = ["vision-check", "--config", str(p), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    assert _one_line_error(capsys).endswith("error: seed must be >= 0, got -1")
+    for cls in (ExperimentConfig, VisionConfig):  # built in code, too
+        with pytest.raises(ConfigError, match="seed must be >= 0, got -1"):
+            cls(seed=-1)
+
+
+_K_ROW = "camera_matrix: !!opencv-matrix\n   rows: 3"
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    ((_K_ROW, "camera_matrix: !!opencv-matrix\n   rows: 2"),
+     r"camera_matrix says 2x3 \(6 values\) but its data holds 9; the header and the data disagree"),
+    (("   cols: 5", "   cols: 4"), r"distortion_coefficients says 1x4 \(4 values\) but its data holds 5"),
+    (("579.41403178435178", ".nan"), r"camera_matrix holds a non-finite value \(nan at row 1, column 1\)"),
+    (("579.41403178435178", "-579.41403178435178"),
+     r"camera_matrix fx \(row 1, column 1\) = -579.414 must be > 0 \(a focal length in pixels\)"),
+    (("319.56929134032362", "-3.5"), r"camera_matrix cx \(row 1, column 3\) = -3.5 must lie in the image"),
+    (("image_width: 640", "image_width: 0"), "image_width and image_height must be > 0, got 0x480"),
+])
+def test_r3_a_calibration_file_is_checked_for_shape_finiteness_and_sign(
+    edit: tuple[str, str], match: str, tmp_path: Path
+) -> None:
+    from visionsync.errors import CalibrationError
+
+    if not SHIPPED.is_file():
+        pytest.skip("no shipped calibration")
+    text = SHIPPED.read_text()
+    assert edit[0] in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(CalibrationError, match=match):
+        read_calibration(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_r3_compare_video_with_fast_sensing_replays_the_run(
+    gl: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Fast sensing renders no pixels: the video is the recorded run rendered, not a crash."""
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict
+
+    p = tmp_path / "fast.toml"
+    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(**{"feedback__kind": "fused"}))))
+    out = tmp_path / "cmp"
+    assert main(["compare", str(p), "--out", str(out), "--video", "--quiet"]) == 0
+    assert (out / "video.mp4").stat().st_size > 1000
+
+
+# ------------------------------------------------------------- R4. no unbounded work
+def _device_inputs(tmp_path: Path, cfg: Path) -> dict[str, tuple[list[str], str]]:
+    """Each kind of input given a device or a pipe: (arguments, the input's name in the message)."""
+    scene = tmp_path / "scene_zero.toml"
+    scene.write_text(cfg.read_text().replace('scene = "single_arm"', 'scene = "/dev/zero"'))
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    out = str(tmp_path / "o")
+    return {
+        "config": (["run", "/dev/zero", "--out", out], "config file '/dev/zero' is a character device"),
+        "config pipe": (["run", str(fifo), "--out", out], f"config file '{fifo}' is a named pipe"),
+        "vision config": (["vision-check", "--config", "/dev/zero", "--out", out],
+                          "config file '/dev/zero' is a character device"),
+        "sweep spec": (["sweep", "/dev/zero", "--out", out], "sweep spec '/dev/zero' is a character device"),
+        "scene": (["run", str(scene), "--out", out], "scene file '/dev/zero' is a character device"),
+        "calibration": (["vision-check", "--camera", "overhead", "--camera-model", "/dev/zero", "--out", out],
+                        "calibration file '/dev/zero' is a character device"),
+    }
+
+
+@linux_only
+@pytest.mark.parametrize("kind", ["config", "config pipe", "vision config", "sweep spec", "scene",
+                                  "calibration"])
+def test_r4_only_a_regular_file_is_read_as_an_input(
+    kind: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args, match = _device_inputs(tmp_path, cfg)[kind]
+    t0 = time.perf_counter()
+    assert main(args) == 2
+    line = _one_line_error(capsys)
+    assert match + ", not a regular file; only a file is read" in line, line
+    assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "o").exists()
+
+
+def test_r4_an_input_beyond_its_size_cap_is_refused_unread(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from visionsync.inputs import MAX_TEXT_BYTES
+
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as f:  # sparse: no disk used
+        f.truncate(MAX_TEXT_BYTES + 1)
+    assert main(["run", str(big), "--out", str(tmp_path / "o")]) == 2
+    assert (f"config file '{big}' is 16,777,217 bytes (16 MiB), more than the 16,777,216 bytes (16 MiB) "
+            "such a file may be (is it the right file?)") in _one_line_error(capsys)
+
+
+def test_r4_every_output_and_docs_path_is_checked_before_the_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "adir"
+    folder.mkdir()
+    for docs, match in (("/dev/full", "--docs '/dev/full' exists and is not a regular file"),
+                        (str(folder), f"--docs '{folder}' is a folder; a file is needed here")):
+        if docs == "/dev/full" and not Path(docs).exists():
+            continue
+        t0 = time.perf_counter()
+        assert main(["sweep", "--study", "packet_loss", "--quick", "--out", str(tmp_path / "s"),
+                     "--docs", docs]) == 2
+        assert match in _one_line_error(capsys)
+        assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "s").exists()
+    out = tmp_path / "all"
+    out.mkdir()
+    (out / "boundary_layer").write_text("a file where the last study's folder goes")
+    assert main(["sweep", "--study", "all", "--quick", "--out", str(out)]) == 2
+    assert f"--out '{out / 'boundary_layer'}' is a file; a folder is needed here" in _one_line_error(capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["boundary_layer"]  # no study ran first
+
+
+_HUGE = {
+    "a step of 1e-300": ("[grid]\n'link.delay' = {start = 0.0, stop = 0.05, step = 1e-300}\n",
+                         r"\[grid\] 'link.delay': the range 0..0.05 step 1e-300 gives 5e\+298 values"),
+    "a range of 1e9 steps": ("[grid]\n'link.delay' = {start = 0.0, stop = 0.05, num = 1000000000}\n",
+                             r"in 1000000000 steps gives 1,000,000,000 values"),
+    "1e8 seeds": ("seeds = 100000000\n[grid]\n'link.delay' = [0.0]\n",
+                  r"seeds = 100000000 gives 100,000,000 seeds"),
+    "a sample of 1e8": ("[sample]\nn = 100000000\nranges = {'link.delay' = [0.0, 0.05]}\n",
+                        r"\[sample\]: n = 100000000 gives 100,000,000 sample points"),
+    "a grid of 255,000": ("seeds = 100\n[grid]\n'link.delay' = {start = 0.0, stop = 0.05, step = 0.001}\n"
+                          "'controller.coupling.k_eps' = {start = 1.0, stop = 100.0, num = 50}\n",
+                          r"has 255,000 cases \(51 x 50 grid values x 100 seeds\), more than the limit"),
+}
+
+
+@pytest.mark.parametrize("case", list(_HUGE))
+def test_r4_a_sweep_counts_its_cases_before_expanding_them(case: str) -> None:
+    from visionsync.sweep.spec import loads_spec
+
+    text, match = _HUGE[case]
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=match + r".*raise the limit with --max-cases N"):
+        loads_spec("base = 'pot_carry_encoder'\n" + text)
+    assert time.perf_counter() - t0 < 5.0
+    if case == "a grid of 255,000":  # allowed when asked: counted, not built
+        assert loads_spec("base = 'pot_carry_encoder'\n" + text, max_cases=300_000).size == 255_000
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--budget", "100000000"], "the tune would run 100,000,000 runs (--budget 100,000,000 candidates x "
+                                "--seeds 1), more than the limit of 100,000"),
+    (["--seeds", "100000000"], "the tune would run 6,400,000,000 runs (--budget 64 candidates x --seeds "
+                               "100,000,000)"),
+    (["--seeds", "100000000", "--max-cases", "10000000000"], None),
+])
+def test_r4_a_tune_counts_its_runs_first(
+    args: list[str], match: str | None, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.commands.tune as tune
+
+    def stop(*a: Any, **k: Any) -> None:  # allowed: it would go on to the base config
+        raise ConfigError("allowed")
+
+    monkeypatch.setattr(tune, "default_base", stop)
+    t0 = time.perf_counter()
+    assert main(["tune", *args]) == 2
+    line = _one_line_error(capsys)
+    assert (match or "error: allowed") in line, line
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_r4_a_large_expansion_shows_progress(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+
+    import visionsync.sweep.spec as spec_module
+
+    monkeypatch.setattr(spec_module, "PROGRESS_CASES", 4)
+    spec = spec_module.loads_spec("base = 'pot_carry_encoder'\nseeds = 2\n[grid]\n"
+                                  "'link.delay' = [0.0, 0.01]\n")
+    with caplog.at_level(logging.INFO, logger="visionsync.sweep.spec"):
+        assert len(spec_module.expand(spec)) == 4
+    assert "checking 4 cases" in caplog.text
+
+
+@linux_only
+@pytest.mark.slow
+def test_r4_sigterm_is_honoured_within_seconds_while_a_sweep_expands(tmp_path: Path) -> None:
+    spec = tmp_path / "s.toml"
+    spec.write_text("base = 'pot_carry_encoder'\n[grid]\n'link.delay' = {start = 0.0, stop = 0.09999, "
+                    "step = 0.000001}\n")  # 100,000 cases: allowed, minutes to check
+    out = tmp_path / "o"
+    proc = _cli("sweep", str(spec), "--out", str(out))
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0)  # imports done: expanding
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143, err
+    assert time.monotonic() - t0 < 5.0
+    assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGTERM)"
+    assert not out.exists()
+
+
+# ------------------------------------------------------- R5. signals under every backend
+def _descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        kids = _children(todo.pop())
+        out += kids
+        todo += kids
+    return out
+
+
+def _sweep_until_running(tmp_path: Path, backend: str) -> tuple[subprocess.Popen[str], list[str]]:
+    """A sweep of 40 short cases in its own session, returned once its cases run (stderr so far)."""
+    spec = tmp_path / "s.toml"
+    spec.write_text("base = 'pot_carry_encoder'\n[grid]\n'link.delay' = {start = 0.0, stop = 0.039, "
+                    "step = 0.001}\n")
+    proc = subprocess.Popen([sys.executable, "-m", "visionsync.cli", "sweep", str(spec), "--out",
+                             str(tmp_path / "o"), "--no-figures", "--backend", backend],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "to run (" in line:
+            break
+    time.sleep(2.0)  # cases running
+    return proc, lines
+
+
+@linux_only
+@pytest.mark.slow
+def test_r5_sighup_to_the_process_group_is_sigterm_in_the_pool_and_its_tracker(tmp_path: Path) -> None:
+    """A closed terminal: the command, its workers and multiprocessing's resource tracker all get
+    SIGHUP; no traceback (the tracker used to die and its successor printed five KeyErrors)."""
+    proc, _ = _sweep_until_running(tmp_path, "local")
+    family = _descendants(proc.pid)
+    assert len(family) >= 3  # the resource tracker and two workers
+    os.killpg(proc.pid, signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 129, err
+    assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGHUP)"
+    assert "Traceback" not in err and "KeyError" not in err and "resource_tracker" not in err
+    _wait_for(lambda: not any(_alive(p) for p in family), timeout=10.0)
+
+
+def _have_ray() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@linux_only
+@pytest.mark.slow
+@pytest.mark.skipif(not _have_ray(), reason="Ray not installed (pip install '.[cluster]')")
+@pytest.mark.parametrize(("how", "status"), [("SIGTERM to the command", 143),
+                                             ("SIGHUP to the process group", 129),
+                                             ("SIGKILL of the command", -9)])
+def test_r5_under_ray_the_command_keeps_its_status_and_its_instance_ends(
+    how: str, status: int, tmp_path: Path
+) -> None:
+    """Ray's own SIGTERM handler (a stack dump, exit 134) never runs; the local instance the
+    command started ends with it, its agents too, whatever signal ends the command — SIGKILL
+    included, through the guard process."""
+    proc, _ = _sweep_until_running(tmp_path, "ray")
+    family = _descendants(proc.pid)
+    assert len(family) >= 4  # GCS, raylet, the agents, the guard
+    sig = {"SIGTERM": signal.SIGTERM, "SIGHUP": signal.SIGHUP, "SIGKILL": signal.SIGKILL}[how.split()[0]]
+    if "group" in how:
+        os.killpg(proc.pid, sig)
+    else:
+        os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == status, err
+    if status > 0:
+        assert err.strip().splitlines()[-1] == f"visionsync sweep: terminated ({how.split()[0]})"
+        assert "SIGTERM received at" not in err and "Traceback" not in err
+    _wait_for(lambda: not any(_alive(p) for p in family), timeout=20.0)
+
+
+# ----------------------------------------------------------- R6. determinism as promised
+def margin_task(job: Any) -> dict[str, Any]:
+    """A tune's run from its config alone: stable below a latency that grows with Λ (so the thesis's
+    and the tuned gains have margins of their own, found by k-section); error least at Λ = 20."""
+    lam = job.config["controller"]["lambda"][0]
+    latency = job.config["cameras"][0]["latency"]
+    stable = latency <= 0.02 + 0.001 * lam
+    err = 1e-3 * (1.0 + math.log(lam / 20.0) ** 2)
+    return {"case": job.key, "status": "ok" if stable else "diverged", "message": "",
+            "wall_s": 0.0, "metrics": {"max_abs_sync_error_m": err, "peak_torque_left_1_Nm": 10.0}}
+
+
+def _tune_files(backend: Any, tmp: Path) -> dict[str, bytes]:
+    from visionsync.sweep.tune import Conditions, default_base, run_tune
+    from visionsync.sweep.tune_report import write_tune
+
+    res = run_tune(default_base(), Conditions(latency=0.017), budget=6, backend=backend)
+    write_tune(res, OutputTarget(tmp, "dir"))
+    return {p.name: p.read_bytes() for p in tmp.iterdir()}
+
+
+def test_r6_tune_gives_the_same_files_whatever_the_worker_count(tmp_path: Path) -> None:
+    """The margins' k-section takes its points from a fixed batch, not from the pool's size."""
+    from visionsync.sweep import SerialBackend
+
+    files = [_tune_files(SerialBackend(n, margin_task), tmp_path / f"w{n}") for n in (1, 2, 3, 8)]
+    assert all(f == files[0] for f in files[1:])
+    margins = json.loads(files[0]["tune.json"])["margins"]
+    assert margins["thesis"]["first_unstable_s"] < margins["tuned"]["first_unstable_s"] < 0.2  # searched
+
+
+@pytest.mark.slow
+def test_r6_tune_on_one_and_two_worker_processes_writes_the_same_bytes(tmp_path: Path) -> None:
+    from visionsync.sweep.tune import HeldPool
+
+    one = _tune_files(HeldPool(1, margin_task), tmp_path / "one")
+    two = _tune_files(HeldPool(2, margin_task), tmp_path / "two")
+    assert one == two and set(one) == {"tune.json", "tune.md"}
+
+
+# -------------------------------------------------- R7. messages that name the real cause
+@pytest.mark.parametrize(("gain", "match"), [
+    ("[nan, 1.0]", r"controller.lambda\[0\] must be a finite number, got nan"),
+    ("[[1.0, 0.0], [0.0, inf]]", r"controller.lambda\[1\]\[1\] must be a finite number, got inf"),
+    ('["a", 1.0]', r"controller.lambda: expected array of numbers or array of arrays \(a matrix\)"),
+])
+def test_r7_a_bad_gain_names_the_entry_and_its_value(gain: str, match: str) -> None:
+    from visionsync.config import loads_config
+
+    with pytest.raises(ConfigError, match=match):
+        loads_config(SHORT_TASK + f"\n[controller]\nlambda = {gain}\n")
+
+
+def test_r7_a_path_the_system_refuses_is_named_with_its_cause(
+    cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A symbolic link loop, a name too long, a dangling link: exit 2 and what it is, for an input
+    and for an output (a too-long input path was exit 4, a loop 'does not exist')."""
+    monkeypatch.chdir(tmp_path)
+    Path("loop1").symlink_to("loop2")
+    Path("loop2").symlink_to("loop1")
+    Path("gone.toml").symlink_to(tmp_path / "nowhere.toml")
+    long = "a" * 300 + ".toml"
+    cases = [
+        (["run", "loop1", "--out", "o"], "config file 'loop1' is a symbolic link loop"),
+        (["run", long, "--out", "o"], f"config file '{long}' is too long: it has a name of 305 bytes, "
+                                      "more than the 255 the file system allows"),
+        (["run", "gone.toml", "--out", "o"], f"config file 'gone.toml' is a symbolic link to "
+                                             f"'{tmp_path / 'nowhere.toml'}', which does not exist"),
+        (["run", str(cfg), "--out", "loop1/x"], "--out 'loop1/x' is a symbolic link loop"),
+        (["run", str(cfg), "--out", "b" * 300], "is too long: it has a name of 300 bytes"),
+    ]
+    for args, match in cases:
+        assert main(args) == 2, args
+        line = _one_line_error(capsys)
+        assert match in line, line
+    assert sorted(os.listdir(tmp_path)) == ["cfg.toml", "gone.toml", "loop1", "loop2"]
+
+
+def test_r7_a_camera_under_joint_feedback_is_not_silently_ignored(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+
+    from visionsync.config import ExperimentConfig, dumps_config, from_dict, unused_parts
+
+    cfg = from_dict(ExperimentConfig, _fast_vision(feedback__kind="ideal", estimator__kind="passthrough"))
+    notes = unused_parts(cfg)
+    assert notes == ["[[cameras]] 'side' not used: feedback 'ideal' measures the joints (the cameras close "
+                     "the loop under feedback 'vision', 'vision_only', 'fused')"]
+    assert unused_parts(from_dict(ExperimentConfig, _fast_vision())) == []
+    p = tmp_path / "ideal.toml"
+    p.write_text(dumps_config(cfg))
+    with caplog.at_level(logging.WARNING):
+        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-figures"]) in (0, 3)
+    assert notes[0] in caplog.text
+
+
+def test_r7_relative_paths_in_a_config_are_read_against_its_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """scene = "scenes/mine.xml" beside the config: found from any working directory, and the
+    config.toml the run writes runs from anywhere too."""
+    from visionsync.paths import SCENE_DIR
+
+    project = tmp_path / "project"
+    (project / "scenes").mkdir(parents=True)
+    (project / "scenes" / "mine.xml").write_text((SCENE_DIR / "single_arm.xml").read_text())
+    (project / "scenes" / "textures").symlink_to(SCENE_DIR / "textures")
+    (project / "cfg.toml").write_text(SHORT_TASK.replace('"single_arm"', '"scenes/mine.xml"'))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["run", str(project / "cfg.toml"), "--out", "run1", "--quiet", "--no-figures"]) == 0
+    written = (elsewhere / "run1" / "config.toml").read_text()
+    assert f'scene = "{project / "scenes" / "mine.xml"}"' in written
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(elsewhere / "run1" / "config.toml"), "--out", "run2", "--quiet",
+                 "--no-figures"]) == 0
+
+
+def _counting_task(job: Any) -> dict[str, Any]:
+    raise AssertionError("no case may run before the sweep's inputs are checked")
+
+
+_FAST_SIDE = "'cameras.0.sensing' = 'fast'\nscene = 'pot_carry_vertical'\n"
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ("metrics = ['max_sync_error']\n",
+     r"metrics names 'max_sync_error', which no run of this sweep reports; did you mean "
+     r"'max_abs_sync_error_m'"),
+    ("[set]\n" + _FAST_SIDE + "'cameras.0.model' = 'missing.yaml'\n",
+     r"case 0 \(link.delay=0.0\): calibration file '.*missing.yaml' does not exist"),
+    ("[set]\n" + _FAST_SIDE + "'cameras.0.width' = 320\n'cameras.0.height' = 240\n"
+     "'cameras.0.model' = 'calibration'\n",
+     r"calibration file '.*pot_carry_vertical_side.yaml' is for a 640x480 image but camera 'side' "
+     r"renders 320x240"),
+])
+def test_r7_a_sweep_checks_its_metric_names_and_calibration_files_before_running(
+    extra: str, match: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from visionsync.errors import CalibrationError
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    calib = tmp_path / "calibration"
+    calib.mkdir()
+    cam = _calibration([0.0] * 5)
+    cam = CameraCalibration(CameraModel("side", 640, 480, cam.camera.K, cam.camera.dist,
+                                        cam.camera.R_world_cam, cam.camera.p_world_cam), True, cam.meta)
+    write_calibration(cam, calib / "pot_carry_vertical_side.yaml", fmt="opencv")
+    monkeypatch.setattr("visionsync.paths.CALIBRATION_DIR", calib)
+    spec = loads_spec("base = 'pot_carry_vision'\n" + extra + "[grid]\n'link.delay' = [0.0, 0.01]\n",
+                      root=tmp_path)
+    with pytest.raises(ConfigError if "metrics" in extra else CalibrationError, match=match):
+        run_sweep(spec, tmp_path / "o", backend=SerialBackend(1, _counting_task))
+    assert not (tmp_path / "o").exists()
+
+
+def test_r7_two_processes_cannot_write_one_sweep_at_once(tmp_path: Path) -> None:
+    from visionsync.atomic import folder_lock
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    spec = loads_spec(SPEC)
+    out = tmp_path / "o"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from pathlib import Path; from visionsync.atomic import "
+         f"folder_lock\nwith folder_lock(Path({str(out)!r}), 'x'):\n    print('held', flush=True)\n"
+         "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputError, match=rf"--out '{out}' is in use: another sweep \(process "
+                           rf"{holder.pid}\) is writing there; wait until it ends"):
+            run_sweep(spec, out, backend=SerialBackend(1, _counting_task), resume=True)
+    finally:
+        holder.kill()
+        holder.communicate()
+    assert os.listdir(out) == [".visionsync.lock"]  # what a killed holder leaves: nothing counts it
+    with folder_lock(out, "--out"):
+        pass  # the kernel released the killed process's lock
+
+
+@pytest.mark.parametrize("preset", ["joint_space", "dual_arm", "pot_carry_encoder", "pot_carry_vision"])
+def test_r7_the_metric_names_a_sweep_checks_are_those_runs_report(preset: str) -> None:
+    """possible_metrics (what a spec's names are checked against) is what compute_metrics reports."""
+    from visionsync.config import to_dict
+    from visionsync.experiment.metrics import possible_metrics
+    from visionsync.presets import load_preset
+    from visionsync.sweep import CaseJob, run_case
+    from visionsync.sweep.keys import set_key
+
+    data = to_dict(load_preset(preset))
+    set_key(data, "duration", 1.2)
+    if "object" in data:
+        set_key(data, "object.t_f", 1.2)
+    if data.get("cameras"):
+        set_key(data, "cameras.0.sensing", "fast")
+        set_key(data, "feedback.kind", "fused")  # the preset's own feedback stops in 0.2 s
+    row = run_case(CaseJob("m", data))
+    assert row["status"] == "ok", row["message"]
+    reported = set(row["metrics"])
+    arms = [a["name"] for a in data["arms"]]
+    n_params = 3 if data["controller"]["model"] == "planar3" else 5
+    possible = possible_metrics(arms, dict.fromkeys(arms, data["controller"]["space"]), n_params, 1.2,
+                                "object" in data)
+    assert reported <= possible, sorted(reported - possible)
+    force = {"max_abs_internal_force_N", "rms_internal_force_N"}  # a coupled scene's only
+    missing = possible - reported
+    assert missing <= (set() if "coupled" in data["scene"] else force), sorted(missing)
+
+
+def test_r4_a_run_of_hours_is_announced_before_it_starts(
+    cfg: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import logging
+
+    import visionsync.commands.run as run
+
+    def stop(*args: Any, **kwargs: Any) -> None:
+        raise ConfigError("stopped before the first step")
+
+    monkeypatch.setattr(run, "simulate", stop)
+    p = tmp_path / "long.toml"
+    p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 1e5"))
+    with caplog.at_level(logging.WARNING):
+        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert ("short: 1e+09 control ticks (duration 100000 s / timing.control_dt 0.0001 s): a run of hours "
+            "or more") in caplog.text

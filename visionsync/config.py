@@ -9,6 +9,7 @@ trajectories) run when the experiment is set up, still before any simulation ste
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -53,6 +54,8 @@ __all__ = [
     "from_dict",
     "to_dict",
     "dumps_config",
+    "anchor_paths",
+    "unused_parts",
 ]
 
 T = TypeVar("T")
@@ -190,7 +193,19 @@ class EstimatorConfig:
       ``fallback`` acts (``encoder``: joint kinematics; ``hold``: last estimate; ``stop``: the run
       stops with its cause);
     * ``finite_difference`` — the baseline: newest camera point, its rate by a backward
-      difference through a first-order low-pass of ``cutoff_hz``.
+      difference through a first-order low-pass of ``cutoff_hz``;
+    * ``dynamics`` — one extended Kalman filter per arm of [q, q̇, d] (and, for ``fused``, the
+      camera's bias from the hand-measured base) whose process model is the arm's nominal
+      rigid-body dynamics driven by the torque the controller applied, d a joint-torque
+      disturbance (random walk of spectral density ``q_torque`` [N² m²/s], prior 1-σ
+      ``torque_sigma0`` [N m]); the nominal model is the scene's arm table with every inertial
+      parameter off by ``model_error`` (0.1: 10 % heavy) and the plane's gravity when
+      ``gravity``. The camera points (end effector; elbow too for ``vision_only``) and the
+      encoders' angles (at most one every ``encoder_period`` s) are folded in at their capture
+      times, late frames by re-filtering the ticks of the last ``window`` s with their stored
+      torques (``sigma``, ``max_coast``, ``fallback`` as for ``kalman``; every frame is folded
+      in: ``gate`` is the point filters', since a model error shows as innovations a gate would
+      refuse until the arm is lost).
 
     ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
 
@@ -201,7 +216,7 @@ class EstimatorConfig:
     time: the camera's latency goes uncompensated.
     """
 
-    kind: Literal["passthrough", "kalman", "finite_difference"] = "passthrough"
+    kind: Literal["passthrough", "kalman", "finite_difference", "dynamics"] = "passthrough"
     model: Literal["cv", "ca"] = "cv"
     q: float = field(default=1.0, metadata=_meta("white-noise spectral density", positive=True))
     sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
@@ -218,6 +233,14 @@ class EstimatorConfig:
     #: filter) or ``encoder`` (J(q) q̇: the camera gives the position, the encoders its rate).
     velocity: Literal["filter", "encoder"] = "filter"
     compensate_latency: bool = True
+    q_torque: float = field(default=1.0, metadata=_meta("dynamics: disturbance random walk [N² m²/s]",
+                                                        positive=True))
+    torque_sigma0: float = field(default=1.0, metadata=_meta("dynamics: prior 1-σ of d [N m]", positive=True))
+    encoder_period: float = field(default=0.005, metadata=_meta("dynamics: least time between encoder "
+                                                                "readings folded in [s]", nonneg=True))
+    model_error: float = field(default=0.0, metadata=_meta("dynamics: relative error of every inertial "
+                                                           "parameter (0.1: 10 % heavy)"))
+    gravity: bool = True
 
 
 @dataclass(frozen=True)
@@ -436,7 +459,7 @@ class ExperimentConfig:
     duration: float = field(default=10.0, metadata=_meta("[s]", positive=True))
     #: Seed of the run: every stochastic part (pixel noise, jitter, losses of the link and of the
     #: camera frames) draws its own stream from it (:func:`visionsync.delay.component_rng`).
-    seed: int = 0
+    seed: int = field(default=0, metadata=_meta("seed of the run, >= 0 (as --seed)", nonneg=True))
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
     feedback: FeedbackConfig = FeedbackConfig()
@@ -454,6 +477,7 @@ class ExperimentConfig:
 # ------------------------------------------------------------------ semantic validation
 def _validate_experiment(cfg: ExperimentConfig) -> None:
     c = cfg.controller
+    _check_fields(cfg)
     if not cfg.arms:
         raise ConfigError("arms: at least one arm is needed")
     names = [a.name for a in cfg.arms]
@@ -494,10 +518,50 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
         _validate_arm(arm, cfg)
     _validate_feedback(cfg)
     schedule(cfg)
-    if cfg.feedback.latency >= cfg.duration:
+    _validate_streams(cfg)
+
+
+def _validate_streams(cfg: ExperimentConfig) -> None:
+    """Every stream delivers something before the run ends: its first item (sent at its phase, 0
+    for the link) arrives after its fixed delay and the median of its jitter. A stream that would
+    deliver nothing is refused, naming each part of the sum that is not zero."""
+    fb, link = cfg.feedback, cfg.link
+    streams: list[tuple[str, list[tuple[str, float]]]] = [
+        ("feedback", [("phase", fb.phase), ("latency", fb.latency)])]
+    if fb.kind in CAMERA_FEEDBACK:
+        streams += [(f"cameras[{c.name}]", [("phase", c.phase), ("latency", c.latency), ("jitter", c.jitter)])
+                    for c in cfg.cameras]
+    streams.append(("link", [("delay", link.delay), ("jitter", link.jitter)]))
+    for where, parts in streams:
+        total = sum(v for _, v in parts)
+        if total < cfg.duration:
+            continue
+        named = [(k, v) for k, v in parts if v > 0]
+        if len(named) == 1:
+            (k, v), = named
+            raise ConfigError(f"{where}.{k} = {v:g} s is not shorter than the run ({cfg.duration:g} s)")
         raise ConfigError(
-            f"feedback.latency = {cfg.feedback.latency:g} s is not shorter than the run ({cfg.duration:g} s)"
+            f"{where}.{' + '.join(k for k, _ in named)} = {' + '.join(f'{v:g}' for _, v in named)} = "
+            f"{total:g} s is not shorter than the run ({cfg.duration:g} s): it would deliver nothing"
         )
+
+
+def unused_parts(cfg: ExperimentConfig) -> list[str]:
+    """Parts of a valid config that the run will not use, each a sentence naming it and why: the
+    ``[[cameras]]`` (and an ``[occluder]`` that hides points from them) under a feedback that
+    measures no camera. (``compare`` keeps a config's cameras for its camera modes: its joint
+    modes simply do not use them.)"""
+    if cfg.feedback.kind in CAMERA_FEEDBACK:
+        return []
+    notes = []
+    if cfg.cameras:
+        names = ", ".join(repr(c.name) for c in cfg.cameras)
+        notes.append(f"[[cameras]] {names} not used: feedback {cfg.feedback.kind!r} measures the joints "
+                     f"(the cameras close the loop under feedback {', '.join(map(repr, CAMERA_FEEDBACK))})")
+    if cfg.occluder is not None:
+        notes.append(f"[occluder] moves, but hides nothing any controller measures: feedback "
+                     f"{cfg.feedback.kind!r} uses no camera")
+    return notes
 
 
 def schedule(cfg: ExperimentConfig) -> Schedule:
@@ -535,7 +599,7 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
         names = [c.name for c in cfg.cameras]
         if len(set(names)) != len(names):
             raise ConfigError(f"cameras: names must be unique, got {names}")
-        valid = ("kalman",) if fb.kind == "fused" else ("kalman", "finite_difference")
+        valid = ("kalman", "dynamics") if fb.kind == "fused" else ("kalman", "finite_difference", "dynamics")
         if est.kind not in valid:
             raise ConfigError(
                 f"feedback {fb.kind!r} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}"
@@ -549,16 +613,42 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
             if cam.exposure > 0:
                 steps_of(cam.exposure / (cam.subframes - 1), cfg.timing.physics_dt,
                          f"cameras[{cam.name}].exposure / (subframes - 1)")
-            if cam.latency + cam.jitter >= cfg.duration:
-                raise ConfigError(
-                    f"cameras[{cam.name}].latency = {cam.latency:g} s is not shorter than the run "
-                    f"({cfg.duration:g} s)"
-                )
+        if est.kind == "dynamics":
+            _validate_dynamics(cfg)
     elif est.kind != "passthrough":
         raise ConfigError(
             f"estimator.kind {est.kind!r} filters camera points; feedback {fb.kind!r} has none "
             f"(use 'passthrough', or feedback {', '.join(map(repr, CAMERA_FEEDBACK))})"
         )
+
+
+def _validate_dynamics(cfg: ExperimentConfig) -> None:
+    """``estimator.kind = "dynamics"``: its numbers, and a window that holds every late frame."""
+    est = cfg.estimator
+    if not (math.isfinite(est.model_error) and est.model_error > -1.0):
+        raise ConfigError(
+            f"estimator.model_error must be a finite number > -1 (a relative error of every mass and "
+            f"inertia: -1 would make them zero), got {est.model_error!r}"
+        )
+    for key in ("q_torque", "torque_sigma0"):
+        value = getattr(est, key)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"estimator.{key} must be a positive number, got {value!r}")
+    if not (math.isfinite(est.encoder_period) and est.encoder_period >= 0):
+        raise ConfigError(f"estimator.encoder_period must be a number >= 0 [s], got {est.encoder_period!r}")
+    if est.velocity != "filter":
+        raise ConfigError(
+            f"estimator.velocity {est.velocity!r} needs estimator.kind 'kalman' (the dynamics filter "
+            "gives its own rates); use 'filter'"
+        )
+    for cam in cfg.cameras:
+        need = cam.latency + cam.jitter + cam.period
+        if est.window < need:
+            raise ConfigError(
+                f"estimator.window = {est.window:g} s is shorter than cameras[{cam.name}]'s latency "
+                f"{cam.latency + cam.jitter:g} s plus its period {cam.period:g} s: its frames would all be "
+                f"too late; set window >= {need:g} s"
+            )
 
 
 def _check_spd(value: Gain, n: int, name: str) -> None:
@@ -606,11 +696,17 @@ def _toml_name(f: dataclasses.Field[Any]) -> str:
     return f.metadata.get("toml", f.name)
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``get_type_hints`` of a config class, evaluated once (a sweep builds thousands of configs)."""
+    return get_type_hints(cls)
+
+
 def from_dict(cls: type, data: Any, path: str = "") -> Any:
     """Build dataclass ``cls`` from a TOML mapping, rejecting unknown keys and wrong types."""
     if not isinstance(data, dict):
         raise ConfigError(f"{path or 'config'} must be a table, got {type(data).__name__}")
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     fields_by_key = {_toml_name(f): f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields_by_key))
     if unknown:
@@ -638,6 +734,15 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
         raise ConfigError(f"{path or 'config'}: {exc}") from exc
 
 
+def _check_fields(obj: Any) -> None:
+    """The range checks of ``obj``'s own scalar fields, for a config built in code as for one read
+    from TOML (the same bounds as the command line's: a seed >= 0)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            _check_range(f, value, _toml_name(f))
+
+
 def _check_range(f: dataclasses.Field[Any], value: Any, path: str) -> None:
     if f.metadata.get("positive") and not value > 0:
         raise ConfigError(f"{path} must be > 0, got {value}")
@@ -657,12 +762,30 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def _fits(tp: Any, value: Any) -> bool:
+    """Whether ``value`` has the shape and kinds of ``tp``, its ranges aside (NaN is a number)."""
+    origin = get_origin(tp)
+    if origin is tuple:
+        inner = get_args(tp)[0]
+        return isinstance(value, (list, tuple)) and all(_fits(inner, v) for v in value)
+    if tp is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if tp is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return isinstance(value, dict)
+    return isinstance(tp, type) and isinstance(value, tp)
+
+
 def _convert(tp: Any, value: Any, path: str) -> Any:
     origin = get_origin(tp)
     if origin in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
         if value is None and type(None) in get_args(tp):
             return None
+        fitting = [a for a in args if _fits(a, value)]
+        if len(fitting) == 1:  # its shape says which was meant: its own error names the entry
+            return _convert(fitting[0], value, path)
         errors = []
         for a in args:
             try:
@@ -697,7 +820,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path} must be a number, got {value!r}")
         if not math.isfinite(value):
-            raise ConfigError(f"{path} must be finite, got {value!r}")
+            raise ConfigError(f"{path} must be a finite number, got {value!r}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -724,9 +847,45 @@ def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
 
 
 def read_toml(cls: type[T], path: str | Path) -> T:
-    """Read a TOML file into the validated dataclass ``cls``."""
+    """Read a TOML file into the validated dataclass ``cls``; the file paths it holds (``scene``,
+    a camera's calibration file as its ``model``) are read relative to the file's folder, not the
+    working directory, and kept absolute (:func:`anchor_paths`): a config copied into a run folder
+    runs from anywhere."""
     p = Path(path)
-    return parse_toml(cls, read_text(p, "config file", ConfigError), str(p))
+    text = read_text(p, "config file", ConfigError)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    return from_dict(cls, anchor_paths(data, p.absolute().parent))
+
+
+def _is_path(text: str) -> bool:
+    return text.endswith(".xml") or text.endswith((".yaml", ".yml")) or "/" in text
+
+
+def anchor_paths(data: Any, root: Path) -> Any:
+    """``data`` (a config's TOML mapping) with its relative file paths made absolute under ``root``:
+    ``scene`` when it is a path (ends in ``.xml`` or has a ``/``; a bare name is a shipped scene) and
+    each camera's ``model`` when it is a calibration file's path (not auto, truth, pinhole,
+    calibration)."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    scene = out.get("scene")
+    if isinstance(scene, str) and _is_path(scene) and not Path(scene).is_absolute():
+        out["scene"] = str(root / scene)
+    cams = out.get("cameras")
+    if isinstance(cams, list):
+        fixed = []
+        for c in cams:
+            m = c.get("model") if isinstance(c, dict) else None
+            if (isinstance(m, str) and m and m not in CAMERA_MODEL_SOURCES and _is_path(m)
+                    and not Path(m).is_absolute()):
+                c = {**c, "model": str(root / m)}
+            fixed.append(c)
+        out["cameras"] = fixed
+    return out
 
 
 def loads_config(text: str, source: str = "<string>") -> ExperimentConfig:
@@ -787,7 +946,7 @@ class VisionConfig:
     scene: str = "pot_carry"
     cameras: tuple[CameraConfig, ...] = ()
     poses: int = field(default=60, metadata=_meta("arm poses", positive=True))
-    seed: int = 0
+    seed: int = field(default=0, metadata=_meta("seed of the pose sampler, >= 0", nonneg=True))
     blobs: bool = True
 
     def __post_init__(self) -> None:
@@ -796,6 +955,7 @@ class VisionConfig:
             raise ConfigError(f"cameras: names must be unique, got {names}")
         if self.poses < 1:
             raise ConfigError(f"poses must be > 0, got {self.poses}")
+        _check_fields(self)
 
 
 def loads_vision_config(text: str, source: str = "<string>") -> VisionConfig:

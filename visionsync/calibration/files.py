@@ -9,7 +9,9 @@ model for the vision pipeline.
 from __future__ import annotations
 
 import logging
+import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -19,16 +21,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync import paths as _paths
-from visionsync.atomic import atomic_write, write_text
+from visionsync.atomic import atomic_write
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.geometry.camera import CameraModel
-from visionsync.inputs import check_input_file
+from visionsync.inputs import read_bytes
 
 __all__ = [
     "CameraCalibration",
     "Format",
     "write_calibration",
+    "calibration_writers",
     "read_calibration",
+    "check_calibration_file",
     "load_camera_model",
     "pinhole_model",
     "default_calibration_name",
@@ -71,7 +75,48 @@ def calibration_paths(path: Path, fmt: Format = "both") -> list[Path]:
     path = Path(path)
     if fmt == "both":
         return [path, _ros_path(path)]
-    return [path]
+    return [path]  # "opencv", or "ros" at the path itself
+
+
+def calibration_writers(
+    calibration: CameraCalibration, fmt: Format = "both"
+) -> list[Callable[[Path], None]]:
+    """One function per file of layout ``fmt`` (the order of :func:`calibration_paths`), each
+    writing its file to the path it is given (a temporary: the format is given, not inferred from
+    the name)."""
+    if fmt not in ("opencv", "ros", "both"):
+        raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
+    cam = calibration.camera
+
+    def opencv(tmp: Path) -> None:
+        # Written to memory, then by Python: a write that fails (a full disk) raises, where
+        # OpenCV's own file writing would report nothing.
+        flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
+        fs = cv2.FileStorage(".yaml", flags)
+        try:
+            fs.write("camera_name", cam.name)
+            fs.write("image_width", int(cam.width))
+            fs.write("image_height", int(cam.height))
+            fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
+            fs.write("distortion_model", "plumb_bob")
+            fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
+            if calibration.has_pose:
+                fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
+                fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
+            fs.startWriteStruct("meta", cv2.FileNode_MAP)
+            for key, value in calibration.meta.items():
+                _write_value(fs, key, value)
+            fs.endWriteStruct()
+            text = fs.releaseAndGetString()
+        finally:
+            fs.release()
+        tmp.write_text(text, encoding="utf-8")
+
+    def ros(tmp: Path) -> None:
+        tmp.write_text(_ros_text(cam), encoding="utf-8")
+
+    writers: list[Callable[[Path], None]] = [opencv] if fmt in ("opencv", "both") else []
+    return writers + ([ros] if fmt in ("ros", "both") else [])
 
 
 def write_calibration(
@@ -79,46 +124,16 @@ def write_calibration(
 ) -> list[Path]:
     """Write ``calibration`` to ``path`` (OpenCV FileStorage YAML) and/or ``<stem>.ros.yaml``.
 
-    The write is atomic (a temporary file renamed). Doubles are written with 17 significant
-    digits, so :func:`read_calibration` returns exactly the same numbers.
+    Each file is written atomically (a temporary file renamed), replacing one that exists (the
+    command line checks its outputs first and publishes them as one unit: ``visionsync
+    calibrate``). Doubles are written with 17 significant digits, so :func:`read_calibration`
+    returns exactly the same numbers.
 
     Returns:
         The paths written.
     """
-    if fmt not in ("opencv", "ros", "both"):
-        raise ConfigError(f"unknown calibration format {fmt!r}; valid: opencv, ros, both")
-    path = Path(path)
-    written = []
-    cam = calibration.camera
-    if fmt in ("opencv", "both"):
-
-        def write(tmp: Path) -> None:
-            # The temporary name does not end in .yaml: the format is given, not inferred.
-            fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
-            if not fs.isOpened():
-                raise OSError(f"OpenCV cannot open {str(tmp)!r} for writing")
-            try:
-                fs.write("camera_name", cam.name)
-                fs.write("image_width", int(cam.width))
-                fs.write("image_height", int(cam.height))
-                fs.write("camera_matrix", np.asarray(cam.K, dtype=np.float64))
-                fs.write("distortion_model", "plumb_bob")
-                fs.write("distortion_coefficients", np.asarray(cam.dist, dtype=np.float64).reshape(1, 5))
-                if calibration.has_pose:
-                    fs.write("R_world_cam", np.asarray(cam.R_world_cam, dtype=np.float64))
-                    fs.write("p_world_cam", np.asarray(cam.p_world_cam, dtype=np.float64).reshape(3, 1))
-                fs.startWriteStruct("meta", cv2.FileNode_MAP)
-                for key, value in calibration.meta.items():
-                    _write_value(fs, key, value)
-                fs.endWriteStruct()
-            finally:
-                fs.release()
-
-        written.append(atomic_write(path, write))
-    if fmt in ("ros", "both"):
-        ros = _ros_path(path) if fmt == "both" else path
-        written.append(write_text(ros, _ros_text(cam)))
-    return written
+    writers = calibration_writers(calibration, fmt)
+    return [atomic_write(p, w) for p, w in zip(calibration_paths(Path(path), fmt), writers, strict=True)]
 
 
 def _write_value(fs: cv2.FileStorage, key: str, value: object) -> None:
@@ -160,24 +175,64 @@ def _ros_text(cam: CameraModel) -> str:
 def _read_matrix(
     fs: cv2.FileStorage, key: str, shape: tuple[int, int], path: Path
 ) -> NDArray[np.float64]:
+    """Matrix ``key`` of shape ``shape`` (a vector may be stored as a row or a column), read
+    entry by entry, so that a header that disagrees with its data is a message, not an OpenCV
+    assertion; every entry must be a finite number."""
+    where = f"calibration file {str(path)!r}: {key}"
     node = fs.getNode(key)
     if node.empty():
         raise CalibrationError(f"calibration file {str(path)!r} lacks {key!r}")
-    if node.isMap() and node.getNode("dt").empty():  # ROS layout: rows, cols, data
-        data = node.getNode("data")
-        values = [data.at(i).real() for i in range(data.size())]
-        arr = np.array(values, dtype=np.float64)
-    else:
-        mat = node.mat()
-        if mat is None:
-            raise CalibrationError(f"calibration file {str(path)!r}: {key!r} is not a matrix")
-        arr = np.asarray(mat, dtype=np.float64)
-    if arr.size != shape[0] * shape[1]:
-        raise CalibrationError(
-            f"calibration file {str(path)!r}: {key!r} has {arr.size} values; expected "
-            f"{shape[0]}x{shape[1]}"
-        )
-    return arr.reshape(shape)
+    if not node.isMap():
+        raise CalibrationError(f"{where} is not a matrix (a table with rows, cols and data)")
+    data = node.getNode("data")
+    if data.empty() or not data.isSeq():
+        raise CalibrationError(f"{where} has no data list")
+    values = []
+    for i in range(data.size()):
+        v = data.at(i)
+        if not (v.isReal() or v.isInt()):
+            raise CalibrationError(f"{where}: entry {i + 1} of its data is not a number")
+        values.append(v.real())
+    n = shape[0] * shape[1]
+    rows, cols = node.getNode("rows"), node.getNode("cols")
+    if not (rows.empty() and cols.empty()):
+        if not (rows.isInt() and cols.isInt()):
+            raise CalibrationError(f"{where}: rows and cols must be integers")
+        r, c = int(rows.real()), int(cols.real())
+        if r * c != len(values):
+            raise CalibrationError(f"{where} says {r}x{c} ({r * c} values) but its data holds "
+                                   f"{len(values)}; the header and the data disagree")
+        vector = 1 in shape and 1 in (r, c)
+        if (r, c) != shape and not (vector and r * c == n):
+            raise CalibrationError(f"{where} is {r}x{c}; expected {shape[0]}x{shape[1]}")
+    if len(values) != n:
+        raise CalibrationError(f"{where} has {len(values)} values; expected {shape[0]}x{shape[1]}")
+    arr = np.array(values, dtype=np.float64).reshape(shape)
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        i, j = divmod(int(bad[0]), shape[1])
+        raise CalibrationError(f"{where} holds a non-finite value ({float(arr.flat[bad[0]])} at row {i + 1}, "
+                               f"column {j + 1}); every entry must be a finite number")
+    return arr
+
+
+def _check_intrinsics(K: NDArray[np.float64], width: int, height: int, path: Path) -> None:
+    """A pinhole camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]: focal lengths > 0, the
+    principal point inside the image; each fault its own message."""
+    where = f"calibration file {str(path)!r}: camera_matrix"
+    if width <= 0 or height <= 0:
+        raise CalibrationError(f"calibration file {str(path)!r}: image_width and image_height must "
+                               f"be > 0, got {width}x{height}")
+    for name, v in (("fx (row 1, column 1)", K[0, 0]), ("fy (row 2, column 2)", K[1, 1])):
+        if not v > 0:
+            raise CalibrationError(f"{where} {name} = {v:g} must be > 0 (a focal length in pixels)")
+    centre = (("cx (row 1, column 3)", K[0, 2], width), ("cy (row 2, column 3)", K[1, 2], height))
+    for name, v, size in centre:
+        if not 0.0 <= v <= size:
+            raise CalibrationError(f"{where} {name} = {v:g} must lie in the image, 0..{size} px")
+    if K[1, 0] != 0.0 or list(K[2]) != [0.0, 0.0, 1.0]:
+        raise CalibrationError(f"{where} must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; got rows "
+                               f"{K[1].tolist()} and {K[2].tolist()}")
 
 
 def _read_value(node: cv2.FileNode) -> object:
@@ -204,24 +259,26 @@ def read_calibration(path: Path | str) -> CameraCalibration:
             malforms a field (the message names the file and the field).
     """
     path = Path(path)
-    if not path.exists() and not path.is_symlink():
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
         listed = sorted(p.name for p in CALIBRATION_DIR.glob("*.yaml"))
         raise CalibrationError(
             f"calibration file {str(path)!r} does not exist; files in {CALIBRATION_DIR}: "
             f"{', '.join(listed) or 'none'}"
-        )
-    check_input_file(path, "calibration file", CalibrationError)
+        ) from None
+    except OSError:
+        pass  # a loop, a path too long ...: read_bytes names it
+    data = read_bytes(path, "calibration file", CalibrationError)
     try:
-        path.read_bytes().decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CalibrationError(
             f"calibration file {str(path)!r} is not a YAML text file (byte 0x{exc.object[exc.start]:02x} "
             f"at offset {exc.start} is not UTF-8)") from None
-    except OSError as exc:
-        raise CalibrationError(f"calibration file {str(path)!r} cannot be read: {exc.strerror or exc}"
-                               ) from exc
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:  # parsed from the text read: the file is opened once, as a regular file
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY
+                             | cv2.FILE_STORAGE_FORMAT_YAML)
         ok = fs.isOpened()
     except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError from Python
         raise CalibrationError(f"calibration file {str(path)!r} is malformed: {_parse_error(exc)}"
@@ -254,8 +311,7 @@ def read_calibration(path: Path | str) -> CameraCalibration:
         meta = _read_value(meta_node) if not meta_node.empty() else {}
     finally:
         fs.release()
-    if not (np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 and np.all(np.isfinite(dist))):
-        raise CalibrationError(f"calibration file {str(path)!r}: camera_matrix is not valid")
+    _check_intrinsics(K, width, height, path)
     try:
         camera = CameraModel(name=name, width=width, height=height, K=K,
                              dist=dist, R_world_cam=R, p_world_cam=p)
@@ -349,23 +405,37 @@ def load_camera_model(
         path = default
     else:
         path = Path(src)
+    return check_calibration_file(path, truth.name, (truth.width, truth.height)).camera
+
+
+def check_calibration_file(path: Path | str, camera: str, size: tuple[int, int]) -> CameraCalibration:
+    """Read ``path`` (:func:`read_calibration`) and check it fits camera ``camera`` rendering
+    ``size`` = (width, height) [px] and holds its pose, as the vision pipeline needs (a sweep checks
+    every case's files so before it runs).
+
+    Raises:
+        CalibrationError: missing or malformed file, a file without the camera pose, or one whose
+            image size or camera name does not match the camera.
+    """
+    path = Path(path)
     calib = read_calibration(path)
     cam = calib.camera
-    if (cam.width, cam.height) != (truth.width, truth.height):
+    width, height = size
+    if (cam.width, cam.height) != (width, height):
         raise CalibrationError(
             f"calibration file {str(path)!r} is for a {cam.width}x{cam.height} image but camera "
-            f"{truth.name!r} renders {truth.width}x{truth.height}; recalibrate at that size"
+            f"{camera!r} renders {width}x{height}; recalibrate at that size"
         )
-    if cam.name != truth.name:
+    if cam.name != camera:
         raise CalibrationError(
-            f"calibration file {str(path)!r} is for camera {cam.name!r}, not {truth.name!r}"
+            f"calibration file {str(path)!r} is for camera {cam.name!r}, not {camera!r}"
         )
     if not calib.has_pose:
         raise CalibrationError(
             f"calibration file {str(path)!r} holds intrinsics only (ROS camera_info layout); the "
             "vision pipeline also needs the camera pose: use the OpenCV file"
         )
-    return cam
+    return calib
 
 
 def pinhole_model(truth: CameraModel) -> CameraModel:

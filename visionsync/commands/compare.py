@@ -93,7 +93,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "else the scene's)")
     p.add_argument("--estimators", default=",".join(ESTIMATORS), metavar="KINDS",
                    help="comma list of the camera modes' estimators, one column each, in this order "
-                   f"(default {','.join(ESTIMATORS)}; valid: {', '.join(estimator_kinds())})")
+                   f"(default {','.join(ESTIMATORS)}: the dynamics-model filter and beside it the kinematic "
+                   f"point filter; valid: {', '.join(estimator_kinds())})")
     p.add_argument("--workers", type=count(1), default=2, help="processes running the runs (default 2)")
     p.add_argument("--all-metrics", action="store_true", help="also print the table of every metric")
     p.add_argument("--allow-stopped", action="store_true",

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
 from visionsync.commands.args import add_force, output_target
-from visionsync.config import ExperimentConfig, load_config
+from visionsync.config import ExperimentConfig, load_config, unused_parts
 from visionsync.errors import ConfigError
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
@@ -18,6 +19,8 @@ from visionsync.presets import load_preset, preset_names
 
 #: Exit status of a run that diverged (its results are still written).
 EXIT_DIVERGED = 3
+#: A run of at least this many control ticks is announced as long before it starts.
+LONG_RUN_TICKS = 10**8
 #: Prefix that names a preset explicitly (``preset:pot_carry``).
 PRESET_PREFIX = "preset:"
 
@@ -56,8 +59,8 @@ def config_from_argument(arg: str) -> ExperimentConfig:
                 f"for the file, or {PRESET_PREFIX}{arg} for the preset"
             )
         return load_preset(arg)
-    if path.exists() or arg.endswith(".toml") or path.parent != Path("."):
-        return load_config(arg)
+    if os.path.lexists(arg) or arg.endswith(".toml") or path.parent != Path("."):
+        return load_config(arg)  # (a link that leads nowhere is a file meant: its fault is named)
     raise ConfigError(f"no config file {arg!r} and no such preset; presets: {', '.join(presets)}")
 
 
@@ -65,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
     cfg = config_from_argument(args.config)
+    for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
+        log.warning("%s", note)
     target = output_target(args.out, args, owns=RUN_FILES)
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
     camera = None
@@ -76,6 +81,11 @@ def run(args: argparse.Namespace) -> int:
         camera = args.camera or default_camera(exp.plant.model)
         camera_id(exp.plant.model, camera)
         ensure_gl_backend()
+    ticks = round(cfg.duration / cfg.timing.control_dt)
+    if ticks >= LONG_RUN_TICKS:  # said before the work, not found out after hours
+        log.warning("%s: %.3g control ticks (duration %g s / timing.control_dt %g s): a run of hours "
+                    "or more; Ctrl-C stops it, leaving nothing", cfg.name, ticks, cfg.duration,
+                    cfg.timing.control_dt)
     result = simulate(exp, progress=not args.quiet and sys.stderr.isatty())
     write_run(result, target, figures=not args.no_figures, video_camera=camera)
     metrics = result_metrics(result)

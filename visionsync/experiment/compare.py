@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
 from visionsync.config import CAMERA_FEEDBACK, EstimatorConfig, ExperimentConfig, dumps_config, to_dict
 from visionsync.environment import versions
-from visionsync.errors import ConfigError, VisionSyncError
+from visionsync.errors import ConfigError, VisionSyncError, WriteError
 from visionsync.experiment.compare_video import VideoPlan
 from visionsync.experiment.metrics import compute_metrics, velocity_estimate_error
 from visionsync.experiment.runner import RunResult, run_experiment
@@ -83,14 +83,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 FeedbackKind = Literal["ideal", "encoder", "vision", "vision_only", "fused"]
-EstimatorKind = Literal["kalman", "finite_difference"]
+EstimatorKind = Literal["kalman", "finite_difference", "dynamics"]
 
 #: Feedback modes, in the order of the table's columns.
 MODES = ("ideal", "encoder", "vision", "vision_only", "fused")
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
-#: The camera modes' estimators, in column order (``--estimators``; valid: :func:`estimator_kinds`).
-ESTIMATORS = ("kalman",)
+#: The camera modes' estimators, in column order (``--estimators``): the dynamics-model filter, and
+#: beside it the kinematic point filter.
+ESTIMATORS = ("dynamics", "kalman")
 #: What a compare folder holds (``--force`` replaces one that holds nothing else).
 COMPARE_FILES = ("compare.json", "compare.md", "report.html", "figures", "configs", "videos", "video.mp4")
 #: Where a run's metrics in ``compare.json`` come from, when the name differs (``summary.json``'s
@@ -337,6 +338,8 @@ def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None, label
     t0 = time.perf_counter()
     try:
         result, _ = run_with_video(cfg, path, camera, label)
+    except WriteError:  # the video could not be written: the command fails, no row hides it
+        raise
     except VisionSyncError as exc:
         log.warning("%s: %s", cfg.name, exc)
         return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)

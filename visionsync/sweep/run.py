@@ -2,24 +2,30 @@
 
 from __future__ import annotations
 
+import contextlib
+import difflib
 import logging
+import os
 import sys
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
-from visionsync.config import dumps_config, to_dict
+from visionsync.atomic import OutputTarget, folder_lock
+from visionsync.config import CAMERA_FEEDBACK, dumps_config, to_dict
 from visionsync.environment import versions
+from visionsync.errors import CalibrationError, ConfigError, SceneError
 from visionsync.sweep.backends import Backend, make_backend
 from visionsync.sweep.spec import Case, SweepSpec, expand, spec_document, spec_hash
 from visionsync.sweep.table import SweepFolder
 from visionsync.sweep.task import STATUSES, CaseJob, Task, needs_rendering, prepare_environment, run_case
 
-__all__ = ["SweepResult", "run_sweep", "plan", "TABLE_EVERY_S"]
+__all__ = ["SweepResult", "run_sweep", "plan", "check_inputs", "TABLE_EVERY_S"]
 
 log = logging.getLogger(__name__)
 
@@ -66,9 +72,68 @@ class SweepResult:
         return [self.rows[c.key] for c in self.cases if c.key in self.rows]
 
 
-def plan(spec: SweepSpec) -> tuple[list[Case], str]:
-    """The cases (validated) and the spec's hash; ConfigError before any work."""
-    return expand(spec), spec_hash(spec)
+def plan(spec: SweepSpec, progress: bool = False, metrics: bool = True) -> tuple[list[Case], str]:
+    """The cases (counted first, then validated, their inputs checked: :func:`check_inputs`) and
+    the spec's hash; ConfigError (or the input's error) before any work."""
+    cases = expand(spec, progress)
+    check_inputs(spec, cases, metrics)
+    return cases, spec_hash(spec)
+
+
+def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -> None:
+    """What each case reads and the spec names, checked before any case runs (each distinct one
+    once): every scene file, every calibration file a loop camera must use (``model`` =
+    ``calibration`` or a path: read, and fitting the camera's name and image size), and with
+    ``metrics`` the spec's metric names, which the figures plot (each one a run of these cases
+    reports; near matches named; a study draws its own figures from metrics it derives).
+
+    Raises:
+        SceneError, CalibrationError: naming the case; ConfigError: an unknown metric.
+    """
+    from visionsync.calibration.files import check_calibration_file, default_calibration_name
+    from visionsync.experiment.metrics import possible_metrics
+    from visionsync.paths import calibration_file
+    from visionsync.sim.plant import resolve_scene_path
+
+    scenes: set[str] = set()
+    files: set[tuple[str, str, int, int]] = set()
+    names: set[str] = set()
+    shapes: set[tuple[Any, ...]] = set()
+    for case in cases:
+        cfg = case.config
+        params = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
+        where = f"sweep {spec.name!r}, case {case.number} ({params})"
+        try:
+            if cfg.scene not in scenes:
+                resolve_scene_path(cfg.scene)
+                scenes.add(cfg.scene)
+            if cfg.feedback.kind in CAMERA_FEEDBACK:
+                for cam in cfg.cameras:
+                    if cam.model in ("auto", "truth", "pinhole"):
+                        continue
+                    path = (calibration_file(default_calibration_name(cfg.scene, cam.name))
+                            if cam.model == "calibration" else Path(cam.model))
+                    key = (str(path), cam.name, cam.width, cam.height)
+                    if key not in files:
+                        check_calibration_file(path, cam.name, (cam.width, cam.height))
+                        files.add(key)
+        except (SceneError, CalibrationError) as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        arms = [a.name for a in cfg.arms]
+        shape = (tuple(arms), cfg.controller.space, cfg.controller.model, cfg.duration,
+                 cfg.object is not None)
+        if shape not in shapes:
+            shapes.add(shape)
+            names |= possible_metrics(arms, dict.fromkeys(arms, cfg.controller.space),
+                                      3 if cfg.controller.model == "planar3" else 5, cfg.duration,
+                                      cfg.object is not None)
+    for m in spec.metrics if metrics else ():
+        if m not in names:
+            near = difflib.get_close_matches(m, sorted(names), n=3)
+            hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
+            raise ConfigError(f"sweep {spec.name!r}: metrics names {m!r}, which no run of this sweep "
+                              f"reports{hint} (the table has every metric; metrics chooses what the "
+                              "figures plot)")
 
 
 def _spec_toml(spec: SweepSpec) -> str:
@@ -94,10 +159,13 @@ def run_sweep(
 ) -> SweepResult:
     """Run ``spec`` into the folder ``out`` (see :mod:`visionsync.sweep.table` for its layout).
 
-    Every check comes first — each case's config, ``--out`` (another sweep's results are refused
-    unless ``resume`` matches its spec, or ``force``), the backend (Ray installed, the cluster
-    reachable) — and only then does the folder change. Rows are written as cases finish, the table
-    every :data:`TABLE_EVERY_S` and at the end (also when interrupted), the figures at the end.
+    Every check comes first — each case's config, ``--out`` (its real path: links and ``..``
+    resolved; another sweep's results are refused unless ``resume`` matches its spec, or
+    ``force``), the backend (Ray installed, the cluster reachable) — and only then does the folder
+    change. The folder is locked for the whole sweep (:func:`visionsync.atomic.folder_lock`): a
+    second process on the same folder (two ``--resume``) is refused. Rows are written as cases
+    finish, the table every :data:`TABLE_EVERY_S` and at the end (also when interrupted), the
+    figures at the end.
 
     Args:
         spec: the sweep.
@@ -115,8 +183,23 @@ def run_sweep(
     script that calls this needs the ``if __name__ == "__main__":`` guard (as for any spawn pool).
     """
     t0 = time.perf_counter()
-    cases, digest = plan(spec)
+    cases, digest = plan(spec, progress, metrics=figures)
     be = backend if isinstance(backend, Backend) else make_backend(backend, workers, address, task)
+    place = OutputTarget(Path(out), "dir", update=True, label="--out").check()
+    created = not os.path.lexists(place.dest)
+    try:
+        with folder_lock(place.dest, place.name, "another sweep"):
+            return _run(spec, cases, digest, be, out, resume, force, progress, figures, t0)
+    except BaseException:
+        if created:  # a folder this call made and left empty (a check failed) is removed again
+            with contextlib.suppress(OSError):
+                os.rmdir(place.dest)
+        raise
+
+
+def _run(spec: SweepSpec, cases: list[Case], digest: str, be: Backend, out: Path | str, resume: bool,
+         force: bool, progress: bool, figures: bool, t0: float) -> SweepResult:
+    """:func:`run_sweep` once ``out`` is locked."""
     folder, resumed = SweepFolder.open(out, digest, resume=resume, force=force)
     env = prepare_environment(needs_rendering(c.config for c in cases))
     be.start(env)
