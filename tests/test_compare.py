@@ -244,7 +244,7 @@ def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -
     assert values == pytest.approx(expect, abs=0.005)  # two decimals
     assert row.split()[-2].endswith("*") and not row.split()[-4].endswith("*")  # encoder sync; never ideal
     skipped = ", ".join(f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS)
-    assert f"skipped {skipped}: " in res.table
+    assert f"skipped {skipped}: " in " ".join(res.table.split())  # wrapped at 100 columns
 
 
 def test_a_run_that_fails_is_a_row_and_the_comparison_goes_on() -> None:

@@ -37,6 +37,9 @@ from visionsync.experiment.report import KEY, all_metrics, best_marks, cell, num
 from visionsync.plots.compare_figures import DPI, compare_figures, decimate, rolling_rms, save_figure_png
 from visionsync.presets import load_preset, preset_text
 
+#: The default comparison's camera columns, in order (what a bad --video lists as valid).
+_CAMERA_COLUMNS = ", ".join(c for c in cmp.columns() if ":" in c)
+
 BASE = load_preset("pot_carry_vision")
 TORQUE = "runaway torque on arm 'right': |tau| = 1.13e+07 N m > torque_limit 1e+06"
 SINGULAR = "Jacobian is singular: |sin q2| = 0.00404 <= 0.05 at q = (2.0263, -0.0040) rad"
@@ -230,7 +233,7 @@ def test_the_terminal_fits_100_columns() -> None:
 
 # ------------------------------------------------------------------ videos: which runs
 def _camera_configs() -> tuple[dict[tuple[str, str], Any], dict[str, str]]:
-    return compare_plan(BASE)
+    return compare_plan(BASE, ("kalman",))
 
 
 def test_video_names_are_checked_against_the_camera_modes() -> None:
@@ -325,13 +328,12 @@ def _camera_config(tmp_path: Path) -> str:
 
 @pytest.mark.usefixtures("no_runs")
 @pytest.mark.parametrize(("extra", "config", "error"), [
-    (["--video", "sonar"], None, r"--video 'sonar': unknown mode; valid: vision:kalman, vision_only:kalman, "
-                                 r"fused:kalman \(each MODE\[:sync\|nosync\], sync by default\)$"),
+    (["--video", "sonar"], None, rf"--video 'sonar': unknown mode; valid: {_CAMERA_COLUMNS} "
+                                 r"\(each MODE\[:sync\|nosync\], sync by default\)$"),
     (["--video", "encoder:nosync"], None, r"--video 'encoder:nosync': feedback 'encoder' has no camera "
-                                          r"in its loop; valid: vision:kalman, vision_only:kalman, "
-                                          r"fused:kalman"),
+                                          rf"in its loop; valid: {_CAMERA_COLUMNS}"),
     (["--estimators", "kalman,bogus"], None, r"--estimators 'kalman,bogus': unknown estimator 'bogus'; "
-                                             r"valid: kalman, finite_difference$"),
+                                             rf"valid: {', '.join(cmp.estimator_kinds())}$"),
     ([], "joint_space", r"config 'joint_space' needs two arms \(it has 1: arm\) and controller.coupling kind "
                         r"'cross' \(it has 'none'\)$"),
     ([], "nosync", r"needs controller.coupling kind 'cross' \(it has 'none'\)$"),
