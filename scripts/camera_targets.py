@@ -41,13 +41,13 @@ def _with(
     base_error: bool = True,
     adaptation: dict[str, Any] | None = None,
 ) -> ExperimentConfig:
-    from visionsync.config import OccluderConfig
+    from visionsync.config import OccluderConfig, replace_config
 
     if scene:
         cfg = dc.replace(cfg, scene=scene)
     if mode:
         kind = "kalman" if mode in ("vision", "vision_only", "fused") else "passthrough"
-        cfg = dc.replace(
+        cfg = replace_config(
             cfg,
             feedback=dc.replace(cfg.feedback, kind=mode),
             estimator=dc.replace(
@@ -57,10 +57,10 @@ def _with(
     if est:
         cfg = dc.replace(cfg, estimator=dc.replace(cfg.estimator, **est))
     if cam:
-        cfg = dc.replace(cfg, cameras=tuple(dc.replace(c, **cam) for c in cfg.cameras))
+        cfg = replace_config(cfg, cameras=tuple(dc.replace(c, **cam) for c in cfg.cameras))
     if extra_camera:
         first = cfg.cameras[0]
-        cfg = dc.replace(
+        cfg = replace_config(
             cfg, cameras=(*cfg.cameras, LoopCameraConfig(**{**dc.asdict(first), **extra_camera}))
         )
     if gains:

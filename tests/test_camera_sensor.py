@@ -80,13 +80,13 @@ def cams(gl: str, rig: Rig) -> Iterator[list[CameraSensor]]:
 
 # ------------------------------------------------------------------ construction (no rendering)
 def test_missing_camera_names_it_and_lists_the_scene_cameras(rig: Rig) -> None:
-    with pytest.raises(ConfigError, match=r"^cameras\[overhead\]: scene 'pot_carry_vertical' has no camera "
+    with pytest.raises(ConfigError, match=r"^sensors\[overhead\]: scene 'pot_carry_vertical' has no camera "
                                           r"'overhead'; its cameras: side, side_high$"):
         CameraSensor(LoopCameraConfig(name="overhead"), rig.view)
 
 
 def test_resolution_above_the_offscreen_buffer(rig: Rig) -> None:
-    with pytest.raises(RenderError, match=r"^cameras\[side\]: resolution 2000x1500 exceeds the scene's "
+    with pytest.raises(RenderError, match=r"^sensors\[side\]: resolution 2000x1500 exceeds the scene's "
                                           r"offscreen buffer 1280x960"):
         CameraSensor(LoopCameraConfig(name="side", width=2000, height=1500), rig.view)
 
@@ -101,7 +101,7 @@ def test_calibration_file_for_another_image_size(rig: Rig, tmp_path: Path) -> No
         CameraSensor(cfg, rig.view)
     msg = str(info.value)
     assert "\n" not in msg
-    assert msg == (f"cameras[side]: calibration file {str(path)!r} is for a 640x480 image but camera "
+    assert msg == (f"sensors[side]: calibration file {str(path)!r} is for a 640x480 image but camera "
                    "'side' renders 320x240; recalibrate at that size")
 
 

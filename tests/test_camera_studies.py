@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from visionsync.config import replace_config
 from visionsync.sweep.run import run_sweep
 from visionsync.sweep.spec import expand
 from visionsync.sweep.studies import STUDIES, get_study
@@ -38,10 +39,11 @@ def test_camera_study_specs_validate_and_expand() -> None:
 
 
 def test_set_fixes_a_key_the_cases_set_in_every_case() -> None:
-    """``sweep --study camera_latency --set cameras.0.sensing=rendered`` runs every line rendered."""
+    """``sweep --study camera_latency --set sensors.side.sensing=rendered`` runs every line rendered
+    (the camera-only line too, whose case gives the sensor list whole)."""
     from visionsync.sweep.spec import with_settings
 
-    spec = with_settings(STUDIES["camera_latency"].spec(True), {"cameras.0.sensing": "rendered"})
+    spec = with_settings(STUDIES["camera_latency"].spec(True), {"sensors.side.sensing": "rendered"})
     assert {c.config.cameras[0].sensing for c in expand(spec)} == {"rendered"}
     assert len(expand(spec)) == len(expand(STUDIES["camera_latency"].spec(True)))
 
@@ -91,7 +93,7 @@ def test_the_latency_compensation_is_what_holds_the_encoder_carried_loop_at_50_m
     base = load_preset("pot_carry_vision")
     out = {}
     for comp in (True, False):
-        cfg = dc.replace(
+        cfg = replace_config(
             base, scene="pot_carry_vertical", duration=1.0,
             estimator=dc.replace(base.estimator, velocity="encoder", compensate_latency=comp),
             cameras=tuple(dc.replace(c, sensing="fast", latency=0.05) for c in base.cameras),

@@ -52,10 +52,12 @@ def test_presets_list_and_show_round_trip(capsys: pytest.CaptureFixture[str]) ->
         shown = tomllib.loads(out)
         expected = {f.name for f in dataclasses.fields(cfg) if getattr(cfg, f.name) is not None}
         assert set(shown) == expected
-        for section in ("timing", "controller", "feedback", "estimator", "link"):
+        for section in ("timing", "controller", "estimator", "link"):
             obj = getattr(cfg, section)
             n_set = sum(getattr(obj, f.name) is not None for f in dataclasses.fields(obj))
             assert len(shown[section]) == n_set, section  # every default written out
+        assert [len(s) for s in shown["sensors"]] == [len(dataclasses.fields(s)) for s in cfg.sensors]
+        assert [next(iter(s)) for s in shown["sensors"]] == ["kind"] * len(cfg.sensors)  # the kind first
         assert {"adaptation", "robust", "coupling"} <= set(shown["controller"])
         assert out != preset_text(name)  # not the shipped file, which leaves defaults out
     assert main(["presets", "show", "nope"]) == 2
@@ -90,7 +92,7 @@ def test_run_writes_a_complete_folder(tmp_path: Path, capsys: pytest.CaptureFixt
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("bogus = 1\n" + SHORT_TASK, "unknown key 'bogus'; valid keys: arms, cameras, controller"),
+        ("bogus = 1\n" + SHORT_TASK, "unknown key 'bogus'; valid keys: arms, controller, description"),
         (SHORT_TASK.replace('"single_arm"', '"no_such_scene"'), "unknown scene 'no_such_scene'; available: "),
         (
             SHORT_TASK.replace("[0.246, 0.472]", "[3.0, 0.0]").replace("t_f = 10.0", "t_f = 0.2"),

@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 
 from visionsync.cli import main
-from visionsync.config import ExperimentConfig, LoopCameraConfig, dumps_config, from_dict, loads_config
+from visionsync.config import (
+    ExperimentConfig,
+    LoopCameraConfig,
+    dumps_config,
+    from_dict,
+    loads_config,
+    replace_config,
+)
 from visionsync.environment import versions
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
@@ -63,7 +70,9 @@ def _with_base_error(cfg: ExperimentConfig) -> ExperimentConfig:
 
 def _with_camera(cfg: ExperimentConfig) -> ExperimentConfig:
     # 62.5 Hz: the nearest camera rate that divides into the 1 ms physics step of this preset
-    return dc.replace(cfg, cameras=(LoopCameraConfig(name="side", rate=62.5, latency=0.016),))
+    return replace_config(cfg, feedback=dc.replace(cfg.feedback, kind="vision"),
+                          estimator=dc.replace(cfg.estimator, kind="kalman"),
+                          cameras=(LoopCameraConfig(name="side", rate=62.5, latency=0.016),))
 
 
 @pytest.fixture(scope="module")
@@ -82,17 +91,25 @@ def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error(
     assert {column_mode(c)[0] for c, _ in configs} == set(MODES)
     for (col, run), c in configs.items():
         mode, kind = column_mode(col)
-        back = dc.replace(c, name=base.name, feedback=base.feedback, estimator=base.estimator,
-                          controller=base.controller, arms=base.arms)
+        back = replace_config(c, name=base.name, feedback=base.feedback, cameras=base.cameras,
+                              estimator=base.estimator, controller=base.controller, arms=base.arms)
         assert back == base, (col, run)
         assert c.name == f"{base.name}_{col.replace(':', '_')}_{run}"
         assert c.seed == base.seed and c.duration == base.duration and c.object == base.object
-        assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback and c.feedback.kind == mode
+        assert c.feedback.kind == mode
+        if mode == "ideal":  # the ideal sensor: the encoder's timing, no counts to keep
+            timing = ("period", "phase", "latency")
+            assert [getattr(c.feedback, k) for k in timing] == [getattr(base.feedback, k) for k in timing]
+        elif mode != "vision_only":  # vision_only reads no joint sensor
+            assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback
+        assert c.cameras == (base.cameras if mode in ("vision", "vision_only", "fused") else ())
         camera = mode in ("vision", "vision_only", "fused")
         est = c.estimator
         assert est.kind == (kind if camera else "passthrough")
         assert est.fallback == ("hold" if mode == "vision_only" else base.estimator.fallback)
-        assert dc.replace(est, kind=base.estimator.kind, fallback=base.estimator.fallback) == base.estimator
+        assert est.base_bias == (mode == "fused")
+        assert dc.replace(est, kind=base.estimator.kind, fallback=base.estimator.fallback,
+                          base_bias=base.estimator.base_bias) == base.estimator
         coupling = c.controller.coupling
         assert coupling.kind == ("cross" if run == "sync" else "none")
         assert dc.replace(c.controller, coupling=base.controller.coupling) == base.controller
@@ -106,14 +123,20 @@ def test_camera_modes_are_skipped_with_a_reason_without_cameras() -> None:
     configs, skipped = compare_plan(_short())
     assert set(configs) == {(m, r) for m in ("ideal", "encoder") for r in RUNS}
     assert set(skipped) == {f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS}
-    assert all("[[cameras]]" in why for why in skipped.values())
+    assert all("[[sensors]] has no camera" in why for why in skipped.values())
 
 
 def test_a_camera_mode_whose_config_cannot_validate_is_skipped_with_its_error() -> None:
-    base = dc.replace(_short(), cameras=(LoopCameraConfig(name="side", rate=60.0),))  # 16.67 ms off 1 ms
+    # 125 Hz, 16 ms late: the point filter's window holds its frames, the 0.02 s of the dynamics
+    # filter's does not (its latency plus its period is 0.024 s)
+    base = replace_config(_short(), feedback=dc.replace(_short().feedback, kind="vision"),
+                          estimator=dc.replace(_short().estimator, kind="kalman", window=0.02),
+                          cameras=(LoopCameraConfig(name="side", rate=125.0, latency=0.016),))
     configs, skipped = compare_plan(base)
-    assert ("encoder", "sync") in configs and ("vision:kalman", "sync") not in configs
-    assert re.search(r"cameras\[side\]\.period .* not an integer multiple", skipped["vision:kalman"])
+    assert ("encoder", "sync") in configs and ("vision:kalman", "sync") in configs
+    assert ("vision:dynamics", "sync") not in configs
+    assert re.search(r"estimator\.window = 0\.02 s is shorter than sensors\[side\]'s latency",
+                     skipped["vision:dynamics"])
 
 
 def test_compare_refuses_a_config_without_synchronization() -> None:

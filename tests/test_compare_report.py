@@ -18,7 +18,7 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from visionsync.cli import main
-from visionsync.config import dumps_config
+from visionsync.config import dumps_config, replace_config
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import compare_plan, mode_config
@@ -123,7 +123,7 @@ def test_the_headline_when_every_mode_stops() -> None:
 
 
 def test_a_cause_is_read_from_the_config_not_the_mode_name() -> None:
-    fast = dc.replace(BASE, cameras=(dc.replace(BASE.cameras[0], rate=240.0, latency=0.004),),
+    fast = replace_config(BASE, cameras=(dc.replace(BASE.cameras[0], rate=240.0, latency=0.004),),
                       controller=dc.replace(BASE.controller, coupling=dc.replace(BASE.controller.coupling,
                                                                                  beta=(5.0, 5.0))),
                       arms=(BASE.arms[0], dc.replace(BASE.arms[1], base_error=(0.0, 0.003, 0.5))))
@@ -165,7 +165,7 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert list(lines) == ["ideal", "encoder", "vision", "vision_only", "fused"]
     assert lines["ideal"].base == ("the true poses (ideal also removes the base error of the config: "
                                    "right (5, 0) mm)")
-    assert lines["ideal"].differences == ('feedback.kind = "ideal"', 'estimator.kind = "passthrough"',
+    assert lines["ideal"].differences == ('sensors = ["ideal"]', 'estimator.kind = "passthrough"',
                                           "arms[1].base_error = [0, 0, 0]")
     assert lines["encoder"].sensors == "19-bit encoders, rates by a filtered difference (100 Hz)"
     assert lines["encoder"].base == "hand-measured, right (5, 0) mm off"
@@ -177,7 +177,7 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert lines["fused"].base.endswith("(the filter estimates the error as a bias)")
     assert lines["fused"].estimator.startswith("a Kalman filter of [x, v, b] per arm")
     assert config_differences(mode_config(BASE, "fused", "nosync"), BASE) == [
-        'controller.coupling.kind = "none"', 'feedback.kind = "fused"']
+        'controller.coupling.kind = "none"', "estimator.base_bias = true"]
 
 
 def test_two_estimators_name_their_columns() -> None:
@@ -320,7 +320,7 @@ def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _camera_config(tmp_path: Path) -> str:
-    cfg = dc.replace(BASE, duration=0.5, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
+    cfg = replace_config(BASE, duration=0.5, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
     p = tmp_path / "cam.toml"
     p.write_text(dumps_config(cfg))
     return str(p)

@@ -111,8 +111,8 @@ BAD = {
     # unknown keys: the message lists the valid ones
     "unknown_top_key": (
         _set("nme", "x"),
-        r"^unknown key 'nme'; valid keys: arms, cameras, controller, description, duration, estimator, "
-        r"feedback, link, name, object, occluder, scene, seed, timing$",
+        r"^unknown key 'nme'; valid keys: arms, controller, description, duration, estimator, "
+        r"link, name, object, occluder, scene, seed, sensors, timing$",
     ),
     "unknown_nested_key": (
         _set("controller.adaptation.gama", 1.0),

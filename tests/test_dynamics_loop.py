@@ -12,7 +12,7 @@ import pytest
 from scipy.stats import chi2
 
 from visionsync.cli import main
-from visionsync.config import ExperimentConfig, dumps_config, loads_config
+from visionsync.config import ExperimentConfig, dumps_config, loads_config, replace_config
 from visionsync.errors import ConfigError
 from visionsync.experiment.consistency import chi2_interval
 from visionsync.presets import load_preset
@@ -21,7 +21,7 @@ from visionsync.presets import load_preset
 def _vision_only(duration: float = 0.3, **est: object) -> ExperimentConfig:
     """The pot carry through the 60 Hz side camera alone, the dynamics filter, fast sensing."""
     b = load_preset("pot_carry_vision")
-    return dc.replace(
+    return replace_config(
         b, scene="pot_carry_vertical", duration=duration,
         feedback=dc.replace(b.feedback, kind="vision_only"),
         estimator=dc.replace(b.estimator, kind="dynamics", fallback="hold", **est),  # type: ignore[arg-type]
@@ -51,7 +51,7 @@ def _toml(cfg: ExperimentConfig, **estimator: str) -> str:
     ("model_error", "inf", r"^estimator\.model_error must be a finite number, got inf$"),
     ("q_torque", "0.0", r"^estimator\.q_torque must be > 0, got 0\.0$"),
     ("q_torque", "-2.0", r"^estimator\.q_torque must be > 0, got -2\.0$"),
-    ("window", "0.02", r"^estimator\.window = 0\.02 s is shorter than cameras\[side\]'s latency "
+    ("window", "0.02", r"^estimator\.window = 0\.02 s is shorter than sensors\[side\]'s latency "
                        r"0\.0166667 s plus its period 0\.0166667 s: its frames would all be too late; "
                        r"set window >= 0\.0333333 s$"),
     ("velocity", '"encoder"', r"^estimator\.velocity 'encoder' needs estimator\.kind 'kalman'"),

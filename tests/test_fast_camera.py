@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from visionsync.config import LoopCameraConfig
+from visionsync.config import LoopCameraConfig, replace_config
 from visionsync.errors import ConfigError
 from visionsync.sensors.fast_camera import FastCameraSensor, _blocked, detector_model
 from visionsync.sim.plant import Plant
@@ -164,7 +164,7 @@ def test_closed_loop_sync_error_close_to_rendered(gl: str) -> None:
     base = load_preset("pot_carry_vision")
 
     def run(sensing: str, seed: int) -> tuple[float, float]:
-        cfg = dc.replace(base, scene=SCENE, seed=seed, feedback=dc.replace(base.feedback, kind="fused"),
+        cfg = replace_config(base, scene=SCENE, seed=seed, feedback=dc.replace(base.feedback, kind="fused"),
                          cameras=tuple(dc.replace(c, sensing=sensing) for c in base.cameras))
         res = run_experiment(cfg)
         assert res.status == "ok"

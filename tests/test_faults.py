@@ -895,7 +895,7 @@ def _fast_vision(**changes: Any) -> dict[str, Any]:
     data = to_dict(load_preset("pot_carry_vision"))
     set_key(data, "duration", 0.3)
     set_key(data, "object.t_f", 0.3)
-    set_key(data, "cameras.0.sensing", "fast")
+    set_key(data, "sensors.side.sensing", "fast")
     for k, v in changes.items():
         set_key(data, k.replace("__", "."), v)
     return data
@@ -905,11 +905,11 @@ def _fast_vision(**changes: Any) -> dict[str, Any]:
     ({"link__delay": 0.3}, r"^link.delay = 0.3 s is not shorter than the run \(0.3 s\)$"),
     ({"link__delay": 0.2, "link__jitter": 0.1},
      r"^link.delay \+ jitter = 0.2 \+ 0.1 = 0.3 s is not shorter than the run \(0.3 s\): it would deliver"),
-    ({"feedback__phase": 0.4}, r"^feedback.phase = 0.4 s is not shorter than the run"),
-    ({"cameras__0__phase": 0.5},
-     r"^cameras\[side\].phase \+ latency = 0.5 \+ 0.0166667 = 0.516667 s is not shorter than the run"),
-    ({"cameras__0__latency": 0.1, "cameras__0__jitter": 0.25},
-     r"^cameras\[side\].latency \+ jitter = 0.1 \+ 0.25 = 0.35 s is not shorter than the run"),
+    ({"sensors__encoder__phase": 0.4}, r"^sensors\[encoder\].phase = 0.4 s is not shorter than the run"),
+    ({"sensors__side__phase": 0.5},
+     r"^sensors\[side\].phase \+ latency = 0.5 \+ 0.0166667 = 0.516667 s is not shorter than the run"),
+    ({"sensors__side__latency": 0.1, "sensors__side__jitter": 0.25},
+     r"^sensors\[side\].latency \+ jitter = 0.1 \+ 0.25 = 0.35 s is not shorter than the run"),
 ])
 def test_r3_a_stream_that_would_deliver_nothing_is_refused_at_load(
     changes: dict[str, Any], match: str
@@ -991,7 +991,7 @@ def test_r3_compare_video_with_fast_sensing_replays_the_run(
     from visionsync.config import ExperimentConfig, dumps_config, from_dict
 
     p = tmp_path / "fast.toml"
-    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(**{"feedback__kind": "fused"}))))
+    p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(**{"estimator__base_bias": True}))))
     out = tmp_path / "cmp"
     assert main(["compare", str(p), "--out", str(out), "--video", "--quiet"]) == 0
     assert (out / "video.mp4").stat().st_size > 1000
@@ -1236,7 +1236,7 @@ def margin_task(job: Any) -> dict[str, Any]:
     """A tune's run from its config alone: stable below a latency that grows with Λ (so the thesis's
     and the tuned gains have margins of their own, found by k-section); error least at Λ = 20."""
     lam = job.config["controller"]["lambda"][0]
-    latency = job.config["cameras"][0]["latency"]
+    latency = next(s["latency"] for s in job.config["sensors"] if s["kind"] == "camera")
     stable = latency <= 0.02 + 0.001 * lam
     err = 1e-3 * (1.0 + math.log(lam / 20.0) ** 2)
     return {"case": job.key, "status": "ok" if stable else "diverged", "message": "",
@@ -1313,20 +1313,27 @@ def test_r7_a_path_the_system_refuses_is_named_with_its_cause(
 def test_r7_a_camera_under_joint_feedback_is_not_silently_ignored(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
+    """An old config's [[cameras]] under a joint feedback never closed the loop: the translation
+    leaves them out, saying so in its one deprecation line; the run reads the joints alone."""
     import logging
 
-    from visionsync.config import ExperimentConfig, dumps_config, from_dict, unused_parts
+    import tomli_w
 
-    cfg = from_dict(ExperimentConfig, _fast_vision(feedback__kind="ideal", estimator__kind="passthrough"))
-    notes = unused_parts(cfg)
-    assert notes == ["[[cameras]] 'side' not used: feedback 'ideal' measures the joints (the cameras close "
-                     "the loop under feedback 'vision', 'vision_only', 'fused')"]
-    assert unused_parts(from_dict(ExperimentConfig, _fast_vision())) == []
+    from visionsync.config import legacy_sections, load_config, unused_parts
+
+    data = _fast_vision(estimator__kind="passthrough")
+    old = {k: v for k, v in data.items() if k != "sensors"} | legacy_sections(data)
+    old["feedback"]["kind"] = "ideal"
+    del old["estimator"]["base_bias"]
     p = tmp_path / "ideal.toml"
-    p.write_text(dumps_config(cfg))
+    p.write_text(tomli_w.dumps(old))
     with caplog.at_level(logging.WARNING):
+        cfg = load_config(p)
         assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-figures"]) in (0, 3)
-    assert notes[0] in caplog.text
+    assert [s.kind for s in cfg.sensors] == ["ideal"] and unused_parts(cfg) == []
+    lines = [r.getMessage() for r in caplog.records if "the old form" in r.getMessage()]
+    assert len(lines) == 1 and "[[cameras]] 'side' left out: feedback 'ideal' never measured them" in lines[0]
+    assert [s.kind for s in load_config(tmp_path / "o" / "config.toml").sensors] == ["ideal"]
 
 
 def test_r7_relative_paths_in_a_config_are_read_against_its_file(
@@ -1356,17 +1363,17 @@ def _counting_task(job: Any) -> dict[str, Any]:
     raise AssertionError("no case may run before the sweep's inputs are checked")
 
 
-_FAST_SIDE = "'cameras.0.sensing' = 'fast'\nscene = 'pot_carry_vertical'\n"
+_FAST_SIDE = "'sensors.side.sensing' = 'fast'\nscene = 'pot_carry_vertical'\n"
 
 
 @pytest.mark.parametrize(("extra", "match"), [
     ("metrics = ['max_sync_error']\n",
      r"metrics names 'max_sync_error', which no run of this sweep reports; did you mean "
      r"'max_abs_sync_error_m'"),
-    ("[set]\n" + _FAST_SIDE + "'cameras.0.model' = 'missing.yaml'\n",
+    ("[set]\n" + _FAST_SIDE + "'sensors.side.model' = 'missing.yaml'\n",
      r"case 0 \(link.delay=0.0\): calibration file '.*missing.yaml' does not exist"),
-    ("[set]\n" + _FAST_SIDE + "'cameras.0.width' = 320\n'cameras.0.height' = 240\n"
-     "'cameras.0.model' = 'calibration'\n",
+    ("[set]\n" + _FAST_SIDE + "'sensors.side.width' = 320\n'sensors.side.height' = 240\n"
+     "'sensors.side.model' = 'calibration'\n",
      r"calibration file '.*pot_carry_vertical_side.yaml' is for a 640x480 image but camera 'side' "
      r"renders 320x240"),
 ])
@@ -1426,9 +1433,9 @@ def test_r7_the_metric_names_a_sweep_checks_are_those_runs_report(preset: str) -
     set_key(data, "duration", 1.2)
     if "object" in data:
         set_key(data, "object.t_f", 1.2)
-    if data.get("cameras"):
-        set_key(data, "cameras.0.sensing", "fast")
-        set_key(data, "feedback.kind", "fused")  # the preset's own feedback stops in 0.2 s
+    if any(s["kind"] == "camera" for s in data["sensors"]):
+        set_key(data, "sensors.side.sensing", "fast")
+        set_key(data, "estimator.base_bias", True)  # fused: the preset's own estimation stops in 0.2 s
     row = run_case(CaseJob("m", data))
     assert row["status"] == "ok", row["message"]
     reported = set(row["metrics"])

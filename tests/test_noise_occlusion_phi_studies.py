@@ -68,7 +68,7 @@ def test_occlusion_cases_have_one_or_two_cameras_and_the_plate_on_side() -> None
         cfg = c.config
         names = [cam.name for cam in cfg.cameras]
         assert names in (["side"], ["side", "side_high"])
-        assert c.params[oc.CAMS] == "+".join(names)
+        assert c.params[oc.CAMS] == "+".join(["encoder", *names])  # the sensor list by its names
         assert all(cam.sensing == "fast" and cam.frame_loss == 0.0 for cam in cfg.cameras)
         side = side or cfg.cameras[0]
         assert cfg.cameras[0] == side  # the same `side` with one camera or two
@@ -98,7 +98,7 @@ def test_classify_outcomes() -> None:
 
 def test_outcomes_read_the_loss_from_the_stop_case_of_the_same_occlusion_and_seed() -> None:
     msg = "stopped at t = 2.2500 s: arm 'left': point 'left/ee' lost at t = 2.2500 s (coasted 0.2500 s)"
-    common = {oc.FB: "vision", oc.VEL: "encoder", oc.CAMS: "side", oc.START: 2.0}
+    common = {oc.BIAS: False, oc.VEL: "encoder", oc.CAMS: "encoder+side", oc.START: 2.0}
     rows = [
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "hold"}, held=0.0),
@@ -106,7 +106,7 @@ def test_outcomes_read_the_loss_from_the_stop_case_of_the_same_occlusion_and_see
         _row(**common, **{oc.DUR: 0.1, oc.FALLBACK: "encoder"}),
         _row(**common, **{oc.DUR: 0.1, oc.FALLBACK: "stop"}),
         _row(**common, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}, seed=1),  # no stop case of seed 1
-        _row(**{**common, oc.CAMS: "side+side_high"}, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),  # two cameras
+        _row(**{**common, oc.CAMS: "encoder+side+side_high"}, **{oc.DUR: 0.5, oc.FALLBACK: "encoder"}),  # two
     ]
     assert oc.outcomes(rows) == ["fallback", "dropped", "stopped", "tracking", "tracking", "completes",
                                  "completes"]
@@ -153,10 +153,10 @@ def test_worst_arm_and_row_parts() -> None:
     assert vn.worst_arm(row) == 0.02
     assert vn.worst_arm(row, "max_abs_tracking_error") == 0.5
     assert math.isnan(vn.worst_arm({"metrics": {}}))
-    fused = {vn.FB: "fused", vn.VEL: "filter", vn.SENS: "fast"}
+    fused = {vn.BIAS: True, vn.VEL: "filter", vn.SENS: "fast"}
     assert vn.part_of({**fused, vn.DIST: 0.0}) == ("noise", "fast", "fused")
     assert vn.part_of({**fused, vn.DIST: "[-0.2,0.05,0.0,0.0,0.0]"}) == ("lens", "fast", "fused")
-    assert vn.part_of({**fused, vn.FB: "encoder"}) is None
+    assert vn.part_of({**fused, vn.BIAS: False}) is None  # vision with the filter's velocity: no line
     assert [vn.model_of({vn.MODEL: m}) for m in ("truth", "pinhole", "/x/y.yaml")] == [
         "truth", "pinhole", "calibration"]
 

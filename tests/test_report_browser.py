@@ -19,6 +19,7 @@ from typing import Any
 
 import pytest
 
+from visionsync.config import replace_config
 from visionsync.experiment.compare import CompareResult, compare_configs, run_compare
 from visionsync.experiment.compare_rows import best_row, document_rows
 from visionsync.experiment.headline import display_names
@@ -85,7 +86,7 @@ def probe(page: Path, width: int, tmp: Path) -> dict[str, Any]:
 def compared(tmp_path_factory: pytest.TempPathFactory, gl: str) -> CompareResult:
     """A short comparison of the default preset (1.5 s, fast sensing) with the default video."""
     base = load_preset("pot_carry_vision")
-    base = dc.replace(base, duration=1.5, cameras=(dc.replace(base.cameras[0], sensing="fast"),))
+    base = replace_config(base, duration=1.5, cameras=(dc.replace(base.cameras[0], sensing="fast"),))
     return run_compare(base, tmp_path_factory.mktemp("browser") / "cmp", workers=2, video=True)
 
 
@@ -101,7 +102,7 @@ def test_the_page_in_a_browser(compared: CompareResult, tmp_path: Path, width: i
     assert video["error"] is None and video["duration"] > 1.0 and video["poster"] > 0
     doc = compared.document
     base = load_preset("pot_carry_vision")
-    base = dc.replace(base, duration=1.5, cameras=(dc.replace(base.cameras[0], sensing="fast"),))
+    base = replace_config(base, duration=1.5, cameras=(dc.replace(base.cameras[0], sensing="fast"),))
     rows = document_rows(doc, compare_configs(base))
     best = best_row(rows)
     assert best is not None

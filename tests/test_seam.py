@@ -15,7 +15,7 @@ import re
 import numpy as np
 import pytest
 
-from visionsync.config import ExperimentConfig, from_dict, to_dict
+from visionsync.config import ExperimentConfig, from_dict, replace_config, to_dict
 from visionsync.control.link import Link
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.errors import ConfigError, SceneError
@@ -201,28 +201,43 @@ def test_schedule_errors_name_the_rate_and_the_nearest_valid(period: float, phas
 
 
 def _load_with(table: str, **values: object) -> object:
-    """The task_space preset through the config loader, with ``values`` set in ``[table]``."""
+    """The task_space preset through the config loader, with ``values`` set in ``[table]``
+    (``sensors``: its one entry, the ideal joint sensor; ``feedback``: the old section, the
+    preset's ``[[sensors]]`` left out)."""
     data = to_dict(load_preset("task_space"))
-    data.setdefault(table, {}).update(values)
+    if table == "sensors":
+        data["sensors"][0].update(values)
+    else:
+        if table == "feedback":
+            del data["sensors"]
+        data.setdefault(table, {}).update(values)
     return from_dict(ExperimentConfig, data)
 
 
 @pytest.mark.parametrize(
     "table, values, msg",
     [
-        ("feedback", {"period": 0.00125}, r"^feedback.period = 0.00125 s .* valid: 0.0012 s .* 0.0013"),
-        ("feedback", {"latency": -0.01}, r"^feedback.latency must be >= 0, got -0.01$"),
-        ("feedback", {"latency": 20.0}, r"^feedback.latency = 20 s is not shorter than the run \(10 s\)$"),
+        ("sensors", {"period": 0.00125},
+         r"^sensors\[ideal\].period = 0.00125 s .* valid: 0.0012 s .* 0.0013"),
+        ("sensors", {"latency": -0.01}, r"^sensors\[ideal\].latency must be >= 0, got -0.01$"),
+        ("sensors", {"latency": 20.0},
+         r"^sensors\[ideal\].latency = 20 s is not shorter than the run \(10 s\)$"),
         ("link", {"loss": 2.0}, r"^link.loss must be a probability in \[0, 1\], got 2.0$"),
         ("link", {"delay": -1e-3}, r"^link.delay must be >= 0, got -0.001$"),
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
         ("estimator", {"kind": "magic"},
          r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'; "
         r"got 'magic'$"),
-        ("estimator", {"kind": "kalman"}, r"^estimator.kind 'kalman' filters camera points; feedback"),
+        ("estimator", {"kind": "kalman"},
+         r"^estimator.kind 'kalman' filters camera points; \[\[sensors\]\] has no camera"),
+        ("sensors", {"kind": "radar"},
+         r"^sensors\[ideal\].kind must be one of 'ideal', 'encoder', 'camera'; got 'radar'$"),
+        # the old [feedback] section: its own checks, then the translated list's
         ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),
         ("feedback", {"kind": "radar"},
          r"^feedback.kind must be one of 'ideal', 'encoder', 'vision', 'vision_only', 'fused'; got 'radar'$"),
+        ("feedback", {"period": 0.00125},
+         r"^sensors\[ideal\].period = 0.00125 s .* valid: 0.0012 s .* 0.0013"),
     ],
 )
 def test_config_rejects_bad_sensor_link_and_estimator_values(
@@ -314,7 +329,7 @@ def test_encoder_rejects_bad_arguments(view: tuple[Plant, SimView]) -> None:
 # ------------------------------------------------------------------ multi-rate loop
 def _short(name: str, duration: float = 0.05, **feedback: object) -> object:
     cfg = load_preset(name)
-    return dc.replace(cfg, duration=duration, feedback=dc.replace(cfg.feedback, kind="ideal", **feedback))
+    return replace_config(cfg, duration=duration, feedback=dc.replace(cfg.feedback, kind="ideal", **feedback))
 
 
 def test_sensor_latency_delays_what_the_controller_sees() -> None:
@@ -347,7 +362,7 @@ def test_slow_sensor_samples_only_at_its_ticks() -> None:
 def test_sensor_between_control_ticks_reads_the_state_at_its_own_time() -> None:
     """A sensor whose ticks fall between control ticks samples mid-interval (physics is split)."""
     base = load_preset("task_space")
-    cfg = dc.replace(
+    cfg = replace_config(
         base, duration=0.02,
         timing=dc.replace(base.timing, physics_dt=1e-4, control_dt=1e-3, record_dt=1e-3),
         feedback=dc.replace(base.feedback, kind="ideal", period=1e-3, phase=5e-4),

@@ -539,21 +539,28 @@ def test_study_all_runs_every_study_into_its_folder_and_section(
 
 
 def test_an_array_of_tables_is_set_whole_and_checked_table_by_table() -> None:
-    """``cameras`` takes a list of camera tables (one camera or two); the table shows their names;
-    a key inside the array beside the whole array is refused, and so is a bad key in a table."""
+    """``sensors`` takes a list of sensor tables (one camera or two); the table shows their names;
+    a key of ``[set]`` inside the array is applied inside a case's whole array, a key inside the
+    array in a case beside the whole array in ``[set]`` is refused, and so is a bad key in a table."""
+    enc = "{kind = 'encoder'}"
     spec = loads_spec(
-        "base = 'pot_carry_vision'\n"
-        "[[cases]]\ncameras = [{name = 'side'}]\n"
-        "[[cases]]\ncameras = [{name = 'side'}, {name = 'side_high', rate = 30.0}]\n"
+        "base = 'pot_carry_vision'\n[set]\n'sensors.side.sensing' = 'fast'\n"
+        f"[[cases]]\nsensors = [{enc}, {{kind = 'camera', name = 'side'}}]\n"
+        f"[[cases]]\nsensors = [{enc}, {{kind = 'camera', name = 'side'}}, "
+        "{kind = 'camera', name = 'side_high', rate = 30.0}]\n"
     )
     cases = expand(spec)
-    assert [c.params["cameras"] for c in cases] == ["side", "side+side_high"]
-    assert [(cam.name, cam.rate) for cam in cases[1].config.cameras] == [("side", 60.0), ("side_high", 30.0)]
-    with pytest.raises(ConfigError, match=r"'cameras.0.sensing' \(\[set\]\) and 'cameras' .* overlap"):
-        loads_spec("base = 'pot_carry_vision'\n[set]\n'cameras.0.sensing' = 'fast'\n"
-                   "[[cases]]\ncameras = [{name = 'side'}]\n")
-    bad = loads_spec("base = 'pot_carry_vision'\n[[cases]]\ncameras = [{nme = 'side'}]\n")
-    with pytest.raises(ConfigError, match=r"unknown key 'nme' in \[cameras\[0\]\]"):
+    assert [c.params["sensors"] for c in cases] == ["encoder+side", "encoder+side+side_high"]
+    assert [(cam.name, cam.rate, cam.sensing) for cam in cases[1].config.cameras] == [
+        ("side", 60.0, "fast"), ("side_high", 30.0, "rendered")]
+    assert cases[0].config.cameras[0].sensing == "fast"
+    with pytest.raises(ConfigError, match=r"'sensors' \(\[set\]\) and 'sensors.side.rate' .* overlap"):
+        loads_spec(f"base = 'pot_carry_vision'\n[set]\n"
+                   f"sensors = [{enc}, {{kind = 'camera', name = 'side'}}]\n"
+                   "[[cases]]\n'sensors.side.rate' = 30.0\n")
+    bad = loads_spec(f"base = 'pot_carry_vision'\n[[cases]]\n"
+                     f"sensors = [{enc}, {{kind = 'camera', nme = 'side'}}]\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'nme' in \[sensors\[1\]\]"):
         expand(bad)
 
 

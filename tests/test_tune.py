@@ -51,7 +51,7 @@ def _gains(config: dict[str, Any]) -> dict[str, float]:
 def fake_task(job: CaseJob) -> dict[str, Any]:
     """A separable bowl in the box's unit coordinates, with a torque and a stability constraint."""
     z = SPACE.encode(_gains(job.config))
-    latency = job.config["cameras"][0]["latency"]
+    latency = next(s["latency"] for s in job.config["sensors"] if s["kind"] == "camera")
     stable = z[3] <= 0.5 + (LATENCY - latency)
     metrics = {
         "max_abs_sync_error_m": 1e-3 * (1.0 + sum((a - b) ** 2 for a, b in zip(z, OPT))),
@@ -91,12 +91,14 @@ def test_box_bounds_and_log_map_round_trip() -> None:
 
 def test_conditions_set_the_cameras_the_link_and_the_thesis_gains() -> None:
     data = apply_conditions(default_base(), Conditions(latency=0.04, noise=3.0, delay=0.01))
-    assert [(c["latency"], c["pixel_noise"]) for c in data["cameras"]] == [(0.04, 3.0)]
-    assert data["link"]["delay"] == 0.01 and data["feedback"]["latency"] == 0.0
+    cams = [s for s in data["sensors"] if s["kind"] == "camera"]
+    assert [(c["latency"], c["pixel_noise"]) for c in cams] == [(0.04, 3.0)]
+    assert data["link"]["delay"] == 0.01 and data["sensors"][0] == {**data["sensors"][0], "kind": "encoder",
+                                                                     "latency": 0.0}
     ctl = data["controller"]
     assert ctl["coupling"]["beta"] == [75.0, 75.0] and ctl["k_d"] == [80.0, 80.0]
     enc = apply_conditions(load_preset("pot_carry_encoder"), Conditions(latency=0.002))
-    assert enc["feedback"]["latency"] == 0.002 and not enc.get("cameras")
+    assert [(s["kind"], s["latency"]) for s in enc["sensors"]] == [("encoder", 0.002)]
     with pytest.raises(ConfigError, match="latency must be a finite number >= 0, got -1"):
         Conditions(latency=-1.0)
 
@@ -222,7 +224,7 @@ def test_bisection_finds_a_known_boundary_to_its_resolution(points: int, rounds:
 
 def _short_fused() -> ExperimentConfig:
     data = to_dict(default_base())
-    set_key(data, "feedback.kind", "fused")
+    set_key(data, "estimator.base_bias", True)  # fused
     set_key(data, "duration", 1.0)
     return from_dict(ExperimentConfig, data)
 
@@ -276,7 +278,7 @@ def _one_error(capsys: pytest.CaptureFixture[str]) -> str:
     (["--budget", "0"], "argument --budget: must be an integer >= 1, got 0"),
     (["--seeds", "0"], "argument --seeds: must be an integer >= 1, got 0"),
     (["--workers", "0"], "argument --workers: must be an integer >= 1, got 0"),
-    (["--latency", "6"], "cameras[side].latency = 6 s is not shorter than the run (5 s)"),
+    (["--latency", "6"], "sensors[side].latency = 6 s is not shorter than the run (5 s)"),
     (["pot_carry_encoder", "--noise", "2"], "--noise sets the loop cameras' pixel_noise"),
     (["task_space"], "the base needs two arms and controller.coupling.kind = 'cross'"),
     (["no_such_preset"], "no config file 'no_such_preset' and no such preset"),

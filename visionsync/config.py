@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 import math
 import re
 import sys
@@ -38,6 +39,17 @@ __all__ = [
     "CouplingConfig",
     "ControllerConfig",
     "FeedbackConfig",
+    "IdealSensorConfig",
+    "EncoderConfig",
+    "SensorConfig",
+    "JointSensorConfig",
+    "SENSOR_KINDS",
+    "feedback_of",
+    "sensors_from_feedback",
+    "replace_config",
+    "upgrade_legacy",
+    "legacy_sections",
+    "LEGACY_SECTIONS",
     "EstimatorConfig",
     "LoopCameraConfig",
     "OccluderConfig",
@@ -57,6 +69,8 @@ __all__ = [
     "anchor_paths",
     "unused_parts",
 ]
+
+log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 Vector = tuple[float, ...]
@@ -156,7 +170,9 @@ CAMERA_FEEDBACK = ("vision", "vision_only", "fused")
 
 @dataclass(frozen=True)
 class FeedbackConfig:
-    """What each controller measures of its own arm.
+    """What each controller measures of its own arm: the feedback mode, as the loop reads the
+    ``[[sensors]]`` list (:attr:`ExperimentConfig.feedback`), and the table of the old ``[feedback]``
+    section, which still loads (translated into ``[[sensors]]``, :func:`sensors_from_feedback`).
 
     * ``ideal`` — the true joint state (the reference);
     * ``encoder`` — quantized joint angles with a filtered difference for the rates; positions
@@ -177,6 +193,53 @@ class FeedbackConfig:
     period: float = field(default=0.0, metadata=_meta("sampling period [s]; 0: control period", nonneg=True))
     phase: float = field(default=0.0, metadata=_meta("time of the first sample [s]", nonneg=True))
     latency: float = field(default=0.0, metadata=_meta("capture to arrival [s]", nonneg=True))
+
+
+#: Kinds of ``[[sensors]]`` entry.
+SENSOR_KINDS = ("encoder", "ideal", "camera")
+
+
+@dataclass(frozen=True)
+class IdealSensorConfig:
+    """``[[sensors]]`` kind ``ideal``: the true joint state of each arm (the reference).
+
+    It samples every ``period`` s (0: the control period) from ``phase``; its measurements reach
+    the estimator ``latency`` s later.
+    """
+
+    kind: Literal["ideal"] = "ideal"
+    name: str = "ideal"
+    period: float = field(default=0.0, metadata=_meta("sampling period [s]; 0: control period", nonneg=True))
+    phase: float = field(default=0.0, metadata=_meta("time of the first sample [s]", nonneg=True))
+    latency: float = field(default=0.0, metadata=_meta("capture to arrival [s]", nonneg=True))
+
+    @property
+    def key(self) -> str:
+        """Its name on the run's schedule (and in the messages about its timing)."""
+        return f"sensors[{self.name}]"
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """``[[sensors]]`` kind ``encoder``: each arm's joint angles quantized to ``counts_per_rev``
+    counts, the rates a filtered difference (first-order low-pass of ``velocity_cutoff_hz``).
+    Positions in the task frame come from the hand-measured base poses (``arms[].base_error``).
+
+    Timing as :class:`IdealSensorConfig`'s.
+    """
+
+    kind: Literal["encoder"] = "encoder"
+    name: str = "encoder"
+    period: float = field(default=0.0, metadata=_meta("sampling period [s]; 0: control period", nonneg=True))
+    phase: float = field(default=0.0, metadata=_meta("time of the first sample [s]", nonneg=True))
+    latency: float = field(default=0.0, metadata=_meta("capture to arrival [s]", nonneg=True))
+    counts_per_rev: int = field(default=1 << 19, metadata=_meta("encoder counts", positive=True))
+    velocity_cutoff_hz: float = field(default=200.0, metadata=_meta("rate filter [Hz]", positive=True))
+
+    @property
+    def key(self) -> str:
+        """Its name on the run's schedule (and in the messages about its timing)."""
+        return f"sensors[{self.name}]"
 
 
 @dataclass(frozen=True)
@@ -241,6 +304,11 @@ class EstimatorConfig:
     model_error: float = field(default=0.0, metadata=_meta("dynamics: relative error of every inertial "
                                                            "parameter (0.1: 10 % heavy)"))
     gravity: bool = True
+    #: Camera modes: the encoders' kinematics placed on the hand-measured base pose every tick and
+    #: the cameras, in one filter that also estimates the bias between the two (the ``fused`` mode);
+    #: false: the cameras give the end effector, the bases are measured by the cameras at start-up
+    #: (``vision``). A choice of estimation, not of sensors: both read an encoder and a camera.
+    base_bias: bool = False
 
 
 @dataclass(frozen=True)
@@ -375,8 +443,13 @@ class CameraConfig:
     distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
     model: str = "auto"
 
+    @property
+    def where(self) -> str:
+        """How the messages name it."""
+        return f"cameras[{self.name}]"
+
     def __post_init__(self) -> None:
-        where = f"cameras[{self.name}]"
+        where = self.where
         if not self.name:
             raise ConfigError("cameras: a camera needs a name")
         if self.width <= 0 or self.height <= 0:
@@ -430,16 +503,17 @@ class LoopCameraConfig(CameraConfig):
     exposure: float = field(default=0.0, metadata=_meta("exposure [s]", nonneg=True))
     subframes: int = field(default=4, metadata=_meta("renders per exposure", positive=True))
     sensing: Literal["rendered", "fast"] = "rendered"
+    kind: Literal["camera"] = "camera"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.exposure > 0 and self.subframes < 2:
             raise ConfigError(
-                f"cameras[{self.name}].subframes must be >= 2 with an exposure, got {self.subframes}"
+                f"{self.key}.subframes must be >= 2 with an exposure, got {self.subframes}"
             )
         if self.exposure >= 1.0 / self.rate:
             raise ConfigError(
-                f"cameras[{self.name}].exposure = {self.exposure:g} s must be shorter than the frame "
+                f"{self.key}.exposure = {self.exposure:g} s must be shorter than the frame "
                 f"period {1.0 / self.rate:g} s"
             )
 
@@ -447,6 +521,25 @@ class LoopCameraConfig(CameraConfig):
     def period(self) -> float:
         """Frame period [s]."""
         return 1.0 / self.rate
+
+    @property
+    def key(self) -> str:
+        """Its name on the run's schedule (and in the messages about its timing)."""
+        return f"sensors[{self.name}]"
+
+    @property
+    def where(self) -> str:
+        """How the messages name it."""
+        return self.key
+
+    def subframe_key(self, k: int) -> str:
+        """The schedule's name of the ``k``-th sub-frame tick of an exposure."""
+        return f"{self.key}#{k}"
+
+
+#: One ``[[sensors]]`` entry, its class chosen by its ``kind``.
+SensorConfig = Union[IdealSensorConfig, EncoderConfig, LoopCameraConfig]  # noqa: UP007 - evaluated at runtime on 3.10
+JointSensorConfig = Union[IdealSensorConfig, EncoderConfig]  # noqa: UP007
 
 
 @dataclass(frozen=True)
@@ -462,9 +555,10 @@ class ExperimentConfig:
     seed: int = field(default=0, metadata=_meta("seed of the run, >= 0 (as --seed)", nonneg=True))
     timing: TimingConfig = TimingConfig()
     controller: ControllerConfig = ControllerConfig()
-    feedback: FeedbackConfig = FeedbackConfig()
+    #: What the controllers measure: at most one joint sensor (``encoder`` or ``ideal``) and any
+    #: number of cameras; what they make of it is the ``[estimator]``'s.
+    sensors: tuple[SensorConfig, ...] = field(default=(IdealSensorConfig(),), metadata=_meta("[[sensors]]"))
     estimator: EstimatorConfig = EstimatorConfig()
-    cameras: tuple[LoopCameraConfig, ...] = ()
     occluder: OccluderConfig | None = None
     link: LinkConfig = LinkConfig()
     object: ObjectConfig | None = None
@@ -472,6 +566,32 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         _validate_experiment(self)
+
+    @property
+    def joint_sensor(self) -> IdealSensorConfig | EncoderConfig | None:
+        """The joint sensor of the list (each arm's encoders, or the ideal one), None without."""
+        return next((s for s in self.sensors if not isinstance(s, LoopCameraConfig)), None)
+
+    @property
+    def cameras(self) -> tuple[LoopCameraConfig, ...]:
+        """The cameras of the list, in its order."""
+        return tuple(s for s in self.sensors if isinstance(s, LoopCameraConfig))
+
+    @property
+    def has_cameras(self) -> bool:
+        """Whether a camera closes the loop (a camera mode: vision, vision_only or fused)."""
+        return any(isinstance(s, LoopCameraConfig) for s in self.sensors)
+
+    @property
+    def has_encoders(self) -> bool:
+        """Whether each arm's encoders are read (encoder, vision, fused)."""
+        return any(isinstance(s, EncoderConfig) for s in self.sensors)
+
+    @property
+    def feedback(self) -> FeedbackConfig:
+        """The feedback mode the sensor list and ``estimator.base_bias`` make, with the joint
+        sensor's options (:class:`FeedbackConfig`; defaults where the list has none)."""
+        return feedback_of(self.sensors, self.estimator.base_bias)
 
 
 # ------------------------------------------------------------------ semantic validation
@@ -525,12 +645,13 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
     """Every stream delivers something before the run ends: its first item (sent at its phase, 0
     for the link) arrives after its fixed delay and the median of its jitter. A stream that would
     deliver nothing is refused, naming each part of the sum that is not zero."""
-    fb, link = cfg.feedback, cfg.link
-    streams: list[tuple[str, list[tuple[str, float]]]] = [
-        ("feedback", [("phase", fb.phase), ("latency", fb.latency)])]
-    if fb.kind in CAMERA_FEEDBACK:
-        streams += [(f"cameras[{c.name}]", [("phase", c.phase), ("latency", c.latency), ("jitter", c.jitter)])
-                    for c in cfg.cameras]
+    link = cfg.link
+    streams: list[tuple[str, list[tuple[str, float]]]] = []
+    for s in cfg.sensors:
+        parts = [("phase", s.phase), ("latency", s.latency)]
+        if isinstance(s, LoopCameraConfig):
+            parts.append(("jitter", s.jitter))
+        streams.append((s.key, parts))
     streams.append(("link", [("delay", link.delay), ("jitter", link.jitter)]))
     for where, parts in streams:
         total = sum(v for _, v in parts)
@@ -547,38 +668,28 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
 
 
 def unused_parts(cfg: ExperimentConfig) -> list[str]:
-    """Parts of a valid config that the run will not use, each a sentence naming it and why: the
-    ``[[cameras]]`` (and an ``[occluder]`` that hides points from them) under a feedback that
-    measures no camera. (``compare`` keeps a config's cameras for its camera modes: its joint
-    modes simply do not use them.)"""
-    if cfg.feedback.kind in CAMERA_FEEDBACK:
+    """Parts of a valid config that the run will not use, each a sentence naming it and why: an
+    ``[occluder]`` (it hides points from cameras) when no camera is in ``[[sensors]]``."""
+    if cfg.has_cameras or cfg.occluder is None:
         return []
-    notes = []
-    if cfg.cameras:
-        names = ", ".join(repr(c.name) for c in cfg.cameras)
-        notes.append(f"[[cameras]] {names} not used: feedback {cfg.feedback.kind!r} measures the joints "
-                     f"(the cameras close the loop under feedback {', '.join(map(repr, CAMERA_FEEDBACK))})")
-    if cfg.occluder is not None:
-        notes.append(f"[occluder] moves, but hides nothing any controller measures: feedback "
-                     f"{cfg.feedback.kind!r} uses no camera")
-    return notes
+    return [f"[occluder] moves, but hides nothing any controller measures: [[sensors]] "
+            f"{', '.join(repr(s.name) for s in cfg.sensors)} has no camera"]
 
 
 def schedule(cfg: ExperimentConfig) -> Schedule:
-    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid).
-
-    Keys: ``feedback`` (the joint sensors), ``cameras[NAME]`` (each camera of a camera mode) and
-    ``cameras[NAME]#k`` (the k-th sub-frame of an exposure).
-    """
+    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid),
+    one entry per ``[[sensors]]`` entry under its :attr:`~LoopCameraConfig.key`
+    (``sensors[NAME]``), and one per sub-frame of a camera's exposure
+    (:meth:`LoopCameraConfig.subframe_key`, ``sensors[NAME]#k``)."""
     t = cfg.timing
-    fb = cfg.feedback
-    sensors = {"feedback": (fb.period or t.control_dt, fb.phase)}
-    if fb.kind in CAMERA_FEEDBACK:
-        for cam in cfg.cameras:
-            key = f"cameras[{cam.name}]"
-            sensors[key] = (cam.period, cam.phase)
-            for k, offset in enumerate(subframe_offsets(cam)):
-                sensors[f"{key}#{k}"] = (cam.period, cam.phase + cam.period - offset)
+    sensors: dict[str, tuple[float, float]] = {}
+    for s in cfg.sensors:
+        if isinstance(s, LoopCameraConfig):
+            sensors[s.key] = (s.period, s.phase)
+            for k, offset in enumerate(subframe_offsets(s)):
+                sensors[s.subframe_key(k)] = (s.period, s.phase + s.period - offset)
+        else:
+            sensors[s.key] = (s.period or t.control_dt, s.phase)
     return Schedule.build(t.physics_dt, t.control_dt, sensors)
 
 
@@ -591,34 +702,175 @@ def subframe_offsets(cam: LoopCameraConfig) -> list[float]:
     return [cam.exposure * (n - 1 - k) / (n - 1) for k in range(n - 1)]
 
 
+# ------------------------------------------------------------------ the sensor list
+def feedback_of(sensors: tuple[SensorConfig, ...], base_bias: bool = False) -> FeedbackConfig:
+    """The feedback mode a (valid) sensor list makes, with its joint sensor's options.
+
+    ``ideal`` or ``encoder`` alone: that joint feedback; cameras alone: ``vision_only``; an encoder
+    and cameras: ``vision``, or ``fused`` with ``estimator.base_bias``.
+    """
+    joint = next((s for s in sensors if not isinstance(s, LoopCameraConfig)), None)
+    cameras = any(isinstance(s, LoopCameraConfig) for s in sensors)
+    if joint is None:
+        return FeedbackConfig(kind="vision_only")
+    if isinstance(joint, IdealSensorConfig):
+        return FeedbackConfig(kind="ideal", period=joint.period, phase=joint.phase, latency=joint.latency)
+    kind: Literal["encoder", "vision", "fused"] = (
+        ("fused" if base_bias else "vision") if cameras else "encoder")
+    return FeedbackConfig(kind=kind, counts_per_rev=joint.counts_per_rev,
+                          velocity_cutoff_hz=joint.velocity_cutoff_hz, period=joint.period,
+                          phase=joint.phase, latency=joint.latency)
+
+
+def sensors_from_feedback(fb: FeedbackConfig, cameras: tuple[LoopCameraConfig, ...] = ()
+                          ) -> tuple[tuple[SensorConfig, ...], bool]:
+    """The ``[[sensors]]`` list and ``estimator.base_bias`` of a feedback mode and its cameras (the
+    translation of the old ``[feedback]`` and ``[[cameras]]`` sections; :func:`feedback_of`'s
+    inverse). A joint mode drops the cameras: it never measured them.
+
+    Raises:
+        ConfigError: a camera mode without cameras.
+    """
+    joint: list[SensorConfig] = []
+    if fb.kind == "ideal":
+        joint = [IdealSensorConfig(period=fb.period, phase=fb.phase, latency=fb.latency)]
+    elif fb.kind != "vision_only":
+        joint = [EncoderConfig(counts_per_rev=fb.counts_per_rev, velocity_cutoff_hz=fb.velocity_cutoff_hz,
+                               period=fb.period, phase=fb.phase, latency=fb.latency)]
+    if fb.kind not in CAMERA_FEEDBACK:
+        return tuple(joint), False
+    if not cameras:
+        raise ConfigError(f"feedback {fb.kind!r} needs at least one [[cameras]] table")
+    return (*joint, *cameras), fb.kind == "fused"
+
+
+def replace_config(cfg: ExperimentConfig, *, feedback: FeedbackConfig | None = None,
+                   cameras: tuple[LoopCameraConfig, ...] | None = None, **changes: Any) -> ExperimentConfig:
+    """``dataclasses.replace`` that also takes the feedback mode and the cameras: ``feedback``
+    (a :class:`FeedbackConfig`) and ``cameras`` become the ``[[sensors]]`` list and
+    ``estimator.base_bias`` (:func:`sensors_from_feedback`); the rest is replaced as it is."""
+    if feedback is not None or cameras is not None:
+        fb = cfg.feedback if feedback is None else feedback
+        sensors, bias = sensors_from_feedback(fb, cfg.cameras if cameras is None else tuple(cameras))
+        estimator = changes.pop("estimator", cfg.estimator)
+        changes.update(sensors=sensors, estimator=dataclasses.replace(estimator, base_bias=bias))
+    return dataclasses.replace(cfg, **changes)
+
+
+#: The old sensor sections, translated when a config is read.
+LEGACY_SECTIONS = ("feedback", "cameras")
+
+
+@functools.cache
+def _warn_legacy(source: str, sections: tuple[str, ...], dropped: str) -> None:
+    log.warning("%s: %s %s the old form, read as [[sensors]] (the feedback mode's joint sensor and its "
+                "cameras; 'fused' is estimator.base_bias = true)%s; `visionsync presets show` prints the new "
+                "form", source, " and ".join(f"[[{k}]]" if k == "cameras" else f"[{k}]" for k in sections),
+                "is" if len(sections) == 1 else "are", dropped)
+
+
+def upgrade_legacy(data: dict[str, Any], source: str | None = None) -> dict[str, Any]:
+    """A config mapping with its old ``[feedback]`` and ``[[cameras]]`` sections translated into
+    ``[[sensors]]`` and ``estimator.base_bias`` (the same run bit for bit); the mapping itself when
+    it has neither. ``source`` names the file in the one deprecation line logged per file (None:
+    nothing logged, the mapping comes from code, e.g. a sweep's dotted keys).
+
+    Raises:
+        ConfigError: old and new sensor sections together; an old section that does not validate.
+    """
+    old = [k for k in LEGACY_SECTIONS if k in data]
+    if not old:
+        return data
+    estimator = data.get("estimator")
+    if "sensors" in data:
+        raise ConfigError(
+            f"{' and '.join(f'[[{k}]]' if k == 'cameras' else f'[{k}]' for k in old)} (old) and [[sensors]] "
+            "(new) in one config: the old "
+            "sections are read as [[sensors]]; keep the [[sensors]] list only")
+    cams = data.get("cameras", [])
+    cameras = _convert(tuple[LoopCameraConfig, ...], cams, "cameras")
+    fb = from_dict(FeedbackConfig, data.get("feedback", {}), "feedback")
+    sensors, bias = sensors_from_feedback(fb, cameras)
+    given = estimator.get("base_bias") if isinstance(estimator, dict) else None
+    if given is not None and given is not bias:
+        raise ConfigError(
+            f"estimator.base_bias = {str(given).lower()} (new) contradicts [feedback] kind {fb.kind!r} "
+            "(old): 'fused' is base_bias = true, the other modes false; keep the [[sensors]] form only")
+    if source is not None:
+        unread = [c.name for c in cameras if fb.kind not in CAMERA_FEEDBACK]
+        dropped = (f"; [[cameras]] {', '.join(map(repr, unread))} left out: feedback {fb.kind!r} never "
+                   "measured them" if unread else "")
+        _warn_legacy(source, tuple(old), dropped)
+    out = {k: v for k, v in data.items() if k not in LEGACY_SECTIONS}
+    out["sensors"] = [to_dict(s) for s in sensors]
+    if bias:
+        out["estimator"] = {**(estimator if isinstance(estimator, dict) else {}), "base_bias": True}
+    return out
+
+
+def legacy_sections(data: dict[str, Any]) -> dict[str, Any]:
+    """The old ``feedback`` and ``cameras`` sections of a config mapping in the new form (what
+    sweeps and ``--set`` still name as ``feedback.kind``, ``cameras.0.rate``):
+    :func:`upgrade_legacy`'s inverse on the sensor part."""
+    sensors = data.get("sensors")
+    entries = tuple(_sensor_entries(sensors if sensors is not None else [to_dict(IdealSensorConfig())]))
+    est = data.get("estimator") or {}
+    fb = feedback_of(entries, bool(est.get("base_bias", False)))
+    cameras = [to_dict(c) for c in entries if isinstance(c, LoopCameraConfig)]
+    return {"feedback": to_dict(fb),
+            "cameras": [{k: v for k, v in c.items() if k != "kind"} for c in cameras]}
+
+
+def _sensor_entries(items: Any) -> list[SensorConfig]:
+    return list(_convert(tuple[SensorConfig, ...], items, "sensors"))
+
+
+def _validate_sensors(cfg: ExperimentConfig) -> None:
+    """The list itself: a sensor at least, unique names, one joint sensor at most, an encoder
+    beside the cameras, ``base_bias`` only where there is a bias to estimate."""
+    if not cfg.sensors:
+        raise ConfigError(f"sensors: at least one sensor is needed (kinds: {', '.join(SENSOR_KINDS)})")
+    names = [s.name for s in cfg.sensors]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"sensors: duplicate name {dup[0]!r}; every entry needs its own name, got "
+                          f"{', '.join(names)}")
+    joint = [s for s in cfg.sensors if not isinstance(s, LoopCameraConfig)]
+    if len(joint) > 1:
+        raise ConfigError(f"sensors: one joint sensor (encoder or ideal) at most, got "
+                          f"{', '.join(f'{s.name!r} ({s.kind})' for s in joint)}")
+    if cfg.has_cameras and joint and isinstance(joint[0], IdealSensorConfig):
+        raise ConfigError(f"sensors: the cameras' loop reads its joint angles from an encoder; "
+                          f"{joint[0].name!r} is kind 'ideal' (use kind 'encoder', or no joint sensor)")
+    if cfg.estimator.base_bias and not (cfg.has_cameras and cfg.has_encoders):
+        raise ConfigError("estimator.base_bias estimates the bias between the encoders' kinematics and the "
+                          "cameras: [[sensors]] needs an encoder and a camera")
+
+
 def _validate_feedback(cfg: ExperimentConfig) -> None:
-    fb, est = cfg.feedback, cfg.estimator
-    if fb.kind in CAMERA_FEEDBACK:
-        if not cfg.cameras:
-            raise ConfigError(f"feedback {fb.kind!r} needs at least one [[cameras]] table")
-        names = [c.name for c in cfg.cameras]
-        if len(set(names)) != len(names):
-            raise ConfigError(f"cameras: names must be unique, got {names}")
-        valid = ("kalman", "dynamics") if fb.kind == "fused" else ("kalman", "finite_difference", "dynamics")
+    est = cfg.estimator
+    _validate_sensors(cfg)
+    if cfg.has_cameras:
+        valid = ("kalman", "dynamics") if est.base_bias else ("kalman", "finite_difference", "dynamics")
         if est.kind not in valid:
+            what = "estimator.base_bias" if est.base_bias else "a camera in [[sensors]]"
             raise ConfigError(
-                f"feedback {fb.kind!r} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}"
-            )
-        if fb.kind == "vision_only" and est.fallback == "encoder":
+                f"{what} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}")
+        if not cfg.has_encoders and est.fallback == "encoder":
             raise ConfigError(
-                "estimator.fallback 'encoder' needs encoders; feedback 'vision_only' has none "
+                "estimator.fallback 'encoder' needs encoders; [[sensors]] has none "
                 "(use 'hold' or 'stop')"
             )
         for cam in cfg.cameras:
             if cam.exposure > 0:
                 steps_of(cam.exposure / (cam.subframes - 1), cfg.timing.physics_dt,
-                         f"cameras[{cam.name}].exposure / (subframes - 1)")
+                         f"{cam.key}.exposure / (subframes - 1)")
         if est.kind == "dynamics":
             _validate_dynamics(cfg)
     elif est.kind != "passthrough":
         raise ConfigError(
-            f"estimator.kind {est.kind!r} filters camera points; feedback {fb.kind!r} has none "
-            f"(use 'passthrough', or feedback {', '.join(map(repr, CAMERA_FEEDBACK))})"
+            f"estimator.kind {est.kind!r} filters camera points; [[sensors]] has no camera "
+            f"(use 'passthrough', or add a [[sensors]] entry of kind 'camera')"
         )
 
 
@@ -645,7 +897,7 @@ def _validate_dynamics(cfg: ExperimentConfig) -> None:
         need = cam.latency + cam.jitter + cam.period
         if est.window < need:
             raise ConfigError(
-                f"estimator.window = {est.window:g} s is shorter than cameras[{cam.name}]'s latency "
+                f"estimator.window = {est.window:g} s is shorter than {cam.key}'s latency "
                 f"{cam.latency + cam.jitter:g} s plus its period {cam.period:g} s: its frames would all be "
                 f"too late; set window >= {need:g} s"
             )
@@ -702,10 +954,14 @@ def _type_hints(cls: type) -> dict[str, Any]:
     return get_type_hints(cls)
 
 
-def from_dict(cls: type, data: Any, path: str = "") -> Any:
-    """Build dataclass ``cls`` from a TOML mapping, rejecting unknown keys and wrong types."""
+def from_dict(cls: type, data: Any, path: str = "", source: str | None = None) -> Any:
+    """Build dataclass ``cls`` from a TOML mapping, rejecting unknown keys and wrong types (an
+    experiment's old sensor sections translated first, :func:`upgrade_legacy`; ``source``: the
+    file named in its deprecation line)."""
     if not isinstance(data, dict):
         raise ConfigError(f"{path or 'config'} must be a table, got {type(data).__name__}")
+    if cls is ExperimentConfig and not path:
+        data = upgrade_legacy(data, source)
     hints = _type_hints(cls)
     fields_by_key = {_toml_name(f): f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields_by_key))
@@ -809,6 +1065,9 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{path} must be an array, got {value!r}")
         inner = get_args(tp)[0]
+        kinds = _tagged(inner)
+        if kinds:
+            return tuple(_tagged_entry(kinds, v, path, i) for i, v in enumerate(value))
         if isinstance(inner, type) and dataclasses.is_dataclass(inner):
             out = []
             for i, v in enumerate(value):
@@ -837,13 +1096,40 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     raise TypeError(f"unsupported config type {tp!r} at {path}")  # pragma: no cover
 
 
+@functools.cache
+def _tagged(tp: Any) -> dict[str, type] | None:
+    """A union of dataclasses told apart by their ``kind`` (a one-value Literal each): kind -> class."""
+    if get_origin(tp) not in (Union, types.UnionType):
+        return None
+    out = {}
+    for a in get_args(tp):
+        kind = _type_hints(a).get("kind") if isinstance(a, type) and dataclasses.is_dataclass(a) else None
+        if kind is None or get_origin(kind) is not Literal or len(get_args(kind)) != 1:
+            return None
+        out[get_args(kind)[0]] = a
+    return out
+
+
+def _tagged_entry(kinds: dict[str, type], value: Any, path: str, i: int) -> Any:
+    name = value.get("name", i) if isinstance(value, dict) else i
+    where = f"{path}[{name}]"
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a table, got {type(value).__name__}")
+    if "kind" not in value:
+        raise ConfigError(f"{where}: missing required key 'kind' (one of {', '.join(map(repr, kinds))})")
+    kind = value["kind"]
+    if kind not in kinds:
+        raise ConfigError(f"{where}.kind must be one of {', '.join(map(repr, kinds))}; got {kind!r}")
+    return from_dict(kinds[kind], value, where)
+
+
 def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:
     """Parse TOML text into the validated dataclass ``cls``."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
-    return from_dict(cls, data)
+    return from_dict(cls, data, source=source)
 
 
 def read_toml(cls: type[T], path: str | Path) -> T:
@@ -857,7 +1143,7 @@ def read_toml(cls: type[T], path: str | Path) -> T:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
-    return from_dict(cls, anchor_paths(data, p.absolute().parent))
+    return from_dict(cls, anchor_paths(data, p.absolute().parent), source=str(p))
 
 
 def _is_path(text: str) -> bool:
@@ -875,16 +1161,17 @@ def anchor_paths(data: Any, root: Path) -> Any:
     scene = out.get("scene")
     if isinstance(scene, str) and _is_path(scene) and not Path(scene).is_absolute():
         out["scene"] = str(root / scene)
-    cams = out.get("cameras")
-    if isinstance(cams, list):
-        fixed = []
-        for c in cams:
-            m = c.get("model") if isinstance(c, dict) else None
-            if (isinstance(m, str) and m and m not in CAMERA_MODEL_SOURCES and _is_path(m)
-                    and not Path(m).is_absolute()):
-                c = {**c, "model": str(root / m)}
-            fixed.append(c)
-        out["cameras"] = fixed
+    for section in ("cameras", "sensors"):  # the old [[cameras]], the new [[sensors]]
+        cams = out.get(section)
+        if isinstance(cams, list):
+            fixed = []
+            for c in cams:
+                m = c.get("model") if isinstance(c, dict) else None
+                if (isinstance(m, str) and m and m not in CAMERA_MODEL_SOURCES and _is_path(m)
+                        and not Path(m).is_absolute()):
+                    c = {**c, "model": str(root / m)}
+                fixed.append(c)
+            out[section] = fixed
     return out
 
 
@@ -918,7 +1205,10 @@ _ARRAY = re.compile(r"\[\n((?:\s+[^\[\]\n]+,\n)+)\s*\]")
 
 def dumps_config(cfg: ExperimentConfig) -> str:
     """TOML text of a config; :func:`loads_config` reads it back to an equal config."""
-    text = tomli_w.dumps(to_dict(cfg))
+    data = to_dict(cfg)
+    data["sensors"] = [{"kind": e["kind"], **{k: v for k, v in e.items() if k != "kind"}}
+                       for e in data["sensors"]]  # each entry's kind first
+    text = tomli_w.dumps(data)
     # tomli_w writes one array entry per line; put short arrays of numbers on one line.
     while True:
         new = _ARRAY.sub(

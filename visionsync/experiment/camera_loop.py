@@ -229,11 +229,10 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))
         for cam_cfg, cam in zip(cfg.cameras, cameras):
-            key = f"cameras[{cam_cfg.name}]"
-            exp.sensors.append(SensorSetup(key, cam, _line(cfg, cam_cfg), everyone))
+            exp.sensors.append(SensorSetup(cam_cfg.key, cam, _line(cfg, cam_cfg), everyone))
             for k, _ in enumerate(subframe_offsets(cam_cfg)):
                 ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
-                exp.sensors.append(SensorSetup(f"{key}#{k}", _Exposure(cam, k), ideal, ()))
+                exp.sensors.append(SensorSetup(cam_cfg.subframe_key(k), _Exposure(cam, k), ideal, ()))
     except BaseException:
         exp.close()
         raise

@@ -48,7 +48,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
-from visionsync.config import CAMERA_FEEDBACK, EstimatorConfig, ExperimentConfig, dumps_config, to_dict
+from visionsync.config import (
+    CAMERA_FEEDBACK,
+    EstimatorConfig,
+    ExperimentConfig,
+    dumps_config,
+    replace_config,
+    to_dict,
+)
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError, WriteError
 from visionsync.experiment.compare_video import VideoPlan
@@ -179,7 +186,7 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
     feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
     name = f"{base.name}_{column_name(mode, estimator).replace(':', '_')}_{run}"
-    return dc.replace(base, name=name, feedback=feedback, estimator=estimator_cfg,
+    return replace_config(base, name=name, feedback=feedback, estimator=estimator_cfg,
                       controller=controller, arms=arms)
 
 
@@ -206,7 +213,7 @@ def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     """Columns the config cannot run, with the reason (from the config alone)."""
     if base.cameras:
         return {}
-    return {c: "the config has no [[cameras]] table; the camera modes need one (see the preset "
+    return {c: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
                "pot_carry_vision)" for c in columns(estimators) if column_mode(c)[0] in CAMERA_FEEDBACK}
 
 
@@ -261,7 +268,8 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
             raise
         return f"the camera loop is not wired yet: {exc}"
     try:
-        if not any(s.key.startswith("cameras[") for s in exp.sensors):
+        keys = {c.key for c in cfg.cameras}
+        if not any(s.key in keys for s in exp.sensors):
             return (f"the camera loop is not wired yet: feedback {cfg.feedback.kind!r} builds no camera "
                     "sensor (the run would measure with encoders)")
         return None

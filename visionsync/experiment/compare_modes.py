@@ -46,13 +46,17 @@ def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
         return out
     if isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
         out = {}
+        if prefix == "sensors":  # the list by its names, then each entry by its name
+            out[prefix] = [str(v.get("name")) for v in value]
         for i, v in enumerate(value):
-            out.update(_flatten(v, f"{prefix}[{i}]"))
+            out.update(_flatten(v, f"{prefix}[{v.get('name', i) if prefix == 'sensors' else i}]"))
         return out
     return {prefix: value}
 
 
 def _value(v: Any) -> str:
+    if isinstance(v, bool):  # as TOML writes it
+        return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
     if isinstance(v, (list, tuple)):
@@ -66,7 +70,9 @@ def config_differences(cfg: ExperimentConfig, base: ExperimentConfig) -> list[st
     """``key = value`` of every key (TOML names, dotted; ``arms[1].base_error``) in which ``cfg``
     differs from ``base``, the name aside."""
     a, b = _flatten(to_dict(cfg)), _flatten(to_dict(base))
-    return [f"{k} = {_value(a.get(k))}" for k in a if k != "name" and a.get(k) != b.get(k)]
+    out = [f"{k} = {_value(a.get(k))}" for k in a if k != "name" and a.get(k) != b.get(k)
+           and not (k.startswith("sensors[") and k.split(".")[0] not in {j.split(".")[0] for j in b})]
+    return out  # a sensor the base has not: its name in the list, not its every key
 
 
 def camera_text(cam: LoopCameraConfig) -> str:

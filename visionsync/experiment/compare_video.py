@@ -295,7 +295,8 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
     exp = build_experiment(cfg)
     try:
         name = camera or (cfg.cameras[0].name if cfg.cameras else None)
-        sensor = next((s.sensor for s in exp.sensors if s.key == f"cameras[{name}]"), None)
+        key = next((c.key for c in cfg.cameras if c.name == name), None)
+        sensor = next((s.sensor for s in exp.sensors if s.key == key), None)
         rendered = any(c.name == name and c.sensing == "rendered" for c in cfg.cameras)
         if sensor is None or not rendered or not hasattr(sensor, "frame_hook"):
             return simulate(exp), False

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from visionsync.config import CAMERA_FEEDBACK, ArmConfig, ExperimentConfig, schedule
+from visionsync.config import ArmConfig, EncoderConfig, ExperimentConfig, schedule
 from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.controller import ArmController
 from visionsync.control.coupling import CrossCoupling, NoCoupling
@@ -181,9 +181,9 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
     link = Link(names, link_model, rngs, lk.missing)
     view = SimView(plant)
     sched = schedule(cfg)
-    sensors = [] if cfg.feedback.kind == "vision_only" else _joint_sensors(cfg, view, names)
+    sensors = _joint_sensors(cfg, view, names)
     exp = Experiment(cfg, plant, arms, link, path, view, sched, sensors)
-    if cfg.feedback.kind in CAMERA_FEEDBACK:
+    if cfg.has_cameras:
         wire_cameras(exp, _arm)
     return exp
 
@@ -193,19 +193,22 @@ def _stamp(m: Measurement) -> float:
 
 
 def _joint_sensors(cfg: ExperimentConfig, view: SimView, names: tuple[str, ...]) -> list[SensorSetup]:
-    """One joint sensor per arm, sampling on the ``feedback`` ticks of the schedule."""
-    fb = cfg.feedback
-    period = fb.period or cfg.timing.control_dt
+    """One joint sensor per arm (none without a joint sensor in ``[[sensors]]``), sampling on its
+    ticks of the schedule."""
+    js = cfg.joint_sensor
+    if js is None:
+        return []
+    period = js.period or cfg.timing.control_dt
     out = []
     for i, name in enumerate(names):
-        sname = f"{'ideal' if fb.kind == 'ideal' else 'encoder'}/{name}"
+        sname = f"{js.kind}/{name}"
         sensor: Sensor = (
-            IdealSensor(sname, name, view, period, fb.phase, fb.latency)
-            if fb.kind == "ideal"
-            else EncoderSensor(sname, name, view, fb.counts_per_rev, fb.velocity_cutoff_hz, period,
-                               fb.phase, fb.latency)
+            EncoderSensor(sname, name, view, js.counts_per_rev, js.velocity_cutoff_hz, period,
+                          js.phase, js.latency)
+            if isinstance(js, EncoderConfig)
+            else IdealSensor(sname, name, view, period, js.phase, js.latency)
         )
-        out.append(SensorSetup("feedback", sensor, DelayLine(DelayModel(fb.latency), _stamp), (i,)))
+        out.append(SensorSetup(js.key, sensor, DelayLine(DelayModel(js.latency), _stamp), (i,)))
     return out
 
 

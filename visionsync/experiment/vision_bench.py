@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from visionsync.config import ExperimentConfig
+from visionsync.config import ExperimentConfig, replace_config
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.presets import load_preset
@@ -41,7 +41,7 @@ def dynamics_loop_config(duration: float) -> ExperimentConfig:
     """The pot carry closed through the 60 Hz ``side`` camera alone (``vision_only``), the dynamics
     filter, rendered frames, the lumped scene, thesis gains."""
     cfg = load_preset("pot_carry_vision")
-    return dc.replace(
+    return replace_config(
         cfg, scene="pot_carry_vertical", duration=duration,
         feedback=dc.replace(cfg.feedback, kind="vision_only"),
         estimator=dc.replace(cfg.estimator, kind="dynamics", fallback="hold"),
@@ -122,15 +122,15 @@ def estimator_bench_configs(duration: float) -> dict[str, ExperimentConfig]:
     camera-only (``vision_only``) and with the encoders (``fused``, the right base 5 mm off)."""
     cfg = vision_bench_config(duration)
     cams = tuple(dc.replace(c, sensing="fast") for c in cfg.cameras)
-    point = dc.replace(cfg, cameras=cams)
+    point = replace_config(cfg, cameras=cams)
     dyn = dc.replace(point, estimator=dc.replace(point.estimator, kind="dynamics", velocity="filter"))
     zero = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)
     return {
         "point filter (vision, encoder-carried)": point,
-        "dynamics filter (vision_only)": dc.replace(
+        "dynamics filter (vision_only)": replace_config(
             dyn, feedback=dc.replace(cfg.feedback, kind="vision_only"),
             estimator=dc.replace(dyn.estimator, fallback="hold"), arms=zero),
-        "dynamics filter (fused)": dc.replace(dyn, feedback=dc.replace(cfg.feedback, kind="fused")),
+        "dynamics filter (fused)": replace_config(dyn, feedback=dc.replace(cfg.feedback, kind="fused")),
     }
 
 
@@ -144,7 +144,7 @@ def bench_vision_loop(duration: float = 2.0, repeats: int = 2,
     """Wall time of a camera-loop run against frames x (render + detect) + the encoder run + its
     estimators' replayed calls [s] (``cfg`` None: :func:`vision_bench_config`)."""
     cfg = vision_bench_config(duration) if cfg is None else dc.replace(cfg, duration=duration)
-    enc = dc.replace(cfg, feedback=dc.replace(cfg.feedback, kind="encoder"),
+    enc = replace_config(cfg, feedback=dc.replace(cfg.feedback, kind="encoder"),
                      estimator=dc.replace(cfg.estimator, kind="passthrough"))
     loop, frames_s, encoder = [], [], []
     n_frames = 0

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from visionsync.atomic import OutputTarget
-from visionsync.config import ExperimentConfig
+from visionsync.config import ExperimentConfig, replace_config
 from visionsync.environment import versions
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
@@ -320,7 +320,7 @@ def _coupled_pot(cfg: ExperimentConfig) -> ExperimentConfig:
 
 
 def _encoder(cfg: ExperimentConfig) -> ExperimentConfig:
-    return dc.replace(
+    return replace_config(
         cfg,
         feedback=dc.replace(cfg.feedback, kind="encoder", counts_per_rev=1 << 19, velocity_cutoff_hz=200.0),
     )

@@ -10,7 +10,7 @@ A frame, step by step:
 1. render the scene through the camera's lens (:func:`~visionsync.sensors.camera_setup.camera_renderer`:
    a plain renderer, or a distorting one for a non-ideal lens);
 2. convert to grey (what the ArUco detector reads) and, with an exposure, average the sub-frames
-   rendered at the ``cameras[NAME]#k`` ticks before the frame (:meth:`CameraSensor.expose`) with
+   rendered at the ``sensors[NAME]#k`` ticks before the frame (:meth:`CameraSensor.expose`) with
    the frame's own render: motion blur;
 3. add Gaussian noise of ``pixel_noise`` grey levels to every pixel (one draw per pixel of the grey
    image: sensor read noise as the detector sees it), round and saturate to uint8;
@@ -183,7 +183,7 @@ class LoopCamera:
         """Set the shared attributes; returns the scene's initial kinematics (``MjData`` copy)."""
         model = view.model
         name = cfg.name
-        where = f"cameras[{name}]"
+        where = cfg.where
         available = camera_names(model)
         if name not in available:
             raise ConfigError(f"{where}: scene {scene or view.scene!r} has no camera {name!r}; its cameras: "
@@ -281,8 +281,7 @@ class CameraSensor(LoopCamera):
         index: int = 0,
     ) -> None:
         model = view.model
-        name = cfg.name
-        where = f"cameras[{name}]"
+        where = cfg.where
 
         def check_size() -> None:
             try:

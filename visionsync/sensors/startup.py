@@ -39,7 +39,7 @@ class StartupCamera(Protocol):
 def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dict[str, FrameObservation]:
     """One start-up frame per camera of the current state, by camera name."""
     if not sensors:
-        raise ConfigError("no camera to look with: the loop needs at least one [[cameras]] table")
+        raise ConfigError("no camera to look with: the loop needs a [[sensors]] entry of kind 'camera'")
     return {s.name: s.snapshot(view) for s in sensors}
 
 

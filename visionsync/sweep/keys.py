@@ -1,8 +1,12 @@
-"""Dotted config keys: ``link.delay``, ``cameras.0.rate``, ``controller.coupling.k_eps``.
+"""Dotted config keys: ``link.delay``, ``sensors.side.rate``, ``controller.coupling.k_eps``.
 
 A sweep names what it varies by the dotted path of the key in the experiment's TOML (the names
 ``visionsync presets show`` prints: ``controller.lambda``, not the field ``lam``); an array of
-tables is indexed by position (``arms.1.q0_offset_deg``, ``cameras.0.latency``). A path is checked
+tables is indexed by position or by an entry's name (``arms.1.q0_offset_deg``,
+``arms.right.q0_offset_deg``, ``sensors.side.latency``; an entry of ``[[sensors]]`` takes the keys of
+its kind). The old sensor sections' keys (``feedback.kind``, ``cameras.0.rate``) still work: they
+are set on the old sections that the sensor list reads as (:func:`visionsync.config.legacy_sections`)
+and translated back into ``[[sensors]]``, with one deprecation line per key. A path is checked
 against the config's dataclasses, not only against the base config, so a key the base leaves at
 its default (or a section it omits, such as ``occluder``) can still be swept; an unknown key is
 refused with its near matches and the valid keys at the level where it went wrong.
@@ -16,13 +20,44 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
+import logging
 import types
+from dataclasses import dataclass
 from typing import Any, Union, get_args, get_origin, get_type_hints
+from typing import Literal as typing_Literal
 
-from visionsync.config import ExperimentConfig
+from visionsync.config import (
+    LEGACY_SECTIONS,
+    ExperimentConfig,
+    FeedbackConfig,
+    LoopCameraConfig,
+    legacy_sections,
+    upgrade_legacy,
+)
 from visionsync.errors import ConfigError
 
+log = logging.getLogger(__name__)
+
 __all__ = ["key_paths", "check_key", "key_type", "get_key", "set_key", "display_value"]
+
+
+@dataclass(frozen=True)
+class _Legacy:
+    """The old sensor sections, as the old dotted keys name them."""
+
+    feedback: FeedbackConfig = FeedbackConfig()
+    cameras: tuple[LoopCameraConfig, ...] = ()
+
+
+def _is_legacy(key: str) -> bool:
+    return key.split(".", 1)[0] in LEGACY_SECTIONS
+
+
+@functools.cache
+def _warn_legacy(key: str) -> None:
+    log.warning("config key %r is the old form: set on [feedback]/[[cameras]] and translated into "
+                "[[sensors]]; the new keys are sensors.NAME.KEY (e.g. sensors.side.rate) and "
+                "estimator.base_bias", key)
 
 
 @functools.cache
@@ -43,13 +78,45 @@ def _is_dataclass_type(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 
 
-def _table_array(tp: Any) -> type | None:
-    """The dataclass of an array of tables (``tuple[ArmConfig, ...]``), else None."""
+def _table_array(tp: Any) -> Any:
+    """The entry type of an array of tables (``tuple[ArmConfig, ...]``: ArmConfig; the sensors'
+    tagged union), else None."""
     if get_origin(tp) is tuple:
         args = get_args(tp)
-        if args and _is_dataclass_type(args[0]):
+        if args and (_is_dataclass_type(args[0]) or _kinds(args[0])):
             return args[0]
     return None
+
+
+def _kinds(tp: Any) -> dict[str, type]:
+    """kind -> class of a union of dataclasses told apart by ``kind``; empty for anything else."""
+    if get_origin(tp) not in (Union, types.UnionType):
+        return {}
+    out = {}
+    for a in get_args(tp):
+        if not _is_dataclass_type(a):
+            return {}
+        kind = get_type_hints(a).get("kind")
+        if get_origin(kind) is not typing_Literal or len(get_args(kind)) != 1:
+            return {}
+        out[get_args(kind)[0]] = a
+    return out
+
+
+def _entry_class(inner: Any, item: Any) -> type:
+    """The dataclass of one entry of an array of tables (by its ``kind`` for a tagged union)."""
+    kinds = _kinds(inner)
+    if not kinds:
+        return inner
+    kind = item.get("kind") if isinstance(item, dict) else None
+    return kinds.get(str(kind), next(iter(kinds.values())))
+
+
+def _index(items: list[Any], part: str) -> int | None:
+    """The position ``part`` names: a number, or the ``name`` of an entry."""
+    if part.isdigit():
+        return int(part)
+    return next((i for i, v in enumerate(items) if isinstance(v, dict) and v.get("name") == part), None)
 
 
 def _is_vector(tp: Any) -> bool:
@@ -70,7 +137,8 @@ def key_paths(base: dict[str, Any], cls: type = ExperimentConfig, prefix: str = 
         elif (inner := _table_array(tp)) is not None:
             items = base.get(name) or []
             for i in range(max(1, len(items))):
-                out += key_paths(items[i] if i < len(items) else {}, inner, f"{path}.{i}.")
+                item = items[i] if i < len(items) else {}
+                out += key_paths(item, _entry_class(inner, item), f"{path}.{i}.")
         else:
             out.append(path)
     return out
@@ -83,12 +151,11 @@ def _unknown(key: str, where: str, valid: list[str], base: dict[str, Any]) -> Co
     return ConfigError(f"unknown config key {key!r}{hint} (valid keys{level}: {', '.join(sorted(valid))})")
 
 
-def _walk(base: dict[str, Any], key: str) -> tuple[list[str | int], Any]:
+def _walk(base: dict[str, Any], key: str, cls: Any = ExperimentConfig) -> tuple[list[str | int], Any]:
     """The path of ``key`` (names and indices) and the type of its leaf; ConfigError if unknown."""
     parts = key.split(".")
     if not key or any(not p for p in parts):
         raise ConfigError(f"config key {key!r} is not a dotted path (e.g. 'link.delay')")
-    cls: Any = ExperimentConfig
     node: Any = base
     path: list[str | int] = []
     i = 0
@@ -114,12 +181,16 @@ def _walk(base: dict[str, Any], key: str) -> tuple[list[str | int], Any]:
             count = len(node) if isinstance(node, list) else 0
             if i == len(parts):  # the whole array: a list of tables, each checked when read back
                 return path, tp
-            if not parts[i].isdigit():
+            items = node if isinstance(node, list) else []
+            index = _index(items, parts[i])
+            if index is None:
+                names = [str(v["name"]) for v in items if isinstance(v, dict) and "name" in v]
                 raise ConfigError(
                     f"config key {key!r}: {'.'.join(map(str, path))} is an array of tables; "
-                    f"index it, e.g. '{'.'.join(map(str, path))}.0.{next(iter(_fields(inner)))}'"
+                    f"index it by position or name, e.g. "
+                    f"'{'.'.join(map(str, path))}.0.{next(iter(_fields(_entry_class(inner, {}))))}'"
+                    + (f" (names: {', '.join(names)})" if names else "")
                 )
-            index = int(parts[i])
             if index >= count:
                 raise ConfigError(
                     f"config key {key!r}: the base config has {count} entr"
@@ -128,12 +199,12 @@ def _walk(base: dict[str, Any], key: str) -> tuple[list[str | int], Any]:
                 )
             path.append(index)
             node = node[index]
-            cls = inner
+            cls = _entry_class(inner, node)
             i += 1
             if i == len(parts):
                 raise ConfigError(
                     f"config key {key!r} is a table; sweep one of its keys "
-                    f"({', '.join(sorted(_fields(inner)))})"
+                    f"({', '.join(sorted(_fields(cls)))})"
                 )
             continue
         if i != len(parts):
@@ -146,17 +217,26 @@ def check_key(base: dict[str, Any], key: str) -> None:
     """ConfigError unless ``key`` names a value of the experiment config (near matches listed)."""
     if key == "seed":
         raise ConfigError("'seed' is not swept as a key: give the sweep's seeds = [...] instead")
-    _walk(base, key)
+    _locate(base, key)
+
+
+def _locate(data: dict[str, Any], key: str) -> tuple[dict[str, Any], list[str | int], Any]:
+    """The mapping ``key`` is set in (``data``, or for an old sensor key the old sections that
+    ``data``'s sensor list reads as), the key's path in it and the type of its leaf."""
+    if _is_legacy(key):
+        old = legacy_sections(data)
+        return old, *_walk(old, key, _Legacy)
+    return data, *_walk(data, key)
 
 
 def key_type(data: dict[str, Any], key: str) -> Any:
     """The annotated type of the value at ``key`` (``float``, ``int``, a vector's tuple type, ...)."""
-    return _strip_optional(_walk(data, key)[1])
+    return _strip_optional(_locate(data, key)[2])
 
 
 def get_key(data: dict[str, Any], key: str) -> Any:
     """The value at ``key`` in a config mapping (None where the key is left at its default)."""
-    path, _ = _walk(data, key)
+    data, path, _ = _locate(data, key)
     node: Any = data
     for p in path:
         if isinstance(p, int):
@@ -172,9 +252,22 @@ def set_key(data: dict[str, Any], key: str, value: Any) -> None:
     """Set ``key`` in the config mapping ``data`` (in place); a number for a vector fills it.
 
     Missing sections on the way (``occluder``) are created; the value's type is checked when the
-    whole mapping is read back by :func:`visionsync.config.from_dict`.
+    whole mapping is read back by :func:`visionsync.config.from_dict`. An old sensor key is set on
+    the old sections and the result translated back into ``[[sensors]]``.
     """
+    if _is_legacy(key):
+        _warn_legacy(key)
+        old, path, tp = _locate(data, key)
+        _assign(old, path, tp, value)
+        estimator = {k: v for k, v in (data.get("estimator") or {}).items() if k != "base_bias"}
+        new = upgrade_legacy({**old, "estimator": estimator})
+        data["sensors"], data["estimator"] = new["sensors"], new["estimator"]
+        return
     path, tp = _walk(data, key)
+    _assign(data, path, tp, value)
+
+
+def _assign(data: dict[str, Any], path: list[str | int], tp: Any, value: Any) -> None:
     node: Any = data
     for p in path[:-1]:
         if isinstance(p, int):

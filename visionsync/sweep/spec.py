@@ -414,6 +414,7 @@ def parse_spec(
         raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
 
     owner: dict[str, str] = {}
+    seen_in: dict[str, list[str]] = {}
     parts: list[tuple[str, Sequence[str]]] = [("[set]", list(fixed))]
     parts += [(f"[[cases]] {i}", list(c)) for i, c in enumerate(cases)]
     parts += [("[grid]", list(grid)), ("[sample]", list(sample.ranges) if sample else [])]
@@ -429,13 +430,18 @@ def parse_spec(
                     f"{source}: {k!r} is given in both {other} and {part}; a key varies in one "
                     "part of the sweep only"
                 )
-            for o, where in owner.items():  # a whole array (cameras) and a key inside it (cameras.0.x)
-                if o != k and (k.startswith(o + ".") or o.startswith(k + ".")):
+            for o, wheres in seen_in.items():  # a whole array (sensors) and a key inside it (sensors.side.x)
+                if o == k or not (k.startswith(o + ".") or o.startswith(k + ".")):
+                    continue
+                inner = k if k.startswith(o + ".") else o
+                meet = [w for w in wheres if not _apart(w, part, (w if inner == o else part) == "[set]")]
+                if meet:
                     raise ConfigError(
-                        f"{source}: {o!r} ({where}) and {k!r} ({part}) overlap: one sets the other's "
+                        f"{source}: {o!r} ({meet[0]}) and {k!r} ({part}) overlap: one sets the other's "
                         "value; give the keys inside it with the whole array"
                     )
             owner[k] = part
+            seen_in.setdefault(k, []).append(part)
     spec = SweepSpec(
         sweep_name,
         base,
@@ -594,6 +600,9 @@ def _expand_point(spec: SweepSpec, point: dict[str, Any], base: dict[str, Any], 
         data = json.loads(json.dumps(fixed))
         for k, v in point.items():
             set_key(data, k, _coerce(v, key_type(base, k)))
+        for k, v in spec.fixed.items():  # [set]'s keys inside an array the case gives whole
+            if any(k.startswith(o + ".") for o in point):
+                set_key(data, k, _coerce(v, key_type(base, k)))
         data["seed"] = seed
         data["name"] = spec.name
         try:
@@ -627,6 +636,14 @@ def spec_document(spec: SweepSpec) -> dict[str, Any]:
         s["log"] = list(spec.sample.log)
         doc["sample"] = s
     return doc
+
+
+def _apart(a: str, b: str, inner_in_set: bool) -> bool:
+    """Whether a whole array and a key inside it, given in parts ``a`` and ``b``, never meet
+    ambiguously: in two different ``[[cases]]`` (never in one point), or the key inside in ``[set]``
+    and the array in a case (``[set]``'s key is applied again inside the case's array)."""
+    cases = a.startswith("[[cases]]") and b.startswith("[[cases]]")
+    return (cases and a != b) or (inner_in_set and "[set]" in (a, b) and (a + b).count("[[cases]]") == 1)
 
 
 def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "--set") -> SweepSpec:

@@ -45,7 +45,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, from_dict, to_dict
+from visionsync.config import ExperimentConfig, from_dict, to_dict
 from visionsync.errors import ConfigError
 from visionsync.presets import load_preset
 from visionsync.signals import worker_pool
@@ -120,7 +120,7 @@ INITIAL_STEP = 0.25
 MIN_STEP = 1.0 / 64.0
 #: The default base: the camera-loop case of the camera_latency study.
 DEFAULT_PRESET = "pot_carry_vision"
-DEFAULT_OVERRIDES: Mapping[str, Any] = {"scene": "pot_carry_vertical", "cameras.0.sensing": "fast"}
+DEFAULT_OVERRIDES: Mapping[str, Any] = {"scene": "pot_carry_vertical", "sensors.side.sensing": "fast"}
 
 
 def default_base() -> ExperimentConfig:
@@ -168,21 +168,20 @@ class Conditions:
 
 
 def camera_loop(cfg: ExperimentConfig) -> bool:
-    """Whether the base's feedback goes through its cameras (their latency is the loop's)."""
-    return cfg.feedback.kind in CAMERA_FEEDBACK and bool(cfg.cameras)
+    """Whether the base's loop goes through cameras (their latency is the loop's)."""
+    return cfg.has_cameras
 
 
 def base_latency(cfg: ExperimentConfig) -> float:
     """The base's own latency: its first loop camera's, else its joint sensors' [s]."""
-    return cfg.cameras[0].latency if camera_loop(cfg) else cfg.feedback.latency
+    joint = cfg.joint_sensor
+    return cfg.cameras[0].latency if camera_loop(cfg) or joint is None else joint.latency
 
 
 def _set_latency(data: dict[str, Any], cameras: bool, latency: float) -> None:
-    if cameras:
-        for cam in data["cameras"]:
-            cam["latency"] = latency
-    else:
-        set_key(data, "feedback.latency", latency)
+    for sensor in data["sensors"]:  # the cameras' latency, or the joint sensor's without cameras
+        if (sensor["kind"] == "camera") == cameras:
+            sensor["latency"] = latency
 
 
 def apply_conditions(base: ExperimentConfig, cond: Conditions) -> dict[str, Any]:
@@ -200,14 +199,15 @@ def apply_conditions(base: ExperimentConfig, cond: Conditions) -> dict[str, Any]
     cameras = camera_loop(base)
     if cond.noise is not None and not cameras:
         raise ConfigError(
-            f"--noise sets the loop cameras' pixel_noise: the base's feedback {base.feedback.kind!r} "
-            "has none"
+            f"--noise sets the loop cameras' pixel_noise: the base's [[sensors]] "
+            f"({', '.join(repr(s.name) for s in base.sensors)}) has none"
         )
     data = to_dict(base)
     _set_latency(data, cameras, cond.latency)
     if cond.noise is not None:
-        for cam in data["cameras"]:
-            cam["pixel_noise"] = cond.noise
+        for sensor in data["sensors"]:
+            if sensor["kind"] == "camera":
+                sensor["pixel_noise"] = cond.noise
     if cond.delay is not None:
         set_key(data, "link.delay", cond.delay)
     for k, v in THESIS_GAINS.items():
@@ -370,7 +370,7 @@ class _Evaluator:
 
     def __init__(self, backend: Backend, base: dict[str, Any], cond: Conditions, bar: Any) -> None:
         self.backend, self.base, self.cond, self.bar = backend, base, cond, bar
-        self.cameras = bool(base.get("cameras")) and base["feedback"]["kind"] in CAMERA_FEEDBACK
+        self.cameras = any(s.get("kind") == "camera" for s in base.get("sensors", ()))
         self.evaluations: list[Evaluation] = []
 
     def config(self, gains: Mapping[str, float], seed: int, latency: float) -> dict[str, Any]:

@@ -7,10 +7,31 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from visionsync.config import to_dict
+from visionsync.presets import load_preset
+from visionsync.sweep.keys import display_value
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec, parse_spec
 
-__all__ = ["Study", "StudyReport", "study_spec"]
+__all__ = ["Study", "StudyReport", "study_spec", "BIAS", "SENSORS", "cameras_only", "matches"]
+
+#: The camera modes on a base that reads an encoder and a camera (``pot_carry_vision``): ``vision``
+#: and ``fused`` read the same sensors and differ in the estimation (``estimator.base_bias``
+#: false / true); ``vision_only`` is a sensor list without the encoder (:func:`cameras_only`).
+BIAS = "estimator.base_bias"
+SENSORS = "sensors"
+
+
+def cameras_only(base: str = "pot_carry_vision", **camera: Any) -> list[dict[str, Any]]:
+    """The ``[[sensors]]`` list of preset ``base`` without its joint sensor (``vision_only``), every
+    camera with the options ``camera`` (the whole list is the value of the key ``sensors``)."""
+    cfg = load_preset(base)
+    return [{**to_dict(c), **camera} for c in cfg.cameras]
+
+
+def matches(params: Mapping[str, Any], keys: Mapping[str, Any]) -> bool:
+    """Whether a row's params (as the results table shows them) hold every ``key: value``."""
+    return all(params.get(k) == display_value(v) for k, v in keys.items())
 
 
 class StudyReport(NamedTuple):

@@ -78,9 +78,9 @@ def spec(quick: bool = False) -> SweepSpec:
         cases += [{KIND: "saturation", K: k, PHI: p} for p in phis]
     fixed: dict[str, Any] = {
         "scene": "pot_carry_vertical",
-        "cameras.0.sensing": "fast",
-        "cameras.0.pixel_noise": PIXEL_NOISE,
-        "feedback.kind": "vision",
+        "sensors.side.sensing": "fast",
+        "sensors.side.pixel_noise": PIXEL_NOISE,
+        "estimator.base_bias": False,
         "estimator.velocity": "encoder",
     }
     if quick:

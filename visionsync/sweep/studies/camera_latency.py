@@ -1,11 +1,12 @@
 """Study: synchronization error against the camera's latency, with and without its compensation.
 
 The pot carry closed through the `side` camera (preset ``pot_carry_vision``, 60 Hz) on the lumped
-scene (``pot_carry_vertical``) with the fast sensing mode (``cameras.0.sensing = "fast"``: the
+scene (``pot_carry_vertical``) with the fast sensing mode (``sensors.side.sensing = "fast"``: the
 analytic camera, validated against the rendered pipeline in ``tests/test_fast_camera.py``). The
 camera's latency (capture to arrival) runs over 0–100 ms. Variants:
 
-* ``fused`` — encoders and camera in one filter (thesis gains);
+* ``fused`` — encoders and camera in one filter that estimates the bias between them
+  (``estimator.base_bias``, thesis gains);
 * ``vision, encoder-carried`` — ``estimator.velocity = "encoder"``: the camera position at its
   capture time, carried to the control time by the encoders (thesis gains);
 * ``vision, camera-only Kalman`` — the camera-only Kalman filter predicted to the control time
@@ -15,8 +16,9 @@ camera's latency (capture to arrival) runs over 0–100 ms. Variants:
 each with its latency compensation (the frames filtered at their capture time) and without it
 (``estimator.compensate_latency = false``: every frame stamped when it arrives, as by a receiver
 that cannot know the capture time); and the dynamics-model filter (``estimator.kind =
-"dynamics"``, thesis gains, compensated), camera only (``vision_only``) and with the encoders
-(``fused``), on rendered frames (``cameras.0.sensing = "rendered"``: the fast mode is not validated
+"dynamics"``, thesis gains, compensated), camera only (``vision_only``: ``sensors`` without the
+encoder) and with the encoders (``fused``), on rendered frames (``sensors.side.sensing =
+"rendered"``: the fast mode is not validated
 for the dynamics filter, whose NIS it shows heavy-tailed where the rendered detector's is not),
 over fewer latencies (:data:`DYNAMICS_LATENCIES_MS`).
 Measured: the latency at which each line first exceeds 3 mm of max sync error or stops.
@@ -32,42 +34,59 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from visionsync.plots.run import save_figure
+from visionsync.sweep.keys import display_value
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, draw_curve, first_bad, mm
-from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.base import BIAS, SENSORS, Study, StudyReport, cameras_only, study_spec
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "VARIANTS", "LATENCIES_MS", "THRESHOLD_M"]
 
 METRIC = "max_abs_sync_error_m"
-LAT = "cameras.0.latency"
-SENS = "cameras.0.sensing"
-FB, VEL, EST, FALLBACK = "feedback.kind", "estimator.velocity", "estimator.kind", "estimator.fallback"
+LAT = "sensors.side.latency"
+SENS = "sensors.side.sensing"
+VEL, EST, FALLBACK = "estimator.velocity", "estimator.kind", "estimator.fallback"
 K, B = "controller.coupling.k_eps", "controller.coupling.beta"
 #: The bound the latency is measured against [m].
 THRESHOLD_M = 3e-3
 COMP = "estimator.compensate_latency"
+def _camera(keys: dict[str, Any], **camera: Any) -> dict[str, Any]:
+    """``keys`` with the side camera's options: inside the sensor list where the keys give it whole
+    (``vision_only``), else as its own keys (``sensors.side.latency``)."""
+    if SENSORS in keys:
+        return {**keys, SENSORS: [{**c, **camera} for c in keys[SENSORS]]}
+    return {**keys, **{f"sensors.side.{k}": v for k, v in camera.items()}}
+
+
+def sensing_of(keys: dict[str, Any]) -> str:
+    """The sensing mode a variant's keys give the camera."""
+    if SENSORS in keys:
+        return str(keys[SENSORS][0].get("sensing", "rendered"))
+    return str(keys[SENS])
+
+
 #: The estimators: name -> (label, the keys that make it).
 _ESTIMATORS: dict[str, tuple[str, dict[str, Any]]] = {
-    "fused": ("fused", {FB: "fused", VEL: "filter", EST: "kalman", K: 10.0, B: 75.0}),
+    "fused": ("fused", {BIAS: True, VEL: "filter", EST: "kalman", K: 10.0, B: 75.0}),
     "vision_encoder": (
         "vision, encoder-carried",
-        {FB: "vision", VEL: "encoder", EST: "kalman", K: 10.0, B: 75.0},
+        {BIAS: False, VEL: "encoder", EST: "kalman", K: 10.0, B: 75.0},
     ),
     "vision_kalman": (
         "vision, camera-only Kalman (beta 5, K_eps 2)",
-        {FB: "vision", VEL: "filter", EST: "kalman", K: 2.0, B: 5.0},
+        {BIAS: False, VEL: "filter", EST: "kalman", K: 2.0, B: 5.0},
     ),
 }
 #: The dynamics-model filter's lines, rendered: name -> (label, keys).
 _DYNAMICS: dict[str, tuple[str, dict[str, Any]]] = {
     "vision_only_dynamics": (
         "vision_only, dynamics filter (rendered)",
-        {FB: "vision_only", VEL: "filter", EST: "dynamics", FALLBACK: "hold", K: 10.0, B: 75.0},
+        {SENSORS: cameras_only(), BIAS: False, VEL: "filter", EST: "dynamics", FALLBACK: "hold", K: 10.0,
+         B: 75.0},
     ),
     "fused_dynamics": (
         "fused, dynamics filter (rendered)",
-        {FB: "fused", VEL: "filter", EST: "dynamics", K: 10.0, B: 75.0},
+        {BIAS: True, VEL: "filter", EST: "dynamics", K: 10.0, B: 75.0},
     ),
 }
 #: name -> (label, the keys that make it): each kinematic estimator with and without its
@@ -79,7 +98,8 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     )
     for name, (label, keys) in _ESTIMATORS.items()
     for comp in (True, False)
-} | {name: (label, {**keys, COMP: True, SENS: "rendered"}) for name, (label, keys) in _DYNAMICS.items()}
+} | {name: (label, _camera({**keys, COMP: True}, sensing="rendered"))
+     for name, (label, keys) in _DYNAMICS.items()}
 #: Camera latencies [ms] of the fast-sensing lines.
 LATENCIES_MS = tuple(range(0, 101, 5))
 #: ... and of the rendered dynamics lines (a rendered run costs ~5x a fast one).
@@ -109,7 +129,7 @@ def spec(quick: bool = False) -> SweepSpec:
         seeds=QUICK["seeds"] if quick else SEEDS,
         metrics=[METRIC],
         fixed=fixed,
-        cases=[{**keys, LAT: round(d * 1e-3, 6)} for name, (_, keys) in VARIANTS.items()
+        cases=[_camera(keys, latency=round(d * 1e-3, 6)) for name, (_, keys) in VARIANTS.items()
                for d in latencies_ms(name, quick)],
     )
 
@@ -117,7 +137,7 @@ def spec(quick: bool = False) -> SweepSpec:
 def variant_of(params: dict[str, Any]) -> str | None:
     """The variant a row's params belong to."""
     for name, (_, keys) in VARIANTS.items():
-        if all(_eq(params.get(k), v) for k, v in keys.items()):
+        if all(_eq(params.get(k), display_value(v) if k == SENSORS else v) for k, v in keys.items()):
             return name
     return None
 
@@ -181,7 +201,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     fig_path = save_figure(fig, folder / "camera_latency.png")
     findings = {
         "sensing": findings_sensing(result),
-        "sensing_by_line": {name: keys[SENS] for name, (_, keys) in VARIANTS.items() if name in lines},
+        "sensing_by_line": {name: sensing_of(keys) for name, (_, keys) in VARIANTS.items() if name in lines},
         "metric": METRIC,
         "threshold_m": THRESHOLD_M,
         "seeds": len(result.spec.seeds),
@@ -194,7 +214,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
 
 def findings_sensing(result: SweepResult) -> str:
     """The sensing mode of the kinematic lines (``fast``, or ``rendered`` with ``--set
-    cameras.0.sensing=rendered``)."""
+    sensors.side.sensing=rendered``)."""
     return str(result.spec.fixed.get(SENS, "fast"))
 
 

@@ -4,12 +4,13 @@ The pot carry closed through the `side` camera (preset ``pot_carry_vision``, the
 lumped scene (``pot_carry_vertical``), the camera one frame late at every rate (latency = 1/rate).
 
 * Rate line: 15–240 Hz (rates whose frame period is a whole number of the 1/6000 s physics steps)
-  with the fast sensing mode, for ``fused`` and for ``vision`` with the encoders carrying the
-  camera position (``estimator.velocity = "encoder"``).
+  with the fast sensing mode, for ``fused`` (``estimator.base_bias``) and for ``vision`` with the
+  encoders carrying the camera position (``estimator.velocity = "encoder"``).
 * Resolution line: 320×240, 640×480, 1280×720 at 60 Hz with the rendered pipeline
-  (``cameras.0.sensing = "rendered"``, the frames rendered and their markers detected), ``fused``.
-* The dynamics-model filter (``estimator.kind = "dynamics"``): ``vision_only`` (camera only) and
-  ``fused``, over :data:`DYNAMICS_RATES`, rendered (the fast mode is not validated for it).
+  (``sensors.side.sensing = "rendered"``, the frames rendered and their markers detected), ``fused``.
+* The dynamics-model filter (``estimator.kind = "dynamics"``): ``vision_only`` (the camera alone:
+  ``sensors`` without the encoder) and ``fused``, over :data:`DYNAMICS_RATES`, rendered (the fast
+  mode is not validated for it).
 
 The default size (10 rates × 2 variants + 3 resolutions + 5 rates × 2 dynamics lines, 2 seeds:
 66 runs, 26 of them rendered) runs in about a quarter of an hour on two cores.
@@ -29,34 +30,34 @@ from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm, select
-from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.base import BIAS, SENSORS, Study, StudyReport, cameras_only, matches, study_spec
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "RATES", "RESOLUTIONS"]
 
 METRIC = "max_abs_sync_error_m"
 RATE, LAT, SENS, W, H = (
-    "cameras.0.rate",
-    "cameras.0.latency",
-    "cameras.0.sensing",
-    "cameras.0.width",
-    "cameras.0.height",
+    "sensors.side.rate",
+    "sensors.side.latency",
+    "sensors.side.sensing",
+    "sensors.side.width",
+    "sensors.side.height",
 )
-FB, VEL, EST = "feedback.kind", "estimator.velocity", "estimator.kind"
+VEL, EST = "estimator.velocity", "estimator.kind"
 #: Frame rates [Hz] (each a whole number of physics steps per frame).
 RATES = (15.0, 20.0, 30.0, 40.0, 60.0, 100.0, 120.0, 150.0, 200.0, 240.0)
 #: Rendered resolutions (width, height) [px], at 60 Hz.
 RESOLUTIONS = ((320, 240), (640, 480), (1280, 720))
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "fused": ("fused", {FB: "fused", VEL: "filter", EST: "kalman"}),
-    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder", EST: "kalman"}),
+    "fused": ("fused", {BIAS: True, VEL: "filter", EST: "kalman"}),
+    "vision_encoder": ("vision, encoder-carried", {BIAS: False, VEL: "encoder", EST: "kalman"}),
 }
 #: The dynamics filter's lines (rendered).
 DYNAMICS_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "vision_only_dynamics": (
         "vision_only, dynamics filter",
-        {FB: "vision_only", VEL: "filter", EST: "dynamics", "estimator.fallback": "hold"},
+        {SENSORS: cameras_only(), BIAS: False, VEL: "filter", EST: "dynamics", "estimator.fallback": "hold"},
     ),
-    "fused_dynamics": ("fused, dynamics filter", {FB: "fused", VEL: "filter", EST: "dynamics"}),
+    "fused_dynamics": ("fused, dynamics filter", {BIAS: True, VEL: "filter", EST: "dynamics"}),
 }
 #: ... over these rates [Hz] (a rendered run costs its frames: 240 Hz renders 1200 in 5 s).
 DYNAMICS_RATES = (15.0, 30.0, 60.0, 120.0, 240.0)
@@ -87,11 +88,9 @@ def spec(quick: bool = False) -> SweepSpec:
         for w, h in resolutions
     ]
     dyn = QUICK["dynamics"] if quick else tuple(DYNAMICS_VARIANTS)
-    cases += [
-        {**DYNAMICS_VARIANTS[v][1], SENS: "rendered", RATE: r, LAT: 1.0 / r, W: 640, H: 480}
-        for v in dyn
-        for r in (QUICK["dynamics_rates"] if quick else DYNAMICS_RATES)
-    ]
+    cases += [_camera(DYNAMICS_VARIANTS[v][1], sensing="rendered", rate=r, latency=1.0 / r, width=640,
+                      height=480)
+              for v in dyn for r in (QUICK["dynamics_rates"] if quick else DYNAMICS_RATES)]
     fixed: dict[str, Any] = {"scene": "pot_carry_vertical"}
     if quick:
         fixed["duration"] = QUICK["duration"]
@@ -105,6 +104,14 @@ def spec(quick: bool = False) -> SweepSpec:
         fixed=fixed,
         cases=cases,
     )
+
+
+def _camera(keys: dict[str, Any], **camera: Any) -> dict[str, Any]:
+    """A case: ``keys`` with the camera's options, inside the sensor list when the case gives it whole
+    (``vision_only``), else as the camera's own keys."""
+    if SENSORS in keys:
+        return {**keys, SENSORS: [{**c, **camera} for c in keys[SENSORS]]}
+    return {**keys, **{f"sensors.side.{k}": v for k, v in camera.items()}}
 
 
 def _clean(a: Any) -> list[float | None]:
@@ -121,8 +128,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     lines = [(name, label, keys, "fast") for name, (label, keys) in VARIANTS.items()]
     lines += [(name, label, keys, "rendered") for name, (label, keys) in DYNAMICS_VARIANTS.items()]
     for n, (name, label, keys, sensing) in enumerate(lines):
-        rs = select(select(rows, cameras__0__sensing=sensing), feedback__kind=keys[FB],
-                    estimator__velocity=keys[VEL], estimator__kind=keys[EST])
+        rs = [r for r in select(rows, **{SENS.replace(".", "__"): sensing}) if matches(r["params"], keys)]
         if not rs:
             continue
         c = curve(rs, RATE, METRIC)
@@ -145,7 +151,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     a1.set_title("fast sensing (point filters), rendered (dynamics filter)", fontsize=9)
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=7)
-    rend = select(rows, cameras__0__sensing="rendered", estimator__kind="kalman")
+    rend = select(rows, **{SENS.replace(".", "__"): "rendered"}, estimator__kind="kalman")
     c = curve(rend, lambda r: float(r["params"][W]) * float(r["params"][H]), METRIC)
     res_by_px = {w * h: (w, h) for r in rend for w, h in [(int(r["params"][W]), int(r["params"][H]))]}
     res_line = {

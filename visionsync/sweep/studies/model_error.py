@@ -23,7 +23,7 @@ from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm, select
-from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.base import SENSORS, Study, StudyReport, cameras_only, study_spec
 
 __all__ = ["STUDY", "spec", "report", "paragraph", "MODEL_ERRORS", "SCENES", "GRAVITY_SIGMA0"]
 
@@ -44,8 +44,7 @@ def spec(quick: bool = False) -> SweepSpec:
     errors = QUICK["model_errors"] if quick else MODEL_ERRORS
     scenes = QUICK["scenes"] if quick else tuple(SCENES)
     fixed: dict[str, Any] = {
-        "feedback.kind": "vision_only", "estimator.kind": "dynamics", "estimator.fallback": "hold",
-        "cameras.0.sensing": "rendered",
+        SENSORS: cameras_only(sensing="rendered"), "estimator.kind": "dynamics", "estimator.fallback": "hold",
     }
     if quick:
         fixed["duration"] = QUICK["duration"]

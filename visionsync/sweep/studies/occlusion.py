@@ -36,13 +36,13 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from visionsync.config import ExperimentConfig, to_dict
+from visionsync.config import ExperimentConfig, replace_config, to_dict
 from visionsync.plots.run import save_figure
 from visionsync.presets import load_preset
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import mm
-from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.base import BIAS, SENSORS, Study, StudyReport, study_spec
 from visionsync.sweep.studies.vision_noise import worst_arm
 
 __all__ = [
@@ -63,16 +63,16 @@ __all__ = [
 ]
 
 SYNC = "max_abs_sync_error_m"
-FB, VEL, FALLBACK = "feedback.kind", "estimator.velocity", "estimator.fallback"
-CAMS, START, DUR = "cameras", "occluder.start", "occluder.duration"
+VEL, FALLBACK = "estimator.velocity", "estimator.fallback"
+CAMS, START, DUR = SENSORS, "occluder.start", "occluder.duration"
 #: Occlusion durations [s].
 DURATIONS_S = (0.1, 0.2, 0.25, 0.5, 1.0, 2.0)
 #: When the plate enters `side`'s view [s] (quick: 0.3 s of a 1 s run).
 START_S = 2.0
 #: The estimators: name -> (label, keys).
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder"}),
-    "fused": ("fused", {FB: "fused", VEL: "filter"}),
+    "vision_encoder": ("vision, encoder-carried", {BIAS: False, VEL: "encoder"}),
+    "fused": ("fused", {BIAS: True, VEL: "filter"}),
 }
 #: One camera or two: name -> (label, the cameras of the loop).
 CAMERAS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -116,7 +116,7 @@ def base_config() -> ExperimentConfig:
     """``pot_carry_vision`` on the lumped scene with `side` and `side_high`, both fast sensing."""
     b = load_preset("pot_carry_vision")
     side = dataclasses.replace(b.cameras[0], sensing="fast")
-    return dataclasses.replace(
+    return replace_config(
         b, scene="pot_carry_vertical", cameras=(side, dataclasses.replace(side, name="side_high"))
     )
 
@@ -129,10 +129,10 @@ def spec(quick: bool = False) -> SweepSpec:
     start = QUICK["start_s"] if quick else START_S
     run = QUICK["duration"] if quick else base_config().duration
     cases: list[dict[str, Any]] = []
-    tables = {c["name"]: c for c in to_dict(base_config())["cameras"]}
+    tables = {c["name"]: c for c in to_dict(base_config())["sensors"]}
     for v in variants:
-        for cams in CAMERAS:
-            keys = {**VARIANTS[v][1], CAMS: [tables[n] for n in CAMERAS[cams][1]]}
+        for cams in CAMERAS:  # the encoder and the cameras of the line
+            keys = {**VARIANTS[v][1], CAMS: [tables[n] for n in ("encoder", *CAMERAS[cams][1])]}
             cases.append({**keys, FALLBACK: "encoder", START: run, DUR: min(durations)})  # no occlusion
             which = [f for f in fallbacks if cams == "one" or f in FALLBACKS_TWO]
             cases += [{**keys, FALLBACK: f, START: start, DUR: d} for f in which for d in durations]
@@ -182,7 +182,7 @@ def classify(row: Mapping[str, Any], lost: bool | None) -> str:
 
 def _key(params: Mapping[str, Any], seed: int) -> tuple[Any, ...]:
     return (
-        params.get(FB),
+        params.get(BIAS),
         params.get(VEL),
         params.get(CAMS),
         params.get(START),
@@ -214,8 +214,8 @@ def _variant(params: Mapping[str, Any]) -> str | None:
 
 
 def _cams(params: Mapping[str, Any]) -> str | None:
-    v = params.get(CAMS)  # the table shows an array of cameras by their names: "side+side_high"
-    return next((n for n, (_, names) in CAMERAS.items() if v == "+".join(names)), None)
+    v = params.get(CAMS)  # the table shows the sensor list by its names: "encoder+side+side_high"
+    return next((n for n, (_, names) in CAMERAS.items() if v == "+".join(("encoder", *names))), None)
 
 
 def _mean(vals: Sequence[float]) -> float | None:

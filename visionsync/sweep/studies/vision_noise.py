@@ -6,7 +6,7 @@ thesis's gains: ``fused`` and ``vision`` with the encoders carrying the camera p
 (``estimator.velocity = "encoder"``).
 
 * **Pixel noise**: Gaussian noise of σ grey levels on every pixel. Rendered frames
-  (``cameras.0.sensing = "rendered"``, :data:`RENDERED_NOISE`) so that the ArUco detector itself
+  (``sensors.side.sensing = "rendered"``, :data:`RENDERED_NOISE`) so that the ArUco detector itself
   sees the noise (missed markers, corner jitter, outliers the filters gate); the fast sensing mode
   beside it on a finer grid (:data:`NOISE_LEVELS`), whose detector model adds centre noise in
   proportion to σ from a fit at one noise level (``visionsync.sensors.fast_camera``), so the
@@ -38,7 +38,7 @@ from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm
-from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.base import BIAS, Study, StudyReport, study_spec
 
 __all__ = [
     "STUDY",
@@ -59,12 +59,12 @@ SYNC, SYNC_RMS = "max_abs_sync_error_m", "rms_sync_error_m"
 #: The worse arm's RMS tracking error, derived per row by :func:`worst_arm`.
 TRACK = "rms_tracking_error_m"
 SENS, NOISE, DIST, MODEL = (
-    "cameras.0.sensing",
-    "cameras.0.pixel_noise",
-    "cameras.0.distortion",
-    "cameras.0.model",
+    "sensors.side.sensing",
+    "sensors.side.pixel_noise",
+    "sensors.side.distortion",
+    "sensors.side.model",
 )
-FB, VEL = "feedback.kind", "estimator.velocity"
+VEL = "estimator.velocity"
 #: Pixel noise σ [grey levels, 0-255].
 NOISE_LEVELS = (0.0, 2.0, 5.0, 10.0, 20.0, 40.0)
 #: The levels run with rendered frames.
@@ -81,8 +81,8 @@ CALIBRATE_COMMAND = (
 )
 #: The estimators: name -> (label, keys).
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    "fused": ("fused", {FB: "fused", VEL: "filter"}),
-    "vision_encoder": ("vision, encoder-carried", {FB: "vision", VEL: "encoder"}),
+    "fused": ("fused", {BIAS: True, VEL: "filter"}),
+    "vision_encoder": ("vision, encoder-carried", {BIAS: False, VEL: "encoder"}),
 }
 #: The camera models of the distortion cases: name -> label (the calibration's value is its path).
 MODELS: dict[str, str] = {
@@ -395,7 +395,7 @@ def paragraph(f: dict[str, Any]) -> str:
         out.append(
             f"Lens distortion k1 = {k[0]:g}, k2 = {k[1]:g} (barrel; fast sensing only, which projects "
             "through the true lens), max sync error by the camera model the "
-            'pipeline measures with — the true lens, the lens ignored (`cameras.0.model = "pinhole"`: the '
+            'pipeline measures with — the true lens, the lens ignored (`sensors.side.model = "pinhole"`: the '
             "true intrinsics and pose without distortion, an uncalibrated camera) and the calibration: "
             + "; ".join(lens_txt)
             + "."
