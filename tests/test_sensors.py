@@ -317,3 +317,25 @@ def test_bad_sensors_stop_the_run_in_one_line_and_write_nothing(
     assert len(err) == 1 and match in err[0] and not out.exists()
     if "top" in new:
         assert "side" in err[0].split("its cameras: ")[1]
+
+
+def test_a_sweep_in_the_old_keys_expands_to_the_configs_of_the_new() -> None:
+    """A spec that sweeps ``feedback.kind`` and sets ``cameras.0.sensing`` expands to the very configs
+    of its new form (``estimator.base_bias``, ``sensors.side.sensing``); its table still shows the
+    old keys' values."""
+    from visionsync.sweep.spec import expand, loads_spec
+
+    head = "name = 's'\nbase = 'pot_carry_vision'\nseeds = [0]\n"
+    old = expand(
+        loads_spec(
+            head + "[set]\n'cameras.0.sensing' = 'fast'\n[grid]\n'feedback.kind' = ['vision', 'fused']\n"
+        )
+    )
+    new = expand(
+        loads_spec(
+            head + "[set]\n'sensors.side.sensing' = 'fast'\n[grid]\n'estimator.base_bias' = [false, true]\n"
+        )
+    )
+    assert [c.config for c in old] == [c.config for c in new] and len(old) == 2
+    assert [c.params["feedback.kind"] for c in old] == ["vision", "fused"]
+    assert [c.config.cameras[0].sensing for c in new] == ["fast", "fast"]

@@ -162,9 +162,9 @@ class ControllerConfig:
     coupling: CouplingConfig = CouplingConfig()
 
 
-#: Feedback modes: what each controller measures of its arm.
+#: Feedback modes: what each controller measures of its arm (a sensor list and ``base_bias``).
 FEEDBACK_KINDS = ("ideal", "encoder", "vision", "vision_only", "fused")
-#: Modes that need the ``[[cameras]]`` of the loop.
+#: Modes whose ``[[sensors]]`` hold cameras.
 CAMERA_FEEDBACK = ("vision", "vision_only", "fused")
 
 
@@ -182,6 +182,10 @@ class FeedbackConfig:
     * ``vision_only`` — the joint angles too come from the elbow and end-effector markers;
     * ``fused`` — encoder kinematics every tick (fast, biased by the hand-measured base pose)
       and the cameras (slow, late, unbiased) in one filter that also estimates the bias.
+
+    In ``[[sensors]]``: ``ideal`` and ``encoder`` are that joint sensor alone, ``vision`` and
+    ``fused`` an encoder and the cameras (``fused`` with ``estimator.base_bias``: the same sensors,
+    another estimate), ``vision_only`` the cameras alone.
 
     The joint sensor of each arm (encoders, or the ideal one) samples every ``period`` s (0: the
     control period) from ``phase``; its measurements reach the estimator ``latency`` s later.

@@ -1,14 +1,15 @@
 """The camera loop of an experiment: cameras as sensors, base poses by vision, Kalman estimators.
 
-Wired by :func:`~visionsync.experiment.setup.build_experiment` for the feedback modes that use
-cameras (``vision``, ``vision_only``, ``fused``):
+Wired by :func:`~visionsync.experiment.setup.build_experiment` when ``[[sensors]]`` holds a
+camera (the modes ``vision``, ``vision_only``, ``fused``):
 
-1. one :class:`~visionsync.sensors.camera.CameraSensor` per ``[[cameras]]`` table, on its own
+1. one :class:`~visionsync.sensors.camera.CameraSensor` per camera entry, on its own
    ticks of the schedule (plus its exposure's sub-frames), its measurements late by its latency
    (fixed + jitter, frame loss) through a delay line to every arm's estimator;
-2. ``vision`` and ``vision_only``: the bases measured by the cameras at start-up (base marker
-   and the arm markers at the known start-up joint angles), each arm's path re-planned from that
-   pose; ``fused``: the hand-measured pose, whose error the filter estimates as a bias;
+2. without ``estimator.base_bias`` (``vision``, ``vision_only``): the bases measured by the cameras
+   at start-up (base marker and the arm markers at the known start-up joint angles), each arm's
+   path re-planned from that pose; with it (``fused``): the hand-measured pose, whose error the
+   filter estimates as a bias;
 3. one :class:`~visionsync.estimation.arm.CameraArmEstimator` per arm, its point filters built
    from ``[estimator]`` (``kind = "dynamics"``: one
    :class:`~visionsync.estimation.dynamics.DynamicsKalman` of the arm's joint state instead, its
@@ -61,7 +62,7 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
     gate = None if e.gate >= 1.0 else e.gate  # 1: no gating
     if e.kind == "finite_difference":
         return lambda: FiniteDifferenceLowPass(f_c=e.cutoff_hz, max_coast=e.max_coast)
-    if cfg.feedback.kind == "fused":
+    if cfg.estimator.base_bias:
         return lambda: FusedKalman(q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
                                    max_coast=e.max_coast, gate=gate)
     return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
@@ -112,7 +113,7 @@ def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float,
     the point filters' (:class:`~visionsync.estimation.dynamics.DynamicsKalman`, ``gate``)."""
     e = cfg.estimator
     return DynamicsKalman(
-        model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.feedback.kind == "fused",
+        model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.estimator.base_bias,
         q_bias=e.q_bias, sigma=e.sigma or None, sigma_enc=sigma_enc, window=e.window,
         max_coast=e.max_coast, encoder_period=e.encoder_period,
     )
@@ -192,7 +193,8 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
     exp.resources.extend(cameras)
     try:
         names = [a.config.name for a in exp.arms]
-        points = ("base", "elbow", "ee") if mode != "fused" else ("ee",)
+        bias = cfg.estimator.base_bias
+        points = ("ee",) if bias else ("base", "elbow", "ee")
         needed = [f"{n}/{p}" for n in names for p in points]
         if cfg.occluder is not None:  # an occluder that is in place at t = 0 is in the start-up frame
             from visionsync.sim.occluder import Occluder
@@ -203,7 +205,7 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         # One start-up frame per camera serves the visibility check, the bases and the estimators.
         startup = startup_observations(cameras, exp.view)
         check_initial_visibility(cameras, exp.view, needed, observations=startup)
-        if mode == "fused":
+        if bias:
             bases = {a.config.name: world_pose(plant, a.base_in_task) for a in exp.arms}
         else:
             q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}

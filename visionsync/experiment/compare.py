@@ -9,7 +9,8 @@ buys under each feedback (issue 8). Each camera mode runs once per estimator of 
 named ``MODE:ESTIMATOR`` (:func:`column_name`). The runs differ only in what :func:`mode_config`
 changes:
 
-* ``feedback.kind`` = the mode;
+* the mode's ``[[sensors]]`` (``ideal`` or ``encoder`` alone, an encoder and the base's cameras,
+  the cameras alone) and ``estimator.base_bias`` (``fused``), :func:`~visionsync.config.replace_config`;
 * ``estimator.kind``: ``passthrough`` for joint feedback, the column's estimator (``dynamics`` or
   ``kalman``) for the camera modes (``vision_only`` with ``fallback = "hold"``: it has no encoders
   to fall back on; ``vision`` with ``velocity = "filter"`` under ``dynamics``, whose rates are its
@@ -381,7 +382,7 @@ def run_configs(
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     runners = runners or {}
-    keys = sorted(configs, key=lambda k: configs[k].feedback.kind not in CAMERA_FEEDBACK)
+    keys = sorted(configs, key=lambda k: not configs[k].has_cameras)
     out: dict[Any, RunOutcome] = {}
     if workers == 1:
         for k in _bar(keys, progress):

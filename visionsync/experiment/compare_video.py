@@ -341,11 +341,11 @@ class VideoPlan:
         """The runs to film while they run (camera modes: the loop camera's own frames)."""
         keys = list(self.requested) + ([k for k in configs if k[1] == "sync"] if self.best else [])
         return [k for k in dict.fromkeys(keys)
-                if k in configs and configs[k].feedback.kind in CAMERA_FEEDBACK]
+                if k in configs and configs[k].has_cameras]
 
 
 def _camera_columns(configs: Mapping[Key, ExperimentConfig]) -> list[str]:
-    return list(dict.fromkeys(c for (c, _), cfg in configs.items() if cfg.feedback.kind in CAMERA_FEEDBACK))
+    return list(dict.fromkeys(c for (c, _), cfg in configs.items() if cfg.has_cameras))
 
 
 def parse_video(spec: str, configs: Mapping[Key, ExperimentConfig], skipped: Mapping[str, str],

@@ -17,7 +17,7 @@ from typing import Any
 import tomli_w
 
 from visionsync.atomic import OutputTarget, folder_lock
-from visionsync.config import CAMERA_FEEDBACK, dumps_config, to_dict
+from visionsync.config import dumps_config, to_dict
 from visionsync.environment import versions
 from visionsync.errors import CalibrationError, ConfigError, SceneError
 from visionsync.sweep.backends import Backend, make_backend
@@ -107,7 +107,7 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
             if cfg.scene not in scenes:
                 resolve_scene_path(cfg.scene)
                 scenes.add(cfg.scene)
-            if cfg.feedback.kind in CAMERA_FEEDBACK:
+            if cfg.has_cameras:
                 for cam in cfg.cameras:
                     if cam.model in ("auto", "truth", "pinhole"):
                         continue

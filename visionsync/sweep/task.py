@@ -89,10 +89,8 @@ def quiet_worker() -> None:
 
 
 def needs_rendering(configs: Iterable[Any]) -> bool:
-    """Whether any config renders camera frames (its feedback uses the loop's cameras)."""
-    from visionsync.config import CAMERA_FEEDBACK
-
-    return any(c.feedback.kind in CAMERA_FEEDBACK and c.cameras for c in configs)
+    """Whether any config renders camera frames (a camera in its ``[[sensors]]``)."""
+    return any(c.has_cameras for c in configs)
 
 
 def prepare_environment(render: bool) -> dict[str, str]:
