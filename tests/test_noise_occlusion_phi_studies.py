@@ -196,7 +196,8 @@ def test_quick_occlusion_runs_and_classifies(tmp_path: Path) -> None:
     assert lines["vision_encoder/two/stop"]["outcome"] == ["tracking", "tracking"]
     delay = rep.findings["loss_delay_s"]
     assert delay is not None and 0.2 < delay[0] <= delay[1] < 0.3
-    ref = next(r for r in rows if float(r["params"][oc.START]) >= 1.0 and r["params"][oc.CAMS] == "side")
+    ref = next(r for r in rows
+               if float(r["params"][oc.START]) >= 1.0 and r["params"][oc.CAMS] == "encoder+side")
     assert f"{ref['metrics']['max_abs_sync_error_m'] * 1e3:.2f} mm" in rep.paragraph
 
 
