@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=[],
         type=_setting,
         help="fix a config key in every case of the spec or study (repeatable; VALUE in TOML, a bare "
-        "word is a string), e.g. --set cameras.0.sensing=rendered",
+        "word is a string), e.g. --set sensors.side.sensing=rendered",
     )
     p.add_argument("--quick", action="store_true", help="with --study: its few-case variant")
     p.add_argument("--out", type=Path, help="the sweep's folder (new, or one to --resume)")

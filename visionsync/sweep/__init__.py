@@ -2,7 +2,7 @@
 
 * :mod:`~visionsync.sweep.spec` — the spec (base config, cases, grid, sample, seeds) and its
   expansion into validated cases keyed by a hash of their resolved config;
-* :mod:`~visionsync.sweep.keys` — dotted config keys (``link.delay``, ``cameras.0.rate``);
+* :mod:`~visionsync.sweep.keys` — dotted config keys (``link.delay``, ``sensors.side.rate``);
 * :mod:`~visionsync.sweep.task` — the task a worker runs for one case;
 * :mod:`~visionsync.sweep.backends` — serial, local pool, Ray;
 * :mod:`~visionsync.sweep.table` — the folder: one row per case, the CSV / Parquet table;
