@@ -83,8 +83,8 @@ def test_the_headline_of_the_measured_comparison() -> None:
     s = headline(measured_rows())
     assert len(s) == 3
     assert s[0] == ("fused holds the pot best with synchronization: its largest synchronization error is "
-                    "0.27 mm, its peak internal force 58 N, the only real feedback whose synchronized run "
-                    "finished; the ideal reference (the true state) holds 0.19 mm.")
+                    "0.27 mm, the only real feedback whose synchronized run finished; its peak internal "
+                    "force is 58 N; the ideal reference (the true state) holds 0.19 mm.")
     # nosync / sync of the largest synchronization error: 15.91 / 0.27 = 59, 15.89 / 0.19 = 84
     assert s[1].startswith("Synchronization cuts the largest synchronization error 59× under fused "
                            "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused nothing")
@@ -101,8 +101,8 @@ def test_the_headline_names_another_winner_from_its_rows() -> None:
     rows = measured_rows(encoder_sync=("ok", None, 0.15e-3, 30.0))
     s = headline(rows)
     assert s[0].startswith("encoder holds the pot best with synchronization: its largest synchronization "
-                           "error is 0.15 mm, its peak internal force 30 N, 1.8× less than fused's 0.27 mm, "
-                           "the next best;")
+                           "error is 0.15 mm, 1.8× less than fused's 0.27 mm, the next best; its peak "
+                           "internal force is 30 N;")
     assert "93× under encoder (14.0 → 0.15 mm)" in s[1]  # 13.97 / 0.15
     assert s[2].startswith("Two modes stop: vision at 0.17 s") and "encoder" not in s[2]
     assert best_row(rows).column == "encoder"  # type: ignore[union-attr]

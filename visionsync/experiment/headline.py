@@ -223,13 +223,6 @@ def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     sync = best.metric("max_abs_sync_error_m")
     out = (f"{names[best.column]} {what} with synchronization: its largest synchronization error is "
            f"{_mm(sync)}")
-    force = best.metric("max_abs_internal_force_N")
-    if force is not None:
-        out += f", its peak internal force {_newtons(force)}"
-    held = best.metric("grasp_held")
-    if held is not None and held < 0.5:
-        change = best.metric("max_abs_grasp_distance_change_m")
-        out += f", though the grasp moved {_mm(change)}"
     others = [r for r in rows if r.run == "sync" and r.finished and r.mode != REFERENCE and r is not best]
     runner = best_row(others) if others else None
     r_sync = runner.metric("max_abs_sync_error_m") if runner is not None else None
@@ -237,6 +230,13 @@ def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
         out += f", {_times(r_sync / sync)} less than {names[runner.column]}'s {_mm(r_sync)}, the next best"
     elif runner is None:
         out += ", the only real feedback whose synchronized run finished"
+    force = best.metric("max_abs_internal_force_N")
+    if force is not None:
+        out += f"; its peak internal force is {_newtons(force)}"
+    held = best.metric("grasp_held")
+    if held is not None and held < 0.5:
+        change = best.metric("max_abs_grasp_distance_change_m")
+        out += f", though the grasp moved {_mm(change)}"
     return out + ref_text + "."
 
 
