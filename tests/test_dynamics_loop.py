@@ -166,12 +166,11 @@ def test_the_runner_hands_the_applied_torque_to_the_filter_and_records_its_consi
 def test_compare_refuses_an_unknown_estimator_before_any_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(["compare", "--estimators", "dynamics,sonar", "--out", str(tmp_path / "c")])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert "argument --estimators: estimators must be distinct names from dynamics, kalman, " in err
-    assert "got dynamics, sonar" in err and not (tmp_path / "c").exists()
+    assert main(["compare", "--estimators", "dynamics,sonar", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["visionsync compare: error: --estimators 'dynamics,sonar': unknown estimator 'sonar'; "
+                   "valid: kalman, finite_difference, dynamics"]
+    assert not (tmp_path / "c").exists()
 
 
 @pytest.mark.slow
