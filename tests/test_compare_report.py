@@ -87,7 +87,8 @@ def test_the_headline_of_the_measured_comparison() -> None:
                     "force is 58 N; the ideal reference (the true state) holds 0.19 mm.")
     # nosync / sync of the largest synchronization error: 15.91 / 0.27 = 59, 15.89 / 0.19 = 84
     assert s[1].startswith("Synchronization cuts the largest synchronization error 59× under fused "
-                           "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused nothing")
+                           "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused and ideal "
+                           "nothing in tracking or pot error")
     assert s[2].startswith(
         "Three modes stop: encoder at 1.01 s with synchronization, because the 5 mm base error is a "
         "constraint on the welded pot that the adaptation reads as parameter error; vision at 0.17 s with "
@@ -280,6 +281,20 @@ def _series(t_end: float, scale: float) -> dict[str, np.ndarray]:
         s |= {f"{P}/error": wave * 1e-3, f"{P}/tau": wave, f"{P}/theta_hat": np.stack([t, t, t], -1) * scale,
               f"{P}/x_dot_error": wave * 1e-3, f"{P}/x_est_error": wave * 1e-4, f"{P}/theta_true": np.ones(3)}
     return s
+
+
+def test_a_legend_of_every_column_fits_inside_its_figure_below_the_axes() -> None:
+    cols = [c for c in cmp.columns() if c != "encoder"]
+    runs = {(c, r): _series(1.0, 1.0) for c in cols for r in ("sync", "nosync")}
+    stopped = {(c, "nosync"): 0.37 for c in cols}  # the longest labels: "… nosync (stopped 0.37 s)"
+    names = {c: f"{c.partition(':')[0]} ({c.partition(':')[2]})" if ":" in c else c for c in cols}
+    for stem, fig in compare_figures(runs, ["left", "right"], stopped, names).items():
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        box = fig.legends[0].get_window_extent(renderer)
+        width, height = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
+        assert 0 <= box.x0 and box.x1 <= width and 0 <= box.y0, (stem, box.x0, box.x1, width)
+        assert all(box.y1 < ax.get_window_extent(renderer).y0 for ax in fig.axes), stem
+        assert height <= 12 * DPI, stem  # a laptop's page, not a scroll
 
 
 def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_marked(tmp_path: Path) -> None:

@@ -267,6 +267,7 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     cuts: list[str] = []
     grows: list[str] = []
     costs: list[str] = []
+    free: list[str] = []  # the columns it costs nothing
     for s, n in pairs:
         a, b = n.metric("max_abs_sync_error_m"), s.metric("max_abs_sync_error_m")
         name = names[s.column]
@@ -275,7 +276,12 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
         where = f"under {name} ({_mm_number(a)} → {_mm(b)})"
         (cuts if a >= b else grows).append(f"{_times(max(a, b) / min(a, b))} {where}")
         cost = _costs(s, n)
-        costs.append(f"{name} {' and '.join(cost)}" if cost else f"{name} nothing in tracking or pot error")
+        if cost:
+            costs.append(f"{name} {' and '.join(cost)}")
+        else:
+            free.append(name)
+    if free:
+        costs.insert(0, f"{_join(free)} nothing in tracking or pot error")
     if not costs:
         return "No synchronization error was measured."
     parts = []

@@ -147,11 +147,32 @@ class _Style:
         return MODE_COLOURS.get(mode, "k"), 1.1 if first else 0.7, 1.0 if first else 0.55, label
 
     def legend(self, fig: Figure) -> None:
-        """The figure's one legend, below its axes, outside them."""
-        if self.handles:
-            fig.legend(list(self.handles.values()), list(self.handles), loc="lower center",
-                       bbox_to_anchor=(0.5, 0.1 / fig.get_figheight()), ncol=_LEGEND_COLUMNS, fontsize=8,
-                       frameon=False)
+        """The figure's one legend, below its axes, outside them: as many columns as the longest
+        label lets fit across the figure (at most :data:`_LEGEND_COLUMNS`), the figure grown
+        downwards where its rows need more room than was set aside."""
+        if not self.handles:
+            return
+        longest = max(len(label) for label in self.handles)
+        ncol = max(1, min(_LEGEND_COLUMNS, int((WIDTH_IN - 0.3) // (_LEGEND_CHAR_IN * longest + 0.7))))
+        rows = -(-len(self.handles) // ncol)
+        extra = _LEGEND_ROW * (rows - getattr(fig, "legend_rows", rows))
+        if extra > 0:
+            _grow_downwards(fig, extra)
+        fig.legend(list(self.handles.values()), list(self.handles), loc="lower center",
+                   bbox_to_anchor=(0.5, 0.1 / fig.get_figheight()), ncol=ncol, fontsize=8, frameon=False)
+
+
+def _grow_downwards(fig: Figure, extra: float) -> None:
+    """``fig`` taller by ``extra`` [in] at its bottom; every axes and text (the title) keep their
+    size and their distance from the top."""
+    old = fig.get_figheight()
+    new = old + extra
+    for ax in fig.axes:
+        b = ax.get_position()
+        ax.set_position((b.x0, (b.y0 * old + extra) / new, b.width, b.height * old / new))
+    for text in fig.texts:  # the title
+        text.set_y(1 - (1 - text.get_position()[1]) * old / new)
+    fig.set_figheight(new)
 
 
 class _Panel:
@@ -244,6 +265,8 @@ class _Panel:
 #: Fixed margins [in]: left (y-labels), right, top (the title), bottom (the t axis), one legend row.
 _LEFT, _RIGHT, _TOP, _BOTTOM, _LEGEND_ROW = 0.9, 0.15, 0.45, 0.5, 0.2
 _LEGEND_COLUMNS = 4
+#: The width of one character of the legend's 8 pt text [in] (DejaVu Sans averages 0.55 em).
+_LEGEND_CHAR_IN = 0.55 * 8 / 72
 
 
 def _figure(n: int, title: str, zoom: bool, height: float = 2.0, cols: int = 1, legend_rows: int = 3
