@@ -110,6 +110,18 @@ def test_the_headline_names_another_winner_from_its_rows() -> None:
     assert best_row(rows, camera=True).column == "fused:kalman"  # type: ignore[union-attr]
 
 
+def test_the_headline_lists_each_columns_costs_apart() -> None:
+    # sync adds 1.70 mm (left) and 6.58 mm (right) of RMS tracking error and 6.32 mm of pot error to
+    # fused; ideal costs nothing (both runs equal): one group, then fused's three costs
+    rows = [_row("ideal", "sync", sync=0.19e-3), _row("ideal", "nosync", sync=15.9e-3),
+            _row("fused", "sync", sync=1.09e-3, rms_tracking_error_left_m=9.70e-3,
+                 rms_tracking_error_right_m=13.58e-3, max_abs_pot_error_m=15.32e-3),
+            _row("fused", "nosync", sync=16.7e-3)]
+    s = headline(rows)[1]
+    assert s.endswith("; it costs ideal nothing in tracking or pot error; fused 1.70 mm more RMS tracking "
+                      "error on the left arm, 6.58 mm on the right arm and 6.32 mm more pot error."), s
+
+
 def test_the_headline_when_every_mode_stops() -> None:
     stops = {k: ("diverged", (0.1 + 0.01 * i, TORQUE), 0.5, 1e5) for i, k in enumerate(MEASURED)}
     rows = [_row(m, r, *v) for (m, r), v in stops.items()]

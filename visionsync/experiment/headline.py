@@ -252,7 +252,9 @@ def _costs(sync: RunRow, nosync: RunRow) -> list[str]:
         deg = arm[-1] == "deg"
         if a - b > max(_COST_SHARE * b, 0.0 if deg else _COST_FLOOR_M):
             amount = f"{a - b:.2f}°" if deg else _mm(a - b)
-            out.append(f"{amount} more RMS tracking error on the {arm[0]} arm")
+            tracked = any("tracking" in o for o in out)  # the second arm's: "… on the right arm"
+            out.append(f"{amount} on the {arm[0]} arm" if tracked else
+                       f"{amount} more RMS tracking error on the {arm[0]} arm")
     a, b = sync.metric("max_abs_pot_error_m"), nosync.metric("max_abs_pot_error_m")
     if a is not None and b is not None and a - b > max(_COST_SHARE * b, _COST_FLOOR_M):
         out.append(f"{_mm(a - b)} more pot error")
@@ -277,7 +279,7 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
         (cuts if a >= b else grows).append(f"{_times(max(a, b) / min(a, b))} {where}")
         cost = _costs(s, n)
         if cost:
-            costs.append(f"{name} {' and '.join(cost)}")
+            costs.append(f"{name} {_join(cost)}")
         else:
             free.append(name)
     if free:
@@ -290,7 +292,8 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     if grows:
         parts.append(f"makes it larger {_join(grows)}" if cuts else
                      f"makes the largest synchronization error larger {_join(grows)}")
-    return f"Synchronization {'; it '.join(parts)}; it costs {_join(costs)}."
+    # one column's costs joined by "and", the columns by "; " (a list of lists read as one)
+    return f"Synchronization {'; it '.join(parts)}; it costs {'; '.join(costs)}."
 
 
 def _join(items: Sequence[str]) -> str:
