@@ -184,3 +184,26 @@ def test_tune_runs_unchanged_on_the_dynamics_filter() -> None:
     assert res.thesis.stable and res.thesis.feasible and res.thesis.runs[0]["status"] == "ok"
     assert res.best is not None and res.best.objective <= res.thesis.objective
     assert all(e.gains for e in res.evaluations)
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_the_camera_alone_closes_the_loop_with_the_thesis_gains_on_the_dynamics_filter_only() -> None:
+    """Rendered frames, 60 Hz, one frame late, lumped pot, thesis gains (Λ 10, K_d 80, K_ε 10, β 75):
+    the dynamics filter holds the carry within the issue's 1.0 mm budget of max sync error over the
+    first second (where every run has its maximum: the start-up transient, docs/camera_loop.md), while
+    the kinematic point filter, with the same gains and frames, stops (2β + Λ = 160 rad/s through ~25 ms
+    of delay)."""
+    from visionsync.experiment.runner import run_experiment
+    from visionsync.experiment.store import result_metrics
+
+    cfg = _vision_only(duration=1.0)
+    cfg = dc.replace(cfg, cameras=tuple(dc.replace(c, sensing="rendered") for c in cfg.cameras))
+    c = cfg.controller
+    assert (c.lam, c.k_d, c.coupling.k_eps, c.coupling.beta) == ((10.0,) * 2, (80.0,) * 2, (10.0,) * 2,
+                                                                  (75.0,) * 2)  # the thesis's
+    res = run_experiment(cfg)
+    assert res.status == "ok", res.message
+    assert result_metrics(res)["max_abs_sync_error_m"] <= 1.0e-3
+    kinematic = run_experiment(dc.replace(cfg, estimator=dc.replace(cfg.estimator, kind="kalman")))
+    assert kinematic.status == "diverged", result_metrics(kinematic)["max_abs_sync_error_m"]
