@@ -993,8 +993,9 @@ def test_r3_compare_video_with_fast_sensing_replays_the_run(
     p = tmp_path / "fast.toml"
     p.write_text(dumps_config(from_dict(ExperimentConfig, _fast_vision(**{"feedback__kind": "fused"}))))
     out = tmp_path / "cmp"
-    assert main(["compare", str(p), "--out", str(out), "--video", "--quiet"]) == 0
-    assert (out / "video.mp4").stat().st_size > 1000
+    assert main(["compare", str(p), "--out", str(out), "--video", "--quiet", "--allow-stopped"]) == 0
+    videos = sorted((out / "videos").glob("*.mp4"))  # the best camera mode's sync run
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000, videos
 
 
 # ------------------------------------------------------------- R4. no unbounded work
