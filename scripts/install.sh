@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Install what visionsync needs on a fresh machine (sourced by scripts/compare.sh and scripts/test.sh):
 #  1. Debian's Mesa libraries for headless OpenGL (EGL, and OSMesa as the fallback), so cameras
-#     render on a machine without a display or GPU (and CPython 3.11 with venv if missing);
+#     render on a machine without a display or GPU (and CPython 3.11 with venv if missing), and a C
+#     compiler with Python's headers for the compiled hot path (gcc, libc6-dev, python3.11-dev where
+#     missing; without them the package installs without it, says so, and runs the Python loop);
 #  2. a virtual environment .venv on CPython 3.11 (reused when present) holding exactly the locked
 #     versions: LOCK=main (requirements/main.lock, the default) or LOCK=test (requirements/test.lock:
 #     main plus the dev and cluster extras), installed with pip --require-hashes, packages in neither
@@ -20,7 +22,13 @@ for cand in python3.11 python3; do
 done
 
 packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0 libosmesa6)
-[ -n "$PY" ] || packages+=(python3.11 python3.11-venv)
+[ -n "$PY" ] || packages+=(python3.11 python3.11-venv python3.11-dev)
+# The compiled hot path (setup.py): a C compiler, the C library's headers and Python.h.
+command -v cc >/dev/null 2>&1 || command -v gcc >/dev/null 2>&1 || packages+=(gcc libc6-dev)
+if [ -n "$PY" ] && ! "$PY" -c "import os, sys, sysconfig
+sys.exit(not os.path.isfile(os.path.join(sysconfig.get_paths()['include'], 'Python.h')))" 2>/dev/null; then
+  packages+=(python3.11-dev)
+fi
 missing=()
 if command -v dpkg >/dev/null 2>&1; then
   for pkg in "${packages[@]}"; do

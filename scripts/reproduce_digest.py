@@ -21,6 +21,10 @@ Two classes of run (docs/reproduction.md, "A portable reference", has the measur
     .venv/bin/python scripts/reproduce_digest.py --write tests/data/reproduce_reference
     .venv/bin/python scripts/reproduce_digest.py --check tests/data/reproduce_reference
     .venv/bin/python scripts/reproduce_digest.py --deviation tests/data/reproduce_reference
+    .venv/bin/python scripts/reproduce_digest.py --check tests/data/reproduce_reference --hot-path compiled
+
+``--hot-path`` runs every run on that loop (``python``: the reference loop; ``compiled``: the C loop,
+which refuses the runs it cannot take; default: the configs' ``auto``).
 
 ``--deviation`` prints how far each run here moves from the reference (the measurement behind the
 tolerance in docs/reproduction.md, "A portable reference").
@@ -67,14 +71,15 @@ BUILD_TOOLS = ("pip", "setuptools", "wheel")
 CPU_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512bw", "avx512vl", "avx512_fp16")
 
 
-def _configs():  # type: ignore[no-untyped-def]
+def _configs(hot_path=None):  # type: ignore[no-untyped-def]
+    from visionsync.experiment.compiled import with_hot_path
     from visionsync.reproduction.reproduce import VARIANTS, study_configs
 
     out = {}
     for v in ("baseline", *VARIANTS):
         transform = None if v == "baseline" else VARIANTS[v][1]
         for (sid, run), cfg in study_configs(transform).items():
-            out[f"{v}/{sid}/{run}"] = cfg
+            out[f"{v}/{sid}/{run}"] = with_hot_path(cfg, hot_path)
     return out
 
 
@@ -113,10 +118,11 @@ def _one(cfg, rows):  # type: ignore[no-untyped-def]
     return f"{r.status}:{n}:{digest_of(r.arrays, n)}", kept
 
 
-def runs(workers: int = 2, ref: dict[str, str] | None = None) -> dict[str, tuple[str, dict[str, np.ndarray]]]:
+def runs(workers: int = 2, ref: dict[str, str] | None = None, hot_path: str | None = None
+         ) -> dict[str, tuple[str, dict[str, np.ndarray]]]:
     """Digest and kept arrays per run; with ``ref``, a diverged run is cut to the reference's sample
     count (a diverged run records the tick that stopped it)."""
-    cfgs = _configs()
+    cfgs = _configs(hot_path)
     rows = {k: int(v.split(":")[1]) if v.startswith("diverged") else None for k, v in (ref or {}).items()}
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         futs = {k: pool.submit(_one, c, rows.get(k)) for k, c in cfgs.items()}
@@ -288,12 +294,14 @@ def main() -> int:
     g.add_argument("--check", metavar="STEM")
     g.add_argument("--deviation", metavar="STEM")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--hot-path", choices=("python", "compiled", "auto"), default=None,
+                   help="the loop of every run (default: the configs' timing.hot_path, auto)")
     a = p.parse_args()
     if a.write:
         write(a.write, a.workers)
         return 0
     record, ref_arrays = read_reference(a.check or a.deviation)
-    result = compare(record, ref_arrays, runs(a.workers, record["runs"]))
+    result = compare(record, ref_arrays, runs(a.workers, record["runs"], a.hot_path))
     differs = environment_differences(record["environment"], environment())
     print("environment: " + ("the reference's" if not differs else "differs: " + "; ".join(differs)))
     if a.deviation:

@@ -29,7 +29,7 @@ LAYER = {
     **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
     **dict.fromkeys(("sensors", "plots"), 4),
     **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),
-    **dict.fromkeys(("reproduction", "bench", "sweep"), 6),
+    **dict.fromkeys(("reproduction", "sweep"), 6),
     **dict.fromkeys(("commands", "cli"), 7),
 }
 #: Layer-3 siblings that must not import each other.
@@ -118,3 +118,14 @@ def test_no_import_cycle() -> None:
     for n in sorted(graph):
         if n not in state:
             visit(n, [n])
+
+
+#: The package's top level holds the value types and small shared helpers; applications (commands,
+#: benchmarks, studies) live in subpackages. Budget of issue 17: at most 15 modules besides __init__.
+TOP_LEVEL_BUDGET = 15
+
+
+def test_top_level_holds_at_most_its_budget_of_modules() -> None:
+    top = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
+    assert len(top) <= TOP_LEVEL_BUDGET, f"{len(top)} top-level modules: {', '.join(top)}"
+    assert "bench" not in top  # an application: its parts sit with what they measure

@@ -686,7 +686,7 @@ def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) 
 def test_bench_sweep_families_run_ok_on_both_pools(kind: str) -> None:
     """Each case family of `bench --sweep` is stable on every pool (the bench refuses a row not
     ok), and each pool ran every case (its workers' CPU time counted)."""
-    from visionsync.bench import bench_sweep
+    from visionsync.sweep.bench import bench_sweep
 
     r = bench_sweep(4, kind=kind, workers=(1, 2))
     assert r["kind"] == kind and r["cases"] == 4

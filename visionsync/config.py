@@ -72,12 +72,15 @@ class TimingConfig:
     """Rates: physics step, digital control period and recording period [s].
 
     ``control_dt`` must be an integer multiple of ``physics_dt``, and ``record_dt`` of
-    ``control_dt``.
+    ``control_dt``. ``hot_path`` chooses the loop (:mod:`visionsync.experiment.compiled`):
+    ``python`` (the reference), ``compiled`` (the C loop, refused where it cannot run) or ``auto``
+    (the C loop where it can run, else the Python loop; bit for bit the same arrays).
     """
 
     physics_dt: float = field(default=1e-4, metadata=_meta("physics step [s]", positive=True))
     control_dt: float = field(default=1e-4, metadata=_meta("control period [s]", positive=True))
     record_dt: float = field(default=1e-3, metadata=_meta("recording period [s]", positive=True))
+    hot_path: Literal["python", "compiled", "auto"] = "auto"
 
     def __post_init__(self) -> None:
         _divides(self.physics_dt, self.control_dt, "timing.physics_dt", "timing.control_dt")

@@ -59,6 +59,14 @@ def add_force(p: argparse.ArgumentParser, what: str = "an existing result") -> N
                    help=f"replace {what} (never done without it)")
 
 
+def add_hot_path(p: argparse.ArgumentParser) -> None:
+    """``--hot-path``: the loop of every run (sets ``timing.hot_path``)."""
+    p.add_argument("--hot-path", choices=("python", "compiled", "auto"), default=None,
+                   help="the control loop: python (the reference), compiled (the C loop; refused where it "
+                   "cannot run) or auto (compiled where it can, else python); default: the config's "
+                   "timing.hot_path (auto)")
+
+
 def output_target(path: Path, args: argparse.Namespace, kind: str = "dir",
                   owns: tuple[str, ...] = (), label: str = "--out") -> OutputTarget:
     """The checked target of ``--out`` (with the command's ``--force``)."""

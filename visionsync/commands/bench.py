@@ -5,15 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 
-from visionsync.bench import bench_control_loop, bench_reproduce, bench_sweep
 from visionsync.commands.args import count
+from visionsync.experiment.bench import bench_control_loop
+from visionsync.reproduction.bench import bench_reproduce
+from visionsync.sweep.bench import bench_sweep
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("bench", help="benchmark the control loop against bare mj_step (and reproduce)")
+    p = sub.add_parser("bench", help="benchmark the control loop on both hot paths against bare mj_step "
+                       "(and reproduce, sweeps, the camera loop)")
     p.add_argument("--ticks", type=count(1), default=5000, help="control ticks per repeat (>= 1)")
     p.add_argument("--repeats", type=count(1), default=3, help="repeats, >= 1 (the fastest is reported)")
-    p.add_argument("--reproduce", action="store_true", help="also time `visionsync reproduce`")
+    p.add_argument("--reproduce", action="store_true",
+                   help="also time `visionsync reproduce --workers 1 --no-figures` on the Python and the "
+                   "compiled hot path, side by side")
     p.add_argument("--sweep", action="store_true",
                    help="also measure sweep cases per minute on 2 workers against 1 "
                    "(ends with 'speed-up X.XX')")
@@ -32,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         "control_loop_fine_physics": bench_control_loop(args.ticks, args.repeats, physics_dt=1e-4),
     }
     if args.reproduce:
-        report["reproduce"] = bench_reproduce()
+        report["reproduce"] = bench_reproduce(workers=1)
     if args.sweep:
         report["sweep"] = {
             "encoder": bench_sweep(args.sweep_cases, repeats=1, kind="encoder"),
@@ -58,15 +63,31 @@ def run(args: argparse.Namespace) -> int:
             f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
         )
         rtf = c["real_time_factor"]
-        print(f"  closed loop        {c['loop_us_per_tick']:8.2f} us/tick   ({rtf:.0f}x real time)")
-        print(f"  bare mj_step loop  {c['bare_mj_step_us_per_tick']:8.2f} us/tick   (same simulated time)")
-        print(f"  ratio              {c['ratio']:8.2f}   (target <= 5)")
+        print(f"  closed loop, Python hot path    {c['loop_us_per_tick']:8.2f} us/tick   "
+              f"({rtf:.0f}x real time)")
+        if c["compiled_us_per_tick"] is not None:
+            print(f"  closed loop, compiled hot path  {c['compiled_us_per_tick']:8.2f} us/tick   "
+                  f"({c['compiled_real_time_factor']:.0f}x real time)")
+        print(f"  bare mj_step loop (Python)      {c['bare_mj_step_us_per_tick']:8.2f} us/tick   "
+              "(same simulated time)")
+        if c["bare_mj_step_from_c_us_per_tick"] is not None:
+            print(f"  bare mj_step loop (C)           {c['bare_mj_step_from_c_us_per_tick']:8.2f} us/tick")
+        print(f"  ratio, Python hot path          {c['ratio']:8.2f}")
+        if c["compiled_ratio"] is not None:
+            print(f"  ratio, compiled hot path        {c['compiled_ratio']:8.2f}   (target <= 3)")
+        else:
+            print(f"  compiled hot path: not available ({c['compiled_missing']})")
     if "reproduce" in report:
         r = report["reproduce"]
-        print(
-            f"reproduce ({r['workers']} workers): {r['seconds_without_figures']:.1f} s without figures, "
-            f"{r['seconds_with_figures']:.1f} s with figures   (target: well under 60 s)"
-        )
+        print(f"reproduce --workers {r['workers']} --no-figures, fastest of {r['repeats']}:")
+        print(f"  Python hot path    {r['python_s']:7.1f} s")
+        if "compiled_s" in r:
+            print(f"  compiled hot path  {r['compiled_s']:7.1f} s")
+            print(f"  speed-up           {r['speedup']:7.2f}   (target >= 2)")
+            print(f"  largest relative difference of the {r['numbers']} summary numbers between the paths: "
+                  f"{r['largest_relative_difference']:.3g} (tolerance {r['tolerance']:g})")
+        else:
+            print(f"  compiled hot path: not available ({r['compiled_missing']})")
     for key, what in (("vision_loop", "vision, encoder-carried, point filter"),
                       ("dynamics_loop", "vision_only, dynamics filter")):
         if key not in report:
@@ -94,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
             for w, r in s["pools"].items():
                 print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to "
                       f"end ({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
-                      f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used")
+                      f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used   "
+                      f"{r['tasks']} tasks (up to {r['largest_batch']} cases each)")
             print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
             print(f"  steady (after every worker's first case): speed-up {s['steady_speedup']['2']:.2f}")
             got = s["pools"]["2"]["cpus_used"]

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from visionsync.commands.args import add_force, count, output_target
+from visionsync.commands.args import add_force, add_hot_path, count, output_target
 from visionsync.reproduction.reproduce import REPRODUCE_FILES, reproduce, sensitivity, summary_table
 
 
@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="instead: re-run every study under each interpretation variant (docs/reproduction.md)",
     )
+    add_hot_path(p)
     p.set_defaults(func=run)
 
 
@@ -29,12 +30,13 @@ def run(args: argparse.Namespace) -> int:
     target = output_target(args.out, args, owns=REPRODUCE_FILES)
     t0 = time.perf_counter()
     if args.sensitivity:
-        sensitivity(target, workers=args.workers, progress=sys.stderr.isatty())
+        sensitivity(target, workers=args.workers, progress=sys.stderr.isatty(), hot_path=args.hot_path)
         print((target.dest / "sensitivity.md").read_text(encoding="utf-8"))
         print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
         return 0
     summ = reproduce(
-        target, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures
+        target, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures,
+        hot_path=args.hot_path,
     )
     print(summary_table(summ))
     print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")

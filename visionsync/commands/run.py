@@ -9,9 +9,10 @@ import os
 import sys
 from pathlib import Path
 
-from visionsync.commands.args import add_force, output_target
+from visionsync.commands.args import add_force, add_hot_path, output_target
 from visionsync.config import ExperimentConfig, load_config, unused_parts
 from visionsync.errors import ConfigError
+from visionsync.experiment.compiled import with_hot_path
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.experiment.store import RUN_FILES, result_metrics, write_run
@@ -39,6 +40,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--video", action="store_true", help="also render video.mp4 of the run (offscreen)")
     p.add_argument("--camera", help="camera of the video (default: overhead, else the scene's first)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_hot_path(p)
     p.set_defaults(func=run)
 
 
@@ -67,7 +69,7 @@ def config_from_argument(arg: str) -> ExperimentConfig:
 def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
-    cfg = config_from_argument(args.config)
+    cfg = with_hot_path(config_from_argument(args.config), args.hot_path)
     for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
         log.warning("%s", note)
     target = output_target(args.out, args, owns=RUN_FILES)

@@ -29,8 +29,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig
+from visionsync.control.surface import TaskSurface
+from visionsync.dynamics.arm import jacobian_inverse_entries
 from visionsync.errors import SingularityError
 from visionsync.estimation.base import EstimatorLost
+from visionsync.experiment import compiled
 from visionsync.experiment.estimates import nees_arrays
 from visionsync.experiment.recorder import Channel, Recorder, Stream
 from visionsync.experiment.setup import Experiment, build_experiment
@@ -168,7 +171,11 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
     * ``object``, ``object_d`` (N, 2): carried object centre, actual and desired (task frame);
     * ``P/grasp_force`` (N, 2), ``internal_force`` (N,): coupled pot scenes [N];
     * ``link/…``: messages as delivered, when the link is not ideal.
+
+    ``timing.hot_path`` picks the loop: this one, or its compiled twin (:func:`_simulate_compiled`).
     """
+    if compiled.use_compiled(exp):
+        return _simulate_compiled(exp, progress)
     cfg = exp.config
     plant = exp.plant
     d = plant.data
@@ -333,7 +340,13 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
         if bar is not None:
             bar.close()
     arrays = _derive(exp, recorder.arrays())
-    info = {
+    return RunResult(cfg, arrays, status, message, _run_info(exp, k), recorder.table())
+
+
+def _run_info(exp: Experiment, k: int) -> dict[str, Any]:
+    """Scene facts, the link's and sensors' counts and the estimators' of a run that ran ``k`` ticks."""
+    arms, plant, link = exp.arms, exp.plant, exp.link
+    return {
         "arms": {
             a.config.name: {
                 "params": a.handle.params.__dict__,
@@ -367,7 +380,6 @@ def simulate(exp: Experiment, progress: bool = False) -> RunResult:
             for a in arms for lost in getattr(a.estimator, "lost_points", ())
         ],
     }
-    return RunResult(cfg, arrays, status, message, info, recorder.table())
 
 
 def _sample_due(direct: list[Any], delayed: list[Any], n: int, t: float, view: Any) -> None:
@@ -541,3 +553,83 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
             centre = sum(arrays[f"{a.config.name}/x_task"] - g for a, g in zip(exp.arms, grasps))
             arrays["object"] = np.asarray(centre) / len(exp.arms)
     return arrays
+
+
+
+def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
+    """:func:`simulate` on the compiled loop (:mod:`visionsync.experiment.compiled`): the same
+    arrays bit for bit, the same failure rows and messages (built here from the parts' state that
+    the C loop writes back)."""
+    cfg = exp.config
+    control = Stream("control", control_channels(exp), prefix="")
+    n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
+    Recorder.check_memory(n_ticks // cfg.timing.record_every + 2, control.width, cfg.name)
+    loop = compiled.CompiledLoop(exp, control.width)
+    chunk = max(1, loop.n_ticks // 200) if progress else loop.n_ticks + 1
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=loop.n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False,
+                   mininterval=0.5)
+    try:
+        code, arm = compiled.OK, -1
+        while code == compiled.OK and loop.k <= loop.n_ticks:
+            k0 = loop.k
+            code, arm = loop.run(min(loop.n_ticks + 1, k0 + chunk))
+            if bar is not None:
+                bar.update(min(loop.k, loop.n_ticks) - k0)
+    finally:
+        if bar is not None:
+            bar.close()
+    loop.sync()
+    raw = loop.rec[:loop.rows]  # the rows as the C loop wrote them (no round trip through a list)
+    status, message = "ok", ""
+    if code != compiled.OK:
+        row: list[float] = []
+        exc = _compiled_failure(exp, code, arm, row)
+        raw = np.vstack([raw, np.asarray(row, dtype=float).reshape(1, -1)])
+        status, message = "diverged", f"stopped at t = {exp.plant.data.time:.4f} s: {exc}"
+        log.warning("%s: %s", cfg.name, message)
+    raw_arrays, table = compiled.stream_arrays(control, raw), control.table()
+    if loop.delayed:  # the link stream, as simulate() declares it
+        link = Stream("link", [Channel("t", (), "s"), Channel("receiver", (), "arm index"),
+                               Channel("t_capture", (), "s"), Channel("e", (2,), "m or rad")])
+        raw_arrays.update(compiled.stream_arrays(link, loop.log[:loop.log_rows]))
+        table += link.table()
+    arrays = _derive(exp, raw_arrays)
+    info = _run_info(exp, min(loop.k, loop.n_ticks))
+    return RunResult(cfg, arrays, status, message, info, table)
+
+
+def _compiled_failure(exp: Experiment, code: int, arm: int, buf: list[float]) -> Exception:
+    """The error that stopped a compiled run, as the Python loop words it; its failure row into ``buf``."""
+    names = [a.config.name for a in exp.arms]
+    ctrls = [a.controller for a in exp.arms]
+    states = [a.estimator.state(exp.plant.data.time) for a in exp.arms]
+    exp.view.refresh()
+    ql, vl = exp.view.qpos, exp.view.qvel
+    exc: Exception
+    if code == compiled.NONFINITE:
+        idx = [(a.handle.qpos[0], a.handle.qpos[1], a.handle.dof[0], a.handle.dof[1]) for a in exp.arms]
+        exc = FloatingPointError(f"non-finite state of {_nonfinite(ql, vl, idx, names)}")
+        states, ran = [None] * len(names), []
+    elif code == compiled.TORQUE:
+        raw = ctrls[arm].raw_state
+        assert raw is not None
+        exc = _torque_failure(names[arm], raw[12], raw[13], exp.config.controller.torque_limit, states[arm],
+                              ctrls[arm])
+        ran = [j for j in range(arm + 1) if states[j] is not None]
+    else:  # a singular Jacobian: the Python check words it
+        st, surf = states[arm], ctrls[arm].surface
+        assert st is not None and isinstance(surf, TaskSurface)
+        try:
+            jacobian_inverse_entries(surf.l1, surf.l2, st.q[0], st.q[1], surf.min_abs_sin_q2)
+        except SingularityError as e:
+            exc, ran = e, []
+        else:
+            raise RuntimeError("compiled loop: a singular Jacobian that the Python check passes")
+    n = len(names)
+    _failure_row(buf, exp.plant.data.time, ql, vl, states, ctrls, ran, [False] * n, False, [None] * n,
+                 [0] * n)
+    return exc

@@ -25,6 +25,7 @@ from typing import Any
 from visionsync.atomic import OutputTarget
 from visionsync.config import ExperimentConfig
 from visionsync.environment import versions
+from visionsync.experiment.compiled import with_hot_path
 from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.store import result_metrics
@@ -237,16 +238,17 @@ def summary_table(summ: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def reproduce(out: Path | OutputTarget, workers: int = 2, progress: bool = True, figures: bool = True
-              ) -> dict[str, Any]:
+def reproduce(out: Path | OutputTarget, workers: int = 2, progress: bool = True, figures: bool = True,
+              hot_path: str | None = None) -> dict[str, Any]:
     """Run all studies and write ``summary.json``, ``summary.txt`` and the numbered figures.
 
     ``out`` is a new folder (or a checked target, which may allow ``--force``), checked before
-    any run starts.
+    any run starts. ``hot_path`` (``python``, ``compiled``, ``auto``) sets every run's
+    ``timing.hot_path``; None keeps the presets' (``auto``).
     """
     from visionsync.reproduction.figures import thesis_figures
 
-    configs = study_configs()
+    configs = {k: with_hot_path(c, hot_path) for k, c in study_configs().items()}
     with atomic_dir(out) as tmp:
         results = run_all(configs, workers=workers, progress=progress)
         summ = summary(results)
@@ -357,15 +359,16 @@ KEY_METRICS: dict[str, tuple[str, ...]] = {
 
 def sensitivity(
     out: Path | OutputTarget, workers: int = 2, progress: bool = True,
-    variants: tuple[str, ...] | None = None,
+    variants: tuple[str, ...] | None = None, hot_path: str | None = None,
 ) -> dict[str, Any]:
-    """Summaries of the reproduction under each interpretation variant; writes JSON and Markdown."""
+    """Summaries of the reproduction under each interpretation variant; writes JSON and Markdown
+    (``hot_path`` as for :func:`reproduce`)."""
     names = ("baseline",) + tuple(variants or VARIANTS)
     configs: dict[Any, ExperimentConfig] = {}
     for v in names:
         transform = None if v == "baseline" else VARIANTS[v][1]
         for key, cfg in study_configs(transform).items():
-            configs[(v,) + key] = cfg
+            configs[(v,) + key] = with_hot_path(cfg, hot_path)
     with atomic_dir(out) as tmp:
         results = run_all(configs, workers=workers, progress=progress)
         table: dict[str, Any] = {}

@@ -7,7 +7,8 @@ and the sweep goes on.
 
 * :class:`SerialBackend` — in this process (for the API and tests; a crash ends the sweep).
 * :class:`LocalBackend` — :func:`visionsync.signals.worker_pool`: spawned workers that ignore
-  SIGINT and die with this process. A dead worker breaks the whole pool
+  SIGINT and die with this process. Short cases travel in batches (one task runs several, so a
+  0.2 s case does not pay the pool's per-task overhead on its own). A dead worker breaks the whole pool
   (``BrokenProcessPool``): the jobs that were in flight are then re-run one at a time, each in a
   fresh single-worker pool, so the one that kills its worker is found and marked, and a new pool
   takes the remaining jobs.
@@ -33,7 +34,7 @@ from typing import Any
 
 from visionsync.errors import ConfigError, VisionSyncError
 from visionsync.signals import deferred, keep_signal_handlers, worker_pool
-from visionsync.sweep.task import CaseJob, Task, failed_row, quiet_worker, run_case
+from visionsync.sweep.task import CaseJob, Task, failed_row, quiet_worker, run_batch, run_case
 
 __all__ = [
     "Backend",
@@ -105,17 +106,37 @@ def _died(job: CaseJob, exc: object, exitcode: int | None = None) -> dict[str, A
 class LocalBackend(Backend):
     """A spawn process pool on this machine (:func:`visionsync.signals.worker_pool`).
 
+    Cases are submitted in batches of about ``batch_s`` seconds of work, by the mean wall time of
+    the cases done so far (one case a task until the first returns), never so large that fewer
+    than ``workers * window`` batches are left to share: the pool's per-task cost (pickling, the
+    queues, a result's round trip) is paid once per batch, and the last batches still balance.
+
     Args:
         workers: processes.
         task: the task (a module-level function).
-        window: jobs in flight per worker (submitted ahead, so no worker waits for the next).
+        window: tasks in flight per worker (submitted ahead, so no worker waits for the next).
+        batch_s: seconds of work a batch aims at (0: one case a task).
     """
 
     name = "local"
 
-    def __init__(self, workers: int = 2, task: Task = run_case, window: int = 2) -> None:
+    def __init__(
+        self, workers: int = 2, task: Task = run_case, window: int = 2, batch_s: float = 1.0
+    ) -> None:
         super().__init__(workers, task)
         self.window = max(1, window)
+        self.batch_s = batch_s
+        self._done = 0
+        self._wall = 0.0
+        #: Cases per task submitted, in order (what the batching chose; the benchmark reports it).
+        self.batches: list[int] = []
+
+    def _batch_size(self, queued: int) -> int:
+        if self.batch_s <= 0 or not self._done or self._wall <= 0:
+            return 1
+        per_case = self._wall / self._done
+        share = queued // (self.workers * self.window)
+        return max(1, min(int(self.batch_s / per_case), share))
 
     def start(self, env: Mapping[str, str]) -> None:
         os.environ.update(env)  # spawned workers inherit it before their first import
@@ -127,7 +148,7 @@ class LocalBackend(Backend):
             if suspects:
                 on_row(self._isolated(suspects.popleft()))
                 continue
-            inflight: dict[Future[dict[str, Any]], CaseJob] = {}
+            inflight: dict[Future[list[dict[str, Any]]], list[CaseJob]] = {}
             try:
                 with worker_pool(self.workers, quiet_worker) as pool:
                     self._drain(pool, queue, inflight, on_row)
@@ -138,26 +159,34 @@ class LocalBackend(Backend):
                     exc,
                     len(inflight),
                 )
-                for f, job in inflight.items():
+                for f, batch in inflight.items():
                     if f.done() and not f.cancelled() and f.exception() is None:
-                        on_row(f.result())
+                        for row in f.result():
+                            on_row(row)
                     else:
-                        suspects.append(job)
+                        suspects.extend(batch)
 
     def _drain(
-        self, pool: Any, queue: deque[CaseJob], inflight: dict[Future[dict[str, Any]], CaseJob], on_row: OnRow
+        self, pool: Any, queue: deque[CaseJob], inflight: dict[Future[list[dict[str, Any]]], list[CaseJob]],
+        on_row: OnRow,
     ) -> None:
         limit = self.workers * self.window
         while queue or inflight:
             while queue and len(inflight) < limit:
-                job = queue[0]
-                inflight[pool.submit(self.task, job)] = job  # a broken pool raises here: job stays queued
-                queue.popleft()
+                batch = [queue[i] for i in range(self._batch_size(len(queue)))]
+                # a broken pool raises here: the batch stays queued
+                inflight[pool.submit(run_batch, self.task, batch)] = batch
+                for _ in batch:
+                    queue.popleft()
+                self.batches.append(len(batch))
             done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             for f in done:
-                row = f.result()  # BrokenProcessPool propagates: run() sorts the in-flight jobs
+                rows = f.result()  # BrokenProcessPool propagates: run() sorts the in-flight jobs
                 del inflight[f]
-                on_row(row)
+                for row in rows:
+                    self._done += 1
+                    self._wall += float(row.get("wall_s", 0.0))
+                    on_row(row)
 
     def _isolated(self, job: CaseJob) -> dict[str, Any]:
         """Run one job alone in a fresh single-worker pool; a dead worker is that job's fault."""

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 __all__ = [
     "CaseJob",
     "run_case",
+    "run_batch",
     "failed_row",
     "needs_rendering",
     "prepare_environment",
@@ -81,6 +82,11 @@ def run_case(job: CaseJob) -> dict[str, Any]:
         "wall_s": time.perf_counter() - t0,
         "metrics": metrics,
     }
+
+
+def run_batch(task: Callable[[CaseJob], dict[str, Any]], jobs: Sequence[CaseJob]) -> list[dict[str, Any]]:
+    """Several cases in one task, one row each, in order (short cases share the pool's per-task cost)."""
+    return [task(job) for job in jobs]
 
 
 def quiet_worker() -> None:
