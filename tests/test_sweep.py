@@ -419,6 +419,33 @@ def test_a_worker_that_dies_fails_its_case_and_the_sweep_goes_on(tmp_path: Path)
     assert all(by_delay[d]["status"] == "ok" for d in by_delay if d != 0.002)
 
 
+def test_short_cases_are_batched_by_their_mean_wall_time() -> None:
+    """About batch_s of work a task by the mean wall time so far, never fewer than workers x
+    window tasks left to share, one case a task before any has returned."""
+    be = LocalBackend(2, fake_task, window=2, batch_s=1.0)
+    assert be._batch_size(100) == 1  # nothing measured yet
+    be._done, be._wall = 10, 0.5  # 0.05 s a case: 20 cases make a second
+    assert be._batch_size(100) == 20
+    assert be._batch_size(40) == 10  # 40 left: 4 tasks of 10, one per slot of the 2 x 2 in flight
+    assert be._batch_size(3) == 1
+    be._done, be._wall = 10, 30.0  # 3 s a case: one a task
+    assert be._batch_size(100) == 1
+    be._done, be._wall = 10, 0.0  # no time measured at all: as large as sharing allows
+    assert be._batch_size(100) == 25
+    assert LocalBackend(2, fake_task, batch_s=0.0)._batch_size(100) == 1
+
+
+@pytest.mark.slow
+def test_batched_cases_each_give_one_row(tmp_path: Path) -> None:
+    """40 short cases on 2 workers: every case's row once, in fewer tasks than cases."""
+    spec = _spec(grid='"link.delay" = [' + ", ".join(f"{i * 1e-3:.3f}" for i in range(40)) + "]")
+    be = LocalBackend(2, fake_task)
+    res = run_sweep(spec, tmp_path / "b", backend=be, figures=False)
+    assert res.counts["ok"] + res.counts["diverged"] == 40
+    assert len({r["case"] for r in res.ordered_rows()}) == 40
+    assert sum(be.batches) == 40 and len(be.batches) < 40 and be.batches[:4] == [1, 1, 1, 1]
+
+
 @pytest.mark.slow
 def test_workers_get_mujoco_gl_before_their_first_import(monkeypatch: pytest.MonkeyPatch) -> None:
     from visionsync.sweep.task import needs_rendering

@@ -132,11 +132,11 @@ class LocalBackend(Backend):
         self.batches: list[int] = []
 
     def _batch_size(self, queued: int) -> int:
-        if self.batch_s <= 0 or not self._done or self._wall <= 0:
+        if self.batch_s <= 0 or not self._done:
             return 1
         per_case = self._wall / self._done
         share = queued // (self.workers * self.window)
-        return max(1, min(int(self.batch_s / per_case), share))
+        return max(1, share if per_case <= 0 else min(int(self.batch_s / per_case), share))
 
     def start(self, env: Mapping[str, str]) -> None:
         os.environ.update(env)  # spawned workers inherit it before their first import
