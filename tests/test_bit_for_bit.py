@@ -2,7 +2,9 @@
 reference (``tests/data/reproduce_reference.json`` and ``.npz``, written by
 ``scripts/reproduce_digest.py --write``; docs/reproduction.md, "A portable reference").
 
-Two comparisons, and the test report says which one was made (``-ra`` prints the skip reason):
+Every run here is on the reference loop (``timing.hot_path = "python"``); the compiled loop is
+held to the same digests by ``tests/test_compiled.py``. Two comparisons, and the test report says
+which one was made (``-ra`` prints the skip reason):
 
 - in the environment that wrote the reference (the same Python, every installed version, the same
   processor), every run is bit for bit the stored SHA-256 of its physics and controller arrays;
@@ -48,7 +50,7 @@ def reference() -> tuple[ModuleType, dict[str, Any], dict[str, np.ndarray]]:
 @pytest.fixture(scope="module")
 def comparison(reference: tuple[ModuleType, dict[str, Any], dict[str, np.ndarray]]) -> dict[str, Any]:
     script, record, arrays = reference
-    now = script.runs(workers=2, ref=record["runs"])
+    now = script.runs(workers=2, ref=record["runs"], hot_path="python")  # the reference loop
     assert sorted(now) == sorted(record["runs"]), "the set of runs changed: rewrite the reference on purpose"
     return {"result": script.compare(record, arrays, now),
             "differences": script.environment_differences(record["environment"], script.environment())}
@@ -93,7 +95,7 @@ def test_a_change_beyond_the_tolerance_fails(
 ) -> None:
     """The tolerance is not vacuous: the case study with Λ larger by ``change`` moves beyond it."""
     script, record, arrays = reference
-    cfg = script._configs()[run]
+    cfg = script._configs("python")[run]
     ctrl = cfg.controller
     nudged = dc.replace(cfg, controller=dc.replace(ctrl, lam=tuple(v * (1 + change) for v in ctrl.lam)))
     digest, kept = script._one(nudged, None)
@@ -113,7 +115,7 @@ def test_another_processor_moves_runs_within_the_tolerance() -> None:
     runs = ["horizontal/dual_arm/sync", "encoder/dual_arm/sync", "coupled_pot/pot_carry/sync"]
     code = (
         "import sys, json; sys.path.insert(0, sys.argv[1]); import reproduce_digest as r\n"
-        "rec, arr = r.read_reference(sys.argv[2]); cfgs = r._configs()\n"
+        "rec, arr = r.read_reference(sys.argv[2]); cfgs = r._configs('python')\n"
         "now = {k: r._one(cfgs[k], None) for k in sys.argv[3:]}\n"
         "res = r.compare({**rec, 'runs': {k: rec['runs'][k] for k in now}}, arr, now)\n"
         "print(json.dumps({k: [v[0], v[1], v[2]] for k, v in res.items()}))\n"
