@@ -260,3 +260,35 @@ def test_every_reproduction_run_compiled_matches_the_reference() -> None:
         n = len(r.arrays["t"])
         assert f"{r.status}:{n}:{script.digest_of(r.arrays, n)}" == record["runs"][key], key
     assert all(k.startswith("coupled_pot/") for k in skipped) and len(skipped) <= 6
+
+
+def _c_enums() -> dict[str, int]:
+    """Every enumerator of hotloop.c with its value (C's rule: one more than the previous)."""
+    import re
+
+    text = (Path(compiled.__file__).with_name("hotloop.c")).read_text()
+    out: dict[str, int] = {}
+    for body in re.findall(r"enum\s*\{([^}]*)\}", re.sub(r"/\*.*?\*/", "", text, flags=re.S)):
+        value = -1
+        for item in (i.strip() for i in body.split(",")):
+            if not item:
+                continue
+            name, _, expr = item.partition("=")
+            value = int(expr) if expr.strip() else value + 1
+            out[name.strip()] = value
+    return out
+
+
+def test_the_array_layout_is_the_c_loops() -> None:
+    """compiled.py packs the arrays with hotloop.c's layout: every shared name has one value."""
+    enums = _c_enums()
+    strides = {"_G_NI": "G_NI", "_GF_NF": "GF_NF", "_AI": "AI_STRIDE", "_AF": "AF_STRIDE", "_S": "S_STRIDE",
+               "_SG": "SG_ARMS", "_Q": "Q_STRIDE", "_L": "L_STRIDE"}
+    for py, c in strides.items():
+        assert getattr(compiled, py) == enums[c], (py, c)
+    shared = [n for n in enums if n.startswith(("AI_", "AF_", "S_", "SG_")) and hasattr(compiled, n)]
+    assert len(shared) == 65  # 21 arm ints, 20 arm floats, 23 state slots, the log's row count
+    for n in shared:
+        assert getattr(compiled, n) == enums[n], n
+    assert (compiled.OK, compiled.NONFINITE, compiled.TORQUE, compiled.SINGULAR) == (
+        enums["HL_OK"], enums["HL_NONFINITE"], enums["HL_TORQUE"], enums["HL_SINGULAR"])

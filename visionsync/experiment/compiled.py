@@ -9,7 +9,8 @@
 * ``"auto"`` (the default) — the C loop where it applies, else the Python loop with one INFO line.
 
 The C loop runs what the Python loop runs for joint sensors (``ideal``, ``encoder``) without
-latency on the control ticks, pass-through estimators, an ideal link and no coupled pot:
+latency on the control ticks, pass-through estimators, an ideal link or one with a fixed delay
+(two arms), and no coupled pot:
 trajectories, surfaces, regressor, adaptation, robust term, coupling, encoder and link ported
 operation for operation (``tests/test_compiled.py`` checks every recorded array of every
 supported preset and reproduction run against the Python loop, bit for bit). This module packs the

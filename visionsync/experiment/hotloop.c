@@ -2,8 +2,8 @@
  *
  * One call runs control ticks [k0, k1) of a run whose sensors are joint sensors (ideal or encoder)
  * without latency on the control ticks, whose estimators are pass-throughs and whose link is
- * ideal: sensors -> estimator -> controller.measure -> link -> controller.torque -> ctrl -> record
- * -> mj_step, as the Python loop does, operation for operation (the same order of floating-point
+ * ideal or has a fixed delay (two arms): sensors -> estimator -> controller.measure -> link ->
+ * controller.torque -> ctrl -> record -> mj_step, as the Python loop does, operation for operation (the same order of floating-point
  * operations, libm's sin/cos, nearbyint for Python's round-half-even; built with
  * -ffp-contract=off and without -ffast-math), so that its arrays are the Python loop's bit for bit.
  * The desired trajectories, the controller law (surfaces, regressor, adaptation, robust term,
