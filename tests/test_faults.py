@@ -323,11 +323,14 @@ linux_only = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="ne
 
 @linux_only
 @pytest.mark.slow
-def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("hot_path", "duration"), [("python", 60.0), ("compiled", 600.0)])
+def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path, hot_path: str, duration: float) -> None:
+    """On either loop (the C loop hands signals to Python every 1024 ticks; its run is longer, as
+    it is ~10x faster)."""
     long = tmp_path / "long.toml"
-    long.write_text(preset_text("pot_carry").replace("duration = 5.0", "duration = 60.0"))
+    long.write_text(preset_text("pot_carry").replace("duration = 5.0", f"duration = {duration}"))
     out = tmp_path / "run"
-    proc = _cli("run", str(long), "--out", str(out), "--quiet")
+    proc = _cli("run", str(long), "--out", str(out), "--quiet", "--hot-path", hot_path)
     _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0)  # imports and set-up done: simulating
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)

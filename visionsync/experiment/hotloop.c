@@ -371,6 +371,9 @@ static PyObject *run(PyObject *self, PyObject *args) {
   int code = HL_OK, arm = -1;
   long long k = k0;
   for (k = k0; k < k1; k++) {
+    /* Ctrl-C and SIGTERM reach their Python handlers within 1024 ticks, as between two ticks of
+     * the Python loop (the handler's exception propagates; the run is abandoned). */
+    if ((k - k0) % 1024 == 1023 && PyErr_CheckSignals() != 0) goto done;
     double t = d->time;
     long long n = k * c_steps;
     const double *ql = d->qpos, *vl = d->qvel;
