@@ -555,7 +555,7 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
     return arrays
 
 
-
+# ---------------------------------------------------------------- the compiled hot path's runner
 def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
     """:func:`simulate` on the compiled loop (:mod:`visionsync.experiment.compiled`): the same
     arrays bit for bit, the same failure rows and messages (built here from the parts' state that
