@@ -242,7 +242,7 @@ def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
 
 def _costs(sync: RunRow, nosync: RunRow) -> list[str]:
     """What synchronization adds to the tracking and pot errors of a column (finished runs)."""
-    out = []
+    out: list[str] = []
     names = sorted({n for n in sync.metrics if n.startswith("rms_tracking_error_")})
     for n in names:
         a, b = sync.metric(n), nosync.metric(n)
