@@ -223,13 +223,6 @@ def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     sync = best.metric("max_abs_sync_error_m")
     out = (f"{names[best.column]} {what} with synchronization: its largest synchronization error is "
            f"{_mm(sync)}")
-    force = best.metric("max_abs_internal_force_N")
-    if force is not None:
-        out += f", its peak internal force {_newtons(force)}"
-    held = best.metric("grasp_held")
-    if held is not None and held < 0.5:
-        change = best.metric("max_abs_grasp_distance_change_m")
-        out += f", though the grasp moved {_mm(change)}"
     others = [r for r in rows if r.run == "sync" and r.finished and r.mode != REFERENCE and r is not best]
     runner = best_row(others) if others else None
     r_sync = runner.metric("max_abs_sync_error_m") if runner is not None else None
@@ -237,12 +230,19 @@ def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
         out += f", {_times(r_sync / sync)} less than {names[runner.column]}'s {_mm(r_sync)}, the next best"
     elif runner is None:
         out += ", the only real feedback whose synchronized run finished"
+    force = best.metric("max_abs_internal_force_N")
+    if force is not None:
+        out += f"; its peak internal force is {_newtons(force)}"
+    held = best.metric("grasp_held")
+    if held is not None and held < 0.5:
+        change = best.metric("max_abs_grasp_distance_change_m")
+        out += f", though the grasp moved {_mm(change)}"
     return out + ref_text + "."
 
 
 def _costs(sync: RunRow, nosync: RunRow) -> list[str]:
     """What synchronization adds to the tracking and pot errors of a column (finished runs)."""
-    out = []
+    out: list[str] = []
     names = sorted({n for n in sync.metrics if n.startswith("rms_tracking_error_")})
     for n in names:
         a, b = sync.metric(n), nosync.metric(n)
@@ -252,7 +252,9 @@ def _costs(sync: RunRow, nosync: RunRow) -> list[str]:
         deg = arm[-1] == "deg"
         if a - b > max(_COST_SHARE * b, 0.0 if deg else _COST_FLOOR_M):
             amount = f"{a - b:.2f}°" if deg else _mm(a - b)
-            out.append(f"{amount} more RMS tracking error on the {arm[0]} arm")
+            tracked = any("tracking" in o for o in out)  # the second arm's: "… on the right arm"
+            out.append(f"{amount} on the {arm[0]} arm" if tracked else
+                       f"{amount} more RMS tracking error on the {arm[0]} arm")
     a, b = sync.metric("max_abs_pot_error_m"), nosync.metric("max_abs_pot_error_m")
     if a is not None and b is not None and a - b > max(_COST_SHARE * b, _COST_FLOOR_M):
         out.append(f"{_mm(a - b)} more pot error")
@@ -267,6 +269,7 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     cuts: list[str] = []
     grows: list[str] = []
     costs: list[str] = []
+    free: list[str] = []  # the columns it costs nothing
     for s, n in pairs:
         a, b = n.metric("max_abs_sync_error_m"), s.metric("max_abs_sync_error_m")
         name = names[s.column]
@@ -275,7 +278,12 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
         where = f"under {name} ({_mm_number(a)} → {_mm(b)})"
         (cuts if a >= b else grows).append(f"{_times(max(a, b) / min(a, b))} {where}")
         cost = _costs(s, n)
-        costs.append(f"{name} {' and '.join(cost)}" if cost else f"{name} nothing in tracking or pot error")
+        if cost:
+            costs.append(f"{name} {_join(cost)}")
+        else:
+            free.append(name)
+    if free:
+        costs.insert(0, f"{_join(free)} nothing in tracking or pot error")
     if not costs:
         return "No synchronization error was measured."
     parts = []
@@ -284,7 +292,8 @@ def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
     if grows:
         parts.append(f"makes it larger {_join(grows)}" if cuts else
                      f"makes the largest synchronization error larger {_join(grows)}")
-    return f"Synchronization {'; it '.join(parts)}; it costs {_join(costs)}."
+    # one column's costs joined by "and", the columns by "; " (a list of lists read as one)
+    return f"Synchronization {'; it '.join(parts)}; it costs {'; '.join(costs)}."
 
 
 def _join(items: Sequence[str]) -> str:
