@@ -198,7 +198,7 @@ def test_the_camera_alone_closes_the_loop_with_the_thesis_gains_on_the_dynamics_
     from visionsync.experiment.store import result_metrics
 
     cfg = _vision_only(duration=1.0)
-    cfg = dc.replace(cfg, cameras=tuple(dc.replace(c, sensing="rendered") for c in cfg.cameras))
+    cfg = replace_config(cfg, cameras=tuple(dc.replace(c, sensing="rendered") for c in cfg.cameras))
     c = cfg.controller
     assert (c.lam, c.k_d, c.coupling.k_eps, c.coupling.beta) == ((10.0,) * 2, (80.0,) * 2, (10.0,) * 2,
                                                                   (75.0,) * 2)  # the thesis's
