@@ -16,6 +16,7 @@ import dataclasses as dc
 import json
 import logging
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -292,3 +293,11 @@ def test_the_array_layout_is_the_c_loops() -> None:
         assert getattr(compiled, n) == enums[n], n
     assert (compiled.OK, compiled.NONFINITE, compiled.TORQUE, compiled.SINGULAR) == (
         enums["HL_OK"], enums["HL_NONFINITE"], enums["HL_TORQUE"], enums["HL_SINGULAR"])
+
+
+@pytest.mark.skipif(os.environ.get("CI") != "true", reason="CI installs with a C compiler; elsewhere "
+                    "the Python loop is a valid install")
+def test_ci_installs_the_compiled_hot_path() -> None:
+    """Under CI (``CI=true``, scripts/install.sh with gcc) the extension is built, so the tests of
+    the compiled path above run and do not skip."""
+    assert compiled.available() is None, compiled.available()
