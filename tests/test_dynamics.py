@@ -329,3 +329,75 @@ def test_theta_planar5_first_moments() -> None:
     theta = PLANAR5().theta(p)
     np.testing.assert_allclose(theta[:3], PLANAR3.theta(p), rtol=0)
     np.testing.assert_allclose(theta[3:], [p.m1 * p.lc1 + p.m2 * p.l1, p.m2 * p.lc2], rtol=1e-15)
+
+
+# ------------------------------------------------------------------ one kinematics
+def test_the_kernels_give_floats_and_arrays_the_same_bits() -> None:
+    """fk, J, J̇, J⁻¹ and the elbow are one formula each: on NumPy arrays (a recorded run) they
+    give what they give on floats (the hot path), wherever the sines agree; the NumPy API agrees."""
+    from visionsync.dynamics.arm import (
+        ee_velocity_from_trig,
+        elbow_from_trig,
+        fk_from_trig,
+        jacobian_dot_from_trig,
+        jacobian_from_trig,
+        jacobian_inverse_from_trig,
+        trig,
+    )
+
+    rng = np.random.default_rng(4)
+    q, w = rng.uniform(-3.0, 3.0, (200, 2)), rng.normal(0.0, 2.0, (200, 2))
+    l1, l2 = 0.316, 0.384
+    sines = [trig(float(a), float(b)) for a, b in q]
+    arr = tuple(np.array(c) for c in zip(*sines))  # the same sines, as arrays
+    kin = PlanarKinematics(l1, l2)
+    rates = (w[:, 0], w[:, 1])
+    for kernel, extra in ((fk_from_trig, ()), (jacobian_from_trig, ()), (ee_velocity_from_trig, rates),
+                          (jacobian_dot_from_trig, rates), (jacobian_inverse_from_trig, (np.sin(q[:, 1]),))):
+        vec = np.stack(kernel(l1, l2, *arr, *extra), axis=-1)
+        for k, s in enumerate(sines):
+            scalar = kernel(l1, l2, *s, *(float(e[k]) for e in extra))
+            assert tuple(vec[k].tolist()) == scalar, kernel.__name__
+    for k in range(len(q)):
+        assert kin.fk(q[k]).tolist() == list(fk_from_trig(l1, l2, *sines[k]))
+        assert kin.elbow(q[k]).tolist() == list(elbow_from_trig(l1, sines[k][0], sines[k][1]))
+        assert kin.jacobian(q[k]).ravel().tolist() == list(jacobian_from_trig(l1, l2, *sines[k]))
+    assert np.allclose(kin.ee_velocity_array(q, w), np.einsum("nij,nj->ni", [kin.jacobian(x) for x in q], w),
+                       rtol=0, atol=1e-12)
+
+
+def test_the_task_surface_unrolls_the_kernels_bit_for_bit() -> None:
+    """The controller's hot path writes fk, J q̇, J⁻¹, J̇ and Jᵀ out on its cached sines (a call per
+    kernel would cost the 1 kHz loop ~5 %): it gives exactly what the kernels give."""
+    from visionsync.control.surface import TaskSurface
+    from visionsync.dynamics.arm import (
+        ee_velocity_from_trig,
+        fk_from_trig,
+        jacobian_dot_from_trig,
+        jacobian_from_trig,
+        jacobian_inverse_from_trig,
+        trig,
+    )
+    from visionsync.measurements import ArmState
+    from visionsync.trajectories import Sinusoid
+
+    rng = np.random.default_rng(11)
+    l1, l2 = 1.0, 1.2
+    path = Sinusoid((0.1, 0.2), 1.5, 0.3, (0.6, 0.8))
+    surface = TaskSurface(path, l1, l2, 0.0)
+    for _ in range(300):
+        q1, q2 = rng.uniform(-3.0, 3.0, 2)
+        w1, w2, vr1, vr2, ar1, ar2, f1, f2 = rng.normal(0.0, 2.0, 8)
+        now = float(rng.uniform(0.0, 5.0))
+        st = ArmState(0.0, (float(q1), float(q2)), (float(w1), float(w2)))
+        s = trig(st.q[0], st.q[1])
+        p1, p2, v1, v2, _, _ = path.evaluate(now)
+        x, xd = fk_from_trig(l1, l2, *s), ee_velocity_from_trig(l1, l2, *s, st.q_dot[0], st.q_dot[1])
+        assert surface.error(st, now)[:4] == (x[0] - p1, x[1] - p2, xd[0] - v1, xd[1] - v2)
+        A0, A1, A2, A3 = jacobian_inverse_from_trig(l1, l2, *s, math.sin(st.q[1]))
+        D0, D1, D2, D3 = jacobian_dot_from_trig(l1, l2, *s, st.q_dot[0], st.q_dot[1])
+        qr1, qr2 = A0 * vr1 + A1 * vr2, A2 * vr1 + A3 * vr2
+        b1, b2 = ar1 - (D0 * qr1 + D1 * qr2), ar2 - (D2 * qr1 + D3 * qr2)
+        assert surface.reference(st, vr1, vr2, ar1, ar2) == (qr1, qr2, A0 * b1 + A1 * b2, A2 * b1 + A3 * b2)
+        J11, J12, J21, J22 = jacobian_from_trig(l1, l2, *s)
+        assert surface.to_torque(st, f1, f2) == (J11 * f1 + J21 * f2, J12 * f1 + J22 * f2)

@@ -57,6 +57,12 @@ class TaskSurface:
     gives them (a camera), else fk(q) (eq. 3.4) and J q̇ (eq. 3.5); J, J⁻¹, J̇ always come from
     the joint angles.
 
+    The formulas are :mod:`visionsync.dynamics.arm`'s kernels (``fk_from_trig``,
+    ``ee_velocity_from_trig``, ``jacobian_inverse_from_trig``, ``jacobian_dot_from_trig``,
+    ``jacobian_from_trig``) written out on the cached sines, where the code departs from calling
+    them: a Python call per kernel costs the 1 kHz loop about 5 %. ``tests/test_dynamics.py`` pins
+    them to the kernels bit for bit.
+
     Args:
         trajectory: desired end-effector path in the arm's base frame.
         l1, l2: link lengths known to the controller [m].

@@ -4,10 +4,14 @@ Angles are relative (DH): ``q1`` is link 1 from the base x axis, ``q2`` is link 
 Eq. (3.4) of the source writes the forward kinematics with absolute angles while (3.5)–(3.9)
 use relative ones; here every formula uses relative angles (see docs/reproduction.md).
 
-The module has two levels:
+The module has three levels, and every formula of the planar kinematics is written here once:
 
-* scalar kernels (``fk``, ``jacobian_entries`` …) on plain floats, used on the control hot path,
-  where small-matrix NumPy would be dominated by call overhead;
+* kernels on the sines and cosines (``fk_from_trig``, ``jacobian_from_trig`` …): pure arithmetic,
+  so one formula serves plain floats (the control hot path) and NumPy arrays (a recorded run) with
+  the same operations in the same order — results agree bit for bit wherever the sines agree;
+  :func:`trig` (``math``) and :func:`trig_array` (NumPy) evaluate those;
+* scalar kernels (``fk``, ``jacobian_entries`` …) on plain floats, where small-matrix NumPy would
+  be dominated by call overhead;
 * :class:`PlanarKinematics` and :class:`PlanarArm`, a NumPy API built on those kernels.
 """
 
@@ -15,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,6 +27,15 @@ from numpy.typing import ArrayLike, NDArray
 from visionsync.errors import ConfigError, SingularityError, TrajectoryError
 
 __all__ = [
+    "trig",
+    "trig_array",
+    "fk_from_trig",
+    "elbow_from_trig",
+    "elbow_jacobian_from_trig",
+    "jacobian_from_trig",
+    "ee_velocity_from_trig",
+    "jacobian_dot_from_trig",
+    "jacobian_inverse_from_trig",
     "ArmParams",
     "PlanarKinematics",
     "PlanarArm",
@@ -74,33 +87,96 @@ TABLE_4_1_ARM2 = ArmParams(l1=1.0, lc1=0.5, m1=1.0, I1=0.12, l2=1.2, lc2=0.6, m2
 TABLE_5_2 = ArmParams(l1=0.316, lc1=0.158, m1=3.28, I1=0.014, l2=0.384, lc2=0.192, m2=6.6, I2=0.035)
 
 
+# --------------------------------------------------------------------------- kernels on the sines
+# Each works on floats and on NumPy arrays alike (``F`` stands for either).
+F = TypeVar("F", float, NDArray[np.float64])
+
+
+def trig(q1: float, q2: float) -> tuple[float, float, float, float]:
+    """(sin q1, cos q1, sin q12, cos q12) with q12 = q1 + q2, by ``math``."""
+    q12 = q1 + q2
+    return math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12)
+
+
+def trig_array(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                      NDArray[np.float64]]:
+    """(sin q1, cos q1, sin q12, cos q12) of joint angles ``q``, shape (..., 2), by NumPy."""
+    q = np.asarray(q, dtype=float)
+    q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
+    return np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12)
+
+
+def fk_from_trig(l1: float, l2: float, s1: F, c1: F, s12: F, c12: F) -> tuple[F, F]:
+    """End-effector position (eq. 3.4, relative angles): x = l1 c1 + l2 c12, y = l1 s1 + l2 s12."""
+    return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
+
+
+def elbow_from_trig(l1: float, s1: F, c1: F) -> tuple[F, F]:
+    """Elbow (joint 2) position: (l1 c1, l1 s1)."""
+    return l1 * c1, l1 * s1
+
+
+def elbow_jacobian_from_trig(l1: float, s1: F, c1: F) -> tuple[F, float, F, float]:
+    """∂elbow/∂q as (H11, H12, H21, H22) = (−l1 s1, 0, l1 c1, 0)."""
+    return -l1 * s1, 0.0, l1 * c1, 0.0
+
+
+def jacobian_from_trig(l1: float, l2: float, s1: F, c1: F, s12: F, c12: F) -> tuple[F, F, F, F]:
+    """J = dx/dq (eq. 3.5) as (J11, J12, J21, J22)."""
+    return -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+
+
+def ee_velocity_from_trig(
+    l1: float, l2: float, s1: F, c1: F, s12: F, c12: F, w1: F, w2: F
+) -> tuple[F, F]:
+    """ẋ = J q̇ (eq. 3.5) as −l1 s1 q̇1 − l2 s12 q̇12, l1 c1 q̇1 + l2 c12 q̇12 (q̇12 = q̇1 + q̇2)."""
+    w12 = w1 + w2
+    return -l1 * s1 * w1 - l2 * s12 * w12, l1 * c1 * w1 + l2 * c12 * w12
+
+
+def jacobian_dot_from_trig(
+    l1: float, l2: float, s1: F, c1: F, s12: F, c12: F, w1: F, w2: F
+) -> tuple[F, F, F, F]:
+    """dJ/dt (eq. 3.6 with l2 in place of the source's lc2) as (J11, J12, J21, J22)."""
+    w12 = w1 + w2
+    return (
+        -l1 * c1 * w1 - l2 * c12 * w12,
+        -l2 * c12 * w12,
+        -l1 * s1 * w1 - l2 * s12 * w12,
+        -l2 * s12 * w12,
+    )
+
+
+def jacobian_inverse_from_trig(
+    l1: float, l2: float, s1: F, c1: F, s12: F, c12: F, s2: F
+) -> tuple[F, F, F, F]:
+    """J^-1 (eq. 3.7 corrected) as (A11, A12, A21, A22), det J = l1 l2 sin q2 (eq. 3.8 corrected);
+    no guard (:func:`jacobian_inverse_entries` has it)."""
+    inv_det = 1.0 / (l1 * l2 * s2)
+    return (
+        l2 * c12 * inv_det,
+        l2 * s12 * inv_det,
+        (-l1 * c1 - l2 * c12) * inv_det,
+        (-l1 * s1 - l2 * s12) * inv_det,
+    )
+
+
 # --------------------------------------------------------------------------- scalar kernels
 def fk(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float]:
     """End-effector position (eq. 3.4, relative angles): x = l1 c1 + l2 c12, y = l1 s1 + l2 s12."""
-    q12 = q1 + q2
-    return l1 * math.cos(q1) + l2 * math.cos(q12), l1 * math.sin(q1) + l2 * math.sin(q12)
+    return fk_from_trig(l1, l2, *trig(q1, q2))
 
 
 def jacobian_entries(l1: float, l2: float, q1: float, q2: float) -> tuple[float, float, float, float]:
     """J = dx/dq (eq. 3.5) as (J11, J12, J21, J22)."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    return -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+    return jacobian_from_trig(l1, l2, *trig(q1, q2))
 
 
 def jacobian_dot_entries(
     l1: float, l2: float, q1: float, q2: float, dq1: float, dq2: float
 ) -> tuple[float, float, float, float]:
     """dJ/dt (eq. 3.6 with l2 in place of the source's lc2) as (J11, J12, J21, J22)."""
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    w12 = dq1 + dq2
-    return (
-        -l1 * c1 * dq1 - l2 * c12 * w12,
-        -l2 * c12 * w12,
-        -l1 * s1 * dq1 - l2 * s12 * w12,
-        -l2 * s12 * w12,
-    )
+    return jacobian_dot_from_trig(l1, l2, *trig(q1, q2), dq1, dq2)
 
 
 def jacobian_inverse_entries(
@@ -117,15 +193,7 @@ def jacobian_inverse_entries(
             f"Jacobian is singular: |sin q2| = {abs(s2):.3g} <= {min_abs_sin_q2:.3g} "
             f"at q = ({q1:.4f}, {q2:.4f}) rad"
         )
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
-    inv_det = 1.0 / (l1 * l2 * s2)
-    return (
-        l2 * c12 * inv_det,
-        l2 * s12 * inv_det,
-        (-l1 * c1 - l2 * c12) * inv_det,
-        (-l1 * s1 - l2 * s12) * inv_det,
-    )
+    return jacobian_inverse_from_trig(l1, l2, *trig(q1, q2), s2)
 
 
 # --------------------------------------------------------------------------- NumPy API
@@ -151,7 +219,17 @@ class PlanarKinematics:
     def elbow(self, q: ArrayLike) -> NDArray[np.float64]:
         """Elbow (joint 2) position in the base frame, shape (2,), [m]."""
         q = _vec2(q, "q")
-        return np.array([self.l1 * math.cos(q[0]), self.l1 * math.sin(q[0])])
+        return np.array(elbow_from_trig(self.l1, math.sin(q[0]), math.cos(q[0])))
+
+    def fk_array(self, q: ArrayLike) -> NDArray[np.float64]:
+        """End-effector positions of joint angles ``q``, shape (..., 2) -> (..., 2), [m] (eq. 3.4)."""
+        return np.stack(fk_from_trig(self.l1, self.l2, *trig_array(q)), axis=-1)
+
+    def ee_velocity_array(self, q: ArrayLike, q_dot: ArrayLike) -> NDArray[np.float64]:
+        """ẋ = J(q) q̇ for ``q``, ``q_dot`` of shape (..., 2) -> (..., 2), [m/s] (eq. 3.5)."""
+        w = np.asarray(q_dot, dtype=float)
+        v = ee_velocity_from_trig(self.l1, self.l2, *trig_array(q), w[..., 0], w[..., 1])
+        return np.stack(v, axis=-1)
 
     def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
         """J = dx/dq, shape (2, 2), [m/rad] (eq. 3.5)."""

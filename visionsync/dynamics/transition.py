@@ -34,7 +34,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from visionsync.dynamics.arm import ArmParams
+from visionsync.dynamics.arm import (
+    ArmParams,
+    elbow_from_trig,
+    elbow_jacobian_from_trig,
+    fk_from_trig,
+    jacobian_from_trig,
+    trig,
+)
 from visionsync.errors import ConfigError
 
 __all__ = [
@@ -262,11 +269,9 @@ def transition_series(
 def point(m: NominalModel, which: int, q1: float, q2: float) -> tuple[float, float]:
     """Position of marker point ``which`` (0: elbow, 1: end effector; :data:`POINTS`) in the base
     frame [m] (eq. 3.4)."""
-    ex, ey = m.l1 * math.cos(q1), m.l1 * math.sin(q1)
     if which == 0:
-        return ex, ey
-    q12 = q1 + q2
-    return ex + m.l2 * math.cos(q12), ey + m.l2 * math.sin(q12)
+        return elbow_from_trig(m.l1, math.sin(q1), math.cos(q1))
+    return fk_from_trig(m.l1, m.l2, *trig(q1, q2))
 
 
 def point_jacobian(
@@ -274,9 +279,6 @@ def point_jacobian(
 ) -> tuple[float, float, float, float]:
     """∂point/∂q as (H11, H12, H21, H22) [m/rad]: the elbow's [[−l1 s1, 0], [l1 c1, 0]], the end
     effector's J (eq. 3.5)."""
-    s1, c1 = math.sin(q1), math.cos(q1)
     if which == 0:
-        return -m.l1 * s1, 0.0, m.l1 * c1, 0.0
-    q12 = q1 + q2
-    s12, c12 = math.sin(q12), math.cos(q12)
-    return -m.l1 * s1 - m.l2 * s12, -m.l2 * s12, m.l1 * c1 + m.l2 * c12, m.l2 * c12
+        return elbow_jacobian_from_trig(m.l1, math.sin(q1), math.cos(q1))
+    return jacobian_from_trig(m.l1, m.l2, *trig(q1, q2))

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from visionsync.dynamics.arm import PlanarKinematics, fk
+from visionsync.dynamics.arm import PlanarKinematics, ee_velocity_from_trig, fk, trig
 from visionsync.dynamics.transition import point, point_jacobian
 from visionsync.errors import ConfigError
 from visionsync.estimation.base import EstimatorLost
@@ -318,10 +318,7 @@ class CameraArmEstimator:
             if self.velocity == "encoder":  # x' = J(q) q' (eq. 3.5) in the base frame
                 kin = self._kin
                 assert kin is not None
-                q12, w12 = q[0] + q[1], q_dot[0] + q_dot[1]
-                s1, c1, s12, c12 = math.sin(q[0]), math.cos(q[0]), math.sin(q12), math.cos(q12)
-                x_dot = (-kin.l1 * s1 * q_dot[0] - kin.l2 * s12 * w12,
-                         kin.l1 * c1 * q_dot[0] + kin.l2 * c12 * w12)
+                x_dot = ee_velocity_from_trig(kin.l1, kin.l2, *trig(q[0], q[1]), q_dot[0], q_dot[1])
         self._last = ArmState(t, q, q_dot, x, x_dot)
         return self._last
 

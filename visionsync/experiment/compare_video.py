@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from visionsync.atomic import write_bytes
 from visionsync.config import CAMERA_FEEDBACK, FEEDBACK_KINDS, ExperimentConfig
+from visionsync.dynamics.arm import fk
 from visionsync.errors import ConfigError, RenderError
 from visionsync.experiment.compare_rows import RunRow, best_row
 from visionsync.experiment.headline import what_stopped
@@ -107,8 +108,7 @@ def estimate_magnification(sigma_m: float, metres_per_px: float, target_px: floa
 
 
 def _fk(q: NDArray[np.float64], l1: float, l2: float) -> NDArray[np.float64]:
-    return np.array([l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]),
-                     l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1])])
+    return np.array(fk(l1, l2, q[0], q[1]))
 
 
 def write_compare_video(result: RunResult, path: Path, label: str, camera: str | None = None) -> Path:

@@ -44,6 +44,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import welch
 
+from visionsync.dynamics.arm import jacobian_from_trig, trig_array
+
 __all__ = [
     "WINDOWS",
     "TRANSIENT_S",
@@ -162,11 +164,9 @@ def zero_crossing_rate(t: NDArray[np.float64], x: NDArray[np.float64]) -> float:
 def end_effector_velocity(q: NDArray[np.float64], q_dot: NDArray[np.float64], l1: float, l2: float
                           ) -> NDArray[np.float64]:
     """ẋ = J(q) q̇ of a planar two-link arm in its base frame (eq. 3.5), shape (N, 2), [m/s]."""
-    q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
-    s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12)
+    j11, j12, j21, j22 = jacobian_from_trig(l1, l2, *trig_array(q))
     w1, w2 = q_dot[:, 0], q_dot[:, 1]
-    return np.stack([-(l1 * s1 + l2 * s12) * w1 - l2 * s12 * w2,
-                     (l1 * c1 + l2 * c12) * w1 + l2 * c12 * w2], axis=-1)
+    return np.stack([j11 * w1 + j12 * w2, j21 * w1 + j22 * w2], axis=-1)
 
 
 def velocity_estimate_error(arrays: Mapping[str, NDArray[np.float64]], arm: str, l1: float, l2: float

@@ -492,14 +492,7 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
         h = a.handle
         q, q_dot = ql[:, list(h.qpos)], vl[:, list(h.dof)]
         arrays[f"{P}/q"], arrays[f"{P}/q_dot"] = q, q_dot
-        l1, l2 = a.kinematics.l1, a.kinematics.l2
-        x = np.stack(
-            [
-                l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 0] + q[:, 1]),
-                l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 0] + q[:, 1]),
-            ],
-            axis=-1,
-        )
+        x = a.kinematics.fk_array(q)
         arrays[f"{P}/x"] = x
         ref = sample(a.trajectory, t)[0] if t.size else np.zeros((0, 2))
         arrays[f"{P}/ref"] = ref
@@ -508,13 +501,7 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
             x_d_base = ref
         else:
             err = q - ref
-            x_d_base = np.stack(
-                [
-                    l1 * np.cos(ref[:, 0]) + l2 * np.cos(ref[:, 0] + ref[:, 1]),
-                    l1 * np.sin(ref[:, 0]) + l2 * np.sin(ref[:, 0] + ref[:, 1]),
-                ],
-                axis=-1,
-            )
+            x_d_base = a.kinematics.fk_array(ref)
         arrays[f"{P}/x_task"] = a.handle.to_task(x)
         if a.base_in_task != h.base_in_task and a.config.trajectory.kind == "grasp" and exp.object_path:
             # The path was planned from a believed base pose: the task defines the target in the

@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.dynamics.arm import elbow_from_trig, fk_from_trig, trig
 from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose
 from visionsync.perception.markers import MarkerLayout
@@ -143,8 +144,9 @@ def vision_base_poses(
         u, v = _in_plane_basis(z)
         q1, q2 = q0[arm]
         l1, l2 = kinematics[arm]
-        a_el = np.array([l1 * math.cos(q1), l1 * math.sin(q1)])
-        model = {"elbow": a_el, "ee": a_el + [l2 * math.cos(q1 + q2), l2 * math.sin(q1 + q2)]}
+        s1, c1, s12, c12 = trig(q1, q2)
+        model = {"elbow": np.array(elbow_from_trig(l1, s1, c1)),
+                 "ee": np.array(fk_from_trig(l1, l2, s1, c1, s12, c12))}
         cross = dot = 0.0
         used = 0
         for name, a in model.items():
