@@ -8,6 +8,9 @@
 4. sensors (joint sensors, cameras), plots;
 5. experiment (setup, runner, recorder, metrics, results), calibrate, vision_check;
 6. reproduction;  7. commands, cli.
+
+And the plant seam: sensors see the plant only as a read-only ``PlantView``, the control tick
+never imports MuJoCo or the scene, and no function of ``experiment`` is longer than 80 lines.
 """
 
 from __future__ import annotations
@@ -118,3 +121,48 @@ def test_no_import_cycle() -> None:
     for n in sorted(graph):
         if n not in state:
             visit(n, [n])
+
+
+# ------------------------------------------------------------------ the plant seam
+SENSORS = PACKAGE / "sensors"
+
+
+def _functions(path: Path) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
+    tree = ast.parse(path.read_text())
+    return [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+
+
+def test_sensors_see_the_plant_only_through_its_read_only_view() -> None:
+    """A sensor is handed the plant's read-only ``PlantView``: no sensor module imports the MuJoCo
+    scene (``visionsync.sim.plant``) or names the concrete ``SimView``, and every ``sample`` and
+    ``expose`` takes ``view: PlantView`` (a recorded run played back, or hardware, fits the seam)."""
+    checked = 0
+    for path in sorted(SENSORS.rglob("*.py")):
+        assert "visionsync.sim.plant" not in _imports(path), f"{path.name} imports the MuJoCo scene"
+        assert "SimView" not in path.read_text(), f"{path.name} names SimView, not the PlantView seam"
+        for fn in _functions(path):
+            if fn.name in ("sample", "expose"):
+                view = [a for a in fn.args.args if a.arg == "view"]
+                assert view and ast.unparse(view[0].annotation or ast.Constant(None)) == "PlantView", (
+                    f"{path.name}: {fn.name} must take view: PlantView"
+                )
+                checked += 1
+    assert checked >= 7  # Sensor, IdealSensor, EncoderSensor, two cameras' sample and expose
+
+
+def test_the_tick_sees_the_physics_only_through_the_plant_seam() -> None:
+    """The control tick imports neither MuJoCo nor the MuJoCo scene: it sees the ``Plant`` seam."""
+    imports = _imports(PACKAGE / "experiment" / "tick.py")
+    assert not {m for m in imports if m.split(".")[0] == "mujoco" or m == "visionsync.sim.plant"}
+
+
+#: The longest a function of the experiment layer may be (the loop is a tick over its parts).
+MAX_FUNCTION_LINES = 80
+
+
+@pytest.mark.parametrize("path", sorted((PACKAGE / "experiment").rglob("*.py")),
+                         ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_function_of_the_experiment_layer_is_longer_than_80_lines(path: Path) -> None:
+    long = [f"{fn.name} ({fn.end_lineno - fn.lineno + 1} lines)" for fn in _functions(path)
+            if fn.end_lineno is not None and fn.end_lineno - fn.lineno + 1 > MAX_FUNCTION_LINES]
+    assert not long, f"{path.name}: {', '.join(long)} > {MAX_FUNCTION_LINES} lines"

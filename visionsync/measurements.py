@@ -3,13 +3,63 @@
 A value that was not seen is ``None`` (filterpy's convention: ``update(None)`` keeps the prior),
 never a NaN. Every measurement carries its capture time ``t`` and the name of the sensor that made
 it; it reaches an estimator through a :class:`~visionsync.delay.DelayLine`, later than ``t``.
+
+What a part of the loop records is declared by the part itself, as a :class:`Channel` (name,
+shape, unit, stream), the way dm_control's observables declare an array spec: the recorder lays
+out and preallocates its streams from the declarations and never counts columns by hand. A part
+that logs events of its own (a camera's frames, a filter's innovations) is a :class:`Logs`.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol, runtime_checkable
 
-__all__ = ["JointMeasurement", "PointMeasurement", "ArmState", "Measurement"]
+__all__ = ["JointMeasurement", "PointMeasurement", "ArmState", "Measurement", "Channel", "Logs", "width"]
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One recorded signal, declared by the part that produces it.
+
+    Attributes:
+        name: its name, e.g. ``"tau"`` (the recorder prefixes an arm's channels: ``"left/tau"``).
+        shape: shape of one sample, e.g. ``(2,)``; ``()`` for a scalar.
+        unit: SI unit, e.g. ``"N m"``; ``""`` for dimensionless.
+        stream: the stream (rate) it is recorded in: ``"control"`` (every recorded control tick),
+            or an event stream (``"frames"``, ``"link"``, ``"nis"``, ``"estimates"``).
+    """
+
+    name: str
+    shape: tuple[int, ...]
+    unit: str = ""
+    stream: str = "control"
+
+    @property
+    def width(self) -> int:
+        """Floats per sample."""
+        return math.prod(self.shape)
+
+
+def width(channels: tuple[Channel, ...] | list[Channel]) -> int:
+    """Floats per row of ``channels``."""
+    return sum(c.width for c in channels)
+
+
+@runtime_checkable
+class Logs(Protocol):
+    """A part that appends rows of its own to event streams (one row per frame, message or
+    measurement), laid out as it declares them."""
+
+    def log_channels(self) -> tuple[Channel, ...]:
+        """Every channel it logs, in row order; each names its stream."""
+        ...
+
+    def attach_log(self, buffers: Mapping[str, list[float]]) -> None:
+        """Append from now on to ``buffers[stream]`` (flat rows of Python floats)."""
+        ...
 
 
 class JointMeasurement(NamedTuple):

@@ -35,12 +35,27 @@ from visionsync.control.robust import NoRobust
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.errors import ConfigError
 from visionsync.gains import Mat2, is_zero
-from visionsync.measurements import ArmState
+from visionsync.measurements import ArmState, Channel
 from visionsync.messages import SyncMessage
 
-__all__ = ["ArmController", "ControllerState"]
+__all__ = ["ArmController", "ControllerState", "CHANNELS"]
 
 _ZERO2 = (0.0, 0.0)
+#: NamedTuple construction without its Python-level ``__new__`` (once per arm per tick).
+_new = tuple.__new__
+
+#: What :meth:`ArmController.torque` computes every tick, in :attr:`ArmController.raw_state`
+#: order: the controller's recorded channels (Θ̂ follows, sized by the model).
+CHANNELS = (
+    Channel("error_meas", (2,), "m or rad"),
+    Channel("error_dot_meas", (2,), "m/s or rad/s"),
+    Channel("eps", (2,), "m or rad"),
+    Channel("eps_int", (2,), "m s or rad s"),
+    Channel("s", (2,), "rad/s"),
+    Channel("q_r_dot", (2,), "rad/s"),
+    Channel("tau", (2,), "N m"),
+    Channel("peer_age", (), "s"),
+)
 
 
 class Surface(Protocol):
@@ -110,8 +125,8 @@ class ArmController:
 
     Attributes:
         raw_state: what the last :meth:`torque` computed, as the flat tuple of
-            :class:`ControllerState`'s fields without Θ̂ (15 floats; None before the first tick):
-            the recorder's cheap view, :attr:`state` the readable one.
+            :class:`ControllerState`'s fields without Θ̂, laid out as :data:`CHANNELS` (None
+            before the first tick): the recorder's cheap view, :attr:`state` the readable one.
         theta_used: Θ̂ used by the last :meth:`torque`, shape (p,).
     """
 
@@ -172,7 +187,7 @@ class ArmController:
         if self._rotate:
             e1, e2 = self._to_task(e1, e2)
             ed1, ed2 = self._to_task(ed1, ed2)
-        return SyncMessage(self.name, state.t, e1, e2, ed1, ed2)
+        return _new(SyncMessage, (self.name, state.t, e1, e2, ed1, ed2))
 
     def torque(self, peer: SyncMessage | None, dt: float) -> tuple[float, float]:
         """Torque for the last measured state, then advance Θ̂ and ∫ε by ``dt`` [s].
@@ -239,6 +254,19 @@ class ArmController:
         if cp.active:
             cp.integrate(eps1, eps2, dt)
         return tau1, tau2
+
+    # -------------------------------------------------------------- what is recorded
+    def channels(self) -> tuple[Channel, ...]:
+        """The channels of :meth:`record`: :data:`CHANNELS`, then Θ̂ (shape (p,))."""
+        return CHANNELS + (Channel("theta_hat", (self.model.n_params,), "mixed (Θ layout)"),)
+
+    def record(self, out: list[float]) -> None:
+        """Append what the last :meth:`torque` computed to ``out``, laid out as :meth:`channels`."""
+        raw = self.raw_state
+        if raw is None:
+            raise RuntimeError("torque() has not run: nothing to record")
+        out.extend(raw)
+        out.extend(self.theta_used)
 
     @property
     def state(self) -> ControllerState | None:

@@ -13,12 +13,14 @@ With the default model (no delay, no jitter, no loss) the link is ideal.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Literal
 
 import numpy as np
 
 from visionsync.delay import DelayLine, DelayModel
 from visionsync.errors import ConfigError
+from visionsync.measurements import Channel
 from visionsync.messages import SyncMessage
 
 __all__ = ["Link", "MISSING_POLICIES"]
@@ -78,6 +80,19 @@ class Link:
             n = self._posted - self._own[receiver]
             return {"sent": n, "dropped": 0, "delivered": n}
         return {"sent": ln.sent, "dropped": ln.dropped, "delivered": ln.delivered}
+
+    def log_channels(self) -> tuple[Channel, ...]:
+        """The ``link`` stream of a non-ideal link: one row per delivered message (none on an
+        ideal link: every message arrives at once)."""
+        if self._ideal:
+            return ()
+        return (Channel("t", (), "s", "link"), Channel("receiver", (), "arm index", "link"),
+                Channel("t_capture", (), "s", "link"), Channel("e", (2,), "m or rad", "link"))
+
+    def attach_log(self, buffers: Mapping[str, list[float]]) -> None:
+        """Log every delivered message into ``buffers["link"]`` (a non-ideal link)."""
+        if not self._ideal:
+            self.log = buffers["link"]
 
     @property
     def delay(self) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -24,11 +24,11 @@ from numpy.typing import ArrayLike, NDArray
 from visionsync.dynamics.arm import PlanarKinematics, ee_velocity_from_trig, fk, trig
 from visionsync.dynamics.transition import point, point_jacobian
 from visionsync.errors import ConfigError
-from visionsync.estimation.base import EstimatorLost
-from visionsync.estimation.dynamics import DynamicsKalman
+from visionsync.estimation.base import JOINT_CHANNELS, POINT_CHANNELS, EstimatorLost
+from visionsync.estimation.dynamics import NIS_CHANNELS, DynamicsKalman, estimate_channels
 from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import Counters, PointFilter, _choice
-from visionsync.measurements import ArmState, JointMeasurement, Measurement, PointMeasurement
+from visionsync.measurements import ArmState, Channel, JointMeasurement, Measurement, PointMeasurement
 
 __all__ = ["BasePose", "CameraArmEstimator", "LostPoint", "joints_from_points", "MODES", "FALLBACKS"]
 
@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 MODES = ("vision", "vision_only", "fused")
 #: What the state becomes once a point is lost.
 FALLBACKS = ("encoder", "hold", "stop")
+
+
+_NAN2 = (math.nan, math.nan)
 
 
 class LostPoint(NamedTuple):
@@ -178,6 +181,8 @@ class CameraArmEstimator:
 
     #: Whether :meth:`command` is wanted every control tick (a joint filter is driven by the torque).
     takes_input = False
+    #: :meth:`predict` advances the joint filter (the tick calls it every control tick).
+    predicts = True
 
     def __init__(
         self,
@@ -340,16 +345,36 @@ class CameraArmEstimator:
         """The arm's joint-state filter (None: point filters)."""
         return self._joint
 
-    # -- what is recorded of the estimator (the joint filter's disturbance, bias and covariance)
-    def record_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
-        """Channels (name after the arm's prefix, shape, unit) of :meth:`record_row`; none for
-        point filters."""
-        return [] if self._joint is None else self._joint.record_channels()
+    # -- what is recorded of the estimator: its state, and the joint filter's disturbance and bias
+    def channels(self) -> tuple[Channel, ...]:
+        """The state it gave (q, q', x, x'; x, x' NaN where left to the controller), then the joint
+        filter's disturbance (and bias) estimate; none of that for point filters."""
+        own = JOINT_CHANNELS + POINT_CHANNELS
+        if self._joint is None:
+            return own
+        return own + tuple(Channel(n, sh, u) for n, sh, u in self._joint.record_channels())
 
-    def record_row(self) -> tuple[float, ...]:
-        """The joint filter's :meth:`~visionsync.estimation.dynamics.DynamicsKalman.record_row`."""
-        assert self._joint is not None
-        return self._joint.record_row()
+    def record(self, state: ArmState, out: list[float]) -> None:
+        """Append ``state`` (what :meth:`state` gave this tick) and the joint filter's newest entry."""
+        out.extend(state[1])
+        out.extend(state[2])
+        out.extend(state[3] or _NAN2)
+        out.extend(state[4] or _NAN2)
+        if self._joint is not None:
+            out.extend(self._joint.record_row())
+
+    # -- what the joint filter logs: each measurement's NIS, its estimate every estimate_every ticks
+    def log_channels(self) -> tuple[Channel, ...]:
+        """The ``nis`` and ``estimates`` streams of the joint filter (none for point filters)."""
+        if self._joint is None:
+            return ()
+        return (tuple(Channel(n, (), u, "nis") for n, u in NIS_CHANNELS)
+                + tuple(Channel(n, sh, u, "estimates") for n, sh, u in estimate_channels(self._joint.bias)))
+
+    def attach_log(self, buffers: Mapping[str, list[float]]) -> None:
+        """The joint filter logs into ``buffers["nis"]`` and ``buffers["estimates"]``."""
+        if self._joint is not None:
+            self._joint.nis_log, self._joint.estimate_log = buffers["nis"], buffers["estimates"]
 
     def _carried(self, t: float) -> tuple[float, float] | None:
         """x̂(t_c) + FK(q(t)) − FK(q(t_c)): the camera's position carried to ``t`` by the encoders."""

@@ -214,13 +214,15 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
                 exp.arms[i] = rewire_arm(a.config, cfg, a.handle, believed, q0=a.q0)
                 _log_base_error(a, believed)
         res = 2.0 * math.pi / cfg.feedback.counts_per_rev
-        for a in exp.arms:
+        for i, a in enumerate(exp.arms):
             reach = a.kinematics.l1 + a.kinematics.l2
             factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
             joint = None
             if models:
                 joint = dynamics_filter(cfg, models[a.config.name], (float(a.q0[0]), float(a.q0[1])),
                                         sigma_enc=res / math.sqrt(12.0))
+                joint.nis_arm = i  # its rows of the nis and estimates streams; an estimate every 10 ms
+                joint.estimate_every = max(1, round(0.01 / cfg.timing.control_dt))
             a.estimator = CameraArmEstimator(
                 a.config.name, bases[a.config.name], factory, mode,
                 fallback=cfg.estimator.fallback, kinematics=a.kinematics,

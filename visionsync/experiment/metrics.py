@@ -352,6 +352,15 @@ def _metrics(
         out[_CHATTER_NAMES[key].format(tag="")] = _worst(values)
     if velocity:
         out["rms_velocity_estimate_error_m_per_s"] = _worst(velocity)
+    out.update(_pair_metrics(arrays, arm_names, status, grasp_tolerance))
+    out["frames_lost"] = frames_lost(arrays, info)
+    return out
+
+
+def _pair_metrics(arrays: dict[str, NDArray[np.float64]], arm_names: list[str], status: str | None,
+                  grasp_tolerance: float) -> dict[str, float]:
+    """What the arms do together: the synchronization error, the carried object, its forces."""
+    out: dict[str, float] = {}
     if "sync_error" in arrays:
         se = arrays["sync_error"]
         out["max_abs_sync_error_m"] = float(np.abs(se).max())
@@ -374,5 +383,4 @@ def _metrics(
         f = arrays["internal_force"]
         out["max_abs_internal_force_N"] = float(np.abs(f).max())
         out["rms_internal_force_N"] = float(np.sqrt(np.mean(f**2)))
-    out["frames_lost"] = frames_lost(arrays, info)
     return out

@@ -1,13 +1,17 @@
 """The recorder: named channels (name, shape, unit), one stream per rate.
 
-A :class:`Stream` declares its channels once; the runner appends one flat row of Python floats
-per sample (the hot path: ``list.extend``), and :meth:`Stream.arrays` cuts the rows into named
-arrays by the declared shapes, so no column offset is ever computed by hand. Streams of a run:
+A :class:`Stream` is laid out from the :class:`~visionsync.measurements.Channel` declarations of
+the parts that produce its signals; :meth:`Stream.arrays` cuts the rows into named arrays by the
+declared shapes, so no column offset is ever computed by hand. A stream whose number of rows is
+known before the run (``control``: one row per recorded tick) is preallocated and written row by
+row (:meth:`Stream.row`; a row of another width than declared is refused); an event stream (frames, messages,
+measurements) grows a flat list of Python floats that its producer appends to. Streams of a run:
 
 * ``control`` — control ticks (every ``timing.record_dt``, plus the tick that stopped a
   diverged run); its arrays keep their plain names (``t``, ``left/tau``, …);
 * ``frames`` — camera frames (one row per frame), arrays named ``frames/…``;
-* ``link`` — synchronization messages as delivered, arrays named ``link/…``.
+* ``link`` — synchronization messages as delivered, arrays named ``link/…``;
+* ``nis``, ``estimates`` — a dynamics filter's innovations and estimates, ``nis/…``, ``estimates/…``.
 
 A run folder stores the arrays (``timeseries.npz``), one CSV per stream (``<stream>.csv``, a
 header of ``name[index] [unit]``) and the channel table (``channels.json``);
@@ -19,39 +23,19 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.errors import ConfigError
+from visionsync.measurements import Channel, Logs
 
-__all__ = ["Channel", "Stream", "Recorder", "read_channels", "PY_FLOAT_BYTES"]
+__all__ = ["Channel", "Stream", "Recorder", "read_channels", "event_streams", "PY_FLOAT_BYTES"]
 
 #: Memory of one recorded value while the run is in progress (a float object and its list slot).
 PY_FLOAT_BYTES = 32
-
-
-@dataclass(frozen=True)
-class Channel:
-    """One recorded signal.
-
-    Attributes:
-        name: its name, e.g. ``"left/tau"``.
-        shape: shape of one sample, e.g. ``(2,)``; ``()`` for a scalar.
-        unit: SI unit, e.g. ``"N m"``; ``""`` for dimensionless.
-    """
-
-    name: str
-    shape: tuple[int, ...]
-    unit: str = ""
-
-    @property
-    def width(self) -> int:
-        """Floats per sample."""
-        return math.prod(self.shape)
 
 
 class Stream:
@@ -61,33 +45,55 @@ class Stream:
         name: stream name (``control``, ``frames``, ``link``).
         channels: the row layout, in order.
         prefix: prefix of the array names (``""`` for the control stream).
+        rows: preallocate this many rows (written with :meth:`row`); None: a growing buffer.
 
     Attributes:
-        buffer: the flat rows (append with ``buffer.extend(row)``).
+        buffer: the flat rows (an event stream's producer appends with ``buffer.extend(row)``).
     """
 
-    def __init__(self, name: str, channels: Iterable[Channel], prefix: str | None = None) -> None:
+    def __init__(
+        self, name: str, channels: Iterable[Channel], prefix: str | None = None, rows: int | None = None
+    ) -> None:
         self.name = name
         self.channels = tuple(channels)
         names = [c.name for c in self.channels]
         if len(set(names)) != len(names):
-            raise ValueError(f"stream {name!r}: duplicate channel names")
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f"stream {name!r}: duplicate channel names {', '.join(dup)}")
         self.prefix = f"{name}/" if prefix is None else prefix
         self.width = sum(c.width for c in self.channels)
-        self.buffer: list[float] = []
+        self.buffer: list[float] = [math.nan] * (rows * self.width) if rows is not None else []
+        self._capacity = rows
+        #: Values written into a preallocated buffer (a writer that unrolls :meth:`row` keeps it).
+        self.end = 0
+
+    def row(self, values: list[float]) -> None:
+        """Write the next preallocated row (``values`` laid out as :attr:`channels`; the rows are
+        Python floats until :meth:`arrays`: one slice assignment a row, the 1 kHz path).
+
+        Raises:
+            ValueError: ``values`` is not one row wide, or every preallocated row is written.
+        """
+        end, w = self.end, self.width
+        if len(values) != w or end + w > len(self.buffer):
+            raise ValueError(f"stream {self.name!r}: a row of {len(values)} values, {w} declared "
+                             f"({end // max(w, 1)} of {self._capacity} rows written)")
+        self.buffer[end : end + w] = values
+        self.end = end + w
 
     @property
     def rows(self) -> int:
         """Samples recorded so far."""
+        if self._capacity is not None:
+            return self.end // self.width if self.width else 0
         return len(self.buffer) // self.width if self.width else 0
 
     def arrays(self) -> dict[str, NDArray[np.float64]]:
         """Named arrays, shape (N, *channel.shape)."""
-        if len(self.buffer) % max(self.width, 1):
-            raise RuntimeError(
-                f"stream {self.name!r}: {len(self.buffer)} values do not fill rows of {self.width}"
-            )
-        raw = np.array(self.buffer, dtype=float).reshape(-1, self.width)
+        values = self.buffer if self._capacity is None else self.buffer[: self.end]
+        if len(values) % max(self.width, 1):
+            raise RuntimeError(f"stream {self.name!r}: {len(values)} values do not fill rows of {self.width}")
+        raw = np.array(values, dtype=float).reshape(-1, self.width)
         out, col = {}, 0
         for c in self.channels:
             out[self.prefix + c.name] = raw[:, col : col + c.width].reshape((-1, *c.shape))
@@ -139,6 +145,30 @@ class Recorder:
                 f"{what}: recording {rows} samples x {width} values needs ~{need / 2**30:.1f} GiB, more "
                 f"than half the {avail / 2**30:.1f} GiB available; raise timing.record_dt or shorten the run"
             )
+
+
+def event_streams(parts: Iterable[object]) -> list[Stream]:
+    """The event streams the parts that log (:class:`~visionsync.measurements.Logs`) declare,
+    in the order first declared, each attached to its producers; parts of one stream must
+    declare it alike (several cameras share ``frames``, two filters ``nis``).
+
+    Raises:
+        ValueError: two parts declare one stream differently.
+    """
+    layouts: dict[str, list[Channel]] = {}
+    producers = [p for p in parts if isinstance(p, Logs)]
+    for p in producers:
+        mine: dict[str, list[Channel]] = {}
+        for c in p.log_channels():
+            mine.setdefault(c.stream, []).append(c)
+        for name, chans in mine.items():
+            if layouts.setdefault(name, chans) != chans:
+                raise ValueError(f"stream {name!r} declared twice, differently: by {type(p).__name__}")
+    streams = [Stream(name, chans) for name, chans in layouts.items()]
+    buffers: Mapping[str, list[float]] = {s.name: s.buffer for s in streams}
+    for p in producers:
+        p.attach_log(buffers)
+    return streams
 
 
 def read_channels(folder: Path) -> dict[str, dict[str, object]]:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, cast
@@ -47,7 +47,7 @@ from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
 from visionsync.errors import CalibrationError, ConfigError, RenderError
 from visionsync.geometry.camera import CameraModel, camera_names
-from visionsync.measurements import PointMeasurement
+from visionsync.measurements import Channel, PointMeasurement
 from visionsync.perception.detect import ArucoMarkerDetector, MarkerDetection
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation, MarkerPipeline
@@ -56,7 +56,7 @@ from visionsync.rendering.render import FrameRenderer, RenderSettings, check_off
 from visionsync.sensors.camera_setup import camera_renderer, camera_setup
 from visionsync.sensors.startup import check_initial_visibility, startup_observations, vision_base_poses
 from visionsync.sim.markers import ARUCO_GROUP
-from visionsync.sim.view import SimView
+from visionsync.sim.view import PlantView
 
 __all__ = [
     "CameraSensor",
@@ -78,7 +78,7 @@ FrameHook = Callable[[float, NDArray[np.uint8], CameraModel, list[MarkerDetectio
 _NAN4 = (math.nan, math.nan, math.nan, math.nan)
 
 
-def tracked_points(view: SimView, layout: MarkerLayout) -> list[str]:
+def tracked_points(view: PlantView, layout: MarkerLayout) -> list[str]:
     """The points a loop camera tracks by default: each arm's ``ee`` and ``elbow``, and the
     ``pot`` when the scene has a pot marker (each arm's ``base`` is measured once, at start-up)."""
     points = [f"{arm}/{n}" for arm in view.arms for n in ("ee", "elbow")]
@@ -177,7 +177,7 @@ class LoopCamera:
     #: How the frames are made (named in every result: ``info["sensors"][name]["sensing"]``).
     sensing = "rendered"
 
-    def _setup(self, cfg: LoopCameraConfig, view: SimView, seed: int, scene: str | None,
+    def _setup(self, cfg: LoopCameraConfig, view: PlantView, seed: int, scene: str | None,
                points: Sequence[str] | None, layout: MarkerLayout | None, index: int,
                check_size: Callable[[], None] | None = None) -> Any:
         """Set the shared attributes; returns the scene's initial kinematics (``MjData`` copy)."""
@@ -223,6 +223,14 @@ class LoopCamera:
     def frame_channels(self) -> list[tuple[str, tuple[int, ...], str]]:
         """Layout of a :attr:`log` row (:func:`frame_channels`)."""
         return frame_channels(self.points)
+
+    def log_channels(self) -> tuple[Channel, ...]:
+        """The ``frames`` stream: one row per frame, laid out as :meth:`frame_channels`."""
+        return tuple(Channel(n, tuple(sh), u, "frames") for n, sh, u in self.frame_channels())
+
+    def attach_log(self, buffers: Mapping[str, list[float]]) -> None:
+        """Log every frame into ``buffers["frames"]``."""
+        self.log = buffers["frames"]
 
     def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
                       ) -> tuple[PointMeasurement, ...]:
@@ -272,7 +280,7 @@ class CameraSensor(LoopCamera):
     def __init__(
         self,
         cfg: LoopCameraConfig,
-        view: SimView,
+        view: PlantView,
         *,
         seed: int = 0,
         scene: str | None = None,
@@ -304,7 +312,7 @@ class CameraSensor(LoopCamera):
             model, cfg, RenderSettings(width=cfg.width, height=cfg.height, shadows=cfg.shadows))
 
     # ----------------------------------------------------------------- the Sensor protocol
-    def sample(self, t: float, view: SimView) -> tuple[PointMeasurement, ...]:
+    def sample(self, t: float, view: PlantView) -> tuple[PointMeasurement, ...]:
         """Capture, measure and report one frame at capture time ``t`` [s] (see the module)."""
         obs = self._observe(t, view, self._rng, self._exposure)
         meas = self._measurements(t, obs.measurements)
@@ -314,7 +322,7 @@ class CameraSensor(LoopCamera):
             self.frame_hook(t, obs.image, obs.camera, obs.detections, meas)
         return meas
 
-    def expose(self, t: float, view: SimView) -> tuple[()]:
+    def expose(self, t: float, view: PlantView) -> tuple[()]:
         """Render and accumulate one sub-frame of the coming frame's exposure (returns ``()``)."""
         t0 = time.perf_counter()
         grey = self._grey(view)
@@ -331,7 +339,7 @@ class CameraSensor(LoopCamera):
         return ()
 
     # ----------------------------------------------------------------- start-up and records
-    def snapshot(self, view: SimView) -> FrameObservation:
+    def snapshot(self, view: PlantView) -> FrameObservation:
         """One frame of the current state through the lens, the pixel noise and the pipeline,
         with every marker of the layout (bases included): what the cell sees at start-up.
 
@@ -356,7 +364,7 @@ class CameraSensor(LoopCamera):
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def visibility(self, view: SimView, points: Sequence[str] | None = None) -> dict[str, float]:
+    def visibility(self, view: PlantView, points: Sequence[str] | None = None) -> dict[str, float]:
         """Ground truth, from segmentation: the fraction of each marker plate's footprint in this
         camera that shows the plate itself (1: fully seen; 0: hidden, e.g. by the occluder; NaN:
         outside the image).
@@ -390,11 +398,11 @@ class CameraSensor(LoopCamera):
             raise RenderError(f"camera {self.name!r} is closed")
         return self.renderer
 
-    def _grey(self, view: SimView) -> NDArray[np.uint8]:
+    def _grey(self, view: PlantView) -> NDArray[np.uint8]:
         frame = cast(NDArray[np.uint8], view.render_into(self._live()))
         return cast(NDArray[np.uint8], cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY))
 
-    def _observe(self, t: float, view: SimView, rng: np.random.Generator,
+    def _observe(self, t: float, view: PlantView, rng: np.random.Generator,
                  exposure: _Exposure | None) -> FrameObservation:
         t0 = time.perf_counter()
         grey = self._grey(view)

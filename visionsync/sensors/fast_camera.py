@@ -4,7 +4,7 @@
 :class:`~visionsync.sensors.camera.CameraSensor`, for sweeps: same public surface, same ticks,
 same measurement code after detection. A frame, step by step:
 
-1. read the state through the view (:meth:`~visionsync.sim.view.SimView.render_into` with an
+1. read the state through the view (:meth:`~visionsync.sim.view.PlantView.render_into` with an
    analytic "renderer": it receives the live ``MjData`` after ``mj_kinematics`` and returns the
    marker corners and the occluder's pose; nothing is drawn);
 2. project each marker's true corners through the true camera (lens included,
@@ -69,7 +69,7 @@ from visionsync.perception.markers import MIN_MARKER_PX, MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import measure_markers
 from visionsync.sensors.camera import LoopCamera
-from visionsync.sim.view import SimView
+from visionsync.sim.view import PlantView
 
 __all__ = ["DetectorModel", "DETECTOR_MODELS", "DEFAULT_DETECTOR", "NOISE_GAIN_PX", "MIN_COS",
            "EDGE_MARGIN_PX", "FastCameraSensor", "detector_model"]
@@ -226,7 +226,7 @@ class FastCameraSensor(LoopCamera):
     def __init__(
         self,
         cfg: LoopCameraConfig,
-        view: SimView,
+        view: PlantView,
         *,
         seed: int = 0,
         scene: str | None = None,
@@ -254,7 +254,7 @@ class FastCameraSensor(LoopCamera):
         self.dropped: dict[str, int] = {"edge": 0, "angle": 0, "size": 0, "occluded": 0}
 
     # ----------------------------------------------------------------- the Sensor protocol
-    def sample(self, t: float, view: SimView) -> tuple[PointMeasurement, ...]:
+    def sample(self, t: float, view: PlantView) -> tuple[PointMeasurement, ...]:
         """Measure one frame at capture time ``t`` [s] (see the module)."""
         t0 = time.perf_counter()
         dets = self._detect(view, self._tracked, self._rng)
@@ -271,13 +271,13 @@ class FastCameraSensor(LoopCamera):
             self.frame_hook(t, self._image, self.pinhole, dets, meas)
         return meas
 
-    def expose(self, t: float, view: SimView) -> tuple[()]:
+    def expose(self, t: float, view: PlantView) -> tuple[()]:
         """A sub-frame tick of the exposure: counted, nothing else (blur is not modelled)."""
         self.stats.subframes += 1
         return ()
 
     # ----------------------------------------------------------------- start-up and records
-    def snapshot(self, view: SimView) -> FrameObservation:
+    def snapshot(self, view: PlantView) -> FrameObservation:
         """One frame of the current state with every marker of the layout (bases included), its
         noise from ``component_rng(seed, "camera/<name>/startup")`` fresh on every call; the
         observation's ``image`` is empty, shape (0, 0)."""
@@ -345,7 +345,7 @@ class FastCameraSensor(LoopCamera):
         out: NDArray[np.float64] = sigma_pose[:, None] * z + self._noise_px * w[:, 3:5]
         return out
 
-    def _detect(self, view: SimView, which: NDArray[np.int_], rng: np.random.Generator,
+    def _detect(self, view: PlantView, which: NDArray[np.int_], rng: np.random.Generator,
                 persist: bool = True) -> list[MarkerDetection]:
         state: _State = view.render_into(self._reader)  # type: ignore[assignment]
         cam = self.truth

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from visionsync.errors import ConfigError
 from visionsync.measurements import JointMeasurement, Measurement
-from visionsync.sim.view import SimView
+from visionsync.sim.view import PlantView
 
-__all__ = ["Sensor", "IdealSensor", "EncoderSensor", "SENSOR_KINDS"]
+__all__ = ["Sensor", "Sensing", "IdealSensor", "EncoderSensor", "SENSOR_KINDS"]
 
 #: Kinds of joint sensor a config may name.
 SENSOR_KINDS = ("ideal", "encoder")
@@ -40,13 +40,21 @@ class Sensor(Protocol):
     phase: float
     latency: float
 
-    def sample(self, t: float, view: SimView) -> Sequence[Measurement]:
+    def sample(self, t: float, view: PlantView) -> Sequence[Measurement]:
         """Measure at capture time ``t`` [s] from the simulator's current state."""
         ...
 
 
+@runtime_checkable
+class Sensing(Protocol):
+    """A sensor that names how its measurements are made (a camera: ``"rendered"`` or ``"fast"``),
+    named in a run's ``info["sensors"]``."""
+
+    sensing: str
+
+
 class _JointSensor:
-    def __init__(self, name: str, arm: str, view: SimView, period: float, phase: float, latency: float):
+    def __init__(self, name: str, arm: str, view: PlantView, period: float, phase: float, latency: float):
         if not period > 0:
             raise ConfigError(f"sensor {name!r}: period must be > 0 s, got {period!r}")
         self.name, self.arm = name, arm
@@ -57,7 +65,7 @@ class _JointSensor:
 class IdealSensor(_JointSensor):
     """The true joint angles and rates."""
 
-    def sample(self, t: float, view: SimView) -> tuple[JointMeasurement]:
+    def sample(self, t: float, view: PlantView) -> tuple[JointMeasurement]:
         i1, i2, j1, j2 = self._idx
         ql, vl = view.qpos, view.qvel
         return (JointMeasurement(t, self.name, self.arm, (ql[i1], ql[i2]), (vl[j1], vl[j2])),)
@@ -80,7 +88,7 @@ class EncoderSensor(_JointSensor):
         self,
         name: str,
         arm: str,
-        view: SimView,
+        view: PlantView,
         counts_per_rev: int,
         velocity_cutoff_hz: float,
         period: float,
@@ -97,7 +105,7 @@ class EncoderSensor(_JointSensor):
         self._prev: tuple[float, float] | None = None
         self._rate = (0.0, 0.0)
 
-    def sample(self, t: float, view: SimView) -> tuple[JointMeasurement]:
+    def sample(self, t: float, view: PlantView) -> tuple[JointMeasurement]:
         i1, i2, _, _ = self._idx
         ql = view.qpos
         res = self.resolution

@@ -21,7 +21,7 @@ from visionsync.estimation.arm import BasePose
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse_cameras
-from visionsync.sim.view import SimView
+from visionsync.sim.view import PlantView
 
 __all__ = ["StartupCamera", "startup_observations", "check_initial_visibility", "vision_base_poses"]
 
@@ -32,12 +32,12 @@ class StartupCamera(Protocol):
     name: str
     layout: MarkerLayout
 
-    def snapshot(self, view: SimView) -> FrameObservation:
+    def snapshot(self, view: PlantView) -> FrameObservation:
         """One frame of the current state through the pipeline, every marker measured."""
         ...
 
 
-def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dict[str, FrameObservation]:
+def startup_observations(sensors: Sequence[StartupCamera], view: PlantView) -> dict[str, FrameObservation]:
     """One start-up frame per camera of the current state, by camera name."""
     if not sensors:
         raise ConfigError("no camera to look with: the loop needs at least one [[cameras]] table")
@@ -45,7 +45,7 @@ def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dic
 
 
 def check_initial_visibility(
-    sensors: Sequence[StartupCamera], view: SimView, needed_points: Sequence[str],
+    sensors: Sequence[StartupCamera], view: PlantView, needed_points: Sequence[str],
     observations: Mapping[str, FrameObservation] | None = None,
 ) -> dict[str, list[str]]:
     """Check that every marker the loop needs is seen, at the current state (t = 0), by at least
@@ -88,7 +88,7 @@ def _in_plane_basis(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
 
 def vision_base_poses(
     sensors: Sequence[StartupCamera],
-    view: SimView,
+    view: PlantView,
     arms: Sequence[str],
     q0: Mapping[str, tuple[float, float]],
     kinematics: Mapping[str, tuple[float, float]],

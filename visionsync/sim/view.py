@@ -1,8 +1,11 @@
-"""What a sensor may read of the simulator: one read-only view, refreshed by the runner.
+"""What a sensor may read of the plant: one read-only view, refreshed by the plant.
 
-Sensors never hold the plant or ``MjData``; they read joint state through :class:`SimView`
-(one list conversion per physics event, shared by every sensor) and, for a camera, render the
-scene through :meth:`SimView.render_into` — perception code downstream sees only pixels.
+Sensors never hold the plant or ``MjData``; they are handed a :class:`PlantView` — the joint state
+as Python floats (one list conversion per physics event, shared by every sensor) and, for a
+camera, a render of the scene through :meth:`PlantView.render_into` — perception code downstream
+sees only pixels. :class:`SimView` is the view of a MuJoCo scene, whether its physics steps
+(:class:`~visionsync.experiment.plant.MujocoPlant`) or a recorded run is played back into it
+(:class:`~visionsync.experiment.plant.ReplayPlant`).
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import mujoco
 from visionsync.errors import SceneError
 from visionsync.sim.plant import Plant
 
-__all__ = ["SimView", "FrameSource", "SegmentSource"]
+__all__ = ["PlantView", "SimView", "FrameSource", "SegmentSource"]
 
 
 class FrameSource(Protocol):
@@ -30,8 +33,49 @@ class SegmentSource(Protocol):
     def segmentation(self, data: mujoco.MjData) -> object: ...
 
 
+class PlantView(Protocol):
+    """What a sensor sees of the plant (read-only; the plant refreshes it after every advance).
+
+    Attributes:
+        t: time of the current values [s].
+        qpos, qvel: the whole joint state as Python floats (lists; do not modify).
+        model: the compiled scene (its description: names, sizes, cameras).
+    """
+
+    t: float
+    qpos: list[float]
+    qvel: list[float]
+    model: mujoco.MjModel
+
+    def joint_index(self, arm: str) -> tuple[int, int, int, int]:
+        """(qpos shoulder, qpos elbow, dof shoulder, dof elbow) of ``arm``."""
+        ...
+
+    def render_into(self, source: FrameSource) -> object:
+        """Render the current state with ``source``."""
+        ...
+
+    def segment_into(self, source: SegmentSource) -> object:
+        """Segmentation render of the current state with ``source``."""
+        ...
+
+    def kinematics_copy(self) -> mujoco.MjData:
+        """A copy of the current state with positions computed (fixed parts at start-up)."""
+        ...
+
+    @property
+    def scene(self) -> str:
+        """The scene's name."""
+        ...
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        """Names of the arms in the run."""
+        ...
+
+
 class SimView:
-    """A read-only window on a running plant.
+    """A read-only window on a MuJoCo scene (a :class:`PlantView`).
 
     Attributes:
         t: simulation time of the current values [s].
@@ -50,7 +94,7 @@ class SimView:
         self.refresh()
 
     def refresh(self) -> None:
-        """Read the plant's current state (the runner calls this; a sensor never does)."""
+        """Read the scene's current state (the plant calls this; a sensor never does)."""
         self.t = self._data.time
         self.qpos = self._qpos_array.tolist()
         self.qvel = self._qvel_array.tolist()
