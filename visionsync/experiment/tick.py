@@ -150,7 +150,10 @@ class ControlTick:
         measure, torque = [c.measure for c in ctrls], [c.torque for c in ctrls]
         post, latest, commands, names = self.link.post, self.link.latest, self.commands, self.names
         states, dt, limit, every = self.states, self.dt, self.torque_limit, self.record_every
-        record = self._bind_record()
+        plant_record, probe_record, est_record, ctrl_record, nan = self._record_parts()
+        control = self.control
+        buf, w, size = control.buffer, control.width, len(control.buffer)
+        row: list[float] = []  # the recorded row, reused every tick
         arms = range(len(ests))
 
         def step(k: int, n: int, t: float) -> Torques:
@@ -186,44 +189,34 @@ class ControlTick:
                 cmd = commands[i]
                 if cmd is not None:  # the controller -> estimator arrow: τ as applied
                     cmd(t, tau)
-            if not k % every:
-                record()
+            if not k % every:  # the recorded row: what each part declares, appended by the part
+                row.clear()
+                plant_record(row)
+                for i in arms:
+                    st = states[i]
+                    if st is None:
+                        row.extend(nan[i])
+                        continue
+                    est_record[i](st, row)
+                    ctrl_record[i](row)
+                if probe_record is not None:
+                    probe_record(row)
+                end = control.end  # Stream.row, unrolled (the 1 kHz path: one call fewer)
+                if len(row) != w or end + w > size:
+                    control.row(row)  # raises, naming what does not fit
+                buf[end : end + w] = row
+                control.end = end + w
             return taus
 
         return step
 
-    def _bind_record(self) -> Callable[[], None]:
-        """The recorded row of a tick: each part appends what it declares (plant, estimator,
-        controller, probe), into one row list reused every tick."""
-        plant_record, probe = self.plant.record, self.probe
-        probe_record = probe.record if probe is not None else None
-        est_record = [a.estimator.record for a in self.arms]
-        ctrl_record = [a.controller.record for a in self.arms]
-        nan = [r.nan_estimator + r.nan_controller for r in self.recorded]
-        states, arms, control = self.states, range(len(self.arms)), self.control
-        buf, w = control.buffer, control.width
-        size = len(buf)
-        row: list[float] = []
-
-        def record() -> None:
-            row.clear()
-            plant_record(row)
-            for i in arms:
-                st = states[i]
-                if st is None:
-                    row.extend(nan[i])
-                    continue
-                est_record[i](st, row)
-                ctrl_record[i](row)
-            if probe_record is not None:
-                probe_record(row)
-            end = control.end  # Stream.row, unrolled (the 1 kHz path: one call fewer)
-            if len(row) != w or end + w > size:
-                control.row(row)  # raises, naming what does not fit
-            buf[end : end + w] = row
-            control.end = end + w
-
-        return record
+    def _record_parts(self) -> tuple[Any, ...]:
+        """What the recorded row is made of: each part appends what it declares (plant, each arm's
+        estimator and controller, or their NaN row without a state; the probe)."""
+        probe = self.probe
+        return (self.plant.record, probe.record if probe is not None else None,
+                [a.estimator.record for a in self.arms], [a.controller.record for a in self.arms],
+                [r.nan_estimator + r.nan_controller for r in self.recorded])
 
     def failure_row(self, ran: Sequence[int]) -> None:
         """The row of the tick that stopped a run: the state as it was, the controllers that ran
