@@ -18,7 +18,7 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from visionsync.cli import main
-from visionsync.config import dumps_config
+from visionsync.config import dumps_config, replace_config
 from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import compare_plan, mode_config
@@ -83,11 +83,12 @@ def test_the_headline_of_the_measured_comparison() -> None:
     s = headline(measured_rows())
     assert len(s) == 3
     assert s[0] == ("fused holds the pot best with synchronization: its largest synchronization error is "
-                    "0.27 mm, its peak internal force 58 N, the only real feedback whose synchronized run "
-                    "finished; the ideal reference (the true state) holds 0.19 mm.")
+                    "0.27 mm, the only real feedback whose synchronized run finished; its peak internal "
+                    "force is 58 N; the ideal reference (the true state) holds 0.19 mm.")
     # nosync / sync of the largest synchronization error: 15.91 / 0.27 = 59, 15.89 / 0.19 = 84
     assert s[1].startswith("Synchronization cuts the largest synchronization error 59× under fused "
-                           "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused nothing")
+                           "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused and ideal "
+                           "nothing in tracking or pot error")
     assert s[2].startswith(
         "Three modes stop: encoder at 1.01 s with synchronization, because the 5 mm base error is a "
         "constraint on the welded pot that the adaptation reads as parameter error; vision at 0.17 s with "
@@ -101,12 +102,24 @@ def test_the_headline_names_another_winner_from_its_rows() -> None:
     rows = measured_rows(encoder_sync=("ok", None, 0.15e-3, 30.0))
     s = headline(rows)
     assert s[0].startswith("encoder holds the pot best with synchronization: its largest synchronization "
-                           "error is 0.15 mm, its peak internal force 30 N, 1.8× less than fused's 0.27 mm, "
-                           "the next best;")
+                           "error is 0.15 mm, 1.8× less than fused's 0.27 mm, the next best; its peak "
+                           "internal force is 30 N;")
     assert "93× under encoder (14.0 → 0.15 mm)" in s[1]  # 13.97 / 0.15
     assert s[2].startswith("Two modes stop: vision at 0.17 s") and "encoder" not in s[2]
     assert best_row(rows).column == "encoder"  # type: ignore[union-attr]
     assert best_row(rows, camera=True).column == "fused:kalman"  # type: ignore[union-attr]
+
+
+def test_the_headline_lists_each_columns_costs_apart() -> None:
+    # sync adds 1.70 mm (left) and 6.58 mm (right) of RMS tracking error and 6.32 mm of pot error to
+    # fused; ideal costs nothing (both runs equal): one group, then fused's three costs
+    rows = [_row("ideal", "sync", sync=0.19e-3), _row("ideal", "nosync", sync=15.9e-3),
+            _row("fused", "sync", sync=1.09e-3, rms_tracking_error_left_m=9.70e-3,
+                 rms_tracking_error_right_m=13.58e-3, max_abs_pot_error_m=15.32e-3),
+            _row("fused", "nosync", sync=16.7e-3)]
+    s = headline(rows)[1]
+    assert s.endswith("; it costs ideal nothing in tracking or pot error; fused 1.70 mm more RMS tracking "
+                      "error on the left arm, 6.58 mm on the right arm and 6.32 mm more pot error."), s
 
 
 def test_the_headline_when_every_mode_stops() -> None:
@@ -123,7 +136,7 @@ def test_the_headline_when_every_mode_stops() -> None:
 
 
 def test_a_cause_is_read_from_the_config_not_the_mode_name() -> None:
-    fast = dc.replace(BASE, cameras=(dc.replace(BASE.cameras[0], rate=240.0, latency=0.004),),
+    fast = replace_config(BASE, cameras=(dc.replace(BASE.cameras[0], rate=240.0, latency=0.004),),
                       controller=dc.replace(BASE.controller, coupling=dc.replace(BASE.controller.coupling,
                                                                                  beta=(5.0, 5.0))),
                       arms=(BASE.arms[0], dc.replace(BASE.arms[1], base_error=(0.0, 0.003, 0.5))))
@@ -165,7 +178,7 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert list(lines) == ["ideal", "encoder", "vision", "vision_only", "fused"]
     assert lines["ideal"].base == ("the true poses (ideal also removes the base error of the config: "
                                    "right (5, 0) mm)")
-    assert lines["ideal"].differences == ('feedback.kind = "ideal"', 'estimator.kind = "passthrough"',
+    assert lines["ideal"].differences == ('sensors = ["ideal"]', 'estimator.kind = "passthrough"',
                                           "arms[1].base_error = [0, 0, 0]")
     assert lines["encoder"].sensors == "19-bit encoders, rates by a filtered difference (100 Hz)"
     assert lines["encoder"].base == "hand-measured, right (5, 0) mm off"
@@ -177,7 +190,7 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert lines["fused"].base.endswith("(the filter estimates the error as a bias)")
     assert lines["fused"].estimator.startswith("a Kalman filter of [x, v, b] per arm")
     assert config_differences(mode_config(BASE, "fused", "nosync"), BASE) == [
-        'controller.coupling.kind = "none"', 'feedback.kind = "fused"']
+        'controller.coupling.kind = "none"', "estimator.base_bias = true"]
 
 
 def test_two_estimators_name_their_columns() -> None:
@@ -282,6 +295,20 @@ def _series(t_end: float, scale: float) -> dict[str, np.ndarray]:
     return s
 
 
+def test_a_legend_of_every_column_fits_inside_its_figure_below_the_axes() -> None:
+    cols = [c for c in cmp.columns() if c != "encoder"]
+    runs = {(c, r): _series(1.0, 1.0) for c in cols for r in ("sync", "nosync")}
+    stopped = {(c, "nosync"): 0.37 for c in cols}  # the longest labels: "… nosync (stopped 0.37 s)"
+    names = {c: f"{c.partition(':')[0]} ({c.partition(':')[2]})" if ":" in c else c for c in cols}
+    for stem, fig in compare_figures(runs, ["left", "right"], stopped, names).items():
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        box = fig.legends[0].get_window_extent(renderer)
+        width, height = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
+        assert 0 <= box.x0 and box.x1 <= width and 0 <= box.y0, (stem, box.x0, box.x1, width)
+        assert all(box.y1 < ax.get_window_extent(renderer).y0 for ax in fig.axes), stem
+        assert height <= 12 * DPI, stem  # a laptop's page, not a scroll
+
+
 def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_marked(tmp_path: Path) -> None:
     runs = {("fused:kalman", "sync"): _series(2.0, 1.0), ("fused:kalman", "nosync"): _series(2.0, 1.0),
             ("vision:kalman", "sync"): _series(0.2, 1e4)}  # stopped at 0.2 s, 10⁴ times larger
@@ -320,7 +347,7 @@ def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _camera_config(tmp_path: Path) -> str:
-    cfg = dc.replace(BASE, duration=0.5, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
+    cfg = replace_config(BASE, duration=0.5, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
     p = tmp_path / "cam.toml"
     p.write_text(dumps_config(cfg))
     return str(p)

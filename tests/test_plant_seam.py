@@ -14,7 +14,7 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
-from visionsync.config import ExperimentConfig
+from visionsync.config import ExperimentConfig, replace_config
 from visionsync.errors import ConfigError
 from visionsync.experiment.plant import ReplayPlant
 from visionsync.experiment.recorder import Stream
@@ -72,7 +72,7 @@ def _camera(duration: float) -> ExperimentConfig:
     """The pot carry closed through the rendered side camera at 50 Hz (on the control ticks, so
     the recording holds every state a sensor saw), one frame late, the dynamics filter."""
     b = load_preset("pot_carry_vision")
-    return dc.replace(
+    return replace_config(
         b, duration=duration,
         estimator=dc.replace(b.estimator, kind="dynamics"),
         cameras=tuple(dc.replace(c, rate=50.0, latency=0.02) for c in b.cameras),

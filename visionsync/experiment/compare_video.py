@@ -295,7 +295,8 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
     exp = build_experiment(cfg)
     try:
         name = camera or (cfg.cameras[0].name if cfg.cameras else None)
-        sensor = next((s.sensor for s in exp.sensors if s.key == f"cameras[{name}]"), None)
+        key = next((c.key for c in cfg.cameras if c.name == name), None)
+        sensor = next((s.sensor for s in exp.sensors if s.key == key), None)
         rendered = any(c.name == name and c.sensing == "rendered" for c in cfg.cameras)
         if sensor is None or not rendered or not hasattr(sensor, "frame_hook"):
             return simulate(exp), False
@@ -340,11 +341,11 @@ class VideoPlan:
         """The runs to film while they run (camera modes: the loop camera's own frames)."""
         keys = list(self.requested) + ([k for k in configs if k[1] == "sync"] if self.best else [])
         return [k for k in dict.fromkeys(keys)
-                if k in configs and configs[k].feedback.kind in CAMERA_FEEDBACK]
+                if k in configs and configs[k].has_cameras]
 
 
 def _camera_columns(configs: Mapping[Key, ExperimentConfig]) -> list[str]:
-    return list(dict.fromkeys(c for (c, _), cfg in configs.items() if cfg.feedback.kind in CAMERA_FEEDBACK))
+    return list(dict.fromkeys(c for (c, _), cfg in configs.items() if cfg.has_cameras))
 
 
 def parse_video(spec: str, configs: Mapping[Key, ExperimentConfig], skipped: Mapping[str, str],

@@ -29,13 +29,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig
+from visionsync.control.surface import TaskSurface
+from visionsync.dynamics.arm import jacobian_inverse_entries
 from visionsync.errors import SingularityError
 from visionsync.estimation.base import Counted, EstimatorLost, LosesPoints
+from visionsync.experiment import compiled
 from visionsync.experiment.estimates import nees_arrays
 from visionsync.experiment.plant import MujocoPlant, Plant, PotProbe
 from visionsync.experiment.recorder import Channel, Recorder, Stream, event_streams
 from visionsync.experiment.setup import Experiment, build_experiment
-from visionsync.experiment.tick import ControlTick, LoopStop, SensorBus, control_layout
+from visionsync.experiment.tick import (
+    ControlTick,
+    LoopStop,
+    SensorBus,
+    control_layout,
+    failure_row,
+    nonfinite_part,
+    torque_failure,
+)
 from visionsync.sensors.joint import Sensing
 from visionsync.trajectories import sample
 
@@ -111,7 +122,12 @@ def simulate(exp: Experiment, progress: bool = False, plant: Plant | None = None
     * ``object``, ``object_d`` (N, 2): carried object centre, actual and desired (task frame);
     * ``P/grasp_force`` (N, 2), ``internal_force`` (N,): coupled pot scenes [N];
     * ``link/…``, ``frames/…``, ``nis/…``, ``estimates/…``: the event streams the parts log.
+
+    ``timing.hot_path`` picks the loop on the MuJoCo plant: this one, or its compiled twin
+    (:func:`_simulate_compiled`).
     """
+    if plant is None and compiled.use_compiled(exp):
+        return _simulate_compiled(exp, progress)
     cfg = exp.config
     plant = plant or mujoco_plant(exp)
     n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
@@ -272,3 +288,80 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
             centre = sum(arrays[f"{a.config.name}/x_task"] - g for a, g in zip(exp.arms, grasps))
             arrays["object"] = np.asarray(centre) / len(exp.arms)
     return arrays
+
+
+# ---------------------------------------------------------------- the compiled hot path's runner
+def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
+    """:func:`simulate` on the compiled loop (:mod:`visionsync.experiment.compiled`): the same
+    arrays bit for bit, the same failure rows and messages (built here from the parts' state that
+    the C loop writes back)."""
+    cfg = exp.config
+    control = Stream("control", control_channels(exp), prefix="")
+    n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
+    Recorder.check_memory(n_ticks // cfg.timing.record_every + 2, control.width, cfg.name)
+    loop = compiled.CompiledLoop(exp, control.width)
+    chunk = max(1, loop.n_ticks // 200) if progress else loop.n_ticks + 1
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=loop.n_ticks, desc=cfg.name, unit="tick", unit_scale=True, leave=False,
+                   mininterval=0.5)
+    try:
+        code, arm = compiled.OK, -1
+        while code == compiled.OK and loop.k <= loop.n_ticks:
+            k0 = loop.k
+            code, arm = loop.run(min(loop.n_ticks + 1, k0 + chunk))
+            if bar is not None:
+                bar.update(min(loop.k, loop.n_ticks) - k0)
+    finally:
+        if bar is not None:
+            bar.close()
+    loop.sync()
+    raw = loop.rec[:loop.rows]  # the rows as the C loop wrote them (no round trip through a list)
+    status, message = "ok", ""
+    if code != compiled.OK:
+        row: list[float] = []
+        exc = _compiled_failure(exp, code, arm, row)
+        raw = np.vstack([raw, np.asarray(row, dtype=float).reshape(1, -1)])
+        status, message = "diverged", f"stopped at t = {exp.plant.data.time:.4f} s: {exc}"
+        log.warning("%s: %s", cfg.name, message)
+    raw_arrays, table = compiled.stream_arrays(control, raw), control.table()
+    if loop.delayed:  # the link stream, as simulate() declares it
+        link = Stream("link", [Channel("t", (), "s"), Channel("receiver", (), "arm index"),
+                               Channel("t_capture", (), "s"), Channel("e", (2,), "m or rad")])
+        raw_arrays.update(compiled.stream_arrays(link, loop.log[:loop.log_rows]))
+        table += link.table()
+    arrays = _derive(exp, raw_arrays)
+    info = run_info(exp, min(loop.k, loop.n_ticks))
+    return RunResult(cfg, arrays, status, message, info, table)
+
+
+def _compiled_failure(exp: Experiment, code: int, arm: int, buf: list[float]) -> Exception:
+    """The error that stopped a compiled run, as the Python loop words it; its failure row into ``buf``."""
+    names = [a.config.name for a in exp.arms]
+    ctrls = [a.controller for a in exp.arms]
+    plant = mujoco_plant(exp)  # its view refreshed to the state the C loop left
+    view = plant.view
+    states = [a.estimator.state(view.t) for a in exp.arms]
+    exc: Exception
+    if code == compiled.NONFINITE:
+        exc = FloatingPointError(f"non-finite state of {nonfinite_part(view, names)}")
+        states, ran = [None] * len(names), []
+    elif code == compiled.TORQUE:
+        raw = ctrls[arm].raw_state
+        assert raw is not None
+        exc = torque_failure(names[arm], (raw[12], raw[13]), exp.config.controller.torque_limit, states[arm],
+                              ctrls[arm])
+        ran = [j for j in range(arm + 1) if states[j] is not None]
+    else:  # a singular Jacobian: the Python check words it
+        st, surf = states[arm], ctrls[arm].surface
+        assert st is not None and isinstance(surf, TaskSurface)
+        try:
+            jacobian_inverse_entries(surf.l1, surf.l2, st.q[0], st.q[1], surf.min_abs_sin_q2)
+        except SingularityError as e:
+            exc, ran = e, []
+        else:
+            raise RuntimeError("compiled loop: a singular Jacobian that the Python check passes")
+    buf.extend(failure_row(plant, exp.arms, states, ran, _probe(exp)))
+    return exc

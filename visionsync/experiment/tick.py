@@ -184,7 +184,7 @@ class ControlTick:
                 tau = torque[i](latest(names[i], t), dt)
                 if not (abs(tau[0]) <= limit and abs(tau[1]) <= limit):
                     ran = [j for j in range(i + 1) if states[j] is not None]
-                    raise LoopStop(_torque_failure(names[i], tau, limit, states[i], ctrls[i]), ran)
+                    raise LoopStop(torque_failure(names[i], tau, limit, states[i], ctrls[i]), ran)
                 taus.append(tau)
                 cmd = commands[i]
                 if cmd is not None:  # the controller -> estimator arrow: τ as applied
@@ -219,35 +219,45 @@ class ControlTick:
                 [r.nan_estimator + r.nan_controller for r in self.recorded])
 
     def failure_row(self, ran: Sequence[int]) -> None:
-        """The row of the tick that stopped a run: the state as it was, the controllers that ran
-        this tick with what they computed (the runaway torque included), NaN for the others."""
-        row: list[float] = []
-        self.plant.record(row)
-        for i, (a, r) in enumerate(zip(self.arms, self.recorded)):
-            st = self.states[i]
-            if st is None:
-                row.extend(r.nan_estimator)
-            else:
-                a.estimator.record(st, row)
-            if i in ran and a.controller.raw_state is not None:
-                a.controller.record(row)
-            else:
-                row.extend(r.nan_controller)
-        if self.probe is not None:
-            self.probe.record(row)
-        self.control.row(row)
+        """The row of the tick that stopped a run (:func:`failure_row`) into the control stream."""
+        self.control.row(failure_row(self.plant, self.arms, self.states, ran, self.probe))
 
     def _nonfinite(self) -> str:
-        view = self.plant.view
-        for name in self.names:
-            i1, i2, j1, j2 = view.joint_index(name)
-            ql, vl = view.qpos, view.qvel
-            if not all(math.isfinite(v) for v in (ql[i1], ql[i2], vl[j1], vl[j2])):
-                return f"arm {name!r}"
-        return "an unactuated body"
+        return nonfinite_part(self.plant.view, self.names)
 
 
-def _torque_failure(
+def nonfinite_part(view: PlantView, names: Sequence[str]) -> str:
+    """What holds the non-finite state: the first arm whose joints do, else an unactuated body."""
+    for name in names:
+        i1, i2, j1, j2 = view.joint_index(name)
+        ql, vl = view.qpos, view.qvel
+        if not all(math.isfinite(v) for v in (ql[i1], ql[i2], vl[j1], vl[j2])):
+            return f"arm {name!r}"
+    return "an unactuated body"
+
+
+def failure_row(plant: Plant, arms: Sequence[ArmSetup], states: Sequence[ArmState | None],
+                ran: Sequence[int], probe: Any = None) -> list[float]:
+    """The row of the tick that stopped a run: the state as it was, the controllers that ran
+    this tick with what they computed (the runaway torque included), NaN for the others."""
+    row: list[float] = []
+    plant.record(row)
+    for i, a in enumerate(arms):
+        r, st = Recorded(a), states[i]
+        if st is None:
+            row.extend(r.nan_estimator)
+        else:
+            a.estimator.record(st, row)
+        if i in ran and a.controller.raw_state is not None:
+            a.controller.record(row)
+        else:
+            row.extend(r.nan_controller)
+    if probe is not None:
+        probe.record(row)
+    return row
+
+
+def torque_failure(
     name: str, tau: tuple[float, float], limit: float, state: ArmState | None, controller: Any
 ) -> Exception:
     """The error of a torque that must not reach the plant, naming its real cause."""

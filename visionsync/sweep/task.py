@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 __all__ = [
     "CaseJob",
     "run_case",
+    "run_batch",
     "failed_row",
     "needs_rendering",
     "prepare_environment",
@@ -83,16 +84,19 @@ def run_case(job: CaseJob) -> dict[str, Any]:
     }
 
 
+def run_batch(task: Callable[[CaseJob], dict[str, Any]], jobs: Sequence[CaseJob]) -> list[dict[str, Any]]:
+    """Several cases in one task, one row each, in order (short cases share the pool's per-task cost)."""
+    return [task(job) for job in jobs]
+
+
 def quiet_worker() -> None:
     """Worker initializer: a case's warnings (a divergence) go into its row, not onto the terminal."""
     logging.getLogger().addHandler(logging.NullHandler())
 
 
 def needs_rendering(configs: Iterable[Any]) -> bool:
-    """Whether any config renders camera frames (its feedback uses the loop's cameras)."""
-    from visionsync.config import CAMERA_FEEDBACK
-
-    return any(c.feedback.kind in CAMERA_FEEDBACK and c.cameras for c in configs)
+    """Whether any config renders camera frames (a camera in its ``[[sensors]]``)."""
+    return any(c.has_cameras for c in configs)
 
 
 def prepare_environment(render: bool) -> dict[str, str]:
