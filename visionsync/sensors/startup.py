@@ -15,12 +15,13 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.dynamics.arm import elbow_from_trig, fk_from_trig, trig
 from visionsync.errors import ConfigError
 from visionsync.estimation.arm import BasePose
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse_cameras
-from visionsync.sim.view import SimView
+from visionsync.sim.view import PlantView
 
 __all__ = ["StartupCamera", "startup_observations", "check_initial_visibility", "vision_base_poses"]
 
@@ -31,12 +32,12 @@ class StartupCamera(Protocol):
     name: str
     layout: MarkerLayout
 
-    def snapshot(self, view: SimView) -> FrameObservation:
+    def snapshot(self, view: PlantView) -> FrameObservation:
         """One frame of the current state through the pipeline, every marker measured."""
         ...
 
 
-def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dict[str, FrameObservation]:
+def startup_observations(sensors: Sequence[StartupCamera], view: PlantView) -> dict[str, FrameObservation]:
     """One start-up frame per camera of the current state, by camera name."""
     if not sensors:
         raise ConfigError("no camera to look with: the loop needs a [[sensors]] entry of kind 'camera'")
@@ -44,7 +45,7 @@ def startup_observations(sensors: Sequence[StartupCamera], view: SimView) -> dic
 
 
 def check_initial_visibility(
-    sensors: Sequence[StartupCamera], view: SimView, needed_points: Sequence[str],
+    sensors: Sequence[StartupCamera], view: PlantView, needed_points: Sequence[str],
     observations: Mapping[str, FrameObservation] | None = None,
 ) -> dict[str, list[str]]:
     """Check that every marker the loop needs is seen, at the current state (t = 0), by at least
@@ -87,7 +88,7 @@ def _in_plane_basis(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
 
 def vision_base_poses(
     sensors: Sequence[StartupCamera],
-    view: SimView,
+    view: PlantView,
     arms: Sequence[str],
     q0: Mapping[str, tuple[float, float]],
     kinematics: Mapping[str, tuple[float, float]],
@@ -143,8 +144,9 @@ def vision_base_poses(
         u, v = _in_plane_basis(z)
         q1, q2 = q0[arm]
         l1, l2 = kinematics[arm]
-        a_el = np.array([l1 * math.cos(q1), l1 * math.sin(q1)])
-        model = {"elbow": a_el, "ee": a_el + [l2 * math.cos(q1 + q2), l2 * math.sin(q1 + q2)]}
+        s1, c1, s12, c12 = trig(q1, q2)
+        model = {"elbow": np.array(elbow_from_trig(l1, s1, c1)),
+                 "ee": np.array(fk_from_trig(l1, l2, s1, c1, s12, c12))}
         cross = dot = 0.0
         used = 0
         for name, a in model.items():
