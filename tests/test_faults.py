@@ -1470,3 +1470,32 @@ def test_r4_a_run_of_hours_is_announced_before_it_starts(
         assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert ("short: 1e+09 control ticks (duration 100000 s / timing.control_dt 0.0001 s): a run of hours "
             "or more") in caplog.text
+
+
+@linux_only
+def test_a_signal_a_library_turns_into_its_own_error_still_ends_the_command(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SIGTERM landing while ctypes converts an argument (as in EGL's eglMakeCurrent while a video
+    renders) comes out as ``ctypes.ArgumentError``: the command still ends as SIGTERM asks, with
+    its one line and status 143, not a traceback."""
+    import ctypes
+    import signal as sig
+
+    import visionsync.commands.run as run_cmd
+
+    class Arg:
+        @classmethod
+        def from_param(cls, obj: object) -> int:
+            os.kill(os.getpid(), sig.SIGTERM)  # the handler raises here, inside the conversion
+            return 0
+
+    def run(args: object) -> int:
+        libc = ctypes.CDLL(None)
+        libc.abs.argtypes = [Arg]
+        libc.abs(1)
+        return 0
+
+    monkeypatch.setattr(run_cmd, "run", run)
+    assert main(["run", "single_arm", "--out", "unused"]) == 143
+    assert capsys.readouterr().err.strip().splitlines() == ["visionsync run: terminated (SIGTERM)"]

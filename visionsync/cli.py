@@ -33,7 +33,7 @@ from visionsync import __version__
 from visionsync.environment import debug_requested, sanitize_mujoco_gl
 from visionsync.errors import VisionSyncError
 from visionsync.inputs import os_error_text
-from visionsync.signals import exit_status, handle_signals, signal_name
+from visionsync.signals import exit_status, handle_signals, received_signal, signal_name
 
 __all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
 
@@ -153,23 +153,33 @@ def main(argv: list[str] | None = None) -> int:
             )
             return int(args.func(args) or 0)
         except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
-            signum = exit_status(exc) - 128
-            print(f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})",
-                  file=sys.stderr)
-            return exit_status(exc)
-        except VisionSyncError as exc:
-            if debug:
-                raise
-            print(f"{command}: error: {exc}", file=sys.stderr)
-            return exc.exit_status
-        except BrokenPipeError:  # `visionsync ... | head`: the reader left; so do we, quietly
-            _silence_stdout()
-            return 141
-        except OSError as exc:
-            if debug:
-                raise
-            print(f"{command}: error: {os_error_text(exc)}", file=sys.stderr)
-            return EXIT_IO
+            return _stopped_by(exit_status(exc) - 128, command)
+        except Exception as exc:
+            received = received_signal()
+            if received is not None:  # the signal's exception, turned into another by a library
+                return _stopped_by(received, command)
+            return _error_status(exc, command, debug)
+
+
+def _stopped_by(signum: int, command: str) -> int:
+    """The line of a command a signal stopped, and its status, 128 + the signal."""
+    print(f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})",
+          file=sys.stderr)
+    return 128 + signum
+
+
+def _error_status(exc: Exception, command: str, debug: bool) -> int:
+    """The one-line error of an expected fault and its exit status; anything else is raised."""
+    if isinstance(exc, VisionSyncError) and not debug:
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    if isinstance(exc, BrokenPipeError):  # `visionsync ... | head`: the reader left; so do we, quietly
+        _silence_stdout()
+        return 141
+    if isinstance(exc, OSError) and not debug:
+        print(f"{command}: error: {os_error_text(exc)}", file=sys.stderr)
+        return EXIT_IO
+    raise exc
 
 
 def _silence_stdout() -> None:

@@ -74,6 +74,15 @@ def exit_status(exc: KeyboardInterrupt) -> int:
     return 128 + int(getattr(exc, "signum", None) or _State.signum or signal.SIGINT)
 
 
+def received_signal() -> int | None:
+    """The signal the handler turned into an exception in this block, or None.
+
+    A library may turn that exception into one of its own on the way out (ctypes, when the signal
+    lands while it converts an argument, raises ``ArgumentError: argument 1: Terminated:
+    SIGTERM``); the command still ends as the signal asked."""
+    return _State.signum
+
+
 class _State:
     raised = False  # a signal already turned into an exception: later ones are ignored
     deferring = 0
