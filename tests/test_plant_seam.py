@@ -29,12 +29,16 @@ from visionsync.presets import load_preset
 REPLAYED = ("tau", "theta_hat", "s", "eps", "eps_int", "q_meas", "q_dot_meas", "error_meas")
 
 
-def _record_and_replay(cfg: ExperimentConfig) -> tuple[RunResult, RunResult, ReplayPlant]:
+def _recorded(cfg: ExperimentConfig) -> RunResult:
     exp = build_experiment(cfg)
     try:
-        recorded = simulate(exp)
+        return simulate(exp)
     finally:
         exp.close()
+
+
+def _record_and_replay(cfg: ExperimentConfig) -> tuple[RunResult, RunResult, ReplayPlant]:
+    recorded = _recorded(cfg)
     exp = build_experiment(cfg)
     try:
         plant = ReplayPlant(exp.plant, exp.view, recorded.arrays)
@@ -92,11 +96,7 @@ def test_a_replay_without_a_state_a_sensor_needs_is_refused() -> None:
     """A 60 Hz camera samples between control ticks: a recording at the control rate lacks it."""
     b = load_preset("pot_carry_vision")
     cfg = dc.replace(b, duration=0.05, estimator=dc.replace(b.estimator, kind="dynamics"))
-    exp = build_experiment(cfg)
-    try:
-        recorded = simulate(exp)
-    finally:
-        exp.close()
+    recorded = _recorded(cfg)
     exp = build_experiment(cfg)
     try:
         with pytest.raises(ConfigError, match=r"replay: no state recorded at t = 0\.016667 s"):

@@ -64,7 +64,28 @@ def state_channels(model: mujoco.MjModel) -> tuple[Channel, ...]:
             Channel("qvel", (model.nv,), "rad/s or m/s"))
 
 
-class MujocoPlant:
+class _ScenePlant:
+    """What both plants of a MuJoCo scene share: the scene's read-only view, and the recorded
+    state (``t``, ``qpos``, ``qvel``: :func:`state_channels`) read from it."""
+
+    _view: SimView
+    _channels: tuple[Channel, ...]
+
+    @property
+    def view(self) -> SimView:
+        return self._view
+
+    def channels(self) -> tuple[Channel, ...]:
+        return self._channels
+
+    def record(self, out: list[float]) -> None:
+        v = self._view
+        out.append(v.t)
+        out.extend(v.qpos)
+        out.extend(v.qvel)
+
+
+class MujocoPlant(_ScenePlant):
     """A MuJoCo scene stepped by ``mj_step``; its arms' actuators take the torques.
 
     Args:
@@ -85,10 +106,6 @@ class MujocoPlant:
         self._qpos, self._qvel, self._ctrl = scene.data.qpos, scene.data.qvel, scene.data.ctrl
         view.refresh()
 
-    @property
-    def view(self) -> SimView:
-        return self._view
-
     def advance_to(self, t: float) -> None:
         end = round(t / self._dt)
         if end > self._n:
@@ -103,17 +120,8 @@ class MujocoPlant:
             ctrl[a1] = tau1
             ctrl[a2] = tau2
 
-    def channels(self) -> tuple[Channel, ...]:
-        return self._channels
 
-    def record(self, out: list[float]) -> None:
-        v = self._view
-        out.append(v.t)
-        out.extend(v.qpos)
-        out.extend(v.qvel)
-
-
-class ReplayPlant:
+class ReplayPlant(_ScenePlant):
     """A recorded run's states played back into its scene; no physics steps.
 
     ``advance_to(t)`` sets the scene to the recorded sample at ``t`` (time, ``qpos``, ``qvel``; the
@@ -150,10 +158,6 @@ class ReplayPlant:
         self.applied: list[tuple[tuple[float, float], ...]] = []
         self._set(0)
 
-    @property
-    def view(self) -> SimView:
-        return self._view
-
     def _set(self, k: int) -> None:
         d = self._d
         d.time = self._t[k]
@@ -172,15 +176,6 @@ class ReplayPlant:
 
     def apply(self, taus: Torques) -> None:
         self.applied.append(tuple((float(a), float(b)) for a, b in taus))
-
-    def channels(self) -> tuple[Channel, ...]:
-        return self._channels
-
-    def record(self, out: list[float]) -> None:
-        v = self._view
-        out.append(v.t)
-        out.extend(v.qpos)
-        out.extend(v.qvel)
 
 
 class PotProbe:
