@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from visionsync.errors import ConfigError, RenderError
-from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend, gl_info
+from visionsync.rendering.render import (
+    CameraRenderer,
+    RenderSettings,
+    ensure_gl_backend,
+    gl_info,
+    point_spread,
+)
 
 SCENE = "scenes/pot_carry.xml"
 
@@ -98,6 +104,44 @@ def test_bad_render_settings() -> None:
         RenderSettings(0, 10)
     with pytest.raises(ConfigError, match="geom groups"):
         RenderSettings(geom_groups=(7,))
+    with pytest.raises(ConfigError, match=r"multisample must be >= 0 samples per pixel, got -1"):
+        RenderSettings(multisample=-1)
+    with pytest.raises(ConfigError, match=r"blur must be a PSF 1-sigma >= 0 \[px\], got nan"):
+        RenderSettings(blur=float("nan"))
+
+
+def test_point_spread_is_a_gaussian_psf() -> None:
+    # The PSF is the Gaussian of 1-sigma s sampled at the pixel offsets k (|k| <= 3 s) and
+    # normalized: a step edge comes out as 255 times its cumulative sum, to the uint8 rounding
+    # (0.5); the sampled kernel's own 1-sigma is within 8 % of s.
+    img = np.zeros((21, 40, 3), np.uint8)
+    img[:, 20:] = 255
+    for sigma in (0.5, 1.0):
+        out = point_spread(img.copy(), sigma)
+        k = np.arange(-int(np.ceil(3 * sigma)), int(np.ceil(3 * sigma)) + 1)
+        g = np.exp(-0.5 * (k / sigma) ** 2)
+        g /= g.sum()
+        assert abs(np.sqrt(g @ k**2) / sigma - 1.0) < 0.08
+        expected = 255.0 * np.array([g[k <= x - 20].sum() for x in range(40)])
+        assert np.abs(out[10, :, 1].astype(float) - expected).max() <= 0.51
+        assert (out[:, :, 0] == out[:, :, 2]).all()  # every channel alike
+    assert point_spread(img, 0.0) is img and (img[:, 19] == 0).all()  # sigma 0: untouched
+
+
+@pytest.mark.render
+def test_multisample_is_the_renderers_own(model_data) -> None:
+    # MuJoCo makes the offscreen buffer with the context: 0 samples render hard edges (only the
+    # two colours each side of an edge), the scene's 4 blend them; the model keeps its own value.
+    model, data = model_data
+    scene = int(model.vis.quality.offsamples)
+    frames = {}
+    for samples in (0, None):
+        with CameraRenderer(model, "overhead", RenderSettings(320, 240, multisample=samples)) as r:
+            frames[samples] = r.render(data).copy()
+        assert model.vis.quality.offsamples == scene
+    assert scene == 4
+    differ = np.any(frames[0] != frames[None], axis=-1)
+    assert 0.001 < differ.mean() < 0.1  # edges only
 
 
 @pytest.mark.slow

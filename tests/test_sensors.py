@@ -245,7 +245,7 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
         (
             [{"kind": "camera", "name": "side", "fps": 30}],
             r"^unknown key 'fps' in \[sensors\[side\]\]; valid keys: "
-            r"distortion, exposure, .*, rate, sensing, shadows, ",
+            r"blur, distortion, exposure, .*, rate, sensing, shadows, ",
         ),
         ([{"kind": "camera"}], r"^missing required key 'name' in \[sensors\[0\]\]$"),
         (

@@ -57,8 +57,8 @@ def test_vision_config_loads_cameras_with_distortion_and_model(tmp_path: Path) -
 @pytest.mark.parametrize(("text", "match"), [
     ("colour = 1", r"unknown key 'colour'; valid keys: blobs, cameras, poses, scene, seed"),
     ('[[cameras]]\nname = "o"\nlens = 1',
-     r"unknown key 'lens' in \[cameras\[o\]\]; valid keys: distortion, height, model, name, "
-     r"shadows, width"),
+     r"unknown key 'lens' in \[cameras\[o\]\]; valid keys: blur, distortion, height, model, "
+     r"multisample, name, shadows, width"),
     ('[[cameras]]\nname = "o"\ndistortion = [0.1, 0.2]',
      r"cameras\[o\]\.distortion must have 5 entries k1, k2, p1, p2, k3; got 2"),
     ('[[cameras]]\nname = "o"\ndistortion = ["a", 0, 0, 0, 0]',

@@ -422,6 +422,14 @@ class OccluderConfig:
 CAMERA_MODEL_SOURCES = ("auto", "truth", "pinhole", "calibration")
 
 
+#: A camera's optics by default (chosen on rendered loop frames, docs/camera_loop.md "Rendering"):
+#: no multisampling, a Gaussian lens PSF of 0.5 px.
+CAMERA_MULTISAMPLE = 0
+CAMERA_BLUR_PX = 0.5
+MAX_MULTISAMPLE = 16
+MAX_BLUR_PX = 5.0
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """One scene camera as the vision pipeline renders and models it.
@@ -441,6 +449,11 @@ class CameraConfig:
             ignores its distortion), ``"calibration"`` (``calibration/<scene>_<camera>.yaml``, which
             must exist), ``"auto"`` (that file when present, else truth) or the path of a
             calibration file.
+        multisample: samples per pixel of the offscreen buffer (MuJoCo's ``offsamples``; 0: none).
+            A machine-vision sensor has optics, not multisampling: 4 samples cost 2-4x the render
+            and left the detector's error as it was (docs/camera_loop.md, "Rendering").
+        blur: 1-sigma of the lens's Gaussian point-spread function [px] (0: none), applied to
+            the frame as rendered (after the lens distortion, before pixel noise).
     """
 
     name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))
@@ -449,6 +462,9 @@ class CameraConfig:
     shadows: bool = False
     distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
     model: str = "auto"
+    multisample: int = field(default=CAMERA_MULTISAMPLE, metadata=_meta("offscreen samples per pixel",
+                                                                         nonneg=True))
+    blur: float = field(default=CAMERA_BLUR_PX, metadata=_meta("lens PSF 1-σ [px]", nonneg=True))
 
     @property
     def where(self) -> str:
@@ -472,6 +488,11 @@ class CameraConfig:
                 f"{where}.model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or a calibration "
                 "file path; got an empty string"
             )
+        if self.multisample > MAX_MULTISAMPLE:
+            raise ConfigError(f"{where}.multisample must be 0..{MAX_MULTISAMPLE} samples per pixel, "
+                              f"got {self.multisample}")
+        if not self.blur <= MAX_BLUR_PX:
+            raise ConfigError(f"{where}.blur must be a PSF 1-σ of 0..{MAX_BLUR_PX:g} px, got {self.blur!r}")
 
     @property
     def distorted(self) -> bool:

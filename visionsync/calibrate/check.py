@@ -8,10 +8,12 @@ both are scored against MuJoCo's true site positions.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from visionsync.config import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE
 from visionsync.geometry.camera import CameraModel
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
@@ -39,6 +41,7 @@ def compare_camera_models(
     dist: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0),
     n_poses: int = 20,
     seed: int = 0,
+    settings: RenderSettings | None = None,
 ) -> dict[str, Any]:
     """World-position error of the markers through each camera model in ``models``.
 
@@ -48,6 +51,8 @@ def compare_camera_models(
         models: label -> camera model used to turn pixels into world points; ``"truth"`` is
             added (MuJoCo's camera with the lens ``dist``) when missing.
         dist: lens distortion the frames are rendered with.
+        settings: the camera's optics (multisample, blur); its size is the models' (None: the
+            camera defaults of :class:`~visionsync.config.CameraConfig`).
         n_poses: workspace poses rendered.
         seed: seed of the pose sampler.
 
@@ -60,8 +65,9 @@ def compare_camera_models(
     layout = MarkerLayout(plant.model, plant.data)
     plant = Plant(scene, tuple(layout.arms))
     m, d = plant.model, plant.data
-    settings = RenderSettings(width=next(iter(models.values())).width,
-                              height=next(iter(models.values())).height)
+    first = next(iter(models.values()))
+    settings = replace(settings or RenderSettings(multisample=CAMERA_MULTISAMPLE, blur=CAMERA_BLUR_PX),
+                       width=first.width, height=first.height)
     renderer = DistortingRenderer(m, camera, dist, settings)
     try:
         truth = renderer.true_camera(m, d)

@@ -40,6 +40,7 @@ from visionsync.environment import versions
 from visionsync.errors import CalibrationError
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.rotations import rotation_error_deg
+from visionsync.rendering.render import RenderSettings
 
 __all__ = ["CalibrateConfig", "CalibrationRun", "run_calibration", "output_paths", "output_targets"]
 
@@ -205,6 +206,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         "rms_px": intr.rms_px,
         "per_view_rms_px": intr.per_view_rms_px.tolist(),
         "applied_distortion": list(cfg.dist),
+        "optics": {"multisample": cfg.multisample, "blur_px": cfg.blur},
         "extrinsics_route": "board",
     }
     calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
@@ -228,7 +230,8 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         from visionsync.calibrate.check import compare_camera_models
 
         check = compare_camera_models(cfg.scene, cfg.camera, {"calibrated": est}, dist=cfg.dist,
-                                      n_poses=cfg.check_poses, seed=cfg.seed)
+                                      n_poses=cfg.check_poses, seed=cfg.seed,
+                                      settings=RenderSettings(multisample=cfg.multisample, blur=cfg.blur))
 
     report: dict[str, Any] = {
         "scene": scene_name,

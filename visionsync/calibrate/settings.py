@@ -8,6 +8,7 @@ from pathlib import Path
 
 from visionsync.calibration.charuco import CharucoSpec
 from visionsync.calibration.files import Format
+from visionsync.config import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
 from visionsync.errors import ConfigError
 
 __all__ = ["CalibrateConfig", "MAX_TILT_DEG", "MIN_VIEWS"]
@@ -29,6 +30,8 @@ class CalibrateConfig:
         views: number of board views to render.
         width, height: image size [px].
         dist: lens distortion (k1, k2, p1, p2, k3) applied to every frame.
+        multisample, blur: the camera's optics (:class:`~visionsync.config.CameraConfig`): offscreen
+            samples per pixel and the lens's Gaussian PSF 1-sigma [px].
         seed: seed of the view planner.
         max_tilt_deg: largest board tilt [deg] (0: fronto-parallel views, a degenerate set).
         board: board layout.
@@ -49,6 +52,8 @@ class CalibrateConfig:
     width: int = 640
     height: int = 480
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    multisample: int = CAMERA_MULTISAMPLE
+    blur: float = CAMERA_BLUR_PX
     seed: int = 0
     max_tilt_deg: float = 30.0
     board: CharucoSpec = field(default_factory=CharucoSpec)
@@ -76,6 +81,10 @@ class CalibrateConfig:
             raise ConfigError(f"check_poses must be >= 0; got {self.check_poses}")
         if not all(math.isfinite(v) for v in self.dist):
             raise ConfigError(f"dist must be finite; got {list(self.dist)}")
+        if not 0 <= self.multisample <= MAX_MULTISAMPLE:
+            raise ConfigError(f"multisample must be 0..{MAX_MULTISAMPLE}; got {self.multisample}")
+        if not 0.0 <= self.blur <= MAX_BLUR_PX:
+            raise ConfigError(f"blur must be 0..{MAX_BLUR_PX:g} px; got {self.blur}")
         if len(self.dist) != 5:
             raise ConfigError(f"dist needs 5 coefficients k1,k2,p1,p2,k3; got {len(self.dist)}")
         if self.fmt not in ("opencv", "ros", "both"):

@@ -62,7 +62,8 @@ class CalibrationStage:
         }
         self.park()
         self.renderer = DistortingRenderer(
-            self.model, cfg.camera, cfg.dist, RenderSettings(width=cfg.width, height=cfg.height)
+            self.model, cfg.camera, cfg.dist, RenderSettings(width=cfg.width, height=cfg.height,
+                                                             multisample=cfg.multisample, blur=cfg.blur)
         )
         self.truth = self.renderer.true_camera(self.model, self.data)
 

@@ -11,6 +11,7 @@ from typing import Any
 from visionsync.calibrate.driver import CalibrateConfig, output_targets, run_calibration
 from visionsync.calibrate.settings import MAX_TILT_DEG, MIN_VIEWS
 from visionsync.commands.args import add_force, count, number, seed
+from visionsync.config import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX
 from visionsync.geometry.lens import parse_distortion
 
 
@@ -28,6 +29,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help=f"board views to render, >= {MIN_VIEWS} (default 30)")
     p.add_argument("--distortion", default="0,0,0,0,0", metavar="k1,k2,p1,p2,k3",
                    help="lens distortion applied to every frame (default none)")
+    p.add_argument("--blur", type=number(0.0, MAX_BLUR_PX, " px"), default=CAMERA_BLUR_PX, metavar="PX",
+                   help=f"the lens's Gaussian PSF 1-sigma, 0..{MAX_BLUR_PX:g} px (default "
+                   f"{CAMERA_BLUR_PX:g}, the loop cameras' default)")
+    p.add_argument("--multisample", type=count(0), default=CAMERA_MULTISAMPLE, metavar="N",
+                   help=f"offscreen samples per pixel (default {CAMERA_MULTISAMPLE}: none)")
     p.add_argument("--width", type=count(1), default=640, help="image width [px] (default 640)")
     p.add_argument("--height", type=count(1), default=480, help="image height [px] (default 480)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the view planner (>= 0)")
@@ -55,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = CalibrateConfig(
         scene=args.scene, camera=args.camera, views=args.views, width=args.width,
         height=args.height, dist=parse_distortion(args.distortion), seed=args.seed,
+        multisample=args.multisample, blur=args.blur,
         max_tilt_deg=args.max_tilt, out=args.out, fmt=args.format, write=not args.no_write,
         check_poses=args.check_poses, force=args.force,
     )

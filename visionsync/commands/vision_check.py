@@ -25,8 +25,15 @@ from pathlib import Path
 from typing import Any
 
 from visionsync.atomic import atomic_dir, write_text
-from visionsync.commands.args import add_force, count, output_target, seed
-from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
+from visionsync.commands.args import add_force, count, number, output_target, seed
+from visionsync.config import (
+    CAMERA_BLUR_PX,
+    CAMERA_MODEL_SOURCES,
+    CAMERA_MULTISAMPLE,
+    MAX_BLUR_PX,
+    CameraConfig,
+    VisionConfig,
+)
 from visionsync.errors import ConfigError
 from visionsync.plots.run import save_figure
 
@@ -69,6 +76,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-blobs", action="store_true", help="skip the colour-blob detector")
     p.add_argument("--distortion", default=None, metavar="k1,k2,p1,p2,k3",
                    help="lens distortion of every camera's frames (default none)")
+    p.add_argument("--blur", type=number(0.0, MAX_BLUR_PX, " px"), default=None, metavar="PX",
+                   help=f"the lens's Gaussian PSF 1-sigma of every camera, 0..{MAX_BLUR_PX:g} px "
+                   f"(default {CAMERA_BLUR_PX:g})")
+    p.add_argument("--multisample", type=count(0), default=None, metavar="N",
+                   help=f"offscreen samples per pixel of every camera (default {CAMERA_MULTISAMPLE}: none)")
     p.add_argument("--camera-model", default=None, metavar="{auto,truth,pinhole,calibration,PATH}",
                    help="camera model of the pipeline: auto (calibration/<scene>_<camera>.yaml "
                    "when present, else truth; the default), truth, pinhole (the true intrinsics "
@@ -164,6 +176,10 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
         cam["shadows"] = True
     if args.distortion is not None:
         cam["distortion"] = parse_distortion(args.distortion)
+    if args.blur is not None:
+        cam["blur"] = args.blur
+    if args.multisample is not None:
+        cam["multisample"] = args.multisample
     if args.camera_model is not None:
         if not args.camera_model.strip():
             raise ConfigError(f"--camera-model must be one of {', '.join(CAMERA_MODEL_SOURCES)} or "

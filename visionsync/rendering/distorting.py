@@ -17,7 +17,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import DistortionRemap, LensDistortion
-from visionsync.rendering.render import CameraRenderer, FrameRenderer, RenderSettings, check_offscreen_size
+from visionsync.rendering.render import (
+    CameraRenderer,
+    FrameRenderer,
+    RenderSettings,
+    check_offscreen_size,
+    point_spread,
+)
 
 __all__ = ["DistortingRenderer"]
 
@@ -71,8 +77,9 @@ class DistortingRenderer(FrameRenderer):
             g = canvas_model.vis.global_
             g.offwidth, g.offheight = max(g.offwidth, w), max(g.offheight, h)
         self._canvas_model = canvas_model
+        # The lens's point spread acts on the distorted frame (below), not on the ideal canvas.
         self._renderer = CameraRenderer(
-            canvas_model, camera, replace(self.settings, width=w, height=h)
+            canvas_model, camera, replace(self.settings, width=w, height=h, blur=0.0)
         )
 
     def true_camera(self, model: mujoco.MjModel, data: mujoco.MjData) -> CameraModel:
@@ -84,7 +91,7 @@ class DistortingRenderer(FrameRenderer):
         """Distorted RGB frame, shape (H, W, 3), uint8 (a new array each call)."""
         canvas = self._renderer.render(data)
         out = self.remap.apply(canvas)
-        return out.copy() if out is canvas else out
+        return point_spread(out.copy() if out is canvas else out, self.settings.blur)
 
     def segmentation(self, data: mujoco.MjData) -> NDArray[np.int32]:
         """Geom id seen at each distorted pixel, shape (H, W), int32; -1 where none."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import math
 import os
 import subprocess
 import sys
@@ -26,6 +27,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TypeVar
 
+import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +44,7 @@ __all__ = [
     "ensure_gl_backend",
     "check_offscreen_size",
     "gl_info",
+    "point_spread",
 ]
 
 log = logging.getLogger(__name__)
@@ -193,6 +196,10 @@ class RenderSettings:
         headlight: keep MuJoCo's camera headlight.
         light_scale: multiplier on every light's diffuse and specular term.
         geom_groups: geom groups drawn (MuJoCo's default is 0, 1, 2).
+        multisample: samples per pixel of the offscreen buffer (None: the scene's
+            ``<quality offsamples>``, MuJoCo's default 4; 0: none).
+        blur: 1-sigma of a Gaussian point-spread function applied to every RGB frame [px] (0: none;
+            segmentation renders are never blurred).
     """
 
     width: int = 640
@@ -201,15 +208,31 @@ class RenderSettings:
     headlight: bool = True
     light_scale: float = 1.0
     geom_groups: tuple[int, ...] = (0, 1, 2)
+    multisample: int | None = None
+    blur: float = 0.0
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
             raise ConfigError(f"render size must be positive, got {self.width}x{self.height}")
+        if self.multisample is not None and self.multisample < 0:
+            raise ConfigError(f"multisample must be >= 0 samples per pixel, got {self.multisample}")
+        if not (math.isfinite(self.blur) and self.blur >= 0):
+            raise ConfigError(f"blur must be a PSF 1-sigma >= 0 [px], got {self.blur!r}")
         if not self.light_scale >= 0:
             raise ConfigError(f"light_scale must be >= 0, got {self.light_scale}")
         bad = [g for g in self.geom_groups if not 0 <= g < mujoco.mjNGROUP]
         if bad:
             raise ConfigError(f"geom groups must be in 0..{mujoco.mjNGROUP - 1}, got {bad}")
+
+
+def point_spread(image: NDArray[np.uint8], sigma: float) -> NDArray[np.uint8]:
+    """``image`` through a Gaussian point-spread function of 1-sigma ``sigma`` [px], in place
+    (kernel out to 3 sigma, borders reflected); unchanged for ``sigma`` 0."""
+    if sigma <= 0.0:
+        return image
+    k = 2 * math.ceil(3.0 * sigma) + 1
+    cv2.GaussianBlur(image, (k, k), sigma, dst=image, borderType=cv2.BORDER_REFLECT_101)
+    return image
 
 
 _R = TypeVar("_R", bound="FrameRenderer")
@@ -279,6 +302,10 @@ class CameraRenderer(FrameRenderer):
         s = self.settings
         check_offscreen_size(model, s.width, s.height)
         backend = ensure_gl_backend()
+        quality = model.vis.quality
+        scene_samples = int(quality.offsamples)
+        if s.multisample is not None:  # the buffer is made with the context: set it for this one only
+            quality.offsamples = s.multisample
         try:
             self._renderer: mujoco.Renderer | None = mujoco.Renderer(model, height=s.height, width=s.width)
         except Exception as exc:
@@ -287,6 +314,8 @@ class CameraRenderer(FrameRenderer):
                 f"EGL needs the Debian packages {DEBIAN_PACKAGES['egl']}, OSMesa needs "
                 f"{DEBIAN_PACKAGES['osmesa']}"
             ) from exc
+        finally:
+            quality.offsamples = scene_samples
         self._option = mujoco.MjvOption()
         self._option.geomgroup[:] = 0
         for g in s.geom_groups:
@@ -334,7 +363,7 @@ class CameraRenderer(FrameRenderer):
             self._segmenting = False
         self._update(r, data)
         buf = self._rgb if out is None else out
-        return r.render(out=buf)
+        return point_spread(r.render(out=buf), self.settings.blur)
 
     def segmentation(self, data: mujoco.MjData) -> NDArray[np.int32]:
         """Geom id seen at each pixel, shape (H, W), int32; -1 where no geom is seen."""

@@ -10,7 +10,7 @@ so the report prices calibration error per point.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import mujoco
@@ -113,7 +113,9 @@ def camera_setup(cfg: CameraConfig, truth: CameraModel, scene: str) -> CameraSet
 
 def camera_renderer(model: mujoco.MjModel, cfg: CameraConfig, settings: RenderSettings
                     ) -> FrameRenderer:
-    """A plain renderer for an ideal lens, a distorting one otherwise."""
+    """A plain renderer for an ideal lens, a distorting one otherwise, with the camera's optics
+    (``cfg.multisample``, and ``cfg.blur`` for the RGB frames; segmentation is never blurred)."""
+    settings = replace(settings, multisample=cfg.multisample, blur=cfg.blur)
     if cfg.distorted:
         return DistortingRenderer(model, cfg.name, cfg.distortion, settings)
     return CameraRenderer(model, cfg.name, settings)
