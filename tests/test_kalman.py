@@ -307,7 +307,7 @@ def test_gate_rejects_a_50_sigma_outlier_and_keeps_the_posterior() -> None:
     assert kf.counters.rejected == 1 and kf.status(60 / FPS) == "coasting"
     np.testing.assert_array_equal(kf.predict_to(59 / FPS, cov=True).P, before.P)
     kf.update(61 / FPS, 0.1 + sigma * rng.standard_normal(2))
-    assert kf.counters == (61, 1, 0, 0) and kf.status(61 / FPS) == "tracking"
+    assert kf.counters == (61, 1, 0, 0, 0) and kf.status(61 / FPS) == "tracking"
 
 
 @pytest.mark.parametrize("gate", [0.99, 0.9999])
@@ -392,7 +392,7 @@ def test_either_point_filter_plugs_in_and_sees_its_point_in_the_believed_base_fr
     s = est.state(0.01)
     assert s.q == (0.5, 0.6) and s.t == 0.01
     np.testing.assert_allclose(s.x, x_base, rtol=0, atol=1e-15)
-    assert est.counters == {"left/ee": (1, 0, 0, 0)}
+    assert est.counters == {"left/ee": (1, 0, 0, 0, 0)}
 
 
 def test_fused_filter_estimates_a_5_mm_encoder_bias_within_a_second() -> None:

@@ -50,6 +50,7 @@ COMMAND_MODULES = (
     "visionsync.commands.bench",
     "visionsync.commands.vision_check",
     "visionsync.commands.calibrate",
+    "visionsync.commands.camera_error",
 )
 
 #: Exit status of an ``OSError`` no check foresaw (disk full, a file removed during the work).

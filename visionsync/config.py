@@ -15,6 +15,7 @@ import math
 import re
 import sys
 import types
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -249,6 +250,10 @@ class EncoderConfig:
         return f"sensors[{self.name}]"
 
 
+#: The chi-square probability of a camera estimator's gate by default.
+DEFAULT_GATE = 0.9999
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """How each arm's controller turns delivered measurements into its state.
@@ -277,7 +282,26 @@ class EstimatorConfig:
       in: ``gate`` is the point filters', since a model error shows as innovations a gate would
       refuse until the arm is lost).
 
-    ``sigma`` [m]: camera measurement noise; 0 takes each measurement's own expected error.
+    ``R``: the camera points' measurement noise, R = σ² I per point: ``"measured"`` (each point's
+    expected error at its pose and the camera's pixel noise, from the camera's measured error
+    model, ``calibration/<scene>_<camera>.error.json``, which must hold the camera's setup),
+    ``"pipeline"`` (each measurement's expected error from the pipeline's formula), ``"auto"``
+    (measured where the camera has a model for its setup, else the pipeline's) or a number, σ
+    [m] for every point.
+
+    ``robust``: what the filter does with a measurement whose normalized innovation squared
+    exceeds the chi-square quantile ``gate`` (1: none): ``"reject"`` it (the point coasts),
+    ``"huber"`` weight it down (its innovation and covariance reduction scaled by
+    sqrt(threshold / NIS): an outlier moves the estimate as one at the threshold would), or
+    ``"none"``; ``"auto"``: ``reject`` for ``kalman``, ``huber`` for ``dynamics`` (a model error
+    shows as innovations beyond the gate: refusing those frames lets the prediction drift until
+    the arm is lost), ``none`` where there is no innovation (``passthrough``,
+    ``finite_difference``, which refuse any other).
+
+    ``base_survey``: how many known joint configurations of each arm the cameras measure the
+    bases from at start-up (a 3 x 3 grid about the start-up pose for 9; 1: the start-up pose
+    alone): the base pose is the weighted least-squares fit of every base, elbow and end-effector
+    marker seen, with its covariance (``vision``, ``vision_only``).
 
     ``compensate_latency``: the estimators know each camera frame's capture time, and filter it
     there (``kalman``: re-filtered at its capture time and predicted to the control time;
@@ -289,13 +313,16 @@ class EstimatorConfig:
     kind: Literal["passthrough", "kalman", "finite_difference", "dynamics"] = "passthrough"
     model: Literal["cv", "ca"] = "cv"
     q: float = field(default=1.0, metadata=_meta("white-noise spectral density", positive=True))
-    sigma: float = field(default=0.0, metadata=_meta("camera noise [m]; 0: per measurement", nonneg=True))
+    R: Union[Literal["auto", "measured", "pipeline"], float] = "auto"  # noqa: UP007 - evaluated at runtime
     window: float = field(default=0.5, metadata=_meta("history for late measurements [s]", positive=True))
     max_coast: float = field(default=0.25, metadata=_meta("coasting before lost [s]", positive=True))
     gate: float = field(
-        default=0.9999,
+        default=DEFAULT_GATE,
         metadata=_meta("chi-square gate probability; 1: none", probability=True, positive=True),
     )
+    robust: Literal["auto", "reject", "huber", "none"] = "auto"
+    base_survey: int = field(default=9, metadata=_meta("start-up configurations per arm for the bases",
+                                                       positive=True))
     fallback: Literal["encoder", "hold", "stop"] = "encoder"
     cutoff_hz: float = field(default=5.0, metadata=_meta("baseline low-pass [Hz]", positive=True))
     q_bias: float = field(default=1e-10, metadata=_meta("fused: bias random walk [m²/s]", positive=True))
@@ -316,6 +343,30 @@ class EstimatorConfig:
     #: false: the cameras give the end effector, the bases are measured by the cameras at start-up
     #: (``vision``). A choice of estimation, not of sensors: both read an encoder and a camera.
     base_bias: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.R, str) and not (math.isfinite(self.R) and self.R > 0):
+            raise ConfigError(f"estimator.R must be 'auto', 'measured', 'pipeline' or a camera 1-σ > 0 [m], "
+                              f"got {self.R!r}")
+        if self.base_survey not in BASE_SURVEYS:
+            raise ConfigError(f"estimator.base_survey must be one of {', '.join(map(str, BASE_SURVEYS))} "
+                              f"(configurations per arm at start-up), got {self.base_survey!r}")
+
+    @property
+    def outliers(self) -> str:
+        """What ``robust`` resolves to for this estimator kind (see the class)."""
+        if self.robust != "auto":
+            return self.robust
+        return {"kalman": "reject", "dynamics": "huber"}.get(self.kind, "none")
+
+    @property
+    def constant_sigma(self) -> float | None:
+        """σ [m] of every camera point when ``R`` is a number, else None (each measurement's own)."""
+        return None if isinstance(self.R, str) else float(self.R)
+
+
+#: The start-up surveys of the bases: configurations per arm (a grid about the start-up pose).
+BASE_SURVEYS = (1, 4, 9, 16, 25)
 
 
 @dataclass(frozen=True)
@@ -704,14 +755,15 @@ def unused_parts(cfg: ExperimentConfig) -> list[str]:
             f"{', '.join(repr(s.name) for s in cfg.sensors)} has no camera"]
 
 
-def schedule(cfg: ExperimentConfig) -> Schedule:
+def schedule(cfg: ExperimentConfig, sensors_of: Sequence[SensorConfig] | None = None) -> Schedule:
     """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid),
     one entry per ``[[sensors]]`` entry under its :attr:`~LoopCameraConfig.key`
     (``sensors[NAME]``), and one per sub-frame of a camera's exposure
-    (:meth:`LoopCameraConfig.subframe_key`, ``sensors[NAME]#k``)."""
+    (:meth:`LoopCameraConfig.subframe_key`, ``sensors[NAME]#k``); ``sensors_of`` in place of
+    ``cfg.sensors`` (e.g. a camera that only watches a run)."""
     t = cfg.timing
     sensors: dict[str, tuple[float, float]] = {}
-    for s in cfg.sensors:
+    for s in (cfg.sensors if sensors_of is None else sensors_of):
         if isinstance(s, LoopCameraConfig):
             sensors[s.key] = (s.period, s.phase)
             for k, offset in enumerate(subframe_offsets(s)):
@@ -797,6 +849,31 @@ def _warn_legacy(source: str, sections: tuple[str, ...], dropped: str) -> None:
                 "is" if len(sections) == 1 else "are", dropped)
 
 
+@functools.cache
+def _warn_sigma(source: str, sigma: float, R: Any) -> None:
+    log.warning("%s: estimator.sigma = %g is the old form, read as estimator.R = %r (the camera's "
+                "measurement noise: 'auto', 'measured', 'pipeline' or a 1-σ [m])", source, sigma, R)
+
+
+def _upgrade_sigma(data: dict[str, Any], source: str | None) -> dict[str, Any]:
+    """``estimator.sigma`` (old): a number > 0 is ``estimator.R``, 0 (each measurement's own expected
+    error) is ``R = "pipeline"``, what it meant."""
+    est = data.get("estimator")
+    if not isinstance(est, dict) or "sigma" not in est:
+        return data
+    sigma = est["sigma"]
+    if "R" in est:
+        raise ConfigError("estimator.sigma (old) and estimator.R (new) in one config; keep estimator.R")
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (
+            math.isfinite(sigma) and sigma >= 0):
+        raise ConfigError(f"estimator.sigma must be a number >= 0 [m] (0: each measurement's own), "
+                          f"got {sigma!r}")
+    R: Any = float(sigma) if sigma > 0 else "pipeline"
+    if source is not None:
+        _warn_sigma(source, float(sigma), R)
+    return {**data, "estimator": {**{k: v for k, v in est.items() if k != "sigma"}, "R": R}}
+
+
 def upgrade_legacy(data: dict[str, Any], source: str | None = None) -> dict[str, Any]:
     """A config mapping with its old ``[feedback]`` and ``[[cameras]]`` sections translated into
     ``[[sensors]]`` and ``estimator.base_bias`` (the same run bit for bit); the mapping itself when
@@ -806,6 +883,7 @@ def upgrade_legacy(data: dict[str, Any], source: str | None = None) -> dict[str,
     Raises:
         ConfigError: old and new sensor sections together; an old section that does not validate.
     """
+    data = _upgrade_sigma(data, source)
     old = [k for k in LEGACY_SECTIONS if k in data]
     if not old:
         return data
@@ -878,6 +956,7 @@ def _validate_sensors(cfg: ExperimentConfig) -> None:
 def _validate_feedback(cfg: ExperimentConfig) -> None:
     est = cfg.estimator
     _validate_sensors(cfg)
+    _validate_outliers(est)
     if cfg.has_cameras:
         valid = ("kalman", "dynamics") if est.base_bias else ("kalman", "finite_difference", "dynamics")
         if est.kind not in valid:
@@ -900,6 +979,27 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
             f"estimator.kind {est.kind!r} filters camera points; [[sensors]] has no camera "
             f"(use 'passthrough', or add a [[sensors]] entry of kind 'camera')"
         )
+
+
+#: What each estimator kind does with an innovation beyond the gate (``estimator.robust``).
+ROBUST_BY_KIND = {"kalman": ("reject", "huber", "none"), "dynamics": ("huber", "reject", "none"),
+                  "finite_difference": ("none",), "passthrough": ("none",)}
+
+
+def _validate_outliers(est: EstimatorConfig) -> None:
+    """``robust`` and ``gate`` only where they act: a kind without an innovation (or ``robust``
+    ``none``) takes no other gate than the default or 1 (none)."""
+    valid = ROBUST_BY_KIND[est.kind]
+    acting = [v for v in valid if v != "none"]
+    if est.robust != "auto" and est.robust not in valid:
+        raise ConfigError(f"estimator.robust {est.robust!r} acts on an innovation, which estimator.kind "
+                          f"{est.kind!r} has not; valid for it: auto, none")
+    if est.outliers == "none" and est.gate not in (DEFAULT_GATE, 1.0):
+        fix = (f"or set estimator.robust to {' or '.join(map(repr, acting))}" if acting
+               else "a gate acts in estimator.kind 'kalman' and 'dynamics'")
+        why = ("estimator.robust 'none' ignores it" if acting
+               else f"estimator.kind {est.kind!r} has no innovation")
+        raise ConfigError(f"estimator.gate = {est.gate:g} acts on nothing ({why}): leave it out, {fix}")
 
 
 def _validate_dynamics(cfg: ExperimentConfig) -> None:

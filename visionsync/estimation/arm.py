@@ -66,10 +66,13 @@ class BasePose:
     Attributes:
         R_world_base: orientation, shape (3, 3), a rotation (checked to 1e-6).
         p_world_base: origin, shape (3,), [m].
+        cov: covariance of its planar pose (x, y along the first two axes of R_world_base [m], the
+            heading about its z [rad]), shape (3, 3); None where unknown (hand-measured).
     """
 
     R_world_base: NDArray[np.float64]
     p_world_base: NDArray[np.float64]
+    cov: NDArray[np.float64] | None = None
     _Rt: NDArray[np.float64] = field(init=False, repr=False)  # first two rows of R^T, (2, 3)
 
     def __post_init__(self) -> None:

@@ -117,11 +117,13 @@ class DynamicsKalman(_ReplayFilter):
         window: history kept for late measurements [s].
         max_coast: camera coast time after which the arm is lost [s] (the model keeps predicting;
             the next frame is folded in without the gate).
-        gate: chi-square probability of the camera gate (None, the default: none). A filter that
-            predicts with a model sees a model error as innovations beyond the gate: refusing those
-            frames lets the prediction drift until the arm is lost (measured: a model 50 % heavy
-            or light holds the pot carry without the gate and loses both arms within 0.35 s with
-            it at 0.9999).
+        gate: chi-square probability of the camera gate (None: none).
+        robust: beyond the gate, ``"huber"`` (the default) weights a camera point down, ``"reject"``
+            refuses it, ``"none"`` ignores the gate. A filter that predicts with a model sees a model
+            error as innovations beyond the gate: refusing those frames lets the prediction drift
+            until the arm is lost (measured: a model 50 % heavy or light holds the pot carry without
+            the gate and loses both arms within 0.35 s with ``"reject"`` at 0.9999); a weight only
+            slows what such a frame moves. The encoders are never gated.
 
     Attributes:
         nis_log: where each measurement's normalized innovation squared is appended (a flat list
@@ -151,8 +153,9 @@ class DynamicsKalman(_ReplayFilter):
         window: float = 0.5,
         max_coast: float = 0.25,
         gate: float | None = None,
+        robust: str = "huber",
     ) -> None:
-        super().__init__(window, max_coast, gate, 2)
+        super().__init__(window, max_coast, gate, 2, robust)
         if not isinstance(model, NominalModel):
             raise ConfigError(f"model must be a NominalModel, got {type(model).__name__}")
         self.model = model
@@ -384,8 +387,12 @@ class DynamicsKalman(_ReplayFilter):
             log = self.nis_log
             if log is not None:
                 log.extend((e.t, float(self.nis_arm), 1.0 if kind == ENCODER else 0.0, float(which), d2, 2.0))
-        if gate and d2 > self._gate_d2:
-            return None
+        if kind != ENCODER and (gate or e.weigh):
+            w = self._outlier(e, d2, gate)
+            if w == 0.0:
+                return None
+            if w < 1.0:  # the update with S / w: S⁻¹ scaled by w
+                w0, w1, i00, i01, i11 = w * w0, w * w1, w * i00, w * i01, w * i11
         dx = np.dot(PHt, (w0, w1)).tolist()  # K y = P Hᵀ S⁻¹ y
         x = tuple([a + b for a, b in zip(x, dx)])
         P = P - (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T

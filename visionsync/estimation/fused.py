@@ -62,8 +62,8 @@ class FusedKalman(_ReplayFilter):
         sigma: configured camera 1-sigma per axis [m]; None: each measurement's own sigma.
         bias_sigma0: prior 1-sigma of the bias [m] (the bias starts at zero).
         v0_sigma: initial velocity 1-sigma [m/s].
-        window, max_coast, gate: as :class:`PointKalman` (coasting and gating concern the camera;
-            after the camera was lost its next measurement is taken without the gate).
+        window, max_coast, gate, robust: as :class:`PointKalman` (coasting and gating concern the
+            camera; after the camera was lost its next measurement is taken without the gate).
     """
 
     def __init__(
@@ -79,10 +79,11 @@ class FusedKalman(_ReplayFilter):
         window: float = 0.5,
         max_coast: float = 0.25,
         gate: float | None = 0.9999,
+        robust: str = "reject",
     ) -> None:
         if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
             raise ConfigError(f"dim must be a positive integer, got {dim!r}")
-        super().__init__(window, max_coast, gate, dim)
+        super().__init__(window, max_coast, gate, dim, robust)
         self.dim = dim
         self.q = _positive("q", q, "m^2/s^3")
         self.q_bias = _positive("q_bias", q_bias, "m^2/s")
@@ -143,8 +144,11 @@ class FusedKalman(_ReplayFilter):
             h0, h1, h2 = p00 + p02, p01 + p12, p02 + p22
             ys = [zi - xi - bi for zi, xi, bi in zip(e.z, xs, bs)]
         s = (h0 + h2 if e.kind == ENCODER else h0) + r
-        if gate and sum(y * y for y in ys) / s > self._gate_d2:
-            return None
+        if gate or e.weigh:  # every axis has the same S: d^2 = |y|^2 / s
+            w = self._outlier(e, sum(y * y for y in ys) / s, gate)
+            if w == 0.0:
+                return None
+            s /= w
         k0, k1, k2 = h0 / s, h1 / s, h2 / s
         X = (
             tuple(xi + k0 * y for xi, y in zip(xs, ys)),

@@ -8,7 +8,10 @@ order, sometimes missing (occluded: ``z is None``). The filters here
   re-applied (re-filtering); older than the window it is counted in ``too_late`` and dropped;
 * predict the committed posterior to any later time (the control time) without changing it;
 * gate each measurement by its squared Mahalanobis distance d^2 = y^T S^-1 y (innovation
-  y = z - H x^-, its covariance S = H P^- H^T + R) against a chi-square quantile;
+  y = z - H x^-, its covariance S = H P^- H^T + R) against a chi-square quantile: beyond it the
+  measurement is rejected (``robust = "reject"``) or weighted down (``"huber"``: its gain and
+  covariance reduction scaled by w = sqrt(threshold / d^2), the Huber M-estimator's weight of an
+  innovation beyond the threshold, as the Kalman update with S / w in place of S);
 * coast over missing measurements (the covariance grows with the prediction) and call the point
   *lost* once it has coasted longer than ``max_coast`` [s].
 
@@ -61,12 +64,15 @@ class PointEstimate(NamedTuple):
 
 
 class Counters(NamedTuple):
-    """What a point filter did with the measurements it was given (counts)."""
+    """What a point filter did with the measurements it was given (counts): ``accepted`` (folded
+    in, ``downweighted`` of them with a Huber weight below 1), ``rejected`` (gated out),
+    ``too_late`` (older than the window), ``missing`` (not seen)."""
 
     accepted: int
     rejected: int
     too_late: int
     missing: int
+    downweighted: int = 0
 
 
 class PointFilter(Protocol):
@@ -111,6 +117,10 @@ def _choice(name: str, value: object, valid: Collection[str]) -> str:
     if value not in valid:
         raise ConfigError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
     return str(value)
+
+
+#: What a filter does with a measurement beyond its gate.
+ROBUST = ("reject", "huber", "none")
 
 
 def _gate_threshold(gate: float | None, dof: int) -> float:
@@ -158,7 +168,7 @@ class _Entry:
     tick, else the one before it), and may keep what it measured of the entry in ``info``.
     """
 
-    __slots__ = ("t", "kind", "z", "R", "x", "P", "u", "info")
+    __slots__ = ("t", "kind", "z", "R", "x", "P", "u", "info", "weigh")
 
     def __init__(self, t: float, kind: int, z: Any, R: Any) -> None:
         self.t, self.kind, self.z, self.R = t, kind, z, R
@@ -166,6 +176,7 @@ class _Entry:
         self.P: Any = None
         self.u: Any = None
         self.info: Any = None
+        self.weigh = False  # a Huber weight applies to it (it came in through the gate)
 
 
 CAMERA, ENCODER = 0, 1
@@ -185,10 +196,12 @@ class _ReplayFilter:
     one by one cost one re-filtering, not one each.
     """
 
-    def __init__(self, window: float, max_coast: float, gate: float | None, dof: int) -> None:
+    def __init__(self, window: float, max_coast: float, gate: float | None, dof: int,
+                 robust: str = "reject") -> None:
         self.window = _positive("window", window, "s")
         self.max_coast = _positive("max_coast", max_coast, "s")
-        self._gate_d2 = _gate_threshold(gate, dof)
+        self.robust = _choice("robust", robust, ROBUST)
+        self._gate_d2 = _gate_threshold(gate, dof) if robust != "none" else math.inf
         self._hist: list[_Entry] = []
         self._times: list[float] = []
         self._anchor: _Entry | None = None  # the newest entry pruned from the window
@@ -196,7 +209,7 @@ class _ReplayFilter:
         self._t_last: float | None = None  # newest accepted camera capture time
         self._t_seen = -math.inf  # newest camera capture time delivered (seen or not)
         self._seen_ok = False  # ... and whether it was accepted
-        self._n = [0, 0, 0, 0]  # accepted, rejected, too_late, missing
+        self._n = [0, 0, 0, 0, 0]  # accepted, rejected, too_late, missing, downweighted
 
     # -- subclass hooks
     def _initialize(self, e: _Entry) -> None:
@@ -206,6 +219,20 @@ class _ReplayFilter:
         self, x: Any, P: Any, dt: float, e: _Entry, gate: bool, u: Any = None
     ) -> tuple[Any, Any] | None:
         raise NotImplementedError
+
+    def _outlier(self, e: _Entry, d2: float, gate: bool) -> float:
+        """The weight of measurement ``e`` of squared Mahalanobis distance ``d2`` (0: reject it):
+        1 inside the gate; beyond it 0 when ``gate`` (a first folding) and ``robust`` is
+        ``"reject"``, sqrt(threshold / d2) for ``"huber"`` on every folding of an entry that came
+        in through the gate (``e.weigh``; its first counted as ``downweighted``)."""
+        if d2 <= self._gate_d2:
+            return 1.0
+        if self.robust == "reject":
+            return 0.0 if gate else 1.0
+        if gate:
+            e.weigh = True
+            self._n[4] += 1
+        return math.sqrt(self._gate_d2 / d2) if e.weigh else 1.0
 
     # -- public, shared
     @property
@@ -371,6 +398,8 @@ class PointKalman(_ReplayFilter):
             no gating. The first 2 (cv) or 3 (ca) measurements after an initialisation pass
             ungated: until then the velocity (acceleration) is not observed, only assumed zero,
             and a target faster than ~3 ``v0_sigma`` would be gated out for ever.
+        robust: beyond the gate, ``"reject"`` the measurement or weight it down (``"huber"``);
+            ``"none"``: no gate.
         v0_sigma: initial velocity 1-sigma [m/s] (the velocity starts at zero).
         a0_sigma: initial acceleration 1-sigma [m/s^2] (``"ca"`` only; starts at zero).
     """
@@ -388,11 +417,12 @@ class PointKalman(_ReplayFilter):
         gate: float | None = 0.9999,
         v0_sigma: float = 1.0,
         a0_sigma: float = 10.0,
+        robust: str = "reject",
     ) -> None:
         self.model = _choice("model", model, MODELS)
         if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
             raise ConfigError(f"dim must be a positive integer, got {dim!r}")
-        super().__init__(window, max_coast, gate, dim)
+        super().__init__(window, max_coast, gate, dim, robust)
         self.dim, self._k = dim, MODELS[model]
         self.q = _positive("q", q, "m^2/s^3" if model == "cv" else "m^2/s^5")
         if sigma is not None and R is not None:
@@ -464,12 +494,16 @@ class PointKalman(_ReplayFilter):
         kf = self._kf
         kf.x, kf.P = x, P
         kf.predict(F=F, Q=Q)
-        if gate:
+        R = e.R
+        if gate or e.weigh:
             y = e.z - self._H @ kf.x
-            S = self._H @ kf.P @ self._H.T + e.R
-            if float(y @ np.linalg.solve(S, y)) > self._gate_d2:
+            HPH = self._H @ kf.P @ self._H.T
+            w = self._outlier(e, float(y @ np.linalg.solve(HPH + R, y)), gate)
+            if w == 0.0:
                 return None
-        kf.update(e.z, R=e.R)
+            if w < 1.0:  # S / w: R / w + (1 / w - 1) H P H^T
+                R = R / w + (1.0 / w - 1.0) * HPH
+        kf.update(e.z, R=R)
         x_post: NDArray[np.float64] = kf.x
         P_post: NDArray[np.float64] = kf.P
         return x_post, P_post

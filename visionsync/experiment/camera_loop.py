@@ -23,16 +23,18 @@ import dataclasses as dc
 import logging
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Literal
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.calibration.error_model import CameraErrorModel
 from visionsync.config import ExperimentConfig, LoopCameraConfig, subframe_offsets
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.dynamics.arm import ArmParams
 from visionsync.dynamics.transition import NominalModel, nominal_model
-from visionsync.errors import ConfigError
+from visionsync.errors import CalibrationError, ConfigError
 from visionsync.estimation.arm import BasePose, CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
 from visionsync.estimation.dynamics import DynamicsKalman
@@ -42,8 +44,8 @@ from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
 
-__all__ = ["wire_cameras", "point_filter_factory", "dynamics_filter", "nominal_arm_model", "task_pose",
-           "world_pose"]
+__all__ = ["wire_cameras", "camera_sensor_setups", "point_filter_factory", "dynamics_filter",
+           "nominal_arm_model", "task_pose", "world_pose"]
 
 log = logging.getLogger(__name__)
 
@@ -58,15 +60,20 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
     """The point filter of ``[estimator]`` for the feedback mode (``sigma_enc``: the encoder
     kinematics' 1-σ position noise [m], for ``fused``)."""
     e = cfg.estimator
-    sigma = e.sigma or None
-    gate = None if e.gate >= 1.0 else e.gate  # 1: no gating
+    sigma, gate, robust = e.constant_sigma, _gate(cfg), e.outliers
     if e.kind == "finite_difference":
         return lambda: FiniteDifferenceLowPass(f_c=e.cutoff_hz, max_coast=e.max_coast)
     if cfg.estimator.base_bias:
         return lambda: FusedKalman(q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
-                                   max_coast=e.max_coast, gate=gate)
+                                   max_coast=e.max_coast, gate=gate, robust=robust)
     return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
-                               gate=gate)
+                               gate=gate, robust=robust)
+
+
+def _gate(cfg: ExperimentConfig) -> float | None:
+    """The chi-square probability of the estimators' gate (None: none, ``gate = 1``)."""
+    g = cfg.estimator.gate
+    return None if g >= 1.0 else g
 
 
 def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalModel:
@@ -109,13 +116,13 @@ def carrying(params: ArmParams, mass: float) -> ArmParams:
 def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],
                     sigma_enc: float) -> DynamicsKalman:
     """The joint-state filter of ``[estimator]`` for one arm starting at rest at ``q0`` [rad]
-    (``sigma_enc``: the encoder angle's 1-σ [rad]). It folds every frame: ``estimator.gate`` is
-    the point filters' (:class:`~visionsync.estimation.dynamics.DynamicsKalman`, ``gate``)."""
+    (``sigma_enc``: the encoder angle's 1-σ [rad]); a camera point beyond ``estimator.gate`` is
+    weighted down (``estimator.robust``, :class:`~visionsync.estimation.dynamics.DynamicsKalman`)."""
     e = cfg.estimator
     return DynamicsKalman(
         model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.estimator.base_bias,
-        q_bias=e.q_bias, sigma=e.sigma or None, sigma_enc=sigma_enc, window=e.window,
-        max_coast=e.max_coast, encoder_period=e.encoder_period,
+        q_bias=e.q_bias, sigma=e.constant_sigma, sigma_enc=sigma_enc, window=e.window,
+        max_coast=e.max_coast, encoder_period=e.encoder_period, gate=_gate(cfg), robust=e.outliers,
     )
 
 
@@ -157,8 +164,14 @@ def _cameras(exp: Experiment) -> list[Any]:
     out: list[Any] = []
     for i, cam in enumerate(cfg.cameras):
         try:
-            kind = FastCameraSensor if cam.sensing == "fast" else CameraSensor
-            sensor = kind(cam, exp.view, scene=cfg.scene, seed=cfg.seed)
+            model, source = camera_error_model(cfg, cam, exp.plant.path)
+            if cam.sensing == "fast":
+                assert model is not None
+                sensor: Any = FastCameraSensor(cam, exp.view, model, scene=cfg.scene, seed=cfg.seed,
+                                               sigma_source=source)
+            else:
+                sensor = CameraSensor(cam, exp.view, scene=cfg.scene, seed=cfg.seed,
+                                      error_model=model if source == "measured" else None)
         except BaseException:
             for s in out:
                 s.close()
@@ -166,6 +179,41 @@ def _cameras(exp: Experiment) -> list[Any]:
         sensor.index = i
         out.append(sensor)
     return out
+
+
+def camera_error_model(cfg: ExperimentConfig, cam: LoopCameraConfig, scene_path: Any
+                       ) -> tuple[CameraErrorModel | None, Literal["measured", "pipeline"]]:
+    """A loop camera's measured error model and what its measurements' ``sigma`` is.
+
+    The model is needed by fast sensing (its draws) and by ``estimator.R = "measured"``; with
+    ``"auto"`` it is used where the camera has one for its setup and its pixel noise, else the
+    pipeline's expected error is, with one line saying why. The ``sigma`` is the model's
+    (``"measured"``) for ``R`` ``"auto"`` or ``"measured"`` with a model, else the pipeline's.
+
+    Raises:
+        CalibrationError: a model that is needed and missing (how to measure it), malformed,
+            stale, or short of the camera's pixel noise.
+    """
+    R = cfg.estimator.R
+    wanted = R in ("auto", "measured")
+    needed = cam.sensing == "fast" or R == "measured"
+    if not (wanted or needed):
+        return None, "pipeline"
+    from visionsync.calibration.error_model import describe_setup, find_error_model, setup_of
+
+    try:
+        model = find_error_model(scene_path, cam.name, setup_of(cam), required=needed)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{cam.where}: {exc}") from None
+    if model is not None and not needed and cam.pixel_noise > model.max_noise:
+        log.warning("%s: its error model reaches %g grey levels of pixel noise, not %g: R is the pipeline's "
+                    "expected error", cam.where, model.max_noise, cam.pixel_noise)
+        return None, "pipeline"
+    if model is None:
+        log.info("%s: no measured error model for %s; R is the pipeline's expected error", cam.where,
+                 describe_setup(setup_of(cam)))
+        return None, "pipeline"
+    return model, "measured" if wanted else "pipeline"
 
 
 def _arrival_stamp(m: Measurement, t: float) -> Measurement:
@@ -211,6 +259,8 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
             kin = {a.config.name: (a.kinematics.l1, a.kinematics.l2) for a in exp.arms}
             bases = vision_base_poses(cameras, exp.view, names, q0, kin, observations=startup)
+            if cfg.estimator.base_survey > 1:
+                bases = survey_bases(exp, cameras, q0, kin, bases, cfg.estimator.base_survey)
             for i, a in enumerate(exp.arms):  # re-plan each path from the measured base
                 believed = task_pose(plant, bases[a.config.name])
                 exp.arms[i] = rewire_arm(a.config, cfg, a.handle, believed, q0=a.q0)
@@ -233,13 +283,70 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
         _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))
         for cam_cfg, cam in zip(cfg.cameras, cameras):
-            exp.sensors.append(SensorSetup(cam_cfg.key, cam, _line(cfg, cam_cfg), everyone))
-            for k, _ in enumerate(subframe_offsets(cam_cfg)):
-                ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
-                exp.sensors.append(SensorSetup(cam_cfg.subframe_key(k), _Exposure(cam, k), ideal, ()))
+            exp.sensors.extend(camera_sensor_setups(cam_cfg, cam, _line(cfg, cam_cfg), everyone))
     except BaseException:
         exp.close()
         raise
+
+
+def camera_sensor_setups(cam_cfg: LoopCameraConfig, camera: Any, line: DelayLine[Measurement],
+                         arms: tuple[int, ...]) -> list[SensorSetup]:
+    """A camera on the run's schedule: its frames, through ``line`` to the estimators of ``arms``,
+    and one sub-frame tick per earlier render of its exposure (measuring nothing)."""
+    out = [SensorSetup(cam_cfg.key, camera, line, arms)]
+    for k, _ in enumerate(subframe_offsets(cam_cfg)):
+        ideal: DelayLine[Measurement] = DelayLine(DelayModel(), _stamp)
+        out.append(SensorSetup(cam_cfg.subframe_key(k), _Exposure(camera, k), ideal, ()))
+    return out
+
+
+#: Half the width of a base survey's grid of joint configurations about the start-up pose [rad].
+SURVEY_SPAN = 0.15
+
+
+def survey_configurations(q0: tuple[float, float], n: int) -> list[tuple[float, float]]:
+    """The ``n`` joint configurations of a base survey (a square grid, ``SURVEY_SPAN`` each side of
+    ``q0`` in q1 and q2; ``q0`` itself for 1) [rad]."""
+    k = math.isqrt(n)
+    offsets = np.linspace(-SURVEY_SPAN, SURVEY_SPAN, k) if k > 1 else np.zeros(1)
+    return [(q0[0] + float(a), q0[1] + float(b)) for a in offsets for b in offsets]
+
+
+def survey_bases(exp: Experiment, cameras: Sequence[Any], q0: dict[str, tuple[float, float]],
+                 kin: dict[str, tuple[float, float]], initial: dict[str, BasePose], n: int
+                 ) -> dict[str, BasePose]:
+    """The bases from a start-up survey: each arm put at ``n`` known joint configurations about its
+    start-up pose (:func:`survey_configurations`), one frame of every camera at each, the base pose
+    fitted to every base, elbow and end-effector marker seen
+    (:func:`~visionsync.sensors.startup.fit_base_pose`, weighted by each point's expected error:
+    the camera's measured one where it has an error model). The scene's state is restored exactly
+    afterwards: the run starts as it would without the survey."""
+    from visionsync.sensors.startup import fit_base_pose
+
+    plant, view = exp.plant, exp.view
+    names = list(q0)
+    saved = mujoco.MjData(plant.model)
+    mujoco.mj_copyData(saved, plant.model, plant.data)
+    grids = [survey_configurations(q0[a], n) for a in names]
+    views = []
+    try:
+        for k, qs in enumerate(zip(*grids)):
+            for a, q in zip(names, qs):
+                plant.set_joint_state(a, np.array(q), np.zeros(2))
+            mujoco.mj_forward(plant.model, plant.data)
+            view.refresh()
+            seen = []
+            for cam in cameras:
+                obs = cam.snapshot(view, index=k)
+                seen.append({p: (m.p_world, cam.measured_sigma(p, m.p_world) or float(m.sigma))
+                             for p, m in obs.measurements.items() if m.seen})
+            views.append((dict(zip(names, qs)), seen))
+    finally:
+        mujoco.mj_copyData(plant.data, plant.model, saved)
+        view.refresh()
+    layout = cameras[0].layout
+    normal = {a: np.asarray(layout.by_point[f"{a}/base"].plane_normal, dtype=float) for a in names}
+    return {a: fit_base_pose(a, kin[a], views, normal[a], initial[a]) for a in names}
 
 
 def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment,

@@ -24,6 +24,12 @@ Names (``P`` is the arm name, omitted in single-arm runs; ``j`` the axis 1 or 2)
   arm's base frame (lag included); needs the link lengths of ``info``;
 * ``frames_lost`` — camera frames that never reached an estimator, in frames (sensor counters,
   :func:`frames_lost`; 0 without cameras);
+* ``points_rejected``, ``points_downweighted`` — camera points the estimators' gate refused or
+  weighted down (``estimator.robust``), summed over the arms' points (0 without cameras);
+* ``base_error[_P]_mm``, ``base_heading_error[_P]_mrad`` — how far the base pose the controller
+  believes (measured by the cameras at start-up, or hand-measured) is from the true one, and
+  ``base_error_q1[_P]_mrad``, ``base_error_q2[_P]_mrad`` — what that error does to the joint angles
+  the camera's points imply at the start-up pose (:func:`~visionsync.sensors.startup.base_error_in_q`);
 * ``grasp_held`` (1 or 0) and ``max_abs_grasp_distance_change_m`` — two arms with an object:
   the distance between the two grasp points (the end effectors) stays within
   :data:`GRASP_TOLERANCE_M` of its start value, and the run did not stop.
@@ -242,7 +248,7 @@ def possible_metrics(arm_names: list[str], spaces: Mapping[str, str], n_params: 
             the internal force's, which only coupled scenes record).
     """
     single = len(arm_names) == 1
-    out = {"frames_lost", "rms_velocity_estimate_error_m_per_s"}
+    out = {"frames_lost", "rms_velocity_estimate_error_m_per_s", "points_rejected", "points_downweighted"}
     out |= {name.format(tag="") for name in _CHATTER_NAMES.values()}
     for P in arm_names:
         tag = "" if single else f"_{P}"
@@ -251,6 +257,8 @@ def possible_metrics(arm_names: list[str], spaces: Mapping[str, str], n_params: 
         out |= {f"peak_torque{tag}_{j}_Nm" for j in (1, 2)}
         out |= {f"theta_hat{tag}_{k}_final" for k in range(1, n_params + 1)}
         out |= {f"rms_tracking_error{tag}_{unit}", f"max_abs_tracking_error{tag}_{unit}"}
+        out |= {f"base_error{tag}_mm", f"base_heading_error{tag}_mrad", f"base_error_q1{tag}_mrad",
+                f"base_error_q2{tag}_mrad"}
         if not single:
             out |= {name.format(tag=tag) for name in _CHATTER_NAMES.values()}
             out.add(f"rms_velocity_estimate_error{tag}_m_per_s")
@@ -354,6 +362,30 @@ def _metrics(
         out["rms_velocity_estimate_error_m_per_s"] = _worst(velocity)
     out.update(_pair_metrics(arrays, arm_names, status, grasp_tolerance))
     out["frames_lost"] = frames_lost(arrays, info)
+    out.update(_belief_metrics(info or {}, arm_names))
+    return out
+
+
+def _belief_metrics(info: Mapping[str, Any], arm_names: list[str]) -> dict[str, float]:
+    """What the estimators made of the cameras: the points gated, and each believed base's error and
+    its effect on the joint angles (see the module)."""
+    from visionsync.sensors.startup import base_error_in_q
+
+    counts = [c for arm in (info.get("estimators") or {}).values() for c in arm.values()]
+    out = {"points_rejected": float(sum(int(c.get("rejected", 0)) for c in counts)),
+           "points_downweighted": float(sum(int(c.get("downweighted", 0)) for c in counts))}
+    single = len(arm_names) == 1
+    for P in arm_names:
+        a = (info.get("arms") or {}).get(P)
+        if a is None or "q0" not in a:
+            continue
+        tag = "" if single else f"_{P}"
+        true, believed = a["base_in_task"], a["believed_base_in_task"]
+        out[f"base_error{tag}_mm"] = 1e3 * math.hypot(believed[0] - true[0], believed[1] - true[1])
+        out[f"base_heading_error{tag}_mrad"] = 1e3 * abs(believed[2] - true[2])
+        dq = base_error_in_q(tuple(true), tuple(believed), tuple(a["q0"]),
+                             (float(a["params"]["l1"]), float(a["params"]["l2"])))
+        out[f"base_error_q1{tag}_mrad"], out[f"base_error_q2{tag}_mrad"] = 1e3 * abs(dq[0]), 1e3 * abs(dq[1])
     return out
 
 

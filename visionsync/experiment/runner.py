@@ -214,6 +214,7 @@ def run_info(exp: Experiment, ticks: int) -> dict[str, Any]:
                 "model": a.model.name,
                 "base_in_task": list(a.handle.base_in_task),
                 "believed_base_in_task": list(a.base_in_task),
+                "q0": [float(v) for v in a.q0],
                 "gravity_base": a.handle.gravity_base.tolist(),
                 "sign_q2": a.sign_q2,
             }

@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.calibration.error_model import CameraErrorModel, setup_id
 from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
 from visionsync.errors import CalibrationError, ConfigError, RenderError
@@ -134,14 +135,19 @@ def frame_channels(points: Sequence[str]) -> list[tuple[str, tuple[int, ...], st
 
 
 def point_measurements(sensor: str, points: Sequence[str], t: float,
-                       by_point: dict[str, MarkerMeasurement]) -> tuple[PointMeasurement, ...]:
-    """The loop's measurements of one frame, one per tracked point (``p`` None when not seen)."""
+                       by_point: dict[str, MarkerMeasurement],
+                       sigma_of: Callable[[str, NDArray[np.float64]], float | None] | None = None
+                       ) -> tuple[PointMeasurement, ...]:
+    """The loop's measurements of one frame, one per tracked point (``p`` None when not seen);
+    each one's ``sigma`` the pipeline's expected error, or ``sigma_of(point, p_world)`` where that
+    gives one."""
     out = []
     for p in points:
         m = by_point[p]
         if m.seen:
             x, y, z = m.p_world.tolist()
-            out.append(PointMeasurement(t, sensor, p, (x, y, z), float(m.sigma)))
+            sigma = sigma_of(p, m.p_world) if sigma_of is not None else None
+            out.append(PointMeasurement(t, sensor, p, (x, y, z), float(m.sigma) if sigma is None else sigma))
         else:
             out.append(PointMeasurement(t, sensor, p, None, math.inf))
     return tuple(out)
@@ -163,6 +169,35 @@ def log_frame(row: list[float], index: int, t: float, meas: tuple[PointMeasureme
 
 
 
+def task_axes(model: Any, data: Any, arms: Sequence[str]) -> NDArray[np.float64]:
+    """The task frame's axes in the world, shape (3, 3) (site ``task``; without one, the first arm's
+    base, as :class:`~visionsync.sim.plant.Plant` has it): its x, y span the plane of the arms'
+    markers, the axes of a camera's error model."""
+    import mujoco
+
+    for site in ("task", *(f"{a}/base" for a in arms[:1])):
+        i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        if i >= 0:
+            return np.asarray(data.site_xmat[i], dtype=np.float64).reshape(3, 3).copy()
+    return np.eye(3)
+
+
+def check_error_model(model: CameraErrorModel, cfg: LoopCameraConfig) -> None:
+    """CalibrationError unless ``model`` was measured with this camera's setup up to its pixel noise."""
+    from visionsync.calibration.error_model import describe_setup, setup_of
+
+    want = setup_of(cfg)
+    if model.camera != cfg.name or model.id != setup_id(want):
+        raise CalibrationError(f"{cfg.where}: the error model of camera {model.camera!r} "
+                               f"({describe_setup(model.setup)}) is not this camera's "
+                               f"({describe_setup(want)})")
+    if cfg.pixel_noise > model.max_noise:
+        raise CalibrationError(
+            f"{cfg.where}: pixel_noise = {cfg.pixel_noise:g} is beyond its error model's levels (up to "
+            f"{model.max_noise:g} grey levels); measure the level with `visionsync camera-error "
+            f"--camera {cfg.name} --pixel-noise ...,{cfg.pixel_noise:g} --force`")
+
+
 class LoopCamera:
     """What every loop camera shares, rendered or analytic: the Sensor protocol's attributes, the
     scene's markers, the camera models (truth, and the one the pipeline measures with), the
@@ -176,10 +211,14 @@ class LoopCamera:
 
     #: How the frames are made (named in every result: ``info["sensors"][name]["sensing"]``).
     sensing = "rendered"
+    #: The camera's measured error model (None: none); with it, every measurement's ``sigma`` is
+    #: the model's expected error of its point at its pose and the camera's pixel noise.
+    error_model: CameraErrorModel | None = None
 
     def _setup(self, cfg: LoopCameraConfig, view: PlantView, seed: int, scene: str | None,
                points: Sequence[str] | None, layout: MarkerLayout | None, index: int,
-               check_size: Callable[[], None] | None = None) -> Any:
+               check_size: Callable[[], None] | None = None,
+               error_model: CameraErrorModel | None = None) -> Any:
         """Set the shared attributes; returns the scene's initial kinematics (``MjData`` copy)."""
         model = view.model
         name = cfg.name
@@ -214,6 +253,10 @@ class LoopCamera:
             raise ConfigError(f"{where}: no marker for tracked point {missing[0]!r}; markers: "
                               f"{', '.join(self.layout.points)}")
         self.layout.check_pixel_size(self.truth, data0)
+        self.R_world_task = task_axes(model, data0, view.arms)
+        if error_model is not None:
+            check_error_model(error_model, cfg)
+        self.error_model = error_model
         self._rng = component_rng(seed, f"camera/{name}")
         self._seed = seed
         self.log: list[float] | None = None
@@ -234,7 +277,18 @@ class LoopCamera:
 
     def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
                       ) -> tuple[PointMeasurement, ...]:
-        return point_measurements(self.name, self.points, t, by_point)
+        sigma_of = self.measured_sigma if self.error_model is not None else None
+        return point_measurements(self.name, self.points, t, by_point, sigma_of)
+
+    def measured_sigma(self, point: str, p_world: NDArray[np.float64]) -> float | None:
+        """The error model's expected error of ``point`` measured at ``p_world`` [m]: at the pixel
+        the pipeline's camera model puts it, at the camera's pixel noise; None without a model of
+        that point."""
+        model = self.error_model
+        if model is None or point not in model.points:
+            return None
+        u, v = self.model.project(p_world[None])[0]
+        return model.points[point].sigma(float(u), float(v), self.cfg.pixel_noise)
 
     def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
         assert self.log is not None
@@ -257,6 +311,8 @@ class CameraSensor(LoopCamera):
         layout: the scene's markers (shared between cameras); None: read from the scene.
         index: the camera's index among the run's cameras (first value of every :attr:`log` row,
             so that several cameras can share one ``frames`` stream).
+        error_model: the camera's measured error model: every measurement's ``sigma`` is then its
+            expected error (:meth:`LoopCamera.measured_sigma`) instead of the pipeline's.
 
     Attributes:
         name, period, phase, latency: the Sensor protocol (``period`` = 1 / rate [s]).
@@ -287,6 +343,7 @@ class CameraSensor(LoopCamera):
         points: Sequence[str] | None = None,
         layout: MarkerLayout | None = None,
         index: int = 0,
+        error_model: CameraErrorModel | None = None,
     ) -> None:
         model = view.model
         where = cfg.where
@@ -297,7 +354,7 @@ class CameraSensor(LoopCamera):
             except RenderError as exc:
                 raise RenderError(f"{where}: {exc}") from None
 
-        self._setup(cfg, view, seed, scene, points, layout, index, check_size)
+        self._setup(cfg, view, seed, scene, points, layout, index, check_size, error_model)
         self._scene_model = model
         self._detector = ArucoMarkerDetector(self.layout.dictionary, set(self.layout.by_id))
         self.pipeline = MarkerPipeline(self.layout, self.model, self._detector, pnp=False)
@@ -338,15 +395,15 @@ class CameraSensor(LoopCamera):
         return ()
 
     # ----------------------------------------------------------------- start-up and records
-    def snapshot(self, view: PlantView) -> FrameObservation:
+    def snapshot(self, view: PlantView, index: int = 0) -> FrameObservation:
         """One frame of the current state through the lens, the pixel noise and the pipeline,
         with every marker of the layout (bases included): what the cell sees at start-up.
 
-        Its noise comes from its own stream, ``component_rng(seed, "camera/<name>/startup")``,
-        fresh on every call: the loop's frames do not depend on it, and two calls give the same
-        frame.
+        Its noise comes from its own stream, ``component_rng(seed, "camera/<name>/startup/<index>")``,
+        fresh on every call: the loop's frames do not depend on it, two calls give the same
+        frame, and the ``index``-th frame of a start-up survey its own noise.
         """
-        rng = component_rng(self._seed, f"camera/{self.name}/startup")
+        rng = component_rng(self._seed, f"camera/{self.name}/startup/{int(index)}")
         return self._observe(view.t, view, rng, None)
 
 

@@ -23,7 +23,8 @@ from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse_cameras
 from visionsync.sim.view import PlantView
 
-__all__ = ["StartupCamera", "startup_observations", "check_initial_visibility", "vision_base_poses"]
+__all__ = ["StartupCamera", "startup_observations", "check_initial_visibility", "vision_base_poses",
+           "fit_base_pose", "base_error_in_q", "SurveyView"]
 
 
 class StartupCamera(Protocol):
@@ -32,8 +33,13 @@ class StartupCamera(Protocol):
     name: str
     layout: MarkerLayout
 
-    def snapshot(self, view: PlantView) -> FrameObservation:
-        """One frame of the current state through the pipeline, every marker measured."""
+    def snapshot(self, view: PlantView, index: int = 0) -> FrameObservation:
+        """One frame of the current state through the pipeline, every marker measured (``index``:
+        which frame of a start-up survey, for its noise)."""
+        ...
+
+    def measured_sigma(self, point: str, p_world: NDArray[np.float64]) -> float | None:
+        """The camera's measured expected error of ``point`` at ``p_world`` (None: no model)."""
         ...
 
 
@@ -168,3 +174,98 @@ def vision_base_poses(
         R = np.column_stack([x_b, np.cross(z, x_b), z])
         out[arm] = BasePose(R, base.p_world.copy())
     return out
+
+
+def _arm_points(q: tuple[float, float], kin: tuple[float, float]) -> dict[str, NDArray[np.float64]]:
+    """Where the arm's markers are in its base frame at joint angles ``q``: elbow, end effector [m]."""
+    s1, c1, s12, c12 = trig(q[0], q[1])
+    return {"elbow": np.array(elbow_from_trig(kin[0], s1, c1)),
+            "ee": np.array(fk_from_trig(kin[0], kin[1], s1, c1, s12, c12))}
+
+
+#: One view of the survey: per arm its joint angles (q1, q2) [rad], and what each camera measured,
+#: per point a (world position (3,) [m], expected 1-sigma [m]).
+SurveyView = tuple[Mapping[str, tuple[float, float]],
+                   Sequence[Mapping[str, tuple[NDArray[np.float64], float]]]]
+
+
+def fit_base_pose(arm: str, kinematics: tuple[float, float], views: Sequence[SurveyView],
+                  normal: NDArray[np.float64], initial: BasePose, iterations: int = 8) -> BasePose:
+    """An arm's base pose from every marker of it the cameras saw over a survey of known joint
+    configurations: the weighted least-squares fit of its planar pose.
+
+    In the plane of the markers (unit normal ``normal``, basis (u, v) with u x v = n), the base at
+    b = (b_u, b_v) with heading psi puts its base marker at b and, at joint angles q_k, its elbow
+    and end effector at b + Rot(psi) a(q_k) (a: the arm's own kinematics, eq. 3.4). Gauss-Newton
+    on the residuals weighted by 1 / sigma^2 from ``initial`` (the one-frame estimate of
+    :func:`vision_base_poses`); the covariance of (b_u, b_v, psi) is (J^T W J)^-1 at the solution,
+    in the base's own axes (x, y, heading). The base's offset along the normal is ``initial``'s.
+
+    Raises:
+        ConfigError: fewer than three marker measurements of the arm (nothing to fit).
+    """
+    z = normal / np.linalg.norm(normal)
+    u, v = _in_plane_basis(z)
+    rows: list[tuple[NDArray[np.float64] | None, NDArray[np.float64], float]] = []  # (a or None, w, sigma)
+    for q, cams in views:
+        pts = _arm_points(q[arm], kinematics)
+        for meas in cams:
+            for name, a in (("base", None), ("elbow", pts["elbow"]), ("ee", pts["ee"])):
+                m = meas.get(f"{arm}/{name}")
+                if m is not None and np.all(np.isfinite(m[0])) and math.isfinite(m[1]) and m[1] > 0:
+                    rows.append((a, np.array([m[0] @ u, m[0] @ v]), float(m[1])))
+    if len(rows) < 3:
+        raise ConfigError(f"the base of arm {arm!r} was seen in {len(rows)} marker measurement(s) over the "
+                          "start-up survey; the fit needs 3")
+    p0 = np.asarray(initial.p_world_base, dtype=float)
+    x0 = np.asarray(initial.R_world_base, dtype=float)[:, 0]
+    theta = np.array([p0 @ u, p0 @ v, math.atan2(x0 @ v, x0 @ u)])
+    W = np.array([1.0 / s**2 for _, _, s in rows])
+    for _ in range(iterations):
+        c, s = math.cos(theta[2]), math.sin(theta[2])
+        res, jac = [], []
+        for a, w, _ in rows:
+            if a is None:
+                pred, dpsi = theta[:2], np.zeros(2)
+            else:
+                pred = theta[:2] + np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
+                dpsi = np.array([-s * a[0] - c * a[1], c * a[0] - s * a[1]])
+            res.append(w - pred)
+            jac.append(np.column_stack([np.eye(2), dpsi]))
+        r, J = np.concatenate(res), np.vstack(jac)
+        Wd = np.repeat(W, 2)
+        H = J.T @ (Wd[:, None] * J)
+        step = np.linalg.solve(H, J.T @ (Wd * r))
+        theta = theta + step
+        if float(np.abs(step).max()) < 1e-12:
+            break
+    psi = float(theta[2])
+    x_b = math.cos(psi) * u + math.sin(psi) * v
+    R = np.column_stack([x_b, np.cross(z, x_b), z])
+    p = theta[0] * u + theta[1] * v + float(p0 @ z) * z
+    cov_uv = np.linalg.inv(H)
+    rot = np.eye(3)  # (b_u, b_v) -> the base's (x, y): rotate by -psi
+    rot[:2, :2] = [[math.cos(psi), math.sin(psi)], [-math.sin(psi), math.cos(psi)]]
+    return BasePose(R, p, rot @ cov_uv @ rot.T)
+
+
+def base_error_in_q(true_base: tuple[float, float, float], believed: tuple[float, float, float],
+                    q0: tuple[float, float], kinematics: tuple[float, float]) -> tuple[float, float]:
+    """What a believed base pose's error does to the joint angles the camera's points imply, at the
+    joint angles ``q0`` [rad]: the least-squares joint change (dq1, dq2) [rad] that explains the
+    displacement of the elbow and end effector in the believed base frame (both poses (x, y,
+    heading) [m, m, rad] in one frame, e.g. the task frame)."""
+    pts = _arm_points(q0, kinematics)
+    l1, l2 = kinematics
+    s1, c1, s12, c12 = trig(q0[0], q0[1])
+    J = np.array([[-l1 * s1, 0.0], [l1 * c1, 0.0],
+                  [-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
+    (x, y, h), (xb, yb, hb) = true_base, believed
+    d = []
+    for a in (pts["elbow"], pts["ee"]):
+        world = np.array([x, y]) + np.array([[math.cos(h), -math.sin(h)], [math.sin(h), math.cos(h)]]) @ a
+        rel = world - np.array([xb, yb])
+        seen = np.array([[math.cos(hb), math.sin(hb)], [-math.sin(hb), math.cos(hb)]]) @ rel
+        d.append(seen - a)
+    dq = np.linalg.lstsq(J, np.concatenate(d), rcond=None)[0]
+    return float(dq[0]), float(dq[1])
