@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses as dc
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,8 @@ from visionsync.errors import CalibrationError
 from visionsync.sim.plant import resolve_scene_path
 
 F = 600.0  # [px] a focal length
+VERTICAL = resolve_scene_path("pot_carry_vertical")
+SIDE = setup_of(LoopCameraConfig(name="side"))
 
 
 def _path(n: int, rng: np.random.Generator, speed: float = 0.4) -> np.ndarray:
@@ -160,24 +163,22 @@ def _edit(path: Path, change) -> Path:  # type: ignore[no-untyped-def]
 def test_a_bad_model_file_is_one_line_naming_the_file(tmp_path: Path, change, match: str) -> None:  # type: ignore[no-untyped-def]
     path = _edit(_model_file(tmp_path), change)
     with pytest.raises(CalibrationError, match=rf"^camera error model '{path}': {match}"):
-        find_error_model(resolve_scene_path("pot_carry_vertical"), "side", setup_of(LoopCameraConfig(name="side")),
-                         path=path)
+        find_error_model(VERTICAL, "side", SIDE, path=path)
 
 
 def test_a_model_of_a_changed_scene_is_stale(tmp_path: Path) -> None:
     path = _edit(_model_file(tmp_path), lambda d: d["entries"][0].update(scene_sha256="0" * 64))
-    with pytest.raises(CalibrationError, match=rf"camera error model '{path}' is stale: measured on scene "
-                       r"'pot_carry_vertical' with SHA-256 000000000000\.\.\., the scene is now [0-9a-f]{12}"):
-        find_error_model(resolve_scene_path("pot_carry_vertical"), "side", setup_of(LoopCameraConfig(name="side")),
-                         path=path)
+    with pytest.raises(CalibrationError, match=rf"camera error model '{path}' is stale: measured on "
+                       r"scene 'pot_carry_vertical' with SHA-256 000000000000\.\.\., the scene is now "
+                       r"[0-9a-f]{12}"):
+        find_error_model(VERTICAL, "side", SIDE, path=path)
 
 
 def test_a_missing_model_says_how_to_measure_it(tmp_path: Path) -> None:
     with pytest.raises(CalibrationError, match=r"no camera error model .* for camera 'side' of scene "
                        r"'pot_carry_vertical'; measure it with `visionsync camera-error --scene "
                        r"pot_carry_vertical --camera side`"):
-        find_error_model(resolve_scene_path("pot_carry_vertical"), "side", setup_of(LoopCameraConfig(name="side")),
-                         path=tmp_path / "none.json", required=True)
+        find_error_model(VERTICAL, "side", SIDE, path=tmp_path / "none.json", required=True)
 
 
 SHIPPED = [("pot_carry_vertical", "side", {}), ("pot_carry_vertical", "side_high", {}),
@@ -198,3 +199,42 @@ def test_the_shipped_models_fit_their_scenes(scene: str, camera: str, options: d
             pm = model.points[f"{arm}/{p}"]
             assert pm.levels[0].detection_rate > 0.9, (p, pm.levels[0].detection_rate)
             assert 1e-5 < pm.levels[0].rms < 5e-4  # tens of micrometres, as measured
+
+
+# ---------------------------------------------------------------------------- the command
+def _cli_error(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
+    from visionsync.cli import main
+
+    rc = main(["camera-error", *args])
+    return rc, capsys.readouterr().err.strip()
+
+
+@pytest.mark.parametrize("levels, match", [
+    ("2,5", r"--pixel-noise must start at 0 and ascend, got '2,5'"),
+    ("0,5,5", r"--pixel-noise must start at 0 and ascend"),
+    ("0,nan", r"--pixel-noise must start at 0 and ascend"),
+    ("0,x", r"--pixel-noise must be comma-separated numbers, got '0,x'"),
+    (",".join(str(k) for k in range(20)), r"--pixel-noise: at most 16 levels of 0\.\.255 grey levels"),
+])
+def test_bad_levels_are_one_line_before_any_render(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                    levels: str, match: str) -> None:
+    out = str(tmp_path / "m.json")
+    rc, err = _cli_error(capsys, "--camera", "side", "--pixel-noise", levels, "--out", out)
+    assert rc == 2 and re.fullmatch(rf"visionsync camera-error: error: {match}.*", err), err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_foreign_file_is_never_added_to_and_an_entry_replaced_only_with_force(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    foreign = tmp_path / "notes.json"
+    foreign.write_text("{}\n")
+    rc, err = _cli_error(capsys, "--scene", "pot_carry_vertical", "--camera", "side", "--out", str(foreign),
+                         "--force")
+    assert rc == 2 and "is not a camera error model this command can add to" in err
+    assert foreign.read_text() == "{}\n"
+    ours = _model_file(tmp_path)
+    before = ours.read_text()
+    rc, err = _cli_error(capsys, "--scene", "pot_carry_vertical", "--camera", "side", "--out", str(ours))
+    assert rc == 2 and re.search(r"already holds the error model of 640x480, .* --force replaces it",
+                                 err), err
+    assert ours.read_text() == before

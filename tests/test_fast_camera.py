@@ -54,7 +54,8 @@ def plant() -> Plant:
     """The plant at a carry pose with every marker in both cameras (seed 7)."""
     p = Plant(SCENE, ARMS)
     view = SimView(p)
-    cams = [FastCameraSensor(LoopCameraConfig(name=c), view, synthetic(c)).truth for c in ("side", "side_high")]
+    cams = [FastCameraSensor(LoopCameraConfig(name=c), view, synthetic(c)).truth
+            for c in ("side", "side_high")]
     layout = FastCameraSensor(LoopCameraConfig(name="side"), view, synthetic()).layout
     set_pose(p, workspace_poses(p, list(ARMS), cams, layout, np.random.default_rng(7), 1)[0])
     return p
@@ -92,14 +93,15 @@ def test_unknown_camera(plant: Plant) -> None:
 
 def test_an_error_model_of_another_setup_or_short_of_a_point_is_refused(plant: Plant) -> None:
     view = SimView(plant)
-    with pytest.raises(CalibrationError, match=r"sensors\[side\]: the error model of camera 'side' \(640x480, "
-                       r"multisample 0, blur 0.5 px, .*\) is not this camera's \(320x240, "):
+    with pytest.raises(CalibrationError, match=r"sensors\[side\]: the error model of camera 'side' "
+                       r"\(640x480, multisample 0, blur 0.5 px, .*\) is not this camera's \(320x240, "):
         FastCameraSensor(LoopCameraConfig(name="side", width=320, height=240), view, synthetic())
     short = synthetic()
     short = dc.replace(short, points={k: v for k, v in short.points.items() if k != "left/elbow"})
     with pytest.raises(CalibrationError, match=r"its error model has no point 'left/elbow'"):
         FastCameraSensor(LoopCameraConfig(name="side"), view, short)
-    with pytest.raises(CalibrationError, match=r"pixel_noise = 12 is beyond its error model's levels \(up to 10 "):
+    with pytest.raises(CalibrationError,
+                       match=r"pixel_noise = 12 is beyond its error model's levels \(up to 10 "):
         FastCameraSensor(LoopCameraConfig(name="side", pixel_noise=12.0), view, synthetic())
 
 
@@ -168,7 +170,8 @@ def test_a_still_marker_keeps_its_error(plant: Plant) -> None:
 def _walk(cam: FastCameraSensor, steps: int, d_px: float, seed: int) -> NDArray[np.float64]:
     """One point's errors with its marker moved ``d_px`` along u every frame, (steps, 2) [m]."""
     rng = np.random.default_rng(seed)
-    return np.array([cam.point_errors(["left/ee"], np.array([[k * d_px, 0.0]]), rng)[0] for k in range(steps)])
+    return np.array([cam.point_errors(["left/ee"], np.array([[k * d_px, 0.0]]), rng)[0]
+                     for k in range(steps)])
 
 
 def test_draws_follow_the_measured_mixture_and_correlation(plant: Plant) -> None:

@@ -366,7 +366,7 @@ class EstimatorConfig:
 
 
 #: The start-up surveys of the bases: configurations per arm (a grid about the start-up pose).
-BASE_SURVEYS = (1, 4, 9, 16, 25)
+BASE_SURVEYS = (1, 4, 9, 16, 25, 36, 49, 64, 81)
 
 
 @dataclass(frozen=True)

@@ -301,7 +301,7 @@ def camera_sensor_setups(cam_cfg: LoopCameraConfig, camera: Any, line: DelayLine
 
 
 #: Half the width of a base survey's grid of joint configurations about the start-up pose [rad].
-SURVEY_SPAN = 0.15
+SURVEY_SPAN = 0.3
 
 
 def survey_configurations(q0: tuple[float, float], n: int) -> list[tuple[float, float]]:
@@ -319,8 +319,10 @@ def survey_bases(exp: Experiment, cameras: Sequence[Any], q0: dict[str, tuple[fl
     start-up pose (:func:`survey_configurations`), one frame of every camera at each, the base pose
     fitted to every base, elbow and end-effector marker seen
     (:func:`~visionsync.sensors.startup.fit_base_pose`, weighted by each point's expected error:
-    the camera's measured one where it has an error model). The scene's state is restored exactly
-    afterwards: the run starts as it would without the survey."""
+    the camera's measured one where it has an error model; a base marker, which never moves, less
+    the error the model measured it with at that pose,
+    :meth:`~visionsync.sensors.camera.LoopCamera.bias_corrected`). The scene's state is restored
+    exactly afterwards: the run starts as it would without the survey."""
     from visionsync.sensors.startup import fit_base_pose
 
     plant, view = exp.plant, exp.view
@@ -338,7 +340,8 @@ def survey_bases(exp: Experiment, cameras: Sequence[Any], q0: dict[str, tuple[fl
             seen = []
             for cam in cameras:
                 obs = cam.snapshot(view, index=k)
-                seen.append({p: (m.p_world, cam.measured_sigma(p, m.p_world) or float(m.sigma))
+                seen.append({p: (cam.bias_corrected(p, m.p_world),
+                                 cam.measured_sigma(p, m.p_world) or float(m.sigma))
                              for p, m in obs.measurements.items() if m.seen})
             views.append((dict(zip(names, qs)), seen))
     finally:

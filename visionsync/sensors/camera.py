@@ -77,6 +77,8 @@ FrameHook = Callable[[float, NDArray[np.uint8], CameraModel, list[MarkerDetectio
                       tuple[PointMeasurement, ...]], None]
 
 _NAN4 = (math.nan, math.nan, math.nan, math.nan)
+#: How far [px] a marker may be from the one pose an error model measured it at to count as there.
+STILL_PX = 0.5
 
 
 def tracked_points(view: PlantView, layout: MarkerLayout) -> list[str]:
@@ -280,6 +282,26 @@ class LoopCamera:
         sigma_of = self.measured_sigma if self.error_model is not None else None
         return point_measurements(self.name, self.points, t, by_point, sigma_of)
 
+    def bias_corrected(self, point: str, p_world: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``p_world`` less the measured error of a still marker: where the camera's error model
+        (the one it reports with, or draws from) measured ``point`` at one pose only (a base, which
+        never moves: its error there is its bias c0, the same in every noise-free frame) and the
+        marker is at that pose (within :data:`STILL_PX`), that error is taken off; anything else is
+        returned as it is (a moving marker's errors average over a survey instead)."""
+        model = self.error_model or getattr(self, "draws", None)
+        if model is None or point not in model.points:
+            return p_world
+        pm = model.points[point]
+        u0, u1, v0, v1 = pm.span
+        if u1 - u0 > STILL_PX or v1 - v0 > STILL_PX:
+            return p_world
+        u, v = self.marker_pixel(point, p_world)
+        if abs(u - 0.5 * (u0 + u1)) > STILL_PX or abs(v - 0.5 * (v0 + v1)) > STILL_PX:
+            return p_world
+        bx, by = pm.bias_at(float(u), float(v))
+        out: NDArray[np.float64] = p_world - self.R_world_task[:, :2] @ np.array([bx, by])
+        return out
+
     def measured_sigma(self, point: str, p_world: NDArray[np.float64]) -> float | None:
         """The error model's expected error of ``point`` measured at ``p_world`` [m]: at the pixel
         the pipeline's camera model puts it, at the camera's pixel noise; None without a model of
@@ -287,8 +309,17 @@ class LoopCamera:
         model = self.error_model
         if model is None or point not in model.points:
             return None
-        u, v = self.model.project(p_world[None])[0]
-        return model.points[point].sigma(float(u), float(v), self.cfg.pixel_noise)
+        u, v = self.marker_pixel(point, p_world)
+        return model.points[point].sigma(u, v, self.cfg.pixel_noise)
+
+    def marker_pixel(self, point: str, p_world: NDArray[np.float64]) -> tuple[float, float]:
+        """Where the pipeline's camera model sees the centre of ``point``'s marker, the point
+        measured at ``p_world`` [m] (the marker's face is ``height`` from its point along the
+        face's normal): the image position an error model is a map of [px]."""
+        mk = self.layout.by_point[point]
+        centre = p_world + mk.height * np.asarray(mk.plane_normal, dtype=float)
+        u, v = self.model.project(centre[None])[0]
+        return float(u), float(v)
 
     def _log_row(self, t: float, meas: tuple[PointMeasurement, ...]) -> None:
         assert self.log is not None

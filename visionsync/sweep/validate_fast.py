@@ -1,0 +1,255 @@
+"""Can the fast sensing mode stand in for rendering? Each line of the built-in studies, and the
+camera loop's target lines, run both ways with both estimators over seeds.
+
+A *point* is one configuration a study runs in fast sensing (its quick variant's cases: every line
+of the study at a few of its values), or one of :data:`TARGET_LINES`. Each point runs with every
+camera rendered and with every camera fast, under the point filter (``kalman``) and the dynamics
+filter (``dynamics``) — the one the study uses and the other — over ``seeds``. The rendered runs of
+a point without a random part (no pixel noise, jitter, frame or link loss) are the same for every
+seed and run once. A point is *within tolerance* where the fast mode's mean largest
+synchronization error over the seeds is within :data:`TOLERANCE` of the rendered mean, or where
+both stop in every seed (the same outcome). :func:`check_fast_points` reads the stored table
+(``calibration/fast_validation.json``, written by ``visionsync validate-fast``) and warns, naming
+the line, when a sweep runs a point in fast sensing that is out of tolerance.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import hashlib
+import json
+import logging
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from visionsync import paths as _paths
+from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config, to_dict
+
+__all__ = ["TOLERANCE", "TARGET_LINES", "Point", "points", "validate", "point_signature",
+           "check_fast_points", "validation_path", "summary_table"]
+
+log = logging.getLogger(__name__)
+
+#: The fast mode stands in where its mean largest synchronization error is within 20 % of rendering's.
+TOLERANCE = 0.20
+SYNC = "max_abs_sync_error_m"
+SENSINGS: tuple[Literal["rendered", "fast"], ...] = ("rendered", "fast")
+
+
+def validation_path() -> Path:
+    """``calibration/fast_validation.json``."""
+    return _paths.calibration_file("fast_validation.json")
+
+
+def _targets() -> dict[str, ExperimentConfig]:
+    """The camera loop's four target lines: ``vision_only`` (the camera alone), lumped pot, at 60 Hz
+    one frame late, 33 ms late, 30 Hz one frame late, and on the welded pot."""
+    from visionsync.presets import load_preset
+
+    base = load_preset("pot_carry_vision")
+    cams = tuple(dc.replace(c, sensing="fast") for c in base.cameras)
+    est = dc.replace(base.estimator, kind="dynamics", fallback="hold")
+    arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in base.arms)
+    lumped = replace_config(base, scene="pot_carry_vertical", sensors=cams, estimator=est, arms=arms)
+    return {
+        "vision_only lumped 60 Hz, one frame late": lumped,
+        "vision_only lumped 60 Hz, 33 ms": replace_config(
+            lumped, sensors=tuple(dc.replace(c, latency=0.033) for c in cams)),
+        "vision_only lumped 30 Hz, one frame late": replace_config(
+            lumped, sensors=tuple(dc.replace(c, rate=30.0, latency=1.0 / 30.0) for c in cams)),
+        "vision_only welded 60 Hz, one frame late": dc.replace(lumped, scene="pot_carry_coupled_vertical"),
+    }
+
+
+#: The target lines' names (see :func:`_targets`).
+TARGET_LINES = ("vision_only lumped 60 Hz, one frame late", "vision_only lumped 60 Hz, 33 ms",
+                "vision_only lumped 30 Hz, one frame late", "vision_only welded 60 Hz, one frame late")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One configuration to validate.
+
+    Attributes:
+        line: where it comes from (``study: key=value, ...`` or a target line's name).
+        config: the configuration as the study runs it (its cameras fast).
+    """
+
+    line: str
+    config: ExperimentConfig
+
+
+def _label(params: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in params.items())
+
+
+def points(studies: Iterable[str] | None = None, targets: bool = True) -> list[Point]:
+    """The points: each fast-sensing case of the named studies' quick variants (None: every study),
+    once per configuration (seed aside), and the target lines."""
+    from visionsync.sweep.spec import expand
+    from visionsync.sweep.studies import STUDIES, get_study
+
+    names = list(STUDIES) if studies is None else list(studies)
+    out: list[Point] = []
+    seen: set[str] = set()
+    for name in names:
+        for case in expand(get_study(name).spec(True)):
+            if not any(c.sensing == "fast" for c in case.config.cameras):
+                continue
+            sig = point_signature(case.config)
+            if sig not in seen:
+                seen.add(sig)
+                out.append(Point(f"{name}: {_label(case.params)}", case.config))
+    if targets:
+        out += [Point(n, c) for n, c in _targets().items()]
+    return out
+
+
+def point_signature(cfg: ExperimentConfig) -> str:
+    """What identifies a point: the config with its seed, name and description, every camera's
+    sensing and the estimator kind left out (8 hex digits)."""
+    d = to_dict(cfg)
+    for k in ("seed", "name", "description"):
+        d.pop(k, None)
+    for s in d.get("sensors", []):
+        s.pop("sensing", None)
+    d.get("estimator", {}).pop("kind", None)
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _variant(cfg: ExperimentConfig, sensing: Literal["rendered", "fast"], kind: str
+             ) -> ExperimentConfig | None:
+    """``cfg`` with every camera's sensing and the estimator kind set (None: the estimator cannot take
+    the config, e.g. the dynamics filter with encoder-carried velocity)."""
+    est = cfg.estimator
+    if kind == "dynamics" and est.velocity != "filter":
+        est = dc.replace(est, velocity="filter")
+    if est.kind == "finite_difference":
+        return None
+    est = dc.replace(est, kind=kind)  # type: ignore[arg-type]
+    sensors = tuple(dc.replace(s, sensing=sensing) if isinstance(s, LoopCameraConfig) else s
+                    for s in cfg.sensors)
+    try:
+        return replace_config(cfg, sensors=sensors, estimator=est)
+    except Exception:  # noqa: BLE001 - a combination the config refuses is not validated
+        return None
+
+
+def _random(cfg: ExperimentConfig) -> bool:
+    """Whether a rendered run of ``cfg`` depends on its seed."""
+    lk = cfg.link
+    return (any(c.pixel_noise > 0 or c.jitter > 0 or c.frame_loss > 0 for c in cfg.cameras)
+            or lk.jitter > 0 or lk.loss > 0 or lk.p_good_bad > 0)
+
+
+def _run(cfg: ExperimentConfig) -> tuple[str, float]:
+    """One run: its status and largest synchronization error [m] (NaN when it has none)."""
+    from visionsync.experiment.metrics import compute_metrics
+    from visionsync.experiment.runner import run_experiment
+
+    res = run_experiment(cfg)
+    names = [a.name for a in cfg.arms]
+    spaces = {a.name: cfg.controller.space for a in cfg.arms}
+    m = compute_metrics(res.arrays, names, spaces, res.info, res.status)
+    return res.status, float(m.get(SYNC, math.nan))
+
+
+def validate(pts: Sequence[Point], seeds: Sequence[int] = (0, 1, 2), workers: int = 2
+             ) -> list[dict[str, Any]]:
+    """Run every point rendered and fast under both estimators over ``seeds``; one row per point and
+    estimator (see the module)."""
+    jobs: list[tuple[int, str, str, ExperimentConfig]] = []
+    for i, p in enumerate(pts):
+        for kind in ("dynamics", "kalman"):
+            for sensing in SENSINGS:
+                cfg = _variant(p.config, sensing, kind)
+                if cfg is None:
+                    continue
+                use = seeds if sensing == "fast" or _random(cfg) else seeds[:1]
+                jobs += [(i, kind, sensing, dc.replace(cfg, seed=int(s))) for s in use]
+    if workers <= 1:
+        results = [_run(j[3]) for j in jobs]
+    else:
+        from visionsync.signals import worker_pool
+
+        with worker_pool(min(workers, len(jobs))) as pool:
+            results = list(pool.map(_run, [j[3] for j in jobs]))
+    rows: dict[tuple[int, str], dict[str, Any]] = {}
+    for (i, kind, side, cfg), (status, sync) in zip(jobs, results):
+        row = rows.setdefault((i, kind), {"line": pts[i].line, "estimator": kind, "rendered": [], "fast": [],
+                                          "signature": point_signature(pts[i].config)})
+        row[side].append({"seed": cfg.seed, "status": status, "max_sync_mm": 1e3 * sync})
+    return [_judge(r) for r in rows.values()]
+
+
+def _judge(row: dict[str, Any]) -> dict[str, Any]:
+    """A row's means over the seeds that finished, their ratio and whether it is within tolerance."""
+    out = dict(row)
+    for side in ("rendered", "fast"):
+        ok = [r["max_sync_mm"] for r in row[side] if r["status"] == "ok"]
+        out[f"{side}_mean_mm"] = sum(ok) / len(ok) if ok else math.nan
+        out[f"{side}_stopped"] = sum(r["status"] != "ok" for r in row[side])
+    r_all_stop = out["rendered_stopped"] == len(row["rendered"])
+    f_all_stop = out["fast_stopped"] == len(row["fast"])
+    if r_all_stop or f_all_stop:
+        out["ratio"] = math.nan
+        out["within"] = r_all_stop and f_all_stop
+    else:
+        out["ratio"] = out["fast_mean_mm"] / out["rendered_mean_mm"]
+        out["within"] = (abs(out["ratio"] - 1.0) <= TOLERANCE and out["rendered_stopped"] == 0
+                         and out["fast_stopped"] == 0)
+    return out
+
+
+def _side(r: Mapping[str, Any], s: str) -> str:
+    stops, n, mean = r[f"{s}_stopped"], len(r[s]), r[f"{s}_mean_mm"]
+    text = "stops" if stops == n else f"{mean:.3f}"
+    return text + (f" ({stops} of {n} stop)" if 0 < stops < n else "")
+
+
+def summary_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The rows as a Markdown table."""
+    lines = ["| line | estimator | rendered [mm] | fast [mm] | fast / rendered | within 20 % |",
+             "|---|---|---:|---:|---:|---|"]
+    for r in rows:
+        ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}"
+        lines.append(f"| {r['line']} | {r['estimator']} | {_side(r, 'rendered')} | {_side(r, 'fast')} | "
+                     f"{ratio} | {'yes' if r['within'] else '**no**'} |")
+    return "\n".join(lines)
+
+
+def check_fast_points(configs: Iterable[ExperimentConfig], table: Path | None = None) -> list[str]:
+    """Warn for every configuration run in fast sensing on a point the stored validation finds out of
+    tolerance (under its estimator), naming the line; returns the warnings. A point the table does
+    not hold is not warned about (``visionsync validate-fast`` measures it)."""
+    path = table or validation_path()
+    if not path.is_file():
+        return []
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        rows = {(r["signature"], r["estimator"]): r for r in doc["rows"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        log.warning("%s is not a fast-sensing validation table; fast points are not checked", path)
+        return []
+    out: list[str] = []
+    seen: set[tuple[str, str]] = set()
+    for cfg in configs:
+        if not any(c.sensing == "fast" for c in cfg.cameras):
+            continue
+        key = (point_signature(cfg), cfg.estimator.kind)
+        row = rows.get(key)
+        if row is None or row["within"] or key in seen:
+            continue
+        seen.add(key)
+        why = ("one of the two stops" if math.isnan(row["ratio"])
+               else f"fast / rendered = {row['ratio']:.2f} of the largest synchronization error")
+        msg = (f"fast sensing is out of tolerance on line '{row['line']}' with the {row['estimator']} "
+               f"estimator ({why}, validated in {path.name}): run it rendered "
+               "(--set sensors.NAME.sensing=rendered)")
+        log.warning(msg)
+        out.append(msg)
+    return out
