@@ -51,6 +51,7 @@ COMMAND_MODULES = (
     "visionsync.commands.vision_check",
     "visionsync.commands.calibrate",
     "visionsync.commands.camera_error",
+    "visionsync.commands.validate_fast",
 )
 
 #: Exit status of an ``OSError`` no check foresaw (disk full, a file removed during the work).

@@ -46,10 +46,12 @@ def run(args: argparse.Namespace) -> int:
     if args.vision:
         from visionsync.experiment.vision_bench import (
             bench_estimators,
+            bench_optics,
             bench_vision_loop,
             dynamics_loop_config,
         )
 
+        report["optics"] = bench_optics()
         report["vision_loop"] = bench_vision_loop()
         report["dynamics_loop"] = bench_vision_loop(cfg=dynamics_loop_config(2.0))
         report["estimators"] = bench_estimators()
@@ -88,6 +90,14 @@ def run(args: argparse.Namespace) -> int:
                   f"{r['largest_relative_difference']:.3g} (tolerance {r['tolerance']:g})")
         else:
             print(f"  compiled hot path: not available ({r['compiled_missing']})")
+    if "optics" in report:
+        o = report["optics"]
+        print(f"loop frame of the side camera (640x480, rendered and measured, {o['frames']} frames of the "
+              "carry, fastest of 3, alternating):")
+        for label, ms in o["per_frame_ms"].items():
+            print(f"  {label:<38s} {ms:6.2f} ms per frame   mean point error "
+                  f"{o['mean_error_mm'][label]:.4f} mm")
+        print(f"  ratio                                  {o['ratio']:6.2f}   (target <= 0.4)")
     for key, what in (("vision_loop", "vision, encoder-carried, point filter"),
                       ("dynamics_loop", "vision_only, dynamics filter")):
         if key not in report:

@@ -123,19 +123,22 @@ def run(args: argparse.Namespace) -> int:
 
 def _summary(model: Any, frames: Any, path: Path, figure: Path) -> str:
     """The measured model per point: frames, the RMS per axis at each level beside the pipeline's
-    expected error, the pose part's core, tail and correlation length."""
+    expected error and the noise-free error in the base frame the camera measured at start-up
+    (what the estimator sees), the pose part's core, tail and correlation length."""
     import numpy as np
 
     levels = [lv.pixel_noise for lv in next(iter(model.points.values())).levels]
     head = f"{'point':<12} {'frames':>6} " + " ".join(f"{f'rms@{lv:g}':>8}" for lv in levels) + \
-        f" {'pipeline':>8} {'core':>7} {'tail':>6} {'corr px':>7}"
+        f" {'pipeline':>8} {'base fr.':>8} {'core':>7} {'tail':>6} {'corr px':>7}"
     lines = [f"{model.scene} / {model.camera}, setup {model.id}: error per axis [mm] on "
              f"{model.provenance.get('frames')} frames of {model.provenance.get('config')}",
              head, "-" * len(head)]
     for name, pm in model.points.items():
         pipe = float(np.nanmedian(frames[0.0].sigma[name])) * 1e3
         rms = " ".join(f"{1e3 * lv.rms:>8.4f}" for lv in pm.levels)
-        lines.append(f"{name:<12} {pm.frames:>6} {rms} {pipe:>8.4f} {1e3 * pm.core_sigma:>7.4f} "
+        eb = frames[0.0].base_frame_error(name)
+        base = f"{1e3 * float(np.sqrt(np.nanmean(eb ** 2))):>8.4f}" if eb is not None else f"{'':>8}"
+        lines.append(f"{name:<12} {pm.frames:>6} {rms} {pipe:>8.4f} {base} {1e3 * pm.core_sigma:>7.4f} "
                      f"{100 * pm.tail_p:>5.1f}% {pm.corr_px:>7.2f}")
     lines.append(f"wrote {path} and {figure}")
     return "\n".join(lines)

@@ -26,7 +26,7 @@ from visionsync.presets import load_preset
 from visionsync.sensors.camera import CameraSensor
 
 __all__ = ["bench_vision_loop", "vision_bench_config", "dynamics_loop_config", "estimator_cost",
-           "estimator_bench_configs", "bench_estimators"]
+           "estimator_bench_configs", "bench_estimators", "bench_optics", "OPTICS"]
 
 
 def vision_bench_config(duration: float) -> ExperimentConfig:
@@ -189,3 +189,65 @@ def bench_vision_loop(duration: float = 2.0, repeats: int = 2,
         "estimator_s": est_s,
         "ratio": min(loop) / floor,
     }
+
+
+#: The optics ``bench --vision`` compares: the loop cameras' before this option existed (the scenes'
+#: 4x multisampling, no lens blur) and their default now.
+OPTICS = {"multisample 4, no blur (before)": (4, 0.0), "multisample 0, blur 0.5 px (default)": (0, 0.5)}
+
+
+def _frame_cost(cam: CameraSensor, exp: Any, states: Any, times: Any) -> tuple[float, list[float]]:
+    """Seconds per frame of ``cam`` over the plant ``states`` (qpos rows) at ``times``, and the
+    world error of every tracked arm point it measured [m]."""
+    import mujoco
+    import numpy as np
+
+    plant, spent, errors = exp.plant, 0.0, []
+    for qpos, t in zip(states, times):
+        plant.data.qpos[:] = qpos
+        mujoco.mj_forward(plant.model, plant.data)
+        exp.view.refresh()
+        t0 = time.perf_counter()
+        meas = cam.sample(float(t), exp.view)
+        spent += time.perf_counter() - t0
+        for m in meas:
+            if m.p is not None and m.point != "pot":
+                truth = plant.data.site_xpos[cam.layout.by_point[m.point].point_site]
+                errors.append(float(np.linalg.norm(np.array(m.p) - truth)))
+    return spent / max(len(times), 1), errors
+
+
+def bench_optics(frames: int = 120, repeats: int = 3) -> dict[str, Any]:
+    """Per loop frame of the ``side`` camera (640x480), rendered and measured, and the detector's
+    mean error of the tracked arm points, for each of :data:`OPTICS`, on the states of the
+    true-state carry at the camera's frame times (the same frames for both, alternating, the
+    fastest of ``repeats``) [ms, mm]; ``ratio``: the default's cost over the one before."""
+    import numpy as np
+
+    from visionsync.config import IdealSensorConfig, LoopCameraConfig
+    from visionsync.experiment.runner import run_experiment
+
+    cfg = dynamics_loop_config(frames / 60.0 + 0.05)
+    cam_cfg = next(s for s in cfg.sensors if isinstance(s, LoopCameraConfig))
+    timing = dc.replace(cfg.timing, record_dt=cfg.timing.control_dt)
+    ref = replace_config(cfg, sensors=(IdealSensorConfig(),), timing=timing,
+                         estimator=dc.replace(cfg.estimator, kind="passthrough"))
+    run = run_experiment(ref)
+    rows = np.searchsorted(run.arrays["t"], np.arange(frames) / 60.0 - 1e-9)
+    states, times = run.arrays["qpos"][rows], run.arrays["t"][rows]
+    exp = build_experiment(ref)
+    cams = {k: CameraSensor(dc.replace(cam_cfg, multisample=ms, blur=b), exp.view, scene=cfg.scene)
+            for k, (ms, b) in OPTICS.items()}
+    best, errors = dict.fromkeys(OPTICS, float("inf")), {}
+    try:
+        for _ in range(repeats):
+            for label, cam in cams.items():
+                per_frame, errors[label] = _frame_cost(cam, exp, states, times)
+                best[label] = min(best[label], per_frame)
+    finally:
+        for cam in cams.values():
+            cam.close()
+        exp.close()
+    before, now = (best[k] for k in OPTICS)
+    return {"frames": len(rows), "per_frame_ms": {k: 1e3 * v for k, v in best.items()},
+            "mean_error_mm": {k: 1e3 * float(np.mean(v)) for k, v in errors.items()}, "ratio": now / before}

@@ -75,8 +75,11 @@ class SweepResult:
 def plan(spec: SweepSpec, progress: bool = False, metrics: bool = True) -> tuple[list[Case], str]:
     """The cases (counted first, then validated, their inputs checked: :func:`check_inputs`) and
     the spec's hash; ConfigError (or the input's error) before any work."""
+    from visionsync.sweep.validate_fast import check_fast_points
+
     cases = expand(spec, progress)
     check_inputs(spec, cases, metrics)
+    check_fast_points(c.config for c in cases)
     return cases, spec_hash(spec)
 
 
@@ -99,6 +102,7 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
     files: set[tuple[str, str, int, int]] = set()
     names: set[str] = set()
     shapes: set[tuple[Any, ...]] = set()
+    models: set[tuple[str, str, str, float]] = set()
     for case in cases:
         cfg = case.config
         params = ", ".join(f"{k}={v!r}" for k, v in case.params.items())
@@ -109,6 +113,7 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
                 scenes.add(cfg.scene)
             if cfg.has_cameras:
                 for cam in cfg.cameras:
+                    _check_error_model(cfg, cam, models)
                     if cam.model in ("auto", "truth", "pinhole"):
                         continue
                     path = (calibration_file(default_calibration_name(cfg.scene, cam.name))
@@ -134,6 +139,25 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
             raise ConfigError(f"sweep {spec.name!r}: metrics names {m!r}, which no run of this sweep "
                               f"reports{hint} (the table has every metric; metrics chooses what the "
                               "figures plot)")
+
+
+def _check_error_model(cfg: Any, cam: Any, seen: set[tuple[str, str, str, float]]) -> None:
+    """The error model a loop camera needs (fast sensing, or ``estimator.R = "measured"``): there,
+    current, of the camera's setup and pixel noise (each distinct one once)."""
+    from visionsync.calibration.error_model import setup_id, setup_of
+    from visionsync.experiment.camera_loop import camera_error_model
+    from visionsync.sim.plant import resolve_scene_path
+
+    if cam.sensing != "fast" and cfg.estimator.R != "measured":
+        return
+    key = (cfg.scene, cam.name, setup_id(setup_of(cam)), cam.pixel_noise)
+    if key not in seen:
+        model, _ = camera_error_model(cfg, cam, resolve_scene_path(cfg.scene))
+        if model is not None:
+            from visionsync.sensors.camera import check_error_model
+
+            check_error_model(model, cam)
+        seen.add(key)
 
 
 def _spec_toml(spec: SweepSpec) -> str:

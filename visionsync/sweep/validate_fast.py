@@ -245,8 +245,9 @@ def check_fast_points(configs: Iterable[ExperimentConfig], table: Path | None = 
         if row is None or row["within"] or key in seen:
             continue
         seen.add(key)
-        why = ("one of the two stops" if math.isnan(row["ratio"])
-               else f"fast / rendered = {row['ratio']:.2f} of the largest synchronization error")
+        ratio = row.get("ratio")  # null in the file where one of the two stops
+        why = ("one of the two stops" if ratio is None or math.isnan(ratio)
+               else f"fast / rendered = {ratio:.2f} of the largest synchronization error")
         msg = (f"fast sensing is out of tolerance on line '{row['line']}' with the {row['estimator']} "
                f"estimator ({why}, validated in {path.name}): run it rendered "
                "(--set sensors.NAME.sensing=rendered)")

@@ -69,6 +69,8 @@ class LoopFrames:
         R_world_task: the task frame's axes in the world, shape (3, 3) (its x, y span the plane).
         centre: (c_x, c_y, f) of the camera's image [px].
         status: the reference run's status (``ok`` unless it diverged).
+        bases: per arm, (true, believed) base pose (:class:`~visionsync.estimation.arm.BasePose`):
+            the believed one as the loop's start-up survey measures it with this camera.
     """
 
     t: NDArray[np.float64]
@@ -80,11 +82,24 @@ class LoopFrames:
     R_world_task: NDArray[np.float64]
     centre: tuple[float, float, float]
     status: str = "ok"
+    bases: dict[str, tuple[Any, Any]] | None = None
 
     def plane_error(self, point: str) -> NDArray[np.float64]:
         """The error in the plane (task frame x, y), shape (F, 2) [m]; NaN where not seen."""
         d = self.measured[point] - self.truth[point]
         out: NDArray[np.float64] = (d @ self.R_world_task)[:, :2]
+        return out
+
+    def base_frame_error(self, point: str) -> NDArray[np.float64] | None:
+        """What the loop's estimator sees of an arm's point: the measurement in the base frame the
+        camera measured at start-up less the truth in the true base frame, shape (F, 2) [m] (NaN
+        where not seen); None for a point of no arm."""
+        arm = point.split("/")[0]
+        if self.bases is None or arm not in self.bases or "/" not in point:
+            return None
+        true, believed = self.bases[arm]
+        out: NDArray[np.float64] = (np.array([believed.to_base(p) for p in self.measured[point]])
+                                    - np.array([true.to_base(p) for p in self.truth[point]]))
         return out
 
 
@@ -145,14 +160,31 @@ def loop_frames(cfg: ExperimentConfig, cam_cfg: LoopCameraConfig, pixel_noise: f
             d = plant.data
             rows.append((t, meas, np.concatenate([d.site_xpos[sites], d.site_xpos[centres]])))
 
+        bases = _believed_bases(exp, cam, cfg.estimator.base_survey)
         cam.frame_hook = hook
         ideal: DelayLine[Measurement] = DelayLine(DelayModel(), lambda m: m.t)
         exp.sensors.extend(camera_sensor_setups(cam_cfg, cam, ideal, ()))
         exp.schedule = schedule(ref, (*ref.sensors, cam_cfg))
         result = simulate(exp)
-        return _frames(rows, points, cam, plant, result.status)
+        return dc.replace(_frames(rows, points, cam, plant, result.status), bases=bases)
     finally:
         exp.close()
+
+
+def _believed_bases(exp: Any, cam: Any, survey: int) -> dict[str, tuple[Any, Any]]:
+    """Per arm, its true base pose and the one this camera measures at start-up (the loop's own
+    survey of ``survey`` configurations, :func:`~visionsync.experiment.camera_loop.survey_bases`)."""
+    from visionsync.experiment.camera_loop import survey_bases, world_pose
+    from visionsync.sensors.startup import startup_observations, vision_base_poses
+
+    q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
+    kin = {a.config.name: (a.kinematics.l1, a.kinematics.l2) for a in exp.arms}
+    startup = startup_observations([cam], exp.view)
+    believed = vision_base_poses([cam], exp.view, list(q0), q0, kin, observations=startup)
+    if survey > 1:
+        believed = survey_bases(exp, [cam], q0, kin, believed, survey)
+    return {a.config.name: (world_pose(exp.plant, a.handle.base_in_task), believed[a.config.name])
+            for a in exp.arms}
 
 
 def _frames(rows: list[tuple[float, tuple[PointMeasurement, ...], NDArray[np.float64]]], points: list[str],
