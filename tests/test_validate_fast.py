@@ -14,14 +14,8 @@ import pytest
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config
 from visionsync.presets import load_preset
-from visionsync.sweep.validate_fast import (
-    TARGET_LINES,
-    _judge,
-    check_fast_points,
-    point_signature,
-    points,
-    summary_table,
-)
+from visionsync.sweep.fast_check import check_fast_points, point_signature
+from visionsync.sweep.validate_fast import TARGET_LINES, _judge, points, summary_table
 
 
 def _fast() -> ExperimentConfig:

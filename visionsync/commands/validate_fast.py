@@ -47,8 +47,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def run(args: argparse.Namespace) -> int:
     from visionsync.atomic import check_output, write_json
     from visionsync.environment import versions
+    from visionsync.sweep.fast_check import TOLERANCE, validation_path
     from visionsync.sweep.studies import get_study
-    from visionsync.sweep.validate_fast import TOLERANCE, points, summary_table, validate, validation_path
+    from visionsync.sweep.validate_fast import points, summary_table, validate
 
     for name in args.study or ():
         get_study(name)  # an unknown name: refused with the list before any run

@@ -75,7 +75,7 @@ class SweepResult:
 def plan(spec: SweepSpec, progress: bool = False, metrics: bool = True) -> tuple[list[Case], str]:
     """The cases (counted first, then validated, their inputs checked: :func:`check_inputs`) and
     the spec's hash; ConfigError (or the input's error) before any work."""
-    from visionsync.sweep.validate_fast import check_fast_points
+    from visionsync.sweep.fast_check import check_fast_points
 
     cases = expand(spec, progress)
     check_inputs(spec, cases, metrics)

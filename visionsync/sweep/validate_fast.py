@@ -16,32 +16,18 @@ the line, when a sweep runs a point in fast sensing that is out of tolerance.
 from __future__ import annotations
 
 import dataclasses as dc
-import hashlib
-import json
-import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
-from visionsync import paths as _paths
-from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config, to_dict
+from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config
+from visionsync.sweep.fast_check import TOLERANCE, point_signature
 
-__all__ = ["TOLERANCE", "TARGET_LINES", "Point", "points", "validate", "point_signature",
-           "check_fast_points", "validation_path", "summary_table"]
+__all__ = ["TARGET_LINES", "Point", "points", "validate", "summary_table"]
 
-log = logging.getLogger(__name__)
-
-#: The fast mode stands in where its mean largest synchronization error is within 20 % of rendering's.
-TOLERANCE = 0.20
 SYNC = "max_abs_sync_error_m"
 SENSINGS: tuple[Literal["rendered", "fast"], ...] = ("rendered", "fast")
-
-
-def validation_path() -> Path:
-    """``calibration/fast_validation.json``."""
-    return _paths.calibration_file("fast_validation.json")
 
 
 def _targets() -> dict[str, ExperimentConfig]:
@@ -106,19 +92,6 @@ def points(studies: Iterable[str] | None = None, targets: bool = True) -> list[P
     if targets:
         out += [Point(n, c) for n, c in _targets().items()]
     return out
-
-
-def point_signature(cfg: ExperimentConfig) -> str:
-    """What identifies a point: the config with its seed, name and description, every camera's
-    sensing and the estimator kind left out (8 hex digits)."""
-    d = to_dict(cfg)
-    for k in ("seed", "name", "description"):
-        d.pop(k, None)
-    for s in d.get("sensors", []):
-        s.pop("sensing", None)
-    d.get("estimator", {}).pop("kind", None)
-    text = json.dumps(d, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _variant(cfg: ExperimentConfig, sensing: Literal["rendered", "fast"], kind: str
@@ -220,37 +193,3 @@ def summary_table(rows: Sequence[Mapping[str, Any]]) -> str:
         lines.append(f"| {r['line']} | {r['estimator']} | {_side(r, 'rendered')} | {_side(r, 'fast')} | "
                      f"{ratio} | {'yes' if r['within'] else '**no**'} |")
     return "\n".join(lines)
-
-
-def check_fast_points(configs: Iterable[ExperimentConfig], table: Path | None = None) -> list[str]:
-    """Warn for every configuration run in fast sensing on a point the stored validation finds out of
-    tolerance (under its estimator), naming the line; returns the warnings. A point the table does
-    not hold is not warned about (``visionsync validate-fast`` measures it)."""
-    path = table or validation_path()
-    if not path.is_file():
-        return []
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        rows = {(r["signature"], r["estimator"]): r for r in doc["rows"]}
-    except (OSError, ValueError, KeyError, TypeError):
-        log.warning("%s is not a fast-sensing validation table; fast points are not checked", path)
-        return []
-    out: list[str] = []
-    seen: set[tuple[str, str]] = set()
-    for cfg in configs:
-        if not any(c.sensing == "fast" for c in cfg.cameras):
-            continue
-        key = (point_signature(cfg), cfg.estimator.kind)
-        row = rows.get(key)
-        if row is None or row["within"] or key in seen:
-            continue
-        seen.add(key)
-        ratio = row.get("ratio")  # null in the file where one of the two stops
-        why = ("one of the two stops" if ratio is None or math.isnan(ratio)
-               else f"fast / rendered = {ratio:.2f} of the largest synchronization error")
-        msg = (f"fast sensing is out of tolerance on line '{row['line']}' with the {row['estimator']} "
-               f"estimator ({why}, validated in {path.name}): run it rendered "
-               "(--set sensors.NAME.sensing=rendered)")
-        log.warning(msg)
-        out.append(msg)
-    return out
