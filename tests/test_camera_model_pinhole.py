@@ -1,8 +1,9 @@
 """The ``pinhole`` camera model: an uncalibrated camera that ignores its lens.
 
 Measured here (fast sensing, ``pot_carry_vertical`` / ``side`` at start-up, lens k1 = -0.2,
-k2 = 0.05): through the true lens every seen point lies within 0.25 mm of its site; with the
-lens ignored the points are 0.5-13 mm off (the bases, near the image's edge, by ~13 mm).
+k2 = 0.05, the lens's measured error model): through the true lens every seen point lies within
+its measured error of its site (0.06-0.15 mm, the pot's marker 0.7 mm); with the lens ignored the points are 0.5-13 mm off (the bases, near the image's
+edge, by ~13 mm).
 """
 
 from __future__ import annotations
@@ -11,11 +12,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from visionsync.calibration.error_model import find_error_model, setup_of
 from visionsync.calibration.files import load_camera_model, pinhole_model
 from visionsync.config import LoopCameraConfig
 from visionsync.sensors.camera_setup import camera_setup
 from visionsync.sensors.fast_camera import FastCameraSensor
-from visionsync.sim.plant import Plant
+from visionsync.sim.plant import Plant, resolve_scene_path
 from visionsync.sim.view import SimView
 
 SCENE = "pot_carry_vertical"
@@ -32,8 +34,16 @@ def view(plant: Plant) -> SimView:
     return SimView(plant)
 
 
+def _fast(view: SimView, model: str) -> FastCameraSensor:
+    """The fast ``side`` camera through the lens, its errors drawn from the lens's measured model."""
+    cfg = LoopCameraConfig(name="side", distortion=LENS, model=model)
+    errors = find_error_model(resolve_scene_path(SCENE), "side", setup_of(cfg), required=True)
+    assert errors is not None
+    return FastCameraSensor(cfg, view, errors, scene=SCENE)
+
+
 def _truth(view: SimView) -> FastCameraSensor:
-    return FastCameraSensor(LoopCameraConfig(name="side", distortion=LENS, model="truth"), view, scene=SCENE)
+    return _fast(view, "truth")
 
 
 def test_pinhole_is_the_truth_without_its_lens(view: SimView) -> None:
@@ -59,7 +69,7 @@ def test_camera_setup_chooses_pinhole_and_reads_no_calibration_file(view: SimVie
 
 
 def _errors_mm(plant: Plant, view: SimView, model: str) -> dict[str, float]:
-    cam = FastCameraSensor(LoopCameraConfig(name="side", distortion=LENS, model=model), view, scene=SCENE)
+    cam = _fast(view, model)
     assert cam.model_source == model
     obs = cam.snapshot(view)
     data, m = plant.data, plant.model
@@ -74,6 +84,8 @@ def _errors_mm(plant: Plant, view: SimView, model: str) -> dict[str, float]:
 def test_a_pipeline_that_ignores_the_lens_measures_the_points_off(plant: Plant, view: SimView) -> None:
     truth, pinhole = _errors_mm(plant, view, "truth"), _errors_mm(plant, view, "pinhole")
     assert truth and pinhole
-    assert max(truth.values()) < 0.5  # measured 0.25 mm: the detector model's noise
+    model = _truth(view).draws
+    for point, e in truth.items():  # the measured model's draws: within 5x its noise-free RMS per axis
+        assert e < 5 * 1e3 * model.points[point].levels[0].rms * 2**0.5, (point, e)
     assert min(pinhole.values()) > 0.4  # measured 0.49 mm (the pot, near the image centre)
     assert max(pinhole.values()) > 10.0  # measured 12.9 mm (the bases, near the edge)

@@ -113,15 +113,14 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
                 scenes.add(cfg.scene)
             if cfg.has_cameras:
                 for cam in cfg.cameras:
+                    if cam.model not in ("auto", "truth", "pinhole"):
+                        path = (calibration_file(default_calibration_name(cfg.scene, cam.name))
+                                if cam.model == "calibration" else Path(cam.model))
+                        key = (str(path), cam.name, cam.width, cam.height)
+                        if key not in files:
+                            check_calibration_file(path, cam.name, (cam.width, cam.height))
+                            files.add(key)
                     _check_error_model(cfg, cam, models)
-                    if cam.model in ("auto", "truth", "pinhole"):
-                        continue
-                    path = (calibration_file(default_calibration_name(cfg.scene, cam.name))
-                            if cam.model == "calibration" else Path(cam.model))
-                    key = (str(path), cam.name, cam.width, cam.height)
-                    if key not in files:
-                        check_calibration_file(path, cam.name, (cam.width, cam.height))
-                        files.add(key)
         except (SceneError, CalibrationError) as exc:
             raise type(exc)(f"{where}: {exc}") from None
         arms = [a.name for a in cfg.arms]
