@@ -293,10 +293,13 @@ class EstimatorConfig:
     exceeds the chi-square quantile ``gate`` (1: none): ``"reject"`` it (the point coasts),
     ``"huber"`` weight it down (its innovation and covariance reduction scaled by
     sqrt(threshold / NIS): an outlier moves the estimate as one at the threshold would), or
-    ``"none"``; ``"auto"``: ``reject`` for ``kalman``, ``huber`` for ``dynamics`` (a model error
-    shows as innovations beyond the gate: refusing those frames lets the prediction drift until
-    the arm is lost), ``none`` where there is no innovation (``passthrough``,
-    ``finite_difference``, which refuse any other).
+    ``"none"``; ``dynamics`` also ``"mixture"``: a point weighted by the probability that its
+    error is not from the tail the camera's measured error model gives for its pixel noise (no
+    tail, as at 0 grey levels: no weight; without a model: as ``huber``); ``"auto"``: ``reject`` for
+    ``kalman``, ``mixture`` for ``dynamics`` (a model error shows as innovations beyond a gate:
+    refusing those frames lets the prediction drift until the arm is lost, while the tail's weight
+    acts only where the camera has a tail), ``none`` where there is no innovation
+    (``passthrough``, ``finite_difference``, which refuse any other).
 
     ``base_survey``: how many known joint configurations of each arm the cameras measure the
     bases from at start-up (a 3 x 3 grid about the start-up pose for 9; 1: the start-up pose
@@ -320,7 +323,11 @@ class EstimatorConfig:
         default=DEFAULT_GATE,
         metadata=_meta("chi-square gate probability; 1: none", probability=True, positive=True),
     )
-    robust: Literal["auto", "reject", "huber", "none"] = "auto"
+    robust: Literal["auto", "reject", "huber", "mixture", "none"] = "auto"
+    #: ``dynamics`` with R measured: the part of each camera point's error that is correlated
+    #: between frames (by the marker's image motion) is a state of the filter, a Gauss-Markov
+    #: process of the measured correlation length; false: every frame's error taken as white.
+    error_states: bool = True
     base_survey: int = field(default=9, metadata=_meta("start-up configurations per arm for the bases",
                                                        positive=True))
     fallback: Literal["encoder", "hold", "stop"] = "encoder"
@@ -357,7 +364,7 @@ class EstimatorConfig:
         """What ``robust`` resolves to for this estimator kind (see the class)."""
         if self.robust != "auto":
             return self.robust
-        return {"kalman": "reject", "dynamics": "huber"}.get(self.kind, "none")
+        return {"kalman": "reject", "dynamics": "mixture"}.get(self.kind, "none")
 
     @property
     def constant_sigma(self) -> float | None:
@@ -982,7 +989,7 @@ def _validate_feedback(cfg: ExperimentConfig) -> None:
 
 
 #: What each estimator kind does with an innovation beyond the gate (``estimator.robust``).
-ROBUST_BY_KIND = {"kalman": ("reject", "huber", "none"), "dynamics": ("huber", "reject", "none"),
+ROBUST_BY_KIND = {"kalman": ("reject", "huber", "none"), "dynamics": ("mixture", "huber", "reject", "none"),
                   "finite_difference": ("none",), "passthrough": ("none",)}
 
 

@@ -17,7 +17,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, runtime_checkable
 
-__all__ = ["JointMeasurement", "PointMeasurement", "ArmState", "Measurement", "Channel", "Logs", "width"]
+__all__ = ["JointMeasurement", "PointMeasurement", "PointError", "ArmState", "Measurement", "Channel", "Logs",
+           "width"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,29 @@ class JointMeasurement(NamedTuple):
     q_dot: tuple[float, float] | None = None
 
 
+class PointError(NamedTuple):
+    """What a camera's measured error model says of one measurement: its error is a part
+    correlated between frames by the marker's image motion, and a white part.
+
+    Attributes:
+        u, v: where the marker's centre is in the image [px].
+        corr_sigma: 1-sigma per axis of the correlated part [m] (bias map and pose part).
+        white_sigma: 1-sigma per axis of the white part [m] (the pixel noise's).
+        corr_px: the correlated part's correlation length in image motion [px]: two frames of
+            the point d pixels apart have errors correlated by exp(-d / corr_px).
+        tail_p: probability that the white part comes from its tail (the pixel noise's outliers).
+        tail_sigma: 1-sigma per axis of that tail [m].
+    """
+
+    u: float
+    v: float
+    corr_sigma: float
+    white_sigma: float
+    corr_px: float
+    tail_p: float = 0.0
+    tail_sigma: float = 0.0
+
+
 class PointMeasurement(NamedTuple):
     """A tracked point's position in the world frame at capture time ``t``.
 
@@ -89,6 +113,8 @@ class PointMeasurement(NamedTuple):
         point: the tracked point's name, e.g. ``"left/ee"``.
         p: position in the world frame, shape (3,), [m]; None when not seen.
         sigma: expected 1-sigma error of ``p`` per axis [m] (inf when not seen).
+        error: how that error is made, where the camera has a measured error model (its total is
+            ``sigma``); None otherwise.
     """
 
     t: float
@@ -96,6 +122,7 @@ class PointMeasurement(NamedTuple):
     point: str
     p: tuple[float, float, float] | None
     sigma: float = float("inf")
+    error: PointError | None = None
 
 
 #: Any measurement a sensor produces.

@@ -222,11 +222,14 @@ class PointErrorModel:
                           math.sqrt(mix(a.rms**2, b.rms**2)), mix(a.detection_rate, b.detection_rate),
                           mix(a.lag1_correlation, b.lag1_correlation))
 
-    def sigma(self, u: float, v: float, pixel_noise: float) -> float:
+    def sigma(self, u: float, v: float, pixel_noise: float, tails: bool = True) -> float:
         """The expected error per axis at image position (u, v) [px] and ``pixel_noise``:
-        sqrt(|m(u, v)|^2 / 2 + v_pose + v_noise) [m]."""
+        sqrt(|m(u, v)|^2 / 2 + v_pose + v_noise) [m]; ``tails`` False: of the mixtures' cores
+        alone (what a robust filter takes as R, its gate weighing the tail down)."""
         mx, my = self.bias_at(u, v)
-        return math.sqrt(0.5 * (mx * mx + my * my) + self.pose_variance + self.noise(pixel_noise).variance)
+        lv = self.noise(pixel_noise)
+        parts = (self.pose_variance + lv.variance if tails else self.core_sigma**2 + lv.core_sigma**2)
+        return math.sqrt(0.5 * (mx * mx + my * my) + parts)
 
 
 @dataclass(frozen=True)

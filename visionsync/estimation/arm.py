@@ -291,7 +291,7 @@ class CameraArmEstimator:
                 which = self._points.get(m.point)
                 if which is not None:
                     self._joint.update_point(m.t, which, None if m.p is None else self._base.to_base(m.p),
-                                             m.sigma)
+                                             m.sigma, m.sensor, m.error)
                 return
             f = self._filters.get(m.point)
             if f is None:

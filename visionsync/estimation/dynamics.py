@@ -10,6 +10,16 @@ controller applied (zero-order hold), d a random walk of spectral density ``q_to
 extended Kalman filter: the covariance is propagated through F = ∂x⁺/∂x, the camera's marker
 points are the nonlinear forward kinematics (elbow, end effector, plus b), the encoders measure q.
 
+Correlated camera errors (``error_slots``): where a measurement carries its error's parts
+(:class:`~visionsync.measurements.PointError`, from the camera's measured error model), the part
+correlated between frames is a state of its own per camera point, e = [e_x, e_y] [m], a
+first-order Gauss-Markov process over the marker's image motion: from the point's previous frame
+to this one, e <- rho e with rho = exp(-d / corr_px), d the marker's image motion between them,
+and var e <- rho^2 var e + (1 - rho^2) corr_sigma^2 (a still marker keeps its error, one that moved
+far has a fresh one). The measurement is h(x) + e + w with w the white part (R = white_sigma^2).
+A filter that took such errors as white would trust the frames of a slow marker as independent
+(Bar-Shalom, Li & Kirubarajan, sec. 8.2: the augmented state is the exact treatment).
+
 Late measurements: the filter keeps, for every control tick within ``window``, its prior and the
 torque applied from that tick on (a *tick* entry, :meth:`DynamicsKalman.predict` and
 :meth:`DynamicsKalman.command`), beside the measurements folded in. A frame captured at t_c that
@@ -21,6 +31,8 @@ a filter with an input). A frame older than the window is counted ``too_late`` a
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -44,6 +56,7 @@ from visionsync.estimation.kalman import (
     _positive,
     _ReplayFilter,
 )
+from visionsync.measurements import PointError
 
 __all__ = ["DynamicsKalman", "JointEstimate", "TICK", "ELBOW", "NIS_CHANNELS", "estimate_channels"]
 
@@ -63,6 +76,68 @@ def estimate_channels(bias: bool) -> list[tuple[str, tuple[int, ...], str]]:
     names = "q, q_dot, d" + (", b" if bias else "")
     return [("t", (), "s"), ("arm", (), "index"), ("x", (n,), f"[{names}]"),
             ("P", (n * (n + 1) // 2,), f"upper triangle of the covariance of [{names}], row by row")]
+
+
+#: The white part's variance at least [m^2] (1 um): a noise-free camera's frames are no exact fact.
+MIN_WHITE_VARIANCE = 1e-12
+
+
+class _CameraError(NamedTuple):
+    """What a camera entry keeps of its error's parts (:class:`~visionsync.measurements.PointError`):
+    its error state's index (None: none), pixel [px], correlation length [px], the correlated
+    part's variance [m^2], rho to the slot's previous frame, the white part's tail (share,
+    variance [m^2])."""
+
+    slot: int | None
+    u: float
+    v: float
+    corr_px: float
+    corr_var: float
+    rho: float
+    tail_p: float
+    tail_var: float
+
+
+def _rho(prev: _Entry | None, u: float, v: float, corr_px: float) -> float:
+    """exp(-d / corr_px) of the image motion d from ``prev``'s pixel to (u, v); 0 without ``prev``."""
+    if prev is None or corr_px <= 0.0:
+        return 0.0
+    d = math.hypot(u - prev.aux.u, v - prev.aux.v)
+    return math.exp(-d / corr_px)
+
+
+def _mixture_weight(y0: float, y1: float, s00: float, s01: float, s11: float, r: float, tail_p: float,
+                    tail_var: float) -> float:
+    """1 - pi, pi the probability that innovation y (its covariance S with the white variance ``r``)
+    comes from the tail (S_t = S + (tail_var - r) I) of share ``tail_p`` (see the class)."""
+    if tail_p <= 0.0 or tail_var <= r:
+        return 1.0
+    extra = tail_var - r
+    t00, t11 = s00 + extra, s11 + extra
+    det_s, det_t = s00 * s11 - s01 * s01, t00 * t11 - s01 * s01
+    d_s = (s11 * y0 * y0 - 2.0 * s01 * y0 * y1 + s00 * y1 * y1) / det_s
+    d_t = (t11 * y0 * y0 - 2.0 * s01 * y0 * y1 + t00 * y1 * y1) / det_t
+    # log of (1 - p) N_core / (p N_tail), each N = exp(-d/2) / (2 pi sqrt(det))
+    log_odds = math.log((1.0 - tail_p) / tail_p) - 0.5 * (d_s - d_t) - 0.5 * math.log(det_s / det_t)
+    return 1.0 / (1.0 + math.exp(-log_odds)) if log_odds > -700.0 else 0.0
+
+
+def _gauss_markov(x: tuple[float, ...], P: NDArray[np.float64], aux: _CameraError
+                  ) -> tuple[tuple[float, ...], NDArray[np.float64]]:
+    """The error state at ``aux.slot`` carried to this frame: e <- rho e, its rows and columns of P
+    times rho, its variance plus (1 - rho^2) corr_sigma^2 (see the module)."""
+    k, rho, var = aux.slot, aux.rho, aux.corr_var
+    assert k is not None
+    xs = list(x)
+    xs[k] *= rho
+    xs[k + 1] *= rho
+    P = P.copy()
+    P[k:k + 2, :] *= rho
+    P[:, k:k + 2] *= rho
+    fresh = (1.0 - rho * rho) * var
+    P[k, k] += fresh
+    P[k + 1, k + 1] += fresh
+    return tuple(xs), P
 
 
 class _Pending(NamedTuple):
@@ -118,10 +193,17 @@ class DynamicsKalman(_ReplayFilter):
         max_coast: camera coast time after which the arm is lost [s] (the model keeps predicting;
             the next frame is folded in without the gate).
         gate: chi-square probability of the camera gate (None: none).
-        robust: beyond the gate, ``"huber"`` (the default) weights a camera point down, ``"reject"``
-            refuses it, ``"none"`` ignores the gate. A filter that predicts with a model sees a model
-            error as innovations beyond the gate: refusing those frames lets the prediction drift
-            until the arm is lost (measured: a model 50 % heavy or light holds the pot carry without
+        error_slots: the camera points whose correlated error is a state (see the module), as
+            (camera, point) with point 0 the elbow, 1 the end effector; a measurement of one of
+            them that carries its error's parts is folded with it.
+        robust: ``"mixture"`` (the default): a camera point that carries its error's tail (the
+            measured model's, :class:`~visionsync.measurements.PointError`) is weighted by the
+            probability that it is not from the tail, 1 - pi with pi = p N(y; S_t) / (p N(y; S_t) +
+            (1 - p) N(y; S)), S_t the innovation covariance with the tail's variance in place of the
+            white part's (a point without one: as ``"huber"``); ``"huber"`` weights a point beyond
+            the gate down, ``"reject"`` refuses it, ``"none"`` ignores the gate. A filter that
+            predicts with a model sees a model error as innovations beyond the gate: refusing those
+            frames lets the prediction drift until the arm is lost (measured: a model 50 % heavy or light holds the pot carry without
             the gate and loses both arms within 0.35 s with ``"reject"`` at 0.9999); a weight only
             slows what such a frame moves. The encoders are never gated.
 
@@ -153,7 +235,8 @@ class DynamicsKalman(_ReplayFilter):
         window: float = 0.5,
         max_coast: float = 0.25,
         gate: float | None = None,
-        robust: str = "huber",
+        robust: str = "mixture",
+        error_slots: Sequence[tuple[str, int]] = (),
     ) -> None:
         super().__init__(window, max_coast, gate, 2, robust)
         if not isinstance(model, NominalModel):
@@ -161,7 +244,9 @@ class DynamicsKalman(_ReplayFilter):
         self.model = model
         self.q_torque = _positive("q_torque", q_torque, "N^2 m^2/s")
         self.bias = bool(bias)
-        self.n = 8 if self.bias else 6
+        self.base_n = 8 if self.bias else 6
+        self.slots = {(str(c), int(w)): self.base_n + 2 * k for k, (c, w) in enumerate(error_slots)}
+        self.n = self.base_n + 2 * len(self.slots)
         self.q_bias = _positive("q_bias", q_bias, "m^2/s")
         self._r_cam = None if sigma is None else _positive("sigma", sigma, "m") ** 2
         self._r_enc = _positive("sigma_enc", sigma_enc, "rad") ** 2
@@ -176,12 +261,13 @@ class DynamicsKalman(_ReplayFilter):
         var += [_positive("d0_sigma", d0_sigma, "N m") ** 2] * 2
         if self.bias:
             var += [_positive("bias_sigma0", bias_sigma0, "m") ** 2] * 2
+        var += [0.0] * (2 * len(self.slots))  # each error state's prior comes with its first frame (rho 0)
         self._P0 = np.diag(var)
         q0 = (float(q0[0]), float(q0[1]))
         if not all(math.isfinite(v) for v in q0):
             raise ConfigError(f"q0 must be finite, got {q0}")
-        self._x0 = (*q0, 0.0, 0.0, 0.0, 0.0) + ((0.0, 0.0) if self.bias else ())
-        self._iu = np.triu_indices(self.n)
+        self._x0 = (*q0, 0.0, 0.0, 0.0, 0.0) + (0.0,) * (self.n - 6)
+        self._iu = np.triu_indices(self.base_n)
         self.nis_log: list[float] | None = None
         self.nis_arm = 0
         self.estimate_log: list[float] | None = None
@@ -203,8 +289,9 @@ class DynamicsKalman(_ReplayFilter):
                 e = self._hist[-1]
                 log.append(t)
                 log.append(float(self.nis_arm))
-                log.extend(e.x)
-                log.extend(self._covariance_at(e, t, e.x)[self._iu].tolist())
+                bn = self.base_n
+                log.extend(e.x[:bn])
+                log.extend(self._covariance_at(e, t, e.x)[:bn, :bn][self._iu].tolist())
             self._ticks += 1
 
     def command(self, t: float, u: tuple[float, float]) -> None:
@@ -229,22 +316,53 @@ class DynamicsKalman(_ReplayFilter):
         [s] (the :class:`~visionsync.estimation.kalman.PointFilter` protocol); None: not seen."""
         self.update_point(t, 1, z, sigma)
 
-    def update_point(self, t: float, which: int, z: ArrayLike | None, sigma: float | None = None) -> None:
+    def update_point(self, t: float, which: int, z: ArrayLike | None, sigma: float | None = None,
+                     camera: str = "", error: PointError | None = None) -> None:
         """Camera point ``which`` (0: elbow, 1: end effector) ``z``, shape (2,), [m] in the believed
-        base frame, captured at ``t`` [s]; None: not seen. Late frames are re-filtered in."""
+        base frame, captured at ``t`` [s] by ``camera``; None: not seen. Late frames are re-filtered
+        in. With ``error`` (its parts) and a slot for (camera, which), the correlated part is the
+        slot's state and R the white part (see the module)."""
         t = float(t)
         if z is None:
             self._missing(t)
             return
-        r = _camera_variance(t, sigma, self._r_cam)
         zv = np.asarray(z, dtype=float).ravel()
         if zv.shape != (2,):
             raise ValueError(f"expected a planar point of 2 axes, got {zv.shape}")
+        measured = error is not None and self._r_cam is None
+        k = self.slots.get((camera, int(which))) if measured else None
+        if k is None:
+            r = _camera_variance(t, sigma, self._r_cam)
+        else:
+            assert error is not None
+            r = max(error.white_sigma**2, MIN_WHITE_VARIANCE)
         e = _Entry(t, CAMERA if which == 1 else ELBOW, (float(zv[0]), float(zv[1])), r)
+        if measured:
+            assert error is not None
+            self._chain(e, k, error, r)
         ok = self._insert(e, gate=not self.lost(t), defer=True)
         if ok:
             self._n[0] += 1
         self._camera_result(t, ok)
+
+    def _chain(self, e: _Entry, k: int | None, error: PointError, r: float) -> None:
+        """What camera entry ``e`` keeps of its error's parts (:class:`_CameraError`): its tail, and
+        with an error state at ``k``, its link to the slot's previous frame in the history (its rho
+        from the image motion between them; 0 for the first) and of the slot's next frame to ``e``
+        (a late frame inserted between two)."""
+        tail = (error.tail_p, max(error.tail_sigma**2, r))
+        if k is None:
+            e.aux = _CameraError(None, error.u, error.v, error.corr_px, 0.0, 0.0, *tail)
+            return
+        hist = self._hist
+        i = bisect_right(self._times, e.t)
+        prev = next((h for h in reversed(hist[:i]) if h.aux is not None and h.aux.slot == k), None)
+        rho = _rho(prev, error.u, error.v, error.corr_px)
+        e.aux = _CameraError(k, error.u, error.v, error.corr_px, error.corr_sigma**2, rho, *tail)
+        nxt = next((h for h in hist[i:] if h.aux is not None and h.aux.slot == k), None)
+        if nxt is not None:
+            a = nxt.aux
+            nxt.aux = a._replace(rho=_rho(e, a.u, a.v, a.corr_px))
 
     def update_encoder(self, t: float, q: tuple[float, float]) -> None:
         """The encoders' joint angles ``q`` [rad] captured at ``t`` [s] (skipped within
@@ -345,6 +463,11 @@ class DynamicsKalman(_ReplayFilter):
             for r in rows:
                 r += [0.0, 0.0]
             rows += [[0.0] * 6 + [qb, 0.0], [0.0] * 7 + [qb]]
+        extra = self.n - self.base_n  # the error states: constant between their frames
+        if extra:
+            for r in rows:
+                r += [0.0] * extra
+            rows += [[0.0] * self.n for _ in range(extra)]
         return np.array(rows)
 
     def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: _Entry, gate: bool
@@ -361,20 +484,25 @@ class DynamicsKalman(_ReplayFilter):
             which = -1
         else:
             which = 1 if kind == CAMERA else 0
+            if e.aux is not None and e.aux.slot is not None:
+                x, P = _gauss_markov(x, P, e.aux)
             m = self.model
             px, py = point(m, which, x[0], x[1])
             h11, h12, h21, h22 = point_jacobian(m, which, x[0], x[1])
             PHt = P[:, :2] @ np.array(((h11, h21), (h12, h22)))
-            if self.bias:
-                px, py = px + x[6], py + x[7]
-                PHt += P[:, 6:8]
+            added = [6] if self.bias else []
+            if e.aux is not None and e.aux.slot is not None:
+                added.append(e.aux.slot)
+            for k in added:  # + b, + e: identity columns of H
+                px, py = px + x[k], py + x[k + 1]
+                PHt += P[:, k:k + 2]
             y0, y1 = e.z[0] - px, e.z[1] - py
             (g00, g01), (g10, g11) = PHt[:2].tolist()
             s00 = h11 * g00 + h12 * g10 + r
             s01 = h11 * g01 + h12 * g11
             s11 = h21 * g01 + h22 * g11 + r
-            if self.bias:
-                (b00, b01), (_, b11) = PHt[6:8].tolist()
+            for k in added:
+                (b00, b01), (_, b11) = PHt[k:k + 2].tolist()
                 s00 += b00
                 s01 += b01
                 s11 += b11
@@ -388,8 +516,14 @@ class DynamicsKalman(_ReplayFilter):
             if log is not None:
                 log.extend((e.t, float(self.nis_arm), 1.0 if kind == ENCODER else 0.0, float(which), d2, 2.0))
         if kind != ENCODER and (gate or e.weigh):
-            w = self._outlier(e, d2, gate)
-            if w == 0.0:
+            if self.robust == "mixture" and e.aux is not None and e.aux.tail_p > 0.0:
+                w = _mixture_weight(y0, y1, s00, s01, s11, r, e.aux.tail_p, e.aux.tail_var)
+                if gate:
+                    e.weigh = True
+                    self._n[4] += w < 0.5  # counted where the tail is the likelier
+            else:
+                w = self._outlier(e, d2, gate)
+            if w == 0.0 and self.robust == "reject":
                 return None
             if w < 1.0:  # the update with S / w: S⁻¹ scaled by w
                 w0, w1, i00, i01, i11 = w * w0, w * w1, w * i00, w * i01, w * i11
@@ -460,15 +594,16 @@ class DynamicsKalman(_ReplayFilter):
         """The newest entry (the control tick after :meth:`predict`): d and, with the bias, b."""
         post = self._posterior()
         if post is None:
-            return (math.nan,) * (self.n - 4)
-        return tuple(post.x[4:])
+            return (math.nan,) * (self.base_n - 4)
+        return tuple(post.x[4:self.base_n])
 
     def covariance_row(self, t: float) -> tuple[float, ...]:
         """The covariance at ``t`` [s] (>= the newest entry) as its upper triangle, row by row
         (n (n + 1) / 2 floats; NaN before any entry)."""
+        bn = self.base_n
         post = self._posterior()
         if post is None:
-            return (math.nan,) * (self.n * (self.n + 1) // 2)
+            return (math.nan,) * (bn * (bn + 1) // 2)
         est = self.estimate(t, cov=True)
         assert est is not None and est.P is not None
-        return tuple(est.P[self._iu].tolist())
+        return tuple(est.P[:bn, :bn][self._iu].tolist())

@@ -119,8 +119,9 @@ def _choice(name: str, value: object, valid: Collection[str]) -> str:
     return str(value)
 
 
-#: What a filter does with a measurement beyond its gate.
-ROBUST = ("reject", "huber", "none")
+#: What a filter does with a measurement beyond its gate (``"mixture"``: the dynamics filter's
+#: weight from the measured tail, :class:`~visionsync.estimation.dynamics.DynamicsKalman`).
+ROBUST = ("reject", "huber", "mixture", "none")
 
 
 def _gate_threshold(gate: float | None, dof: int) -> float:
@@ -168,7 +169,7 @@ class _Entry:
     tick, else the one before it), and may keep what it measured of the entry in ``info``.
     """
 
-    __slots__ = ("t", "kind", "z", "R", "x", "P", "u", "info", "weigh")
+    __slots__ = ("t", "kind", "z", "R", "x", "P", "u", "info", "weigh", "aux")
 
     def __init__(self, t: float, kind: int, z: Any, R: Any) -> None:
         self.t, self.kind, self.z, self.R = t, kind, z, R
@@ -177,6 +178,7 @@ class _Entry:
         self.u: Any = None
         self.info: Any = None
         self.weigh = False  # a Huber weight applies to it (it came in through the gate)
+        self.aux: Any = None  # what else the subclass keeps of it
 
 
 CAMERA, ENCODER = 0, 1

@@ -114,15 +114,18 @@ def carrying(params: ArmParams, mass: float) -> ArmParams:
 
 
 def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float, float],
-                    sigma_enc: float) -> DynamicsKalman:
+                    sigma_enc: float, slots: Sequence[tuple[str, int]] = ()) -> DynamicsKalman:
     """The joint-state filter of ``[estimator]`` for one arm starting at rest at ``q0`` [rad]
     (``sigma_enc``: the encoder angle's 1-σ [rad]); a camera point beyond ``estimator.gate`` is
-    weighted down (``estimator.robust``, :class:`~visionsync.estimation.dynamics.DynamicsKalman`)."""
+    weighted down (``estimator.robust``, :class:`~visionsync.estimation.dynamics.DynamicsKalman`);
+    with ``estimator.error_states`` the correlated part of each camera point of ``slots``
+    ((camera, 0 elbow or 1 end effector)) is a state of the filter."""
     e = cfg.estimator
     return DynamicsKalman(
         model, q_torque=e.q_torque, q0=q0, d0_sigma=e.torque_sigma0, bias=cfg.estimator.base_bias,
         q_bias=e.q_bias, sigma=e.constant_sigma, sigma_enc=sigma_enc, window=e.window,
         max_coast=e.max_coast, encoder_period=e.encoder_period, gate=_gate(cfg), robust=e.outliers,
+        error_slots=slots if e.error_states else (),
     )
 
 
@@ -271,8 +274,10 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
             factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
             joint = None
             if models:
+                which = (0, 1) if mode == "vision_only" else (1,)
+                slots = [(c.name, w) for c in cameras if c.error_model is not None for w in which]
                 joint = dynamics_filter(cfg, models[a.config.name], (float(a.q0[0]), float(a.q0[1])),
-                                        sigma_enc=res / math.sqrt(12.0))
+                                        sigma_enc=res / math.sqrt(12.0), slots=slots)
                 joint.nis_arm = i  # its rows of the nis and estimates streams; an estimate every 10 ms
                 joint.estimate_every = max(1, round(0.01 / cfg.timing.control_dt))
             a.estimator = CameraArmEstimator(

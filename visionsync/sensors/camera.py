@@ -48,7 +48,7 @@ from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
 from visionsync.errors import CalibrationError, ConfigError, RenderError
 from visionsync.geometry.camera import CameraModel, camera_names
-from visionsync.measurements import Channel, PointMeasurement
+from visionsync.measurements import Channel, PointError, PointMeasurement
 from visionsync.perception.detect import ArucoMarkerDetector, MarkerDetection
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation, MarkerPipeline
@@ -138,18 +138,19 @@ def frame_channels(points: Sequence[str]) -> list[tuple[str, tuple[int, ...], st
 
 def point_measurements(sensor: str, points: Sequence[str], t: float,
                        by_point: dict[str, MarkerMeasurement],
-                       sigma_of: Callable[[str, NDArray[np.float64]], float | None] | None = None
+                       error_of: Callable[[str, NDArray[np.float64]], PointError | None] | None = None
                        ) -> tuple[PointMeasurement, ...]:
     """The loop's measurements of one frame, one per tracked point (``p`` None when not seen);
-    each one's ``sigma`` the pipeline's expected error, or ``sigma_of(point, p_world)`` where that
-    gives one."""
+    each one's ``sigma`` the pipeline's expected error, or, where ``error_of(point, p_world)``
+    gives the measured error's parts, their total (and the parts as ``error``)."""
     out = []
     for p in points:
         m = by_point[p]
         if m.seen:
             x, y, z = m.p_world.tolist()
-            sigma = sigma_of(p, m.p_world) if sigma_of is not None else None
-            out.append(PointMeasurement(t, sensor, p, (x, y, z), float(m.sigma) if sigma is None else sigma))
+            err = error_of(p, m.p_world) if error_of is not None else None
+            sigma = float(m.sigma) if err is None else math.hypot(err.corr_sigma, err.white_sigma)
+            out.append(PointMeasurement(t, sensor, p, (x, y, z), sigma, err))
         else:
             out.append(PointMeasurement(t, sensor, p, None, math.inf))
     return tuple(out)
@@ -279,8 +280,8 @@ class LoopCamera:
 
     def _measurements(self, t: float, by_point: dict[str, MarkerMeasurement]
                       ) -> tuple[PointMeasurement, ...]:
-        sigma_of = self.measured_sigma if self.error_model is not None else None
-        return point_measurements(self.name, self.points, t, by_point, sigma_of)
+        error_of = self.measured_error if self.error_model is not None else None
+        return point_measurements(self.name, self.points, t, by_point, error_of)
 
     def bias_corrected(self, point: str, p_world: NDArray[np.float64]) -> NDArray[np.float64]:
         """``p_world`` less the measured error of a still marker: where the camera's error model
@@ -302,15 +303,26 @@ class LoopCamera:
         out: NDArray[np.float64] = p_world - self.R_world_task[:, :2] @ np.array([bx, by])
         return out
 
-    def measured_sigma(self, point: str, p_world: NDArray[np.float64]) -> float | None:
-        """The error model's expected error of ``point`` measured at ``p_world`` [m]: at the pixel
-        the pipeline's camera model puts it, at the camera's pixel noise; None without a model of
-        that point."""
+    def measured_error(self, point: str, p_world: NDArray[np.float64]) -> PointError | None:
+        """The error model's parts of the error of ``point`` measured at ``p_world`` [m], at the
+        pixel the pipeline's camera model puts its marker and the camera's pixel noise: the
+        correlated part (bias map and the pose part's core) and the white part (the noise part's
+        core, and its tail: share and 1-sigma, for the estimators' robust update). None without a
+        model of that point."""
         model = self.error_model
         if model is None or point not in model.points:
             return None
+        pm = model.points[point]
         u, v = self.marker_pixel(point, p_world)
-        return model.points[point].sigma(u, v, self.cfg.pixel_noise)
+        mx, my = pm.bias_at(u, v)
+        corr = math.sqrt(0.5 * (mx * mx + my * my) + pm.core_sigma**2)
+        lv = pm.noise(self.cfg.pixel_noise)
+        return PointError(u, v, corr, lv.core_sigma, pm.corr_px, lv.tail_p, lv.tail_sigma)
+
+    def measured_sigma(self, point: str, p_world: NDArray[np.float64]) -> float | None:
+        """The total of :meth:`measured_error` [m]; None without a model of that point."""
+        err = self.measured_error(point, p_world)
+        return None if err is None else math.hypot(err.corr_sigma, err.white_sigma)
 
     def marker_pixel(self, point: str, p_world: NDArray[np.float64]) -> tuple[float, float]:
         """Where the pipeline's camera model sees the centre of ``point``'s marker, the point
