@@ -203,9 +203,10 @@ class DynamicsKalman(_ReplayFilter):
             white part's (a point without one: as ``"huber"``); ``"huber"`` weights a point beyond
             the gate down, ``"reject"`` refuses it, ``"none"`` ignores the gate. A filter that
             predicts with a model sees a model error as innovations beyond the gate: refusing those
-            frames lets the prediction drift until the arm is lost (measured: a model 50 % heavy or light holds the pot carry without
-            the gate and loses both arms within 0.35 s with ``"reject"`` at 0.9999); a weight only
-            slows what such a frame moves. The encoders are never gated.
+            frames lets the prediction drift until the arm is lost (measured: a model 50 % heavy or
+            light holds the pot carry without the gate and loses both arms within 0.35 s with
+            ``"reject"`` at 0.9999); a weight only slows what such a frame moves, and the tail's acts
+            only where the camera has a tail. The encoders are never gated.
 
     Attributes:
         nis_log: where each measurement's normalized innovation squared is appended (a flat list
