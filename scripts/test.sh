@@ -27,7 +27,10 @@ done
 set -- ${marker[@]+"${marker[@]}"} ${args[@]+"${args[@]}"}
 
 if [ "$latest" = "1" ]; then
-  VISIONSYNC_UNLOCKED=1 EXTRAS="[dev]" bash scripts/install.sh
+  # For the whole lane, pytest included: the lock test skips with its reason (the environment is
+  # the newest releases on purpose, not the lock).
+  export VISIONSYNC_UNLOCKED=1
+  EXTRAS="[dev]" bash scripts/install.sh
   .venv-latest/bin/python -m pip list --format=freeze 2>/dev/null \
     | grep -iE '^(mujoco|numpy|scipy|opencv-python-headless|filterpy|matplotlib)==' | paste -sd' ' \
     | sed 's/^/newest releases: /'

@@ -91,3 +91,24 @@ def test_lock_sync_reports_a_difference(tmp_path: Path) -> None:
                           capture_output=True, text=True, check=False)
     assert done.returncode == 1
     assert f"numpy {metadata.version('numpy')} (locked 0.0.1)" in done.stderr
+
+
+def test_the_latest_lane_runs_pytest_unlocked(tmp_path: Path) -> None:
+    """``scripts/test.sh --latest`` gives pytest itself ``VISIONSYNC_UNLOCKED=1`` (not the install
+    alone), so the lock test above skips with its reason there instead of failing by construction.
+    Run against stubs: an install that does nothing and a ``.venv-latest`` python that reports."""
+    (tmp_path / "scripts").mkdir()
+    (tmp_path / "scripts" / "test.sh").write_text((ROOT / "scripts" / "test.sh").read_text())
+    (tmp_path / "scripts" / "install.sh").write_text('echo "install UNLOCKED=$VISIONSYNC_UNLOCKED"\n')
+    python = tmp_path / ".venv-latest" / "bin" / "python"
+    python.parent.mkdir(parents=True)
+    python.write_text('#!/bin/sh\n[ "$2" = pip ] && echo "numpy==9.9"\n'
+                      '[ "$2" = pytest ] && echo "pytest UNLOCKED=$VISIONSYNC_UNLOCKED $*"\nexit 0\n')
+    python.chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if k != "VISIONSYNC_UNLOCKED"}
+    done = subprocess.run(["bash", str(tmp_path / "scripts" / "test.sh"), "--latest", "-k", "lock"],
+                          capture_output=True, text=True, env=env, check=False, timeout=60)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[:2] == ["install UNLOCKED=1", "newest releases: numpy==9.9"]
+    assert "pytest UNLOCKED=1 -m pytest -m not slow -k lock" in lines
