@@ -419,6 +419,62 @@ def test_a_worker_that_dies_fails_its_case_and_the_sweep_goes_on(tmp_path: Path)
     assert all(by_delay[d]["status"] == "ok" for d in by_delay if d != 0.002)
 
 
+def test_the_table_agrees_with_the_case_files_whenever_a_signal_lands(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A signal between a case file's rename and its row reaching the sweep's rows (the moment a
+    busy machine made likely: three case files, a table of two) still leaves a table of every
+    case file: it is rebuilt from the files on the way out."""
+    from visionsync.signals import Terminated, handle_signals
+    from visionsync.sweep.table import SweepFolder
+
+    spec = _spec(grid='"link.delay" = [0.0, 0.001, 0.002, 0.003, 0.004]')
+    written = SweepFolder.write_row
+
+    def signal_after_the_third(folder: SweepFolder, case: Any, row: Any) -> dict[str, Any]:
+        stored = written(folder, case, row)
+        if len(list(folder.cases.glob("*.json"))) == 3:
+            raise Terminated(15)  # the file is published, its row never returned
+        return stored
+
+    monkeypatch.setattr(SweepFolder, "write_row", signal_after_the_third)
+    out = tmp_path / "o"
+    with handle_signals(), pytest.raises(Terminated):
+        run_sweep(spec, out, backend=SerialBackend(1, fake_task), figures=False)
+    files = sorted(p.stem for p in (out / "cases").glob("*.json"))
+    assert len(files) == 3
+    assert sorted(r["case"] for r in read_csv(out / "results.csv")) == files
+    monkeypatch.setattr(SweepFolder, "write_row", written)
+    res = run_sweep(spec, out, backend=SerialBackend(1, fake_task), resume=True, figures=False)
+    assert (res.ran, res.skipped) == (2, 3) and len(read_csv(out / "results.csv")) == 5
+
+
+def test_resume_runs_again_the_cases_whose_worker_died(tmp_path: Path) -> None:
+    """A ``failed`` row (its worker died, or an unexpected error) is no verdict on its case:
+    ``--resume`` runs it again; every other row is kept."""
+    from visionsync.sweep.task import failed_row
+
+    spec = _spec()
+    out = tmp_path / "o"
+
+    def dies_once(job: CaseJob) -> dict[str, Any]:
+        if abs(job.config["link"]["delay"] - 0.01) < 1e-12:
+            return failed_row(job.key, "the worker process died while running this case (exit status -9)")
+        return fake_task(job)
+
+    first = run_sweep(spec, out, backend=SerialBackend(1, dies_once), figures=False)
+    assert first.counts["failed"] == 1
+    calls: list[float] = []
+
+    def counting(job: CaseJob) -> dict[str, Any]:
+        calls.append(job.config["link"]["delay"])
+        return fake_task(job)
+
+    res = run_sweep(spec, out, backend=SerialBackend(1, counting), resume=True, figures=False)
+    assert calls == [0.01] and (res.ran, res.skipped) == (1, 2)
+    assert [r["status"] for r in read_csv(out / "results.csv")] == ["ok", "ok", "diverged"]
+
+
 def test_short_cases_are_batched_by_their_mean_wall_time() -> None:
     """About batch_s of work a task by the mean wall time so far, never fewer than workers x
     window tasks left to share, one case a task before any has returned."""
@@ -688,28 +744,45 @@ def test_ray_address_where_nothing_listens_says_so() -> None:
         RayBackend(2, address=f"127.0.0.1:{port}").start({})
 
 
+def _wait_until(condition: Any, what: str, timeout: float = 600.0) -> None:
+    """Poll ``condition`` until it holds; the timeout is generous (a busy machine only makes it
+    later) and, when reached, fails naming what never happened."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out after {timeout:g} s waiting for {what}"
+        time.sleep(0.05)
+
+
 @pytest.mark.slow
 def test_a_sweep_killed_with_sigterm_keeps_its_rows_and_resumes(tmp_path: Path) -> None:
+    """Signalled once three cases are done, whatever the machine's speed: the table holds exactly
+    the finished cases (rebuilt from their files on the way out), and --resume runs the rest."""
     import signal
-    import time
 
     spec = tmp_path / "s.toml"
     spec.write_text(BASE + "[grid]\n'link.delay' = {start = 0.0, stop = 0.039, step = 0.001}\n")
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "visionsync.cli", "sweep", str(spec), "--out", str(out), "--no-figures"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list((out / "cases").glob("*.json"))) < 3:
-        time.sleep(0.1)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
+    try:
+        _wait_until(lambda: len(list((out / "cases").glob("*.json"))) >= 3 or p.poll() is not None,
+                    "three case files")
+        assert p.poll() is None, "the sweep ended before it was signalled"
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=600)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
     assert p.returncode == 143, err
     assert "--resume to continue" in err
     done = len(list((out / "cases").glob("*.json")))
     assert 3 <= done < 40
     assert not [f for f in out.rglob("*") if f.name.endswith(".partial")]
     assert len(read_csv(out / "results.csv")) == done  # the table of what finished
-    r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=1800)
     assert r.returncode == 0, r.stderr
     assert f"({40 - done} run now, {done} done before)" in r.stdout
     assert len(read_csv(out / "results.csv")) == 40

@@ -20,6 +20,7 @@ from visionsync.atomic import OutputTarget, folder_lock
 from visionsync.config import dumps_config, to_dict
 from visionsync.environment import versions
 from visionsync.errors import CalibrationError, ConfigError, SceneError
+from visionsync.signals import deferred
 from visionsync.sweep.backends import Backend, make_backend
 from visionsync.sweep.spec import Case, SweepSpec, expand, spec_document, spec_hash
 from visionsync.sweep.table import SweepFolder
@@ -205,7 +206,7 @@ def _run(spec: SweepSpec, cases: list[Case], digest: str, be: Backend, out: Path
     be.start(env)
     try:
         known = {c.key for c in cases}
-        rows = {k: r for k, r in folder.finished().items() if k in known} if resumed else {}
+        rows = _kept_rows(folder, known, spec.name) if resumed else {}
         folder.begin(resumed)
         keys = spec.swept_keys
         folder.write_manifest(
@@ -262,8 +263,7 @@ def _run(spec: SweepSpec, cases: list[Case], digest: str, be: Backend, out: Path
         finally:
             if bar is not None:
                 bar.close()
-            if rows:
-                result.files = folder.write_table(keys, cases, rows)
+            result.files = _final_table(folder, keys, cases, known, rows)
     finally:
         be.close()
     if figures and rows:
@@ -272,6 +272,27 @@ def _run(spec: SweepSpec, cases: list[Case], digest: str, be: Backend, out: Path
         result.figures = sweep_figures(result, folder.path / "figures")
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+def _kept_rows(folder: SweepFolder, known: set[str], name: str) -> dict[str, dict[str, Any]]:
+    """The rows a resumed sweep keeps: every case file of this sweep but a ``failed`` one (its
+    worker died, or an unexpected error ended it: no verdict on the case), which runs again."""
+    found = {k: r for k, r in folder.finished().items() if k in known}
+    again = [k for k, r in found.items() if r.get("status") == "failed"]
+    if again:
+        log.info("sweep %s: %d failed case(s) (a worker died, or an unexpected error) run again",
+                 name, len(again))
+    return {k: r for k, r in found.items() if k not in again}
+
+
+def _final_table(folder: SweepFolder, keys: list[str], cases: list[Case], known: set[str],
+                 rows: dict[str, dict[str, Any]]) -> list[Path]:
+    """The table as the case files are now, written with signals held back: a signal can land
+    between a case file's rename and its row reaching ``rows``, so the table is rebuilt from the
+    files (the durable record), and ``rows`` made to agree with them. Nothing written: no table."""
+    with deferred():
+        folder.agree(rows, known)
+        return folder.write_table(keys, cases, rows) if rows else []
 
 
 def _bar(total: int, initial: int, name: str, progress: bool) -> Any:

@@ -20,6 +20,7 @@ import csv
 import io
 import json
 import logging
+import os
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -176,6 +177,18 @@ class SweepFolder:
             except (OSError, ValueError, KeyError, TypeError):
                 log.warning("sweep: %s cannot be read; its case runs again", f)
         return out
+
+    def agree(self, rows: dict[str, dict[str, Any]], known: set[str]) -> None:
+        """Make ``rows`` hold exactly the case files of the cases ``known`` (read only where a
+        file has no row yet: a signal landed between its rename and its row reaching ``rows``)."""
+        names = {n[: -len(".json")] for n in (os.listdir(self.cases) if self.cases.is_dir() else ())
+                 if n.endswith(".json")}
+        on_disk = names & known
+        for key in [k for k in rows if k not in on_disk]:
+            del rows[key]
+        missing = on_disk - set(rows)
+        if missing:
+            rows.update({k: r for k, r in self.finished().items() if k in missing})
 
     def write_table(
         self, keys: Sequence[str], cases: Sequence[Case], rows: Mapping[str, Mapping[str, Any]]
