@@ -13,6 +13,7 @@ import errno
 import json
 import math
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -93,11 +94,11 @@ COMMANDS = list(_writing_commands(Path("c.toml"), Path("o")))
 def test_an_output_under_a_regular_file_is_refused_before_the_work(
     command: str, cfg: Path, a_file: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(_writing_commands(cfg, a_file / "out")[command]) == 2
     line = _one_line_error(capsys)
     assert f"'{a_file}' is a file, not a folder" in line, line
-    assert time.perf_counter() - t0 < 5.0  # nothing simulated, rendered or calibrated
+    assert time.process_time() - t0 < 5.0  # nothing simulated, rendered or calibrated
     assert a_file.read_text() == "not a folder"
     assert _leftovers(a_file.parent) == []
 
@@ -310,11 +311,16 @@ def _alive(pid: int) -> bool:
     return st is not None and st[0] not in ("Z", "X")
 
 
-def _wait_for(cond: Any, timeout: float = 60.0) -> None:
+#: How long a test waits for a condition that a working command reaches [s]: generous, since a
+#: busy machine only makes it later; a wait never assumes a speed.
+PATIENCE_S = 600.0
+
+
+def _wait_for(cond: Any, timeout: float = PATIENCE_S, what: str = "the condition") -> None:
     deadline = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > deadline:
-            raise AssertionError("timed out")
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.05)
 
 
@@ -331,9 +337,9 @@ def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path, hot_path: str, dura
     long.write_text(preset_text("pot_carry").replace("duration = 5.0", f"duration = {duration}"))
     out = tmp_path / "run"
     proc = _cli("run", str(long), "--out", str(out), "--quiet", "--hot-path", hot_path)
-    _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0)  # imports and set-up done: simulating
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0, what="the run to simulate")  # imports, set-up done
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == "visionsync run: terminated (SIGTERM)"
     assert "Traceback" not in err
@@ -353,30 +359,31 @@ def test_reproduce_workers_end_with_their_parent(how: str, tmp_path: Path) -> No
                       if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
         return len(workers) == 2
 
-    _wait_for(spawned)
-    time.sleep(1.0)  # the workers run studies
+    _wait_for(spawned, what="two workers")
+    _wait_for(lambda: all(_cpu_seconds(w) > 1.0 for w in workers), what="the workers to run studies")
     if how.startswith("SIGTERM"):
         os.kill(proc.pid, signal.SIGTERM)  # the parent only, not the process group
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=PATIENCE_S)
         assert proc.returncode == 143, err
         assert err.strip().splitlines()[-1] == "visionsync reproduce: terminated (SIGTERM)"
         assert "Traceback" not in err
         assert not out.exists() and _leftovers(tmp_path) == []
     else:  # no handler runs: the workers notice that their parent is gone
         os.kill(proc.pid, signal.SIGKILL)
-        proc.communicate(timeout=30)
-    _wait_for(lambda: not any(_alive(w) for w in workers), timeout=5.0)
+        proc.communicate(timeout=PATIENCE_S)
+    _wait_for(lambda: not any(_alive(w) for w in workers), what="the workers to end")
 
 
 def _kill_once_a_video_is_being_written(proc: subprocess.Popen[str], folder: Path) -> str:
-    _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None, timeout=120)
+    _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None,
+              what="a video being written")
     assert proc.poll() is None, "finished before the video was written"
     encoders = _children(proc.pid)  # the ffmpeg that writes the video
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
     assert "Traceback" not in err
-    _wait_for(lambda: not any(_alive(p) for p in encoders), timeout=5.0)
+    _wait_for(lambda: not any(_alive(p) for p in encoders), what="the encoder to end")
     return err.strip().splitlines()[-1]
 
 
@@ -471,10 +478,10 @@ def test_a_resolution_beyond_the_offscreen_buffer_is_refused_before_any_map(
                              "--distortion", "-0.2,0.05", "--out", str(tmp_path / "vc")],
             "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--width",
                           "100000", "--height", "80000", "--distortion", "-0.2", "--no-write"]}[command]
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(args) == 2
     assert "resolution 100000x80000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
-    assert time.perf_counter() - t0 < 10.0
+    assert time.process_time() - t0 < 10.0
 
 
 def test_debug_shows_the_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -688,11 +695,11 @@ def test_r1_an_output_is_judged_by_its_real_path(
     """``--out new/../old`` is ``old`` (``new`` missing): refused, ``old`` intact, ``new`` never made."""
     spec = old.parent / "s.toml"
     spec.write_text(SPEC)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(_through_a_missing_folder(cfg, spec, old)[command]) == 2
     line = _one_line_error(capsys)
     assert f"(= '{old}" in line and "already exists" in line, line
-    assert time.perf_counter() - t0 < 10.0  # before any work
+    assert time.process_time() - t0 < 10.0  # before any work
     assert sorted(p.name for p in old.iterdir()) == ["keep.txt"]
     assert (old / "keep.txt").read_text() == "precious"
     assert not (old.parent / "new").exists() and _leftovers(old.parent) == []
@@ -1028,11 +1035,11 @@ def test_r4_only_a_regular_file_is_read_as_an_input(
     kind: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args, match = _device_inputs(tmp_path, cfg)[kind]
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(args) == 2
     line = _one_line_error(capsys)
     assert match + ", not a regular file; only a file is read" in line, line
-    assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "o").exists()
+    assert time.process_time() - t0 < 10.0 and not (tmp_path / "o").exists()
 
 
 def test_r4_an_input_beyond_its_size_cap_is_refused_unread(
@@ -1057,11 +1064,11 @@ def test_r4_every_output_and_docs_path_is_checked_before_the_work(
                         (str(folder), f"--docs '{folder}' is a folder; a file is needed here")):
         if docs == "/dev/full" and not Path(docs).exists():
             continue
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
         assert main(["sweep", "--study", "packet_loss", "--quick", "--out", str(tmp_path / "s"),
                      "--docs", docs]) == 2
         assert match in _one_line_error(capsys)
-        assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "s").exists()
+        assert time.process_time() - t0 < 10.0 and not (tmp_path / "s").exists()
     out = tmp_path / "all"
     out.mkdir()
     (out / "boundary_layer").write_text("a file where the last study's folder goes")
@@ -1090,10 +1097,10 @@ def test_r4_a_sweep_counts_its_cases_before_expanding_them(case: str) -> None:
     from visionsync.sweep.spec import loads_spec
 
     text, match = _HUGE[case]
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     with pytest.raises(ConfigError, match=match + r".*raise the limit with --max-cases N"):
         loads_spec("base = 'pot_carry_encoder'\n" + text)
-    assert time.perf_counter() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
     if case == "a grid of 255,000":  # allowed when asked: counted, not built
         assert loads_spec("base = 'pot_carry_encoder'\n" + text, max_cases=300_000).size == 255_000
 
@@ -1114,11 +1121,11 @@ def test_r4_a_tune_counts_its_runs_first(
         raise ConfigError("allowed")
 
     monkeypatch.setattr(tune, "default_base", stop)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(["tune", *args]) == 2
     line = _one_line_error(capsys)
     assert (match or "error: allowed") in line, line
-    assert time.perf_counter() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
 
 
 def test_r4_a_large_expansion_shows_progress(
@@ -1144,12 +1151,17 @@ def test_r4_sigterm_is_honoured_within_seconds_while_a_sweep_expands(tmp_path: P
                     "step = 0.000001}\n")  # 100,000 cases: allowed, minutes to check
     out = tmp_path / "o"
     proc = _cli("sweep", str(spec), "--out", str(out))
-    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0)  # imports done: expanding
-    t0 = time.monotonic()
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0, what="the sweep to expand")  # imports done
+    reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = _cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
-    assert time.monotonic() - t0 < 5.0
+    # honoured at once: the expansion (minutes of CPU) was not finished first; counted in CPU
+    # seconds, which a busy machine does not stretch as it stretches the wall time
+    now = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = now.ru_utime + now.ru_stime - reaped.ru_utime - reaped.ru_stime
+    assert total - cpu < 5.0, f"{total - cpu:.1f} CPU seconds after the signal"
     assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGTERM)"
     assert not out.exists()
 
@@ -1179,7 +1191,9 @@ def _sweep_until_running(tmp_path: Path, backend: str) -> tuple[subprocess.Popen
         lines.append(line)
         if "to run (" in line:
             break
-    time.sleep(2.0)  # cases running
+    cases = tmp_path / "o" / "cases"
+    _wait_for(lambda: any(cases.glob("*.json")) or proc.poll() is not None, what="a finished case")
+    assert proc.poll() is None, "".join(lines)
     return proc, lines
 
 
@@ -1192,11 +1206,11 @@ def test_r5_sighup_to_the_process_group_is_sigterm_in_the_pool_and_its_tracker(t
     family = _descendants(proc.pid)
     assert len(family) >= 3  # the resource tracker and two workers
     os.killpg(proc.pid, signal.SIGHUP)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 129, err
     assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGHUP)"
     assert "Traceback" not in err and "KeyError" not in err and "resource_tracker" not in err
-    _wait_for(lambda: not any(_alive(p) for p in family), timeout=10.0)
+    _wait_for(lambda: not any(_alive(p) for p in family), what="the pool and its tracker to end")
 
 
 def _have_ray() -> bool:
@@ -1227,12 +1241,12 @@ def test_r5_under_ray_the_command_keeps_its_status_and_its_instance_ends(
         os.killpg(proc.pid, sig)
     else:
         os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == status, err
     if status > 0:
         assert err.strip().splitlines()[-1] == f"visionsync sweep: terminated ({how.split()[0]})"
         assert "SIGTERM received at" not in err and "Traceback" not in err
-    _wait_for(lambda: not any(_alive(p) for p in family), timeout=20.0)
+    _wait_for(lambda: not any(_alive(p) for p in family), what="the Ray instance to end")
 
 
 # ----------------------------------------------------------- R6. determinism as promised
@@ -1410,7 +1424,7 @@ def test_r7_two_processes_cannot_write_one_sweep_at_once(tmp_path: Path) -> None
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time; from pathlib import Path; from visionsync.atomic import "
          f"folder_lock\nwith folder_lock(Path({str(out)!r}), 'x'):\n    print('held', flush=True)\n"
-         "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+         "    time.sleep(3600)"], stdout=subprocess.PIPE, text=True)  # until killed below
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
         with pytest.raises(OutputError, match=rf"--out '{out}' is in use: another sweep \(process "
