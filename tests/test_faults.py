@@ -9,6 +9,7 @@ where a folder must be, an existing result, /sys (read-only even for root), /dev
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import math
@@ -802,8 +803,10 @@ def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
     import visionsync.atomic as atomic
 
     files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
-    for f in files:
-        f.write_text("previous")
+    with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+        for t in tmps:
+            t.write_text("previous")  # an earlier unit, its manifest listing it: --force replaces it
+    previous = (tmp_path / "c.manifest.json").read_text()
     calls = []
 
     def failing(tmp: Path, dest: Path) -> None:
@@ -820,7 +823,8 @@ def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
             for t in tmps:
                 t.write_text("new")
     assert [f.read_text() for f in files] == ["previous", "previous"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]
+    assert (tmp_path / "c.manifest.json").read_text() == previous
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.manifest.json", "c.ros.yaml", "c.yaml"]
 
 
 # ----------------------------------------------- R2. no corrupt result reported as success
@@ -1513,3 +1517,142 @@ def test_a_signal_a_library_turns_into_its_own_error_still_ends_the_command(
     monkeypatch.setattr(run_cmd, "run", run)
     assert main(["run", "single_arm", "--out", "unused"]) == 143
     assert capsys.readouterr().err.strip().splitlines() == ["visionsync run: terminated (SIGTERM)"]
+
+
+# ================================================================================================
+# The third round of fault trials (issue 24). Classes: T1 --force replaces only what the command
+# wrote, T2 no publishing onto what cannot be renamed over, T3 every count bounded before it is
+# expanded, T4 non-finite values in a sweep spec, T5 scripts are commands too, T6 messages and
+# statuses that name the real cause; T7 (the table and its case files) is in test_sweep.py.
+# ================================================================================================
+def _dynamics_config(tmp_path: Path) -> Path:
+    path = tmp_path / "dyn.toml"
+    path.write_text(preset_text("pot_carry_vision").replace('kind = "kalman"', 'kind = "dynamics"', 1))
+    return path
+
+
+def _folder_commands(cfg: Path, spec: Path, dyn: Path, out: Path) -> dict[str, tuple[list[str], str]]:
+    """Every command that writes a result folder, with ``out`` as it, and one of the names its
+    results hold (not the key result every one holds)."""
+    o = str(out)
+    return {
+        "run": (["run", str(cfg), "--out", o, "--quiet"], "config.toml"),
+        "compare": (["compare", "--out", o, "--quiet"], "figures"),
+        "tune": (["tune", "--budget", "1", "--out", o, "--quiet"], "tune.md"),
+        "consistency": (["consistency", str(dyn), "--seeds", "2", "--out", o], "consistency.json"),
+        "reproduce": (["reproduce", "--out", o], "figures"),
+        "vision-check": (["vision-check", "--out", o], "error_vs_position.png"),
+        "sweep": (["sweep", str(spec), "--out", o, "--quiet"], "results.csv"),
+    }
+
+
+@pytest.mark.parametrize("command", list(_folder_commands(Path(), Path(), Path(), Path())))
+def test_t1_force_never_replaces_a_folder_the_command_did_not_write(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder that holds one of the command's names but not its key result (a user's
+    ``config.toml``, a ``figures`` folder of notes) is no previous result: ``--force`` refuses it."""
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "mine"
+    args, name = _folder_commands(cfg, spec, _dynamics_config(tmp_path), out)[command]
+    out.mkdir()
+    (out / name).write_text("precious")
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main([*args, "--force"]) == 2
+    line = _one_line_error(capsys)
+    assert "--force replaces only a previous result, and this folder is not one: it holds no " in line
+    assert "(a JSON object), which every result of the command holds" in line, line
+    assert time.process_time() - t0 < 10.0  # before any work
+    assert os.listdir(out) == [name] and (out / name).read_text() == "precious"
+
+
+def test_t1_force_never_replaces_a_file_the_command_did_not_write(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``calibrate --force --out README.md`` (any file of the user's, a YAML of another program
+    too) is refused; an earlier calibration, recognised by its manifest or its header, is not."""
+    from visionsync.calibrate.driver import output_targets
+    from visionsync.calibrate.settings import CalibrateConfig
+
+    notes = tmp_path / "README.md"
+    notes.write_text((ROOT / "README.md").read_text())
+    other = tmp_path / "other.yaml"
+    other.write_text("%YAML:1.0\ncamera_name: other\nmeta:\n   produced_by: someone else\n")
+    for mine in (notes, other):
+        before = mine.read_bytes()
+        assert main(["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out", str(mine),
+                     "--force", "--quiet"]) == 2
+        stem = mine.with_suffix("").name
+        assert _one_line_error(capsys) == (
+            f"visionsync calibrate: error: --out '{mine}': --force replaces only a file this command "
+            f"wrote, and this one is not: no {stem}.manifest.json of visionsync calibrate lists it as it "
+            "is now, and nothing in it shows that visionsync calibrate wrote it; choose another, or "
+            "move it away first")
+        assert mine.read_bytes() == before
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    for f in SHIPPED.parent.glob("pot_carry_overhead*"):
+        (shipped / f.name).write_bytes(f.read_bytes())
+    cfg = CalibrateConfig(scene="pot_carry", camera="overhead", out=shipped / SHIPPED.name, force=True)
+    assert len(output_targets(cfg)) == 4  # listed by its manifest: an earlier calibration
+    (shipped / "pot_carry_overhead_coverage.png").write_text("a user's picture now")
+    with pytest.raises(OutputExistsError, match=r"coverage.png': --force replaces only a file this command"):
+        output_targets(cfg)
+    (shipped / "pot_carry_overhead.manifest.json").unlink()  # a calibration from before manifests
+    (shipped / "pot_carry_overhead_coverage.png").unlink()
+    (shipped / "pot_carry_overhead.ros.yaml").unlink()
+    assert len(output_targets(dataclasses.replace(cfg, fmt="opencv", figure=False))) == 2  # its header
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "tune", "consistency", "reproduce", "vision-check"])
+def test_t2_a_mount_point_as_the_result_folder_is_refused_before_the_work(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An empty mount point passed every check, the work ran, and the final rename failed (EBUSY),
+    keeping nothing; now it is refused at once, with the reason and what to give instead."""
+    import visionsync.atomic as atomic
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    mount = tmp_path / "mnt"
+    mount.mkdir()
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == mount)
+    args, _ = _folder_commands(cfg, spec, _dynamics_config(tmp_path), mount)[command]
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main(args) == 2
+    assert _one_line_error(capsys).endswith(
+        f"error: --out '{mount}' is a mount point: a result is published by renaming it into place, and "
+        f"a mounted folder cannot be renamed onto; give a new folder inside it (e.g. '{mount / 'result'}')")
+    assert time.process_time() - t0 < 10.0 and os.listdir(mount) == []
+    inside = mount / "result"  # what the message suggests works
+    assert OutputTarget(inside, "dir").check().dest == inside
+
+
+def test_t2_mount_points_are_found_by_their_device_and_a_sweep_writes_into_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.atomic as atomic
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    assert atomic.is_mount_point(Path("/"))  # the root: its own parent
+    if Path("/proc/self").exists():
+        assert atomic.is_mount_point(Path("/proc"))  # another device than '/'
+    assert not atomic.is_mount_point(tmp_path) or os.path.ismount(tmp_path)
+    assert not atomic.is_mount_point(tmp_path / "missing")
+    bound = tmp_path / "bound.yaml"  # a bind-mounted file: the same rule, for a file
+    bound.write_text("x")
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == bound)
+    with pytest.raises(OutputError, match=r"is a mount point: .* a mounted file cannot be renamed onto; "
+                                          r"choose another path"):
+        OutputTarget(bound, "file", force=True, ours=lambda p: None).check()
+    mount = tmp_path / "mnt"
+    mount.mkdir()
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == mount)
+
+    def fake(job: Any) -> dict[str, Any]:
+        return {"case": job.key, "status": "ok", "message": "", "metrics": {"max_abs_sync_error_m": 0.0}}
+
+    res = run_sweep(loads_spec(SPEC), mount, backend=SerialBackend(1, fake), figures=False)
+    assert res.path == mount and len(list((mount / "cases").glob("*.json"))) == 2  # written into it

@@ -18,6 +18,15 @@ what it was not asked to (a new folder is renamed over nothing or an empty folde
 linked into place, which fails if one appeared). A result of several files in a shared folder
 (a calibration: its YAML files and figure) is published as one unit with a manifest
 (:func:`atomic_files`).
+
+``force`` replaces only what the command itself wrote, by one rule for files and folders: the
+output must be recognisably the command's own (:data:`Ours`). A folder holds nothing but the
+command's names (``owns``) and its key result (:func:`result_folder`: ``metrics.json`` of a run,
+``compare.json`` of a comparison ...); a file is listed, as it is, by its unit's manifest, or
+carries its format's own mark (:func:`unit_targets`). Anything else (``README.md`` as a
+calibration's ``--out``, a folder of notes) is refused, ``force`` or not. Nor is a mount point
+ever a destination to rename onto: it is refused at the check, before the work, with the reason
+(:func:`is_mount_point`).
 """
 
 from __future__ import annotations
@@ -26,9 +35,11 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import shutil
 import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -36,14 +47,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from visionsync.errors import OutputError, OutputExistsError, VisionSyncError, WriteError
 from visionsync.inputs import path_fault
 from visionsync.signals import deferred
 
 __all__ = [
     "OutputTarget",
+    "Ours",
+    "result_folder",
+    "is_mount_point",
     "check_output",
     "real_path",
     "atomic_write",
@@ -69,6 +81,9 @@ MANIFEST_SUFFIX = ".manifest.json"
 LOCK_NAME = ".visionsync.lock"
 
 Kind = Literal["dir", "file"]
+#: How a command recognises its own earlier output at a path, the one thing ``--force`` may
+#: replace: None when the file or folder there is one, else why it is not (for the message).
+Ours = Callable[[Path], "str | None"]
 #: What a check saw at a path: (device, inode, file type), or None for nothing.
 Seen = tuple[int, int, int] | None
 
@@ -116,9 +131,14 @@ class OutputTarget:
         owns: for a folder: the names a previous result of the same command holds; ``force``
             replaces an existing folder only when it holds nothing else (so ``--force`` never
             deletes a folder of unrelated files). Empty: any folder.
-        update: for a folder: files are written into it, the folder itself is kept (``scenes
-            --build``, a sweep); an existing folder is then no conflict.
+        update: files are written into the folder, the folder itself is kept (``scenes
+            --build``, a sweep); for a file: it is edited, not replaced (``--docs``, a study's
+            section); an existing one is then no conflict.
         label: how messages name it (the option that gave it, e.g. ``"--out"``).
+        ours: how the command recognises its own earlier output there (:data:`Ours`): with
+            ``force`` a file is replaced only when it is one, a folder only when it is one and
+            holds nothing else (``owns``). A file without it is never replaced; a folder without
+            it, by its names alone.
         real: set by :meth:`check`: the real path (links and ``..`` resolved), where everything
             is written.
         seen: set by :meth:`check`: what was at ``real`` then (:meth:`verify` compares).
@@ -130,6 +150,7 @@ class OutputTarget:
     owns: frozenset[str] = field(default_factory=frozenset)
     update: bool = False
     label: str = "output"
+    ours: Ours | None = field(default=None, compare=False, repr=False)
     real: Path | None = field(default=None, init=False, compare=False, repr=False)
     seen: Seen = field(default=None, init=False, compare=False, repr=False)
 
@@ -194,15 +215,36 @@ class OutputTarget:
                 raise OutputError(f"{self._name()} is a folder; a file is needed here")
             if not stat.S_ISREG(mode):  # a device, a socket, a pipe: never renamed over
                 raise OutputError(f"{self._name()} exists and is not a regular file")
+            self._check_not_mounted(path, st)
+            if self.update:
+                return
             if not self.force:
                 raise OutputExistsError(f"{self._name()} already exists; choose another, or use "
                                         "--force to replace it")
+            why = "nothing recognises one" if self.ours is None else self.ours(path)
+            if why is not None:
+                raise OutputExistsError(f"{self._name()}: --force replaces only a file this command "
+                                        f"wrote, and this one is not: {why}; choose another, or "
+                                        "move it away first")
             return
         if not stat.S_ISDIR(mode):
             what = "a file" if stat.S_ISREG(mode) else "not a folder (a device, a socket or a pipe)"
             raise OutputError(f"{self._name()} is {what}; a folder is needed here")
         if self.update:
             return
+        self._check_not_mounted(path, st)
+        self._check_contents(path)
+
+    def check_contents(self) -> None:
+        """For a folder written in place (``update``) whose earlier contents the command may
+        clear (a sweep started again): what :meth:`check` asks of a folder it would replace,
+        less the rename (a mount point is written into)."""
+        if self.real is None:
+            self.check()
+        if os.path.isdir(self.dest):
+            self._check_contents(self.dest)
+
+    def _check_contents(self, path: Path) -> None:
         try:
             contents = listing(path)
         except OSError as exc:
@@ -212,11 +254,30 @@ class OutputTarget:
         if not self.force:
             raise OutputExistsError(f"{self._name()} already exists and is not empty; choose "
                                     "another, or use --force to replace it")
-        foreign = [n for n in contents if self.owns and n not in self.owns]
+        self._check_ours(path, contents)
+
+    def _check_ours(self, folder: Path, contents: list[str]) -> None:
+        """``force`` on a non-empty folder: it must hold the command's names only, and be one of
+        its results (:attr:`ours`)."""
+        foreign = [n for n in contents if n not in self.owns]
         if foreign:
             raise OutputExistsError(
                 f"{self._name()}: --force replaces only a previous result, and this folder also "
                 f"holds {', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}")
+        why = None if self.ours is None else self.ours(folder)
+        if why is not None:
+            raise OutputExistsError(f"{self._name()}: --force replaces only a previous result, and "
+                                    f"this folder is not one: {why}")
+
+    def _check_not_mounted(self, path: Path, st: os.stat_result) -> None:
+        """A mount point is never renamed onto or over (EBUSY, after the work): refused now."""
+        if is_mount_point(path, st):
+            what = "folder" if self.kind == "dir" else "file"
+            inside = (f"; give a new folder inside it (e.g. {str(self.path / 'result')!r})"
+                      if self.kind == "dir" else "; choose another path")
+            raise OutputError(f"{self._name()} is a mount point: a result is published by renaming "
+                              f"it into place, and a mounted {what} cannot be renamed onto"
+                              f"{inside}")
 
     def verify(self) -> Path:
         """Before publishing: the path still leads where :meth:`check` found, and what is there is
@@ -252,8 +313,47 @@ class OutputTarget:
 
     @property
     def replaces(self) -> bool:
-        """Whether publishing may replace what is there (``force``, and the check found a result)."""
-        return self.force and self.seen is not None
+        """Whether publishing may replace what is there (``force``, or a file ``update`` edits,
+        and the check found one)."""
+        return (self.force or (self.update and self.kind == "file")) and self.seen is not None
+
+
+def is_mount_point(path: Path, st: os.stat_result | None = None) -> bool:
+    """Whether ``path`` (a folder or a file) is a mount point: on another device than the folder
+    holding it (a bind-mounted file too), or the root of its file system. Nothing can be renamed
+    onto or over it (EBUSY)."""
+    try:
+        st = os.lstat(path) if st is None else st
+        parent = os.lstat(Path(path).parent)
+    except OSError:
+        return False
+    if stat.S_ISLNK(st.st_mode):
+        return False
+    return st.st_dev != parent.st_dev or (st.st_ino == parent.st_ino and st.st_dev == parent.st_dev)
+
+
+def _json_object(path: Path) -> bool:
+    """Whether ``path`` is a regular file holding a JSON object (read up to 64 MiB)."""
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return False
+        with open(path, "rb") as f:
+            return isinstance(json.loads(f.read(1 << 26).decode("utf-8")), dict)
+    except (OSError, ValueError):
+        return False
+
+
+def result_folder(*keys: str) -> Ours:
+    """The mark of a command's result folder (:data:`Ours`): it holds one of ``keys``, a JSON
+    object, as every result the command publishes does (a run's ``metrics.json`` ...)."""
+
+    def ours(folder: Path) -> str | None:
+        if any(_json_object(folder / k) for k in keys):
+            return None
+        return (f"it holds no {' or '.join(keys)} (a JSON object), which every result of the "
+                "command holds")
+
+    return ours
 
 
 def listing(folder: Path) -> list[str]:
@@ -300,10 +400,10 @@ def folder_lock(folder: Path, name: str, what: str = "another visionsync process
 
 
 def check_output(path: Path | str, kind: Kind = "dir", force: bool = False,
-                 owns: Iterable[str] = (), update: bool = False, label: str = "output"
-                 ) -> OutputTarget:
+                 owns: Iterable[str] = (), update: bool = False, label: str = "output",
+                 ours: Ours | None = None) -> OutputTarget:
     """:meth:`OutputTarget.check` of a new target; returns it."""
-    return OutputTarget(Path(path), kind, force, frozenset(owns), update, label).check()
+    return OutputTarget(Path(path), kind, force, frozenset(owns), update, label, ours).check()
 
 
 def _probe(folder: Path, name: str) -> None:
@@ -444,14 +544,24 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _manifest_files(manifest: Path) -> dict[str, str] | None:
-    """The files (name -> sha256) a manifest lists; None when it is not one of ours."""
+def _manifest_doc(manifest: Path) -> dict[str, Any] | None:
+    """A manifest's document; None when it is not one of ours (or not a regular file)."""
     try:
+        if not stat.S_ISREG(os.lstat(manifest).st_mode):
+            return None
         with open(manifest, "rb") as f:
             doc = json.loads(f.read(1 << 20).decode("utf-8"))
-        files = doc["files"]
-        return {str(k): str(v["sha256"]) for k, v in files.items()}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and isinstance(doc.get("files"), dict) else None
+
+
+def _manifest_files(manifest: Path) -> dict[str, str] | None:
+    """The files (name -> sha256) a manifest lists; None when it is not one of ours."""
+    doc = _manifest_doc(manifest)
+    try:
+        return None if doc is None else {str(k): str(v["sha256"]) for k, v in doc["files"].items()}
+    except (KeyError, TypeError, AttributeError):
         return None
 
 
@@ -469,18 +579,55 @@ def _unfinished(paths: Sequence[Path], manifest: Path) -> bool:
     return all(_sha256(p) == listed[p.name] for p in present)
 
 
+def _unit_ours(manifest: Path, produced_by: str, mark: Callable[[Path], bool] | None) -> Ours:
+    """A file of a unit is the command's own when the unit's manifest (written by
+    ``produced_by``) lists it as it is, or it carries its format's own ``mark``; the manifest is
+    when it is one of ``produced_by``'s."""
+
+    def listed() -> dict[str, Any] | None:
+        doc = _manifest_doc(Path(os.path.realpath(manifest)))
+        if doc is None or (produced_by and doc.get("produced_by") != produced_by):
+            return None
+        return dict(doc["files"])
+
+    def as_listed(path: Path, entry: Any) -> bool:
+        try:  # the size first: a large file of someone else's is never read through
+            return (isinstance(entry, dict) and entry.get("bytes") == os.lstat(path).st_size
+                    and entry.get("sha256") == _sha256(path))
+        except OSError:
+            return False
+
+    def ours(path: Path) -> str | None:
+        files = listed()
+        if files is not None and Path(path).name == Path(os.path.realpath(manifest)).name:
+            return None
+        if files is not None and as_listed(path, files.get(Path(path).name)):
+            return None
+        if mark is not None and mark(path):
+            return None
+        who = produced_by or "the command"
+        return (f"no {manifest.name} of {who} lists it as it is now"
+                + (f", and nothing in it shows that {who} wrote it" if mark is not None else ""))
+
+    return ours
+
+
 def unit_targets(paths: Sequence[Path], manifest: Path, force: bool = False,
-                 label: str = "output") -> list[OutputTarget]:
+                 label: str = "output", produced_by: str = "",
+                 mark: Callable[[Path], bool] | None = None) -> list[OutputTarget]:
     """The checked targets of a result of several files published as one unit, its manifest
     last (:func:`atomic_files`).
 
     An earlier unit that was cut off while it was being published (some of its files missing,
     the others those its manifest lists) is no result to protect: it is replaced without
-    ``force``. Any other existing file is refused unless ``force``.
+    ``force``. Any other existing file is refused unless ``force``, and with it unless it is the
+    command's own: listed, as it is, by the unit's manifest (``produced_by``'s, when given), or
+    recognised by its format's own ``mark`` (e.g. a header naming the command).
     """
     every = [*paths, manifest]
     force = force or _unfinished(paths, manifest)
-    return [OutputTarget(Path(p), "file", force=force, label=label).check() for p in every]
+    ours = _unit_ours(manifest, produced_by, mark)
+    return [OutputTarget(Path(p), "file", force=force, label=label, ours=ours).check() for p in every]
 
 
 @contextmanager
@@ -603,17 +750,21 @@ def write_bytes(path: Path | str, data: bytes) -> Path:
 
 
 def to_json(obj: Any) -> Any:
-    """``obj`` with NumPy values made plain and non-finite floats as None (JSON null)."""
+    """``obj`` with NumPy values made plain and non-finite floats as None (JSON null).
+
+    NumPy is not imported here: a NumPy value can only exist once something else imported it
+    (a command that writes no array never pays for the import)."""
+    np = sys.modules.get("numpy")
     if isinstance(obj, dict):
         return {str(k): to_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [to_json(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
+    if isinstance(obj, float) or (np is not None and isinstance(obj, np.floating)):
         v = float(obj)
-        return v if np.isfinite(v) else None
-    if isinstance(obj, (np.integer, np.bool_)):
+        return v if math.isfinite(v) else None
+    if np is not None and isinstance(obj, (np.integer, np.bool_)):
         return obj.item()
-    if isinstance(obj, np.ndarray):
+    if np is not None and isinstance(obj, np.ndarray):
         return to_json(obj.tolist())
     return obj
 

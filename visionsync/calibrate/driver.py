@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,7 +122,24 @@ def output_targets(cfg: CalibrateConfig) -> list[OutputTarget]:
     if not paths:
         return []
     label = "--out" if cfg.out is not None else "calibration file"
-    return unit_targets(paths[:-1], paths[-1], force=cfg.force, label=label)
+    return unit_targets(paths[:-1], paths[-1], force=cfg.force, label=label, produced_by=PRODUCED_BY,
+                        mark=is_calibration_file)
+
+
+#: Who made a calibration: in its manifest and in its OpenCV file's ``meta``.
+PRODUCED_BY = "visionsync calibrate"
+_MARK = re.compile(r"^meta:[ \t]*\n(?:[ \t]+.*\n)*?[ \t]+produced_by:[ \t]*visionsync calibrate[ \t]*$", re.M)
+
+
+def is_calibration_file(path: Path) -> bool:
+    """Whether ``path`` is recognisably an OpenCV calibration file this command wrote (its format's
+    own header, ``%YAML``, and ``meta.produced_by: visionsync calibrate``); its first MiB is read."""
+    try:
+        with open(path, "rb") as f:
+            text = f.read(1 << 20).decode("utf-8", errors="replace")
+    except OSError:
+        return False
+    return text.startswith("%YAML") and _MARK.search(text) is not None
 
 
 def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationRun:
@@ -195,7 +213,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
                       p_world_cam=routes["board"]["p_world_cam"])
     scene_name = Path(cfg.scene).stem
     meta: dict[str, object] = {
-        "produced_by": "visionsync calibrate",
+        "produced_by": PRODUCED_BY,
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "scene": scene_name,
         "views_requested": cfg.views,
@@ -211,7 +229,7 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     paths: list[Path] = []
     if targets:
         writers = calibration_writers(calibration, cfg.fmt)
-        manifest = {"produced_by": "visionsync calibrate", "date": meta["date"], "versions": versions()}
+        manifest = {"produced_by": PRODUCED_BY, "date": meta["date"], "versions": versions()}
         with atomic_files(targets, manifest=manifest) as temps:
             for write, tmp in zip(writers, temps):
                 write(tmp)

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from visionsync.atomic import OutputTarget
+from visionsync.atomic import OutputTarget, result_folder
 
 __all__ = ["count", "number", "seed", "add_force", "output_target"]
 
@@ -67,9 +67,10 @@ def add_hot_path(p: argparse.ArgumentParser) -> None:
                    "timing.hot_path (auto)")
 
 
-def output_target(path: Path, args: argparse.Namespace, kind: str = "dir",
-                  owns: tuple[str, ...] = (), label: str = "--out") -> OutputTarget:
-    """The checked target of ``--out`` (with the command's ``--force``)."""
-    return OutputTarget(Path(path), "file" if kind == "file" else "dir",
-                        force=bool(getattr(args, "force", False)), owns=frozenset(owns),
-                        label=label).check()
+def output_target(path: Path, args: argparse.Namespace, owns: tuple[str, ...], key: tuple[str, ...],
+                  label: str = "--out") -> OutputTarget:
+    """The checked target of a result folder ``--out`` with the command's ``--force``, which
+    replaces only a previous result of the command: a folder holding nothing but ``owns`` and
+    one of ``key`` (the result file every one of its results holds, a JSON object)."""
+    return OutputTarget(Path(path), "dir", force=bool(getattr(args, "force", False)),
+                        owns=frozenset(owns), label=label, ours=result_folder(*key)).check()

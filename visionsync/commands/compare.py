@@ -137,7 +137,7 @@ def _compare(args: argparse.Namespace) -> int:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
     estimators = _estimators(args.estimators)
     cfg = default_config() if args.config is None else config_from_argument(args.config)
-    target = output_target(args.out, args, owns=COMPARE_FILES)
+    target = output_target(args.out, args, owns=COMPARE_FILES, key=("compare.json",))
     t0 = time.perf_counter()
     named = [v for v in videos if v]
     video: bool | list[str] = (named + ([""] if "" in videos else [])) if named else bool(videos)

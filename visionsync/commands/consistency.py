@@ -55,7 +55,8 @@ def consistency(args: argparse.Namespace) -> int:
         )
     if args.skip >= cfg.duration:
         raise ConfigError(f"--skip {args.skip:g} s leaves nothing of the {cfg.duration:g} s run")
-    target = output_target(args.out, args, owns=CONSISTENCY_FILES) if args.out is not None else None
+    target = (output_target(args.out, args, owns=CONSISTENCY_FILES, key=CONSISTENCY_FILES)
+              if args.out is not None else None)
     t0 = time.perf_counter()
     runs = consistency_runs(cfg, list(range(args.seed, args.seed + args.seeds)), workers=args.workers)
     summary = summarize(runs, [a.name for a in cfg.arms], skip=args.skip)

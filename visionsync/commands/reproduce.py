@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    target = output_target(args.out, args, owns=REPRODUCE_FILES)
+    target = output_target(args.out, args, owns=REPRODUCE_FILES, key=("summary.json", "sensitivity.json"))
     t0 = time.perf_counter()
     if args.sensitivity:
         sensitivity(target, workers=args.workers, progress=sys.stderr.isatty(), hot_path=args.hot_path)

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = with_hot_path(config_from_argument(args.config), args.hot_path)
     for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
         log.warning("%s", note)
-    target = output_target(args.out, args, owns=RUN_FILES)
+    target = output_target(args.out, args, owns=RUN_FILES, key=("metrics.json",))
     exp = build_experiment(cfg)  # every scene and trajectory check, before any step
     camera = None
     if args.video:  # the camera and a GL backend are checked before the run, too

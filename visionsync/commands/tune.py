@@ -107,7 +107,8 @@ def tune(args: argparse.Namespace) -> int:
         object_max=args.object_max,
         seeds=tuple(range(args.seed, args.seed + args.seeds)),
     )
-    target = output_target(args.out, args, owns=TUNE_FILES) if args.out is not None else None
+    target = (output_target(args.out, args, owns=TUNE_FILES, key=("tune.json",))
+              if args.out is not None else None)
     res = run_tune(
         base,
         cond,

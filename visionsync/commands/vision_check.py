@@ -223,7 +223,8 @@ def run(args: argparse.Namespace) -> int:
     from visionsync.vision_check.check import run_vision_check
 
     cfg = _vision_config(args)
-    target = output_target(args.out, args, owns=VISION_FILES)  # before anything is rendered
+    # before anything is rendered
+    target = output_target(args.out, args, owns=VISION_FILES, key=("report.json",))
     cfg, notes = _auto_models(cfg)
     with atomic_dir(target) as tmp:  # published whole, the video included, or not at all
         video = tmp / "video.mp4" if args.video else None

@@ -26,7 +26,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from visionsync.atomic import OutputTarget, atomic_write, listing, write_json, write_text
+from visionsync.atomic import OutputTarget, atomic_write, listing, result_folder, write_json, write_text
 from visionsync.errors import OutputError, OutputExistsError
 from visionsync.inputs import read_text
 from visionsync.sweep.spec import Case
@@ -114,14 +114,16 @@ class SweepFolder:
                     f"spec is {spec_hash}); --resume continues only the same spec: choose another --out, "
                     "or use --force to replace them"
                 )
-            OutputTarget(given, "dir", force=True, owns=frozenset(SWEEP_FILES), label=label).check()
+            OutputTarget(given, "dir", force=True, owns=frozenset(SWEEP_FILES), update=True, label=label,
+                         ours=result_folder("sweep.json")).check_contents()
             folder.target = place
             return folder, False
         if resume and p.is_dir() and listing(p):
             raise OutputExistsError(
                 f"{name_of} holds no sweep (no sweep.json) to resume; choose another --out"
             )
-        OutputTarget(given, "dir", force=force, owns=frozenset(SWEEP_FILES), label=label).check()
+        OutputTarget(given, "dir", force=force, owns=frozenset(SWEEP_FILES), update=True, label=label,
+                     ours=result_folder("sweep.json")).check_contents()
         folder.target = place
         return folder, False
 
@@ -135,7 +137,8 @@ class SweepFolder:
             self._clear()
 
     def _clear(self) -> None:
-        for name in SWEEP_FILES:
+        # sweep.json last: a clear cut off half-way still leaves a folder recognisably this sweep's
+        for name in [*SWEEP_FILES[1:], SWEEP_FILES[0]]:
             q = self.path / name
             if q.is_dir() and not q.is_symlink():
                 shutil.rmtree(q)

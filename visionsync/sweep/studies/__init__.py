@@ -102,7 +102,7 @@ def check_docs(doc: Path | str) -> OutputTarget:
     of ours to read (not a device, not a folder, within the size cap), FILE and its figures folder
     must be writable; links and ``..`` are resolved (:class:`~visionsync.atomic.OutputTarget`).
     FILE is updated in place (its study's section), so an existing one is no conflict."""
-    target = OutputTarget(Path(doc), "file", force=True, label="--docs").check()
+    target = OutputTarget(Path(doc), "file", update=True, label="--docs").check()
     if target.seen is not None:
         read_text(target.dest, "studies document", InputError)
     OutputTarget(Path(doc).parent / DOC_FIGURES, "dir", update=True, label="--docs figures folder").check()
