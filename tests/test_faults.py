@@ -474,14 +474,15 @@ def test_numbers_are_range_checked_as_they_are_parsed(
 def test_a_resolution_beyond_the_offscreen_buffer_is_refused_before_any_map(
     command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """100000 x 80000 px: a distortion or rectification map would need ~60 GB."""
-    args = {"vision-check": ["vision-check", "--camera", "overhead", "--resolution", "100000x80000",
+    """16000 x 12000 px (within the bound of an image side, 16384: beyond it, T3): a distortion or
+    rectification map would need ~2 GB."""
+    args = {"vision-check": ["vision-check", "--camera", "overhead", "--resolution", "16000x12000",
                              "--distortion", "-0.2,0.05", "--out", str(tmp_path / "vc")],
             "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--width",
-                          "100000", "--height", "80000", "--distortion", "-0.2", "--no-write"]}[command]
+                          "16000", "--height", "12000", "--distortion", "-0.2", "--no-write"]}[command]
     t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(args) == 2
-    assert "resolution 100000x80000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
+    assert "resolution 16000x12000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
     assert time.process_time() - t0 < 10.0
 
 
@@ -1110,16 +1111,15 @@ def test_r4_a_sweep_counts_its_cases_before_expanding_them(case: str) -> None:
 
 
 @pytest.mark.parametrize(("args", "match"), [
-    (["--budget", "100000000"], "the tune would run 100,000,000 runs (--budget 100,000,000 candidates x "
-                                "--seeds 1), more than the limit of 100,000"),
-    (["--seeds", "100000000"], "the tune would run 6,400,000,000 runs (--budget 64 candidates x --seeds "
-                               "100,000,000)"),
-    (["--seeds", "100000000", "--max-cases", "10000000000"], None),
+    (["--budget", "1000000"], "the tune would run 1,000,000 runs (--budget 1,000,000 candidates x "
+                              "--seeds 1), more than the limit of 100,000"),
+    (["--seeds", "5000"], "the tune would run 320,000 runs (--budget 64 candidates x --seeds 5,000)"),
+    (["--seeds", "5000", "--max-cases", "1000000"], None),
 ])
 def test_r4_a_tune_counts_its_runs_first(
     args: list[str], match: str | None, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import visionsync.commands.tune as tune
+    import visionsync.sweep.tune as tune
 
     def stop(*a: Any, **k: Any) -> None:  # allowed: it would go on to the base config
         raise ConfigError("allowed")
@@ -1476,16 +1476,16 @@ def test_r4_a_run_of_hours_is_announced_before_it_starts(
 ) -> None:
     import logging
 
-    import visionsync.commands.run as run
+    import visionsync.experiment.runner as runner
 
     def stop(*args: Any, **kwargs: Any) -> None:
         raise ConfigError("stopped before the first step")
 
-    monkeypatch.setattr(run, "simulate", stop)
+    monkeypatch.setattr(runner, "simulate", stop)
     p = tmp_path / "long.toml"
     p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 1e5"))
-    with caplog.at_level(logging.WARNING):
-        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    with caplog.at_level(logging.WARNING):  # (--quiet would leave errors only)
+        assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     assert ("short: 1e+09 control ticks (duration 100000 s / timing.control_dt 0.0001 s): a run of hours "
             "or more") in caplog.text
 

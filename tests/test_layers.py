@@ -96,15 +96,15 @@ def test_perception_never_reads_the_simulator_state() -> None:
 
 
 def test_no_import_cycle() -> None:
-    """Module-level imports between visionsync modules form no cycle (none hidden by TYPE_CHECKING)."""
+    """Imports between visionsync modules form no cycle: every import counts, at module level, in a
+    function, or for the type checker alone (``TYPE_CHECKING``: how a command module names the
+    heavy types it imports only where it runs, so the parser is built without them), so no edge is
+    hidden from the check."""
     graph: dict[str, set[str]] = {}
     for path in _modules():
         rel = path.relative_to(PACKAGE).with_suffix("")
         name = ".".join(("visionsync", *rel.parts)).removesuffix(".__init__")
         graph[name] = {m for m in _imports(path) if m.startswith("visionsync.")}
-        text = path.read_text()
-        hidden = any(f"if TYPE_CHECKING:\n    {kw} visionsync" in text for kw in ("from", "import"))
-        assert not hidden, f"{path.name}: an import of visionsync kept quiet by TYPE_CHECKING"
     state: dict[str, int] = {}
 
     def visit(n: str, stack: list[str]) -> None:

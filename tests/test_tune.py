@@ -301,8 +301,7 @@ def test_cli_writes_the_folder_and_refuses_an_existing_one(
     base = tmp_path / "base.toml"
     base.write_text(dumps_config(from_dict(ExperimentConfig, data)))
     out = tmp_path / "t"
-    argv = ["tune", str(base), "--latency", "0", "--budget", "2", "--workers", "1", "--out", str(out),
-            "--quiet"]
+    argv = ["tune", str(base), "--latency", "0", "--budget", "2", "--workers", "1", "--out", str(out)]
     assert _rc(argv) == 0
     printed = capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["tune.json", "tune.md"]

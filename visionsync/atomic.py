@@ -49,7 +49,7 @@ from typing import Any, Literal
 
 from visionsync.errors import OutputError, OutputExistsError, VisionSyncError, WriteError
 from visionsync.inputs import path_fault
-from visionsync.signals import deferred
+from visionsync.signals import deferred, note_published
 
 __all__ = [
     "OutputTarget",
@@ -502,6 +502,7 @@ def atomic_dir(dest: OutputTarget | Path | str, force: bool = False,
     try:
         with deferred():  # the check and the renames are not split by a signal
             _publish_dir(tmp, target.verify(), target.replaces)
+            note_published([str(target.path)])
     except WriteError:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -670,16 +671,31 @@ def atomic_files(targets: Sequence[OutputTarget], manifest: Mapping[str, Any] | 
         order = ([len(targets) - 1] if manifest is not None else []) + list(range(len(files)))
         with deferred():
             _publish_files([(targets[i], temps[i]) for i in order])
+            note_published([str(t.path) for t in targets])
     except OSError as exc:
         for tmp in temps:
             tmp.unlink(missing_ok=True)
-        if isinstance(exc, WriteError):
-            raise
-        raise _write_error(targets[0].path, exc) from exc
+        raise _unit_write_error(exc, targets, temps) from exc
     except BaseException:
         for tmp in temps:
             tmp.unlink(missing_ok=True)
         raise
+
+
+def _unit_write_error(exc: OSError, targets: Sequence[OutputTarget], temps: Sequence[Path]) -> WriteError:
+    """The error of a unit's write, naming the file as the user will look for it: a temporary of
+    the unit (or one a writer made beside it, e.g. a figure saved atomically into it) is the
+    target it stands for."""
+    where = exc.path if isinstance(exc, WriteError) else exc.filename
+    why = exc.why if isinstance(exc, WriteError) else (exc.strerror or str(exc))
+    if where is not None:
+        name = Path(os.fsdecode(where) if isinstance(where, bytes) else str(where)).name
+        for t, tmp in zip(targets, temps):
+            if name == tmp.name or (name.startswith(f".{tmp.name}.") and name.endswith(PARTIAL_SUFFIX)):
+                return WriteError(t.path, why)
+        if isinstance(exc, WriteError):
+            return exc
+    return WriteError(targets[0].path, why)
 
 
 def _publish_files(pairs: Sequence[tuple[OutputTarget, Path]]) -> None:

@@ -30,12 +30,20 @@ import sys
 from typing import Any
 
 from visionsync import __version__
+from visionsync.commands.args import quiet_logging
 from visionsync.environment import debug_requested, sanitize_mujoco_gl
 from visionsync.errors import VisionSyncError
 from visionsync.inputs import os_error_text
-from visionsync.signals import exit_status, handle_signals, received_signal, signal_name
+from visionsync.signals import (
+    exit_status,
+    handle_signals,
+    ignore_signals,
+    published,
+    received_signal,
+    signal_name,
+)
 
-__all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
+__all__ = ["main", "console", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
 
 #: Modules that add a subcommand, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -151,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
                 level=logging.DEBUG if args.verbose else logging.INFO,
                 format="%(levelname)s %(name)s: %(message)s",
             )
-            return int(args.func(args) or 0)
+            with quiet_logging(args):  # --quiet: one meaning for every command
+                return int(args.func(args) or 0)
         except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
             return _stopped_by(exit_status(exc) - 128, command)
         except Exception as exc:
@@ -162,10 +171,24 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _stopped_by(signum: int, command: str) -> int:
-    """The line of a command a signal stopped, and its status, 128 + the signal."""
-    print(f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})",
-          file=sys.stderr)
+    """The line of a command a signal stopped, and its status, 128 + the signal; a command that
+    had published a result first says which (complete, in place) and that the rest did not run."""
+    line = f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})"
+    done = published()
+    if done:
+        line += (f" after writing {', '.join(done)}, which {'is' if len(done) == 1 else 'are'} complete; "
+                 "the rest of the command did not run")
+    print(line, file=sys.stderr)
     return 128 + signum
+
+
+def console() -> None:
+    """The ``visionsync`` console script: :func:`main`'s status as the process's exit status. Once
+    the command has finished, a signal changes nothing: the process only exits (a SIGTERM during
+    the interpreter's teardown would otherwise end it with no line and another status)."""
+    status = main()
+    ignore_signals()
+    sys.exit(status)
 
 
 def _error_status(exc: Exception, command: str, debug: bool) -> int:
@@ -191,4 +214,4 @@ def _silence_stdout() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -24,7 +24,7 @@ import tomli_w
 
 from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
-from visionsync.inputs import read_text
+from visionsync.inputs import MAX_IMAGE_SIDE, MAX_POSES, MAX_SUBFRAMES, read_text
 from visionsync.schedule import Schedule, steps_of
 
 if sys.version_info >= (3, 11):
@@ -444,8 +444,10 @@ class CameraConfig:
     """
 
     name: str = field(default="overhead", metadata=_meta("camera name in the scene", required=True))
-    width: int = field(default=640, metadata=_meta("image width [px]", positive=True))
-    height: int = field(default=480, metadata=_meta("image height [px]", positive=True))
+    width: int = field(default=640, metadata=_meta("image width [px]", positive=True,
+                                                   maximum=MAX_IMAGE_SIDE))
+    height: int = field(default=480, metadata=_meta("image height [px]", positive=True,
+                                                    maximum=MAX_IMAGE_SIDE))
     shadows: bool = False
     distortion: Vector = (0.0, 0.0, 0.0, 0.0, 0.0)
     model: str = "auto"
@@ -508,7 +510,8 @@ class LoopCameraConfig(CameraConfig):
     frame_loss: float = field(default=0.0, metadata=_meta("frame loss probability", probability=True))
     pixel_noise: float = field(default=0.0, metadata=_meta("σ [grey levels]", nonneg=True))
     exposure: float = field(default=0.0, metadata=_meta("exposure [s]", nonneg=True))
-    subframes: int = field(default=4, metadata=_meta("renders per exposure", positive=True))
+    subframes: int = field(default=4, metadata=_meta("renders per exposure", positive=True,
+                                                     maximum=MAX_SUBFRAMES))
     sensing: Literal["rendered", "fast"] = "rendered"
     kind: Literal["camera"] = "camera"
 
@@ -643,9 +646,11 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"controller.coupling: {why}")
     for arm in cfg.arms:
         _validate_arm(arm, cfg)
+    # Each stream against the run first: a rate, latency or jitter far beyond the run is named as
+    # that, not as what it would take of a part that depends on it (the dynamics filter's window).
+    _validate_streams(cfg)
     _validate_feedback(cfg)
     schedule(cfg)
-    _validate_streams(cfg)
 
 
 def _validate_streams(cfg: ExperimentConfig) -> None:
@@ -655,6 +660,7 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
     link = cfg.link
     streams: list[tuple[str, list[tuple[str, float]]]] = []
     for s in cfg.sensors:
+        _sampled_within_the_run(s, cfg.duration)
         parts = [("phase", s.phase), ("latency", s.latency)]
         if isinstance(s, LoopCameraConfig):
             parts.append(("jitter", s.jitter))
@@ -672,6 +678,18 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
             f"{where}.{' + '.join(k for k, _ in named)} = {' + '.join(f'{v:g}' for _, v in named)} = "
             f"{total:g} s is not shorter than the run ({cfg.duration:g} s): it would deliver nothing"
         )
+
+
+def _sampled_within_the_run(s: SensorConfig, duration: float) -> None:
+    """A sensor samples more than once in the run: its period (a camera's 1 / rate) is shorter."""
+    if isinstance(s, LoopCameraConfig):
+        if s.period >= duration:
+            raise ConfigError(f"{s.key}.rate = {s.rate:g} Hz gives a frame every {s.period:g} s, not "
+                              f"shorter than the run ({duration:g} s): the camera would see one frame "
+                              "at most; raise the rate")
+    elif s.period >= duration:
+        raise ConfigError(f"{s.key}.period = {s.period:g} s is not shorter than the run ({duration:g} s): "
+                          "the sensor would sample once at most; shorten the period (0: the control period)")
 
 
 def unused_parts(cfg: ExperimentConfig) -> list[str]:
@@ -903,10 +921,12 @@ def _validate_dynamics(cfg: ExperimentConfig) -> None:
     for cam in cfg.cameras:
         need = cam.latency + cam.jitter + cam.period
         if est.window < need:
+            late = [(k, v) for k, v in (("latency", cam.latency), ("jitter", cam.jitter)) if v > 0]
+            delay = (f"{' + '.join(k for k, _ in late)} {' + '.join(f'{v:g}' for _, v in late)} s"
+                     if late else "latency 0 s")
             raise ConfigError(
-                f"estimator.window = {est.window:g} s is shorter than {cam.key}'s latency "
-                f"{cam.latency + cam.jitter:g} s plus its period {cam.period:g} s: its frames would all be "
-                f"too late; set window >= {need:g} s"
+                f"estimator.window = {est.window:g} s is shorter than {cam.key}'s {delay} plus its "
+                f"period {cam.period:g} s: its frames would all be too late; set window >= {need:g} s"
             )
 
 
@@ -1007,6 +1027,9 @@ def _check_fields(obj: Any) -> None:
 
 
 def _check_range(f: dataclasses.Field[Any], value: Any, path: str) -> None:
+    top = f.metadata.get("maximum")
+    if top is not None and value > top:  # a count: bounded before anything is allocated for it
+        raise ConfigError(f"{path} must be at most {top:,} ({f.metadata['doc']}), got {value:,}")
     if f.metadata.get("positive") and not value > 0:
         raise ConfigError(f"{path} must be > 0, got {value}")
     if f.metadata.get("nonneg") and not value >= 0:
@@ -1242,7 +1265,7 @@ class VisionConfig:
 
     scene: str = "pot_carry"
     cameras: tuple[CameraConfig, ...] = ()
-    poses: int = field(default=60, metadata=_meta("arm poses", positive=True))
+    poses: int = field(default=60, metadata=_meta("arm poses", positive=True, maximum=MAX_POSES))
     seed: int = field(default=0, metadata=_meta("seed of the pose sampler, >= 0", nonneg=True))
     blobs: bool = True
 

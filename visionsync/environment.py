@@ -11,12 +11,9 @@ backends installed here. Commands that never render are not affected.
 
 from __future__ import annotations
 
-import ctypes.util
 import functools
 import os
-import platform
-import subprocess
-from importlib import metadata
+import sys
 from pathlib import Path
 
 __all__ = [
@@ -50,12 +47,11 @@ def _mujoco_accepts() -> tuple[str, ...]:
     # The values mujoco/rendering/classic/gl_context.py accepts at import (mujoco 3.x).
     valid: tuple[str, ...] = ("disable", "disabled", "off", "false", "0", "enable", "enabled", "on",
                               "true", "1", "glfw", "")
-    system = platform.system()
-    if system == "Linux":
+    if sys.platform.startswith("linux"):
         valid += ("glx", "egl", "osmesa")
-    elif system == "Windows":
+    elif sys.platform == "win32":
         valid += ("wgl",)
-    elif system == "Darwin":
+    elif sys.platform == "darwin":
         valid += ("cgl",)
     return valid
 
@@ -80,6 +76,8 @@ def rejected_mujoco_gl() -> str | None:
 
 def installed_gl_backends() -> dict[str, str | None]:
     """Backend -> the shared library found for it (None where not installed)."""
+    import ctypes.util
+
     return {b: ctypes.util.find_library(lib) for b, lib in GL_LIBRARIES.items()}
 
 
@@ -89,6 +87,8 @@ def debug_requested() -> bool:
 
 
 def _distribution_version(name: str) -> str | None:
+    from importlib import metadata
+
     try:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
@@ -96,6 +96,8 @@ def _distribution_version(name: str) -> str | None:
 
 
 def _git(root: Path, *args: str) -> str | None:
+    import subprocess
+
     try:
         done = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=5,
                               check=False)
@@ -114,6 +116,8 @@ def versions() -> dict[str, str | bool | None]:
     printed by ``visionsync --version --verbose``. A library that is not installed is ``None``; the
     commit is ``None`` outside a checkout. Computed once per process.
     """
+    import platform
+
     from visionsync import __version__
 
     out: dict[str, str | bool | None] = {

@@ -8,6 +8,9 @@ file larger than its cap (:data:`MAX_TEXT_BYTES`, :data:`MAX_SCENE_BYTES`) is no
 and is refused before it is read. Each fault becomes the error class the caller names
 (``ConfigError`` for a config, ``SceneError`` for a scene ...), so a command exits with status 2
 and one line.
+
+The counts a user gives are inputs too: each has its bound here (:data:`MAX_CASES`,
+:data:`MAX_WORKERS`, :data:`MAX_POSES` ...), checked before anything is expanded for it.
 """
 
 from __future__ import annotations
@@ -19,12 +22,44 @@ from pathlib import Path
 
 from visionsync.errors import InputError, VisionSyncError
 
-__all__ = ["check_input_file", "read_text", "os_error_text", "MAX_TEXT_BYTES", "MAX_SCENE_BYTES"]
+__all__ = ["check_input_file", "read_text", "os_error_text", "MAX_TEXT_BYTES", "MAX_SCENE_BYTES",
+           "MAX_CASES", "MAX_CASES_CEILING", "MAX_WORKERS", "MAX_POSES", "MAX_VIEWS", "MAX_IMAGE_SIDE",
+           "MAX_SUBFRAMES", "MAX_TICKS", "MAX_REPEATS", "MAX_SEED"]
 
 #: Largest text input read (a config, a sweep spec, a calibration file, the studies document) [B].
 MAX_TEXT_BYTES = 16 << 20
 #: Largest scene file (MJCF) handed to MuJoCo [B].
 MAX_SCENE_BYTES = 256 << 20
+
+# ---------------------------------------------------------------- counts
+# The bounds of every count a user gives (runs, seeds, poses, views, workers, ticks, pixels),
+# checked as it is read (the command line's ``commands.args.count``, the config loader's
+# ``maximum``) and before anything is expanded or allocated for it: no typo (``--seeds
+# 1000000000``) allocates for minutes with signals held off by one long C call. Each is a typo's
+# guard, far beyond any study's needs, not a budget; the runs of a sweep, a tune and a
+# consistency check share MAX_CASES, which ``--max-cases`` raises up to MAX_CASES_CEILING.
+#: Largest sweep (cases × seeds), tune (candidates × seeds) or consistency check (seeds) accepted
+#: unless raised (``--max-cases``): a bigger one is almost surely a typo in a range or a count.
+MAX_CASES = 100_000
+#: The most ``--max-cases`` may raise it to.
+MAX_CASES_CEILING = 10_000_000
+#: Processes (or a local Ray instance's CPUs) a command may start at once.
+MAX_WORKERS = 256
+#: Arm poses a vision check renders (per camera).
+MAX_POSES = 100_000
+#: Board views a calibration renders.
+MAX_VIEWS = 10_000
+#: Largest image side [px] (MuJoCo's offscreen buffer is checked as well, before any map is built).
+MAX_IMAGE_SIDE = 16_384
+#: Renders averaged over one camera exposure.
+MAX_SUBFRAMES = 64
+#: Control ticks a benchmark repeat runs.
+MAX_TICKS = 10_000_000
+#: Repeats of a benchmark.
+MAX_REPEATS = 1_000
+#: Largest seed (NumPy's generators take any integer; 2**64 - 1 is the widest they mix directly).
+MAX_SEED = 2**64 - 1
+
 
 _KINDS = ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
           (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"))

@@ -21,17 +21,21 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
-from multiprocessing import get_context
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # multiprocessing is imported where a pool starts, not by every command
+    from concurrent.futures import ProcessPoolExecutor
 
 __all__ = [
     "Terminated",
     "handle_signals",
     "deferred",
     "keep_signal_handlers",
+    "note_published",
+    "published",
+    "ignore_signals",
     "exit_status",
     "signal_name",
     "worker_pool",
@@ -88,6 +92,21 @@ class _State:
     deferring = 0
     pending: int | None = None
     signum: int | None = None  # the signal that was turned into an exception
+    active = False  # inside handle_signals (a command runs)
+    published: list[str] = []  # what the command has published so far (note_published)
+
+
+def note_published(paths: list[str]) -> None:
+    """Record that the running command has published these outputs (complete, in place): a
+    signal that stops it afterwards says so (:func:`published`), instead of a bare "terminated"
+    that reads as "nothing was written"."""
+    if _State.active:
+        _State.published.extend(p for p in paths if p not in _State.published)
+
+
+def published() -> list[str]:
+    """What the running command has published (:func:`note_published`), in order."""
+    return list(_State.published)
 
 
 def _exception(signum: int) -> KeyboardInterrupt:
@@ -116,6 +135,7 @@ def handle_signals() -> Iterator[None]:
         return
     previous: dict[int, Any] = {}
     _State.raised, _State.deferring, _State.pending, _State.signum = False, 0, None, None
+    _State.active, _State.published = True, []
     try:
         for s in _HANDLED:
             previous[s] = signal.signal(s, _handler)
@@ -124,6 +144,15 @@ def handle_signals() -> Iterator[None]:
         for s, h in previous.items():
             signal.signal(s, h)
         _State.raised, _State.deferring, _State.pending, _State.signum = False, 0, None, None
+        _State.active, _State.published = False, []
+
+
+def ignore_signals() -> None:
+    """SIGINT, SIGTERM and SIGHUP ignored from now on: for a process whose command has finished
+    and which only exits now (its status is the command's; a signal during the interpreter's
+    teardown would otherwise end it silently, with no line and another status)."""
+    for s in _HANDLED:
+        signal.signal(s, signal.SIG_IGN)
 
 
 @contextmanager
@@ -220,6 +249,9 @@ def worker_pool(workers: int, init: Callable[[], None] | None = None) -> Iterato
         workers: number of processes (>= 1).
         init: called in each worker after the signal set-up (a picklable module-level function).
     """
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
     _start_resource_tracker()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(), init))

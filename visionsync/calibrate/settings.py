@@ -5,10 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from visionsync.calibration.charuco import CharucoSpec
-from visionsync.calibration.files import Format
 from visionsync.errors import ConfigError
+
+if TYPE_CHECKING:  # OpenCV's modules: imported where a board is made, not by the command line
+    from visionsync.calibration.charuco import CharucoSpec
+    from visionsync.calibration.files import Format
 
 __all__ = ["CalibrateConfig", "MAX_TILT_DEG", "MIN_VIEWS"]
 
@@ -51,7 +54,7 @@ class CalibrateConfig:
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     seed: int = 0
     max_tilt_deg: float = 30.0
-    board: CharucoSpec = field(default_factory=CharucoSpec)
+    board: CharucoSpec = field(default_factory=lambda: _default_board())
     min_views: int = MIN_VIEWS
     out: Path | None = None
     fmt: Format = "both"
@@ -80,3 +83,9 @@ class CalibrateConfig:
             raise ConfigError(f"dist needs 5 coefficients k1,k2,p1,p2,k3; got {len(self.dist)}")
         if self.fmt not in ("opencv", "ros", "both"):
             raise ConfigError(f"unknown calibration format {self.fmt!r}; valid: opencv, ros, both")
+
+
+def _default_board() -> CharucoSpec:
+    from visionsync.calibration.charuco import CharucoSpec
+
+    return CharucoSpec()

@@ -1,35 +1,73 @@
-"""Argument types shared by the commands: numbers range-checked as they are parsed.
+"""What the commands share on the command line: argument types and the shared flags, defined once.
 
-A value out of range is refused by argparse itself (one line, exit status 2) before anything
-is allocated, simulated or rendered.
+Numbers are range-checked as they are parsed: a value out of range is refused by argparse itself
+(one line, exit status 2) before anything is allocated, simulated or rendered. Every count has a
+bound (:mod:`visionsync.inputs`): none is expanded before it is checked.
+
+The flags several commands take mean the same thing on each, by one definition here:
+
+* ``--out`` where the command writes its result (a new folder; a file for ``calibrate``);
+* ``--force`` replace a previous result of the same command, and only that
+  (:class:`visionsync.atomic.OutputTarget`);
+* ``--workers N`` processes that run the work at once;
+* ``--quiet`` print nothing but errors: no progress bar, no log line below ERROR (the workers'
+  too), no summary on stdout; the files are written as without it, and ``--json`` still prints
+  its document;
+* ``--max-cases N`` the most runs (cases x seeds) the command may take, counted before any is
+  built.
+
+Standard library and :mod:`visionsync.atomic` only: the parser is built before any heavy import.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from visionsync.atomic import OutputTarget, result_folder
+from visionsync.inputs import MAX_CASES, MAX_CASES_CEILING, MAX_SEED, MAX_WORKERS
 
-__all__ = ["count", "number", "seed", "add_force", "output_target"]
+__all__ = [
+    "count",
+    "number",
+    "seed",
+    "add_out",
+    "add_force",
+    "add_workers",
+    "add_quiet",
+    "add_max_cases",
+    "add_hot_path",
+    "quiet_logging",
+    "progress",
+    "output_target",
+    "SHARED_FLAGS",
+]
+
+#: The flags with one definition here, shared by the commands.
+SHARED_FLAGS = ("--out", "--force", "--workers", "--quiet", "--max-cases")
 
 
-def count(minimum: int = 1, maximum: int | None = None) -> Callable[[str], int]:
-    """An integer in [minimum, maximum]."""
+def count(minimum: int, maximum: int) -> Callable[[str], int]:
+    """An integer in [minimum, maximum] (every count is bounded: :mod:`visionsync.inputs`)."""
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum or (maximum is not None and value > maximum):
-            bound = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
-            raise argparse.ArgumentTypeError(f"must be an integer {bound}, got {value}")
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {value}")
+        if value > maximum:
+            raise argparse.ArgumentTypeError(f"must be an integer in {minimum}..{maximum:,}, got {value:,}")
         return value
 
     parse.__name__ = "count"
+    parse.minimum, parse.maximum = minimum, maximum  # type: ignore[attr-defined]
     return parse
 
 
@@ -50,13 +88,43 @@ def number(lo: float = -math.inf, hi: float = math.inf, unit: str = "") -> Calla
 
 
 #: A seed of numpy's generator: an integer >= 0.
-seed = count(0)
+seed = count(0, MAX_SEED)
+_WORKERS = count(1, MAX_WORKERS)
+_MAX_CASES = count(1, MAX_CASES_CEILING)
+
+
+def add_out(p: argparse.ArgumentParser, what: str, required: bool = False, default: Path | None = None,
+            metavar: str = "DIR") -> None:
+    """``--out``: where the command writes its result (``what`` says what it is)."""
+    p.add_argument("--out", type=Path, required=required, default=default, metavar=metavar,
+                   help=f"where the result is written: {what}")
 
 
 def add_force(p: argparse.ArgumentParser, what: str = "an existing result") -> None:
-    """The ``--force`` flag of every command that writes."""
+    """``--force`` of every command that writes."""
     p.add_argument("--force", action="store_true",
-                   help=f"replace {what} (never done without it)")
+                   help=f"replace {what}: only a previous result of this command, never anything else "
+                   "(never done without it)")
+
+
+def add_workers(p: argparse.ArgumentParser, default: int = 2) -> None:
+    """``--workers N``: processes that run the work at once."""
+    p.add_argument("--workers", type=_WORKERS, default=default, metavar="N",
+                   help=f"processes that run the work at once, 1..{MAX_WORKERS} (default {default})")
+
+
+def add_quiet(p: argparse.ArgumentParser) -> None:
+    """``--quiet`` (its meaning: the module's docstring, :func:`quiet_logging`)."""
+    p.add_argument("--quiet", action="store_true",
+                   help="print nothing but errors: no progress bar, no log below errors (the workers' "
+                   "too), no summary on stdout; the files are written as without it")
+
+
+def add_max_cases(p: argparse.ArgumentParser, what: str) -> None:
+    """``--max-cases N``: the most runs the command may take, counted before any is built."""
+    p.add_argument("--max-cases", type=_MAX_CASES, default=MAX_CASES, metavar="N",
+                   help=f"the most runs ({what}) it may take, counted before any is built (default "
+                   f"{MAX_CASES:,}, at most {MAX_CASES_CEILING:,})")
 
 
 def add_hot_path(p: argparse.ArgumentParser) -> None:
@@ -65,6 +133,27 @@ def add_hot_path(p: argparse.ArgumentParser) -> None:
                    help="the control loop: python (the reference), compiled (the C loop; refused where it "
                    "cannot run) or auto (compiled where it can, else python); default: the config's "
                    "timing.hot_path (auto)")
+
+
+@contextmanager
+def quiet_logging(args: argparse.Namespace) -> Iterator[None]:
+    """For the command's duration: with ``--quiet``, the log at ERROR (workers started meanwhile
+    log at this process's level), put back afterwards."""
+    if not getattr(args, "quiet", False):
+        yield
+        return
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        root.setLevel(level)
+
+
+def progress(args: argparse.Namespace) -> bool:
+    """Whether to show a progress bar: on a terminal, without ``--quiet``."""
+    return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
 def output_target(path: Path, args: argparse.Namespace, owns: tuple[str, ...], key: tuple[str, ...],

@@ -6,23 +6,23 @@ import argparse
 import json
 
 from visionsync.commands.args import count
-from visionsync.experiment.bench import bench_control_loop
-from visionsync.reproduction.bench import bench_reproduce
-from visionsync.sweep.bench import bench_sweep
+from visionsync.inputs import MAX_CASES, MAX_REPEATS, MAX_TICKS
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("bench", help="benchmark the control loop on both hot paths against bare mj_step "
                        "(and reproduce, sweeps, the camera loop)")
-    p.add_argument("--ticks", type=count(1), default=5000, help="control ticks per repeat (>= 1)")
-    p.add_argument("--repeats", type=count(1), default=3, help="repeats, >= 1 (the fastest is reported)")
+    p.add_argument("--ticks", type=count(1, MAX_TICKS), default=5000,
+                   help=f"control ticks per repeat, 1..{MAX_TICKS:,}")
+    p.add_argument("--repeats", type=count(1, MAX_REPEATS), default=3,
+                   help=f"repeats, 1..{MAX_REPEATS:,} (the fastest is reported)")
     p.add_argument("--reproduce", action="store_true",
                    help="also time `visionsync reproduce --workers 1 --no-figures` on the Python and the "
                    "compiled hot path, side by side")
     p.add_argument("--sweep", action="store_true",
                    help="also measure sweep cases per minute on 2 workers against 1 "
                    "(ends with 'speed-up X.XX')")
-    p.add_argument("--sweep-cases", type=count(4), default=80,
+    p.add_argument("--sweep-cases", type=count(4, MAX_CASES), default=80,
                    help="encoder cases per pool with --sweep (>= 4, default 80; fast-sensing cases: half "
                    "as many, each ~5x longer)")
     p.add_argument("--vision", action="store_true",
@@ -32,6 +32,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from visionsync.experiment.bench import bench_control_loop
+    from visionsync.reproduction.bench import bench_reproduce
+    from visionsync.sweep.bench import bench_sweep
+
     report = {
         "control_loop": bench_control_loop(args.ticks, args.repeats),
         "control_loop_fine_physics": bench_control_loop(args.ticks, args.repeats, physics_dt=1e-4),

@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-from pathlib import Path
 from typing import Any
 
-from visionsync.calibrate.driver import CalibrateConfig, output_targets, run_calibration
 from visionsync.calibrate.settings import MAX_TILT_DEG, MIN_VIEWS
-from visionsync.commands.args import add_force, count, number, seed
-from visionsync.geometry.lens import parse_distortion
+from visionsync.commands.args import add_force, add_out, add_quiet, count, number, progress, seed
+from visionsync.inputs import MAX_IMAGE_SIDE, MAX_POSES, MAX_VIEWS
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -24,34 +21,38 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--scene", required=True, help="scene name (see `visionsync scenes`) or MJCF")
     p.add_argument("--camera", required=True, help="camera name in the scene")
-    p.add_argument("--views", type=count(MIN_VIEWS), default=30,
-                   help=f"board views to render, >= {MIN_VIEWS} (default 30)")
+    p.add_argument("--views", type=count(MIN_VIEWS, MAX_VIEWS), default=30,
+                   help=f"board views to render, {MIN_VIEWS}..{MAX_VIEWS:,} (default 30)")
     p.add_argument("--distortion", default="0,0,0,0,0", metavar="k1,k2,p1,p2,k3",
                    help="lens distortion applied to every frame (default none)")
-    p.add_argument("--width", type=count(1), default=640, help="image width [px] (default 640)")
-    p.add_argument("--height", type=count(1), default=480, help="image height [px] (default 480)")
+    p.add_argument("--width", type=count(1, MAX_IMAGE_SIDE), default=640,
+                   help="image width [px] (default 640)")
+    p.add_argument("--height", type=count(1, MAX_IMAGE_SIDE), default=480,
+                   help="image height [px] (default 480)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the view planner (>= 0)")
     p.add_argument("--max-tilt", type=number(0.0, MAX_TILT_DEG, " deg"), default=30.0, metavar="DEG",
                    help=f"largest board tilt, 0..{MAX_TILT_DEG:g} deg (0 gives a degenerate, "
                    "fronto-parallel set)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="calibration file (default calibration/<scene>_<camera>.yaml); an existing "
-                   "file is never replaced without --force")
+    add_out(p, "the calibration file (default calibration/<scene>_<camera>.yaml); an existing file is "
+            "never replaced without --force", metavar="FILE")
     add_force(p, "existing calibration files (in a checkout the default path holds the shipped "
               "calibration the vision check and the tests read)")
     p.add_argument("--format", choices=("opencv", "ros", "both"), default="both",
                    help="file layout: OpenCV FileStorage YAML, ROS camera_info YAML, or both "
                    "(<stem>.ros.yaml next to the OpenCV file)")
-    p.add_argument("--check-poses", type=count(0), default=20, metavar="N",
+    p.add_argument("--check-poses", type=count(0, MAX_POSES), default=20, metavar="N",
                    help="workspace poses for the world-error comparison true vs calibrated "
                    "model (default 20, 0 skips it)")
     p.add_argument("--no-write", action="store_true", help="report only; write no file")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from visionsync.calibrate.driver import CalibrateConfig, output_targets, run_calibration
+    from visionsync.geometry.lens import parse_distortion
+
     cfg = CalibrateConfig(
         scene=args.scene, camera=args.camera, views=args.views, width=args.width,
         height=args.height, dist=parse_distortion(args.distortion), seed=args.seed,
@@ -59,11 +60,11 @@ def run(args: argparse.Namespace) -> int:
         check_poses=args.check_poses, force=args.force,
     )
     output_targets(cfg)  # the files are checked before anything is rendered
-    result = run_calibration(cfg, progress=not args.quiet and sys.stderr.isatty())
+    result = run_calibration(cfg, progress=progress(args))
     report = result.report
     if args.json:
         print(json.dumps(report, indent=2))
-    else:
+    elif not args.quiet:
         print(_summary(report))
     return 0
 

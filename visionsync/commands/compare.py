@@ -7,26 +7,22 @@ import argparse
 import logging
 import sys
 import time
-from pathlib import Path
+from typing import TYPE_CHECKING
 
-from visionsync.commands.args import add_force, count, output_target
+from visionsync.commands.args import add_force, add_out, add_quiet, add_workers, output_target, progress
 from visionsync.commands.run import config_from_argument
-from visionsync.config import ExperimentConfig
 from visionsync.errors import ConfigError
-from visionsync.experiment.compare import (
-    COMPARE_FILES,
-    ESTIMATORS,
-    all_ok,
-    check_estimators,
-    estimator_kinds,
-    run_compare,
-)
-from visionsync.presets import load_preset, preset_names
+
+if TYPE_CHECKING:
+    from visionsync.config import ExperimentConfig
 
 __all__ = ["register", "compare", "DEFAULT_PRESET", "FALLBACK_PRESET", "default_config", "EXIT_STOPPED"]
 
 log = logging.getLogger(__name__)
 
+#: The camera modes' estimators by default (``experiment.compare.ESTIMATORS``, which a test holds
+#: equal: the parser is built without importing the comparison).
+ESTIMATORS = ("dynamics", "kalman")
 #: The default: the case study's pot carry with its camera in the loop.
 DEFAULT_PRESET = "pot_carry_vision"
 #: Until that preset exists: the pot carry without cameras (the camera modes are skipped).
@@ -81,7 +77,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         f"{FALLBACK_PRESET} where that preset is not installed); it needs two arms and "
         "controller.coupling kind 'cross'",
     )
-    p.add_argument("--out", type=Path, required=True, help="new output folder")
+    add_out(p, "a new compare folder", required=True)
     add_force(p, "an existing compare folder (one that holds only compare files)")
     p.add_argument("--video", action="append", nargs="?", const="", default=None,
                    metavar="MODE[:sync|nosync]",
@@ -94,18 +90,21 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--estimators", default=",".join(ESTIMATORS), metavar="KINDS",
                    help="comma list of the camera modes' estimators, one column each, in this order "
                    f"(default {','.join(ESTIMATORS)}: the dynamics-model filter and beside it the kinematic "
-                   f"point filter; valid: {', '.join(estimator_kinds())})")
-    p.add_argument("--workers", type=count(1), default=2, help="processes running the runs (default 2)")
+                   "point filter; valid: every estimator.kind but passthrough, which an unknown one's "
+                   "message lists)")
+    add_workers(p)
     p.add_argument("--all-metrics", action="store_true", help="also print the table of every metric")
     p.add_argument("--allow-stopped", action="store_true",
                    help=f"exit 0 when a run stopped (default {EXIT_STOPPED}: the stops are written "
                    "either way)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors (the workers' log too)")
+    add_quiet(p)
     p.set_defaults(func=compare)
 
 
 def default_config() -> ExperimentConfig:
     """The default preset (its camera-less fallback until it exists, with a note)."""
+    from visionsync.presets import load_preset, preset_names
+
     if DEFAULT_PRESET in preset_names():
         return load_preset(DEFAULT_PRESET)
     log.warning("compare: preset %r is not installed yet; comparing %r, whose camera modes are skipped",
@@ -114,6 +113,8 @@ def default_config() -> ExperimentConfig:
 
 
 def _estimators(text: str) -> tuple[str, ...]:
+    from visionsync.experiment.compare import check_estimators
+
     try:
         return check_estimators(e.strip() for e in text.split(",") if e.strip())
     except ConfigError as exc:
@@ -121,17 +122,10 @@ def _estimators(text: str) -> tuple[str, ...]:
 
 
 def compare(args: argparse.Namespace) -> int:
-    root = logging.getLogger()
-    level = root.level
-    if args.quiet:  # errors only, here and in the workers (they log at this process's level)
-        root.setLevel(logging.ERROR)
-    try:
-        return _compare(args)
-    finally:
-        root.setLevel(level)
+    """``--quiet``: errors only, here and in the workers (they log at this process's level, which
+    :func:`visionsync.commands.args.quiet_logging` sets for the command)."""
+    from visionsync.experiment.compare import COMPARE_FILES, all_ok, run_compare
 
-
-def _compare(args: argparse.Namespace) -> int:
     videos = args.video or []
     if args.camera is not None and not videos:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
@@ -144,7 +138,7 @@ def _compare(args: argparse.Namespace) -> int:
     argv = getattr(args, "argv", None)
     command = ["visionsync", *(argv if argv is not None else sys.argv[1:])]
     res = run_compare(cfg, target, workers=args.workers, video=video,
-                      progress=not args.quiet and sys.stderr.isatty(), video_camera=args.camera,
+                      progress=progress(args), video_camera=args.camera,
                       estimators=estimators, command=command)
     stopped = not all_ok(res.document)
     if not args.quiet:

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from visionsync.config import dumps_config
 from visionsync.errors import ConfigError
-from visionsync.presets import load_preset, preset_names
+from visionsync.presets import preset_description, preset_names
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -24,8 +23,11 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "show":
         if not args.name:
             raise ConfigError(f"`presets show` needs a NAME; available: {', '.join(preset_names())}")
+        from visionsync.config import dumps_config
+        from visionsync.presets import load_preset
+
         print(dumps_config(load_preset(args.name)), end="")
         return 0
     for name in preset_names():
-        print(f"{name:24s} {load_preset(name).description}")
+        print(f"{name:24s} {preset_description(name)}")
     return 0

@@ -5,17 +5,25 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-from visionsync.commands.args import add_force, add_hot_path, count, output_target
-from visionsync.reproduction.reproduce import REPRODUCE_FILES, reproduce, sensitivity, summary_table
+from visionsync.commands.args import (
+    add_force,
+    add_hot_path,
+    add_out,
+    add_quiet,
+    add_workers,
+    output_target,
+    progress,
+)
+from visionsync.commands.run import EXIT_DIVERGED
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("reproduce", help="re-run the thesis's studies of ch. 3-5 (figures, summary.json)")
-    p.add_argument("--out", type=Path, required=True, help="new output folder")
+    add_out(p, "a new reproduce folder", required=True)
     add_force(p, "an existing reproduce folder (one that holds only its own files)")
-    p.add_argument("--workers", type=count(1), default=2, help="parallel processes, >= 1 (default 2)")
+    add_workers(p)
+    add_quiet(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument(
         "--sensitivity",
@@ -27,21 +35,25 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from visionsync.reproduction.reproduce import REPRODUCE_FILES, reproduce, sensitivity, summary_table
+
     target = output_target(args.out, args, owns=REPRODUCE_FILES, key=("summary.json", "sensitivity.json"))
     t0 = time.perf_counter()
     if args.sensitivity:
-        sensitivity(target, workers=args.workers, progress=sys.stderr.isatty(), hot_path=args.hot_path)
-        print((target.dest / "sensitivity.md").read_text(encoding="utf-8"))
-        print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
+        sensitivity(target, workers=args.workers, progress=progress(args), hot_path=args.hot_path)
+        if not args.quiet:
+            print((target.dest / "sensitivity.md").read_text(encoding="utf-8"))
+            print(f"wrote {args.out}/sensitivity.json in {time.perf_counter() - t0:.1f} s")
         return 0
     summ = reproduce(
-        target, workers=args.workers, progress=sys.stderr.isatty(), figures=not args.no_figures,
+        target, workers=args.workers, progress=progress(args), figures=not args.no_figures,
         hot_path=args.hot_path,
     )
-    print(summary_table(summ))
-    print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")
+    if not args.quiet:
+        print(summary_table(summ))
+        print(f"wrote {args.out}/summary.json and figures in {time.perf_counter() - t0:.1f} s")
     bad = [f"{sid}/{run}" for sid, s in summ.items() for run, st in s["status"].items() if st != "ok"]
     if bad:
         print(f"visionsync reproduce: diverged runs: {', '.join(bad)}", file=sys.stderr)
-        return 3
+        return EXIT_DIVERGED
     return 0

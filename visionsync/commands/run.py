@@ -8,15 +8,13 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from visionsync.commands.args import add_force, add_hot_path, output_target
-from visionsync.config import ExperimentConfig, load_config, unused_parts
+from visionsync.commands.args import add_force, add_hot_path, add_out, add_quiet, output_target, progress
 from visionsync.errors import ConfigError
-from visionsync.experiment.compiled import with_hot_path
-from visionsync.experiment.runner import simulate
-from visionsync.experiment.setup import build_experiment
-from visionsync.experiment.store import RUN_FILES, result_metrics, write_run
-from visionsync.presets import load_preset, preset_names
+
+if TYPE_CHECKING:
+    from visionsync.config import ExperimentConfig
 
 #: Exit status of a run that diverged (its results are still written).
 EXIT_DIVERGED = 3
@@ -34,12 +32,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "config", help="experiment config (TOML file), or the name of a preset (`visionsync presets`; "
         "preset:NAME when a file of that name is in the way)"
     )
-    p.add_argument("--out", type=Path, required=True, help="new output folder")
+    add_out(p, "a new run folder", required=True)
     add_force(p, "an existing run folder (one that holds only run files)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--video", action="store_true", help="also render video.mp4 of the run (offscreen)")
     p.add_argument("--camera", help="camera of the video (default: overhead, else the scene's first)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     add_hot_path(p)
     p.set_defaults(func=run)
 
@@ -50,6 +48,9 @@ def config_from_argument(arg: str) -> ExperimentConfig:
     A bare name that is both a preset and a file in the working directory is refused: neither
     silently shadows the other.
     """
+    from visionsync.config import load_config
+    from visionsync.presets import load_preset, preset_names
+
     presets = preset_names()
     if arg.startswith(PRESET_PREFIX):
         return load_preset(arg[len(PRESET_PREFIX):])
@@ -69,6 +70,12 @@ def config_from_argument(arg: str) -> ExperimentConfig:
 def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
+    from visionsync.config import unused_parts
+    from visionsync.experiment.compiled import with_hot_path
+    from visionsync.experiment.runner import simulate
+    from visionsync.experiment.setup import build_experiment
+    from visionsync.experiment.store import RUN_FILES, result_metrics, write_run
+
     cfg = with_hot_path(config_from_argument(args.config), args.hot_path)
     for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
         log.warning("%s", note)
@@ -88,14 +95,15 @@ def run(args: argparse.Namespace) -> int:
         log.warning("%s: %.3g control ticks (duration %g s / timing.control_dt %g s): a run of hours "
                     "or more; Ctrl-C stops it, leaving nothing", cfg.name, ticks, cfg.duration,
                     cfg.timing.control_dt)
-    result = simulate(exp, progress=not args.quiet and sys.stderr.isatty())
+    result = simulate(exp, progress=progress(args))
     write_run(result, target, figures=not args.no_figures, video_camera=camera)
     metrics = result_metrics(result)
     summary = {"status": result.status, "message": result.message, "out": str(args.out)}
-    print(json.dumps(summary))
-    for key in sorted(metrics):
-        if key.startswith(("rmse", "max_abs", "rms_")):
-            print(f"  {key:40s} {metrics[key]:.6g}")
+    if not args.quiet:
+        print(json.dumps(summary))
+        for key in sorted(metrics):
+            if key.startswith(("rmse", "max_abs", "rms_")):
+                print(f"  {key:40s} {metrics[key]:.6g}")
     if result.status != "ok":
         print(f"visionsync run: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED

@@ -10,22 +10,23 @@ import logging
 import shlex
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-from visionsync.atomic import OutputTarget
-from visionsync.commands.args import add_force, count
+from visionsync.commands.args import add_force, add_max_cases, add_out, add_quiet, add_workers, progress
 from visionsync.commands.run import EXIT_DIVERGED
 from visionsync.errors import ConfigError
-from visionsync.sweep.backends import BACKENDS
-from visionsync.sweep.run import SweepResult, run_sweep
-from visionsync.sweep.spec import MAX_CASES, SweepSpec, load_spec, spec_hash, with_settings
-from visionsync.sweep.studies import STUDIES, Study, check_docs, get_study, update_docs, write_report
-from visionsync.sweep.table import SweepFolder
+from visionsync.sweep.backends import BACKENDS  # light: the parser is built before heavy imports
+
+if TYPE_CHECKING:
+    from visionsync.atomic import OutputTarget
+    from visionsync.sweep.run import SweepResult
+    from visionsync.sweep.spec import SweepSpec
+    from visionsync.sweep.studies import Study
 
 __all__ = ["register", "sweep"]
 
@@ -56,8 +57,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "word is a string), e.g. --set sensors.side.sensing=rendered",
     )
     p.add_argument("--quick", action="store_true", help="with --study: its few-case variant")
-    p.add_argument("--out", type=Path, help="the sweep's folder (new, or one to --resume)")
-    p.add_argument("--workers", type=count(1), default=2, help="cases at once (default 2)")
+    add_out(p, "the sweep's folder (new, or one to --resume)")
+    add_workers(p)
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -80,10 +81,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="with --study: also replace the study's section of FILE (docs/studies.md) and copy "
         "its figures beside it",
     )
-    p.add_argument("--max-cases", type=count(1), default=MAX_CASES, metavar="N",
-                   help=f"the most cases (x seeds) a sweep may have, counted before it is expanded "
-                   f"(default {MAX_CASES:,})")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_max_cases(p, "cases x seeds")
+    add_quiet(p)
     p.set_defaults(func=sweep)
 
 
@@ -100,6 +99,8 @@ def _setting(text: str) -> tuple[str, Any]:
 
 
 def _list() -> int:
+    from visionsync.sweep.studies import STUDIES
+
     width = max(len(n) for n in STUDIES)
     for s in STUDIES.values():
         print(f"{s.name:<{width}}  {s.summary}")
@@ -141,6 +142,10 @@ def sweep(args: argparse.Namespace) -> int:
     _check(args)
     if args.list:
         return _list()
+    from visionsync.sweep.spec import spec_hash
+    from visionsync.sweep.studies import STUDIES, check_docs, get_study
+    from visionsync.sweep.table import SweepFolder
+
     # Every output is checked before the first case runs: the studies' folders and --docs.
     docs = check_docs(args.docs) if args.docs is not None else None
     studies: list[Study | None] = (list(STUDIES.values()) if args.study == ALL
@@ -156,6 +161,8 @@ def sweep(args: argparse.Namespace) -> int:
 
 def _spec(args: argparse.Namespace, study: Study | None) -> SweepSpec:
     """The spec of ``study`` (or of the spec file), with ``--set`` and ``--max-cases``."""
+    from visionsync.sweep.spec import load_spec, with_settings
+
     if study is None:
         spec = load_spec(args.spec, max_cases=args.max_cases)
     else:
@@ -163,10 +170,43 @@ def _spec(args: argparse.Namespace, study: Study | None) -> SweepSpec:
     return with_settings(spec, dict(args.set))
 
 
+def _study_files(args: argparse.Namespace, study: Study, res: SweepResult, out: Path,
+                 docs: OutputTarget | None) -> list[str]:
+    """A study's report (and with ``--docs`` its section of the document) written; what was
+    written, its paragraph printed (unless ``--quiet``)."""
+    from visionsync.sweep.studies import update_docs, write_report
+
+    rep = study.report(res, out / "figures")
+    files = [str(p) for p in write_report(study, rep, out, args.quick)]
+    files.append(f"{len(rep.figures)} figures in {out / 'figures'}")
+    if args.docs is not None:
+        command = (
+            "visionsync sweep --study "
+            + shlex.quote(study.name)
+            + (" --quick" if args.quick else "")
+            + "".join(f" --set {shlex.quote(f'{k}={_toml_value(v)}')}" for k, v in args.set)
+            + " --out DIR --docs "
+            + shlex.quote(str(args.docs))
+        )
+        tally = ", ".join(f"{n} {s}" for s, n in res.counts.items() if n)
+        note = f"{len(res.cases)} cases ({tally})" + (
+            f", {res.wall_s:.0f} s on the {res.backend} backend with {res.workers} workers."
+            if res.ran == len(res.cases)
+            else "."
+        )
+        files.append(str(update_docs(docs or args.docs, study, rep, command, note)))
+    if not args.quiet:
+        print()
+        print(rep.paragraph)
+        print()
+    return files
+
+
 def _sweep(args: argparse.Namespace, study: Study | None, spec: SweepSpec, out: Path,
            docs: OutputTarget | None) -> int:
     """One spec or one study into ``out``; the exit status."""
-    progress = not args.quiet and sys.stderr.isatty()
+    from visionsync.sweep.run import run_sweep
+
     try:
         res = run_sweep(
             spec,
@@ -176,7 +216,7 @@ def _sweep(args: argparse.Namespace, study: Study | None, spec: SweepSpec, out: 
             address=args.address,
             resume=args.resume,
             force=args.force,
-            progress=progress,
+            progress=progress(args),
             figures=not args.no_figures and study is None,
         )
     except KeyboardInterrupt:
@@ -187,34 +227,12 @@ def _sweep(args: argparse.Namespace, study: Study | None, spec: SweepSpec, out: 
                 file=sys.stderr,
             )
         raise
-    print(_summary(res))
-    files = [str(p) for p in res.files] + (
-        [f"{len(res.figures)} figures in {out / 'figures'}"] if res.figures else []
-    )
-    if study is not None:
-        rep = study.report(res, out / "figures")
-        files += [str(p) for p in write_report(study, rep, out, args.quick)]
-        files.append(f"{len(rep.figures)} figures in {out / 'figures'}")
-        if args.docs is not None:
-            command = (
-                "visionsync sweep --study "
-                + shlex.quote(study.name)
-                + (" --quick" if args.quick else "")
-                + "".join(f" --set {shlex.quote(f'{k}={_toml_value(v)}')}" for k, v in args.set)
-                + " --out DIR --docs "
-                + shlex.quote(str(args.docs))
-            )
-            tally = ", ".join(f"{n} {s}" for s, n in res.counts.items() if n)
-            note = f"{len(res.cases)} cases ({tally})" + (
-                f", {res.wall_s:.0f} s on the {res.backend} backend with {res.workers} workers."
-                if res.ran == len(res.cases)
-                else "."
-            )
-            files.append(str(update_docs(docs or args.docs, study, rep, command, note)))
-        print()
-        print(rep.paragraph)
-        print()
-    print("wrote " + ", ".join(files))
+    files = _study_files(args, study, res, out, docs) if study is not None else []
+    if not args.quiet:
+        print(_summary(res))
+        files = [str(p) for p in res.files] + (
+            [f"{len(res.figures)} figures in {out / 'figures'}"] if res.figures else []) + files
+        print("wrote " + ", ".join(files))
     counts = res.counts
     bad = counts["error"] + counts["failed"] + (0 if study is not None else counts["diverged"])
     if bad:

@@ -7,24 +7,23 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from pathlib import Path
 
-from visionsync.commands.args import add_force, count, number, output_target, seed
-from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
-from visionsync.sweep.spec import MAX_CASES
-from visionsync.sweep.tune import (
-    BOX_FACTOR,
-    DEFAULT_PRESET,
-    DEFAULT_TORQUE_MAX,
-    Conditions,
-    SearchSpace,
-    base_latency,
-    default_base,
-    run_tune,
-    tune_size,
+from visionsync.commands.args import (
+    add_force,
+    add_max_cases,
+    add_out,
+    add_quiet,
+    add_workers,
+    count,
+    number,
+    output_target,
+    progress,
+    seed,
 )
+from visionsync.commands.run import EXIT_DIVERGED, config_from_argument
+from visionsync.inputs import MAX_CASES_CEILING
+from visionsync.sweep.tune_defaults import BOX_FACTOR, DEFAULT_PRESET, DEFAULT_TORQUE_MAX
 from visionsync.sweep.tune_margin import MARGIN_FACTOR, MARGIN_RESOLUTION_S, MARGIN_TOP_S
-from visionsync.sweep.tune_report import TUNE_FILES, tune_table, write_tune
 
 __all__ = ["register", "tune"]
 
@@ -66,19 +65,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "none; without it the search may trade the carry's tracking for synchronization)")
     p.add_argument("--box", type=_above(1.0), default=BOX_FACTOR, metavar="F",
                    help=f"each gain within [1/F, F]x the thesis's, in log space (default {BOX_FACTOR:g})")
-    p.add_argument("--budget", type=count(1), default=64, metavar="N",
+    p.add_argument("--budget", type=count(1, MAX_CASES_CEILING), default=64, metavar="N",
                    help="candidates the search evaluates, the thesis's included (default 64; margins aside)")
-    p.add_argument("--seeds", type=count(1), default=1, metavar="N",
+    p.add_argument("--seeds", type=count(1, MAX_CASES_CEILING), default=1, metavar="N",
                    help="run seeds per candidate, --seed .. --seed + N - 1 (default 1)")
     p.add_argument("--seed", type=seed, default=0, metavar="S",
                    help="seed of the Sobol' screen and the first run seed (default 0)")
-    p.add_argument("--workers", type=count(1), default=2, help="runs at once (default 2)")
-    p.add_argument("--max-cases", type=count(1), default=MAX_CASES, metavar="N",
-                   help=f"the most runs (--budget x --seeds) the tune may take, counted first "
-                   f"(default {MAX_CASES:,})")
-    p.add_argument("--out", type=Path, help="new folder for tune.json and tune.md (default: none)")
+    add_workers(p)
+    add_max_cases(p, "--budget x --seeds")
+    add_out(p, "a new folder for tune.json and tune.md (default: none)")
     add_force(p, "the results in --out (a folder that holds only tune files)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet(p)
     p.set_defaults(func=tune)
 
 
@@ -96,6 +93,9 @@ def _above(lo: float, unit: str = "") -> Callable[[str], float]:
 
 
 def tune(args: argparse.Namespace) -> int:
+    from visionsync.sweep.tune import Conditions, SearchSpace, base_latency, default_base, run_tune, tune_size
+    from visionsync.sweep.tune_report import TUNE_FILES, tune_table, write_tune
+
     tune_size(args.budget, args.seeds, args.max_cases)  # before the seeds are even listed
     base = default_base() if args.base is None else config_from_argument(args.base)
     name = args.base or f"{DEFAULT_PRESET} (pot_carry_vertical, fast sensing)"
@@ -117,12 +117,14 @@ def tune(args: argparse.Namespace) -> int:
         workers=args.workers,
         space=SearchSpace(factor=args.box),
         base_name=name,
-        progress=not args.quiet and sys.stderr.isatty(),
+        progress=progress(args),
         max_cases=args.max_cases,
     )
-    print(tune_table(res))
+    if not args.quiet:
+        print(tune_table(res))
     written = f"; wrote {', '.join(str(p) for p in write_tune(res, target))}" if target is not None else ""
-    print(f"\n{res.wall_s:.1f} s on {res.backend} ({res.workers} workers){written}")
+    if not args.quiet:
+        print(f"\n{res.wall_s:.1f} s on {res.backend} ({res.workers} workers){written}")
     if res.best is None:
         print("visionsync tune: no candidate is feasible; tune.json says why each stopped", file=sys.stderr)
         return EXIT_DIVERGED

@@ -22,13 +22,15 @@ import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from visionsync.atomic import atomic_dir, write_text
-from visionsync.commands.args import add_force, count, output_target, seed
-from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig
+from visionsync.commands.args import add_force, add_out, add_quiet, count, output_target, progress, seed
 from visionsync.errors import ConfigError
-from visionsync.plots.run import save_figure
+from visionsync.inputs import MAX_POSES
+
+if TYPE_CHECKING:
+    from visionsync.config import VisionConfig
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +64,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="camera to use (repeatable; default: the config's cameras, else every "
                    "camera of the scene)")
     p.add_argument("--resolution", default=None, help="WxH for every camera (default 640x480)")
-    p.add_argument("--poses", type=count(1), default=None, help="number of arm poses, >= 1 (default 60)")
+    p.add_argument("--poses", type=count(1, MAX_POSES), default=None,
+                   help=f"number of arm poses, 1..{MAX_POSES:,} (default 60)")
     p.add_argument("--seed", type=seed, default=None, help="seed of the pose sampler, >= 0 (default 0)")
     p.add_argument("--shadows", action="store_true", default=None,
                    help="render shadows (slow on a CPU)")
@@ -74,12 +77,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "when present, else truth; the default), truth, pinhole (the true intrinsics "
                    "without the lens: an uncalibrated camera), calibration (that file, required) or "
                    "the path of a calibration file")
-    p.add_argument("--out", type=Path, default=Path("results/vision_check"),
-                   help="new folder for report.json and error_vs_position.png (default "
-                   "results/vision_check)")
+    add_out(p, "a new folder for report.json and error_vs_position.png (default results/vision_check)",
+            default=Path("results/vision_check"))
     add_force(p, "an existing vision-check folder (one that holds only its own files)")
     p.add_argument("--video", action="store_true", help="also write video.mp4 (H.264)")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -143,7 +146,7 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
     """The config file (or the defaults), with every flag given on the command line applied."""
     from dataclasses import replace
 
-    from visionsync.config import load_vision_config
+    from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig, load_vision_config
     from visionsync.geometry.lens import parse_distortion
     from visionsync.sensors.camera_setup import parse_resolution
 
@@ -199,6 +202,7 @@ def _auto_models(cfg: VisionConfig) -> tuple[VisionConfig, dict[str, str]]:
     from dataclasses import replace
 
     from visionsync.calibration.files import default_calibration_name, lens_mismatch, read_calibration
+    from visionsync.config import CameraConfig
     from visionsync.paths import calibration_file
 
     notes: dict[str, str] = {}
@@ -219,6 +223,7 @@ def _auto_models(cfg: VisionConfig) -> tuple[VisionConfig, dict[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from visionsync.plots.run import save_figure
     from visionsync.plots.vision import error_vs_position
     from visionsync.vision_check.check import run_vision_check
 
@@ -228,8 +233,7 @@ def run(args: argparse.Namespace) -> int:
     cfg, notes = _auto_models(cfg)
     with atomic_dir(target) as tmp:  # published whole, the video included, or not at all
         video = tmp / "video.mp4" if args.video else None
-        report, arrays = run_vision_check(cfg, video=video,
-                                          progress=sys.stderr.isatty() and not args.json)
+        report, arrays = run_vision_check(cfg, video=video, progress=progress(args) and not args.json)
         for cam, note in notes.items():
             report["camera_setup"][cam]["model_source"] = "auto"
             report["camera_setup"][cam]["model_note"] = note
@@ -240,6 +244,6 @@ def run(args: argparse.Namespace) -> int:
              ", video.mp4" if args.video else "")
     if args.json:
         sys.stdout.write(text + "\n")
-    else:
+    elif not args.quiet:
         sys.stdout.write(_summary(report) + "\n")
     return 0

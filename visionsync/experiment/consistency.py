@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -36,6 +37,9 @@ from visionsync.sim.plant import Plant
 
 __all__ = [
     "chi2_interval",
+    "check_runs",
+    "run_bytes",
+    "not_ok",
     "consistency_runs",
     "summarize",
     "consistency_table",
@@ -71,6 +75,54 @@ def _one(cfg: ExperimentConfig) -> dict[str, Any]:
         d_est = a[f"{P}/d_est"][:-1]
         out["d"][P] = (td, d_est - d_ref)
     return out
+
+
+#: The filter's logged estimates: one row per arm every this often [s] (the ``estimates`` stream).
+ESTIMATES_DT = 0.01
+#: Bytes of a float as the statistics keep it (NumPy float64).
+FLOAT_BYTES = 8
+
+
+def run_bytes(cfg: ExperimentConfig) -> int:
+    """About what one run keeps for the statistics [bytes] (what :func:`_one` returns): the
+    disturbance error per control tick (t and 2 values), the estimates (7 values per row), the
+    NIS of every encoder reading and camera point (5 values each), per arm."""
+    ticks = cfg.duration / cfg.timing.control_dt
+    readings = cfg.duration / max(cfg.estimator.encoder_period, cfg.timing.control_dt)
+    points = sum(cfg.duration / cam.period for cam in cfg.cameras) * 2  # end effector and elbow
+    per_arm = 3 * ticks + 7 * cfg.duration / ESTIMATES_DT + 5 * (readings + points)
+    return int(FLOAT_BYTES * len(cfg.arms) * per_arm)
+
+
+def check_runs(cfg: ExperimentConfig, runs: int) -> None:
+    """Refuse ``runs`` runs whose statistics (every run's, kept at once) would not fit in half of
+    the machine's memory, before the first.
+
+    Raises:
+        ConfigError: with the estimate and what to change.
+    """
+    need = runs * run_bytes(cfg)
+    try:
+        avail = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not on Linux
+        return
+    if need > avail // 2:
+        raise ConfigError(
+            f"--seeds {runs:,}: every run's statistics are kept at once, ~{run_bytes(cfg) / 2**20:.2f} MiB "
+            f"each, ~{need / 2**30:.1f} GiB in all, more than half the {avail / 2**30:.1f} GiB available; "
+            "lower --seeds or shorten the run")
+
+
+def not_ok(runs: Sequence[Mapping[str, Any]]) -> str:
+    """What went wrong in the runs that did not finish ok (empty when every one did), naming the
+    seeds and the first one's cause."""
+    bad = [r for r in runs if r["status"] != "ok"]
+    if not bad:
+        return ""
+    seeds = ", ".join(str(r["seed"]) for r in bad[:10]) + (" ..." if len(bad) > 10 else "")
+    every = "every run" if len(bad) == len(runs) else f"{len(bad)} of {len(runs)} runs"
+    return (f"{every} did not finish ok (seed {seeds}; seed {bad[0]['seed']}: {bad[0]['message']}); "
+            "the statistics are over what they recorded")
 
 
 def consistency_runs(cfg: ExperimentConfig, seeds: Sequence[int], workers: int = 2) -> list[dict[str, Any]]:

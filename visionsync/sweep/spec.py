@@ -57,7 +57,10 @@ import numpy as np
 
 from visionsync.config import ExperimentConfig, anchor_paths, from_dict, load_config, to_dict
 from visionsync.errors import ConfigError
-from visionsync.inputs import read_text
+from visionsync.inputs import (
+    MAX_CASES,  # cases x seeds, counted from the parts' sizes first
+    read_text,
+)
 from visionsync.presets import load_preset, preset_names
 from visionsync.sweep.keys import check_key, display_value, get_key, key_type, set_key
 
@@ -87,9 +90,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Largest sweep accepted (cases × seeds) unless raised (``--max-cases``): a bigger one is
-#: almost surely a typo in a range. Counted from the spec's sizes before anything is expanded.
-MAX_CASES = 100_000
 #: An expansion at least this large shows its progress.
 PROGRESS_CASES = 2_000
 _RAISE = "narrow it, or raise the limit with --max-cases N"

@@ -62,6 +62,7 @@ from visionsync.sweep.tune_box import (
     SearchSpace,
     base_gains,
 )
+from visionsync.sweep.tune_defaults import DEFAULT_PRESET, DEFAULT_TORQUE_MAX
 from visionsync.sweep.tune_margin import (
     MARGIN_BATCH,
     MARGIN_RESOLUTION_S,
@@ -112,14 +113,10 @@ log = logging.getLogger(__name__)
 METRIC = "max_abs_sync_error_m"
 #: The pot's max position error (reported; bounded with ``object_max``) [m].
 OBJECT_METRIC = "max_abs_object_error_m"
-#: Default torque bound [N m]: the thesis's Fig. 3.10, "maximum torque applied is less than 100 Nm".
-DEFAULT_TORQUE_MAX = 100.0
 #: First step of the compass search, in unit coordinates (0.25 of the box: half a decade at 10×).
 INITIAL_STEP = 0.25
 #: The compass search stops below this step (1/64 of the box: 2 decades / 64, about 7 % in gain).
 MIN_STEP = 1.0 / 64.0
-#: The default base: the camera-loop case of the camera_latency study.
-DEFAULT_PRESET = "pot_carry_vision"
 DEFAULT_OVERRIDES: Mapping[str, Any] = {"scene": "pot_carry_vertical", "sensors.side.sensing": "fast"}
 
 

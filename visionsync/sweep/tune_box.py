@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from visionsync.config import ExperimentConfig, to_dict
 from visionsync.errors import ConfigError
 from visionsync.sweep.keys import display_value, get_key
+from visionsync.sweep.tune_defaults import BOX_FACTOR
 
 __all__ = ["GAINS", "THESIS_GAINS", "GAIN_KEYS", "GAIN_LABELS", "BOX_FACTOR", "SearchSpace", "base_gains"]
 
@@ -37,8 +38,6 @@ GAIN_LABELS: Mapping[str, tuple[str, str]] = {
     "k_eps": ("K_ε", "N/m"),
     "beta": ("β", "1/s"),
 }
-#: Default half-width of the box, as a ratio: each gain within [1/10, 10]x the thesis's.
-BOX_FACTOR = 10.0
 
 @dataclass(frozen=True)
 class SearchSpace:
