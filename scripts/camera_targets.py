@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses as dc
+import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig
@@ -232,17 +234,41 @@ def _run(item: tuple[str, str, ExperimentConfig]) -> tuple[str, str, dict[str, A
     return name, sync, {"status": r.status, "message": r.message, "wall_s": time.perf_counter() - t0, **keep}
 
 
+def _is_targets(path: Path) -> str | None:
+    """Whether ``path`` is a file this script wrote (a JSON object of cases, each with its sync and
+    nosync runs), which it may replace; why not, otherwise."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError):
+        return "it is not JSON"
+    runs = {"sync", "nosync"}
+    if not isinstance(doc, dict) or not all(isinstance(v, dict) and set(v) <= runs for v in doc.values()):
+        return "it is not a file of this script's cases"
+    return None
+
+
 def main() -> int:
-    p = argparse.ArgumentParser()
-    p.add_argument("--out", required=True)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--only", nargs="*")
-    a = p.parse_args()
-    from visionsync.atomic import write_json
+    from visionsync.atomic import OutputTarget, atomic_files, to_json
+    from visionsync.commands.args import add_workers
+    from visionsync.errors import ConfigError
     from visionsync.signals import worker_pool
 
+    p = argparse.ArgumentParser(prog="camera_targets.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, required=True, metavar="FILE",
+                   help="the JSON file written (one this script wrote is replaced; nothing else is)")
+    add_workers(p)
+    p.add_argument("--only", nargs="*", metavar="CASE", help="run only these cases")
+    a = p.parse_args()
+    known = cases()
+    unknown = [n for n in a.only or () if n not in known]
+    if unknown:
+        raise ConfigError(f"--only {unknown[0]!r}: no such case; cases: {', '.join(known)}")
+    target = OutputTarget(a.out, "file", force=True, label="--out", ours=_is_targets).check()  # first
+
     items = []
-    for name, cfg in cases().items():
+    for name, cfg in known.items():
         if a.only and name not in a.only:
             continue
         items.append((name, "sync", cfg))
@@ -266,9 +292,12 @@ def main() -> int:
                 f"{res['wall_s']:.1f} s",
                 file=sys.stderr,
             )
-    write_json(a.out, out)
+    with atomic_files([target]) as (tmp,):
+        tmp.write_text(json.dumps(to_json(out), indent=2) + "\n", encoding="utf-8")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from visionsync.cli import run_script
+
+    run_script("camera_targets.py", main)

@@ -14,6 +14,14 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 LOCKED_PYTHON=3.11
+if [ $# -gt 0 ]; then
+  echo "install.sh: error: it takes no arguments (got '$*'); LOCK=main|test, EDITABLE=1 and" \
+       "VISIONSYNC_UNLOCKED=1 choose what it installs" >&2
+  exit 2
+fi
+case "${LOCK:-main}" in main|test) ;; *)
+  echo "install.sh: error: LOCK=${LOCK} is no lock; LOCK is main (requirements/main.lock) or test" >&2; exit 2 ;;
+esac
 
 python_ok() { "$1" -c "import sys, venv, ensurepip; sys.exit(sys.version_info[:2] != (3, 11))" 2>/dev/null; }
 PY=""
@@ -35,6 +43,18 @@ if command -v dpkg >/dev/null 2>&1; then
     dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
   done
 fi
+# What each missing package is for, as the warning names it.
+lost() {
+  local what=()
+  for pkg in "$@"; do
+    case "$pkg" in
+      gcc|libc6-dev|python3.11-dev) [[ " ${what[*]-} " == *" the compiled hot path"* ]] || what+=("the compiled hot path (runs use the Python loop)") ;;
+      python3.11|python3.11-venv) ;;
+      *) [[ " ${what[*]-} " == *"camera rendering"* ]] || what+=("camera rendering") ;;
+    esac
+  done
+  local IFS=";"; echo "${what[*]}" | sed 's/;/ and /g'
+}
 if [ ${#missing[@]} -gt 0 ]; then
   echo "installing Debian packages: ${missing[*]}"
   if [ "$(id -u)" -eq 0 ]; then
@@ -42,9 +62,18 @@ if [ ${#missing[@]} -gt 0 ]; then
   elif command -v sudo >/dev/null 2>&1; then
     sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
   else
-    echo "warning: cannot install ${missing[*]} (not root, no sudo): camera rendering will not work" >&2
+    echo "warning: cannot install ${missing[*]} (not root, no sudo): without them, no $(lost "${missing[@]}")" >&2
   fi
 fi
+# The compiled hot path is built by pip below, quietly (-q hides setup.py's own note): said here.
+compiled_note() {
+  "$1" -c "import visionsync.experiment._hotloop" >/dev/null 2>&1 && return 0
+  local why="the C compiler or Python's headers are missing"
+  if ! command -v cc >/dev/null 2>&1 && ! command -v gcc >/dev/null 2>&1; then why="no C compiler is installed: neither cc nor gcc"; fi
+  echo "note: the compiled hot path was not built ($why): runs use the Python loop, the same results" \
+       "about 10x slower (timing.hot_path = \"compiled\" is refused); install gcc, libc6-dev and" \
+       "python3.11-dev (apt-get install gcc libc6-dev python3.11-dev) and run scripts/install.sh again" >&2
+}
 if [ -z "$PY" ] && command -v python3.11 >/dev/null 2>&1 && python_ok python3.11; then PY=$(command -v python3.11); fi
 
 if [ "${VISIONSYNC_UNLOCKED:-0}" = "1" ]; then
@@ -53,17 +82,18 @@ if [ "${VISIONSYNC_UNLOCKED:-0}" = "1" ]; then
   [ -x "$VENV/bin/python" ] || "${PY:-python3}" -m venv "$VENV"
   "$VENV/bin/python" -m pip install -q --upgrade pip
   "$VENV/bin/python" -m pip install -q --upgrade --upgrade-strategy eager -e ".${EXTRAS:-}"
+  compiled_note "$VENV/bin/python"
   exit 0
 fi
 
 if [ -z "$PY" ]; then
-  echo "error: the lock (requirements/*.lock) is for CPython $LOCKED_PYTHON, and no python$LOCKED_PYTHON with venv is" \
+  echo "install.sh: error: the lock (requirements/*.lock) is for CPython $LOCKED_PYTHON, and no python$LOCKED_PYTHON with venv is" \
        "installed here (python3 is $(python3 -V 2>&1)); install it (Debian: apt-get install python3.11" \
        "python3.11-venv), or run with VISIONSYNC_UNLOCKED=1 for the newest releases instead" >&2
   exit 2
 fi
 LOCK_FILE="requirements/${LOCK:-main}.lock"
-[ -f "$LOCK_FILE" ] || { echo "error: no lock file $LOCK_FILE (LOCK is main or test)" >&2; exit 2; }
+[ -f "$LOCK_FILE" ] || { echo "install.sh: error: no lock file $LOCK_FILE (LOCK is main or test)" >&2; exit 2; }
 if [ -x .venv/bin/python ] && ! python_ok .venv/bin/python; then
   echo "note: .venv is not CPython $LOCKED_PYTHON; making it anew"
   rm -rf .venv
@@ -77,3 +107,4 @@ if [ "${EDITABLE:-0}" = "1" ]; then
 else
   .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation .
 fi
+compiled_note .venv/bin/python

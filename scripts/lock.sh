@@ -20,7 +20,11 @@ if ! command -v uv >/dev/null 2>&1; then
   uv=(.venv-tools/bin/uv)
 fi
 upgrade=()
-[ "${1:-}" = "--upgrade" ] && upgrade=(--upgrade)
+case "$#:${1:-}" in
+  0:) ;;
+  1:--upgrade) upgrade=(--upgrade) ;;
+  *) echo "lock.sh: error: unknown argument(s) '$*'; usage: bash scripts/lock.sh [--upgrade]" >&2; exit 2 ;;
+esac
 
 common=(--generate-hashes --python-version "$PYTHON_VERSION" --python-platform "$PLATFORM"
         --no-header --quiet ${upgrade[@]+"${upgrade[@]}"})

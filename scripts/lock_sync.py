@@ -25,16 +25,34 @@ def canonical(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+class LockError(Exception):
+    """A lock file that cannot be used: its one-line message names the file and the cause."""
+
+
 def read_lock(path: str) -> dict[str, str]:
-    """The pins of a lock file written by scripts/lock.sh: canonical name -> version."""
+    """The pins of a lock file written by scripts/lock.sh: canonical name -> version.
+
+    Raises:
+        LockError: the file is missing, a folder, unreadable, not UTF-8 text, or pins nothing.
+    """
     pins: dict[str, str] = {}
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            m = _PIN.match(line)
-            if m:
-                pins[canonical(m.group(1))] = m.group(2)
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                m = _PIN.match(line)
+                if m:
+                    pins[canonical(m.group(1))] = m.group(2)
+    except FileNotFoundError:
+        raise LockError(f"lock file {path!r} does not exist") from None
+    except IsADirectoryError:
+        raise LockError(f"lock file {path!r} is a folder, not a file") from None
+    except OSError as exc:
+        raise LockError(f"lock file {path!r} cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise LockError(f"lock file {path!r} is not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                        f"offset {exc.start})") from None
     if not pins:
-        raise SystemExit(f"error: {path} pins no package")
+        raise LockError(f"lock file {path!r} pins no package (NAME==VERSION lines)")
     return pins
 
 
@@ -44,10 +62,28 @@ def installed() -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
+    """Exit statuses: 0 the environment is the lock; 1 it differs; 2 bad input (one line)."""
+    try:
+        return _sync(argv)
+    except LockError as exc:
+        print(f"lock_sync.py: error: {exc}", file=sys.stderr)
+        return 2
+    except subprocess.CalledProcessError as exc:
+        print(f"lock_sync.py: error: pip uninstall failed (exit status {exc.returncode})", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("lock_sync.py: interrupted", file=sys.stderr)
+        return 130
+
+
+def _sync(argv: list[str]) -> int:
     check_only = bool(argv) and argv[0] == "--check"
     argv = argv[1:] if check_only else argv
-    if not argv:
-        print(__doc__, file=sys.stderr)
+    options = [a for a in argv if a.startswith("-")]
+    if not argv or options:
+        what = f"unknown option {options[0]!r}" if options else "no lock file given"
+        print(f"lock_sync.py: error: {what}; usage: lock_sync.py [--check] LOCK [OTHER_LOCK ...]",
+              file=sys.stderr)
         return 2
     wanted = read_lock(argv[0])
     known = set(wanted)

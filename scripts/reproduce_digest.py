@@ -37,7 +37,6 @@ import hashlib
 import json
 import os
 import platform
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from importlib import metadata
 from multiprocessing import get_context
@@ -198,12 +197,45 @@ def environment_differences(ref: dict[str, Any], now: dict[str, Any]) -> list[st
 
 def read_reference(stem: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The stored reference: the JSON record (``environment``, ``tolerances``, ``classes``, ``runs``:
-    name -> ``status:samples:sha256``) and the kept arrays (``run|array`` -> rows)."""
-    with open(f"{stem}.json", encoding="utf-8") as f:
-        record = json.load(f)
-    with np.load(f"{stem}.npz") as z:
-        arrays = {k: z[k] for k in z.files}
+    name -> ``status:samples:sha256``) and the kept arrays (``run|array`` -> rows).
+
+    Raises:
+        InputError: a file missing, unreadable or not the reference (its path and the cause).
+    """
+    from visionsync.errors import InputError
+    from visionsync.inputs import MAX_SCENE_BYTES, check_input_file, read_text
+
+    path = Path(f"{stem}.json")
+    try:
+        record = json.loads(read_text(path, "reference", InputError))
+    except ValueError as exc:
+        raise InputError(f"reference {str(path)!r} is not JSON ({exc})") from None
+    if not isinstance(record, dict) or not {"environment", "tolerances", "runs"} <= set(record):
+        raise InputError(f"reference {str(path)!r} is not a reference of this script (it lacks "
+                         "environment, tolerances or runs)")
+    npz = check_input_file(Path(f"{stem}.npz"), "reference arrays", InputError, MAX_SCENE_BYTES)
+    try:
+        with np.load(npz) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"reference arrays {str(npz)!r} cannot be read as .npz ({exc})") from None
     return record, arrays
+
+
+def _is_reference(path: Path) -> str | None:
+    """Whether ``path`` (the .json or the .npz of a stem) is a reference this script wrote, which
+    ``--write`` may replace; why not, otherwise."""
+    record = path.with_suffix(".json")
+    try:
+        with open(record, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, ValueError):
+        return f"{record.name} is no reference of this script (not readable JSON)"
+    if not isinstance(doc, dict) or not {"environment", "tolerances", "runs"} <= set(doc):
+        return f"{record.name} is no reference of this script"
+    if path.suffix == ".npz" and path.read_bytes()[:2] != b"PK":
+        return "it is not a .npz archive"
+    return None
 
 
 def deviation(a: np.ndarray, ref: np.ndarray, floor: float = 0.0) -> float:
@@ -274,26 +306,35 @@ def compare(
 
 
 def write(stem: str, workers: int) -> None:
-    from visionsync.atomic import write_json
+    """Run everything and write the reference: both files checked before the first run (a
+    reference of this script may be replaced, nothing else), published together."""
+    from visionsync.atomic import OutputTarget, atomic_files, to_json
 
+    targets = [OutputTarget(Path(f"{stem}{ext}"), "file", force=True, label="--write", ours=_is_reference)
+               .check() for ext in (".json", ".npz")]
     results = runs(workers)
     classes = {k: run_class(c) for k, c in _configs().items()}
-    np.savez_compressed(f"{stem}.npz.partial.npz", **{f"{r}|{n}": a for r, (_, kept) in results.items()
-                                                     for n, a in kept.items()})
-    Path(f"{stem}.npz.partial.npz").replace(f"{stem}.npz")
-    write_json(f"{stem}.json", {"environment": environment(), "tolerances": TOLERANCES, "stride": STRIDE,
-                                "classes": dict(sorted(classes.items())),
-                                "runs": {r: d for r, (d, _) in sorted(results.items())}})
+    with atomic_files(targets) as (record, arrays):
+        with open(arrays, "wb") as f:  # a file object: np.savez names no file of its own
+            np.savez_compressed(f, **{f"{r}|{n}": a for r, (_, kept) in results.items()
+                                      for n, a in kept.items()})
+        record.write_text(json.dumps(to_json({
+            "environment": environment(), "tolerances": TOLERANCES, "stride": STRIDE,
+            "classes": dict(sorted(classes.items())),
+            "runs": {r: d for r, (d, _) in sorted(results.items())}}), indent=2) + "\n", encoding="utf-8")
     print(f"wrote {len(results)} runs to {stem}.json and {stem}.npz")
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from visionsync.commands.args import add_workers
+
+    p = argparse.ArgumentParser(prog="reproduce_digest.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--write", metavar="STEM")
     g.add_argument("--check", metavar="STEM")
     g.add_argument("--deviation", metavar="STEM")
-    p.add_argument("--workers", type=int, default=2)
+    add_workers(p)
     p.add_argument("--hot-path", choices=("python", "compiled", "auto"), default=None,
                    help="the loop of every run (default: the configs' timing.hot_path, auto)")
     a = p.parse_args()
@@ -316,4 +357,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from visionsync.cli import run_script
+
+    run_script("reproduce_digest.py", main)

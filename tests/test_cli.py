@@ -7,6 +7,7 @@ import json
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -234,3 +235,110 @@ def test_version_verbose_prints_what_results_record(capsys: pytest.CaptureFixtur
         assert lines["git_commit"] == (commit if commit else "none")
     if versions()["git_commit"] is not None:
         assert re.fullmatch(r"[0-9a-f]{40}", str(versions()["git_commit"]))
+
+
+# ------------------------------------------------------------------ commands that answer at once
+#: What the commands that answer at once must not import (the heavy stack: MuJoCo, OpenCV,
+#: SciPy, filterpy, Matplotlib and the compiled loop).
+HEAVY = ("mujoco", "cv2", "scipy", "filterpy", "matplotlib", "visionsync.experiment._hotloop")
+_PROBE = """
+import contextlib, io, json, sys
+from visionsync.cli import main
+out = io.StringIO()
+try:
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        status = main(sys.argv[1:])
+except SystemExit as exc:
+    status = exc.code
+print(json.dumps({"status": status, "printed": len(out.getvalue()),
+                  "heavy": sorted(m for m in HEAVY if m in sys.modules)}))
+""".replace("HEAVY", repr(HEAVY))
+
+
+@pytest.mark.parametrize(("argv", "status"), [
+    (["presets"], 0), (["scenes"], 0), (["--help"], 0), (["--version"], 0), (["run", "--help"], 0),
+    (["run"], 2),  # argparse's refusal: a missing argument
+    (["consistency", "x.toml", "--seeds", "1000000000"], 2),  # a count beyond its bound
+    (["sweep", "--out", "o"], 2),  # a refusal of the command's own, before anything is read
+])
+def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], status: int,
+                                                               tmp_path: Path) -> None:
+    """In a fresh interpreter (nothing imported before), the listing commands, the help, the
+    version and a bad input's refusal answer without MuJoCo, OpenCV, SciPy, filterpy, Matplotlib or
+    the compiled loop; their wall time is measured in the closing note of issue 24, not here (a
+    busy machine would make any bound flaky)."""
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-c", _PROBE, *argv], capture_output=True, text=True,
+                          cwd=tmp_path, check=True, timeout=600)
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["heavy"] == [], report
+    assert report["status"] == status
+    assert report["printed"] > 0 or status != 0
+
+
+def test_presets_and_scenes_list_what_their_configs_and_scenes_say(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The lists, read from the TOML and the scene files' headers alone, are what the configs and
+    the scene definitions hold (a scene rebuilt from changed code without --build would differ)."""
+    from visionsync.commands.scenes import scene_description
+    from visionsync.paths import SCENE_DIR
+    from visionsync.sim.scenes import SCENES
+
+    assert main(["presets"]) == 0
+    listed = dict(line.split(None, 1) for line in capsys.readouterr().out.splitlines())
+    assert listed == {n: load_preset(n).description for n in preset_names()}
+    assert main(["scenes"]) == 0
+    shown = dict(line.split(None, 1) for line in capsys.readouterr().out.splitlines())
+    for path in SCENE_DIR.glob("*.xml"):
+        made = SCENES.get(path.stem)
+        assert shown[path.stem] == (made.description if made is not None else "(hand-written)")
+        assert scene_description(path) == shown[path.stem]
+
+
+#: Which commands take which shared flag (where it makes sense: --out and --force where a command
+#: writes a result, --workers where runs go to a pool, --quiet where it prints a report or a bar,
+#: --max-cases where it counts runs).
+SHARED = {
+    "--out": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate",
+              "scenes"},
+    "--force": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate"},
+    "--workers": {"compare", "sweep", "tune", "consistency", "reproduce"},
+    "--quiet": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate"},
+    "--max-cases": {"sweep", "tune", "consistency"},
+}
+
+
+def _subcommands() -> dict[str, Any]:
+    import argparse
+
+    from visionsync.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(sub.choices)
+
+
+def test_the_shared_flags_mean_the_same_thing_on_every_command() -> None:
+    """One definition each (commands.args): the same type (bounds included), action and help
+    wording on every command that takes it, and every command that should take it does."""
+    from visionsync.commands.args import SHARED_FLAGS
+
+    assert set(SHARED) == set(SHARED_FLAGS)
+    commands = _subcommands()
+    for flag, users in SHARED.items():
+        have = {name for name, p in commands.items() if flag in p._option_string_actions}
+        assert have == users, f"{flag}: taken by {sorted(have)}, meant for {sorted(users)}"
+        actions = [commands[n]._option_string_actions[flag] for n in sorted(users)]
+        kinds = {(type(a).__name__, getattr(a.type, "__name__", a.type), getattr(a.type, "maximum", None),
+                  a.dest) for a in actions}
+        assert len(kinds) == 1, f"{flag}: {kinds}"
+        stems = {a.help.split(" (here:")[0].split(" (default")[0] for a in actions}
+        assert len(stems) == 1, f"{flag}: {stems}"
+
+
+@pytest.mark.parametrize("command", sorted(SHARED["--quiet"]))
+def test_quiet_is_accepted_by_every_command_that_reports(command: str) -> None:
+    """``reproduce --quiet`` was refused; every command that prints a report or a progress bar takes it."""
+    p = _subcommands()[command]
+    assert p._option_string_actions["--quiet"].help.startswith("print nothing but errors")

@@ -14,6 +14,7 @@ import errno
 import json
 import math
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -1656,3 +1657,255 @@ def test_t2_mount_points_are_found_by_their_device_and_a_sweep_writes_into_one(
 
     res = run_sweep(loads_spec(SPEC), mount, backend=SerialBackend(1, fake), figures=False)
     assert res.path == mount and len(list((mount / "cases").glob("*.json"))) == 2  # written into it
+
+
+def _counts() -> list[tuple[str, str, Any]]:
+    """Every count option of every command: (command, option, its type)."""
+    import argparse
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return [(name, a.option_strings[0], a.type) for name, p in sub.choices.items() for a in p._actions
+            if getattr(a.type, "__name__", "") == "count"]
+
+
+def test_t3_every_count_a_user_gives_is_bounded_before_it_is_expanded(capsys: pytest.CaptureFixture[str]
+                                                                       ) -> None:
+    """On the command line: every count has a finite bound, refused one past it (one line, status
+    2, before anything is read); in a config: the counts that size an allocation."""
+    import argparse
+
+    counts = _counts()
+    assert {(c, o) for c, o, _ in counts} >= {("consistency", "--seeds"), ("sweep", "--workers"),
+                                              ("vision-check", "--poses"), ("calibrate", "--views"),
+                                              ("tune", "--budget"), ("bench", "--ticks")}
+    for command, option, parse in counts:
+        assert isinstance(parse.maximum, int) and parse.maximum < 2**64, (command, option)
+        with pytest.raises(argparse.ArgumentTypeError, match=r"^must be an integer in \d+\.\.[\d,]+, got "):
+            parse(str(parse.maximum + 1))
+    with pytest.raises(SystemExit) as stop:
+        main(["consistency", "x.toml", "--seeds", "1000000000"])  # was: 10 GB in 23 s, SIGTERM ignored
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "visionsync consistency: error: argument --seeds: must be an integer in 1..10,000,000, got "
+        "1,000,000,000")
+    from visionsync.config import loads_config
+
+    poses = r"^poses must be at most 100,000 \(arm poses\), got 1,000,000,000$"
+    with pytest.raises(ConfigError, match=poses):
+        VisionConfig(poses=10**9)
+    many = preset_text("pot_carry_vision").replace('kind = "camera"', 'kind = "camera"\nsubframes = 10000')
+    subframes = r"subframes must be at most 64 \(renders per exposure\), got 10,000$"
+    with pytest.raises(ConfigError, match=subframes):
+        loads_config(many)
+
+
+def test_t3_consistency_counts_its_runs_and_their_memory_before_the_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dyn = str(_dynamics_config(tmp_path))
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main(["consistency", dyn, "--seeds", "1000000"]) == 2
+    assert _one_line_error(capsys) == (
+        "visionsync consistency: error: --seeds 1,000,000 runs more than the limit of 100,000; lower "
+        "--seeds, or raise the limit with --max-cases N")
+    assert main(["consistency", dyn, "--seeds", "10000000", "--max-cases", "10000000"]) == 2
+    line = _one_line_error(capsys)
+    assert re.match(r"visionsync consistency: error: --seeds 10,000,000: every run's statistics are kept at "
+                    r"once, ~0\.\d\d MiB each, ~[\d.]+ GiB in all, more than half the [\d.]+ GiB available; "
+                    r"lower --seeds or shorten the run$", line), line
+    assert time.process_time() - t0 < 10.0  # counted, never listed
+
+
+@pytest.mark.parametrize(("where", "spec", "args", "line"), [
+    ("--set", SPEC, ["--set", "sensors.side.rate=nan"],
+     "--set 'sensors.side.rate' = nan: a config value must be a finite number; nan and inf are not config "
+     "values"),
+    ("[set]", "base = 'pot_carry_encoder'\n[set]\nduration = inf\n[grid]\n'link.delay' = [0.0]\n", [],
+     "{spec} [set] 'duration' = inf: a config value must be a finite number; nan and inf are not config "
+     "values"),
+    ("[grid]", "base = 'pot_carry_encoder'\n[grid]\n'link.delay' = [0.0, nan]\n", [],
+     "{spec} [grid] 'link.delay' = nan (in [0.0, nan]): a config value must be a finite number; nan and inf "
+     "are not config values"),
+    ("[[cases]]", SPEC + "[[cases]]\n'controller.coupling.beta' = [-inf, 75.0]\n", [],
+     "{spec} [[cases]] 0 'controller.coupling.beta' = -inf (in [-inf, 75.0]): a config value must be a "
+     "finite number; nan and inf are not config values"),
+])
+def test_t4_a_non_finite_value_in_a_sweep_spec_is_one_line(
+    where: str, spec: str, args: list[str], line: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Was: a traceback from the spec's hash (JSON refuses NaN), before any validation."""
+    path = tmp_path / "s.toml"
+    path.write_text(spec)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), *args]) == 2
+    assert _one_line_error(capsys) == f"visionsync sweep: error: {line.format(spec=path)}"
+    assert not (tmp_path / "o").exists()
+
+
+def _script(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*args], capture_output=True, text=True, cwd=ROOT, timeout=PATIENCE_S,
+                          env={**os.environ, **(env or {})}, check=False)
+
+
+@pytest.mark.parametrize(("argv", "status", "line"), [
+    (["lock_sync.py", "requirements/missing.lock"], 2,
+     "lock_sync.py: error: lock file 'requirements/missing.lock' does not exist"),
+    (["lock_sync.py", "requirements"], 2,
+     "lock_sync.py: error: lock file 'requirements' is a folder, not a file"),
+    (["lock_sync.py", "README.md"], 2,
+     "lock_sync.py: error: lock file 'README.md' pins no package (NAME==VERSION lines)"),
+    (["lock_sync.py", "--bogus", "x.lock"], 2,
+     "lock_sync.py: error: unknown option '--bogus'; usage: lock_sync.py [--check] LOCK [OTHER_LOCK ...]"),
+    (["reproduce_digest.py", "--check", "tests/data/missing"], 2,
+     "reproduce_digest.py: error: reference 'tests/data/missing.json' does not exist"),
+    (["reproduce_digest.py", "--check", "tests/data/reproduce_reference", "--workers", "0"], 2,
+     "reproduce_digest.py: error: argument --workers: must be an integer >= 1, got 0"),
+    (["reproduce_digest.py", "--write", "README.md/x"], 2,
+     f"reproduce_digest.py: error: --write 'README.md/x.json' cannot be created: '{ROOT / 'README.md'}' is a "
+     "file, not a folder"),
+    (["camera_targets.py", "--out", "README.md"], 2,
+     "camera_targets.py: error: --out 'README.md': --force replaces only a file this command wrote, and this "
+     "one is not: it is not JSON; choose another, or move it away first"),
+    (["camera_targets.py", "--out", "o.json", "--only", "sonar"], 2, None),
+    (["camera_targets.py", "--out", "o.json", "--workers", "100000"], 2,
+     "camera_targets.py: error: argument --workers: must be an integer in 1..256, got 100,000"),
+    (["lock.sh", "--bogus"], 2, "lock.sh: error: unknown argument(s) '--bogus'; usage: bash scripts/lock.sh "
+     "[--upgrade]"),
+    (["install.sh", "now"], 2, "install.sh: error: it takes no arguments (got 'now'); LOCK=main|test, "
+     "EDITABLE=1 and VISIONSYNC_UNLOCKED=1 choose what it installs"),
+])
+def test_t5_every_script_refuses_bad_input_in_one_line(argv: list[str], status: int, line: str | None
+                                                       ) -> None:
+    """Scripts are commands too: a bad input is one line naming it and the cause, a nonzero status,
+    no traceback, nothing written."""
+    script = ROOT / "scripts" / argv[0]
+    run = ["bash", str(script)] if script.suffix == ".sh" else [sys.executable, str(script)]
+    env = {"LOCK": "main"} if argv[0] == "install.sh" else None
+    done = _script(*run, *argv[1:], env=env)
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == status, done.stderr
+    assert "Traceback" not in done.stderr and err, done.stderr
+    assert err[-1] == line if line is not None else err[-1].startswith(f"{argv[0]}: error: "), err
+    assert not (ROOT / "o.json").exists()
+
+
+@pytest.mark.parametrize(("change", "line"), [
+    (("rate = 60.0", "rate = 1e-9"),
+     "sensors[side].rate = 1e-09 Hz gives a frame every 1e+09 s, not shorter than the run (0.3 s): the "
+     "camera would see one frame at most; raise the rate"),
+    (("latency = 0.016666666666666666", "latency = 1e9"),
+     "sensors[side].latency = 1e+09 s is not shorter than the run (0.3 s)"),
+    (('name = "side"', 'name = "side"\njitter = 1e9'),
+     "sensors[side].latency + jitter = 0.0166667 + 1e+09 = 1e+09 s is not shorter than the run (0.3 s): it "
+     "would deliver nothing"),
+    (('name = "side"', 'name = "side"\njitter = 0.05'),  # within the run: the window, jitter named as such
+     "estimator.window = 0.05 s is shorter than sensors[side]'s latency + jitter 0.0166667 + 0.05 s plus its "
+     "period 0.0166667 s: its frames would all be too late; set window >= 0.0833333 s"),
+])
+def test_t6_a_check_names_the_real_cause(change: tuple[str, str], line: str) -> None:
+    """A camera's rate, latency or jitter beyond the run was reported as the dynamics filter's window
+    ("set estimator.window >= 1e+09 s"), and jitter as latency; each stream is now checked against the
+    run first, and the window's message names each part of the delay."""
+    from visionsync.config import loads_config
+
+    text = preset_text("pot_carry_vision").replace('kind = "kalman"', 'kind = "dynamics"\nwindow = 0.05', 1)
+    text = text.replace("duration = 5.0", "duration = 0.3").replace(*change)
+    with pytest.raises(ConfigError) as info:
+        loads_config(text, "c")
+    assert str(info.value) == line
+
+
+def test_t6_consistency_exits_3_when_its_runs_did_not_finish_ok(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As every command: a run that diverged is status 3 (was 0 when every run diverged), the
+    statistics and consistency.json written, the stderr line naming the seeds and the cause."""
+    import visionsync.experiment.consistency as consistency
+
+    def diverged(cfg: Any) -> dict[str, Any]:
+        t = np.array([0.6, 0.7, 0.6, 0.7])
+        est = {"estimates/t": t, "estimates/arm": np.array([0.0, 0.0, 1.0, 1.0]),
+               "estimates/nees": np.full(4, 4.0), "estimates/error": np.zeros((4, 4))}
+        d = {a.name: (t[:2], np.zeros((2, 2))) for a in cfg.arms}
+        return {"seed": cfg.seed, "status": "diverged", "message": "stopped at t = 0.71 s: runaway torque",
+                "est": est, "nis": {}, "d": d}
+
+    monkeypatch.setattr(consistency, "_one", diverged)
+    out = tmp_path / "c"
+    assert main(["consistency", str(_dynamics_config(tmp_path)), "--seeds", "2", "--workers", "1",
+                 "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["visionsync consistency: every run did not finish ok (seed 0, 1; seed 0: stopped at t = "
+                   "0.71 s: runaway torque); the statistics are over what they recorded"]
+    assert json.loads((out / "consistency.json").read_text())["status"] == ["diverged", "diverged"]
+
+
+def test_t6_a_failed_write_of_a_unit_names_the_file_not_its_temporary(tmp_path: Path) -> None:
+    """calibrate's figure is saved atomically into the unit's temporary: a full disk there named
+    '.c_coverage.png.XXXX.partial'; now the file the user will look for."""
+    from visionsync.atomic import atomic_write
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml", tmp_path / "c_coverage.png"]
+
+    def full(path: Path) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(WriteError) as info:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            tmps[0].write_text("yaml")
+            atomic_write(tmps[2], full)  # as save_figure writes the coverage figure
+    assert str(info.value) == f"cannot write '{files[2]}': No space left on device"
+    with pytest.raises(WriteError) as info:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            # an error that names the temporary (as open() and os.link do): mapped as well
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmps[1]))
+    assert str(info.value) == f"cannot write '{files[1]}': No space left on device"
+    assert _leftovers(tmp_path) == [] and sorted(os.listdir(tmp_path)) == []
+
+
+def test_t6_a_signal_after_the_result_was_published_says_what_was_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """calibrate's files published, then SIGTERM during the world-error check: the line was a bare
+    "terminated", which reads as "nothing written"; and a SIGTERM once the command has finished
+    (the interpreter's teardown) ended the process with no line at all."""
+    import visionsync.commands.presets as presets
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
+
+    def publish_then_stop(args: Any) -> int:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            for t in tmps:
+                t.write_text("complete")
+        raise Terminated(signal.SIGTERM)  # as in compare_camera_models, after the files
+
+    monkeypatch.setattr(presets, "run", publish_then_stop)
+    assert main(["presets"]) == 143
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"visionsync presets: terminated (SIGTERM) after writing {files[0]}, {files[1]}, "
+        f"{tmp_path / 'c.manifest.json'}, which are complete; the rest of the command did not run"]
+    code = ("import os, signal, sys\nfrom visionsync import cli\nreal = cli.ignore_signals\n"
+            "def then_signal():\n    real()\n    os.kill(os.getpid(), signal.SIGTERM)\n"
+            "    print('exiting', flush=True)\n"
+            "cli.ignore_signals = then_signal\nsys.argv = ['visionsync', '--version']\ncli.console()\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout.splitlines()) == (0, ["visionsync 0.1.0", "exiting"]), done.stderr
+
+
+def test_t6_an_install_without_a_c_compiler_says_so_for_the_compiled_loop(tmp_path: Path) -> None:
+    """scripts/install.sh's header promises it: pip -q hides setup.py's own note, so the script says
+    why the compiled hot path is missing and how to get it."""
+    text = (ROOT / "scripts" / "install.sh").read_text()
+    functions = "\n".join(re.findall(r"^(?:lost|compiled_note)\(\) \{\n.*?^\}$", text, re.M | re.S))
+    bare = tmp_path / "bin"  # a PATH without cc or gcc
+    bare.mkdir()
+    for tool in ("sed",):
+        (bare / tool).symlink_to(f"/usr/bin/{tool}")
+    script = f"{functions}\nPATH={bare} compiled_note /bin/false\nlost gcc libegl1"
+    done = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=PATIENCE_S,
+                          check=True)
+    assert done.stderr.strip() == (
+        "note: the compiled hot path was not built (no C compiler is installed: neither cc nor gcc): runs "
+        "use the Python loop, the same results about 10x slower (timing.hot_path = \"compiled\" is refused); "
+        "install gcc, libc6-dev and python3.11-dev (apt-get install gcc libc6-dev python3.11-dev) and run "
+        "scripts/install.sh again")
+    assert done.stdout.strip() == "the compiled hot path (runs use the Python loop) and camera rendering"

@@ -27,6 +27,7 @@ import logging
 import os
 import re
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from visionsync import __version__
@@ -43,7 +44,8 @@ from visionsync.signals import (
     signal_name,
 )
 
-__all__ = ["main", "console", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
+__all__ = ["main", "console", "run_script", "Guarded", "build_parser", "ArgumentParser", "COMMAND_MODULES",
+           "EXIT_IO"]
 
 #: Modules that add a subcommand, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -147,27 +149,55 @@ def main(argv: list[str] | None = None) -> int:
     if not words and "--version" in given:
         print_version(verbose=bool({"-v", "--verbose"} & set(given)))
         return 0
-    command = f"visionsync {words[0]}" if words else "visionsync"  # named even before parsing
-    debug = debug_requested()
-    with handle_signals():
-        try:
-            args = build_parser().parse_args(argv)
-            args.argv = list(given)  # the command line as given (a result's provenance)
-            command = f"visionsync {args.command}"
-            debug = debug or args.debug
-            logging.basicConfig(
-                level=logging.DEBUG if args.verbose else logging.INFO,
-                format="%(levelname)s %(name)s: %(message)s",
-            )
-            with quiet_logging(args):  # --quiet: one meaning for every command
-                return int(args.func(args) or 0)
-        except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
-            return _stopped_by(exit_status(exc) - 128, command)
-        except Exception as exc:
-            received = received_signal()
-            if received is not None:  # the signal's exception, turned into another by a library
-                return _stopped_by(received, command)
-            return _error_status(exc, command, debug)
+    run = Guarded(f"visionsync {words[0]}" if words else "visionsync")  # named even before parsing
+
+    def command() -> int:
+        args = build_parser().parse_args(argv)
+        args.argv = list(given)  # the command line as given (a result's provenance)
+        run.name = f"visionsync {args.command}"
+        run.debug = run.debug or args.debug
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.INFO,
+            format="%(levelname)s %(name)s: %(message)s",
+        )
+        with quiet_logging(args):  # --quiet: one meaning for every command
+            return int(args.func(args) or 0)
+
+    return run(command)
+
+
+class Guarded:
+    """Runs a command's body as every command runs: SIGTERM and SIGHUP handled like Ctrl-C, an
+    expected fault one line ``NAME: error: ...`` with its exit status, a signal one line with
+    128 + its number. The scripts in ``scripts/`` run through it too (:func:`run_script`).
+
+    Attributes:
+        name: how the lines name the command (``visionsync run``, ``camera_targets.py``).
+        debug: show the traceback instead (``--debug``, ``VISIONSYNC_DEBUG=1``).
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name, self.debug = name, debug_requested()
+
+    def __call__(self, body: Callable[[], int]) -> int:
+        with handle_signals():
+            try:
+                return body()
+            except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
+                return _stopped_by(exit_status(exc) - 128, self.name)
+            except Exception as exc:
+                received = received_signal()
+                if received is not None:  # the signal's exception, turned into another by a library
+                    return _stopped_by(received, self.name)
+                return _error_status(exc, self.name, self.debug)
+
+
+def run_script(name: str, body: Callable[[], int]) -> None:
+    """A script of ``scripts/`` as a command: :class:`Guarded`, then exit with its status."""
+    sanitize_mujoco_gl()
+    status = Guarded(name)(body)
+    ignore_signals()
+    sys.exit(status)
 
 
 def _stopped_by(signum: int, command: str) -> int:

@@ -97,14 +97,14 @@ def add_out(p: argparse.ArgumentParser, what: str, required: bool = False, defau
             metavar: str = "DIR") -> None:
     """``--out``: where the command writes its result (``what`` says what it is)."""
     p.add_argument("--out", type=Path, required=required, default=default, metavar=metavar,
-                   help=f"where the result is written: {what}")
+                   help=f"where the command writes its result (here: {what})")
 
 
 def add_force(p: argparse.ArgumentParser, what: str = "an existing result") -> None:
     """``--force`` of every command that writes."""
     p.add_argument("--force", action="store_true",
-                   help=f"replace {what}: only a previous result of this command, never anything else "
-                   "(never done without it)")
+                   help="replace a previous result of this command, and nothing else: never a file or "
+                   f"folder it did not write, never without --force (here: {what})")
 
 
 def add_workers(p: argparse.ArgumentParser, default: int = 2) -> None:
@@ -123,8 +123,8 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
 def add_max_cases(p: argparse.ArgumentParser, what: str) -> None:
     """``--max-cases N``: the most runs the command may take, counted before any is built."""
     p.add_argument("--max-cases", type=_MAX_CASES, default=MAX_CASES, metavar="N",
-                   help=f"the most runs ({what}) it may take, counted before any is built (default "
-                   f"{MAX_CASES:,}, at most {MAX_CASES_CEILING:,})")
+                   help=f"the most runs the command may take, counted before any is built (here: {what}; "
+                   f"default {MAX_CASES:,}, at most {MAX_CASES_CEILING:,})")
 
 
 def add_hot_path(p: argparse.ArgumentParser) -> None:

@@ -248,6 +248,29 @@ def _number(value: Any, what: str) -> float:
     return float(value)
 
 
+def _non_finite(value: Any) -> float | None:
+    """The first NaN or infinity in ``value`` (a number, or an array or table of them), or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return value
+    items = value.values() if isinstance(value, Mapping) else value if isinstance(value, list) else ()
+    for v in items:
+        bad = _non_finite(v)
+        if bad is not None:
+            return bad
+    return None
+
+
+def _check_finite(values: Mapping[str, Any], where: str) -> None:
+    """Every value a spec sets is finite: TOML reads ``nan`` and ``inf``, no config value is either
+    (and the spec's hash, its identity, holds none). Refused before anything is built."""
+    for key, value in values.items():
+        bad = _non_finite(value)
+        if bad is not None:
+            shown = "" if value is bad else f" (in {value!r})"
+            raise ConfigError(f"{where} {key!r} = {bad!r}{shown}: a config value must be a finite number; "
+                              "nan and inf are not config values")
+
+
 def _count(n: float) -> str:
     return f"{n:,.0f}" if n < 1e12 else f"{n:.3g}"
 
@@ -388,12 +411,15 @@ def parse_spec(
         return v
 
     fixed = _anchored(_flatten(table("set"), f"{source} [set]"), root)
+    _check_finite(fixed, f"{source} [set]")
     raw_cases = data.get("cases", [])
     if not isinstance(raw_cases, list) or not all(isinstance(c, Mapping) for c in raw_cases):
         raise ConfigError(f"{source}: cases must be an array of tables ([[cases]]), got {raw_cases!r}")
     if "cases" in data and not raw_cases:
         raise ConfigError(f"{source}: cases is empty; give at least one [[cases]] table, or leave it out")
     cases = tuple(_anchored(_flatten(c, f"{source} [[cases]] {i}"), root) for i, c in enumerate(raw_cases))
+    for i, c in enumerate(cases):
+        _check_finite(c, f"{source} [[cases]] {i}")
     grid: dict[str, tuple[Any, ...]] = {}
     for k, v in _flatten(table("grid"), f"{source} [grid]", stop_at_ranges=True).items():
         if isinstance(v, Mapping):
@@ -406,6 +432,7 @@ def parse_spec(
             )
         if not values:
             raise ConfigError(f"{source} [grid] {k!r} is empty: every grid key needs at least one value")
+        _check_finite({k: list(values)}, f"{source} [grid]")
         grid[k] = tuple(_anchored({k: v}, root)[k] for v in values)
     if "grid" in data and not grid:
         raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
@@ -652,6 +679,7 @@ def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "-
     or an unknown key, is a ConfigError."""
     if not settings:
         return spec
+    _check_finite(settings, source)
     doc = spec_document(spec)
     doc["base"] = spec.base
     doc["set"] = {**doc["set"], **settings}
