@@ -55,14 +55,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def consistency(args: argparse.Namespace) -> int:
-    from visionsync.experiment.consistency import (
-        check_runs,
-        consistency_runs,
-        consistency_table,
-        not_ok,
-        summarize,
-    )
-
     if args.seeds < 2:
         raise ConfigError(
             f"--seeds {args.seeds}: consistency needs at least 2 seeds (the chi-square bounds of an "
@@ -79,6 +71,14 @@ def consistency(args: argparse.Namespace) -> int:
         )
     if args.skip >= cfg.duration:
         raise ConfigError(f"--skip {args.skip:g} s leaves nothing of the {cfg.duration:g} s run")
+    from visionsync.experiment.consistency import (  # SciPy and the runner: after the checks above
+        check_runs,
+        consistency_runs,
+        consistency_table,
+        not_ok,
+        summarize,
+    )
+
     check_runs(cfg, args.seeds)  # what every run keeps, in memory at once, before the first
     target = (output_target(args.out, args, owns=CONSISTENCY_FILES, key=CONSISTENCY_FILES)
               if args.out is not None else None)

@@ -71,12 +71,14 @@ def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
     from visionsync.config import unused_parts
+
+    cfg = config_from_argument(args.config)  # a bad config is refused before the heavy imports
     from visionsync.experiment.compiled import with_hot_path
     from visionsync.experiment.runner import simulate
     from visionsync.experiment.setup import build_experiment
     from visionsync.experiment.store import RUN_FILES, result_metrics, write_run
 
-    cfg = with_hot_path(config_from_argument(args.config), args.hot_path)
+    cfg = with_hot_path(cfg, args.hot_path)
     for note in unused_parts(cfg):  # a part of the config that has no effect is not silent
         log.warning("%s", note)
     target = output_target(args.out, args, owns=RUN_FILES, key=("metrics.json",))

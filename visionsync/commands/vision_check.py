@@ -223,13 +223,13 @@ def _auto_models(cfg: VisionConfig) -> tuple[VisionConfig, dict[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = _vision_config(args)
+    # before anything is rendered, or the renderer imported
+    target = output_target(args.out, args, owns=VISION_FILES, key=("report.json",))
     from visionsync.plots.run import save_figure
     from visionsync.plots.vision import error_vs_position
     from visionsync.vision_check.check import run_vision_check
 
-    cfg = _vision_config(args)
-    # before anything is rendered
-    target = output_target(args.out, args, owns=VISION_FILES, key=("report.json",))
     cfg, notes = _auto_models(cfg)
     with atomic_dir(target) as tmp:  # published whole, the video included, or not at all
         video = tmp / "video.mp4" if args.video else None
