@@ -406,7 +406,7 @@ def test_exit_status_follows_the_stops(monkeypatch: pytest.MonkeyPatch, tmp_path
         return cmp.CompareResult(target.path, {"status": {"ideal": {"sync": status[state]}}}, "the table", [],
                                  "every metric")
 
-    monkeypatch.setattr("visionsync.commands.compare.run_compare", fake)
+    monkeypatch.setattr("visionsync.experiment.compare.run_compare", fake)  # what the command calls
     args = ["compare", "pot_carry_encoder", "--out", str(tmp_path / "c")]
     for state, extra, expect in (("ok", [], 0), ("stop", [], 3), ("stop", ["--allow-stopped"], 0)):
         assert main([*args, *extra]) == expect

@@ -888,7 +888,7 @@ def test_r2_calibrate_publishes_all_its_files_or_none(
 
     out = tmp_path / "c.yaml"
     args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--views", "8",
-            "--check-poses", "0", "--out", str(out), "--quiet"]
+            "--check-poses", "0", "--out", str(out)]  # (no --quiet: its summary names the files)
     with monkeypatch.context() as m:
         m.setattr(plots, "coverage_figure", full)
         assert main(args) == 4

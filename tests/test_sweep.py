@@ -605,10 +605,10 @@ def test_study_all_runs_every_study_into_its_folder_and_section(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``--study all``: each registered study into OUT/NAME, each section of --docs replaced."""
-    import visionsync.commands.sweep as cmd
+    import visionsync.sweep.studies as studies
 
     two = {n: STUDIES[n] for n in ("network_delay", "packet_loss")}
-    monkeypatch.setattr(cmd, "STUDIES", two)
+    monkeypatch.setattr(studies, "STUDIES", two)  # what `sweep --study all` runs
     doc = tmp_path / "studies.md"
     doc.write_text("# Studies\n")
     out = tmp_path / "all"

@@ -420,8 +420,37 @@ def parse_spec(
     cases = tuple(_anchored(_flatten(c, f"{source} [[cases]] {i}"), root) for i, c in enumerate(raw_cases))
     for i, c in enumerate(cases):
         _check_finite(c, f"{source} [[cases]] {i}")
+    grid = _parse_grid(table("grid"), source, root, max_cases)
+    if "grid" in data and not grid:
+        raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
+    sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None
+    if not cases and not grid and sample is None:
+        raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
+
+    _check_parts(base_dict, source, fixed, cases, grid, sample)
+    spec = SweepSpec(
+        sweep_name,
+        base,
+        data["base"] if isinstance(data["base"], str) else "",
+        description,
+        seeds,
+        tuple(metrics),
+        fixed,
+        cases,
+        grid,
+        sample,
+        max_cases,
+    )
+    check_size(spec)  # counted before any case is built
+    return spec
+
+
+def _parse_grid(table: Mapping[str, Any], source: str, root: Path | None, max_cases: int
+                ) -> dict[str, tuple[Any, ...]]:
+    """``[grid]``: each key's list or range of values (a range counted before it is built), each
+    value finite, a relative file path read against the spec's folder."""
     grid: dict[str, tuple[Any, ...]] = {}
-    for k, v in _flatten(table("grid"), f"{source} [grid]", stop_at_ranges=True).items():
+    for k, v in _flatten(table, f"{source} [grid]", stop_at_ranges=True).items():
         if isinstance(v, Mapping):
             values = _range_values(k, v, f"{source} [grid]", max_cases)
         elif isinstance(v, list):
@@ -434,12 +463,14 @@ def parse_spec(
             raise ConfigError(f"{source} [grid] {k!r} is empty: every grid key needs at least one value")
         _check_finite({k: list(values)}, f"{source} [grid]")
         grid[k] = tuple(_anchored({k: v}, root)[k] for v in values)
-    if "grid" in data and not grid:
-        raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
-    sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None
-    if not cases and not grid and sample is None:
-        raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
+    return grid
 
+
+def _check_parts(base_dict: dict[str, Any], source: str, fixed: Mapping[str, Any],
+                 cases: Sequence[Mapping[str, Any]], grid: Mapping[str, Any], sample: SampleSpec | None
+                 ) -> None:
+    """Every key of every part is a config key, and a key varies in one part only (a whole array
+    and a key inside it never meet ambiguously)."""
     owner: dict[str, str] = {}
     seen_in: dict[str, list[str]] = {}
     parts: list[tuple[str, Sequence[str]]] = [("[set]", list(fixed))]
@@ -469,21 +500,6 @@ def parse_spec(
                     )
             owner[k] = part
             seen_in.setdefault(k, []).append(part)
-    spec = SweepSpec(
-        sweep_name,
-        base,
-        data["base"] if isinstance(data["base"], str) else "",
-        description,
-        seeds,
-        tuple(metrics),
-        fixed,
-        cases,
-        grid,
-        sample,
-        max_cases,
-    )
-    check_size(spec)  # counted before any case is built
-    return spec
 
 
 def _parse_sample(raw: Any, source: str, limit: int = MAX_CASES) -> SampleSpec:
