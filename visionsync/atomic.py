@@ -130,7 +130,7 @@ class OutputTarget:
         force: replace an existing result.
         owns: for a folder: the names a previous result of the same command holds; ``force``
             replaces an existing folder only when it holds nothing else (so ``--force`` never
-            deletes a folder of unrelated files). Empty: any folder.
+            deletes a folder of unrelated files). Empty: no folder that holds anything.
         update: files are written into the folder, the folder itself is kept (``scenes
             --build``, a sweep); for a file: it is edited, not replaced (``--docs``, a study's
             section); an existing one is then no conflict.
