@@ -2,8 +2,8 @@
 
 Measured here (fast sensing, ``pot_carry_vertical`` / ``side`` at start-up, lens k1 = -0.2,
 k2 = 0.05, the lens's measured error model): through the true lens every seen point lies within
-its measured error of its site (0.06-0.15 mm, the pot's marker 0.7 mm); with the lens ignored the points are 0.5-13 mm off (the bases, near the image's
-edge, by ~13 mm).
+its measured error of its site (0.06-0.15 mm, the pot's marker 0.7 mm); with the lens ignored the
+points are 0.5-13 mm off (the bases, near the image's edge, by ~13 mm).
 """
 
 from __future__ import annotations

@@ -9,10 +9,13 @@ where a folder must be, an existing result, /sys (read-only even for root), /dev
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import math
 import os
+import re
+import resource
 import signal
 import subprocess
 import sys
@@ -93,11 +96,11 @@ COMMANDS = list(_writing_commands(Path("c.toml"), Path("o")))
 def test_an_output_under_a_regular_file_is_refused_before_the_work(
     command: str, cfg: Path, a_file: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(_writing_commands(cfg, a_file / "out")[command]) == 2
     line = _one_line_error(capsys)
     assert f"'{a_file}' is a file, not a folder" in line, line
-    assert time.perf_counter() - t0 < 5.0  # nothing simulated, rendered or calibrated
+    assert time.process_time() - t0 < 5.0  # nothing simulated, rendered or calibrated
     assert a_file.read_text() == "not a folder"
     assert _leftovers(a_file.parent) == []
 
@@ -310,11 +313,16 @@ def _alive(pid: int) -> bool:
     return st is not None and st[0] not in ("Z", "X")
 
 
-def _wait_for(cond: Any, timeout: float = 60.0) -> None:
+#: How long a test waits for a condition that a working command reaches [s]: generous, since a
+#: busy machine only makes it later; a wait never assumes a speed.
+PATIENCE_S = 600.0
+
+
+def _wait_for(cond: Any, timeout: float = PATIENCE_S, what: str = "the condition") -> None:
     deadline = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > deadline:
-            raise AssertionError("timed out")
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.05)
 
 
@@ -331,9 +339,9 @@ def test_sigterm_during_a_run_leaves_nothing(tmp_path: Path, hot_path: str, dura
     long.write_text(preset_text("pot_carry").replace("duration = 5.0", f"duration = {duration}"))
     out = tmp_path / "run"
     proc = _cli("run", str(long), "--out", str(out), "--quiet", "--hot-path", hot_path)
-    _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0)  # imports and set-up done: simulating
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 4.0, what="the run to simulate")  # imports, set-up done
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == "visionsync run: terminated (SIGTERM)"
     assert "Traceback" not in err
@@ -353,30 +361,31 @@ def test_reproduce_workers_end_with_their_parent(how: str, tmp_path: Path) -> No
                       if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text(errors="replace")]
         return len(workers) == 2
 
-    _wait_for(spawned)
-    time.sleep(1.0)  # the workers run studies
+    _wait_for(spawned, what="two workers")
+    _wait_for(lambda: all(_cpu_seconds(w) > 1.0 for w in workers), what="the workers to run studies")
     if how.startswith("SIGTERM"):
         os.kill(proc.pid, signal.SIGTERM)  # the parent only, not the process group
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=PATIENCE_S)
         assert proc.returncode == 143, err
         assert err.strip().splitlines()[-1] == "visionsync reproduce: terminated (SIGTERM)"
         assert "Traceback" not in err
         assert not out.exists() and _leftovers(tmp_path) == []
     else:  # no handler runs: the workers notice that their parent is gone
         os.kill(proc.pid, signal.SIGKILL)
-        proc.communicate(timeout=30)
-    _wait_for(lambda: not any(_alive(w) for w in workers), timeout=5.0)
+        proc.communicate(timeout=PATIENCE_S)
+    _wait_for(lambda: not any(_alive(w) for w in workers), what="the workers to end")
 
 
 def _kill_once_a_video_is_being_written(proc: subprocess.Popen[str], folder: Path) -> str:
-    _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None, timeout=120)
+    _wait_for(lambda: any(folder.rglob(".video.partial.mp4")) or proc.poll() is not None,
+              what="a video being written")
     assert proc.poll() is None, "finished before the video was written"
     encoders = _children(proc.pid)  # the ffmpeg that writes the video
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
     assert "Traceback" not in err
-    _wait_for(lambda: not any(_alive(p) for p in encoders), timeout=5.0)
+    _wait_for(lambda: not any(_alive(p) for p in encoders), what="the encoder to end")
     return err.strip().splitlines()[-1]
 
 
@@ -466,15 +475,16 @@ def test_numbers_are_range_checked_as_they_are_parsed(
 def test_a_resolution_beyond_the_offscreen_buffer_is_refused_before_any_map(
     command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """100000 x 80000 px: a distortion or rectification map would need ~60 GB."""
-    args = {"vision-check": ["vision-check", "--camera", "overhead", "--resolution", "100000x80000",
+    """16000 x 12000 px (within the bound of an image side, 16384: beyond it, T3): a distortion or
+    rectification map would need ~2 GB."""
+    args = {"vision-check": ["vision-check", "--camera", "overhead", "--resolution", "16000x12000",
                              "--distortion", "-0.2,0.05", "--out", str(tmp_path / "vc")],
             "calibrate": ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--width",
-                          "100000", "--height", "80000", "--distortion", "-0.2", "--no-write"]}[command]
-    t0 = time.perf_counter()
+                          "16000", "--height", "12000", "--distortion", "-0.2", "--no-write"]}[command]
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(args) == 2
-    assert "resolution 100000x80000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
-    assert time.perf_counter() - t0 < 10.0
+    assert "resolution 16000x12000 exceeds the scene's offscreen buffer 1280x960" in _one_line_error(capsys)
+    assert time.process_time() - t0 < 10.0
 
 
 def test_debug_shows_the_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -688,11 +698,11 @@ def test_r1_an_output_is_judged_by_its_real_path(
     """``--out new/../old`` is ``old`` (``new`` missing): refused, ``old`` intact, ``new`` never made."""
     spec = old.parent / "s.toml"
     spec.write_text(SPEC)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(_through_a_missing_folder(cfg, spec, old)[command]) == 2
     line = _one_line_error(capsys)
     assert f"(= '{old}" in line and "already exists" in line, line
-    assert time.perf_counter() - t0 < 10.0  # before any work
+    assert time.process_time() - t0 < 10.0  # before any work
     assert sorted(p.name for p in old.iterdir()) == ["keep.txt"]
     assert (old / "keep.txt").read_text() == "precious"
     assert not (old.parent / "new").exists() and _leftovers(old.parent) == []
@@ -795,8 +805,10 @@ def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
     import visionsync.atomic as atomic
 
     files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
-    for f in files:
-        f.write_text("previous")
+    with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+        for t in tmps:
+            t.write_text("previous")  # an earlier unit, its manifest listing it: --force replaces it
+    previous = (tmp_path / "c.manifest.json").read_text()
     calls = []
 
     def failing(tmp: Path, dest: Path) -> None:
@@ -813,7 +825,8 @@ def test_r1_a_failed_rename_puts_back_what_the_unit_replaced(
             for t in tmps:
                 t.write_text("new")
     assert [f.read_text() for f in files] == ["previous", "previous"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.ros.yaml", "c.yaml"]
+    assert (tmp_path / "c.manifest.json").read_text() == previous
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.manifest.json", "c.ros.yaml", "c.yaml"]
 
 
 # ----------------------------------------------- R2. no corrupt result reported as success
@@ -875,7 +888,7 @@ def test_r2_calibrate_publishes_all_its_files_or_none(
 
     out = tmp_path / "c.yaml"
     args = ["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--views", "8",
-            "--check-poses", "0", "--out", str(out), "--quiet"]
+            "--check-poses", "0", "--out", str(out)]  # (no --quiet: its summary names the files)
     with monkeypatch.context() as m:
         m.setattr(plots, "coverage_figure", full)
         assert main(args) == 4
@@ -1028,11 +1041,11 @@ def test_r4_only_a_regular_file_is_read_as_an_input(
     kind: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args, match = _device_inputs(tmp_path, cfg)[kind]
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(args) == 2
     line = _one_line_error(capsys)
     assert match + ", not a regular file; only a file is read" in line, line
-    assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "o").exists()
+    assert time.process_time() - t0 < 10.0 and not (tmp_path / "o").exists()
 
 
 def test_r4_an_input_beyond_its_size_cap_is_refused_unread(
@@ -1057,11 +1070,11 @@ def test_r4_every_output_and_docs_path_is_checked_before_the_work(
                         (str(folder), f"--docs '{folder}' is a folder; a file is needed here")):
         if docs == "/dev/full" and not Path(docs).exists():
             continue
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
         assert main(["sweep", "--study", "packet_loss", "--quick", "--out", str(tmp_path / "s"),
                      "--docs", docs]) == 2
         assert match in _one_line_error(capsys)
-        assert time.perf_counter() - t0 < 10.0 and not (tmp_path / "s").exists()
+        assert time.process_time() - t0 < 10.0 and not (tmp_path / "s").exists()
     out = tmp_path / "all"
     out.mkdir()
     (out / "boundary_layer").write_text("a file where the last study's folder goes")
@@ -1090,35 +1103,34 @@ def test_r4_a_sweep_counts_its_cases_before_expanding_them(case: str) -> None:
     from visionsync.sweep.spec import loads_spec
 
     text, match = _HUGE[case]
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     with pytest.raises(ConfigError, match=match + r".*raise the limit with --max-cases N"):
         loads_spec("base = 'pot_carry_encoder'\n" + text)
-    assert time.perf_counter() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
     if case == "a grid of 255,000":  # allowed when asked: counted, not built
         assert loads_spec("base = 'pot_carry_encoder'\n" + text, max_cases=300_000).size == 255_000
 
 
 @pytest.mark.parametrize(("args", "match"), [
-    (["--budget", "100000000"], "the tune would run 100,000,000 runs (--budget 100,000,000 candidates x "
-                                "--seeds 1), more than the limit of 100,000"),
-    (["--seeds", "100000000"], "the tune would run 6,400,000,000 runs (--budget 64 candidates x --seeds "
-                               "100,000,000)"),
-    (["--seeds", "100000000", "--max-cases", "10000000000"], None),
+    (["--budget", "1000000"], "the tune would run 1,000,000 runs (--budget 1,000,000 candidates x "
+                              "--seeds 1), more than the limit of 100,000"),
+    (["--seeds", "5000"], "the tune would run 320,000 runs (--budget 64 candidates x --seeds 5,000)"),
+    (["--seeds", "5000", "--max-cases", "1000000"], None),
 ])
 def test_r4_a_tune_counts_its_runs_first(
     args: list[str], match: str | None, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import visionsync.commands.tune as tune
+    import visionsync.sweep.tune as tune
 
     def stop(*a: Any, **k: Any) -> None:  # allowed: it would go on to the base config
         raise ConfigError("allowed")
 
     monkeypatch.setattr(tune, "default_base", stop)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
     assert main(["tune", *args]) == 2
     line = _one_line_error(capsys)
     assert (match or "error: allowed") in line, line
-    assert time.perf_counter() - t0 < 5.0
+    assert time.process_time() - t0 < 5.0
 
 
 def test_r4_a_large_expansion_shows_progress(
@@ -1144,12 +1156,17 @@ def test_r4_sigterm_is_honoured_within_seconds_while_a_sweep_expands(tmp_path: P
                     "step = 0.000001}\n")  # 100,000 cases: allowed, minutes to check
     out = tmp_path / "o"
     proc = _cli("sweep", str(spec), "--out", str(out))
-    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0)  # imports done: expanding
-    t0 = time.monotonic()
+    _wait_for(lambda: _cpu_seconds(proc.pid) > 5.0, what="the sweep to expand")  # imports done
+    reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = _cpu_seconds(proc.pid)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 143, err
-    assert time.monotonic() - t0 < 5.0
+    # honoured at once: the expansion (minutes of CPU) was not finished first; counted in CPU
+    # seconds, which a busy machine does not stretch as it stretches the wall time
+    now = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = now.ru_utime + now.ru_stime - reaped.ru_utime - reaped.ru_stime
+    assert total - cpu < 5.0, f"{total - cpu:.1f} CPU seconds after the signal"
     assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGTERM)"
     assert not out.exists()
 
@@ -1179,7 +1196,9 @@ def _sweep_until_running(tmp_path: Path, backend: str) -> tuple[subprocess.Popen
         lines.append(line)
         if "to run (" in line:
             break
-    time.sleep(2.0)  # cases running
+    cases = tmp_path / "o" / "cases"
+    _wait_for(lambda: any(cases.glob("*.json")) or proc.poll() is not None, what="a finished case")
+    assert proc.poll() is None, "".join(lines)
     return proc, lines
 
 
@@ -1192,11 +1211,11 @@ def test_r5_sighup_to_the_process_group_is_sigterm_in_the_pool_and_its_tracker(t
     family = _descendants(proc.pid)
     assert len(family) >= 3  # the resource tracker and two workers
     os.killpg(proc.pid, signal.SIGHUP)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == 129, err
     assert err.strip().splitlines()[-1] == "visionsync sweep: terminated (SIGHUP)"
     assert "Traceback" not in err and "KeyError" not in err and "resource_tracker" not in err
-    _wait_for(lambda: not any(_alive(p) for p in family), timeout=10.0)
+    _wait_for(lambda: not any(_alive(p) for p in family), what="the pool and its tracker to end")
 
 
 def _have_ray() -> bool:
@@ -1227,12 +1246,12 @@ def test_r5_under_ray_the_command_keeps_its_status_and_its_instance_ends(
         os.killpg(proc.pid, sig)
     else:
         os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=PATIENCE_S)
     assert proc.returncode == status, err
     if status > 0:
         assert err.strip().splitlines()[-1] == f"visionsync sweep: terminated ({how.split()[0]})"
         assert "SIGTERM received at" not in err and "Traceback" not in err
-    _wait_for(lambda: not any(_alive(p) for p in family), timeout=20.0)
+    _wait_for(lambda: not any(_alive(p) for p in family), what="the Ray instance to end")
 
 
 # ----------------------------------------------------------- R6. determinism as promised
@@ -1410,7 +1429,7 @@ def test_r7_two_processes_cannot_write_one_sweep_at_once(tmp_path: Path) -> None
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time; from pathlib import Path; from visionsync.atomic import "
          f"folder_lock\nwith folder_lock(Path({str(out)!r}), 'x'):\n    print('held', flush=True)\n"
-         "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+         "    time.sleep(3600)"], stdout=subprocess.PIPE, text=True)  # until killed below
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
         with pytest.raises(OutputError, match=rf"--out '{out}' is in use: another sweep \(process "
@@ -1458,16 +1477,16 @@ def test_r4_a_run_of_hours_is_announced_before_it_starts(
 ) -> None:
     import logging
 
-    import visionsync.commands.run as run
+    import visionsync.experiment.runner as runner
 
     def stop(*args: Any, **kwargs: Any) -> None:
         raise ConfigError("stopped before the first step")
 
-    monkeypatch.setattr(run, "simulate", stop)
+    monkeypatch.setattr(runner, "simulate", stop)
     p = tmp_path / "long.toml"
     p.write_text(cfg.read_text().replace("duration = 0.2", "duration = 1e5"))
-    with caplog.at_level(logging.WARNING):
-        assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    with caplog.at_level(logging.WARNING):  # (--quiet would leave errors only)
+        assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     assert ("short: 1e+09 control ticks (duration 100000 s / timing.control_dt 0.0001 s): a run of hours "
             "or more") in caplog.text
 
@@ -1499,3 +1518,394 @@ def test_a_signal_a_library_turns_into_its_own_error_still_ends_the_command(
     monkeypatch.setattr(run_cmd, "run", run)
     assert main(["run", "single_arm", "--out", "unused"]) == 143
     assert capsys.readouterr().err.strip().splitlines() == ["visionsync run: terminated (SIGTERM)"]
+
+
+# ================================================================================================
+# The third round of fault trials (issue 24). Classes: T1 --force replaces only what the command
+# wrote, T2 no publishing onto what cannot be renamed over, T3 every count bounded before it is
+# expanded, T4 non-finite values in a sweep spec, T5 scripts are commands too, T6 messages and
+# statuses that name the real cause; T7 (the table and its case files) is in test_sweep.py.
+# ================================================================================================
+def _dynamics_config(tmp_path: Path) -> Path:
+    path = tmp_path / "dyn.toml"
+    path.write_text(preset_text("pot_carry_vision").replace('kind = "kalman"', 'kind = "dynamics"', 1))
+    return path
+
+
+def _folder_commands(cfg: Path, spec: Path, dyn: Path, out: Path) -> dict[str, tuple[list[str], str]]:
+    """Every command that writes a result folder, with ``out`` as it, and one of the names its
+    results hold (not the key result every one holds)."""
+    o = str(out)
+    return {
+        "run": (["run", str(cfg), "--out", o, "--quiet"], "config.toml"),
+        "compare": (["compare", "--out", o, "--quiet"], "figures"),
+        "tune": (["tune", "--budget", "1", "--out", o, "--quiet"], "tune.md"),
+        "consistency": (["consistency", str(dyn), "--seeds", "2", "--out", o], "consistency.json"),
+        "reproduce": (["reproduce", "--out", o], "figures"),
+        "vision-check": (["vision-check", "--out", o], "error_vs_position.png"),
+        "sweep": (["sweep", str(spec), "--out", o, "--quiet"], "results.csv"),
+    }
+
+
+@pytest.mark.parametrize("command", list(_folder_commands(Path(), Path(), Path(), Path())))
+def test_t1_force_never_replaces_a_folder_the_command_did_not_write(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A folder that holds one of the command's names but not its key result (a user's
+    ``config.toml``, a ``figures`` folder of notes) is no previous result: ``--force`` refuses it."""
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "mine"
+    args, name = _folder_commands(cfg, spec, _dynamics_config(tmp_path), out)[command]
+    out.mkdir()
+    (out / name).write_text("precious")
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main([*args, "--force"]) == 2
+    line = _one_line_error(capsys)
+    assert "--force replaces only a previous result, and this folder is not one: it holds no " in line
+    assert "(a JSON object), which every result of the command holds" in line, line
+    assert time.process_time() - t0 < 10.0  # before any work
+    assert os.listdir(out) == [name] and (out / name).read_text() == "precious"
+
+
+def test_t1_force_never_replaces_a_file_the_command_did_not_write(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``calibrate --force --out README.md`` (any file of the user's, a YAML of another program
+    too) is refused; an earlier calibration, recognised by its manifest or its header, is not."""
+    from visionsync.calibrate.driver import output_targets
+    from visionsync.calibrate.settings import CalibrateConfig
+
+    notes = tmp_path / "README.md"
+    notes.write_text((ROOT / "README.md").read_text())
+    other = tmp_path / "other.yaml"
+    other.write_text("%YAML:1.0\ncamera_name: other\nmeta:\n   produced_by: someone else\n")
+    for mine in (notes, other):
+        before = mine.read_bytes()
+        assert main(["calibrate", "--scene", "pot_carry", "--camera", "overhead", "--out", str(mine),
+                     "--force", "--quiet"]) == 2
+        stem = mine.with_suffix("").name
+        assert _one_line_error(capsys) == (
+            f"visionsync calibrate: error: --out '{mine}': --force replaces only a file this command "
+            f"wrote, and this one is not: no {stem}.manifest.json of visionsync calibrate lists it as it "
+            "is now, and nothing in it shows that visionsync calibrate wrote it; choose another, or "
+            "move it away first")
+        assert mine.read_bytes() == before
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    for f in SHIPPED.parent.glob("pot_carry_overhead*"):
+        (shipped / f.name).write_bytes(f.read_bytes())
+    cfg = CalibrateConfig(scene="pot_carry", camera="overhead", out=shipped / SHIPPED.name, force=True)
+    assert len(output_targets(cfg)) == 4  # listed by its manifest: an earlier calibration
+    (shipped / "pot_carry_overhead_coverage.png").write_text("a user's picture now")
+    with pytest.raises(OutputExistsError, match=r"coverage.png': --force replaces only a file this command"):
+        output_targets(cfg)
+    (shipped / "pot_carry_overhead.manifest.json").unlink()  # a calibration from before manifests
+    (shipped / "pot_carry_overhead_coverage.png").unlink()
+    (shipped / "pot_carry_overhead.ros.yaml").unlink()
+    assert len(output_targets(dataclasses.replace(cfg, fmt="opencv", figure=False))) == 2  # its header
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "tune", "consistency", "reproduce", "vision-check"])
+def test_t2_a_mount_point_as_the_result_folder_is_refused_before_the_work(
+    command: str, cfg: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An empty mount point passed every check, the work ran, and the final rename failed (EBUSY),
+    keeping nothing; now it is refused at once, with the reason and what to give instead."""
+    import visionsync.atomic as atomic
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    mount = tmp_path / "mnt"
+    mount.mkdir()
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == mount)
+    args, _ = _folder_commands(cfg, spec, _dynamics_config(tmp_path), mount)[command]
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main(args) == 2
+    assert _one_line_error(capsys).endswith(
+        f"error: --out '{mount}' is a mount point: a result is published by renaming it into place, and "
+        f"a mounted folder cannot be renamed onto; give a new folder inside it (e.g. '{mount / 'result'}')")
+    assert time.process_time() - t0 < 10.0 and os.listdir(mount) == []
+    inside = mount / "result"  # what the message suggests works
+    assert OutputTarget(inside, "dir").check().dest == inside
+
+
+def test_t2_mount_points_are_found_by_their_device_and_a_sweep_writes_into_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import visionsync.atomic as atomic
+    from visionsync.sweep import SerialBackend, loads_spec, run_sweep
+
+    assert atomic.is_mount_point(Path("/"))  # the root: its own parent
+    if Path("/proc/self").exists():
+        assert atomic.is_mount_point(Path("/proc"))  # another device than '/'
+    assert not atomic.is_mount_point(tmp_path) or os.path.ismount(tmp_path)
+    assert not atomic.is_mount_point(tmp_path / "missing")
+    bound = tmp_path / "bound.yaml"  # a bind-mounted file: the same rule, for a file
+    bound.write_text("x")
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == bound)
+    with pytest.raises(OutputError, match=r"is a mount point: .* a mounted file cannot be renamed onto; "
+                                          r"choose another path"):
+        OutputTarget(bound, "file", force=True, ours=lambda p: None).check()
+    mount = tmp_path / "mnt"
+    mount.mkdir()
+    monkeypatch.setattr(atomic, "is_mount_point", lambda path, st=None: Path(path) == mount)
+
+    def fake(job: Any) -> dict[str, Any]:
+        return {"case": job.key, "status": "ok", "message": "", "metrics": {"max_abs_sync_error_m": 0.0}}
+
+    res = run_sweep(loads_spec(SPEC), mount, backend=SerialBackend(1, fake), figures=False)
+    assert res.path == mount and len(list((mount / "cases").glob("*.json"))) == 2  # written into it
+
+
+def _counts() -> list[tuple[str, str, Any]]:
+    """Every count option of every command: (command, option, its type)."""
+    import argparse
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return [(name, a.option_strings[0], a.type) for name, p in sub.choices.items() for a in p._actions
+            if getattr(a.type, "__name__", "") == "count"]
+
+
+def test_t3_every_count_a_user_gives_is_bounded_before_it_is_expanded(capsys: pytest.CaptureFixture[str]
+                                                                       ) -> None:
+    """On the command line: every count has a finite bound, refused one past it (one line, status
+    2, before anything is read); in a config: the counts that size an allocation."""
+    import argparse
+
+    counts = _counts()
+    assert {(c, o) for c, o, _ in counts} >= {("consistency", "--seeds"), ("sweep", "--workers"),
+                                              ("vision-check", "--poses"), ("calibrate", "--views"),
+                                              ("tune", "--budget"), ("bench", "--ticks")}
+    for command, option, parse in counts:
+        assert isinstance(parse.maximum, int) and parse.maximum < 2**64, (command, option)
+        with pytest.raises(argparse.ArgumentTypeError, match=r"^must be an integer in \d+\.\.[\d,]+, got "):
+            parse(str(parse.maximum + 1))
+    with pytest.raises(SystemExit) as stop:
+        main(["consistency", "x.toml", "--seeds", "1000000000"])  # was: 10 GB in 23 s, SIGTERM ignored
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "visionsync consistency: error: argument --seeds: must be an integer in 1..10,000,000, got "
+        "1,000,000,000")
+    from visionsync.config import loads_config
+
+    poses = r"^poses must be at most 100,000 \(arm poses\), got 1,000,000,000$"
+    with pytest.raises(ConfigError, match=poses):
+        VisionConfig(poses=10**9)
+    many = preset_text("pot_carry_vision").replace('kind = "camera"', 'kind = "camera"\nsubframes = 10000')
+    subframes = r"subframes must be at most 64 \(renders per exposure\), got 10,000$"
+    with pytest.raises(ConfigError, match=subframes):
+        loads_config(many)
+
+
+def test_t3_consistency_counts_its_runs_and_their_memory_before_the_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dyn = str(_dynamics_config(tmp_path))
+    t0 = time.process_time()  # CPU seconds: a busy machine does not stretch them
+    assert main(["consistency", dyn, "--seeds", "1000000"]) == 2
+    assert _one_line_error(capsys) == (
+        "visionsync consistency: error: --seeds 1,000,000 runs more than the limit of 100,000; lower "
+        "--seeds, or raise the limit with --max-cases N")
+    assert main(["consistency", dyn, "--seeds", "10000000", "--max-cases", "10000000"]) == 2
+    line = _one_line_error(capsys)
+    assert re.match(r"visionsync consistency: error: --seeds 10,000,000: every run's statistics are kept at "
+                    r"once, ~0\.\d\d MiB each, ~[\d.]+ GiB in all, more than half the [\d.]+ GiB available; "
+                    r"lower --seeds or shorten the run$", line), line
+    assert time.process_time() - t0 < 10.0  # counted, never listed
+
+
+@pytest.mark.parametrize(("where", "spec", "args", "line"), [
+    ("--set", SPEC, ["--set", "sensors.side.rate=nan"],
+     "--set 'sensors.side.rate' = nan: a config value must be a finite number; nan and inf are not config "
+     "values"),
+    ("[set]", "base = 'pot_carry_encoder'\n[set]\nduration = inf\n[grid]\n'link.delay' = [0.0]\n", [],
+     "{spec} [set] 'duration' = inf: a config value must be a finite number; nan and inf are not config "
+     "values"),
+    ("[grid]", "base = 'pot_carry_encoder'\n[grid]\n'link.delay' = [0.0, nan]\n", [],
+     "{spec} [grid] 'link.delay' = nan (in [0.0, nan]): a config value must be a finite number; nan and inf "
+     "are not config values"),
+    ("[[cases]]", SPEC + "[[cases]]\n'controller.coupling.beta' = [-inf, 75.0]\n", [],
+     "{spec} [[cases]] 0 'controller.coupling.beta' = -inf (in [-inf, 75.0]): a config value must be a "
+     "finite number; nan and inf are not config values"),
+])
+def test_t4_a_non_finite_value_in_a_sweep_spec_is_one_line(
+    where: str, spec: str, args: list[str], line: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Was: a traceback from the spec's hash (JSON refuses NaN), before any validation."""
+    path = tmp_path / "s.toml"
+    path.write_text(spec)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), *args]) == 2
+    assert _one_line_error(capsys) == f"visionsync sweep: error: {line.format(spec=path)}"
+    assert not (tmp_path / "o").exists()
+
+
+def _script(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*args], capture_output=True, text=True, cwd=ROOT, timeout=PATIENCE_S,
+                          env={**os.environ, **(env or {})}, check=False)
+
+
+@pytest.mark.parametrize(("argv", "status", "line"), [
+    (["lock_sync.py", "requirements/missing.lock"], 2,
+     "lock_sync.py: error: lock file 'requirements/missing.lock' does not exist"),
+    (["lock_sync.py", "requirements"], 2,
+     "lock_sync.py: error: lock file 'requirements' is a folder, not a file"),
+    (["lock_sync.py", "README.md"], 2,
+     "lock_sync.py: error: lock file 'README.md' pins no package (NAME==VERSION lines)"),
+    (["lock_sync.py", "--bogus", "x.lock"], 2,
+     "lock_sync.py: error: unknown option '--bogus'; usage: lock_sync.py [--check] LOCK [OTHER_LOCK ...]"),
+    (["reproduce_digest.py", "--check", "tests/data/missing"], 2,
+     "reproduce_digest.py: error: reference 'tests/data/missing.json' does not exist"),
+    (["reproduce_digest.py", "--check", "tests/data/reproduce_reference", "--workers", "0"], 2,
+     "reproduce_digest.py: error: argument --workers: must be an integer >= 1, got 0"),
+    (["reproduce_digest.py", "--write", "README.md/x"], 2,
+     f"reproduce_digest.py: error: --write 'README.md/x.json' cannot be created: '{ROOT / 'README.md'}' is a "
+     "file, not a folder"),
+    (["camera_targets.py", "--out", "README.md"], 2,
+     "camera_targets.py: error: --out 'README.md': --force replaces only a file this command wrote, and this "
+     "one is not: it is not JSON; choose another, or move it away first"),
+    (["camera_targets.py", "--out", "o.json", "--only", "sonar"], 2, None),
+    (["camera_targets.py", "--out", "o.json", "--workers", "100000"], 2,
+     "camera_targets.py: error: argument --workers: must be an integer in 1..256, got 100,000"),
+    (["lock.sh", "--bogus"], 2, "lock.sh: error: unknown argument(s) '--bogus'; usage: bash scripts/lock.sh "
+     "[--upgrade]"),
+    (["install.sh", "now"], 2, "install.sh: error: it takes no arguments (got 'now'); LOCK=main|test, "
+     "EDITABLE=1 and VISIONSYNC_UNLOCKED=1 choose what it installs"),
+])
+def test_t5_every_script_refuses_bad_input_in_one_line(argv: list[str], status: int, line: str | None
+                                                       ) -> None:
+    """Scripts are commands too: a bad input is one line naming it and the cause, a nonzero status,
+    no traceback, nothing written."""
+    script = ROOT / "scripts" / argv[0]
+    run = ["bash", str(script)] if script.suffix == ".sh" else [sys.executable, str(script)]
+    env = {"LOCK": "main"} if argv[0] == "install.sh" else None
+    done = _script(*run, *argv[1:], env=env)
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == status, done.stderr
+    assert "Traceback" not in done.stderr and err, done.stderr
+    assert err[-1] == line if line is not None else err[-1].startswith(f"{argv[0]}: error: "), err
+    assert not (ROOT / "o.json").exists()
+
+
+@pytest.mark.parametrize(("change", "line"), [
+    (("rate = 60.0", "rate = 1e-9"),
+     "sensors[side].rate = 1e-09 Hz gives a frame every 1e+09 s, not shorter than the run (0.3 s): the "
+     "camera would see one frame at most; raise the rate"),
+    (("latency = 0.016666666666666666", "latency = 1e9"),
+     "sensors[side].latency = 1e+09 s is not shorter than the run (0.3 s)"),
+    (('name = "side"', 'name = "side"\njitter = 1e9'),
+     "sensors[side].latency + jitter = 0.0166667 + 1e+09 = 1e+09 s is not shorter than the run (0.3 s): it "
+     "would deliver nothing"),
+    (('name = "side"', 'name = "side"\njitter = 0.05'),  # within the run: the window, jitter named as such
+     "estimator.window = 0.05 s is shorter than sensors[side]'s latency + jitter 0.0166667 + 0.05 s plus its "
+     "period 0.0166667 s: its frames would all be too late; set window >= 0.0833333 s"),
+])
+def test_t6_a_check_names_the_real_cause(change: tuple[str, str], line: str) -> None:
+    """A camera's rate, latency or jitter beyond the run was reported as the dynamics filter's window
+    ("set estimator.window >= 1e+09 s"), and jitter as latency; each stream is now checked against the
+    run first, and the window's message names each part of the delay."""
+    from visionsync.config import loads_config
+
+    text = preset_text("pot_carry_vision").replace('kind = "kalman"', 'kind = "dynamics"\nwindow = 0.05', 1)
+    text = text.replace("duration = 5.0", "duration = 0.3").replace(*change)
+    with pytest.raises(ConfigError) as info:
+        loads_config(text, "c")
+    assert str(info.value) == line
+
+
+def test_t6_consistency_exits_3_when_its_runs_did_not_finish_ok(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As every command: a run that diverged is status 3 (was 0 when every run diverged), the
+    statistics and consistency.json written, the stderr line naming the seeds and the cause."""
+    import visionsync.experiment.consistency as consistency
+
+    def diverged(cfg: Any) -> dict[str, Any]:
+        t = np.array([0.6, 0.7, 0.6, 0.7])
+        est = {"estimates/t": t, "estimates/arm": np.array([0.0, 0.0, 1.0, 1.0]),
+               "estimates/nees": np.full(4, 4.0), "estimates/error": np.zeros((4, 4))}
+        d = {a.name: (t[:2], np.zeros((2, 2))) for a in cfg.arms}
+        return {"seed": cfg.seed, "status": "diverged", "message": "stopped at t = 0.71 s: runaway torque",
+                "est": est, "nis": {}, "d": d}
+
+    monkeypatch.setattr(consistency, "_one", diverged)
+    out = tmp_path / "c"
+    assert main(["consistency", str(_dynamics_config(tmp_path)), "--seeds", "2", "--workers", "1",
+                 "--out", str(out)]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["visionsync consistency: every run did not finish ok (seed 0, 1; seed 0: stopped at t = "
+                   "0.71 s: runaway torque); the statistics are over what they recorded"]
+    assert json.loads((out / "consistency.json").read_text())["status"] == ["diverged", "diverged"]
+
+
+def test_t6_a_failed_write_of_a_unit_names_the_file_not_its_temporary(tmp_path: Path) -> None:
+    """calibrate's figure is saved atomically into the unit's temporary: a full disk there named
+    '.c_coverage.png.XXXX.partial'; now the file the user will look for."""
+    from visionsync.atomic import atomic_write
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml", tmp_path / "c_coverage.png"]
+
+    def full(path: Path) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(WriteError) as info:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            tmps[0].write_text("yaml")
+            atomic_write(tmps[2], full)  # as save_figure writes the coverage figure
+    assert str(info.value) == f"cannot write '{files[2]}': No space left on device"
+    with pytest.raises(WriteError) as info:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            # an error that names the temporary (as open() and os.link do): mapped as well
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmps[1]))
+    assert str(info.value) == f"cannot write '{files[1]}': No space left on device"
+    assert _leftovers(tmp_path) == [] and sorted(os.listdir(tmp_path)) == []
+
+
+def test_t6_a_signal_after_the_result_was_published_says_what_was_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """calibrate's files published, then SIGTERM during the world-error check: the line was a bare
+    "terminated", which reads as "nothing written"; and a SIGTERM once the command has finished
+    (the interpreter's teardown) ended the process with no line at all."""
+    import visionsync.commands.presets as presets
+
+    files = [tmp_path / "c.yaml", tmp_path / "c.ros.yaml"]
+
+    def publish_then_stop(args: Any) -> int:
+        with atomic_files(unit_targets(files, tmp_path / "c.manifest.json"), manifest={}) as tmps:
+            for t in tmps:
+                t.write_text("complete")
+        raise Terminated(signal.SIGTERM)  # as in compare_camera_models, after the files
+
+    monkeypatch.setattr(presets, "run", publish_then_stop)
+    assert main(["presets"]) == 143
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"visionsync presets: terminated (SIGTERM) after writing {files[0]}, {files[1]}, "
+        f"{tmp_path / 'c.manifest.json'}, which are complete; the rest of the command did not run"]
+    code = ("import os, signal, sys\nfrom visionsync import cli\nreal = cli.ignore_signals\n"
+            "def then_signal():\n    real()\n    os.kill(os.getpid(), signal.SIGTERM)\n"
+            "    print('exiting', flush=True)\n"
+            "cli.ignore_signals = then_signal\nsys.argv = ['visionsync', '--version']\ncli.console()\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=PATIENCE_S)
+    assert (done.returncode, done.stdout.splitlines()) == (0, ["visionsync 0.1.0", "exiting"]), done.stderr
+
+
+def test_t6_an_install_without_a_c_compiler_says_so_for_the_compiled_loop(tmp_path: Path) -> None:
+    """scripts/install.sh's header promises it: pip -q hides setup.py's own note, so the script says
+    why the compiled hot path is missing and how to get it."""
+    text = (ROOT / "scripts" / "install.sh").read_text()
+    functions = "\n".join(re.findall(r"^(?:lost|compiled_note)\(\) \{\n.*?^\}$", text, re.M | re.S))
+    bare = tmp_path / "bin"  # a PATH without cc or gcc
+    bare.mkdir()
+    for tool in ("sed",):
+        (bare / tool).symlink_to(f"/usr/bin/{tool}")
+    script = f"{functions}\nPATH={bare} compiled_note /bin/false\nlost gcc libegl1"
+    done = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=PATIENCE_S,
+                          check=True)
+    assert done.stderr.strip() == (
+        "note: the compiled hot path was not built (no C compiler is installed: neither cc nor gcc): runs "
+        "use the Python loop, the same results about 10x slower (timing.hot_path = \"compiled\" is refused); "
+        "install gcc, libc6-dev and python3.11-dev (apt-get install gcc libc6-dev python3.11-dev) and run "
+        "scripts/install.sh again")
+    assert done.stdout.strip() == "the compiled hot path (runs use the Python loop) and camera rendering"

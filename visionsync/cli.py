@@ -27,15 +27,25 @@ import logging
 import os
 import re
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from visionsync import __version__
+from visionsync.commands.args import quiet_logging
 from visionsync.environment import debug_requested, sanitize_mujoco_gl
 from visionsync.errors import VisionSyncError
 from visionsync.inputs import os_error_text
-from visionsync.signals import exit_status, handle_signals, received_signal, signal_name
+from visionsync.signals import (
+    exit_status,
+    handle_signals,
+    ignore_signals,
+    published,
+    received_signal,
+    signal_name,
+)
 
-__all__ = ["main", "build_parser", "ArgumentParser", "COMMAND_MODULES", "EXIT_IO"]
+__all__ = ["main", "console", "run_script", "Guarded", "build_parser", "ArgumentParser", "COMMAND_MODULES",
+           "EXIT_IO"]
 
 #: Modules that add a subcommand, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -141,33 +151,76 @@ def main(argv: list[str] | None = None) -> int:
     if not words and "--version" in given:
         print_version(verbose=bool({"-v", "--verbose"} & set(given)))
         return 0
-    command = f"visionsync {words[0]}" if words else "visionsync"  # named even before parsing
-    debug = debug_requested()
-    with handle_signals():
-        try:
-            args = build_parser().parse_args(argv)
-            args.argv = list(given)  # the command line as given (a result's provenance)
-            command = f"visionsync {args.command}"
-            debug = debug or args.debug
-            logging.basicConfig(
-                level=logging.DEBUG if args.verbose else logging.INFO,
-                format="%(levelname)s %(name)s: %(message)s",
-            )
+    run = Guarded(f"visionsync {words[0]}" if words else "visionsync")  # named even before parsing
+
+    def command() -> int:
+        args = build_parser().parse_args(argv)
+        args.argv = list(given)  # the command line as given (a result's provenance)
+        run.name = f"visionsync {args.command}"
+        run.debug = run.debug or args.debug
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.INFO,
+            format="%(levelname)s %(name)s: %(message)s",
+        )
+        with quiet_logging(args):  # --quiet: one meaning for every command
             return int(args.func(args) or 0)
-        except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
-            return _stopped_by(exit_status(exc) - 128, command)
-        except Exception as exc:
-            received = received_signal()
-            if received is not None:  # the signal's exception, turned into another by a library
-                return _stopped_by(received, command)
-            return _error_status(exc, command, debug)
+
+    return run(command)
+
+
+class Guarded:
+    """Runs a command's body as every command runs: SIGTERM and SIGHUP handled like Ctrl-C, an
+    expected fault one line ``NAME: error: ...`` with its exit status, a signal one line with
+    128 + its number. The scripts in ``scripts/`` run through it too (:func:`run_script`).
+
+    Attributes:
+        name: how the lines name the command (``visionsync run``, ``camera_targets.py``).
+        debug: show the traceback instead (``--debug``, ``VISIONSYNC_DEBUG=1``).
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name, self.debug = name, debug_requested()
+
+    def __call__(self, body: Callable[[], int]) -> int:
+        with handle_signals():
+            try:
+                return body()
+            except KeyboardInterrupt as exc:  # SIGINT, and SIGTERM / SIGHUP (signals.Terminated)
+                return _stopped_by(exit_status(exc) - 128, self.name)
+            except Exception as exc:
+                received = received_signal()
+                if received is not None:  # the signal's exception, turned into another by a library
+                    return _stopped_by(received, self.name)
+                return _error_status(exc, self.name, self.debug)
+
+
+def run_script(name: str, body: Callable[[], int]) -> None:
+    """A script of ``scripts/`` as a command: :class:`Guarded`, then exit with its status."""
+    sanitize_mujoco_gl()
+    status = Guarded(name)(body)
+    ignore_signals()
+    sys.exit(status)
 
 
 def _stopped_by(signum: int, command: str) -> int:
-    """The line of a command a signal stopped, and its status, 128 + the signal."""
-    print(f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})",
-          file=sys.stderr)
+    """The line of a command a signal stopped, and its status, 128 + the signal; a command that
+    had published a result first says which (complete, in place) and that the rest did not run."""
+    line = f"{command}: {'interrupted' if signum == 2 else 'terminated'} ({signal_name(signum)})"
+    done = published()
+    if done:
+        line += (f" after writing {', '.join(done)}, which {'is' if len(done) == 1 else 'are'} complete; "
+                 "the rest of the command did not run")
+    print(line, file=sys.stderr)
     return 128 + signum
+
+
+def console() -> None:
+    """The ``visionsync`` console script: :func:`main`'s status as the process's exit status. Once
+    the command has finished, a signal changes nothing: the process only exits (a SIGTERM during
+    the interpreter's teardown would otherwise end it with no line and another status)."""
+    status = main()
+    ignore_signals()
+    sys.exit(status)
 
 
 def _error_status(exc: Exception, command: str, debug: bool) -> int:
@@ -193,4 +246,4 @@ def _silence_stdout() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

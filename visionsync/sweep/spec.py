@@ -57,7 +57,10 @@ import numpy as np
 
 from visionsync.config import ExperimentConfig, anchor_paths, from_dict, load_config, to_dict
 from visionsync.errors import ConfigError
-from visionsync.inputs import read_text
+from visionsync.inputs import (
+    MAX_CASES,  # cases x seeds, counted from the parts' sizes first
+    read_text,
+)
 from visionsync.presets import load_preset, preset_names
 from visionsync.sweep.keys import check_key, display_value, get_key, key_type, set_key
 
@@ -87,9 +90,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Largest sweep accepted (cases × seeds) unless raised (``--max-cases``): a bigger one is
-#: almost surely a typo in a range. Counted from the spec's sizes before anything is expanded.
-MAX_CASES = 100_000
 #: An expansion at least this large shows its progress.
 PROGRESS_CASES = 2_000
 _RAISE = "narrow it, or raise the limit with --max-cases N"
@@ -248,6 +248,29 @@ def _number(value: Any, what: str) -> float:
     return float(value)
 
 
+def _non_finite(value: Any) -> float | None:
+    """The first NaN or infinity in ``value`` (a number, or an array or table of them), or None."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return value
+    items = value.values() if isinstance(value, Mapping) else value if isinstance(value, list) else ()
+    for v in items:
+        bad = _non_finite(v)
+        if bad is not None:
+            return bad
+    return None
+
+
+def _check_finite(values: Mapping[str, Any], where: str) -> None:
+    """Every value a spec sets is finite: TOML reads ``nan`` and ``inf``, no config value is either
+    (and the spec's hash, its identity, holds none). Refused before anything is built."""
+    for key, value in values.items():
+        bad = _non_finite(value)
+        if bad is not None:
+            shown = "" if value is bad else f" (in {value!r})"
+            raise ConfigError(f"{where} {key!r} = {bad!r}{shown}: a config value must be a finite number; "
+                              "nan and inf are not config values")
+
+
 def _count(n: float) -> str:
     return f"{n:,.0f}" if n < 1e12 else f"{n:.3g}"
 
@@ -388,14 +411,46 @@ def parse_spec(
         return v
 
     fixed = _anchored(_flatten(table("set"), f"{source} [set]"), root)
+    _check_finite(fixed, f"{source} [set]")
     raw_cases = data.get("cases", [])
     if not isinstance(raw_cases, list) or not all(isinstance(c, Mapping) for c in raw_cases):
         raise ConfigError(f"{source}: cases must be an array of tables ([[cases]]), got {raw_cases!r}")
     if "cases" in data and not raw_cases:
         raise ConfigError(f"{source}: cases is empty; give at least one [[cases]] table, or leave it out")
     cases = tuple(_anchored(_flatten(c, f"{source} [[cases]] {i}"), root) for i, c in enumerate(raw_cases))
+    for i, c in enumerate(cases):
+        _check_finite(c, f"{source} [[cases]] {i}")
+    grid = _parse_grid(table("grid"), source, root, max_cases)
+    if "grid" in data and not grid:
+        raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
+    sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None
+    if not cases and not grid and sample is None:
+        raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
+
+    _check_parts(base_dict, source, fixed, cases, grid, sample)
+    spec = SweepSpec(
+        sweep_name,
+        base,
+        data["base"] if isinstance(data["base"], str) else "",
+        description,
+        seeds,
+        tuple(metrics),
+        fixed,
+        cases,
+        grid,
+        sample,
+        max_cases,
+    )
+    check_size(spec)  # counted before any case is built
+    return spec
+
+
+def _parse_grid(table: Mapping[str, Any], source: str, root: Path | None, max_cases: int
+                ) -> dict[str, tuple[Any, ...]]:
+    """``[grid]``: each key's list or range of values (a range counted before it is built), each
+    value finite, a relative file path read against the spec's folder."""
     grid: dict[str, tuple[Any, ...]] = {}
-    for k, v in _flatten(table("grid"), f"{source} [grid]", stop_at_ranges=True).items():
+    for k, v in _flatten(table, f"{source} [grid]", stop_at_ranges=True).items():
         if isinstance(v, Mapping):
             values = _range_values(k, v, f"{source} [grid]", max_cases)
         elif isinstance(v, list):
@@ -406,13 +461,16 @@ def parse_spec(
             )
         if not values:
             raise ConfigError(f"{source} [grid] {k!r} is empty: every grid key needs at least one value")
+        _check_finite({k: list(values)}, f"{source} [grid]")
         grid[k] = tuple(_anchored({k: v}, root)[k] for v in values)
-    if "grid" in data and not grid:
-        raise ConfigError(f"{source}: [grid] is empty; give each key its values, or leave it out")
-    sample = _parse_sample(data["sample"], source, max_cases) if "sample" in data else None
-    if not cases and not grid and sample is None:
-        raise ConfigError(f"{source}: the sweep has no cases: give [grid], [[cases]] or [sample]")
+    return grid
 
+
+def _check_parts(base_dict: dict[str, Any], source: str, fixed: Mapping[str, Any],
+                 cases: Sequence[Mapping[str, Any]], grid: Mapping[str, Any], sample: SampleSpec | None
+                 ) -> None:
+    """Every key of every part is a config key, and a key varies in one part only (a whole array
+    and a key inside it never meet ambiguously)."""
     owner: dict[str, str] = {}
     seen_in: dict[str, list[str]] = {}
     parts: list[tuple[str, Sequence[str]]] = [("[set]", list(fixed))]
@@ -442,21 +500,6 @@ def parse_spec(
                     )
             owner[k] = part
             seen_in.setdefault(k, []).append(part)
-    spec = SweepSpec(
-        sweep_name,
-        base,
-        data["base"] if isinstance(data["base"], str) else "",
-        description,
-        seeds,
-        tuple(metrics),
-        fixed,
-        cases,
-        grid,
-        sample,
-        max_cases,
-    )
-    check_size(spec)  # counted before any case is built
-    return spec
 
 
 def _parse_sample(raw: Any, source: str, limit: int = MAX_CASES) -> SampleSpec:
@@ -652,6 +695,7 @@ def with_settings(spec: SweepSpec, settings: Mapping[str, Any], source: str = "-
     or an unknown key, is a ConfigError."""
     if not settings:
         return spec
+    _check_finite(settings, source)
     doc = spec_document(spec)
     doc["base"] = spec.base
     doc["set"] = {**doc["set"], **settings}
