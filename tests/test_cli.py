@@ -302,10 +302,12 @@ def test_presets_and_scenes_list_what_their_configs_and_scenes_say(
 #: --max-cases where it counts runs).
 SHARED = {
     "--out": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate",
-              "scenes"},
-    "--force": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate"},
-    "--workers": {"compare", "sweep", "tune", "consistency", "reproduce"},
-    "--quiet": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate"},
+              "scenes", "camera-error", "validate-fast"},
+    "--force": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate",
+                "camera-error", "validate-fast"},
+    "--workers": {"compare", "sweep", "tune", "consistency", "reproduce", "validate-fast"},
+    "--quiet": {"run", "compare", "sweep", "tune", "consistency", "reproduce", "vision-check", "calibrate",
+                "camera-error", "validate-fast"},
     "--max-cases": {"sweep", "tune", "consistency"},
 }
 

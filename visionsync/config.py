@@ -25,8 +25,16 @@ import tomli_w
 
 from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
-from visionsync.inputs import MAX_IMAGE_SIDE, MAX_POSES, MAX_SUBFRAMES, read_text
-from visionsync.optics import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
+from visionsync.inputs import (
+    CAMERA_BLUR_PX,
+    CAMERA_MULTISAMPLE,
+    MAX_BLUR_PX,
+    MAX_IMAGE_SIDE,
+    MAX_MULTISAMPLE,
+    MAX_POSES,
+    MAX_SUBFRAMES,
+    read_text,
+)
 from visionsync.schedule import Schedule, steps_of
 
 if sys.version_info >= (3, 11):

@@ -24,7 +24,8 @@ from visionsync.errors import InputError, VisionSyncError
 
 __all__ = ["check_input_file", "read_text", "os_error_text", "MAX_TEXT_BYTES", "MAX_SCENE_BYTES",
            "MAX_CASES", "MAX_CASES_CEILING", "MAX_WORKERS", "MAX_POSES", "MAX_VIEWS", "MAX_IMAGE_SIDE",
-           "MAX_SUBFRAMES", "MAX_TICKS", "MAX_REPEATS", "MAX_SEED"]
+           "MAX_SUBFRAMES", "MAX_TICKS", "MAX_REPEATS", "MAX_SEED", "CAMERA_MULTISAMPLE", "CAMERA_BLUR_PX",
+           "MAX_MULTISAMPLE", "MAX_BLUR_PX"]
 
 #: Largest text input read (a config, a sweep spec, a calibration file, the studies document) [B].
 MAX_TEXT_BYTES = 16 << 20
@@ -53,6 +54,14 @@ MAX_VIEWS = 10_000
 MAX_IMAGE_SIDE = 16_384
 #: Renders averaged over one camera exposure.
 MAX_SUBFRAMES = 64
+#: A camera's optics unless told otherwise (``[[sensors]]``, ``vision-check``, ``calibrate``; chosen
+#: on rendered loop frames, docs/camera_loop.md "Rendering"): no offscreen multisampling (a
+#: machine-vision sensor has optics, not multisampling), a Gaussian lens PSF of 0.5 px; and their
+#: bounds.
+CAMERA_MULTISAMPLE = 0
+CAMERA_BLUR_PX = 0.5
+MAX_MULTISAMPLE = 16
+MAX_BLUR_PX = 5.0
 #: Control ticks a benchmark repeat runs.
 MAX_TICKS = 10_000_000
 #: Repeats of a benchmark.

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from visionsync.geometry.camera import CameraModel
-from visionsync.optics import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE
+from visionsync.inputs import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline

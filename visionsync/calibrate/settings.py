@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from visionsync.errors import ConfigError
-from visionsync.optics import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
+from visionsync.inputs import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
 
 if TYPE_CHECKING:  # OpenCV's modules: imported where a board is made, not by the command line
     from visionsync.calibration.charuco import CharucoSpec

@@ -8,8 +8,15 @@ from typing import Any
 
 from visionsync.calibrate.settings import MAX_TILT_DEG, MIN_VIEWS
 from visionsync.commands.args import add_force, add_out, add_quiet, count, number, progress, seed
-from visionsync.inputs import MAX_IMAGE_SIDE, MAX_POSES, MAX_VIEWS
-from visionsync.optics import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
+from visionsync.inputs import (
+    CAMERA_BLUR_PX,
+    CAMERA_MULTISAMPLE,
+    MAX_BLUR_PX,
+    MAX_IMAGE_SIDE,
+    MAX_MULTISAMPLE,
+    MAX_POSES,
+    MAX_VIEWS,
+)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

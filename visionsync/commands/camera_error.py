@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from visionsync.commands.args import add_force
+from visionsync.commands.args import add_force, add_out, add_quiet
 from visionsync.errors import ConfigError, OutputError, OutputExistsError
 
 __all__ = ["register", "run", "NOISE_CAP"]
@@ -43,11 +43,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--pixel-noise", default="0,2,5,10,20,40", metavar="LEVELS",
                    help="pixel-noise levels to measure [grey levels], from 0, ascending "
                    "(default 0,2,5,10,20,40: the built-in studies' levels)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="error-model file (default calibration/<scene>_<camera>.error.json)")
+    add_out(p, "the error-model file; default calibration/<scene>_<camera>.error.json", metavar="FILE")
     add_force(p, "the file's entry of the same camera setup")
     p.add_argument("--json", action="store_true", help="print the measured entry as JSON")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 

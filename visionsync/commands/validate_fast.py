@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from visionsync.commands.args import add_force, count
+from visionsync.commands.args import add_force, add_out, add_quiet, add_workers, count
 from visionsync.errors import ConfigError
 
 __all__ = ["register", "run", "MAX_SEEDS"]
@@ -36,11 +36,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--no-targets", action="store_true", help="leave the camera loop's target lines out")
     p.add_argument("--seeds", type=count(1, MAX_SEEDS), default=3, metavar="N",
                    help=f"seeds per point, 1..{MAX_SEEDS} (default 3)")
-    p.add_argument("--workers", type=count(1, 64), default=2, help="runs at once (default 2)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="the table (default calibration/fast_validation.json)")
+    add_workers(p)
+    add_out(p, "the table; default calibration/fast_validation.json", metavar="FILE")
     add_force(p, "an existing table")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 

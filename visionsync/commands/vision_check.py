@@ -36,8 +36,7 @@ from visionsync.commands.args import (
     seed,
 )
 from visionsync.errors import ConfigError
-from visionsync.inputs import MAX_POSES
-from visionsync.optics import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE
+from visionsync.inputs import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE, MAX_POSES
 
 if TYPE_CHECKING:
     from visionsync.config import VisionConfig
