@@ -42,27 +42,28 @@ def _path(n: int, rng: np.random.Generator, speed: float = 0.4) -> np.ndarray:
 
 
 def _gauss_markov(uv: np.ndarray, sigma: float, corr: float, rng: np.random.Generator) -> np.ndarray:
+    """Errors correlated between successive frames by exp(-(d / corr)^2), d their image motion."""
     e = np.zeros((len(uv), 2))
     e[0] = sigma * rng.standard_normal(2)
     for k in range(1, len(uv)):
-        rho = math.exp(-float(np.linalg.norm(uv[k] - uv[k - 1])) / corr)
+        rho = math.exp(-((float(np.linalg.norm(uv[k] - uv[k - 1])) / corr) ** 2))
         e[k] = rho * e[k - 1] + math.sqrt(1 - rho * rho) * sigma * rng.standard_normal(2)
     return e
 
 
 def test_the_fit_recovers_bias_map_core_correlation_and_noise_part() -> None:
     """4000 frames of a known error along a 600 px path: a linear bias map (0.1 mm + 0.2 mm per
-    100 px along u), a Gauss-Markov pose part (60 um, correlation length 0.8 px over 0.15 px per
-    frame: some 375 independent draws) and a white noise part at 10 grey levels (90 um with a 2 %
+    100 px along u), a Gauss-Markov pose part (60 um, correlation length 0.2 px over 0.15 px per
+    frame) and a white noise part at 10 grey levels (90 um with a 2 %
     tail of 500 um). Each recovered within its sampling spread: the map to 15 um at the path's ends
-    (3 sigma of 60 um x 2 / sqrt(375)), the cores to 5 % (the noise part's) and 10 % (the pose
+    (3 sigma of 60 um x 2 / sqrt(n)), the cores to 5 % (the noise part's) and 10 % (the pose
     part's), the tail share to 0.7 points (binomial 3 sigma), the correlation length to 20 %; the
     noise part is white."""
     rng = np.random.default_rng(0)
     n = 4000
     uv = _path(n, rng, speed=0.15)
     bias = np.column_stack([1e-4 + 2e-4 * (uv[:, 0] - 200.0) / 100.0, np.full(n, -1e-5)])
-    pose = _gauss_markov(uv, 6e-5, 0.8, rng)
+    pose = _gauss_markov(uv, 6e-5, 0.2, rng)
     tail = rng.random(n) < 0.02
     noise = np.where(tail[:, None], 5e-4, 9e-5) * rng.standard_normal((n, 2))
     e0 = bias + pose
@@ -72,7 +73,7 @@ def test_the_fit_recovers_bias_map_core_correlation_and_noise_part() -> None:
         assert bx == pytest.approx(bias[k, 0], abs=1.5e-5)
         assert by == pytest.approx(bias[k, 1], abs=1.5e-5)
     assert pm.core_sigma == pytest.approx(6e-5, rel=0.1)
-    assert pm.corr_px == pytest.approx(0.8, rel=0.2)
+    assert pm.corr_px == pytest.approx(0.2, rel=0.2)
     lv = pm.levels[1]
     assert lv.core_sigma == pytest.approx(9e-5, rel=0.05)
     assert lv.tail_p == pytest.approx(0.02, abs=0.007)
@@ -106,10 +107,11 @@ def test_mixture_and_correlation_helpers() -> None:
     assert s == pytest.approx(1e-4, rel=0.02)
     # A 2-D Gaussian puts exp(-R^2 / 2) of its mass beyond the radius R = TAIL_RADIUS: 0.1 %.
     assert p == pytest.approx(math.exp(-TAIL_RADIUS**2 / 2), abs=4e-4)
-    uv = np.column_stack([np.arange(4000) * 0.2, np.zeros(4000)])
-    e = _gauss_markov(uv, 1.0, 0.5, rng)
+    steps = rng.uniform(0.0, 0.8, 8000)  # a marker that moves 0-0.8 px between frames
+    uv = np.column_stack([np.cumsum(steps), np.zeros(8000)])
+    e = _gauss_markov(uv, 1.0, 0.3, rng)
     d, c, pairs = correlation_by_motion(e, uv)
-    assert fit_correlation_length(d, c, pairs) == pytest.approx(0.5, rel=0.1)
+    assert fit_correlation_length(d, c, pairs) == pytest.approx(0.3, rel=0.1)
 
 
 def _model_file(tmp: Path) -> Path:

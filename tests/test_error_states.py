@@ -24,7 +24,7 @@ EVERY = 17  # a frame every 17 ticks (~60 Hz)
 SIGMA = 1e-4  # the correlated part's 1-sigma [m]
 RHO = 0.9  # its correlation between successive frames
 CORR_PX = 1.0
-STEP_PX = -CORR_PX * math.log(RHO)  # the marker's image motion per frame giving RHO
+STEP_PX = CORR_PX * math.sqrt(-math.log(RHO))  # the marker's image motion per frame giving RHO
 
 
 def _truth(ticks: int, q_torque: float = 0.0, seed: int = 0

@@ -178,7 +178,7 @@ def test_draws_follow_the_measured_mixture_and_correlation(plant: Plant) -> None
     """Marginal: a point moving much farther than corr_px between frames draws independently from
     the mixture, per-axis variance (1 - p) s_c^2 + p s_t^2 plus the noise part's (chi-square 99 %
     interval widened for the mixture's kurtosis). Correlation: without the tail, frames d apart
-    correlate by exp(-d / corr_px) (20 000 frames: standard error ~0.007, bound 0.03); the noise
+    correlate by exp(-(d / corr_px)^2) (20 000 frames: standard error ~0.007, bound 0.03); the noise
     part is white."""
     from scipy.stats import chi2
 
@@ -196,7 +196,7 @@ def test_draws_follow_the_measured_mixture_and_correlation(plant: Plant) -> None
     for d in (0.25, 0.7, 1.5):
         e = _walk(plain, 20_000, d * corr, seed=2)
         rho = float(np.mean(e[1:] * e[:-1]) / np.mean(e**2))
-        assert rho == pytest.approx(math.exp(-d), abs=0.03), (d, rho)
+        assert rho == pytest.approx(math.exp(-d * d), abs=0.03), (d, rho)
     white = FastCameraSensor(LoopCameraConfig(name="side", pixel_noise=10.0), view,
                              synthetic(corr_px=corr, noise=core))
     e = _walk(white, 20_000, 0.0, seed=3)  # a still marker: only the noise part changes

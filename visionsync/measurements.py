@@ -89,8 +89,8 @@ class PointError(NamedTuple):
         u, v: where the marker's centre is in the image [px].
         corr_sigma: 1-sigma per axis of the correlated part [m] (bias map and pose part).
         white_sigma: 1-sigma per axis of the white part [m] (the pixel noise's).
-        corr_px: the correlated part's correlation length in image motion [px]: two frames of
-            the point d pixels apart have errors correlated by exp(-d / corr_px).
+        corr_px: the correlated part's correlation length in image motion [px]: two successive
+            frames of the point d pixels apart have errors correlated by exp(-(d / corr_px)^2).
         tail_p: probability that the white part comes from its tail (the pixel noise's outliers).
         tail_sigma: 1-sigma per axis of that tail [m].
     """

@@ -15,8 +15,11 @@ shape (2,), [m]), is modelled as three parts:
   measured (a map is not extrapolated);
 * ``e_pose``: what the noise-free render still gets wrong, a function of the pose: a two-part
   Gaussian mixture per axis (``core_sigma``; with probability ``tail_p`` the ``tail_sigma`` tail),
-  correlated between two frames of the point by exp(-d / ``corr_px``), d the marker's image motion
-  between them [px] (the same pose gives the same error);
+  correlated between two successive frames of the point by rho = exp(-(d / ``corr_px``)^2), d the
+  marker's image motion between them [px] (the same pose gives the same error; the detector's error
+  is a function of where the marker's edges fall on the pixel grid, so it decorrelates over a
+  fraction of a pixel: measured on the loop's frames, the correlation of successive frames falls
+  as a Gaussian of the motion, not an exponential);
 * ``e_noise``: what the pixel noise adds, the difference of each noisy frame's error and the
   noise-free frame's error at the same pose: a white mixture per noise level (``levels``),
   interpolated linearly between the measured levels.
@@ -64,6 +67,7 @@ __all__ = [
     "error_model_path",
     "read_error_models",
     "find_error_model",
+    "motion_correlation",
 ]
 
 #: The file's format name and version (a reader refuses any other).
@@ -162,7 +166,8 @@ class PointErrorModel:
         frames: noise-free frames it was measured in.
         bias: the bias map's coefficients, shape (3, 2) [m]: rows c0, c_u, c_v.
         core_sigma, tail_p, tail_sigma: the pose part's mixture, per axis [m].
-        corr_px: the pose part's correlation length in image motion [px].
+        corr_px: the pose part's correlation length in image motion [px]: successive frames of the
+            point d pixels apart correlate by exp(-(d / corr_px)^2).
         levels: the noise part per level, ascending, the first at 0 grey levels.
         centre: (u0, v0, f) of the map: the marker's mean image position and the focal length [px].
         span: (u_min, u_max, v_min, v_max) of the image region it was measured in [px].
@@ -507,40 +512,41 @@ def mixture(r: NDArray[np.float64]) -> tuple[float, float, float]:
     return s, float(tail.mean()), t
 
 
-def correlation_by_motion(r: NDArray[np.float64], uv: NDArray[np.float64], max_lag: int = 12,
-                          bin_px: float = 0.1, max_px: float = 3.0
+def correlation_by_motion(r: NDArray[np.float64], uv: NDArray[np.float64], bin_px: float = 0.05,
+                          max_px: float = 1.5
                           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int_]]:
-    """Correlation of a point's residuals ``r`` (n, 2) between frames up to ``max_lag`` apart (in
-    their order), by the marker's image motion between them (``uv`` (n, 2) [px]), binned
-    ``bin_px`` wide up to ``max_px``: (mean motion [px], correlation, pairs) per bin with 10 pairs
-    or more (both axes pooled, zero mean assumed)."""
-    d_all, p_all = [], []
-    for k in range(1, min(max_lag, len(r) - 1) + 1):
-        d_all.append(np.linalg.norm(uv[k:] - uv[:-k], axis=1))
-        p_all.append((r[k:] * r[:-k]).sum(axis=1))
-    if not d_all:
+    """Correlation of a point's residuals ``r`` (n, 2) between successive frames (in their order),
+    by the marker's image motion between them (``uv`` (n, 2) [px]), binned ``bin_px`` wide up to
+    ``max_px``: (mean motion [px], correlation coefficient sum(r_k r_k+1) / sqrt(sum r_k^2
+    sum r_k+1^2) within the bin, both axes pooled, pairs) per bin with 5 pairs or more."""
+    if len(r) < 2:
         return np.zeros(0), np.zeros(0), np.zeros(0, dtype=int)
-    d, prod = np.concatenate(d_all), np.concatenate(p_all)
-    var = float(np.mean((r**2).sum(axis=1)))
+    d = np.linalg.norm(uv[1:] - uv[:-1], axis=1)
+    xy, xx, yy = (r[1:] * r[:-1]).sum(axis=1), (r[:-1] ** 2).sum(axis=1), (r[1:] ** 2).sum(axis=1)
     ok = d < max_px
     b = (d[ok] / bin_px).astype(int)
-    n = np.bincount(b, minlength=int(round(max_px / bin_px)))
-    sd = np.bincount(b, weights=d[ok], minlength=n.size)
-    sp = np.bincount(b, weights=prod[ok], minlength=n.size)
-    keep = n >= 10
-    corr = sp[keep] / n[keep] / var if var > 0 else np.zeros(int(keep.sum()))
-    return sd[keep] / n[keep], corr, n[keep]
+    size = int(round(max_px / bin_px))
+    n = np.bincount(b, minlength=size)
+    sums = [np.bincount(b, weights=w[ok], minlength=size) for w in (d, xy, xx, yy)]
+    keep = (n >= 5) & (sums[2] > 0) & (sums[3] > 0)
+    corr = sums[1][keep] / np.sqrt(sums[2][keep] * sums[3][keep])
+    return sums[0][keep] / n[keep], corr, n[keep]
 
 
 def fit_correlation_length(d: NDArray[np.float64], corr: NDArray[np.float64], pairs: NDArray[np.int_]
                            ) -> float:
-    """The length l [px] of exp(-d / l) that fits the binned correlation best (least squares
+    """The length l [px] of exp(-(d / l)^2) that fits the binned correlation best (least squares
     weighted by the pairs per bin, l in 0.01..100 px); 0 without bins."""
     if not len(d):
         return 0.0
     grid = np.exp(np.linspace(math.log(0.01), math.log(100.0), 801))
-    cost = [float(np.sum(pairs * (corr - np.exp(-d / ell)) ** 2)) for ell in grid]
+    cost = [float(np.sum(pairs * (corr - np.exp(-((d / ell) ** 2))) ** 2)) for ell in grid]
     return float(grid[int(np.argmin(cost))])
+
+
+def motion_correlation(d: float, corr_px: float) -> float:
+    """rho = exp(-(d / corr_px)^2) of two successive frames ``d`` [px] apart (0 for ``corr_px`` 0)."""
+    return math.exp(-((d / corr_px) ** 2)) if corr_px > 0.0 and math.isfinite(d) else 0.0
 
 
 def fit_point(name: str, f: float, errors: Sequence[NDArray[np.float64]],

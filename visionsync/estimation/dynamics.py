@@ -14,7 +14,7 @@ Correlated camera errors (``error_slots``): where a measurement carries its erro
 (:class:`~visionsync.measurements.PointError`, from the camera's measured error model), the part
 correlated between frames is a state of its own per camera point, e = [e_x, e_y] [m], a
 first-order Gauss-Markov process over the marker's image motion: from the point's previous frame
-to this one, e <- rho e with rho = exp(-d / corr_px), d the marker's image motion between them,
+to this one, e <- rho e with rho = exp(-(d / corr_px)^2), d the marker's image motion between them,
 and var e <- rho^2 var e + (1 - rho^2) corr_sigma^2 (a still marker keeps its error, one that moved
 far has a fresh one). The measurement is h(x) + e + w with w the white part (R = white_sigma^2).
 A filter that took such errors as white would trust the frames of a slow marker as independent
@@ -99,11 +99,13 @@ class _CameraError(NamedTuple):
 
 
 def _rho(prev: _Entry | None, u: float, v: float, corr_px: float) -> float:
-    """exp(-d / corr_px) of the image motion d from ``prev``'s pixel to (u, v); 0 without ``prev``."""
+    """exp(-(d / corr_px)^2) of the image motion d from ``prev``'s pixel to (u, v); 0 without
+    ``prev`` (the measured model's correlation of successive frames,
+    :mod:`visionsync.calibration.error_model`)."""
     if prev is None or corr_px <= 0.0:
         return 0.0
     d = math.hypot(u - prev.aux.u, v - prev.aux.v)
-    return math.exp(-d / corr_px)
+    return math.exp(-((d / corr_px) ** 2))
 
 
 def _mixture_weight(y0: float, y1: float, s00: float, s01: float, s11: float, r: float, tail_p: float,

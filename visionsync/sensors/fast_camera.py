@@ -23,8 +23,8 @@ same measurement code after detection. A frame, step by step:
    (:mod:`visionsync.calibration.error_model`, measured on the loop's own trajectories for this
    camera's setup) in the plane of the marker: e = m(u, v) + e_pose + e_noise at the marker's
    image position (u, v); e_pose from the model's pose mixture, carried from the marker's
-   previous frame as a first-order Gauss-Markov step of correlation exp(-d / ``corr_px``), d the
-   marker's image motion since [px] (a still marker keeps its error, as a rendered one does), and
+   previous frame as a first-order Gauss-Markov step of correlation exp(-(d / ``corr_px``)^2), d
+   the marker's image motion since [px] (a still marker keeps its error, as a rendered one does), and
    e_noise from the mixture of the camera's pixel noise, drawn afresh every frame.
 
 Not modelled: exposure blur beyond what the model measured (sub-frame ticks are accepted and
@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from visionsync.calibration.error_model import CameraErrorModel
+from visionsync.calibration.error_model import CameraErrorModel, motion_correlation
 from visionsync.config import LoopCameraConfig
 from visionsync.delay import component_rng
 from visionsync.errors import CalibrationError
@@ -280,7 +280,7 @@ class FastCameraSensor(LoopCamera):
 
         The pose part: unit normals z (2 per point) and y (the tail selector: in the tail when
         Phi(y) < tail_p), each carried from the point's previous frame as rho z + sqrt(1 - rho^2) w,
-        rho = exp(-d / corr_px), so that their marginals stay the measured mixture; then the noise
+        rho = exp(-(d / corr_px)^2), so that their marginals stay the measured mixture; then the noise
         part, drawn afresh (its tail when a uniform draw is below its tail_p). ``persist`` False
         (start-up frames) draws the pose part from its marginal and keeps no state. Six numbers per
         point and frame whatever the state: same seed, same draws.
@@ -298,8 +298,7 @@ class FastCameraSensor(LoopCamera):
             if persist:
                 prev = state.get(p)
                 if prev is not None and pm.corr_px > 0.0:
-                    d = math.hypot(u - prev[0], v - prev[1])
-                    rho = math.exp(-d / pm.corr_px) if math.isfinite(d) else 0.0
+                    rho = motion_correlation(math.hypot(u - prev[0], v - prev[1]), pm.corr_px)
                     c = math.sqrt(1.0 - rho * rho)
                     z = rho * prev[2] + c * z
                     y = rho * prev[3] + c * y
