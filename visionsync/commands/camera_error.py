@@ -102,7 +102,9 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.out) if args.out is not None else error_model_path(scene, args.camera)
     setup = setup_of(cam_cfg)
     existing = _existing(path, scene, args.camera, setup, args.force)
-    check_output(path, "file", force=True, label="--out")  # writable, not a folder: before the work
+    # Writable, not a folder, checked before the work; an existing file is ours (read above) and
+    # gets this entry added (or its own replaced, with --force).
+    check_output(path, "file", force=True, label="--out", ours=lambda p: None)
     t0 = time.perf_counter()
     command = shlex.join(["visionsync", *sys.argv[1:]])
     model, frames = measure_camera_error(cfg, args.camera, levels, command=command)
@@ -139,5 +141,25 @@ def _summary(model: Any, frames: Any, path: Path, figure: Path) -> str:
         base = f"{1e3 * float(np.sqrt(np.nanmean(eb ** 2))):>8.4f}" if eb is not None else f"{'':>8}"
         lines.append(f"{name:<12} {pm.frames:>6} {rms} {pipe:>8.4f} {base} {1e3 * pm.core_sigma:>7.4f} "
                      f"{100 * pm.tail_p:>5.1f}% {pm.corr_px:>7.2f}")
+    lines += ["", "R of the loop's estimators (measured: the cores, the tails left to the robust update) "
+              "over the error measured, per axis, on these frames:",
+              f"{'point':<12} " + " ".join(f"{f'@{lv:g}':>8}" for lv in levels)]
+    for name, pm in model.points.items():
+        ratios = [r_ratio(pm, frames[lv], name, lv) for lv in levels]
+        lines.append(f"{name:<12} " + " ".join(f"{r:>8.2f}" for r in ratios))
     lines.append(f"wrote {path} and {figure}")
     return "\n".join(lines)
+
+
+def r_ratio(pm: Any, frames: Any, point: str, level: float) -> float:
+    """The RMS over ``frames`` of the 1-sigma a measured R assumes for ``point`` at ``level`` grey
+    levels, at each frame's pixel (the mixtures' cores: what the estimators take as R, their tails
+    left to the robust update), over the RMS per axis of the error measured there."""
+    import numpy as np
+
+    e = frames.plane_error(point)
+    seen = np.all(np.isfinite(e), axis=1)
+    if not seen.any():
+        return float("nan")
+    sig = [pm.sigma(u, v, level, tails=False) for u, v in frames.uv[point][seen]]
+    return float(np.sqrt(np.mean(np.square(sig))) / np.sqrt(np.mean(e[seen] ** 2)))

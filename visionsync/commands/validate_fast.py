@@ -43,6 +43,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
+def _ours(path: Path) -> str | None:
+    """None where ``path`` is a table this command wrote (JSON with its tolerance and rows), else why not."""
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(doc, dict) and {"tolerance", "rows", "seeds"} <= set(doc):
+            return None
+    except (OSError, ValueError):
+        pass
+    return "it is not a fast-sensing validation table (JSON with tolerance, seeds and rows)"
+
+
 def run(args: argparse.Namespace) -> int:
     from visionsync.atomic import check_output, write_json
     from visionsync.environment import versions
@@ -53,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     for name in args.study or ():
         get_study(name)  # an unknown name: refused with the list before any run
     path = Path(args.out) if args.out is not None else validation_path()
-    target = check_output(path, "file", force=args.force, label="--out")
+    target = check_output(path, "file", force=args.force, label="--out", ours=_ours)
     pts = points(args.study, targets=not args.no_targets)
     if not pts:
         raise ConfigError(f"no fast-sensing line in {', '.join(args.study or [])}: nothing to validate")

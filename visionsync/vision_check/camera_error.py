@@ -180,11 +180,16 @@ def _believed_bases(exp: Any, cam: Any, survey: int) -> dict[str, tuple[Any, Any
     q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
     kin = {a.config.name: (a.kinematics.l1, a.kinematics.l2) for a in exp.arms}
     startup = startup_observations([cam], exp.view)
-    believed = vision_base_poses([cam], exp.view, list(q0), q0, kin, observations=startup)
-    if survey > 1:
-        believed = survey_bases(exp, [cam], q0, kin, believed, survey)
+    believed: dict[str, Any] = {}
+    for arm in q0:  # an arm whose base this camera does not see has no base frame of its
+        try:
+            believed |= vision_base_poses([cam], exp.view, [arm], q0, kin, observations=startup)
+        except ConfigError:
+            continue
+    if survey > 1 and believed:
+        believed = survey_bases(exp, [cam], {a: q0[a] for a in believed}, kin, believed, survey)
     return {a.config.name: (world_pose(exp.plant, a.handle.base_in_task), believed[a.config.name])
-            for a in exp.arms}
+            for a in exp.arms if a.config.name in believed}
 
 
 def _frames(rows: list[tuple[float, tuple[PointMeasurement, ...], NDArray[np.float64]]], points: list[str],
