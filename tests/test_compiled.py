@@ -48,7 +48,7 @@ def _run(cfg: ExperimentConfig, hot_path: str, tweak: Any = None) -> RunResult:
 
 
 def _assert_same(a: RunResult, b: RunResult) -> None:
-    assert (a.status, a.message) == (b.status, b.message)
+    assert (a.status, a.message, a.stop) == (b.status, b.message, b.stop)
     assert a.info == b.info
     assert a.channels == b.channels
     assert sorted(a.arrays) == sorted(b.arrays)
@@ -66,6 +66,7 @@ def _assert_same(a: RunResult, b: RunResult) -> None:
 def _both(cfg: ExperimentConfig, tweak: Any = None) -> tuple[RunResult, RunResult]:
     a, b = _run(cfg, "python", tweak), _run(cfg, "compiled", tweak)
     _assert_same(a, b)
+    assert (a.hot_path, b.hot_path) == (("python", "timing.hot_path = 'python'"), ("compiled", None))
     return a, b
 
 
@@ -122,6 +123,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "delayed_link_extrapolate": ("dual_arm", {"link__delay": 0.0023, "link__missing": "extrapolate"}),
     "heading_and_offset": ("pot_carry_encoder", {"arms__1__q0_offset_deg": [2.0, -3.0],
                                                  "arms__0__base_error": [0.002, -0.001, 1.5]}),
+    "antiwindup_leak": ("pot_carry_encoder", {"controller__coupling__antiwindup": "leak",
+                                              "controller__coupling__leak": 20.0}),
+    "antiwindup_clamp": ("pot_carry_encoder", {"controller__coupling__antiwindup": "clamp",
+                                               "controller__coupling__eps_int_max": 2e-6}),
 }
 
 
@@ -140,6 +145,10 @@ def test_runaway_torque_stops_alike() -> None:
     a, _ = _both(_with(_short("pot_carry_encoder", 0.5), controller__torque_limit=1.0))
     assert a.status == "diverged" and "runaway torque" in a.message
     assert math.isnan(a.arrays["right/tau"][-1][0])  # the arm after the stopping one did not run
+    assert a.stop is not None and (a.stop.kind, a.stop.arm, a.stop.quantity, a.stop.limit) == (
+        "runaway_torque", "left", "|tau|", 1.0)
+    assert a.stop.value == pytest.approx(np.abs(a.arrays["left/tau"][-1]).max())
+    assert a.stop.t == pytest.approx(a.arrays["t"][-1])
 
 
 @needs_ext
@@ -151,6 +160,9 @@ def test_singular_jacobian_stops_alike() -> None:
     a, _ = _both(_short("task_space", 0.1), margin)
     assert a.status == "diverged" and "Jacobian is singular" in a.message
     assert len(a.arrays["t"]) == 1
+    assert a.stop is not None and (a.stop.kind, a.stop.arm, a.stop.limit) == ("singular_jacobian", "arm",
+                                                                                 0.9999)
+    assert a.stop.value == pytest.approx(abs(math.sin(a.arrays["arm/q_meas"][0][1])))
 
 
 @needs_ext
@@ -160,6 +172,7 @@ def test_nonfinite_state_stops_alike() -> None:
 
     a, _ = _both(_short("dual_arm", 0.1), poison)
     assert a.status == "diverged" and "non-finite state of arm 'left'" in a.message
+    assert a.stop is not None and (a.stop.kind, a.stop.arm, a.stop.t) == ("nonfinite_state", "left", 0.0)
 
 
 @needs_ext
@@ -288,7 +301,7 @@ def test_the_array_layout_is_the_c_loops() -> None:
     for py, c in strides.items():
         assert getattr(compiled, py) == enums[c], (py, c)
     shared = [n for n in enums if n.startswith(("AI_", "AF_", "S_", "SG_")) and hasattr(compiled, n)]
-    assert len(shared) == 65  # 21 arm ints, 20 arm floats, 23 state slots, the log's row count
+    assert len(shared) == 68  # 22 arm ints, 22 arm floats, 23 state slots, the log's row count
     for n in shared:
         assert getattr(compiled, n) == enums[n], n
     assert (compiled.OK, compiled.NONFINITE, compiled.TORQUE, compiled.SINGULAR) == (

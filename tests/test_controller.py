@@ -394,3 +394,51 @@ def test_unstable_physics_is_reported_as_divergence_not_reset() -> None:
     assert np.all(np.diff(t) > 0)
     m = _STOP.match(r.message)
     assert m is not None and t[-1] < float(m.group(1))
+
+
+# ------------------------------------------------------------------ anti-wind-up of ∫ε (eq. 4.2)
+def test_antiwindup_off_is_the_plain_integral_bit_for_bit() -> None:
+    plain, off = CrossCoupling((10.0, 10.0), (75.0, 75.0)), CrossCoupling((10.0, 10.0), (75.0, 75.0), "none")
+    by_hand = [0.0, 0.0]
+    for e1, e2 in np.random.default_rng(3).normal(0.0, 1e-3, (500, 2)).tolist():
+        plain.integrate(e1, e2, 1e-3)
+        off.integrate(e1, e2, 1e-3)
+        by_hand[0] += e1 * 1e-3
+        by_hand[1] += e2 * 1e-3
+    assert plain.eps_int == off.eps_int == by_hand  # ∫ε += ε dt, the same floats
+
+
+def test_a_leak_bounds_the_integral_of_a_constant_offset_at_offset_over_sigma() -> None:
+    """d/dt I = ε0 − σ I from 0: I(t) = ε0 (1 − e^(−σ t)) / σ; forward Euler at dt within O(σ dt)."""
+    sigma, eps0, dt = 4.0, 2e-5, 1e-3
+    c = CrossCoupling((10.0, 10.0), (75.0, 75.0), "leak", leak=sigma)
+    for _ in range(5000):  # 5 s: twenty time constants
+        c.integrate(eps0, -eps0, dt)
+    assert c.eps_int[0] == pytest.approx(eps0 / sigma, rel=1e-6)  # the bound, reached
+    assert c.eps_int[1] == pytest.approx(-eps0 / sigma, rel=1e-6)
+    plain = CrossCoupling((10.0, 10.0), (75.0, 75.0))
+    for _ in range(5000):
+        plain.integrate(eps0, -eps0, dt)
+    assert plain.eps_int[0] == pytest.approx(eps0 * 5.0, rel=1e-9)  # without it: ε0 t, 20× more
+
+
+def test_a_clamp_holds_each_axis_of_the_integral_within_its_bound() -> None:
+    lim = 3e-6
+    c = CrossCoupling((10.0, 10.0), (75.0, 75.0), "clamp", eps_int_max=lim)
+    for _ in range(1000):
+        c.integrate(2e-5, -1e-5, 1e-3)
+    assert c.eps_int == [lim, -lim]
+    c.integrate(-1e-3, 1e-3, 1e-3)  # back inside at once: (4.2) unchanged there
+    assert c.eps_int == pytest.approx([lim - 1e-6, -lim + 1e-6], abs=1e-18)
+
+
+@pytest.mark.parametrize(("option", "kw", "error"), [
+    ("leak", {}, r"coupling\.leak must be > 0 with antiwindup 'leak', got 0"),
+    ("clamp", {"eps_int_max": -1.0}, r"coupling\.eps_int_max must be > 0 with antiwindup 'clamp', got -1"),
+    ("freeze", {}, r"coupling\.antiwindup 'freeze'; valid: none, leak, clamp"),
+])
+def test_antiwindup_options_are_checked(option: str, kw: dict[str, float], error: str) -> None:
+    from visionsync.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=error):
+        CrossCoupling((10.0, 10.0), (75.0, 75.0), option, **kw)

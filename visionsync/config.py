@@ -143,11 +143,17 @@ class RobustConfig:
 
 @dataclass(frozen=True)
 class CouplingConfig:
-    """Cross-coupling of eqs. (4.2)–(4.5): ``none`` or ``cross`` with K_ε and β."""
+    """Cross-coupling of eqs. (4.2)–(4.5): ``none`` or ``cross`` with K_ε and β; optionally an
+    anti-wind-up of the integral ∫ε of (4.2): ``leak`` (d/dt ∫ε = ε − σ ∫ε, σ = ``leak``) or
+    ``clamp`` (each axis of ∫ε within ±``eps_int_max``), :mod:`visionsync.control.coupling`."""
 
     kind: Literal["none", "cross"] = "none"
     k_eps: Gain = (0.0, 0.0)
     beta: Gain = (0.0, 0.0)
+    antiwindup: Literal["none", "leak", "clamp"] = "none"
+    leak: float = field(default=0.0, metadata=_meta("anti-wind-up leak σ [1/s]", nonneg=True))
+    eps_int_max: float = field(default=0.0, metadata=_meta("anti-wind-up clamp of ∫ε per axis [m s]",
+                                                           nonneg=True))
 
 
 @dataclass(frozen=True)
@@ -641,6 +647,11 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
         )
         if why:
             raise ConfigError(f"controller.coupling: {why}")
+    if cp.antiwindup == "leak" and not cp.leak > 0:
+        raise ConfigError(f"controller.coupling.leak must be > 0 with antiwindup = 'leak', got {cp.leak:g}")
+    if cp.antiwindup == "clamp" and not cp.eps_int_max > 0:
+        raise ConfigError("controller.coupling.eps_int_max must be > 0 with antiwindup = 'clamp', got "
+                          f"{cp.eps_int_max:g}")
     for arm in cfg.arms:
         _validate_arm(arm, cfg)
     _validate_feedback(cfg)

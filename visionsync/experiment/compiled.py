@@ -49,7 +49,7 @@ from visionsync.sensors.joint import EncoderSensor, IdealSensor
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid
 
 __all__ = ["HOT_PATHS", "CompiledLoop", "available", "unsupported", "use_compiled", "OK", "NONFINITE",
-           "TORQUE", "SINGULAR", "with_hot_path", "bare_steps", "stream_arrays"]
+           "TORQUE", "SINGULAR", "with_hot_path", "bare_steps", "stream_arrays", "why_python"]
 
 log = logging.getLogger(__name__)
 
@@ -64,10 +64,13 @@ _G_NI, _GF_NF = 10, 3
 _AI, _AF, _S, _SG = 24, 96, 72, 8
 _Q, _L = 8, 5  # a message in flight on a delayed link; a delivered message's log row
 (AI_I1, AI_I2, AI_J1, AI_J2, AI_A1, AI_A2, AI_SENSOR, AI_PERIOD, AI_PHASE, AI_SURFACE, AI_ROTATE, AI_NP,
- AI_ADAPT, AI_GAMMA, AI_LOWER, AI_UPPER, AI_ROBUST, AI_CPL, AI_KEPS, AI_TRAJ, AI_HEAD0) = range(21)
+ AI_ADAPT, AI_GAMMA, AI_LOWER, AI_UPPER, AI_ROBUST, AI_CPL, AI_KEPS, AI_TRAJ, AI_HEAD0, AI_WINDUP) = range(22)
 (AF_RES, AF_ALPHA, AF_T, AF_L1, AF_L2, AF_MARGIN, AF_LAM, AF_KD, AF_BETA, AF_KEPS, AF_ROT, AF_GRAV, AF_GDIAG,
- AF_GFULL, AF_LOWER, AF_UPPER, AF_DZ2, AF_RK, AF_RPHI, AF_TRAJ) = (
-    0, 1, 2, 3, 4, 5, 6, 10, 14, 18, 22, 24, 26, 31, 56, 61, 66, 67, 69, 71)
+ AF_GFULL, AF_LOWER, AF_UPPER, AF_DZ2, AF_RK, AF_RPHI, AF_TRAJ, AF_LEAK, AF_EIMAX) = (
+    0, 1, 2, 3, 4, 5, 6, 10, 14, 18, 22, 24, 26, 31, 56, 61, 66, 67, 69, 71, 80, 81)
+#: The options of a part that the C loop was taught, by attribute (a value outside is refused, so
+#: that a new option runs in Python until hotloop.c implements it bit for bit).
+C_OPTIONS = {"antiwindup": ("none", "leak", "clamp")}
 (S_HASPREV, S_PREV, S_RATE, S_HASST, S_ST_T, S_ST_Q, S_ST_QD, S_ERR, S_TRIG, S_TH, S_EI, S_RAW, S_HASRAW,
  S_THU, S_HASMSG, S_MSG, S_SENDER, S_OWN, S_NOW, S_QHEAD, S_QCOUNT, S_SENT, S_DELIV) = (
     0, 1, 3, 5, 6, 7, 9, 11, 19, 24, 29, 31, 46, 47, 52, 53, 58, 59, 60, 61, 62, 63, 64)
@@ -147,6 +150,7 @@ def unsupported(exp: Experiment) -> str | None:
             "a robust term other than none, sign or saturation"
             if type(c.robust) not in (NoRobust, SignRobust, SaturationRobust) else
             "a coupling other than none or cross" if type(c.coupling) not in (NoCoupling, CrossCoupling) else
+            _coupling_unsupported(c.coupling) or
             _trajectory_unsupported(getattr(c.surface, "trajectory", None))
         )
         if why:
@@ -171,6 +175,14 @@ def _patched(exp: Experiment) -> str | None:
     return None
 
 
+def _coupling_unsupported(cp: NoCoupling | CrossCoupling) -> str | None:
+    """An option of the cross coupling that :data:`C_OPTIONS` does not hold."""
+    if isinstance(cp, CrossCoupling) and cp.antiwindup not in C_OPTIONS["antiwindup"]:
+        return (f"controller.coupling.antiwindup {cp.antiwindup!r} (the C loop implements "
+                f"{', '.join(C_OPTIONS['antiwindup'])})")
+    return None
+
+
 def _trajectory_unsupported(tr: Any) -> str | None:
     if type(tr) in (Sinusoid, Cubic):
         return None
@@ -186,6 +198,14 @@ def with_hot_path(cfg: ExperimentConfig, hot_path: str | None) -> ExperimentConf
     if hot_path not in HOT_PATHS:
         raise ConfigError(f"unknown hot path {hot_path!r}; valid: {', '.join(HOT_PATHS)}")
     return dc.replace(cfg, timing=dc.replace(cfg.timing, hot_path=hot_path))  # type: ignore[arg-type]
+
+
+def why_python(exp: Experiment) -> str | None:
+    """Why ``exp`` runs on the Python loop: what :func:`use_compiled` found (None: the C loop
+    takes it); ``timing.hot_path = 'python'`` when the config asks for that loop."""
+    if exp.config.timing.hot_path == "python":
+        return "timing.hot_path = 'python'"
+    return unsupported(exp) or available()
 
 
 def use_compiled(exp: Experiment) -> bool:
@@ -312,6 +332,9 @@ class CompiledLoop:
         ai[AI_KEPS] = c._k_eps_active
         af[AF_BETA:AF_BETA + 4] = _mat(cp.beta)
         af[AF_KEPS:AF_KEPS + 4] = _mat(cp.k_eps)
+        if isinstance(cp, CrossCoupling):
+            ai[AI_WINDUP] = C_OPTIONS["antiwindup"].index(cp.antiwindup)
+            af[AF_LEAK], af[AF_EIMAX] = cp.leak, cp.eps_int_max
         tr = surf.trajectory
         t = af[AF_TRAJ:]
         if isinstance(tr, Sinusoid):

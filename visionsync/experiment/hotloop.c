@@ -37,13 +37,13 @@ enum { L_STRIDE = 5 };                                 /* a delivered message's 
 enum {
   AI_I1, AI_I2, AI_J1, AI_J2, AI_A1, AI_A2, AI_SENSOR, AI_PERIOD, AI_PHASE, AI_SURFACE, AI_ROTATE,
   AI_NP, AI_ADAPT, AI_GAMMA, AI_LOWER, AI_UPPER, AI_ROBUST, AI_CPL, AI_KEPS, AI_TRAJ, AI_HEAD0,
-  AI_STRIDE = 24
+  AI_WINDUP, AI_STRIDE = 24
 };
 enum {
   AF_RES = 0, AF_ALPHA = 1, AF_T = 2, AF_L1 = 3, AF_L2 = 4, AF_MARGIN = 5, AF_LAM = 6, AF_KD = 10,
   AF_BETA = 14, AF_KEPS = 18, AF_ROT = 22, AF_GRAV = 24, AF_GDIAG = 26, AF_GFULL = 31,
   AF_LOWER = 56, AF_UPPER = 61, AF_DZ2 = 66, AF_RK = 67, AF_RPHI = 69, AF_TRAJ = 71,
-  AF_STRIDE = 96
+  AF_LEAK = 80, AF_EIMAX = 81, AF_STRIDE = 96
 };
 enum {
   S_HASPREV = 0, S_PREV = 1, S_RATE = 3, S_HASST = 5, S_ST_T = 6, S_ST_Q = 7, S_ST_QD = 9,
@@ -284,7 +284,23 @@ static int torque(const int64_t *ai, const double *af, double *st, const double 
         for (int j = 0; j < np; j++) if (th[j] > af[AF_UPPER + j]) th[j] = af[AF_UPPER + j];
     }
   }
-  if (active) { st[S_EI] += eps1 * dt; st[S_EI + 1] += eps2 * dt; }
+  if (active) { /* CrossCoupling.integrate: none, leak or clamp (controller.coupling.antiwindup) */
+    int aw = (int)ai[AI_WINDUP];
+    if (aw == 0) {
+      st[S_EI] += eps1 * dt; st[S_EI + 1] += eps2 * dt;
+    } else if (aw == 1) {
+      double sg = af[AF_LEAK];
+      st[S_EI] += (eps1 - sg * st[S_EI]) * dt;
+      st[S_EI + 1] += (eps2 - sg * st[S_EI + 1]) * dt;
+    } else { /* min(max(v, -L), L) as Python evaluates it */
+      double lim = af[AF_EIMAX];
+      for (int j = 0; j < 2; j++) {
+        double v = st[S_EI + j] + (j ? eps2 : eps1) * dt;
+        double m = (-lim > v) ? -lim : v; /* max(v, -L): -L if -L > v else v */
+        st[S_EI + j] = (lim < m) ? lim : m; /* min(m, L): L if L < m else m */
+      }
+    }
+  }
   tau_out[0] = tau1;
   tau_out[1] = tau2;
   return HL_OK;

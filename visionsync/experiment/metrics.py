@@ -62,6 +62,11 @@ __all__ = [
     "velocity_estimate_error",
     "grasp_distance",
     "frames_lost",
+    "WINDOW_NAMES",
+    "STEADY_TIME_CONSTANTS",
+    "steady_start",
+    "window_metrics",
+    "integral_metrics",
 ]
 
 #: RMSE windows of the thesis: (name, start time [s]).
@@ -82,6 +87,13 @@ CHATTER_CUTOFF_HZ = 20.0
 GRASP_TOLERANCE_M = 0.010
 #: Welch segment length [samples] of ``chatter_hf_share`` (about 1 Hz bins at a 1 ms record).
 _WELCH_SEGMENT = 1024
+
+
+#: The comparison's two windows: the start-up transient (t < t₀) and the steady part (t >= t₀).
+WINDOW_NAMES = ("transient", "steady")
+#: The steady part starts this many time constants of the slowest tracking mode into the run
+#: (1 / λ_min(Λ): e^-5 < 1 % of a start-up error is left), :func:`steady_start`.
+STEADY_TIME_CONSTANTS = 5.0
 
 
 def rmse(t: NDArray[np.float64], e: NDArray[np.float64], t0: float) -> NDArray[np.float64]:
@@ -383,4 +395,94 @@ def _pair_metrics(arrays: dict[str, NDArray[np.float64]], arm_names: list[str], 
         f = arrays["internal_force"]
         out["max_abs_internal_force_N"] = float(np.abs(f).max())
         out["rms_internal_force_N"] = float(np.sqrt(np.mean(f**2)))
+    return out
+
+
+# ------------------------------------------------------------------ the comparison's windows
+def steady_start(lam: object) -> float:
+    """Start of the steady part [s]: :data:`STEADY_TIME_CONSTANTS` time constants 1 / λ_min(Λ)
+    of the tracking loop (Λ diagonal (2,) or 2×2 [1/s]; 0.5 s for the case study's Λ = 10)."""
+    a = np.asarray(lam, dtype=float)
+    m = np.diag(a) if a.size == 2 else a.reshape(2, 2)
+    low = float(np.min(np.linalg.eigvalsh(0.5 * (m + m.T))))
+    return STEADY_TIME_CONSTANTS / low
+
+
+def _split(t: NDArray[np.float64], t0: float) -> dict[str, NDArray[np.bool_]]:
+    return {"transient": t < t0 - 1e-9, "steady": t >= t0 - 1e-9}
+
+
+def _max_abs(x: NDArray[np.float64]) -> float:
+    return float(np.abs(x).max())
+
+
+def _rms_norm(x: NDArray[np.float64]) -> float:
+    a = _columns(x)
+    return float(np.sqrt(np.mean(np.sum(a**2, axis=1))))
+
+
+def window_metrics(arrays: Mapping[str, NDArray[np.float64]], arm_names: list[str],
+                   spaces: Mapping[str, str], t0: float) -> dict[str, float]:
+    """The synchronization, tracking, object, internal-force and torque metrics over the start-up
+    transient (``t < t0``) and the steady part (``t >= t0`` [s]), each named with its window
+    before its unit (``w`` = ``transient`` or ``steady``; ``P`` the arm):
+
+    * ``max_abs_sync_error_{w}_m`` (largest |ε| of either axis), ``rms_sync_error_{w}_m`` (of ‖ε‖);
+    * ``max_abs_object_error_{w}_m``, ``rms_object_error_{w}_m``;
+    * ``max_abs_tracking_error_{P}_{w}_{u}``, ``rms_tracking_error_{P}_{w}_{u}`` (of ‖x̃‖; ``u`` m
+      or deg by the controller's space);
+    * ``max_abs_internal_force_{w}_N`` (coupled scenes);
+    * ``peak_torque_{P}_{w}_Nm`` (largest |τ_j| of either joint), ``rms_torque_{P}_{w}_Nm`` (of ‖τ‖).
+
+    A window with no sample (a run that stopped before ``t0``) gives no metric of its own.
+    """
+    t = np.asarray(arrays["t"], dtype=float)
+    out: dict[str, float] = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        for w, sel in _split(t, t0).items():
+            if not sel.any():
+                continue
+            if "sync_error" in arrays:
+                se = arrays["sync_error"][sel]
+                out[f"max_abs_sync_error_{w}_m"] = _max_abs(se)
+                out[f"rms_sync_error_{w}_m"] = _rms_norm(se)
+            if "object" in arrays and "object_d" in arrays:
+                oe = (arrays["object"] - arrays["object_d"])[sel]
+                out[f"max_abs_object_error_{w}_m"] = _max_abs(oe)
+                out[f"rms_object_error_{w}_m"] = _rms_norm(oe)
+            if "internal_force" in arrays:
+                out[f"max_abs_internal_force_{w}_N"] = _max_abs(arrays["internal_force"][sel])
+            for P in arm_names:
+                joint = spaces[P] == "joint"
+                scale, unit = (180.0 / math.pi, "deg") if joint else (1.0, "m")
+                norm = np.linalg.norm(arrays[f"{P}/error"][sel], axis=1) * scale
+                out[f"max_abs_tracking_error_{P}_{w}_{unit}"] = float(norm.max())
+                out[f"rms_tracking_error_{P}_{w}_{unit}"] = float(np.sqrt(np.mean(norm**2)))
+                tau = arrays[f"{P}/tau"][sel]
+                out[f"peak_torque_{P}_{w}_Nm"] = _max_abs(tau)
+                out[f"rms_torque_{P}_{w}_Nm"] = _rms_norm(tau)
+    return out
+
+
+def integral_metrics(arrays: Mapping[str, NDArray[np.float64]], arm_names: list[str],
+                     beta: Mapping[str, object], spaces: Mapping[str, str]) -> dict[str, float]:
+    """What the synchronization term's integral adds to each arm's reference, β ∫ε (eq. 4.2):
+    ``max_beta_eps_int_{P}_{u}`` its largest norm over the run and ``final_beta_eps_int_{P}_{u}``
+    its norm at the end (``u`` m in task space, rad in joint space; ``P/eps_int`` recorded by the
+    controller, β the arm's gain, diagonal (2,) or 2×2 [1/s])."""
+    out: dict[str, float] = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        for P in arm_names:
+            ei = arrays.get(f"{P}/eps_int")
+            if ei is None or not len(ei):
+                continue
+            b = np.asarray(beta[P], dtype=float)
+            m = np.diag(b) if b.size == 2 else b.reshape(2, 2)
+            v = np.linalg.norm(ei @ m.T, axis=1)
+            v = v[np.isfinite(v)]
+            if not v.size:
+                continue
+            unit = "rad" if spaces[P] == "joint" else "m"
+            out[f"max_beta_eps_int_{P}_{unit}"] = float(v.max())
+            out[f"final_beta_eps_int_{P}_{unit}"] = float(v[-1])
     return out

@@ -38,12 +38,21 @@ from visionsync.experiment.estimates import nees_arrays
 from visionsync.experiment.plant import MujocoPlant, Plant, PotProbe
 from visionsync.experiment.recorder import Channel, Recorder, Stream, event_streams
 from visionsync.experiment.setup import Experiment, build_experiment
+from visionsync.experiment.stops import (
+    Stop,
+    nonfinite,
+    nonfinite_state,
+    point_lost,
+    runaway_torque,
+    singular_jacobian,
+)
 from visionsync.experiment.tick import (
     ControlTick,
     LoopStop,
     SensorBus,
     control_layout,
     failure_row,
+    nonfinite_arm,
     nonfinite_part,
     torque_failure,
 )
@@ -66,6 +75,9 @@ class RunResult:
         message: the cause and time of a divergence ("" when ok).
         info: scene facts (true parameters, base poses) for metrics and plots.
         channels: the recorded channels (stream, name, shape, unit), for ``channels.json``.
+        stop: why and when it stopped, as a record (None when it finished).
+        hot_path: the loop it ran on (``"python"`` or ``"compiled"``) and, for the Python loop
+            under ``timing.hot_path = 'auto'``, why the C loop could not take it.
     """
 
     config: ExperimentConfig
@@ -74,6 +86,8 @@ class RunResult:
     message: str = ""
     info: dict[str, Any] = field(default_factory=dict)
     channels: list[dict[str, object]] = field(default_factory=list)
+    stop: Stop | None = None
+    hot_path: tuple[str, str | None] = ("python", None)
 
 
 def run_experiment(cfg: ExperimentConfig, progress: bool = False) -> RunResult:
@@ -128,6 +142,7 @@ def simulate(exp: Experiment, progress: bool = False, plant: Plant | None = None
     """
     if plant is None and compiled.use_compiled(exp):
         return _simulate_compiled(exp, progress)
+    why = compiled.why_python(exp) if plant is None else "a plant other than MuJoCo's"
     cfg = exp.config
     plant = plant or mujoco_plant(exp)
     n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
@@ -141,14 +156,15 @@ def simulate(exp: Experiment, progress: bool = False, plant: Plant | None = None
     tick = ControlTick(exp.arms, SensorBus(exp.sensors, exp.schedule, exp.arms), exp.link, plant, control,
                        exp.actors, cfg.timing.control_dt, cfg.controller.torque_limit,
                        cfg.timing.record_every, probe)
-    status, message, k = _drive(exp, plant, tick, n_ticks, progress)
+    status, message, k, stop = _drive(exp, plant, tick, n_ticks, progress)
     return RunResult(cfg, _derive(exp, recorder.arrays()), status, message, run_info(exp, k),
-                     recorder.table())
+                     recorder.table(), stop, ("python", why))
 
 
 def _drive(exp: Experiment, plant: Plant, tick: ControlTick, n_ticks: int, progress: bool
-           ) -> tuple[str, str, int]:
-    """Ticks 0 .. ``n_ticks`` with the plant advanced in between; (status, message, last tick)."""
+           ) -> tuple[str, str, int, Stop | None]:
+    """Ticks 0 .. ``n_ticks`` with the plant advanced in between; (status, message, last tick,
+    the stop's record)."""
     sched, view = exp.schedule, plant.view
     step, apply, advance = tick.step, plant.apply, plant.advance_to
     c, h = sched.control_steps, sched.physics_dt
@@ -156,6 +172,7 @@ def _drive(exp: Experiment, plant: Plant, tick: ControlTick, n_ticks: int, progr
     bar = _progress_bar(exp.config.name, n_ticks) if progress else None
     chunk = max(1, n_ticks // 200)
     k, status, message = 0, "ok", ""
+    stop: Stop | None = None
     try:
         for k in range(n_ticks + 1):
             n = k * c
@@ -168,21 +185,48 @@ def _drive(exp: Experiment, plant: Plant, tick: ControlTick, n_ticks: int, progr
                 _advance(plant, sched, n, n + c, between)
             if bar is not None and k % chunk == 0:
                 bar.update(chunk)
-    except LoopStop as stop:
-        tick.failure_row(stop.ran)
-        status, message = "diverged", f"stopped at t = {view.t:.4f} s: {stop.cause}"
+    except LoopStop as loop_stop:
+        tick.failure_row(loop_stop.ran)
+        status, message = "diverged", f"stopped at t = {view.t:.4f} s: {loop_stop.cause}"
+        stop = loop_stop.stop
     except EstimatorLost as exc:  # a lost point with fallback 'stop': a clean stop, not a divergence
         tick.failure_row([])
         status, message = "stopped", f"stopped at t = {view.t:.4f} s: {exc}"
+        stop = _lost_stop(exp, view.t)
     except (FloatingPointError, OverflowError, SingularityError) as exc:  # raised inside a part
         tick.failure_row([])
         status, message = "diverged", f"stopped at t = {view.t:.4f} s: {exc}"
+        stop = (_singular_stop(exp, tick.states, view.t) if isinstance(exc, SingularityError)
+                else nonfinite(view.t, type(exc).__name__))
     finally:
         if bar is not None:
             bar.close()
     if status != "ok":
         log.warning("%s: %s", exp.config.name, message)
-    return status, message, k
+    return status, message, k, stop
+
+
+def _singular_stop(exp: Experiment, states: Any, t: float) -> Stop:
+    """The record of a singular Jacobian: the first arm (the order the tick runs them in) whose
+    state is within its controller's singularity margin."""
+    for a, st in zip(exp.arms, states):
+        surf = a.controller.surface
+        if st is not None and isinstance(surf, TaskSurface):
+            s2 = abs(math.sin(st.q[1]))
+            if not s2 > surf.min_abs_sin_q2:
+                return singular_jacobian(t, a.config.name, s2, surf.min_abs_sin_q2)
+    return singular_jacobian(t, None, None, exp.config.controller.singularity_margin)
+
+
+def _lost_stop(exp: Experiment, t: float) -> Stop:
+    """The record of a point lost with fallback ``stop``: the arm and point its estimator lost last."""
+    for a in exp.arms:
+        est = a.estimator
+        if isinstance(est, LosesPoints):
+            lost = [p._asdict() for p in est.lost_points if p._asdict().get("fallback") == "stop"]
+            if lost:
+                return point_lost(t, a.config.name, str(lost[-1]["point"]), exp.config.estimator.max_coast)
+    return point_lost(t, None, None, exp.config.estimator.max_coast)
 
 
 def _advance(plant: Plant, sched: Any, n: int, end: int, sample_due: Any) -> None:
@@ -319,10 +363,10 @@ def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
             bar.close()
     loop.sync()
     raw = loop.rec[:loop.rows]  # the rows as the C loop wrote them (no round trip through a list)
-    status, message = "ok", ""
+    status, message, stop = "ok", "", None
     if code != compiled.OK:
         row: list[float] = []
-        exc = _compiled_failure(exp, code, arm, row)
+        exc, stop = _compiled_failure(exp, code, arm, row)
         raw = np.vstack([raw, np.asarray(row, dtype=float).reshape(1, -1)])
         status, message = "diverged", f"stopped at t = {exp.plant.data.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
@@ -334,25 +378,28 @@ def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
         table += link.table()
     arrays = _derive(exp, raw_arrays)
     info = run_info(exp, min(loop.k, loop.n_ticks))
-    return RunResult(cfg, arrays, status, message, info, table)
+    return RunResult(cfg, arrays, status, message, info, table, stop, ("compiled", None))
 
 
-def _compiled_failure(exp: Experiment, code: int, arm: int, buf: list[float]) -> Exception:
-    """The error that stopped a compiled run, as the Python loop words it; its failure row into ``buf``."""
+def _compiled_failure(exp: Experiment, code: int, arm: int, buf: list[float]) -> tuple[Exception, Stop]:
+    """The error that stopped a compiled run, as the Python loop words it, and its record; its
+    failure row into ``buf``."""
     names = [a.config.name for a in exp.arms]
     ctrls = [a.controller for a in exp.arms]
     plant = mujoco_plant(exp)  # its view refreshed to the state the C loop left
     view = plant.view
     states = [a.estimator.state(view.t) for a in exp.arms]
     exc: Exception
+    limit, t = exp.config.controller.torque_limit, view.t
     if code == compiled.NONFINITE:
         exc = FloatingPointError(f"non-finite state of {nonfinite_part(view, names)}")
+        stop = nonfinite_state(t, nonfinite_arm(view, names))
         states, ran = [None] * len(names), []
     elif code == compiled.TORQUE:
         raw = ctrls[arm].raw_state
         assert raw is not None
-        exc = torque_failure(names[arm], (raw[12], raw[13]), exp.config.controller.torque_limit, states[arm],
-                              ctrls[arm])
+        exc = torque_failure(names[arm], (raw[12], raw[13]), limit, states[arm], ctrls[arm])
+        stop = runaway_torque(t, names[arm], (raw[12], raw[13]), limit)
         ran = [j for j in range(arm + 1) if states[j] is not None]
     else:  # a singular Jacobian: the Python check words it
         st, surf = states[arm], ctrls[arm].surface
@@ -361,7 +408,8 @@ def _compiled_failure(exp: Experiment, code: int, arm: int, buf: list[float]) ->
             jacobian_inverse_entries(surf.l1, surf.l2, st.q[0], st.q[1], surf.min_abs_sin_q2)
         except SingularityError as e:
             exc, ran = e, []
+            stop = singular_jacobian(t, names[arm], abs(math.sin(st.q[1])), surf.min_abs_sin_q2)
         else:
             raise RuntimeError("compiled loop: a singular Jacobian that the Python check passes")
     buf.extend(failure_row(plant, exp.arms, states, ran, _probe(exp)))
-    return exc
+    return exc, stop

@@ -133,7 +133,8 @@ def _arm(
         else SaturationRobust((r.k[0], r.k[1]), (r.phi[0], r.phi[1]))
     )
     coupling = (
-        CrossCoupling(c.coupling.k_eps, c.coupling.beta) if c.coupling.kind == "cross" else NoCoupling()
+        CrossCoupling(c.coupling.k_eps, c.coupling.beta, c.coupling.antiwindup, c.coupling.leak,
+                      c.coupling.eps_int_max) if c.coupling.kind == "cross" else NoCoupling()
     )
     controller = ArmController(
         arm.name, surface, lam, k_d, model, adaptation, robust, coupling, heading=base_in_task[2]

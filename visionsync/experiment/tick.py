@@ -30,11 +30,12 @@ from visionsync.estimation.base import TakesInput
 from visionsync.experiment.parts import ArmSetup, SensorSetup
 from visionsync.experiment.plant import Plant
 from visionsync.experiment.recorder import Stream
+from visionsync.experiment.stops import Stop, nonfinite_state, runaway_torque
 from visionsync.measurements import ArmState, Channel, width
 from visionsync.schedule import Schedule
 from visionsync.sim.view import PlantView
 
-__all__ = ["ControlTick", "SensorBus", "LoopStop", "control_layout", "Recorded"]
+__all__ = ["ControlTick", "SensorBus", "LoopStop", "control_layout", "Recorded", "nonfinite_arm"]
 
 _ZERO2 = (0.0, 0.0)
 
@@ -47,11 +48,12 @@ class LoopStop(Exception):
     Attributes:
         cause: the error to report (FloatingPointError, OverflowError).
         ran: indices of the arms whose controllers computed a torque this tick.
+        stop: the same as a record (:class:`~visionsync.experiment.stops.Stop`).
     """
 
-    def __init__(self, cause: Exception, ran: list[int]) -> None:
+    def __init__(self, cause: Exception, ran: list[int], stop: Stop) -> None:
         super().__init__(str(cause))
-        self.cause, self.ran = cause, ran
+        self.cause, self.ran, self.stop = cause, ran, stop
 
 
 class SensorBus:
@@ -161,7 +163,8 @@ class ControlTick:
                 act(t)
             if not math.isfinite(sum(view.qpos) + sum(view.qvel)):
                 states[:] = [None] * len(states)
-                raise LoopStop(FloatingPointError(f"non-finite state of {self._nonfinite()}"), [])
+                raise LoopStop(FloatingPointError(f"non-finite state of {self._nonfinite()}"), [],
+                               nonfinite_state(t, nonfinite_arm(view, names)))
             sample_due(n, t, view)
             for deliver, updates in arrivals:  # SensorBus.deliver, unrolled (no call without latency)
                 for meas in deliver(t):
@@ -184,7 +187,8 @@ class ControlTick:
                 tau = torque[i](latest(names[i], t), dt)
                 if not (abs(tau[0]) <= limit and abs(tau[1]) <= limit):
                     ran = [j for j in range(i + 1) if states[j] is not None]
-                    raise LoopStop(torque_failure(names[i], tau, limit, states[i], ctrls[i]), ran)
+                    raise LoopStop(torque_failure(names[i], tau, limit, states[i], ctrls[i]), ran,
+                                   runaway_torque(t, names[i], tau, limit))
                 taus.append(tau)
                 cmd = commands[i]
                 if cmd is not None:  # the controller -> estimator arrow: τ as applied
@@ -226,14 +230,20 @@ class ControlTick:
         return nonfinite_part(self.plant.view, self.names)
 
 
-def nonfinite_part(view: PlantView, names: Sequence[str]) -> str:
-    """What holds the non-finite state: the first arm whose joints do, else an unactuated body."""
+def nonfinite_arm(view: PlantView, names: Sequence[str]) -> str | None:
+    """The first arm whose joints hold a non-finite state (None: an unactuated body does)."""
     for name in names:
         i1, i2, j1, j2 = view.joint_index(name)
         ql, vl = view.qpos, view.qvel
         if not all(math.isfinite(v) for v in (ql[i1], ql[i2], vl[j1], vl[j2])):
-            return f"arm {name!r}"
-    return "an unactuated body"
+            return name
+    return None
+
+
+def nonfinite_part(view: PlantView, names: Sequence[str]) -> str:
+    """What holds the non-finite state: the first arm whose joints do, else an unactuated body."""
+    arm = nonfinite_arm(view, names)
+    return f"arm {arm!r}" if arm is not None else "an unactuated body"
 
 
 def failure_row(plant: Plant, arms: Sequence[ArmSetup], states: Sequence[ArmState | None],
