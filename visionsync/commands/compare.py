@@ -8,6 +8,7 @@ import logging
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from visionsync.commands.args import add_force, count, output_target
 from visionsync.commands.run import config_from_argument
@@ -16,11 +17,16 @@ from visionsync.errors import ConfigError
 from visionsync.experiment.compare import (
     COMPARE_FILES,
     ESTIMATORS,
+    Done,
     all_ok,
+    any_sync_finished,
     check_estimators,
+    check_transient,
     estimator_kinds,
     run_compare,
+    with_pixel_noise,
 )
+from visionsync.experiment.compare_seeds import MAX_SEEDS, check_seeds
 from visionsync.presets import load_preset, preset_names
 
 __all__ = ["register", "compare", "DEFAULT_PRESET", "FALLBACK_PRESET", "default_config", "EXIT_STOPPED"]
@@ -50,19 +56,30 @@ outputs (in --out, written whole or not at all):
   compare.md      the same as Markdown
   configs/*.toml  each run's resolved config (visionsync run accepts it)
   figures/*.png   the figures (150 dpi, 1350 px wide)
-  videos/*.mp4    with --video, each with its poster frame (.png)
-  The terminal shows the headline and the key metrics in 100 columns (--all-metrics: all).
+  videos/*.mp4    the best camera mode's sync run by default (--no-video: none; --video MODE:
+                  others), each with its poster frame (.png)
+  The terminal shows the headline (its ranking criterion first) and the key metrics in 100
+  columns, then what each mode is (--all-metrics: every metric); a line per finished run while
+  it works (a bar on a terminal).
+
+ranking:
+  by the RMS synchronization error after the start-up transient (--transient, by default
+  5 / lambda_min(Lambda), 0.5 s for the case study) of the synchronized runs of real feedback
+  that finish with the grasp held; a winner only where its margin exceeds the spread across
+  the seeds (--seeds N, at most {MAX_SEEDS}); ideal is the reference, not a contender.
 
 exit status:
   0    every run finished, or --allow-stopped
   {EXIT_STOPPED}    a run stopped (diverged, or lost a point with fallback stop): everything is written,
-       each stop a row of the comparison with its cause; --allow-stopped makes this 0
+       each stop a row of the comparison with its cause; --allow-stopped makes this 0 (also
+       when no synchronized run finishes: the page says so and ranks nothing)
   2    bad input or an unusable --out, found before any run; nothing is written
   4, 130, 143, 1   as for every command (see visionsync --help)
 
 examples:
   visionsync compare --out results/compare --allow-stopped
   visionsync compare pot_carry_vision --out results/cmp --video --video vision:nosync --quiet
+  visionsync compare --out results/seeds --seeds 5 --pixel-noise 2 --allow-stopped
 """
 
 
@@ -89,8 +106,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "estimates with covariance): videos/COLUMN_RUN.mp4. Without a value: the best camera "
                    "mode's sync run, the whole run. Repeatable; MODE may name the estimator "
                    "(vision:kalman:nosync); sync by default")
+    p.add_argument("--no-video", action="store_true", help="make no video (by default the best camera "
+                   "mode's sync run is filmed where a camera mode runs and a GL backend renders)")
     p.add_argument("--camera", help="camera of the video (default: the config's first loop camera, "
                    "else the scene's)")
+    p.add_argument("--seeds", default="1", metavar="N",
+                   help=f"run every run with the seeds S .. S+N-1 (S: the config's seed), 1 to {MAX_SEEDS}: "
+                   "every metric as the mean and range over them, every claim checked on each (default 1)")
+    p.add_argument("--pixel-noise", type=float, default=None, metavar="SIGMA",
+                   help="set every loop camera's pixel noise [grey levels] (noise-free cameras give the "
+                   "same numbers on every seed)")
+    p.add_argument("--transient", type=float, default=None, metavar="S",
+                   help="start of the steady part [s] (default 5 / lambda_min(Lambda) of the config's "
+                   "gains); must fall inside the run")
     p.add_argument("--estimators", default=",".join(ESTIMATORS), metavar="KINDS",
                    help="comma list of the camera modes' estimators, one column each, in this order "
                    f"(default {','.join(ESTIMATORS)}: the dynamics-model filter and beside it the kinematic "
@@ -135,26 +163,76 @@ def _compare(args: argparse.Namespace) -> int:
     videos = args.video or []
     if args.camera is not None and not videos:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
+    if args.no_video and videos:
+        raise ConfigError("--no-video and --video contradict each other: give one")
+    seeds = check_seeds(args.seeds)
     estimators = _estimators(args.estimators)
     cfg = default_config() if args.config is None else config_from_argument(args.config)
+    cfg = with_pixel_noise(cfg, args.pixel_noise)
+    check_transient(cfg, args.transient)  # refused at load, before the output is touched
     target = output_target(args.out, args, owns=COMPARE_FILES)
     t0 = time.perf_counter()
     named = [v for v in videos if v]
-    video: bool | list[str] = (named + ([""] if "" in videos else [])) if named else bool(videos)
+    video: bool | str | list[str] = (
+        (named + ([""] if "" in videos else [])) if named else True if videos else
+        False if args.no_video else "default")
     argv = getattr(args, "argv", None)
     command = ["visionsync", *(argv if argv is not None else sys.argv[1:])]
-    res = run_compare(cfg, target, workers=args.workers, video=video,
-                      progress=not args.quiet and sys.stderr.isatty(), video_camera=args.camera,
-                      estimators=estimators, command=command)
+    with _Progress(not args.quiet, sys.stderr.isatty()) as progress:
+        res = run_compare(cfg, target, workers=args.workers, video=video, video_camera=args.camera,
+                          estimators=estimators, command=command, seeds=seeds, transient_s=args.transient,
+                          on_done=progress)
     stopped = not all_ok(res.document)
     if not args.quiet:
         print(res.table)
         if args.all_metrics:
             print("\nAll metrics:\n")
             print(res.all_metrics)
-        print(f"\nwrote {res.path} in {time.perf_counter() - t0:.1f} s (open {res.path / 'report.html'})")
+        took = time.perf_counter() - t0
+        print(f"\nwrote {res.path} in {took:.1f} s (open {res.path / 'report.html'})")
+        if not any_sync_finished(res.document):
+            print("visionsync compare: note: no synchronized run of real feedback finished: nothing is "
+                  "ranked",
+                  file=sys.stderr)
         if stopped:
             print(f"visionsync compare: note: some runs stopped; their rows hold what they recorded and why "
                   f"(exit status {0 if args.allow_stopped else EXIT_STOPPED}"
                   f"{'' if args.allow_stopped else '; --allow-stopped makes it 0'})", file=sys.stderr)
     return EXIT_STOPPED if stopped and not args.allow_stopped else 0
+
+
+class _Progress:
+    """A line per finished run on stderr (a bar where stderr is a terminal); nothing when quiet."""
+
+    def __init__(self, shown: bool, tty: bool) -> None:
+        self.shown, self.tty = shown, tty
+        self.bar: Any = None  # a tqdm bar while runs finish on a terminal
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def __call__(self, done: Done) -> None:
+        if not self.shown:
+            return
+        o, key = done.outcome, done.key
+        what = " ".join(str(k) for k in key[:2])
+        if key[2:]:
+            what += f" ({', '.join(str(k) for k in key[2:])})"
+        how = "ok" if o.status == "ok" else f"{o.status} at {o.stop.t:.2f} s" if o.stop else o.status
+        text = f"{what}: {how}, {o.wall_s:.1f} s"
+        if not self.tty:
+            print(f"compare: run {done.index}/{done.total} done: {text}", file=sys.stderr, flush=True)
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=done.total, desc="compare", unit="run", file=sys.stderr)
+        self.bar.set_postfix_str(text, refresh=False)
+        self.bar.update(1)
+        if done.index == done.total:
+            self.bar.close()
+            self.bar = None

@@ -36,9 +36,11 @@ from __future__ import annotations
 import dataclasses as dc
 import logging
 import math
+import os
+import platform
 import time
 import typing
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import partial
@@ -58,12 +60,26 @@ from visionsync.config import (
     to_dict,
 )
 from visionsync.environment import versions
-from visionsync.errors import ConfigError, VisionSyncError, WriteError
+from visionsync.errors import ConfigError, VisionSyncError
+from visionsync.experiment.compare_pool import (
+    Done,
+    Runner,
+    RunOutcome,
+    loop_summary,
+    run_configs,
+    run_with_video,
+)
+from visionsync.experiment.compare_seeds import check_seeds, fold_facts, mean_metrics, seed_list
 from visionsync.experiment.compare_video import VideoPlan
-from visionsync.experiment.metrics import compute_metrics, velocity_estimate_error
-from visionsync.experiment.runner import RunResult, run_experiment
+from visionsync.experiment.metrics import (
+    WINDOW_NAMES,
+    compute_metrics,
+    integral_metrics,
+    steady_start,
+    velocity_estimate_error,
+    window_metrics,
+)
 from visionsync.experiment.setup import build_experiment
-from visionsync.signals import worker_pool
 
 __all__ = [
     "MODES",
@@ -84,8 +100,14 @@ __all__ = [
     "camera_loop_missing",
     "compare_metrics",
     "compare_document",
+    "counterfactual_document",
     "run_configs",
     "run_compare",
+    "check_transient",
+    "with_pixel_noise",
+    "seeded",
+    "any_sync_finished",
+    "Done",
 ]
 
 log = logging.getLogger(__name__)
@@ -117,6 +139,16 @@ _GLOBAL = (
 _PER_ARM = (
     "rms_tracking_error_{P}_{u}", "max_abs_tracking_error_{P}_{u}", "chatter_tv_{P}_Nm_per_s",
     "chatter_hf_share_{P}_pct", "s_zero_crossings_{P}_per_s", "rms_velocity_estimate_error_{P}_m_per_s",
+)
+#: Metrics over the two windows (``{w}``: transient, steady; :func:`~visionsync.experiment.
+#: metrics.window_metrics`), besides the per-arm ones below.
+_GLOBAL_WINDOWED = (
+    "max_abs_sync_error_{w}_m", "rms_sync_error_{w}_m", "max_abs_pot_error_{w}_m", "rms_pot_error_{w}_m",
+    "max_abs_internal_force_{w}_N",
+)
+_PER_ARM_WINDOWED = (
+    "rms_tracking_error_{P}_{w}_{u}", "max_abs_tracking_error_{P}_{w}_{u}", "peak_torque_{P}_{w}_Nm",
+    "rms_torque_{P}_{w}_Nm",
 )
 
 
@@ -309,101 +341,6 @@ def _plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     return configs, skipped
 
 
-# ------------------------------------------------------------------ running
-@dataclass
-class RunOutcome:
-    """One run of the comparison.
-
-    Attributes:
-        result: the run (None when it raised before recording anything).
-        status: ``"ok"``, ``"diverged"`` (stopped, what it recorded is kept) or ``"error"`` (a
-            checked error while building or running).
-        message: the cause and time of a stop, or the error.
-        wall_s: wall time of the run [s].
-    """
-
-    result: RunResult | None
-    status: str
-    message: str
-    wall_s: float
-
-
-def _run_one(cfg: ExperimentConfig) -> RunOutcome:
-    t0 = time.perf_counter()
-    try:
-        result = run_experiment(cfg, progress=False)
-    except VisionSyncError as exc:
-        log.warning("%s: %s", cfg.name, exc)
-        return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)
-    return RunOutcome(result, result.status, result.message, time.perf_counter() - t0)
-
-
-def _run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None, label: str | None = None
-                    ) -> RunOutcome:
-    """:func:`_run_one` with the loop camera's frames drawn into ``path`` (where the sensor has a
-    frame hook; see :func:`visionsync.experiment.compare_video.run_with_video`)."""
-    from visionsync.experiment.compare_video import run_with_video
-
-    t0 = time.perf_counter()
-    try:
-        result, _ = run_with_video(cfg, path, camera, label)
-    except WriteError:  # the video could not be written: the command fails, no row hides it
-        raise
-    except VisionSyncError as exc:
-        log.warning("%s: %s", cfg.name, exc)
-        return RunOutcome(None, "error", str(exc), time.perf_counter() - t0)
-    return RunOutcome(result, result.status, result.message, time.perf_counter() - t0)
-
-
-Runner = Callable[[ExperimentConfig], RunOutcome]
-
-_LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
-
-
-def _worker_logging(level: int) -> None:
-    """Worker initializer: log at the parent's level and in its format (``--quiet``: errors only)."""
-    logging.basicConfig(level=level, format=_LOG_FORMAT)
-    logging.getLogger().setLevel(level)
-
-
-def run_configs(
-    configs: dict[Any, ExperimentConfig],
-    workers: int = 2,
-    progress: bool = False,
-    runners: dict[Any, Runner] | None = None,
-) -> dict[Any, RunOutcome]:
-    """Run configs in ``workers`` spawned processes (1: in this process), camera modes first
-    (they render, so they are the longest); results by the configs' keys.
-
-    ``runners`` gives a key its own run function (picklable: a module-level function or a
-    ``functools.partial`` of one); the others run :func:`_run_one`. The workers end with this
-    process (:func:`visionsync.signals.worker_pool`) and log at this process's level.
-    """
-    if workers < 1:
-        raise ConfigError(f"workers must be >= 1, got {workers}")
-    runners = runners or {}
-    keys = sorted(configs, key=lambda k: not configs[k].has_cameras)
-    out: dict[Any, RunOutcome] = {}
-    if workers == 1:
-        for k in _bar(keys, progress):
-            out[k] = runners.get(k, _run_one)(configs[k])
-    else:
-        level = logging.getLogger().getEffectiveLevel()
-        with worker_pool(min(workers, len(keys)) or 1, partial(_worker_logging, level)) as pool:
-            futures = {k: pool.submit(runners.get(k, _run_one), configs[k]) for k in keys}
-            for k in _bar(keys, progress):
-                out[k] = futures[k].result()
-    return {k: out[k] for k in configs}
-
-
-def _bar(keys: list[Any], progress: bool) -> Iterable[Any]:
-    if not progress:
-        return keys
-    from tqdm import tqdm
-
-    return tqdm(keys, desc="compare", unit="run")
-
-
 # ------------------------------------------------------------------ metrics and the document
 def _arms(cfg: ExperimentConfig) -> list[str]:
     return [a.name for a in cfg.arms]
@@ -412,22 +349,41 @@ def _arms(cfg: ExperimentConfig) -> list[str]:
 def metric_names(cfg: ExperimentConfig) -> list[str]:
     """Names a run's entry of ``compare.json`` may hold, in table order."""
     unit = "deg" if cfg.controller.space == "joint" else "m"
-    per_arm = [n.format(P=P, u=unit) for n in _PER_ARM for P in _arms(cfg)]
-    return per_arm + list(_GLOBAL)
+    iu = "rad" if cfg.controller.space == "joint" else "m"
+    arms = _arms(cfg)
+    per_arm = [n.format(P=P, u=unit) for n in _PER_ARM for P in arms]
+    windowed = [n.format(P=P, w=w, u=unit) for n in _PER_ARM_WINDOWED for P in arms for w in WINDOW_NAMES]
+    integral = [f"{k}_beta_eps_int_{P}_{iu}" for k in ("max", "final") for P in arms]
+    pair = [n.format(w=w) for n in _GLOBAL_WINDOWED for w in WINDOW_NAMES]
+    return per_arm + list(_GLOBAL) + pair + ["final_beta_eps_int_m"] + windowed + integral
 
 
-def compare_metrics(outcome: RunOutcome) -> dict[str, float]:
+def _source(name: str) -> str:
+    """The name of ``metrics.py`` a ``compare.json`` metric comes from (the pot is the object)."""
+    return _RENAMED.get(name, name.replace("_pot_error_", "_object_error_"))
+
+
+def compare_metrics(outcome: RunOutcome, transient_s: float | None = None) -> dict[str, float]:
     """The metrics of one run for ``compare.json`` (SI units in the names; see
-    :mod:`visionsync.experiment.metrics`). Empty when the run recorded nothing."""
+    :mod:`visionsync.experiment.metrics`), with the windowed ones where ``transient_s`` (the start
+    of the steady part [s]) is given. Empty when the run recorded nothing."""
     res = outcome.result
     if res is None:
         return {}
     names = _arms(res.config)
-    m = compute_metrics(res.arrays, names, {n: res.config.controller.space for n in names},
-                        res.info, outcome.status)
+    spaces = {n: res.config.controller.space for n in names}
+    m = compute_metrics(res.arrays, names, spaces, res.info, outcome.status)
+    if transient_s is not None and res.arrays["t"].size:
+        m.update(window_metrics(res.arrays, names, spaces, transient_s))
+    beta = {n: res.config.controller.coupling.beta for n in names}
+    integral = integral_metrics(res.arrays, names, beta, spaces)
+    m.update(integral)
+    finals = [v for k, v in integral.items() if k.startswith("final_")]
+    if finals:  # the worse arm's, for the key table
+        m["final_beta_eps_int_m"] = max(finals)
     out = {}
     for name in metric_names(res.config):
-        src = _RENAMED.get(name, name)
+        src = _source(name)
         if src in m:
             out[name] = m[src]
     return out
@@ -435,11 +391,14 @@ def compare_metrics(outcome: RunOutcome) -> dict[str, float]:
 
 def run_facts(outcome: RunOutcome) -> dict[str, Any]:
     """What ``compare.json`` keeps of a run besides its metrics: status, message, wall time, the
-    time it reached (``t_end`` [s]), its lost camera points (:class:`~visionsync.estimation.arm.
-    LostPoint` as mappings, with the arm) and the error of each arm's believed base pose against
-    the true one (``base_error``: [x mm, y mm, heading deg], task frame)."""
+    stop's record (:class:`~visionsync.experiment.stops.Stop` as a mapping, where it stopped),
+    the time it reached (``t_end`` [s]), its lost camera points (:class:`~visionsync.estimation.
+    arm.LostPoint` as mappings, with the arm) and the error of each arm's believed base pose
+    against the true one (``base_error``: [x mm, y mm, heading deg], task frame)."""
     facts: dict[str, Any] = {"status": outcome.status, "message": outcome.message,
                              "wall_s": round(outcome.wall_s, 3)}
+    if outcome.stop is not None:
+        facts["stop"] = outcome.stop.to_dict()
     res = outcome.result
     if res is None:
         return facts
@@ -456,41 +415,86 @@ def run_facts(outcome: RunOutcome) -> dict[str, Any]:
     return facts
 
 
-def compare_document(base: ExperimentConfig, outcomes: dict[tuple[str, str], RunOutcome],
-                     skipped: dict[str, str], provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+def _by_seed(outcomes: Mapping[tuple[Any, ...], RunOutcome], seed: int
+             ) -> dict[tuple[str, str], list[tuple[int, RunOutcome]]]:
+    """Outcomes keyed (column, run[, seed]) as (column, run) → [(seed, outcome)] in seed order."""
+    out: dict[tuple[str, str], list[tuple[int, RunOutcome]]] = {}
+    for key, o in outcomes.items():
+        s = key[2] if len(key) > 2 else seed
+        out.setdefault((key[0], key[1]), []).append((s, o))
+    return {k: sorted(v, key=lambda x: x[0]) for k, v in out.items()}
+
+
+def _entry(runs: Sequence[tuple[int, RunOutcome]], transient_s: float | None
+           ) -> tuple[dict[str, float], list[dict[str, float]], dict[str, Any]]:
+    """(mean metrics, each seed's metrics, folded facts) of one run over its seeds."""
+    per_seed = [compare_metrics(o, transient_s) for _, o in runs]
+    facts = fold_facts([run_facts(o) for _, o in runs], [s for s, _ in runs])
+    return mean_metrics(per_seed), per_seed, facts
+
+
+def compare_document(base: ExperimentConfig, outcomes: Mapping[tuple[Any, ...], RunOutcome],
+                     skipped: dict[str, str], provenance: dict[str, Any] | None = None,
+                     transient_s: float | None = None) -> dict[str, Any]:
     """The ``compare.json`` mapping::
 
-        {"modes": {COLUMN: {"sync": {METRIC: value}, "nosync": {...}}},
+        {"modes": {COLUMN: {"sync": {METRIC: mean over the seeds}, "nosync": {...}}},
+         "per_seed": {COLUMN: {"sync": [{METRIC: value} per seed], ...}},
+         "seeds": [the seeds, in order],
+         "windows": {"transient_s": the start of the steady part [s]},
          "config": the base config (TOML keys),
          "skipped": {COLUMN: reason},
-         "status": {COLUMN: {"sync": run_facts(...), "nosync": {...}}},
+         "status": {COLUMN: {"sync": run_facts(...) over the seeds (compare_seeds.fold_facts)}},
          "versions": what the results came from (:func:`visionsync.environment.versions`),
          "provenance": {"command", "date", "wall_s", "estimators", ...} (as given)}
 
-    ``COLUMN`` is a feedback mode, or ``MODE:ESTIMATOR`` for a camera mode (:func:`column_name`).
+    ``outcomes`` are keyed (COLUMN, RUN) or (COLUMN, RUN, SEED); ``COLUMN`` is a feedback mode, or
+    ``MODE:ESTIMATOR`` for a camera mode (:func:`column_name`).
     """
     modes: dict[str, dict[str, dict[str, float]]] = {}
+    per_seed: dict[str, dict[str, list[dict[str, float]]]] = {}
     status: dict[str, dict[str, dict[str, Any]]] = {}
-    order = list(dict.fromkeys([c for c, _ in outcomes]))
+    grouped = _by_seed(outcomes, base.seed)
+    order = list(dict.fromkeys([c for c, _ in grouped]))
     for mode in order:
         for run in RUNS:
-            o = outcomes.get((mode, run))
-            if o is None:
+            if (mode, run) not in grouped:
                 continue
-            modes.setdefault(mode, {})[run] = compare_metrics(o)
-            status.setdefault(mode, {})[run] = run_facts(o)
-    return {"modes": modes, "config": to_dict(base), "skipped": dict(skipped), "status": status,
-            "versions": versions(), "provenance": dict(provenance or {})}
+            mean, each, facts = _entry(grouped[(mode, run)], transient_s)
+            modes.setdefault(mode, {})[run] = mean
+            per_seed.setdefault(mode, {})[run] = each
+            status.setdefault(mode, {})[run] = facts
+    seeds = sorted({s for runs in grouped.values() for s, _ in runs}) or [base.seed]
+    return {"modes": modes, "per_seed": per_seed, "seeds": seeds,
+            "windows": {"transient_s": transient_s}, "config": to_dict(base), "skipped": dict(skipped),
+            "status": status, "versions": versions(), "provenance": dict(provenance or {})}
+
+
+def counterfactual_document(outcomes: Mapping[tuple[Any, ...], RunOutcome], seed: int,
+                            transient_s: float | None) -> dict[str, Any]:
+    """``compare.json``'s ``counterfactuals``: {COLUMN: {VARIANT: {RUN: {"status", "metrics",
+    "per_seed"}}}} of the runs keyed (COLUMN, RUN, VARIANT, SEED)."""
+    out: dict[str, Any] = {}
+    groups: dict[tuple[str, str, str], list[tuple[int, RunOutcome]]] = {}
+    for (col, run, variant, s), o in outcomes.items():
+        groups.setdefault((col, run, variant), []).append((s, o))
+    for (col, run, variant), runs in groups.items():
+        mean, each, facts = _entry(sorted(runs, key=lambda x: x[0]), transient_s)
+        out.setdefault(col, {}).setdefault(variant, {})[run] = {"status": facts, "metrics": mean,
+                                                               "per_seed": each}
+    return out
 
 
 def figure_series(outcome: RunOutcome) -> dict[str, NDArray[np.float64]]:
     """The arrays the comparison figures draw: the run's, plus ``P/x_dot_error`` (ẋ̂ − ẋ [m/s]),
-    ``P/x_est_error`` (x̂ − x in the arm's believed base frame [m], where the estimator gave x̂)
-    and ``P/theta_true`` (the arm's own Θ, shape (p,))."""
+    ``P/x_est_error`` (x̂ − x in the arm's believed base frame [m], where the estimator gave x̂),
+    ``P/theta_true`` (the arm's own Θ, shape (p,)) and ``P/beta_eps_int`` (β ∫ε, (N, 2))."""
     res = outcome.result
     if res is None or res.arrays["t"].size < 2:
         return {}
     arrays = dict(res.arrays)
+    beta = np.asarray(res.config.controller.coupling.beta, dtype=float)
+    b = np.diag(beta) if beta.size == 2 else beta.reshape(2, 2)
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's last samples
         for P in _arms(res.config):
             arm = res.info["arms"][P]
@@ -501,6 +505,8 @@ def figure_series(outcome: RunOutcome) -> dict[str, NDArray[np.float64]]:
             x_est = arrays.get(f"{P}/x_est")
             if x_est is not None and np.isfinite(x_est).any():
                 arrays[f"{P}/x_est_error"] = x_est - _in_believed_frame(arrays[f"{P}/x_task"], arm)
+            if f"{P}/eps_int" in arrays and res.config.controller.coupling.kind == "cross":
+                arrays[f"{P}/beta_eps_int"] = arrays[f"{P}/eps_int"] @ b.T
     return arrays
 
 
@@ -513,8 +519,16 @@ def _in_believed_frame(x_task: NDArray[np.float64], arm: dict[str, Any]) -> NDAr
 
 
 def all_ok(doc: dict[str, Any]) -> bool:
-    """Whether every run of a ``compare.json`` finished."""
+    """Whether every run of a ``compare.json`` finished (on every seed)."""
     return all(s["status"] == "ok" for runs in doc["status"].values() for s in runs.values())
+
+
+def any_sync_finished(doc: dict[str, Any]) -> bool:
+    """Whether a synchronized run of real feedback finished (on every seed): else nothing is ranked."""
+    from visionsync.experiment.compare_rows import REFERENCE
+
+    return any(runs.get("sync", {}).get("status") == "ok" for col, runs in doc["status"].items()
+               if column_mode(col)[0] != REFERENCE)
 
 
 @dataclass
@@ -524,7 +538,7 @@ class CompareResult:
     Attributes:
         path: the compare folder.
         document: the ``compare.json`` mapping.
-        table: what the terminal shows: the headline and the key metrics (100 columns).
+        table: what the terminal shows: the headline, the key metrics (100 columns), the modes.
         videos: the videos' paths in the folder (``videos/COLUMN_RUN.mp4``), the default first.
         all_metrics: the table of every metric (``--all-metrics``).
     """
@@ -541,15 +555,48 @@ class CompareResult:
         return self.videos[0] if self.videos else None
 
 
+def check_transient(base: ExperimentConfig, transient_s: float | None) -> float:
+    """The start of the steady part [s]: ``transient_s``, or by default
+    :func:`~visionsync.experiment.metrics.steady_start` of the gains (5 / λ_min(Λ)).
+
+    Raises:
+        ConfigError: it does not fall inside the run (0 < t < duration).
+    """
+    derived = transient_s is None
+    t = steady_start(base.controller.lam) if derived else float(transient_s)  # type: ignore[arg-type]
+    if not (math.isfinite(t) and 0.0 < t < base.duration):
+        how = (f"5 / λ_min(Λ) = {t:.3g} s, the default" if derived else f"--transient {t:g} s")
+        raise ConfigError(f"the steady part must start inside the run (0 < t < duration = "
+                          f"{base.duration:g} s): {how} does not{'; give --transient S' if derived else ''}")
+    return t
+
+
+def with_pixel_noise(base: ExperimentConfig, sigma: float | None) -> ExperimentConfig:
+    """``base`` with every loop camera's ``pixel_noise`` set to ``sigma`` [grey levels] (None: as it is)."""
+    if sigma is None:
+        return base
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise ConfigError(f"--pixel-noise {sigma:g}: expected a number >= 0 (grey levels)")
+    return replace_config(base, cameras=tuple(dc.replace(c, pixel_noise=float(sigma)) for c in base.cameras))
+
+
+def seeded(configs: Mapping[tuple[str, str], ExperimentConfig], seeds: Sequence[int]
+           ) -> dict[tuple[str, str, int], ExperimentConfig]:
+    """Every config of the comparison once per seed, keyed (column, run, seed)."""
+    return {(c, r, s): dc.replace(cfg, seed=s) for s in seeds for (c, r), cfg in configs.items()}
+
+
 def run_compare(
     base: ExperimentConfig,
     out: Path | OutputTarget,
     workers: int = 2,
-    video: bool | Sequence[str] = False,
-    progress: bool = False,
+    video: bool | str | Sequence[str] = False,
     video_camera: str | None = None,
     estimators: Iterable[str] = ESTIMATORS,
     command: Sequence[str] | None = None,
+    seeds: int = 1,
+    transient_s: float | None = None,
+    on_done: Callable[[Done], None] | None = None,
 ) -> CompareResult:
     """Run the comparison of ``base`` and write it into the new folder ``out``.
 
@@ -559,93 +606,179 @@ def run_compare(
     ``configs/<column>_<run>.toml`` (each run's resolved config, which ``visionsync run``
     accepts; ``:`` of a column written ``-``) and the videos, ``videos/<column>_<run>.mp4`` with
     a poster frame ``.png`` each. ``estimators``: the camera modes' estimators, one column each.
+    Every run runs once per seed (``seeds`` of them from ``base.seed``); a joint-feedback run that
+    stopped with a base error runs again with it removed (:mod:`~visionsync.experiment.
+    compare_causes`), to find its cause.
 
     Args:
         video: False: none; True: the best camera mode's sync run
-            (:func:`~visionsync.experiment.compare_rows.best_row`); a list of ``MODE[:sync|nosync]``
-            (:func:`~visionsync.experiment.compare_video.video_requests`).
+            (:func:`~visionsync.experiment.compare_rows.best_row`); ``"default"``: the same where a
+            camera mode runs and a GL backend renders, else none (the page says why and how to make
+            one); a list of ``MODE[:sync|nosync]`` (:func:`~visionsync.experiment.compare_video.
+            video_requests`). Filmed on the first seed.
         command: the command line, for the report's provenance.
+        seeds: how many seeds (1 .. :data:`~visionsync.experiment.compare_seeds.MAX_SEEDS`).
+        transient_s: the start of the steady part [s] (None: 5 / λ_min(Λ), :func:`check_transient`).
+        on_done: called as each run finishes (:class:`~visionsync.experiment.compare_pool.Done`).
 
     Raises:
         ConfigError, SceneError, TrajectoryError: a config the comparison cannot run, an unknown
-            estimator or video (before any run).
+            estimator or video, seeds out of range, a steady part outside the run (before any run).
         OutputError: ``out`` cannot be written (before any run).
         RenderError: ``video`` and no GL backend or no such camera (before any run).
     """
-    from visionsync.experiment.compare_video import check_video_camera, video_requests
+    from visionsync.experiment.compare_video import check_video_camera
 
     estimators = check_estimators(estimators)
+    seed_values = seed_list(base.seed, check_seeds(seeds))
+    transient = check_transient(base, transient_s)
     target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir",
                                                                     owns=frozenset(COMPARE_FILES))
     target.check()
     configs, skipped = _plan(base, estimators)
-    plan = video_requests(video, configs, skipped, estimators)
+    plan, why_no_video = _video_plan(video, base, configs, skipped, estimators)
     if plan is not None:
         video_camera = check_video_camera(base, video_camera)
     started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
     with atomic_dir(target) as tmp:
         runners: dict[Any, Runner] = {
-            key: partial(_run_with_video, path=tmp / "videos" / f"{video_stem(key)}.mp4", camera=video_camera,
-                         label=f"{key[0]} {key[1]}")
+            (*key, base.seed): partial(run_with_video, path=tmp / "videos" / f"{video_stem(key)}.mp4",
+                                       camera=video_camera, label=f"{key[0]} {key[1]}")
             for key in (plan.live(configs) if plan is not None else [])}
-        outcomes = run_configs(configs, workers=workers, progress=progress, runners=runners)
+        outcomes = run_configs(seeded(configs, seed_values), workers=workers, runners=runners,
+                               on_done=on_done)
+        extra = _counterfactuals(base, configs, skipped, outcomes, seed_values, transient, workers, on_done)
         runs_s = time.perf_counter() - t0
-        provenance: dict[str, Any] = {"command": list(command) if command is not None else None,
-                                      "date": started.isoformat(timespec="seconds"),
-                                      "runs_wall_s": round(runs_s, 3), "estimators": list(estimators),
-                                      "workers": workers}
+        provenance = _provenance(command, started, runs_s, estimators, workers, outcomes | extra)
+        provenance["no_video"] = why_no_video
         doc, table, every = write_compare(tmp, base, configs, skipped, outcomes, provenance, plan,
-                                          video_camera)
-    log.info("compare: %d runs in %.1f s, the report in %.1f s more, written to %s", len(configs),
-             runs_s, time.perf_counter() - t0 - runs_s, target.path)
+                                          video_camera, transient, extra)
+    log.info("compare: %s; the report in %.1f s more, written to %s", loop_summary(outcomes | extra),
+             time.perf_counter() - t0 - runs_s, target.path)
     videos = [target.path / "videos" / v["file"] for v in doc.get("videos", []) if v.get("file")]
     return CompareResult(target.path, doc, table, videos, every)
 
 
+def _video_plan(video: bool | str | Sequence[str], base: ExperimentConfig,
+                configs: dict[tuple[str, str], ExperimentConfig], skipped: dict[str, str],
+                estimators: Sequence[str]) -> tuple[VideoPlan | None, str | None]:
+    """The videos to make, and why there is none where the default asked for one. ``"default"``:
+    the best camera mode's sync run where a camera mode runs and a GL backend renders, else none
+    with the reason (asked for by name, the same is an error)."""
+    from visionsync.errors import RenderError
+    from visionsync.experiment.compare_video import check_video_camera, video_requests
+
+    if video != "default":
+        return video_requests(video, configs, skipped, estimators), None
+    if not any(column_mode(c)[0] in CAMERA_FEEDBACK for c, _ in configs):
+        return None, "no camera mode runs"
+    try:
+        check_video_camera(base, None)
+    except (RenderError, ConfigError) as exc:
+        log.warning("compare: no video: %s", exc)
+        return None, str(exc)
+    return video_requests(True, configs, skipped, estimators), None
+
+
+def _counterfactuals(base: ExperimentConfig, configs: dict[tuple[str, str], ExperimentConfig],
+                     skipped: dict[str, str], outcomes: dict[Any, RunOutcome], seeds: Sequence[int],
+                     transient: float, workers: int, on_done: Callable[[Done], None] | None
+                     ) -> dict[Any, RunOutcome]:
+    """The runs added to attribute the stops of ``outcomes`` (:func:`~visionsync.experiment.
+    compare_causes.counterfactual_plan`), every seed, keyed (column, run, variant, seed)."""
+    from visionsync.experiment.compare_causes import counterfactual_plan, variant_config
+    from visionsync.experiment.compare_rows import document_rows
+
+    rows = document_rows(compare_document(base, outcomes, skipped, transient_s=transient), configs)
+    wanted = {(c, r, v, s): variant_config(dc.replace(configs[(c, r)], seed=s), v)
+              for c, r, v in counterfactual_plan(rows) for s in seeds}
+    return run_configs(wanted, workers=workers, on_done=on_done) if wanted else {}
+
+
+def host_cpu() -> str:
+    """The host's processor model and core count (``/proc/cpuinfo`` where there is one)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.partition(":")[2].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count() or '?'} logical cores"
+
+
+def _provenance(command: Sequence[str] | None, started: datetime, runs_s: float, estimators: Sequence[str],
+                workers: int, outcomes: Mapping[Any, RunOutcome]) -> dict[str, Any]:
+    gl = sorted({o.gl_renderer for o in outcomes.values() if o.gl_renderer})
+    return {"command": list(command) if command is not None else None,
+            "date": started.isoformat(timespec="seconds"), "runs_wall_s": round(runs_s, 3),
+            "estimators": list(estimators), "workers": workers, "host_cpu": host_cpu(),
+            "gl_renderer": ", ".join(gl) if gl else None, "loops": loop_summary(outcomes)}
+
+
 def write_compare(folder: Path, base: ExperimentConfig, configs: dict[tuple[str, str], ExperimentConfig],
-                  skipped: dict[str, str], outcomes: dict[tuple[str, str], RunOutcome],
+                  skipped: dict[str, str], outcomes: Mapping[Any, RunOutcome],
                   provenance: dict[str, Any],
-                  plan: VideoPlan | None = None, video_camera: str | None = None
+                  plan: VideoPlan | None = None, video_camera: str | None = None,
+                  transient_s: float | None = None, extra: Mapping[Any, RunOutcome] | None = None
                   ) -> tuple[dict[str, Any], str, str]:
     """Write a comparison's files into ``folder`` from its runs (:func:`run_compare`'s second half):
     ``compare.json`` (with the headline), ``compare.md``, ``report.html``, ``configs/``, ``figures/``
     and, with a :class:`~visionsync.experiment.compare_video.VideoPlan`, ``videos/``. Returns the
     ``compare.json`` mapping, the terminal's text and the table of every metric."""
-    from visionsync.experiment.compare_rows import document_rows
+    from visionsync.experiment.compare_causes import variant_config
+    from visionsync.experiment.compare_rank import claims
+    from visionsync.experiment.compare_rows import counterfactual_rows, document_rows
     from visionsync.experiment.compare_video import write_videos
-    from visionsync.experiment.headline import headline
+    from visionsync.experiment.headline import display_names, headline
     from visionsync.experiment.report import all_metrics, markdown_report, text_report, text_table
     from visionsync.experiment.report_html import html_report
 
-    doc = compare_document(base, outcomes, skipped, provenance)
-    rows = document_rows(doc, configs)
-    doc["headline"] = headline(rows, skipped)
+    doc = compare_document(base, outcomes, skipped, provenance, transient_s)
+    doc["counterfactuals"] = counterfactual_document(extra or {}, base.seed, transient_s)
+    rows, cf = document_rows(doc, configs), counterfactual_rows(doc, configs)
+    doc["headline"] = headline(rows, skipped, cf, transient_s)
+    doc["claims"] = [c.__dict__ for c in claims(rows, display_names(rows))]
     for (col, run), cfg in configs.items():
         write_text(folder / "configs" / f"{video_stem((col, run))}.toml", dumps_config(cfg))
+    for r in cf:
+        write_text(folder / "configs" / f"{video_stem(r.key)}_{r.variant}.toml",
+                   dumps_config(variant_config(configs[r.key], r.variant)))
+    first = {k[:2]: o for k, o in outcomes.items() if len(k) < 3 or k[2] == base.seed}
     if plan is not None:
-        doc["videos"] = write_videos(folder / "videos", plan, outcomes, rows, video_camera)
-    figures = _figures(folder / "figures", outcomes, rows, base)
+        doc["videos"] = write_videos(folder / "videos", plan, first, rows, video_camera)
+    figures, legend = _figures(folder / "figures", first, rows, base, transient_s)
     write_json(folder / "compare.json", doc)
-    write_text(folder / "compare.md", markdown_report(doc, rows, base))
-    write_text(folder / "report.html", html_report(doc, rows, base, figures, folder))
-    return doc, text_report(doc, rows, base), text_table(all_metrics(base, rows), rows, short=False)
+    write_text(folder / "compare.md", markdown_report(doc, rows, base, cf))
+    write_text(folder / "report.html", html_report(doc, rows, base, figures, folder, cf, legend))
+    return (doc, text_report(doc, rows, base, cf),
+            text_table(all_metrics(base, rows), rows, short=False))
 
 
-def _figures(folder: Path, outcomes: dict[tuple[str, str], RunOutcome], rows: Sequence[Any],
-             base: ExperimentConfig) -> dict[str, tuple[bytes, str, str]]:
-    """The figures of the comparison, saved into ``folder``: by stem, (PNG, title, caption)."""
+def _figures(folder: Path, outcomes: Mapping[tuple[str, str], RunOutcome], rows: Sequence[Any],
+             base: ExperimentConfig, transient_s: float | None
+             ) -> tuple[dict[str, tuple[bytes, str, str, str]], list[tuple[str, str, str, float, float]]]:
+    """The figures of the comparison (the first seed's runs), saved into ``folder``: by stem,
+    (PNG, title, caption, alt text); and their one legend (:func:`~visionsync.plots.
+    compare_figures.legend_entries`)."""
+    from visionsync.experiment.compare_alt import alt_text
     from visionsync.experiment.headline import display_names
-    from visionsync.plots.compare_figures import FIGURES, compare_figures, save_figure_png
+    from visionsync.experiment.report import ordered
+    from visionsync.plots.compare_figures import FIGURES, compare_figures, legend_entries, save_figure_png
 
     series = {k: figure_series(o) for k, o in outcomes.items()}
     stopped = {r.key: r.stopped_at for r in rows if not r.finished and r.stopped_at is not None}
     drawn = {k: s for k, s in series.items() if s}
+    names = display_names(rows)
     out = {}
-    for stem, fig in compare_figures(drawn, _arms(base), stopped, display_names(rows)).items():
+    for stem, fig in compare_figures(drawn, _arms(base), stopped, names, transient_s).items():
         title, caption = FIGURES[stem]
-        out[stem] = (save_figure_png(fig, folder / f"{stem}.png"), title, caption)
-    return out
+        out[stem] = (save_figure_png(fig, folder / f"{stem}.png"), title, caption,
+                     alt_text(stem, rows, names, transient_s))
+    keys = [r.key for r in ordered(rows) if r.key in drawn]
+    return out, legend_entries(keys, names, stopped)
 
 
 def video_stem(key: tuple[str, str]) -> str:

@@ -2,54 +2,63 @@
 
 Everything a person reads of a comparison — the headline, the mode lines, the tables, the choice
 of the video — is computed from these rows, never from the mode names: a row knows its feedback
-mode, its estimator (None for joint feedback), whether it ran with synchronization, how it ended,
-its metrics (SI, as in ``compare.json``) and its resolved config. :func:`document_rows` builds
-them from a ``compare.json`` mapping; a test builds them directly.
+mode, its estimator (None for joint feedback), whether it ran with synchronization, how it ended
+(on every seed, and why: its :class:`~visionsync.experiment.stops.Stop`), its metrics (SI, as in
+``compare.json``: the mean over the seeds, each seed's value kept) and its resolved config.
+:func:`document_rows` builds them from a ``compare.json`` mapping; a test builds them directly.
 
-The ranking (:func:`best_row`): among the synchronized runs of real feedback (``ideal`` is the
-reference, the true state, and never "wins"), a finished run with the grasp held beats one without,
-which beats a run that stopped; then the least largest synchronization error; stopped runs by how
-long they lasted.
+The order of :func:`best_row`: among the synchronized runs of real feedback (``ideal`` is the
+reference, the true state, not a contender), a finished run with the grasp held beats one
+without, which beats a run that stopped; then the least :data:`CRITERION` (the steady RMS
+synchronization error); stopped runs by how long they lasted. Whether the first is a winner, or
+tied within the seeds' spread, is :mod:`~visionsync.experiment.compare_rank`'s.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig
+from visionsync.experiment.stops import Stop
 
-__all__ = ["RunRow", "document_rows", "best_row", "partner", "columns_of", "finished_pairs",
-           "stop_time", "REFERENCE"]
+__all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partner", "columns_of",
+           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT"]
 
 #: The feedback mode that is the reference (the true state), not a contender.
 REFERENCE = "ideal"
 #: The runs of a column, in order (:data:`visionsync.experiment.compare.RUNS`).
 RUNS = ("sync", "nosync")
-
-_STOPPED_AT = re.compile(r"stopped at t = ([0-9.eE+-]+) s")
+#: What the comparison ranks by: the RMS synchronization error over the steady part.
+CRITERION = "rms_sync_error_steady_m"
+#: The variant of a run that the comparison adds to find a stop's cause: its base error removed.
+BASE_EXACT = "base_exact"
 
 
 @dataclass(frozen=True)
 class RunRow:
-    """One run of a comparison.
+    """One run of a comparison (over its seeds).
 
     Attributes:
         mode: the feedback mode (``ideal``, ``encoder``, ``vision``, ``vision_only``, ``fused``).
         estimator: the camera mode's estimator kind (None: joint feedback, passed through).
         run: ``"sync"`` (the config's cross coupling) or ``"nosync"`` (coupling ``none``).
-        status: ``"ok"``, ``"diverged"``, ``"stopped"`` (a lost point with fallback ``stop``) or
-            ``"error"``.
-        message: the recorded cause and time of a stop ("" when it finished).
-        metrics: the run's metrics, SI units in the names (``compare.json``).
-        config: the run's resolved config.
-        t_end: the last recorded time [s] (None: nothing recorded).
-        wall_s: wall time of the run [s].
+        status: ``"ok"`` (every seed finished), ``"diverged"``, ``"stopped"`` (a lost point with
+            fallback ``stop``) or ``"error"``: the first seed's that did not finish.
+        message: the recorded cause and time of that seed's stop ("" when every seed finished).
+        metrics: the run's metrics, SI units in the names (``compare.json``), mean over the seeds.
+        config: the run's resolved config (its first seed's).
+        t_end: the last recorded time [s] (the least over the seeds; None: nothing recorded).
+        wall_s: wall time of the run [s], every seed together.
         lost_points: the camera points it lost (mappings: arm, point, t_lost, t_regained, fallback).
         base_error: each arm's believed base pose against the true one, [x mm, y mm, heading deg].
+        stop: why the first seed that stopped stopped (None: every seed finished).
+        samples: each seed's metrics, in seed order (empty: one seed, ``metrics`` itself).
+        seed_status: each seed's status, in seed order (empty: one seed, ``status``).
+        variant: "" for a run of the comparison's columns; :data:`BASE_EXACT` for the run the
+            comparison adds to find a stop's cause.
     """
 
     mode: str
@@ -63,6 +72,10 @@ class RunRow:
     wall_s: float = 0.0
     lost_points: tuple[Mapping[str, Any], ...] = ()
     base_error: Mapping[str, Sequence[float]] = field(default_factory=dict)
+    stop: Stop | None = None
+    samples: tuple[Mapping[str, float], ...] = ()
+    seed_status: tuple[str, ...] = ()
+    variant: str = ""
 
     @property
     def column(self) -> str:
@@ -76,7 +89,7 @@ class RunRow:
 
     @property
     def finished(self) -> bool:
-        """Whether the run reached the end of the task."""
+        """Whether the run reached the end of the task on every seed."""
         return self.status == "ok"
 
     @property
@@ -85,22 +98,59 @@ class RunRow:
         return self.mode in CAMERA_FEEDBACK
 
     @property
+    def seeds(self) -> int:
+        """How many seeds the row holds."""
+        return max(1, len(self.samples))
+
+    @property
+    def finished_seeds(self) -> int:
+        """How many of its seeds finished."""
+        return sum(s == "ok" for s in self.seed_status) if self.seed_status else int(self.finished)
+
+    @property
     def stopped_at(self) -> float | None:
-        """When a run that did not finish stopped [s] (from its message, else its last sample)."""
-        return None if self.finished else stop_time(self.message, self.t_end)
+        """When a run that did not finish stopped [s] (its stop's record, else its last sample)."""
+        if self.finished:
+            return None
+        return self.stop.t if self.stop is not None else self.t_end
 
     def metric(self, name: str) -> float | None:
-        """A metric's finite value, or None (absent, or a diverged run's overflow)."""
-        v = self.metrics.get(name)
-        if v is None or not isinstance(v, (int, float)) or not math.isfinite(v):
-            return None
-        return float(v)
+        """A metric's finite value (the mean over the seeds), or None (absent, or a diverged
+        run's overflow)."""
+        return _finite(self.metrics.get(name))
+
+    def values(self, name: str) -> list[float]:
+        """The metric on each seed, in seed order (finite values only; one value for one seed)."""
+        if not self.samples:
+            v = self.metric(name)
+            return [] if v is None else [v]
+        return [v for v in (_finite(s.get(name)) for s in self.samples) if v is not None]
+
+    def spread(self, name: str) -> float:
+        """The range of the metric over the seeds (max − min; 0 for one seed) [its unit]."""
+        v = self.values(name)
+        return max(v) - min(v) if len(v) > 1 else 0.0
 
 
-def stop_time(message: str, t_end: float | None = None) -> float | None:
-    """The time in a run's ``stopped at t = … s`` message, else ``t_end``."""
-    m = _STOPPED_AT.search(message or "")
-    return float(m.group(1)) if m else t_end
+def _finite(v: object) -> float | None:
+    if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, float],
+         samples: Sequence[Mapping[str, float]], config: ExperimentConfig, variant: str = "") -> RunRow:
+    mode, _, est = column.partition(":")
+    seeds = facts.get("seeds") or []
+    stop = facts.get("stop")
+    return RunRow(
+        mode=mode, estimator=est or None, run=run, status=facts["status"],
+        message=facts.get("message", ""), metrics=metrics, config=config, t_end=facts.get("t_end"),
+        wall_s=float(facts.get("wall_s", 0.0)), lost_points=tuple(facts.get("lost_points", ())),
+        base_error=facts.get("base_error", {}), stop=Stop.from_dict(stop) if stop else None,
+        samples=tuple(samples) if len(samples) > 1 else (),
+        seed_status=tuple(s["status"] for s in seeds) if len(seeds) > 1 else (), variant=variant,
+    )
 
 
 def document_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str], ExperimentConfig]
@@ -112,20 +162,35 @@ def document_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str], Expe
         configs: each run's resolved config by (column, run), as it ran.
     """
     rows = []
+    per_seed = doc.get("per_seed") or {}
     for column, runs in doc["status"].items():
-        mode, _, est = column.partition(":")
         for run in RUNS:
             facts = runs.get(run)
             if facts is None:
                 continue
-            rows.append(RunRow(
-                mode=mode, estimator=est or None, run=run, status=facts["status"],
-                message=facts.get("message", ""), metrics=doc["modes"].get(column, {}).get(run, {}),
-                config=configs[(column, run)], t_end=facts.get("t_end"),
-                wall_s=float(facts.get("wall_s", 0.0)),
-                lost_points=tuple(facts.get("lost_points", ())), base_error=facts.get("base_error", {}),
-            ))
+            rows.append(_row(column, run, facts, doc["modes"].get(column, {}).get(run, {}),
+                             per_seed.get(column, {}).get(run, ()), configs[(column, run)]))
     return rows
+
+
+def counterfactual_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str], ExperimentConfig]
+                        ) -> list[RunRow]:
+    """The runs the comparison added to find a stop's cause (``compare.json``'s
+    ``counterfactuals``: by column, variant and run), each with its config changed as the variant
+    says (:data:`BASE_EXACT`: every arm's base error removed)."""
+    from visionsync.experiment.compare_causes import variant_config
+
+    out = []
+    for column, variants in (doc.get("counterfactuals") or {}).items():
+        for variant, runs in variants.items():
+            for run in RUNS:
+                entry = runs.get(run)
+                if entry is None:
+                    continue
+                cfg = variant_config(configs[(column, run)], variant)
+                out.append(_row(column, run, entry["status"], entry["metrics"], entry.get("per_seed", ()),
+                                cfg, variant))
+    return out
 
 
 def columns_of(rows: Iterable[RunRow]) -> list[str]:
@@ -134,39 +199,46 @@ def columns_of(rows: Iterable[RunRow]) -> list[str]:
 
 
 def partner(rows: Sequence[RunRow], row: RunRow) -> RunRow | None:
-    """The other run of ``row``'s column (sync ↔ nosync), or None."""
+    """The other run of ``row``'s column (sync ↔ nosync, the same variant), or None."""
     other = "nosync" if row.run == "sync" else "sync"
-    return next((r for r in rows if r.column == row.column and r.run == other), None)
+    return next((r for r in rows if r.column == row.column and r.run == other and r.variant == row.variant),
+                None)
 
 
 def finished_pairs(rows: Sequence[RunRow]) -> list[tuple[RunRow, RunRow]]:
     """(sync, nosync) of every column whose two runs finished, in column order."""
     out = []
     for r in rows:
-        if r.run == "sync" and r.finished:
+        if r.run == "sync" and r.finished and not r.variant:
             p = partner(rows, r)
             if p is not None and p.finished:
                 out.append((r, p))
     return out
 
 
+def criterion(row: RunRow) -> float | None:
+    """What the comparison ranks by (:data:`CRITERION`), the mean over the seeds."""
+    return row.metric(CRITERION)
+
+
 def _rank(row: RunRow) -> tuple[int, float]:
     if row.finished:
         held = row.metric("grasp_held")
-        sync = row.metric("max_abs_sync_error_m")
-        return (0 if held is None or held >= 0.5 else 1), (sync if sync is not None else math.inf)
+        value = criterion(row)
+        return (0 if held is None or held >= 0.5 else 1), (value if value is not None else math.inf)
     return 2, -(row.stopped_at or 0.0)
 
 
 def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True) -> RunRow | None:
-    """The synchronized run of real feedback that holds the pot best (see the module), or None.
+    """The synchronized run of real feedback first in the order of the module, or None.
 
     Args:
         rows: the comparison's rows.
         camera: only camera modes (the default video).
         finished: only runs that finished; False: the best of the others when none did.
     """
-    sync = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and (r.camera or not camera)]
+    sync = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant
+            and (r.camera or not camera)]
     if finished:
         sync = [r for r in sync if r.finished]
     return min(sync, key=_rank) if sync else None

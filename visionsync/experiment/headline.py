@@ -1,52 +1,57 @@
-"""The comparison's result in words: three or four sentences computed from its rows.
+"""The comparison's result in words: sentences computed from its rows, the criterion first.
 
-1. Which real feedback holds the pot best with synchronization (:func:`~visionsync.experiment.
-   compare_rows.best_row`), by its largest synchronization error, against the next best and the
-   ``ideal`` reference;
-2. what synchronization buys (nosync / sync of the largest synchronization error) for every
-   column whose two runs finished, and what it costs (tracking and pot error it adds);
-3. every column that stopped, with its cause (:func:`stop_cause`): what stopped it, read from the
-   run's recorded message, and why, from the run's config and its partner run (with
-   synchronization only: the coupling is the cause; with and without: the feedback is);
-4. the columns skipped, with their reasons.
+1. the criterion the runs are ranked by (:mod:`~visionsync.experiment.compare_rank`), stated
+   before any result;
+2. the winner on it, or the contenders that the seeds cannot tell apart, and the ``ideal``
+   reference (the true state, not a bound) — where a mode beats it, why, from the recorded
+   integral β∫ε and internal force;
+3. what synchronization buys (nosync / sync of the criterion) for every column whose two runs
+   finished, and every cost beyond the seeds' spread (:func:`~visionsync.experiment.
+   compare_rank.costs`);
+4. every column that stopped, with the part the comparison's own runs show to be the cause
+   (:func:`~visionsync.experiment.compare_causes.stop_cause`) and what stopped it (its
+   :class:`~visionsync.experiment.stops.Stop`);
+5. the columns skipped, with their reasons; what the seeds show (coinciding seeds say that
+   nothing in the run is random).
 
 Nothing here names a mode: every sentence follows from the rows given, so rows where another
-mode wins, or where every mode stops, give other sentences.
+mode wins, where the seeds tie, or where every mode stops, give other sentences.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from visionsync.experiment.compare_rows import (
-    REFERENCE,
-    RunRow,
-    best_row,
-    columns_of,
-    finished_pairs,
-    partner,
-)
+from visionsync.experiment.compare_causes import Cause, stop_cause
+from visionsync.experiment.compare_rank import Gain, Ranking, costs, gains, rank
+from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, columns_of
 
-__all__ = ["headline", "stop_cause", "what_stopped", "display_names", "loop_rate", "camera_delay"]
+__all__ = ["headline", "cause_text", "what_stopped", "display_names", "loop_rate", "camera_delay",
+           "criterion_text", "seeds_text", "mm"]
 
-#: A difference smaller than this share of the other value is no cost [1].
-_COST_SHARE = 0.05
-#: ... or smaller than this [m].
-_COST_FLOOR_M = 5e-5
 _NUMBERS = ("no", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine", "Ten")
 
 
 # ------------------------------------------------------------------ numbers in words
 def _mm_number(v_m: float) -> str:
-    v = 1e3 * v_m
-    return f"{v:.0f}" if v >= 100 else f"{v:.1f}" if v >= 10 else f"{v:.2f}"
+    v = 1e3 * abs(v_m)
+    sign = "−" if v_m < 0 else ""
+    if v >= 100:
+        return f"{sign}{v:.0f}"
+    if v >= 10:
+        return f"{sign}{v:.1f}"
+    if v >= 1:
+        return f"{sign}{v:.2f}"
+    if v >= 1e-3:  # two significant digits
+        return f"{sign}{v:.{1 - math.floor(math.log10(v))}f}"
+    return "0" if v == 0 else f"{sign}{v:.1e}"
 
 
-def _mm(v_m: float | None) -> str:
+def mm(v_m: float | None) -> str:
+    """A length [m] in millimetres, two significant digits below 1 mm."""
     return "n/a" if v_m is None else f"{_mm_number(v_m)} mm"
 
 
@@ -70,9 +75,39 @@ def _newtons(f: float) -> str:
     return f"{f:.0f} N" if f >= 10 else f"{f:.1f} N"
 
 
+def _amount(v: float, unit: str, scale: float) -> str:
+    if unit == "mm":
+        return mm(v)
+    x = v * scale
+    return f"{x:.0f} {unit}" if abs(x) >= 10 else f"{x:.2g} {unit}"
+
+
 def _diag_max(value: object) -> float:
     a = np.asarray(value, dtype=float)
     return float(np.max(np.diag(a) if a.ndim == 2 else a))
+
+
+def _join(items: Sequence[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _on_seeds(held: int, of: int) -> str:
+    """``, on every seed`` / ``, on 3 of 5 seeds`` (nothing for one seed)."""
+    if of <= 1:
+        return ""
+    return ", on every seed" if held == of else f", on {held} of {of} seeds"
+
+
+def _seeds_note(held: tuple[int, int]) -> str:
+    """`` (on 3 of 5 seeds)`` (nothing for one seed)."""
+    return f" ({_on_seeds(*held).removeprefix(', ')})" if held[1] > 1 else ""
+
+
+def _range(row: RunRow, name: str) -> str:
+    v = row.values(name)
+    if len(v) < 2 or min(v) == max(v):
+        return ""
+    return f" ({_mm_number(min(v))}–{_mm_number(max(v))} over {len(v)} seeds)"
 
 
 def display_names(rows: Sequence[RunRow]) -> dict[str, str]:
@@ -83,24 +118,25 @@ def display_names(rows: Sequence[RunRow]) -> dict[str, str]:
             for c in columns_of(rows)}
 
 
-# ------------------------------------------------------------------ why a run stopped
+# ------------------------------------------------------------------ what stopped a run
 def what_stopped(row: RunRow) -> str:
-    """What stopped ``row``, in words, from its recorded message."""
-    msg = row.message or ""
-    if row.status == "error":
-        return f"an error: {msg}"
-    if "runaway torque" in msg:
-        m = re.search(r"\|tau\| = ([0-9.eE+-]+)", msg)
-        return f"a runaway torque of {_big(float(m.group(1)))} N m" if m else "a runaway torque"
-    if "singular" in msg:
-        m = re.search(r"\|sin q2\| = ([0-9.eE+-]+)", msg)
-        return f"a singular Jacobian at |sin q₂| = {float(m.group(1)):.2g}" if m else "a singular Jacobian"
-    if "lost at t" in msg:
-        m = re.search(r"point '([^']+)' lost", msg)
-        return f"{m.group(1) if m else 'a point'} lost with fallback 'stop'"
-    if "non-finite" in msg:
-        return "a non-finite state"
-    return msg.partition(": ")[2] or row.status
+    """What stopped ``row``, in words, from its stop's record."""
+    stop = row.stop
+    if row.status == "error" or stop is None:
+        return f"an error: {row.message}" if row.status == "error" else row.status
+    arm = f" on the {stop.arm} arm" if stop.arm else ""
+    if stop.kind == "runaway_torque" and stop.value is not None:
+        return f"a runaway torque of {_big(stop.value)} N m{arm}"
+    if stop.kind == "nonfinite_torque":
+        return f"a non-finite torque{arm}"
+    if stop.kind == "singular_jacobian":
+        at = f" (|sin q₂| = {stop.value:.2g})" if stop.value is not None else ""
+        return f"a singular Jacobian{arm.replace(' on ', ' of ')}{at}"
+    if stop.kind == "point_lost":
+        return f"a camera point lost{arm} ({stop.quantity} past {stop.limit:g} s, fallback 'stop')"
+    if stop.kind == "nonfinite_state":
+        return f"a non-finite state{arm.replace(' on ', ' of ') or ' of an unactuated body'}"
+    return f"a non-finite value ({stop.quantity})"
 
 
 def loop_rate(row: RunRow) -> float:
@@ -116,15 +152,6 @@ def camera_delay(row: RunRow) -> tuple[float, float, float]:
     return cam.rate, cam.latency, cam.latency + 0.5 / cam.rate
 
 
-def _camera_gives_rates(row: RunRow) -> bool:
-    """Whether the end effectors' rates the synchronization terms act on come from a camera
-    filter: ``vision_only``, or ``vision`` with the point filter's own velocity."""
-    cfg = row.config
-    if not cfg.cameras or cfg.estimator.kind not in ("kalman", "finite_difference"):
-        return False
-    return row.mode == "vision_only" or (row.mode == "vision" and cfg.estimator.velocity == "filter")
-
-
 def _late(rate: float, latency: float) -> str:
     frames = latency * rate
     if abs(frames - round(frames)) < 1e-6 and round(frames) >= 1:
@@ -133,193 +160,199 @@ def _late(rate: float, latency: float) -> str:
     return f"{1e3 * latency:.0f} ms late"
 
 
-def _camera_loop(row: RunRow) -> str:
-    w = loop_rate(row)
-    rate, latency, delay = camera_delay(row)
-    return (f"the synchronization loop (2β + Λ ≈ {w:.0f} rad/s) cannot run through a {rate:g} Hz camera "
-            f"{_late(rate, latency)} (about {1e3 * delay:.0f} ms from capture to use: {w * delay:.1f} rad "
-            "of phase at that rate)")
+def _sensors_text(row: RunRow) -> str:
+    """The sensors of a row in a few words (``a 60 Hz camera one frame late, alone``)."""
+    if row.camera:
+        rate, latency, _ = camera_delay(row)
+        alone = ", alone" if row.mode == "vision_only" else ""
+        return f"a {rate:g} Hz camera {_late(rate, latency)}{alone}"
+    if row.mode == REFERENCE:
+        return "the true state"
+    n = row.config.feedback.counts_per_rev
+    bits = math.log2(n)
+    return f"{bits:.0f}-bit encoders" if bits == int(bits) else f"{n}-count encoders"
 
 
-def _base_error(row: RunRow) -> tuple[float, float]:
-    """The largest hand-measured base error of the config: (translation [m], heading [deg])."""
+def _base_size(row: RunRow) -> str:
     arms = row.config.arms
-    return (max(math.hypot(a.base_error[0], a.base_error[1]) for a in arms),
-            max(abs(a.base_error[2]) for a in arms))
+    dx = max(math.hypot(a.base_error[0], a.base_error[1]) for a in arms)
+    dh = max(abs(a.base_error[2]) for a in arms)
+    parts = [f"{1e3 * dx:.0f} mm" if dx >= 1e-4 else "", f"{dh:.2g}°" if dh >= 0.01 else ""]
+    return " ".join(p for p in parts if p) or "base"
 
 
-def _base_constraint(row: RunRow) -> str | None:
-    """A hand-measured base error the controller believes, on a welded pot, with adaptation."""
-    if row.mode != "encoder":
-        return None
-    dx, dh = _base_error(row)
-    if dx < 1e-4 and dh < 0.01:
-        return None
-    size = " ".join(p for p in (f"{1e3 * dx:.0f} mm" if dx >= 1e-4 else "",
-                                f"{dh:.2g}°" if dh >= 0.01 else "") if p)
-    welded = row.metric("max_abs_internal_force_N") is not None
-    adapts = row.config.controller.adaptation.law != "none"
-    if welded and adapts:
-        return (f"the {size} base error is a constraint on the welded pot that the adaptation reads as "
-                "parameter error")
-    if welded:
-        return f"the {size} base error is a constraint on the welded pot the arms fight over"
-    return f"the arms synchronize the positions they believe, which the {size} base error sets apart"
-
-
-def stop_cause(row: RunRow, rows: Sequence[RunRow]) -> str:
-    """Why ``row`` stopped, in words: the mechanism from its config and its partner run.
-
-    With synchronization only (the partner without it finished): the synchronization loop is
-    the cause — through a camera that gives the rates, its rate against the camera's delay; with
-    a hand-measured base error on a welded pot, that constraint; else the coupling itself. With and
-    without synchronization: the feedback, not the coupling.
-    """
-    other = partner(rows, row)
-    if row.status == "error":
-        return what_stopped(row)
-    if row.run == "sync" and other is not None and other.finished:
-        if _camera_gives_rates(row):
-            return _camera_loop(row)
-        base = _base_constraint(row)
-        if base is not None:
-            return base
-        return ("the coupling terms (K_ε, β) drive it there; without synchronization the same feedback "
-                "finishes")
-    if other is not None and not other.finished:
-        if row.mode == "vision_only":
-            rate, latency, _ = camera_delay(row)
-            return (f"its joint angles and rates come from the camera alone (two points per arm at "
-                    f"{rate:g} Hz, {_late(rate, latency)})")
-        if _camera_gives_rates(row):
-            rate, latency, _ = camera_delay(row)
-            return f"its end-effector rates come from a {rate:g} Hz camera {_late(rate, latency)}"
-        return "its feedback fails with or without the coupling"
-    if row.run == "nosync" and other is not None and other.finished:
-        return "only synchronization holds it"
-    return what_stopped(row)
+def cause_text(cause: Cause, row: RunRow, names: Mapping[str, str]) -> str:
+    """A stop's cause in words: the part, and the runs of the comparison that show it."""
+    crit = f"{mm(cause.evidence[0].metric(CRITERION))} steady RMS" if cause.evidence else ""
+    if cause.part == "error":
+        return f"an error ({row.message})"
+    if cause.part == "controller":
+        return ("the controller, not the feedback: the true state (ideal) stops in the same run"
+                if row.mode != REFERENCE else "the controller itself: the true state stops")
+    if cause.part == "base_error":
+        return (f"the {_base_size(row)} base error: with it removed the same run finishes ({crit}); on the "
+                "welded pot it is a constraint the arms fight over")
+    if cause.part == "estimator":
+        others = _join([str(r.estimator) for r in cause.evidence])
+        return f"its estimator: the same sensors under {others} finish ({crit})"
+    if cause.part == "synchronization":
+        return "the feedback without synchronization: with it the same feedback finishes"
+    tail = ""
+    if row.camera and cause.sync_only:
+        w = loop_rate(row)
+        _, _, delay = camera_delay(row)
+        tail = (f"; with synchronization only: the loop 2β + Λ ≈ {w:.0f} rad/s against about "
+                f"{1e3 * delay:.0f} ms from capture to use")
+    ran = [str(r.estimator) for r in cause.evidence if r.estimator]
+    which = (f"no estimator the comparison ran ({_join([str(row.estimator), *ran])}) finishes with them"
+             if row.camera else "it stops with them even with the base error removed" if cause.evidence
+             else "nothing else in the run is off")
+    return f"its sensors ({_sensors_text(row)}): {which}{tail}"
 
 
 # ------------------------------------------------------------------ the sentences
+def criterion_text(transient_s: float | None, seeds: int) -> str:
+    """The declared criterion, as the page states it first."""
+    after = f" after the start-up transient (t ≥ {transient_s:g} s)" if transient_s is not None else ""
+    over = f", mean over {seeds} seeds" if seeds > 1 else ", on one seed"
+    return (f"Ranked by the RMS synchronization error{after} of the synchronized runs of real feedback that "
+            f"finish with the grasp held{over}; a margin within the spread across the seeds, or under 1 %, "
+            f"is a tie. {REFERENCE}, the true state, is the reference, not a contender and not a bound.")
+
+
+def _best_sentence(r: Ranking, rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
+    what = "holds the pot best" if _pot(rows) else "synchronizes best"
+    if not r.order:
+        return ("No synchronized run of real feedback finishes with the grasp held: nothing is ranked"
+                + (f" (the {REFERENCE} reference finishes at {mm(r.reference.metric(CRITERION))})"
+                   if r.reference is not None else "") + ".")
+    if r.winner is None:
+        tied = r.tied
+        values = ", ".join(f"{names[t.column]} {mm(t.metric(CRITERION))}" for t in tied)
+        why = ("the spread across the seeds" if r.spread >= r.threshold
+               else "1 % of the least, what one seed can tell")
+        return (f"{_join([names[t.column] for t in tied])} are indistinguishable on this task: their steady "
+                f"RMS sync errors ({values}) differ by {mm(r.margin)}, within {why} ({mm(r.threshold)}).")
+    w = r.winner
+    out = (f"{names[w.column]} {what} with synchronization: its steady RMS sync error is "
+           f"{mm(w.metric(CRITERION))}{_range(w, CRITERION)}")
+    if len(r.order) > 1:
+        s = r.order[1]
+        ratio = (s.metric(CRITERION) or 0.0) / (w.metric(CRITERION) or math.inf)
+        out += (f", {_times(ratio)} less than {names[s.column]}'s {mm(s.metric(CRITERION))}, the next best"
+                f"{_on_seeds(*r.holds_on)}")
+    else:
+        out += ", the only real feedback whose synchronized run finishes with the grasp held"
+    peak, force = w.metric("max_abs_sync_error_transient_m"), w.metric("max_abs_internal_force_N")
+    extra = [f"its transient peak is {mm(peak)}" if peak is not None else "",
+             f"its peak internal force {_newtons(force)}" if force is not None else ""]
+    extra = [e for e in extra if e]
+    return out + ("; " + " and ".join(extra) if extra else "") + "."
+
+
 def _pot(rows: Sequence[RunRow]) -> bool:
     return any(r.metric("max_abs_pot_error_m") is not None for r in rows)
 
 
-def _best_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
-    what = "holds the pot best" if _pot(rows) else "synchronizes best"
-    ref = next((r for r in rows if r.mode == REFERENCE and r.run == "sync" and r.finished), None)
-    ref_text = (f"; the {REFERENCE} reference (the true state) holds "
-                f"{_mm(ref.metric('max_abs_sync_error_m'))}" if ref is not None else "")
-    best = best_row(rows)
-    if best is None:
-        real = [r for r in rows if r.mode != REFERENCE]
-        if not real:
-            return f"No real feedback was compared{ref_text.replace('; the', ': only the')}."
-        head = ("No real feedback holds the pot with synchronization" if _pot(rows)
-                else "No real feedback finishes with synchronization")
-        only = (f"; only the {REFERENCE} reference (the true state) finishes, at "
-                f"{_mm(ref.metric('max_abs_sync_error_m'))}" if ref is not None else "")
-        return f"{head}: every synchronized run stopped{only}."
-    sync = best.metric("max_abs_sync_error_m")
-    out = (f"{names[best.column]} {what} with synchronization: its largest synchronization error is "
-           f"{_mm(sync)}")
-    others = [r for r in rows if r.run == "sync" and r.finished and r.mode != REFERENCE and r is not best]
-    runner = best_row(others) if others else None
-    r_sync = runner.metric("max_abs_sync_error_m") if runner is not None else None
-    if runner is not None and r_sync is not None and sync:
-        out += f", {_times(r_sync / sync)} less than {names[runner.column]}'s {_mm(r_sync)}, the next best"
-    elif runner is None:
-        out += ", the only real feedback whose synchronized run finished"
-    force = best.metric("max_abs_internal_force_N")
-    if force is not None:
-        out += f"; its peak internal force is {_newtons(force)}"
-    held = best.metric("grasp_held")
-    if held is not None and held < 0.5:
-        change = best.metric("max_abs_grasp_distance_change_m")
-        out += f", though the grasp moved {_mm(change)}"
-    return out + ref_text + "."
+def _integral(row: RunRow) -> float | None:
+    """The largest final β∫ε of the row's arms [m]."""
+    vals = [v for k, v in row.metrics.items() if k.startswith("final_beta_eps_int_") and math.isfinite(v)]
+    return max(vals) if vals else None
 
 
-def _costs(sync: RunRow, nosync: RunRow) -> list[str]:
-    """What synchronization adds to the tracking and pot errors of a column (finished runs)."""
-    out: list[str] = []
-    names = sorted({n for n in sync.metrics if n.startswith("rms_tracking_error_")})
-    for n in names:
-        a, b = sync.metric(n), nosync.metric(n)
-        if a is None or b is None:
-            continue
-        arm = n.removeprefix("rms_tracking_error_").rsplit("_", 1)
-        deg = arm[-1] == "deg"
-        if a - b > max(_COST_SHARE * b, 0.0 if deg else _COST_FLOOR_M):
-            amount = f"{a - b:.2f}°" if deg else _mm(a - b)
-            tracked = any("tracking" in o for o in out)  # the second arm's: "… on the right arm"
-            out.append(f"{amount} on the {arm[0]} arm" if tracked else
-                       f"{amount} more RMS tracking error on the {arm[0]} arm")
-    a, b = sync.metric("max_abs_pot_error_m"), nosync.metric("max_abs_pot_error_m")
-    if a is not None and b is not None and a - b > max(_COST_SHARE * b, _COST_FLOOR_M):
-        out.append(f"{_mm(a - b)} more pot error")
-    return out
+def _reference_sentence(r: Ranking, names: Mapping[str, str]) -> str | None:
+    ref = r.reference
+    if ref is None:
+        return None
+    out = (f"The {REFERENCE} reference (the true state) holds {mm(ref.metric(CRITERION))} steady "
+           f"({mm(ref.metric('max_abs_sync_error_transient_m'))} transient peak)")
+    better = []
+    for row in r.order:
+        for name, what in ((CRITERION, "steady RMS sync error"),
+                           ("rms_pot_error_steady_m", "steady RMS pot error")):
+            a, b = row.metric(name), ref.metric(name)
+            if a is not None and b is not None and a < b:
+                better.append(_beats(row, ref, what, a, b, names))
+                break
+    if not better:
+        return out + "; no mode beats it."
+    return out + "; where a mode beats it: " + "; ".join(better) + "."
+
+
+def _beats(row: RunRow, ref: RunRow, what: str, a: float, b: float, names: Mapping[str, str]) -> str:
+    """Why ``row`` beats the reference on ``what``, from the recorded integral and force."""
+    head = f"{names[row.column]}'s {what} is {mm(a)} against {mm(b)}"
+    mine, theirs = _integral(row), _integral(ref)
+    if mine is None or theirs is None:
+        return head
+    f_a, f_b = row.metric("max_abs_internal_force_steady_N"), ref.metric("max_abs_internal_force_steady_N")
+    force = f" and {_newtons(f_a)} of internal force against {_newtons(f_b)}" if f_a and f_b else ""
+    if mine > 2.0 * theirs and mine > 1e-4:
+        return (f"{head}, with its integral β∫ε at {mm(mine)} at the end against {mm(theirs)}{force}: on the "
+                "welded pot ε cannot reach zero, so the integral of an offset in the measured ε shifts both "
+                "arms' references — wind-up, not better feedback")
+    return (f"{head}; its integral β∫ε is within twice the reference's ({mm(mine)} against {mm(theirs)}), "
+            "so wind-up does not explain it")
 
 
 def _sync_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
-    pairs = finished_pairs(rows)
-    if not pairs:
+    g = gains(rows)
+    if not g:
         return "No mode finished both its runs, so what synchronization buys is not measured."
-    pairs.sort(key=lambda p: p[0].mode == REFERENCE)  # real feedback first, the reference last
-    cuts: list[str] = []
-    grows: list[str] = []
-    costs: list[str] = []
-    free: list[str] = []  # the columns it costs nothing
-    for s, n in pairs:
-        a, b = n.metric("max_abs_sync_error_m"), s.metric("max_abs_sync_error_m")
-        name = names[s.column]
-        if a is None or b is None or not (a > 0 and b > 0):
-            continue
-        where = f"under {name} ({_mm_number(a)} → {_mm(b)})"
-        (cuts if a >= b else grows).append(f"{_times(max(a, b) / min(a, b))} {where}")
-        cost = _costs(s, n)
-        if cost:
-            costs.append(f"{name} {_join(cost)}")
-        else:
-            free.append(name)
-    if free:
-        costs.insert(0, f"{_join(free)} nothing in tracking or pot error")
-    if not costs:
-        return "No synchronization error was measured."
+    def change(x: Gain, ratio: float) -> str:
+        before = _mm_number(x.nosync.metric(CRITERION) or 0.0)
+        return (f"{_times(ratio)} under {names[x.sync.column]} ({before} → {mm(x.sync.metric(CRITERION))}"
+                f"{_on_seeds(*x.holds_on)})")
+
+    cuts = [change(x, x.ratio) for x in g if x.ratio >= 1]
+    grows = [change(x, 1 / x.ratio) for x in g if x.ratio < 1]
     parts = []
     if cuts:
-        parts.append(f"cuts the largest synchronization error {_join(cuts)}")
+        parts.append(f"cuts the steady RMS sync error {_join(cuts)}")
     if grows:
-        parts.append(f"makes it larger {_join(grows)}" if cuts else
-                     f"makes the largest synchronization error larger {_join(grows)}")
-    # one column's costs joined by "and", the columns by "; " (a list of lists read as one)
-    return f"Synchronization {'; it '.join(parts)}; it costs {'; '.join(costs)}."
+        parts.append(f"makes it larger {_join(grows)}")
+    return f"Synchronization {'; it '.join(parts)}."
 
 
-def _join(items: Sequence[str]) -> str:
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+def _cost_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str | None:
+    g = gains(rows)
+    if not g:
+        return None
+    named, free = [], []
+    for x in g:
+        cs = costs(x.sync, x.nosync)
+        name = names[x.sync.column]
+        if not cs:
+            free.append(name)
+            continue
+        every = all(c.holds_on[1] > 1 and c.holds_on[0] == c.holds_on[1] for c in cs)
+        items = [f"{_amount(c.delta, c.unit, c.scale)} more {c.label}"
+                 + ("" if every else _seeds_note(c.holds_on)) for c in cs]
+        named.append(f"{name} {_join(items)}" + (" (each on every seed)" if every else ""))
+    spread = "beyond the seeds' spread" if any(x.sync.seeds > 1 for x in g) else "of 5 % or more"
+    if free:
+        named.append(f"{_join(free)} nothing {spread}")
+    return f"Its costs: {'; '.join(named)}."
 
 
-def _stop_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str | None:
+def _stop_sentence(rows: Sequence[RunRow], names: Mapping[str, str], extra: Sequence[RunRow]) -> str | None:
     parts = []
     for col in columns_of(rows):
-        runs = {r.run: r for r in rows if r.column == col}
+        runs = {r.run: r for r in rows if r.column == col and not r.variant}
         stopped = [r for r in runs.values() if not r.finished]
         if not stopped:
             continue
-        name = names[col]
         s, n = runs.get("sync"), runs.get("nosync")
-        failed = [r for r in stopped if r.status == "error"]
-        if failed:
-            parts.append(f"{name} {failed[0].run} failed ({failed[0].message})")
-        elif s is not None and n is not None and not s.finished and not n.finished:
-            parts.append(f"{name} with and without synchronization ({_s(s.stopped_at)}, {_s(n.stopped_at)}), "
-                         f"because {stop_cause(s, rows)}")
+        if s is not None and n is not None and not s.finished and not n.finished:
+            head = (f"{names[col]} with and without synchronization ({_s(s.stopped_at)}, {_s(n.stopped_at)}; "
+                    f"{what_stopped(s)})")
+            r = s
         else:
             r = stopped[0]
-            when = "with" if r.run == "sync" else "without"
-            parts.append(f"{name} at {_s(r.stopped_at)} {when} synchronization, because "
-                         f"{stop_cause(r, rows)}")
+            head = (f"{names[col]} at {_s(r.stopped_at)} {'with' if r.run == 'sync' else 'without'} "
+                    f"synchronization ({what_stopped(r)})")
+        seeds = f", on {r.seeds - r.finished_seeds} of {r.seeds} seeds" if r.seeds > 1 else ""
+        parts.append(f"{head}{seeds}: {cause_text(stop_cause(r, rows, extra), r, names)}")
     if not parts:
         return None
     n_cols = len(parts)
@@ -341,11 +374,46 @@ def _skipped_sentence(skipped: Mapping[str, str]) -> str | None:
     return "; ".join(parts) + "."  # a mode's name, as written, starts the sentence
 
 
-def headline(rows: Sequence[RunRow], skipped: Mapping[str, str] | None = None) -> list[str]:
-    """The headline's sentences (see the module), from ``rows`` and the skipped columns."""
-    names = display_names(rows)
-    out = [_best_sentence(rows, names), _sync_sentence(rows, names)]
-    for s in (_stop_sentence(rows, names), _skipped_sentence(skipped or {})):
+def seeds_text(rows: Sequence[RunRow], names: Mapping[str, str]) -> str:
+    """What the seeds show: one seed; every seed the same (nothing random: one seed is the whole
+    story); or which columns differ and which coincide."""
+    n = max((r.seeds for r in rows), default=1)
+    if n < 2:
+        return "One seed: the spread across seeds is not measured (compare --seeds N runs N)."
+    same = {r.column for r in rows if r.samples and all(s == r.samples[0] for s in r.samples)}
+    cols = columns_of(rows)
+    differ = [c for c in cols if c not in same]
+    noise = sorted({c.pixel_noise for r in rows for c in r.config.cameras})
+    if not noise:
+        noise_text = "no camera is in the loop"
+    elif any(noise):
+        noise_text = f"the camera has pixel noise σ = {', '.join(f'{v:g}' for v in noise)} grey levels"
+    else:
+        noise_text = "the camera has no pixel noise"
+    if not differ:
+        return (f"The {n} seeds coincide on every run: nothing in these runs draws from the seed "
+                f"({noise_text}), "
+                "so one seed is the whole story; compare --pixel-noise SIGMA adds noise to the cameras.")
+    if not same:
+        return f"The {n} seeds differ on every run ({noise_text})."
+    coincide, differs = _join([names[c] for c in cols if c in same]), _join([names[c] for c in differ])
+    return (f"The {n} seeds differ where the run draws noise ({differs}; {noise_text}) and "
+            f"coincide where nothing is random ({coincide}).")
+
+
+def headline(rows: Sequence[RunRow], skipped: Mapping[str, str] | None = None, extra: Sequence[RunRow] = (),
+             transient_s: float | None = None) -> list[str]:
+    """The headline's sentences (see the module), from ``rows``, the counterfactual runs
+    ``extra`` and the skipped columns; ``transient_s`` the declared start of the steady part."""
+    main = [r for r in rows if not r.variant]
+    names = display_names(main)
+    r = rank(main)
+    seeds = max((x.seeds for x in main), default=1)
+    out = [criterion_text(transient_s, seeds), _best_sentence(r, main, names)]
+    for s in (_reference_sentence(r, names), _sync_sentence(main, names), _cost_sentence(main, names),
+              _stop_sentence(main, names, extra), _skipped_sentence(skipped or {})):
         if s is not None:
             out.append(s)
+    if seeds > 1:
+        out.append(seeds_text(main, names))
     return out

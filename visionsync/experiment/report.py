@@ -27,16 +27,18 @@ from typing import Any
 
 from visionsync.config import ExperimentConfig
 from visionsync.experiment.compare_modes import mode_lines
-from visionsync.experiment.compare_rows import REFERENCE, RunRow, columns_of
+from visionsync.experiment.compare_rank import rank
+from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, columns_of
 from visionsync.experiment.headline import display_names, headline
-from visionsync.experiment.metrics import CHATTER_CUTOFF_HZ, GRASP_TOLERANCE_M, TRANSIENT_S
+from visionsync.experiment.metrics import CHATTER_CUTOFF_HZ, GRASP_TOLERANCE_M, TRANSIENT_S, WINDOW_NAMES
 
-__all__ = ["Metric", "Cell", "KEY", "KEY_NOTES", "all_metrics", "cell", "best_marks", "lost_text",
+__all__ = ["Metric", "Cell", "KEY", "key_metrics", "KEY_NOTES", "all_metrics", "cell", "best_marks",
+           "lost_text",
            "text_report", "text_table", "markdown_report", "stopped_lines", "notes", "WIDTH"]
 
 #: Terminal width the headline and the key table fit [columns].
 WIDTH = 100
-_LABEL_W, _CELL_W = 20, 8
+_LABEL_W, _CELL_W = 26, 8
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class Metric:
             shows "stopped at …" instead of its value.
         flag: a yes/no metric (1 / 0).
         camera: applies only to runs with a camera in the loop ("—" for the others).
-        short: the label in the terminal's key table (at most 20 columns with the unit).
+        short: the label in the terminal's key table and the page's (at most 25 columns with the unit).
     """
 
     label: str
@@ -73,12 +75,19 @@ class Metric:
         return f"{text} [{self.unit}]" if self.unit else text
 
 
-#: The metrics that answer the question, in order.
+#: The metrics that answer the question, in order: the start-up transient and the steady part
+#: (t ≥ the boundary the comparison declares) apart, the ranked one marked.
 KEY = (
-    Metric("max sync error |ε₁₂|", "max_abs_sync_error_m", "mm", 1e3, short="max sync error"),
-    Metric("RMS sync error ‖ε₁₂‖", "rms_sync_error_m", "mm", 1e3, whole_run=True, short="RMS sync error"),
-    Metric("max pot error", "max_abs_pot_error_m", "mm", 1e3, short="max pot error"),
-    Metric("peak internal force", "max_abs_internal_force_N", "N", decimals=1, short="int. force"),
+    Metric("max sync error |ε₁₂|, transient peak", "max_abs_sync_error_transient_m", "mm", 1e3,
+           short="sync, transient peak"),
+    Metric("max sync error |ε₁₂|, steady", "max_abs_sync_error_steady_m", "mm", 1e3, short="sync max, "
+                                                                                           "steady"),
+    Metric("RMS sync error ‖ε₁₂‖, steady (ranked)", CRITERION, "mm", 1e3, whole_run=True,
+           short="sync RMS, steady"),
+    Metric("max pot error, steady", "max_abs_pot_error_steady_m", "mm", 1e3, short="pot max, steady"),
+    Metric("peak internal force", "max_abs_internal_force_N", "N", decimals=1, short="internal force"),
+    Metric("β∫ε at the end, worse arm", "final_beta_eps_int_m", "mm", 1e3, lower_is_better=None,
+           short="β∫ε at the end"),
     Metric(f"grasp held (±{GRASP_TOLERANCE_M * 1e3:g} mm)", "grasp_held", flag=True, lower_is_better=None,
            short="grasp held"),
     Metric(f"chatter: TV of τ (t ≥ {TRANSIENT_S:g} s)", "chatter_tv_Nm_per_s", "N m/s", decimals=0,
@@ -87,14 +96,26 @@ KEY = (
 )
 #: What each key metric is, for the page's key and the notes.
 KEY_NOTES = (
+    "transient and steady: the samples before and after the boundary the comparison declares (by default "
+    "5 / λ_min(Λ), five time constants of the tracking loop); the ranked metric is the steady RMS sync error",
     "max sync error: the largest |ε₁₂| of either axis (eq. 4.1, task frame); RMS sync error: of ‖ε₁₂‖",
-    "max pot error: the largest error of either axis of the pot's centre against its path (eq. 5.1)",
+    "max pot error: the largest error of either axis of the pot's centre against its path (eq. 5.1), "
+    "steady part",
     "peak internal force: the largest tension or compression between the grasps of the welded pot",
+    "β∫ε: the synchronization term's integral (eq. 4.2), what it adds to the arm's reference, at the end "
+    "of the run, the larger of the two arms",
     f"grasp held: the distance between the grasps stayed within ±{GRASP_TOLERANCE_M * 1e3:g} mm of its start "
     "and the run finished",
     f"chatter: the total variation of τ per second of the worse arm over t ≥ {TRANSIENT_S:g} s",
     "camera points lost: points that coasted past estimator.max_coast, with the fallback they fell to",
 )
+
+
+def key_metrics(rows: Sequence[RunRow]) -> list[Metric]:
+    """:data:`KEY` less the metrics no run has (the internal force of an uncoupled scene; the
+    camera points lost are always there)."""
+    present = {k for r in rows for k in r.metrics}
+    return [m for m in KEY if m.name == "points_lost" or m.name in present or not present]
 
 
 def all_metrics(cfg: ExperimentConfig, rows: Sequence[RunRow]) -> list[Metric]:
@@ -107,6 +128,26 @@ def all_metrics(cfg: ExperimentConfig, rows: Sequence[RunRow]) -> list[Metric]:
     for P in arms:
         out.append(Metric(f"RMS tracking error, {P}", f"rms_tracking_error_{P}_{u}", tu, s, whole_run=True))
         out.append(Metric(f"max tracking error, {P}", f"max_abs_tracking_error_{P}_{u}", tu, s))
+        for w in WINDOW_NAMES:
+            out.append(Metric(f"RMS tracking error, {P}, {w}", f"rms_tracking_error_{P}_{w}_{u}", tu, s,
+                              whole_run=w == "steady"))
+            out.append(Metric(f"max tracking error, {P}, {w}", f"max_abs_tracking_error_{P}_{w}_{u}", tu, s))
+    for w in WINDOW_NAMES:
+        out += [Metric(f"max |ε|, {w}", f"max_abs_sync_error_{w}_m", "mm", 1e3),
+                Metric(f"RMS ‖ε‖, {w}", f"rms_sync_error_{w}_m", "mm", 1e3, whole_run=w == "steady"),
+                Metric(f"max pot error, {w}", f"max_abs_pot_error_{w}_m", "mm", 1e3),
+                Metric(f"RMS pot error, {w}", f"rms_pot_error_{w}_m", "mm", 1e3, whole_run=w == "steady"),
+                Metric(f"peak internal force, {w}", f"max_abs_internal_force_{w}_N", "N", decimals=1)]
+    for P in arms:
+        for w in WINDOW_NAMES:
+            out.append(Metric(f"peak joint torque, {P}, {w}", f"peak_torque_{P}_{w}_Nm", "N m", decimals=1))
+            out.append(Metric(f"RMS joint torque, {P}, {w}", f"rms_torque_{P}_{w}_Nm", "N m", decimals=1,
+                              whole_run=w == "steady"))
+        iu, iscale = ("rad", 1.0) if joint else ("mm", 1e3)
+        isi = "rad" if joint else "m"
+        out.append(Metric(f"max β∫ε, {P}", f"max_beta_eps_int_{P}_{isi}", iu, iscale, lower_is_better=None))
+        out.append(Metric(f"β∫ε at the end, {P}", f"final_beta_eps_int_{P}_{isi}", iu, iscale,
+                          lower_is_better=None))
     out += [
         Metric("max |ε| (largest axis)", "max_abs_sync_error_m", "mm", 1e3),
         Metric("RMS ‖ε‖", "rms_sync_error_m", "mm", 1e3, whole_run=True),
@@ -138,12 +179,15 @@ def all_metrics(cfg: ExperimentConfig, rows: Sequence[RunRow]) -> list[Metric]:
 # ------------------------------------------------------------------ cells
 @dataclass(frozen=True)
 class Cell:
-    """A table cell: its text, and whether the run behind it stopped (greyed)."""
+    """A table cell: its text (the mean over the seeds), whether the run behind it stopped
+    (greyed), holds the row's best, and the range over the seeds (``spread``: "min–max", "" for
+    one seed)."""
 
     text: str
     stopped: bool = False
     best: bool = False
     numeric: bool = True
+    spread: str = ""
 
 
 _SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
@@ -184,15 +228,26 @@ def cell(metric: Metric, row: RunRow) -> Cell:
     if v is None:
         return Cell("—" if not row.metrics else "n/a", stopped)
     if metric.flag:
+        held = [x >= 0.5 for x in row.values(metric.name)]
+        if row.seeds > 1 and len(set(held)) > 1:
+            return Cell(f"{sum(held)} of {len(held)}", stopped)
         return Cell("yes" if v >= 0.5 else "no", stopped)
-    return Cell(number(float(v) * metric.scale, metric.decimals), stopped)
+    vals = row.values(metric.name)
+    lo, hi = (number(f(vals) * metric.scale, metric.decimals) for f in (min, max)) if vals else ("", "")
+    spread = f"{lo}–{hi}" if len(vals) > 1 else ""
+    return Cell(number(float(v) * metric.scale, metric.decimals), stopped, spread=spread)
 
 
 def best_marks(metric: Metric, rows: Sequence[RunRow]) -> set[tuple[str, str]]:
     """Keys of the runs holding ``metric``'s best value: among the finished runs of real
-    feedback, marked only where some other finished run is worse."""
+    feedback, marked only where some other finished run is worse. The ranked metric marks the
+    ranking's winner, or every run tied with the first (:func:`~visionsync.experiment.
+    compare_rank.rank`)."""
     if metric.lower_is_better is None:
         return set()
+    if metric.name == CRITERION:
+        ranking = rank(rows)
+        return {ranking.winner.key} if ranking.winner is not None else {t.key for t in ranking.tied}
     values = {}
     for r in rows:
         v = r.metric(metric.name)
@@ -209,7 +264,7 @@ def table_cells(metrics: Sequence[Metric], rows: Sequence[RunRow]) -> list[tuple
     out = []
     for m in metrics:
         marks = best_marks(m, rows)
-        out.append((m, [Cell(c.text, c.stopped, r.key in marks, c.numeric) for r, c in
+        out.append((m, [Cell(c.text, c.stopped, r.key in marks, c.numeric, c.spread) for r, c in
                         ((r, cell(m, r)) for r in rows)]))
     return out
 
@@ -335,18 +390,22 @@ def _wrap(text: str, width: int, indent: str = "") -> str:
 
 
 def text_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentConfig,
-                width: int = WIDTH) -> str:
-    """What the terminal shows: the headline, the mode lines, the key table, the stopped runs'
-    recorded causes and the lost points — every line at most ``width`` columns."""
-    title = f"compare {base.name} (scene {base.scene}, {base.duration:g} s, seed {base.seed})"
+                extra: Sequence[RunRow] = (), width: int = WIDTH) -> str:
+    """What the terminal shows: the headline (its criterion first), the key table, then the mode
+    lines, the stopped runs' recorded causes and the lost points — every line at most ``width``
+    columns."""
+    title = f"compare {base.name} (scene {base.scene}, {base.duration:g} s, {_seed_words(doc, base)})"
     lines = [_wrap(title, width), ""]
-    lines += [_wrap(s, width) for s in doc.get("headline") or headline(rows, doc.get("skipped"))]
+    lines += [_wrap(s, width) for s in doc.get("headline") or headline(rows, doc.get("skipped"), extra,
+                                                                        _transient(doc))]
+    lines += ["", _wrap(f"Key metrics ({_window_words(doc)}; * the best of the finished runs of real "
+                        f"feedback, "
+                        "ideal being the reference; the ranked row marks the winner, or every run tied with "
+                        "the first; a stopped run's largest values are those up to its stop, and \"stopped\" "
+                        f"where a metric needs the whole run{_mean_words(rows)}):", width), ""]
+    lines.append(text_table(key_metrics(rows), rows, width=width))
     lines += ["", "Modes (each with synchronization, sync, and without it, nosync: coupling none):"]
     lines += [_wrap(m.text(), width, "  ") for m in mode_lines(rows, base)]
-    lines += ["", _wrap("Key metrics (* the best of the finished runs of real feedback, ideal being the "
-                        "reference; a stopped run's largest values are those up to its stop, and \"stopped\" "
-                        "where a metric needs the whole run):", width), ""]
-    lines.append(text_table(KEY, rows, width=width))
     stopped = stopped_lines(rows)
     if stopped:
         lines += ["", "Runs that did not finish (as recorded):"] + [_wrap(s, width, "  ") for s in stopped]
@@ -356,6 +415,25 @@ def text_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: Experiment
     for names, why in _skipped(doc):
         lines.append(_wrap(f"skipped {', '.join(names)}: {why}", width))
     return "\n".join(lines)
+
+
+def _transient(doc: Mapping[str, Any]) -> float | None:
+    return (doc.get("windows") or {}).get("transient_s")
+
+
+def _window_words(doc: Mapping[str, Any]) -> str:
+    t = _transient(doc)
+    return f"transient t < {t:g} s, steady t ≥ {t:g} s" if t is not None else "over the whole run"
+
+
+def _seed_words(doc: Mapping[str, Any], base: ExperimentConfig) -> str:
+    seeds = list(doc.get("seeds") or [base.seed])
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}–{seeds[-1]}"
+
+
+def _mean_words(rows: Sequence[RunRow]) -> str:
+    n = max((r.seeds for r in rows), default=1)
+    return f"; each value the mean over {n} seeds" if n > 1 else ""
 
 
 def _skipped(doc: Mapping[str, Any]) -> list[tuple[list[str], str]]:
@@ -382,34 +460,44 @@ def _md_table(metrics: Sequence[Metric], rows: Sequence[RunRow],
         "ok" if r.finished else f"{r.status} at {r.stopped_at or 0:.2f} s" for r in rows) + " |"
         + (" `status` |" if extra else ""))
     for m, cells in table_cells(metrics, rows):
-        texts = [f"**{c.text}**" if c.best else c.text for c in cells]
+        texts = [(f"**{c.text}**" if c.best else c.text) + (f" ({c.spread})" if c.spread else "")
+                 for c in cells]
         out.append(f"| {_md_escape(m.heading())} | " + " | ".join(texts) + " |"
                    + (f" {extra(m)} |" if extra else ""))
     return out
 
 
-def markdown_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentConfig) -> str:
-    """``compare.md``: the headline, the modes, both tables, the stops, the lost points, the skips."""
+def markdown_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentConfig,
+                    extra: Sequence[RunRow] = ()) -> str:
+    """``compare.md``: the headline, both tables, the claims over seeds, the modes, the stops,
+    the lost points, the skips."""
     out = [f"# Feedback comparison: {base.name}", ""]
-    out += [" ".join(doc.get("headline") or headline(rows, doc.get("skipped"))), ""]
-    out += [f"Scene `{base.scene}`, {base.duration:g} s, seed {base.seed}; every mode runs the same task "
-            "with synchronization (`sync`, the config's cross coupling) and without (`nosync`).", "",
-            "## Modes", ""]
-    for line in mode_lines(rows, base):
-        diff = ", ".join(f"`{d}`" for d in line.differences) or "nothing"
-        out.append(f"- **{line.column}**: sensors {line.sensors}; estimator {line.estimator}; believed base "
-                   f"{line.base}; fallback {line.fallback}. Differs from the base config in {diff}.")
-    out += ["", "## Key metrics", "", "Bold: the best of the finished runs of real feedback (`ideal` is the "
-            "reference). A run that stopped shows its largest values up to the stop, and \"stopped at\" "
-            "where a metric needs the whole run.", ""]
-    out += _md_table(KEY, rows)
+    out += [" ".join(doc.get("headline") or headline(rows, doc.get("skipped"), extra, _transient(doc))), ""]
+    out += [f"Scene `{base.scene}`, {base.duration:g} s, {_seed_words(doc, base)}; every mode runs the same "
+            "task with synchronization (`sync`, the config's cross coupling) and without (`nosync`).", ""]
+    out += ["## Key metrics", "", f"{_window_words(doc).capitalize()}. Bold: the best of the finished "
+                                  f"runs of "
+            "real feedback (`ideal` is the reference); the ranked row bolds the winner, or every run tied "
+            "with "
+            "the first. A run that stopped shows its largest values up to the stop, and \"stopped at\" where "
+            f"a metric needs the whole run{_mean_words(rows)}; (min–max) the range over the seeds.", ""]
+    out += _md_table(key_metrics(rows), rows)
     out += ["", "## All metrics", ""]
     out += _md_table(all_metrics(base, rows), rows,
                      extra=lambda m: f"`{m.name}`" if m.name != "points_lost" else "")
     out += ["", "## What synchronization buys", "",
-            "Largest synchronization error without synchronization over with it:", "",
+            "Steady RMS synchronization error without synchronization over with it:", "",
             "| mode | nosync / sync |", "|---|---:|"]
     out += [f"| {m} | {g} |" for m, g in sync_gain(rows).items()]
+    if doc.get("claims"):
+        out += ["", "## Claims, checked on every seed", ""] + [
+            f"- {c['text']}: {c['held']} of {c['of']} seeds" if c["of"] else f"- {c['text']}: one value"
+            for c in doc["claims"]]
+    out += ["", "## Modes", ""]
+    for line in mode_lines(rows, base):
+        diff = ", ".join(f"`{d}`" for d in line.differences) or "nothing"
+        out.append(f"- **{line.column}**: sensors {line.sensors}; estimator {line.estimator}; believed base "
+                   f"{line.base}; fallback {line.fallback}. Differs from the base config in {diff}.")
     stopped = stopped_lines(rows)
     if stopped:
         out += ["", "## Runs that did not finish", ""] + [f"- {_md_escape(s)}" for s in stopped]
@@ -424,7 +512,7 @@ def markdown_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: Experi
 
 
 def sync_gain(rows: Sequence[RunRow]) -> dict[str, str]:
-    """What synchronization buys, per column: max sync error without / with synchronization, or
+    """What synchronization buys, per column: steady RMS sync error without / with synchronization, or
     why there is no ratio (a run that did not finish: its maximum covers only part of the task)."""
     out: dict[str, str] = {}
     for col in columns_of(rows):
@@ -433,7 +521,7 @@ def sync_gain(rows: Sequence[RunRow]) -> dict[str, str]:
         if bad:
             out[col] = f"n/a ({' and '.join(bad)} {runs[bad[0]].status})"
             continue
-        a = runs["nosync"].metric("max_abs_sync_error_m") if "nosync" in runs else None
-        b = runs["sync"].metric("max_abs_sync_error_m") if "sync" in runs else None
+        a = runs["nosync"].metric(CRITERION) if "nosync" in runs else None
+        b = runs["sync"].metric(CRITERION) if "sync" in runs else None
         out[col] = f"{a / b:.3g}×" if a is not None and b else "n/a"
     return out

@@ -1,10 +1,14 @@
 """Figures of ``visionsync compare``: every run overlaid, one colour per feedback mode.
 
 With synchronization solid, without dashed; a camera mode's second estimator lighter and thinner.
-Each figure has one legend, outside its axes. The y range of each panel follows the runs that
-finished, so a run that stopped is drawn up to its stop (marked ×) without flattening the others;
-where such a run leaves the axes the panel says so ("clipped", a ▲ where it leaves), and a
-0–0.5 s panel on the right (log scale) shows every run whole wherever a run stopped in that time.
+The figures carry no legend: the page shows one for all of them (:func:`legend_entries`). The
+synchronization error is drawn on a log scale with the start of the steady part marked and each
+run's largest value before and after it (○ transient, △ steady): what the headline compares. The
+y range of the other panels follows the runs that finished, so a run that stopped is drawn up to
+its stop (marked ×) without flattening the others; where such a run leaves the axes the panel says
+so ("clipped", a ▲ where it leaves), and a 0–0.5 s panel on the right (log scale) shows every run
+whole wherever a run stopped in that time; symlog tick labels are thinned so that none overprints
+another (:func:`thin_ticks`).
 Figures are 9 in wide at :data:`DPI` (1350 px) and are built on
 :class:`matplotlib.figure.Figure` (no pyplot state); none is shown.
 """
@@ -18,15 +22,16 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import FuncFormatter, NullFormatter
+from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 from numpy.typing import NDArray
 
 from visionsync.atomic import write_bytes
 
 __all__ = ["MODE_COLOURS", "DPI", "WIDTH_IN", "ZOOM_S", "VELOCITY_RMS_S", "FIGURES", "compare_figures",
-           "save_figure_png", "rolling_rms"]
+           "save_figure_png", "rolling_rms", "legend_entries", "thin_ticks"]
 
 #: Colour of each feedback mode in every figure (matplotlib's tab10).
 MODE_COLOURS = {"ideal": "tab:gray", "encoder": "tab:blue", "vision": "tab:orange",
@@ -42,7 +47,13 @@ _STYLE = {"sync": "-", "nosync": "--"}
 #: Every figure: stem → (title, caption).
 FIGURES = {
     "sync_error": ("Synchronization error ‖ε₁₂‖", "The true synchronization error (eq. 4.1, task frame) of "
-                   "every run, with synchronization (top) and without (bottom)."),
+                   "every run, with synchronization (top) and without (bottom), on a log scale; the dotted "
+                   "line is the start of the steady part, ○ each finished run's largest value before it (the "
+                   "start-up transient) and △ after it. The headline ranks by the RMS after the line."),
+    "sync_integral": ("Synchronization integral β∫ε per arm", "What the synchronization term's integral "
+                      "(eq. 4.2) adds to each arm's reference, ‖β∫ε‖, runs with synchronization. On the "
+                      "welded "
+                      "pot ε cannot reach zero, so without an anti-wind-up it grows with every offset."),
     "pot_error": ("Pot position error ‖p − p_d‖", "The carried pot's centre against its path (eq. 5.1); "
                   "solid with synchronization, dashed without."),
     "internal_force": ("Internal force on the welded pot", "Tension (> 0) or compression (< 0) between the "
@@ -130,7 +141,7 @@ def _plain(v: float, _pos: object = None) -> str:
 
 
 class _Style:
-    """Colour, width and label of each run; the figure's one legend."""
+    """Colour, width and label of each run; what the page's one legend shows (:meth:`entries`)."""
 
     def __init__(self, names: Mapping[str, str], stopped: Mapping[Key, float]) -> None:
         self.names, self.stopped = names, stopped
@@ -146,33 +157,13 @@ class _Style:
             label += f" (stopped {self.stopped[key]:.2f} s)"
         return MODE_COLOURS.get(mode, "k"), 1.1 if first else 0.7, 1.0 if first else 0.55, label
 
-    def legend(self, fig: Figure) -> None:
-        """The figure's one legend, below its axes, outside them: as many columns as the longest
-        label lets fit across the figure (at most :data:`_LEGEND_COLUMNS`), the figure grown
-        downwards where its rows need more room than was set aside."""
-        if not self.handles:
-            return
-        longest = max(len(label) for label in self.handles)
-        ncol = max(1, min(_LEGEND_COLUMNS, int((WIDTH_IN - 0.3) // (_LEGEND_CHAR_IN * longest + 0.7))))
-        rows = -(-len(self.handles) // ncol)
-        extra = _LEGEND_ROW * (rows - getattr(fig, "legend_rows", rows))
-        if extra > 0:
-            _grow_downwards(fig, extra)
-        fig.legend(list(self.handles.values()), list(self.handles), loc="lower center",
-                   bbox_to_anchor=(0.5, 0.1 / fig.get_figheight()), ncol=ncol, fontsize=8, frameon=False)
-
-
-def _grow_downwards(fig: Figure, extra: float) -> None:
-    """``fig`` taller by ``extra`` [in] at its bottom; every axes and text (the title) keep their
-    size and their distance from the top."""
-    old = fig.get_figheight()
-    new = old + extra
-    for ax in fig.axes:
-        b = ax.get_position()
-        ax.set_position((b.x0, (b.y0 * old + extra) / new, b.width, b.height * old / new))
-    for text in fig.texts:  # the title
-        text.set_y(1 - (1 - text.get_position()[1]) * old / new)
-    fig.set_figheight(new)
+    def entries(self) -> list[tuple[str, str, str, float, float]]:
+        """(label, colour as #rrggbb, line style, opacity, width) of every run drawn, in order."""
+        out = []
+        for label, h in self.handles.items():
+            out.append((label, to_hex(h.get_color()), "--" if h.get_linestyle() == "--" else "-",
+                        float(h.get_alpha() or 1.0), float(h.get_linewidth())))
+        return out
 
 
 class _Panel:
@@ -262,19 +253,15 @@ class _Panel:
         z.set_title(f"first {ZOOM_S:g} s, {'symlog' if self.signed else 'log'} scale", fontsize=8)
 
 
-#: Fixed margins [in]: left (y-labels), right, top (the title), bottom (the t axis), one legend row.
-_LEFT, _RIGHT, _TOP, _BOTTOM, _LEGEND_ROW = 0.9, 0.15, 0.45, 0.5, 0.2
-_LEGEND_COLUMNS = 4
-#: The width of one character of the legend's 8 pt text [in] (DejaVu Sans averages 0.55 em).
-_LEGEND_CHAR_IN = 0.55 * 8 / 72
+#: Fixed margins [in]: left (y-labels), right, top (the title), bottom (the t axis).
+_LEFT, _RIGHT, _TOP, _BOTTOM = 0.9, 0.15, 0.45, 0.5
 
 
-def _figure(n: int, title: str, zoom: bool, height: float = 2.0, cols: int = 1, legend_rows: int = 3
+def _figure(n: int, title: str, zoom: bool, height: float = 2.0, cols: int = 1
             ) -> tuple[Figure, list[Axes], list[Axes | None]]:
     """A figure of ``n`` rows (× ``cols``) sharing the time axis, with a 0–0.5 s panel per row
-    (``zoom``), and room for a legend of ``legend_rows`` rows below. The layout is fixed (no
-    constrained layout: it costs as much as the drawing)."""
-    bottom = _BOTTOM + _LEGEND_ROW * legend_rows + 0.15
+    (``zoom``). The layout is fixed (no constrained layout: it costs as much as the drawing)."""
+    bottom = _BOTTOM + 0.1
     total = height * n + _TOP + bottom
     fig = Figure(figsize=(WIDTH_IN, total), dpi=DPI)
     ncols = cols + (1 if zoom else 0)
@@ -300,8 +287,34 @@ def _figure(n: int, title: str, zoom: bool, height: float = 2.0, cols: int = 1, 
         else:
             zooms.append(None)
     fig.suptitle(title, y=1 - 0.12 / total, va="top")
-    fig.legend_rows = legend_rows  # type: ignore[attr-defined]
     return fig, main, zooms
+
+
+def _done(fig: Figure) -> None:
+    """Every symlog axis of ``fig`` with its tick labels thinned (:func:`thin_ticks`)."""
+    for ax in fig.axes:
+        if ax.get_yscale() == "symlog":
+            thin_ticks(ax)
+
+
+def thin_ticks(ax: Axes, gap: float = 1.4) -> None:
+    """Keep only the y ticks of ``ax`` whose labels stand ``gap`` label heights apart (greedy from
+    the bottom; 0 always kept where it is a tick): a symlog axis puts decades of its linear and its
+    logarithmic part close together, and their labels overprinted one another."""
+    lo, hi = ax.get_ylim()
+    ticks = [float(t) for t in ax.yaxis.get_major_locator()() if lo <= t <= hi]
+    if not ticks:
+        return
+    labels = ax.yaxis.get_ticklabels()
+    size = float(labels[0].get_fontsize()) if labels else 10.0
+    need = gap * size / 72.0 * ax.figure.dpi  # [px]
+    px = {t: float(ax.transData.transform((0.0, t))[1]) for t in ticks}
+    kept: list[float] = []
+    for t in sorted(ticks, key=lambda t: (t != 0.0, px[t])):  # 0 first, then bottom up
+        if all(abs(px[t] - px[k]) >= need for k in kept):
+            kept.append(t)
+    ax.yaxis.set_major_locator(FixedLocator(sorted(kept)))
+    ax.yaxis.set_minor_formatter(NullFormatter())
 
 
 def _early(stopped: Mapping[Key, float], keys: Sequence[Key]) -> bool:
@@ -332,7 +345,7 @@ def _norm_figure(runs: Runs, style: _Style, stem: str, value: str | Sequence[str
         p.finish(ylabel)
     if not drawn:
         return None
-    style.legend(fig)
+    _done(fig)
     return fig
 
 
@@ -352,7 +365,7 @@ def _internal_force(runs: Runs, style: _Style) -> Figure | None:
             if key[1] == run:
                 p.line(key, runs[key]["t"], np.asarray(runs[key]["internal_force"], dtype=float))
         p.finish(f"internal force, {'with' if run == 'sync' else 'without'} sync [N]")
-    style.legend(fig)
+    _done(fig)
     return fig
 
 
@@ -368,7 +381,7 @@ def _velocity(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
             if f"{P}/x_dot_error" in s:
                 p.line(key, s["t"], 1e3 * rolling_rms(s["t"], _norm(s[f"{P}/x_dot_error"]), VELOCITY_RMS_S))
         p.finish(f"‖ẋ̂ − ẋ‖, {P} [mm/s]")
-    style.legend(fig)
+    _done(fig)
     return fig
 
 
@@ -397,7 +410,7 @@ def _theta(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
             if true is not None:  # beside the axes: Θ̂ tracks, it need not come near Θ
                 ax.text(0.01, 0.96, f"the arm alone: Θ{_sub(i + 1)} = {true:.3g} {unit}",
                         transform=ax.transAxes, ha="left", va="top", fontsize=7.5, color="0.3")
-    style.legend(fig)
+    _done(fig)
     return fig
 
 
@@ -417,35 +430,114 @@ def _torque(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
                 if f"{P}/tau" in runs[key]:
                     p.line(key, runs[key]["t"], np.asarray(runs[key][f"{P}/tau"][:, j], dtype=float))
             p.finish(f"τ{_sub(j + 1)}, {P} [N m]")
-    style.legend(fig)
+    _done(fig)
     return fig
 
 
+def _sync_figure(runs: Runs, style: _Style, transient_s: float | None) -> Figure | None:
+    """‖ε₁₂‖ on a log scale, with and without synchronization: the start of the steady part
+    dotted, each finished run's largest value before it (○) and after it (△)."""
+    keys = _keys(runs, ["sync_error"])
+    if not keys:
+        return None
+    fig, axes, _ = _figure(2, FIGURES["sync_error"][0], zoom=False, height=2.4)
+    for run, ax in zip(("sync", "nosync"), axes):
+        low, high = math.inf, 0.0
+        for key in [k for k in keys if k[1] == run]:
+            s = runs[key]
+            t, y = s["t"], 1e3 * _norm(np.asarray(s["sync_error"], dtype=float))
+            colour, lw, alpha, label = style.of(key)
+            (h,) = ax.plot(*decimate(t, y), _STYLE[run], color=colour, lw=lw, alpha=alpha, zorder=_z(key[0]))
+            style.handles.setdefault(label, h)
+            ok = np.isfinite(y) & (y > 0)
+            later = ok & (t >= 0.02 * float(t[-1])) if t.size else ok  # not the zero it starts from
+            if later.any():
+                low = min(low, float(y[later].min()))
+            if ok.any():
+                high = max(high, float(y[ok].max()))
+            if key in style.stopped:
+                if t.size and np.isfinite(y[-1]):
+                    ax.plot(t[-1:], y[-1:], "x", color=colour, ms=7, zorder=4)
+                continue
+            for sel, marker in _windows(t, transient_s):
+                if sel.any() and np.isfinite(y[sel]).any():
+                    i = int(np.nanargmax(np.where(sel, y, np.nan)))
+                    ax.plot([t[i]], [y[i]], marker, color=colour, ms=6, mfc="none", mew=1.3, zorder=5)
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FuncFormatter(_plain))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        if high > 0:
+            ax.set_ylim(max(0.5 * low, 1e-6 * high) if math.isfinite(low) else 1e-6 * high, 2.0 * high)
+        if transient_s is not None:
+            ax.axvline(transient_s, color="0.35", ls=":", lw=1.0, zorder=1)
+            ax.text(transient_s, 1.0, f" steady part from {transient_s:g} s",
+                    transform=ax.get_xaxis_transform(), ha="left", va="bottom", fontsize=7.5, color="0.3")
+        ax.grid(True, alpha=0.3, which="both")
+        ax.set_ylabel(f"‖ε₁₂‖, {'with' if run == 'sync' else 'without'} sync [mm]")
+    _done(fig)
+    return fig
+
+
+def _windows(t: NDArray[np.float64], transient_s: float | None) -> list[tuple[NDArray[np.bool_], str]]:
+    if transient_s is None:
+        return [(np.ones(t.shape, dtype=bool), "^")]
+    return [(t < transient_s - 1e-9, "o"), (t >= transient_s - 1e-9, "^")]
+
+
+def _integral_figure(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
+    keys = _keys(runs, [f"{P}/beta_eps_int" for P in arms], "sync")
+    if not keys:
+        return None
+    fig, axes, _ = _figure(len(arms), FIGURES["sync_integral"][0], zoom=False)
+    for P, ax in zip(arms, axes):
+        p = _Panel(ax, style, "mm")
+        for key in keys:
+            if f"{P}/beta_eps_int" in runs[key]:
+                y = np.asarray(runs[key][f"{P}/beta_eps_int"], dtype=float)
+                p.line(key, runs[key]["t"], 1e3 * _norm(y))
+        p.finish(f"‖β∫ε‖, {P} [mm]")
+    _done(fig)
+    return fig
+
+
+def legend_entries(keys: Sequence[Key], names: Mapping[str, str] | None = None,
+                   stopped: Mapping[Key, float] | None = None) -> list[tuple[str, str, str, float, float]]:
+    """The page's one legend for every figure of the runs ``keys``: (label, colour #rrggbb, line
+    style ``-`` or ``--``, opacity, width) per run, as the figures draw them."""
+    style = _Style(dict(names or {}), dict(stopped or {}))
+    out = []
+    for key in keys:
+        colour, lw, alpha, label = style.of(key)
+        out.append((label, to_hex(colour), _STYLE.get(key[1], "-"), alpha, lw))
+    return out
+
+
 def compare_figures(runs: Runs, arms: Sequence[str], stopped: Mapping[Key, float] | None = None,
-                    names: Mapping[str, str] | None = None) -> dict[str, Figure]:
+                    names: Mapping[str, str] | None = None, transient_s: float | None = None
+                    ) -> dict[str, Figure]:
     """The overlaid figures, by file stem (:data:`FIGURES`; a figure no run has data for is left out).
 
     Args:
         runs: by (column, run): arrays of the run (``t``, ``sync_error``, ``P/error``, ``P/tau``,
             ``P/theta_hat``, ``object``, ``object_d``, ``internal_force``), ``P/x_dot_error``
-            (ẋ̂ − ẋ, (N, 2) [m/s]), ``P/x_est_error`` (x̂ − x, (N, 2) [m]) and ``P/theta_true``.
+            (ẋ̂ − ẋ, (N, 2) [m/s]), ``P/x_est_error`` (x̂ − x, (N, 2) [m]), ``P/theta_true`` and
+            ``P/beta_eps_int`` (β ∫ε, (N, 2) [m]).
         arms: the arm names.
         stopped: when each run that did not finish stopped [s]: drawn up to there (marked ×).
         names: each column's name in the legend (default: the column).
+        transient_s: the start of the steady part [s], marked on the synchronization error.
     """
     stopped = dict(stopped or {})
     names = dict(names or {})
     figs: dict[str, Figure | None] = {}
     with np.errstate(over="ignore", invalid="ignore"):
-        figs["sync_error"] = _norm_figure(runs, _Style(names, stopped), "sync_error", "sync_error",
-                                          [("sync", "‖ε₁₂‖, with sync [mm]"),
-                                           ("nosync", "‖ε₁₂‖, without sync [mm]")],
-                                          "mm", 1e3, split_runs=True)
+        figs["sync_error"] = _sync_figure(runs, _Style(names, stopped), transient_s)
         pot = {k: dict(s) | {"pot_error": np.asarray(s["object"]) - np.asarray(s["object_d"])}
                for k, s in runs.items() if "object" in s and "object_d" in s}
         figs["pot_error"] = _norm_figure(pot, _Style(names, stopped), "pot_error", "pot_error",
                                          [("", "‖p − p_d‖ [mm]")], "mm", 1e3, split_runs=False)
         figs["internal_force"] = _internal_force(runs, _Style(names, stopped))
+        figs["sync_integral"] = _integral_figure(runs, _Style(names, stopped), arms)
         figs["tracking_error"] = _norm_figure(runs, _Style(names, stopped), "tracking_error",
                                               [f"{P}/error" for P in arms],
                                               [(f"{P}/error", f"‖x̃‖, {P} [mm]") for P in arms], "mm", 1e3,
@@ -461,10 +553,23 @@ def compare_figures(runs: Runs, arms: Sequence[str], stopped: Mapping[Key, float
     return {k: f for k, f in figs.items() if f is not None}
 
 
+#: Colours of a saved figure's palette: lines, their anti-aliased edges and the text fit in it
+#: (quantized without dithering, a figure is a third of its 24-bit size, which keeps the page
+#: with its video under 1.5 MB).
+PALETTE_COLOURS = 128
+
+
 def save_figure_png(fig: Figure, path: Path) -> bytes:
-    """Save ``fig`` as PNG at ``path`` (atomically, :data:`DPI`); returns the PNG bytes."""
+    """Save ``fig`` as PNG at ``path`` (atomically, :data:`DPI`, a :data:`PALETTE_COLOURS`-colour
+    palette); returns the PNG bytes."""
+    from PIL import Image
+
     buf = io.BytesIO()
-    fig.savefig(buf, dpi=DPI, format="png", pil_kwargs={"compress_level": 4})
-    data = buf.getvalue()
+    fig.savefig(buf, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
+    image = Image.open(io.BytesIO(buf.getvalue())).convert("RGB")
+    small = image.quantize(colors=PALETTE_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    small.save(out, format="PNG", optimize=True)
+    data = out.getvalue()
     write_bytes(path, data)
     return data
