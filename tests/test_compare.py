@@ -56,6 +56,13 @@ EXPECTED_METRICS = {
     "max_abs_sync_error_m", "rms_sync_error_m", "max_abs_pot_error_m", "rms_pot_error_m", "grasp_held",
     "max_abs_grasp_distance_change_m", "chatter_tv_Nm_per_s", "chatter_hf_share_pct",
     "s_zero_crossings_per_s", "rms_velocity_estimate_error_m_per_s", "frames_lost",
+    # the start-up transient (t < 0.5 s) and the steady part apart; the integral of eq. 4.2
+    *(f"{n}_{w}_m" for n in ("max_abs_sync_error", "rms_sync_error", "max_abs_pot_error", "rms_pot_error")
+      for w in ("transient", "steady")),
+    *(f"{n}_{P}_{w}_{u}" for P in ("left", "right") for w in ("transient", "steady") for n, u in (
+        ("rms_tracking_error", "m"), ("max_abs_tracking_error", "m"), ("peak_torque", "Nm"),
+        ("rms_torque", "Nm"))),
+    *(f"{k}_beta_eps_int_{P}_m" for k in ("max", "final") for P in ("left", "right")), "final_beta_eps_int_m",
 }
 BASE_ERROR = (0.005, -0.002, 0.3)
 
@@ -155,7 +162,10 @@ def test_compare_refuses_a_config_without_synchronization() -> None:
 def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
     out, res = compared
     doc = json.loads((out / "compare.json").read_text())
-    assert list(doc) == ["modes", "config", "skipped", "status", "versions", "provenance", "headline"]
+    assert list(doc) == ["modes", "per_seed", "seeds", "windows", "config", "skipped", "status", "versions",
+                         "provenance", "counterfactuals", "headline", "claims"]
+    assert doc["seeds"] == [0] and doc["windows"] == {"transient_s": 0.5}  # 5 / Λ, Λ = 10 1/s
+    assert doc["counterfactuals"] == {}  # nothing stopped: nothing to attribute
     assert doc["versions"] == json.loads(json.dumps(versions()))
     assert list(doc["modes"]) == ["ideal", "encoder"] and list(doc["status"]) == ["ideal", "encoder"]
     for mode in ("ideal", "encoder"):
@@ -166,6 +176,7 @@ def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
             assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in metrics.values())
             assert set(doc["status"][mode][run]) == {"status", "message", "wall_s", "t_end", "lost_points",
                                                      "base_error"}
+            assert doc["per_seed"][mode][run] == [metrics]  # one seed: its values are the means
             assert doc["status"][mode][run]["t_end"] == pytest.approx(1.5)
             assert doc["status"][mode][run]["lost_points"] == []
             expect = [0.0, 0.0, 0.0] if mode == "ideal" else [5.0, -2.0, 0.3]  # the hand-measured bases
@@ -200,7 +211,7 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
     page = (out / "report.html").read_text()
     rows = all_metrics(base, document_rows(doc, compare_configs(base)))
     worst = {"chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
-             "rms_velocity_estimate_error_m_per_s"}  # the table shows each arm's own
+             "rms_velocity_estimate_error_m_per_s", "final_beta_eps_int_m"}  # the table shows each arm's own
     assert {r.name for r in rows} == EXPECTED_METRICS - worst | {"points_lost"}
     for r in rows:
         assert r.label.replace("|", "\\|") in md and html.escape(r.label) in page
@@ -213,9 +224,9 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
         assert f">{mode}<" in page
     for mode in doc["skipped"]:
         assert f"`{mode}`" in md and f"<code>{mode}</code>" in page
-    assert "## What synchronization buys" in md and "what synchronization buys: max sync error" in page
+    assert "## What synchronization buys" in md and '<h2 id="buys">What synchronization buys</h2>' in page
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
-    assert figures == ["pot_error", "sync_error", "theta_hat", "torque", "tracking_error",
+    assert figures == ["pot_error", "sync_error", "sync_integral", "theta_hat", "torque", "tracking_error",
                        "velocity_estimate_error"]  # the lumped pot: no internal force; no camera
     assert page.count('src="data:image/png;base64,') == len(figures)
     for stem in figures:  # each linked beside its embedded copy, and in the provenance
@@ -260,12 +271,15 @@ def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -
     header = next(i for i, line in enumerate(lines) if line.split() == ["ideal", "encoder"])
     assert lines[header + 1].split() == ["sync", "nosync", "sync", "nosync"]
     assert lines[header + 2].split() == ["status", "ok", "ok", "ok", "ok"]
-    row = next(line for line in lines if line.startswith("max sync error [mm]"))
+    row = next(line for line in lines if line.startswith("sync RMS, steady [mm]"))
     values = [float(v.rstrip("*")) for v in row.split()[-4:]]
     doc = res.document
-    expect = [1e3 * doc["modes"][m][r]["max_abs_sync_error_m"] for m in ("ideal", "encoder") for r in RUNS]
+    expect = [1e3 * doc["modes"][m][r]["rms_sync_error_steady_m"] for m in ("ideal", "encoder") for r in RUNS]
     assert values == pytest.approx(expect, abs=0.005)  # two decimals
     assert row.split()[-2].endswith("*") and not row.split()[-4].endswith("*")  # encoder sync; never ideal
+    text = res.table
+    assert text.index("Ranked by the RMS synchronization error") < text.index("Key metrics") < text.index(
+        "Modes (each with")  # the criterion, the headline and the key table before the mode prose
     skipped = ", ".join(f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS)
     assert f"skipped {skipped}: " in " ".join(res.table.split())  # wrapped at 100 columns
 

@@ -1,6 +1,6 @@
-"""``visionsync compare`` as a person reads it: the headline, the mode lines, the tables and the
-figures, computed from the rows (synthetic rows here: another mode wins, every mode stops, other
-cameras and gains give other causes), and the command's refusals, help and exit status."""
+"""``visionsync compare`` as a person reads it: the mode lines, the tables, the figures and the
+page's parts, computed from the rows (built by hand in ``compare_cases``; what the comparison
+concludes is tests/test_compare_conclusions.py), and the command's refusals, help and exit status."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from compare_cases import BASE, measured_rows, row
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from visionsync.cli import main
@@ -23,159 +24,81 @@ from visionsync.errors import ConfigError
 from visionsync.experiment import compare as cmp
 from visionsync.experiment.compare import compare_plan, mode_config
 from visionsync.experiment.compare_modes import config_differences, mode_lines
-from visionsync.experiment.compare_rows import RunRow, best_row
+from visionsync.experiment.compare_rows import CRITERION, best_row
 from visionsync.experiment.compare_video import VideoPlan, parse_video, video_requests
-from visionsync.experiment.headline import (
-    camera_delay,
-    display_names,
-    headline,
-    loop_rate,
-    stop_cause,
-    what_stopped,
-)
+from visionsync.experiment.headline import camera_delay, display_names, headline, loop_rate
 from visionsync.experiment.report import KEY, all_metrics, best_marks, cell, number, text_report, text_table
-from visionsync.plots.compare_figures import DPI, compare_figures, decimate, rolling_rms, save_figure_png
-from visionsync.presets import load_preset, preset_text
+from visionsync.experiment.report_html import COLOURS, SECTIONS, html_report
+from visionsync.plots.compare_figures import (
+    DPI,
+    compare_figures,
+    decimate,
+    legend_entries,
+    rolling_rms,
+    save_figure_png,
+)
+from visionsync.presets import preset_text
 
 #: The default comparison's camera columns, in order (what a bad --video lists as valid).
 _CAMERA_COLUMNS = ", ".join(c for c in cmp.columns() if ":" in c)
 
-BASE = load_preset("pot_carry_vision")
-TORQUE = "runaway torque on arm 'right': |tau| = 1.13e+07 N m > torque_limit 1e+06"
-SINGULAR = "Jacobian is singular: |sin q2| = 0.00404 <= 0.05 at q = (2.0263, -0.0040) rad"
-#: The measured comparison of the default preset (docs/camera_loop.md), in the metrics' SI units.
-MEASURED = {
-    ("ideal", "sync"): ("ok", None, 0.19e-3, 38.6), ("ideal", "nosync"): ("ok", None, 15.89e-3, 40.1),
-    ("encoder", "sync"): ("diverged", (1.011, SINGULAR), 28.43e-3, 1.3e5),
-    ("encoder", "nosync"): ("ok", None, 13.97e-3, 53.0),
-    ("vision", "sync"): ("diverged", (0.166, TORQUE), 176.6e-3, 2.0e5),
-    ("vision", "nosync"): ("ok", None, 16.01e-3, 54.6),
-    ("vision_only", "sync"): ("diverged", (0.367, TORQUE), 687.6e-3, 1.6e7),
-    ("vision_only", "nosync"): ("diverged", (0.295, SINGULAR), 401.0e-3, 2.2e5),
-    ("fused", "sync"): ("ok", None, 0.27e-3, 58.4), ("fused", "nosync"): ("ok", None, 15.91e-3, 41.7),
-}
 
-
-def _row(mode: str, run: str, status: str = "ok", stop: tuple[float, str] | None = None, sync: float = 1e-3,
-         force: float = 40.0, estimator: str = "kalman", base: Any = BASE, **metrics: float) -> RunRow:
-    camera = mode in ("vision", "vision_only", "fused")
-    m = {"max_abs_sync_error_m": sync, "rms_sync_error_m": sync / 3, "max_abs_pot_error_m": 9e-3,
-         "max_abs_internal_force_N": force, "grasp_held": float(status == "ok"), "chatter_tv_Nm_per_s": 400.0,
-         "rms_tracking_error_left_m": 8e-3, "rms_tracking_error_right_m": 7e-3, "frames_lost": 0.0,
-         "max_abs_grasp_distance_change_m": 1e-5} | metrics
-    t_stop, cause = stop if stop is not None else (5.0, "")
-    message = f"stopped at t = {t_stop:.4f} s: {cause}" if status != "ok" else ""
-    lost = ({"arm": "left", "point": "left/elbow", "t_lost": 0.317, "t_regained": None, "fallback": "hold"},
-            {"arm": "right", "point": "right/elbow", "t_lost": 0.351, "t_regained": None, "fallback": "hold"}
-            ) if mode == "vision_only" and run == "sync" else ()
-    return RunRow(mode, estimator if camera else None, run, status, message, m,
-                  mode_config(base, mode, run, estimator), t_end=t_stop, wall_s=1.0, lost_points=lost)
-
-
-def measured_rows(**changes: tuple[str, tuple[float, str] | None, float, float]) -> list[RunRow]:
-    table = MEASURED | {tuple(k.rsplit("_", 1)): v for k, v in changes.items()}  # "fused_sync": (...)
-    return [_row(mode, run, status, stop, sync, force)
-            for (mode, run), (status, stop, sync, force) in table.items()]
-
-
-# ------------------------------------------------------------------ the headline
-def test_the_headline_of_the_measured_comparison() -> None:
-    s = headline(measured_rows())
-    assert len(s) == 3
-    assert s[0] == ("fused holds the pot best with synchronization: its largest synchronization error is "
-                    "0.27 mm, the only real feedback whose synchronized run finished; its peak internal "
-                    "force is 58 N; the ideal reference (the true state) holds 0.19 mm.")
-    # nosync / sync of the largest synchronization error: 15.91 / 0.27 = 59, 15.89 / 0.19 = 84
-    assert s[1].startswith("Synchronization cuts the largest synchronization error 59× under fused "
-                           "(15.9 → 0.27 mm) and 84× under ideal (15.9 → 0.19 mm); it costs fused and ideal "
-                           "nothing in tracking or pot error")
-    assert s[2].startswith(
-        "Three modes stop: encoder at 1.01 s with synchronization, because the 5 mm base error is a "
-        "constraint on the welded pot that the adaptation reads as parameter error; vision at 0.17 s with "
-        "synchronization, because the synchronization loop (2β + Λ ≈ 160 rad/s) cannot run through a 60 Hz "
-        "camera one frame late (about 25 ms from capture to use: 4.0 rad of phase at that rate); vision_only "
-        "with and without synchronization (0.37 s, 0.29 s), because its joint angles and rates come from the "
-        "camera alone")
-
-
-def test_the_headline_names_another_winner_from_its_rows() -> None:
-    rows = measured_rows(encoder_sync=("ok", None, 0.15e-3, 30.0))
-    s = headline(rows)
-    assert s[0].startswith("encoder holds the pot best with synchronization: its largest synchronization "
-                           "error is 0.15 mm, 1.8× less than fused's 0.27 mm, the next best; its peak "
-                           "internal force is 30 N;")
-    assert "93× under encoder (14.0 → 0.15 mm)" in s[1]  # 13.97 / 0.15
-    assert s[2].startswith("Two modes stop: vision at 0.17 s") and "encoder" not in s[2]
+def test_another_winner_gives_other_sentences_and_picks_the_video() -> None:
+    rows = measured_rows(encoder_sync=("ok", None, 0.02e-3, 0.15e-3, 30.0))
+    s = headline(rows, {}, (), 0.5)
+    assert s[1].startswith("encoder holds the pot best with synchronization: its steady RMS sync error is "
+                           "0.020 mm, 3.5× less than vision (dynamics)'s 0.070 mm, the next best;")
+    assert s[2] == ("The ideal reference (the true state) holds 0.035 mm steady (0.19 mm transient peak); "
+                    "where a "
+                    "mode beats it: encoder's steady RMS sync error is 0.020 mm against 0.035 mm; its "
+                    "integral "
+                    "β∫ε is within twice the reference's (1.00 mm against 1.00 mm), so wind-up does not "
+                    "explain it.")
+    assert s[5].startswith("Two modes stop: vision (kalman) at 0.17 s") and "encoder" not in s[5]
     assert best_row(rows).column == "encoder"  # type: ignore[union-attr]
-    assert best_row(rows, camera=True).column == "fused:kalman"  # type: ignore[union-attr]
-
-
-def test_the_headline_lists_each_columns_costs_apart() -> None:
-    # sync adds 1.70 mm (left) and 6.58 mm (right) of RMS tracking error and 6.32 mm of pot error to
-    # fused; ideal costs nothing (both runs equal): one group, then fused's three costs
-    rows = [_row("ideal", "sync", sync=0.19e-3), _row("ideal", "nosync", sync=15.9e-3),
-            _row("fused", "sync", sync=1.09e-3, rms_tracking_error_left_m=9.70e-3,
-                 rms_tracking_error_right_m=13.58e-3, max_abs_pot_error_m=15.32e-3),
-            _row("fused", "nosync", sync=16.7e-3)]
-    s = headline(rows)[1]
-    assert s.endswith("; it costs ideal nothing in tracking or pot error; fused 1.70 mm more RMS tracking "
-                      "error on the left arm, 6.58 mm on the right arm and 6.32 mm more pot error."), s
+    assert best_row(rows, camera=True).column == "vision:dynamics"  # type: ignore[union-attr]
 
 
 def test_the_headline_when_every_mode_stops() -> None:
-    stops = {k: ("diverged", (0.1 + 0.01 * i, TORQUE), 0.5, 1e5) for i, k in enumerate(MEASURED)}
-    rows = [_row(m, r, *v) for (m, r), v in stops.items()]
-    s = headline(rows, {"fused:finite_difference": "feedback 'fused' needs estimator.kind 'kalman'"})
-    assert s[0] == "No real feedback holds the pot with synchronization: every synchronized run stopped."
-    assert s[1] == "No mode finished both its runs, so what synchronization buys is not measured."
-    assert s[2].startswith("Every mode stops: ideal with and without synchronization (0.10 s, 0.11 s), "
-                           "because its feedback fails with or without the coupling;")
-    assert all(name in s[2] for name in ("encoder", "vision", "vision_only", "fused"))
-    assert s[3] == "fused:finite_difference was skipped: feedback 'fused' needs estimator.kind 'kalman'."
+    rows = [row(c, r, "diverged", (0.1 + 0.01 * i, "torque"))
+            for i, (c, r) in enumerate((c, r) for c in ("ideal", "encoder", "vision:kalman", "fused:kalman")
+                                       for r in ("sync", "nosync"))]
+    s = headline(rows, {"fused:finite_difference": "feedback 'fused' needs estimator.kind 'kalman'"}, (), 0.5)
+    assert s[1] == "No synchronized run of real feedback finishes with the grasp held: nothing is ranked."
+    assert s[2] == "No mode finished both its runs, so what synchronization buys is not measured."
+    assert s[3].startswith("Every mode stops: ideal with and without synchronization (0.10 s, 0.11 s; a "
+                           "runaway "
+                           "torque of 1.1·10⁷ N m on the right arm): the controller itself: the true "
+                           "state stops;")
+    assert ("encoder with and without synchronization (0.12 s, 0.13 s; a runaway torque of 1.1·10⁷ N m on "
+            "the right arm): the controller, not the feedback: the true state (ideal) stops in the same "
+            "run") in s[3]
+    assert s[4] == "fused:finite_difference was skipped: feedback 'fused' needs estimator.kind 'kalman'."
     assert best_row(rows) is None and best_row(rows, finished=False).column == "fused:kalman"  # type: ignore[union-attr]
 
 
 def test_a_cause_is_read_from_the_config_not_the_mode_name() -> None:
     fast = replace_config(BASE, cameras=(dc.replace(BASE.cameras[0], rate=240.0, latency=0.004),),
-                      controller=dc.replace(BASE.controller, coupling=dc.replace(BASE.controller.coupling,
-                                                                                 beta=(5.0, 5.0))),
-                      arms=(BASE.arms[0], dc.replace(BASE.arms[1], base_error=(0.0, 0.003, 0.5))))
-    rows = [_row("vision", "sync", "diverged", (0.2, TORQUE), base=fast), _row("vision", "nosync", base=fast),
-            _row("encoder", "sync", "diverged", (1.5, SINGULAR), base=fast),
-            _row("encoder", "nosync", base=fast)]
+                          controller=dc.replace(BASE.controller, coupling=dc.replace(BASE.controller.coupling,
+                                                                                     beta=(5.0, 5.0))))
+    rows = [row("vision:kalman", "sync", "diverged", (0.2, "torque"), base=fast),
+            row("vision:kalman", "nosync", base=fast)]
     assert loop_rate(rows[0]) == 20.0
     assert camera_delay(rows[0]) == pytest.approx((240.0, 0.004, 0.004 + 1 / 480))
-    assert stop_cause(rows[0], rows) == (
-        "the synchronization loop (2β + Λ ≈ 20 rad/s) cannot run through a 240 Hz camera 4 ms late (about "
-        "6 ms from capture to use: 0.1 rad of phase at that rate)")
-    assert stop_cause(rows[2], rows).startswith("the 3 mm 0.5° base error is a constraint on the welded pot")
-    encoder_velocity = dc.replace(fast, estimator=dc.replace(fast.estimator, velocity="encoder"))
-    carried = [_row("vision", "sync", "diverged", (0.2, TORQUE), base=encoder_velocity),
-               _row("vision", "nosync", base=encoder_velocity)]
-    assert stop_cause(carried[0], carried).startswith("the coupling terms (K_ε, β) drive it there")
-    only_nosync = [_row("fused", "sync"), _row("fused", "nosync", "diverged", (2.0, TORQUE))]
-    assert stop_cause(only_nosync[1], only_nosync) == "only synchronization holds it"
-    assert ("fused at 2.00 s without synchronization, because only synchronization holds it"
-            in headline(only_nosync)[2])
-
-
-@pytest.mark.parametrize(("message", "words"), [
-    (TORQUE, "a runaway torque of 1.1·10⁷ N m"),
-    (SINGULAR, "a singular Jacobian at |sin q₂| = 0.004"),
-    ("arm 'left': point 'left/ee' lost at t = 0.5 s (coasted 0.26 s > max_coast 0.25 s)", "left/ee lost with "
-     "fallback 'stop'"),
-    ("non-finite state of arm 'left'", "a non-finite state"),
-])
-def test_what_stopped_a_run_is_read_from_its_message(message: str, words: str) -> None:
-    r = dc.replace(_row("vision", "sync"), status="diverged", message=f"stopped at t = 0.1000 s: {message}")
-    assert what_stopped(r) == words
-    assert r.stopped_at == 0.1
+    assert headline(rows, {}, (), 0.5)[-1] == (
+        "One mode stops: vision at 0.20 s with synchronization (a runaway torque of 1.1·10⁷ N m on the "
+        "right arm): "
+        "its sensors (a 240 Hz camera 4 ms late): no estimator the comparison ran (kalman) finishes with "
+        "them; with "
+        "synchronization only: the loop 2β + Λ ≈ 20 rad/s against about 6 ms from capture to use.")
 
 
 # ------------------------------------------------------------------ what each mode is
 def test_each_mode_line_comes_from_its_config() -> None:
     lines = {m.column: m for m in mode_lines(measured_rows(), BASE)}
-    assert list(lines) == ["ideal", "encoder", "vision", "vision_only", "fused"]
+    assert list(lines) == ["ideal", "encoder", "vision (dynamics)", "vision (kalman)", "vision_only "
+                                                                                       "(dynamics)",
+                           "vision_only (kalman)", "fused (dynamics)", "fused (kalman)"]
     assert lines["ideal"].base == ("the true poses (ideal also removes the base error of the config: "
                                    "right (5, 0) mm)")
     assert lines["ideal"].differences == ('sensors = ["ideal"]', 'estimator.kind = "passthrough"',
@@ -183,42 +106,54 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert lines["encoder"].sensors == "19-bit encoders, rates by a filtered difference (100 Hz)"
     assert lines["encoder"].base == "hand-measured, right (5, 0) mm off"
     assert lines["encoder"].fallback == "— (no camera)"
-    assert lines["vision"].differences == ()  # the preset is the vision mode
-    assert lines["vision_only"].sensors == ("camera 'side' (640×480, 60 Hz, one frame late) alone (elbow and "
-                                            "end-effector markers)")
-    assert lines["vision_only"].fallback == "hold the last estimate once a point is unseen for 0.25 s"
-    assert lines["fused"].base.endswith("(the filter estimates the error as a bias)")
-    assert lines["fused"].estimator.startswith("a Kalman filter of [x, v, b] per arm")
+    assert lines["vision (kalman)"].differences == ()  # the preset is the vision mode
+    assert lines["vision_only (kalman)"].sensors == ("camera 'side' (640×480, 60 Hz, one frame late) alone "
+                                                     "(elbow and end-effector markers)")
+    assert lines["vision_only (kalman)"].fallback == ("hold the last estimate once a point is unseen for "
+                                                      "0.25 s")
+    assert lines["fused (kalman)"].base.endswith("(the filter estimates the error as a bias)")
+    assert lines["fused (kalman)"].estimator.startswith("a Kalman filter of [x, v, b] per arm")
     assert config_differences(mode_config(BASE, "fused", "nosync"), BASE) == [
         'controller.coupling.kind = "none"', "estimator.base_bias = true"]
 
 
 def test_two_estimators_name_their_columns() -> None:
-    rows = measured_rows() + [_row("vision", r, estimator="finite_difference") for r in ("sync", "nosync")]
+    rows = measured_rows() + [row("vision:finite_difference", r) for r in ("sync", "nosync")]
     names = display_names(rows)
     assert names["vision:kalman"] == "vision (kalman)"
     assert names["vision:finite_difference"] == "vision (finite_difference)"
     assert names["encoder"] == "encoder"
-    assert "vision (finite_difference)" in " ".join(headline(rows))
+    assert "vision (finite_difference)" in " ".join(headline(rows, {}, (), 0.5))
 
 
 # ------------------------------------------------------------------ the tables
 def test_cells_of_stopped_runs_and_of_metrics_that_do_not_apply() -> None:
     rows = measured_rows()
     by = {r.key: r for r in rows}
-    names = ("rms_sync_error_m", "max_abs_sync_error_m", "max_abs_internal_force_N", "points_lost")
-    rms, sync, force, lost = (next(m for m in KEY if m.name == n) for n in names)
+    names = (CRITERION, "max_abs_sync_error_transient_m", "max_abs_internal_force_N", "points_lost")
+    rms, peak, force, lost = (next(m for m in KEY if m.name == n) for n in names)
     c = cell(rms, by[("vision:kalman", "sync")])
     assert (c.text, c.stopped, c.numeric) == ("stopped at 0.17 s", True, False)
-    c = cell(sync, by[("vision:kalman", "sync")])  # its largest value up to the stop
+    c = cell(peak, by[("vision:kalman", "sync")])  # its largest value up to the stop
     assert (c.text, c.stopped) == ("176.60", True)
     assert cell(force, by[("vision_only:kalman", "sync")]).text == "1.6·10⁷"
     assert cell(force, by[("fused:kalman", "sync")]).text == "58.4"
     assert cell(lost, by[("encoder", "sync")]).text == "—"
     assert cell(lost, by[("vision_only:kalman", "sync")]).text == "2 (hold)"
     assert cell(lost, by[("fused:kalman", "sync")]).text == "0"
-    assert best_marks(sync, rows) == {("fused:kalman", "sync")}  # never ideal (0.19), never a stopped run
-    assert best_marks(force, rows) == {("fused:kalman", "nosync")}
+    assert best_marks(rms, rows) == {("vision:dynamics", "sync")}  # the ranking's winner, never ideal
+    assert best_marks(peak, rows) == {("vision:dynamics", "sync")}  # 0.15 mm, the least transient peak
+    assert best_marks(force, rows) == {("fused:dynamics", "nosync"), ("fused:kalman", "nosync")}
+
+
+def test_a_cell_over_seeds_holds_the_mean_and_the_range() -> None:
+    r = row("fused:kalman", "sync", seeds=[{CRITERION: v} for v in (0.10e-3, 0.11e-3, 0.15e-3)])
+    rms = next(m for m in KEY if m.name == CRITERION)
+    c = cell(rms, r)
+    assert (c.text, c.spread) == ("0.120", "0.100–0.150")
+    held = next(m for m in KEY if m.name == "grasp_held")
+    mixed = row("fused:kalman", "sync", seeds=[{"grasp_held": v} for v in (1.0, 0.0, 1.0)])
+    assert cell(held, mixed).text == "2 of 3"
 
 
 @pytest.mark.parametrize(("v", "d", "text"), [
@@ -230,15 +165,19 @@ def test_numbers_have_fixed_decimals_and_no_e_notation(v: float, d: int, text: s
 
 def test_the_terminal_fits_100_columns() -> None:
     rows = measured_rows()
-    doc = {"headline": headline(rows), "skipped": {"vision_only:finite_difference": "a reason " * 12}}
+    doc = {"headline": headline(rows, {}, (), 0.5),
+           "skipped": {"vision_only:finite_difference": "a reason " * 12},
+           "windows": {"transient_s": 0.5}}
     text = text_report(doc, rows, BASE)
     assert max(len(line) for line in text.splitlines()) <= 100
-    assert text.count("stopped at t = ") == 4 and "vision_only sync: left/elbow lost at 0.317 s" in text
-    two = rows + [_row("vision", r, estimator="finite_difference") for r in ("sync", "nosync")] + [
-        _row("vision_only", r, estimator="finite_difference") for r in ("sync", "nosync")]
+    assert text.count("stopped at t = ") == 4
+    assert "vision_only (kalman) sync: left/elbow lost at 0.317 s" in text
+    assert text.index("Ranked by") < text.index("Key metrics") < text.index("Modes (each with")
+    two = rows + [row("vision:finite_difference", r) for r in ("sync", "nosync")] + [
+        row("vision_only:finite_difference", r) for r in ("sync", "nosync")]
     table = text_table(KEY, two)
     assert max(len(line) for line in table.splitlines()) <= 100
-    assert table.count("status") == 2  # 14 runs: two blocks of whole columns
+    assert table.count("status") == 3  # 20 runs: three blocks of whole columns
     assert "finite_di" in table  # the estimator's row (several estimators)
     every = text_table(all_metrics(BASE, two), two, short=False)
     assert max(len(line) for line in every.splitlines()) <= 100
@@ -291,48 +230,122 @@ def _series(t_end: float, scale: float) -> dict[str, np.ndarray]:
          "internal_force": 40.0 * np.sin(t) * scale}
     for P in ("left", "right"):
         s |= {f"{P}/error": wave * 1e-3, f"{P}/tau": wave, f"{P}/theta_hat": np.stack([t, t, t], -1) * scale,
-              f"{P}/x_dot_error": wave * 1e-3, f"{P}/x_est_error": wave * 1e-4, f"{P}/theta_true": np.ones(3)}
+              f"{P}/x_dot_error": wave * 1e-3, f"{P}/x_est_error": wave * 1e-4, f"{P}/theta_true": np.ones(3),
+              f"{P}/beta_eps_int": wave * 1e-3 * t[:, None]}
     return s
 
 
-def test_a_legend_of_every_column_fits_inside_its_figure_below_the_axes() -> None:
+def _overlaps(fig: Any) -> list[str]:
+    """Tick labels of any axis of ``fig`` that overprint another (drawn by Agg)."""
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    out = []
+    for i, ax in enumerate(fig.axes):
+        for axis in (ax.xaxis, ax.yaxis):
+            boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in axis.get_ticklabels()
+                     if t.get_visible() and t.get_text()]
+            for j, (a, ba) in enumerate(boxes):
+                out += [f"axes {i}: {a!r} over {b!r}" for b, bb in boxes[j + 1:] if ba.overlaps(bb)]
+    return out
+
+
+def test_the_figures_carry_no_legend_the_page_one_for_all() -> None:
     cols = [c for c in cmp.columns() if c != "encoder"]
     runs = {(c, r): _series(1.0, 1.0) for c in cols for r in ("sync", "nosync")}
-    stopped = {(c, "nosync"): 0.37 for c in cols}  # the longest labels: "… nosync (stopped 0.37 s)"
+    stopped = {(c, "nosync"): 0.37 for c in cols}
     names = {c: f"{c.partition(':')[0]} ({c.partition(':')[2]})" if ":" in c else c for c in cols}
-    for stem, fig in compare_figures(runs, ["left", "right"], stopped, names).items():
-        renderer = FigureCanvasAgg(fig).get_renderer()
-        box = fig.legends[0].get_window_extent(renderer)
-        width, height = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
-        assert 0 <= box.x0 and box.x1 <= width and 0 <= box.y0, (stem, box.x0, box.x1, width)
-        assert all(box.y1 < ax.get_window_extent(renderer).y0 for ax in fig.axes), stem
-        assert height <= 12 * DPI, stem  # a laptop's page, not a scroll
+    figs = compare_figures(runs, ["left", "right"], stopped, names, 0.5)
+    for stem, fig in figs.items():
+        assert fig.legends == [] and not any(ax.get_legend() for ax in fig.axes), stem
+        assert fig.get_figheight() * fig.dpi <= 12 * DPI, stem  # a laptop's page, not a scroll
+    entries = legend_entries(list(runs), names, stopped)
+    assert len(entries) == len(runs) == 14
+    assert entries[0] == ("ideal sync", "#7f7f7f", "-", 1.0, 1.1)
+    assert entries[3] == ("vision (dynamics) nosync (stopped 0.37 s)", "#ff7f0e", "--", 1.0, 1.1)
+    assert entries[5][1:] == ("#ff7f0e", "--", 0.55, 0.7)  # the second estimator lighter and thinner
+    figures = {"sync_error": (b"png", "t", "c", "a")}
+    page = html_report({"headline": ["x"], "windows": {"transient_s": 0.5}}, measured_rows(), BASE, figures,
+                       legend=entries)
+    assert page.count('<ul class="legend">') == 1 and page.count("<svg ") == 14
 
 
-def test_figures_one_legend_outside_150_dpi_a_zoom_where_runs_stop_clipping_marked(tmp_path: Path) -> None:
+def test_no_tick_label_overprints_another_symlog_ones_included() -> None:
+    runs = {("fused:kalman", "sync"): _series(2.0, 1.0), ("fused:kalman", "nosync"): _series(2.0, 1.0),
+            ("vision:kalman", "sync"): _series(0.2, 1e4)}  # stopped at 0.2 s, 10⁴ times larger: symlog zooms
+    figs = compare_figures(runs, ["left", "right"], {("vision:kalman", "sync"): 0.2}, None, 0.5)
+    symlog = [ax for f in figs.values() for ax in f.axes if ax.get_yscale() == "symlog"]
+    assert len(symlog) == 6  # the zoom panels of the internal force (2) and of the four torques
+    for stem, fig in figs.items():
+        assert _overlaps(fig) == [], stem
+
+
+def test_figures_at_150_dpi_the_sync_error_on_a_log_scale_a_zoom_where_runs_stop(tmp_path: Path) -> None:
     runs = {("fused:kalman", "sync"): _series(2.0, 1.0), ("fused:kalman", "nosync"): _series(2.0, 1.0),
             ("vision:kalman", "sync"): _series(0.2, 1e4)}  # stopped at 0.2 s, 10⁴ times larger
-    figs = compare_figures(runs, ["left", "right"], {("vision:kalman", "sync"): 0.2})
-    assert list(figs) == ["sync_error", "pot_error", "internal_force", "tracking_error", "estimate_error",
-                          "velocity_estimate_error", "theta_hat", "torque"]
+    figs = compare_figures(runs, ["left", "right"], {("vision:kalman", "sync"): 0.2}, None, 0.5)
+    assert list(figs) == ["sync_error", "pot_error", "internal_force", "sync_integral", "tracking_error",
+                          "estimate_error", "velocity_estimate_error", "theta_hat", "torque"]
     for stem, fig in figs.items():
-        assert len(fig.legends) == 1 and not any(ax.get_legend() for ax in fig.axes), stem
-        renderer = FigureCanvasAgg(fig).get_renderer()
-        legend_box = fig.legends[0].get_window_extent(renderer)
-        for ax in fig.axes:
-            assert not legend_box.overlaps(ax.get_window_extent(renderer)), stem  # outside every axes
         assert fig.axes[0].get_ylabel(), stem
         assert fig.get_figwidth() * fig.dpi == 9 * DPI >= 1200
     png = save_figure_png(figs["sync_error"], tmp_path / "sync_error.png")
-    assert struct.unpack(">II", png[16:24]) == (1350, round(figs["sync_error"].get_figheight() * DPI))
+    width, height = struct.unpack(">II", png[16:24])
+    assert width == 1350 and abs(height - figs["sync_error"].get_figheight() * DPI) < 1
+    assert png[25] == 3  # a palette PNG (colour type 3): a third of its 24-bit size
     sync_axes = figs["sync_error"].axes
-    assert sync_axes[0].get_ylabel() == "‖ε₁₂‖, with sync [mm]"
-    assert sync_axes[1].get_yscale() == "log" and sync_axes[1].get_xlim() == (0.0, 0.5)  # the zoom panel
-    assert sync_axes[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲ where a stopped run leaves")
+    assert [a.get_ylabel() for a in sync_axes] == ["‖ε₁₂‖, with sync [mm]", "‖ε₁₂‖, without sync [mm]"]
+    assert [a.get_yscale() for a in sync_axes] == ["log", "log"]  # what the headline compares, whole
+    boundary = [ln.get_xdata()[0] for ln in sync_axes[0].lines if ln.get_linestyle() == ":"]
+    assert boundary == [0.5]  # the start of the steady part
+    marks = {ln.get_marker() for ln in sync_axes[0].lines}
+    assert {"o", "^", "x"} <= marks  # each finished run's transient and steady maximum, the stop
+    pot = figs["pot_error"].axes
+    assert pot[1].get_yscale() == "log" and pot[1].get_xlim() == (0.0, 0.5)  # the zoom panel
+    assert pot[0].get_title(loc="right").startswith("clipped at 1.25 mm (▲ where a stopped run leaves")
     force = figs["internal_force"].axes[0]  # 40 sin t over 2 s: 0 to 40 N, a tenth added at each end
     assert force.get_ylim() == pytest.approx((-4.0, 44.0), abs=1e-3)
     assert figs["velocity_estimate_error"].axes[0].get_ylabel() == "‖ẋ̂ − ẋ‖, left [mm/s]"
     assert figs["theta_hat"].axes[0].get_ylabel() == "Θ̂₁, left [kg m²]"
+    assert figs["sync_integral"].axes[0].get_ylabel() == "‖β∫ε‖, left [mm]"
+
+
+def test_the_page_text_meets_wcag_aa_contrast() -> None:
+    def luminance(hex_colour: str) -> float:
+        rgb = [int(hex_colour[i:i + 2], 16) / 255 for i in (1, 3, 5)]
+        lin = [c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4 for c in rgb]
+        return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+    ratios = {}
+    for what, (fg, bg) in COLOURS.items():
+        a, b = sorted((luminance(fg), luminance(bg)), reverse=True)
+        ratios[what] = (a + 0.05) / (b + 0.05)
+    assert min(ratios.values()) >= 4.5, {k: round(v, 2) for k, v in ratios.items() if v < 4.5}
+    page = html_report({"headline": ["x"]}, measured_rows(), BASE)
+    css = re.search(r"<style>(.*)</style>", page, re.S).group(1)  # type: ignore[union-attr]
+    used = set(re.findall(r"(?<!-)color: (#[0-9a-f]{6})", css))
+    assert used <= {fg for fg, _ in COLOURS.values()}  # every text colour is one checked here
+
+
+def test_the_page_has_its_contents_alt_texts_and_provenance() -> None:
+    rows = measured_rows()
+    doc = {"headline": headline(rows, {}, (), 0.5), "windows": {"transient_s": 0.5}, "seeds": [0],
+           "versions": {"visionsync": "0.1.0", "git_commit": "abc123", "git_dirty": True},
+           "provenance": {"command": ["visionsync", "compare", "--out", "x"], "host_cpu": "Some CPU, 2 "
+                                                                                          "logical cores",
+                          "gl_renderer": "llvmpipe (LLVM 15.0.7, 256 bits) (egl)"}}
+    figures = {"sync_error": (b"png", "Synchronization error", "caption", "Line chart of the error: 16 "
+                                                                          "runs.")}
+    page = html_report(doc, rows, BASE, figures)
+    toc = re.search(r'<nav class="toc".*?</nav>', page).group(0)  # type: ignore[union-attr]
+    ids = re.findall(r'href="#([a-z_]+)"', toc)
+    assert ids == [i for i, _ in SECTIONS if f'id="{i}"' in page] and len(ids) >= 10
+    assert '<img alt="Line chart of the error: 16 runs." ' in page
+    assert "the checkout had uncommitted changes" in page
+    assert "<th>host CPU</th><td>Some CPU, 2 logical cores</td>" in page
+    assert "<th>GL renderer</th><td>llvmpipe (LLVM 15.0.7, 256 bits) (egl)</td>" in page
+    assert "No video was made. <code>visionsync compare --out x --video</code> films the best" in page
+    assert page.index('id="headline"') < page.index('class="toc"') < page.index('id="key"')
+    assert page.index("Ranked by the RMS synchronization error") < page.index("holds the pot best")
 
 
 # ------------------------------------------------------------------ the command
@@ -347,7 +360,7 @@ def no_runs(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _camera_config(tmp_path: Path) -> str:
-    cfg = replace_config(BASE, duration=0.5, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
+    cfg = replace_config(BASE, duration=1.0, cameras=(dc.replace(BASE.cameras[0], sensing="fast"),))
     p = tmp_path / "cam.toml"
     p.write_text(dumps_config(cfg))
     return str(p)
@@ -364,6 +377,16 @@ def _camera_config(tmp_path: Path) -> str:
     ([], "joint_space", r"config 'joint_space' needs two arms \(it has 1: arm\) and controller.coupling kind "
                         r"'cross' \(it has 'none'\)$"),
     ([], "nosync", r"needs controller.coupling kind 'cross' \(it has 'none'\)$"),
+    (["--seeds", "0"], None, r"--seeds '0': expected an integer from 1 to 10 \(each seed runs every run "
+                             r"of the "
+                             r"comparison again\)$"),
+    (["--seeds", "-2"], None, r"--seeds '-2': expected an integer from 1 to 10"),
+    (["--seeds", "2.5"], None, r"--seeds '2.5': expected an integer from 1 to 10"),
+    (["--seeds", "11"], None, r"--seeds '11': expected an integer from 1 to 10"),
+    (["--transient", "1.5"], None, r"the steady part must start inside the run \(0 < t < duration = 1 s\): "
+                                   r"--transient 1.5 s does not$"),
+    (["--pixel-noise", "-1"], None, r"--pixel-noise -1: expected a number >= 0 \(grey levels\)$"),
+    (["--no-video", "--video", "vision"], None, r"--no-video and --video contradict each other"),
 ])
 def test_bad_input_is_one_line_and_nothing_is_written(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                       extra: list[str], config: str | None,
@@ -439,7 +462,8 @@ def test_quiet_prints_nothing_not_even_the_workers(tmp_path: Path, capfd: pytest
 
 def test_a_stopped_run_reads_as_stopped_in_every_output(tmp_path: Path) -> None:
     rows = measured_rows()
-    doc = {"headline": headline(rows), "skipped": {}, "versions": {"visionsync": "0.1.0", "git_commit": None},
+    doc = {"headline": headline(rows, {}, (), 0.5), "skipped": {},
+           "versions": {"visionsync": "0.1.0", "git_commit": None},
            "provenance": {"command": ["visionsync", "compare", "--out", "x"],
                           "date": "2026-12-21T00:00:00+00:00"}}
     from visionsync.experiment.report import markdown_report
@@ -449,7 +473,8 @@ def test_a_stopped_run_reads_as_stopped_in_every_output(tmp_path: Path) -> None:
     page = html_report(doc, rows, BASE)
     assert "| status | ok | ok | diverged at 1.01 s | ok |" in md
     assert "stopped at 0.17 s" in md and "stopped at 0.17 s" in page
-    assert '<td class="num stopped">176.60</td>' in page and '<td class="num best">0.27 ★</td>' in page
+    assert '<td class="num stopped">176.60</td>' in page and '<td class="num best">0.070 ★</td>' in page
+    assert '<td class="bad">diverged at 0.17&nbsp;s</td>' in page
     assert "<code>visionsync compare --out x</code>" in page and "no git commit" in page
     assert page.index('id="headline"') < page.index('id="key"') < page.index('id="modes"')
     assert "<video" not in page  # no video asked for

@@ -21,12 +21,11 @@ every seed did.
 
 from __future__ import annotations
 
-import dataclasses as dc
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from visionsync.config import ExperimentConfig, replace_config
-from visionsync.experiment.compare_rows import BASE_EXACT, REFERENCE, RunRow, partner
+from visionsync.config import ExperimentConfig
+from visionsync.experiment.compare_rows import BASE_EXACT, REFERENCE, RunRow, partner, variant_config
 
 __all__ = ["Cause", "CAUSES", "stop_cause", "counterfactual_plan", "variant_config", "has_base_error"]
 
@@ -61,15 +60,6 @@ class Cause:
 def has_base_error(cfg: ExperimentConfig) -> bool:
     """Whether an arm of ``cfg`` believes a base pose that is off (``arms[].base_error``)."""
     return any(any(v != 0.0 for v in a.base_error) for a in cfg.arms)
-
-
-def variant_config(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
-    """``cfg`` as the counterfactual ``variant`` runs it (:data:`~visionsync.experiment.
-    compare_rows.BASE_EXACT`: every arm's base error removed, the name suffixed)."""
-    if variant != BASE_EXACT:
-        raise ValueError(f"unknown counterfactual {variant!r}; valid: {BASE_EXACT}")
-    arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)
-    return replace_config(cfg, name=f"{cfg.name}_{BASE_EXACT}", arms=arms)
 
 
 def counterfactual_plan(rows: Sequence[RunRow]) -> list[tuple[str, str, str]]:

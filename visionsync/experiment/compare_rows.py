@@ -16,16 +16,17 @@ tied within the seeds' spread, is :mod:`~visionsync.experiment.compare_rank`'s.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig
+from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, replace_config
 from visionsync.experiment.stops import Stop
 
 __all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partner", "columns_of",
-           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT"]
+           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config"]
 
 #: The feedback mode that is the reference (the true state), not a contender.
 REFERENCE = "ideal"
@@ -178,8 +179,6 @@ def counterfactual_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str]
     """The runs the comparison added to find a stop's cause (``compare.json``'s
     ``counterfactuals``: by column, variant and run), each with its config changed as the variant
     says (:data:`BASE_EXACT`: every arm's base error removed)."""
-    from visionsync.experiment.compare_causes import variant_config
-
     out = []
     for column, variants in (doc.get("counterfactuals") or {}).items():
         for variant, runs in variants.items():
@@ -191,6 +190,15 @@ def counterfactual_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str]
                 out.append(_row(column, run, entry["status"], entry["metrics"], entry.get("per_seed", ()),
                                 cfg, variant))
     return out
+
+
+def variant_config(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    """``cfg`` as the counterfactual ``variant`` runs it (:data:`~visionsync.experiment.
+    compare_rows.BASE_EXACT`: every arm's base error removed, the name suffixed)."""
+    if variant != BASE_EXACT:
+        raise ValueError(f"unknown counterfactual {variant!r}; valid: {BASE_EXACT}")
+    arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)
+    return replace_config(cfg, name=f"{cfg.name}_{BASE_EXACT}", arms=arms)
 
 
 def columns_of(rows: Iterable[RunRow]) -> list[str]:

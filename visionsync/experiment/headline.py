@@ -46,7 +46,8 @@ def _mm_number(v_m: float) -> str:
     if v >= 1:
         return f"{sign}{v:.2f}"
     if v >= 1e-3:  # two significant digits
-        return f"{sign}{v:.{1 - math.floor(math.log10(v))}f}"
+        v2 = float(f"{v:.2g}")
+        return f"{sign}{v2:.{1 - math.floor(math.log10(v2))}f}"
     return "0" if v == 0 else f"{sign}{v:.1e}"
 
 
@@ -130,7 +131,7 @@ def what_stopped(row: RunRow) -> str:
     if stop.kind == "nonfinite_torque":
         return f"a non-finite torque{arm}"
     if stop.kind == "singular_jacobian":
-        at = f" (|sin q₂| = {stop.value:.2g})" if stop.value is not None else ""
+        at = f", |sin q₂| = {stop.value:.2g}" if stop.value is not None else ""
         return f"a singular Jacobian{arm.replace(' on ', ' of ')}{at}"
     if stop.kind == "point_lost":
         return f"a camera point lost{arm} ({stop.quantity} past {stop.limit:g} s, fallback 'stop')"
@@ -329,10 +330,10 @@ def _cost_sentence(rows: Sequence[RunRow], names: Mapping[str, str]) -> str | No
         items = [f"{_amount(c.delta, c.unit, c.scale)} more {c.label}"
                  + ("" if every else _seeds_note(c.holds_on)) for c in cs]
         named.append(f"{name} {_join(items)}" + (" (each on every seed)" if every else ""))
-    spread = "beyond the seeds' spread" if any(x.sync.seeds > 1 for x in g) else "of 5 % or more"
+    spread = "beyond the seeds' spread and 5 %" if any(x.sync.seeds > 1 for x in g) else "by 5 % or more"
     if free:
-        named.append(f"{_join(free)} nothing {spread}")
-    return f"Its costs: {'; '.join(named)}."
+        named.append(f"{_join(free)} nothing")
+    return f"What it costs (every key metric it worsens {spread}): {'; '.join(named)}."
 
 
 def _stop_sentence(rows: Sequence[RunRow], names: Mapping[str, str], extra: Sequence[RunRow]) -> str | None:

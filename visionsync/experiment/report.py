@@ -80,9 +80,9 @@ class Metric:
 KEY = (
     Metric("max sync error |ε₁₂|, transient peak", "max_abs_sync_error_transient_m", "mm", 1e3,
            short="sync, transient peak"),
-    Metric("max sync error |ε₁₂|, steady", "max_abs_sync_error_steady_m", "mm", 1e3, short="sync max, "
-                                                                                           "steady"),
-    Metric("RMS sync error ‖ε₁₂‖, steady (ranked)", CRITERION, "mm", 1e3, whole_run=True,
+    Metric("max sync error |ε₁₂|, steady", "max_abs_sync_error_steady_m", "mm", 1e3, 3,
+           short="sync max, steady"),
+    Metric("RMS sync error ‖ε₁₂‖, steady (ranked)", CRITERION, "mm", 1e3, 3, whole_run=True,
            short="sync RMS, steady"),
     Metric("max pot error, steady", "max_abs_pot_error_steady_m", "mm", 1e3, short="pot max, steady"),
     Metric("peak internal force", "max_abs_internal_force_N", "N", decimals=1, short="internal force"),
@@ -308,7 +308,11 @@ def notes() -> list[str]:
         "against J(q) q̇ of the true state (lag included).",
         "compare.json also holds the worst arm's value of each per-arm chatter and velocity metric "
         "under its name without the arm: chatter_tv_Nm_per_s, chatter_hf_share_pct, "
-        "s_zero_crossings_per_s, rms_velocity_estimate_error_m_per_s.",
+        "s_zero_crossings_per_s, rms_velocity_estimate_error_m_per_s; and of β∫ε at the end, "
+        "final_beta_eps_int_m.",
+        "Windowed metrics (…_transient_…, …_steady_…) cover the samples before and after the start of the "
+        "steady part; with several seeds every value is the mean over them, compare.json's per_seed "
+        "holding each seed's.",
     ]
 
 
