@@ -91,3 +91,19 @@ def test_lock_sync_reports_a_difference(tmp_path: Path) -> None:
                           capture_output=True, text=True, check=False)
     assert done.returncode == 1
     assert f"numpy {metadata.version('numpy')} (locked 0.0.1)" in done.stderr
+
+
+def test_every_folder_of_package_data_is_a_declared_package() -> None:
+    """setuptools warns on every install about a folder of data inside a package that is not a
+    package of its own ("Package 'visionsync._data.scenes.textures' is absent from the `packages`
+    configuration"): every folder that holds data is declared, and no pattern reaches into a
+    subfolder."""
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    packages, dirs, data = set(tool["packages"]), tool["package-dir"], tool["package-data"]
+    assert not [p for pats in data.values() for p in pats if "/" in p]
+    for package, folder in dirs.items():
+        for sub in sorted(p for p in (ROOT / folder).rglob("*") if p.is_dir() and any(p.iterdir())):
+            if sub.name == "__pycache__":
+                continue
+            name = package + "." + ".".join(sub.relative_to(ROOT / folder).parts)
+            assert name in packages and name in data, f"{sub.relative_to(ROOT)} holds data: declare {name}"

@@ -14,9 +14,12 @@ from visionsync.experiment.metrics import (
     end_effector_velocity,
     frames_lost,
     high_frequency_share,
+    integral_metrics,
+    steady_start,
     steady_window,
     total_variation_rate,
     velocity_estimate_error,
+    window_metrics,
     zero_crossing_rate,
 )
 
@@ -191,3 +194,47 @@ def test_frames_lost_counts_dropped_measurements_in_frames() -> None:
     info = {"sensors": {"vision/left": {"sent": 0, "dropped": 0}, "side": {"sent": 155, "dropped": 23}}}
     assert frames_lost(arrays, info) == pytest.approx(4.6)
     assert frames_lost({}, info) == 23.0  # no frame stream: the measurements themselves
+
+
+# ------------------------------------------------------------------ the comparison's windows
+def test_the_steady_part_starts_five_time_constants_in() -> None:
+    assert steady_start((10.0, 10.0)) == pytest.approx(0.5)  # the case study's Λ
+    assert steady_start((200.0, 50.0)) == pytest.approx(0.1)  # the slowest mode, 1 / 50 s
+    assert steady_start([[20.0, 5.0], [5.0, 20.0]]) == pytest.approx(5.0 / 15.0)  # λ_min of the matrix
+
+
+def _pair(t: np.ndarray) -> dict[str, np.ndarray]:
+    """A transient that decays by 0.5 s and a constant steady part: 4 mm then 1 mm of ε on x."""
+    eps = np.where(t < 0.5, 4e-3, 1e-3)
+    zero = np.zeros((t.size, 2))
+    arrays = {"t": t, "sync_error": np.column_stack([eps, 0 * eps]), "object": zero + [0.0, 0.002],
+              "object_d": zero, "internal_force": np.where(t < 0.5, -50.0, 20.0)}
+    for P, sign in (("left", 1.0), ("right", -1.0)):
+        arrays[f"{P}/error"] = np.column_stack([sign * eps / 2, 0 * eps])
+        arrays[f"{P}/tau"] = np.column_stack([np.where(t < 0.5, 9.0, 3.0), np.full(t.size, 4.0)])
+    return arrays
+
+
+def test_window_metrics_keep_the_transient_and_the_steady_part_apart() -> None:
+    t = _t(2.0)
+    m = window_metrics(_pair(t), ["left", "right"], {"left": "task", "right": "task"}, 0.5)
+    assert m["max_abs_sync_error_transient_m"] == pytest.approx(4e-3)
+    assert m["max_abs_sync_error_steady_m"] == pytest.approx(1e-3)
+    assert m["rms_sync_error_steady_m"] == pytest.approx(1e-3)  # a constant: its RMS is itself
+    assert m["rms_object_error_steady_m"] == pytest.approx(2e-3) == m["max_abs_object_error_transient_m"]
+    assert m["max_abs_internal_force_transient_N"] == 50.0 and m["max_abs_internal_force_steady_N"] == 20.0
+    assert m["rms_tracking_error_left_steady_m"] == pytest.approx(0.5e-3)
+    assert m["peak_torque_right_transient_Nm"] == 9.0 and m["peak_torque_right_steady_Nm"] == 4.0
+    assert m["rms_torque_left_steady_Nm"] == pytest.approx(5.0)  # ‖(3, 4)‖
+    short = window_metrics(_pair(t[t < 0.3]), ["left", "right"], {"left": "task", "right": "task"}, 0.5)
+    assert not any(k.endswith(("_steady_m", "_steady_N", "_steady_Nm")) for k in short)  # stopped before 0.5 s
+
+
+def test_the_integral_metrics_are_beta_times_the_recorded_integral() -> None:
+    t = _t(1.0)
+    ramp = np.column_stack([3e-6 * t, 4e-6 * t])  # ∫ε [m s] growing with t: ‖∫ε‖ = 5 µm s at 1 s
+    arrays = {"t": t, "left/eps_int": ramp, "right/eps_int": -ramp}
+    m = integral_metrics(arrays, ["left", "right"], {"left": (75.0, 75.0), "right": [[75.0, 0.0], [0.0, 75.0]]},
+                         {"left": "task", "right": "task"})
+    assert m["final_beta_eps_int_left_m"] == pytest.approx(75 * 5e-6)
+    assert m["max_beta_eps_int_right_m"] == pytest.approx(75 * 5e-6)

@@ -1,9 +1,11 @@
 """The comparison's runs in worker processes: each run's outcome, a report per finished run, and
 one summary of what the workers would otherwise repeat per run.
 
-A worker logs at the parent's level and in its format, except the lines every run of a
-comparison would repeat (which loop took it, the GL renderer): those are kept in each
-:class:`RunOutcome` (``hot_path``, ``gl_renderer``) and said once by :func:`loop_summary`.
+A worker logs warnings and errors in the parent's format (errors only under ``--quiet``; everything
+under ``--verbose``), not the INFO lines every run of a comparison would repeat (which loop took
+it, the GL renderer, the camera model, the base pose the camera measured): what they say is kept
+in each :class:`RunOutcome` (``hot_path``, ``gl_renderer``) and the run's facts, and said once by
+:func:`loop_summary`.
 :func:`run_configs` calls ``on_done`` in the parent as each run finishes, in the order they
 finish (the command prints a progress line, or moves a bar).
 """
@@ -31,8 +33,9 @@ __all__ = ["RunOutcome", "Done", "run_configs", "loop_summary", "REPEATED_LOGGER
 log = logging.getLogger("visionsync.experiment.compare")
 
 #: Loggers whose INFO lines every run of a comparison repeats (the loop a run takes, the GL
-#: renderer of each worker): raised to WARNING while the comparison runs, said once instead.
-REPEATED_LOGGERS = ("visionsync.experiment.compiled", "visionsync.rendering.render")
+#: renderer of each worker, each camera's model and measured base pose; OpenGL's own): raised to
+#: WARNING while the comparison runs (unless the log is at DEBUG), said once instead.
+REPEATED_LOGGERS = ("visionsync", "OpenGL")
 _LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
 
 
@@ -118,8 +121,9 @@ def _worker_logging(level: int) -> None:
     the lines every run repeats left to the parent's summary."""
     logging.basicConfig(level=level, format=_LOG_FORMAT)
     logging.getLogger().setLevel(level)
-    for name in REPEATED_LOGGERS:
-        logging.getLogger(name).setLevel(max(level, logging.WARNING))
+    if level > logging.DEBUG:
+        for name in REPEATED_LOGGERS:
+            logging.getLogger(name).setLevel(max(level, logging.WARNING))
 
 
 @contextlib.contextmanager
@@ -128,7 +132,8 @@ def _quiet_repeats() -> Iterator[None]:
     loggers = [logging.getLogger(n) for n in REPEATED_LOGGERS]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
-        lg.setLevel(max(lg.getEffectiveLevel(), logging.WARNING))
+        if lg.getEffectiveLevel() > logging.DEBUG:
+            lg.setLevel(max(lg.getEffectiveLevel(), logging.WARNING))
     try:
         yield
     finally:
