@@ -227,14 +227,14 @@ def test_window_metrics_keep_the_transient_and_the_steady_part_apart() -> None:
     assert m["peak_torque_right_transient_Nm"] == 9.0 and m["peak_torque_right_steady_Nm"] == 4.0
     assert m["rms_torque_left_steady_Nm"] == pytest.approx(5.0)  # ‖(3, 4)‖
     short = window_metrics(_pair(t[t < 0.3]), ["left", "right"], {"left": "task", "right": "task"}, 0.5)
-    assert not any(k.endswith(("_steady_m", "_steady_N", "_steady_Nm")) for k in short)  # stopped before 0.5 s
+    assert not any(k.endswith(("_steady_m", "_steady_N", "_steady_Nm")) for k in short)  # stopped before 0.5
 
 
 def test_the_integral_metrics_are_beta_times_the_recorded_integral() -> None:
     t = _t(1.0)
     ramp = np.column_stack([3e-6 * t, 4e-6 * t])  # ∫ε [m s] growing with t: ‖∫ε‖ = 5 µm s at 1 s
     arrays = {"t": t, "left/eps_int": ramp, "right/eps_int": -ramp}
-    m = integral_metrics(arrays, ["left", "right"], {"left": (75.0, 75.0), "right": [[75.0, 0.0], [0.0, 75.0]]},
-                         {"left": "task", "right": "task"})
+    beta = {"left": (75.0, 75.0), "right": [[75.0, 0.0], [0.0, 75.0]]}
+    m = integral_metrics(arrays, ["left", "right"], beta, {"left": "task", "right": "task"})
     assert m["final_beta_eps_int_left_m"] == pytest.approx(75 * 5e-6)
     assert m["max_beta_eps_int_right_m"] == pytest.approx(75 * 5e-6)
