@@ -306,7 +306,7 @@ def test_figures_at_150_dpi_the_sync_error_on_a_log_scale_a_zoom_where_runs_stop
     assert force.get_ylim() == pytest.approx((-4.0, 44.0), abs=1e-3)
     assert figs["velocity_estimate_error"].axes[0].get_ylabel() == "‖ẋ̂ − ẋ‖, left [mm/s]"
     assert figs["theta_hat"].axes[0].get_ylabel() == "Θ̂₁, left [kg m²]"
-    assert figs["sync_integral"].axes[0].get_ylabel() == "‖β∫ε‖, left [mm]"
+    assert [a.get_ylabel() for a in figs["sync_integral"].axes] == ["β∫ε, left, x [mm]", "β∫ε, left, y [mm]"]
 
 
 def test_the_page_text_meets_wcag_aa_contrast() -> None:

@@ -354,6 +354,7 @@ def metric_names(cfg: ExperimentConfig) -> list[str]:
     per_arm = [n.format(P=P, u=unit) for n in _PER_ARM for P in arms]
     windowed = [n.format(P=P, w=w, u=unit) for n in _PER_ARM_WINDOWED for P in arms for w in WINDOW_NAMES]
     integral = [f"{k}_beta_eps_int_{P}_{iu}" for k in ("max", "final") for P in arms]
+    integral += [f"final_beta_eps_int_{P}_{axis}_{iu}" for P in arms for axis in "xy"]
     pair = [n.format(w=w) for n in _GLOBAL_WINDOWED for w in WINDOW_NAMES]
     return per_arm + list(_GLOBAL) + pair + ["final_beta_eps_int_m"] + windowed + integral
 
@@ -378,7 +379,7 @@ def compare_metrics(outcome: RunOutcome, transient_s: float | None = None) -> di
     beta = {n: res.config.controller.coupling.beta for n in names}
     integral = integral_metrics(res.arrays, names, beta, spaces)
     m.update(integral)
-    finals = [v for k, v in integral.items() if k.startswith("final_")]
+    finals = [v for k, v in integral.items() if k.startswith("final_") and not k.endswith(("_x_m", "_y_m"))]
     if finals:  # the worse arm's, for the key table
         m["final_beta_eps_int_m"] = max(finals)
     out = {}
@@ -711,10 +712,13 @@ def host_cpu() -> str:
 
 def _provenance(command: Sequence[str] | None, started: datetime, runs_s: float, estimators: Sequence[str],
                 workers: int, outcomes: Mapping[Any, RunOutcome]) -> dict[str, Any]:
+    """``compare.json``'s ``provenance``: the command, when and how long, the host (its CPU, the
+    5-minute load average at the end of the runs, the GL renderer), the loops the runs took."""
     gl = sorted({o.gl_renderer for o in outcomes.values() if o.gl_renderer})
     return {"command": list(command) if command is not None else None,
             "date": started.isoformat(timespec="seconds"), "runs_wall_s": round(runs_s, 3),
             "estimators": list(estimators), "workers": workers, "host_cpu": host_cpu(),
+            "load_average": round(os.getloadavg()[1], 2),
             "gl_renderer": ", ".join(gl) if gl else None, "loops": loop_summary(outcomes)}
 
 

@@ -23,9 +23,9 @@ WHAT: dict[str, tuple[str, str, str, str]] = {
                   "max_abs_pot_error_steady_m", "the largest steady pot error", "all"),
     "internal_force": ("the internal force between the grasps in N against time, with synchronization (top) "
                        "and without (bottom)", "max_abs_internal_force_N", "the peak internal force", "all"),
-    "sync_integral": ("‖β∫ε‖, the synchronization term's integral per arm, in mm against time, runs with "
-                      "synchronization", "final_beta_eps_int_m", "its value at the end (the worse arm)",
-                      "sync"),
+    "sync_integral": ("β∫ε, the synchronization term's integral, the first arm's x and y in mm against "
+                      "time, runs with synchronization", "final_beta_eps_int_m",
+                      "its size at the end (the worse arm)", "sync"),
     "tracking_error": ("each arm's tracking error ‖x̃‖ in mm against time, every run", "", "", "all"),
     "estimate_error": ("each camera mode's end-effector estimate error ‖x̂ − x‖ in mm against time", "", "",
                        "camera"),

@@ -32,6 +32,8 @@ from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, col
 __all__ = ["headline", "cause_text", "what_stopped", "display_names", "loop_rate", "camera_delay",
            "criterion_text", "seeds_text", "mm"]
 
+#: A mode beats the reference by more than this share of its value (and the seeds' spread).
+_BEAT_SHARE = 0.05
 _NUMBERS = ("no", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine", "Ten")
 
 
@@ -256,9 +258,15 @@ def _pot(rows: Sequence[RunRow]) -> bool:
 
 
 def _integral(row: RunRow) -> float | None:
-    """The largest final β∫ε of the row's arms [m]."""
-    vals = [v for k, v in row.metrics.items() if k.startswith("final_beta_eps_int_") and math.isfinite(v)]
-    return max(vals) if vals else None
+    """The largest final β∫ε of the row's arms [m] (``final_beta_eps_int_m``)."""
+    return row.metric("final_beta_eps_int_m")
+
+
+def _direction(row: RunRow) -> tuple[float, float] | None:
+    """The first arm's β∫ε at the end (x, y) [m], its base frame (the other arm's is its negative)."""
+    arm = row.config.arms[0].name
+    x, y = row.metric(f"final_beta_eps_int_{arm}_x_m"), row.metric(f"final_beta_eps_int_{arm}_y_m")
+    return None if x is None or y is None else (x, y)
 
 
 def _reference_sentence(r: Ranking, names: Mapping[str, str]) -> str | None:
@@ -272,7 +280,8 @@ def _reference_sentence(r: Ranking, names: Mapping[str, str]) -> str | None:
         for name, what in ((CRITERION, "steady RMS sync error"),
                            ("rms_pot_error_steady_m", "steady RMS pot error")):
             a, b = row.metric(name), ref.metric(name)
-            if a is not None and b is not None and a < b:
+            margin = max(row.spread(name), ref.spread(name))
+            if a is not None and b is not None and a < (1.0 - _BEAT_SHARE) * b - margin:
                 better.append(_beats(row, ref, what, a, b, names))
                 break
     if not better:
@@ -288,10 +297,17 @@ def _beats(row: RunRow, ref: RunRow, what: str, a: float, b: float, names: Mappi
         return head
     f_a, f_b = row.metric("max_abs_internal_force_steady_N"), ref.metric("max_abs_internal_force_steady_N")
     force = f" and {_newtons(f_a)} of internal force against {_newtons(f_b)}" if f_a and f_b else ""
+    wound = ("on the welded pot ε cannot reach zero, so the integral of an offset in the measured ε shifts "
+             "both arms' references — wind-up, not better feedback")
     if mine > 2.0 * theirs and mine > 1e-4:
-        return (f"{head}, with its integral β∫ε at {mm(mine)} at the end against {mm(theirs)}{force}: on the "
-                "welded pot ε cannot reach zero, so the integral of an offset in the measured ε shifts both "
-                "arms' references — wind-up, not better feedback")
+        return f"{head}, with its integral β∫ε at {mm(mine)} at the end against {mm(theirs)}{force}: {wound}"
+    da, db = _direction(row), _direction(ref)
+    if da is not None and db is not None and min(mine, theirs) > 1e-3 and da[0] * db[0] + da[1] * db[1] < 0:
+        arm = row.config.arms[0].name
+        va, vb = (f"({_mm_number(v[0])}, {_mm_number(v[1])}) mm" for v in (da, db))
+        return (f"{head}: both integrals wound up (β∫ε at the end {mm(mine)} against {mm(theirs)}), in "
+                f"opposite directions (the {arm} arm's {va} against {vb}){force}: {wound}, its direction "
+                "set by µm-level offsets")
     return (f"{head}; its integral β∫ε is within twice the reference's ({mm(mine)} against {mm(theirs)}), "
             "so wind-up does not explain it")
 

@@ -467,8 +467,9 @@ def window_metrics(arrays: Mapping[str, NDArray[np.float64]], arm_names: list[st
 def integral_metrics(arrays: Mapping[str, NDArray[np.float64]], arm_names: list[str],
                      beta: Mapping[str, object], spaces: Mapping[str, str]) -> dict[str, float]:
     """What the synchronization term's integral adds to each arm's reference, β ∫ε (eq. 4.2):
-    ``max_beta_eps_int_{P}_{u}`` its largest norm over the run and ``final_beta_eps_int_{P}_{u}``
-    its norm at the end (``u`` m in task space, rad in joint space; ``P/eps_int`` recorded by the
+    ``max_beta_eps_int_{P}_{u}`` its largest norm over the run, ``final_beta_eps_int_{P}_{u}``
+    its norm at the end and ``final_beta_eps_int_{P}_{x,y}_{u}`` its components there (the arm's
+    base frame; ``u`` m in task space, rad in joint space; ``P/eps_int`` recorded by the
     controller, β the arm's gain, diagonal (2,) or 2×2 [1/s])."""
     out: dict[str, float] = {}
     with np.errstate(over="ignore", invalid="ignore"):
@@ -478,11 +479,14 @@ def integral_metrics(arrays: Mapping[str, NDArray[np.float64]], arm_names: list[
                 continue
             b = np.asarray(beta[P], dtype=float)
             m = np.diag(b) if b.size == 2 else b.reshape(2, 2)
-            v = np.linalg.norm(ei @ m.T, axis=1)
-            v = v[np.isfinite(v)]
-            if not v.size:
+            b_ei = ei @ m.T
+            b_ei = b_ei[np.isfinite(b_ei).all(axis=1)]
+            if not len(b_ei):
                 continue
+            v = np.linalg.norm(b_ei, axis=1)
             unit = "rad" if spaces[P] == "joint" else "m"
             out[f"max_beta_eps_int_{P}_{unit}"] = float(v.max())
             out[f"final_beta_eps_int_{P}_{unit}"] = float(v[-1])
+            out[f"final_beta_eps_int_{P}_x_{unit}"] = float(b_ei[-1, 0])
+            out[f"final_beta_eps_int_{P}_y_{unit}"] = float(b_ei[-1, 1])
     return out

@@ -50,10 +50,10 @@ FIGURES = {
                    "every run, with synchronization (top) and without (bottom), on a log scale; the dotted "
                    "line is the start of the steady part, ○ each finished run's largest value before it (the "
                    "start-up transient) and △ after it. The headline ranks by the RMS after the line."),
-    "sync_integral": ("Synchronization integral β∫ε per arm", "What the synchronization term's integral "
-                      "(eq. 4.2) adds to each arm's reference, ‖β∫ε‖, runs with synchronization. On the "
-                      "welded "
-                      "pot ε cannot reach zero, so without an anti-wind-up it grows with every offset."),
+    "sync_integral": ("Synchronization integral β∫ε", "What the synchronization term's integral (eq. 4.2) "
+                      "adds to the first arm's reference, each axis (the second arm's is its negative), runs "
+                      "with synchronization. On the welded pot ε cannot reach zero, so without an "
+                      "anti-wind-up it grows with every offset, its sign set by the offset's."),
     "pot_error": ("Pot position error ‖p − p_d‖", "The carried pot's centre against its path (eq. 5.1); "
                   "solid with synchronization, dashed without."),
     "internal_force": ("Internal force on the welded pot", "Tension (> 0) or compression (< 0) between the "
@@ -485,17 +485,20 @@ def _windows(t: NDArray[np.float64], transient_s: float | None) -> list[tuple[ND
 
 
 def _integral_figure(runs: Runs, style: _Style, arms: Sequence[str]) -> Figure | None:
-    keys = _keys(runs, [f"{P}/beta_eps_int" for P in arms], "sync")
+    """Each axis of the first arm's β∫ε, signed (the other arm's ε is its negative): both how large
+    it grows and which way it pushes."""
+    P = arms[0]
+    keys = _keys(runs, [f"{P}/beta_eps_int"], "sync")
     if not keys:
         return None
-    fig, axes, _ = _figure(len(arms), FIGURES["sync_integral"][0], zoom=False)
-    for P, ax in zip(arms, axes):
-        p = _Panel(ax, style, "mm")
+    fig, axes, _ = _figure(2, FIGURES["sync_integral"][0], zoom=False)
+    for j, ax in enumerate(axes):
+        p = _Panel(ax, style, "mm", signed=True)
         for key in keys:
-            if f"{P}/beta_eps_int" in runs[key]:
-                y = np.asarray(runs[key][f"{P}/beta_eps_int"], dtype=float)
-                p.line(key, runs[key]["t"], 1e3 * _norm(y))
-        p.finish(f"‖β∫ε‖, {P} [mm]")
+            y = np.asarray(runs[key][f"{P}/beta_eps_int"], dtype=float)
+            p.line(key, runs[key]["t"], 1e3 * y[:, j])
+        ax.axhline(0.0, color="0.5", lw=0.6, zorder=1)
+        p.finish(f"β∫ε, {P}, {'xy'[j]} [mm]")
     _done(fig)
     return fig
 
