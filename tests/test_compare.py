@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses as dc
 import html
 import json
+import logging
 import math
 import re
 from html.parser import HTMLParser
@@ -524,3 +525,30 @@ def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path
     assert np.array_equal(before.p, after.p) and np.array_equal(before.P, after.P)  # only read
     assert drawer.frames == 3 and (tmp_path / "v.mp4").stat().st_size > 0
     assert drawer.magnify is not None and drawer.magnify >= 1.0
+
+
+@pytest.mark.slow
+def test_the_terminal_says_each_run_once_and_the_loops_in_one_line(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A progress line per finished run (stderr is no terminal here), none of the INFO lines every
+    run's worker would repeat (the loop it took: the welded pot runs on the Python loop), and one
+    summary of the loops; the headline and the key table before the mode lines."""
+    caplog.set_level(logging.INFO)  # what the command's own INFO would be; the workers log at it too
+    text = SHORT.replace('scene = "pot_carry_vertical"', 'scene = "pot_carry_coupled_vertical"')
+    assert text != SHORT
+    out = tmp_path / "cmp"
+    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--workers", "2"]) == 0
+    captured = capfd.readouterr()
+    lines = captured.err.splitlines()
+    done = [ln for ln in lines if ln.startswith("compare: run ")]
+    assert sorted(int(ln.split()[2].split("/")[0]) for ln in done) == [1, 2, 3, 4]
+    assert all(re.match(r"compare: run \d/4 done: (ideal|encoder) (sync|nosync) \(seed 0\): ok, [\d.]+ s$", ln)
+               for ln in done), done
+    assert not [ln for ln in lines if ln.startswith("INFO ")]  # the workers' (this process's: caplog)
+    parent = [r.getMessage() for r in caplog.records if r.levelname == "INFO"]
+    assert not [m for m in parent if "the Python loop (timing.hot_path = 'auto'" in m]  # folded
+    (summary,) = [m for m in parent if " runs: " in m]
+    assert summary.startswith("compare: 4 runs: 4 on the Python loop (a coupled pot scene (its grasp forces "
+                              "are recorded by the Python loop): 4); the report in ")
+    assert captured.out.index("Ranked by") < captured.out.index("Key metrics") < captured.out.index("Modes (")

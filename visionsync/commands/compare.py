@@ -220,8 +220,8 @@ class _Progress:
             return
         o, key = done.outcome, done.key
         what = " ".join(str(k) for k in key[:2])
-        if key[2:]:
-            what += f" ({', '.join(str(k) for k in key[2:])})"
+        if key[2:]:  # the seed last; a counterfactual's variant before it
+            what += f" ({', '.join([*(str(k) for k in key[2:-1]), f'seed {key[-1]}'])})"
         how = "ok" if o.status == "ok" else f"{o.status} at {o.stop.t:.2f} s" if o.stop else o.status
         text = f"{what}: {how}, {o.wall_s:.1f} s"
         if not self.tty:

@@ -66,6 +66,7 @@ from visionsync.experiment.compare_pool import (
     Runner,
     RunOutcome,
     loop_summary,
+    quiet_repeats,
     run_configs,
     run_with_video,
 )
@@ -320,6 +321,16 @@ def _plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     column that cannot build, or builds without its cameras, is skipped with the reason.
     """
     configs, skipped = compare_plan(base, estimators)
+    with quiet_repeats():
+        _check_builds(configs, skipped, estimators)
+    for col, why in skipped.items():
+        log.warning("compare: %s skipped: %s", col, why)
+    return configs, skipped
+
+
+def _check_builds(configs: dict[tuple[str, str], ExperimentConfig], skipped: dict[str, str],
+                  estimators: Iterable[str]) -> None:
+    """Build each column's sync experiment; a camera column that cannot, skipped (in place)."""
     for col in columns(estimators):
         if col in skipped:
             continue
@@ -336,9 +347,6 @@ def _plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
             skipped[col] = why
             for r in RUNS:
                 del configs[(col, r)]
-    for col, why in skipped.items():
-        log.warning("compare: %s skipped: %s", col, why)
-    return configs, skipped
 
 
 # ------------------------------------------------------------------ metrics and the document

@@ -28,7 +28,7 @@ from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.stops import Stop
 from visionsync.signals import worker_pool
 
-__all__ = ["RunOutcome", "Done", "run_configs", "loop_summary", "REPEATED_LOGGERS"]
+__all__ = ["RunOutcome", "Done", "run_configs", "loop_summary", "REPEATED_LOGGERS", "quiet_repeats"]
 
 log = logging.getLogger("visionsync.experiment.compare")
 
@@ -127,8 +127,9 @@ def _worker_logging(level: int) -> None:
 
 
 @contextlib.contextmanager
-def _quiet_repeats() -> Iterator[None]:
-    """The repeated loggers at WARNING in this process while runs run here (``workers = 1``)."""
+def quiet_repeats() -> Iterator[None]:
+    """The repeated loggers at WARNING in this process while runs run here (``workers = 1``) or
+    while every run's experiment is built to check it (the comparison's plan)."""
     loggers = [logging.getLogger(n) for n in REPEATED_LOGGERS]
     levels = [lg.level for lg in loggers]
     for lg in loggers:
@@ -166,7 +167,7 @@ def run_configs(
             on_done(Done(len(out), len(keys), k, o))
 
     if workers == 1:
-        with _quiet_repeats():
+        with quiet_repeats():
             for k in keys:
                 done(k, runners.get(k, run_one)(configs[k]))
     else:
