@@ -543,8 +543,8 @@ def test_the_terminal_says_each_run_once_and_the_loops_in_one_line(
     lines = captured.err.splitlines()
     done = [ln for ln in lines if ln.startswith("compare: run ")]
     assert sorted(int(ln.split()[2].split("/")[0]) for ln in done) == [1, 2, 3, 4]
-    assert all(re.match(r"compare: run \d/4 done: (ideal|encoder) (sync|nosync) \(seed 0\): ok, [\d.]+ s$", ln)
-               for ln in done), done
+    line = r"compare: run \d/4 done: (ideal|encoder) (sync|nosync) \(seed 0\): ok, [\d.]+ s$"
+    assert all(re.match(line, ln) for ln in done), done
     assert not [ln for ln in lines if ln.startswith("INFO ")]  # the workers' (this process's: caplog)
     parent = [r.getMessage() for r in caplog.records if r.levelname == "INFO"]
     assert not [m for m in parent if "the Python loop (timing.hot_path = 'auto'" in m]  # folded
