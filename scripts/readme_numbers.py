@@ -70,7 +70,7 @@ def store_compare(folder: Path, measured: dict[str, Any]) -> None:
     """Keep the comparison's ``compare.json`` and its facts (runs, rendered runs, time, load)."""
     doc = json.loads((folder / "compare.json").read_text())
     COMPARE.parent.mkdir(parents=True, exist_ok=True)
-    COMPARE.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
+    COMPARE.write_text(json.dumps(doc, indent=1) + "\n")
     prov = doc.get("provenance") or {}
     runs = sum(len(r) for r in doc["status"].values())
     cameras = sum(len(r) for c, r in doc["status"].items() if ":" in c)
@@ -171,10 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     doc = json.loads(COMPARE.read_text())
     text = render(README.read_text(), measured, doc)
     if args.check:
-        same = text == README.read_text()
+        same = text == README.read_text() and doc["headline"] == headline_of(doc)
         print("README.md is what the measurements write" if same
               else "README.md differs from the measurements")
         return 0 if same else 1
+    doc["headline"] = headline_of(doc)  # the stored runs in the words of the code of today
+    COMPARE.write_text(json.dumps(doc, indent=1) + "\n")
     MEASURED.write_text(json.dumps(measured, indent=1) + "\n")
     README.write_text(text)
     return 0

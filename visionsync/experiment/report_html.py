@@ -366,10 +366,13 @@ def _legend(entries: Sequence[tuple[str, str, str, float, float]]) -> str:
             f'<ul class="legend">{"".join(items)}</ul>')
 
 
-def _figures(figures: Mapping[str, tuple[bytes, str, str, str]], legend: str) -> str:
+def _figures(figures: Mapping[str, tuple[bytes, str, str, str]], legend: str, seeds: Sequence[int]) -> str:
     if not figures:
         return ""
     parts = ['<h2 id="figures">Figures</h2>', legend]
+    if len(seeds) > 1:
+        parts.append(f'<p class="key">The figures draw the runs of the first seed ({seeds[0]}); the tables '
+                     f"hold every seed's.</p>")
     for stem, (png, title, caption, alt) in figures.items():
         parts.append(f'<figure id="fig-{_e(stem)}"><img alt="{_e(alt)}" src="data:image/png;base64,'
                      f'{_b64(png)}"><figcaption><b>{_e(title)}.</b> {_e(caption)} '
@@ -507,7 +510,7 @@ def _sections(doc: Mapping[str, Any], rows: Sequence[RunRow], base: ExperimentCo
             for why, cols in groups.items()) + "</ul>")
     out.append(_modes(rows, base))
     out.append(_videos(doc, folder / "videos" if folder is not None else None))
-    out.append(_figures(figures, _legend(legend)))
+    out.append(_figures(figures, _legend(legend), list(doc.get("seeds") or [])))
     out.append(_provenance(doc, rows, list(figures)))
     out.append('<h2 id="notes">Notes</h2><ul>' + "".join(f"<li>{_e(n)}</li>" for n in notes()) + "</ul>")
     return out
