@@ -105,6 +105,7 @@ __all__ = [
     "run_configs",
     "run_compare",
     "check_transient",
+    "transient_source",
     "with_pixel_noise",
     "seeded",
     "any_sync_finished",
@@ -565,19 +566,31 @@ class CompareResult:
 
 
 def check_transient(base: ExperimentConfig, transient_s: float | None) -> float:
-    """The start of the steady part [s]: ``transient_s``, or by default
-    :func:`~visionsync.experiment.metrics.steady_start` of the gains (5 / λ_min(Λ)).
+    """The start of the steady part [s]: ``transient_s`` as declared, or by default
+    :func:`~visionsync.experiment.metrics.steady_start` of the gains (5 / λ_min(Λ)), or half the
+    run where that is not shorter than the run (:func:`transient_source` says which).
 
     Raises:
-        ConfigError: it does not fall inside the run (0 < t < duration).
+        ConfigError: a declared ``transient_s`` that does not fall inside the run (0 < t < duration).
     """
-    derived = transient_s is None
-    t = steady_start(base.controller.lam) if derived else float(transient_s)  # type: ignore[arg-type]
+    if transient_s is None:
+        t = steady_start(base.controller.lam)
+        return t if 0.0 < t < base.duration else 0.5 * base.duration
+    t = float(transient_s)
     if not (math.isfinite(t) and 0.0 < t < base.duration):
-        how = (f"5 / λ_min(Λ) = {t:.3g} s, the default" if derived else f"--transient {t:g} s")
         raise ConfigError(f"the steady part must start inside the run (0 < t < duration = "
-                          f"{base.duration:g} s): {how} does not{'; give --transient S' if derived else ''}")
+                          f"{base.duration:g} s): --transient {t:g} s does not")
     return t
+
+
+def transient_source(base: ExperimentConfig, transient_s: float | None) -> str:
+    """Where the start of the steady part came from, in words (the page's key)."""
+    if transient_s is not None:
+        return "declared (--transient)"
+    t = steady_start(base.controller.lam)
+    if 0.0 < t < base.duration:
+        return "5 / λ_min(Λ), five time constants of the tracking loop"
+    return f"half the run: 5 / λ_min(Λ) = {t:.3g} s is not shorter than the {base.duration:g} s run"
 
 
 def with_pixel_noise(base: ExperimentConfig, sigma: float | None) -> ExperimentConfig:
@@ -641,6 +654,7 @@ def run_compare(
     estimators = check_estimators(estimators)
     seed_values = seed_list(base.seed, check_seeds(seeds))
     transient = check_transient(base, transient_s)
+    window_source = transient_source(base, transient_s)
     target = out if isinstance(out, OutputTarget) else OutputTarget(Path(out), "dir",
                                                                     owns=frozenset(COMPARE_FILES))
     target.check()
@@ -661,6 +675,7 @@ def run_compare(
         runs_s = time.perf_counter() - t0
         provenance = _provenance(command, started, runs_s, estimators, workers, outcomes | extra)
         provenance["no_video"] = why_no_video
+        provenance["transient_from"] = window_source
         doc, table, every = write_compare(tmp, base, configs, skipped, outcomes, provenance, plan,
                                           video_camera, transient, extra)
     log.info("compare: %s; the report in %.1f s more, written to %s", loop_summary(outcomes | extra),

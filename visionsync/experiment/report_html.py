@@ -462,7 +462,9 @@ def html_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: Experiment
             f"{len(rows)} runs · {_e(str(prov.get('date', ''))[:10])} · "
             f"visionsync {_e(ver.get('visionsync', '?'))}" + (f" ({_e(commit[:10])})" if commit else ""))
     t = (doc.get("windows") or {}).get("transient_s")
-    window = (f"Transient: t &lt; {t:g} s; steady: t ≥ {t:g} s." if t is not None else "")
+    source = prov.get("transient_from")
+    window = (f"Transient: t &lt; {t:g} s; steady: t ≥ {t:g} s" + (f" ({_e(source)})." if source else ".")
+              if t is not None else "")
     body = [
         _key_table(rows),
         f'<p class="key">{window} ★ the best of the finished runs of real feedback (<code>ideal</code>, the '
