@@ -558,12 +558,13 @@ def test_the_steady_part_starts_where_declared_or_five_time_constants_in() -> No
     base = _short()  # Λ = 10 1/s, 1.5 s
     assert cmp.check_transient(base, None) == pytest.approx(0.5)
     assert cmp.transient_source(base, None) == "5 / λ_min(Λ), five time constants of the tracking loop"
-    assert cmp.check_transient(base, 0.8) == 0.8 and cmp.transient_source(base, 0.8) == "declared (--transient)"
+    assert cmp.check_transient(base, 0.8) == 0.8
+    assert cmp.transient_source(base, 0.8) == "declared (--transient)"
     short = dc.replace(base, duration=0.3)  # the default does not fit: half the run
     assert cmp.check_transient(short, None) == pytest.approx(0.15)
     assert cmp.transient_source(short, None) == ("half the run: 5 / λ_min(Λ) = 0.5 s is not shorter than "
                                                  "the 0.3 s run")
     for bad in (0.3, 0.0, -1.0, math.inf):  # declared: refused
-        with pytest.raises(ConfigError, match=r"^the steady part must start inside the run \(0 < t < duration = "
-                           r"0\.3 s\): --transient "):
+        with pytest.raises(ConfigError, match=r"^the steady part must start inside the run "
+                           r"\(0 < t < duration = 0\.3 s\): --transient "):
             cmp.check_transient(short, bad)
