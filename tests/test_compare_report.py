@@ -426,8 +426,8 @@ def test_exit_status_follows_the_stops(monkeypatch: pytest.MonkeyPatch, tmp_path
                                        capsys: pytest.CaptureFixture[str]) -> None:
     def fake(cfg: object, target: Any, **kw: object) -> cmp.CompareResult:
         status = {"ok": {"status": "ok"}, "stop": {"status": "diverged"}}
-        return cmp.CompareResult(target.path, {"status": {"ideal": {"sync": status[state]}}}, "the table", [],
-                                 "every metric")
+        runs = {"ideal": {"sync": {"status": "ok"}}, "encoder": {"sync": status[state]}}
+        return cmp.CompareResult(target.path, {"status": runs}, "the table", [], "every metric")
 
     monkeypatch.setattr("visionsync.commands.compare.run_compare", fake)
     args = ["compare", "pot_carry_encoder", "--out", str(tmp_path / "c")]
@@ -436,6 +436,9 @@ def test_exit_status_follows_the_stops(monkeypatch: pytest.MonkeyPatch, tmp_path
         captured = capsys.readouterr()
         assert "the table" in captured.out and "every metric" not in captured.out
         assert ("some runs stopped" in captured.err) == (state == "stop")
+        # the reference finishing ranks nothing: only a run of real feedback is a contender
+        assert ("no synchronized run of real feedback finished: nothing is ranked" in captured.err) == (
+            state == "stop")
     state = "ok"
     assert main([*args, "--quiet"]) == 0 and capsys.readouterr() == ("", "")
     state = "stop"
