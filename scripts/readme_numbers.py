@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the checkout's visionsync, installed or not
 README = ROOT / "README.md"
 MEASURED = ROOT / "docs" / "measured.json"
 COMPARE = ROOT / "docs" / "data" / "compare_default.json"
@@ -88,7 +89,6 @@ def _rendered(doc: dict[str, Any]) -> bool:
 # ------------------------------------------------------------------ what README.md says
 def headline_of(doc: dict[str, Any]) -> list[str]:
     """The headline the code computes from the stored comparison's runs."""
-    sys.path.insert(0, str(ROOT))
     from visionsync.config import ExperimentConfig, from_dict
     from visionsync.experiment.compare import compare_configs
     from visionsync.experiment.compare_rows import counterfactual_rows, document_rows
@@ -102,7 +102,9 @@ def headline_of(doc: dict[str, Any]) -> list[str]:
 
 
 def _tests(m: dict[str, Any], doc: dict[str, Any]) -> str:
-    t = m["tests"]
+    t = m.get("tests")
+    if t is None:
+        return "not measured yet: scripts/readme_numbers.py --tests"
     return (f"{t['fast']} of the {t['collected']} tests; {t['fast_wall_s']:.0f} s measured at load average "
             f"{t['fast_load_average']:.1f} on {t['date']}")
 
@@ -127,16 +129,24 @@ def _status(runs: dict[str, Any], run: str) -> str:
     return "ok" if f.get("status") == "ok" else f"stops at {(f.get('stop') or {}).get('t', 0.0):.2f} s"
 
 
+def _steady(runs: dict[str, Any], run: str, m: dict[str, Any]) -> str:
+    """A finished run's steady RMS sync error (a stopped run's covers part of the window only)."""
+    return _mm(m.get("rms_sync_error_steady_m")) if runs.get(run, {}).get("status") == "ok" else "—"
+
+
 def _table(m: dict[str, Any], doc: dict[str, Any]) -> str:
     rows = ["", "| column | steady RMS sync error, sync / nosync [mm] | transient peak, sync [mm] | "
             "peak internal force, sync [N] | status, sync / nosync |", "|---|---:|---:|---:|---|"]
+    from visionsync.experiment.report import number
+
     for col, runs in doc["status"].items():
         ms = doc["modes"].get(col, {})
         s, n = ms.get("sync", {}), ms.get("nosync", {})
         force = s.get("max_abs_internal_force_N")
-        rms = f"{_mm(s.get('rms_sync_error_steady_m'))} / {_mm(n.get('rms_sync_error_steady_m'))}"
-        rows.append(f"| `{col}` | {rms} | {_mm(s.get('max_abs_sync_error_transient_m'))} | "
-                    f"{'—' if force is None else f'{force:.3g}'} | {_status(runs, 'sync')} / "
+
+        rows.append(f"| `{col}` | {_steady(runs, 'sync', s)} / {_steady(runs, 'nosync', n)} | "
+                    f"{_mm(s.get('max_abs_sync_error_transient_m'))} | "
+                    f"{'—' if force is None else number(force, 1)} | {_status(runs, 'sync')} / "
                     f"{_status(runs, 'nosync')} |")
     return "\n".join(rows) + "\n"
 

@@ -40,10 +40,14 @@ def test_the_quoted_headline_is_what_the_stored_runs_give() -> None:
     assert [p.removeprefix("> ") for p in quoted.group(1).strip().split("\n>\n")] == sentences
 
 
-def test_a_changed_number_is_found(tmp_path: Path) -> None:
+def test_a_changed_number_is_found() -> None:
     readme, measured, doc = _stored()
-    stale = dict(measured, tests=dict(measured["tests"], fast=measured["tests"]["fast"] + 1))
+    later = measured["compare"]["runs_wall_s"] + 60
+    stale = dict(measured, compare=dict(measured["compare"], runs_wall_s=later))
     assert readme_numbers.render(readme, stale, doc) != readme
+    col = next(iter(doc["modes"]))
+    doc["modes"][col]["sync"]["rms_sync_error_steady_m"] *= 2  # a measured value, moved
+    assert readme_numbers.render(readme, measured, doc) != readme
 
 
 @pytest.mark.slow

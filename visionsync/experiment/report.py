@@ -234,7 +234,7 @@ def cell(metric: Metric, row: RunRow) -> Cell:
         return Cell("yes" if v >= 0.5 else "no", stopped)
     vals = row.values(metric.name)
     lo, hi = (number(f(vals) * metric.scale, metric.decimals) for f in (min, max)) if vals else ("", "")
-    spread = f"{lo}–{hi}" if len(vals) > 1 else ""
+    spread = f"{lo}–{hi}" if len(vals) > 1 and lo != hi else ""  # the seeds coincide: no range
     return Cell(number(float(v) * metric.scale, metric.decimals), stopped, spread=spread)
 
 
