@@ -64,6 +64,7 @@ EXPECTED_METRICS = {
         ("rms_tracking_error", "m"), ("max_abs_tracking_error", "m"), ("peak_torque", "Nm"),
         ("rms_torque", "Nm"))),
     *(f"{k}_beta_eps_int_{P}_m" for k in ("max", "final") for P in ("left", "right")), "final_beta_eps_int_m",
+    *(f"final_beta_eps_int_{P}_{axis}_m" for P in ("left", "right") for axis in "xy"),
 }
 BASE_ERROR = (0.005, -0.002, 0.3)
 
@@ -562,8 +563,8 @@ def test_the_steady_part_starts_where_declared_or_five_time_constants_in() -> No
     assert cmp.transient_source(base, 0.8) == "declared (--transient)"
     short = dc.replace(base, duration=0.3)  # the default does not fit: half the run
     assert cmp.check_transient(short, None) == pytest.approx(0.15)
-    assert cmp.transient_source(short, None) == ("half the run: 5 / λ_min(Λ) = 0.5 s is not shorter than "
-                                                 "the 0.3 s run")
+    assert cmp.transient_source(short, None) == ("half the run: 5 / λ_min(Λ) = 0.5 s is not shorter than the "
+                                                 "0.3 s run")
     for bad in (0.3, 0.0, -1.0, math.inf):  # declared: refused
         with pytest.raises(ConfigError, match=r"^the steady part must start inside the run "
                            r"\(0 < t < duration = 0\.3 s\): --transient "):

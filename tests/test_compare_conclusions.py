@@ -25,29 +25,25 @@ def test_the_criterion_comes_first_then_the_winner_the_reference_and_the_stops()
     s = headline(measured_rows(), {}, [base_exact()], 0.5)
     assert s[0] == ("Ranked by the RMS synchronization error after the start-up transient (t ≥ 0.5 s) of the "
                     "synchronized runs of real feedback that finish with the grasp held, on one seed; a "
-                    "margin "
-                    "within the spread across the seeds, or under 1 %, is a tie. ideal, the true state, "
-                    "is the "
-                    "reference, not a contender and not a bound.")
+                    "margin within the spread across the seeds, or under 1 %, is a tie. ideal, the true "
+                    "state, is the reference, not a contender and not a bound.")
     # 0.11 / 0.070 = 1.57: the steady RMS ranks, not the transient peak (fused's 0.27 mm against 0.15)
     assert s[1] == ("vision (dynamics) holds the pot best with synchronization: its steady RMS sync error is "
                     "0.070 mm, 1.6× less than fused (kalman)'s 0.11 mm, the next best; its transient peak is "
                     "0.15 mm and its peak internal force 79 N.")
-    assert s[2] == ("The ideal reference (the true state) holds 0.035 mm steady (0.19 mm transient peak); "
-                    "no mode beats it.")
+    assert s[2] == ("The ideal reference (the true state) holds 0.035 mm steady (0.19 mm transient peak); no "
+                    "mode beats it.")
     assert s[3].startswith("Synchronization cuts the steady RMS sync error 217× under vision (dynamics) "
                            "(15.2 → 0.070 mm), 18× under vision_only (dynamics) (15.8 → 0.90 mm)")
     assert s[3].endswith("and 429× under ideal (15.0 → 0.035 mm).")  # the reference last
-    assert s[4] == ("What it costs (every key metric it worsens by 5 % or more): vision (dynamics) 24 N "
-                    "more peak "
-                    "internal force; vision_only (dynamics) 40 N more peak internal force; fused "
-                    "(dynamics) 11 N "
-                    "more peak internal force; fused (kalman) 17 N more peak internal force; ideal nothing.")
+    assert s[4] == ("What it costs (every key metric it worsens by 5 % or more): vision (dynamics) 24 N more "
+                    "peak internal force; vision_only (dynamics) 40 N more peak internal force; fused "
+                    "(dynamics) 11 N more peak internal force; fused (kalman) 17 N more peak internal force; "
+                    "ideal nothing.")
     assert s[5] == (
         "Three modes stop: encoder at 1.01 s with synchronization (a singular Jacobian of the right arm, "
         "|sin q₂| = 0.004): the 5 mm base error: with it removed the same run finishes (0.050 mm steady "
-        "RMS); "
-        "on the welded pot it is a constraint the arms fight over; vision (kalman) at 0.17 s with "
+        "RMS); on the welded pot it is a constraint the arms fight over; vision (kalman) at 0.17 s with "
         "synchronization (a runaway torque of 1.1·10⁷ N m on the right arm): its estimator: the same sensors "
         "under dynamics finish (0.070 mm steady RMS); vision_only (kalman) with and without synchronization "
         "(0.37 s, 0.29 s; a runaway torque of 1.1·10⁷ N m on the right arm): its estimator: the same sensors "
@@ -61,8 +57,7 @@ def test_nothing_is_ranked_when_no_synchronized_run_finishes() -> None:
              row("vision:dynamics", "nosync")]
     s = headline(rows, {}, (), 0.5)
     assert s[1] == ("No synchronized run of real feedback finishes with the grasp held: nothing is ranked "
-                    "(the "
-                    "ideal reference finishes at 0.040 mm).")
+                    "(the ideal reference finishes at 0.040 mm).")
     assert rank(rows).order == () and rank(rows).winner is None
 
 
@@ -136,19 +131,34 @@ def test_every_kind_of_cost_is_named() -> None:
 # ------------------------------------------------------------------ the reference, and wind-up
 def test_a_mode_that_beats_the_reference_is_explained_from_its_integral() -> None:
     wound = {"rms_pot_error_steady_m": 0.5e-3, "final_beta_eps_int_left_m": 8.1e-3,
-             "final_beta_eps_int_right_m": 7.2e-3, "max_abs_internal_force_steady_N": 79.0}
-    rows = [row("ideal", "sync", rms=0.035e-3, rms_pot_error_steady_m=9.6e-3, final_beta_eps_int_left_m=2e-3,
-                final_beta_eps_int_right_m=2e-3, max_abs_internal_force_steady_N=39.0),
-            row("vision:dynamics", "sync", rms=0.070e-3, **wound)]
+             "final_beta_eps_int_right_m": 8.1e-3, "final_beta_eps_int_m": 8.1e-3,
+             "max_abs_internal_force_steady_N": 79.0}
+    ref = {"rms_pot_error_steady_m": 9.6e-3, "final_beta_eps_int_left_m": 2e-3,
+           "final_beta_eps_int_right_m": 2e-3, "final_beta_eps_int_m": 2e-3,
+           "max_abs_internal_force_steady_N": 39.0}
+    rows = [row("ideal", "sync", rms=0.035e-3, **ref), row("vision:dynamics", "sync", rms=0.070e-3, **wound)]
     assert headline(rows, {}, (), 0.5)[2] == (
-        "The ideal reference (the true state) holds 0.035 mm steady (3.00 mm transient peak); where a "
-        "mode beats "
-        "it: vision's steady RMS pot error is 0.50 mm against 9.60 mm, with its integral β∫ε at 8.10 mm "
-        "at the "
-        "end against 2.00 mm and 79 N of internal force against 39 N: on the welded pot ε cannot reach "
-        "zero, so "
-        "the integral of an offset in the measured ε shifts both arms' references — wind-up, not better "
-        "feedback.")
+        "The ideal reference (the true state) holds 0.035 mm steady (3.00 mm transient peak); where a mode "
+        "beats it: vision's steady RMS pot error is 0.50 mm against 9.60 mm, with its integral β∫ε at 8.10 "
+        "mm at the end against 2.00 mm and 79 N of internal force against 39 N: on the welded pot ε cannot "
+        "reach zero, so the integral of an offset in the measured ε shifts both arms' references — wind-up, "
+        "not better feedback.")
+
+
+def test_a_mode_that_beats_the_reference_with_its_integral_turned_the_other_way() -> None:
+    both = {"final_beta_eps_int_m": 7.6e-3, "max_abs_internal_force_steady_N": 40.0}
+    rows = [row("ideal", "sync", rms=0.035e-3, rms_pot_error_steady_m=8.7e-3,
+                final_beta_eps_int_left_x_m=1e-3, final_beta_eps_int_left_y_m=-7.5e-3, **both),
+            row("vision:dynamics", "sync", rms=0.070e-3, rms_pot_error_steady_m=5.4e-3,
+                final_beta_eps_int_left_x_m=-1e-3, final_beta_eps_int_left_y_m=9.0e-3,
+                **(both | {"final_beta_eps_int_m": 9.1e-3}))]
+    assert headline(rows, {}, (), 0.5)[2].endswith(
+        "where a mode beats it: vision's steady RMS pot error is 5.40 mm against 8.70 mm: both integrals "
+        "wound up (β∫ε at the end 9.10 mm against 7.60 mm), in opposite directions (the left arm's (−1.00, "
+        "9.00) mm against (1.00, −7.50) mm) and 40 N of internal force against 40 N: on the welded pot ε "
+        "cannot reach "
+        "zero, so the integral of an offset in the measured ε shifts both arms' references — wind-up, not "
+        "better feedback, its direction set by µm-level offsets.")
 
 
 # ------------------------------------------------------------------ causes by counterfactual
@@ -162,8 +172,8 @@ def test_the_estimator_where_the_same_sensors_finish_under_another() -> None:
     rows = [row("vision:kalman", "sync", "diverged", (0.17, "torque")), row("vision:kalman", "nosync"),
             row("vision:dynamics", "sync", rms=0.07e-3), row("vision:dynamics", "nosync")]
     assert _cause(rows, ("vision:kalman", "sync")) == (
-        "estimator", ["vision:dynamics"], "its estimator: the same sensors under dynamics finish (0.070 "
-                                          "mm steady RMS)")
+        "estimator", ["vision:dynamics"], "its estimator: the same sensors under dynamics finish (0.070 mm "
+                                          "steady RMS)")
 
 
 def test_the_sensors_where_no_estimator_finishes_with_them() -> None:
@@ -172,9 +182,8 @@ def test_the_sensors_where_no_estimator_finishes_with_them() -> None:
     part, evidence, text = _cause(rows, ("vision:kalman", "sync"))
     assert (part, evidence) == ("sensors", ["vision:dynamics"])
     assert text == ("its sensors (a 60 Hz camera one frame late): no estimator the comparison ran (kalman "
-                    "and "
-                    "dynamics) finishes with them; with synchronization only: the loop 2β + Λ ≈ 160 rad/s "
-                    "against about 25 ms from capture to use")
+                    "and dynamics) finishes with them; with synchronization only: the loop 2β + Λ ≈ 160 "
+                    "rad/s against about 25 ms from capture to use")
 
 
 def test_the_base_error_where_the_run_without_it_finishes() -> None:
@@ -209,8 +218,7 @@ def test_synchronization_where_only_the_run_without_it_stops() -> None:
     assert _cause(rows, ("fused:kalman", "nosync"))[0] == "synchronization"
     assert headline(rows, {}, (), 0.5)[-1] == (
         "One mode stops: fused at 2.00 s without synchronization (a runaway torque of 1.1·10⁷ N m on the "
-        "right "
-        "arm): the feedback without synchronization: with it the same feedback finishes.")
+        "right arm): the feedback without synchronization: with it the same feedback finishes.")
 
 
 @pytest.mark.parametrize(("stop", "words"), [
@@ -218,9 +226,8 @@ def test_synchronization_where_only_the_run_without_it_stops() -> None:
     (runaway_torque(0.1, "left", (float("nan"), 2.0), 1e6), "a non-finite torque on the left arm"),
     (singular_jacobian(0.1, "right", 0.00404, 0.05), "a singular Jacobian of the right arm, |sin q₂| = "
                                                      "0.004"),
-    (point_lost(0.1, "left", "left/ee", 0.25), "a camera point lost on the left arm (coasting of "
-                                               "'left/ee' past "
-                                               "0.25 s, fallback 'stop')"),
+    (point_lost(0.1, "left", "left/ee", 0.25), "a camera point lost on the left arm (coasting of 'left/ee' "
+                                               "past 0.25 s, fallback 'stop')"),
     (nonfinite_state(0.1, None), "a non-finite state of an unactuated body"),
 ])
 def test_what_stopped_a_run_is_read_from_its_record(stop: Stop, words: str) -> None:
@@ -236,12 +243,11 @@ def test_what_the_seeds_show() -> None:
     names = display_names(same)
     assert seeds_text(same, names) == (
         "The 3 seeds coincide on every run: nothing in these runs draws from the seed (the camera has no "
-        "pixel "
-        "noise), so one seed is the whole story; compare --pixel-noise SIGMA adds noise to the cameras.")
+        "pixel noise), so one seed is the whole story; compare --pixel-noise SIGMA adds noise to the "
+        "cameras.")
     mixed = [same[0], row("vision:dynamics", "sync", seeds=[{CRITERION: v} for v in (1e-4, 2e-4, 3e-4)])]
     assert seeds_text(mixed, names) == ("The 3 seeds differ where the run draws noise (vision; the camera "
-                                        "has no "
-                                        "pixel noise) and coincide where nothing is random (encoder).")
+                                        "has no pixel noise) and coincide where nothing is random (encoder).")
     assert seeds_text([row("encoder", "sync")], {"encoder": "encoder"}).startswith("One seed:")
 
 

@@ -49,11 +49,9 @@ def test_another_winner_gives_other_sentences_and_picks_the_video() -> None:
     assert s[1].startswith("encoder holds the pot best with synchronization: its steady RMS sync error is "
                            "0.020 mm, 3.5× less than vision (dynamics)'s 0.070 mm, the next best;")
     assert s[2] == ("The ideal reference (the true state) holds 0.035 mm steady (0.19 mm transient peak); "
-                    "where a "
-                    "mode beats it: encoder's steady RMS sync error is 0.020 mm against 0.035 mm; its "
-                    "integral "
-                    "β∫ε is within twice the reference's (1.00 mm against 1.00 mm), so wind-up does not "
-                    "explain it.")
+                    "where a mode beats it: encoder's steady RMS sync error is 0.020 mm against 0.035 mm; "
+                    "its integral β∫ε is within twice the reference's (1.00 mm against 1.00 mm), so wind-up "
+                    "does not explain it.")
     assert s[5].startswith("Two modes stop: vision (kalman) at 0.17 s") and "encoder" not in s[5]
     assert best_row(rows).column == "encoder"  # type: ignore[union-attr]
     assert best_row(rows, camera=True).column == "vision:dynamics"  # type: ignore[union-attr]
@@ -67,8 +65,7 @@ def test_the_headline_when_every_mode_stops() -> None:
     assert s[1] == "No synchronized run of real feedback finishes with the grasp held: nothing is ranked."
     assert s[2] == "No mode finished both its runs, so what synchronization buys is not measured."
     assert s[3].startswith("Every mode stops: ideal with and without synchronization (0.10 s, 0.11 s; a "
-                           "runaway "
-                           "torque of 1.1·10⁷ N m on the right arm): the controller itself: the true "
+                           "runaway torque of 1.1·10⁷ N m on the right arm): the controller itself: the true "
                            "state stops;")
     assert ("encoder with and without synchronization (0.12 s, 0.13 s; a runaway torque of 1.1·10⁷ N m on "
             "the right arm): the controller, not the feedback: the true state (ideal) stops in the same "
@@ -86,11 +83,10 @@ def test_a_cause_is_read_from_the_config_not_the_mode_name() -> None:
     assert loop_rate(rows[0]) == 20.0
     assert camera_delay(rows[0]) == pytest.approx((240.0, 0.004, 0.004 + 1 / 480))
     assert headline(rows, {}, (), 0.5)[-1] == (
-        "One mode stops: vision at 0.20 s with synchronization (a runaway torque of 1.1·10⁷ N m on the "
-        "right arm): "
-        "its sensors (a 240 Hz camera 4 ms late): no estimator the comparison ran (kalman) finishes with "
-        "them; with "
-        "synchronization only: the loop 2β + Λ ≈ 20 rad/s against about 6 ms from capture to use.")
+        "One mode stops: vision at 0.20 s with synchronization (a runaway torque of 1.1·10⁷ N m on the right "
+        "arm): its sensors (a 240 Hz camera 4 ms late): no estimator the comparison ran (kalman) finishes "
+        "with them; with synchronization only: the loop 2β + Λ ≈ 20 rad/s against about 6 ms from capture to "
+        "use.")
 
 
 # ------------------------------------------------------------------ what each mode is
@@ -99,8 +95,8 @@ def test_each_mode_line_comes_from_its_config() -> None:
     assert list(lines) == ["ideal", "encoder", "vision (dynamics)", "vision (kalman)", "vision_only "
                                                                                        "(dynamics)",
                            "vision_only (kalman)", "fused (dynamics)", "fused (kalman)"]
-    assert lines["ideal"].base == ("the true poses (ideal also removes the base error of the config: "
-                                   "right (5, 0) mm)")
+    assert lines["ideal"].base == ("the true poses (ideal also removes the base error of the config: right "
+                                   "(5, 0) mm)")
     assert lines["ideal"].differences == ('sensors = ["ideal"]', 'estimator.kind = "passthrough"',
                                           "arms[1].base_error = [0, 0, 0]")
     assert lines["encoder"].sensors == "19-bit encoders, rates by a filtered difference (100 Hz)"

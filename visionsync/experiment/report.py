@@ -148,6 +148,9 @@ def all_metrics(cfg: ExperimentConfig, rows: Sequence[RunRow]) -> list[Metric]:
         out.append(Metric(f"max β∫ε, {P}", f"max_beta_eps_int_{P}_{isi}", iu, iscale, lower_is_better=None))
         out.append(Metric(f"β∫ε at the end, {P}", f"final_beta_eps_int_{P}_{isi}", iu, iscale,
                           lower_is_better=None))
+        for axis in "xy":
+            out.append(Metric(f"β∫ε at the end, {P}, {axis}", f"final_beta_eps_int_{P}_{axis}_{isi}", iu,
+                              iscale, lower_is_better=None))
     out += [
         Metric("max |ε| (largest axis)", "max_abs_sync_error_m", "mm", 1e3),
         Metric("RMS ‖ε‖", "rms_sync_error_m", "mm", 1e3, whole_run=True),
