@@ -83,10 +83,12 @@ nav.toc ol {{ columns: 3 12rem; margin: 0.4rem 0; padding-left: 1.4rem; font-siz
 table {{ border-collapse: separate; border-spacing: 0; font-size: 0.86rem; }}
 th, td {{ border-right: 1px solid #e1e4e8; border-bottom: 1px solid #e1e4e8; padding: 0.28rem 0.45rem; }}
 thead th {{ background: {_C['th'][1]}; text-align: center; }}
-table.runs {{ width: 100%; font-size: 0.8rem; }}
-table.runs thead th {{ font-weight: 600; vertical-align: bottom; padding: 0.25rem 0.3rem; }}
-table.runs th.label {{ text-align: left; font-weight: 600; background: #fff; }}
-table.runs td, table.runs th {{ padding: 0.22rem 0.3rem; }}
+table.runs {{ width: 100%; font-size: 0.74rem; }}
+table.runs thead th {{ font-weight: 600; vertical-align: bottom; overflow-wrap: anywhere; }}
+table.runs th.label {{ text-align: left; font-weight: 600; background: #fff; width: 7rem; }}
+table.runs td, table.runs th {{ padding: 0.2rem 0.22rem; }}
+table.runs span.spread {{ font-size: 0.66rem; }}
+table.runs td.stopped.text {{ min-width: 3.2rem; }}
 table.metrics th.label {{ position: sticky; left: 0; z-index: 1; background: #fff; text-align: left;
                          font-weight: 500; min-width: 9.5rem; max-width: 15rem; white-space: normal;
                          box-shadow: 2px 0 0 #d8dee4; }}
