@@ -78,7 +78,9 @@ def store_compare(folder: Path, measured: dict[str, Any]) -> None:
     measured["compare"] = {"runs": runs, "rendered": cameras if _rendered(doc) else 0,
                            "seeds": len(doc.get("seeds") or [0]), "runs_wall_s": prov.get("runs_wall_s"),
                            "load_average": prov.get("load_average"), "date": str(prov.get("date", ""))[:10],
-                           "commit": (doc.get("versions") or {}).get("git_commit")}
+                           "commit": (doc.get("versions") or {}).get("git_commit"),
+                           "report_bytes": (folder / "report.html").stat().st_size,
+                           "video": bool(doc.get("videos"))}
 
 
 def _rendered(doc: dict[str, Any]) -> bool:
@@ -114,6 +116,12 @@ def _compare_time(m: dict[str, Any], doc: dict[str, Any]) -> str:
     seeds = f" × {c['seeds']} seeds" if c["seeds"] > 1 else ""
     return (f"{c['runs_wall_s'] / 60:.1f} min on two cores at load average {c['load_average']:.1f} after the "
             f"install, {c['runs']} runs{seeds}, {c['rendered']} of them rendered; measured {c['date']}")
+
+
+def _page(m: dict[str, Any], doc: dict[str, Any]) -> str:
+    c = m["compare"]
+    seeds = f" over {c['seeds']} seeds" if c["seeds"] > 1 else ""
+    return f"{c['report_bytes'] / 1e6:.2f} MB{' with its video' if c['video'] else ''}{seeds}"
 
 
 def _headline(m: dict[str, Any], doc: dict[str, Any]) -> str:
@@ -153,6 +161,7 @@ def _table(m: dict[str, Any], doc: dict[str, Any]) -> str:
 
 RENDER: dict[str, Callable[[dict[str, Any], dict[str, Any]], str]] = {
     "tests": _tests, "compare-time": _compare_time, "compare-headline": _headline, "compare-table": _table,
+    "compare-page": _page,
 }
 
 
