@@ -101,6 +101,8 @@ def test_a_run_that_loses_the_grasp_is_no_contender() -> None:
     rows = [row("vision:dynamics", "sync", rms=0.01e-3, grasp_held=0.0),
             row("fused:dynamics", "sync", rms=0.05e-3)]
     assert [r.column for r in rank(rows).order] == ["fused:dynamics"]
+    once = row("vision:dynamics", "sync", rms=0.01e-3, seeds=[{"grasp_held": v} for v in (1.0, 0.0, 1.0)])
+    assert [r.column for r in rank([once, rows[1]]).order] == ["fused:dynamics"]  # held on 2 of 3 seeds
 
 
 # ------------------------------------------------------------------ every cost, beyond the spread

@@ -48,7 +48,7 @@ def contenders(rows: Sequence[RunRow]) -> list[RunRow]:
     """The runs ranked: synchronized, of real feedback, finished on every seed with the grasp
     held, with the criterion measured; by the criterion's mean, least first."""
     out = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant and r.finished
-           and (r.metric("grasp_held") is None or (r.metric("grasp_held") or 0.0) >= 0.5)
+           and all(v >= 0.5 for v in r.values("grasp_held"))  # held on every seed (or not measured)
            and r.metric(CRITERION) is not None]
     return sorted(out, key=lambda r: r.metric(CRITERION) or 0.0)
 
