@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses as dc
 import html
 import json
+import logging
 import math
 import re
 from html.parser import HTMLParser
@@ -56,6 +57,14 @@ EXPECTED_METRICS = {
     "max_abs_sync_error_m", "rms_sync_error_m", "max_abs_pot_error_m", "rms_pot_error_m", "grasp_held",
     "max_abs_grasp_distance_change_m", "chatter_tv_Nm_per_s", "chatter_hf_share_pct",
     "s_zero_crossings_per_s", "rms_velocity_estimate_error_m_per_s", "frames_lost",
+    # the start-up transient (t < 0.5 s) and the steady part apart; the integral of eq. 4.2
+    *(f"{n}_{w}_m" for n in ("max_abs_sync_error", "rms_sync_error", "max_abs_pot_error", "rms_pot_error")
+      for w in ("transient", "steady")),
+    *(f"{n}_{P}_{w}_{u}" for P in ("left", "right") for w in ("transient", "steady") for n, u in (
+        ("rms_tracking_error", "m"), ("max_abs_tracking_error", "m"), ("peak_torque", "Nm"),
+        ("rms_torque", "Nm"))),
+    *(f"{k}_beta_eps_int_{P}_m" for k in ("max", "final") for P in ("left", "right")), "final_beta_eps_int_m",
+    *(f"final_beta_eps_int_{P}_{axis}_m" for P in ("left", "right") for axis in "xy"),
 }
 BASE_ERROR = (0.005, -0.002, 0.3)
 
@@ -155,7 +164,10 @@ def test_compare_refuses_a_config_without_synchronization() -> None:
 def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
     out, res = compared
     doc = json.loads((out / "compare.json").read_text())
-    assert list(doc) == ["modes", "config", "skipped", "status", "versions", "provenance", "headline"]
+    assert list(doc) == ["modes", "per_seed", "seeds", "windows", "config", "skipped", "status", "versions",
+                         "provenance", "counterfactuals", "headline", "claims"]
+    assert doc["seeds"] == [0] and doc["windows"] == {"transient_s": 0.5}  # 5 / Λ, Λ = 10 1/s
+    assert doc["counterfactuals"] == {}  # nothing stopped: nothing to attribute
     assert doc["versions"] == json.loads(json.dumps(versions()))
     assert list(doc["modes"]) == ["ideal", "encoder"] and list(doc["status"]) == ["ideal", "encoder"]
     for mode in ("ideal", "encoder"):
@@ -166,6 +178,7 @@ def test_compare_json_layout(compared: tuple[Path, cmp.CompareResult]) -> None:
             assert all(isinstance(v, (int, float)) and math.isfinite(v) for v in metrics.values())
             assert set(doc["status"][mode][run]) == {"status", "message", "wall_s", "t_end", "lost_points",
                                                      "base_error"}
+            assert doc["per_seed"][mode][run] == [metrics]  # one seed: its values are the means
             assert doc["status"][mode][run]["t_end"] == pytest.approx(1.5)
             assert doc["status"][mode][run]["lost_points"] == []
             expect = [0.0, 0.0, 0.0] if mode == "ideal" else [5.0, -2.0, 0.3]  # the hand-measured bases
@@ -200,7 +213,7 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
     page = (out / "report.html").read_text()
     rows = all_metrics(base, document_rows(doc, compare_configs(base)))
     worst = {"chatter_tv_Nm_per_s", "chatter_hf_share_pct", "s_zero_crossings_per_s",
-             "rms_velocity_estimate_error_m_per_s"}  # the table shows each arm's own
+             "rms_velocity_estimate_error_m_per_s", "final_beta_eps_int_m"}  # the table shows each arm's own
     assert {r.name for r in rows} == EXPECTED_METRICS - worst | {"points_lost"}
     for r in rows:
         assert r.label.replace("|", "\\|") in md and html.escape(r.label) in page
@@ -213,9 +226,9 @@ def test_every_mode_and_metric_is_in_the_reports(compared: tuple[Path, cmp.Compa
         assert f">{mode}<" in page
     for mode in doc["skipped"]:
         assert f"`{mode}`" in md and f"<code>{mode}</code>" in page
-    assert "## What synchronization buys" in md and "what synchronization buys: max sync error" in page
+    assert "## What synchronization buys" in md and '<h2 id="buys">What synchronization buys</h2>' in page
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
-    assert figures == ["pot_error", "sync_error", "theta_hat", "torque", "tracking_error",
+    assert figures == ["pot_error", "sync_error", "sync_integral", "theta_hat", "torque", "tracking_error",
                        "velocity_estimate_error"]  # the lumped pot: no internal force; no camera
     assert page.count('src="data:image/png;base64,') == len(figures)
     for stem in figures:  # each linked beside its embedded copy, and in the provenance
@@ -260,12 +273,15 @@ def test_terminal_table_side_by_side(compared: tuple[Path, cmp.CompareResult]) -
     header = next(i for i, line in enumerate(lines) if line.split() == ["ideal", "encoder"])
     assert lines[header + 1].split() == ["sync", "nosync", "sync", "nosync"]
     assert lines[header + 2].split() == ["status", "ok", "ok", "ok", "ok"]
-    row = next(line for line in lines if line.startswith("max sync error [mm]"))
+    row = next(line for line in lines if line.startswith("sync RMS, steady [mm]"))
     values = [float(v.rstrip("*")) for v in row.split()[-4:]]
     doc = res.document
-    expect = [1e3 * doc["modes"][m][r]["max_abs_sync_error_m"] for m in ("ideal", "encoder") for r in RUNS]
+    expect = [1e3 * doc["modes"][m][r]["rms_sync_error_steady_m"] for m in ("ideal", "encoder") for r in RUNS]
     assert values == pytest.approx(expect, abs=0.005)  # two decimals
     assert row.split()[-2].endswith("*") and not row.split()[-4].endswith("*")  # encoder sync; never ideal
+    text = res.table
+    assert text.index("Ranked by the RMS synchronization error") < text.index("Key metrics") < text.index(
+        "Modes (each with")  # the criterion, the headline and the key table before the mode prose
     skipped = ", ".join(f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS)
     assert f"skipped {skipped}: " in " ".join(res.table.split())  # wrapped at 100 columns
 
@@ -510,3 +526,46 @@ def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path
     assert np.array_equal(before.p, after.p) and np.array_equal(before.P, after.P)  # only read
     assert drawer.frames == 3 and (tmp_path / "v.mp4").stat().st_size > 0
     assert drawer.magnify is not None and drawer.magnify >= 1.0
+
+
+@pytest.mark.slow
+def test_the_terminal_says_each_run_once_and_the_loops_in_one_line(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """A progress line per finished run (stderr is no terminal here), none of the INFO lines every
+    run's worker would repeat (the loop it took: the welded pot runs on the Python loop), and one
+    summary of the loops; the headline and the key table before the mode lines."""
+    caplog.set_level(logging.INFO)  # what the command's own INFO would be; the workers log at it too
+    text = SHORT.replace('scene = "pot_carry_vertical"', 'scene = "pot_carry_coupled_vertical"')
+    assert text != SHORT
+    out = tmp_path / "cmp"
+    assert main(["compare", _cli_config(tmp_path, text), "--out", str(out), "--workers", "2"]) == 0
+    captured = capfd.readouterr()
+    lines = captured.err.splitlines()
+    done = [ln for ln in lines if ln.startswith("compare: run ")]
+    assert sorted(int(ln.split()[2].split("/")[0]) for ln in done) == [1, 2, 3, 4]
+    line = r"compare: run \d/4 done: (ideal|encoder) (sync|nosync) \(seed 0\): ok, [\d.]+ s$"
+    assert all(re.match(line, ln) for ln in done), done
+    assert not [ln for ln in lines if ln.startswith("INFO ")]  # the workers' (this process's: caplog)
+    parent = [r.getMessage() for r in caplog.records if r.levelname == "INFO"]
+    assert not [m for m in parent if "the Python loop (timing.hot_path = 'auto'" in m]  # folded
+    (summary,) = [m for m in parent if " runs: " in m]
+    assert summary.startswith("compare: 4 runs: 4 on the Python loop (a coupled pot scene (its grasp forces "
+                              "are recorded by the Python loop): 4); the report in ")
+    assert captured.out.index("Ranked by") < captured.out.index("Key metrics") < captured.out.index("Modes (")
+
+
+def test_the_steady_part_starts_where_declared_or_five_time_constants_in() -> None:
+    base = _short()  # Λ = 10 1/s, 1.5 s
+    assert cmp.check_transient(base, None) == pytest.approx(0.5)
+    assert cmp.transient_source(base, None) == "5 / λ_min(Λ), five time constants of the tracking loop"
+    assert cmp.check_transient(base, 0.8) == 0.8
+    assert cmp.transient_source(base, 0.8) == "declared (--transient)"
+    short = dc.replace(base, duration=0.3)  # the default does not fit: half the run
+    assert cmp.check_transient(short, None) == pytest.approx(0.15)
+    assert cmp.transient_source(short, None) == ("half the run: 5 / λ_min(Λ) = 0.5 s is not shorter than the "
+                                                 "0.3 s run")
+    for bad in (0.3, 0.0, -1.0, math.inf):  # declared: refused
+        with pytest.raises(ConfigError, match=r"^the steady part must start inside the run "
+                           r"\(0 < t < duration = 0\.3 s\): --transient "):
+            cmp.check_transient(short, bad)

@@ -112,3 +112,19 @@ def test_the_latest_lane_runs_pytest_unlocked(tmp_path: Path) -> None:
     lines = done.stdout.splitlines()
     assert lines[:2] == ["install UNLOCKED=1", "newest releases: numpy==9.9"]
     assert "pytest UNLOCKED=1 -m pytest -m not slow -k lock" in lines
+
+
+def test_every_folder_of_package_data_is_a_declared_package() -> None:
+    """setuptools warns on every install about a folder of data inside a package that is not a
+    package of its own ("Package 'visionsync._data.scenes.textures' is absent from the `packages`
+    configuration"): every folder that holds data is declared, and no pattern reaches into a
+    subfolder."""
+    tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    packages, dirs, data = set(tool["packages"]), tool["package-dir"], tool["package-data"]
+    assert not [p for pats in data.values() for p in pats if "/" in p]
+    for package, folder in dirs.items():
+        for sub in sorted(p for p in (ROOT / folder).rglob("*") if p.is_dir() and any(p.iterdir())):
+            if sub.name == "__pycache__":
+                continue
+            name = package + "." + ".".join(sub.relative_to(ROOT / folder).parts)
+            assert name in packages and name in data, f"{sub.relative_to(ROOT)} holds data: declare {name}"
