@@ -357,21 +357,43 @@ def survey_bases(exp: Experiment, cameras: Sequence[Any], q0: dict[str, tuple[fl
     return {a: fit_base_pose(a, kin[a], views, normal[a], initial[a]) for a in names}
 
 
+#: Frames each camera takes of the arms at rest before the run starts, to seed the estimators.
+STARTUP_FRAMES = 6
+
+
 def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment,
                               startup: dict[str, Any]) -> None:
-    """Feed every estimator the cameras' start-up frame (captured at t = 0 before the run starts,
-    as a cell looks at its arms before moving them): the loop starts with its points known."""
+    """Feed every estimator the cameras' start-up frames (captured at t = 0 before the run starts,
+    as a cell looks at its arms at rest before moving them: the visibility check's frame and, for
+    a dynamics filter with error states and a camera with an error model, :data:`STARTUP_FRAMES`
+    - 1 more, each with its own pixel noise): the loop starts with its points known. Each
+    measurement carries its error's parts where the camera has an error model (a still marker's
+    frames share the correlated part, which the error states know: only the white part
+    averages; a filter that takes every frame's error as white gets the one frame)."""
     t0 = exp.plant.data.time
+    view, est = exp.view, exp.config.estimator
     for cam in cameras:
-        obs = startup[cam.name]
-        for point in cam.points:
-            m = obs.measurements.get(point)
-            if m is None:
-                continue
-            p = (float(m.p_world[0]), float(m.p_world[1]), float(m.p_world[2])) if m.seen else None
-            meas = PointMeasurement(t0, cam.name, point, p, float(m.sigma) if m.seen else math.inf)
-            for a in exp.arms:
-                a.estimator.update(meas)
+        # More than one frame only where the filter knows their errors' common part (error states).
+        more = STARTUP_FRAMES - 1 if est.kind == "dynamics" and est.error_states and cam.error_model else 0
+        frames = [startup[cam.name]] + [cam.snapshot(view, index=SEED_INDEX + k) for k in range(1, 1 + more)]
+        for obs in frames:
+            for point in cam.points:
+                m = obs.measurements.get(point)
+                if m is None:
+                    continue
+                if not m.seen:
+                    meas = PointMeasurement(t0, cam.name, point, None, math.inf)
+                else:
+                    err = cam.measured_error(point, m.p_world)
+                    sigma = float(m.sigma) if err is None else math.hypot(err.corr_sigma, err.white_sigma)
+                    p = (float(m.p_world[0]), float(m.p_world[1]), float(m.p_world[2]))
+                    meas = PointMeasurement(t0, cam.name, point, p, sigma, err)
+                for a in exp.arms:
+                    a.estimator.update(meas)
+
+
+#: The noise streams of the seeding frames (``snapshot(index=...)``), apart from the survey's.
+SEED_INDEX = 1000
 
 
 def _log_base_error(a: ArmSetup, believed: tuple[float, float, float]) -> None:
