@@ -95,7 +95,8 @@ DYN = {"kind": "dynamics"}
 
 def dynamics_cases(b: ExperimentConfig) -> dict[str, ExperimentConfig]:
     """The dynamics filter's targets: camera only (``vision_only``) on both pot scenes, a model 10 %
-    heavy, 33 ms of latency, the 240 Hz / 4 ms camera; ``fused`` with the right base 5 mm off."""
+    heavy, 33 ms of latency, the 240 Hz / 4 ms camera; ``fused`` with the right base 5 mm off; and
+    at 33 ms with 8 grey levels of pixel noise, five seeds."""
     lumped = dict(scene=LUMPED)
     fast_cam = {"rate": 240.0, "latency": 0.004}
     return {
@@ -112,6 +113,11 @@ def dynamics_cases(b: ExperimentConfig) -> dict[str, ExperimentConfig]:
             b, mode="vision_only", est=DYN, cam=fast_cam, base_error=False, **lumped
         ),
         "dyn_vision_240hz": _with(b, mode="vision", est=DYN, cam=fast_cam, base_error=False, **lumped),
+    } | {  # the outliers of 8 grey levels of pixel noise at 33 ms, five seeds (the seed draws the noise)
+        f"dyn_vision_only_33ms_noise8_seed{s}": dc.replace(_with(
+            b, mode="vision_only", est=DYN, cam={"latency": 0.033, "pixel_noise": 8.0}, base_error=False,
+            **lumped), seed=s)
+        for s in range(5)
     }
 
 

@@ -203,8 +203,11 @@ def summarize(runs: list[dict[str, Any]], arms: Sequence[str], skip: float = 0.5
             errs.append(est["estimates/error"][rows][est["estimates/t"][rows] >= skip])
         err = np.concatenate(errs) if errs else np.zeros((0, NEES_DOF))
         d_err = np.concatenate([r["d"][P][1][r["d"][P][0] >= skip] for r in runs])
+        per_run = [float(np.nanmean(v[tt >= skip])) if np.any(tt >= skip) else math.nan
+                   for tt, v in zip(e_t, e_v)]
         arm: dict[str, Any] = {
             "nees": _stat(e_t, e_v, NEES_DOF, skip, n),
+            "nees_per_run": per_run,
             "rms_q_rad": np.sqrt(np.nanmean(err[:, :2] ** 2, axis=0)).tolist(),
             "rms_q_dot_rad_per_s": np.sqrt(np.nanmean(err[:, 2:4] ** 2, axis=0)).tolist(),
             "rms_d_Nm": np.sqrt(np.nanmean(d_err**2, axis=0)).tolist(),
@@ -242,6 +245,11 @@ def consistency_table(summary: Mapping[str, Any]) -> str:
             lines.append(f"{P:<6} {label:<14} {s['dof']:>3} {s['mean']:>8.3f} {f'[{lo:.3f}, {hi:.3f}]':>17} "
                          f"{100 * s['fraction_inside']:>6.1f}% {100 * s['fraction_above']:>5.1f}% "
                          f"{100 * s['fraction_below']:>5.1f}%")
+    for P, arm in summary["arms"].items():
+        runs = [v for v in arm.get("nees_per_run", []) if math.isfinite(v)]
+        if runs:
+            lines.append(f"{P:<6} NEES of each run, time-averaged: {min(runs):.3f} .. {max(runs):.3f} "
+                         f"(largest {max(runs) / NEES_DOF:.2f}x its dimension {NEES_DOF})")
     lines.append("")
     lines.append(f"{'arm':<6} {'RMS q [mrad]':>22} {'RMS q_dot [mrad/s]':>22} {'RMS d [N m]':>18}")
     for P, arm in summary["arms"].items():
