@@ -355,7 +355,7 @@ class EstimatorConfig:
     q_torque: float = field(default=0.03, metadata=_meta("dynamics: disturbance random walk [N² m²/s]",
                                                         positive=True))
     torque_sigma0: float = field(default=0.2, metadata=_meta("dynamics: prior 1-σ of d [N m]", positive=True))
-    encoder_period: float = field(default=0.005, metadata=_meta("dynamics: least time between encoder "
+    encoder_period: float = field(default=0.01, metadata=_meta("dynamics: least time between encoder "
                                                                 "readings folded in [s]", nonneg=True))
     model_error: float = field(default=0.0, metadata=_meta("dynamics: relative error of every inertial "
                                                            "parameter (0.1: 10 % heavy)"))
