@@ -39,6 +39,26 @@ def test_a_point_is_its_config_whatever_its_seed_sensing_and_estimator() -> None
     assert point_signature(cams(latency=0.05)) != sig
 
 
+def test_a_camera_model_file_is_known_by_its_place_in_the_calibration_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two checkouts at different paths name the same calibration file: one signature, so that the
+    shipped table's rows apply on every machine."""
+    from visionsync import paths
+
+    cfg = _fast()
+    sigs = []
+    for root in ("a", "b"):
+        cal = tmp_path / root / "calibration"
+        cal.mkdir(parents=True)
+        (cal / "lens.yaml").write_text("x")
+        monkeypatch.setattr(paths, "CALIBRATION_DIR", cal)
+        cams = tuple(dc.replace(c, model=str(cal / "lens.yaml")) if isinstance(c, LoopCameraConfig) else c
+                     for c in cfg.sensors)
+        sigs.append(point_signature(dc.replace(cfg, sensors=cams)))
+    assert sigs[0] == sigs[1]
+    assert sigs[0] != point_signature(cfg)
+
+
 def _row(rendered: list[tuple[str, float]], fast: list[tuple[str, float]]) -> dict[str, Any]:
     def runs(rs: list[tuple[str, float]]) -> list[dict[str, Any]]:
         return [{"seed": i, "status": s, "max_sync_mm": v} for i, (s, v) in enumerate(rs)]

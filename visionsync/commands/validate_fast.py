@@ -70,11 +70,12 @@ def run(args: argparse.Namespace) -> int:
     pts = points(args.study, targets=not args.no_targets)
     if not pts:
         raise ConfigError(f"no fast-sensing line in {', '.join(args.study or [])}: nothing to validate")
+    provenance = versions()  # the code the runs ran, not what the checkout holds once they are done
     t0 = time.perf_counter()
     rows = validate(pts, seeds=tuple(range(args.seeds)), workers=args.workers)
     doc = {"tolerance": TOLERANCE, "seeds": args.seeds, "points": len(pts),
            "wall_time_s": round(time.perf_counter() - t0, 1),
-           "command": shlex.join(["visionsync", *sys.argv[1:]]), "versions": versions(), "rows": rows}
+           "command": shlex.join(["visionsync", *sys.argv[1:]]), "versions": provenance, "rows": rows}
     write_json(target.path, doc)
     if not args.quiet:
         print(summary_table(rows))

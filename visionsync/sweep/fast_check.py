@@ -14,7 +14,7 @@ from pathlib import Path
 from visionsync import paths as _paths
 from visionsync.config import ExperimentConfig, to_dict
 
-__all__ = ["TOLERANCE", "validation_path", "point_signature", "check_fast_points"]
+__all__ = ["TOLERANCE", "validation_path", "point_signature", "portable_path", "check_fast_points"]
 
 log = logging.getLogger(__name__)
 
@@ -29,15 +29,28 @@ def validation_path() -> Path:
 
 def point_signature(cfg: ExperimentConfig) -> str:
     """What identifies a point: the config with its seed, name and description, every camera's
-    sensing and the estimator kind left out (8 hex digits)."""
+    sensing and the estimator kind left out, a camera-model file by its place in the calibration
+    folder rather than its absolute path (12 hex digits)."""
     d = to_dict(cfg)
     for k in ("seed", "name", "description"):
         d.pop(k, None)
     for s in d.get("sensors", []):
         s.pop("sensing", None)
+        model = s.get("model")
+        if isinstance(model, str) and Path(model).is_absolute():
+            s["model"] = portable_path(Path(model))
     d.get("estimator", {}).pop("kind", None)
     text = json.dumps(d, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def portable_path(path: Path) -> str:
+    """A camera-model file named the same on every machine: relative to the calibration folder
+    where it lies in it, else its name."""
+    try:
+        return "calibration/" + path.resolve().relative_to(_paths.CALIBRATION_DIR.resolve()).as_posix()
+    except ValueError:
+        return path.name
 
 
 def check_fast_points(configs: Iterable[ExperimentConfig], table: Path | None = None) -> list[str]:

@@ -19,10 +19,11 @@ import dataclasses as dc
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config
-from visionsync.sweep.fast_check import TOLERANCE, point_signature
+from visionsync.sweep.fast_check import TOLERANCE, point_signature, portable_path
 
 __all__ = ["TARGET_LINES", "Point", "points", "validate", "summary_table"]
 
@@ -69,7 +70,10 @@ class Point:
 
 
 def _label(params: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k}={v}" for k, v in params.items())
+    """``key=value, ...``, a file by its place in the calibration folder."""
+    def text(v: Any) -> str:
+        return portable_path(Path(v)) if isinstance(v, str) and Path(v).is_absolute() else str(v)
+    return ", ".join(f"{k}={text(v)}" for k, v in params.items())
 
 
 def points(studies: Iterable[str] | None = None, targets: bool = True) -> list[Point]:
