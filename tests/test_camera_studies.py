@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from visionsync.config import replace_config
+from visionsync.config import EstimatorConfig, replace_config
 from visionsync.sweep.run import run_sweep
 from visionsync.sweep.spec import expand
 from visionsync.sweep.studies import STUDIES, get_study
@@ -35,7 +35,8 @@ def test_camera_study_specs_validate_and_expand() -> None:
         assert c.config.cameras[0].sensing == ("rendered" if dynamics else "fast")
     for c in expand(STUDIES["model_error"].spec(False)):  # the dynamics filter on rendered frames
         assert c.config.estimator.kind == "dynamics" and c.config.cameras[0].sensing == "rendered"
-        assert c.config.estimator.torque_sigma0 == (1.0 if c.config.estimator.gravity else 30.0)
+        sigma0 = EstimatorConfig().torque_sigma0 if c.config.estimator.gravity else 30.0
+        assert c.config.estimator.torque_sigma0 == sigma0
 
 
 def test_set_fixes_a_key_the_cases_set_in_every_case() -> None:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from visionsync.calibration.error_model import (
+    MIN_SLOPE_SPAN_PX,
     TAIL_RADIUS,
     CameraErrorModel,
     ErrorModelFile,
@@ -98,6 +99,40 @@ def test_the_bias_map_is_held_at_the_edge_of_what_was_measured() -> None:
     far = pm.bias_at(uv[:, 0].max() + 1000.0, 240.0)
     edge = pm.bias_at(uv[:, 0].max(), 240.0)
     assert far == pytest.approx(edge) and edge[0] == pytest.approx(1e-6 * (uv[:, 0].max() - 200.0), rel=1e-6)
+
+
+def test_a_slope_is_fitted_only_along_an_axis_the_path_spans() -> None:
+    """A path 300 px along u and 5 px along v, its errors a slope along u (2 um/px) and a strip
+    pattern along v (a realisation of the pose part, 20 um/px over the strip): the u slope is
+    recovered to 1 %, the v slope is not fitted (a strip under MIN_SLOPE_SPAN_PX), so a marker 50
+    px off the strip is biased by the map's value at the strip, not by the strip's slope held at
+    its edge (the 100 um it would add)."""
+    rng = np.random.default_rng(4)
+    n = 600
+    uv = np.column_stack([100.0 + 0.5 * np.arange(n), 240.0 + 2.5 * np.sin(np.arange(n) / 40.0)])
+    assert np.ptp(uv[:, 1]) < MIN_SLOPE_SPAN_PX <= np.ptp(uv[:, 0])
+    e = np.column_stack([2e-6 * (uv[:, 0] - 250.0) + 2e-5 * (uv[:, 1] - 240.0), np.zeros(n)])
+    e += 1e-6 * rng.standard_normal((n, 2))
+    pm = fit_point("p", F, [e], uv, [0.0], n)
+    (_, _), (cux, _), (cvx, cvy) = pm.bias
+    assert cux / F == pytest.approx(2e-6, rel=0.01)
+    assert cvx == 0.0 and cvy == 0.0
+    on, off = pm.bias_at(300.0, 240.0), pm.bias_at(300.0, 290.0)
+    assert off == on
+
+
+def test_the_core_is_the_rms_of_a_bounded_error() -> None:
+    """The pixel grid's error is bounded, not Gaussian: for a uniform error the core is its RMS
+    (a / sqrt 3) to 2 % (100 000 draws), where 1.4826 x the median would give 1.28x that; the
+    mixture's second moment is the residuals' own to the truncation's 0.7 %."""
+    rng = np.random.default_rng(5)
+    r = rng.uniform(-1e-4, 1e-4, (100_000, 2))
+    s, p, t = mixture(r)
+    assert s == pytest.approx(1e-4 / math.sqrt(3), rel=0.02)
+    g = 1e-4 * rng.standard_normal((100_000, 2))
+    g[:2000] *= 8.0  # a 2 % tail
+    s, p, t = mixture(g)
+    assert (1 - p) * s**2 + p * t**2 == pytest.approx(float(np.mean(g**2)), rel=0.01)
 
 
 def test_mixture_and_correlation_helpers() -> None:

@@ -977,10 +977,10 @@ _K_ROW = "camera_matrix: !!opencv-matrix\n   rows: 3"
     ((_K_ROW, "camera_matrix: !!opencv-matrix\n   rows: 2"),
      r"camera_matrix says 2x3 \(6 values\) but its data holds 9; the header and the data disagree"),
     (("   cols: 5", "   cols: 4"), r"distortion_coefficients says 1x4 \(4 values\) but its data holds 5"),
-    (("579.41403178435178", ".nan"), r"camera_matrix holds a non-finite value \(nan at row 1, column 1\)"),
-    (("579.41403178435178", "-579.41403178435178"),
-     r"camera_matrix fx \(row 1, column 1\) = -579.414 must be > 0 \(a focal length in pixels\)"),
-    (("319.56929134032362", "-3.5"), r"camera_matrix cx \(row 1, column 3\) = -3.5 must lie in the image"),
+    (("{fx}", ".nan"), r"camera_matrix holds a non-finite value \(nan at row 1, column 1\)"),
+    (("{fx}", "-1.5"),
+     r"camera_matrix fx \(row 1, column 1\) = -1.5 must be > 0 \(a focal length in pixels\)"),
+    (("{cx}", "-3.5"), r"camera_matrix cx \(row 1, column 3\) = -3.5 must lie in the image"),
     (("image_width: 640", "image_width: 0"), "image_width and image_height must be > 0, got 0x480"),
 ])
 def test_r3_a_calibration_file_is_checked_for_shape_finiteness_and_sign(
@@ -991,6 +991,11 @@ def test_r3_a_calibration_file_is_checked_for_shape_finiteness_and_sign(
     if not SHIPPED.is_file():
         pytest.skip("no shipped calibration")
     text = SHIPPED.read_text()
+    # fx and cx as the shipped file writes them (the first and third of camera_matrix's data)
+    data = re.search(r"camera_matrix:.*?data: \[\s*([^,\s]+),\s*([^,\s]+),\s*([^,\s]+),", text, re.S)
+    assert data is not None
+    fx, _, cx = data.groups()
+    edit = (edit[0].format(fx=fx, cx=cx), edit[1])
     assert edit[0] in text
     bad = tmp_path / "bad.yaml"
     bad.write_text(text.replace(edit[0], edit[1], 1))

@@ -12,9 +12,13 @@ shape (2,), [m]), is modelled as three parts:
 * ``m(u, v)``: the bias, a linear map of where the marker is in the image,
   m = c0 + c_u (u - u0) / f + c_v (v - v0) / f about the marker's mean image position (u0, v0)
   (least squares on the noise-free frames), held at its value on the edge of the image region
-  measured (a map is not extrapolated);
+  measured (a map is not extrapolated); a slope only along an image axis the marker's path spans
+  :data:`MIN_SLOPE_SPAN_PX` or more on (a slope over a few pixels is the pose part's realisation
+  there, not a map: held at the edge, it would bias every frame off that strip);
 * ``e_pose``: what the noise-free render still gets wrong, a function of the pose: a two-part
-  Gaussian mixture per axis (``core_sigma``; with probability ``tail_p`` the ``tail_sigma`` tail),
+  Gaussian mixture per axis (``core_sigma``, a Gaussian's sigma from the RMS of the residuals
+  inside :data:`TAIL_RADIUS`, so that the mixture's second moment is the one measured; with
+  probability ``tail_p`` the ``tail_sigma`` tail),
   correlated between two successive frames of the point by rho = exp(-(d / ``corr_px``)^2), d the
   marker's image motion between them [px] (the same pose gives the same error; the detector's error
   is a function of where the marker's edges fall on the pixel grid, so it decorrelates over a
@@ -57,6 +61,7 @@ __all__ = [
     "FORMAT",
     "VERSION",
     "TAIL_RADIUS",
+    "MIN_SLOPE_SPAN_PX",
     "NoiseLevel",
     "PointErrorModel",
     "CameraErrorModel",
@@ -76,6 +81,14 @@ VERSION = 1
 #: A residual is in the tail beyond this Mahalanobis radius of the core: sqrt(chi2.ppf(0.999, 2)),
 #: where a 2-D Gaussian core puts 0.1 % of its mass.
 TAIL_RADIUS = 3.7169221888498383
+#: The truncated second moment of a 2-D Gaussian inside :data:`TAIL_RADIUS` per sigma^2 of an
+#: axis: 1 - (R^2 / 2) e^(-R^2 / 2) / (1 - e^(-R^2 / 2)) (the core's RMS is divided by its root).
+_OUT = math.exp(-(TAIL_RADIUS**2) / 2)  # a 2-D Gaussian's mass beyond the radius
+CORE_TRUNCATION = 1.0 - (TAIL_RADIUS**2 / 2) * _OUT / (1.0 - _OUT)
+#: A bias slope along an image axis needs the marker's path to span this much of it [px]: the
+#: pose part decorrelates over a fraction of a pixel, so a few pixels hold its realisation there,
+#: and a slope fitted to it and held at the strip's edge would bias every frame off the strip.
+MIN_SLOPE_SPAN_PX = 20.0
 #: The keys of a camera setup (:func:`setup_of`).
 SETUP_KEYS = ("width", "height", "multisample", "blur", "distortion", "exposure", "subframes")
 
@@ -480,12 +493,17 @@ def fit_noise_free(e: NDArray[np.float64], uv: NDArray[np.float64], centre: tupl
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The bias map's coefficients (3, 2) [m] of the noise-free errors ``e`` (n, 2) [m] at the image
     positions ``uv`` (n, 2) [px] about ``centre`` (u0, v0, f), by least squares with the tail left
-    out of a second pass, and the residuals (n, 2)."""
+    out of a second pass, and the residuals (n, 2). A slope along an image axis that ``uv`` spans
+    less than :data:`MIN_SLOPE_SPAN_PX` of is 0 (not identified there)."""
     cx, cy, f = centre
     X = np.column_stack([np.ones(len(e)), (uv[:, 0] - cx) / f, (uv[:, 1] - cy) / f])
+    spans = np.ptp(uv, axis=0) if len(uv) else np.zeros(2)
+    used = np.array([True, spans[0] >= MIN_SLOPE_SPAN_PX, spans[1] >= MIN_SLOPE_SPAN_PX])
     keep = np.ones(len(e), dtype=bool)
+    coef = np.zeros((3, 2))
     for _ in range(2):
-        coef, *_ = np.linalg.lstsq(X[keep], e[keep], rcond=None)
+        sol, *_ = np.linalg.lstsq(X[keep][:, used], e[keep], rcond=None)
+        coef[used] = sol
         r = e - X @ coef
         s = robust_sigma(r[keep])
         keep = np.linalg.norm(r, axis=1) <= TAIL_RADIUS * s if s > 0 else keep
@@ -501,15 +519,18 @@ def robust_sigma(r: NDArray[np.float64]) -> float:
 
 
 def mixture(r: NDArray[np.float64]) -> tuple[float, float, float]:
-    """(core_sigma, tail_p, tail_sigma) of residuals ``r`` (n, 2) [m]: the core from
-    :func:`robust_sigma`, the tail the residuals beyond :data:`TAIL_RADIUS` core sigmas (its share
-    and RMS per axis)."""
+    """(core_sigma, tail_p, tail_sigma) of residuals ``r`` (n, 2) [m]: the tail the residuals beyond
+    :data:`TAIL_RADIUS` times :func:`robust_sigma` (its share and RMS per axis), the core the RMS
+    per axis of the others over :data:`CORE_TRUNCATION` (a Gaussian's sigma; the median alone
+    would take a bounded error, as the pixel grid's, for 1.28x its RMS), so that the mixture's
+    second moment (1 - p) s^2 + p t^2 is the residuals' own (to the truncation's 0.7 %)."""
     s = robust_sigma(r)
     if not len(r) or s <= 0.0:
         return s, 0.0, 0.0
     tail = np.linalg.norm(r, axis=1) > TAIL_RADIUS * s
+    core = float(np.sqrt(np.mean(r[~tail] ** 2) / CORE_TRUNCATION))
     t = float(np.sqrt(np.mean(r[tail] ** 2))) if tail.any() else 0.0
-    return s, float(tail.mean()), t
+    return core, float(tail.mean()), t
 
 
 def correlation_by_motion(r: NDArray[np.float64], uv: NDArray[np.float64], bin_px: float = 0.05,

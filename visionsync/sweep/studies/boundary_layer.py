@@ -3,8 +3,9 @@
 The pot carry closed through the 60 Hz `side` camera (preset ``pot_carry_vision``, thesis gains,
 one frame late) on the lumped scene (``pot_carry_vertical``), ``vision`` with the encoders carrying
 the camera position (``estimator.velocity = "encoder"``), :data:`PIXEL_NOISE` grey levels of
-pixel noise (fast sensing: the fast detector model's noise gain is fitted at that level), so that
-the surface s = q̇ − q̇_r carries the camera's noise through x̃ and ε. The robust term (eq. 3.17):
+pixel noise (fast sensing: its errors drawn from the camera's measured model, interpolated between
+the levels measured), so that the surface s = q̇ − q̇_r carries the camera's noise through x̃ and ε.
+The robust term (eq. 3.17):
 
 * ``sign`` — −k sgn(s), the reference, at each gain k of :data:`GAINS_NM`;
 * ``saturation`` — −k sat(s / Φ), the boundary layer of thickness Φ [rad/s] over :data:`PHIS`;

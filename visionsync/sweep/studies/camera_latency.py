@@ -2,7 +2,8 @@
 
 The pot carry closed through the `side` camera (preset ``pot_carry_vision``, 60 Hz) on the lumped
 scene (``pot_carry_vertical``) with the fast sensing mode (``sensors.side.sensing = "fast"``: the
-analytic camera, validated against the rendered pipeline in ``tests/test_fast_camera.py``). The
+analytic camera with the errors of the camera's measured model, validated line by line against the
+rendered pipeline by ``visionsync validate-fast``). The
 camera's latency (capture to arrival) runs over 0–100 ms. Variants:
 
 * ``fused`` — encoders and camera in one filter that estimates the bias between them
@@ -18,9 +19,8 @@ each with its latency compensation (the frames filtered at their capture time) a
 that cannot know the capture time); and the dynamics-model filter (``estimator.kind =
 "dynamics"``, thesis gains, compensated), camera only (``vision_only``: ``sensors`` without the
 encoder) and with the encoders (``fused``), on rendered frames (``sensors.side.sensing =
-"rendered"``: the fast mode is not validated
-for the dynamics filter, whose NIS it shows heavy-tailed where the rendered detector's is not),
-over fewer latencies (:data:`DYNAMICS_LATENCIES_MS`).
+"rendered"``: the camera loop's targets are measured on them), over fewer latencies
+(:data:`DYNAMICS_LATENCIES_MS`).
 Measured: the latency at which each line first exceeds 3 mm of max sync error or stops.
 """
 
@@ -259,8 +259,7 @@ def paragraph(f: dict[str, Any]) -> str:
         f"max synchronization error (mean over {n} seed{'s' if n != 1 else ''}) against the camera's "
         f"latency, and the latency at which each line exceeds {thr} or stops; the point filters' lines "
         f"on the {kinematic}"
-        + (", the dynamics filter's on rendered frames (the fast mode is not validated for it)"
-           if dynamics else "")
+        + (", the dynamics filter's on rendered frames, as the camera loop's targets" if dynamics else "")
         + ":\n\n"
         + "\n".join(f"- {s}" for s in out)
         + "\n\nWith its compensation an estimator filters each frame at its capture time and carries it "
@@ -274,9 +273,8 @@ def paragraph(f: dict[str, Any]) -> str:
            if dynamics else "")
         + "."
         + (
-            " In the fast sensing mode the encoder-carried lines are an upper bound: against the "
-            "rendered pipeline the fast mode overstates that estimator's error (docs/studies.md, "
-            "'The fast sensing mode')."
+            " The fast sensing mode's agreement with rendering on these lines is measured by "
+            "`visionsync validate-fast` (docs/studies.md, 'The fast sensing mode')."
             if f.get("sensing", "fast") == "fast"
             else ""
         )

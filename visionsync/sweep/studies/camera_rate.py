@@ -9,8 +9,8 @@ lumped scene (``pot_carry_vertical``), the camera one frame late at every rate (
 * Resolution line: 320×240, 640×480, 1280×720 at 60 Hz with the rendered pipeline
   (``sensors.side.sensing = "rendered"``, the frames rendered and their markers detected), ``fused``.
 * The dynamics-model filter (``estimator.kind = "dynamics"``): ``vision_only`` (the camera alone:
-  ``sensors`` without the encoder) and ``fused``, over :data:`DYNAMICS_RATES`, rendered (the fast
-  mode is not validated for it).
+  ``sensors`` without the encoder) and ``fused``, over :data:`DYNAMICS_RATES`, rendered (as the camera
+  loop's targets are measured).
 
 The default size (10 rates × 2 variants + 3 resolutions + 5 rates × 2 dynamics lines, 2 seeds:
 66 runs, 26 of them rendered) runs in about a quarter of an hour on two cores.
@@ -222,8 +222,8 @@ def paragraph(f: dict[str, Any]) -> str:
             + "."
         )
     if any(line.get("sensing") == "rendered" for line in f["rate_lines"].values()):
-        out.append("The dynamics filter's lines run on rendered frames: the fast sensing mode is validated "
-                   "for the point filters' lines, not for it.")
+        out.append("The dynamics filter's lines run on rendered frames, as the camera loop's targets; the "
+                   "fast sensing mode's agreement with rendering is measured by `visionsync validate-fast`.")
     return " ".join(out)
 
 

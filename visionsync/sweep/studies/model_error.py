@@ -2,13 +2,13 @@
 
 The pot carry closed through the 60 Hz `side` camera alone (``vision_only``, one frame late,
 thesis gains) with the dynamics-model filter (``estimator.kind = "dynamics"``), rendered frames
-(the fast sensing mode is not validated for this filter), on both pot scenes: the lumped one
+(as the camera loop's targets), on both pot scenes: the lumped one
 (``pot_carry_vertical``) and the welded one (``pot_carry_coupled_vertical``). Every inertial
 parameter of the filter's nominal model is off by ``estimator.model_error`` (−50 % … +100 %), and
 the model includes the plane's gravity (``estimator.gravity = true``) or not. Without gravity the
 disturbance d must carry the whole gravity torque (~26 N m at the shoulder at the start), so
 those lines start d's prior 1-σ at ``torque_sigma0 = 30`` N m (the modeller knows what the model
-leaves out, if not its value); with gravity the default prior holds (1 N m).
+leaves out, if not its value); with gravity the default prior holds (``torque_sigma0`` = 0.2 N m).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from visionsync.config import EstimatorConfig
 from visionsync.plots.run import save_figure
 from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
@@ -35,6 +36,7 @@ MODEL_ERRORS = (-0.5, -0.25, 0.0, 0.1, 0.25, 0.5, 1.0)
 SCENES = {"pot_carry_vertical": "lumped pot", "pot_carry_coupled_vertical": "welded pot"}
 #: d's prior 1-σ when the model leaves gravity out [N m].
 GRAVITY_SIGMA0 = 30.0
+_DEFAULT = EstimatorConfig()
 QUICK: dict[str, Any] = {"model_errors": (0.0, 0.5), "scenes": ("pot_carry_vertical",), "duration": 1.0}
 
 
@@ -120,12 +122,14 @@ def paragraph(f: dict[str, Any]) -> str:
         "thesis's gains) with the dynamics filter, rendered frames, every inertial parameter of its "
         "nominal model off by the model error; max synchronization error:\n\n"
         + "\n".join(f"- {s}" for s in out)
-        + "\n\nThe disturbance state d (a random walk, `q_torque` = 1 N² m²/s) absorbs what the model "
-        "lacks where that changes slowly: a gravity left out entirely is carried. A scale error of every "
-        "mass and inertia is not an offset: the model then mispredicts the response to each torque the "
-        "controller applies, an error that changes with the torque at the loop's own rate; the likely "
-        "reason, not measured apart here, why the runs stop beyond ±25 % to 50 %. Without gravity the "
-        f"filter starts d's prior at {f['gravity_sigma0_Nm']:g} N m (the gravity torque it must carry)."
+        + f"\n\nThe disturbance state d (a random walk, `q_torque` = {_DEFAULT.q_torque:g} N² m²/s) "
+        "absorbs what the model lacks where that changes slowly: a gravity left out entirely is "
+        "carried. A scale error of every mass and inertia is not an offset: the model then "
+        "mispredicts the response to each torque the controller applies, an error that changes with "
+        "the torque at the loop's own rate; the likely reason, not measured apart here, why the runs "
+        "stop beyond ±25 % to 50 %. Without gravity the filter starts d's prior at "
+        f"{f['gravity_sigma0_Nm']:g} N m (the gravity torque it must carry), with it at "
+        f"{_DEFAULT.torque_sigma0:g} N m."
     )
 
 

@@ -8,9 +8,9 @@ thesis's gains: ``fused`` and ``vision`` with the encoders carrying the camera p
 * **Pixel noise**: Gaussian noise of σ grey levels on every pixel. Rendered frames
   (``sensors.side.sensing = "rendered"``, :data:`RENDERED_NOISE`) so that the ArUco detector itself
   sees the noise (missed markers, corner jitter, outliers the filters gate); the fast sensing mode
-  beside it on a finer grid (:data:`NOISE_LEVELS`), whose detector model adds centre noise in
-  proportion to σ from a fit at one noise level (``visionsync.sensors.fast_camera``), so the
-  study also shows how far that fit carries. A rendered run costs 5-15 s against 1 s fast: the
+  beside it on a finer grid (:data:`NOISE_LEVELS`), whose errors are drawn from the camera's
+  error model measured on rendered frames at each of those levels (``visionsync camera-error``),
+  so the study also shows how far the model carries. A rendered run costs 5-15 s against 1 s fast: the
   rendered grid is the coarser one.
 * **Lens distortion**: a barrel lens (:data:`LENS`, OpenCV k1, k2) that every frame goes through,
   measured with three camera models: ``truth`` (the lens known exactly), ``pinhole`` (the true
@@ -316,8 +316,8 @@ def paragraph(f: dict[str, Any]) -> str:
         ("rendered", "rendered frames, the ArUco detector seeing the noise"),
         (
             "fast",
-            "fast sensing, whose detector model's noise grows in proportion to σ from a fit at one "
-            "noise level",
+            "fast sensing, its errors drawn from the camera's error model measured on rendered frames "
+            "at each level",
         ),
     ):
         parts = []
