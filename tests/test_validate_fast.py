@@ -79,6 +79,17 @@ def test_a_row_is_within_tolerance_by_its_means_or_by_both_stopping() -> None:
     assert "1.000 (1 of 3 stop)" in summary_table([r])
 
 
+def test_a_row_is_covered_where_the_rendered_mean_is_a_draw_the_fast_runs_make() -> None:
+    """One rendered run against fast seeds 0.6, 0.7, 0.8 (s_f = 0.1): covered within
+    3 x 0.1 x sqrt(1 + 1/3) = 0.346 of their mean 0.7, so 1.0 (ratio 0.7, out of tolerance) is
+    covered and 1.1 is not; a fast mode that stops where rendering holds covers nothing."""
+    r = _row([("ok", 1.0)], [("ok", 0.6), ("ok", 0.7), ("ok", 0.8)])
+    assert not r["within"] and r["covered"] and r["fast_sd_mm"] == pytest.approx(0.1)
+    assert not _row([("ok", 1.1)], [("ok", 0.6), ("ok", 0.7), ("ok", 0.8)])["covered"]
+    assert not _row([("ok", 1.0)], [("diverged", 9.0)] * 3)["covered"]
+    assert "| **no** | yes |" in summary_table([r])
+
+
 def test_every_study_line_with_fast_sensing_and_the_targets_are_points() -> None:
     pts = points()
     lines = {p.line.split(":")[0] for p in pts}

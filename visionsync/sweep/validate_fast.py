@@ -8,7 +8,13 @@ filter (``dynamics``) — the one the study uses and the other — over ``seeds`
 a point without a random part (no pixel noise, jitter, frame or link loss) are the same for every
 seed and run once. A point is *within tolerance* where the fast mode's mean largest
 synchronization error over the seeds is within :data:`TOLERANCE` of the rendered mean, or where
-both stop in every seed (the same outcome). :func:`check_fast_points` reads the stored table
+both stop in every seed (the same outcome). It is *covered* where the rendered mean lies inside
+the fast runs' 3-sigma spread of such a mean, |r - f| <= 3 s_f sqrt(1 / n_r + 1 / n_f) (s_f the
+fast runs' standard deviation over the seeds, n_r and n_f the runs that finished): a rendered run
+without a random part is one draw of the camera's pose-dependent error (the same frames every
+seed), a fast run one draw per seed, so a largest error set by a few frames (the start-up
+transient at the start pose) may be out of tolerance and still a draw the fast mode makes.
+:func:`check_fast_points` reads the stored table
 (``calibration/fast_validation.json``, written by ``visionsync validate-fast``) and warns, naming
 the line, when a sweep runs a point in fast sensing that is out of tolerance.
 """
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import math
+import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,15 +177,22 @@ def _judge(row: dict[str, Any]) -> dict[str, Any]:
         ok = [r["max_sync_mm"] for r in row[side] if r["status"] == "ok"]
         out[f"{side}_mean_mm"] = sum(ok) / len(ok) if ok else math.nan
         out[f"{side}_stopped"] = sum(r["status"] != "ok" for r in row[side])
+    fast_ok = [r["max_sync_mm"] for r in row["fast"] if r["status"] == "ok"]
+    n_r = len(row["rendered"]) - out["rendered_stopped"]
     r_all_stop = out["rendered_stopped"] == len(row["rendered"])
     f_all_stop = out["fast_stopped"] == len(row["fast"])
     if r_all_stop or f_all_stop:
         out["ratio"] = math.nan
-        out["within"] = r_all_stop and f_all_stop
+        out["within"] = out["covered"] = r_all_stop and f_all_stop
     else:
         out["ratio"] = out["fast_mean_mm"] / out["rendered_mean_mm"]
         out["within"] = (abs(out["ratio"] - 1.0) <= TOLERANCE and out["rendered_stopped"] == 0
                          and out["fast_stopped"] == 0)
+        n_f = len(fast_ok)
+        s_f = statistics.stdev(fast_ok) if n_f > 1 else math.nan
+        out["fast_sd_mm"] = s_f
+        out["covered"] = bool(abs(out["rendered_mean_mm"] - out["fast_mean_mm"])
+                              <= 3.0 * s_f * math.sqrt(1.0 / n_r + 1.0 / n_f))
     return out
 
 
@@ -190,10 +204,11 @@ def _side(r: Mapping[str, Any], s: str) -> str:
 
 def summary_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The rows as a Markdown table."""
-    lines = ["| line | estimator | rendered [mm] | fast [mm] | fast / rendered | within 20 % |",
-             "|---|---|---:|---:|---:|---|"]
+    lines = ["| line | estimator | rendered [mm] | fast [mm] | fast / rendered | within 20 % | "
+             "in fast's 3-sigma spread |", "|---|---|---:|---:|---:|---|---|"]
     for r in rows:
         ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}"
         lines.append(f"| {r['line']} | {r['estimator']} | {_side(r, 'rendered')} | {_side(r, 'fast')} | "
-                     f"{ratio} | {'yes' if r['within'] else '**no**'} |")
+                     f"{ratio} | {'yes' if r['within'] else '**no**'} | "
+                     f"{'yes' if r.get('covered', False) else '**no**'} |")
     return "\n".join(lines)
