@@ -13,18 +13,19 @@ cd "$(dirname "$0")/.."
 
 PYTHON_VERSION=3.11
 PLATFORM=x86_64-manylinux_2_28
-uv=(uv)
-if ! command -v uv >/dev/null 2>&1; then
-  # a venv of its own, so that .venv stays exactly the lock
-  [ -x .venv-tools/bin/uv ] || { python3 -m venv .venv-tools && .venv-tools/bin/python -m pip install -q uv; }
-  uv=(.venv-tools/bin/uv)
-fi
 upgrade=()
 case "$#:${1:-}" in
   0:) ;;
   1:--upgrade) upgrade=(--upgrade) ;;
   *) echo "lock.sh: error: unknown argument(s) '$*'; usage: bash scripts/lock.sh [--upgrade]" >&2; exit 2 ;;
 esac
+# The arguments are checked first: a bad one is refused at once, before uv is installed.
+uv=(uv)
+if ! command -v uv >/dev/null 2>&1; then
+  # a venv of its own, so that .venv stays exactly the lock
+  [ -x .venv-tools/bin/uv ] || { python3 -m venv .venv-tools && .venv-tools/bin/python -m pip install -q uv; }
+  uv=(.venv-tools/bin/uv)
+fi
 
 common=(--generate-hashes --python-version "$PYTHON_VERSION" --python-platform "$PLATFORM"
         --no-header --quiet ${upgrade[@]+"${upgrade[@]}"})
@@ -35,6 +36,13 @@ header() {
 }
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+# uv prefers the versions pinned in an existing output file: the current locks are its starting
+# point, so that without --upgrade a new requirement adds its packages and moves no other pin.
+if [ ${#upgrade[@]} -eq 0 ]; then
+  for f in main test; do
+    [ ! -f "requirements/$f.lock" ] || cp "requirements/$f.lock" "$tmp/$f.lock"
+  done
+fi
 "${uv[@]}" pip compile pyproject.toml requirements/build.in "${common[@]}" -o "$tmp/main.lock"
 "${uv[@]}" pip compile pyproject.toml requirements/build.in --extra dev --extra cluster "${common[@]}" \
   -c "$tmp/main.lock" -o "$tmp/test.lock"
