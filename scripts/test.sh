@@ -14,6 +14,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# In parallel: pytest-xdist, one worker process per core (`-n auto`: 2 on CI's two cores);
+# PYTEST_XDIST_AUTO_NUM_WORKERS=N sets the count, and a `-n` of your own wins (`-n 0`: serial).
+workers=(-n auto)
 marker=()
 args=()
 latest=0
@@ -24,7 +27,7 @@ for arg in "$@"; do
     *) args+=("$arg") ;;
   esac
 done
-set -- ${marker[@]+"${marker[@]}"} ${args[@]+"${args[@]}"}
+set -- "${workers[@]}" ${marker[@]+"${marker[@]}"} ${args[@]+"${args[@]}"}
 
 if [ "$latest" = "1" ]; then
   # For the whole lane, pytest included: the lock test skips with its reason (the environment is

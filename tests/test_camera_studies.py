@@ -21,19 +21,28 @@ NAMES = ["camera_latency", "camera_rate", "model_error"]
 
 
 def test_camera_study_specs_validate_and_expand() -> None:
+    """The quick variants (what ``sweep --study NAME --quick`` runs); the full ones below."""
     for name in NAMES:
         s = get_study(name)
         assert s.name in STUDIES and s.title and s.summary
         assert 0 < len(expand(s.spec(True))) <= 16
+
+
+@pytest.mark.slow
+def test_camera_study_full_specs_expand_to_their_sizes() -> None:
+    """The full variants: 420 + 66 + 28 cases, each validated as it expands (9 s of CPU on this
+    machine, the camera-latency study's 8 of them: the slow lane's). Each spec expanded once."""
+    latency = expand(STUDIES["camera_latency"].spec(False))
+    model_error = expand(STUDIES["model_error"].spec(False))
     n_latency = sum(len(latencies_ms(v)) for v in VARIANTS) * 3
-    assert len(expand(STUDIES["camera_latency"].spec(False))) == n_latency
+    assert len(latency) == n_latency
     assert len(expand(STUDIES["camera_rate"].spec(False))) == (10 * 2 + 3 + 5 * 2) * 2
-    assert len(expand(STUDIES["model_error"].spec(False))) == 7 * 2 * 2
-    for c in expand(STUDIES["camera_latency"].spec(False)):
+    assert len(model_error) == 7 * 2 * 2
+    for c in latency:
         assert variant_of(c.params) in VARIANTS
         dynamics = c.config.estimator.kind == "dynamics"
         assert c.config.cameras[0].sensing == ("rendered" if dynamics else "fast")
-    for c in expand(STUDIES["model_error"].spec(False)):  # the dynamics filter on rendered frames
+    for c in model_error:  # the dynamics filter on rendered frames
         assert c.config.estimator.kind == "dynamics" and c.config.cameras[0].sensing == "rendered"
         assert c.config.estimator.torque_sigma0 == (1.0 if c.config.estimator.gravity else 30.0)
 
@@ -44,8 +53,9 @@ def test_set_fixes_a_key_the_cases_set_in_every_case() -> None:
     from visionsync.sweep.spec import with_settings
 
     spec = with_settings(STUDIES["camera_latency"].spec(True), {"sensors.side.sensing": "rendered"})
-    assert {c.config.cameras[0].sensing for c in expand(spec)} == {"rendered"}
-    assert len(expand(spec)) == len(expand(STUDIES["camera_latency"].spec(True)))
+    cases = expand(spec)
+    assert {c.config.cameras[0].sensing for c in cases} == {"rendered"}
+    assert len(cases) == len(expand(STUDIES["camera_latency"].spec(True)))
 
 
 def test_latency_limit_reads_exceeding_and_stopping() -> None:

@@ -291,6 +291,7 @@ def _cli_config(tmp_path: Path, text: str = SHORT) -> str:
     return str(p)
 
 
+@pytest.mark.slow  # two comparisons through the command, 8 s of CPU: the in-process row test above is fast
 def test_diverging_runs_are_rows_and_exit_3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # 10-bit encoders: the rates by difference jump by 6 rad/s per count, the torque past 60 N m at
     # once; the ideal runs never see the encoders.
@@ -366,6 +367,7 @@ def test_workers_must_be_a_positive_integer(tmp_path: Path, capsys: pytest.Captu
     assert not out.exists()
 
 
+@pytest.mark.slow  # two comparisons through the command, 6 s of CPU; the refusals above are fast
 def test_force_replaces_a_previous_comparison(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "cmp"
     args = ["compare", _cli_config(tmp_path), "--out", str(out), "--quiet", "--workers", "1"]
@@ -437,9 +439,9 @@ def test_estimate_ellipse_is_drawn_at_its_projected_size(gl: str) -> None:
     assert np.abs(ellipse[:, 0] - uv[1]).max() == pytest.approx(0.5 * a, abs=1.5)
 
 
+@pytest.mark.slow  # a run and 91 rendered, drawn and encoded frames (6 s of CPU); the drawing tests are fast
 @pytest.mark.render
-def test_video_replays_the_run_at_the_camera_rate(compared: tuple[Path, cmp.CompareResult], tmp_path: Path,
-                                                  gl: str) -> None:
+def test_video_replays_the_run_at_the_camera_rate(tmp_path: Path, gl: str) -> None:
     from visionsync.experiment.compare_video import write_compare_video
 
     base = _short()

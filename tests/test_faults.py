@@ -1219,11 +1219,11 @@ def test_r5_sighup_to_the_process_group_is_sigterm_in_the_pool_and_its_tracker(t
 
 
 def _have_ray() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether Ray is installed, asked without importing it (at collection, in every worker: the
+    import costs a second and puts Ray's bundled packages on ``sys.path``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("ray") is not None
 
 
 @linux_only

@@ -111,4 +111,4 @@ def test_the_latest_lane_runs_pytest_unlocked(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[:2] == ["install UNLOCKED=1", "newest releases: numpy==9.9"]
-    assert "pytest UNLOCKED=1 -m pytest -m not slow -k lock" in lines
+    assert "pytest UNLOCKED=1 -m pytest -n auto -m not slow -k lock" in lines

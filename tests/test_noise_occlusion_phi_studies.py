@@ -4,8 +4,10 @@ numbers measured in their rows."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,13 @@ from visionsync.sweep.studies.base import StudyReport
 NAMES = ["vision_noise", "occlusion", "boundary_layer"]
 
 
+@functools.cache
+def _full(spec: Callable[[bool], Any]) -> tuple[Any, ...]:
+    """A study's full spec expanded once per process (each case validated as it expands: 17 ms a
+    case here), for the tests below that read it; nothing changes a case."""
+    return tuple(expand(spec(False)))
+
+
 # --------------------------------------------------------------------------- specs
 def test_specs_validate_and_expand_to_their_sizes() -> None:
     for name in NAMES:
@@ -32,11 +41,11 @@ def test_specs_validate_and_expand_to_their_sizes() -> None:
         assert all(c.config.duration == 1.0 for c in quick)
     # vision noise: 2 estimators x (4 rendered noise levels + 6 fast ones + 3 camera models of the
     # lens), 2 seeds; quick: 2 levels x (rendered, fast) + 3 models, fused, 1 seed
-    assert len(expand(vn.spec(False))) == 2 * (4 + 6 + 3) * 2
+    assert len(_full(vn.spec)) == 2 * (4 + 6 + 3) * 2
     assert len(expand(vn.spec(True))) == 2 * 2 + 3
     # occlusion: 2 estimators x (one camera: 1 reference + 3 fallbacks x 6 durations; two cameras:
     # 1 reference + stop x 6 durations), 2 seeds; quick: vision, encoder and stop, 2 durations
-    assert len(expand(oc.spec(False))) == 2 * ((1 + 3 * 6) + (1 + 6)) * 2
+    assert len(_full(oc.spec)) == 2 * ((1 + 3 * 6) + (1 + 6)) * 2
     assert len(expand(oc.spec(True))) == (1 + 2 * 2) + (1 + 2)
     # boundary layer: none + 3 gains x (sign + 9 thicknesses), 3 seeds; quick: none + sign + 2
     assert len(expand(bl.spec(False))) == (1 + 3 * (1 + 9)) * 3
@@ -44,7 +53,7 @@ def test_specs_validate_and_expand_to_their_sizes() -> None:
 
 
 def test_vision_noise_cases_are_what_they_say() -> None:
-    cases = expand(vn.spec(False))
+    cases = _full(vn.spec)
     parts = {vn.part_of(c.params) for c in cases}
     assert parts == {(p, s, v) for p, s in (("noise", "rendered"), ("noise", "fast"), ("lens", "fast"))
                      for v in vn.VARIANTS}
@@ -64,7 +73,7 @@ def test_vision_noise_cases_are_what_they_say() -> None:
 
 def test_occlusion_cases_have_one_or_two_cameras_and_the_plate_on_side() -> None:
     side = None
-    for c in expand(oc.spec(False)):
+    for c in _full(oc.spec):
         cfg = c.config
         names = [cam.name for cam in cfg.cameras]
         assert names in (["side"], ["side", "side_high"])

@@ -518,11 +518,11 @@ def test_workers_get_mujoco_gl_before_their_first_import(monkeypatch: pytest.Mon
 
 # ------------------------------------------------------------------ Ray
 def _have_ray() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether Ray is installed, asked without importing it (at collection, in every worker: the
+    import costs a second and puts Ray's bundled packages on ``sys.path``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("ray") is not None
 
 
 def test_ray_missing_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
