@@ -88,6 +88,7 @@ def _nees(slots: bool, seed: int) -> list[float]:
     return out
 
 
+@pytest.mark.slow  # 80 filter runs of 2 s, 7 s of CPU: the fast lane keeps the two below
 def test_with_its_error_states_the_filter_is_consistent_and_as_white_it_is_overconfident() -> None:
     """40 runs: the error-state filter's mean NEES is 4 (the dimension of [q, q']) within 3 standard
     errors of the 40 runs' means (a run's frames are correlated: its mean is the independent

@@ -556,10 +556,14 @@ def test_studies_are_registered_with_specs_that_expand() -> None:
     assert set(STUDIES) >= {"network_delay", "packet_loss"}
     for s in STUDIES.values():
         assert len(expand(s.spec(True))) <= 16  # the quick variant: seconds
-    assert len(expand(STUDIES["network_delay"].spec(False))) == 17 * 21  # no-sync + 8 K_eps + 8 more beta
-    assert len(expand(STUDIES["packet_loss"].spec(False))) == (10 + 2 * 7) * 2 * 5
     with pytest.raises(ConfigError, match=r"unknown study 'network_dealy'; did you mean 'network_delay'"):
         get_study("network_dealy")
+
+
+@pytest.mark.slow  # 597 cases, each validated as it expands: 2 s of CPU
+def test_the_full_network_studies_expand_to_their_sizes() -> None:
+    assert len(expand(STUDIES["network_delay"].spec(False))) == 17 * 21  # no-sync + 8 K_eps + 8 more beta
+    assert len(expand(STUDIES["packet_loss"].spec(False))) == (10 + 2 * 7) * 2 * 5
 
 
 def test_bursty_cases_match_the_independent_loss_rates() -> None:
@@ -701,16 +705,17 @@ def test_cli_list_and_input_faults(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "unknown study 'nope'" in capsys.readouterr().err
 
 
-def test_cli_backend_ray_without_ray(tmp_path: Path) -> None:
+def test_cli_backend_ray_without_ray(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In this process, with ``import ray`` made to fail as where Ray is not installed (a child
+    process did the same in 3.6 s of CPU, most of it importing the package again)."""
     good = tmp_path / "good.toml"
     good.write_text(BASE + "[grid]\n'link.delay' = [0.0]\n")
-    code = (
-        "import sys; sys.modules['ray'] = None; from visionsync.cli import main; "
-        f"sys.exit(main(['sweep', {str(good)!r}, '--out', {str(tmp_path / 'o')!r}, '--backend', 'ray']))"
-    )
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2, p.stderr
-    assert p.stderr.strip().splitlines()[-1].startswith("visionsync sweep: error: --backend ray needs Ray")
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "ray"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1].startswith("visionsync sweep: error: --backend ray needs Ray"), err
     assert not (tmp_path / "o").exists()
 
 
