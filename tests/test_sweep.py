@@ -803,4 +803,8 @@ def test_bench_sweep_families_run_ok_on_both_pools(kind: str) -> None:
     r = bench_sweep(4, kind=kind, workers=(1, 2))
     assert r["kind"] == kind and r["cases"] == 4
     assert set(r["pools"]) == {"1", "2"}
-    assert all(p["cpus_used"] > 0.2 and p["wall_s"] > 0 for p in r["pools"].values())
+    # The workers' CPU time counted, in CPU seconds (cpus_used x wall_s), which the machine's load
+    # does not shrink: each pool's spawned workers import NumPy, SciPy and MuJoCo and run the 4 cases
+    # (measured 10-26 s a pool). Their share of the wall time, cpus_used alone (> 0.2 before), is
+    # about 2 / load for the one-worker pool: below 0.2 on a 2-core machine at load 10.
+    assert all(p["wall_s"] > 0 and p["cpus_used"] * p["wall_s"] > 1.0 for p in r["pools"].values())
