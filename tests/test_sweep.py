@@ -518,11 +518,11 @@ def test_workers_get_mujoco_gl_before_their_first_import(monkeypatch: pytest.Mon
 
 # ------------------------------------------------------------------ Ray
 def _have_ray() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether Ray is installed, asked without importing it (at collection, in every worker: the
+    import costs a second and puts Ray's bundled packages on ``sys.path``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("ray") is not None
 
 
 def test_ray_missing_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -556,10 +556,14 @@ def test_studies_are_registered_with_specs_that_expand() -> None:
     assert set(STUDIES) >= {"network_delay", "packet_loss"}
     for s in STUDIES.values():
         assert len(expand(s.spec(True))) <= 16  # the quick variant: seconds
-    assert len(expand(STUDIES["network_delay"].spec(False))) == 17 * 21  # no-sync + 8 K_eps + 8 more beta
-    assert len(expand(STUDIES["packet_loss"].spec(False))) == (10 + 2 * 7) * 2 * 5
     with pytest.raises(ConfigError, match=r"unknown study 'network_dealy'; did you mean 'network_delay'"):
         get_study("network_dealy")
+
+
+@pytest.mark.slow  # 597 cases, each validated as it expands: 2 s of CPU
+def test_the_full_network_studies_expand_to_their_sizes() -> None:
+    assert len(expand(STUDIES["network_delay"].spec(False))) == 17 * 21  # no-sync + 8 K_eps + 8 more beta
+    assert len(expand(STUDIES["packet_loss"].spec(False))) == (10 + 2 * 7) * 2 * 5
 
 
 def test_bursty_cases_match_the_independent_loss_rates() -> None:
@@ -701,16 +705,17 @@ def test_cli_list_and_input_faults(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "unknown study 'nope'" in capsys.readouterr().err
 
 
-def test_cli_backend_ray_without_ray(tmp_path: Path) -> None:
+def test_cli_backend_ray_without_ray(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In this process, with ``import ray`` made to fail as where Ray is not installed (a child
+    process did the same in 3.6 s of CPU, most of it importing the package again)."""
     good = tmp_path / "good.toml"
     good.write_text(BASE + "[grid]\n'link.delay' = [0.0]\n")
-    code = (
-        "import sys; sys.modules['ray'] = None; from visionsync.cli import main; "
-        f"sys.exit(main(['sweep', {str(good)!r}, '--out', {str(tmp_path / 'o')!r}, '--backend', 'ray']))"
-    )
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2, p.stderr
-    assert p.stderr.strip().splitlines()[-1].startswith("visionsync sweep: error: --backend ray needs Ray")
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "ray"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1].startswith("visionsync sweep: error: --backend ray needs Ray"), err
     assert not (tmp_path / "o").exists()
 
 
@@ -798,4 +803,8 @@ def test_bench_sweep_families_run_ok_on_both_pools(kind: str) -> None:
     r = bench_sweep(4, kind=kind, workers=(1, 2))
     assert r["kind"] == kind and r["cases"] == 4
     assert set(r["pools"]) == {"1", "2"}
-    assert all(p["cpus_used"] > 0.2 and p["wall_s"] > 0 for p in r["pools"].values())
+    # The workers' CPU time counted, in CPU seconds (cpus_used x wall_s), which the machine's load
+    # does not shrink: each pool's spawned workers import NumPy, SciPy and MuJoCo and run the 4 cases
+    # (measured 10-26 s a pool). Their share of the wall time, cpus_used alone (> 0.2 before), is
+    # about 2 / load for the one-worker pool: below 0.2 on a 2-core machine at load 10.
+    assert all(p["wall_s"] > 0 and p["cpus_used"] * p["wall_s"] > 1.0 for p in r["pools"].values())
