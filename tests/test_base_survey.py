@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from visionsync.dynamics.arm import elbow_from_trig, fk_from_trig, trig
-from visionsync.estimation.arm import BasePose
+from visionsync.geometry.base_pose import BasePose
 from visionsync.sensors.startup import base_error_in_q, fit_base_pose
 
 KIN = (0.5, 0.45)

@@ -370,8 +370,9 @@ def test_second_camera_takes_over_through_the_occlusion(rig: Rig, gl: str, camer
     hides the end effectors from ``side`` during [0.1, 0.35) s: with ``side`` alone the point is
     lost once it has coasted 0.1 s and tracked again at the first frame after the occlusion; with
     ``side_high`` as well every frame still measures it, so it never even coasts."""
-    from visionsync.estimation.arm import BasePose, CameraArmEstimator
+    from visionsync.estimation.arm import CameraArmEstimator
     from visionsync.estimation.kalman import PointKalman
+    from visionsync.geometry.base_pose import BasePose
     from visionsync.measurements import JointMeasurement
 
     h = rig.plant.arms["left"]

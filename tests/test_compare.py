@@ -494,9 +494,10 @@ def test_position_covariance_of_each_filter_layout() -> None:
 def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path, gl: str) -> None:
     import mujoco
 
-    from visionsync.estimation.arm import BasePose, CameraArmEstimator
+    from visionsync.estimation.arm import CameraArmEstimator
     from visionsync.estimation.kalman import PointKalman
     from visionsync.experiment.compare_video import FrameDrawer
+    from visionsync.geometry.base_pose import BasePose
     from visionsync.geometry.camera import CameraModel
     from visionsync.measurements import PointMeasurement
     from visionsync.perception.markers import MarkerLayout

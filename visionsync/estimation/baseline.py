@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from visionsync.estimation.kalman import Counters, PointEstimate, _positive
+from visionsync.estimation.replay import Counters, PointEstimate, positive
 
 __all__ = ["FiniteDifferenceLowPass"]
 
@@ -39,8 +39,8 @@ class FiniteDifferenceLowPass:
     """
 
     def __init__(self, *, f_c: float = 5.0, max_coast: float = 0.25) -> None:
-        self.f_c = _positive("f_c", f_c, "Hz")
-        self.max_coast = _positive("max_coast", max_coast, "s")
+        self.f_c = positive("f_c", f_c, "Hz")
+        self.max_coast = positive("max_coast", max_coast, "s")
         self._t: float | None = None
         self._z: NDArray[np.float64] | None = None
         self._v: NDArray[np.float64] | None = None

@@ -24,7 +24,7 @@ Late measurements: the filter keeps, for every control tick within ``window``, i
 torque applied from that tick on (a *tick* entry, :meth:`DynamicsKalman.predict` and
 :meth:`DynamicsKalman.command`), beside the measurements folded in. A frame captured at t_c that
 arrives later is inserted at t_c and the ticks and measurements after it are folded again with
-their stored torques (the re-filtering history of :mod:`visionsync.estimation.kalman`, extended to
+their stored torques (the re-filtering history of :mod:`visionsync.estimation.replay`, extended to
 a filter with an input). A frame older than the window is counted ``too_late`` and dropped.
 """
 
@@ -47,14 +47,14 @@ from visionsync.dynamics.transition import (
     transition_series,
 )
 from visionsync.errors import ConfigError
-from visionsync.estimation.kalman import (
+from visionsync.estimation.replay import (
     CAMERA,
     ENCODER,
+    Entry,
     PointEstimate,
-    _camera_variance,
-    _Entry,
-    _positive,
-    _ReplayFilter,
+    ReplayFilter,
+    camera_variance,
+    positive,
 )
 from visionsync.measurements import PointError
 
@@ -98,7 +98,7 @@ class _CameraError(NamedTuple):
     tail_var: float
 
 
-def _rho(prev: _Entry | None, u: float, v: float, corr_px: float) -> float:
+def _rho(prev: Entry | None, u: float, v: float, corr_px: float) -> float:
     """exp(-(d / corr_px)^2) of the image motion d from ``prev``'s pixel to (u, v); 0 without
     ``prev`` (the measured model's correlation of successive frames,
     :mod:`visionsync.calibration.error_model`)."""
@@ -173,7 +173,7 @@ class JointEstimate(NamedTuple):
     P: NDArray[np.float64] | None = None
 
 
-class DynamicsKalman(_ReplayFilter):
+class DynamicsKalman(ReplayFilter):
     """Extended Kalman filter of [q, q', d (, b)] driven by the applied torque (see the module).
 
     Args:
@@ -245,25 +245,25 @@ class DynamicsKalman(_ReplayFilter):
         if not isinstance(model, NominalModel):
             raise ConfigError(f"model must be a NominalModel, got {type(model).__name__}")
         self.model = model
-        self.q_torque = _positive("q_torque", q_torque, "N^2 m^2/s")
+        self.q_torque = positive("q_torque", q_torque, "N^2 m^2/s")
         self.bias = bool(bias)
         self.base_n = 8 if self.bias else 6
         self.slots = {(str(c), int(w)): self.base_n + 2 * k for k, (c, w) in enumerate(error_slots)}
         self.n = self.base_n + 2 * len(self.slots)
-        self.q_bias = _positive("q_bias", q_bias, "m^2/s")
-        self._r_cam = None if sigma is None else _positive("sigma", sigma, "m") ** 2
-        self._r_enc = _positive("sigma_enc", sigma_enc, "rad") ** 2
+        self.q_bias = positive("q_bias", q_bias, "m^2/s")
+        self._r_cam = None if sigma is None else positive("sigma", sigma, "m") ** 2
+        self._r_enc = positive("sigma_enc", sigma_enc, "rad") ** 2
         if isinstance(encoder_period, bool) or not isinstance(encoder_period, (int, float)) or not (
             math.isfinite(encoder_period) and encoder_period >= 0
         ):
             raise ConfigError(f"encoder_period must be a finite number >= 0 [s], got {encoder_period!r}")
         self.encoder_period = float(encoder_period)
         self._t_enc = -math.inf  # capture time of the newest encoder reading folded in
-        var = [_positive("q0_sigma", q0_sigma, "rad") ** 2] * 2
-        var += [_positive("v0_sigma", v0_sigma, "rad/s") ** 2] * 2
-        var += [_positive("d0_sigma", d0_sigma, "N m") ** 2] * 2
+        var = [positive("q0_sigma", q0_sigma, "rad") ** 2] * 2
+        var += [positive("v0_sigma", v0_sigma, "rad/s") ** 2] * 2
+        var += [positive("d0_sigma", d0_sigma, "N m") ** 2] * 2
         if self.bias:
-            var += [_positive("bias_sigma0", bias_sigma0, "m") ** 2] * 2
+            var += [positive("bias_sigma0", bias_sigma0, "m") ** 2] * 2
         var += [0.0] * (2 * len(self.slots))  # each error state's prior comes with its first frame (rho 0)
         self._P0 = np.diag(var)
         q0 = (float(q0[0]), float(q0[1]))
@@ -285,7 +285,7 @@ class DynamicsKalman(_ReplayFilter):
         hist = self._hist
         if hist and hist[-1].kind == TICK and hist[-1].t == t:
             return
-        self._insert(_Entry(t, TICK, None, None), gate=False)
+        self._insert(Entry(t, TICK, None, None), gate=False)
         log = self.estimate_log
         if log is not None:
             if not self._ticks % self.estimate_every:
@@ -311,7 +311,7 @@ class DynamicsKalman(_ReplayFilter):
                     e.z = e.u = u
                     self._dirty = min(self._dirty, j + 1)
                 return
-        self._insert(_Entry(t, TICK, u, None), gate=False)
+        self._insert(Entry(t, TICK, u, None), gate=False)
 
     # -- measurements
     def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
@@ -335,11 +335,11 @@ class DynamicsKalman(_ReplayFilter):
         measured = error is not None and self._r_cam is None
         k = self.slots.get((camera, int(which))) if measured else None
         if k is None:
-            r = _camera_variance(t, sigma, self._r_cam)
+            r = camera_variance(t, sigma, self._r_cam)
         else:
             assert error is not None
             r = max(error.white_sigma**2, MIN_WHITE_VARIANCE)
-        e = _Entry(t, CAMERA if which == 1 else ELBOW, (float(zv[0]), float(zv[1])), r)
+        e = Entry(t, CAMERA if which == 1 else ELBOW, (float(zv[0]), float(zv[1])), r)
         if measured:
             assert error is not None
             self._chain(e, k, error, r)
@@ -348,7 +348,7 @@ class DynamicsKalman(_ReplayFilter):
             self._n[0] += 1
         self._camera_result(t, ok)
 
-    def _chain(self, e: _Entry, k: int | None, error: PointError, r: float) -> None:
+    def _chain(self, e: Entry, k: int | None, error: PointError, r: float) -> None:
         """What camera entry ``e`` keeps of its error's parts (:class:`_CameraError`): its tail, and
         with an error state at ``k``, its link to the slot's previous frame in the history (its rho
         from the image motion between them; 0 for the first) and of the slot's next frame to ``e``
@@ -374,10 +374,10 @@ class DynamicsKalman(_ReplayFilter):
         if t < self._t_enc + self.encoder_period - 1e-9 and t >= self._t_enc:
             return
         self._t_enc = t
-        self._insert(_Entry(t, ENCODER, (float(q[0]), float(q[1])), self._r_enc), gate=False, defer=True)
+        self._insert(Entry(t, ENCODER, (float(q[0]), float(q[1])), self._r_enc), gate=False, defer=True)
 
     # -- the math
-    def _initialize(self, e: _Entry) -> None:
+    def _initialize(self, e: Entry) -> None:
         x, P = self._x0, self._P0
         if e.kind == TICK:
             e.x, e.P, e.u = x, P, e.z if e.z is not None else _ZERO2
@@ -386,7 +386,7 @@ class DynamicsKalman(_ReplayFilter):
         assert post is not None
         e.x, e.P = post
 
-    def _fold(self, x: Any, P: Any, dt: float, e: _Entry, gate: bool, u: Any = None
+    def _fold(self, x: Any, P: Any, dt: float, e: Entry, gate: bool, u: Any = None
               ) -> tuple[Any, Any] | None:
         """Predict ``dt`` [s] under ``u`` (the mean by the model's step; the covariance left
         :class:`_Pending` at a tick), then, for a measurement, gate and update (the covariance
@@ -473,7 +473,7 @@ class DynamicsKalman(_ReplayFilter):
             rows += [[0.0] * self.n for _ in range(extra)]
         return np.array(rows)
 
-    def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: _Entry, gate: bool
+    def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: Entry, gate: bool
                 ) -> tuple[tuple[float, ...], NDArray[np.float64]] | None:
         """Gate and fold in the measurement of ``e`` at the prior (x, P): the encoders' angles
         (H = [I 0]) or a camera point (H = [∂point/∂q, 0, (I)]); its NIS logged at its first
@@ -552,7 +552,7 @@ class DynamicsKalman(_ReplayFilter):
         b = (x[6], x[7]) if self.bias else None
         return JointEstimate(float(t), (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), b, P)
 
-    def _covariance_at(self, e: _Entry, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
+    def _covariance_at(self, e: Entry, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e`` (to the mean
         ``x``)."""
         P = e.P

@@ -3,7 +3,7 @@
 The encoder kinematics FK(q_enc) arrive every control tick, precise but biased (the arm's path
 is planned from a hand-measured base pose); the camera arrives late and slow but unbiased. One
 linear filter of [x, v, b] per axis folds both in at their capture times on the history of
-:class:`~visionsync.estimation.kalman` (late frames re-filtered, encoder samples re-applied after
+:mod:`~visionsync.estimation.replay` (late frames re-filtered, encoder samples re-applied after
 them), so the bias b is estimated and x is the camera-consistent position at the control time.
 """
 
@@ -16,14 +16,14 @@ from filterpy.common import Q_continuous_white_noise
 from numpy.typing import ArrayLike, NDArray
 
 from visionsync.errors import ConfigError
-from visionsync.estimation.kalman import (
+from visionsync.estimation.replay import (
     CAMERA,
     ENCODER,
+    Entry,
     PointEstimate,
-    _camera_variance,
-    _Entry,
-    _positive,
-    _ReplayFilter,
+    ReplayFilter,
+    camera_variance,
+    positive,
 )
 
 __all__ = ["FusedKalman"]
@@ -41,7 +41,7 @@ def _cov3(P: _Cov6) -> NDArray[np.float64]:
     return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
 
 
-class FusedKalman(_ReplayFilter):
+class FusedKalman(ReplayFilter):
     """Encoder kinematics and camera in one linear Kalman filter of [x, v, b] per axis.
 
     The encoder kinematics x_enc = FK(q_enc), read as believed-base coordinates, is x + b (the base
@@ -85,12 +85,12 @@ class FusedKalman(_ReplayFilter):
             raise ConfigError(f"dim must be a positive integer, got {dim!r}")
         super().__init__(window, max_coast, gate, dim, robust)
         self.dim = dim
-        self.q = _positive("q", q, "m^2/s^3")
-        self.q_bias = _positive("q_bias", q_bias, "m^2/s")
-        self._r_enc = _positive("sigma_enc", sigma_enc, "m") ** 2
-        self._r_cam = None if sigma is None else _positive("sigma", sigma, "m") ** 2
-        self._b0 = _positive("bias_sigma0", bias_sigma0, "m") ** 2
-        self._v0 = _positive("v0_sigma", v0_sigma, "m/s") ** 2
+        self.q = positive("q", q, "m^2/s^3")
+        self.q_bias = positive("q_bias", q_bias, "m^2/s")
+        self._r_enc = positive("sigma_enc", sigma_enc, "m") ** 2
+        self._r_cam = None if sigma is None else positive("sigma", sigma, "m") ** 2
+        self._b0 = positive("bias_sigma0", bias_sigma0, "m") ** 2
+        self._v0 = positive("v0_sigma", v0_sigma, "m/s") ** 2
 
     def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
         """Fold in the camera position ``z``, shape (n,), [m] captured at ``t`` [s]; None: not seen."""
@@ -98,7 +98,7 @@ class FusedKalman(_ReplayFilter):
         if z is None:
             self._missing(t)
             return
-        e = _Entry(t, CAMERA, self._vec(z), _camera_variance(t, sigma, self._r_cam))
+        e = Entry(t, CAMERA, self._vec(z), camera_variance(t, sigma, self._r_cam))
         ok = self._insert(e, gate=not self.lost(t))
         if ok:
             self._n[0] += 1
@@ -106,7 +106,7 @@ class FusedKalman(_ReplayFilter):
 
     def update_encoder(self, t: float, z: ArrayLike) -> None:
         """Fold in the encoder kinematics FK(q_enc), shape (n,), [m] at capture time ``t`` [s]."""
-        self._insert(_Entry(float(t), ENCODER, self._vec(z), self._r_enc), gate=False)
+        self._insert(Entry(float(t), ENCODER, self._vec(z), self._r_enc), gate=False)
 
     def _vec(self, z: ArrayLike) -> tuple[float, ...]:
         v = tuple(float(c) for c in np.asarray(z, dtype=float).ravel())
@@ -114,7 +114,7 @@ class FusedKalman(_ReplayFilter):
             raise ValueError(f"expected a position of {self.dim} axes, got {len(v)}")
         return v
 
-    def _initialize(self, e: _Entry) -> None:
+    def _initialize(self, e: Entry) -> None:
         # Bias prior N(0, b0), position diffuse: one measurement gives x = z (camera) or
         # x = z - b (encoder, so var x = r + b0 and cov(x, b) = -b0).
         zero = (0.0,) * self.dim
@@ -125,7 +125,7 @@ class FusedKalman(_ReplayFilter):
             e.P = (e.R, 0.0, 0.0, self._v0, 0.0, self._b0)
 
     def _fold(
-        self, x: _State, P: _Cov6, dt: float, e: _Entry, gate: bool, u: object = None
+        self, x: _State, P: _Cov6, dt: float, e: Entry, gate: bool, u: object = None
     ) -> tuple[_State, _Cov6] | None:
         p00, p01, p02, p11, p12, p22 = P
         qdt = self.q * dt

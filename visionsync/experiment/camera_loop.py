@@ -35,12 +35,14 @@ from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.dynamics.arm import ArmParams
 from visionsync.dynamics.transition import NominalModel, nominal_model
 from visionsync.errors import CalibrationError, ConfigError
-from visionsync.estimation.arm import BasePose, CameraArmEstimator
+from visionsync.estimation.arm import CameraArmEstimator
 from visionsync.estimation.baseline import FiniteDifferenceLowPass
 from visionsync.estimation.dynamics import DynamicsKalman
+from visionsync.estimation.dynamics_arm import DynamicsArmEstimator
 from visionsync.estimation.fused import FusedKalman
 from visionsync.estimation.kalman import PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
+from visionsync.geometry.base_pose import BasePose
 from visionsync.measurements import Measurement, PointMeasurement
 from visionsync.sim.plant import Plant
 
@@ -270,20 +272,24 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
                 _log_base_error(a, believed)
         res = 2.0 * math.pi / cfg.feedback.counts_per_rev
         for i, a in enumerate(exp.arms):
-            reach = a.kinematics.l1 + a.kinematics.l2
-            factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
-            joint = None
+            name, base = a.config.name, bases[a.config.name]
             if models:
                 which = (0, 1) if mode == "vision_only" else (1,)
                 slots = [(c.name, w) for c in cameras if c.error_model is not None for w in which]
-                joint = dynamics_filter(cfg, models[a.config.name], (float(a.q0[0]), float(a.q0[1])),
+                joint = dynamics_filter(cfg, models[name], (float(a.q0[0]), float(a.q0[1])),
                                         sigma_enc=res / math.sqrt(12.0), slots=slots)
                 joint.nis_arm = i  # its rows of the nis and estimates streams; an estimate every 10 ms
                 joint.estimate_every = max(1, round(0.01 / cfg.timing.control_dt))
+                seen: tuple[str, ...] = ("elbow", "ee") if mode == "vision_only" else ("ee",)
+                a.estimator = DynamicsArmEstimator(name, base, joint, points=seen,
+                                                   encoders=mode != "vision_only",
+                                                   fallback=cfg.estimator.fallback)
+                continue
+            reach = a.kinematics.l1 + a.kinematics.l2
+            factory = point_filter_factory(cfg, sigma_enc=max(reach * res / math.sqrt(12.0), 1e-7))
             a.estimator = CameraArmEstimator(
-                a.config.name, bases[a.config.name], factory, mode,
-                fallback=cfg.estimator.fallback, kinematics=a.kinematics,
-                velocity=cfg.estimator.velocity if mode == "vision" else "filter", joint_filter=joint,
+                name, base, factory, mode, fallback=cfg.estimator.fallback, kinematics=a.kinematics,
+                velocity=cfg.estimator.velocity if mode == "vision" else "filter",
             )
         _seed_with_startup_frames(cameras, exp, startup)
         everyone = tuple(range(len(exp.arms)))

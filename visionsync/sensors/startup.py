@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from visionsync.dynamics.arm import elbow_from_trig, fk_from_trig, trig
 from visionsync.errors import ConfigError
-from visionsync.estimation.arm import BasePose
+from visionsync.geometry.base_pose import BasePose
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement, fuse_cameras
@@ -124,7 +124,7 @@ def vision_base_poses(
         observations: start-up frames already taken; None: take them.
 
     Returns:
-        per arm, the measured :class:`~visionsync.estimation.arm.BasePose` (R_world_base with the
+        per arm, the measured :class:`~visionsync.geometry.base_pose.BasePose` (R_world_base with the
         base z axis along the face normal, p_world_base).
 
     Raises:

@@ -69,7 +69,7 @@ class LoopFrames:
         R_world_task: the task frame's axes in the world, shape (3, 3) (its x, y span the plane).
         centre: (c_x, c_y, f) of the camera's image [px].
         status: the reference run's status (``ok`` unless it diverged).
-        bases: per arm, (true, believed) base pose (:class:`~visionsync.estimation.arm.BasePose`):
+        bases: per arm, (true, believed) base pose (:class:`~visionsync.geometry.base_pose.BasePose`):
             the believed one as the loop's start-up survey measures it with this camera.
     """
 
