@@ -91,10 +91,10 @@ def _rendered(doc: dict[str, Any]) -> bool:
 # ------------------------------------------------------------------ what README.md says
 def headline_of(doc: dict[str, Any]) -> list[str]:
     """The headline the code computes from the stored comparison's runs."""
+    from visionsync.comparison.compare import compare_configs
+    from visionsync.comparison.headline import headline
+    from visionsync.comparison.rows import counterfactual_rows, document_rows
     from visionsync.config import ExperimentConfig, from_dict
-    from visionsync.experiment.compare import compare_configs
-    from visionsync.experiment.compare_rows import counterfactual_rows, document_rows
-    from visionsync.experiment.headline import headline
 
     base = from_dict(ExperimentConfig, doc["config"])
     configs = compare_configs(base, doc["provenance"]["estimators"])
@@ -145,7 +145,7 @@ def _steady(runs: dict[str, Any], run: str, m: dict[str, Any]) -> str:
 def _table(m: dict[str, Any], doc: dict[str, Any]) -> str:
     rows = ["", "| column | steady RMS sync error, sync / nosync [mm] | transient peak, sync [mm] | "
             "peak internal force, sync [N] | status, sync / nosync |", "|---|---:|---:|---:|---|"]
-    from visionsync.experiment.report import number
+    from visionsync.comparison.report import number
 
     for col, runs in doc["status"].items():
         ms = doc["modes"].get(col, {})

@@ -11,10 +11,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from visionsync.experiment.compare import mode_config
-from visionsync.experiment.compare_causes import variant_config
-from visionsync.experiment.compare_rows import BASE_EXACT, RunRow
-from visionsync.experiment.compare_seeds import mean_metrics
+from visionsync.comparison.causes import variant_config
+from visionsync.comparison.compare import mode_config
+from visionsync.comparison.rows import BASE_EXACT, RunRow
+from visionsync.comparison.seeds import mean_metrics
 from visionsync.experiment.stops import Stop, runaway_torque, singular_jacobian
 from visionsync.presets import load_preset
 

@@ -349,7 +349,7 @@ def test_quiet_is_accepted_by_every_command_that_reports(command: str) -> None:
 def test_the_parsers_constants_are_the_modules_they_stand_for() -> None:
     """What a command's parser states without importing its heavy module is that module's value."""
     from visionsync.commands.compare import ESTIMATORS
-    from visionsync.experiment.compare import ESTIMATORS as COMPARED
+    from visionsync.comparison.compare import ESTIMATORS as COMPARED
     from visionsync.sweep import tune, tune_box
     from visionsync.sweep.tune_defaults import BOX_FACTOR, DEFAULT_PRESET, DEFAULT_TORQUE_MAX
 

@@ -15,18 +15,8 @@ import numpy as np
 import pytest
 
 from visionsync.cli import main
-from visionsync.config import (
-    ExperimentConfig,
-    LoopCameraConfig,
-    dumps_config,
-    from_dict,
-    loads_config,
-    replace_config,
-)
-from visionsync.environment import versions
-from visionsync.errors import ConfigError
-from visionsync.experiment import compare as cmp
-from visionsync.experiment.compare import (
+from visionsync.comparison import compare as cmp
+from visionsync.comparison.compare import (
     ESTIMATORS,
     MODES,
     RUNS,
@@ -41,9 +31,19 @@ from visionsync.experiment.compare import (
     run_compare,
     run_configs,
 )
-from visionsync.experiment.compare_rows import document_rows
-from visionsync.experiment.report import all_metrics, markdown_report, text_report
-from visionsync.experiment.report_html import html_report
+from visionsync.comparison.report import all_metrics, markdown_report, text_report
+from visionsync.comparison.report_html import html_report
+from visionsync.comparison.rows import document_rows
+from visionsync.config import (
+    ExperimentConfig,
+    LoopCameraConfig,
+    dumps_config,
+    from_dict,
+    loads_config,
+    replace_config,
+)
+from visionsync.environment import versions
+from visionsync.errors import ConfigError
 from visionsync.presets import preset_text
 
 #: The pot carry of sec. 5.2 at 1 kHz (encoders' preset), cut to 1.5 s: four runs in well under 1 s.
@@ -424,8 +424,8 @@ def test_camera_modes_run_by_config_alone(tmp_path: Path, gl: str) -> None:
 def test_estimate_ellipse_is_drawn_at_its_projected_size(gl: str) -> None:
     import mujoco
 
+    from visionsync.comparison.drawing import ESTIMATE_BGR, draw_estimates
     from visionsync.geometry.camera import CameraModel
-    from visionsync.plots.compare import ESTIMATE_BGR, draw_estimates
     from visionsync.rendering.render import CameraRenderer, RenderSettings
     from visionsync.sim.plant import Plant
 
@@ -456,7 +456,7 @@ def test_estimate_ellipse_is_drawn_at_its_projected_size(gl: str) -> None:
 @pytest.mark.render
 def test_video_replays_the_run_at_the_camera_rate(compared: tuple[Path, cmp.CompareResult], tmp_path: Path,
                                                   gl: str) -> None:
-    from visionsync.experiment.compare_video import write_compare_video
+    from visionsync.comparison.video import write_compare_video
 
     base = _short()
     outcome = run_configs({("encoder", "sync"): mode_config(base, "encoder", "sync")}, workers=1)
@@ -481,7 +481,7 @@ def test_dumped_configs_round_trip(compared: tuple[Path, cmp.CompareResult]) -> 
 
 
 def test_position_covariance_of_each_filter_layout() -> None:
-    from visionsync.experiment.compare_video import position_covariance
+    from visionsync.comparison.video import position_covariance
 
     P = np.arange(16.0).reshape(4, 4)  # PointKalman cv: [x, x', y, y']
     assert position_covariance(P).tolist() == [[0.0, 2.0], [8.0, 10.0]]
@@ -494,9 +494,9 @@ def test_position_covariance_of_each_filter_layout() -> None:
 def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path, gl: str) -> None:
     import mujoco
 
+    from visionsync.comparison.video import FrameDrawer
     from visionsync.estimation.arm import CameraArmEstimator
     from visionsync.estimation.kalman import PointKalman
-    from visionsync.experiment.compare_video import FrameDrawer
     from visionsync.geometry.base_pose import BasePose
     from visionsync.geometry.camera import CameraModel
     from visionsync.measurements import PointMeasurement

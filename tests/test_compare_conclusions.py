@@ -10,13 +10,13 @@ import dataclasses as dc
 import pytest
 from compare_cases import BASE, base_exact, measured_rows, row
 
+from visionsync.comparison.causes import counterfactual_plan, stop_cause
+from visionsync.comparison.headline import cause_text, display_names, headline, seeds_text, what_stopped
+from visionsync.comparison.rank import claims, costs, rank
+from visionsync.comparison.rows import BASE_EXACT, CRITERION
+from visionsync.comparison.seeds import MAX_SEEDS, check_seeds, fold_facts, mean_metrics
 from visionsync.config import replace_config
 from visionsync.errors import ConfigError
-from visionsync.experiment.compare_causes import counterfactual_plan, stop_cause
-from visionsync.experiment.compare_rank import claims, costs, rank
-from visionsync.experiment.compare_rows import BASE_EXACT, CRITERION
-from visionsync.experiment.compare_seeds import MAX_SEEDS, check_seeds, fold_facts, mean_metrics
-from visionsync.experiment.headline import cause_text, display_names, headline, seeds_text, what_stopped
 from visionsync.experiment.stops import Stop, nonfinite_state, point_lost, runaway_torque, singular_jacobian
 
 

@@ -19,17 +19,9 @@ from compare_cases import BASE, measured_rows, row
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from visionsync.cli import main
-from visionsync.config import dumps_config, replace_config
-from visionsync.errors import ConfigError
-from visionsync.experiment import compare as cmp
-from visionsync.experiment.compare import compare_plan, mode_config
-from visionsync.experiment.compare_modes import config_differences, mode_lines
-from visionsync.experiment.compare_rows import CRITERION, best_row
-from visionsync.experiment.compare_video import VideoPlan, parse_video, video_requests
-from visionsync.experiment.headline import camera_delay, display_names, headline, loop_rate
-from visionsync.experiment.report import KEY, all_metrics, best_marks, cell, number, text_report, text_table
-from visionsync.experiment.report_html import COLOURS, SECTIONS, html_report
-from visionsync.plots.compare_figures import (
+from visionsync.comparison import compare as cmp
+from visionsync.comparison.compare import compare_plan, mode_config
+from visionsync.comparison.figures import (
     DPI,
     compare_figures,
     decimate,
@@ -37,6 +29,14 @@ from visionsync.plots.compare_figures import (
     rolling_rms,
     save_figure_png,
 )
+from visionsync.comparison.headline import camera_delay, display_names, headline, loop_rate
+from visionsync.comparison.modes import config_differences, mode_lines
+from visionsync.comparison.report import KEY, all_metrics, best_marks, cell, number, text_report, text_table
+from visionsync.comparison.report_html import COLOURS, SECTIONS, html_report
+from visionsync.comparison.rows import CRITERION, best_row
+from visionsync.comparison.video import VideoPlan, parse_video, video_requests
+from visionsync.config import dumps_config, replace_config
+from visionsync.errors import ConfigError
 from visionsync.presets import preset_text
 
 #: The default comparison's camera columns, in order (what a bad --video lists as valid).
@@ -425,7 +425,7 @@ def test_exit_status_follows_the_stops(monkeypatch: pytest.MonkeyPatch, tmp_path
         runs = {"ideal": {"sync": {"status": "ok"}}, "encoder": {"sync": status[state]}}
         return cmp.CompareResult(target.path, {"status": runs}, "the table", [], "every metric")
 
-    monkeypatch.setattr("visionsync.experiment.compare.run_compare", fake)  # what the command calls
+    monkeypatch.setattr("visionsync.comparison.compare.run_compare", fake)  # what the command calls
     args = ["compare", "pot_carry_encoder", "--out", str(tmp_path / "c")]
     for state, extra, expect in (("ok", [], 0), ("stop", [], 3), ("stop", ["--allow-stopped"], 0)):
         assert main([*args, *extra]) == expect
@@ -465,8 +465,8 @@ def test_a_stopped_run_reads_as_stopped_in_every_output(tmp_path: Path) -> None:
            "versions": {"visionsync": "0.1.0", "git_commit": None},
            "provenance": {"command": ["visionsync", "compare", "--out", "x"],
                           "date": "2026-12-21T00:00:00+00:00"}}
-    from visionsync.experiment.report import markdown_report
-    from visionsync.experiment.report_html import html_report
+    from visionsync.comparison.report import markdown_report
+    from visionsync.comparison.report_html import html_report
 
     md = markdown_report(doc, rows, BASE)
     page = html_report(doc, rows, BASE)

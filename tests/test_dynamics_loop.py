@@ -12,9 +12,9 @@ import pytest
 from scipy.stats import chi2
 
 from visionsync.cli import main
+from visionsync.comparison.consistency import chi2_interval
 from visionsync.config import ExperimentConfig, dumps_config, loads_config, replace_config
 from visionsync.errors import ConfigError
-from visionsync.experiment.consistency import chi2_interval
 from visionsync.presets import load_preset
 
 

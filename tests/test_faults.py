@@ -1819,7 +1819,7 @@ def test_t6_consistency_exits_3_when_its_runs_did_not_finish_ok(
 ) -> None:
     """As every command: a run that diverged is status 3 (was 0 when every run diverged), the
     statistics and consistency.json written, the stderr line naming the seeds and the cause."""
-    import visionsync.experiment.consistency as consistency
+    import visionsync.comparison.consistency as consistency
 
     def diverged(cfg: Any) -> dict[str, Any]:
         t = np.array([0.6, 0.7, 0.6, 0.7])

@@ -7,7 +7,8 @@
    another; control and estimation import neither mujoco nor cv2; perception never reads MjData);
 4. sensors (joint sensors, cameras), plots;
 5. experiment (setup, runner, recorder, metrics, results), calibrate, vision_check;
-6. reproduction;  7. commands, cli.
+6. reproduction, sweep, comparison (applications of the loop: the loop never imports them);
+7. commands, cli.
 
 And the plant seam: sensors see the plant only as a read-only ``PlantView``, the control tick
 never imports MuJoCo or the scene, and no function of ``experiment`` is longer than 80 lines.
@@ -32,7 +33,7 @@ LAYER = {
     **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
     **dict.fromkeys(("sensors", "plots"), 4),
     **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),
-    **dict.fromkeys(("reproduction", "sweep"), 6),
+    **dict.fromkeys(("reproduction", "sweep", "comparison"), 6),
     **dict.fromkeys(("commands", "cli"), 7),
 }
 #: Layer-3 siblings that must not import each other.
@@ -81,6 +82,22 @@ def test_imports_point_down(path: Path) -> None:
             f"{path}: layer {LAYER[group]} ({group}) imports {name} (layer {LAYER[target]})"
         )
         assert not (group in SIBLINGS and target in SIBLINGS), f"{path}: {group} must not import {name}"
+
+
+def test_the_loop_never_imports_the_comparison() -> None:
+    """The comparison is an application beside the loop: it imports ``experiment``, never the
+    other way round."""
+    for path in sorted((PACKAGE / "experiment").rglob("*.py")):
+        bad = sorted(m for m in _imports(path) if m.split(".")[:2] == ["visionsync", "comparison"])
+        assert not bad, f"{path.name} imports the comparison: {', '.join(bad)}"
+
+
+def test_sensors_never_import_estimation() -> None:
+    """A sensor measures; what is made of its measurements is the estimators' (the whiteboard's
+    rule): no sensor module imports ``visionsync.estimation``."""
+    for path in sorted((PACKAGE / "sensors").rglob("*.py")):
+        bad = sorted(m for m in _imports(path) if m.split(".")[:2] == ["visionsync", "estimation"])
+        assert not bad, f"{path.name} imports estimation: {', '.join(bad)}"
 
 
 #: The scene's marker description: read once from the compiled scene at its initial state (what a
@@ -166,6 +183,15 @@ def test_no_function_of_the_experiment_layer_is_longer_than_80_lines(path: Path)
     long = [f"{fn.name} ({fn.end_lineno - fn.lineno + 1} lines)" for fn in _functions(path)
             if fn.end_lineno is not None and fn.end_lineno - fn.lineno + 1 > MAX_FUNCTION_LINES]
     assert not long, f"{path.name}: {', '.join(long)} > {MAX_FUNCTION_LINES} lines"
+
+
+#: The loop's own package: the loop, its C twin, the recorder and metrics; applications sit beside it.
+EXPERIMENT_BUDGET = 15
+
+
+def test_experiment_holds_at_most_its_budget_of_modules() -> None:
+    mods = sorted(p.stem for p in (PACKAGE / "experiment").glob("*.py") if p.stem != "__init__")
+    assert len(mods) <= EXPERIMENT_BUDGET, f"{len(mods)} experiment modules: {', '.join(mods)}"
 
 
 #: The package's top level holds the value types and small shared helpers; applications (commands,

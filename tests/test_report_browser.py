@@ -21,9 +21,9 @@ from typing import Any
 
 import pytest
 
+from visionsync.comparison.compare import CompareResult, compare_configs, run_compare
+from visionsync.comparison.rows import best_row, document_rows
 from visionsync.config import replace_config
-from visionsync.experiment.compare import CompareResult, compare_configs, run_compare
-from visionsync.experiment.compare_rows import best_row, document_rows
 from visionsync.presets import load_preset
 
 CHROMIUM = next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)

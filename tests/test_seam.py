@@ -473,8 +473,7 @@ def test_run_folder_reads_back_by_channel_name(tmp_path: object) -> None:
     from pathlib import Path
 
     from visionsync.experiment.recorder import read_channels
-    from visionsync.experiment.results import load_arrays
-    from visionsync.experiment.store import write_run
+    from visionsync.experiment.store import load_arrays, write_run
 
     cfg = dc.replace(load_preset("dual_arm"), duration=0.05)
     cfg = dc.replace(cfg, link=dc.replace(cfg.link, delay=2e-3))

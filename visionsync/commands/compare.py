@@ -14,17 +14,17 @@ from visionsync.commands.run import config_from_argument
 from visionsync.errors import ConfigError
 
 if TYPE_CHECKING:
+    from visionsync.comparison.compare import Done
     from visionsync.config import ExperimentConfig
-    from visionsync.experiment.compare import Done
 
 __all__ = ["register", "compare", "DEFAULT_PRESET", "FALLBACK_PRESET", "default_config", "EXIT_STOPPED"]
 
 log = logging.getLogger(__name__)
 
-#: The camera modes' estimators by default (``experiment.compare.ESTIMATORS``, which a test holds
+#: The camera modes' estimators by default (``comparison.compare.ESTIMATORS``, which a test holds
 #: equal: the parser is built without importing the comparison).
 ESTIMATORS = ("dynamics", "kalman")
-#: The most seeds a comparison runs (``experiment.compare_seeds.MAX_SEEDS``, held equal by a test).
+#: The most seeds a comparison runs (``comparison.seeds.MAX_SEEDS``, held equal by a test).
 MAX_SEEDS = 10
 #: The default: the case study's pot carry with its camera in the loop.
 DEFAULT_PRESET = "pot_carry_vision"
@@ -138,7 +138,7 @@ def default_config() -> ExperimentConfig:
 
 
 def _estimators(text: str) -> tuple[str, ...]:
-    from visionsync.experiment.compare import check_estimators
+    from visionsync.comparison.compare import check_estimators
 
     try:
         return check_estimators(e.strip() for e in text.split(",") if e.strip())
@@ -149,7 +149,7 @@ def _estimators(text: str) -> tuple[str, ...]:
 def compare(args: argparse.Namespace) -> int:
     """``--quiet``: errors only, here and in the workers (they log at this process's level, which
     :func:`visionsync.commands.args.quiet_logging` sets for the command)."""
-    from visionsync.experiment.compare import (
+    from visionsync.comparison.compare import (
         COMPARE_FILES,
         all_ok,
         any_sync_finished,
@@ -157,7 +157,7 @@ def compare(args: argparse.Namespace) -> int:
         run_compare,
         with_pixel_noise,
     )
-    from visionsync.experiment.compare_seeds import check_seeds
+    from visionsync.comparison.seeds import check_seeds
 
     videos = args.video or []
     if args.camera is not None and not videos:

@@ -71,7 +71,7 @@ def consistency(args: argparse.Namespace) -> int:
         )
     if args.skip >= cfg.duration:
         raise ConfigError(f"--skip {args.skip:g} s leaves nothing of the {cfg.duration:g} s run")
-    from visionsync.experiment.consistency import (  # SciPy and the runner: after the checks above
+    from visionsync.comparison.consistency import (  # SciPy and the runner: after the checks above
         check_runs,
         consistency_runs,
         consistency_table,

@@ -4,7 +4,7 @@ The ``estimates`` stream of a dynamics filter (its state and covariance every 10
 recorded true joint state here: the normalized estimation error squared of [q, q̇] (4 dof), and
 the disturbance d the nominal model needs to explain the true motion of each control tick,
 d = D̂(q) q̈ + Ĉ(q, q̇) q̇ + ĝ(q) − τ with q̈ the true rate's change over the tick (what the
-filter's d estimates; :mod:`visionsync.experiment.consistency` reads both).
+filter's d estimates; :mod:`visionsync.comparison.consistency` reads both).
 """
 
 from __future__ import annotations

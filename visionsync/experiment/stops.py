@@ -4,7 +4,7 @@ A :class:`Stop` is built by the loop that stops (:mod:`~visionsync.experiment.ti
 that must not reach the plant, a singular Jacobian or a non-finite state;
 :mod:`~visionsync.experiment.runner` for a lost point and for the compiled loop's codes), kept in
 :attr:`~visionsync.experiment.runner.RunResult.stop` and in ``compare.json``, and read back by the
-pages (:mod:`~visionsync.experiment.headline`) without parsing the run's message.
+pages (:mod:`~visionsync.comparison.headline`) without parsing the run's message.
 """
 
 from __future__ import annotations

@@ -1,4 +1,12 @@
-"""Write a :class:`~visionsync.experiment.runner.RunResult` as a run folder."""
+"""Write a :class:`~visionsync.experiment.runner.RunResult` as a run folder, atomically: nothing
+half-written ever looks like a finished result.
+
+A run folder holds ``config.toml`` (the resolved config), ``timeseries.npz`` (plain arrays,
+``numpy.load`` reads them; no pickles), ``metrics.json`` (status, message, metrics, scene facts)
+and ``figures/*.png``. The folder is assembled under a temporary name beside its destination and
+renamed into place at the end (:func:`visionsync.atomic.atomic_dir`); an existing non-empty
+destination is never overwritten unless asked (``--force``), and then only by a complete result.
+"""
 
 from __future__ import annotations
 
@@ -8,15 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from visionsync.atomic import OutputTarget
+from visionsync.atomic import OutputTarget, atomic_dir, atomic_write, write_json, write_text
 from visionsync.config import dumps_config
 from visionsync.environment import versions
 from visionsync.experiment.metrics import compute_metrics
-from visionsync.experiment.results import atomic_dir, save_arrays, write_json, write_text
 from visionsync.experiment.runner import RunResult
 from visionsync.plots.run import run_figures, save_figure
 
-__all__ = ["RUN_FILES", "result_metrics", "write_run"]
+__all__ = ["RUN_FILES", "result_metrics", "write_run", "save_arrays", "load_arrays"]
 
 log = logging.getLogger(__name__)
 
@@ -24,6 +31,23 @@ log = logging.getLogger(__name__)
 RUN_FILES = ("config.toml", "timeseries.npz", "channels.json", "control.csv", "link.csv", "frames.csv",
              "metrics.json",
              "figures", "video.mp4")
+
+
+def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Save named arrays to an ``.npz`` atomically (names keep their '/' separators)."""
+
+    def write(p: Path) -> None:
+        with open(p, "wb") as f:
+            # The stubs type **kwds like allow_pickle (bool); the arrays are what they take.
+            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+
+    atomic_write(Path(path), write)
+
+
+def load_arrays(path: Path) -> dict[str, np.ndarray]:
+    """Arrays of a ``timeseries.npz``."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
 
 
 def stream_csvs(result: RunResult) -> dict[str, str]:

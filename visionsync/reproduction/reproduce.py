@@ -22,11 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from visionsync.atomic import OutputTarget
+from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
 from visionsync.config import ExperimentConfig, replace_config
 from visionsync.environment import versions
 from visionsync.experiment.compiled import with_hot_path
-from visionsync.experiment.results import atomic_dir, write_json, write_text
 from visionsync.experiment.runner import RunResult, run_experiment
 from visionsync.experiment.store import result_metrics
 from visionsync.presets import load_preset

@@ -1,5 +1,5 @@
 """The estimate overlay of ``visionsync compare``'s video; the comparison's figures are
-:mod:`visionsync.plots.compare_figures` (re-exported here)."""
+:mod:`visionsync.comparison.figures` (re-exported here)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from visionsync.comparison.figures import MODE_COLOURS, compare_figures, save_figure_png
 from visionsync.geometry.camera import CameraModel
 from visionsync.perception.markers import MarkerLayout
-from visionsync.plots.compare_figures import MODE_COLOURS, compare_figures, save_figure_png
 from visionsync.plots.overlay import DETECTION_BGR, TRUTH_BGR, Labels, draw_key, draw_overlay, text_box
 
 __all__ = ["MODE_COLOURS", "compare_figures", "save_figure_png", "ellipse_points", "draw_estimates",

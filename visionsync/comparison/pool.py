@@ -30,7 +30,7 @@ from visionsync.signals import worker_pool
 
 __all__ = ["RunOutcome", "Done", "run_configs", "loop_summary", "REPEATED_LOGGERS", "quiet_repeats"]
 
-log = logging.getLogger("visionsync.experiment.compare")
+log = logging.getLogger("visionsync.comparison.compare")
 
 #: Loggers whose INFO lines every run of a comparison repeats (the loop a run takes, the GL
 #: renderer of each worker, each camera's model and measured base pose; OpenGL's own): raised to
@@ -99,8 +99,8 @@ def run_one(cfg: ExperimentConfig) -> RunOutcome:
 def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None, label: str | None = None
                    ) -> RunOutcome:
     """:func:`run_one` with the loop camera's frames drawn into ``path`` (where the sensor has a
-    frame hook; see :func:`visionsync.experiment.compare_video.run_with_video`)."""
-    from visionsync.experiment.compare_video import run_with_video as film
+    frame hook; see :func:`visionsync.comparison.video.run_with_video`)."""
+    from visionsync.comparison.video import run_with_video as film
 
     t0 = time.perf_counter()
     try:

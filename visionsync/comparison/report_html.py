@@ -1,8 +1,8 @@
 """``report.html``: the comparison as a result page, one self-contained file.
 
 Top to bottom: the headline (the result in words, its criterion first,
-:mod:`~visionsync.experiment.headline`), a table of contents, the key metrics (:data:`~visionsync.
-experiment.report.KEY`, a row per run and a column per metric, so every run shows at 1024 px
+:mod:`~visionsync.comparison.headline`), a table of contents, the key metrics (:data:`~visionsync.
+comparison.report.KEY`, a row per run and a column per metric, so every run shows at 1024 px
 without scrolling sideways), what synchronization buys, the claims checked on every seed, the
 synchronization term's integral, every metric behind a ``<details>``, the runs that stopped with
 the part their cause was found in, the camera points lost, what each mode is, the video (or how
@@ -23,13 +23,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from visionsync.config import ExperimentConfig, dumps_config
-from visionsync.experiment.compare_causes import stop_cause
-from visionsync.experiment.compare_modes import mode_lines
-from visionsync.experiment.compare_rank import gains
-from visionsync.experiment.compare_rows import RunRow, columns_of
-from visionsync.experiment.headline import cause_text, display_names, headline, mm, what_stopped
-from visionsync.experiment.report import (
+from visionsync.comparison.causes import stop_cause
+from visionsync.comparison.headline import cause_text, display_names, headline, mm, what_stopped
+from visionsync.comparison.modes import mode_lines
+from visionsync.comparison.rank import gains
+from visionsync.comparison.report import (
     KEY_NOTES,
     Cell,
     Metric,
@@ -40,6 +38,8 @@ from visionsync.experiment.report import (
     ordered,
     table_cells,
 )
+from visionsync.comparison.rows import RunRow, columns_of
+from visionsync.config import ExperimentConfig, dumps_config
 
 __all__ = ["html_report", "EMBED_VIDEO_BYTES", "COLOURS", "SECTIONS"]
 
@@ -450,7 +450,7 @@ def html_report(doc: Mapping[str, Any], rows: Sequence[RunRow], base: Experiment
         folder: the compare folder, where the videos and posters of ``doc["videos"]`` are read
             (``videos/``); a video up to :data:`EMBED_VIDEO_BYTES` is embedded, a larger one linked.
         legend: the figures' one legend, (label, colour, dash, opacity, width) per line
-            (:func:`~visionsync.plots.compare_figures.legend_entries`).
+            (:func:`~visionsync.comparison.figures.legend_entries`).
     """
     figures = figures or {}
     names = list(display_names(rows).values()) + columns_of(rows)

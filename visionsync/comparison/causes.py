@@ -15,7 +15,7 @@ A stop is attributed by counterfactual, never by reading its message (:func:`sto
 
 Whether synchronization is part of it (the partner run without synchronization finished) is
 recorded beside the cause (:attr:`Cause.sync_only`). Everything is computed from rows
-(:class:`~visionsync.experiment.compare_rows.RunRow`) over every seed: a row finished only when
+(:class:`~visionsync.comparison.rows.RunRow`) over every seed: a row finished only when
 every seed did.
 """
 
@@ -24,8 +24,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from visionsync.comparison.rows import BASE_EXACT, REFERENCE, RunRow, partner, variant_config
 from visionsync.config import ExperimentConfig
-from visionsync.experiment.compare_rows import BASE_EXACT, REFERENCE, RunRow, partner, variant_config
 
 __all__ = ["Cause", "CAUSES", "stop_cause", "counterfactual_plan", "variant_config", "has_base_error"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 
-from visionsync.experiment.compare_rows import CRITERION, RunRow
-from visionsync.experiment.headline import mm
+from visionsync.comparison.headline import mm
+from visionsync.comparison.rows import CRITERION, RunRow
 
 __all__ = ["alt_text", "WHAT"]
 

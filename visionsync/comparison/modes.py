@@ -13,9 +13,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from visionsync.comparison.headline import display_names
+from visionsync.comparison.rows import RunRow
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
-from visionsync.experiment.compare_rows import RunRow
-from visionsync.experiment.headline import display_names
 
 __all__ = ["ModeLine", "mode_lines", "config_differences", "camera_text"]
 

@@ -1,7 +1,7 @@
 """What the comparison may conclude: a declared ranking, what synchronization buys and costs, and
 each claim checked on every seed.
 
-* **The criterion** (:data:`~visionsync.experiment.compare_rows.CRITERION`): the RMS
+* **The criterion** (:data:`~visionsync.comparison.rows.CRITERION`): the RMS
   synchronization error over the steady part (t ≥ the declared boundary) of the finished
   synchronized runs of real feedback with the grasp held (``ideal``, the true state, is the
   reference, not a contender). :func:`rank` orders the contenders by its mean over the seeds and
@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, finished_pairs
+from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, finished_pairs
 
 __all__ = ["Ranking", "rank", "Gain", "gains", "Cost", "costs", "COSTS", "Claim", "claims", "TIE_SHARE",
            "COST_SHARE", "contenders", "per_seed_less"]

@@ -1,15 +1,15 @@
 """The comparison's result in words: sentences computed from its rows, the criterion first.
 
-1. the criterion the runs are ranked by (:mod:`~visionsync.experiment.compare_rank`), stated
+1. the criterion the runs are ranked by (:mod:`~visionsync.comparison.rank`), stated
    before any result;
 2. the winner on it, or the contenders that the seeds cannot tell apart, and the ``ideal``
    reference (the true state, not a bound) — where a mode beats it, why, from the recorded
    integral β∫ε and internal force;
 3. what synchronization buys (nosync / sync of the criterion) for every column whose two runs
-   finished, and every cost beyond the seeds' spread (:func:`~visionsync.experiment.
-   compare_rank.costs`);
+   finished, and every cost beyond the seeds' spread (:func:`~visionsync.comparison.
+   rank.costs`);
 4. every column that stopped, with the part the comparison's own runs show to be the cause
-   (:func:`~visionsync.experiment.compare_causes.stop_cause`) and what stopped it (its
+   (:func:`~visionsync.comparison.causes.stop_cause`) and what stopped it (its
    :class:`~visionsync.experiment.stops.Stop`);
 5. the columns skipped, with their reasons; what the seeds show (coinciding seeds say that
    nothing in the run is random).
@@ -25,9 +25,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from visionsync.experiment.compare_causes import Cause, stop_cause
-from visionsync.experiment.compare_rank import Gain, Ranking, costs, gains, rank
-from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, columns_of
+from visionsync.comparison.causes import Cause, stop_cause
+from visionsync.comparison.rank import Gain, Ranking, costs, gains, rank
+from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of
 
 __all__ = ["headline", "cause_text", "what_stopped", "display_names", "loop_rate", "camera_delay",
            "criterion_text", "seeds_text", "mm"]

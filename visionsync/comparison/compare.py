@@ -24,11 +24,11 @@ A mode the base cannot run is skipped with its reason (:func:`skipped_modes`,
 that diverges is a row with its status and message; the comparison goes on.
 
 What the runs show is written by :func:`write_compare` from their rows
-(:mod:`~visionsync.experiment.compare_rows`): the headline (:mod:`~visionsync.experiment.headline`),
-the mode lines (:mod:`~visionsync.experiment.compare_modes`), the tables
-(:mod:`~visionsync.experiment.report`), the page (:mod:`~visionsync.experiment.report_html`), the
-figures (:mod:`visionsync.plots.compare_figures`) and the videos
-(:mod:`~visionsync.experiment.compare_video`).
+(:mod:`~visionsync.comparison.rows`): the headline (:mod:`~visionsync.comparison.headline`),
+the mode lines (:mod:`~visionsync.comparison.modes`), the tables
+(:mod:`~visionsync.comparison.report`), the page (:mod:`~visionsync.comparison.report_html`), the
+figures (:mod:`visionsync.comparison.figures`) and the videos
+(:mod:`~visionsync.comparison.video`).
 """
 
 from __future__ import annotations
@@ -51,6 +51,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
+from visionsync.comparison.pool import (
+    Done,
+    Runner,
+    RunOutcome,
+    loop_summary,
+    quiet_repeats,
+    run_configs,
+    run_with_video,
+)
+from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, seed_list
+from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
     CAMERA_FEEDBACK,
     EstimatorConfig,
@@ -61,17 +72,6 @@ from visionsync.config import (
 )
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
-from visionsync.experiment.compare_pool import (
-    Done,
-    Runner,
-    RunOutcome,
-    loop_summary,
-    quiet_repeats,
-    run_configs,
-    run_with_video,
-)
-from visionsync.experiment.compare_seeds import check_seeds, fold_facts, mean_metrics, seed_list
-from visionsync.experiment.compare_video import VideoPlan
 from visionsync.experiment.metrics import (
     WINDOW_NAMES,
     compute_metrics,
@@ -454,7 +454,7 @@ def compare_document(base: ExperimentConfig, outcomes: Mapping[tuple[Any, ...], 
          "windows": {"transient_s": the start of the steady part [s]},
          "config": the base config (TOML keys),
          "skipped": {COLUMN: reason},
-         "status": {COLUMN: {"sync": run_facts(...) over the seeds (compare_seeds.fold_facts)}},
+         "status": {COLUMN: {"sync": run_facts(...) over the seeds (seeds.fold_facts)}},
          "versions": what the results came from (:func:`visionsync.environment.versions`),
          "provenance": {"command", "date", "wall_s", "estimators", ...} (as given)}
 
@@ -535,7 +535,7 @@ def all_ok(doc: dict[str, Any]) -> bool:
 
 def any_sync_finished(doc: dict[str, Any]) -> bool:
     """Whether a synchronized run of real feedback finished (on every seed): else nothing is ranked."""
-    from visionsync.experiment.compare_rows import REFERENCE
+    from visionsync.comparison.rows import REFERENCE
 
     return any(runs.get("sync", {}).get("status") == "ok" for col, runs in doc["status"].items()
                if column_mode(col)[0] != REFERENCE)
@@ -629,19 +629,19 @@ def run_compare(
     accepts; ``:`` of a column written ``-``) and the videos, ``videos/<column>_<run>.mp4`` with
     a poster frame ``.png`` each. ``estimators``: the camera modes' estimators, one column each.
     Every run runs once per seed (``seeds`` of them from ``base.seed``); a joint-feedback run that
-    stopped with a base error runs again with it removed (:mod:`~visionsync.experiment.
-    compare_causes`), to find its cause.
+    stopped with a base error runs again with it removed (:mod:`~visionsync.comparison.
+    causes`), to find its cause.
 
     Args:
         video: False: none; True: the best camera mode's sync run
-            (:func:`~visionsync.experiment.compare_rows.best_row`); ``"default"``: the same where a
+            (:func:`~visionsync.comparison.rows.best_row`); ``"default"``: the same where a
             camera mode runs and a GL backend renders, else none (the page says why and how to make
-            one); a list of ``MODE[:sync|nosync]`` (:func:`~visionsync.experiment.compare_video.
+            one); a list of ``MODE[:sync|nosync]`` (:func:`~visionsync.comparison.video.
             video_requests`). Filmed on the first seed.
         command: the command line, for the report's provenance.
-        seeds: how many seeds (1 .. :data:`~visionsync.experiment.compare_seeds.MAX_SEEDS`).
+        seeds: how many seeds (1 .. :data:`~visionsync.comparison.seeds.MAX_SEEDS`).
         transient_s: the start of the steady part [s] (None: 5 / λ_min(Λ), :func:`check_transient`).
-        on_done: called as each run finishes (:class:`~visionsync.experiment.compare_pool.Done`).
+        on_done: called as each run finishes (:class:`~visionsync.comparison.pool.Done`).
 
     Raises:
         ConfigError, SceneError, TrajectoryError: a config the comparison cannot run, an unknown
@@ -649,7 +649,7 @@ def run_compare(
         OutputError: ``out`` cannot be written (before any run).
         RenderError: ``video`` and no GL backend or no such camera (before any run).
     """
-    from visionsync.experiment.compare_video import check_video_camera
+    from visionsync.comparison.video import check_video_camera
 
     estimators = check_estimators(estimators)
     seed_values = seed_list(base.seed, check_seeds(seeds))
@@ -690,8 +690,8 @@ def _video_plan(video: bool | str | Sequence[str], base: ExperimentConfig,
     """The videos to make, and why there is none where the default asked for one. ``"default"``:
     the best camera mode's sync run where a camera mode runs and a GL backend renders, else none
     with the reason (asked for by name, the same is an error)."""
+    from visionsync.comparison.video import check_video_camera, video_requests
     from visionsync.errors import RenderError
-    from visionsync.experiment.compare_video import check_video_camera, video_requests
 
     if video != "default":
         return video_requests(video, configs, skipped, estimators), None
@@ -709,10 +709,10 @@ def _counterfactuals(base: ExperimentConfig, configs: dict[tuple[str, str], Expe
                      skipped: dict[str, str], outcomes: dict[Any, RunOutcome], seeds: Sequence[int],
                      transient: float, workers: int, on_done: Callable[[Done], None] | None
                      ) -> dict[Any, RunOutcome]:
-    """The runs added to attribute the stops of ``outcomes`` (:func:`~visionsync.experiment.
-    compare_causes.counterfactual_plan`), every seed, keyed (column, run, variant, seed)."""
-    from visionsync.experiment.compare_causes import counterfactual_plan, variant_config
-    from visionsync.experiment.compare_rows import document_rows
+    """The runs added to attribute the stops of ``outcomes`` (:func:`~visionsync.comparison.
+    causes.counterfactual_plan`), every seed, keyed (column, run, variant, seed)."""
+    from visionsync.comparison.causes import counterfactual_plan, variant_config
+    from visionsync.comparison.rows import document_rows
 
     rows = document_rows(compare_document(base, outcomes, skipped, transient_s=transient), configs)
     wanted = {(c, r, v, s): variant_config(dc.replace(configs[(c, r)], seed=s), v)
@@ -753,15 +753,15 @@ def write_compare(folder: Path, base: ExperimentConfig, configs: dict[tuple[str,
                   ) -> tuple[dict[str, Any], str, str]:
     """Write a comparison's files into ``folder`` from its runs (:func:`run_compare`'s second half):
     ``compare.json`` (with the headline), ``compare.md``, ``report.html``, ``configs/``, ``figures/``
-    and, with a :class:`~visionsync.experiment.compare_video.VideoPlan`, ``videos/``. Returns the
+    and, with a :class:`~visionsync.comparison.video.VideoPlan`, ``videos/``. Returns the
     ``compare.json`` mapping, the terminal's text and the table of every metric."""
-    from visionsync.experiment.compare_causes import variant_config
-    from visionsync.experiment.compare_rank import claims
-    from visionsync.experiment.compare_rows import counterfactual_rows, document_rows
-    from visionsync.experiment.compare_video import write_videos
-    from visionsync.experiment.headline import display_names, headline
-    from visionsync.experiment.report import all_metrics, markdown_report, text_report, text_table
-    from visionsync.experiment.report_html import html_report
+    from visionsync.comparison.causes import variant_config
+    from visionsync.comparison.headline import display_names, headline
+    from visionsync.comparison.rank import claims
+    from visionsync.comparison.report import all_metrics, markdown_report, text_report, text_table
+    from visionsync.comparison.report_html import html_report
+    from visionsync.comparison.rows import counterfactual_rows, document_rows
+    from visionsync.comparison.video import write_videos
 
     doc = compare_document(base, outcomes, skipped, provenance, transient_s)
     doc["counterfactuals"] = counterfactual_document(extra or {}, base.seed, transient_s)
@@ -790,10 +790,10 @@ def _figures(folder: Path, outcomes: Mapping[tuple[str, str], RunOutcome], rows:
     """The figures of the comparison (the first seed's runs), saved into ``folder``: by stem,
     (PNG, title, caption, alt text); and their one legend (:func:`~visionsync.plots.
     compare_figures.legend_entries`)."""
-    from visionsync.experiment.compare_alt import alt_text
-    from visionsync.experiment.headline import display_names
-    from visionsync.experiment.report import ordered
-    from visionsync.plots.compare_figures import FIGURES, compare_figures, legend_entries, save_figure_png
+    from visionsync.comparison.alt import alt_text
+    from visionsync.comparison.figures import FIGURES, compare_figures, legend_entries, save_figure_png
+    from visionsync.comparison.headline import display_names
+    from visionsync.comparison.report import ordered
 
     series = {k: figure_series(o) for k, o in outcomes.items()}
     stopped = {r.key: r.stopped_at for r in rows if not r.finished and r.stopped_at is not None}

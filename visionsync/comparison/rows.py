@@ -11,7 +11,7 @@ The order of :func:`best_row`: among the synchronized runs of real feedback (``i
 reference, the true state, not a contender), a finished run with the grasp held beats one
 without, which beats a run that stopped; then the least :data:`CRITERION` (the steady RMS
 synchronization error); stopped runs by how long they lasted. Whether the first is a winner, or
-tied within the seeds' spread, is :mod:`~visionsync.experiment.compare_rank`'s.
+tied within the seeds' spread, is :mod:`~visionsync.comparison.rank`'s.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ __all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partne
 
 #: The feedback mode that is the reference (the true state), not a contender.
 REFERENCE = "ideal"
-#: The runs of a column, in order (:data:`visionsync.experiment.compare.RUNS`).
+#: The runs of a column, in order (:data:`visionsync.comparison.compare.RUNS`).
 RUNS = ("sync", "nosync")
 #: What the comparison ranks by: the RMS synchronization error over the steady part.
 CRITERION = "rms_sync_error_steady_m"
@@ -80,7 +80,7 @@ class RunRow:
 
     @property
     def column(self) -> str:
-        """``MODE`` or ``MODE:ESTIMATOR`` (:func:`~visionsync.experiment.compare.column_name`)."""
+        """``MODE`` or ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`)."""
         return self.mode if self.estimator is None else f"{self.mode}:{self.estimator}"
 
     @property
@@ -159,7 +159,7 @@ def document_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str], Expe
     """The rows of a ``compare.json`` mapping, in its column order, sync before nosync.
 
     Args:
-        doc: the mapping (:func:`~visionsync.experiment.compare.compare_document`).
+        doc: the mapping (:func:`~visionsync.comparison.compare.compare_document`).
         configs: each run's resolved config by (column, run), as it ran.
     """
     rows = []
@@ -193,8 +193,8 @@ def counterfactual_rows(doc: Mapping[str, Any], configs: Mapping[tuple[str, str]
 
 
 def variant_config(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
-    """``cfg`` as the counterfactual ``variant`` runs it (:data:`~visionsync.experiment.
-    compare_rows.BASE_EXACT`: every arm's base error removed, the name suffixed)."""
+    """``cfg`` as the counterfactual ``variant`` runs it (:data:`~visionsync.comparison.
+    rows.BASE_EXACT`: every arm's base error removed, the name suffixed)."""
     if variant != BASE_EXACT:
         raise ValueError(f"unknown counterfactual {variant!r}; valid: {BASE_EXACT}")
     arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)

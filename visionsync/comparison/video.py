@@ -1,6 +1,6 @@
 """The video of ``visionsync compare --video``: the camera's view of a run, with what it measured.
 
-Two ways, the same drawing (:func:`~visionsync.plots.compare.draw_estimates` over
+Two ways, the same drawing (:func:`~visionsync.comparison.drawing.draw_estimates` over
 :func:`~visionsync.plots.overlay.draw_overlay`): detections (green outlines), the true tracked
 points (red crosses), and each arm's end-effector estimate (blue dot) with its ``N_SIGMA``
 covariance ellipse (magnified by one power of ten for the whole video, written on the frame).
@@ -24,7 +24,7 @@ are placed where they overlap nothing (:class:`~visionsync.plots.overlay.Labels`
 
 Which runs are filmed (:class:`VideoPlan`): those ``--video MODE[:sync|nosync]`` names, checked
 before any run (:func:`parse_video`), and by default the best camera mode's sync run
-(:func:`~visionsync.experiment.compare_rows.best_row`) — known only when every run has finished, so
+(:func:`~visionsync.comparison.rows.best_row`) — known only when every run has finished, so
 every camera column's sync run is filmed live and the others' films are dropped
 (:func:`write_videos`, which also writes each video's poster frame).
 """
@@ -44,11 +44,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.atomic import write_bytes
+from visionsync.comparison.drawing import annotate_frame
+from visionsync.comparison.headline import what_stopped
+from visionsync.comparison.rows import RunRow, best_row
 from visionsync.config import CAMERA_FEEDBACK, FEEDBACK_KINDS, ExperimentConfig
 from visionsync.dynamics.arm import fk
 from visionsync.errors import ConfigError, RenderError
-from visionsync.experiment.compare_rows import RunRow, best_row
-from visionsync.experiment.headline import what_stopped
 from visionsync.experiment.run_video import default_camera
 from visionsync.experiment.runner import RunResult, simulate
 from visionsync.experiment.setup import build_experiment
@@ -56,7 +57,6 @@ from visionsync.geometry.camera import CameraModel, camera_id
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline
-from visionsync.plots.compare import annotate_frame
 from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
 from visionsync.sim.plant import Plant
 from visionsync.video import VideoFile

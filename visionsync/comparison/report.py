@@ -14,7 +14,7 @@ stop (a bound: the run would only have grown them) and, for a metric that needs 
 (an RMS, the chatter of the steady window t ≥ 1 s), "stopped at 0.17 s". "—" is a metric that
 does not apply (points lost without a camera). Each row's best value among the finished runs of
 real feedback is marked (``ideal`` is the reference and is never marked). The page itself is
-:mod:`visionsync.experiment.report_html`.
+:mod:`visionsync.comparison.report_html`.
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from visionsync.comparison.headline import display_names, headline
+from visionsync.comparison.modes import mode_lines
+from visionsync.comparison.rank import rank
+from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of
 from visionsync.config import ExperimentConfig
-from visionsync.experiment.compare_modes import mode_lines
-from visionsync.experiment.compare_rank import rank
-from visionsync.experiment.compare_rows import CRITERION, REFERENCE, RunRow, columns_of
-from visionsync.experiment.headline import display_names, headline
 from visionsync.experiment.metrics import CHATTER_CUTOFF_HZ, GRASP_TOLERANCE_M, TRANSIENT_S, WINDOW_NAMES
 
 __all__ = ["Metric", "Cell", "KEY", "key_metrics", "KEY_NOTES", "all_metrics", "cell", "best_marks",
@@ -244,8 +244,8 @@ def cell(metric: Metric, row: RunRow) -> Cell:
 def best_marks(metric: Metric, rows: Sequence[RunRow]) -> set[tuple[str, str]]:
     """Keys of the runs holding ``metric``'s best value: among the finished runs of real
     feedback, marked only where some other finished run is worse. The ranked metric marks the
-    ranking's winner, or every run tied with the first (:func:`~visionsync.experiment.
-    compare_rank.rank`)."""
+    ranking's winner, or every run tied with the first (:func:`~visionsync.comparison.
+    rank.rank`)."""
     if metric.lower_is_better is None:
         return set()
     if metric.name == CRITERION:

@@ -5,7 +5,7 @@ and its facts (status, stop, times) folded so that a run finished only if every 
 config's ``seed``), at most :data:`MAX_SEEDS`. What a seed changes is what the run draws from it:
 a camera's pixel noise (``sensors.NAME.pixel_noise``), the fast sensing mode's detector noise,
 a link's or a camera's jitter and losses; a run that draws nothing gives the same numbers on
-every seed, and the page says so (:func:`~visionsync.experiment.headline.seeds_text`).
+every seed, and the page says so (:func:`~visionsync.comparison.headline.seeds_text`).
 """
 
 from __future__ import annotations
