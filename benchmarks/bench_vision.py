@@ -22,7 +22,7 @@ from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.rendering.render import CameraRenderer, RenderSettings, gl_info
 from visionsync.sensors.camera_setup import parse_resolution
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.vision_check.poses import set_pose, workspace_poses
 
 
@@ -37,9 +37,9 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     w, h = parse_resolution(args.resolution)
 
-    plant = Plant(args.scene, ())
+    plant = Scene(args.scene, ())
     layout = MarkerLayout(plant.model, plant.data)
-    plant = Plant(args.scene, tuple(layout.arms))
+    plant = Scene(args.scene, tuple(layout.arms))
     m, d = plant.model, plant.data
     cam = CameraModel.from_mujoco(m, d, args.camera, w, h)
     poses = workspace_poses(plant, layout.arms, [cam], layout, np.random.default_rng(0), 20)

@@ -17,7 +17,7 @@ from visionsync.calibration.files import load_camera_model, pinhole_model
 from visionsync.config import LoopCameraConfig
 from visionsync.sensors.camera_setup import camera_setup
 from visionsync.sensors.fast_camera import FastCameraSensor
-from visionsync.sim.plant import Plant, resolve_scene_path
+from visionsync.sim.scene import Scene, resolve_scene_path
 from visionsync.sim.view import SimView
 
 SCENE = "pot_carry_vertical"
@@ -25,12 +25,12 @@ LENS = (-0.2, 0.05, 0.0, 0.0, 0.0)
 
 
 @pytest.fixture(scope="module")
-def plant() -> Plant:
-    return Plant(SCENE, ("left", "right"))
+def plant() -> Scene:
+    return Scene(SCENE, ("left", "right"))
 
 
 @pytest.fixture(scope="module")
-def view(plant: Plant) -> SimView:
+def view(plant: Scene) -> SimView:
     return SimView(plant)
 
 
@@ -68,7 +68,7 @@ def test_camera_setup_chooses_pinhole_and_reads_no_calibration_file(view: SimVie
     assert np.array_equal(setup.models["pinhole"].dist, np.zeros(5))
 
 
-def _errors_mm(plant: Plant, view: SimView, model: str) -> dict[str, float]:
+def _errors_mm(plant: Scene, view: SimView, model: str) -> dict[str, float]:
     cam = _fast(view, model)
     assert cam.model_source == model
     obs = cam.snapshot(view)
@@ -81,7 +81,7 @@ def _errors_mm(plant: Plant, view: SimView, model: str) -> dict[str, float]:
     return out
 
 
-def test_a_pipeline_that_ignores_the_lens_measures_the_points_off(plant: Plant, view: SimView) -> None:
+def test_a_pipeline_that_ignores_the_lens_measures_the_points_off(plant: Scene, view: SimView) -> None:
     truth, pinhole = _errors_mm(plant, view, "truth"), _errors_mm(plant, view, "pinhole")
     assert truth and pinhole
     model = _truth(view).draws

@@ -28,7 +28,7 @@ from visionsync.geometry.camera import CameraModel
 from visionsync.sensors.camera import CameraSensor, tracked_points
 from visionsync.sensors.startup import check_initial_visibility, startup_observations, vision_base_poses
 from visionsync.sim.occluder import Occluder
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.sim.view import SimView
 
 SCENE = "pot_carry_vertical"
@@ -39,7 +39,7 @@ GRASP = {"left": -0.1, "right": 0.1}
 EE = ("left/ee", "right/ee")
 
 
-def _carry_pose(plant: Plant, x_obj: float) -> dict[str, NDArray[np.float64]]:
+def _carry_pose(plant: Scene, x_obj: float) -> dict[str, NDArray[np.float64]]:
     """Arms on their grasp points (elbows up) with the pot's centre at (x_obj, 0.4); returns q."""
     q = {}
     for arm, dx in GRASP.items():
@@ -54,13 +54,13 @@ def _carry_pose(plant: Plant, x_obj: float) -> dict[str, NDArray[np.float64]]:
     return q
 
 
-def _truth(plant: Plant, point: str) -> NDArray[np.float64]:
+def _truth(plant: Scene, point: str) -> NDArray[np.float64]:
     return plant.data.site_xpos[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_SITE, point)].copy()
 
 
 class Rig:
     def __init__(self) -> None:
-        self.plant = Plant(SCENE, ("left", "right"))
+        self.plant = Scene(SCENE, ("left", "right"))
         self.q0 = _carry_pose(self.plant, PATH_X[0])
         self.view = SimView(self.plant)
 
@@ -155,12 +155,12 @@ def test_occluder_follows_the_points_every_ms_and_parks_outside(rig: Rig) -> Non
 
 
 def test_scene_without_occluder(tmp_path: Path) -> None:
-    shipped = Plant(SCENE, ()).path
+    shipped = Scene(SCENE, ()).path
     path = tmp_path / "bare.xml"
     path.write_text(re.sub(r'<body name="occluder".*?</body>', "", shipped.read_text(), flags=re.S))
     (tmp_path / "textures").symlink_to(shipped.parent / "textures")  # found next to the scene
     with pytest.raises(SceneError, match=r"scene 'bare.xml' has no occluder"):
-        Occluder(Plant(path, ("left", "right")), OccluderConfig())
+        Occluder(Scene(path, ("left", "right")), OccluderConfig())
 
 
 # ------------------------------------------------------------------ one frame

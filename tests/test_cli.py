@@ -186,7 +186,7 @@ def test_every_preset_is_valid_for_its_scene() -> None:
         cfg = load_preset(name)
         exp = build_experiment(cfg)
         assert [a.config.name for a in exp.arms] == [a.name for a in cfg.arms]
-        assert exp.plant.timestep == cfg.timing.physics_dt
+        assert exp.scene.timestep == cfg.timing.physics_dt
 
 
 @pytest.mark.render

@@ -427,9 +427,9 @@ def test_estimate_ellipse_is_drawn_at_its_projected_size(gl: str) -> None:
     from visionsync.comparison.drawing import ESTIMATE_BGR, draw_estimates
     from visionsync.geometry.camera import CameraModel
     from visionsync.rendering.render import CameraRenderer, RenderSettings
-    from visionsync.sim.plant import Plant
+    from visionsync.sim.scene import Scene
 
-    plant = Plant("pot_carry_vertical", ("left", "right"))
+    plant = Scene("pot_carry_vertical", ("left", "right"))
     m, d = plant.model, plant.data
     mujoco.mj_forward(m, d)
     cam = CameraModel.from_mujoco(m, d, "side", 640, 480)
@@ -502,9 +502,9 @@ def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path
     from visionsync.measurements import PointMeasurement
     from visionsync.perception.markers import MarkerLayout
     from visionsync.rendering.render import CameraRenderer, RenderSettings
-    from visionsync.sim.plant import Plant
+    from visionsync.sim.scene import Scene
 
-    plant = Plant("pot_carry_vertical", ("left", "right"))
+    plant = Scene("pot_carry_vertical", ("left", "right"))
     m, d = plant.model, plant.data
     mujoco.mj_forward(m, d)
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "left/base")

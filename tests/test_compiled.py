@@ -168,7 +168,7 @@ def test_singular_jacobian_stops_alike() -> None:
 @needs_ext
 def test_nonfinite_state_stops_alike() -> None:
     def poison(exp: Any) -> None:
-        exp.plant.data.qvel[0] = math.nan
+        exp.scene.data.qvel[0] = math.nan
 
     a, _ = _both(_short("dual_arm", 0.1), poison)
     assert a.status == "diverged" and "non-finite state of arm 'left'" in a.message
@@ -214,7 +214,7 @@ def test_compiled_refused_with_the_reason_and_the_fallback() -> None:
                        r"feedback 'vision' .*; use timing.hot_path = 'python' or 'auto'") as info:
         simulate(exp)
     assert "\n" not in str(info.value)
-    assert exp.plant.data.time == 0.0
+    assert exp.scene.data.time == 0.0
 
 
 def test_auto_falls_back_with_one_info_line(caplog: pytest.LogCaptureFixture) -> None:

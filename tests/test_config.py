@@ -21,7 +21,7 @@ from visionsync.config import (
 )
 from visionsync.errors import ConfigError, SceneError, TrajectoryError, VisionSyncError
 from visionsync.experiment.setup import build_experiment
-from visionsync.sim.plant import available_scenes
+from visionsync.sim.scene import available_scenes
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -52,7 +52,7 @@ def test_preset_loads_and_builds(path: Path) -> None:
     assert cfg.scene in available_scenes()
     exp = build_experiment(cfg)  # scene, names and every trajectory checked; no step taken
     assert [a.config.name for a in exp.arms] == [a.name for a in cfg.arms]
-    assert exp.plant.time == 0.0
+    assert exp.scene.time == 0.0
 
 
 @pytest.mark.parametrize("path", PRESET_FILES, ids=[p.stem for p in PRESET_FILES])

@@ -28,7 +28,7 @@ from visionsync.calibration.error_model import (
 )
 from visionsync.config import LoopCameraConfig
 from visionsync.errors import CalibrationError
-from visionsync.sim.plant import resolve_scene_path
+from visionsync.sim.scene import resolve_scene_path
 
 F = 600.0  # [px] a focal length
 VERTICAL = resolve_scene_path("pot_carry_vertical")

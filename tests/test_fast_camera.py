@@ -22,7 +22,7 @@ from visionsync.calibration.error_model import (
 from visionsync.config import LoopCameraConfig, replace_config
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.sensors.fast_camera import FastCameraSensor, _blocked
-from visionsync.sim.plant import Plant, resolve_scene_path
+from visionsync.sim.scene import Scene, resolve_scene_path
 from visionsync.sim.view import SimView
 from visionsync.vision_check.poses import set_pose, workspace_poses
 
@@ -50,9 +50,9 @@ def shipped(cfg: LoopCameraConfig) -> CameraErrorModel:
 
 
 @pytest.fixture(scope="module")
-def plant() -> Plant:
+def plant() -> Scene:
     """The plant at a carry pose with every marker in both cameras (seed 7)."""
-    p = Plant(SCENE, ARMS)
+    p = Scene(SCENE, ARMS)
     view = SimView(p)
     cams = [FastCameraSensor(LoopCameraConfig(name=c), view, synthetic(c)).truth
             for c in ("side", "side_high")]
@@ -61,11 +61,11 @@ def plant() -> Plant:
     return p
 
 
-def _truth(plant: Plant, point: str) -> NDArray[np.float64]:
+def _truth(plant: Scene, point: str) -> NDArray[np.float64]:
     return plant.data.site_xpos[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_SITE, point)].copy()
 
 
-def test_surface_and_mode(plant: Plant) -> None:
+def test_surface_and_mode(plant: Scene) -> None:
     view = SimView(plant)
     cfg = LoopCameraConfig(name="side")
     cam = FastCameraSensor(cfg, view, shipped(cfg), scene=SCENE, index=2)
@@ -86,12 +86,12 @@ def test_surface_and_mode(plant: Plant) -> None:
     cam.close()
 
 
-def test_unknown_camera(plant: Plant) -> None:
+def test_unknown_camera(plant: Scene) -> None:
     with pytest.raises(ConfigError, match=r"has no camera 'nope'; its cameras: side, side_high"):
         FastCameraSensor(LoopCameraConfig(name="nope"), SimView(plant), synthetic("nope"), scene=SCENE)
 
 
-def test_an_error_model_of_another_setup_or_short_of_a_point_is_refused(plant: Plant) -> None:
+def test_an_error_model_of_another_setup_or_short_of_a_point_is_refused(plant: Scene) -> None:
     view = SimView(plant)
     with pytest.raises(CalibrationError, match=r"sensors\[side\]: the error model of camera 'side' "
                        r"\(640x480, multisample 0, blur 0.5 px, .*\) is not this camera's \(320x240, "):
@@ -105,14 +105,14 @@ def test_an_error_model_of_another_setup_or_short_of_a_point_is_refused(plant: P
         FastCameraSensor(LoopCameraConfig(name="side", pixel_noise=12.0), view, synthetic())
 
 
-def test_same_seed_same_frames(plant: Plant) -> None:
+def test_same_seed_same_frames(plant: Scene) -> None:
     view = SimView(plant)
     model = synthetic(core=1e-4, corr_px=1.0)
     a, b = (FastCameraSensor(LoopCameraConfig(name="side"), view, model, seed=5) for _ in range(2))
     assert a.sample(0.0, view) == b.sample(0.0, view)
 
 
-def test_a_zero_error_model_is_exact(plant: Plant) -> None:
+def test_a_zero_error_model_is_exact(plant: Scene) -> None:
     """With no error the plane intersection of the exact corners gives the true point (1 um); a
     constant bias moves every point by it, in the task frame's x, y (the plane of the markers)."""
     view = SimView(plant)
@@ -135,7 +135,7 @@ def test_ray_box_blocking() -> None:
     assert _blocked(o, targets, box).tolist() == [True, False, False, True]
 
 
-def test_occluder_hides_markers(plant: Plant) -> None:
+def test_occluder_hides_markers(plant: Scene) -> None:
     """The occluder plate on the line of sight of ``left/ee`` hides it; parked, it does not."""
     view = SimView(plant)
     cam = FastCameraSensor(LoopCameraConfig(name="side"), view, synthetic())
@@ -154,7 +154,7 @@ def test_occluder_hides_markers(plant: Plant) -> None:
     assert all(m.p is not None for m in cam.sample(0.0, view))
 
 
-def test_a_still_marker_keeps_its_error(plant: Plant) -> None:
+def test_a_still_marker_keeps_its_error(plant: Scene) -> None:
     """The pose part belongs to the pose (as in rendered frames without pixel noise): the same state
     twice gives the same detection; with pixel noise (the white part) the frames differ."""
     view = SimView(plant)
@@ -174,7 +174,7 @@ def _walk(cam: FastCameraSensor, steps: int, d_px: float, seed: int) -> NDArray[
                      for k in range(steps)])
 
 
-def test_draws_follow_the_measured_mixture_and_correlation(plant: Plant) -> None:
+def test_draws_follow_the_measured_mixture_and_correlation(plant: Scene) -> None:
     """Marginal: a point moving much farther than corr_px between frames draws independently from
     the mixture, per-axis variance (1 - p) s_c^2 + p s_t^2 plus the noise part's (chi-square 99 %
     interval widened for the mixture's kurtosis). Correlation: without the tail, frames d apart

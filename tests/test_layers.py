@@ -151,11 +151,11 @@ def _functions(path: Path) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
 
 def test_sensors_see_the_plant_only_through_its_read_only_view() -> None:
     """A sensor is handed the plant's read-only ``PlantView``: no sensor module imports the MuJoCo
-    scene (``visionsync.sim.plant``) or names the concrete ``SimView``, and every ``sample`` and
+    scene (``visionsync.sim.scene``) or names the concrete ``SimView``, and every ``sample`` and
     ``expose`` takes ``view: PlantView`` (a recorded run played back, or hardware, fits the seam)."""
     checked = 0
     for path in sorted(SENSORS.rglob("*.py")):
-        assert "visionsync.sim.plant" not in _imports(path), f"{path.name} imports the MuJoCo scene"
+        assert "visionsync.sim.scene" not in _imports(path), f"{path.name} imports the MuJoCo scene"
         assert "SimView" not in path.read_text(), f"{path.name} names SimView, not the PlantView seam"
         for fn in _functions(path):
             if fn.name in ("sample", "expose"):
@@ -170,7 +170,7 @@ def test_sensors_see_the_plant_only_through_its_read_only_view() -> None:
 def test_the_tick_sees_the_physics_only_through_the_plant_seam() -> None:
     """The control tick imports neither MuJoCo nor the MuJoCo scene: it sees the ``Plant`` seam."""
     imports = _imports(PACKAGE / "experiment" / "tick.py")
-    assert not {m for m in imports if m.split(".")[0] == "mujoco" or m == "visionsync.sim.plant"}
+    assert not {m for m in imports if m.split(".")[0] == "mujoco" or m == "visionsync.sim.scene"}
 
 
 #: The longest a function of the experiment layer may be (the loop is a tick over its parts).

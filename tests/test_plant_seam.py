@@ -41,7 +41,7 @@ def _record_and_replay(cfg: ExperimentConfig) -> tuple[RunResult, RunResult, Rep
     recorded = _recorded(cfg)
     exp = build_experiment(cfg)
     try:
-        plant = ReplayPlant(exp.plant, exp.view, recorded.arrays)
+        plant = ReplayPlant(exp.scene, exp.view, recorded.arrays)
         replayed = simulate(exp, plant=plant)
     finally:
         exp.close()
@@ -100,7 +100,7 @@ def test_a_replay_without_a_state_a_sensor_needs_is_refused() -> None:
     exp = build_experiment(cfg)
     try:
         with pytest.raises(ConfigError, match=r"replay: no state recorded at t = 0\.016667 s"):
-            simulate(exp, plant=ReplayPlant(exp.plant, exp.view, recorded.arrays))
+            simulate(exp, plant=ReplayPlant(exp.scene, exp.view, recorded.arrays))
     finally:
         exp.close()
 

@@ -19,7 +19,7 @@ import pytest
 
 from visionsync.dynamics import PlanarArm
 from visionsync.errors import SceneError
-from visionsync.sim.plant import Plant, available_scenes
+from visionsync.sim.scene import Scene, available_scenes
 from visionsync.sim.scenes import SCENE_DIR, SCENES, build_xml
 
 SCENE_NAMES = available_scenes()
@@ -31,9 +31,9 @@ def _arm_prefixes(model: mujoco.MjModel) -> tuple[str, ...]:
     return tuple(n[: -len("/shoulder")] for n in names if n and n.endswith("/shoulder"))
 
 
-def _plant(scene: str) -> Plant:
+def _plant(scene: str) -> Scene:
     model = mujoco.MjModel.from_xml_path(str(SCENE_DIR / f"{scene}.xml"))
-    return Plant(scene, _arm_prefixes(model))
+    return Scene(scene, _arm_prefixes(model))
 
 
 def test_scene_list_is_the_generator_list() -> None:
@@ -123,9 +123,9 @@ def test_committed_scene_equals_fresh_build(scene: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("scene", SCENE_NAMES)
 def test_plant_reads_the_scene_definition(scene: str) -> None:
-    """Arm parameters and base poses read by Plant equal the generator's SceneDef."""
+    """Arm parameters and base poses read by Scene equal the generator's SceneDef."""
     sdef = SCENES[scene]
-    plant = Plant(scene, tuple(a.prefix for a in sdef.arms))
+    plant = Scene(scene, tuple(a.prefix for a in sdef.arms))
     assert set(plant.arms) == {a.prefix for a in sdef.arms}
     assert set(_arm_prefixes(plant.model)) == set(plant.arms)
     for placement in sdef.arms:
@@ -143,18 +143,18 @@ def test_plant_reads_the_scene_definition(scene: str) -> None:
 def test_unknown_scene_lists_available() -> None:
     listed = ", ".join(SCENE_NAMES)
     with pytest.raises(SceneError, match=rf"unknown scene 'no_such_scene'; available: {listed}$"):
-        Plant("no_such_scene", ("arm",))
+        Scene("no_such_scene", ("arm",))
 
 
 def test_missing_scene_file() -> None:
     with pytest.raises(SceneError, match=r"scene file '.*nowhere\.xml' does not exist"):
-        Plant("/nonexistent/nowhere.xml", ("arm",))
+        Scene("/nonexistent/nowhere.xml", ("arm",))
 
 
 def test_missing_arm_prefix_lists_available_joints() -> None:
     expected = r"scene has no joint named 'left/shoulder'; available joints: arm/shoulder, arm/elbow$"
     with pytest.raises(SceneError, match=expected):
-        Plant("single_arm", ("left",))
+        Scene("single_arm", ("left",))
 
 
 # A minimal hand-written scene following the naming contract of visionsync.sim.scenes.
@@ -190,7 +190,7 @@ _MJCF = """
 def test_hand_made_scene_follows_contract(tmp_path: Path) -> None:
     path = tmp_path / "hand_made.xml"
     path.write_text(_MJCF)
-    plant = Plant(path, ("a",))
+    plant = Scene(path, ("a",))
     p = plant.arms["a"].params
     assert (p.l1, p.lc1, p.m1, p.I1, p.l2, p.lc2, p.m2, p.I2) == pytest.approx(
         (0.6, 0.3, 1.5, 0.02, 0.5, 0.2, 0.7, 0.01), rel=1e-12
@@ -213,7 +213,7 @@ def test_scene_lacking_required_element(
     path.write_text(_MJCF.replace(remove, ""))
     expected = rf"scene has no {kind} named '{name}'; available {kind}s: {available}$"
     with pytest.raises(SceneError, match=expected):
-        Plant(path, ("a",))
+        Scene(path, ("a",))
 
 
 def test_scene_without_task_site_uses_world_origin_and_first_base_axes(tmp_path: Path) -> None:
@@ -225,7 +225,7 @@ def test_scene_without_task_site_uses_world_origin_and_first_base_axes(tmp_path:
     )
     path = tmp_path / "no_task.xml"
     path.write_text(text)
-    plant = Plant(path, ("a",))
+    plant = Scene(path, ("a",))
     np.testing.assert_allclose(plant.arms["a"].base_in_task, (0.1, 0.2, 0.0), atol=1e-7)
     np.testing.assert_allclose(plant.arms["a"].gravity_base, (0.0, -9.81), atol=1e-6)
 
@@ -234,18 +234,18 @@ def test_scene_that_does_not_compile(tmp_path: Path) -> None:
     path = tmp_path / "broken.xml"
     path.write_text(_MJCF.replace('axis="0 0 1"/>', 'axis="0 0 1" bogus="1"/>', 1))
     with pytest.raises(SceneError, match=r"scene '.*broken\.xml' does not compile"):
-        Plant(path, ("a",))
+        Scene(path, ("a",))
 
 
 def test_scene_with_off_axis_centre_of_mass(tmp_path: Path) -> None:
     path = tmp_path / "off_axis.xml"
     path.write_text(_MJCF.replace('<inertial pos="0.3 0 0"', '<inertial pos="0.3 0.01 0"'))
     with pytest.raises(SceneError, match=r"arm 'a': centre of mass of link1 must lie on the link x axis"):
-        Plant(path, ("a",))
+        Scene(path, ("a",))
 
 
 def test_task_frame_round_trip_and_named_torques() -> None:
-    plant = Plant("pot_carry_vertical", ("left", "right"))
+    plant = Scene("pot_carry_vertical", ("left", "right"))
     rng = np.random.default_rng(5)
     p_task = rng.uniform(-1, 1, (10, 2))
     p_world = plant.task_to_world(p_task)

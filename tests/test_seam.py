@@ -27,7 +27,7 @@ from visionsync.messages import SyncMessage
 from visionsync.presets import load_preset
 from visionsync.schedule import Schedule
 from visionsync.sensors.joint import EncoderSensor, IdealSensor
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.sim.view import SimView
 
 
@@ -249,29 +249,29 @@ def test_config_rejects_bad_sensor_link_and_estimator_values(
 
 # ------------------------------------------------------------------ joint sensors
 @pytest.fixture()
-def view() -> tuple[Plant, SimView]:
-    plant = Plant("single_arm", ("arm",), timestep=1e-4)
+def view() -> tuple[Scene, SimView]:
+    plant = Scene("single_arm", ("arm",), timestep=1e-4)
     return plant, SimView(plant)
 
 
-def _set(plant: Plant, view: SimView, q: tuple[float, float], qd: tuple[float, float] = (0.0, 0.0)) -> None:
+def _set(plant: Scene, view: SimView, q: tuple[float, float], qd: tuple[float, float] = (0.0, 0.0)) -> None:
     plant.set_joint_state("arm", np.array(q), np.array(qd))
     view.refresh()
 
 
-def test_sensor_on_a_missing_arm_names_what_exists(view: tuple[Plant, SimView]) -> None:
+def test_sensor_on_a_missing_arm_names_what_exists(view: tuple[Scene, SimView]) -> None:
     with pytest.raises(SceneError, match=r"^no arm 'lefty' in the run; arms: arm$"):
         IdealSensor("ideal/lefty", "lefty", view[1], 1e-3, 0.0, 0.0)
 
 
-def test_ideal_sensor_is_the_true_state(view: tuple[Plant, SimView]) -> None:
+def test_ideal_sensor_is_the_true_state(view: tuple[Scene, SimView]) -> None:
     plant, v = view
     _set(plant, v, (1.0, 2.0), (3.0, 4.0))
     (m,) = IdealSensor("ideal/arm", "arm", v, 1e-3, 0.0, 0.0).sample(0.5, v)
     assert m == JointMeasurement(0.5, "ideal/arm", "arm", (1.0, 2.0), (3.0, 4.0))
 
 
-def test_encoder_quantizes_to_resolution(view: tuple[Plant, SimView]) -> None:
+def test_encoder_quantizes_to_resolution(view: tuple[Scene, SimView]) -> None:
     plant, v = view
     rng = np.random.default_rng(43)
     counts = 4096
@@ -288,7 +288,7 @@ def test_encoder_quantizes_to_resolution(view: tuple[Plant, SimView]) -> None:
             assert abs(meas - true) <= res / 2 * (1 + 1e-12)
 
 
-def test_encoder_rate_converges_to_true_constant_rate(view: tuple[Plant, SimView]) -> None:
+def test_encoder_rate_converges_to_true_constant_rate(view: tuple[Scene, SimView]) -> None:
     """For q = ω t the filtered backward difference tends to ω.
 
     The difference of quantized angles has error (n_k − n_{k−1})/T with |n| <= Δ/2; through the
@@ -314,7 +314,7 @@ def test_encoder_rate_converges_to_true_constant_rate(view: tuple[Plant, SimView
     assert abs(m.q_dot[0] - omega[0]) < 0.05 * abs(omega[0])
 
 
-def test_encoder_rejects_bad_arguments(view: tuple[Plant, SimView]) -> None:
+def test_encoder_rejects_bad_arguments(view: tuple[Scene, SimView]) -> None:
     v = view[1]
     with pytest.raises(ConfigError, match=r"counts_per_rev must be an integer >= 1, got 0"):
         EncoderSensor("e", "arm", v, 0, 100.0, 1e-3)
@@ -504,7 +504,7 @@ def test_a_recording_that_would_not_fit_in_memory_is_refused_before_the_run() ->
     with pytest.raises(ConfigError, match=r"^task_space: recording 1000000000\d\d samples x \d+ values needs "
                                           r"~\d+\.\d GiB, more than half the \d+\.\d GiB available"):
         simulate(exp)
-    assert exp.plant.data.time == 0.0  # refused before the first step
+    assert exp.scene.data.time == 0.0  # refused before the first step
 
 
 def test_same_seed_same_run_with_a_jittery_lossy_link() -> None:

@@ -31,7 +31,7 @@ from visionsync.perception.pose import (
 )
 from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
 from visionsync.sim.markers import BLOB_GROUP, aruco_texture, texture_name
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.sim.scenes import SCENE_DIR, SCENES
 
 EE_MEAN_MM, EE_MAX_MM = 0.3, 1.0
@@ -41,7 +41,7 @@ class Rig:
     """The pot scene with both cameras' renderers, models and the detectors."""
 
     def __init__(self) -> None:
-        self.plant = Plant("pot_carry", ("left", "right"))
+        self.plant = Scene("pot_carry", ("left", "right"))
         self.m, self.d = self.plant.model, self.plant.data
         self.layout = MarkerLayout(self.m, self.d)
         self.cams = {c: CameraModel.from_mujoco(self.m, self.d, c, 640, 480)

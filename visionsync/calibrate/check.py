@@ -20,7 +20,7 @@ from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline
 from visionsync.rendering.distorting import DistortingRenderer
 from visionsync.rendering.render import RenderSettings
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.vision_check.poses import set_pose, workspace_poses
 
 __all__ = ["compare_camera_models"]
@@ -61,9 +61,9 @@ def compare_camera_models(
         "ratio_ee_mean": {label: mean / truth mean}}`` with stats ``n``, ``mean``, ``p95``,
         ``max`` [mm].
     """
-    plant = Plant(scene, ())
+    plant = Scene(scene, ())
     layout = MarkerLayout(plant.model, plant.data)
-    plant = Plant(scene, tuple(layout.arms))
+    plant = Scene(scene, tuple(layout.arms))
     m, d = plant.model, plant.data
     first = next(iter(models.values()))
     settings = replace(settings or RenderSettings(multisample=CAMERA_MULTISAMPLE, blur=CAMERA_BLUR_PX),

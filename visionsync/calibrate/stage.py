@@ -16,7 +16,7 @@ from visionsync.errors import CalibrationError, SceneError
 from visionsync.geometry.camera import CameraModel, camera_id
 from visionsync.rendering.distorting import DistortingRenderer
 from visionsync.rendering.render import RenderSettings
-from visionsync.sim.plant import resolve_scene_path
+from visionsync.sim.scene import resolve_scene_path
 
 __all__ = ["CalibrationStage", "build_board_scene", "survey_board", "BOARD_NAME", "SURVEY_NAME"]
 

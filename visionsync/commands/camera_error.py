@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     from visionsync.atomic import atomic_write, check_output
     from visionsync.calibration.error_model import ErrorModelFile, error_model_path, setup_of
     from visionsync.commands.run import config_from_argument
-    from visionsync.sim.plant import resolve_scene_path
+    from visionsync.sim.scene import resolve_scene_path
     from visionsync.vision_check.camera_error import camera_of, error_figure, measure_camera_error
 
     levels = _levels(args.pixel_noise)

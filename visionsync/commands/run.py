@@ -89,8 +89,8 @@ def run(args: argparse.Namespace) -> int:
         from visionsync.geometry.camera import camera_id
         from visionsync.rendering.render import ensure_gl_backend
 
-        camera = args.camera or default_camera(exp.plant.model)
-        camera_id(exp.plant.model, camera)
+        camera = args.camera or default_camera(exp.scene.model)
+        camera_id(exp.scene.model, camera)
         ensure_gl_backend()
     ticks = round(cfg.duration / cfg.timing.control_dt)
     if ticks >= LONG_RUN_TICKS:  # said before the work, not found out after hours

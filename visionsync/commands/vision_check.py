@@ -205,7 +205,7 @@ def _scene_cameras(scene: str) -> list[str]:
     import mujoco
 
     from visionsync.geometry.camera import camera_names
-    from visionsync.sim.plant import resolve_scene_path
+    from visionsync.sim.scene import resolve_scene_path
 
     return camera_names(mujoco.MjModel.from_xml_path(str(resolve_scene_path(scene))))
 

@@ -33,7 +33,7 @@ from visionsync.errors import ConfigError
 from visionsync.experiment.camera_loop import nominal_arm_model
 from visionsync.experiment.estimates import NEES_DOF, disturbance_reference
 from visionsync.experiment.runner import run_experiment
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 
 __all__ = [
     "chi2_interval",
@@ -67,7 +67,7 @@ def _one(cfg: ExperimentConfig) -> dict[str, Any]:
         raise ConfigError(f"{cfg.name}: the run logged no estimates (estimator.kind must be 'dynamics')")
     out["est"] = {k: a[k] for k in ("estimates/t", "estimates/arm", "estimates/nees", "estimates/error")}
     out["nis"] = {k: a[k] for k in a if k.startswith("nis/")}
-    plant = Plant(cfg.scene, tuple(names), timestep=cfg.timing.physics_dt)
+    plant = Scene(cfg.scene, tuple(names), timestep=cfg.timing.physics_dt)
     out["d"] = {}
     for P in names:
         model = nominal_arm_model(cfg, plant, P)

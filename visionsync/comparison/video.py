@@ -58,7 +58,7 @@ from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline
 from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.video import VideoFile
 
 __all__ = ["check_video_camera", "write_compare_video", "run_with_video", "FrameDrawer",
@@ -91,7 +91,7 @@ def check_video_camera(cfg: ExperimentConfig, camera: str | None = None) -> str:
         ConfigError: no such camera (the available ones listed).
         RenderError: no GL backend, or a scene without cameras.
     """
-    plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms))
+    plant = Scene(cfg.scene, tuple(a.name for a in cfg.arms))
     name, _, _ = _camera_of(cfg, camera, plant.model)
     camera_id(plant.model, name)
     ensure_gl_backend()
@@ -124,7 +124,7 @@ def write_compare_video(result: RunResult, path: Path, label: str, camera: str |
         raise RenderError("the run recorded no states to replay")
     cfg = result.config
     names = [a.name for a in cfg.arms]
-    plant = Plant(cfg.scene, tuple(names))
+    plant = Scene(cfg.scene, tuple(names))
     m, d = plant.model, plant.data
     layout = MarkerLayout(m, d)
     cam_name, size, fps = _camera_of(cfg, camera, m)
@@ -300,7 +300,7 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
         rendered = any(c.name == name and c.sensing == "rendered" for c in cfg.cameras)
         if sensor is None or not rendered or not hasattr(sensor, "frame_hook"):
             return simulate(exp), False
-        m, d = exp.plant.model, exp.plant.data
+        m, d = exp.scene.model, exp.scene.data
         layout = getattr(sensor, "layout", None) or MarkerLayout(m, d)
         names = [a.config.name for a in exp.arms]
         base_sites = {P: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{P}/base") for P in names}

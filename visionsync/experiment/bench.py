@@ -60,7 +60,7 @@ def bench_control_loop(
     loop, comp, bare, bare_c = [], [], [], []
     for _ in range(repeats):
         exp = build_experiment(cfg)
-        m, d = exp.plant.model, exp.plant.data
+        m, d = exp.scene.model, exp.scene.data
         t0 = time.perf_counter()
         for _ in range(ticks):
             mujoco.mj_step(m, d)
@@ -68,7 +68,7 @@ def bench_control_loop(
         loop.append(_timed_run(cfg, "python", ticks))
         if missing is None:
             exp = build_experiment(cfg)
-            m, d = exp.plant.model, exp.plant.data
+            m, d = exp.scene.model, exp.scene.data
             t0 = time.perf_counter()
             bare_steps(m, d, ticks)
             bare_c.append((time.perf_counter() - t0) / ticks)

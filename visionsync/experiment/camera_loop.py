@@ -44,7 +44,7 @@ from visionsync.estimation.kalman import PointFilter, PointKalman
 from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.geometry.base_pose import BasePose
 from visionsync.measurements import Measurement, PointMeasurement
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 
 __all__ = ["wire_cameras", "camera_sensor_setups", "point_filter_factory", "dynamics_filter",
            "nominal_arm_model", "task_pose", "world_pose"]
@@ -78,7 +78,7 @@ def _gate(cfg: ExperimentConfig) -> float | None:
     return None if g >= 1.0 else g
 
 
-def nominal_arm_model(cfg: ExperimentConfig, plant: Plant, arm: str) -> NominalModel:
+def nominal_arm_model(cfg: ExperimentConfig, plant: Scene, arm: str) -> NominalModel:
     """What a dynamics estimator believes of ``arm``: the scene's arm table (the parameters the
     scene was generated from, :data:`~visionsync.sim.scenes.SCENES`) with ``estimator.model_error``
     on every inertial parameter, and the gravity of the arm's plane when ``estimator.gravity``.
@@ -131,7 +131,7 @@ def dynamics_filter(cfg: ExperimentConfig, model: NominalModel, q0: tuple[float,
     )
 
 
-def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePose:
+def world_pose(plant: Scene, base_in_task: tuple[float, float, float]) -> BasePose:
     """A base pose given in the task frame (x0, y0, heading) as a world pose."""
     x0, y0, h = base_in_task
     c, s = math.cos(h), math.sin(h)
@@ -141,7 +141,7 @@ def world_pose(plant: Plant, base_in_task: tuple[float, float, float]) -> BasePo
     return BasePose(R, p)
 
 
-def task_pose(plant: Plant, pose: BasePose) -> tuple[float, float, float]:
+def task_pose(plant: Scene, pose: BasePose) -> tuple[float, float, float]:
     """A world base pose as (x0, y0, heading) in the task frame (its z along the task's)."""
     R_task_base = plant.R_world_task.T @ np.asarray(pose.R_world_base)
     o = plant.R_world_task.T @ (np.asarray(pose.p_world_base) - plant.p_world_task)
@@ -169,7 +169,7 @@ def _cameras(exp: Experiment) -> list[Any]:
     out: list[Any] = []
     for i, cam in enumerate(cfg.cameras):
         try:
-            model, source = camera_error_model(cfg, cam, exp.plant.path)
+            model, source = camera_error_model(cfg, cam, exp.scene.path)
             if cam.sensing == "fast":
                 assert model is not None
                 sensor: Any = FastCameraSensor(cam, exp.view, model, scene=cfg.scene, seed=cfg.seed,
@@ -238,7 +238,7 @@ def wire_cameras(exp: Experiment, rewire_arm: RewireArm) -> None:
     """Add the cameras, base poses and estimators of a camera mode to ``exp`` (see the module)."""
     from visionsync.sensors.camera import check_initial_visibility, startup_observations, vision_base_poses
 
-    cfg, plant = exp.config, exp.plant
+    cfg, plant = exp.config, exp.scene
     mode = cfg.feedback.kind
     models = ({a.config.name: nominal_arm_model(cfg, plant, a.config.name) for a in exp.arms}
               if cfg.estimator.kind == "dynamics" else {})  # checked before any camera renders
@@ -336,7 +336,7 @@ def survey_bases(exp: Experiment, cameras: Sequence[Any], q0: dict[str, tuple[fl
     exactly afterwards: the run starts as it would without the survey."""
     from visionsync.sensors.startup import fit_base_pose
 
-    plant, view = exp.plant, exp.view
+    plant, view = exp.scene, exp.view
     names = list(q0)
     saved = mujoco.MjData(plant.model)
     mujoco.mj_copyData(saved, plant.model, plant.data)
@@ -376,7 +376,7 @@ def _seed_with_startup_frames(cameras: Sequence[Any], exp: Experiment,
     measurement carries its error's parts where the camera has an error model (a still marker's
     frames share the correlated part, which the error states know: only the white part
     averages; a filter that takes every frame's error as white gets the one frame)."""
-    t0 = exp.plant.data.time
+    t0 = exp.scene.data.time
     view, est = exp.view, exp.config.estimator
     for cam in cameras:
         # More than one frame only where the filter knows their errors' common part (error states).

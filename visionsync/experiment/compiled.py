@@ -123,7 +123,7 @@ def unsupported(exp: Experiment) -> str | None:
         return "a link with jitter or loss (its random draws run in Python)"
     if not link.ideal and len(exp.arms) != 2:
         return "a delayed link between other than two arms"
-    if exp.plant.coupled:
+    if exp.scene.coupled:
         return "a coupled pot scene (its grasp forces are recorded by the Python loop)"
     if exp.actors:
         return "scene actors (an occluder)"
@@ -256,7 +256,7 @@ class CompiledLoop:
         self._ext = ext
         self.exp = exp
         cfg = exp.config
-        m = exp.plant.model
+        m = exp.scene.model
         n = len(exp.arms)
         self.n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
         rec_every = cfg.timing.record_every
@@ -396,8 +396,8 @@ class CompiledLoop:
 
         ``code`` is :data:`OK` or the failure of tick :attr:`k` (``arm``: whose torque or Jacobian).
         """
-        a, d = self._a, self.exp.plant.data
-        code, arm, k, rows = self._ext.run(self.exp.plant.model._address, d._address, a.gi, a.gf, a.ai, a.af,
+        a, d = self._a, self.exp.scene.data
+        code, arm, k, rows = self._ext.run(self.exp.scene.model._address, d._address, a.gi, a.gf, a.ai, a.af,
                                            a.st, self.rec, self._q, self.log, self.rows, self.k, k1)
         self.k, self.rows = k, rows
         return code, arm

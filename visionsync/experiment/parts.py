@@ -1,4 +1,4 @@
-"""What an experiment is made of: its arms, its sensors, the plant and the link, wired.
+"""What an experiment is made of: its arms, its sensors, the scene and the link, wired.
 
 :func:`~visionsync.experiment.setup.build_experiment` builds these; the runner runs them.
 """
@@ -21,7 +21,7 @@ from visionsync.estimation.base import Estimator
 from visionsync.measurements import Measurement
 from visionsync.schedule import Schedule
 from visionsync.sensors.joint import Sensor
-from visionsync.sim.plant import ArmHandle, Plant
+from visionsync.sim.scene import ArmHandle, Scene
 from visionsync.sim.view import SimView
 from visionsync.trajectories import Trajectory
 
@@ -68,7 +68,8 @@ class Experiment:
     """A ready-to-run experiment."""
 
     config: ExperimentConfig
-    plant: Plant
+    #: The MuJoCo scene the run happens in (what :class:`~visionsync.experiment.plant.MujocoPlant` steps).
+    scene: Scene
     arms: list[ArmSetup]
     link: Link
     object_path: Trajectory | None

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from visionsync.errors import ConfigError
 from visionsync.measurements import Channel
-from visionsync.sim.plant import Plant as Scene
+from visionsync.sim.scene import Scene
 from visionsync.sim.view import PlantView, SimView
 
 __all__ = ["Plant", "MujocoPlant", "ReplayPlant", "PotProbe", "state_channels"]

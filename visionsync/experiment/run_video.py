@@ -16,7 +16,7 @@ import numpy as np
 from visionsync.errors import RenderError
 from visionsync.experiment.runner import RunResult
 from visionsync.rendering.render import CameraRenderer, RenderSettings
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.video import VideoFile
 
 __all__ = ["write_run_video", "default_camera"]
@@ -44,7 +44,7 @@ def write_run_video(
     if "qpos" not in arrays or arrays["t"].size < 2:
         raise RenderError("the run recorded no states to replay")
     names = [a.name for a in result.config.arms]
-    plant = Plant(result.config.scene, tuple(names))
+    plant = Scene(result.config.scene, tuple(names))
     m, d = plant.model, plant.data
     cam = camera or default_camera(m)
     t, qpos = arrays["t"], arrays["qpos"]

@@ -101,11 +101,11 @@ def run_experiment(cfg: ExperimentConfig, progress: bool = False) -> RunResult:
 
 def mujoco_plant(exp: Experiment) -> MujocoPlant:
     """The experiment's scene behind the plant seam, stepped by MuJoCo."""
-    return MujocoPlant(exp.plant, exp.view, [a.config.name for a in exp.arms])
+    return MujocoPlant(exp.scene, exp.view, [a.config.name for a in exp.arms])
 
 
 def _probe(exp: Experiment) -> PotProbe | None:
-    return PotProbe(exp.plant, [a.config.name for a in exp.arms]) if exp.plant.coupled else None
+    return PotProbe(exp.scene, [a.config.name for a in exp.arms]) if exp.scene.coupled else None
 
 
 def control_channels(exp: Experiment) -> list[Channel]:
@@ -264,8 +264,8 @@ def run_info(exp: Experiment, ticks: int) -> dict[str, Any]:
             }
             for a in exp.arms
         },
-        "scene": str(exp.plant.path),
-        "coupled": exp.plant.coupled,
+        "scene": str(exp.scene.path),
+        "coupled": exp.scene.coupled,
         "ticks": ticks,
         "link": {e: link.counts(e) for e in link.endpoints},
         "sensors": {
@@ -328,7 +328,7 @@ def _derive(exp: Experiment, raw: dict[str, NDArray[np.float64]]) -> dict[str, N
     arrays.update(nees_arrays(arrays, [a.config.name for a in exp.arms]))  # a joint filter's NEES
     if exp.object_path is not None:
         arrays["object_d"] = sample(exp.object_path, t)[0] if t.size else np.zeros((0, 2))
-        if not exp.plant.coupled:
+        if not exp.scene.coupled:
             grasps = [np.asarray(a.config.trajectory.grasp or (0.0, 0.0)) for a in exp.arms]
             centre = sum(arrays[f"{a.config.name}/x_task"] - g for a, g in zip(exp.arms, grasps))
             arrays["object"] = np.asarray(centre) / len(exp.arms)
@@ -369,7 +369,7 @@ def _simulate_compiled(exp: Experiment, progress: bool = False) -> RunResult:
         row: list[float] = []
         exc, stop = _compiled_failure(exp, code, arm, row)
         raw = np.vstack([raw, np.asarray(row, dtype=float).reshape(1, -1)])
-        status, message = "diverged", f"stopped at t = {exp.plant.data.time:.4f} s: {exc}"
+        status, message = "diverged", f"stopped at t = {exp.scene.data.time:.4f} s: {exc}"
         log.warning("%s: %s", cfg.name, message)
     raw_arrays, table = compiled.stream_arrays(control, raw), control.table()
     if loop.delayed:  # the link stream, as simulate() declares it

@@ -29,7 +29,7 @@ from visionsync.experiment.parts import ArmSetup, Experiment, SensorSetup
 from visionsync.gains import mat2
 from visionsync.measurements import Measurement
 from visionsync.sensors.joint import EncoderSensor, IdealSensor, Sensor
-from visionsync.sim.plant import ArmHandle, Plant
+from visionsync.sim.scene import ArmHandle, Scene
 from visionsync.sim.view import SimView
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid, Trajectory, check_task_trajectory
 
@@ -157,7 +157,7 @@ def build_experiment(cfg: ExperimentConfig) -> Experiment:
     Raises:
         SceneError, TrajectoryError, ConfigError: with a one-line message.
     """
-    plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
+    plant = Scene(cfg.scene, tuple(a.name for a in cfg.arms), timestep=cfg.timing.physics_dt)
     arms: list[ArmSetup] = []
     for arm_cfg in cfg.arms:
         h = plant.arms[arm_cfg.name]
@@ -213,7 +213,7 @@ def _joint_sensors(cfg: ExperimentConfig, view: SimView, names: tuple[str, ...])
     return out
 
 
-def _place_pot(plant: Plant, path: Trajectory) -> None:
+def _place_pot(plant: Scene, path: Trajectory) -> None:
     """Coupled scenes: put the pot's planar joints so that its centre is at the path's start."""
     m, d = plant.model, plant.data
     mujoco.mj_kinematics(m, d)

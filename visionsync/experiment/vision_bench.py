@@ -202,7 +202,7 @@ def _frame_cost(cam: CameraSensor, exp: Any, states: Any, times: Any) -> tuple[f
     import mujoco
     import numpy as np
 
-    plant, spent, errors = exp.plant, 0.0, []
+    plant, spent, errors = exp.scene, 0.0, []
     for qpos, t in zip(states, times):
         plant.data.qpos[:] = qpos
         mujoco.mj_forward(plant.model, plant.data)

@@ -174,7 +174,7 @@ def log_frame(row: list[float], index: int, t: float, meas: tuple[PointMeasureme
 
 def task_axes(model: Any, data: Any, arms: Sequence[str]) -> NDArray[np.float64]:
     """The task frame's axes in the world, shape (3, 3) (site ``task``; without one, the first arm's
-    base, as :class:`~visionsync.sim.plant.Plant` has it): its x, y span the plane of the arms'
+    base, as :class:`~visionsync.sim.scene.Plant` has it): its x, y span the plane of the arms'
     markers, the axes of a camera's error model."""
     import mujoco
 

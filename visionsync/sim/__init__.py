@@ -1,6 +1,6 @@
-"""The MuJoCo plant and the scenes it runs."""
+"""The MuJoCo scene (the physics the plant seam steps), its read-only view, and the scenes shipped."""
 
-from visionsync.sim.plant import ArmHandle, Plant, available_scenes, resolve_scene_path
+from visionsync.sim.scene import ArmHandle, Scene, available_scenes, resolve_scene_path
 from visionsync.sim.scenes import SCENES, build_all
 
-__all__ = ["ArmHandle", "Plant", "available_scenes", "resolve_scene_path", "SCENES", "build_all"]
+__all__ = ["ArmHandle", "Scene", "available_scenes", "resolve_scene_path", "SCENES", "build_all"]

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from visionsync.config import OccluderConfig
 from visionsync.errors import ConfigError, SceneError
 from visionsync.geometry.camera import camera_id
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 
 __all__ = ["Occluder", "OCCLUDER_MARGIN", "OCCLUDER_EVERY"]
 
@@ -61,7 +61,7 @@ class Occluder:
             in front of the blocked points at the current state.
     """
 
-    def __init__(self, plant: Plant, cfg: OccluderConfig, margin: float = OCCLUDER_MARGIN,
+    def __init__(self, plant: Scene, cfg: OccluderConfig, margin: float = OCCLUDER_MARGIN,
                  every: float = OCCLUDER_EVERY) -> None:
         m = plant.model
         self.plant = plant

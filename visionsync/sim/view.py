@@ -16,7 +16,7 @@ from typing import Protocol
 import mujoco
 
 from visionsync.errors import SceneError
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 
 __all__ = ["PlantView", "SimView", "FrameSource", "SegmentSource"]
 
@@ -83,7 +83,7 @@ class SimView:
         model: the compiled scene (its description: names, sizes, cameras).
     """
 
-    def __init__(self, plant: Plant) -> None:
+    def __init__(self, plant: Scene) -> None:
         self._plant = plant
         self._data = plant.data
         self._qpos_array, self._qvel_array = plant.data.qpos, plant.data.qvel

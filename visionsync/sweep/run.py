@@ -97,7 +97,7 @@ def check_inputs(spec: SweepSpec, cases: Sequence[Case], metrics: bool = True) -
     from visionsync.calibration.files import check_calibration_file, default_calibration_name
     from visionsync.experiment.metrics import possible_metrics
     from visionsync.paths import calibration_file
-    from visionsync.sim.plant import resolve_scene_path
+    from visionsync.sim.scene import resolve_scene_path
 
     scenes: set[str] = set()
     files: set[tuple[str, str, int, int]] = set()
@@ -146,7 +146,7 @@ def _check_error_model(cfg: Any, cam: Any, seen: set[tuple[str, str, str, float]
     current, of the camera's setup and pixel noise (each distinct one once)."""
     from visionsync.calibration.error_model import setup_id, setup_of
     from visionsync.experiment.camera_loop import camera_error_model
-    from visionsync.sim.plant import resolve_scene_path
+    from visionsync.sim.scene import resolve_scene_path
 
     if cam.sensing != "fast" and cfg.estimator.R != "measured":
         return

@@ -46,7 +46,7 @@ from visionsync.delay import DelayLine, DelayModel
 from visionsync.environment import versions
 from visionsync.errors import ConfigError
 from visionsync.measurements import Measurement, PointMeasurement
-from visionsync.sim.plant import resolve_scene_path
+from visionsync.sim.scene import resolve_scene_path
 
 __all__ = ["LoopFrames", "loop_frames", "measure_camera_error", "camera_of", "error_figure",
            "DEFAULT_NOISE"]
@@ -134,7 +134,7 @@ def loop_frames(cfg: ExperimentConfig, cam_cfg: LoopCameraConfig, pixel_noise: f
     cam_cfg = dc.replace(cam_cfg, pixel_noise=float(pixel_noise), model="truth", sensing=sensing)
     exp = build_experiment(ref)
     try:
-        plant = exp.plant
+        plant = exp.scene
         from visionsync.perception.markers import MarkerLayout
 
         layout = MarkerLayout(plant.model, plant.data)
@@ -188,7 +188,7 @@ def _believed_bases(exp: Any, cam: Any, survey: int) -> dict[str, tuple[Any, Any
             continue
     if survey > 1 and believed:
         believed = survey_bases(exp, [cam], {a: q0[a] for a in believed}, kin, believed, survey)
-    return {a.config.name: (world_pose(exp.plant, a.handle.base_in_task), believed[a.config.name])
+    return {a.config.name: (world_pose(exp.scene, a.handle.base_in_task), believed[a.config.name])
             for a in exp.arms if a.config.name in believed}
 
 

@@ -36,7 +36,7 @@ from visionsync.plots.overlay import draw_overlay
 from visionsync.rendering.render import FrameRenderer, RenderSettings, check_offscreen_size
 from visionsync.sensors.camera_setup import CameraSetup, camera_renderer, camera_setup
 from visionsync.sim.markers import BLOB_GROUP
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.video import VideoFile
 from visionsync.vision_check.poses import set_pose, workspace_poses
 from visionsync.vision_check.report import VisionTally, build_report, model_comparison
@@ -61,7 +61,7 @@ def plate_area_px(cam: CameraModel, model: mujoco.MjModel, data: mujoco.MjData, 
     return float(abs(cv2.contourArea(uv.astype(np.float32)))), inside
 
 
-def _joint_error_deg(plant: Plant, frame: ArmFrame, arm: str,
+def _joint_error_deg(plant: Scene, frame: ArmFrame, arm: str,
                      points: dict[str, PointMeasurement]) -> NDArray[np.float64] | None:
     """|q - q_true| (shoulder, elbow) of ``arm`` [deg], wrapped to +-180 deg, from its measured base,
     elbow and end-effector points; None unless all three were seen."""
@@ -82,11 +82,11 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
             offscreen buffer, no GL backend, duplicated marker id.
         CalibrationError: a chosen calibration file is missing, malformed or does not fit.
     """
-    plant = Plant(cfg.scene, ())
+    plant = Scene(cfg.scene, ())
     m, d = plant.model, plant.data
     layout = MarkerLayout(m, d)
     arms = layout.arms
-    plant = Plant(cfg.scene, tuple(arms))
+    plant = Scene(cfg.scene, tuple(arms))
     m, d = plant.model, plant.data
     available = camera_names(m)
     cam_cfgs = list(cfg.cameras) or [CameraConfig(name=c) for c in available]

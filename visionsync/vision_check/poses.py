@@ -15,12 +15,12 @@ from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.errors import ConfigError, TrajectoryError
 from visionsync.geometry.camera import CameraModel
 from visionsync.perception.markers import MarkerLayout
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 
 __all__ = ["set_pose", "workspace_poses"]
 
 
-def _place_pot(plant: Plant, arms: list[str]) -> None:
+def _place_pot(plant: Scene, arms: list[str]) -> None:
     """Put the pot midway between the first two end effectors (lumped: mocap; coupled: joints)."""
     if not plant.has_pot or len(arms) < 2:
         return
@@ -40,7 +40,7 @@ def _place_pot(plant: Plant, arms: list[str]) -> None:
             d.qpos[m.jnt_qposadr[j]] = value
 
 
-def set_pose(plant: Plant, pose: dict[str, NDArray[np.float64]]) -> None:
+def set_pose(plant: Scene, pose: dict[str, NDArray[np.float64]]) -> None:
     """Set each arm's joint angles, place the pot, recompute kinematics."""
     for prefix, q in pose.items():
         plant.set_joint_state(prefix, q, np.zeros(2))
@@ -50,7 +50,7 @@ def set_pose(plant: Plant, pose: dict[str, NDArray[np.float64]]) -> None:
 
 
 def workspace_poses(
-    plant: Plant, arms: list[str], cameras: list[CameraModel], layout: MarkerLayout,
+    plant: Scene, arms: list[str], cameras: list[CameraModel], layout: MarkerLayout,
     rng: np.random.Generator, n: int,
 ) -> list[dict[str, NDArray[np.float64]]]:
     """``n`` poses: half with the pot on its task path (IK), half random with markers in view.

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from visionsync.perception.pipeline import MarkerPipeline
 from visionsync.rendering.render import FrameRenderer
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.vision_check.poses import set_pose
 
 __all__ = ["FrameTimes", "bare_render_ms", "render_timing"]
@@ -44,7 +44,7 @@ def bare_render_ms(model: mujoco.MjModel, data: mujoco.MjData, camera: str, widt
     return 1e3 * float(np.median(times))
 
 
-def render_timing(plant: Plant, poses: list[dict[str, NDArray[np.float64]]],
+def render_timing(plant: Scene, poses: list[dict[str, NDArray[np.float64]]],
                   renderers: dict[str, FrameRenderer],
                   pipes: dict[str, MarkerPipeline], model: mujoco.MjModel, data: mujoco.MjData,
                   rounds: int = 2) -> FrameTimes:

@@ -1,8 +1,9 @@
-"""The MuJoCo plant: a scene loaded by name, with every state read through element names.
+"""The MuJoCo scene: an MJCF loaded by name, with every state read through element names.
 
-Addresses are resolved once from names when the plant is built; the hot path then indexes plain
-arrays. A controller never sees this object: the runner reads the plant and hands sensors and
-controllers only what they are allowed to know.
+Addresses are resolved once from names when the scene is built; the hot path then indexes plain
+arrays. A controller never sees this object: the loop sees the physics through the ``Plant`` seam
+(:mod:`visionsync.experiment.plant`, whose :class:`~visionsync.experiment.plant.MujocoPlant` steps
+a scene), and sensors through its read-only view (:class:`~visionsync.sim.view.PlantView`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from visionsync.errors import SceneError
 from visionsync.inputs import MAX_SCENE_BYTES, check_input_file
 from visionsync.sim.scenes import SCENE_DIR
 
-__all__ = ["ArmHandle", "Plant", "available_scenes", "resolve_scene_path"]
+__all__ = ["ArmHandle", "Scene", "available_scenes", "resolve_scene_path"]
 
 _TOL = 1e-9
 
@@ -120,7 +121,7 @@ class ArmHandle:
         return np.stack([c * dx + s * dy, -s * dx + c * dy], -1)
 
 
-class Plant:
+class Scene:
     """A MuJoCo scene with named arms.
 
     Args:
