@@ -1,6 +1,6 @@
 """The video of ``visionsync compare --video``: the camera's view of a run, with what it measured.
 
-Two ways, the same drawing (:func:`~visionsync.plots.compare.draw_estimates` over
+Two ways, the same drawing (:func:`~visionsync.comparison.drawing.draw_estimates` over
 :func:`~visionsync.plots.overlay.draw_overlay`): detections (green outlines), the true tracked
 points (red crosses), and each arm's end-effector estimate (blue dot) with its ``N_SIGMA``
 covariance ellipse (magnified by one power of ten for the whole video, written on the frame).
@@ -24,7 +24,7 @@ are placed where they overlap nothing (:class:`~visionsync.plots.overlay.Labels`
 
 Which runs are filmed (:class:`VideoPlan`): those ``--video MODE[:sync|nosync]`` names, checked
 before any run (:func:`parse_video`), and by default the best camera mode's sync run
-(:func:`~visionsync.experiment.compare_rows.best_row`) — known only when every run has finished, so
+(:func:`~visionsync.comparison.rows.best_row`) — known only when every run has finished, so
 every camera column's sync run is filmed live and the others' films are dropped
 (:func:`write_videos`, which also writes each video's poster frame).
 """
@@ -44,11 +44,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.atomic import write_bytes
+from visionsync.comparison.drawing import annotate_frame
+from visionsync.comparison.headline import what_stopped
+from visionsync.comparison.rows import RunRow, best_row
 from visionsync.config import CAMERA_FEEDBACK, FEEDBACK_KINDS, ExperimentConfig
 from visionsync.dynamics.arm import fk
 from visionsync.errors import ConfigError, RenderError
-from visionsync.experiment.compare_rows import RunRow, best_row
-from visionsync.experiment.headline import what_stopped
 from visionsync.experiment.run_video import default_camera
 from visionsync.experiment.runner import RunResult, simulate
 from visionsync.experiment.setup import build_experiment
@@ -56,9 +57,8 @@ from visionsync.geometry.camera import CameraModel, camera_id
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.markers import MarkerLayout
 from visionsync.perception.pipeline import MarkerPipeline
-from visionsync.plots.compare import annotate_frame
 from visionsync.rendering.render import CameraRenderer, RenderSettings, ensure_gl_backend
-from visionsync.sim.plant import Plant
+from visionsync.sim.scene import Scene
 from visionsync.video import VideoFile
 
 __all__ = ["check_video_camera", "write_compare_video", "run_with_video", "FrameDrawer",
@@ -91,7 +91,7 @@ def check_video_camera(cfg: ExperimentConfig, camera: str | None = None) -> str:
         ConfigError: no such camera (the available ones listed).
         RenderError: no GL backend, or a scene without cameras.
     """
-    plant = Plant(cfg.scene, tuple(a.name for a in cfg.arms))
+    plant = Scene(cfg.scene, tuple(a.name for a in cfg.arms))
     name, _, _ = _camera_of(cfg, camera, plant.model)
     camera_id(plant.model, name)
     ensure_gl_backend()
@@ -124,7 +124,7 @@ def write_compare_video(result: RunResult, path: Path, label: str, camera: str |
         raise RenderError("the run recorded no states to replay")
     cfg = result.config
     names = [a.name for a in cfg.arms]
-    plant = Plant(cfg.scene, tuple(names))
+    plant = Scene(cfg.scene, tuple(names))
     m, d = plant.model, plant.data
     layout = MarkerLayout(m, d)
     cam_name, size, fps = _camera_of(cfg, camera, m)
@@ -300,7 +300,7 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
         rendered = any(c.name == name and c.sensing == "rendered" for c in cfg.cameras)
         if sensor is None or not rendered or not hasattr(sensor, "frame_hook"):
             return simulate(exp), False
-        m, d = exp.plant.model, exp.plant.data
+        m, d = exp.scene.model, exp.scene.data
         layout = getattr(sensor, "layout", None) or MarkerLayout(m, d)
         names = [a.config.name for a in exp.arms]
         base_sites = {P: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{P}/base") for P in names}
