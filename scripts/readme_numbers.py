@@ -9,8 +9,9 @@ from the stored runs, and (slow) that the test counts are those pytest collects 
 
     # after `visionsync compare --out results/compare --allow-stopped` (scripts/compare.sh):
     .venv/bin/python scripts/readme_numbers.py --compare results/compare
-    # measure the test lanes (collects both, runs the fast lane and times it):
-    .venv/bin/python scripts/readme_numbers.py --tests
+    # measure the test lanes (collects both, runs the fast lane in parallel and times it; --full: and
+    # the whole suite):
+    .venv/bin/python scripts/readme_numbers.py --tests [--full]
     # only rewrite README.md from what is stored (e.g. after a change of the headline's wording):
     .venv/bin/python scripts/readme_numbers.py
     # check, write nothing (exit 1 when README.md differs):
@@ -51,20 +52,26 @@ def collect_counts() -> dict[str, int]:
     return {"collected": int(m.group(2)), "fast": int(m.group(1))}
 
 
-def time_fast_lane() -> dict[str, Any]:
-    """Run the fast lane once: its tests, failures, wall time and the load average around it."""
+def time_lane(fast: bool = True) -> dict[str, Any]:
+    """Run a lane once as scripts/test.sh does (in parallel: pytest-xdist, a worker per core), the
+    fast one (``-m "not slow"``) or the whole suite: its failures, wall time and the load average
+    around it, keyed ``fast_...`` or ``full_...``."""
+    key = "fast" if fast else "full"
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / "junit.xml"
         load0 = os.getloadavg()[0]
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "pytest", "-q", "-m", "not slow", "-p", "no:cacheprovider",
+        lane = ["-m", "not slow"] if fast else []
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "auto", *lane, "-p", "no:cacheprovider",
                         f"--junitxml={junit}"], cwd=ROOT, check=False)
         wall = time.perf_counter() - t0
         suite = ET.parse(junit).getroot()
         suite = suite if suite.tag == "testsuite" else suite[0]
-    return {"fast_wall_s": round(wall, 1), "fast_load_average": round((load0 + os.getloadavg()[0]) / 2, 1),
-            "fast_failures": int(suite.get("failures", 0)) + int(suite.get("errors", 0)),
-            "fast_skipped": int(suite.get("skipped", 0)), "date": time.strftime("%Y-%m-%d")}
+    load = round((load0 + os.getloadavg()[0]) / 2, 1)
+    return {f"{key}_wall_s": round(wall, 1), f"{key}_load_average": load,
+            f"{key}_failures": int(suite.get("failures", 0)) + int(suite.get("errors", 0)),
+            f"{key}_skipped": int(suite.get("skipped", 0)), "workers": os.cpu_count() or 1,
+            f"{key}_date": time.strftime("%Y-%m-%d")}
 
 
 def store_compare(folder: Path, measured: dict[str, Any]) -> None:
@@ -107,8 +114,13 @@ def _tests(m: dict[str, Any], doc: dict[str, Any]) -> str:
     t = m.get("tests")
     if t is None:
         return "not measured yet: scripts/readme_numbers.py --tests"
-    return (f"{t['fast']} of the {t['collected']} tests; {t['fast_wall_s']:.0f} s measured at load average "
-            f"{t['fast_load_average']:.1f} on {t['date']}")
+    text = (f"{t['fast']} of the {t['collected']} tests; {t['fast_wall_s']:.0f} s measured on "
+            f"{t.get('workers', 1)} workers at load average {t['fast_load_average']:.1f} on "
+            f"{t.get('fast_date', t.get('date'))}")
+    if "full_wall_s" in t:
+        text += (f"; the full suite {t['full_wall_s'] / 60:.1f} min at load average "
+                 f"{t['full_load_average']:.1f} on {t['full_date']}")
+    return text
 
 
 def _compare_time(m: dict[str, Any], doc: dict[str, Any]) -> str:
@@ -180,13 +192,16 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="write README.md's measured numbers")
     p.add_argument("--compare", type=Path, help="a compare folder of the default comparison to store")
     p.add_argument("--tests", action="store_true", help="collect the test lanes and time the fast lane")
+    p.add_argument("--full", action="store_true", help="with --tests: time the full suite as well")
     p.add_argument("--check", action="store_true", help="write nothing; exit 1 when README.md differs")
     args = p.parse_args(argv)
     measured = json.loads(MEASURED.read_text()) if MEASURED.exists() else {}
     if args.compare is not None:
         store_compare(args.compare, measured)
     if args.tests:
-        measured["tests"] = collect_counts() | time_fast_lane()
+        full = time_lane(fast=False) if args.full else {}
+        # a lane not timed now keeps its last measurement (and its date)
+        measured["tests"] = measured.get("tests", {}) | collect_counts() | time_lane(fast=True) | full
     doc = json.loads(COMPARE.read_text())
     text = render(README.read_text(), measured, doc)
     if args.check:

@@ -6,9 +6,10 @@
 #  2. for the full suite, Debian's chromium (headless: tests/test_report_browser.py renders
 #     report.html at 1024 and 1400 px) with apt-get, as install.sh installs the Mesa packages;
 #     where it cannot be installed that test is skipped with the reason;
-#  3. pytest (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
-# `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`; about a minute on
-# two cores). Without it, the full suite (what .ci/run calls).
+#  3. pytest in parallel (arguments are passed through, e.g. `bash scripts/test.sh -k dynamics`).
+# `--fast` runs the everyday lane: the tests not marked `slow` (`-m "not slow"`). Without it, the
+# full suite (what .ci/run calls). Both lanes' times are in README.md, as measured by
+# `scripts/readme_numbers.py --tests --full`.
 # `--latest` runs the fast lane against the newest releases that pyproject.toml's ranges admit, in
 # .venv-latest, so that an upstream change is found on purpose (the lock is not touched).
 set -euo pipefail
