@@ -54,20 +54,25 @@ def collect_counts() -> dict[str, int]:
 
 def time_lane(fast: bool = True) -> dict[str, Any]:
     """Run a lane once as scripts/test.sh does (in parallel: pytest-xdist, a worker per core), the
-    fast one (``-m "not slow"``) or the whole suite: its failures, wall time and the load average
-    around it, keyed ``fast_...`` or ``full_...``."""
+    fast one (``-m "not slow"``) or the whole suite: its failures, wall time and the mean of the
+    1-minute load average sampled every 10 s of it, keyed ``fast_...`` or ``full_...``."""
     key = "fast" if fast else "full"
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / "junit.xml"
-        load0 = os.getloadavg()[0]
+        loads = [os.getloadavg()[0]]
         t0 = time.perf_counter()
         lane = ["-m", "not slow"] if fast else []
-        subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "auto", *lane, "-p", "no:cacheprovider",
-                        f"--junitxml={junit}"], cwd=ROOT, check=False)
+        run = subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-n", "auto", *lane, "-p",
+                                "no:cacheprovider", f"--junitxml={junit}"], cwd=ROOT)
+        while run.poll() is None:  # the 1-minute load average every 10 s of the run
+            try:
+                run.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                loads.append(os.getloadavg()[0])
         wall = time.perf_counter() - t0
         suite = ET.parse(junit).getroot()
         suite = suite if suite.tag == "testsuite" else suite[0]
-    load = round((load0 + os.getloadavg()[0]) / 2, 1)
+    load = round(sum(loads) / len(loads), 1)
     return {f"{key}_wall_s": round(wall, 1), f"{key}_load_average": load,
             f"{key}_failures": int(suite.get("failures", 0)) + int(suite.get("errors", 0)),
             f"{key}_skipped": int(suite.get("skipped", 0)), "workers": os.cpu_count() or 1,
