@@ -6,9 +6,11 @@
 3. sim | rendering | perception | calibration | control | estimation (siblings: none imports
    another; control and estimation import neither mujoco nor cv2; perception never reads MjData);
 4. sensors (joint sensors, cameras), plots;
-5. experiment (setup, runner, recorder, metrics, results), calibrate, vision_check;
-6. reproduction, sweep, comparison (applications of the loop: the loop never imports them);
-7. commands, cli.
+5. kinds (each sensor and estimator kind, one registered object apiece; the config's registry finds
+   them by name, the one reference of the config layer that points up);
+6. experiment (setup, runner, recorder, metrics, results), calibrate, vision_check;
+7. reproduction, sweep, comparison (applications of the loop: the loop never imports them);
+8. commands, cli.
 
 And the plant seam: sensors see the plant only as a read-only ``PlantView``, the control tick
 never imports MuJoCo or the scene, and no function of ``experiment`` is longer than 80 lines.
@@ -32,9 +34,10 @@ LAYER = {
     **dict.fromkeys(("dynamics", "trajectories", "geometry"), 2),
     **dict.fromkeys(("sim", "rendering", "perception", "calibration", "control", "estimation"), 3),
     **dict.fromkeys(("sensors", "plots"), 4),
-    **dict.fromkeys(("experiment", "calibrate", "vision_check"), 5),
-    **dict.fromkeys(("reproduction", "sweep", "comparison"), 6),
-    **dict.fromkeys(("commands", "cli"), 7),
+    **dict.fromkeys(("kinds",), 5),
+    **dict.fromkeys(("experiment", "calibrate", "vision_check"), 6),
+    **dict.fromkeys(("reproduction", "sweep", "comparison"), 7),
+    **dict.fromkeys(("commands", "cli"), 8),
 }
 #: Layer-3 siblings that must not import each other.
 SIBLINGS = {"sim", "rendering", "perception", "calibration", "control", "estimation"}
@@ -90,6 +93,28 @@ def test_the_loop_never_imports_the_comparison() -> None:
     for path in sorted((PACKAGE / "experiment").rglob("*.py")):
         bad = sorted(m for m in _imports(path) if m.split(".")[:2] == ["visionsync", "comparison"])
         assert not bad, f"{path.name} imports the comparison: {', '.join(bad)}"
+
+
+def test_the_registry_finds_the_kinds_by_name_in_their_folder_only() -> None:
+    """The config layer reaches the kinds only through its registry, which imports the modules of
+    ``visionsync/kinds`` by name on first use (a folder of plugins): no module of the config layer
+    imports a kind, and the registry names no other package."""
+    from visionsync.config import kinds as registry
+
+    assert registry.KINDS_PACKAGE == "visionsync.kinds"
+    for path in sorted((PACKAGE / "config").rglob("*.py")):
+        bad = sorted(m for m in _imports(path) if m.split(".")[:2] == ["visionsync", "kinds"])
+        assert not bad, f"{path.name} imports a kind: {', '.join(bad)}"
+    source = (PACKAGE / "config" / "kinds.py").read_text()
+    assert source.count("importlib.import_module(") == 2  # the folder, and each module of it
+
+
+def test_the_kinds_never_import_the_loop_or_its_applications() -> None:
+    """A kind is built by the loop's set-up; it imports the parts it builds, never the loop."""
+    for path in sorted((PACKAGE / "kinds").rglob("*.py")):
+        bad = sorted(m for m in _imports(path)
+                     if m.split(".")[:2] in (["visionsync", "experiment"], ["visionsync", "comparison"]))
+        assert not bad, f"{path.name} imports {', '.join(bad)}"
 
 
 def test_sensors_never_import_estimation() -> None:

@@ -30,9 +30,9 @@ from scipy.stats import chi2
 
 from visionsync.config import ExperimentConfig
 from visionsync.errors import ConfigError
-from visionsync.experiment.camera_loop import nominal_arm_model
 from visionsync.experiment.estimates import NEES_DOF, disturbance_reference
 from visionsync.experiment.runner import run_experiment
+from visionsync.kinds.dynamics import nominal_arm_model
 from visionsync.sim.scene import Scene
 
 __all__ = [

@@ -9,17 +9,26 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import tomli_w
 
 from visionsync.config.estimator import EstimatorConfig, validate_outliers
+from visionsync.config.kinds import (
+    entries_measuring,
+    estimator_kind,
+    estimator_kinds,
+    estimator_kinds_line,
+    kind_of,
+    measured,
+    sensor_kinds,
+    sensor_kinds_line,
+)
 from visionsync.config.legacy import FeedbackConfig, feedback_of, sensors_from_feedback, upgrade_legacy
 from visionsync.config.parts import (
     ArmConfig,
@@ -40,21 +49,21 @@ from visionsync.config.reader import (
 )
 from visionsync.config.sensors import (
     CAMERA_MODEL_SOURCES,
-    SENSOR_KINDS,
     EncoderConfig,
     IdealSensorConfig,
     LoopCameraConfig,
     SensorConfig,
-    subframe_offsets,
 )
 from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
-from visionsync.schedule import Schedule, steps_of
+from visionsync.schedule import Schedule
 
 __all__ = ["ExperimentConfig", "schedule", "unused_parts", "replace_config", "loads_config", "load_config",
            "dumps_config", "anchor_paths"]
 
 log = logging.getLogger("visionsync.config")
+
+E = TypeVar("E")
 
 
 @dataclass(frozen=True)
@@ -85,27 +94,32 @@ class ExperimentConfig:
     @property
     def joint_sensor(self) -> IdealSensorConfig | EncoderConfig | None:
         """The joint sensor of the list (each arm's encoders, or the ideal one), None without."""
-        return next((s for s in self.sensors if not isinstance(s, LoopCameraConfig)), None)
+        joint = entries_measuring(self.sensors, "joint")
+        return cast("IdealSensorConfig | EncoderConfig", joint[0]) if joint else None
 
     @property
     def cameras(self) -> tuple[LoopCameraConfig, ...]:
-        """The cameras of the list, in its order."""
-        return tuple(s for s in self.sensors if isinstance(s, LoopCameraConfig))
+        """The camera entries of the list, in its order."""
+        return self.entries(LoopCameraConfig)
+
+    def entries(self, config: type[E]) -> tuple[E, ...]:
+        """The entries of the list whose dataclass is ``config`` (one kind's), in its order."""
+        return tuple(s for s in self.sensors if type(s) is config)
 
     @property
     def has_cameras(self) -> bool:
-        """Whether a camera closes the loop (a camera mode: vision, vision_only or fused)."""
-        return any(isinstance(s, LoopCameraConfig) for s in self.sensors)
+        """Whether a camera closes the loop."""
+        return bool(self.cameras)
 
     @property
-    def has_encoders(self) -> bool:
-        """Whether each arm's encoders are read (encoder, vision, fused)."""
-        return any(isinstance(s, EncoderConfig) for s in self.sensors)
+    def measures(self) -> frozenset[str]:
+        """What the sensor list measures (``"joint"``, ``"points"``: :mod:`visionsync.config.kinds`)."""
+        return measured(self.sensors)
 
     @property
     def feedback(self) -> FeedbackConfig:
-        """The feedback mode the sensor list and ``estimator.base_bias`` make, with the joint
-        sensor's options (:class:`FeedbackConfig`; defaults where the list has none)."""
+        """The feedback mode the sensor list and ``estimator.base_bias`` make, as the reader of old
+        files names it (:func:`~visionsync.config.legacy.feedback_of`)."""
         return feedback_of(self.sensors, self.estimator.base_bias)
 
 
@@ -159,22 +173,22 @@ def _validate_experiment(cfg: ExperimentConfig) -> None:
     # Each stream against the run first: a rate, latency or jitter far beyond the run is named as
     # that, not as what it would take of a part that depends on it (the dynamics filter's window).
     _validate_streams(cfg)
-    _validate_feedback(cfg)
+    _validate_sensors(cfg)
+    _validate_estimator(cfg)
     schedule(cfg)
 
 
 def _validate_streams(cfg: ExperimentConfig) -> None:
     """Every stream delivers something before the run ends: its first item (sent at its phase, 0
-    for the link) arrives after its fixed delay and the median of its jitter. A stream that would
-    deliver nothing is refused, naming each part of the sum that is not zero."""
+    for the link) arrives after its fixed delay and the median of its jitter (what each kind
+    declares, :meth:`~visionsync.config.kinds.SensorKind.delays`). A stream that would deliver
+    nothing is refused, naming each part of the sum that is not zero."""
     link = cfg.link
     streams: list[tuple[str, list[tuple[str, float]]]] = []
     for s in cfg.sensors:
-        _sampled_within_the_run(s, cfg.duration)
-        parts = [("phase", s.phase), ("latency", s.latency)]
-        if isinstance(s, LoopCameraConfig):
-            parts.append(("jitter", s.jitter))
-        streams.append((s.key, parts))
+        kind = kind_of(s)
+        kind.check_sampling(s, cfg.duration)
+        streams.append((s.key, kind.delays(s)))
     streams.append(("link", [("delay", link.delay), ("jitter", link.jitter)]))
     for where, parts in streams:
         total = sum(v for _, v in parts)
@@ -190,18 +204,6 @@ def _validate_streams(cfg: ExperimentConfig) -> None:
         )
 
 
-def _sampled_within_the_run(s: SensorConfig, duration: float) -> None:
-    """A sensor samples more than once in the run: its period (a camera's 1 / rate) is shorter."""
-    if isinstance(s, LoopCameraConfig):
-        if s.period >= duration:
-            raise ConfigError(f"{s.key}.rate = {s.rate:g} Hz gives a frame every {s.period:g} s, not "
-                              f"shorter than the run ({duration:g} s): the camera would see one frame "
-                              "at most; raise the rate")
-    elif s.period >= duration:
-        raise ConfigError(f"{s.key}.period = {s.period:g} s is not shorter than the run ({duration:g} s): "
-                          "the sensor would sample once at most; shorten the period (0: the control period)")
-
-
 def unused_parts(cfg: ExperimentConfig) -> list[str]:
     """Parts of a valid config that the run will not use, each a sentence naming it and why: an
     ``[occluder]`` (it hides points from cameras) when no camera is in ``[[sensors]]``."""
@@ -212,22 +214,16 @@ def unused_parts(cfg: ExperimentConfig) -> list[str]:
 
 
 def schedule(cfg: ExperimentConfig, sensors_of: Sequence[SensorConfig] | None = None) -> Schedule:
-    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid),
-    one entry per ``[[sensors]]`` entry under its :attr:`~LoopCameraConfig.key`
-    (``sensors[NAME]``), and one per sub-frame of a camera's exposure
-    (:meth:`LoopCameraConfig.subframe_key`, ``sensors[NAME]#k``); ``sensors_of`` in place of
-    ``cfg.sensors`` (e.g. a camera that only watches a run)."""
+    """The run's :class:`~visionsync.schedule.Schedule` (every rate checked on the physics grid):
+    each ``[[sensors]]`` entry's ticks as its kind declares them
+    (:meth:`~visionsync.config.kinds.SensorKind.ticks`: its key ``sensors[NAME]``, and a camera's
+    exposure's sub-frames ``sensors[NAME]#k``); ``sensors_of`` in place of ``cfg.sensors`` (e.g.
+    a camera that only watches a run)."""
     t = cfg.timing
     sensors: dict[str, tuple[float, float]] = {}
     for s in (cfg.sensors if sensors_of is None else sensors_of):
-        if isinstance(s, LoopCameraConfig):
-            sensors[s.key] = (s.period, s.phase)
-            for k, offset in enumerate(subframe_offsets(s)):
-                sensors[s.subframe_key(k)] = (s.period, s.phase + s.period - offset)
-        else:
-            sensors[s.key] = (s.period or t.control_dt, s.phase)
+        sensors.update(kind_of(s).ticks(s, t.control_dt))
     return Schedule.build(t.physics_dt, t.control_dt, sensors)
-
 
 
 def replace_config(cfg: ExperimentConfig, *, feedback: FeedbackConfig | None = None,
@@ -245,85 +241,58 @@ def replace_config(cfg: ExperimentConfig, *, feedback: FeedbackConfig | None = N
 
 
 def _validate_sensors(cfg: ExperimentConfig) -> None:
-    """The list itself: a sensor at least, unique names, one joint sensor at most, an encoder
-    beside the cameras, ``base_bias`` only where there is a bias to estimate."""
+    """The list itself: a sensor at least, unique names, one joint sensor at most, each kind's own
+    checks of its entries, ``base_bias`` only where there is a bias to estimate."""
     if not cfg.sensors:
-        raise ConfigError(f"sensors: at least one sensor is needed (kinds: {', '.join(SENSOR_KINDS)})")
+        raise ConfigError(f"sensors: at least one sensor is needed (kinds: {', '.join(sensor_kinds())})")
     names = [s.name for s in cfg.sensors]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"sensors: duplicate name {dup[0]!r}; every entry needs its own name, got "
                           f"{', '.join(names)}")
-    joint = [s for s in cfg.sensors if not isinstance(s, LoopCameraConfig)]
+    joint = entries_measuring(cfg.sensors, "joint")
     if len(joint) > 1:
         raise ConfigError(f"sensors: one joint sensor (encoder or ideal) at most, got "
                           f"{', '.join(f'{s.name!r} ({s.kind})' for s in joint)}")
-    if cfg.has_cameras and joint and isinstance(joint[0], IdealSensorConfig):
-        raise ConfigError(f"sensors: the cameras' loop reads its joint angles from an encoder; "
-                          f"{joint[0].name!r} is kind 'ideal' (use kind 'encoder', or no joint sensor)")
-    if cfg.estimator.base_bias and not (cfg.has_cameras and cfg.has_encoders):
+    for kind in sensor_kinds().values():
+        kind.validate([s for s in cfg.sensors if s.kind == kind.name], cfg)
+    if cfg.estimator.base_bias and not {"joint", "points"} <= cfg.measures:
         raise ConfigError("estimator.base_bias estimates the bias between the encoders' kinematics and the "
                           "cameras: [[sensors]] needs an encoder and a camera")
 
 
-def _validate_feedback(cfg: ExperimentConfig) -> None:
+#: What an estimator that needs a measurement the sensors do not give is told, by measurement.
+_NEEDS = {"points": "filters camera points; [[sensors]] has no camera nor any other sensor of points",
+          "joint": "passes joint measurements through; [[sensors]] has no joint sensor"}
+#: The estimators in the order the messages list them.
+_ESTIMATOR_ORDER = ("passthrough", "kalman", "finite_difference", "dynamics")
+
+
+def _validate_estimator(cfg: ExperimentConfig) -> None:
+    """The estimator takes what the sensors measure and needs nothing they do not; its own checks."""
     est = cfg.estimator
-    _validate_sensors(cfg)
     validate_outliers(est)
-    if cfg.has_cameras:
-        valid = ("kalman", "dynamics") if est.base_bias else ("kalman", "finite_difference", "dynamics")
-        if est.kind not in valid:
-            what = "estimator.base_bias" if est.base_bias else "a camera in [[sensors]]"
-            raise ConfigError(
-                f"{what} needs estimator.kind {' or '.join(map(repr, valid))}, got {est.kind!r}")
-        if not cfg.has_encoders and est.fallback == "encoder":
-            raise ConfigError(
-                "estimator.fallback 'encoder' needs encoders; [[sensors]] has none "
-                "(use 'hold' or 'stop')"
-            )
-        for cam in cfg.cameras:
-            if cam.exposure > 0:
-                steps_of(cam.exposure / (cam.subframes - 1), cfg.timing.physics_dt,
-                         f"{cam.key}.exposure / (subframes - 1)")
-        if est.kind == "dynamics":
-            _validate_dynamics(cfg)
-    elif est.kind != "passthrough":
-        raise ConfigError(
-            f"estimator.kind {est.kind!r} filters camera points; [[sensors]] has no camera "
-            f"(use 'passthrough', or add a [[sensors]] entry of kind 'camera')"
-        )
-
-
-
-def _validate_dynamics(cfg: ExperimentConfig) -> None:
-    """``estimator.kind = "dynamics"``: its numbers, and a window that holds every late frame."""
-    est = cfg.estimator
-    if not (math.isfinite(est.model_error) and est.model_error > -1.0):
-        raise ConfigError(
-            f"estimator.model_error must be a finite number > -1 (a relative error of every mass and "
-            f"inertia: -1 would make them zero), got {est.model_error!r}"
-        )
-    for key in ("q_torque", "torque_sigma0"):
-        value = getattr(est, key)
-        if not (math.isfinite(value) and value > 0):
-            raise ConfigError(f"estimator.{key} must be a positive number, got {value!r}")
-    if not (math.isfinite(est.encoder_period) and est.encoder_period >= 0):
-        raise ConfigError(f"estimator.encoder_period must be a number >= 0 [s], got {est.encoder_period!r}")
-    if est.velocity != "filter":
-        raise ConfigError(
-            f"estimator.velocity {est.velocity!r} needs estimator.kind 'kalman' (the dynamics filter "
-            "gives its own rates); use 'filter'"
-        )
-    for cam in cfg.cameras:
-        need = cam.latency + cam.jitter + cam.period
-        if est.window < need:
-            late = [(k, v) for k, v in (("latency", cam.latency), ("jitter", cam.jitter)) if v > 0]
-            delay = (f"{' + '.join(k for k, _ in late)} {' + '.join(f'{v:g}' for _, v in late)} s"
-                     if late else "latency 0 s")
-            raise ConfigError(
-                f"estimator.window = {est.window:g} s is shorter than {cam.key}'s {delay} plus its "
-                f"period {cam.period:g} s: its frames would all be too late; set window >= {need:g} s"
-            )
+    kind = estimator_kind(est.kind)
+    have = cfg.measures
+    listed = (f"estimators and what each accepts: {estimator_kinds_line(_ESTIMATOR_ORDER)}; sensors and "
+              f"what each measures: {sensor_kinds_line()}")
+    missing = sorted(kind.needs - have)
+    if missing:
+        raise ConfigError(f"estimator.kind {est.kind!r} {_NEEDS[missing[0]]} (use 'passthrough', or add a "
+                          f"[[sensors]] entry of kind 'camera'); {listed}")
+    refused = sorted(have - kind.accepts)
+    if refused:
+        kinds = estimator_kinds()
+        takers = [n for n in _ESTIMATOR_ORDER if n in kinds and have <= kinds[n].accepts]
+        what = " and ".join(f"{', '.join(repr(s.name) for s in entries_measuring(cfg.sensors, m))} ({m})"
+                            for m in refused)
+        raise ConfigError(f"[[sensors]] {what} needs estimator.kind {' or '.join(map(repr, takers))}, got "
+                          f"{est.kind!r}; {listed}")
+    if est.base_bias and not kind.bias:
+        valid = [n for n in _ESTIMATOR_ORDER if n in estimator_kinds() and estimator_kinds()[n].bias]
+        raise ConfigError(f"estimator.base_bias needs estimator.kind {' or '.join(map(repr, valid))}, got "
+                          f"{est.kind!r}")
+    kind.validate(cfg)
 
 
 def check_spd(value: Gain, n: int, name: str) -> None:

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from visionsync.config.kinds import measured
 from visionsync.config.reader import convert, from_dict, meta, to_dict
 from visionsync.config.sensors import EncoderConfig, IdealSensorConfig, LoopCameraConfig, SensorConfig
 from visionsync.errors import ConfigError
@@ -63,17 +64,17 @@ class FeedbackConfig:
 def feedback_of(sensors: tuple[SensorConfig, ...], base_bias: bool = False) -> FeedbackConfig:
     """The feedback mode a (valid) sensor list makes, with its joint sensor's options.
 
-    ``ideal`` or ``encoder`` alone: that joint feedback; cameras alone: ``vision_only``; an encoder
-    and cameras: ``vision``, or ``fused`` with ``estimator.base_bias``.
+    ``ideal`` or ``encoder`` alone: that joint feedback; cameras (or any sensor of points) alone:
+    ``vision_only``; an encoder and cameras: ``vision``, or ``fused`` with ``estimator.base_bias``.
     """
-    joint = next((s for s in sensors if not isinstance(s, LoopCameraConfig)), None)
-    cameras = any(isinstance(s, LoopCameraConfig) for s in sensors)
+    joint = next((s for s in sensors if isinstance(s, (IdealSensorConfig, EncoderConfig))), None)
+    points = "points" in measured(sensors)
     if joint is None:
         return FeedbackConfig(kind="vision_only")
     if isinstance(joint, IdealSensorConfig):
         return FeedbackConfig(kind="ideal", period=joint.period, phase=joint.phase, latency=joint.latency)
     kind: Literal["encoder", "vision", "fused"] = (
-        ("fused" if base_bias else "vision") if cameras else "encoder")
+        ("fused" if base_bias else "vision") if points else "encoder")
     return FeedbackConfig(kind=kind, counts_per_rev=joint.counts_per_rev,
                           velocity_cutoff_hz=joint.velocity_cutoff_hz, period=joint.period,
                           phase=joint.phase, latency=joint.latency)

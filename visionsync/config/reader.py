@@ -43,8 +43,10 @@ def meta(doc: str, **kw: Any) -> dict[str, Any]:
 
 #: Classes that translate their old forms before they are read (the top-level mapping only).
 _UPGRADES: dict[type, Callable[[dict[str, Any], str | None], dict[str, Any]]] = {}
-#: Base classes whose entries are told apart by ``kind`` through a registry (kind -> class).
+#: Base classes whose entries are told apart by ``kind`` through a registry (kind -> class), and
+#: what a message about an unknown kind adds.
 _TAGGED: dict[type, Callable[[], Mapping[str, type]]] = {}
+_TAGGED_NOTE: dict[type, Callable[[], str]] = {}
 
 
 def register_upgrade(cls: type, upgrade: Callable[[dict[str, Any], str | None], dict[str, Any]]) -> None:
@@ -52,9 +54,13 @@ def register_upgrade(cls: type, upgrade: Callable[[dict[str, Any], str | None], 
     _UPGRADES[cls] = upgrade
 
 
-def register_tagged(base: type, kinds: Callable[[], Mapping[str, type]]) -> None:
-    """Entries typed ``base`` are read as ``kinds()[entry["kind"]]`` (a registry of kinds)."""
+def register_tagged(base: type, kinds: Callable[[], Mapping[str, type]],
+                    note: Callable[[], str] | None = None) -> None:
+    """Entries typed ``base`` are read as ``kinds()[entry["kind"]]`` (a registry of kinds); an
+    unknown kind's message ends with ``note()``."""
     _TAGGED[base] = kinds
+    if note is not None:
+        _TAGGED_NOTE[base] = note
 
 
 def tagged_kinds(tp: Any) -> Mapping[str, type] | None:
@@ -191,7 +197,8 @@ def convert(tp: Any, value: Any, path: str) -> Any:
         inner = get_args(tp)[0]
         kinds = tagged_kinds(inner)
         if kinds:
-            return tuple(_tagged_entry(kinds, v, path, i) for i, v in enumerate(value))
+            note = _TAGGED_NOTE.get(inner) if isinstance(inner, type) else None
+            return tuple(_tagged_entry(kinds, v, path, i, note) for i, v in enumerate(value))
         if isinstance(inner, type) and dataclasses.is_dataclass(inner):
             out = []
             for i, v in enumerate(value):
@@ -234,7 +241,8 @@ def _tagged(tp: Any) -> dict[str, type] | None:
     return out
 
 
-def _tagged_entry(kinds: Mapping[str, type], value: Any, path: str, i: int) -> Any:
+def _tagged_entry(kinds: Mapping[str, type], value: Any, path: str, i: int,
+                  note: Callable[[], str] | None = None) -> Any:
     name = value.get("name", i) if isinstance(value, dict) else i
     where = f"{path}[{name}]"
     if not isinstance(value, dict):
@@ -243,9 +251,9 @@ def _tagged_entry(kinds: Mapping[str, type], value: Any, path: str, i: int) -> A
         raise ConfigError(f"{where}: missing required key 'kind' (one of {', '.join(map(repr, kinds))})")
     kind = value["kind"]
     if kind not in kinds:
-        raise ConfigError(f"{where}.kind must be one of {', '.join(map(repr, kinds))}; got {kind!r}")
+        extra = f" ({note()})" if note is not None else ""
+        raise ConfigError(f"{where}.kind must be one of {', '.join(map(repr, kinds))}; got {kind!r}{extra}")
     return from_dict(kinds[kind], value, where)
-
 
 
 def parse_toml(cls: type[T], text: str, source: str = "<string>") -> T:

@@ -1,14 +1,20 @@
 """The ``[[sensors]]`` entries' dataclasses: each arm's joint sensor (``ideal``, ``encoder``) and the
 cameras (a scene camera as the vision pipeline renders it, :class:`CameraConfig`, and one in the
-loop, :class:`LoopCameraConfig`)."""
+loop, :class:`LoopCameraConfig`), and what every entry has (:class:`SensorEntry`).
+
+An entry is read as the dataclass of its ``kind`` (the registry of kinds,
+:mod:`visionsync.config.kinds`): these three are the built-in kinds' (which the camera sensor,
+``vision-check`` and the sweeps read too); a kind may bring its own.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Any, Literal, Union
 
-from visionsync.config.reader import Vector, meta
+from visionsync.config.kinds import SensorEntry, sensor_kinds, sensor_kinds_line
+from visionsync.config.reader import Vector, meta, register_tagged
 from visionsync.errors import ConfigError
 from visionsync.inputs import (
     CAMERA_BLUR_PX,
@@ -19,12 +25,27 @@ from visionsync.inputs import (
     MAX_SUBFRAMES,
 )
 
-__all__ = ["SENSOR_KINDS", "IdealSensorConfig", "EncoderConfig", "CAMERA_MODEL_SOURCES", "CameraConfig",
-           "LoopCameraConfig", "SensorConfig", "JointSensorConfig", "subframe_offsets"]
+__all__ = ["SensorEntry", "IdealSensorConfig", "EncoderConfig", "CAMERA_MODEL_SOURCES", "CameraConfig",
+           "LoopCameraConfig", "SensorConfig", "JointSensorConfig", "subframe_offsets", "sensor_kind_names"]
 
 
-#: Kinds of ``[[sensors]]`` entry.
-SENSOR_KINDS = ("encoder", "ideal", "camera")
+def sensor_kind_names() -> tuple[str, ...]:
+    """The kinds a ``[[sensors]]`` entry may have, in order (the registry's)."""
+    return tuple(sensor_kinds())
+
+
+def _entry_classes() -> dict[str, type]:
+    return {name: k.config for name, k in sensor_kinds().items()}
+
+
+def _what_each_measures() -> str:
+    return f"what each measures: {sensor_kinds_line()}"
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SENSOR_KINDS":  # the registry's, once its plugins are found
+        return sensor_kind_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -216,9 +237,12 @@ class LoopCameraConfig(CameraConfig):
         return f"{self.key}#{k}"
 
 
-#: One ``[[sensors]]`` entry, its class chosen by its ``kind``.
-SensorConfig = Union[IdealSensorConfig, EncoderConfig, LoopCameraConfig]  # noqa: UP007 - evaluated at runtime on 3.10
-JointSensorConfig = Union[IdealSensorConfig, EncoderConfig]  # noqa: UP007
+#: One ``[[sensors]]`` entry, its class chosen by its ``kind`` (the registry of kinds).
+SensorConfig = SensorEntry
+#: The built-in joint sensors' entries.
+JointSensorConfig = Union[IdealSensorConfig, EncoderConfig]  # noqa: UP007 - evaluated at runtime on 3.10
+
+register_tagged(SensorEntry, _entry_classes, _what_each_measures)
 
 
 def subframe_offsets(cam: LoopCameraConfig) -> list[float]:

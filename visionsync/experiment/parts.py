@@ -14,35 +14,16 @@ from numpy.typing import NDArray
 from visionsync.config import ArmConfig, ExperimentConfig
 from visionsync.control.controller import ArmController
 from visionsync.control.link import Link
-from visionsync.delay import DelayLine
 from visionsync.dynamics.arm import PlanarKinematics
 from visionsync.dynamics.regressor import RegressorModel
 from visionsync.estimation.base import Estimator
-from visionsync.measurements import Measurement
+from visionsync.kinds.base import SensorSetup
 from visionsync.schedule import Schedule
-from visionsync.sensors.joint import Sensor
 from visionsync.sim.scene import ArmHandle, Scene
 from visionsync.sim.view import SimView
 from visionsync.trajectories import Trajectory
 
 __all__ = ["ArmSetup", "SensorSetup", "Experiment"]
-
-
-@dataclass
-class SensorSetup:
-    """A sensor of the loop, the delay line its measurements travel and who receives them.
-
-    Attributes:
-        key: the sensor's key on the run's schedule.
-        sensor: the sensor.
-        line: capture → arrival (the sensor's latency, jitter, drops).
-        arms: indices of the arms whose estimators receive its measurements.
-    """
-
-    key: str
-    sensor: Sensor
-    line: DelayLine[Measurement]
-    arms: tuple[int, ...]
 
 
 @dataclass

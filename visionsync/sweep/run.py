@@ -145,7 +145,7 @@ def _check_error_model(cfg: Any, cam: Any, seen: set[tuple[str, str, str, float]
     """The error model a loop camera needs (fast sensing, or ``estimator.R = "measured"``): there,
     current, of the camera's setup and pixel noise (each distinct one once)."""
     from visionsync.calibration.error_model import setup_id, setup_of
-    from visionsync.experiment.camera_loop import camera_error_model
+    from visionsync.kinds.camera import camera_error_model
     from visionsync.sim.scene import resolve_scene_path
 
     if cam.sensing != "fast" and cfg.estimator.R != "measured":

@@ -125,9 +125,9 @@ def loop_frames(cfg: ExperimentConfig, cam_cfg: LoopCameraConfig, pixel_noise: f
     """Render ``cfg``'s trajectory through the camera ``cam_cfg`` at ``pixel_noise`` (see the
     module); ``sensing`` ``"fast"``: the fast camera on the same states instead (its errors drawn
     from the camera's measured error model), to compare the two."""
-    from visionsync.experiment.camera_loop import camera_sensor_setups
     from visionsync.experiment.runner import simulate
     from visionsync.experiment.setup import build_experiment
+    from visionsync.kinds.camera import camera_sensor_setups
     from visionsync.sensors.camera import CameraSensor, tracked_points
 
     ref = _reference(cfg)
@@ -173,8 +173,8 @@ def loop_frames(cfg: ExperimentConfig, cam_cfg: LoopCameraConfig, pixel_noise: f
 
 def _believed_bases(exp: Any, cam: Any, survey: int) -> dict[str, tuple[Any, Any]]:
     """Per arm, its true base pose and the one this camera measures at start-up (the loop's own
-    survey of ``survey`` configurations, :func:`~visionsync.experiment.camera_loop.survey_bases`)."""
-    from visionsync.experiment.camera_loop import survey_bases, world_pose
+    survey of ``survey`` configurations, :func:`~visionsync.kinds.camera.survey_bases`)."""
+    from visionsync.kinds.camera import survey_bases, world_pose
     from visionsync.sensors.startup import startup_observations, vision_base_poses
 
     q0 = {a.config.name: (float(a.q0[0]), float(a.q0[1])) for a in exp.arms}
@@ -187,7 +187,8 @@ def _believed_bases(exp: Any, cam: Any, survey: int) -> dict[str, tuple[Any, Any
         except ConfigError:
             continue
     if survey > 1 and believed:
-        believed = survey_bases(exp, [cam], {a: q0[a] for a in believed}, kin, believed, survey)
+        believed = survey_bases(exp.scene, exp.view, [cam], {a: q0[a] for a in believed}, kin, believed,
+                                survey)
     return {a.config.name: (world_pose(exp.scene, a.handle.base_in_task), believed[a.config.name])
             for a in exp.arms if a.config.name in believed}
 

@@ -1,0 +1,47 @@
+"""The pass-through's kind: each arm's newest joint measurement as it is (the thesis's loop)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from visionsync.config.kinds import register_estimator_kind
+from visionsync.estimation.base import PassThrough
+from visionsync.kinds.base import ArmFacts, BuildContext, Sources
+
+if TYPE_CHECKING:
+    from visionsync.config import ExperimentConfig
+    from visionsync.sim.scene import Scene
+
+__all__ = ["PASSTHROUGH", "PassThroughKind"]
+
+
+class PassThroughKind:
+    """``estimator.kind = "passthrough"``: accepts and needs joint measurements; hold last when one
+    is missing. The C loop runs it (:data:`~visionsync.estimation.base.PassThrough`'s twin)."""
+
+    name = "passthrough"
+    accepts = frozenset({"joint"})
+    needs = frozenset({"joint"})
+    #: It estimates no bias of a hand-measured base.
+    bias = False
+
+    def validate(self, cfg: ExperimentConfig) -> None:
+        return None
+
+    def describe(self, cfg: ExperimentConfig) -> str:
+        return "passed through"
+
+    def measures_bases(self, cfg: ExperimentConfig) -> bool:
+        return False
+
+    def correlated_errors(self, cfg: ExperimentConfig) -> bool:
+        return False
+
+    def prepare(self, cfg: ExperimentConfig, scene: Scene) -> None:
+        return None
+
+    def build(self, ctx: BuildContext, arm: ArmFacts, sources: Sources) -> PassThrough:
+        return PassThrough()
+
+
+PASSTHROUGH = register_estimator_kind(PassThroughKind())
