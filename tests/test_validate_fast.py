@@ -39,6 +39,26 @@ def test_a_point_is_its_config_whatever_its_seed_sensing_and_estimator() -> None
     assert point_signature(cams(latency=0.05)) != sig
 
 
+def test_a_camera_model_file_is_known_by_its_place_in_the_calibration_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two checkouts at different paths name the same calibration file: one signature, so that the
+    shipped table's rows apply on every machine."""
+    from visionsync import paths
+
+    cfg = _fast()
+    sigs = []
+    for root in ("a", "b"):
+        cal = tmp_path / root / "calibration"
+        cal.mkdir(parents=True)
+        (cal / "lens.yaml").write_text("x")
+        monkeypatch.setattr(paths, "CALIBRATION_DIR", cal)
+        cams = tuple(dc.replace(c, model=str(cal / "lens.yaml")) if isinstance(c, LoopCameraConfig) else c
+                     for c in cfg.sensors)
+        sigs.append(point_signature(dc.replace(cfg, sensors=cams)))
+    assert sigs[0] == sigs[1]
+    assert sigs[0] != point_signature(cfg)
+
+
 def _row(rendered: list[tuple[str, float]], fast: list[tuple[str, float]]) -> dict[str, Any]:
     def runs(rs: list[tuple[str, float]]) -> list[dict[str, Any]]:
         return [{"seed": i, "status": s, "max_sync_mm": v} for i, (s, v) in enumerate(rs)]
@@ -57,6 +77,17 @@ def test_a_row_is_within_tolerance_by_its_means_or_by_both_stopping() -> None:
     r = _row([("ok", 1.0)], [("ok", 1.0), ("diverged", 9.0), ("ok", 1.0)])
     assert r["fast_stopped"] == 1 and not r["within"]
     assert "1.000 (1 of 3 stop)" in summary_table([r])
+
+
+def test_a_row_is_covered_where_the_rendered_mean_is_a_draw_the_fast_runs_make() -> None:
+    """One rendered run against fast seeds 0.6, 0.7, 0.8 (s_f = 0.1): covered within
+    3 x 0.1 x sqrt(1 + 1/3) = 0.346 of their mean 0.7, so 1.0 (ratio 0.7, out of tolerance) is
+    covered and 1.1 is not; a fast mode that stops where rendering holds covers nothing."""
+    r = _row([("ok", 1.0)], [("ok", 0.6), ("ok", 0.7), ("ok", 0.8)])
+    assert not r["within"] and r["covered"] and r["fast_sd_mm"] == pytest.approx(0.1)
+    assert not _row([("ok", 1.1)], [("ok", 0.6), ("ok", 0.7), ("ok", 0.8)])["covered"]
+    assert not _row([("ok", 1.0)], [("diverged", 9.0)] * 3)["covered"]
+    assert "| **no** | yes |" in summary_table([r])
 
 
 def test_every_study_line_with_fast_sensing_and_the_targets_are_points() -> None:
