@@ -97,12 +97,12 @@ def test_each_mode_is_a_sensor_list_and_a_choice_of_estimation() -> None:
     }
     assert {m: c.estimator.base_bias for m, c in modes.items()} == {m: m == "fused" for m in MODES}
     assert modes["vision"].sensors == modes["fused"].sensors
-    assert {m: (c.has_encoders, c.has_cameras) for m, c in modes.items()} == {
-        "ideal": (False, False),
-        "encoder": (True, False),
-        "vision": (True, True),
-        "vision_only": (False, True),
-        "fused": (True, True),
+    assert {m: (sorted(c.measures), c.has_cameras) for m, c in modes.items()} == {
+        "ideal": (["joint"], False),
+        "encoder": (["joint"], False),
+        "vision": (["joint", "points"], True),
+        "vision_only": (["points"], True),
+        "fused": (["joint", "points"], True),
     }
     assert {m: c.feedback.kind for m, c in modes.items()} == {m: m for m in MODES}
 
@@ -226,11 +226,11 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
     [
         (
             [{"kind": "lidar"}],
-            r"^sensors\[0\]\.kind must be one of 'ideal', 'encoder', 'camera'; got 'lidar'$",
+            r"^sensors\[0\]\.kind must be one of 'encoder', 'ideal', 'camera'; got 'lidar' \(what each measures: encoder \(joint\), ideal \(joint\), camera \(points\)\)$",
         ),
         (
             [{"name": "side"}],
-            r"^sensors\[side\]: missing required key 'kind' \(one of 'ideal', 'encoder', 'camera'\)$",
+            r"^sensors\[side\]: missing required key 'kind' \(one of 'encoder', 'ideal', 'camera'\)$",
         ),
         (
             [{"kind": "encoder"}, {"kind": "camera", "name": "side"}, {"kind": "camera", "name": "side"}],
@@ -290,7 +290,7 @@ def test_base_bias_needs_an_encoder_and_a_camera() -> None:
             "pot_carry_encoder",
             'kind = "encoder"',
             'kind = "sonar"',
-            "kind must be one of 'ideal', 'encoder', 'camera'",
+            "kind must be one of 'encoder', 'ideal', 'camera'",
         ),
         ("pot_carry_vision", 'name = "side"', 'name = "encoder"', "duplicate name 'encoder'"),
         ("pot_carry_vision", 'name = "side"', 'name = "top"', "has no camera 'top'; its cameras: "),

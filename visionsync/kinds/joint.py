@@ -87,5 +87,5 @@ class JointKind:
         return SensorGroup(out, resolution=self.resolution(entries[0]))
 
 
-IDEAL = register_sensor_kind(JointKind("ideal", 0, IdealSensorConfig, "the true joint state"))
-ENCODER = register_sensor_kind(JointKind("encoder", 1, EncoderConfig, "encoders"))
+IDEAL = register_sensor_kind(JointKind("ideal", 1, IdealSensorConfig, "the true joint state"))
+ENCODER = register_sensor_kind(JointKind("encoder", 0, EncoderConfig, "encoders"))

@@ -24,7 +24,6 @@ import logging
 import types
 from dataclasses import dataclass
 from typing import Any, Union, get_args, get_origin, get_type_hints
-from typing import Literal as typing_Literal
 
 from visionsync.config import (
     LEGACY_SECTIONS,
@@ -34,6 +33,7 @@ from visionsync.config import (
     legacy_sections,
     upgrade_legacy,
 )
+from visionsync.config.reader import tagged_kinds
 from visionsync.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -89,18 +89,9 @@ def _table_array(tp: Any) -> Any:
 
 
 def _kinds(tp: Any) -> dict[str, type]:
-    """kind -> class of a union of dataclasses told apart by ``kind``; empty for anything else."""
-    if get_origin(tp) not in (Union, types.UnionType):
-        return {}
-    out = {}
-    for a in get_args(tp):
-        if not _is_dataclass_type(a):
-            return {}
-        kind = get_type_hints(a).get("kind")
-        if get_origin(kind) is not typing_Literal or len(get_args(kind)) != 1:
-            return {}
-        out[get_args(kind)[0]] = a
-    return out
+    """kind -> class of an entry type told apart by ``kind`` (the registry of sensor kinds, or a
+    union of dataclasses with a one-value ``kind`` each); empty for anything else."""
+    return dict(tagged_kinds(tp) or {})
 
 
 def _entry_class(inner: Any, item: Any) -> type:
