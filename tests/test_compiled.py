@@ -37,7 +37,7 @@ BUDGET = 1e-12
 needs_ext = pytest.mark.skipif(compiled.available() is not None, reason=f"{compiled.available()}")
 
 #: Presets the compiled path cannot take, and why (the reason unsupported() gives).
-UNSUPPORTED = {"pot_carry_vision": "feedback 'vision'"}
+UNSUPPORTED = {"pot_carry_vision": "sensors[side]: kind 'camera' (the C loop was not taught it"}
 
 
 def _run(cfg: ExperimentConfig, hot_path: str, tweak: Any = None) -> RunResult:
@@ -211,7 +211,7 @@ def test_compiled_refused_with_the_reason_and_the_fallback() -> None:
     """`compiled` asked for where it cannot run: one line naming why and the fallback; nothing runs."""
     exp = build_experiment(compiled.with_hot_path(_short("pot_carry_vision", 0.1), "compiled"))
     with pytest.raises(ConfigError, match=r"^timing.hot_path = 'compiled' cannot run 'pot_carry_vision': "
-                       r"feedback 'vision' .*; use timing.hot_path = 'python' or 'auto'") as info:
+                       r"sensors\[side\]: kind 'camera' .*; use timing.hot_path = 'python' or 'auto'") as info:
         simulate(exp)
     assert "\n" not in str(info.value)
     assert exp.scene.data.time == 0.0
@@ -314,3 +314,112 @@ def test_ci_installs_the_compiled_hot_path() -> None:
     """Under CI (``CI=true``, scripts/install.sh with gcc) the extension is built, so the tests of
     the compiled path above run and do not skip."""
     assert compiled.available() is None, compiled.available()
+
+
+# ------------------------------------------------------------------ what the C loop was taught
+def test_an_option_value_it_was_not_taught_runs_in_python_with_the_reason(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """A third ``link.missing`` (a value the schema does not hold, set past the config's own
+    check as a new option would come): ``auto`` takes the Python loop and says why, ``compiled``
+    refuses in one line; no C run as ``hold``."""
+    cfg = _short("pot_carry_encoder", 0.05)
+    exp = build_experiment(dc.replace(cfg, link=dc.replace(cfg.link)))  # a link of its own to change
+    object.__setattr__(exp.config.link, "missing", "zero")  # the Python loop's link taught it
+    why = "link.missing = 'zero' (the C loop was taught 'hold', 'extrapolate')"
+    assert compiled.unsupported(exp) == why
+    with caplog.at_level(logging.INFO, logger="visionsync.experiment.compiled"):
+        assert not compiled.use_compiled(exp)
+    assert [r.getMessage() for r in caplog.records] == [
+        f"pot_carry_encoder: the Python loop (timing.hot_path = 'auto': {why})"]
+    strict = build_experiment(compiled.with_hot_path(dc.replace(cfg, link=dc.replace(cfg.link)), "compiled"))
+    object.__setattr__(strict.config.link, "missing", "zero")
+    with pytest.raises(ConfigError, match=r"^timing.hot_path = 'compiled' cannot run 'pot_carry_encoder': "
+                       r"link.missing = 'zero' \(the C loop was taught 'hold', 'extrapolate'\); use "):
+        compiled.use_compiled(strict)
+
+
+def test_a_field_added_since_runs_in_python_with_the_reason() -> None:
+    """A field the adaptation law gained after the C loop was written (any value, even its
+    default): the C loop would run the old law, so it is refused by name."""
+    from visionsync.config import AdaptationConfig
+
+    grown = dc.make_dataclass("GrownAdaptation", [("rate_limit", float, 0.0)], bases=(AdaptationConfig,),
+                              frozen=True)
+    cfg = _short("pot_carry_encoder", 0.05)
+    cfg = dc.replace(cfg, controller=dc.replace(cfg.controller))  # a controller of its own to change
+    old = cfg.controller.adaptation
+    object.__setattr__(cfg.controller, "adaptation",
+                       grown(**{f.name: getattr(old, f.name) for f in dc.fields(AdaptationConfig)}))
+    assert compiled.unsupported(build_experiment(cfg)) == (
+        "controller.adaptation.rate_limit: a field the C loop was not taught")
+    assert compiled.untaught_option(_short("pot_carry_encoder")) is None
+
+
+def _draw(rng: np.random.Generator) -> dict[str, Any]:
+    """A random config mapping over the options the C loop was taught (:data:`compiled.C_SCHEMA`)."""
+    preset = str(rng.choice(["pot_carry_encoder", "dual_arm", "joint_space", "task_space"]))
+    base = load_preset(preset)
+    data = to_dict(dc.replace(base, duration=0.02 if base.timing.control_dt < 1e-3 else 0.05))
+    dt = base.timing.control_dt
+    c = data["controller"]
+    p = 5 if rng.random() < 0.3 else 3
+    c["model"] = "planar5" if p == 5 else "planar3"
+    for gain in ("lambda", "k_d"):  # the preset's gain scaled: stable mostly, a runaway at times
+        c[gain] = (np.asarray(c[gain], dtype=float) * rng.uniform(0.5, 1.5)).tolist()
+    ad = {"law": str(rng.choice(["gradient", "none"])), "theta_hat0": [float(v) for v in rng.uniform(0, 0.1, p)],
+          "gamma": [float(v) for v in rng.uniform(0.01, 0.2, p)]}
+    if rng.random() < 0.3:
+        ad["dead_zone"] = float(rng.uniform(0.0, 0.01))
+    if rng.random() < 0.3:
+        ad["theta_min"], ad["theta_max"] = [0.0] * p, [float(v) for v in rng.uniform(0.05, 0.5, p)]
+    c["adaptation"] = ad
+    robust = str(rng.choice(["none", "sign", "saturation"]))
+    c["robust"] = {"kind": robust, "k": [float(v) for v in rng.uniform(0.0, 3.0, 2)],
+                   "phi": [float(v) for v in rng.uniform(0.01, 0.2, 2)]}
+    if len(base.arms) == 2 and rng.random() < 0.7:
+        windup = str(rng.choice(["none", "leak", "clamp"]))
+        c["coupling"] = {"kind": "cross", "k_eps": [float(v) for v in rng.uniform(0.0, 10.0, 2)],
+                         "beta": [float(v) for v in rng.uniform(0.0, 75.0, 2)], "antiwindup": windup,
+                         "leak": float(rng.uniform(1.0, 30.0)), "eps_int_max": float(rng.uniform(1e-6, 1e-3))}
+    else:
+        c["coupling"] = {"kind": "none"}
+    k = int(rng.integers(1, 4))
+    sensor: dict[str, Any] = {"kind": str(rng.choice(["ideal", "encoder"])), "period": k * dt,
+                              "phase": int(rng.integers(0, k)) * dt}
+    if sensor["kind"] == "encoder":
+        sensor["counts_per_rev"] = int(2.0 ** rng.uniform(8.0, 20.0))  # coarse ones too: a zero count
+        sensor["velocity_cutoff_hz"] = float(rng.uniform(30.0, 400.0))
+    data["sensors"] = [sensor]
+    data["estimator"] = {"kind": "passthrough"}
+    if len(base.arms) == 2:
+        data["link"] = {"delay": int(rng.integers(0, 5)) * dt if rng.random() < 0.5 else 0.0,
+                        "missing": str(rng.choice(["hold", "extrapolate"]))}
+    for arm in data["arms"]:
+        arm["q0_offset_deg"] = [float(v) for v in rng.uniform(-1.0, 1.0, 2)]
+        if base.controller.space == "task" and rng.random() < 0.5:
+            arm["base_error"] = [float(rng.uniform(-2e-3, 2e-3)), float(rng.uniform(-2e-3, 2e-3)),
+                                 float(rng.uniform(-1.0, 1.0))]
+    return data
+
+
+@needs_ext
+def test_random_configs_that_auto_sends_to_c_run_bit_for_bit() -> None:
+    """200 configs drawn at random over every option the C loop was taught (controller parts,
+    sensors, link, arms, short runs): each one ``auto`` sends to the C loop gives the Python
+    loop's every array bit for bit (and the same end)."""
+    from visionsync.errors import TrajectoryError
+
+    rng = np.random.default_rng(20261224)
+    taken = tries = 0
+    while taken < 200:
+        tries += 1
+        assert tries < 600, f"only {taken} of {tries} draws ran on the C loop"
+        try:
+            cfg = from_dict(ExperimentConfig, _draw(rng))
+            exp = build_experiment(cfg)
+        except (ConfigError, TrajectoryError):
+            continue
+        if not compiled.use_compiled(exp):
+            continue
+        taken += 1
+        _assert_same(simulate(build_experiment(compiled.with_hot_path(cfg, "python"))), simulate(exp))

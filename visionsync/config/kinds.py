@@ -69,10 +69,15 @@ class SensorKind(Protocol):
         order: its place in the lists of kinds (messages, the schedule's order of kinds).
         config: the dataclass of its entries.
         measures: ``"joint"`` or ``"points"``.
+        compiled: what the C loop was taught of its entries, field by field
+            (:mod:`visionsync.config.taught`); None: the C loop does not run the kind.
     """
 
     @property
     def name(self) -> str: ...
+
+    @property
+    def compiled(self) -> Mapping[str, Any] | None: ...
 
     @property
     def order(self) -> int: ...
@@ -114,10 +119,15 @@ class EstimatorKind(Protocol):
         accepts: the measurements it can take.
         needs: those it cannot do without (a subset of ``accepts``).
         bias: whether it can estimate the bias of the hand-measured bases (``estimator.base_bias``).
+        compiled: what the C loop was taught of ``[estimator]`` with this kind, field by field
+            (:mod:`visionsync.config.taught`); None: the C loop does not run the kind.
     """
 
     @property
     def name(self) -> str: ...
+
+    @property
+    def compiled(self) -> Mapping[str, Any] | None: ...
 
     @property
     def accepts(self) -> frozenset[str]: ...

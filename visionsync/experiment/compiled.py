@@ -36,6 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from visionsync.config import ExperimentConfig
+from visionsync.config.kinds import estimator_kind, kind_of
+from visionsync.config.taught import ANY, Schema, none, untaught
 from visionsync.control.adaptation import FixedParameters, GradientAdaptation
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
@@ -48,7 +50,7 @@ from visionsync.messages import SyncMessage
 from visionsync.sensors.joint import EncoderSensor, IdealSensor
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid
 
-__all__ = ["HOT_PATHS", "CompiledLoop", "available", "unsupported", "use_compiled", "OK", "NONFINITE",
+__all__ = ["HOT_PATHS", "C_SCHEMA", "CompiledLoop", "available", "unsupported", "untaught_option", "use_compiled", "OK", "NONFINITE",
            "TORQUE", "SINGULAR", "with_hot_path", "bare_steps", "stream_arrays", "why_python"]
 
 log = logging.getLogger(__name__)
@@ -113,11 +115,77 @@ def available() -> str | None:
     return _ext_error
 
 
+_TWIN = "the C loop"
+
+
+def _sensors(entries: Any, where: str) -> str | None:
+    """Each ``[[sensors]]`` entry against what the C loop was taught of its kind."""
+    for e in entries:
+        kind = kind_of(e)
+        if kind.compiled is None:
+            return (f"{e.key}: kind {e.kind!r} (the C loop was not taught it: sensors of {kind.measures} "
+                    "and their estimators run in Python)")
+        why = untaught(e, kind.compiled, e.key, _TWIN)
+        if why:
+            return why
+    return None
+
+
+def _estimator(est: Any, where: str) -> str | None:
+    """``[estimator]`` against what the C loop was taught of its kind."""
+    kind = estimator_kind(est.kind)
+    if kind.compiled is None:
+        return f"estimator.kind {est.kind!r} (the C loop was not taught it: it runs in Python)"
+    return untaught(est, kind.compiled, where, _TWIN)
+
+
+def _random_link(value: Any, where: str) -> str | None:
+    return None if value == 0 else f"a link with jitter or loss (its random draws run in Python): {where} = {value!r}"
+
+
+#: What the C loop (``hotloop.c``) was taught of a config, field by field and option by option
+#: (:mod:`visionsync.config.taught`): a field added to a section since, or a value outside an
+#: option's list here, sends the run to the Python loop (``auto``) or refuses it (``compiled``)
+#: with the field named, until the C loop implements it bit for bit and is taught it here. The
+#: sensors and the estimator are their kinds' (``compiled`` of :mod:`visionsync.kinds`).
+C_SCHEMA: dict[str, Schema] = {
+    "name": ANY, "description": ANY, "scene": ANY, "duration": ANY, "seed": ANY,
+    "timing": {"physics_dt": ANY, "control_dt": ANY, "record_dt": ANY, "hot_path": ANY},
+    "controller": {
+        "space": ("joint", "task"), "model": ("planar3", "planar5"), "lam": ANY, "k_d": ANY,
+        "singularity_margin": ANY, "torque_limit": ANY,
+        "adaptation": {"law": ("gradient", "none"), "gamma": ANY, "theta_hat0": ANY, "dead_zone": ANY,
+                       "theta_min": ANY, "theta_max": ANY},
+        "robust": {"kind": ("none", "sign", "saturation"), "k": ANY, "phi": ANY},
+        "coupling": {"kind": ("none", "cross"), "k_eps": ANY, "beta": ANY,
+                     "antiwindup": C_OPTIONS["antiwindup"], "leak": ANY, "eps_int_max": ANY},
+    },
+    "sensors": _sensors,
+    "estimator": _estimator,
+    "occluder": none("a scene actor, moved by the Python loop"),
+    "link": {"delay": ANY, "jitter": _random_link, "jitter_sigma": ANY, "loss": _random_link,
+             "burst_loss": ANY, "p_good_bad": _random_link, "p_bad_good": ANY,
+             "missing": ("hold", "extrapolate")},
+    "object": {"start": ANY, "end": ANY, "t_f": ANY},
+    "arms": {"name": ANY, "elbow": ("up", "down"), "q0_offset_deg": ANY, "q_dot0": ANY, "base_error": ANY,
+             "trajectory": {"kind": ("sinusoid", "cubic", "grasp"), "amplitude": ANY, "offset": ANY,
+                            "omega": ANY, "phase": ANY, "start": ANY, "end": ANY, "t_f": ANY, "grasp": ANY}},
+}
+
+
+def untaught_option(cfg: ExperimentConfig) -> str | None:
+    """The first field or value of ``cfg`` the C loop was not taught (:data:`C_SCHEMA`); None: every
+    one was."""
+    return untaught(cfg, C_SCHEMA, "", _TWIN)
+
+
 def unsupported(exp: Experiment) -> str | None:
-    """Why the C loop cannot run ``exp`` (None: it can)."""
+    """Why the C loop cannot run ``exp`` (None: it can): an option it was not taught
+    (:func:`untaught_option`), then what the built parts hold that it does not run."""
     cfg = exp.config
-    if cfg.feedback.kind not in ("ideal", "encoder"):
-        return f"feedback {cfg.feedback.kind!r} (cameras and their estimators run in Python)"
+    why = untaught_option(cfg)
+    if why:
+        return why
     link = exp.link.model
     if link.random:
         return "a link with jitter or loss (its random draws run in Python)"

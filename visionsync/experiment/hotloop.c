@@ -410,8 +410,10 @@ static PyObject *run(PyObject *self, PyObject *args) {
         r1 = vl[ai[AI_J1]]; r2 = vl[ai[AI_J2]];
       } else {
         double res = af[AF_RES];
-        m1 = res * nearbyint(ql[ai[AI_I1]] / res);
-        m2 = res * nearbyint(ql[ai[AI_I2]] / res);
+        /* + 0.0: Python's round() gives an int, so a count of zero is +0.0 there; nearbyint
+           gives -0.0 for a small negative angle, which the recorded q_meas would keep. */
+        m1 = res * (nearbyint(ql[ai[AI_I1]] / res) + 0.0);
+        m2 = res * (nearbyint(ql[ai[AI_I2]] / res) + 0.0);
         if (st[S_HASPREV] == 0.0) {
           r1 = r2 = 0.0;
         } else {

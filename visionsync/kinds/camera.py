@@ -62,6 +62,8 @@ class CameraKind:
     order = 2
     config = LoopCameraConfig
     measures = "points"
+    #: The C loop does not run cameras (rendering, perception and their estimators are Python's).
+    compiled = None
 
     def ticks(self, entry: SensorEntry, control_dt: float) -> Mapping[str, tuple[float, float]]:
         """Its frames on the schedule, and one tick per earlier sub-frame of its exposure."""

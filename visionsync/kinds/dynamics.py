@@ -91,6 +91,8 @@ class DynamicsKind:
     needs = frozenset({"points"})
     #: It estimates the bias of a hand-measured base (``estimator.base_bias``) as a state.
     bias = True
+    #: The C loop does not run the dynamics filter.
+    compiled = None
 
     def validate(self, cfg: ExperimentConfig) -> None:
         """Its numbers, and a window that holds every late measurement of points."""

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from visionsync.config.kinds import kind_of, register_sensor_kind
 from visionsync.config.sensors import EncoderConfig, IdealSensorConfig, SensorEntry
 from visionsync.delay import DelayLine, DelayModel
+from visionsync.config.taught import ANY, zero
 from visionsync.errors import ConfigError
 from visionsync.kinds.base import BuildContext, SensorGroup, SensorSetup, stamp
 
@@ -31,6 +32,12 @@ class JointKind:
     ``latency`` through a delay line to that arm's estimator."""
 
     measures = "joint"
+    #: What the C loop was taught of an entry (``hotloop.c``'s sensor: the true angles, or an
+    #: encoder's quantizer and filtered difference, sampled on the control ticks' grid); a
+    #: measurement late by a latency travels a delay line, which runs in Python.
+    compiled = {"kind": ("ideal", "encoder"), "name": ANY, "period": ANY, "phase": ANY,
+                "latency": zero("its delay line runs in Python"), "counts_per_rev": ANY,
+                "velocity_cutoff_hz": ANY}
 
     def __init__(self, name: str, order: int, config: type, what: str) -> None:
         self.name, self.order, self.config, self._what = name, order, config, what

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from visionsync.config.estimator import EstimatorConfig
 from visionsync.config.kinds import register_estimator_kind
+from visionsync.config.taught import ANY, fields_of
 from visionsync.estimation.base import PassThrough
 from visionsync.kinds.base import ArmFacts, BuildContext, Sources
 
@@ -24,6 +26,9 @@ class PassThroughKind:
     needs = frozenset({"joint"})
     #: It estimates no bias of a hand-measured base.
     bias = False
+    #: The C loop was taught it (hold the newest joint measurement): it reads none of
+    #: ``[estimator]``'s other fields, each named here so that a field added since is refused.
+    compiled = {**fields_of(EstimatorConfig, ANY), "kind": ("passthrough",)}
 
     def validate(self, cfg: ExperimentConfig) -> None:
         return None

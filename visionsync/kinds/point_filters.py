@@ -73,6 +73,8 @@ class PointFilterKind:
 
     accepts = frozenset({"points", "joint"})
     needs = frozenset({"points"})
+    #: The C loop does not run the point filters.
+    compiled = None
 
     def __init__(self, name: str, bias: bool, what: str) -> None:
         self.name, self.bias, self._what = name, bias, what
