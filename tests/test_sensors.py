@@ -226,11 +226,12 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
     [
         (
             [{"kind": "lidar"}],
-            r"^sensors\[0\]\.kind must be one of 'encoder', 'ideal', 'camera'; got 'lidar' \(what each measures: encoder \(joint\), ideal \(joint\), camera \(points\)\)$",
+            r"^sensors\[0\]\.kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'lidar' \(what each "
+            r"measures: encoder \(joint\), ideal \(joint\), camera \(points\), mocap \(points\)\)$",
         ),
         (
             [{"name": "side"}],
-            r"^sensors\[side\]: missing required key 'kind' \(one of 'encoder', 'ideal', 'camera'\)$",
+            r"^sensors\[side\]: missing required key 'kind' \(one of 'encoder', 'ideal', 'camera', 'mocap'\)$",
         ),
         (
             [{"kind": "encoder"}, {"kind": "camera", "name": "side"}, {"kind": "camera", "name": "side"}],
@@ -258,7 +259,7 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
             r"^sensors: the cameras' loop reads its joint "
             r"angles from an encoder; 'ideal' is kind 'ideal'",
         ),
-        ([], r"^sensors: at least one sensor is needed \(kinds: encoder, ideal, camera\)$"),
+        ([], r"^sensors: at least one sensor is needed \(kinds: encoder, ideal, camera, mocap\)$"),
     ],
 )
 def test_a_bad_sensor_list_is_one_line_at_load(sensors: list[dict[str, Any]], match: str) -> None:
@@ -266,7 +267,7 @@ def test_a_bad_sensor_list_is_one_line_at_load(sensors: list[dict[str, Any]], ma
     data["sensors"] = sensors
     with pytest.raises(ConfigError, match=match):
         from_dict(ExperimentConfig, data)
-    assert set(SENSOR_KINDS) == {"ideal", "encoder", "camera"}
+    assert set(SENSOR_KINDS) == {"ideal", "encoder", "camera", "mocap"}
 
 
 def test_base_bias_needs_an_encoder_and_a_camera() -> None:
