@@ -211,7 +211,8 @@ def test_compiled_refused_with_the_reason_and_the_fallback() -> None:
     """`compiled` asked for where it cannot run: one line naming why and the fallback; nothing runs."""
     exp = build_experiment(compiled.with_hot_path(_short("pot_carry_vision", 0.1), "compiled"))
     with pytest.raises(ConfigError, match=r"^timing.hot_path = 'compiled' cannot run 'pot_carry_vision': "
-                       r"sensors\[side\]: kind 'camera' .*; use timing.hot_path = 'python' or 'auto'") as info:
+                       r"sensors\[side\]: kind 'camera' .*; use timing.hot_path = 'python' or "
+                       r"'auto'") as info:
         simulate(exp)
     assert "\n" not in str(info.value)
     assert exp.scene.data.time == 0.0
@@ -366,7 +367,8 @@ def _draw(rng: np.random.Generator) -> dict[str, Any]:
     c["model"] = "planar5" if p == 5 else "planar3"
     for gain in ("lambda", "k_d"):  # the preset's gain scaled: stable mostly, a runaway at times
         c[gain] = (np.asarray(c[gain], dtype=float) * rng.uniform(0.5, 1.5)).tolist()
-    ad = {"law": str(rng.choice(["gradient", "none"])), "theta_hat0": [float(v) for v in rng.uniform(0, 0.1, p)],
+    ad = {"law": str(rng.choice(["gradient", "none"])),
+          "theta_hat0": [float(v) for v in rng.uniform(0, 0.1, p)],
           "gamma": [float(v) for v in rng.uniform(0.01, 0.2, p)]}
     if rng.random() < 0.3:
         ad["dead_zone"] = float(rng.uniform(0.0, 0.01))

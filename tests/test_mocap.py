@@ -108,7 +108,8 @@ def test_its_measurements_arrive_after_its_latency() -> None:
 
 
 def test_an_estimator_that_cannot_take_points_is_one_line_naming_what_each_accepts() -> None:
-    with pytest.raises(ConfigError, match=r"^\[\[sensors\]\] 'mocap' \(points\) needs estimator.kind 'kalman' "
+    with pytest.raises(ConfigError, match=r"^\[\[sensors\]\] 'mocap' \(points\) needs estimator.kind "
+                       r"'kalman' "
                        r"or 'finite_difference' or 'dynamics', got 'passthrough'; .*sensors and what each "
                        r"measures: .*mocap \(points\)$") as info:
         _with((load_preset("pot_carry_vision").sensors[0], MocapConfig()), kind="passthrough")
@@ -121,7 +122,8 @@ def test_an_estimator_that_cannot_take_points_is_one_line_naming_what_each_accep
 
 
 def test_bad_values_are_refused_at_load() -> None:
-    with pytest.raises(ConfigError, match=r"^sensors\[mocap\].period = 0.003003 s \(333 Hz\) is not an integer "
+    with pytest.raises(ConfigError, match=r"^sensors\[mocap\].period = 0.003003 s \(333 Hz\) is not an "
+                       r"integer "
                        r"multiple of the physics step"):
         _with((MocapConfig(rate=333.0),), kind="dynamics", fallback="hold")  # off the physics grid
     with pytest.raises(ConfigError, match=r"^sensors\[mocap\].noise = 0.05 m"):
@@ -131,7 +133,8 @@ def test_bad_values_are_refused_at_load() -> None:
 def test_the_c_loop_refuses_it_with_the_reason(caplog: pytest.LogCaptureFixture) -> None:
     cfg = _with((load_preset("pot_carry_vision").sensors[0], MocapConfig()), duration=0.05, kind="dynamics")
     exp = build_experiment(cfg)
-    assert compiled.unsupported(exp) == ("sensors[mocap]: kind 'mocap' (the C loop was not taught it: sensors "
+    assert compiled.unsupported(exp) == ("sensors[mocap]: kind 'mocap' (the C loop was not taught it: "
+                                         "sensors "
                                          "of points and their estimators run in Python)")
     with caplog.at_level(logging.INFO, logger="visionsync.experiment.compiled"):
         assert simulate(exp).status == "ok"

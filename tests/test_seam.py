@@ -231,7 +231,8 @@ def _load_with(table: str, **values: object) -> object:
         ("estimator", {"kind": "kalman"},
          r"^estimator.kind 'kalman' filters camera points; \[\[sensors\]\] has no camera"),
         ("sensors", {"kind": "radar"},
-         r"^sensors\[ideal\].kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'radar' \(what each measures: "
+         r"^sensors\[ideal\].kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'radar' "
+         r"\(what each measures: "
          r"encoder \(joint\), ideal \(joint\), camera \(points\), mocap \(points\)\)$"),
         # the old [feedback] section: its own checks, then the translated list's
         ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),

@@ -226,12 +226,14 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
     [
         (
             [{"kind": "lidar"}],
-            r"^sensors\[0\]\.kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'lidar' \(what each "
+            r"^sensors\[0\]\.kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'lidar' "
+            r"\(what each "
             r"measures: encoder \(joint\), ideal \(joint\), camera \(points\), mocap \(points\)\)$",
         ),
         (
             [{"name": "side"}],
-            r"^sensors\[side\]: missing required key 'kind' \(one of 'encoder', 'ideal', 'camera', 'mocap'\)$",
+            r"^sensors\[side\]: missing required key 'kind' \(one of 'encoder', 'ideal', 'camera', "
+            r"'mocap'\)$",
         ),
         (
             [{"kind": "encoder"}, {"kind": "camera", "name": "side"}, {"kind": "camera", "name": "side"}],

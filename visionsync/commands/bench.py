@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     for key in ("control_loop", "control_loop_fine_physics"):
         c = report[key]
         print(
-            f"control loop ({c['scene']}, {c['feedback']} feedback, {c['control_hz']:.0f} Hz control, "
+            f"control loop ({c['scene']}, {c['sensors']} feedback, {c['control_hz']:.0f} Hz control, "
             f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
         )
         rtf = c["real_time_factor"]

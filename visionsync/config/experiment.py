@@ -106,6 +106,12 @@ class ExperimentConfig:
         """The entries of the list whose dataclass is ``config`` (one kind's), in its order."""
         return tuple(s for s in self.sensors if type(s) is config)
 
+    def replace_entries(self, config: type, **changes: Any) -> tuple[SensorConfig, ...]:
+        """The sensor list with ``changes`` made to the entries whose dataclass is ``config``
+        (``dataclasses.replace``), the others as they are, in its order."""
+        return tuple(dataclasses.replace(cast(Any, s), **changes) if type(s) is config else s
+                     for s in self.sensors)
+
     @property
     def has_cameras(self) -> bool:
         """Whether a camera closes the loop."""

@@ -23,7 +23,8 @@ from typing import Any, Literal, Protocol
 
 from visionsync.errors import ConfigError
 
-__all__ = ["Measures", "SensorEntry", "SensorKind", "EstimatorKind", "register_sensor_kind", "register_estimator_kind",
+__all__ = ["Measures", "SensorEntry", "SensorKind", "EstimatorKind", "register_sensor_kind",
+           "register_estimator_kind",
            "sensor_kinds", "estimator_kinds", "sensor_kind", "estimator_kind", "kind_of", "measured",
            "entries_measuring", "sensor_kinds_line", "estimator_kinds_line", "KINDS_PACKAGE"]
 

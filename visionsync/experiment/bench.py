@@ -79,7 +79,7 @@ def bench_control_loop(
         "scene": cfg.scene,
         "control_hz": 1.0 / cfg.timing.control_dt,
         "physics_dt_s": cfg.timing.physics_dt,
-        "feedback": cfg.feedback.kind,
+        "sensors": "+".join(s.kind for s in cfg.sensors),
         "ticks": ticks,
         "repeats": repeats,
         "loop_us_per_tick": loop_us,

@@ -50,7 +50,8 @@ from visionsync.messages import SyncMessage
 from visionsync.sensors.joint import EncoderSensor, IdealSensor
 from visionsync.trajectories import Cubic, GraspPoint, Sinusoid
 
-__all__ = ["HOT_PATHS", "C_SCHEMA", "CompiledLoop", "available", "unsupported", "untaught_option", "use_compiled", "OK", "NONFINITE",
+__all__ = ["HOT_PATHS", "C_SCHEMA", "CompiledLoop", "available", "unsupported", "untaught_option",
+           "use_compiled", "OK", "NONFINITE",
            "TORQUE", "SINGULAR", "with_hot_path", "bare_steps", "stream_arrays", "why_python"]
 
 log = logging.getLogger(__name__)
@@ -140,7 +141,9 @@ def _estimator(est: Any, where: str) -> str | None:
 
 
 def _random_link(value: Any, where: str) -> str | None:
-    return None if value == 0 else f"a link with jitter or loss (its random draws run in Python): {where} = {value!r}"
+    if value == 0:
+        return None
+    return f"a link with jitter or loss (its random draws run in Python): {where} = {value!r}"
 
 
 #: What the C loop (``hotloop.c``) was taught of a config, field by field and option by option

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from visionsync.config import ExperimentConfig, replace_config
+from visionsync.config import ExperimentConfig, LoopCameraConfig, replace_config
 from visionsync.experiment.runner import simulate
 from visionsync.experiment.setup import build_experiment
 from visionsync.presets import load_preset
@@ -41,10 +41,9 @@ def dynamics_loop_config(duration: float) -> ExperimentConfig:
     """The pot carry closed through the 60 Hz ``side`` camera alone (``vision_only``), the dynamics
     filter, rendered frames, the lumped scene, thesis gains."""
     cfg = load_preset("pot_carry_vision")
-    return replace_config(
-        cfg, scene="pot_carry_vertical", duration=duration,
-        feedback=dc.replace(cfg.feedback, kind="vision_only"),
-        estimator=dc.replace(cfg.estimator, kind="dynamics", fallback="hold"),
+    return dc.replace(
+        cfg, scene="pot_carry_vertical", duration=duration, sensors=cfg.cameras,
+        estimator=dc.replace(cfg.estimator, kind="dynamics", fallback="hold", base_bias=False),
         arms=tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms),
     )
 
@@ -110,7 +109,8 @@ def estimator_cost(cfg: ExperimentConfig, repeats: int = 3) -> dict[str, Any]:
             best = min(best, sum(_replay(a.estimator, log.calls) for a, log in zip(fresh.arms, logs)))
         finally:
             fresh.close()
-    return {"feedback": cfg.feedback.kind, "estimator": cfg.estimator.kind, "status": r.status,
+    return {"sensors": "+".join(s.kind for s in cfg.sensors), "estimator": cfg.estimator.kind,
+            "base_bias": cfg.estimator.base_bias, "status": r.status,
             "ticks": ticks, "arms": len(exp.arms), "calls": sum(len(x.calls) for x in logs),
             "us_per_arm_tick": 1e6 * best / (ticks * len(exp.arms))}
 
@@ -121,16 +121,15 @@ def estimator_bench_configs(duration: float) -> dict[str, ExperimentConfig]:
     the point filter as it closes the loop (``vision``, encoder-carried), the dynamics filter
     camera-only (``vision_only``) and with the encoders (``fused``, the right base 5 mm off)."""
     cfg = vision_bench_config(duration)
-    cams = tuple(dc.replace(c, sensing="fast") for c in cfg.cameras)
-    point = replace_config(cfg, cameras=cams)
+    point = dc.replace(cfg, sensors=cfg.replace_entries(LoopCameraConfig, sensing="fast"))
     dyn = dc.replace(point, estimator=dc.replace(point.estimator, kind="dynamics", velocity="filter"))
     zero = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in cfg.arms)
     return {
         "point filter (vision, encoder-carried)": point,
-        "dynamics filter (vision_only)": replace_config(
-            dyn, feedback=dc.replace(cfg.feedback, kind="vision_only"),
-            estimator=dc.replace(dyn.estimator, fallback="hold"), arms=zero),
-        "dynamics filter (fused)": replace_config(dyn, feedback=dc.replace(cfg.feedback, kind="fused")),
+        "dynamics filter (vision_only)": dc.replace(
+            dyn, sensors=dyn.cameras, estimator=dc.replace(dyn.estimator, fallback="hold", base_bias=False),
+            arms=zero),
+        "dynamics filter (fused)": dc.replace(dyn, estimator=dc.replace(dyn.estimator, base_bias=True)),
     }
 
 
@@ -144,8 +143,10 @@ def bench_vision_loop(duration: float = 2.0, repeats: int = 2,
     """Wall time of a camera-loop run against frames x (render + detect) + the encoder run + its
     estimators' replayed calls [s] (``cfg`` None: :func:`vision_bench_config`)."""
     cfg = vision_bench_config(duration) if cfg is None else dc.replace(cfg, duration=duration)
-    enc = replace_config(cfg, feedback=dc.replace(cfg.feedback, kind="encoder"),
-                     estimator=dc.replace(cfg.estimator, kind="passthrough"))
+    joint = cfg.joint_sensor
+    assert joint is not None, "the vision bench's config reads encoders"
+    enc = dc.replace(cfg, sensors=(joint,), estimator=dc.replace(cfg.estimator, kind="passthrough",
+                                                                 base_bias=False))
     loop, frames_s, encoder = [], [], []
     n_frames = 0
     for _ in range(repeats):
@@ -179,7 +180,7 @@ def bench_vision_loop(duration: float = 2.0, repeats: int = 2,
     floor = min(frames_s) + min(encoder) + est_s
     return {
         "duration_s": duration,
-        "feedback": cfg.feedback.kind,
+        "sensors": "+".join(s.kind for s in cfg.sensors),
         "estimator": cfg.estimator.kind,
         "frames": n_frames,
         "vision_run_s": min(loop),
@@ -224,11 +225,11 @@ def bench_optics(frames: int = 120, repeats: int = 3) -> dict[str, Any]:
     fastest of ``repeats``) [ms, mm]; ``ratio``: the default's cost over the one before."""
     import numpy as np
 
-    from visionsync.config import IdealSensorConfig, LoopCameraConfig
+    from visionsync.config import IdealSensorConfig
     from visionsync.experiment.runner import run_experiment
 
     cfg = dynamics_loop_config(frames / 60.0 + 0.05)
-    cam_cfg = next(s for s in cfg.sensors if isinstance(s, LoopCameraConfig))
+    cam_cfg = cfg.cameras[0]
     timing = dc.replace(cfg.timing, record_dt=cfg.timing.control_dt)
     ref = replace_config(cfg, sensors=(IdealSensorConfig(),), timing=timing,
                          estimator=dc.replace(cfg.estimator, kind="passthrough"))

@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING
 
 from visionsync.config.kinds import kind_of, register_sensor_kind
 from visionsync.config.sensors import EncoderConfig, IdealSensorConfig, SensorEntry
-from visionsync.delay import DelayLine, DelayModel
 from visionsync.config.taught import ANY, zero
+from visionsync.delay import DelayLine, DelayModel
 from visionsync.errors import ConfigError
 from visionsync.kinds.base import BuildContext, SensorGroup, SensorSetup, stamp
 

@@ -73,8 +73,8 @@ class MocapConfig:
         if not self.name:
             raise ConfigError("sensors: a mocap entry needs a name")
         if not math.isfinite(self.noise) or self.noise > 0.01:
-            raise ConfigError(f"{self.key}.noise = {self.noise!r} m: a motion-capture error is sub-mm to a few "
-                              "mm (0..0.01 m)")
+            raise ConfigError(f"{self.key}.noise = {self.noise!r} m: a motion-capture error is sub-mm to a "
+                              "few mm (0..0.01 m)")
 
     @property
     def period(self) -> float:
@@ -90,7 +90,8 @@ class MocapConfig:
 class MocapSensor:
     """Every arm's elbow and end-effector points as a motion-capture system reports them."""
 
-    def __init__(self, cfg: MocapConfig, view: PlantView, arms: Sequence[str], rng: np.random.Generator) -> None:
+    def __init__(self, cfg: MocapConfig, view: PlantView, arms: Sequence[str],
+                 rng: np.random.Generator) -> None:
         self.name, self.period, self.phase, self.latency = cfg.name, cfg.period, cfg.phase, cfg.latency
         self.noise, self.dropout, self._rng = cfg.noise, cfg.dropout, rng
         self.points = [f"{a}/{p}" for a in arms for p in MOCAP_POINTS]
@@ -113,8 +114,11 @@ class MocapSensor:
         """One frame at ``t`` [s], its errors drawn from ``rng``."""
         truth = view.render_into(self)
         assert isinstance(truth, np.ndarray)
-        err = rng.normal(0.0, self.noise, truth.shape) if self.noise > 0 else np.zeros(truth.shape)
-        lost = rng.random(len(self.points)) < self.dropout if self.dropout > 0 else np.zeros(len(self.points), bool)
+        err = np.zeros(truth.shape)
+        if self.noise > 0:
+            err = np.asarray(rng.normal(0.0, self.noise, truth.shape))
+        n = len(self.points)
+        lost = rng.random(n) < self.dropout if self.dropout > 0 else np.zeros(n, bool)
         sigma = max(self.noise, 1e-6)  # a filter's R of an exact system: a micrometre
         out = []
         for i, point in enumerate(self.points):
@@ -158,7 +162,8 @@ class MocapGroup(SensorGroup):
         from a stream of its own, ``mocap/<name>/startup``): the loop starts with its points known."""
         t0 = self.ctx.scene.data.time
         for s in self.sensors:
-            for m in s.frame(t0, self.ctx.view, component_rng(self.ctx.config.seed, f"mocap/{s.name}/startup")):
+            rng = component_rng(self.ctx.config.seed, f"mocap/{s.name}/startup")
+            for m in s.frame(t0, self.ctx.view, rng):
                 for est in estimators:
                     est.update(m)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from visionsync.atomic import OutputTarget, atomic_dir, write_json, write_text
-from visionsync.config import ExperimentConfig, replace_config
+from visionsync.config import EncoderConfig, ExperimentConfig
 from visionsync.environment import versions
 from visionsync.experiment.compiled import with_hot_path
 from visionsync.experiment.runner import RunResult, run_experiment
@@ -321,10 +321,11 @@ def _coupled_pot(cfg: ExperimentConfig) -> ExperimentConfig:
 
 
 def _encoder(cfg: ExperimentConfig) -> ExperimentConfig:
-    return replace_config(
-        cfg,
-        feedback=dc.replace(cfg.feedback, kind="encoder", counts_per_rev=1 << 19, velocity_cutoff_hz=200.0),
-    )
+    """``cfg`` read through encoders of 2^19 counts (200 Hz rate filter) on its joint sensor's timing."""
+    joint = cfg.joint_sensor or EncoderConfig()
+    encoder = EncoderConfig(counts_per_rev=1 << 19, velocity_cutoff_hz=200.0, period=joint.period,
+                            phase=joint.phase, latency=joint.latency)
+    return dc.replace(cfg, sensors=(encoder,), estimator=dc.replace(cfg.estimator, base_bias=False))
 
 
 #: Interpretation variants: name → (what changes, transform of the reproduction configs).

@@ -115,8 +115,7 @@ def _variant(cfg: ExperimentConfig, sensing: Literal["rendered", "fast"], kind: 
     if est.kind == "finite_difference":
         return None
     est = dc.replace(est, kind=kind)  # type: ignore[arg-type]
-    sensors = tuple(dc.replace(s, sensing=sensing) if isinstance(s, LoopCameraConfig) else s
-                    for s in cfg.sensors)
+    sensors = cfg.replace_entries(LoopCameraConfig, sensing=sensing)
     try:
         return replace_config(cfg, sensors=sensors, estimator=est)
     except Exception:  # noqa: BLE001 - a combination the config refuses is not validated

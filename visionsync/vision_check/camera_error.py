@@ -105,10 +105,7 @@ class LoopFrames:
 
 def camera_of(cfg: ExperimentConfig, camera: str) -> LoopCameraConfig:
     """The config's ``[[sensors]]`` entry of ``camera``, or a default loop camera of that name."""
-    for s in cfg.sensors:
-        if isinstance(s, LoopCameraConfig) and s.name == camera:
-            return s
-    return LoopCameraConfig(name=camera)
+    return next((s for s in cfg.cameras if s.name == camera), LoopCameraConfig(name=camera))
 
 
 def _reference(cfg: ExperimentConfig) -> ExperimentConfig:
