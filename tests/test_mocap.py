@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 import logging
+from typing import Any
 
 import numpy as np
 import pytest
@@ -138,3 +139,62 @@ def test_the_c_loop_refuses_it_with_the_reason(caplog: pytest.LogCaptureFixture)
                                          "of points and their estimators run in Python)")
     with caplog.at_level(logging.INFO, logger="visionsync.experiment.compiled"):
         assert simulate(exp).status == "ok"
+
+
+# ------------------------------------------------------------------ a column of its own in compare
+def _with_mocap(duration: float = 0.3) -> ExperimentConfig:
+    base = _base(duration)
+    return dc.replace(base, sensors=(*base.sensors, MocapConfig()))
+
+
+def test_mocap_is_a_column_of_its_own_beside_the_cameras() -> None:
+    """``vision@mocap:dynamics``: the encoders and the mocap in the cameras' place; the preset
+    columns are those of the config without it (the cameras' columns unchanged)."""
+    from visionsync.comparison.compare import columns, compare_plan
+
+    ests = ("dynamics", "vision@mocap:dynamics", "vision_only@mocap:dynamics")
+    assert columns(ests)[-3:] == ["fused:dynamics", "vision@mocap:dynamics", "vision_only@mocap:dynamics"]
+    configs, skipped = compare_plan(_with_mocap(), ests)
+    assert not skipped
+    kinds = {k[0]: [s.kind for s in c.sensors] for k, c in configs.items() if k[1] == "sync"}
+    assert kinds["vision:dynamics"] == ["encoder", "camera"]
+    assert kinds["vision@mocap:dynamics"] == ["encoder", "mocap"]
+    assert kinds["vision_only@mocap:dynamics"] == ["mocap"]
+    assert configs[("vision_only@mocap:dynamics", "sync")].estimator.fallback == "hold"
+    without, _ = compare_plan(_base(0.3), ("dynamics",))
+    assert {k: c for k, c in configs.items() if "@" not in k[0]} == without
+
+
+def test_a_bad_column_is_one_line_naming_the_form() -> None:
+    from visionsync.comparison.compare import check_estimators, compare_plan
+
+    with pytest.raises(ConfigError, match=r"^column 'encoder@mocap:dynamics' must be "
+                       r"MODE@SENSOR\[\+SENSOR...\]:ESTIMATOR with MODE one of vision, vision_only, fused"):
+        check_estimators(["encoder@mocap:dynamics"])
+    with pytest.raises(ConfigError, match=r"^column vision@optitrack: 'optitrack' is no sensor of points of "
+                       r"\[\[sensors\]\] \(those of the config: side, mocap\)$"):
+        compare_plan(_with_mocap(), ("vision@optitrack:dynamics",))
+
+
+def test_compare_runs_the_mocap_column(tmp_path: Any) -> None:
+    """``visionsync compare CONFIG --column vision@mocap:dynamics`` on encoders and a mocap (no
+    camera: the camera columns are skipped with their reason): the column's runs finish and the
+    page describes its sensors."""
+    import json
+
+    from visionsync.cli import main
+
+    cfg = dc.replace(load_preset("pot_carry_encoder"), duration=0.3)
+    cfg = dc.replace(cfg, sensors=(*cfg.sensors, MocapConfig()),
+                     estimator=dc.replace(cfg.estimator, kind="dynamics"))
+    path = tmp_path / "mocap.toml"
+    path.write_text(dumps_config(cfg))
+    out = tmp_path / "c"
+    assert main(["compare", str(path), "--out", str(out), "--column", "vision@mocap:dynamics", "--no-video",
+                 "--workers", "1", "--quiet"]) == 0
+    doc = json.loads((out / "compare.json").read_text())
+    assert list(doc["status"]) == ["ideal", "encoder", "vision@mocap:dynamics"]
+    assert {r: s["status"] for r, s in doc["status"]["vision@mocap:dynamics"].items()} == {
+        "sync": "ok", "nosync": "ok"}
+    page = (out / "compare.md").read_text()
+    assert "motion capture 'mocap' (200 Hz, 3 ms late, 0.2 mm per axis) for the end effectors" in page

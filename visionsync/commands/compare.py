@@ -117,6 +117,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    f"(default {','.join(ESTIMATORS)}: the dynamics-model filter and beside it the kinematic "
                    "point filter; valid: every estimator.kind but passthrough, which an unknown one's "
                    "message lists)")
+    p.add_argument("--column", action="append", default=[], metavar="MODE@SENSORS:ESTIMATOR",
+                   help="a column of your own after the others (repeatable): a camera mode with the "
+                   "config's sensors of points of those names (joined by +) in the cameras' place, e.g. "
+                   "vision@mocap:dynamics")
     add_workers(p)
     p.add_argument("--all-metrics", action="store_true", help="also print the table of every metric")
     p.add_argument("--allow-stopped", action="store_true",
@@ -165,7 +169,7 @@ def compare(args: argparse.Namespace) -> int:
     if args.no_video and videos:
         raise ConfigError("--no-video and --video contradict each other: give one")
     seeds = check_seeds(args.seeds)
-    estimators = _estimators(args.estimators)
+    estimators = _estimators(",".join([args.estimators, *args.column]))
     cfg = default_config() if args.config is None else config_from_argument(args.config)
     cfg = with_pixel_noise(cfg, args.pixel_noise)
     check_transient(cfg, args.transient)  # refused at load, before the output is touched

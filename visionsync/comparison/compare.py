@@ -70,6 +70,7 @@ from visionsync.config import (
     replace_config,
     to_dict,
 )
+from visionsync.config.kinds import entries_measuring
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
 from visionsync.experiment.metrics import (
@@ -164,7 +165,26 @@ def column_name(mode: str, estimator: str) -> str:
 def column_mode(column: str) -> tuple[str, str | None]:
     """The feedback mode and the estimator of a column (None: joint feedback's pass-through)."""
     mode, _, est = column.partition(":")
-    return mode, est or None
+    return mode.partition("@")[0], est or None
+
+
+def column_points(column: str) -> tuple[str, ...] | None:
+    """The sensors of points a column names (``MODE@NAME[+NAME...]:ESTIMATOR``, e.g.
+    ``vision@mocap:dynamics``), in its order; None: the base's cameras (a preset column)."""
+    mode = column.partition(":")[0]
+    if "@" not in mode:
+        return None
+    return tuple(n for n in mode.partition("@")[2].split("+") if n)
+
+
+def _check_column(spec: str, valid: Sequence[str]) -> None:
+    """A user's column ``MODE@SENSORS:ESTIMATOR``: a camera mode, named sensors, a known estimator."""
+    mode, est = column_mode(spec)
+    names = column_points(spec)
+    if mode not in CAMERA_FEEDBACK or not names or est not in valid:
+        raise ConfigError(f"column {spec!r} must be MODE@SENSOR[+SENSOR...]:ESTIMATOR with MODE one of "
+                          f"{', '.join(CAMERA_FEEDBACK)}, SENSOR a sensor of points of the config's "
+                          f"[[sensors]] and ESTIMATOR one of {', '.join(valid)} (e.g. vision@mocap:dynamics)")
 
 
 def estimator_kinds() -> tuple[str, ...]:
@@ -182,7 +202,9 @@ def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
     """
     out = tuple(estimators)
     valid = estimator_kinds()
-    bad = [e for e in out if e not in valid]
+    for spec in (e for e in out if ":" in e):  # a user's column of its own (:func:`column_points`)
+        _check_column(spec, valid)
+    bad = [e for e in out if e not in valid and ":" not in e]
     if bad:
         raise ConfigError(f"unknown estimator {bad[0]!r}; valid: {', '.join(valid)}")
     if not out or len(set(out)) != len(out):
@@ -192,13 +214,16 @@ def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
     return out
 
 
-def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman") -> ExperimentConfig:
+def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman",
+                points: Sequence[str] | None = None) -> ExperimentConfig:
     """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization, a
-    camera mode under ``estimator``.
+    camera mode under ``estimator`` and, where ``points`` names them, the base's sensors of points
+    of those names in the cameras' place (e.g. ``("mocap",)``; None: the base's cameras).
 
     Raises:
-        ConfigError: an unknown mode or run (the valid ones listed), or a config the mode cannot
-            have (a camera mode without ``[[cameras]]``).
+        ConfigError: an unknown mode or run (the valid ones listed), a name of ``points`` that is
+            no sensor of points of the base, or a config the mode cannot have (a camera mode
+            without ``[[cameras]]``).
     """
     if mode not in MODES:
         raise ConfigError(f"unknown feedback mode {mode!r}; valid: {', '.join(MODES)}")
@@ -220,9 +245,19 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
     feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
-    name = f"{base.name}_{column_name(mode, estimator).replace(':', '_')}_{run}"
+    column = column_name(mode, estimator)
+    cameras = None
+    if points is not None and mode in CAMERA_FEEDBACK:
+        have = {s.name: s for s in entries_measuring(base.sensors, "points")}
+        missing = [n for n in points if n not in have]
+        if missing:
+            raise ConfigError(f"column {mode}@{'+'.join(points)}: {missing[0]!r} is no sensor of points of "
+                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
+        cameras = tuple(have[n] for n in points)
+        column = f"{mode}@{'+'.join(points)}:{estimator}"
+    name = f"{base.name}_{column.replace(':', '_').replace('@', '_').replace('+', '_')}_{run}"
     return replace_config(base, name=name, feedback=feedback, estimator=estimator_cfg,
-                      controller=controller, arms=arms)
+                          controller=controller, arms=arms, cameras=cast(Any, cameras))
 
 
 def _check_base(base: ExperimentConfig) -> None:
@@ -239,9 +274,13 @@ def _check_base(base: ExperimentConfig) -> None:
 
 
 def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
-    """The comparison's columns in table order: each joint mode, each camera mode per estimator."""
+    """The comparison's columns in table order: each joint mode, each camera mode per estimator
+    kind of ``estimators``, then the user's own columns it holds (``MODE@SENSORS:ESTIMATOR``,
+    :func:`column_points`)."""
     ests = check_estimators(estimators)
-    return [column_name(m, e) for m in MODES for e in (ests if m in CAMERA_FEEDBACK else ("",))]
+    kinds = tuple(e for e in ests if ":" not in e)
+    preset = [column_name(m, e) for m in MODES for e in (kinds if m in CAMERA_FEEDBACK else ("",))]
+    return preset + [e for e in ests if ":" in e]
 
 
 def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS) -> dict[str, str]:
@@ -249,7 +288,8 @@ def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     if base.cameras:
         return {}
     return {c: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
-               "pot_carry_vision)" for c in columns(estimators) if column_mode(c)[0] in CAMERA_FEEDBACK}
+               "pot_carry_vision)" for c in columns(estimators)
+            if column_mode(c)[0] in CAMERA_FEEDBACK and column_points(c) is None}
 
 
 def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
@@ -263,6 +303,13 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
             mode's config does not validate.
     """
     _check_base(base)
+    have = [s.name for s in entries_measuring(base.sensors, "points")]
+    for col in columns(estimators):  # a user's column names sensors of the base: bad input if not
+        names = column_points(col) or ()
+        missing = [n for n in names if n not in have]
+        if missing:
+            raise ConfigError(f"column {col.partition(':')[0]}: {missing[0]!r} is no sensor of points of "
+                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
     skipped = skipped_modes(base, estimators)
     configs: dict[tuple[str, str], ExperimentConfig] = {}
     for col in columns(estimators):
@@ -270,7 +317,7 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
             continue
         mode, est = column_mode(col)
         try:
-            pair = {(col, r): mode_config(base, mode, r, est or "kalman") for r in RUNS}
+            pair = {(col, r): mode_config(base, mode, r, est or "kalman", column_points(col)) for r in RUNS}
         except ConfigError as exc:
             if mode not in CAMERA_FEEDBACK:
                 raise
@@ -303,7 +350,7 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
             raise
         return f"the camera loop is not wired yet: {exc}"
     try:
-        keys = {c.key for c in cfg.cameras}
+        keys = {c.key for c in entries_measuring(cfg.sensors, "points")}
         if not any(s.key in keys for s in exp.sensors):
             return (f"the camera loop is not wired yet: feedback {cfg.feedback.kind!r} builds no camera "
                     "sensor (the run would measure with encoders)")

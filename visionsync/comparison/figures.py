@@ -151,6 +151,7 @@ class _Style:
     def of(self, key: Key) -> tuple[str, float, float, str]:
         column, run = key
         mode, _, est = column.partition(":")
+        mode = mode.partition("@")[0]
         first = est in ("", self.first.setdefault(mode, est))
         label = f"{self.names.get(column, column)} {run}"
         if key in self.stopped:

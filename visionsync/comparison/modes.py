@@ -16,6 +16,7 @@ from typing import Any
 from visionsync.comparison.headline import display_names
 from visionsync.comparison.rows import RunRow
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
+from visionsync.config.kinds import entries_measuring, kind_of
 
 __all__ = ["ModeLine", "mode_lines", "config_differences", "camera_text"]
 
@@ -91,16 +92,26 @@ def _encoders(cfg: ExperimentConfig) -> str:
     return f"{counts} encoders"
 
 
+def _points(cfg: ExperimentConfig) -> str:
+    """The sensors of points of a config as a phrase: ``camera 'side' (...)``, or each one as its
+    kind describes it where another kind than the camera measures points (motion capture)."""
+    points = entries_measuring(cfg.sensors, "points")
+    if all(p in cfg.cameras for p in points):
+        return "camera " + " and ".join(camera_text(c) for c in cfg.cameras)
+    return " and ".join("camera " + camera_text(p) if p in cfg.cameras else kind_of(p).describe(p, cfg)
+                        for p in points)
+
+
 def _sensors(row: RunRow) -> str:
     cfg = row.config
-    cams = " and ".join(camera_text(c) for c in cfg.cameras)
+    pts = _points(cfg) if row.camera else ""
     enc = _encoders(cfg)
     return {
         "ideal": "none (the true joint state)",
         "encoder": f"{enc}, rates by a filtered difference ({cfg.feedback.velocity_cutoff_hz:g} Hz)",
-        "vision": f"camera {cams} for the end effectors, {enc} for the joint angles",
-        "vision_only": f"camera {cams} alone (elbow and end-effector markers)",
-        "fused": f"{enc} every tick and camera {cams}, fused",
+        "vision": f"{pts} for the end effectors, {enc} for the joint angles",
+        "vision_only": f"{pts} alone (elbow and end-effector markers)",
+        "fused": f"{enc} every tick and {pts}, fused",
     }.get(row.mode, row.mode)
 
 
@@ -140,7 +151,8 @@ def _base(row: RunRow, base: ExperimentConfig) -> str:
     if row.mode in ("vision", "vision_only"):
         measured = [math.hypot(e[0], e[1]) for e in row.base_error.values()] if row.base_error else []
         tail = f" ({max(measured):.2f} mm off at most)" if measured else ""
-        return "the poses the camera measured at start-up" + tail
+        what = "the camera" if row.config.cameras else "its sensors of points"
+        return f"the poses {what} measured at start-up" + tail
     hand = "hand-measured, " + ("; ".join(off) + " off" if off else "exact")
     if row.mode == "fused":
         return hand + " (the filter estimates the error as a bias)"

@@ -60,6 +60,8 @@ class RunRow:
         seed_status: each seed's status, in seed order (empty: one seed, ``status``).
         variant: "" for a run of the comparison's columns; :data:`BASE_EXACT` for the run the
             comparison adds to find a stop's cause.
+        points: a user's column's sensors of points in the cameras' place (``mocap`` of
+            ``vision@mocap:dynamics``, names joined by +); "": the base's cameras.
     """
 
     mode: str
@@ -77,11 +79,16 @@ class RunRow:
     samples: tuple[Mapping[str, float], ...] = ()
     seed_status: tuple[str, ...] = ()
     variant: str = ""
+    points: str = ""
 
     @property
     def column(self) -> str:
-        """``MODE`` or ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`)."""
-        return self.mode if self.estimator is None else f"{self.mode}:{self.estimator}"
+        """``MODE``, ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`) or a
+        user's ``MODE@SENSORS:ESTIMATOR``."""
+        if self.estimator is None:
+            return self.mode
+        where = f"@{self.points}" if self.points else ""
+        return f"{self.mode}{where}:{self.estimator}"
 
     @property
     def key(self) -> tuple[str, str]:
@@ -142,6 +149,7 @@ def _finite(v: object) -> float | None:
 def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, float],
          samples: Sequence[Mapping[str, float]], config: ExperimentConfig, variant: str = "") -> RunRow:
     mode, _, est = column.partition(":")
+    mode, _, points = mode.partition("@")  # a user's column: MODE@SENSORS:ESTIMATOR
     seeds = facts.get("seeds") or []
     stop = facts.get("stop")
     return RunRow(
@@ -151,6 +159,7 @@ def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, 
         base_error=facts.get("base_error", {}), stop=Stop.from_dict(stop) if stop else None,
         samples=tuple(samples) if len(samples) > 1 else (),
         seed_status=tuple(s["status"] for s in seeds) if len(seeds) > 1 else (), variant=variant,
+        points=points,
     )
 
 
@@ -246,7 +255,7 @@ def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True
         finished: only runs that finished; False: the best of the others when none did.
     """
     sync = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant
-            and (r.camera or not camera)]
+            and (r.camera and bool(r.config.cameras) or not camera)]
     if finished:
         sync = [r for r in sync if r.finished]
     return min(sync, key=_rank) if sync else None
