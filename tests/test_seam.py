@@ -227,7 +227,8 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
         ("estimator", {"kind": "magic"},
          r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'; "
-        r"got 'magic'$"),
+         r"got 'magic' \(what each accepts: passthrough \(joint\), kalman \(points \+ joint\), "
+         r"finite_difference \(points \+ joint\), dynamics \(points \+ joint\)\)$"),
         ("estimator", {"kind": "kalman"},
          r"^estimator.kind 'kalman' filters camera points; \[\[sensors\]\] has no camera"),
         ("sensors", {"kind": "radar"},

@@ -39,7 +39,6 @@ import math
 import os
 import platform
 import time
-import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -64,13 +63,13 @@ from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, s
 from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
     CAMERA_FEEDBACK,
-    EstimatorConfig,
     ExperimentConfig,
     dumps_config,
     replace_config,
     to_dict,
 )
 from visionsync.config.kinds import entries_measuring
+from visionsync.config.kinds import estimator_kinds as registered_estimators
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
 from visionsync.experiment.metrics import (
@@ -190,8 +189,7 @@ def _check_column(spec: str, valid: Sequence[str]) -> None:
 def estimator_kinds() -> tuple[str, ...]:
     """The camera modes' estimator kinds: ``estimator.kind``'s values less ``passthrough`` (which
     passes joint feedback through and filters no camera point)."""
-    kinds = typing.get_args(typing.get_type_hints(EstimatorConfig)["kind"])
-    return tuple(k for k in kinds if k != "passthrough")
+    return tuple(n for n, k in registered_estimators().items() if "points" in k.accepts)
 
 
 def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Any, Literal, Union
 
+from visionsync.config.kinds import estimator_kind, estimator_kinds, estimator_kinds_line
 from visionsync.config.reader import meta
 from visionsync.errors import ConfigError
 
-__all__ = ["DEFAULT_GATE", "EstimatorConfig", "BASE_SURVEYS", "ROBUST_BY_KIND", "validate_outliers"]
+__all__ = ["DEFAULT_GATE", "EstimatorConfig", "BASE_SURVEYS", "validate_outliers"]
 
 
 #: The chi-square probability of a camera estimator's gate by default.
@@ -75,7 +76,8 @@ class EstimatorConfig:
     time: the camera's latency goes uncompensated.
     """
 
-    kind: Literal["passthrough", "kalman", "finite_difference", "dynamics"] = "passthrough"
+    #: One of the registry's estimator kinds (:mod:`visionsync.config.kinds`, :mod:`visionsync.kinds`).
+    kind: str = "passthrough"
     model: Literal["cv", "ca"] = "cv"
     q: float = field(default=1.0, metadata=meta("white-noise spectral density", positive=True))
     R: Union[Literal["auto", "measured", "pipeline"], float] = "auto"  # noqa: UP007 - evaluated at runtime
@@ -114,6 +116,10 @@ class EstimatorConfig:
     base_bias: bool = False
 
     def __post_init__(self) -> None:
+        kinds = estimator_kinds()
+        if self.kind not in kinds:
+            raise ConfigError(f"estimator.kind must be one of {', '.join(map(repr, kinds))}; got "
+                              f"{self.kind!r} (what each accepts: {estimator_kinds_line()})")
         if not isinstance(self.R, str) and not (math.isfinite(self.R) and self.R > 0):
             raise ConfigError(f"estimator.R must be 'auto', 'measured', 'pipeline' or a camera 1-σ > 0 [m], "
                               f"got {self.R!r}")
@@ -126,7 +132,7 @@ class EstimatorConfig:
         """What ``robust`` resolves to for this estimator kind (see the class)."""
         if self.robust != "auto":
             return self.robust
-        return {"kalman": "reject", "dynamics": "mixture"}.get(self.kind, "none")
+        return estimator_kind(self.kind).robust[0]
 
     @property
     def constant_sigma(self) -> float | None:
@@ -138,15 +144,16 @@ class EstimatorConfig:
 BASE_SURVEYS = (1, 4, 9, 16, 25, 36, 49, 64, 81)
 
 
-#: What each estimator kind does with an innovation beyond the gate (``estimator.robust``).
-ROBUST_BY_KIND = {"kalman": ("reject", "huber", "none"), "dynamics": ("mixture", "huber", "reject", "none"),
-                  "finite_difference": ("none",), "passthrough": ("none",)}
+def __getattr__(name: str) -> Any:
+    if name == "ROBUST_BY_KIND":  # what each estimator kind does with an innovation beyond the gate
+        return {n: k.robust for n, k in estimator_kinds().items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def validate_outliers(est: EstimatorConfig) -> None:
     """``robust`` and ``gate`` only where they act: a kind without an innovation (or ``robust``
     ``none``) takes no other gate than the default or 1 (none)."""
-    valid = ROBUST_BY_KIND[est.kind]
+    valid = estimator_kind(est.kind).robust
     acting = [v for v in valid if v != "none"]
     if est.robust != "auto" and est.robust not in valid:
         raise ConfigError(f"estimator.robust {est.robust!r} acts on an innovation, which estimator.kind "

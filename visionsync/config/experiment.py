@@ -270,8 +270,6 @@ def _validate_sensors(cfg: ExperimentConfig) -> None:
 #: What an estimator that needs a measurement the sensors do not give is told, by measurement.
 _NEEDS = {"points": "filters camera points; [[sensors]] has no camera nor any other sensor of points",
           "joint": "passes joint measurements through; [[sensors]] has no joint sensor"}
-#: The estimators in the order the messages list them.
-_ESTIMATOR_ORDER = ("passthrough", "kalman", "finite_difference", "dynamics")
 
 
 def _validate_estimator(cfg: ExperimentConfig) -> None:
@@ -280,7 +278,7 @@ def _validate_estimator(cfg: ExperimentConfig) -> None:
     validate_outliers(est)
     kind = estimator_kind(est.kind)
     have = cfg.measures
-    listed = (f"estimators and what each accepts: {estimator_kinds_line(_ESTIMATOR_ORDER)}; sensors and "
+    listed = (f"estimators and what each accepts: {estimator_kinds_line()}; sensors and "
               f"what each measures: {sensor_kinds_line()}")
     missing = sorted(kind.needs - have)
     if missing:
@@ -289,13 +287,13 @@ def _validate_estimator(cfg: ExperimentConfig) -> None:
     refused = sorted(have - kind.accepts)
     if refused:
         kinds = estimator_kinds()
-        takers = [n for n in _ESTIMATOR_ORDER if n in kinds and have <= kinds[n].accepts]
+        takers = [n for n, k in kinds.items() if have <= k.accepts]
         what = " and ".join(f"{', '.join(repr(s.name) for s in entries_measuring(cfg.sensors, m))} ({m})"
                             for m in refused)
         raise ConfigError(f"[[sensors]] {what} needs estimator.kind {' or '.join(map(repr, takers))}, got "
                           f"{est.kind!r}; {listed}")
     if est.base_bias and not kind.bias:
-        valid = [n for n in _ESTIMATOR_ORDER if n in estimator_kinds() and estimator_kinds()[n].bias]
+        valid = [n for n, k in estimator_kinds().items() if k.bias]
         raise ConfigError(f"estimator.base_bias needs estimator.kind {' or '.join(map(repr, valid))}, got "
                           f"{est.kind!r}")
     kind.validate(cfg)

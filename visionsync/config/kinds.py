@@ -120,6 +120,9 @@ class EstimatorKind(Protocol):
         accepts: the measurements it can take.
         needs: those it cannot do without (a subset of ``accepts``).
         bias: whether it can estimate the bias of the hand-measured bases (``estimator.base_bias``).
+        order: its place in the lists of kinds (messages, compare's columns).
+        robust: the values of ``estimator.robust`` it acts on, what ``"auto"`` resolves to first
+            (``("none",)``: it has no innovation to act on).
         compiled: what the C loop was taught of ``[estimator]`` with this kind, field by field
             (:mod:`visionsync.config.taught`); None: the C loop does not run the kind.
     """
@@ -138,6 +141,12 @@ class EstimatorKind(Protocol):
 
     @property
     def bias(self) -> bool: ...
+
+    @property
+    def order(self) -> int: ...
+
+    @property
+    def robust(self) -> tuple[str, ...]: ...
 
     def validate(self, cfg: ExperimentConfig) -> None:
         """Its checks against the rest of the config (a one-line ConfigError)."""
@@ -202,9 +211,9 @@ def sensor_kinds() -> Mapping[str, SensorKind]:
 
 
 def estimator_kinds() -> Mapping[str, EstimatorKind]:
-    """Every estimator kind, by name."""
+    """Every estimator kind, by name, in their declared order."""
     _discover()
-    return dict(_ESTIMATORS)
+    return {k.name: k for k in sorted(_ESTIMATORS.values(), key=lambda k: (k.order, k.name))}
 
 
 def sensor_kinds_line() -> str:
@@ -212,11 +221,10 @@ def sensor_kinds_line() -> str:
     return ", ".join(f"{k.name} ({k.measures})" for k in sensor_kinds().values())
 
 
-def estimator_kinds_line(order: Sequence[str] = ()) -> str:
-    """The valid estimator kinds and what each accepts, for a message (``order``: theirs)."""
+def estimator_kinds_line() -> str:
+    """The valid estimator kinds and what each accepts, for a message, in their order."""
     kinds = estimator_kinds()
-    names = [n for n in order if n in kinds] + [n for n in kinds if n not in order]
-    return ", ".join(f"{n} ({' + '.join(sorted(kinds[n].accepts, reverse=True))})" for n in names)
+    return ", ".join(f"{n} ({' + '.join(sorted(k.accepts, reverse=True))})" for n, k in kinds.items())
 
 
 def sensor_kind(name: str) -> SensorKind:

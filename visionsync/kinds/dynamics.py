@@ -91,6 +91,9 @@ class DynamicsKind:
     needs = frozenset({"points"})
     #: It estimates the bias of a hand-measured base (``estimator.base_bias``) as a state.
     bias = True
+    order = 3
+    #: What ``estimator.robust`` it acts on (``"auto"``: the first).
+    robust = ("mixture", "huber", "reject", "none")
     #: The C loop does not run the dynamics filter.
     compiled = None
 

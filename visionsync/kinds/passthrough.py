@@ -26,6 +26,9 @@ class PassThroughKind:
     needs = frozenset({"joint"})
     #: It estimates no bias of a hand-measured base.
     bias = False
+    order = 0
+    #: What ``estimator.robust`` it acts on (``"auto"``: the first).
+    robust = ("none",)
     #: The C loop was taught it (hold the newest joint measurement): it reads none of
     #: ``[estimator]``'s other fields, each named here so that a field added since is refused.
     compiled = {**fields_of(EstimatorConfig, ANY), "kind": ("passthrough",)}

@@ -76,8 +76,8 @@ class PointFilterKind:
     #: The C loop does not run the point filters.
     compiled = None
 
-    def __init__(self, name: str, bias: bool, what: str) -> None:
-        self.name, self.bias, self._what = name, bias, what
+    def __init__(self, name: str, bias: bool, what: str, order: int, robust: tuple[str, ...]) -> None:
+        self.name, self.bias, self._what, self.order, self.robust = name, bias, what, order, robust
 
     def validate(self, cfg: ExperimentConfig) -> None:
         from visionsync.config.kinds import measured
@@ -109,6 +109,8 @@ class PointFilterKind:
         )
 
 
-KALMAN = register_estimator_kind(PointFilterKind("kalman", True, "a Kalman filter per point"))
+KALMAN = register_estimator_kind(PointFilterKind("kalman", True, "a Kalman filter per point", 1,
+                                                 ("reject", "huber", "none")))
 FINITE_DIFFERENCE = register_estimator_kind(
-    PointFilterKind("finite_difference", False, "the newest point, a low-passed finite difference"))
+    PointFilterKind("finite_difference", False, "the newest point, a low-passed finite difference", 2,
+                    ("none",)))
