@@ -33,6 +33,8 @@ __all__ = ["CameraArmEstimator", "joints_from_points", "worst_status", "MODES"]
 
 #: What the camera gives the arm state (see :class:`CameraArmEstimator`).
 MODES = ("vision", "vision_only", "fused")
+#: What each mode is made of: (the encoders' joint angles read, the hand-measured base's bias a state).
+_MADE_OF = {"vision": (True, False), "vision_only": (False, False), "fused": (True, True)}
 
 _NAN2 = (math.nan, math.nan)
 
@@ -135,12 +137,14 @@ class CameraArmEstimator:
             raise ConfigError(f"arm must be a non-empty name, got {arm!r}")
         self.arm = arm
         self.mode = choice("mode", mode, MODES)
-        self._lost = LostPolicy(arm, fallback, encoders=mode != "vision_only")
+        # What the mode is made of, resolved once: the encoders' q read, the base's bias estimated.
+        self.encoders, self.bias = _MADE_OF[self.mode]
+        self._lost = LostPolicy(arm, fallback, encoders=self.encoders)
         self.fallback = self._lost.fallback
-        if mode == "fused" and kinematics is None:
+        if self.bias and kinematics is None:
             raise ConfigError("mode 'fused' needs the arm's kinematics (link lengths) for FK(q_enc)")
         self.velocity = choice("velocity", velocity, ("filter", "encoder"))
-        if velocity == "encoder" and (mode != "vision" or kinematics is None):
+        if velocity == "encoder" and (not self.encoders or self.bias or kinematics is None):
             raise ConfigError(
                 "velocity 'encoder' needs mode 'vision', the arm's kinematics and point filters"
             )
@@ -148,11 +152,11 @@ class CameraArmEstimator:
             raise ConfigError(f"point_filter_factory must be callable, got {point_filter_factory!r}")
         self._base = base_pose_of(base_pose)
         self._kin = kinematics
-        names = [f"{arm}/elbow", f"{arm}/ee"] if mode == "vision_only" else [f"{arm}/ee"]
+        names = [f"{arm}/ee"] if self.encoders else [f"{arm}/elbow", f"{arm}/ee"]
         self._filters: dict[str, PointFilter] = {n: point_filter_factory() for n in names}
         self._ee = self._filters[f"{arm}/ee"]
         self._elbow = self._filters.get(f"{arm}/elbow")
-        if mode == "fused" and not isinstance(self._ee, FusedKalman):
+        if self.bias and not isinstance(self._ee, FusedKalman):
             raise ConfigError(
                 "mode 'fused' needs a point_filter_factory that builds FusedKalman, "
                 f"got {type(self._ee).__name__}"
@@ -170,7 +174,7 @@ class CameraArmEstimator:
     def update(self, m: Measurement) -> None:
         """Fold in a delivered measurement of this arm (others are ignored)."""
         if isinstance(m, JointMeasurement):
-            if m.arm != self.arm or m.q is None or self.mode == "vision_only":
+            if m.arm != self.arm or m.q is None or not self.encoders:
                 return
             if self._t_q is None or m.t >= self._t_q:
                 self._t_q, self._q = m.t, (float(m.q[0]), float(m.q[1]))
@@ -184,7 +188,7 @@ class CameraArmEstimator:
                 hist.append((m.t, fx, fy))
                 if len(hist) > 4096:  # a few seconds at 1 kHz: far more than any latency
                     del hist[:2048]
-            if self.mode == "fused":
+            if self.bias:
                 kin = self._kin
                 assert kin is not None and isinstance(self._ee, FusedKalman)
                 self._ee.update_encoder(m.t, fk(kin.l1, kin.l2, float(m.q[0]), float(m.q[1])))
