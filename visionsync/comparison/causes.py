@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from visionsync.comparison.rows import BASE_EXACT, REFERENCE, RunRow, partner, variant_config
+from visionsync.comparison.rows import BASE_EXACT, RunRow, partner, variant_config
 from visionsync.config import ExperimentConfig
 
 __all__ = ["Cause", "CAUSES", "stop_cause", "counterfactual_plan", "variant_config", "has_base_error"]
@@ -67,7 +67,7 @@ def counterfactual_plan(rows: Sequence[RunRow]) -> list[tuple[str, str, str]]:
     run of real feedback that stopped (not with an error) while its config believes a base pose
     that is off, with the base error removed (camera modes measure their base pose)."""
     return [(r.column, r.run, BASE_EXACT) for r in rows
-            if not r.finished and r.status != "error" and not r.camera and r.mode != REFERENCE
+            if not r.finished and r.status != "error" and not r.camera and not r.is_reference
             and not r.variant and has_base_error(r.config)]
 
 
@@ -87,12 +87,12 @@ def stop_cause(row: RunRow, rows: Sequence[RunRow], extra: Sequence[RunRow] = ()
     sync_only = row.run == "sync" and other is not None and other.finished
     if row.status == "error":
         return Cause("error")
-    if row.mode == REFERENCE:  # the true state: the controller, unless synchronization holds it
+    if row.is_reference:  # the true state: the controller, unless synchronization holds it
         if row.run == "nosync" and other is not None and other.finished:
             return Cause("synchronization", (other,))
         return Cause("controller", (), sync_only)
     same = _same_run(rows, row)
-    ref = next((r for r in same if r.mode == REFERENCE), None)
+    ref = next((r for r in same if r.is_reference), None)
     if ref is not None and not ref.finished:
         return Cause("controller", (ref,), sync_only)
     exact = next((r for r in extra

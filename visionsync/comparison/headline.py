@@ -169,7 +169,7 @@ def _sensors_text(row: RunRow) -> str:
         rate, latency, _ = camera_delay(row)
         alone = ", alone" if row.mode == "vision_only" else ""
         return f"a {rate:g} Hz camera {_late(rate, latency)}{alone}"
-    if row.mode == REFERENCE:
+    if row.is_reference:
         return "the true state"
     n = row.config.feedback.counts_per_rev
     bits = math.log2(n)
@@ -191,7 +191,7 @@ def cause_text(cause: Cause, row: RunRow, names: Mapping[str, str]) -> str:
         return f"an error ({row.message})"
     if cause.part == "controller":
         return ("the controller, not the feedback: the true state (ideal) stops in the same run"
-                if row.mode != REFERENCE else "the controller itself: the true state stops")
+                if not row.is_reference else "the controller itself: the true state stops")
     if cause.part == "base_error":
         return (f"the {_base_size(row)} base error: with it removed the same run finishes ({crit}); on the "
                 "welded pot it is a constraint the arms fight over")

@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, finished_pairs
+from visionsync.comparison.rows import CRITERION, RunRow, finished_pairs
 
 __all__ = ["Ranking", "rank", "Gain", "gains", "Cost", "costs", "COSTS", "Claim", "claims", "TIE_SHARE",
            "COST_SHARE", "contenders", "per_seed_less"]
@@ -47,7 +47,7 @@ COSTS = (
 def contenders(rows: Sequence[RunRow]) -> list[RunRow]:
     """The runs ranked: synchronized, of real feedback, finished on every seed with the grasp
     held, with the criterion measured; by the criterion's mean, least first."""
-    out = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant and r.finished
+    out = [r for r in rows if r.run == "sync" and not r.is_reference and not r.variant and r.finished
            and all(v >= 0.5 for v in r.values("grasp_held"))  # held on every seed (or not measured)
            and r.metric(CRITERION) is not None]
     return sorted(out, key=lambda r: r.metric(CRITERION) or 0.0)
@@ -92,7 +92,7 @@ class Ranking:
 def rank(rows: Sequence[RunRow]) -> Ranking:
     """The declared ranking of ``rows`` (see the module)."""
     order = contenders(rows)
-    ref = next((r for r in rows if r.mode == REFERENCE and r.run == "sync" and r.finished and not r.variant),
+    ref = next((r for r in rows if r.is_reference and r.run == "sync" and r.finished and not r.variant),
                None)
     if not order:
         return Ranking((), None, (), None, 0.0, 0.0, (0, 0), ref)
@@ -131,7 +131,7 @@ def gains(rows: Sequence[RunRow], metric: str = CRITERION) -> list[Gain]:
     """:class:`Gain` of ``metric`` for every column whose two runs finished (real feedback first,
     the reference last)."""
     out = []
-    pairs = sorted(finished_pairs(rows), key=lambda p: p[0].mode == REFERENCE)
+    pairs = sorted(finished_pairs(rows), key=lambda p: p[0].is_reference)
     for s, n in pairs:
         a, b = n.metric(metric), s.metric(metric)
         if a is None or b is None or not (a > 0 and b > 0):

@@ -28,7 +28,7 @@ from typing import Any
 from visionsync.comparison.headline import display_names, headline
 from visionsync.comparison.modes import mode_lines
 from visionsync.comparison.rank import rank
-from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of
+from visionsync.comparison.rows import CRITERION, RunRow, columns_of
 from visionsync.config import ExperimentConfig
 from visionsync.experiment.metrics import CHATTER_CUTOFF_HZ, GRASP_TOLERANCE_M, TRANSIENT_S, WINDOW_NAMES
 
@@ -254,7 +254,7 @@ def best_marks(metric: Metric, rows: Sequence[RunRow]) -> set[tuple[str, str]]:
     values = {}
     for r in rows:
         v = r.metric(metric.name)
-        if r.finished and r.mode != REFERENCE and v is not None:
+        if r.finished and not r.is_reference and v is not None:
             values[r.key] = round(v * metric.scale, metric.decimals)
     if len(set(values.values())) < 2:
         return set()

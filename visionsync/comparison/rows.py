@@ -96,6 +96,12 @@ class RunRow:
         return self.column, self.run
 
     @property
+    def is_reference(self) -> bool:
+        """Whether the run is the reference column's (the true state, :data:`REFERENCE`): not a
+        contender and not a bound."""
+        return self.mode == REFERENCE
+
+    @property
     def finished(self) -> bool:
         """Whether the run reached the end of the task on every seed."""
         return self.status == "ok"
@@ -254,7 +260,7 @@ def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True
         camera: only camera modes (the default video).
         finished: only runs that finished; False: the best of the others when none did.
     """
-    sync = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant
+    sync = [r for r in rows if r.run == "sync" and not r.is_reference and not r.variant
             and (r.camera and bool(r.config.cameras) or not camera)]
     if finished:
         sync = [r for r in sync if r.finished]
