@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,10 +62,12 @@ from visionsync.comparison.pool import (
 from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, seed_list
 from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
-    CAMERA_FEEDBACK,
+    EncoderConfig,
     ExperimentConfig,
+    IdealSensorConfig,
+    LoopCameraConfig,
+    SensorConfig,
     dumps_config,
-    replace_config,
     to_dict,
 )
 from visionsync.config.kinds import entries_measuring
@@ -114,11 +116,38 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-FeedbackKind = Literal["ideal", "encoder", "vision", "vision_only", "fused"]
-EstimatorKind = Literal["kalman", "finite_difference", "dynamics"]
 
+@dataclass(frozen=True)
+class Preset:
+    """A feedback mode as data: what a column of it reads of the base and estimates.
+
+    Attributes:
+        joint: the kind of its joint sensor (``"ideal"``, ``"encoder"``; None: none), on the base's
+            joint sensor's timing.
+        points: whether it reads the base's sensors of points (its cameras, or those a user's
+            column names) under the column's estimator; else the pass-through.
+        bias: ``estimator.base_bias`` (the hand-measured base's bias a state of the filter).
+        exact_bases: whether the arms' ``base_error`` is removed (the reference, the true state).
+    """
+
+    joint: str | None
+    points: bool = False
+    bias: bool = False
+    exact_bases: bool = False
+
+
+#: The five feedback modes, presets of a column, in the order of the table's columns.
+PRESETS: dict[str, Preset] = {
+    "ideal": Preset("ideal", exact_bases=True),
+    "encoder": Preset("encoder"),
+    "vision": Preset("encoder", points=True),
+    "vision_only": Preset(None, points=True),
+    "fused": Preset("encoder", points=True, bias=True),
+}
 #: Feedback modes, in the order of the table's columns.
-MODES = ("ideal", "encoder", "vision", "vision_only", "fused")
+MODES = tuple(PRESETS)
+#: The modes whose columns read sensors of points, one column per estimator.
+POINT_MODES = tuple(m for m, p in PRESETS.items() if p.points)
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
 #: The camera modes' estimators, in column order (``--estimators``): the dynamics-model filter, and
@@ -158,7 +187,7 @@ _PER_ARM_WINDOWED = (
 def column_name(mode: str, estimator: str) -> str:
     """The column of ``mode`` under ``estimator``: the mode itself for joint feedback, else
     ``MODE:ESTIMATOR`` (e.g. ``vision_only:dynamics``)."""
-    return f"{mode}:{estimator}" if mode in CAMERA_FEEDBACK else mode
+    return f"{mode}:{estimator}" if mode in POINT_MODES else mode
 
 
 def column_mode(column: str) -> tuple[str, str | None]:
@@ -180,9 +209,9 @@ def _check_column(spec: str, valid: Sequence[str]) -> None:
     """A user's column ``MODE@SENSORS:ESTIMATOR``: a camera mode, named sensors, a known estimator."""
     mode, est = column_mode(spec)
     names = column_points(spec)
-    if mode not in CAMERA_FEEDBACK or not names or est not in valid:
+    if mode not in POINT_MODES or not names or est not in valid:
         raise ConfigError(f"column {spec!r} must be MODE@SENSOR[+SENSOR...]:ESTIMATOR with MODE one of "
-                          f"{', '.join(CAMERA_FEEDBACK)}, SENSOR a sensor of points of the config's "
+                          f"{', '.join(POINT_MODES)}, SENSOR a sensor of points of the config's "
                           f"[[sensors]] and ESTIMATOR one of {', '.join(valid)} (e.g. vision@mocap:dynamics)")
 
 
@@ -227,35 +256,52 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
         raise ConfigError(f"unknown feedback mode {mode!r}; valid: {', '.join(MODES)}")
     if run not in RUNS:
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
-    if mode in CAMERA_FEEDBACK:
-        kind = cast(EstimatorKind, check_estimators([estimator])[0])
+    preset = PRESETS[mode]
+    if preset.points:
+        kind = check_estimators([estimator])[0]
         estimator_cfg = dc.replace(base.estimator, kind=kind)
-        if mode == "vision_only":  # no encoders to fall back on
+        if preset.joint is None:  # no encoders to fall back on
             estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
         if estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
             estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
         estimator_cfg = dc.replace(base.estimator, kind="passthrough")
     arms = base.arms
-    if mode == "ideal":
+    if preset.exact_bases:
         arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in base.arms)
     controller = base.controller
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
-    feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
     column = column_name(mode, estimator)
-    cameras = None
-    if points is not None and mode in CAMERA_FEEDBACK:
+    seen: tuple[SensorConfig, ...] = base.cameras
+    if points is not None and preset.points:
         have = {s.name: s for s in entries_measuring(base.sensors, "points")}
         missing = [n for n in points if n not in have]
         if missing:
             raise ConfigError(f"column {mode}@{'+'.join(points)}: {missing[0]!r} is no sensor of points of "
                               f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
-        cameras = tuple(have[n] for n in points)
+        seen = tuple(have[n] for n in points)
         column = f"{mode}@{'+'.join(points)}:{estimator}"
+    if preset.points and not seen:
+        raise ConfigError(f"feedback {mode!r} needs at least one [[cameras]] table")
+    joint = () if preset.joint is None else (_joint_sensor(base, preset.joint),)
+    sensors = (*joint, *seen) if preset.points else joint
     name = f"{base.name}_{column.replace(':', '_').replace('@', '_').replace('+', '_')}_{run}"
-    return replace_config(base, name=name, feedback=feedback, estimator=estimator_cfg,
-                          controller=controller, arms=arms, cameras=cast(Any, cameras))
+    return dc.replace(base, name=name, sensors=sensors,
+                      estimator=dc.replace(estimator_cfg, base_bias=preset.bias), controller=controller,
+                      arms=arms)
+
+
+def _joint_sensor(base: ExperimentConfig, kind: str) -> SensorConfig:
+    """A joint sensor of ``kind`` on the timing of the base's joint sensor (its encoder's counts and
+    rate filter where it has one; the defaults elsewhere)."""
+    j = base.joint_sensor
+    timing = {"period": j.period, "phase": j.phase, "latency": j.latency} if j is not None else {}
+    if kind == "ideal":
+        return IdealSensorConfig(**timing)
+    enc = next(iter(base.entries(EncoderConfig)), EncoderConfig())
+    return EncoderConfig(counts_per_rev=enc.counts_per_rev, velocity_cutoff_hz=enc.velocity_cutoff_hz,
+                         **timing)
 
 
 def _check_base(base: ExperimentConfig) -> None:
@@ -277,7 +323,7 @@ def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
     :func:`column_points`)."""
     ests = check_estimators(estimators)
     kinds = tuple(e for e in ests if ":" not in e)
-    preset = [column_name(m, e) for m in MODES for e in (kinds if m in CAMERA_FEEDBACK else ("",))]
+    preset = [column_name(m, e) for m in MODES for e in (kinds if m in POINT_MODES else ("",))]
     return preset + [e for e in ests if ":" in e]
 
 
@@ -287,7 +333,7 @@ def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
         return {}
     return {c: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
                "pot_carry_vision)" for c in columns(estimators)
-            if column_mode(c)[0] in CAMERA_FEEDBACK and column_points(c) is None}
+            if column_mode(c)[0] in POINT_MODES and column_points(c) is None}
 
 
 def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
@@ -317,7 +363,7 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
         try:
             pair = {(col, r): mode_config(base, mode, r, est or "kalman", column_points(col)) for r in RUNS}
         except ConfigError as exc:
-            if mode not in CAMERA_FEEDBACK:
+            if mode not in POINT_MODES:
                 raise
             skipped[col] = f"feedback {mode!r} cannot run this config: {exc}"
             continue
@@ -382,7 +428,7 @@ def _check_builds(configs: dict[tuple[str, str], ExperimentConfig], skipped: dic
             continue
         mode, _ = column_mode(col)
         cfg = configs[(col, "sync")]
-        if mode not in CAMERA_FEEDBACK:
+        if mode not in POINT_MODES:
             build_experiment(cfg)
             continue
         try:
@@ -644,7 +690,7 @@ def with_pixel_noise(base: ExperimentConfig, sigma: float | None) -> ExperimentC
         return base
     if not (math.isfinite(sigma) and sigma >= 0):
         raise ConfigError(f"--pixel-noise {sigma:g}: expected a number >= 0 (grey levels)")
-    return replace_config(base, cameras=tuple(dc.replace(c, pixel_noise=float(sigma)) for c in base.cameras))
+    return dc.replace(base, sensors=base.replace_entries(LoopCameraConfig, pixel_noise=float(sigma)))
 
 
 def seeded(configs: Mapping[tuple[str, str], ExperimentConfig], seeds: Sequence[int]
@@ -740,7 +786,7 @@ def _video_plan(video: bool | str | Sequence[str], base: ExperimentConfig,
 
     if video != "default":
         return video_requests(video, configs, skipped, estimators), None
-    if not any(column_mode(c)[0] in CAMERA_FEEDBACK for c, _ in configs):
+    if not any(column_mode(c)[0] in POINT_MODES for c, _ in configs):
         return None, "no camera mode runs"
     try:
         check_video_camera(base, None)
