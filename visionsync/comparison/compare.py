@@ -59,6 +59,7 @@ from visionsync.comparison.pool import (
     run_configs,
     run_with_video,
 )
+from visionsync.comparison.rows import MODES, POINT_MODES, PRESETS, encoder_of
 from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, seed_list
 from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
@@ -117,37 +118,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class Preset:
-    """A feedback mode as data: what a column of it reads of the base and estimates.
-
-    Attributes:
-        joint: the kind of its joint sensor (``"ideal"``, ``"encoder"``; None: none), on the base's
-            joint sensor's timing.
-        points: whether it reads the base's sensors of points (its cameras, or those a user's
-            column names) under the column's estimator; else the pass-through.
-        bias: ``estimator.base_bias`` (the hand-measured base's bias a state of the filter).
-        exact_bases: whether the arms' ``base_error`` is removed (the reference, the true state).
-    """
-
-    joint: str | None
-    points: bool = False
-    bias: bool = False
-    exact_bases: bool = False
-
-
-#: The five feedback modes, presets of a column, in the order of the table's columns.
-PRESETS: dict[str, Preset] = {
-    "ideal": Preset("ideal", exact_bases=True),
-    "encoder": Preset("encoder"),
-    "vision": Preset("encoder", points=True),
-    "vision_only": Preset(None, points=True),
-    "fused": Preset("encoder", points=True, bias=True),
-}
-#: Feedback modes, in the order of the table's columns.
-MODES = tuple(PRESETS)
-#: The modes whose columns read sensors of points, one column per estimator.
-POINT_MODES = tuple(m for m, p in PRESETS.items() if p.points)
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
 #: The camera modes' estimators, in column order (``--estimators``): the dynamics-model filter, and
@@ -295,13 +265,12 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
 def _joint_sensor(base: ExperimentConfig, kind: str) -> SensorConfig:
     """A joint sensor of ``kind`` on the timing of the base's joint sensor (its encoder's counts and
     rate filter where it has one; the defaults elsewhere)."""
-    j = base.joint_sensor
-    timing = {"period": j.period, "phase": j.phase, "latency": j.latency} if j is not None else {}
+    j = base.joint_sensor or IdealSensorConfig()
     if kind == "ideal":
-        return IdealSensorConfig(**timing)
-    enc = next(iter(base.entries(EncoderConfig)), EncoderConfig())
+        return IdealSensorConfig(period=j.period, phase=j.phase, latency=j.latency)
+    enc = encoder_of(base)
     return EncoderConfig(counts_per_rev=enc.counts_per_rev, velocity_cutoff_hz=enc.velocity_cutoff_hz,
-                         **timing)
+                         period=j.period, phase=j.phase, latency=j.latency)
 
 
 def _check_base(base: ExperimentConfig) -> None:
@@ -396,8 +365,8 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
     try:
         keys = {c.key for c in entries_measuring(cfg.sensors, "points")}
         if not any(s.key in keys for s in exp.sensors):
-            return (f"the camera loop is not wired yet: feedback {cfg.feedback.kind!r} builds no camera "
-                    "sensor (the run would measure with encoders)")
+            return ("the camera loop is not wired yet: the experiment builds none of its sensors of points "
+                    "(the run would measure with encoders)")
         return None
     finally:
         close = getattr(exp, "close", None)

@@ -27,7 +27,7 @@ import numpy as np
 
 from visionsync.comparison.causes import Cause, stop_cause
 from visionsync.comparison.rank import Gain, Ranking, costs, gains, rank
-from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of
+from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of, encoder_of
 
 __all__ = ["headline", "cause_text", "what_stopped", "display_names", "loop_rate", "camera_delay",
            "criterion_text", "seeds_text", "mm"]
@@ -171,7 +171,7 @@ def _sensors_text(row: RunRow) -> str:
         return f"a {rate:g} Hz camera {_late(rate, latency)}{alone}"
     if row.is_reference:
         return "the true state"
-    n = row.config.feedback.counts_per_rev
+    n = encoder_of(row.config).counts_per_rev
     bits = math.log2(n)
     return f"{bits:.0f}-bit encoders" if bits == int(bits) else f"{n}-count encoders"
 

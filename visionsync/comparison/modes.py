@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from visionsync.comparison.headline import display_names
-from visionsync.comparison.rows import RunRow
+from visionsync.comparison.rows import RunRow, encoder_of
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
 from visionsync.config.kinds import entries_measuring, kind_of
 
@@ -86,7 +86,7 @@ def camera_text(cam: LoopCameraConfig) -> str:
 
 
 def _encoders(cfg: ExperimentConfig) -> str:
-    n = cfg.feedback.counts_per_rev
+    n = encoder_of(cfg).counts_per_rev
     bits = math.log2(n)
     counts = f"{bits:.0f}-bit" if bits == int(bits) else f"{n}-count"
     return f"{counts} encoders"
@@ -108,7 +108,7 @@ def _sensors(row: RunRow) -> str:
     enc = _encoders(cfg)
     return {
         "ideal": "none (the true joint state)",
-        "encoder": f"{enc}, rates by a filtered difference ({cfg.feedback.velocity_cutoff_hz:g} Hz)",
+        "encoder": f"{enc}, rates by a filtered difference ({encoder_of(cfg).velocity_cutoff_hz:g} Hz)",
         "vision": f"{pts} for the end effectors, {enc} for the joint angles",
         "vision_only": f"{pts} alone (elbow and end-effector markers)",
         "fused": f"{enc} every tick and {pts}, fused",

@@ -22,13 +22,45 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, replace_config
+from visionsync.config import EncoderConfig, ExperimentConfig, replace_config
 from visionsync.experiment.stops import Stop
 
 __all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partner", "columns_of",
-           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config"]
+           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config", "Preset", "PRESETS",
+           "MODES", "POINT_MODES", "encoder_of"]
 
 #: The feedback mode that is the reference (the true state), not a contender.
+@dataclass(frozen=True)
+class Preset:
+    """A feedback mode as data: what a column of it reads of the base and estimates.
+
+    Attributes:
+        joint: the kind of its joint sensor (``"ideal"``, ``"encoder"``; None: none), on the base's
+            joint sensor's timing.
+        points: whether it reads the base's sensors of points (its cameras, or those a user's
+            column names) under the column's estimator; else the pass-through.
+        bias: ``estimator.base_bias`` (the hand-measured base's bias a state of the filter).
+        exact_bases: whether the arms' ``base_error`` is removed (the reference, the true state).
+    """
+
+    joint: str | None
+    points: bool = False
+    bias: bool = False
+    exact_bases: bool = False
+
+
+#: The five feedback modes, presets of a column, in the order of the table's columns.
+PRESETS: dict[str, Preset] = {
+    "ideal": Preset("ideal", exact_bases=True),
+    "encoder": Preset("encoder"),
+    "vision": Preset("encoder", points=True),
+    "vision_only": Preset(None, points=True),
+    "fused": Preset("encoder", points=True, bias=True),
+}
+#: Feedback modes, in the order of the table's columns.
+MODES = tuple(PRESETS)
+#: The modes whose columns read sensors of points, one column per estimator.
+POINT_MODES = tuple(m for m, p in PRESETS.items() if p.points)
 REFERENCE = "ideal"
 #: The runs of a column, in order (:data:`visionsync.comparison.compare.RUNS`).
 RUNS = ("sync", "nosync")
@@ -109,7 +141,7 @@ class RunRow:
     @property
     def camera(self) -> bool:
         """Whether a camera is in the run's loop."""
-        return self.mode in CAMERA_FEEDBACK
+        return PRESETS[self.mode].points
 
     @property
     def seeds(self) -> int:
@@ -250,6 +282,11 @@ def _rank(row: RunRow) -> tuple[int, float]:
         value = criterion(row)
         return (0 if held is None or held >= 0.5 else 1), (value if value is not None else math.inf)
     return 2, -(row.stopped_at or 0.0)
+
+
+def encoder_of(cfg: ExperimentConfig) -> EncoderConfig:
+    """The config's encoder entry (the default encoder's where it has none: its counts, its filter)."""
+    return next(iter(cfg.entries(EncoderConfig)), EncoderConfig())
 
 
 def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True) -> RunRow | None:

@@ -46,8 +46,8 @@ from numpy.typing import NDArray
 from visionsync.atomic import write_bytes
 from visionsync.comparison.drawing import annotate_frame
 from visionsync.comparison.headline import what_stopped
-from visionsync.comparison.rows import RunRow, best_row
-from visionsync.config import CAMERA_FEEDBACK, FEEDBACK_KINDS, ExperimentConfig
+from visionsync.comparison.rows import MODES, POINT_MODES, RunRow, best_row
+from visionsync.config import ExperimentConfig
 from visionsync.dynamics.arm import fk
 from visionsync.errors import ConfigError, RenderError
 from visionsync.experiment.run_video import default_camera
@@ -307,7 +307,7 @@ def run_with_video(cfg: ExperimentConfig, path: Path, camera: str | None = None,
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         drawer = FrameDrawer(path, 1.0 / sensor.period, layout, d, base_sites,
                              {a.config.name: a.estimator for a in exp.arms},
-                             label or f"{cfg.feedback.kind} sync")
+                             label or f"{cfg.name} sync")
         sensor.frame_hook = drawer
         try:
             result = simulate(exp)
@@ -363,11 +363,11 @@ def parse_video(spec: str, configs: Mapping[Key, ExperimentConfig], skipped: Map
     run = parts.pop() if len(parts) > 1 and parts[-1] in ("sync", "nosync") else "sync"
     mode = parts[0]
     est = parts[1] if len(parts) > 1 else (estimators[0] if estimators else "")
-    column = f"{mode}:{est}" if mode in CAMERA_FEEDBACK else mode
+    column = f"{mode}:{est}" if mode in POINT_MODES else mode
     tail = " (each MODE[:sync|nosync], sync by default)"
-    if mode not in FEEDBACK_KINDS or len(parts) > 2:
+    if mode not in MODES or len(parts) > 2:
         raise ConfigError(f"--video {spec!r}: unknown mode; valid: {valid}{tail}")
-    if mode not in CAMERA_FEEDBACK:
+    if mode not in POINT_MODES:
         raise ConfigError(f"--video {spec!r}: feedback {mode!r} has no camera in its loop; "
                           f"valid: {valid}{tail}")
     if column in skipped:
