@@ -167,7 +167,7 @@ def _sensors_text(row: RunRow) -> str:
     """The sensors of a row in a few words (``a 60 Hz camera one frame late, alone``)."""
     if row.camera:
         rate, latency, _ = camera_delay(row)
-        alone = ", alone" if row.mode == "vision_only" else ""
+        alone = ", alone" if "joint" not in row.config.measures else ""
         return f"a {rate:g} Hz camera {_late(rate, latency)}{alone}"
     if row.is_reference:
         return "the true state"

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from visionsync.comparison.headline import display_names
-from visionsync.comparison.rows import RunRow, encoder_of
+from visionsync.comparison.rows import PRESETS, RunRow, encoder_of
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
 from visionsync.config.kinds import entries_measuring, kind_of
 
@@ -122,11 +122,11 @@ def _estimator(row: RunRow) -> str:
     if e.kind == "finite_difference":
         return f"finite difference through a {e.cutoff_hz:g} Hz low-pass"
     if e.kind == "kalman":
-        if row.mode == "fused":
+        if e.base_bias:
             return "a Kalman filter of [x, v, b] per arm (b: the hand-measured base's bias)"
         unit = "m²/s³" if e.model == "cv" else "m²/s⁵"
         text = f"a Kalman filter per camera point ({e.model}, q = {e.q:g} {unit})"
-        if row.mode == "vision" and e.velocity == "encoder":
+        if "joint" in row.config.measures and not e.base_bias and e.velocity == "encoder":
             text += ", the position carried by the encoders"
         return text
     return f"{e.kind}"
@@ -144,17 +144,17 @@ def _offsets(cfg: ExperimentConfig) -> list[str]:
 
 def _base(row: RunRow, base: ExperimentConfig) -> str:
     off = _offsets(row.config)
-    if row.mode == "ideal":
+    if PRESETS[row.mode].exact_bases:
         removed = _offsets(base)
         return ("the true poses (ideal also removes the base error of the config: " + "; ".join(removed) + ")"
                 if removed else "the true poses")
-    if row.mode in ("vision", "vision_only"):
+    if row.camera and not row.config.estimator.base_bias:  # the bases the sensors measured
         measured = [math.hypot(e[0], e[1]) for e in row.base_error.values()] if row.base_error else []
         tail = f" ({max(measured):.2f} mm off at most)" if measured else ""
         what = "the camera" if row.config.cameras else "its sensors of points"
         return f"the poses {what} measured at start-up" + tail
     hand = "hand-measured, " + ("; ".join(off) + " off" if off else "exact")
-    if row.mode == "fused":
+    if row.config.estimator.base_bias:
         return hand + " (the filter estimates the error as a bias)"
     return hand
 
