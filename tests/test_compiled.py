@@ -301,6 +301,9 @@ def test_the_array_layout_is_the_c_loops() -> None:
                "_SG": "SG_ARMS", "_Q": "Q_STRIDE", "_L": "L_STRIDE"}
     for py, c in strides.items():
         assert getattr(compiled, py) == enums[c], (py, c)
+    # the controller's raw state, as its channels declare it, fills the slots hotloop.c gives it
+    assert enums["S_HASRAW"] - enums["S_RAW"] == compiled.RAW_WIDTH == 15
+    assert compiled.JOINT_WIDTH == 4
     shared = [n for n in enums if n.startswith(("AI_", "AF_", "S_", "SG_")) and hasattr(compiled, n)]
     assert len(shared) == 68  # 22 arm ints, 22 arm floats, 23 state slots, the log's row count
     for n in shared:
@@ -425,3 +428,15 @@ def test_random_configs_that_auto_sends_to_c_run_bit_for_bit() -> None:
             continue
         taken += 1
         _assert_same(simulate(build_experiment(compiled.with_hot_path(cfg, "python"))), simulate(exp))
+
+
+def test_the_c_loop_packs_declared_state_not_private_attributes() -> None:
+    """compiled.py reads and writes the parts through their declared state (``filter_state``,
+    ``measured``, ``trig``, ``posted``, ``queue``/``resume``, ...), never another class's private
+    attribute (MuJoCo's ``_address`` pointers aside)."""
+    import re
+
+    text = Path(compiled.__file__).read_text()
+    private = sorted({m for m in re.findall(r"\b(?!self\b)[a-z_][a-z0-9_]*(?:\.[a-z_][a-z0-9_]*)*\._[a-z]\w*",
+                                            text) if not m.endswith("._address")})
+    assert private == []

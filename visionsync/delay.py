@@ -138,6 +138,18 @@ class DelayLine(Generic[T]):
         self._bad = False
         self.sent = self.dropped = self.delivered = 0
 
+    @property
+    def queue(self) -> list[tuple[float, int, T]]:
+        """The items in flight as (arrival [s], sequence number, item), in arrival order (the C
+        loop packs it)."""
+        return sorted(self._queue)
+
+    def resume(self, queue: list[tuple[float, int, T]], seq: int) -> None:
+        """Put ``queue`` in flight and continue numbering after ``seq`` (the C loop writes its
+        state back)."""
+        self._queue = sorted(queue)  # a sorted list is a heap
+        self._seq = seq
+
     def post(self, item: T, t_sent: float) -> float | None:
         """Send ``item`` at ``t_sent`` [s]; returns its arrival time, or None if it is dropped."""
         self.sent += 1

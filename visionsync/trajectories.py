@@ -156,6 +156,11 @@ class GraspPoint:
         object.__setattr__(self, "_dx", self.grasp[0] - self.base[0])
         object.__setattr__(self, "_dy", self.grasp[1] - self.base[1])
 
+    @property
+    def frame(self) -> tuple[float, float, float, float]:
+        """(grasp − base offset dx, dy [m], cos, sin of the heading) (the C loop packs it)."""
+        return self._dx, self._dy, self._c, self._s
+
     def evaluate(self, t: float) -> Six:
         p1, p2, v1, v2, a1, a2 = self.object_path.evaluate(t)
         dx, dy = p1 + self._dx, p2 + self._dy

@@ -75,6 +75,12 @@ class GradientAdaptation:
                 raise ConfigError("theta_min must be <= theta_max entry by entry")
         self._diag3 = self._diag and p == 3 and self.lower is None and self.upper is None
 
+    @property
+    def gain_form(self) -> tuple[bool, bool, list[float], list[list[float]]]:
+        """(the thesis's diagonal 3-parameter case unrolled, Γ diagonal, its diagonal, its rows)
+        (the C loop packs it)."""
+        return self._diag3, self._diag, self._g_diag, self._g_rows
+
     def update(self, y1: tuple[float, ...], y2: tuple[float, ...], s1: float, s2: float, dt: float) -> None:
         """One Euler step of Θ̂ with rows ``y1``, ``y2`` of Y and the surface s."""
         if s1 * s1 + s2 * s2 <= self.dead_zone2:

@@ -165,6 +165,28 @@ class ArmController:
         self.raw_state: tuple[float, ...] | None = None
         self.theta_used: tuple[float, ...] = ()
 
+    # -------------------------------------------------------------- declared state
+    @property
+    def frame(self) -> tuple[bool, tuple[float, float]]:
+        """(whether the task-space errors are rotated into the base frame, (cos, sin) of the
+        heading) (the C loop packs it)."""
+        return self._rotate, self._rot
+
+    @property
+    def k_eps_active(self) -> bool:
+        """Whether the K_ε ε term acts (an active coupling with K_ε not zero)."""
+        return self._k_eps_active
+
+    @property
+    def measured(self) -> tuple[ArmState | None, float, tuple[float, ...]]:
+        """(the state :meth:`measure` was last given, its time [s], the surface's error then)
+        (the C loop packs it)."""
+        return self._state, self._now, self._err
+
+    @measured.setter
+    def measured(self, value: tuple[ArmState | None, float, tuple[float, ...]]) -> None:
+        self._state, self._now, self._err = value
+
     # -------------------------------------------------------------- frames
     def _to_task(self, a: float, b: float) -> tuple[float, float]:
         c, s = self._rot

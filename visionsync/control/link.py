@@ -73,6 +73,19 @@ class Link:
         self._posted = 0  # messages posted on an ideal link (each reaches every other endpoint)
         self._own = dict.fromkeys(self.endpoints, 0)  # of those, posted by each endpoint
 
+    @property
+    def posted(self) -> tuple[int, dict[str, int], dict[str, SyncMessage | None]]:
+        """(messages posted on an ideal link, those by each endpoint, the newest message each
+        endpoint holds) (the C loop packs it); the mappings are the link's own."""
+        return self._posted, self._own, self._latest
+
+    @posted.setter
+    def posted(self, value: tuple[int, dict[str, int], dict[str, SyncMessage | None]]) -> None:
+        n, own, latest = value
+        self._posted = n
+        self._own.update(own)
+        self._latest.update(latest)
+
     def counts(self, receiver: str) -> dict[str, int]:
         """Messages sent to, dropped on the way to and delivered to ``receiver``."""
         ln = self.lines[receiver]

@@ -77,6 +77,15 @@ class TaskSurface:
         self.min_abs_sin_q2 = min_abs_sin_q2
         self._trig = (1.0, 0.0, 1.0, 0.0, 0.0)  # c1, s1, c12, s12, s2 of the last error()
 
+    @property
+    def trig(self) -> tuple[float, float, float, float, float]:
+        """cos q1, sin q1, cos q12, sin q12, sin q2 of the last :meth:`error` (the C loop packs it)."""
+        return self._trig
+
+    @trig.setter
+    def trig(self, value: tuple[float, float, float, float, float]) -> None:
+        self._trig = value
+
     def error(self, state: ArmState, now: float) -> Error:
         """(x̃1, x̃2, x̃̇1, x̃̇2, ẋ_d1, ẋ_d2, ẍ_d1, ẍ_d2) in the base frame [m, m/s, m/s²] at ``now``."""
         p1, p2, v1, v2, a1, a2 = self.trajectory.evaluate(now)

@@ -119,6 +119,10 @@ class PassThrough:
     def __init__(self) -> None:
         self._state: ArmState | None = None
 
+    def hold(self, state: ArmState | None) -> None:
+        """Hold ``state`` as the newest measurement's (the C loop writes its state back)."""
+        self._state = state
+
     def channels(self) -> tuple[Channel, ...]:
         """The joint state it gave (:data:`JOINT_CHANNELS`)."""
         return JOINT_CHANNELS

@@ -39,11 +39,12 @@ from visionsync.config import ExperimentConfig
 from visionsync.config.kinds import estimator_kind, kind_of
 from visionsync.config.taught import ANY, Schema, none, untaught
 from visionsync.control.adaptation import FixedParameters, GradientAdaptation
+from visionsync.control.controller import CHANNELS as CONTROLLER_CHANNELS
 from visionsync.control.coupling import CrossCoupling, NoCoupling
 from visionsync.control.robust import NoRobust, SaturationRobust, SignRobust
 from visionsync.control.surface import JointSurface, TaskSurface
 from visionsync.errors import ConfigError
-from visionsync.estimation.base import PassThrough
+from visionsync.estimation.base import JOINT_CHANNELS, PassThrough
 from visionsync.experiment.parts import Experiment
 from visionsync.measurements import ArmState
 from visionsync.messages import SyncMessage
@@ -78,6 +79,10 @@ C_OPTIONS = {"antiwindup": ("none", "leak", "clamp")}
  S_THU, S_HASMSG, S_MSG, S_SENDER, S_OWN, S_NOW, S_QHEAD, S_QCOUNT, S_SENT, S_DELIV) = (
     0, 1, 3, 5, 6, 7, 9, 11, 19, 24, 29, 31, 46, 47, 52, 53, 58, 59, 60, 61, 62, 63, 64)
 SG_LOGROWS = 1
+#: Widths of an arm's part of the recorded row as the parts declare their channels (hotloop.c
+#: writes the same: the estimator's q, q' then the controller's raw state, then Θ̂).
+JOINT_WIDTH = sum(c.width for c in JOINT_CHANNELS)
+RAW_WIDTH = sum(c.width for c in CONTROLLER_CHANNELS)
 
 _ext: ModuleType | None = None
 _ext_error: str | None = None
@@ -331,7 +336,7 @@ class CompiledLoop:
         n = len(exp.arms)
         self.n_ticks = int(round(cfg.duration / cfg.timing.control_dt))
         rec_every = cfg.timing.record_every
-        expected = 1 + m.nq + m.nv + sum(4 + 15 + a.model.n_params for a in exp.arms)
+        expected = 1 + m.nq + m.nv + sum(JOINT_WIDTH + RAW_WIDTH + a.model.n_params for a in exp.arms)
         if expected != width:
             raise RuntimeError(f"compiled loop: control row of {width} values, the C loop writes {expected}")
         gi = np.zeros(_G_NI, dtype=np.int64)
@@ -340,7 +345,7 @@ class CompiledLoop:
         phase = max((exp.schedule.sensors[s.key][1] for s in exp.sensors), default=0)
         qcap = (math.ceil(exp.link.model.fixed / cfg.timing.control_dt) + 4
                 + phase // exp.schedule.control_steps
-                + max((len(ln._queue) for ln in exp.link.lines.values()), default=0))
+                + max((ln.in_flight for ln in exp.link.lines.values()), default=0))
         gi[:] = (n, self.n_ticks, exp.schedule.control_steps, rec_every, m.nq, m.nv,
                  exp.link.missing == "extrapolate", width, self.delayed, qcap)
         gf = np.array([cfg.timing.control_dt, cfg.controller.torque_limit, exp.link.model.fixed], dtype=float)
@@ -375,8 +380,9 @@ class CompiledLoop:
         ai[AI_SURFACE] = type(surf) is TaskSurface
         if isinstance(surf, TaskSurface):
             af[AF_L1], af[AF_L2], af[AF_MARGIN] = surf.l1, surf.l2, surf.min_abs_sin_q2
-        ai[AI_ROTATE] = c._rotate
-        af[AF_ROT:AF_ROT + 2] = c._rot
+        rotate, rot = c.frame
+        ai[AI_ROTATE] = rotate
+        af[AF_ROT:AF_ROT + 2] = rot
         af[AF_LAM:AF_LAM + 4] = _mat(c.lam)
         af[AF_KD:AF_KD + 4] = _mat(c.k_d)
         p = c.model.n_params
@@ -385,9 +391,10 @@ class CompiledLoop:
         ad = c.adaptation
         if isinstance(ad, GradientAdaptation):
             ai[AI_ADAPT] = 1
-            ai[AI_GAMMA] = 0 if ad._diag3 else 1 if ad._diag else 2
-            af[AF_GDIAG:AF_GDIAG + p] = ad._g_diag
-            af[AF_GFULL:AF_GFULL + p * p] = [v for row in ad._g_rows for v in row]
+            diag3, diag, g_diag, g_rows = ad.gain_form
+            ai[AI_GAMMA] = 0 if diag3 else 1 if diag else 2
+            af[AF_GDIAG:AF_GDIAG + p] = g_diag
+            af[AF_GFULL:AF_GFULL + p * p] = [v for row in g_rows for v in row]
             af[AF_DZ2] = ad.dead_zone2
             if ad.lower is not None:
                 ai[AI_LOWER], af[AF_LOWER:AF_LOWER + p] = 1, ad.lower
@@ -400,7 +407,7 @@ class CompiledLoop:
             ai[AI_ROBUST], af[AF_RK:AF_RK + 2], af[AF_RPHI:AF_RPHI + 2] = 2, rb.k, rb.phi
         cp = c.coupling
         ai[AI_CPL] = cp.active
-        ai[AI_KEPS] = c._k_eps_active
+        ai[AI_KEPS] = c.k_eps_active
         af[AF_BETA:AF_BETA + 4] = _mat(cp.beta)
         af[AF_KEPS:AF_KEPS + 4] = _mat(cp.k_eps)
         if isinstance(cp, CrossCoupling):
@@ -417,7 +424,7 @@ class CompiledLoop:
         else:
             path = tr.object_path
             ai[AI_TRAJ], ai[AI_HEAD0] = 2, tr.heading == 0.0
-            t[:9] = (*path.start, *path.end, path.t_f, tr._dx, tr._dy, tr._c, tr._s)
+            t[:9] = (*path.start, *path.end, path.t_f, *tr.frame)
 
     def _arm_state(self, i: int) -> NDArray[np.float64]:
         return self._a.st[_SG + i * _S:_SG + (i + 1) * _S]
@@ -426,37 +433,40 @@ class CompiledLoop:
         """The parts' current state into the state array (a fresh run: all at their start)."""
         exp = self.exp
         link = exp.link
-        self._a.st[0] = link._posted
+        posted, own, latest = link.posted
+        self._a.st[0] = posted
         index = {a.config.name: j for j, a in enumerate(exp.arms)}
         for i, a in enumerate(exp.arms):
             s = self._arm_state(i)
             sensor, c = exp.sensors[i].sensor, a.controller
-            if isinstance(sensor, EncoderSensor) and sensor._prev is not None:
-                s[S_HASPREV], s[S_PREV:S_PREV + 2], s[S_RATE:S_RATE + 2] = 1, sensor._prev, sensor._rate
+            prev, rate = sensor.filter_state if isinstance(sensor, EncoderSensor) else (None, None)
+            if prev is not None:
+                s[S_HASPREV], s[S_PREV:S_PREV + 2], s[S_RATE:S_RATE + 2] = 1, prev, rate
             est = a.estimator.state(0.0)
             if est is not None:
                 s[S_HASST], s[S_ST_T] = 1, est.t
                 s[S_ST_Q:S_ST_Q + 2], s[S_ST_QD:S_ST_QD + 2] = est.q, est.q_dot
-            if len(c._err) == 8:
-                s[S_ERR:S_ERR + 8] = c._err
+            _, _, err = c.measured
+            if len(err) == 8:
+                s[S_ERR:S_ERR + 8] = err
             if isinstance(c.surface, TaskSurface):
-                s[S_TRIG:S_TRIG + 5] = c.surface._trig
+                s[S_TRIG:S_TRIG + 5] = c.surface.trig
             p = c.model.n_params
             s[S_TH:S_TH + p] = c.adaptation.theta_hat
             s[S_EI:S_EI + 2] = c.coupling.eps_int
             if c.raw_state is not None:
-                s[S_HASRAW], s[S_RAW:S_RAW + 15] = 1, c.raw_state
+                s[S_HASRAW], s[S_RAW:S_RAW + RAW_WIDTH] = 1, c.raw_state
                 s[S_THU:S_THU + p] = c.theta_used
-            msg = link._latest[a.config.name]
+            msg = latest[a.config.name]
             if msg is not None:
                 s[S_HASMSG], s[S_MSG:S_MSG + 5] = 1, msg[1:6]
                 s[S_SENDER] = index[msg.sender]
-            s[S_OWN] = link._own[a.config.name]
-            s[S_NOW] = c._now
+            s[S_OWN] = own[a.config.name]
+            s[S_NOW] = c.measured[1]
             line = link.lines[a.config.name]
             s[S_SENT], s[S_DELIV] = line.sent, line.delivered
             if self.delayed:
-                queued = sorted(line._queue)
+                queued = line.queue
                 s[S_QCOUNT] = len(queued)
                 q = self._q[i * self._qcap * _Q:(i + 1) * self._qcap * _Q].reshape(self._qcap, _Q)
                 for j, (arrival, _, msg) in enumerate(queued):
@@ -477,44 +487,44 @@ class CompiledLoop:
         """Write the state array back into the parts (sensors, estimators, controllers, link)."""
         exp = self.exp
         link = exp.link
-        link._posted = int(self._a.st[0])
+        own: dict[str, int] = {}
+        latest: dict[str, SyncMessage | None] = {}
         names = [a.config.name for a in exp.arms]
         for i, a in enumerate(exp.arms):
             s = self._arm_state(i).tolist()
             sensor, c = exp.sensors[i].sensor, a.controller
             if isinstance(sensor, EncoderSensor) and s[S_HASPREV]:
-                sensor._prev = (s[S_PREV], s[S_PREV + 1])
-                sensor._rate = (s[S_RATE], s[S_RATE + 1])
+                sensor.filter_state = ((s[S_PREV], s[S_PREV + 1]), (s[S_RATE], s[S_RATE + 1]))
             state = None
             if s[S_HASST]:
                 q, q_dot = (s[S_ST_Q], s[S_ST_Q + 1]), (s[S_ST_QD], s[S_ST_QD + 1])
                 state = ArmState(s[S_ST_T], q, q_dot, None, None)
                 assert isinstance(a.estimator, PassThrough)
-                a.estimator._state = state
-                c._state = state
-                c._now = s[S_NOW]
-                c._err = tuple(s[S_ERR:S_ERR + 8])
+                a.estimator.hold(state)
+                c.measured = (state, s[S_NOW], tuple(s[S_ERR:S_ERR + 8]))
             if isinstance(c.surface, TaskSurface):
-                c.surface._trig = tuple(s[S_TRIG:S_TRIG + 5])
+                t1, t2, t3, t4, t5 = s[S_TRIG:S_TRIG + 5]
+                c.surface.trig = (t1, t2, t3, t4, t5)
             p = c.model.n_params
             c.adaptation.theta_hat[:] = s[S_TH:S_TH + p]
             c.coupling.eps_int[:] = s[S_EI:S_EI + 2]
             if s[S_HASRAW]:
-                c.raw_state = tuple(s[S_RAW:S_RAW + 15])
+                c.raw_state = tuple(s[S_RAW:S_RAW + RAW_WIDTH])
                 c.theta_used = tuple(s[S_THU:S_THU + p])
             if s[S_HASMSG]:
                 m = s[S_MSG:S_MSG + 5]
-                link._latest[names[i]] = SyncMessage(names[int(s[S_SENDER])], m[0], m[1], m[2], m[3], m[4])
-            link._own[names[i]] = int(s[S_OWN])
+                latest[names[i]] = SyncMessage(names[int(s[S_SENDER])], m[0], m[1], m[2], m[3], m[4])
+            own[names[i]] = int(s[S_OWN])
             line = link.lines[names[i]]
             line.sent, line.delivered = int(s[S_SENT]), int(s[S_DELIV])
             if self.delayed:
-                line._seq = line.sent  # no loss: one sequence number per message sent
                 head, count = int(s[S_QHEAD]), int(s[S_QCOUNT])
                 qa = self._q[i * self._qcap * _Q:(i + 1) * self._qcap * _Q].reshape(self._qcap, _Q).tolist()
                 ring = [qa[(head + j) % self._qcap] for j in range(count)]
-                line._queue = [(e[0], line.sent - count + 1 + j, SyncMessage(names[int(e[6])], *e[1:6]))
-                               for j, e in enumerate(ring)]
+                line.resume([(e[0], line.sent - count + 1 + j, SyncMessage(names[int(e[6])], *e[1:6]))
+                             for j, e in enumerate(ring)],
+                            seq=line.sent)  # no loss: one sequence number per message sent
+        link.posted = (int(self._a.st[0]), own, latest)
 
     @property
     def log_rows(self) -> int:

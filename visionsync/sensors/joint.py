@@ -105,6 +105,16 @@ class EncoderSensor(_JointSensor):
         self._prev: tuple[float, float] | None = None
         self._rate = (0.0, 0.0)
 
+    @property
+    def filter_state(self) -> tuple[tuple[float, float] | None, tuple[float, float]]:
+        """(the last quantized angles [rad] or None before the first sample, the filtered rates
+        [rad/s]) (the C loop packs it)."""
+        return self._prev, self._rate
+
+    @filter_state.setter
+    def filter_state(self, value: tuple[tuple[float, float] | None, tuple[float, float]]) -> None:
+        self._prev, self._rate = value
+
     def sample(self, t: float, view: PlantView) -> tuple[JointMeasurement]:
         i1, i2, _, _ = self._idx
         ql = view.qpos
