@@ -43,7 +43,7 @@ def _with(
     base_error: bool = True,
     adaptation: dict[str, Any] | None = None,
 ) -> ExperimentConfig:
-    from visionsync.config import OccluderConfig, replace_config
+    from visionsync.config import OccluderConfig, config_feedback, replace_config
 
     if scene:
         cfg = dc.replace(cfg, scene=scene)
@@ -51,7 +51,7 @@ def _with(
         kind = "kalman" if mode in ("vision", "vision_only", "fused") else "passthrough"
         cfg = replace_config(
             cfg,
-            feedback=dc.replace(cfg.feedback, kind=mode),
+            feedback=dc.replace(config_feedback(cfg), kind=mode),
             estimator=dc.replace(
                 cfg.estimator, kind=kind, fallback="hold" if mode == "vision_only" else "encoder"
             ),

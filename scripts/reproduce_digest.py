@@ -84,7 +84,9 @@ def _configs(hot_path=None):  # type: ignore[no-untyped-def]
 
 def run_class(cfg) -> str:  # type: ignore[no-untyped-def]
     """``quantized`` where joint feedback goes through the encoder's quantizer, else ``smooth``."""
-    return "quantized" if cfg.feedback.kind in ("encoder", "fused") else "smooth"
+    from visionsync.config import config_feedback
+
+    return "quantized" if config_feedback(cfg).kind in ("encoder", "fused") else "smooth"
 
 
 def _compared(arrays: dict[str, np.ndarray]) -> list[str]:

@@ -37,6 +37,7 @@ from visionsync.comparison.rows import document_rows
 from visionsync.config import (
     ExperimentConfig,
     LoopCameraConfig,
+    config_feedback,
     dumps_config,
     from_dict,
     loads_config,
@@ -79,7 +80,7 @@ def _with_base_error(cfg: ExperimentConfig) -> ExperimentConfig:
 
 def _with_camera(cfg: ExperimentConfig) -> ExperimentConfig:
     # 62.5 Hz: the nearest camera rate that divides into the 1 ms physics step of this preset
-    return replace_config(cfg, feedback=dc.replace(cfg.feedback, kind="vision"),
+    return replace_config(cfg, feedback=dc.replace(config_feedback(cfg), kind="vision"),
                           estimator=dc.replace(cfg.estimator, kind="kalman"),
                           cameras=(LoopCameraConfig(name="side", rate=62.5, latency=0.016),))
 
@@ -100,17 +101,18 @@ def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error(
     assert {column_mode(c)[0] for c, _ in configs} == set(MODES)
     for (col, run), c in configs.items():
         mode, kind = column_mode(col)
-        back = replace_config(c, name=base.name, feedback=base.feedback, cameras=base.cameras,
+        back = replace_config(c, name=base.name, feedback=config_feedback(base), cameras=base.cameras,
                               estimator=base.estimator, controller=base.controller, arms=base.arms)
         assert back == base, (col, run)
         assert c.name == f"{base.name}_{col.replace(':', '_')}_{run}"
         assert c.seed == base.seed and c.duration == base.duration and c.object == base.object
-        assert c.feedback.kind == mode
+        assert config_feedback(c).kind == mode
         if mode == "ideal":  # the ideal sensor: the encoder's timing, no counts to keep
             timing = ("period", "phase", "latency")
-            assert [getattr(c.feedback, k) for k in timing] == [getattr(base.feedback, k) for k in timing]
+            fb, base_fb = config_feedback(c), config_feedback(base)
+            assert [getattr(fb, k) for k in timing] == [getattr(base_fb, k) for k in timing]
         elif mode != "vision_only":  # vision_only reads no joint sensor
-            assert dc.replace(c.feedback, kind=base.feedback.kind) == base.feedback
+            assert dc.replace(config_feedback(c), kind=config_feedback(base).kind) == config_feedback(base)
         assert c.cameras == (base.cameras if mode in ("vision", "vision_only", "fused") else ())
         camera = mode in ("vision", "vision_only", "fused")
         est = c.estimator
@@ -138,7 +140,7 @@ def test_camera_modes_are_skipped_with_a_reason_without_cameras() -> None:
 def test_a_camera_mode_whose_config_cannot_validate_is_skipped_with_its_error() -> None:
     # 125 Hz, 16 ms late: the point filter's window holds its frames, the 0.02 s of the dynamics
     # filter's does not (its latency plus its period is 0.024 s)
-    base = replace_config(_short(), feedback=dc.replace(_short().feedback, kind="vision"),
+    base = replace_config(_short(), feedback=dc.replace(config_feedback(_short()), kind="vision"),
                           estimator=dc.replace(_short().estimator, kind="kalman", window=0.02),
                           cameras=(LoopCameraConfig(name="side", rate=125.0, latency=0.016),))
     configs, skipped = compare_plan(base)

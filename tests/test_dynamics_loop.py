@@ -13,7 +13,7 @@ from scipy.stats import chi2
 
 from visionsync.cli import main
 from visionsync.comparison.consistency import chi2_interval
-from visionsync.config import ExperimentConfig, dumps_config, loads_config, replace_config
+from visionsync.config import ExperimentConfig, config_feedback, dumps_config, loads_config, replace_config
 from visionsync.errors import ConfigError
 from visionsync.presets import load_preset
 
@@ -23,7 +23,7 @@ def _vision_only(duration: float = 0.3, **est: object) -> ExperimentConfig:
     b = load_preset("pot_carry_vision")
     return replace_config(
         b, scene="pot_carry_vertical", duration=duration,
-        feedback=dc.replace(b.feedback, kind="vision_only"),
+        feedback=dc.replace(config_feedback(b), kind="vision_only"),
         estimator=dc.replace(b.estimator, kind="dynamics", fallback="hold", **est),  # type: ignore[arg-type]
         cameras=tuple(dc.replace(c, sensing="fast") for c in b.cameras),
         arms=tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in b.arms),

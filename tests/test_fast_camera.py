@@ -19,7 +19,7 @@ from visionsync.calibration.error_model import (
     find_error_model,
     setup_of,
 )
-from visionsync.config import LoopCameraConfig, replace_config
+from visionsync.config import LoopCameraConfig, config_feedback, replace_config
 from visionsync.errors import CalibrationError, ConfigError
 from visionsync.sensors.fast_camera import FastCameraSensor, _blocked
 from visionsync.sim.scene import Scene, resolve_scene_path
@@ -255,7 +255,8 @@ def test_closed_loop_sync_error_close_to_rendered(gl: str) -> None:
     base = load_preset("pot_carry_vision")
 
     def run(sensing: str, seed: int) -> tuple[float, float]:
-        cfg = replace_config(base, scene=SCENE, seed=seed, feedback=dc.replace(base.feedback, kind="fused"),
+        fused = dc.replace(config_feedback(base), kind="fused")
+        cfg = replace_config(base, scene=SCENE, seed=seed, feedback=fused,
                              cameras=tuple(dc.replace(c, sensing=sensing) for c in base.cameras))
         res = run_experiment(cfg)
         assert res.status == "ok"

@@ -15,7 +15,7 @@ import re
 import numpy as np
 import pytest
 
-from visionsync.config import ExperimentConfig, from_dict, replace_config, to_dict
+from visionsync.config import ExperimentConfig, config_feedback, from_dict, replace_config, to_dict
 from visionsync.control.link import Link
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.errors import ConfigError, SceneError
@@ -332,7 +332,8 @@ def test_encoder_rejects_bad_arguments(view: tuple[Scene, SimView]) -> None:
 # ------------------------------------------------------------------ multi-rate loop
 def _short(name: str, duration: float = 0.05, **feedback: object) -> object:
     cfg = load_preset(name)
-    return replace_config(cfg, duration=duration, feedback=dc.replace(cfg.feedback, kind="ideal", **feedback))
+    fb = dc.replace(config_feedback(cfg), kind="ideal", **feedback)
+    return replace_config(cfg, duration=duration, feedback=fb)
 
 
 def test_sensor_latency_delays_what_the_controller_sees() -> None:
@@ -368,7 +369,7 @@ def test_sensor_between_control_ticks_reads_the_state_at_its_own_time() -> None:
     cfg = replace_config(
         base, duration=0.02,
         timing=dc.replace(base.timing, physics_dt=1e-4, control_dt=1e-3, record_dt=1e-3),
-        feedback=dc.replace(base.feedback, kind="ideal", period=1e-3, phase=5e-4),
+        feedback=dc.replace(config_feedback(base), kind="ideal", period=1e-3, phase=5e-4),
     )
     exp = build_experiment(cfg)
     seen: list[tuple[float, tuple[float, float]]] = []

@@ -25,6 +25,7 @@ from visionsync.config import (
     ExperimentConfig,
     IdealSensorConfig,
     LoopCameraConfig,
+    config_feedback,
     dumps_config,
     from_dict,
     legacy_sections,
@@ -60,7 +61,7 @@ def _modes(base: ExperimentConfig) -> dict[str, ExperimentConfig]:
     return {
         m: replace_config(
             base,
-            feedback=dc.replace(base.feedback, kind=m),  # type: ignore[arg-type]
+            feedback=dc.replace(config_feedback(base), kind=m),  # type: ignore[arg-type]
             estimator=dc.replace(
                 est,
                 kind="kalman" if m in MODES[2:] else "passthrough",
@@ -104,7 +105,7 @@ def test_each_mode_is_a_sensor_list_and_a_choice_of_estimation() -> None:
         "vision_only": (["points"], True),
         "fused": (["joint", "points"], True),
     }
-    assert {m: c.feedback.kind for m, c in modes.items()} == {m: m for m in MODES}
+    assert {m: config_feedback(c).kind for m, c in modes.items()} == {m: m for m in MODES}
 
 
 def test_a_written_config_reads_back_to_the_same_config_in_the_new_form() -> None:
@@ -163,7 +164,7 @@ def test_the_old_form_runs_the_same_bit_for_bit() -> None:
     recorded array identical to the new form's run."""
     for new in (
         dc.replace(load_preset("pot_carry_encoder"), duration=0.05),
-        replace_config(_fast(0.1), feedback=dc.replace(_fast().feedback, kind="fused")),
+        replace_config(_fast(0.1), feedback=dc.replace(config_feedback(_fast()), kind="fused")),
     ):
         old = from_dict(ExperimentConfig, _legacy(new))
         a, b = run_experiment(new).arrays, run_experiment(old).arrays
@@ -199,7 +200,7 @@ def test_old_dotted_keys_are_translated_new_keys_name_their_entry() -> None:
     set_key(data, "cameras.0.latency", 0.05)
     set_key(data, "sensors.encoder.latency", 0.002)
     cfg = from_dict(ExperimentConfig, data)
-    assert cfg.estimator.base_bias and cfg.feedback.kind == "fused"
+    assert cfg.estimator.base_bias and config_feedback(cfg).kind == "fused"
     assert (cfg.cameras[0].latency, cfg.joint_sensor.latency if cfg.joint_sensor else None) == (0.05, 0.002)
     assert get_key(data, "feedback.kind") == "fused" and get_key(data, "sensors.side.latency") == 0.05
     assert get_key(data, "sensors.1.latency") == 0.05  # by position too

@@ -19,7 +19,6 @@ from visionsync.config.experiment import (
     dumps_config,
     load_config,
     loads_config,
-    replace_config,
     schedule,
     unused_parts,
 )
@@ -28,8 +27,10 @@ from visionsync.config.legacy import (
     FEEDBACK_KINDS,
     LEGACY_SECTIONS,
     FeedbackConfig,
+    config_feedback,
     feedback_of,
     legacy_sections,
+    replace_config,
     sensors_from_feedback,
     upgrade_legacy,
 )
@@ -72,6 +73,7 @@ __all__ = [
     "JointSensorConfig",
     "SENSOR_KINDS",
     "feedback_of",
+    "config_feedback",
     "sensors_from_feedback",
     "replace_config",
     "upgrade_legacy",

@@ -29,7 +29,7 @@ from visionsync.config.kinds import (
     sensor_kinds,
     sensor_kinds_line,
 )
-from visionsync.config.legacy import FeedbackConfig, feedback_of, sensors_from_feedback, upgrade_legacy
+from visionsync.config.legacy import upgrade_legacy
 from visionsync.config.parts import (
     ArmConfig,
     ControllerConfig,
@@ -58,7 +58,7 @@ from visionsync.errors import ConfigError
 from visionsync.gains import lyapunov_gain_check, mat2
 from visionsync.schedule import Schedule
 
-__all__ = ["ExperimentConfig", "schedule", "unused_parts", "replace_config", "loads_config", "load_config",
+__all__ = ["ExperimentConfig", "schedule", "unused_parts", "loads_config", "load_config",
            "dumps_config", "anchor_paths"]
 
 log = logging.getLogger("visionsync.config")
@@ -122,11 +122,6 @@ class ExperimentConfig:
         """What the sensor list measures (``"joint"``, ``"points"``: :mod:`visionsync.config.kinds`)."""
         return measured(self.sensors)
 
-    @property
-    def feedback(self) -> FeedbackConfig:
-        """The feedback mode the sensor list and ``estimator.base_bias`` make, as the reader of old
-        files names it (:func:`~visionsync.config.legacy.feedback_of`)."""
-        return feedback_of(self.sensors, self.estimator.base_bias)
 
 
 # ------------------------------------------------------------------ semantic validation
@@ -232,17 +227,6 @@ def schedule(cfg: ExperimentConfig, sensors_of: Sequence[SensorConfig] | None = 
     return Schedule.build(t.physics_dt, t.control_dt, sensors)
 
 
-def replace_config(cfg: ExperimentConfig, *, feedback: FeedbackConfig | None = None,
-                   cameras: tuple[LoopCameraConfig, ...] | None = None, **changes: Any) -> ExperimentConfig:
-    """``dataclasses.replace`` that also takes the feedback mode and the cameras: ``feedback``
-    (a :class:`FeedbackConfig`) and ``cameras`` become the ``[[sensors]]`` list and
-    ``estimator.base_bias`` (:func:`sensors_from_feedback`); the rest is replaced as it is."""
-    if feedback is not None or cameras is not None:
-        fb = cfg.feedback if feedback is None else feedback
-        sensors, bias = sensors_from_feedback(fb, cfg.cameras if cameras is None else tuple(cameras))
-        estimator = changes.pop("estimator", cfg.estimator)
-        changes.update(sensors=sensors, estimator=dataclasses.replace(estimator, base_bias=bias))
-    return dataclasses.replace(cfg, **changes)
 
 
 

@@ -5,6 +5,7 @@ name one (sweeps' old dotted keys, ``--set feedback.kind=...``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -16,7 +17,8 @@ from visionsync.config.reader import convert, from_dict, meta, to_dict
 from visionsync.config.sensors import EncoderConfig, IdealSensorConfig, LoopCameraConfig, SensorConfig
 from visionsync.errors import ConfigError
 
-__all__ = ["FEEDBACK_KINDS", "CAMERA_FEEDBACK", "FeedbackConfig", "feedback_of", "sensors_from_feedback",
+__all__ = ["FEEDBACK_KINDS", "CAMERA_FEEDBACK", "FeedbackConfig", "feedback_of", "config_feedback",
+           "replace_config", "sensors_from_feedback",
            "LEGACY_SECTIONS", "upgrade_legacy", "legacy_sections", "sensor_entries"]
 
 log = logging.getLogger("visionsync.config")
@@ -31,7 +33,7 @@ CAMERA_FEEDBACK = ("vision", "vision_only", "fused")
 @dataclass(frozen=True)
 class FeedbackConfig:
     """What each controller measures of its own arm: the feedback mode, as the loop reads the
-    ``[[sensors]]`` list (:attr:`ExperimentConfig.feedback`), and the table of the old ``[feedback]``
+    ``[[sensors]]`` list (:func:`config_feedback`), and the table of the old ``[feedback]``
     section, which still loads (translated into ``[[sensors]]``, :func:`sensors_from_feedback`).
 
     * ``ideal`` — the true joint state (the reference);
@@ -101,6 +103,26 @@ def sensors_from_feedback(fb: FeedbackConfig, cameras: tuple[LoopCameraConfig, .
         raise ConfigError(f"feedback {fb.kind!r} needs at least one [[cameras]] table")
     return (*joint, *cameras), fb.kind == "fused"
 
+
+
+def config_feedback(cfg: Any) -> FeedbackConfig:
+    """The feedback mode an experiment config's sensor list and ``estimator.base_bias`` make
+    (:func:`feedback_of`), as old files and old dotted keys name it."""
+    return feedback_of(cfg.sensors, cfg.estimator.base_bias)
+
+
+def replace_config(cfg: Any, *, feedback: FeedbackConfig | None = None,
+                   cameras: tuple[LoopCameraConfig, ...] | None = None, **changes: Any) -> Any:
+    """``dataclasses.replace`` of an experiment config that also takes the old form's feedback mode
+    and cameras: ``feedback`` (a :class:`FeedbackConfig`) and ``cameras`` become the
+    ``[[sensors]]`` list and ``estimator.base_bias`` (:func:`sensors_from_feedback`); the rest is
+    replaced as it is."""
+    if feedback is not None or cameras is not None:
+        fb = config_feedback(cfg) if feedback is None else feedback
+        sensors, bias = sensors_from_feedback(fb, cfg.cameras if cameras is None else tuple(cameras))
+        estimator = changes.pop("estimator", cfg.estimator)
+        changes.update(sensors=sensors, estimator=dataclasses.replace(estimator, base_bias=bias))
+    return dataclasses.replace(cfg, **changes)
 
 
 #: The old sensor sections, translated when a config is read.

@@ -114,7 +114,7 @@ def _variant(cfg: ExperimentConfig, sensing: Literal["rendered", "fast"], kind: 
         est = dc.replace(est, velocity="filter")
     if est.kind == "finite_difference":
         return None
-    est = dc.replace(est, kind=kind)  # type: ignore[arg-type]
+    est = dc.replace(est, kind=kind)
     sensors = cfg.replace_entries(LoopCameraConfig, sensing=sensing)
     try:
         return replace_config(cfg, sensors=sensors, estimator=est)
