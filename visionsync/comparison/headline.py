@@ -27,7 +27,7 @@ import numpy as np
 
 from visionsync.comparison.causes import Cause, stop_cause
 from visionsync.comparison.rank import Gain, Ranking, costs, gains, rank
-from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of
+from visionsync.comparison.rows import CRITERION, REFERENCE, RunRow, columns_of, encoder_of
 
 __all__ = ["headline", "cause_text", "what_stopped", "display_names", "loop_rate", "camera_delay",
            "criterion_text", "seeds_text", "mm"]
@@ -167,11 +167,11 @@ def _sensors_text(row: RunRow) -> str:
     """The sensors of a row in a few words (``a 60 Hz camera one frame late, alone``)."""
     if row.camera:
         rate, latency, _ = camera_delay(row)
-        alone = ", alone" if row.mode == "vision_only" else ""
+        alone = ", alone" if "joint" not in row.config.measures else ""
         return f"a {rate:g} Hz camera {_late(rate, latency)}{alone}"
-    if row.mode == REFERENCE:
+    if row.is_reference:
         return "the true state"
-    n = row.config.feedback.counts_per_rev
+    n = encoder_of(row.config).counts_per_rev
     bits = math.log2(n)
     return f"{bits:.0f}-bit encoders" if bits == int(bits) else f"{n}-count encoders"
 
@@ -191,7 +191,7 @@ def cause_text(cause: Cause, row: RunRow, names: Mapping[str, str]) -> str:
         return f"an error ({row.message})"
     if cause.part == "controller":
         return ("the controller, not the feedback: the true state (ideal) stops in the same run"
-                if row.mode != REFERENCE else "the controller itself: the true state stops")
+                if not row.is_reference else "the controller itself: the true state stops")
     if cause.part == "base_error":
         return (f"the {_base_size(row)} base error: with it removed the same run finishes ({crit}); on the "
                 "welded pot it is a constraint the arms fight over")

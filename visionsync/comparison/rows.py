@@ -22,13 +22,45 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from visionsync.config import CAMERA_FEEDBACK, ExperimentConfig, replace_config
+from visionsync.config import EncoderConfig, ExperimentConfig, replace_config
 from visionsync.experiment.stops import Stop
 
 __all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partner", "columns_of",
-           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config"]
+           "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config", "Preset", "PRESETS",
+           "MODES", "POINT_MODES", "encoder_of"]
 
 #: The feedback mode that is the reference (the true state), not a contender.
+@dataclass(frozen=True)
+class Preset:
+    """A feedback mode as data: what a column of it reads of the base and estimates.
+
+    Attributes:
+        joint: the kind of its joint sensor (``"ideal"``, ``"encoder"``; None: none), on the base's
+            joint sensor's timing.
+        points: whether it reads the base's sensors of points (its cameras, or those a user's
+            column names) under the column's estimator; else the pass-through.
+        bias: ``estimator.base_bias`` (the hand-measured base's bias a state of the filter).
+        exact_bases: whether the arms' ``base_error`` is removed (the reference, the true state).
+    """
+
+    joint: str | None
+    points: bool = False
+    bias: bool = False
+    exact_bases: bool = False
+
+
+#: The five feedback modes, presets of a column, in the order of the table's columns.
+PRESETS: dict[str, Preset] = {
+    "ideal": Preset("ideal", exact_bases=True),
+    "encoder": Preset("encoder"),
+    "vision": Preset("encoder", points=True),
+    "vision_only": Preset(None, points=True),
+    "fused": Preset("encoder", points=True, bias=True),
+}
+#: Feedback modes, in the order of the table's columns.
+MODES = tuple(PRESETS)
+#: The modes whose columns read sensors of points, one column per estimator.
+POINT_MODES = tuple(m for m, p in PRESETS.items() if p.points)
 REFERENCE = "ideal"
 #: The runs of a column, in order (:data:`visionsync.comparison.compare.RUNS`).
 RUNS = ("sync", "nosync")
@@ -60,6 +92,8 @@ class RunRow:
         seed_status: each seed's status, in seed order (empty: one seed, ``status``).
         variant: "" for a run of the comparison's columns; :data:`BASE_EXACT` for the run the
             comparison adds to find a stop's cause.
+        points: a user's column's sensors of points in the cameras' place (``mocap`` of
+            ``vision@mocap:dynamics``, names joined by +); "": the base's cameras.
     """
 
     mode: str
@@ -77,16 +111,27 @@ class RunRow:
     samples: tuple[Mapping[str, float], ...] = ()
     seed_status: tuple[str, ...] = ()
     variant: str = ""
+    points: str = ""
 
     @property
     def column(self) -> str:
-        """``MODE`` or ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`)."""
-        return self.mode if self.estimator is None else f"{self.mode}:{self.estimator}"
+        """``MODE``, ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`) or a
+        user's ``MODE@SENSORS:ESTIMATOR``."""
+        if self.estimator is None:
+            return self.mode
+        where = f"@{self.points}" if self.points else ""
+        return f"{self.mode}{where}:{self.estimator}"
 
     @property
     def key(self) -> tuple[str, str]:
         """(column, run), the key of ``compare.json``."""
         return self.column, self.run
+
+    @property
+    def is_reference(self) -> bool:
+        """Whether the run is the reference column's (the true state, :data:`REFERENCE`): not a
+        contender and not a bound."""
+        return self.mode == REFERENCE
 
     @property
     def finished(self) -> bool:
@@ -96,7 +141,7 @@ class RunRow:
     @property
     def camera(self) -> bool:
         """Whether a camera is in the run's loop."""
-        return self.mode in CAMERA_FEEDBACK
+        return PRESETS[self.mode].points
 
     @property
     def seeds(self) -> int:
@@ -142,6 +187,7 @@ def _finite(v: object) -> float | None:
 def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, float],
          samples: Sequence[Mapping[str, float]], config: ExperimentConfig, variant: str = "") -> RunRow:
     mode, _, est = column.partition(":")
+    mode, _, points = mode.partition("@")  # a user's column: MODE@SENSORS:ESTIMATOR
     seeds = facts.get("seeds") or []
     stop = facts.get("stop")
     return RunRow(
@@ -151,6 +197,7 @@ def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, 
         base_error=facts.get("base_error", {}), stop=Stop.from_dict(stop) if stop else None,
         samples=tuple(samples) if len(samples) > 1 else (),
         seed_status=tuple(s["status"] for s in seeds) if len(seeds) > 1 else (), variant=variant,
+        points=points,
     )
 
 
@@ -237,6 +284,11 @@ def _rank(row: RunRow) -> tuple[int, float]:
     return 2, -(row.stopped_at or 0.0)
 
 
+def encoder_of(cfg: ExperimentConfig) -> EncoderConfig:
+    """The config's encoder entry (the default encoder's where it has none: its counts, its filter)."""
+    return next(iter(cfg.entries(EncoderConfig)), EncoderConfig())
+
+
 def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True) -> RunRow | None:
     """The synchronized run of real feedback first in the order of the module, or None.
 
@@ -245,8 +297,8 @@ def best_row(rows: Iterable[RunRow], camera: bool = False, finished: bool = True
         camera: only camera modes (the default video).
         finished: only runs that finished; False: the best of the others when none did.
     """
-    sync = [r for r in rows if r.run == "sync" and r.mode != REFERENCE and not r.variant
-            and (r.camera or not camera)]
+    sync = [r for r in rows if r.run == "sync" and not r.is_reference and not r.variant
+            and (r.camera and bool(r.config.cameras) or not camera)]
     if finished:
         sync = [r for r in sync if r.finished]
     return min(sync, key=_rank) if sync else None

@@ -5,17 +5,20 @@ name one (sweeps' old dotted keys, ``--set feedback.kind=...``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from visionsync.config.kinds import measured
 from visionsync.config.reader import convert, from_dict, meta, to_dict
 from visionsync.config.sensors import EncoderConfig, IdealSensorConfig, LoopCameraConfig, SensorConfig
 from visionsync.errors import ConfigError
 
-__all__ = ["FEEDBACK_KINDS", "CAMERA_FEEDBACK", "FeedbackConfig", "feedback_of", "sensors_from_feedback",
+__all__ = ["FEEDBACK_KINDS", "CAMERA_FEEDBACK", "FeedbackConfig", "feedback_of", "config_feedback",
+           "replace_config", "sensors_from_feedback",
            "LEGACY_SECTIONS", "upgrade_legacy", "legacy_sections", "sensor_entries"]
 
 log = logging.getLogger("visionsync.config")
@@ -30,7 +33,7 @@ CAMERA_FEEDBACK = ("vision", "vision_only", "fused")
 @dataclass(frozen=True)
 class FeedbackConfig:
     """What each controller measures of its own arm: the feedback mode, as the loop reads the
-    ``[[sensors]]`` list (:attr:`ExperimentConfig.feedback`), and the table of the old ``[feedback]``
+    ``[[sensors]]`` list (:func:`config_feedback`), and the table of the old ``[feedback]``
     section, which still loads (translated into ``[[sensors]]``, :func:`sensors_from_feedback`).
 
     * ``ideal`` — the true joint state (the reference);
@@ -63,17 +66,17 @@ class FeedbackConfig:
 def feedback_of(sensors: tuple[SensorConfig, ...], base_bias: bool = False) -> FeedbackConfig:
     """The feedback mode a (valid) sensor list makes, with its joint sensor's options.
 
-    ``ideal`` or ``encoder`` alone: that joint feedback; cameras alone: ``vision_only``; an encoder
-    and cameras: ``vision``, or ``fused`` with ``estimator.base_bias``.
+    ``ideal`` or ``encoder`` alone: that joint feedback; cameras (or any sensor of points) alone:
+    ``vision_only``; an encoder and cameras: ``vision``, or ``fused`` with ``estimator.base_bias``.
     """
-    joint = next((s for s in sensors if not isinstance(s, LoopCameraConfig)), None)
-    cameras = any(isinstance(s, LoopCameraConfig) for s in sensors)
+    joint = next((s for s in sensors if isinstance(s, (IdealSensorConfig, EncoderConfig))), None)
+    points = "points" in measured(sensors)
     if joint is None:
         return FeedbackConfig(kind="vision_only")
     if isinstance(joint, IdealSensorConfig):
         return FeedbackConfig(kind="ideal", period=joint.period, phase=joint.phase, latency=joint.latency)
     kind: Literal["encoder", "vision", "fused"] = (
-        ("fused" if base_bias else "vision") if cameras else "encoder")
+        ("fused" if base_bias else "vision") if points else "encoder")
     return FeedbackConfig(kind=kind, counts_per_rev=joint.counts_per_rev,
                           velocity_cutoff_hz=joint.velocity_cutoff_hz, period=joint.period,
                           phase=joint.phase, latency=joint.latency)
@@ -100,6 +103,26 @@ def sensors_from_feedback(fb: FeedbackConfig, cameras: tuple[LoopCameraConfig, .
         raise ConfigError(f"feedback {fb.kind!r} needs at least one [[cameras]] table")
     return (*joint, *cameras), fb.kind == "fused"
 
+
+
+def config_feedback(cfg: Any) -> FeedbackConfig:
+    """The feedback mode an experiment config's sensor list and ``estimator.base_bias`` make
+    (:func:`feedback_of`), as old files and old dotted keys name it."""
+    return feedback_of(cfg.sensors, cfg.estimator.base_bias)
+
+
+def replace_config(cfg: Any, *, feedback: FeedbackConfig | None = None,
+                   cameras: tuple[LoopCameraConfig, ...] | None = None, **changes: Any) -> Any:
+    """``dataclasses.replace`` of an experiment config that also takes the old form's feedback mode
+    and cameras: ``feedback`` (a :class:`FeedbackConfig`) and ``cameras`` become the
+    ``[[sensors]]`` list and ``estimator.base_bias`` (:func:`sensors_from_feedback`); the rest is
+    replaced as it is."""
+    if feedback is not None or cameras is not None:
+        fb = config_feedback(cfg) if feedback is None else feedback
+        sensors, bias = sensors_from_feedback(fb, cfg.cameras if cameras is None else tuple(cameras))
+        estimator = changes.pop("estimator", cfg.estimator)
+        changes.update(sensors=sensors, estimator=dataclasses.replace(estimator, base_bias=bias))
+    return dataclasses.replace(cfg, **changes)
 
 
 #: The old sensor sections, translated when a config is read.
