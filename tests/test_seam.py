@@ -15,7 +15,7 @@ import re
 import numpy as np
 import pytest
 
-from visionsync.config import ExperimentConfig, from_dict, replace_config, to_dict
+from visionsync.config import ExperimentConfig, config_feedback, from_dict, replace_config, to_dict
 from visionsync.control.link import Link
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.errors import ConfigError, SceneError
@@ -227,11 +227,14 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
         ("estimator", {"kind": "magic"},
          r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'; "
-        r"got 'magic'$"),
+         r"got 'magic' \(what each accepts: passthrough \(joint\), kalman \(points \+ joint\), "
+         r"finite_difference \(points \+ joint\), dynamics \(points \+ joint\)\)$"),
         ("estimator", {"kind": "kalman"},
          r"^estimator.kind 'kalman' filters camera points; \[\[sensors\]\] has no camera"),
         ("sensors", {"kind": "radar"},
-         r"^sensors\[ideal\].kind must be one of 'ideal', 'encoder', 'camera'; got 'radar'$"),
+         r"^sensors\[ideal\].kind must be one of 'encoder', 'ideal', 'camera', 'mocap'; got 'radar' "
+         r"\(what each measures: "
+         r"encoder \(joint\), ideal \(joint\), camera \(points\), mocap \(points\)\)$"),
         # the old [feedback] section: its own checks, then the translated list's
         ("feedback", {"kind": "vision"}, r"^feedback 'vision' needs at least one \[\[cameras\]\] table$"),
         ("feedback", {"kind": "radar"},
@@ -329,7 +332,8 @@ def test_encoder_rejects_bad_arguments(view: tuple[Scene, SimView]) -> None:
 # ------------------------------------------------------------------ multi-rate loop
 def _short(name: str, duration: float = 0.05, **feedback: object) -> object:
     cfg = load_preset(name)
-    return replace_config(cfg, duration=duration, feedback=dc.replace(cfg.feedback, kind="ideal", **feedback))
+    fb = dc.replace(config_feedback(cfg), kind="ideal", **feedback)
+    return replace_config(cfg, duration=duration, feedback=fb)
 
 
 def test_sensor_latency_delays_what_the_controller_sees() -> None:
@@ -365,7 +369,7 @@ def test_sensor_between_control_ticks_reads_the_state_at_its_own_time() -> None:
     cfg = replace_config(
         base, duration=0.02,
         timing=dc.replace(base.timing, physics_dt=1e-4, control_dt=1e-3, record_dt=1e-3),
-        feedback=dc.replace(base.feedback, kind="ideal", period=1e-3, phase=5e-4),
+        feedback=dc.replace(config_feedback(base), kind="ideal", period=1e-3, phase=5e-4),
     )
     exp = build_experiment(cfg)
     seen: list[tuple[float, tuple[float, float]]] = []

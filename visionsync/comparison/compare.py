@@ -39,13 +39,12 @@ import math
 import os
 import platform
 import time
-import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,16 +59,20 @@ from visionsync.comparison.pool import (
     run_configs,
     run_with_video,
 )
+from visionsync.comparison.rows import MODES, POINT_MODES, PRESETS, encoder_of
 from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, seed_list
 from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
-    CAMERA_FEEDBACK,
-    EstimatorConfig,
+    EncoderConfig,
     ExperimentConfig,
+    IdealSensorConfig,
+    LoopCameraConfig,
+    SensorConfig,
     dumps_config,
-    replace_config,
     to_dict,
 )
+from visionsync.config.kinds import entries_measuring
+from visionsync.config.kinds import estimator_kinds as registered_estimators
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
 from visionsync.experiment.metrics import (
@@ -114,11 +117,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-FeedbackKind = Literal["ideal", "encoder", "vision", "vision_only", "fused"]
-EstimatorKind = Literal["kalman", "finite_difference", "dynamics"]
 
-#: Feedback modes, in the order of the table's columns.
-MODES = ("ideal", "encoder", "vision", "vision_only", "fused")
 #: Runs of each mode: with the base's cross coupling, and without coupling.
 RUNS = ("sync", "nosync")
 #: The camera modes' estimators, in column order (``--estimators``): the dynamics-model filter, and
@@ -158,20 +157,38 @@ _PER_ARM_WINDOWED = (
 def column_name(mode: str, estimator: str) -> str:
     """The column of ``mode`` under ``estimator``: the mode itself for joint feedback, else
     ``MODE:ESTIMATOR`` (e.g. ``vision_only:dynamics``)."""
-    return f"{mode}:{estimator}" if mode in CAMERA_FEEDBACK else mode
+    return f"{mode}:{estimator}" if mode in POINT_MODES else mode
 
 
 def column_mode(column: str) -> tuple[str, str | None]:
     """The feedback mode and the estimator of a column (None: joint feedback's pass-through)."""
     mode, _, est = column.partition(":")
-    return mode, est or None
+    return mode.partition("@")[0], est or None
+
+
+def column_points(column: str) -> tuple[str, ...] | None:
+    """The sensors of points a column names (``MODE@NAME[+NAME...]:ESTIMATOR``, e.g.
+    ``vision@mocap:dynamics``), in its order; None: the base's cameras (a preset column)."""
+    mode = column.partition(":")[0]
+    if "@" not in mode:
+        return None
+    return tuple(n for n in mode.partition("@")[2].split("+") if n)
+
+
+def _check_column(spec: str, valid: Sequence[str]) -> None:
+    """A user's column ``MODE@SENSORS:ESTIMATOR``: a camera mode, named sensors, a known estimator."""
+    mode, est = column_mode(spec)
+    names = column_points(spec)
+    if mode not in POINT_MODES or not names or est not in valid:
+        raise ConfigError(f"column {spec!r} must be MODE@SENSOR[+SENSOR...]:ESTIMATOR with MODE one of "
+                          f"{', '.join(POINT_MODES)}, SENSOR a sensor of points of the config's "
+                          f"[[sensors]] and ESTIMATOR one of {', '.join(valid)} (e.g. vision@mocap:dynamics)")
 
 
 def estimator_kinds() -> tuple[str, ...]:
     """The camera modes' estimator kinds: ``estimator.kind``'s values less ``passthrough`` (which
     passes joint feedback through and filters no camera point)."""
-    kinds = typing.get_args(typing.get_type_hints(EstimatorConfig)["kind"])
-    return tuple(k for k in kinds if k != "passthrough")
+    return tuple(n for n, k in registered_estimators().items() if "points" in k.accepts)
 
 
 def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
@@ -182,7 +199,9 @@ def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
     """
     out = tuple(estimators)
     valid = estimator_kinds()
-    bad = [e for e in out if e not in valid]
+    for spec in (e for e in out if ":" in e):  # a user's column of its own (:func:`column_points`)
+        _check_column(spec, valid)
+    bad = [e for e in out if e not in valid and ":" not in e]
     if bad:
         raise ConfigError(f"unknown estimator {bad[0]!r}; valid: {', '.join(valid)}")
     if not out or len(set(out)) != len(out):
@@ -192,37 +211,66 @@ def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
     return out
 
 
-def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman") -> ExperimentConfig:
+def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "kalman",
+                points: Sequence[str] | None = None) -> ExperimentConfig:
     """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization, a
-    camera mode under ``estimator``.
+    camera mode under ``estimator`` and, where ``points`` names them, the base's sensors of points
+    of those names in the cameras' place (e.g. ``("mocap",)``; None: the base's cameras).
 
     Raises:
-        ConfigError: an unknown mode or run (the valid ones listed), or a config the mode cannot
-            have (a camera mode without ``[[cameras]]``).
+        ConfigError: an unknown mode or run (the valid ones listed), a name of ``points`` that is
+            no sensor of points of the base, or a config the mode cannot have (a camera mode
+            without ``[[cameras]]``).
     """
     if mode not in MODES:
         raise ConfigError(f"unknown feedback mode {mode!r}; valid: {', '.join(MODES)}")
     if run not in RUNS:
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
-    if mode in CAMERA_FEEDBACK:
-        kind = cast(EstimatorKind, check_estimators([estimator])[0])
+    preset = PRESETS[mode]
+    if preset.points:
+        kind = check_estimators([estimator])[0]
         estimator_cfg = dc.replace(base.estimator, kind=kind)
-        if mode == "vision_only":  # no encoders to fall back on
+        if preset.joint is None:  # no encoders to fall back on
             estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
         if estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
             estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
         estimator_cfg = dc.replace(base.estimator, kind="passthrough")
     arms = base.arms
-    if mode == "ideal":
+    if preset.exact_bases:
         arms = tuple(dc.replace(a, base_error=(0.0, 0.0, 0.0)) for a in base.arms)
     controller = base.controller
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
-    feedback = dc.replace(base.feedback, kind=cast(FeedbackKind, mode))
-    name = f"{base.name}_{column_name(mode, estimator).replace(':', '_')}_{run}"
-    return replace_config(base, name=name, feedback=feedback, estimator=estimator_cfg,
-                      controller=controller, arms=arms)
+    column = column_name(mode, estimator)
+    seen: tuple[SensorConfig, ...] = base.cameras
+    if points is not None and preset.points:
+        have = {s.name: s for s in entries_measuring(base.sensors, "points")}
+        missing = [n for n in points if n not in have]
+        if missing:
+            raise ConfigError(f"column {mode}@{'+'.join(points)}: {missing[0]!r} is no sensor of points of "
+                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
+        seen = tuple(have[n] for n in points)
+        column = f"{mode}@{'+'.join(points)}:{estimator}"
+    if preset.points and not seen:
+        raise ConfigError(f"feedback {mode!r} needs at least one [[cameras]] table")
+    joint = () if preset.joint is None else (_joint_sensor(base, preset.joint),)
+    sensors = (*joint, *seen) if preset.points else joint
+    name = f"{base.name}_{column.replace(':', '_').replace('@', '_').replace('+', '_')}_{run}"
+    return dc.replace(base, name=name, sensors=sensors,
+                      estimator=dc.replace(estimator_cfg, base_bias=preset.bias), controller=controller,
+                      arms=arms)
+
+
+def _joint_sensor(base: ExperimentConfig, kind: str) -> SensorConfig:
+    """A joint sensor of ``kind`` on the timing of the base's joint sensor (its encoder's counts and
+    rate filter where it has one; the defaults elsewhere)."""
+    j = base.joint_sensor or IdealSensorConfig()
+    if kind == "ideal":
+        return IdealSensorConfig(period=j.period, phase=j.phase, latency=j.latency)
+    enc = encoder_of(base)
+    return EncoderConfig(counts_per_rev=enc.counts_per_rev, velocity_cutoff_hz=enc.velocity_cutoff_hz,
+                         period=j.period, phase=j.phase, latency=j.latency)
 
 
 def _check_base(base: ExperimentConfig) -> None:
@@ -239,9 +287,13 @@ def _check_base(base: ExperimentConfig) -> None:
 
 
 def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
-    """The comparison's columns in table order: each joint mode, each camera mode per estimator."""
+    """The comparison's columns in table order: each joint mode, each camera mode per estimator
+    kind of ``estimators``, then the user's own columns it holds (``MODE@SENSORS:ESTIMATOR``,
+    :func:`column_points`)."""
     ests = check_estimators(estimators)
-    return [column_name(m, e) for m in MODES for e in (ests if m in CAMERA_FEEDBACK else ("",))]
+    kinds = tuple(e for e in ests if ":" not in e)
+    preset = [column_name(m, e) for m in MODES for e in (kinds if m in POINT_MODES else ("",))]
+    return preset + [e for e in ests if ":" in e]
 
 
 def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS) -> dict[str, str]:
@@ -249,7 +301,8 @@ def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     if base.cameras:
         return {}
     return {c: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
-               "pot_carry_vision)" for c in columns(estimators) if column_mode(c)[0] in CAMERA_FEEDBACK}
+               "pot_carry_vision)" for c in columns(estimators)
+            if column_mode(c)[0] in POINT_MODES and column_points(c) is None}
 
 
 def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
@@ -263,6 +316,13 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
             mode's config does not validate.
     """
     _check_base(base)
+    have = [s.name for s in entries_measuring(base.sensors, "points")]
+    for col in columns(estimators):  # a user's column names sensors of the base: bad input if not
+        names = column_points(col) or ()
+        missing = [n for n in names if n not in have]
+        if missing:
+            raise ConfigError(f"column {col.partition(':')[0]}: {missing[0]!r} is no sensor of points of "
+                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
     skipped = skipped_modes(base, estimators)
     configs: dict[tuple[str, str], ExperimentConfig] = {}
     for col in columns(estimators):
@@ -270,9 +330,9 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
             continue
         mode, est = column_mode(col)
         try:
-            pair = {(col, r): mode_config(base, mode, r, est or "kalman") for r in RUNS}
+            pair = {(col, r): mode_config(base, mode, r, est or "kalman", column_points(col)) for r in RUNS}
         except ConfigError as exc:
-            if mode not in CAMERA_FEEDBACK:
+            if mode not in POINT_MODES:
                 raise
             skipped[col] = f"feedback {mode!r} cannot run this config: {exc}"
             continue
@@ -303,10 +363,10 @@ def camera_loop_missing(cfg: ExperimentConfig) -> str | None:
             raise
         return f"the camera loop is not wired yet: {exc}"
     try:
-        keys = {c.key for c in cfg.cameras}
+        keys = {c.key for c in entries_measuring(cfg.sensors, "points")}
         if not any(s.key in keys for s in exp.sensors):
-            return (f"the camera loop is not wired yet: feedback {cfg.feedback.kind!r} builds no camera "
-                    "sensor (the run would measure with encoders)")
+            return ("the camera loop is not wired yet: the experiment builds none of its sensors of points "
+                    "(the run would measure with encoders)")
         return None
     finally:
         close = getattr(exp, "close", None)
@@ -337,7 +397,7 @@ def _check_builds(configs: dict[tuple[str, str], ExperimentConfig], skipped: dic
             continue
         mode, _ = column_mode(col)
         cfg = configs[(col, "sync")]
-        if mode not in CAMERA_FEEDBACK:
+        if mode not in POINT_MODES:
             build_experiment(cfg)
             continue
         try:
@@ -599,7 +659,7 @@ def with_pixel_noise(base: ExperimentConfig, sigma: float | None) -> ExperimentC
         return base
     if not (math.isfinite(sigma) and sigma >= 0):
         raise ConfigError(f"--pixel-noise {sigma:g}: expected a number >= 0 (grey levels)")
-    return replace_config(base, cameras=tuple(dc.replace(c, pixel_noise=float(sigma)) for c in base.cameras))
+    return dc.replace(base, sensors=base.replace_entries(LoopCameraConfig, pixel_noise=float(sigma)))
 
 
 def seeded(configs: Mapping[tuple[str, str], ExperimentConfig], seeds: Sequence[int]
@@ -695,7 +755,7 @@ def _video_plan(video: bool | str | Sequence[str], base: ExperimentConfig,
 
     if video != "default":
         return video_requests(video, configs, skipped, estimators), None
-    if not any(column_mode(c)[0] in CAMERA_FEEDBACK for c, _ in configs):
+    if not any(column_mode(c)[0] in POINT_MODES for c, _ in configs):
         return None, "no camera mode runs"
     try:
         check_video_camera(base, None)

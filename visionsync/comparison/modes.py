@@ -14,8 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from visionsync.comparison.headline import display_names
-from visionsync.comparison.rows import RunRow
+from visionsync.comparison.rows import PRESETS, RunRow, encoder_of
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
+from visionsync.config.kinds import entries_measuring, kind_of
 
 __all__ = ["ModeLine", "mode_lines", "config_differences", "camera_text"]
 
@@ -85,22 +86,32 @@ def camera_text(cam: LoopCameraConfig) -> str:
 
 
 def _encoders(cfg: ExperimentConfig) -> str:
-    n = cfg.feedback.counts_per_rev
+    n = encoder_of(cfg).counts_per_rev
     bits = math.log2(n)
     counts = f"{bits:.0f}-bit" if bits == int(bits) else f"{n}-count"
     return f"{counts} encoders"
 
 
+def _points(cfg: ExperimentConfig) -> str:
+    """The sensors of points of a config as a phrase: ``camera 'side' (...)``, or each one as its
+    kind describes it where another kind than the camera measures points (motion capture)."""
+    points = entries_measuring(cfg.sensors, "points")
+    if all(p in cfg.cameras for p in points):
+        return "camera " + " and ".join(camera_text(c) for c in cfg.cameras)
+    return " and ".join("camera " + camera_text(p) if p in cfg.cameras else kind_of(p).describe(p, cfg)
+                        for p in points)
+
+
 def _sensors(row: RunRow) -> str:
     cfg = row.config
-    cams = " and ".join(camera_text(c) for c in cfg.cameras)
+    pts = _points(cfg) if row.camera else ""
     enc = _encoders(cfg)
     return {
         "ideal": "none (the true joint state)",
-        "encoder": f"{enc}, rates by a filtered difference ({cfg.feedback.velocity_cutoff_hz:g} Hz)",
-        "vision": f"camera {cams} for the end effectors, {enc} for the joint angles",
-        "vision_only": f"camera {cams} alone (elbow and end-effector markers)",
-        "fused": f"{enc} every tick and camera {cams}, fused",
+        "encoder": f"{enc}, rates by a filtered difference ({encoder_of(cfg).velocity_cutoff_hz:g} Hz)",
+        "vision": f"{pts} for the end effectors, {enc} for the joint angles",
+        "vision_only": f"{pts} alone (elbow and end-effector markers)",
+        "fused": f"{enc} every tick and {pts}, fused",
     }.get(row.mode, row.mode)
 
 
@@ -111,11 +122,11 @@ def _estimator(row: RunRow) -> str:
     if e.kind == "finite_difference":
         return f"finite difference through a {e.cutoff_hz:g} Hz low-pass"
     if e.kind == "kalman":
-        if row.mode == "fused":
+        if e.base_bias:
             return "a Kalman filter of [x, v, b] per arm (b: the hand-measured base's bias)"
         unit = "m²/s³" if e.model == "cv" else "m²/s⁵"
         text = f"a Kalman filter per camera point ({e.model}, q = {e.q:g} {unit})"
-        if row.mode == "vision" and e.velocity == "encoder":
+        if "joint" in row.config.measures and not e.base_bias and e.velocity == "encoder":
             text += ", the position carried by the encoders"
         return text
     return f"{e.kind}"
@@ -133,16 +144,17 @@ def _offsets(cfg: ExperimentConfig) -> list[str]:
 
 def _base(row: RunRow, base: ExperimentConfig) -> str:
     off = _offsets(row.config)
-    if row.mode == "ideal":
+    if PRESETS[row.mode].exact_bases:
         removed = _offsets(base)
         return ("the true poses (ideal also removes the base error of the config: " + "; ".join(removed) + ")"
                 if removed else "the true poses")
-    if row.mode in ("vision", "vision_only"):
+    if row.camera and not row.config.estimator.base_bias:  # the bases the sensors measured
         measured = [math.hypot(e[0], e[1]) for e in row.base_error.values()] if row.base_error else []
         tail = f" ({max(measured):.2f} mm off at most)" if measured else ""
-        return "the poses the camera measured at start-up" + tail
+        what = "the camera" if row.config.cameras else "its sensors of points"
+        return f"the poses {what} measured at start-up" + tail
     hand = "hand-measured, " + ("; ".join(off) + " off" if off else "exact")
-    if row.mode == "fused":
+    if row.config.estimator.base_bias:
         return hand + " (the filter estimates the error as a bias)"
     return hand
 
