@@ -32,6 +32,7 @@ control tick and again for every replayed tick of a late frame, where NumPy's pe
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 from visionsync.dynamics.arm import (
@@ -49,9 +50,11 @@ __all__ = [
     "nominal_model",
     "acceleration",
     "transition",
+    "transition_step",
     "transition_jacobian",
     "acceleration_jacobian",
     "transition_series",
+    "transition_series_rows",
     "POINTS",
     "point",
     "point_jacobian",
@@ -132,6 +135,34 @@ def transition(
     a1, a2 = acceleration(m, q1, q2, v1, v2, u[0] + d1, u[1] + d2)
     hh = 0.5 * h * h
     return (q1 + h * v1 + hh * a1, q2 + h * v2 + hh * a2, v1 + h * a1, v2 + h * a2, d1, d2, *x[6:])
+
+
+def transition_step(m: NominalModel) -> Callable[[tuple[float, ...], tuple[float, float], float], tuple[float, ...]]:
+    """:func:`transition` of model ``m`` as a function of (x, u, h) with the model's constants bound:
+    the same operations in the same order (the same bits), for the filter's hot path (a control
+    tick's step, again at every replay of a late frame)."""
+    th1, th2, th3, th4, th5 = m.theta
+    gx, gy = m.gx, m.gy
+    th3x2 = 2.0 * th3  # 2.0 * th3 * c2 is (2.0 * th3) * c2
+    sin, cos = math.sin, math.cos
+
+    def step(x: tuple[float, ...], u: tuple[float, float], h: float) -> tuple[float, ...]:
+        q1, q2, v1, v2, d1, d2 = x[:6]
+        t1, t2 = u[0] + d1, u[1] + d2
+        s2, c2 = sin(q2), cos(q2)
+        q12 = q1 + q2
+        a12 = gx * sin(q12) - gy * cos(q12)
+        k = th3 * s2
+        r1 = t1 + k * (2.0 * v1 * v2 + v2 * v2) - th4 * (gx * sin(q1) - gy * cos(q1)) - th5 * a12
+        r2 = t2 - k * v1 * v1 - th5 * a12
+        d11, d12 = th1 + th3x2 * c2, th2 + th3 * c2
+        inv = 1.0 / (d11 * th2 - d12 * d12)
+        i11, i12, i22 = th2 * inv, -d12 * inv, d11 * inv
+        a1, a2 = i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
+        hh = 0.5 * h * h
+        return (q1 + h * v1 + hh * a1, q2 + h * v2 + hh * a2, v1 + h * a1, v2 + h * a2, d1, d2, *x[6:])
+
+    return step
 
 
 def transition_jacobian(
@@ -236,34 +267,65 @@ def transition_series(
     :func:`acceleration_jacobian`); with A_c² = [[A_q, A_v, A_d], [A_v A_q, A_q + A_v², A_v A_d], 0]
     and A_c³'s rows [A_v A_q, A_q + A_v², A_v A_d] and [(A_q + A_v²) A_q, A_v A_q + (A_q + A_v²) A_v,
     (A_q + A_v²) A_d], the blocks of Φ follow on floats (the truncation, Δ⁴ A_c⁴ / 24, is 1e-5 of Φ
-    for the pot arms over 50 ms).
+    for the pot arms over 50 ms). The rows of q and q' are :func:`transition_series_rows`'; the
+    others are the identity's.
     """
-    _, _, r1, r2 = acceleration_jacobian(m, x, u)
-    Aq = (r1[0], r1[1], r2[0], r2[1])
-    Av = (r1[2], r1[3], r2[2], r2[3])
-    Ad = (r1[4], r1[5], r2[4], r2[5])
-    d1, d2, d3 = span, 0.5 * span * span, span**3 / 6.0
-    AvAq, AvAv, AvAd = _mul(Av, Aq), _mul(Av, Av), _mul(Av, Ad)
-    S = (Aq[0] + AvAv[0], Aq[1] + AvAv[1], Aq[2] + AvAv[2], Aq[3] + AvAv[3])  # A_q + A_v²
-    SAq, SAv, SAd = _mul(S, Aq), _mul(S, Av), _mul(S, Ad)
-    eye = (1.0, 0.0, 0.0, 1.0)
-    qq = [e + d2 * a + d3 * b for e, a, b in zip(eye, Aq, AvAq)]
-    qv = [d1 * e + d2 * a + d3 * b for e, a, b in zip(eye, Av, S)]
-    qd = [d2 * a + d3 * b for a, b in zip(Ad, AvAd)]
-    vq = [d1 * a + d2 * b + d3 * c for a, b, c in zip(Aq, AvAq, SAq)]
-    vv = [e + d1 * a + d2 * b + d3 * (c + g) for e, a, b, c, g in zip(eye, Av, S, AvAq, SAv)]
-    vd = [d1 * a + d2 * b + d3 * c for a, b, c in zip(Ad, AvAd, SAd)]
+    rows, Ad = transition_series_rows(m, x, u, span)
     n = len(x)
     pad = [0.0] * (n - 6)
-    Phi = [qq[0], qq[1], qv[0], qv[1], qd[0], qd[1], *pad,
-           qq[2], qq[3], qv[2], qv[3], qd[2], qd[3], *pad,
-           vq[0], vq[1], vv[0], vv[1], vd[0], vd[1], *pad,
-           vq[2], vq[3], vv[2], vv[3], vd[2], vd[3], *pad]
+    Phi = [*rows[0:6], *pad, *rows[6:12], *pad, *rows[12:18], *pad, *rows[18:24], *pad]
     for i in range(4, n):
         row = [0.0] * n
         row[i] = 1.0
         Phi += row
     return Phi, Ad
+
+
+def transition_series_rows(
+    m: NominalModel, x: tuple[float, ...], u: tuple[float, float], span: float
+) -> tuple[list[float], tuple[float, float, float, float]]:
+    """The first four rows of :func:`transition_series`' Φ (those of q and q'), their first six
+    columns, flat row-major (24 floats; the columns after the sixth are zero), and D⁻¹. Only
+    ``x[:6]`` is read.
+
+    Written out on scalars: A_v A_q, A_v², A_v A_d, S = A_q + A_v², S A_q, S A_v, S A_d (2 x 2
+    products, row-major, each entry a0 b0 + a1 b2 as :func:`_mul`), then each block entry as
+    I + Δ A + Δ²/2 A² + Δ³/6 A³ summed left to right, the identity's zeros included (``0.0 +``):
+    the same operations in the same order as the blocks of matrices they stand for.
+    """
+    _, _, r1, r2 = acceleration_jacobian(m, x, u)
+    a0, a1, v0, v1, e0, e1 = r1
+    a2, a3, v2, v3, e2, e3 = r2
+    d1, d2, d3 = span, 0.5 * span * span, span**3 / 6.0
+    z = d1 * 0.0  # Δ times the identity's zeros
+    # A_v A_q, A_v A_v, A_v A_d
+    p0, p1, p2, p3 = v0 * a0 + v1 * a2, v0 * a1 + v1 * a3, v2 * a0 + v3 * a2, v2 * a1 + v3 * a3
+    w0, w1, w2, w3 = v0 * v0 + v1 * v2, v0 * v1 + v1 * v3, v2 * v0 + v3 * v2, v2 * v1 + v3 * v3
+    f0, f1, f2, f3 = v0 * e0 + v1 * e2, v0 * e1 + v1 * e3, v2 * e0 + v3 * e2, v2 * e1 + v3 * e3
+    S0, S1, S2, S3 = a0 + w0, a1 + w1, a2 + w2, a3 + w3  # A_q + A_v²
+    # S A_q, S A_v, S A_d
+    g0, g1, g2, g3 = S0 * a0 + S1 * a2, S0 * a1 + S1 * a3, S2 * a0 + S3 * a2, S2 * a1 + S3 * a3
+    k0, k1, k2, k3 = S0 * v0 + S1 * v2, S0 * v1 + S1 * v3, S2 * v0 + S3 * v2, S2 * v1 + S3 * v3
+    m0, m1, m2, m3 = S0 * e0 + S1 * e2, S0 * e1 + S1 * e3, S2 * e0 + S3 * e2, S2 * e1 + S3 * e3
+    rows = [
+        # q1: qq[0], qq[1], qv[0], qv[1], qd[0], qd[1]
+        1.0 + d2 * a0 + d3 * p0, 0.0 + d2 * a1 + d3 * p1,
+        d1 + d2 * v0 + d3 * S0, z + d2 * v1 + d3 * S1,
+        d2 * e0 + d3 * f0, d2 * e1 + d3 * f1,
+        # q2: qq[2], qq[3], qv[2], qv[3], qd[2], qd[3]
+        0.0 + d2 * a2 + d3 * p2, 1.0 + d2 * a3 + d3 * p3,
+        z + d2 * v2 + d3 * S2, d1 + d2 * v3 + d3 * S3,
+        d2 * e2 + d3 * f2, d2 * e3 + d3 * f3,
+        # q1': vq[0], vq[1], vv[0], vv[1], vd[0], vd[1]
+        d1 * a0 + d2 * p0 + d3 * g0, d1 * a1 + d2 * p1 + d3 * g1,
+        1.0 + d1 * v0 + d2 * S0 + d3 * (p0 + k0), 0.0 + d1 * v1 + d2 * S1 + d3 * (p1 + k1),
+        d1 * e0 + d2 * f0 + d3 * m0, d1 * e1 + d2 * f1 + d3 * m1,
+        # q2': vq[2], vq[3], vv[2], vv[3], vd[2], vd[3]
+        d1 * a2 + d2 * p2 + d3 * g2, d1 * a3 + d2 * p3 + d3 * g3,
+        0.0 + d1 * v2 + d2 * S2 + d3 * (p2 + k2), 1.0 + d1 * v3 + d2 * S3 + d3 * (p3 + k3),
+        d1 * e2 + d2 * f2 + d3 * m2, d1 * e3 + d2 * f3 + d3 * m3,
+    ]
+    return rows, (e0, e1, e2, e3)
 
 
 def point(m: NominalModel, which: int, q1: float, q2: float) -> tuple[float, float]:

@@ -42,9 +42,9 @@ from visionsync.dynamics.transition import (
     NominalModel,
     point,
     point_jacobian,
-    transition,
     transition_jacobian,
-    transition_series,
+    transition_series_rows,
+    transition_step,
 )
 from visionsync.errors import ConfigError
 from visionsync.estimation.replay import (
@@ -151,6 +151,9 @@ class _Pending(NamedTuple):
     t: float
     u: tuple[float, float] | None
     steps: int
+
+
+_new = tuple.__new__  # _new(_Pending, (P, x, t, u, steps)): a _Pending without its __new__'s frame
 
 
 class JointEstimate(NamedTuple):
@@ -271,6 +274,15 @@ class DynamicsKalman(ReplayFilter):
             raise ConfigError(f"q0 must be finite, got {q0}")
         self._x0 = (*q0, 0.0, 0.0, 0.0, 0.0) + (0.0,) * (self.n - 6)
         self._iu = np.triu_indices(self.base_n)
+        self._step = transition_step(model)  # transition(model, x, u, h), its constants bound
+        n = self.n
+        self._eye = np.eye(n)
+        self._zeros = np.zeros((n, n))
+        # flat indices of Φ's rows of q and q' (their first six columns), of Q's [q, q', d] block
+        # and the bias' diagonal
+        self._phi_at = np.array([i * n + j for i in range(4) for j in range(6)])
+        self._q_at = np.array([i * n + j for i in range(6) for j in range(6)]
+                              + ([6 * n + 6, 7 * n + 7] if self.bias else []))
         self.nis_log: list[float] | None = None
         self.nis_arm = 0
         self.estimate_log: list[float] | None = None
@@ -283,9 +295,20 @@ class DynamicsKalman(ReplayFilter):
         :meth:`command`)."""
         t = float(t)
         hist = self._hist
-        if hist and hist[-1].kind == TICK and hist[-1].t == t:
+        last = hist[-1] if hist else None
+        if last is not None and last.kind == TICK and last.t == t:
             return
-        self._insert(Entry(t, TICK, None, None), gate=False)
+        e = Entry(t, TICK, None, None)
+        if last is not None and t >= last.t:  # the newest entry: _insert's own path, without its search
+            if self._dirty < len(hist):
+                self._settle()
+            e.x, e.P = self._fold(last.x, last.P, t - last.t, e, False, last.u)
+            hist.append(e)
+            self._times.append(t)
+            self._dirty = len(hist)
+            self._prune()
+        else:
+            self._insert(e, gate=False)
         log = self.estimate_log
         if log is not None:
             if not self._ticks % self.estimate_every:
@@ -391,12 +414,21 @@ class DynamicsKalman(ReplayFilter):
         """Predict ``dt`` [s] under ``u`` (the mean by the model's step; the covariance left
         :class:`_Pending` at a tick), then, for a measurement, gate and update (the covariance
         propagated from its last value first, :meth:`_covariance`)."""
-        kind = e.kind
-        u = _ZERO2 if u is None else u
-        e.u = (e.z if e.z is not None else u) if kind == TICK else u
+        if u is None:
+            u = _ZERO2
+        if e.kind == TICK:
+            z = e.z
+            e.u = z if z is not None else u
+            if dt > 0.0:
+                if type(P) is _Pending:
+                    return self._step(x, u, dt), _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3],
+                                                                 P[4] + 1))
+                return self._step(x, u, dt), _new(_Pending, (P, x, e.t - dt, u, 1))
+            return x, (P if type(P) is _Pending else _new(_Pending, (P, x, e.t - dt, None, 0)))
+        e.u = u
         x0 = x
         if dt > 0.0:
-            x = transition(self.model, x, u, dt)
+            x = self._step(x, u, dt)
             step = 1
         else:
             step = 0
@@ -404,9 +436,43 @@ class DynamicsKalman(ReplayFilter):
             pend = P if not step else _Pending(P.P, P.x, P.t, P.u if P.u is not None else u, P.steps + 1)
         else:
             pend = _Pending(P, x0, e.t - dt, u if step else None, step)
-        if kind == TICK:
-            return x, pend
         return self._update(x, self._covariance(pend, e.t, x), e, gate)
+
+    def _settle(self, upto: int | None = None) -> None:
+        """:meth:`ReplayFilter._settle` with the control ticks' folds written in (as :meth:`_fold`'s:
+        the model's step of the mean, the covariance left pending): a late frame's replay folds
+        every tick after it again."""
+        hist = self._hist
+        end = len(hist) - 1 if upto is None else upto
+        start = max(self._dirty, 1)
+        if start <= end:
+            step, fold = self._step, self._fold
+            prev = hist[start - 1]
+            x, P, u, tp = prev.x, prev.P, prev.u, prev.t
+            for j in range(start, end + 1):
+                cur = hist[j]
+                t = cur.t
+                dt = t - tp
+                if u is None:
+                    u = _ZERO2
+                if cur.kind == TICK:
+                    z = cur.z
+                    cur.u = z if z is not None else u
+                    if dt > 0.0:
+                        if type(P) is _Pending:
+                            P = _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
+                        else:
+                            P = _new(_Pending, (P, x, t - dt, u, 1))
+                        x = step(x, u, dt)
+                    elif type(P) is not _Pending:
+                        P = _new(_Pending, (P, x, t - dt, None, 0))
+                else:
+                    post = fold(x, P, dt, cur, False, u)
+                    assert post is not None
+                    x, P = post
+                cur.x, cur.P = x, P
+                u, tp = cur.u, t
+        self._dirty = max(self._dirty, end + 1)
 
     def _covariance(self, pend: _Pending, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` [s] from its last value ``pend.P`` at ``pend.t``: P⁺ = Φ P Φᵀ + Q.
@@ -438,9 +504,12 @@ class DynamicsKalman(ReplayFilter):
                 P[6, 6] += qb
                 P[7, 7] += qb
             return P
-        mid = tuple([0.5 * (a + b) for a, b in zip(pend.x, x)])
-        flat, b = transition_series(self.model, mid, u, span)
-        Phi = np.array(flat).reshape(n, n)
+        x0 = pend.x
+        mid = (0.5 * (x0[0] + x[0]), 0.5 * (x0[1] + x[1]), 0.5 * (x0[2] + x[2]), 0.5 * (x0[3] + x[3]),
+               0.5 * (x0[4] + x[4]), 0.5 * (x0[5] + x[5]))  # the model reads x[:6]
+        rows, b = transition_series_rows(self.model, mid, u, span)
+        Phi = self._eye.copy()  # the identity but the rows of q and q'
+        Phi.ravel()[self._phi_at] = rows
         P = Phi @ pend.P @ Phi.T
         P += self._process_noise(b, span)
         return P
@@ -453,25 +522,21 @@ class DynamicsKalman(ReplayFilter):
         w11, w12, w22 = q * (b11 * b11 + b12 * b12), q * (b11 * b21 + b12 * b22), q * (b21 * b21 + b22 * b22)
         d2, d3 = span * span, span**3
         k5, k4, k3, c3, c2 = d2 * d3 / 20.0, d2 * d2 / 8.0, d3 / 3.0, q * d3 / 6.0, q * d2 / 2.0
-        rows = [
-            [k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12],
-            [k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22],
-            [k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12],
-            [k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22],
-            [c3 * b11, c3 * b21, c2 * b11, c2 * b21, q * span, 0.0],
-            [c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, q * span],
+        qs = q * span
+        block = [
+            k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12,
+            k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22,
+            k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12,
+            k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22,
+            c3 * b11, c3 * b21, c2 * b11, c2 * b21, qs, 0.0,
+            c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, qs,
         ]
         if self.bias:
             qb = self.q_bias * span
-            for r in rows:
-                r += [0.0, 0.0]
-            rows += [[0.0] * 6 + [qb, 0.0], [0.0] * 7 + [qb]]
-        extra = self.n - self.base_n  # the error states: constant between their frames
-        if extra:
-            for r in rows:
-                r += [0.0] * extra
-            rows += [[0.0] * self.n for _ in range(extra)]
-        return np.array(rows)
+            block += [qb, qb]
+        Q = self._zeros.copy()  # the error states: constant between their frames
+        Q.ravel()[self._q_at] = block
+        return Q
 
     def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: Entry, gate: bool
                 ) -> tuple[tuple[float, ...], NDArray[np.float64]] | None:
@@ -483,7 +548,8 @@ class DynamicsKalman(ReplayFilter):
         if kind == ENCODER:
             y0, y1 = e.z[0] - x[0], e.z[1] - x[1]
             PHt = P[:, :2]
-            s00, s01, s11 = P[0, 0] + r, P[0, 1], P[1, 1] + r
+            (p00, p01), (_, p11) = P[:2, :2].tolist()
+            s00, s01, s11 = p00 + r, p01, p11 + r
             which = -1
         else:
             which = 1 if kind == CAMERA else 0
@@ -545,7 +611,7 @@ class DynamicsKalman(ReplayFilter):
         if at is None:
             return None
         e, dt = at
-        x = e.x if dt <= 0.0 else transition(self.model, e.x, e.u, dt)
+        x = e.x if dt <= 0.0 else self._step(e.x, e.u, dt)
         P = None
         if cov:
             P = self._covariance_at(e, float(t), x)
