@@ -325,6 +325,13 @@ class DynamicsKalman(ReplayFilter):
         t = float(t)
         u = (float(u[0]), float(u[1]))
         hist = self._hist
+        if hist:
+            e = hist[-1]
+            if e.kind == TICK and e.t == t:  # the tick just kept (:meth:`predict`): the loop's first step
+                if e.z != u:
+                    e.z = e.u = u
+                    self._dirty = min(self._dirty, len(hist))
+                return
         for j in range(len(hist) - 1, -1, -1):
             e = hist[j]
             if e.t < t:
@@ -394,7 +401,8 @@ class DynamicsKalman(ReplayFilter):
         """The encoders' joint angles ``q`` [rad] captured at ``t`` [s] (skipped within
         ``encoder_period`` of the last one folded in)."""
         t = float(t)
-        if t < self._t_enc + self.encoder_period - 1e-9 and t >= self._t_enc:
+        t_enc = self._t_enc
+        if t_enc <= t < t_enc + self.encoder_period - 1e-9:
             return
         self._t_enc = t
         self._insert(Entry(t, ENCODER, (float(q[0]), float(q[1])), self._r_enc), gate=False, defer=True)
@@ -617,6 +625,28 @@ class DynamicsKalman(ReplayFilter):
             P = self._covariance_at(e, float(t), x)
         b = (x[6], x[7]) if self.bias else None
         return JointEstimate(float(t), (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), b, P)
+
+    def end_effector(self, t: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float],
+                                               tuple[float, float]] | None:
+        """q, q' of :meth:`estimate` at ``t`` [s] and the end effector's x = FK(q) (+ b) and
+        x' = J(q) q' (as :meth:`predict_to`, without the covariance): one evaluation of the sines
+        for both (the same operations as :func:`~visionsync.dynamics.transition.point` and
+        :func:`~visionsync.dynamics.transition.point_jacobian`). None before any entry."""
+        at = self._posterior_to(t)
+        if at is None:
+            return None
+        e, dt = at
+        x = e.x if dt <= 0.0 else self._step(e.x, e.u, dt)
+        q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+        m = self.model
+        l1, l2 = m.l1, m.l2
+        q12 = q1 + q2
+        s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12)
+        px, py = l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
+        if self.bias:
+            px, py = px + x[6], py + x[7]
+        j11, j12, j21, j22 = -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+        return (q1, q2), (w1, w2), (px, py), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2)
 
     def _covariance_at(self, e: Entry, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e`` (to the mean

@@ -16,7 +16,6 @@ from collections.abc import Mapping, Sequence
 
 from numpy.typing import ArrayLike
 
-from visionsync.dynamics.transition import point, point_jacobian
 from visionsync.errors import ConfigError
 from visionsync.estimation.base import JOINT_CHANNELS, POINT_CHANNELS
 from visionsync.estimation.dynamics import NIS_CHANNELS, DynamicsKalman, estimate_channels
@@ -31,6 +30,7 @@ __all__ = ["DynamicsArmEstimator", "POINTS"]
 POINTS = {"elbow": 0, "ee": 1}
 
 _NAN2 = (math.nan, math.nan)
+_new = tuple.__new__  # _new(ArmState, (t, q, q_dot, x, x_dot)): an ArmState without its __new__'s frame
 
 
 class DynamicsArmEstimator:
@@ -94,13 +94,16 @@ class DynamicsArmEstimator:
     def update(self, m: Measurement) -> None:
         """Fold in a delivered measurement of this arm (others are ignored)."""
         if isinstance(m, JointMeasurement):
-            if m.arm != self.arm or m.q is None or not self.encoders:
+            q = m.q
+            if m.arm != self.arm or q is None or not self.encoders:
                 return
-            if self._t_q is None or m.t >= self._t_q:
-                self._t_q, self._q = m.t, (float(m.q[0]), float(m.q[1]))
-                if m.q_dot is not None:
-                    self._q_dot = (float(m.q_dot[0]), float(m.q_dot[1]))
-            self._joint.update_encoder(m.t, m.q)
+            t, t_q = m.t, self._t_q
+            if t_q is None or t >= t_q:
+                self._t_q, self._q = t, (float(q[0]), float(q[1]))
+                q_dot = m.q_dot
+                if q_dot is not None:
+                    self._q_dot = (float(q_dot[0]), float(q_dot[1]))
+            self._joint.update_encoder(t, q)
         elif isinstance(m, PointMeasurement):
             which = self._points.get(m.point)
             if which is not None:
@@ -114,15 +117,9 @@ class DynamicsArmEstimator:
         if f.lost(t):
             return self._lost.state(t, f"{self.arm}/ee", f, self._q, self._q_dot, self._last)
         self._lost.tracking(t)
-        est = f.estimate(t)
+        est = f.end_effector(t)
         assert est is not None
-        (q1, q2), (w1, w2) = est.q, est.q_dot
-        m = f.model
-        px, py = point(m, 1, q1, q2)
-        if est.b is not None:
-            px, py = px + est.b[0], py + est.b[1]
-        j11, j12, j21, j22 = point_jacobian(m, 1, q1, q2)
-        self._last = ArmState(t, est.q, est.q_dot, (px, py), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2))
+        self._last = _new(ArmState, (t, *est))
         return self._last
 
     @property
