@@ -31,7 +31,7 @@ a filter with an input). A frame older than the window is counted ``too_late`` a
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -304,9 +304,13 @@ class DynamicsKalman(ReplayFilter):
                 self._settle()
             e.x, e.P = self._fold(last.x, last.P, t - last.t, e, False, last.u)
             hist.append(e)
-            self._times.append(t)
+            times = self._times
+            times.append(t)
+            k = bisect_left(times, t - self.window)  # :meth:`_prune`, every entry settled
+            if k > 0:
+                self._anchor = hist[k - 1]
+                del hist[:k], times[:k]
             self._dirty = len(hist)
-            self._prune()
         else:
             self._insert(e, gate=False)
         log = self.estimate_log
@@ -389,10 +393,20 @@ class DynamicsKalman(ReplayFilter):
             return
         hist = self._hist
         i = bisect_right(self._times, e.t)
-        prev = next((h for h in reversed(hist[:i]) if h.aux is not None and h.aux.slot == k), None)
+        prev = None
+        for j in range(i - 1, -1, -1):
+            h = hist[j]
+            if h.aux is not None and h.aux.slot == k:
+                prev = h
+                break
         rho = _rho(prev, error.u, error.v, error.corr_px)
         e.aux = _CameraError(k, error.u, error.v, error.corr_px, error.corr_sigma**2, rho, *tail)
-        nxt = next((h for h in hist[i:] if h.aux is not None and h.aux.slot == k), None)
+        nxt = None
+        for j in range(i, len(hist)):
+            h = hist[j]
+            if h.aux is not None and h.aux.slot == k:
+                nxt = h
+                break
         if nxt is not None:
             a = nxt.aux
             nxt.aux = a._replace(rho=_rho(e, a.u, a.v, a.corr_px))
@@ -632,11 +646,19 @@ class DynamicsKalman(ReplayFilter):
         x' = J(q) q' (as :meth:`predict_to`, without the covariance): one evaluation of the sines
         for both (the same operations as :func:`~visionsync.dynamics.transition.point` and
         :func:`~visionsync.dynamics.transition.point_jacobian`). None before any entry."""
-        at = self._posterior_to(t)
-        if at is None:
+        hist = self._hist
+        if not hist:
             return None
-        e, dt = at
-        x = e.x if dt <= 0.0 else self._step(e.x, e.u, dt)
+        if self._dirty < len(hist):
+            self._settle()
+        e = hist[-1]
+        dt = float(t) - e.t
+        if dt > 0.0:
+            x = self._step(e.x, e.u, dt)
+        elif dt < -1e-9:  # as _posterior_to
+            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {e.t:.6f} s")
+        else:
+            x = e.x
         q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
         m = self.model
         l1, l2 = m.l1, m.l2

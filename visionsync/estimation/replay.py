@@ -194,7 +194,8 @@ class ReplayFilter:
 
     def lost(self, t: float) -> bool:
         """True once the point has coasted longer than ``max_coast`` (and before it is acquired)."""
-        return self.coast_time(t) > self.max_coast
+        t_last = self._t_last  # coast_time(t) > max_coast, written in: called every control tick
+        return t_last is None or t - t_last > self.max_coast
 
     def status(self, t: float) -> str:
         """``"lost"`` (coasted > max_coast), ``"coasting"`` (the newest camera measurement delivered
