@@ -38,6 +38,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from visionsync.dynamics.arm import fk_from_trig, jacobian_from_trig
 from visionsync.dynamics.transition import (
     NominalModel,
     point,
@@ -455,9 +456,9 @@ class DynamicsKalman(ReplayFilter):
         else:
             step = 0
         if type(P) is _Pending:
-            pend = P if not step else _Pending(P.P, P.x, P.t, P.u if P.u is not None else u, P.steps + 1)
+            pend = P if not step else _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
         else:
-            pend = _Pending(P, x0, e.t - dt, u if step else None, step)
+            pend = _new(_Pending, (P, x0, e.t - dt, u if step else None, step))
         return self._update(x, self._covariance(pend, e.t, x), e, gate)
 
     def _settle(self, upto: int | None = None) -> None:
@@ -578,8 +579,15 @@ class DynamicsKalman(ReplayFilter):
             if e.aux is not None and e.aux.slot is not None:
                 x, P = _gauss_markov(x, P, e.aux)
             m = self.model
-            px, py = point(m, which, x[0], x[1])
-            h11, h12, h21, h22 = point_jacobian(m, which, x[0], x[1])
+            q1 = x[0]
+            if which:  # point and point_jacobian of the end effector, one evaluation of the sines
+                q12 = q1 + x[1]
+                s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12)
+                px, py = fk_from_trig(m.l1, m.l2, s1, c1, s12, c12)
+                h11, h12, h21, h22 = jacobian_from_trig(m.l1, m.l2, s1, c1, s12, c12)
+            else:
+                px, py = point(m, 0, q1, x[1])
+                h11, h12, h21, h22 = point_jacobian(m, 0, q1, x[1])
             PHt = P[:, :2] @ np.array(((h11, h21), (h12, h22)))
             added = [6] if self.bias else []
             if e.aux is not None and e.aux.slot is not None:
@@ -620,9 +628,11 @@ class DynamicsKalman(ReplayFilter):
                 w0, w1, i00, i01, i11 = w * w0, w * w1, w * i00, w * i01, w * i11
         dx = np.dot(PHt, (w0, w1)).tolist()  # K y = P Hᵀ S⁻¹ y
         x = tuple([a + b for a, b in zip(x, dx)])
-        P = P - (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T
+        KPH = (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T
+        P = np.subtract(P, KPH, out=KPH)  # P - K S Kᵀ, into the product's array
         if kind != ENCODER:
-            P = 0.5 * (P + P.T)
+            P += P.T  # 0.5 (P + Pᵀ): NumPy buffers the overlapping transpose
+            P *= 0.5
         return x, P
 
     # -- estimates

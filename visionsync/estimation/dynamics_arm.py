@@ -75,6 +75,9 @@ class DynamicsArmEstimator:
         self.encoders = encoders
         self._base = base_pose_of(base_pose)
         self._joint = joint_filter
+        # the filter's own methods, called every control tick: one call less each
+        self.predict = joint_filter.predict  # type: ignore[method-assign]
+        self.command = joint_filter.command  # type: ignore[method-assign]
         self._points = {f"{arm}/{p}": POINTS[p] for p in points}
         self._filters = {f"{arm}/ee": joint_filter}
         self._t_q: float | None = None
