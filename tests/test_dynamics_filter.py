@@ -25,6 +25,8 @@ from visionsync.dynamics.transition import (
     transition,
     transition_jacobian,
     transition_series,
+    transition_series_rows,
+    transition_step,
 )
 from visionsync.errors import ConfigError
 from visionsync.estimation.dynamics import DynamicsKalman
@@ -149,6 +151,67 @@ def test_measurement_jacobian_of_the_marker_points_against_finite_differences(wh
             Hn = _fd(lambda y, m=m: point(m, which, *y), q)
             assert np.abs(H - Hn).max() <= 1e-9
     assert point(m, 0, 0.0, 1.0) == (m.l1, 0.0)
+
+
+def _reference_process_noise(f: DynamicsKalman, b: tuple, span: float) -> np.ndarray:
+    """Q as the filter built it before it was filled into a cached array: rows of Python lists."""
+    q = f.q_torque
+    b11, b12, b21, b22 = b
+    w11, w12, w22 = q * (b11 * b11 + b12 * b12), q * (b11 * b21 + b12 * b22), q * (b21 * b21 + b22 * b22)
+    d2, d3 = span * span, span**3
+    k5, k4, k3, c3, c2 = d2 * d3 / 20.0, d2 * d2 / 8.0, d3 / 3.0, q * d3 / 6.0, q * d2 / 2.0
+    rows = [[k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12],
+            [k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22],
+            [k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12],
+            [k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22],
+            [c3 * b11, c3 * b21, c2 * b11, c2 * b21, q * span, 0.0],
+            [c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, q * span]]
+    if f.bias:
+        rows = [r + [0.0, 0.0] for r in rows] + [[0.0] * 6 + [f.q_bias * span, 0.0], [0.0] * 7 + [f.q_bias * span]]
+    extra = f.n - f.base_n
+    rows = [r + [0.0] * extra for r in rows] + [[0.0] * f.n for _ in range(extra)]
+    return np.array(rows)
+
+
+def test_the_hot_path_kernels_are_the_reference_formulas_bit_for_bit() -> None:
+    """The filter's per-tick kernels (the step with the model's constants bound, Φ's rows written
+    out on scalars and filled into an identity, Q filled into zeros, the end effector's state from
+    one evaluation of the sines) perform the operations of the formulas they stand for in the same
+    order: equal to the last bit (repr tells -0.0 from 0.0)."""
+    rng = np.random.default_rng(7)
+    for m in _models(rng):
+        step = transition_step(m)
+        for n in (6, 8, 10):
+            for _ in range(20):
+                x = tuple(np.concatenate([rng.uniform(-3, 3, 4), rng.uniform(-5, 5, 2),
+                                          rng.uniform(-0.01, 0.01, n - 6)]).tolist())
+                u, h = tuple(rng.uniform(-10, 10, 2).tolist()), float(rng.uniform(0.0, 5e-2))
+                assert repr(step(x, u, h)) == repr(transition(m, x, u, h))
+                flat, Dinv = transition_series(m, x, u, h)
+                rows, Dinv2 = transition_series_rows(m, x[:6], u, h)
+                assert repr(Dinv2) == repr(Dinv)
+                assert repr(rows) == repr([flat[i * n + j] for i in range(4) for j in range(6)])
+    m = nominal_model(TABLE_5_2, (0.0, -9.81))
+    for bias, slots in ((False, ()), (True, ()), (True, (("side", 1),))):
+        f = DynamicsKalman(m, bias=bias, error_slots=slots)
+        for _ in range(20):
+            b, span = tuple(rng.normal(0, 3, 4).tolist()), float(rng.uniform(1e-3, 5e-2))
+            Q = f._process_noise(b, span)
+            assert Q.shape == (f.n, f.n) and Q.tobytes() == _reference_process_noise(f, b, span).tobytes()
+    f = DynamicsKalman(m, q0=(1.0, -1.2), bias=True)
+    f.update_encoder(0.0, (1.0, -1.2))
+    for k in range(1, 30):
+        f.predict(k * DT)
+        f.command(k * DT, (float(np.sin(k)), 2.0))
+        for t in (k * DT, (k + 0.5) * DT):
+            got = f.end_effector(t)
+            est = f.estimate(t)
+            assert est is not None and est.b is not None and got is not None
+            px, py = point(m, 1, *est.q)
+            j11, j12, j21, j22 = point_jacobian(m, 1, *est.q)
+            w1, w2 = est.q_dot
+            ref = (est.q, est.q_dot, (px + est.b[0], py + est.b[1]), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2))
+            assert repr(got) == repr(ref)
 
 
 # ------------------------------------------------------------------ the filter on its own model
