@@ -81,8 +81,10 @@ class DynamicsArmEstimator:
         self._points = {f"{arm}/{p}": POINTS[p] for p in points}
         self._filters = {f"{arm}/ee": joint_filter}
         self._t_q: float | None = None
-        self._q: tuple[float, float] | None = None
-        self._q_dot: tuple[float, float] = (0.0, 0.0)
+        # the newest encoder angles and rates as delivered, made floats when the fallback reads them
+        # (:meth:`state` once lost): a reading arrives every control tick
+        self._q_in: tuple[float, float] | None = None
+        self._q_dot_in: tuple[float, float] | None = None
         self._last: ArmState | None = None  # the last state given while tracking
 
     # -- the Estimator protocol
@@ -101,11 +103,11 @@ class DynamicsArmEstimator:
             if m.arm != self.arm or q is None or not self.encoders:
                 return
             t, t_q = m.t, self._t_q
-            if t_q is None or t >= t_q:
-                self._t_q, self._q = t, (float(q[0]), float(q[1]))
+            if t_q is None or t >= t_q:  # kept as given where immutable (a tuple), else copied
+                self._t_q, self._q_in = t, q if type(q) is tuple else (float(q[0]), float(q[1]))
                 q_dot = m.q_dot
                 if q_dot is not None:
-                    self._q_dot = (float(q_dot[0]), float(q_dot[1]))
+                    self._q_dot_in = q_dot if type(q_dot) is tuple else (float(q_dot[0]), float(q_dot[1]))
             self._joint.update_encoder(t, q)
         elif isinstance(m, PointMeasurement):
             which = self._points.get(m.point)
@@ -118,7 +120,10 @@ class DynamicsArmEstimator:
         frame (the fallback's state once the filter is lost)."""
         f = self._joint
         if f.lost(t):
-            return self._lost.state(t, f"{self.arm}/ee", f, self._q, self._q_dot, self._last)
+            q, q_dot = self._q_in, self._q_dot_in
+            return self._lost.state(t, f"{self.arm}/ee", f, None if q is None else (float(q[0]), float(q[1])),
+                                    (0.0, 0.0) if q_dot is None else (float(q_dot[0]), float(q_dot[1])),
+                                    self._last)
         self._lost.tracking(t)
         est = f.end_effector(t)
         assert est is not None
