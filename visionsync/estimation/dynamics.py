@@ -31,20 +31,21 @@ a filter with an input). A frame older than the window is counted ``too_late`` a
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from visionsync.dynamics.arm import fk_from_trig, jacobian_from_trig
 from visionsync.dynamics.transition import (
     NominalModel,
     point,
     point_jacobian,
-    transition,
     transition_jacobian,
-    transition_series,
+    transition_series_rows,
+    transition_step,
 )
 from visionsync.errors import ConfigError
 from visionsync.estimation.replay import (
@@ -151,6 +152,9 @@ class _Pending(NamedTuple):
     t: float
     u: tuple[float, float] | None
     steps: int
+
+
+_new = tuple.__new__  # _new(_Pending, (P, x, t, u, steps)): a _Pending without its __new__'s frame
 
 
 class JointEstimate(NamedTuple):
@@ -271,6 +275,15 @@ class DynamicsKalman(ReplayFilter):
             raise ConfigError(f"q0 must be finite, got {q0}")
         self._x0 = (*q0, 0.0, 0.0, 0.0, 0.0) + (0.0,) * (self.n - 6)
         self._iu = np.triu_indices(self.base_n)
+        self._step = transition_step(model)  # transition(model, x, u, h), its constants bound
+        n = self.n
+        self._eye = np.eye(n)
+        self._zeros = np.zeros((n, n))
+        # flat indices of Φ's rows of q and q' (their first six columns), of Q's [q, q', d] block
+        # and the bias' diagonal
+        self._phi_at = np.array([i * n + j for i in range(4) for j in range(6)])
+        self._q_at = np.array([i * n + j for i in range(6) for j in range(6)]
+                              + ([6 * n + 6, 7 * n + 7] if self.bias else []))
         self.nis_log: list[float] | None = None
         self.nis_arm = 0
         self.estimate_log: list[float] | None = None
@@ -283,9 +296,24 @@ class DynamicsKalman(ReplayFilter):
         :meth:`command`)."""
         t = float(t)
         hist = self._hist
-        if hist and hist[-1].kind == TICK and hist[-1].t == t:
+        last = hist[-1] if hist else None
+        if last is not None and last.kind == TICK and last.t == t:
             return
-        self._insert(Entry(t, TICK, None, None), gate=False)
+        e = Entry(t, TICK, None, None)
+        if last is not None and t >= last.t:  # the newest entry: _insert's own path, without its search
+            if self._dirty < len(hist):
+                self._settle()
+            e.x, e.P = self._fold(last.x, last.P, t - last.t, e, False, last.u)
+            hist.append(e)
+            times = self._times
+            times.append(t)
+            k = bisect_left(times, t - self.window)  # :meth:`_prune`, every entry settled
+            if k > 0:
+                self._anchor = hist[k - 1]
+                del hist[:k], times[:k]
+            self._dirty = len(hist)
+        else:
+            self._insert(e, gate=False)
         log = self.estimate_log
         if log is not None:
             if not self._ticks % self.estimate_every:
@@ -302,6 +330,13 @@ class DynamicsKalman(ReplayFilter):
         t = float(t)
         u = (float(u[0]), float(u[1]))
         hist = self._hist
+        if hist:
+            e = hist[-1]
+            if e.kind == TICK and e.t == t:  # the tick just kept (:meth:`predict`): the loop's first step
+                if e.z != u:
+                    e.z = e.u = u
+                    self._dirty = min(self._dirty, len(hist))
+                return
         for j in range(len(hist) - 1, -1, -1):
             e = hist[j]
             if e.t < t:
@@ -359,10 +394,20 @@ class DynamicsKalman(ReplayFilter):
             return
         hist = self._hist
         i = bisect_right(self._times, e.t)
-        prev = next((h for h in reversed(hist[:i]) if h.aux is not None and h.aux.slot == k), None)
+        prev = None
+        for j in range(i - 1, -1, -1):
+            h = hist[j]
+            if h.aux is not None and h.aux.slot == k:
+                prev = h
+                break
         rho = _rho(prev, error.u, error.v, error.corr_px)
         e.aux = _CameraError(k, error.u, error.v, error.corr_px, error.corr_sigma**2, rho, *tail)
-        nxt = next((h for h in hist[i:] if h.aux is not None and h.aux.slot == k), None)
+        nxt = None
+        for j in range(i, len(hist)):
+            h = hist[j]
+            if h.aux is not None and h.aux.slot == k:
+                nxt = h
+                break
         if nxt is not None:
             a = nxt.aux
             nxt.aux = a._replace(rho=_rho(e, a.u, a.v, a.corr_px))
@@ -371,7 +416,8 @@ class DynamicsKalman(ReplayFilter):
         """The encoders' joint angles ``q`` [rad] captured at ``t`` [s] (skipped within
         ``encoder_period`` of the last one folded in)."""
         t = float(t)
-        if t < self._t_enc + self.encoder_period - 1e-9 and t >= self._t_enc:
+        t_enc = self._t_enc
+        if t_enc <= t < t_enc + self.encoder_period - 1e-9:
             return
         self._t_enc = t
         self._insert(Entry(t, ENCODER, (float(q[0]), float(q[1])), self._r_enc), gate=False, defer=True)
@@ -391,22 +437,65 @@ class DynamicsKalman(ReplayFilter):
         """Predict ``dt`` [s] under ``u`` (the mean by the model's step; the covariance left
         :class:`_Pending` at a tick), then, for a measurement, gate and update (the covariance
         propagated from its last value first, :meth:`_covariance`)."""
-        kind = e.kind
-        u = _ZERO2 if u is None else u
-        e.u = (e.z if e.z is not None else u) if kind == TICK else u
+        if u is None:
+            u = _ZERO2
+        if e.kind == TICK:
+            z = e.z
+            e.u = z if z is not None else u
+            if dt > 0.0:
+                if type(P) is _Pending:
+                    return self._step(x, u, dt), _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3],
+                                                                 P[4] + 1))
+                return self._step(x, u, dt), _new(_Pending, (P, x, e.t - dt, u, 1))
+            return x, (P if type(P) is _Pending else _new(_Pending, (P, x, e.t - dt, None, 0)))
+        e.u = u
         x0 = x
         if dt > 0.0:
-            x = transition(self.model, x, u, dt)
+            x = self._step(x, u, dt)
             step = 1
         else:
             step = 0
         if type(P) is _Pending:
-            pend = P if not step else _Pending(P.P, P.x, P.t, P.u if P.u is not None else u, P.steps + 1)
+            pend = P if not step else _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
         else:
-            pend = _Pending(P, x0, e.t - dt, u if step else None, step)
-        if kind == TICK:
-            return x, pend
+            pend = _new(_Pending, (P, x0, e.t - dt, u if step else None, step))
         return self._update(x, self._covariance(pend, e.t, x), e, gate)
+
+    def _settle(self, upto: int | None = None) -> None:
+        """:meth:`ReplayFilter._settle` with the control ticks' folds written in (as :meth:`_fold`'s:
+        the model's step of the mean, the covariance left pending): a late frame's replay folds
+        every tick after it again."""
+        hist = self._hist
+        end = len(hist) - 1 if upto is None else upto
+        start = max(self._dirty, 1)
+        if start <= end:
+            step, fold = self._step, self._fold
+            prev = hist[start - 1]
+            x, P, u, tp = prev.x, prev.P, prev.u, prev.t
+            for j in range(start, end + 1):
+                cur = hist[j]
+                t = cur.t
+                dt = t - tp
+                if u is None:
+                    u = _ZERO2
+                if cur.kind == TICK:
+                    z = cur.z
+                    cur.u = z if z is not None else u
+                    if dt > 0.0:
+                        if type(P) is _Pending:
+                            P = _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
+                        else:
+                            P = _new(_Pending, (P, x, t - dt, u, 1))
+                        x = step(x, u, dt)
+                    elif type(P) is not _Pending:
+                        P = _new(_Pending, (P, x, t - dt, None, 0))
+                else:
+                    post = fold(x, P, dt, cur, False, u)
+                    assert post is not None
+                    x, P = post
+                cur.x, cur.P = x, P
+                u, tp = cur.u, t
+        self._dirty = max(self._dirty, end + 1)
 
     def _covariance(self, pend: _Pending, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` [s] from its last value ``pend.P`` at ``pend.t``: P⁺ = Φ P Φᵀ + Q.
@@ -438,9 +527,12 @@ class DynamicsKalman(ReplayFilter):
                 P[6, 6] += qb
                 P[7, 7] += qb
             return P
-        mid = tuple([0.5 * (a + b) for a, b in zip(pend.x, x)])
-        flat, b = transition_series(self.model, mid, u, span)
-        Phi = np.array(flat).reshape(n, n)
+        x0 = pend.x
+        mid = (0.5 * (x0[0] + x[0]), 0.5 * (x0[1] + x[1]), 0.5 * (x0[2] + x[2]), 0.5 * (x0[3] + x[3]),
+               0.5 * (x0[4] + x[4]), 0.5 * (x0[5] + x[5]))  # the model reads x[:6]
+        rows, b = transition_series_rows(self.model, mid, u, span)
+        Phi = self._eye.copy()  # the identity but the rows of q and q'
+        Phi.ravel()[self._phi_at] = rows
         P = Phi @ pend.P @ Phi.T
         P += self._process_noise(b, span)
         return P
@@ -453,25 +545,21 @@ class DynamicsKalman(ReplayFilter):
         w11, w12, w22 = q * (b11 * b11 + b12 * b12), q * (b11 * b21 + b12 * b22), q * (b21 * b21 + b22 * b22)
         d2, d3 = span * span, span**3
         k5, k4, k3, c3, c2 = d2 * d3 / 20.0, d2 * d2 / 8.0, d3 / 3.0, q * d3 / 6.0, q * d2 / 2.0
-        rows = [
-            [k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12],
-            [k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22],
-            [k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12],
-            [k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22],
-            [c3 * b11, c3 * b21, c2 * b11, c2 * b21, q * span, 0.0],
-            [c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, q * span],
+        qs = q * span
+        block = [
+            k5 * w11, k5 * w12, k4 * w11, k4 * w12, c3 * b11, c3 * b12,
+            k5 * w12, k5 * w22, k4 * w12, k4 * w22, c3 * b21, c3 * b22,
+            k4 * w11, k4 * w12, k3 * w11, k3 * w12, c2 * b11, c2 * b12,
+            k4 * w12, k4 * w22, k3 * w12, k3 * w22, c2 * b21, c2 * b22,
+            c3 * b11, c3 * b21, c2 * b11, c2 * b21, qs, 0.0,
+            c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, qs,
         ]
         if self.bias:
             qb = self.q_bias * span
-            for r in rows:
-                r += [0.0, 0.0]
-            rows += [[0.0] * 6 + [qb, 0.0], [0.0] * 7 + [qb]]
-        extra = self.n - self.base_n  # the error states: constant between their frames
-        if extra:
-            for r in rows:
-                r += [0.0] * extra
-            rows += [[0.0] * self.n for _ in range(extra)]
-        return np.array(rows)
+            block += [qb, qb]
+        Q = self._zeros.copy()  # the error states: constant between their frames
+        Q.ravel()[self._q_at] = block
+        return Q
 
     def _update(self, x: tuple[float, ...], P: NDArray[np.float64], e: Entry, gate: bool
                 ) -> tuple[tuple[float, ...], NDArray[np.float64]] | None:
@@ -483,15 +571,23 @@ class DynamicsKalman(ReplayFilter):
         if kind == ENCODER:
             y0, y1 = e.z[0] - x[0], e.z[1] - x[1]
             PHt = P[:, :2]
-            s00, s01, s11 = P[0, 0] + r, P[0, 1], P[1, 1] + r
+            (p00, p01), (_, p11) = P[:2, :2].tolist()
+            s00, s01, s11 = p00 + r, p01, p11 + r
             which = -1
         else:
             which = 1 if kind == CAMERA else 0
             if e.aux is not None and e.aux.slot is not None:
                 x, P = _gauss_markov(x, P, e.aux)
             m = self.model
-            px, py = point(m, which, x[0], x[1])
-            h11, h12, h21, h22 = point_jacobian(m, which, x[0], x[1])
+            q1 = x[0]
+            if which:  # point and point_jacobian of the end effector, one evaluation of the sines
+                q12 = q1 + x[1]
+                s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12)
+                px, py = fk_from_trig(m.l1, m.l2, s1, c1, s12, c12)
+                h11, h12, h21, h22 = jacobian_from_trig(m.l1, m.l2, s1, c1, s12, c12)
+            else:
+                px, py = point(m, 0, q1, x[1])
+                h11, h12, h21, h22 = point_jacobian(m, 0, q1, x[1])
             PHt = P[:, :2] @ np.array(((h11, h21), (h12, h22)))
             added = [6] if self.bias else []
             if e.aux is not None and e.aux.slot is not None:
@@ -532,9 +628,11 @@ class DynamicsKalman(ReplayFilter):
                 w0, w1, i00, i01, i11 = w * w0, w * w1, w * i00, w * i01, w * i11
         dx = np.dot(PHt, (w0, w1)).tolist()  # K y = P Hᵀ S⁻¹ y
         x = tuple([a + b for a, b in zip(x, dx)])
-        P = P - (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T
+        KPH = (PHt @ np.array(((i00, i01), (i01, i11)))) @ PHt.T
+        P = np.subtract(P, KPH, out=KPH)  # P - K S Kᵀ, into the product's array
         if kind != ENCODER:
-            P = 0.5 * (P + P.T)
+            P += P.T  # 0.5 (P + Pᵀ): NumPy buffers the overlapping transpose
+            P *= 0.5
         return x, P
 
     # -- estimates
@@ -545,12 +643,42 @@ class DynamicsKalman(ReplayFilter):
         if at is None:
             return None
         e, dt = at
-        x = e.x if dt <= 0.0 else transition(self.model, e.x, e.u, dt)
+        x = e.x if dt <= 0.0 else self._step(e.x, e.u, dt)
         P = None
         if cov:
             P = self._covariance_at(e, float(t), x)
         b = (x[6], x[7]) if self.bias else None
         return JointEstimate(float(t), (x[0], x[1]), (x[2], x[3]), (x[4], x[5]), b, P)
+
+    def end_effector(self, t: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float],
+                                               tuple[float, float]] | None:
+        """q, q' of :meth:`estimate` at ``t`` [s] and the end effector's x = FK(q) (+ b) and
+        x' = J(q) q' (as :meth:`predict_to`, without the covariance): one evaluation of the sines
+        for both (the same operations as :func:`~visionsync.dynamics.transition.point` and
+        :func:`~visionsync.dynamics.transition.point_jacobian`). None before any entry."""
+        hist = self._hist
+        if not hist:
+            return None
+        if self._dirty < len(hist):
+            self._settle()
+        e = hist[-1]
+        dt = float(t) - e.t
+        if dt > 0.0:
+            x = self._step(e.x, e.u, dt)
+        elif dt < -1e-9:  # as _posterior_to
+            raise ValueError(f"predict_to(t = {t:.6f} s) is before the posterior's time {e.t:.6f} s")
+        else:
+            x = e.x
+        q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+        m = self.model
+        l1, l2 = m.l1, m.l2
+        q12 = q1 + q2
+        s1, c1, s12, c12 = math.sin(q1), math.cos(q1), math.sin(q12), math.cos(q12)
+        px, py = l1 * c1 + l2 * c12, l1 * s1 + l2 * s12
+        if self.bias:
+            px, py = px + x[6], py + x[7]
+        j11, j12, j21, j22 = -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12
+        return (q1, q2), (w1, w2), (px, py), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2)
 
     def _covariance_at(self, e: Entry, t: float, x: tuple[float, ...]) -> NDArray[np.float64]:
         """The covariance at ``t`` >= ``e.t`` of the state predicted from entry ``e`` (to the mean
