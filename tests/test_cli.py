@@ -260,6 +260,10 @@ print(json.dumps({"status": status, "printed": len(out.getvalue()),
     (["run"], 2),  # argparse's refusal: a missing argument
     (["consistency", "x.toml", "--seeds", "1000000000"], 2),  # a count beyond its bound
     (["sweep", "--out", "o"], 2),  # a refusal of the command's own, before anything is read
+    # a config or spec file that is not there, refused before the command's stack is imported
+    (["run", "missing.toml", "--out", "o"], 2), (["consistency", "missing.toml"], 2),
+    (["camera-error", "missing.toml", "--camera", "side"], 2), (["sweep", "missing.toml", "--out", "o"], 2),
+    (["vision-check", "--config", "missing.toml"], 2), (["tune", "missing.toml"], 2),
 ])
 def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], status: int,
                                                                tmp_path: Path) -> None:

@@ -167,7 +167,8 @@ def _reference_process_noise(f: DynamicsKalman, b: tuple, span: float) -> np.nda
             [c3 * b11, c3 * b21, c2 * b11, c2 * b21, q * span, 0.0],
             [c3 * b12, c3 * b22, c2 * b12, c2 * b22, 0.0, q * span]]
     if f.bias:
-        rows = [r + [0.0, 0.0] for r in rows] + [[0.0] * 6 + [f.q_bias * span, 0.0], [0.0] * 7 + [f.q_bias * span]]
+        bias_rows = [[0.0] * 6 + [f.q_bias * span, 0.0], [0.0] * 7 + [f.q_bias * span]]
+        rows = [r + [0.0, 0.0] for r in rows] + bias_rows
     extra = f.n - f.base_n
     rows = [r + [0.0] * extra for r in rows] + [[0.0] * f.n for _ in range(extra)]
     return np.array(rows)
@@ -210,7 +211,8 @@ def test_the_hot_path_kernels_are_the_reference_formulas_bit_for_bit() -> None:
             px, py = point(m, 1, *est.q)
             j11, j12, j21, j22 = point_jacobian(m, 1, *est.q)
             w1, w2 = est.q_dot
-            ref = (est.q, est.q_dot, (px + est.b[0], py + est.b[1]), (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2))
+            ref = (est.q, est.q_dot, (px + est.b[0], py + est.b[1]),
+                   (j11 * w1 + j12 * w2, j21 * w1 + j22 * w2))
             assert repr(got) == repr(ref)
 
 

@@ -87,14 +87,16 @@ def _existing(path: Path, scene: str, camera: str, setup: dict[str, Any], force:
 def run(args: argparse.Namespace) -> int:
     import dataclasses as dc
 
+    from visionsync.commands.run import config_from_argument
+
+    levels = _levels(args.pixel_noise)
+    cfg = config_from_argument(args.config)  # a bad config is refused before the heavy imports
+
     from visionsync.atomic import atomic_write, check_output
     from visionsync.calibration.error_model import ErrorModelFile, error_model_path, setup_of
-    from visionsync.commands.run import config_from_argument
     from visionsync.sim.scene import resolve_scene_path
     from visionsync.vision_check.camera_error import camera_of, error_figure, measure_camera_error
 
-    levels = _levels(args.pixel_noise)
-    cfg = config_from_argument(args.config)
     if args.scene is not None:
         cfg = dc.replace(cfg, scene=args.scene)
     scene = resolve_scene_path(cfg.scene).stem

@@ -143,8 +143,11 @@ def sweep(args: argparse.Namespace) -> int:
     if args.list:
         return _list()
     from visionsync.sweep.spec import spec_hash
-    from visionsync.sweep.studies import STUDIES, check_docs, get_study
     from visionsync.sweep.table import SweepFolder
+
+    # A spec file is read before the studies' stack is imported: a bad one is refused at once.
+    file_spec = _spec(args, None) if not args.study else None
+    from visionsync.sweep.studies import STUDIES, check_docs, get_study
 
     # Every output is checked before the first case runs: the studies' folders and --docs.
     docs = check_docs(args.docs) if args.docs is not None else None
@@ -152,7 +155,7 @@ def sweep(args: argparse.Namespace) -> int:
                                    else [get_study(args.study)] if args.study else [None])
     plans = []
     for study in studies:
-        spec = _spec(args, study)
+        spec = file_spec if study is None and file_spec is not None else _spec(args, study)
         out = args.out / study.name if args.study == ALL and study is not None else args.out
         SweepFolder.open(out, spec_hash(spec), resume=args.resume, force=args.force)
         plans.append((study, spec, out))

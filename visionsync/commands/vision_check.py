@@ -161,10 +161,13 @@ def _vision_config(args: argparse.Namespace) -> VisionConfig:
     from dataclasses import replace
 
     from visionsync.config import CAMERA_MODEL_SOURCES, CameraConfig, VisionConfig, load_vision_config
+
+    # the file first: a bad one is refused before the camera's stack is imported
+    cfg = load_vision_config(args.config) if args.config is not None else VisionConfig()
+
     from visionsync.geometry.lens import parse_distortion
     from visionsync.sensors.camera_setup import parse_resolution
 
-    cfg = load_vision_config(args.config) if args.config is not None else VisionConfig()
     top: dict[str, Any] = {}
     if args.scene is not None:
         top["scene"] = args.scene

@@ -137,7 +137,10 @@ def transition(
     return (q1 + h * v1 + hh * a1, q2 + h * v2 + hh * a2, v1 + h * a1, v2 + h * a2, d1, d2, *x[6:])
 
 
-def transition_step(m: NominalModel) -> Callable[[tuple[float, ...], tuple[float, float], float], tuple[float, ...]]:
+Step = Callable[[tuple[float, ...], tuple[float, float], float], tuple[float, ...]]
+
+
+def transition_step(m: NominalModel) -> Step:
     """:func:`transition` of model ``m`` as a function of (x, u, h) with the model's constants bound:
     the same operations in the same order (the same bits), for the filter's hot path (a control
     tick's step, again at every replay of a late frame)."""

@@ -303,7 +303,9 @@ class DynamicsKalman(ReplayFilter):
         if last is not None and t >= last.t:  # the newest entry: _insert's own path, without its search
             if self._dirty < len(hist):
                 self._settle()
-            e.x, e.P = self._fold(last.x, last.P, t - last.t, e, False, last.u)
+            folded = self._fold(last.x, last.P, t - last.t, e, False, last.u)
+            assert folded is not None  # a tick is never gated out
+            e.x, e.P = folded
             hist.append(e)
             times = self._times
             times.append(t)
@@ -444,8 +446,8 @@ class DynamicsKalman(ReplayFilter):
             e.u = z if z is not None else u
             if dt > 0.0:
                 if type(P) is _Pending:
-                    return self._step(x, u, dt), _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3],
-                                                                 P[4] + 1))
+                    u0 = u if P[3] is None else P[3]
+                    return self._step(x, u, dt), _new(_Pending, (P[0], P[1], P[2], u0, P[4] + 1))
                 return self._step(x, u, dt), _new(_Pending, (P, x, e.t - dt, u, 1))
             return x, (P if type(P) is _Pending else _new(_Pending, (P, x, e.t - dt, None, 0)))
         e.u = u
@@ -456,7 +458,8 @@ class DynamicsKalman(ReplayFilter):
         else:
             step = 0
         if type(P) is _Pending:
-            pend = P if not step else _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
+            u0 = u if P[3] is None else P[3]
+            pend = P if not step else _new(_Pending, (P[0], P[1], P[2], u0, P[4] + 1))
         else:
             pend = _new(_Pending, (P, x0, e.t - dt, u if step else None, step))
         return self._update(x, self._covariance(pend, e.t, x), e, gate)

@@ -77,7 +77,7 @@ class DynamicsArmEstimator:
         self._joint = joint_filter
         # the filter's own methods, called every control tick: one call less each
         self.predict = joint_filter.predict  # type: ignore[method-assign]
-        self.command = joint_filter.command  # type: ignore[method-assign]
+        self.command = joint_filter.command  # type: ignore[method-assign,assignment]
         self._points = {f"{arm}/{p}": POINTS[p] for p in points}
         self._filters = {f"{arm}/ee": joint_filter}
         self._t_q: float | None = None

@@ -24,7 +24,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
-import mujoco
 import numpy as np
 
 from visionsync.config.kinds import register_sensor_kind
@@ -35,6 +34,8 @@ from visionsync.kinds.base import BuildContext, PointSource, SensorGroup, Sensor
 from visionsync.measurements import PointMeasurement
 
 if TYPE_CHECKING:
+    import mujoco
+
     from visionsync.config import ExperimentConfig
     from visionsync.estimation.base import Estimator
     from visionsync.geometry.base_pose import BasePose
@@ -95,6 +96,8 @@ class MocapSensor:
         self.name, self.period, self.phase, self.latency = cfg.name, cfg.period, cfg.phase, cfg.latency
         self.noise, self.dropout, self._rng = cfg.noise, cfg.dropout, rng
         self.points = [f"{a}/{p}" for a in arms for p in MOCAP_POINTS]
+        import mujoco  # the simulator, where a sensor is built (the config reads without it)
+
         sites = [mujoco.mj_name2id(view.model, mujoco.mjtObj.mjOBJ_SITE, p) for p in self.points]
         missing = [p for p, s in zip(self.points, sites) if s < 0]
         if missing:

@@ -7,11 +7,11 @@ from typing import TYPE_CHECKING
 from visionsync.config.estimator import EstimatorConfig
 from visionsync.config.kinds import register_estimator_kind
 from visionsync.config.taught import ANY, fields_of
-from visionsync.estimation.base import PassThrough
 from visionsync.kinds.base import ArmFacts, BuildContext, Sources
 
 if TYPE_CHECKING:
     from visionsync.config import ExperimentConfig
+    from visionsync.estimation.base import PassThrough
     from visionsync.sim.scene import Scene
 
 __all__ = ["PASSTHROUGH", "PassThroughKind"]
@@ -49,6 +49,8 @@ class PassThroughKind:
         return None
 
     def build(self, ctx: BuildContext, arm: ArmFacts, sources: Sources) -> PassThrough:
+        from visionsync.estimation.base import PassThrough  # the estimators' stack, at build
+
         return PassThrough()
 
 
