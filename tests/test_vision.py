@@ -296,3 +296,27 @@ def test_vision_check_bad_input_messages(capsys: pytest.CaptureFixture[str]) -> 
     assert "available: " in capsys.readouterr().err
     assert main(["vision-check", "--resolution", "640by480"]) == 2
     assert "640x480" in capsys.readouterr().err
+
+
+def test_the_diagonal_centre_is_the_homogeneous_cross_products_bit_for_bit() -> None:
+    """The diagonals' intersection written out on floats gives np.cross's bits on 4000 quads
+    (random ones and marker-like squares under noise), and the centre of a square under a
+    perspective map is the map of its centre (to 1e-9 px)."""
+    from visionsync.perception.detect import diagonal_centre
+
+    def reference(c: np.ndarray) -> np.ndarray:
+        p0, p1, p2, p3 = (np.append(v, 1.0) for v in c)
+        x = np.cross(np.cross(p0, p2), np.cross(p1, p3))
+        return np.asarray(x[:2] / x[2])
+
+    rng = np.random.default_rng(11)
+    square = np.array([[0.0, 0.0], [30.0, 1.0], [31.0, 29.0], [1.0, 30.0]])
+    for k in range(4000):
+        noisy = square + rng.uniform(0, 600, 2) + rng.normal(0, 3, (4, 2))
+        c = rng.uniform(0, 640, (4, 2)) if k % 2 else noisy
+        assert diagonal_centre(c).tobytes() == reference(c).tobytes()
+    H = np.array([[1.1, 0.05, 30.0], [-0.02, 0.95, 12.0], [2e-4, -1e-4, 1.0]])
+    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    img = np.array([(H @ [x, y, 1.0])[:2] / (H @ [x, y, 1.0])[2] for x, y in unit])
+    centre = H @ [0.5, 0.5, 1.0]
+    assert np.allclose(diagonal_centre(img), centre[:2] / centre[2], atol=1e-9)

@@ -23,9 +23,13 @@ def diagonal_centre(corners: NDArray[np.float64]) -> NDArray[np.float64]:
     Unlike the mean of the corners, this is exact under perspective (a projective map keeps
     incidence, so the diagonals' intersection is the projection of the centre).
     """
-    p0, p1, p2, p3 = (np.append(c, 1.0) for c in corners)
-    x = np.cross(np.cross(p0, p2), np.cross(p1, p3))
-    return x[:2] / x[2]
+    # The homogeneous cross products written out on floats, in np.cross's order of operations
+    # (each component a product less a product: the same bits), without its array machinery.
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(corners, dtype=float).tolist()
+    a0, a1, a2 = y0 - y2, x2 - x0, x0 * y2 - y0 * x2  # the diagonal p0 x p2
+    b0, b1, b2 = y1 - y3, x3 - x1, x1 * y3 - y1 * x3  # the diagonal p1 x p3
+    # (divided as arrays: diagonals that do not cross give inf / nan, as np.cross's did)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2]) / np.float64(a0 * b1 - a1 * b0)
 
 
 @dataclass(frozen=True)
