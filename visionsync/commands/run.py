@@ -48,7 +48,6 @@ def config_from_argument(arg: str) -> ExperimentConfig:
     A bare name that is both a preset and a file in the working directory is refused: neither
     silently shadows the other.
     """
-    from visionsync.config import load_config
     from visionsync.presets import load_preset, preset_names
 
     presets = preset_names()
@@ -63,16 +62,22 @@ def config_from_argument(arg: str) -> ExperimentConfig:
             )
         return load_preset(arg)
     if os.path.lexists(arg) or arg.endswith(".toml") or path.parent != Path("."):
-        return load_config(arg)  # (a link that leads nowhere is a file meant: its fault is named)
+        # (a link that leads nowhere is a file meant: its fault is named); a file that cannot be
+        # read is refused before the configuration's stack is imported
+        from visionsync.inputs import check_input_file
+
+        check_input_file(arg, "config file", ConfigError)
+        from visionsync.config import load_config
+
+        return load_config(arg)
     raise ConfigError(f"no config file {arg!r} and no such preset; presets: {', '.join(presets)}")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.camera is not None and not args.video:
         raise ConfigError("--camera chooses the camera of the video: it needs --video")
-    from visionsync.config import unused_parts
-
     cfg = config_from_argument(args.config)  # a bad config is refused before the heavy imports
+    from visionsync.config import unused_parts
     from visionsync.experiment.compiled import with_hot_path
     from visionsync.experiment.runner import simulate
     from visionsync.experiment.setup import build_experiment

@@ -93,6 +93,11 @@ def _above(lo: float, unit: str = "") -> Callable[[str], float]:
 
 
 def tune(args: argparse.Namespace) -> int:
+    if args.base is not None and args.base.endswith(".toml"):  # a file refused before the stack
+        from visionsync.errors import ConfigError
+        from visionsync.inputs import check_input_file
+
+        check_input_file(args.base, "config file", ConfigError)
     from visionsync.sweep.tune import Conditions, SearchSpace, base_latency, default_base, run_tune, tune_size
     from visionsync.sweep.tune_report import TUNE_FILES, tune_table, write_tune
 
