@@ -157,6 +157,15 @@ class _Pending(NamedTuple):
 _new = tuple.__new__  # _new(_Pending, (P, x, t, u, steps)): a _Pending without its __new__'s frame
 
 
+def _pending(P: Any, x: Any, t: float, u: Any, step: int) -> Any:
+    """The covariance left pending after ``step`` (0 or 1) more model steps from ``t`` [s] under
+    ``u``: a posterior ``P`` (with its mean ``x``) starts a :class:`_Pending`; a pending one counts
+    the step, keeping the torque of its first."""
+    if type(P) is _Pending:
+        return _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1)) if step else P
+    return _new(_Pending, (P, x, t, u if step else None, step))
+
+
 class JointEstimate(NamedTuple):
     """The filter's estimate at time ``t``.
 
@@ -445,23 +454,13 @@ class DynamicsKalman(ReplayFilter):
             z = e.z
             e.u = z if z is not None else u
             if dt > 0.0:
-                if type(P) is _Pending:
-                    u0 = u if P[3] is None else P[3]
-                    return self._step(x, u, dt), _new(_Pending, (P[0], P[1], P[2], u0, P[4] + 1))
-                return self._step(x, u, dt), _new(_Pending, (P, x, e.t - dt, u, 1))
-            return x, (P if type(P) is _Pending else _new(_Pending, (P, x, e.t - dt, None, 0)))
+                return self._step(x, u, dt), _pending(P, x, e.t - dt, u, 1)
+            return x, _pending(P, x, e.t - dt, u, 0)
         e.u = u
-        x0 = x
-        if dt > 0.0:
+        step = 1 if dt > 0.0 else 0
+        pend = _pending(P, x, e.t - dt, u, step)
+        if step:
             x = self._step(x, u, dt)
-            step = 1
-        else:
-            step = 0
-        if type(P) is _Pending:
-            u0 = u if P[3] is None else P[3]
-            pend = P if not step else _new(_Pending, (P[0], P[1], P[2], u0, P[4] + 1))
-        else:
-            pend = _new(_Pending, (P, x0, e.t - dt, u if step else None, step))
         return self._update(x, self._covariance(pend, e.t, x), e, gate)
 
     def _settle(self, upto: int | None = None) -> None:
@@ -485,13 +484,10 @@ class DynamicsKalman(ReplayFilter):
                     z = cur.z
                     cur.u = z if z is not None else u
                     if dt > 0.0:
-                        if type(P) is _Pending:
-                            P = _new(_Pending, (P[0], P[1], P[2], u if P[3] is None else P[3], P[4] + 1))
-                        else:
-                            P = _new(_Pending, (P, x, t - dt, u, 1))
+                        P = _pending(P, x, t - dt, u, 1)
                         x = step(x, u, dt)
-                    elif type(P) is not _Pending:
-                        P = _new(_Pending, (P, x, t - dt, None, 0))
+                    else:
+                        P = _pending(P, x, t - dt, u, 0)
                 else:
                     post = fold(x, P, dt, cur, False, u)
                     assert post is not None
