@@ -163,6 +163,9 @@ def test_no_import_cycle() -> None:
     for n in sorted(graph):
         if n not in state:
             visit(n, [n])
+    # the walk saw the whole package (its modules and their edges), each module finished
+    assert len(graph) >= 100 and sum(map(len, graph.values())) >= len(graph)
+    assert set(state) == set(graph) and set(state.values()) == {2}
 
 
 # ------------------------------------------------------------------ the plant seam
