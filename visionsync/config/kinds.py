@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Mapping, Sequence
-from typing import Any, Literal, Protocol
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Literal, Protocol, TypeVar
 
 from visionsync.errors import ConfigError
 
@@ -227,17 +227,23 @@ def estimator_kinds_line() -> str:
     return ", ".join(f"{n} ({' + '.join(sorted(k.accepts, reverse=True))})" for n, k in kinds.items())
 
 
+_K = TypeVar("_K")
+
+
+def _known(kinds: Mapping[str, _K], name: str, what: str, line: Callable[[], str]) -> _K:
+    """``kinds[name]``; ConfigError naming the valid kinds (``line()``) where it is not one."""
+    if name not in kinds:
+        raise ConfigError(f"unknown {what} {name!r}; valid kinds and what each {line()}")
+    return kinds[name]
+
+
 def sensor_kind(name: str) -> SensorKind:
     """The sensor kind ``name``.
 
     Raises:
         ConfigError: an unknown kind, with the valid ones and what each measures.
     """
-    kinds = sensor_kinds()
-    if name not in kinds:
-        raise ConfigError(f"unknown sensor kind {name!r}; valid kinds and what each measures: "
-                          f"{sensor_kinds_line()}")
-    return kinds[name]
+    return _known(sensor_kinds(), name, "sensor kind", lambda: f"measures: {sensor_kinds_line()}")
 
 
 def estimator_kind(name: str) -> EstimatorKind:
@@ -246,11 +252,7 @@ def estimator_kind(name: str) -> EstimatorKind:
     Raises:
         ConfigError: an unknown kind, with the valid ones and what each accepts.
     """
-    kinds = estimator_kinds()
-    if name not in kinds:
-        raise ConfigError(f"unknown estimator kind {name!r}; valid kinds and what each accepts: "
-                          f"{estimator_kinds_line()}")
-    return kinds[name]
+    return _known(estimator_kinds(), name, "estimator kind", lambda: f"accepts: {estimator_kinds_line()}")
 
 
 def kind_of(entry: SensorEntry) -> SensorKind:
