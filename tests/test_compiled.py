@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -289,9 +290,26 @@ def _c_enums() -> dict[str, int]:
             if not item:
                 continue
             name, _, expr = item.partition("=")
-            value = int(expr) if expr.strip() else value + 1
+            value = _c_value(expr, out) if expr.strip() else value + 1
             out[name.strip()] = value
     return out
+
+
+def _c_value(expr: str, known: dict[str, int]) -> int:
+    """An enumerator's value: an integer, or a sum or difference of those before it."""
+    import ast
+
+    def value(node: ast.expr) -> int:
+        if isinstance(node, ast.Constant) and isinstance(node.value, int):
+            return node.value
+        if isinstance(node, ast.Name):
+            return known[node.id]
+        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub)):
+            a, b = value(node.left), value(node.right)
+            return a + b if isinstance(node.op, ast.Add) else a - b
+        raise ValueError(f"hotloop.c: enumerator value {expr!r} is not a sum of integers and names")
+
+    return value(ast.parse(expr.strip(), mode="eval").body)
 
 
 def test_the_array_layout_is_the_c_loops() -> None:
@@ -302,8 +320,11 @@ def test_the_array_layout_is_the_c_loops() -> None:
     for py, c in strides.items():
         assert getattr(compiled, py) == enums[c], (py, c)
     # the controller's raw state, as its channels declare it, fills the slots hotloop.c gives it
-    assert enums["S_HASRAW"] - enums["S_RAW"] == compiled.RAW_WIDTH == 15
-    assert compiled.JOINT_WIDTH == 4
+    assert enums["S_HASRAW"] - enums["S_RAW"] == enums["W_RAW"] == compiled.RAW_WIDTH == 15
+    assert enums["W_JOINT"] == compiled.JOINT_WIDTH == 4
+    # the recorded row's widths are the slots' own, not literals that could drift from them
+    source = re.sub(r"/\*.*?\*/", "", Path(compiled.__file__).with_name("hotloop.c").read_text(), flags=re.S)
+    assert not re.search(r"\b15\b|\b4 \+ ", source), "a literal width of the recorded row in hotloop.c"
     shared = [n for n in enums if n.startswith(("AI_", "AF_", "S_", "SG_")) and hasattr(compiled, n)]
     assert len(shared) == 68  # 22 arm ints, 22 arm floats, 23 state slots, the log's row count
     for n in shared:

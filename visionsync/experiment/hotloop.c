@@ -51,6 +51,8 @@ enum {
   S_HASMSG = 52, S_MSG = 53, S_SENDER = 58, S_OWN = 59, S_NOW = 60, S_QHEAD = 61, S_QCOUNT = 62,
   S_SENT = 63, S_DELIV = 64, S_STRIDE = 72
 };
+/* A recorded row's widths per arm: the state's q, q' and the controller's raw state (its channels). */
+enum { W_JOINT = S_ERR - S_ST_Q, W_RAW = S_HASRAW - S_RAW };
 enum { SG_POSTED = 0, SG_LOGROWS = 1, SG_ARMS = 8 };
 enum { HL_OK = 0, HL_NONFINITE = 1, HL_TORQUE = 2, HL_SINGULAR = 3 };
 
@@ -499,11 +501,11 @@ static PyObject *run(PyObject *self, PyObject *args) {
         double *st = S + SG_ARMS + a * S_STRIDE;
         int np = (int)ai[AI_NP];
         if (st[S_HASST] == 0.0) {
-          for (int j = 0; j < 4 + 15 + np; j++) *r++ = NAN;
+          for (int j = 0; j < W_JOINT + W_RAW + np; j++) *r++ = NAN;
           continue;
         }
         *r++ = st[S_ST_Q]; *r++ = st[S_ST_Q + 1]; *r++ = st[S_ST_QD]; *r++ = st[S_ST_QD + 1];
-        for (int j = 0; j < 15; j++) *r++ = st[S_RAW + j];
+        for (int j = 0; j < W_RAW; j++) *r++ = st[S_RAW + j];
         for (int j = 0; j < np; j++) *r++ = st[S_THU + j];
       }
       row++;
