@@ -377,7 +377,7 @@ def test_second_camera_takes_over_through_the_occlusion(rig: Rig, gl: str, camer
 
     h = rig.plant.arms["left"]
     est = CameraArmEstimator("left", BasePose(h.R_world_base, h.p_world_base),
-                             lambda: PointKalman("cv", q=1.0, max_coast=0.1), "vision", fallback="hold")
+                             lambda: PointKalman("cv", q=1.0, max_coast=0.1), fallback="hold")
     est.update(JointMeasurement(0.0, "encoder", "left", tuple(rig.q0["left"].tolist())))
     sensors = [CameraSensor(LoopCameraConfig(name=c, rate=25.0), rig.view, points=["left/ee"])
                for c in cameras]

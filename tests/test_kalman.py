@@ -270,7 +270,7 @@ def test_fallback_once_the_end_effector_is_lost(fallback: str) -> None:
     def factory() -> PointKalman:
         return PointKalman(sigma=1e-3, max_coast=0.25)
 
-    est = CameraArmEstimator("left", (np.eye(3), np.zeros(3)), factory, "vision", fallback=fallback)
+    est = CameraArmEstimator("left", (np.eye(3), np.zeros(3)), factory, fallback=fallback)
     assert est.state(0.0) is None and est.status(0.0) == "lost"  # nothing seen yet
     for k in range(20):
         t = k / FPS
@@ -366,7 +366,7 @@ def test_vision_only_angles_from_exact_points_and_rates_from_the_inverse_jacobia
     for i in range(20):
         q = rng.uniform(-math.pi, math.pi, 2)
         q_dot = rng.normal(0.0, 1.0, 2)
-        est = CameraArmEstimator("right", BasePose(R, p0), lambda: PointKalman(sigma=1e-3), "vision_only",
+        est = CameraArmEstimator("right", BasePose(R, p0), lambda: PointKalman(sigma=1e-3), encoders=False,
                                  fallback="hold")
         for name, pb in (("right/elbow", kin.elbow(q)), ("right/ee", kin.fk(q))):
             est.update(PointMeasurement(0.1, "cam", name, tuple(p0 + R @ np.r_[pb, 0.0]), 1e-3))
@@ -383,7 +383,7 @@ def test_vision_only_angles_from_exact_points_and_rates_from_the_inverse_jacobia
 def test_either_point_filter_plugs_in_and_sees_its_point_in_the_believed_base_frame(factory) -> None:
     rng = np.random.default_rng(10)
     R, p0 = _rotation(rng), np.array([0.4, -0.3, 0.9])
-    est = CameraArmEstimator("left", BasePose(R, p0), factory, "vision")
+    est = CameraArmEstimator("left", BasePose(R, p0), factory)
     x_base = np.array([0.25, 0.35])
     est.update(JointMeasurement(0.0, "enc", "left", (0.5, 0.6), (0.0, 0.0)))
     est.update(JointMeasurement(0.0, "enc", "right", (9.0, 9.0), (9.0, 9.0)))  # not this arm
@@ -404,7 +404,7 @@ def test_fused_filter_estimates_a_5_mm_encoder_bias_within_a_second() -> None:
     def q_of(t: float) -> np.ndarray:
         return np.array([0.4 + 0.5 * math.sin(math.pi * t), 1.2 + 0.4 * math.cos(1.4 * math.pi * t)])
 
-    est = CameraArmEstimator("left", BasePose(R, p0), lambda: FusedKalman(q=100.0, sigma_enc=1e-5), "fused",
+    est = CameraArmEstimator("left", BasePose(R, p0), lambda: FusedKalman(q=100.0, sigma_enc=1e-5), bias=True,
                              kinematics=kin)
     frames = []
     for k in range(round(1.2 * FPS)):
@@ -448,17 +448,19 @@ def test_fused_filter_estimates_a_5_mm_encoder_bias_within_a_second() -> None:
         (lambda: PointKalman(R=[[1e-6, 0.0], [1e-9, 1e-6]]), r"^R must be symmetric, got "),
         (lambda: FusedKalman(q_bias=-1.0), r"^q_bias must be a positive finite number \[m\^2/s\], got -1\.0"),
         (lambda: FiniteDifferenceLowPass(f_c=0.0), r"^f_c must be a positive finite number \[Hz\]"),
-        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, "stereo"),
-         r"^unknown mode 'stereo'; valid: vision, vision_only, fused$"),
+        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, encoders=False, bias=True,
+                                    fallback="hold"),
+         r"^bias \(the hand-measured base's bias a state\) needs the encoders' q: encoders=True$"),
         (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, fallback="brake"),
          r"^unknown fallback 'brake'; valid: encoder, hold, stop$"),
-        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, "vision_only"),
-         r"^fallback 'encoder' needs encoders, which mode 'vision_only' has not; valid: hold, stop$"),
-        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, "fused",
+        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, encoders=False),
+         r"^fallback 'encoder' needs encoders, which the arm's sensors have not; valid: hold, stop$"),
+        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), PointKalman, bias=True,
                                     kinematics=PlanarKinematics(1.0, 1.0)),
-         r"^mode 'fused' needs a point_filter_factory that builds FusedKalman, got PointKalman$"),
-        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), FusedKalman, "fused"),
-         r"^mode 'fused' needs the arm's kinematics"),
+         r"^bias \(the hand-measured base's bias a state\) needs a point_filter_factory that builds "
+         r"FusedKalman, got PointKalman$"),
+        (lambda: CameraArmEstimator("a", (np.eye(3), np.zeros(3)), FusedKalman, bias=True),
+         r"^bias \(the hand-measured base's bias a state\) needs the arm's kinematics"),
         (lambda: BasePose(2 * np.eye(3), np.zeros(3)), r"^R_world_base is not a rotation"),
     ],
 )

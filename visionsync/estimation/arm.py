@@ -29,12 +29,7 @@ from visionsync.estimation.replay import Counters, choice
 from visionsync.geometry.base_pose import BasePose, base_pose_of
 from visionsync.measurements import ArmState, Channel, JointMeasurement, Measurement, PointMeasurement
 
-__all__ = ["CameraArmEstimator", "joints_from_points", "worst_status", "MODES"]
-
-#: What the camera gives the arm state (see :class:`CameraArmEstimator`).
-MODES = ("vision", "vision_only", "fused")
-#: What each mode is made of: (the encoders' joint angles read, the hand-measured base's bias a state).
-_MADE_OF = {"vision": (True, False), "vision_only": (False, False), "fused": (True, True)}
+__all__ = ["CameraArmEstimator", "joints_from_points", "worst_status"]
 
 _NAN2 = (math.nan, math.nan)
 
@@ -83,14 +78,13 @@ def joints_from_points(
 class CameraArmEstimator:
     """One arm's estimator closed through cameras by point filters, predicted to the control time.
 
-    Modes:
+    What the arm state is made of, by what it reads (``encoders``) and estimates (``bias``):
 
-    * ``"vision"``: q, q' pass through from the newest JointMeasurement (encoders); x, x' from the
+    * encoders: q, q' pass through from the newest JointMeasurement (encoders); x, x' from the
       end-effector point filter (``f"{arm}/ee"``) in the believed base frame.
-    * ``"vision_only"``: also q, q' from the elbow and end-effector filters
-      (:func:`joints_from_points`); no encoders.
-    * ``"fused"``: a :class:`~visionsync.estimation.fused.FusedKalman` of [x, v, b] fed the encoder
-      kinematics FK(q_enc) (every JointMeasurement) and the camera; x = estimated x and
+    * no encoders: also q, q' from the elbow and end-effector filters (:func:`joints_from_points`).
+    * encoders and ``bias``: a :class:`~visionsync.estimation.fused.FusedKalman` of [x, v, b] fed the
+      encoder kinematics FK(q_enc) (every JointMeasurement) and the camera; x = estimated x and
       x' = estimated v, both in the believed base frame at the control time (J q'_enc would be the
       encoders' frame and needs encoder rates; the filter's v is fed by FK(q_enc) at the encoder
       rate, so it carries no camera lag), q, q' from the encoders.
@@ -98,7 +92,7 @@ class CameraArmEstimator:
     Once a point is lost (coasted longer than its filter's ``max_coast``) the state follows
     ``fallback`` (:class:`~visionsync.estimation.lost.LostPolicy`): ``"encoder"`` (x, x' None:
     the controller computes them from q), ``"hold"`` (the last state given while tracking, x' = 0;
-    vision_only also holds q with q' = 0) or ``"stop"``
+    without encoders q is held too, q' = 0) or ``"stop"``
     (:class:`~visionsync.estimation.base.EstimatorLost`). Before a point is first seen the state is
     None (``"encoder"``: the encoder state).
 
@@ -106,14 +100,15 @@ class CameraArmEstimator:
         arm: the arm's name (prefix of its point names, ``JointMeasurement.arm``).
         base_pose: believed base pose (a :class:`BasePose` or a pair (R_world_base, p_world_base)).
         point_filter_factory: builds one point filter per tracked point (no arguments), e.g.
-            ``lambda: PointKalman("cv", q=2.0)``; ``"fused"`` needs one that builds FusedKalman.
-        mode: ``"vision"``, ``"vision_only"`` or ``"fused"``.
+            ``lambda: PointKalman("cv", q=2.0)``; ``bias`` needs one that builds FusedKalman.
+        encoders: whether the arm reads its encoders' joint angles (else q from the points).
+        bias: whether the hand-measured base's bias is a state of the filter (needs ``encoders``).
         fallback: ``"encoder"``, ``"hold"`` or ``"stop"``.
-        kinematics: link lengths (needed by ``"fused"`` for FK(q_enc), and by ``velocity``
+        kinematics: link lengths (needed by ``bias`` for FK(q_enc), and by ``velocity``
             ``"encoder"``).
-        velocity: how ``"vision"`` carries the camera to the control time: ``"filter"`` (the point
-            filter's own prediction and velocity) or ``"encoder"`` (the camera gives the position at
-            its capture time t_c, the encoder kinematics the motion since:
+        velocity: how an arm with encoders and no bias carries the camera to the control time:
+            ``"filter"`` (the point filter's own prediction and velocity) or ``"encoder"`` (the
+            camera gives the position at its capture time t_c, the encoder kinematics the motion since:
             x(t) = x̂(t_c) + FK(q(t)) − FK(q(t_c)), and x' = J(q) q').
     """
 
@@ -127,8 +122,9 @@ class CameraArmEstimator:
         arm: str,
         base_pose: BasePose | tuple[ArrayLike, ArrayLike],
         point_filter_factory: Callable[[], PointFilter],
-        mode: str = "vision",
         *,
+        encoders: bool = True,
+        bias: bool = False,
         fallback: str = "encoder",
         kinematics: PlanarKinematics | None = None,
         velocity: str = "filter",
@@ -136,17 +132,19 @@ class CameraArmEstimator:
         if not isinstance(arm, str) or not arm:
             raise ConfigError(f"arm must be a non-empty name, got {arm!r}")
         self.arm = arm
-        self.mode = choice("mode", mode, MODES)
-        # What the mode is made of, resolved once: the encoders' q read, the base's bias estimated.
-        self.encoders, self.bias = _MADE_OF[self.mode]
+        self.encoders, self.bias = bool(encoders), bool(bias)
+        if self.bias and not self.encoders:
+            raise ConfigError("bias (the hand-measured base's bias a state) needs the encoders' q: "
+                              "encoders=True")
         self._lost = LostPolicy(arm, fallback, encoders=self.encoders)
         self.fallback = self._lost.fallback
         if self.bias and kinematics is None:
-            raise ConfigError("mode 'fused' needs the arm's kinematics (link lengths) for FK(q_enc)")
+            raise ConfigError("bias (the hand-measured base's bias a state) needs the arm's kinematics (link "
+                              "lengths) for FK(q_enc)")
         self.velocity = choice("velocity", velocity, ("filter", "encoder"))
         if velocity == "encoder" and (not self.encoders or self.bias or kinematics is None):
             raise ConfigError(
-                "velocity 'encoder' needs mode 'vision', the arm's kinematics and point filters"
+                "velocity 'encoder' needs the encoders, no bias state, the arm's kinematics and point filters"
             )
         if not callable(point_filter_factory):
             raise ConfigError(f"point_filter_factory must be callable, got {point_filter_factory!r}")
@@ -158,7 +156,8 @@ class CameraArmEstimator:
         self._elbow = self._filters.get(f"{arm}/elbow")
         if self.bias and not isinstance(self._ee, FusedKalman):
             raise ConfigError(
-                "mode 'fused' needs a point_filter_factory that builds FusedKalman, "
+                "bias (the hand-measured base's bias a state) needs a point_filter_factory that builds "
+                "FusedKalman, "
                 f"got {type(self._ee).__name__}"
             )
         self._fk_hist: list[tuple[float, float, float]] = []  # (t, FK(q_enc)) for velocity 'encoder'

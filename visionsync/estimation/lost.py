@@ -70,7 +70,7 @@ class LostPolicy:
         self.fallback = choice("fallback", fallback, FALLBACKS)
         if not encoders and fallback == "encoder":
             raise ConfigError(
-                "fallback 'encoder' needs encoders, which mode 'vision_only' has not; valid: hold, stop"
+                "fallback 'encoder' needs encoders, which the arm's sensors have not; valid: hold, stop"
             )
         self._was_lost = False
         self._events: list[LostPoint] = []

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from visionsync.estimation.kalman import PointFilter
     from visionsync.sim.scene import Scene
 
-__all__ = ["KALMAN", "FINITE_DIFFERENCE", "PointFilterKind", "point_filter_factory", "gate_of", "state_mode",
+__all__ = ["KALMAN", "FINITE_DIFFERENCE", "PointFilterKind", "point_filter_factory", "gate_of",
            "check_fallback"]
 
 
@@ -33,13 +33,6 @@ def gate_of(cfg: ExperimentConfig) -> float | None:
     """The chi-square probability of the estimators' gate (None: none, ``gate = 1``)."""
     g = cfg.estimator.gate
     return None if g >= 1.0 else g
-
-
-def state_mode(joint: bool, base_bias: bool) -> str:
-    """What an arm's state is made of (:class:`~visionsync.estimation.arm.CameraArmEstimator`'s
-    mode): ``vision`` (the encoders' q and the points), ``fused`` (with the base's bias) or
-    ``vision_only`` (no joint sensor)."""
-    return ("fused" if base_bias else "vision") if joint else "vision_only"
 
 
 def check_fallback(cfg: ExperimentConfig, joint: bool) -> None:
@@ -100,12 +93,12 @@ class PointFilterKind:
         from visionsync.estimation.arm import CameraArmEstimator
 
         cfg = ctx.config
-        mode = state_mode(sources.joint, cfg.estimator.base_bias)
+        encoders, bias = sources.joint, sources.joint and cfg.estimator.base_bias
         reach = arm.kinematics.l1 + arm.kinematics.l2
         factory = point_filter_factory(cfg, sigma_enc=max(reach * sources.resolution / math.sqrt(12.0), 1e-7))
         return CameraArmEstimator(
-            arm.name, arm.base, factory, mode, fallback=cfg.estimator.fallback, kinematics=arm.kinematics,
-            velocity=cfg.estimator.velocity if mode == "vision" else "filter",
+            arm.name, arm.base, factory, encoders=encoders, bias=bias, fallback=cfg.estimator.fallback,
+            kinematics=arm.kinematics, velocity=cfg.estimator.velocity if encoders and not bias else "filter",
         )
 
 
