@@ -22,7 +22,6 @@ from visionsync.comparison.compare import (
     RUNS,
     RunOutcome,
     camera_loop_missing,
-    column_mode,
     columns,
     compare_configs,
     compare_document,
@@ -33,7 +32,7 @@ from visionsync.comparison.compare import (
 )
 from visionsync.comparison.report import all_metrics, markdown_report, text_report
 from visionsync.comparison.report_html import html_report
-from visionsync.comparison.rows import document_rows
+from visionsync.comparison.rows import Column, document_rows
 from visionsync.config import (
     ExperimentConfig,
     LoopCameraConfig,
@@ -97,10 +96,10 @@ def test_mode_configs_differ_only_in_feedback_estimator_coupling_and_base_error(
     configs = compare_configs(base)
     assert list(dict.fromkeys(c for c, _ in configs)) == ["ideal", "encoder"] + [
         f"{m}:{e}" for m in ("vision", "vision_only", "fused") for e in ESTIMATORS]
-    assert set(configs) == {(c, r) for c in columns(ESTIMATORS) for r in RUNS}
-    assert {column_mode(c)[0] for c, _ in configs} == set(MODES)
+    assert set(configs) == {(c.name, r) for c in columns(ESTIMATORS) for r in RUNS}
+    assert {Column.parse(c).mode for c, _ in configs} == set(MODES)
     for (col, run), c in configs.items():
-        mode, kind = column_mode(col)
+        mode, kind = Column.parse(col).mode, Column.parse(col).estimator
         back = replace_config(c, name=base.name, feedback=config_feedback(base), cameras=base.cameras,
                               estimator=base.estimator, controller=base.controller, arms=base.arms)
         assert back == base, (col, run)
@@ -160,6 +159,78 @@ def test_compare_refuses_a_config_without_synchronization() -> None:
         compare_configs(one)
     with pytest.raises(ConfigError, match="unknown feedback mode 'sonar'; valid: ideal, encoder, vision"):
         mode_config(_short(), "sonar", "sync")
+
+
+# ------------------------------------------------------------------ a user's columns as data
+TWO_CAMERAS = """
+[[columns]]
+mode = "fused"
+sensors = ["side", "side_high"]
+estimator = "dynamics"
+
+[[columns]]
+mode = "vision_only"
+sensors = ["side_high"]
+estimator = "kalman"
+"""
+
+
+def _two_cameras() -> ExperimentConfig:
+    base = _with_camera(_short())
+    high = LoopCameraConfig(name="side_high", rate=62.5, latency=0.016)
+    return dc.replace(base, sensors=(*base.sensors, high))
+
+
+def test_a_columns_entry_is_the_column_its_name_says() -> None:
+    """A ``[[columns]]`` entry is the column ``MODE@SENSORS:ESTIMATOR`` of the command line: the same
+    configs; ``fused`` on two cameras under the dynamics filter reads the encoder and both cameras,
+    in the entry's order, with the base's bias a state of the filter."""
+    names = cmp.columns_from_toml(TWO_CAMERAS)
+    assert names == ("fused@side+side_high:dynamics", "vision_only@side_high:kalman")
+    assert all(Column.parse(n).name == n for n in names)
+    base = _two_cameras()
+    configs, skipped = compare_plan(base, ("kalman", *names))
+    assert not skipped and list(dict.fromkeys(c for c, _ in configs))[-2:] == list(names)
+    fused = configs[("fused@side+side_high:dynamics", "sync")]
+    assert [(s.kind, s.name) for s in fused.sensors] == [("encoder", "encoder"), ("camera", "side"),
+                                                         ("camera", "side_high")]
+    assert (fused.estimator.kind, fused.estimator.base_bias) == ("dynamics", True)
+    alone = configs[("vision_only@side_high:kalman", "nosync")]
+    assert [s.name for s in alone.sensors] == ["side_high"] and alone.controller.coupling.kind == "none"
+    assert alone.estimator.fallback == "hold"  # no encoders to fall back on
+    assert compare_plan(base, ("kalman", "fused@side+side_high:dynamics", "vision_only@side_high:kalman")
+                        ) == (configs, skipped)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('[[columns]]\nmode = "fused"\nsensor = ["side"]\nestimator = "dynamics"',
+     r"^cols: columns\[0\]: unknown key 'sensor'; valid: mode, sensors, estimator$"),
+    ('title = "mine"\n[[columns]]\nmode = "fused"\nsensors = ["side"]\nestimator = "dynamics"',
+     r"^cols: unknown key 'title'; it holds \[\[columns\]\] entries, each with the keys mode, sensors, "
+     r"estimator$"),
+    ("", r"^cols: no \[\[columns\]\] entry; it holds"),
+    ('[[columns]]\nmode = "encoder"\nsensors = ["side"]\nestimator = "dynamics"',
+     r"^cols: columns\[0\]: column 'encoder@side:dynamics' must be MODE@SENSOR\[\+SENSOR...\]:ESTIMATOR "
+     r"with MODE one of vision, vision_only, fused"),
+    ('[[columns]]\nmode = "vision"\nsensors = ["side"]\nestimator = "passthrough"',
+     r"^cols: columns\[0\]: column 'vision@side:passthrough' must be .* and ESTIMATOR one of kalman, "
+     r"finite_difference, dynamics \(e\.g\. vision@mocap:dynamics\)$"),
+    ('[[columns]]\nmode = "vision"\nsensors = []\nestimator = "kalman"', r"must be MODE@SENSOR"),
+    ('[[columns]]\nmode = "vision"\nsensors = "side"\nestimator = "kalman"',
+     r"^cols: columns\[0\]: expected mode and estimator as strings and sensors as a list of the config's "
+     r"sensor names, got \{'mode': 'vision', 'sensors': 'side', 'estimator': 'kalman'\}$"),
+    ("[[columns]\n", r"^cols: not TOML: "),
+])
+def test_a_bad_columns_file_is_one_line_naming_what_is_valid(text: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        cmp.columns_from_toml(text, "cols")
+
+
+def test_a_columns_entry_naming_a_sensor_the_config_has_not_is_refused() -> None:
+    names = cmp.columns_from_toml(TWO_CAMERAS.replace('"side_high"]', '"top"]'))
+    with pytest.raises(ConfigError, match=r"^column fused@side\+top: 'top' is no sensor of points of "
+                       r"\[\[sensors\]\] \(those of the config: side, side_high\)$"):
+        compare_plan(_two_cameras(), names)
 
 
 # ------------------------------------------------------------------ compare.json and the reports
@@ -366,6 +437,22 @@ def test_camera_without_video_is_refused(tmp_path: Path, capsys: pytest.CaptureF
 
 
 @pytest.mark.usefixtures("no_runs")
+def test_a_bad_columns_file_is_refused_before_any_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    out = tmp_path / "cmp"
+    cols = tmp_path / "cols.toml"
+    cols.write_text(TWO_CAMERAS.replace("estimator = \"kalman\"", "estimator = \"kalman\"\nq = 2.0"))
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--columns", str(cols)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"visionsync compare: error: --columns {cols}: columns[1]: unknown key 'q'; valid: mode, "
+                   "sensors, estimator"]
+    missing = tmp_path / "no"
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--columns", str(missing)]) == 2
+    assert f"--columns {missing}: cannot read it (No such file or directory)" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.usefixtures("no_runs")
 def test_an_unknown_video_camera_is_refused_before_any_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -415,7 +502,7 @@ def test_camera_modes_run_by_config_alone(tmp_path: Path, gl: str) -> None:
         pytest.skip(f"camera loop absent in this checkout: {why}")
     res = run_compare(base, tmp_path / "cmp", workers=2, video=True)
     doc = res.document
-    for mode in [c for c in columns(ESTIMATORS) if ":" in c]:
+    for mode in [c.name for c in columns(ESTIMATORS) if c.estimator]:
         if mode in doc["skipped"]:
             continue
         for run in RUNS:
@@ -513,7 +600,7 @@ def test_frame_hook_draws_the_filter_it_reads_without_changing_it(tmp_path: Path
     mujoco.mj_forward(m, d)
     base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "left/base")
     est = CameraArmEstimator("left", BasePose(d.site_xmat[base].reshape(3, 3), d.site_xpos[base]),
-                             lambda: PointKalman("cv", q=1.0, sigma=2e-4), "vision")
+                             lambda: PointKalman("cv", q=1.0, sigma=2e-4))
     ee = d.site_xpos[plant.arms["left"].sites["ee"]]
     for k in range(5):
         est.update(PointMeasurement(k / 60, "side", "left/ee", tuple(ee), 2e-4))

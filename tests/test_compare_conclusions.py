@@ -178,6 +178,21 @@ def test_the_estimator_where_the_same_sensors_finish_under_another() -> None:
                                           "steady RMS)")
 
 
+def test_the_estimator_is_judged_against_the_same_sensors_only() -> None:
+    """A user's column on other sensors (``vision@mocap:dynamics``) is no sibling of the cameras'
+    columns: it finishing says nothing of the cameras' estimator."""
+    mocap = [dc.replace(row("vision:dynamics", r, rms=0.05e-3), points="mocap") for r in ("sync", "nosync")]
+    rows = [row("vision:kalman", "sync", "diverged", (0.17, "torque")), row("vision:kalman", "nosync"),
+            row("vision:dynamics", "sync", "diverged", (0.3, "torque")), row("vision:dynamics", "nosync"),
+            *mocap]
+    assert mocap[0].column == "vision@mocap:dynamics"
+    part, evidence, _ = _cause(rows, ("vision:kalman", "sync"))
+    assert (part, evidence) == ("sensors", ["vision:dynamics"])
+    rows[2] = row("vision:dynamics", "sync", rms=0.07e-3)
+    part, evidence, _ = _cause(rows, ("vision:kalman", "sync"))
+    assert (part, evidence) == ("estimator", ["vision:dynamics"])  # the mocap column not among them
+
+
 def test_the_sensors_where_no_estimator_finishes_with_them() -> None:
     rows = [row("vision:kalman", "sync", "diverged", (0.17, "torque")), row("vision:kalman", "nosync"),
             row("vision:dynamics", "sync", "diverged", (0.3, "torque")), row("vision:dynamics", "nosync")]

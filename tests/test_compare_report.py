@@ -40,7 +40,7 @@ from visionsync.errors import ConfigError
 from visionsync.presets import preset_text
 
 #: The default comparison's camera columns, in order (what a bad --video lists as valid).
-_CAMERA_COLUMNS = ", ".join(c for c in cmp.columns() if ":" in c)
+_CAMERA_COLUMNS = ", ".join(c.name for c in cmp.columns() if c.estimator)
 
 
 def test_another_winner_gives_other_sentences_and_picks_the_video() -> None:
@@ -246,7 +246,7 @@ def _overlaps(fig: Any) -> list[str]:
 
 
 def test_the_figures_carry_no_legend_the_page_one_for_all() -> None:
-    cols = [c for c in cmp.columns() if c != "encoder"]
+    cols = [c.name for c in cmp.columns() if c.name != "encoder"]
     runs = {(c, r): _series(1.0, 1.0) for c in cols for r in ("sync", "nosync")}
     stopped = {(c, "nosync"): 0.37 for c in cols}
     names = {c: f"{c.partition(':')[0]} ({c.partition(':')[2]})" if ":" in c else c for c in cols}

@@ -231,3 +231,58 @@ def test_top_level_holds_at_most_its_budget_of_modules() -> None:
     top = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
     assert len(top) <= TOP_LEVEL_BUDGET, f"{len(top)} top-level modules: {', '.join(top)}"
     assert "bench" not in top  # an application: its parts sit with what they measure
+
+
+#: The feedback modes by name: presets of a comparison's columns (``comparison/rows.py``'s PRESETS).
+MODE_NAMES = frozenset({"ideal", "encoder", "vision", "vision_only", "fused"})
+#: Where a mode may be named: the presets' own table, the kinds, and the reader of old files.
+MODE_HOMES = ("kinds/", "config/legacy.py", "comparison/rows.py")
+
+
+def _strings(node: ast.AST) -> set[str]:
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return {node.value}
+    if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+        return set().union(*(_strings(e) for e in node.elts))
+    return set()
+
+
+def _is_mode(node: ast.AST) -> bool:
+    return (isinstance(node, ast.Name) and node.id == "mode") or (isinstance(node, ast.Attribute)
+                                                                   and node.attr == "mode")
+
+
+def mode_checks(tree: ast.AST) -> list[str]:
+    """What decides by a feedback mode's name: ``mode`` compared or used as an index, a literal of a
+    camera mode's name compared (``"encoder"`` and ``"ideal"`` are sensor kinds too), a table keyed
+    by three or more mode names."""
+    out = []
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Compare):
+            sides = [n.left, *n.comparators]
+            named = set().union(*(_strings(s) for s in sides))
+            if any(_is_mode(s) for s in sides) or named & (MODE_NAMES - {"encoder", "ideal"}):
+                out.append(f"{n.lineno}: {ast.unparse(n)}")
+        elif isinstance(n, ast.Subscript) and _is_mode(n.slice):
+            out.append(f"{n.lineno}: {ast.unparse(n)}")
+        elif isinstance(n, ast.Dict):
+            keys: set[str] = set().union(*map(_strings, filter(None, n.keys)))
+            if len(keys & MODE_NAMES) >= 3:
+                out.append(f"{n.lineno}: a table keyed by modes")
+    return out
+
+
+def test_mode_checks_catches_each_form() -> None:
+    src = ("if row.mode == 'x': pass\nif 'fused' in names: pass\nt = PRESETS[mode]\n"
+           "c = {'ideal': 1, 'vision': 2, 'fused': 3}\nif kind == 'encoder': pass\n")
+    assert [c.split(":")[0] for c in mode_checks(ast.parse(src))] == ["1", "2", "3", "4"]
+
+
+def test_no_module_decides_by_a_feedback_modes_name_outside_the_presets_and_the_kinds() -> None:
+    """Runs are assembled by what their sensor list holds (the kinds), a comparison's columns by
+    their preset's data (:class:`~visionsync.comparison.rows.Preset`): no other module asks which
+    of the five modes it is given."""
+    found = {str(p.relative_to(PACKAGE)): checks for p in sorted(PACKAGE.rglob("*.py"))
+             if not str(p.relative_to(PACKAGE)).startswith(MODE_HOMES)
+             and (checks := mode_checks(ast.parse(p.read_text())))}
+    assert not found, found

@@ -153,7 +153,8 @@ def test_mocap_is_a_column_of_its_own_beside_the_cameras() -> None:
     from visionsync.comparison.compare import columns, compare_plan
 
     ests = ("dynamics", "vision@mocap:dynamics", "vision_only@mocap:dynamics")
-    assert columns(ests)[-3:] == ["fused:dynamics", "vision@mocap:dynamics", "vision_only@mocap:dynamics"]
+    assert [c.name for c in columns(ests)][-3:] == ["fused:dynamics", "vision@mocap:dynamics",
+                                                    "vision_only@mocap:dynamics"]
     configs, skipped = compare_plan(_with_mocap(), ests)
     assert not skipped
     kinds = {k[0]: [s.kind for s in c.sensors] for k, c in configs.items() if k[1] == "sync"}
@@ -178,8 +179,9 @@ def test_a_bad_column_is_one_line_naming_the_form() -> None:
 
 def test_compare_runs_the_mocap_column(tmp_path: Any) -> None:
     """``visionsync compare CONFIG --column vision@mocap:dynamics`` on encoders and a mocap (no
-    camera: the camera columns are skipped with their reason): the column's runs finish and the
-    page describes its sensors."""
+    camera: the camera columns are skipped with their reason), and ``fused`` on the mocap as a
+    ``[[columns]]`` entry of ``--columns``: the columns' runs finish and the page describes their
+    sensors."""
     import json
 
     from visionsync.cli import main
@@ -189,12 +191,16 @@ def test_compare_runs_the_mocap_column(tmp_path: Any) -> None:
                      estimator=dc.replace(cfg.estimator, kind="dynamics"))
     path = tmp_path / "mocap.toml"
     path.write_text(dumps_config(cfg))
+    cols = tmp_path / "columns.toml"
+    cols.write_text('[[columns]]\nmode = "fused"\nsensors = ["mocap"]\nestimator = "dynamics"\n')
     out = tmp_path / "c"
-    assert main(["compare", str(path), "--out", str(out), "--column", "vision@mocap:dynamics", "--no-video",
-                 "--workers", "1", "--quiet"]) == 0
+    assert main(["compare", str(path), "--out", str(out), "--column", "vision@mocap:dynamics", "--columns",
+                 str(cols), "--no-video", "--workers", "1", "--quiet"]) == 0
     doc = json.loads((out / "compare.json").read_text())
-    assert list(doc["status"]) == ["ideal", "encoder", "vision@mocap:dynamics"]
-    assert {r: s["status"] for r, s in doc["status"]["vision@mocap:dynamics"].items()} == {
-        "sync": "ok", "nosync": "ok"}
+    assert list(doc["status"]) == ["ideal", "encoder", "vision@mocap:dynamics", "fused@mocap:dynamics"]
+    for col in ("vision@mocap:dynamics", "fused@mocap:dynamics"):
+        assert {r: s["status"] for r, s in doc["status"][col].items()} == {"sync": "ok", "nosync": "ok"}
     page = (out / "compare.md").read_text()
+    assert ("fused@mocap**: sensors 19-bit encoders every tick and motion capture 'mocap' (200 Hz, 3 ms "
+            "late, 0.2 mm per axis), fused; estimator") in page
     assert "motion capture 'mocap' (200 Hz, 3 ms late, 0.2 mm per axis) for the end effectors" in page

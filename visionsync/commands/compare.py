@@ -73,6 +73,13 @@ examples:
   visionsync compare --out results/compare --allow-stopped
   visionsync compare pot_carry_vision --out results/cmp --video --video vision:nosync --quiet
   visionsync compare --out results/seeds --seeds 5 --pixel-noise 2 --allow-stopped
+  visionsync compare two_cameras.toml --columns columns.toml --out results/own
+
+columns of your own (--columns FILE.toml; each entry one column, after the others):
+  [[columns]]
+  mode = "fused"               # vision, vision_only or fused: the preset's joint sensor and bases
+  sensors = ["side", "top"]    # the config's sensors of points it reads, in the cameras' place
+  estimator = "dynamics"       # an estimator kind that takes points (column fused@side+top:dynamics)
 """
 
 
@@ -121,6 +128,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="a column of your own after the others (repeatable): a camera mode with the "
                    "config's sensors of points of those names (joined by +) in the cameras' place, e.g. "
                    "vision@mocap:dynamics")
+    p.add_argument("--columns", metavar="FILE.toml",
+                   help="columns of your own from a TOML file, after --column's: each [[columns]] entry a "
+                   "camera mode (mode = vision, vision_only or fused), the config's sensors of points it "
+                   "reads (sensors = [names]) and its estimator (estimator = KIND)")
     add_workers(p)
     p.add_argument("--all-metrics", action="store_true", help="also print the table of every metric")
     p.add_argument("--allow-stopped", action="store_true",
@@ -150,6 +161,21 @@ def _estimators(text: str) -> tuple[str, ...]:
         raise ConfigError(f"--estimators {text!r}: {exc}") from None
 
 
+def _columns_file(path: str | None) -> tuple[str, ...]:
+    """The names of the user's columns of ``--columns FILE`` (none without it)."""
+    from pathlib import Path
+
+    from visionsync.comparison.compare import columns_from_toml
+
+    if path is None:
+        return ()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--columns {path}: cannot read it ({exc.strerror or exc})") from None
+    return columns_from_toml(text, f"--columns {path}")
+
+
 def compare(args: argparse.Namespace) -> int:
     """``--quiet``: errors only, here and in the workers (they log at this process's level, which
     :func:`visionsync.commands.args.quiet_logging` sets for the command)."""
@@ -169,7 +195,7 @@ def compare(args: argparse.Namespace) -> int:
     if args.no_video and videos:
         raise ConfigError("--no-video and --video contradict each other: give one")
     seeds = check_seeds(args.seeds)
-    estimators = _estimators(",".join([args.estimators, *args.column]))
+    estimators = _estimators(",".join([args.estimators, *args.column, *_columns_file(args.columns)]))
     cfg = default_config() if args.config is None else config_from_argument(args.config)
     cfg = with_pixel_noise(cfg, args.pixel_noise)
     check_transient(cfg, args.transient)  # refused at load, before the output is touched

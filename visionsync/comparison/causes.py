@@ -99,7 +99,7 @@ def stop_cause(row: RunRow, rows: Sequence[RunRow], extra: Sequence[RunRow] = ()
                   if r.column == row.column and r.run == row.run and r.variant == BASE_EXACT), None)
     if exact is not None and exact.finished:
         return Cause("base_error", (exact,), sync_only)
-    siblings = [r for r in same if r.mode == row.mode and r.column != row.column]
+    siblings = [r for r in same if r.spec.feed == row.spec.feed and r.column != row.column]
     finishing = tuple(r for r in siblings if r.finished)
     if finishing:
         return Cause("estimator", finishing, sync_only)

@@ -6,8 +6,8 @@ The same experiment (task, gains, seed) runs under each feedback mode of
 (``sync``) and once with coupling ``none`` (``nosync``), so the table shows what synchronization
 buys under each feedback (issue 8). Each camera mode runs once per estimator of ``estimators``
 (default: the dynamics-model filter and, beside it, the kinematic point filter), one column each,
-named ``MODE:ESTIMATOR`` (:func:`column_name`). The runs differ only in what :func:`mode_config`
-changes:
+named ``MODE:ESTIMATOR`` (:class:`~visionsync.comparison.rows.Column`). The runs differ only in
+what :func:`column_config` changes:
 
 * the mode's ``[[sensors]]`` (``ideal`` or ``encoder`` alone, an encoder and the base's cameras,
   the cameras alone) and ``estimator.base_bias`` (``fused``), :func:`~visionsync.config.replace_config`;
@@ -59,7 +59,7 @@ from visionsync.comparison.pool import (
     run_configs,
     run_with_video,
 )
-from visionsync.comparison.rows import MODES, POINT_MODES, PRESETS, encoder_of
+from visionsync.comparison.rows import MODES, POINT_MODES, PRESETS, Column, encoder_of
 from visionsync.comparison.seeds import check_seeds, fold_facts, mean_metrics, seed_list
 from visionsync.comparison.video import VideoPlan
 from visionsync.config import (
@@ -89,9 +89,11 @@ __all__ = [
     "MODES",
     "RUNS",
     "ESTIMATORS",
-    "column_name",
-    "column_mode",
     "columns",
+    "check_column",
+    "columns_from_toml",
+    "COLUMN_KEYS",
+    "column_config",
     "estimator_kinds",
     "check_estimators",
     "COMPARE_FILES",
@@ -154,35 +156,67 @@ _PER_ARM_WINDOWED = (
 
 
 # ------------------------------------------------------------------ configs
-def column_name(mode: str, estimator: str) -> str:
-    """The column of ``mode`` under ``estimator``: the mode itself for joint feedback, else
-    ``MODE:ESTIMATOR`` (e.g. ``vision_only:dynamics``)."""
-    return f"{mode}:{estimator}" if mode in POINT_MODES else mode
+def check_column(col: Column, valid: Sequence[str] | None = None) -> Column:
+    """A user's column (``MODE@SENSORS:ESTIMATOR``, or a ``[[columns]]`` entry of
+    :func:`columns_from_toml`): a preset that reads points, named sensors, a known estimator.
 
-
-def column_mode(column: str) -> tuple[str, str | None]:
-    """The feedback mode and the estimator of a column (None: joint feedback's pass-through)."""
-    mode, _, est = column.partition(":")
-    return mode.partition("@")[0], est or None
-
-
-def column_points(column: str) -> tuple[str, ...] | None:
-    """The sensors of points a column names (``MODE@NAME[+NAME...]:ESTIMATOR``, e.g.
-    ``vision@mocap:dynamics``), in its order; None: the base's cameras (a preset column)."""
-    mode = column.partition(":")[0]
-    if "@" not in mode:
-        return None
-    return tuple(n for n in mode.partition("@")[2].split("+") if n)
-
-
-def _check_column(spec: str, valid: Sequence[str]) -> None:
-    """A user's column ``MODE@SENSORS:ESTIMATOR``: a camera mode, named sensors, a known estimator."""
-    mode, est = column_mode(spec)
-    names = column_points(spec)
-    if mode not in POINT_MODES or not names or est not in valid:
-        raise ConfigError(f"column {spec!r} must be MODE@SENSOR[+SENSOR...]:ESTIMATOR with MODE one of "
+    Raises:
+        ConfigError: naming what a column must be, the valid presets and estimators listed.
+    """
+    valid = estimator_kinds() if valid is None else valid
+    if not col.reads_points or not col.points or col.estimator not in valid:
+        raise ConfigError(f"column {col.name!r} must be MODE@SENSOR[+SENSOR...]:ESTIMATOR with MODE one of "
                           f"{', '.join(POINT_MODES)}, SENSOR a sensor of points of the config's "
                           f"[[sensors]] and ESTIMATOR one of {', '.join(valid)} (e.g. vision@mocap:dynamics)")
+    return col
+
+
+#: The keys of a ``[[columns]]`` entry: the preset, the sensors of points it reads, the estimator.
+COLUMN_KEYS = ("mode", "sensors", "estimator")
+
+
+def columns_from_toml(text: str, source: str = "columns") -> tuple[str, ...]:
+    """The user's columns of a TOML document's ``[[columns]]`` entries, as names (:class:`Column`)::
+
+        [[columns]]
+        mode = "fused"                 # a preset that reads points (vision, vision_only, fused)
+        sensors = ["side", "top"]      # the config's sensors of points it reads, in order
+        estimator = "dynamics"         # an estimator kind that takes points
+
+    Raises:
+        ConfigError: not TOML, a key besides ``columns`` or :data:`COLUMN_KEYS` (the valid ones
+            listed), a value of the wrong type, or a column :func:`check_column` refuses.
+    """
+    import tomllib
+
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not TOML: {exc}") from None
+    extra = sorted(set(doc) - {"columns"})
+    entries = doc.get("columns")
+    if extra or not isinstance(entries, list) or not entries:
+        what = f"unknown key {extra[0]!r}" if extra else "no [[columns]] entry"
+        raise ConfigError(f"{source}: {what}; it holds [[columns]] entries, each with the keys "
+                          f"{', '.join(COLUMN_KEYS)}")
+    return tuple(_column_entry(e, f"{source}: columns[{i}]").name for i, e in enumerate(entries))
+
+
+def _column_entry(entry: Any, where: str) -> Column:
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{where}: expected a table with the keys {', '.join(COLUMN_KEYS)}")
+    unknown = sorted(set(entry) - set(COLUMN_KEYS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(COLUMN_KEYS)}")
+    mode, sensors, est = (entry.get(k) for k in COLUMN_KEYS)
+    if not (isinstance(mode, str) and isinstance(est, str) and isinstance(sensors, list)
+            and all(isinstance(n, str) and n and "+" not in n and ":" not in n for n in sensors)):
+        raise ConfigError(f"{where}: expected mode and estimator as strings and sensors as a list of the "
+                          f"config's sensor names, got {entry!r}")
+    try:
+        return check_column(Column(mode, est, tuple(sensors)))
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 def estimator_kinds() -> tuple[str, ...]:
@@ -192,15 +226,16 @@ def estimator_kinds() -> tuple[str, ...]:
 
 
 def check_estimators(estimators: Iterable[str]) -> tuple[str, ...]:
-    """``estimators`` checked: known camera estimators, none twice, at least one.
+    """``estimators`` checked: known camera estimators, none twice, at least one, and the user's
+    columns among them (those with a ``:``, :func:`check_column`).
 
     Raises:
         ConfigError: with the valid ones listed.
     """
     out = tuple(estimators)
     valid = estimator_kinds()
-    for spec in (e for e in out if ":" in e):  # a user's column of its own (:func:`column_points`)
-        _check_column(spec, valid)
+    for spec in (e for e in out if ":" in e):  # a user's column of its own
+        check_column(Column.parse(spec), valid)
     bad = [e for e in out if e not in valid and ":" not in e]
     if bad:
         raise ConfigError(f"unknown estimator {bad[0]!r}; valid: {', '.join(valid)}")
@@ -215,24 +250,35 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
                 points: Sequence[str] | None = None) -> ExperimentConfig:
     """``base`` under feedback ``mode``, with (``run = "sync"``) or without synchronization, a
     camera mode under ``estimator`` and, where ``points`` names them, the base's sensors of points
-    of those names in the cameras' place (e.g. ``("mocap",)``; None: the base's cameras).
+    of those names in the cameras' place (e.g. ``("mocap",)``; None: the base's cameras):
+    :func:`column_config` of that column.
 
     Raises:
-        ConfigError: an unknown mode or run (the valid ones listed), a name of ``points`` that is
-            no sensor of points of the base, or a config the mode cannot have (a camera mode
+        ConfigError: an unknown mode (the valid ones listed), or what :func:`column_config` raises.
+    """
+    if not Column(mode).preset.points:
+        return column_config(base, Column(mode), run)
+    return column_config(base, Column(mode, check_estimators([estimator])[0], tuple(points or ())), run)
+
+
+def column_config(base: ExperimentConfig, col: Column, run: str) -> ExperimentConfig:
+    """``base`` as column ``col`` runs it, with (``run = "sync"``) or without synchronization: the
+    preset's joint sensor and the column's sensors of points (the base's cameras where it names
+    none), its estimator (the pass-through for joint feedback), bias and bases.
+
+    Raises:
+        ConfigError: an unknown run (the valid ones listed), a name of ``col.points`` that is no
+            sensor of points of the base, or a config the column cannot have (a camera mode
             without ``[[cameras]]``).
     """
-    if mode not in MODES:
-        raise ConfigError(f"unknown feedback mode {mode!r}; valid: {', '.join(MODES)}")
     if run not in RUNS:
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
-    preset = PRESETS[mode]
+    preset = col.preset
     if preset.points:
-        kind = check_estimators([estimator])[0]
-        estimator_cfg = dc.replace(base.estimator, kind=kind)
+        estimator_cfg = dc.replace(base.estimator, kind=check_estimators([col.estimator or "none"])[0])
         if preset.joint is None:  # no encoders to fall back on
             estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
-        if estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
+        if col.estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
             estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
         estimator_cfg = dc.replace(base.estimator, kind="passthrough")
@@ -242,24 +288,31 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
     controller = base.controller
     if run == "nosync":
         controller = dc.replace(controller, coupling=dc.replace(controller.coupling, kind="none"))
-    column = column_name(mode, estimator)
     seen: tuple[SensorConfig, ...] = base.cameras
-    if points is not None and preset.points:
-        have = {s.name: s for s in entries_measuring(base.sensors, "points")}
-        missing = [n for n in points if n not in have]
-        if missing:
-            raise ConfigError(f"column {mode}@{'+'.join(points)}: {missing[0]!r} is no sensor of points of "
-                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
-        seen = tuple(have[n] for n in points)
-        column = f"{mode}@{'+'.join(points)}:{estimator}"
+    if col.points and preset.points:
+        seen = tuple(_sensors_of_points(base, col))
     if preset.points and not seen:
-        raise ConfigError(f"feedback {mode!r} needs at least one [[cameras]] table")
+        raise ConfigError(f"feedback {col.mode!r} needs at least one [[cameras]] table")
     joint = () if preset.joint is None else (_joint_sensor(base, preset.joint),)
     sensors = (*joint, *seen) if preset.points else joint
-    name = f"{base.name}_{column.replace(':', '_').replace('@', '_').replace('+', '_')}_{run}"
+    name = f"{base.name}_{col.name.replace(':', '_').replace('@', '_').replace('+', '_')}_{run}"
     return dc.replace(base, name=name, sensors=sensors,
                       estimator=dc.replace(estimator_cfg, base_bias=preset.bias), controller=controller,
                       arms=arms)
+
+
+def _sensors_of_points(base: ExperimentConfig, col: Column) -> list[SensorConfig]:
+    """The base's sensors of points a user's column names, in its order.
+
+    Raises:
+        ConfigError: a name that is no sensor of points of the base (those it has listed).
+    """
+    have = {s.name: s for s in entries_measuring(base.sensors, "points")}
+    missing = [n for n in col.points if n not in have]
+    if missing:
+        raise ConfigError(f"column {col.name.partition(':')[0]}: {missing[0]!r} is no sensor of points of "
+                          f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
+    return [have[n] for n in col.points]
 
 
 def _joint_sensor(base: ExperimentConfig, kind: str) -> SensorConfig:
@@ -286,23 +339,22 @@ def _check_base(base: ExperimentConfig) -> None:
                           f"{base.name!r} needs {' and '.join(missing)}")
 
 
-def columns(estimators: Iterable[str] = ESTIMATORS) -> list[str]:
+def columns(estimators: Iterable[str] = ESTIMATORS) -> list[Column]:
     """The comparison's columns in table order: each joint mode, each camera mode per estimator
-    kind of ``estimators``, then the user's own columns it holds (``MODE@SENSORS:ESTIMATOR``,
-    :func:`column_points`)."""
+    kind of ``estimators``, then the user's own columns it holds (``MODE@SENSORS:ESTIMATOR``)."""
     ests = check_estimators(estimators)
     kinds = tuple(e for e in ests if ":" not in e)
-    preset = [column_name(m, e) for m in MODES for e in (kinds if m in POINT_MODES else ("",))]
-    return preset + [e for e in ests if ":" in e]
+    preset = [Column(m, e) if p.points else Column(m) for m, p in PRESETS.items()
+              for e in (kinds if p.points else ("",))]
+    return preset + [Column.parse(e) for e in ests if ":" in e]
 
 
 def skipped_modes(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS) -> dict[str, str]:
     """Columns the config cannot run, with the reason (from the config alone)."""
     if base.cameras:
         return {}
-    return {c: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
-               "pot_carry_vision)" for c in columns(estimators)
-            if column_mode(c)[0] in POINT_MODES and column_points(c) is None}
+    return {c.name: "the config's [[sensors]] has no camera; the camera modes need one (see the preset "
+                    "pot_carry_vision)" for c in columns(estimators) if c.preset.points and not c.points}
 
 
 def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
@@ -312,29 +364,23 @@ def compare_plan(base: ExperimentConfig, estimators: Iterable[str] = ESTIMATORS
     validate, e.g. a camera rate off the physics grid).
 
     Raises:
-        ConfigError: ``base`` is not a two-arm config with cross coupling, or a joint-feedback
-            mode's config does not validate.
+        ConfigError: ``base`` is not a two-arm config with cross coupling, a user's column names a
+            sensor the base has not, or a joint-feedback mode's config does not validate.
     """
     _check_base(base)
-    have = [s.name for s in entries_measuring(base.sensors, "points")]
     for col in columns(estimators):  # a user's column names sensors of the base: bad input if not
-        names = column_points(col) or ()
-        missing = [n for n in names if n not in have]
-        if missing:
-            raise ConfigError(f"column {col.partition(':')[0]}: {missing[0]!r} is no sensor of points of "
-                              f"[[sensors]] (those of the config: {', '.join(have) or 'none'})")
+        _sensors_of_points(base, col)
     skipped = skipped_modes(base, estimators)
     configs: dict[tuple[str, str], ExperimentConfig] = {}
     for col in columns(estimators):
-        if col in skipped:
+        if col.name in skipped:
             continue
-        mode, est = column_mode(col)
         try:
-            pair = {(col, r): mode_config(base, mode, r, est or "kalman", column_points(col)) for r in RUNS}
+            pair = {(col.name, r): column_config(base, col, r) for r in RUNS}
         except ConfigError as exc:
-            if mode not in POINT_MODES:
+            if not col.preset.points:
                 raise
-            skipped[col] = f"feedback {mode!r} cannot run this config: {exc}"
+            skipped[col.name] = f"feedback {col.mode!r} cannot run this config: {exc}"
             continue
         configs.update(pair)
     return configs, skipped
@@ -393,21 +439,20 @@ def _check_builds(configs: dict[tuple[str, str], ExperimentConfig], skipped: dic
                   estimators: Iterable[str]) -> None:
     """Build each column's sync experiment; a camera column that cannot, skipped (in place)."""
     for col in columns(estimators):
-        if col in skipped:
+        if col.name in skipped:
             continue
-        mode, _ = column_mode(col)
-        cfg = configs[(col, "sync")]
-        if mode not in POINT_MODES:
+        cfg = configs[(col.name, "sync")]
+        if not col.preset.points:
             build_experiment(cfg)
             continue
         try:
             why = camera_loop_missing(cfg)
         except VisionSyncError as exc:
-            why = f"feedback {mode!r} cannot run this config: {exc}"
+            why = f"feedback {col.mode!r} cannot run this config: {exc}"
         if why is not None:
-            skipped[col] = why
+            skipped[col.name] = why
             for r in RUNS:
-                del configs[(col, r)]
+                del configs[(col.name, r)]
 
 
 # ------------------------------------------------------------------ metrics and the document
@@ -519,7 +564,7 @@ def compare_document(base: ExperimentConfig, outcomes: Mapping[tuple[Any, ...], 
          "provenance": {"command", "date", "wall_s", "estimators", ...} (as given)}
 
     ``outcomes`` are keyed (COLUMN, RUN) or (COLUMN, RUN, SEED); ``COLUMN`` is a feedback mode, or
-    ``MODE:ESTIMATOR`` for a camera mode (:func:`column_name`).
+    ``MODE:ESTIMATOR`` for a camera mode (:class:`~visionsync.comparison.rows.Column`).
     """
     modes: dict[str, dict[str, dict[str, float]]] = {}
     per_seed: dict[str, dict[str, list[dict[str, float]]]] = {}
@@ -595,10 +640,8 @@ def all_ok(doc: dict[str, Any]) -> bool:
 
 def any_sync_finished(doc: dict[str, Any]) -> bool:
     """Whether a synchronized run of real feedback finished (on every seed): else nothing is ranked."""
-    from visionsync.comparison.rows import REFERENCE
-
     return any(runs.get("sync", {}).get("status") == "ok" for col, runs in doc["status"].items()
-               if column_mode(col)[0] != REFERENCE)
+               if not Column.parse(col).preset.reference)
 
 
 @dataclass
@@ -755,7 +798,7 @@ def _video_plan(video: bool | str | Sequence[str], base: ExperimentConfig,
 
     if video != "default":
         return video_requests(video, configs, skipped, estimators), None
-    if not any(column_mode(c)[0] in POINT_MODES for c, _ in configs):
+    if not any(Column.parse(c).preset.points for c, _ in configs):
         return None, "no camera mode runs"
     try:
         check_video_camera(base, None)

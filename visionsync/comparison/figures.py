@@ -29,13 +29,13 @@ from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 from numpy.typing import NDArray
 
 from visionsync.atomic import write_bytes
+from visionsync.comparison.rows import PRESETS, Column
 
 __all__ = ["MODE_COLOURS", "DPI", "WIDTH_IN", "ZOOM_S", "VELOCITY_RMS_S", "FIGURES", "compare_figures",
            "save_figure_png", "rolling_rms", "legend_entries", "thin_ticks"]
 
 #: Colour of each feedback mode in every figure (matplotlib's tab10).
-MODE_COLOURS = {"ideal": "tab:gray", "encoder": "tab:blue", "vision": "tab:orange",
-                "vision_only": "tab:green", "fused": "tab:purple"}
+MODE_COLOURS = {m: p.colour for m, p in PRESETS.items()}
 #: Resolution [dots per inch] and width [in] of every figure (1350 px).
 DPI, WIDTH_IN = 150, 9.0
 #: The zoom panel's time span where runs stop early [s].
@@ -79,7 +79,7 @@ Runs = Mapping[Key, Series]
 
 def _z(column: str) -> float:
     """The reference (``ideal``) is drawn over the others, so it stays visible under noise."""
-    return 3.0 if column.partition(":")[0] == "ideal" else 2.0
+    return 3.0 if Column.parse(column).preset.reference else 2.0
 
 
 def _norm(y: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -150,13 +150,13 @@ class _Style:
 
     def of(self, key: Key) -> tuple[str, float, float, str]:
         column, run = key
-        mode, _, est = column.partition(":")
-        mode = mode.partition("@")[0]
-        first = est in ("", self.first.setdefault(mode, est))
+        col = Column.parse(column)
+        est = col.estimator or ""
+        first = est in ("", self.first.setdefault(col.mode, est))
         label = f"{self.names.get(column, column)} {run}"
         if key in self.stopped:
             label += f" (stopped {self.stopped[key]:.2f} s)"
-        return MODE_COLOURS.get(mode, "k"), 1.1 if first else 0.7, 1.0 if first else 0.55, label
+        return MODE_COLOURS.get(col.mode, "k"), 1.1 if first else 0.7, 1.0 if first else 0.55, label
 
     def entries(self) -> list[tuple[str, str, str, float, float]]:
         """(label, colour as #rrggbb, line style, opacity, width) of every run drawn, in order."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from visionsync.comparison.headline import display_names
-from visionsync.comparison.rows import PRESETS, RunRow, encoder_of
+from visionsync.comparison.rows import RunRow, encoder_of
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
 from visionsync.config.kinds import entries_measuring, kind_of
 
@@ -103,16 +103,12 @@ def _points(cfg: ExperimentConfig) -> str:
 
 
 def _sensors(row: RunRow) -> str:
+    """The row's sensors in words: its preset's template (:attr:`~visionsync.comparison.rows.
+    Preset.sensors`) filled from its config."""
     cfg = row.config
-    pts = _points(cfg) if row.camera else ""
-    enc = _encoders(cfg)
-    return {
-        "ideal": "none (the true joint state)",
-        "encoder": f"{enc}, rates by a filtered difference ({encoder_of(cfg).velocity_cutoff_hz:g} Hz)",
-        "vision": f"{pts} for the end effectors, {enc} for the joint angles",
-        "vision_only": f"{pts} alone (elbow and end-effector markers)",
-        "fused": f"{enc} every tick and {pts}, fused",
-    }.get(row.mode, row.mode)
+    enc = encoder_of(cfg)
+    return row.spec.preset.sensors.format(points=_points(cfg) if row.camera else "", encoders=_encoders(cfg),
+                                          cutoff=enc.velocity_cutoff_hz)
 
 
 def _estimator(row: RunRow) -> str:
@@ -144,10 +140,10 @@ def _offsets(cfg: ExperimentConfig) -> list[str]:
 
 def _base(row: RunRow, base: ExperimentConfig) -> str:
     off = _offsets(row.config)
-    if PRESETS[row.mode].exact_bases:
+    if row.spec.preset.exact_bases:
         removed = _offsets(base)
-        return ("the true poses (ideal also removes the base error of the config: " + "; ".join(removed) + ")"
-                if removed else "the true poses")
+        return (f"the true poses ({row.mode} also removes the base error of the config: "
+                + "; ".join(removed) + ")" if removed else "the true poses")
     if row.camera and not row.config.estimator.base_bias:  # the bases the sensors measured
         measured = [math.hypot(e[0], e[1]) for e in row.base_error.values()] if row.base_error else []
         tail = f" ({max(measured):.2f} mm off at most)" if measured else ""

@@ -23,13 +23,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from visionsync.config import EncoderConfig, ExperimentConfig, replace_config
+from visionsync.errors import ConfigError
 from visionsync.experiment.stops import Stop
 
 __all__ = ["RunRow", "document_rows", "counterfactual_rows", "best_row", "partner", "columns_of",
            "finished_pairs", "REFERENCE", "CRITERION", "BASE_EXACT", "variant_config", "Preset", "PRESETS",
-           "MODES", "POINT_MODES", "encoder_of"]
+           "MODES", "POINT_MODES", "encoder_of", "Column"]
 
-#: The feedback mode that is the reference (the true state), not a contender.
 @dataclass(frozen=True)
 class Preset:
     """A feedback mode as data: what a column of it reads of the base and estimates.
@@ -40,28 +40,105 @@ class Preset:
         points: whether it reads the base's sensors of points (its cameras, or those a user's
             column names) under the column's estimator; else the pass-through.
         bias: ``estimator.base_bias`` (the hand-measured base's bias a state of the filter).
-        exact_bases: whether the arms' ``base_error`` is removed (the reference, the true state).
+        exact_bases: whether the arms' ``base_error`` is removed.
+        reference: whether it is the reference (the true state), not a contender and not a bound.
+        sensors: what its sensors are, in words: a template of ``{points}`` (the sensors of points
+            as :mod:`~visionsync.comparison.modes` names them), ``{encoders}`` (``12-bit
+            encoders``) and ``{cutoff}`` (the encoders' rate filter [Hz]).
+        colour: its colour in every figure (matplotlib's tab10).
     """
 
     joint: str | None
     points: bool = False
     bias: bool = False
     exact_bases: bool = False
+    reference: bool = False
+    sensors: str = ""
+    colour: str = "k"
 
 
 #: The five feedback modes, presets of a column, in the order of the table's columns.
 PRESETS: dict[str, Preset] = {
-    "ideal": Preset("ideal", exact_bases=True),
-    "encoder": Preset("encoder"),
-    "vision": Preset("encoder", points=True),
-    "vision_only": Preset(None, points=True),
-    "fused": Preset("encoder", points=True, bias=True),
+    "ideal": Preset("ideal", exact_bases=True, reference=True, sensors="none (the true joint state)",
+                    colour="tab:gray"),
+    "encoder": Preset("encoder", sensors="{encoders}, rates by a filtered difference ({cutoff:g} Hz)",
+                      colour="tab:blue"),
+    "vision": Preset("encoder", points=True,
+                     sensors="{points} for the end effectors, {encoders} for the joint angles",
+                     colour="tab:orange"),
+    "vision_only": Preset(None, points=True, sensors="{points} alone (elbow and end-effector markers)",
+                          colour="tab:green"),
+    "fused": Preset("encoder", points=True, bias=True, sensors="{encoders} every tick and {points}, fused",
+                    colour="tab:purple"),
 }
 #: Feedback modes, in the order of the table's columns.
 MODES = tuple(PRESETS)
 #: The modes whose columns read sensors of points, one column per estimator.
 POINT_MODES = tuple(m for m, p in PRESETS.items() if p.points)
-REFERENCE = "ideal"
+#: The feedback mode that is the reference (the true state), not a contender.
+REFERENCE = next(m for m, p in PRESETS.items() if p.reference)
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a comparison as data: a preset of :data:`PRESETS` (its joint sensor, its
+    bases, its bias), the sensors of points it reads and the estimator that takes them.
+
+    Its :attr:`name`, the key of ``compare.json``: ``MODE`` (joint feedback), ``MODE:ESTIMATOR``
+    (a camera mode on the base's cameras) or a user's ``MODE@SENSOR[+SENSOR...]:ESTIMATOR`` (the
+    config's sensors of points of those names in the cameras' place, e.g. ``vision@mocap:dynamics``).
+
+    Attributes:
+        mode: the preset's name.
+        estimator: the estimator kind of a preset that reads points (None: joint feedback, passed
+            through).
+        points: the sensors of points a user's column names, in its order (empty: the base's cameras).
+    """
+
+    mode: str
+    estimator: str | None = None
+    points: tuple[str, ...] = ()
+
+    @classmethod
+    def parse(cls, name: str) -> Column:
+        """The column of a name (:attr:`name`); its parts as written (:func:`~visionsync.comparison.
+        compare.check_column` checks them)."""
+        head, _, est = name.partition(":")
+        mode, _, points = head.partition("@")
+        return cls(mode, est or None, tuple(n for n in points.split("+") if n))
+
+    @property
+    def name(self) -> str:
+        """``MODE``, ``MODE:ESTIMATOR`` or ``MODE@SENSORS:ESTIMATOR``."""
+        if self.estimator is None:
+            return self.mode
+        where = f"@{'+'.join(self.points)}" if self.points else ""
+        return f"{self.mode}{where}:{self.estimator}"
+
+    @property
+    def preset(self) -> Preset:
+        """Its preset.
+
+        Raises:
+            ConfigError: an unknown mode, the valid ones listed.
+        """
+        preset = PRESETS.get(self.mode)
+        if preset is None:
+            raise ConfigError(f"unknown feedback mode {self.mode!r}; valid: {', '.join(PRESETS)}")
+        return preset
+
+    @property
+    def reads_points(self) -> bool:
+        """Whether it is a known preset that reads sensors of points (a camera mode)."""
+        return self.mode in PRESETS and self.preset.points
+
+    @property
+    def feed(self) -> tuple[str, tuple[str, ...]]:
+        """What it measures with, whatever its estimator: (preset, sensors of points). Two columns
+        of one feed differ in their estimator alone."""
+        return self.mode, self.points
+
+
 #: The runs of a column, in order (:data:`visionsync.comparison.compare.RUNS`).
 RUNS = ("sync", "nosync")
 #: What the comparison ranks by: the RMS synchronization error over the steady part.
@@ -114,13 +191,14 @@ class RunRow:
     points: str = ""
 
     @property
+    def spec(self) -> Column:
+        """Its column as data."""
+        return Column(self.mode, self.estimator, tuple(n for n in self.points.split("+") if n))
+
+    @property
     def column(self) -> str:
-        """``MODE``, ``MODE:ESTIMATOR`` (:func:`~visionsync.comparison.compare.column_name`) or a
-        user's ``MODE@SENSORS:ESTIMATOR``."""
-        if self.estimator is None:
-            return self.mode
-        where = f"@{self.points}" if self.points else ""
-        return f"{self.mode}{where}:{self.estimator}"
+        """``MODE``, ``MODE:ESTIMATOR`` or a user's ``MODE@SENSORS:ESTIMATOR`` (:attr:`Column.name`)."""
+        return self.spec.name
 
     @property
     def key(self) -> tuple[str, str]:
@@ -131,7 +209,7 @@ class RunRow:
     def is_reference(self) -> bool:
         """Whether the run is the reference column's (the true state, :data:`REFERENCE`): not a
         contender and not a bound."""
-        return self.mode == REFERENCE
+        return self.spec.preset.reference
 
     @property
     def finished(self) -> bool:
@@ -141,7 +219,7 @@ class RunRow:
     @property
     def camera(self) -> bool:
         """Whether a camera is in the run's loop."""
-        return PRESETS[self.mode].points
+        return self.spec.preset.points
 
     @property
     def seeds(self) -> int:
@@ -186,18 +264,17 @@ def _finite(v: object) -> float | None:
 
 def _row(column: str, run: str, facts: Mapping[str, Any], metrics: Mapping[str, float],
          samples: Sequence[Mapping[str, float]], config: ExperimentConfig, variant: str = "") -> RunRow:
-    mode, _, est = column.partition(":")
-    mode, _, points = mode.partition("@")  # a user's column: MODE@SENSORS:ESTIMATOR
+    col = Column.parse(column)
     seeds = facts.get("seeds") or []
     stop = facts.get("stop")
     return RunRow(
-        mode=mode, estimator=est or None, run=run, status=facts["status"],
+        mode=col.mode, estimator=col.estimator, run=run, status=facts["status"],
         message=facts.get("message", ""), metrics=metrics, config=config, t_end=facts.get("t_end"),
         wall_s=float(facts.get("wall_s", 0.0)), lost_points=tuple(facts.get("lost_points", ())),
         base_error=facts.get("base_error", {}), stop=Stop.from_dict(stop) if stop else None,
         samples=tuple(samples) if len(samples) > 1 else (),
         seed_status=tuple(s["status"] for s in seeds) if len(seeds) > 1 else (), variant=variant,
-        points=points,
+        points="+".join(col.points),
     )
 
 

@@ -31,6 +31,7 @@ every camera column's sync run is filmed live and the others' films are dropped
 
 from __future__ import annotations
 
+import dataclasses as dc
 import logging
 import math
 from collections.abc import Mapping, Sequence
@@ -46,7 +47,7 @@ from numpy.typing import NDArray
 from visionsync.atomic import write_bytes
 from visionsync.comparison.drawing import annotate_frame
 from visionsync.comparison.headline import what_stopped
-from visionsync.comparison.rows import MODES, POINT_MODES, RunRow, best_row
+from visionsync.comparison.rows import PRESETS, Column, RunRow, best_row
 from visionsync.config import ExperimentConfig
 from visionsync.dynamics.arm import fk
 from visionsync.errors import ConfigError, RenderError
@@ -361,15 +362,16 @@ def parse_video(spec: str, configs: Mapping[Key, ExperimentConfig], skipped: Map
     valid = ", ".join(cams) if cams else "none (no camera mode runs)"
     parts = spec.split(":")
     run = parts.pop() if len(parts) > 1 and parts[-1] in ("sync", "nosync") else "sync"
-    mode = parts[0]
+    col = Column.parse(parts[0])
     est = parts[1] if len(parts) > 1 else (estimators[0] if estimators else "")
-    column = f"{mode}:{est}" if mode in POINT_MODES else mode
     tail = " (each MODE[:sync|nosync], sync by default)"
-    if mode not in MODES or len(parts) > 2:
+    preset = PRESETS.get(col.mode)
+    if preset is None or len(parts) > 2:
         raise ConfigError(f"--video {spec!r}: unknown mode; valid: {valid}{tail}")
-    if mode not in POINT_MODES:
-        raise ConfigError(f"--video {spec!r}: feedback {mode!r} has no camera in its loop; "
+    if not preset.points:
+        raise ConfigError(f"--video {spec!r}: feedback {col.mode!r} has no camera in its loop; "
                           f"valid: {valid}{tail}")
+    column = dc.replace(col, estimator=est).name
     if column in skipped:
         raise ConfigError(f"--video {spec!r}: {column} is skipped ({skipped[column]}); valid: {valid}")
     if (column, run) not in configs:
