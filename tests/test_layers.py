@@ -286,3 +286,20 @@ def test_no_module_decides_by_a_feedback_modes_name_outside_the_presets_and_the_
              if not str(p.relative_to(PACKAGE)).startswith(MODE_HOMES)
              and (checks := mode_checks(ast.parse(p.read_text())))}
     assert not found, found
+
+
+def test_building_an_experiment_climbs_only_where_the_config_asks_its_kinds() -> None:
+    """``scripts/walk.py``: a call of ``build_experiment`` goes down the layers but where the
+    config's registry asks a kind of its entries (the schedule's ticks: the one reference of the
+    config layer that points up); the estimators build from their own layer (no callback of a
+    kind's closure from estimation)."""
+    import sys
+
+    sys.path.insert(0, str(PACKAGE.parent / "scripts"))
+    from walk import walk
+
+    from visionsync.presets import load_preset
+
+    rooms, climbs = walk(load_preset("pot_carry_vision"))
+    assert {"experiment", "config", "kinds", "sensors", "estimation", "control", "sim"} <= set(rooms)
+    assert climbs and all(a.startswith("config.") and b.startswith("kinds.") for a, b in climbs), climbs

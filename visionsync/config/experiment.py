@@ -227,9 +227,6 @@ def schedule(cfg: ExperimentConfig, sensors_of: Sequence[SensorConfig] | None = 
     return Schedule.build(t.physics_dt, t.control_dt, sensors)
 
 
-
-
-
 def _validate_sensors(cfg: ExperimentConfig) -> None:
     """The list itself: a sensor at least, unique names, one joint sensor at most, each kind's own
     checks of its entries, ``base_bias`` only where there is a bias to estimate."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import TYPE_CHECKING
 
 from visionsync.config.kinds import register_estimator_kind
@@ -52,12 +53,12 @@ def point_filter_factory(cfg: ExperimentConfig, sigma_enc: float) -> Callable[[]
     e = cfg.estimator
     sigma, gate, robust = e.constant_sigma, gate_of(cfg), e.outliers
     if e.kind == "finite_difference":
-        return lambda: FiniteDifferenceLowPass(f_c=e.cutoff_hz, max_coast=e.max_coast)
+        return partial(FiniteDifferenceLowPass, f_c=e.cutoff_hz, max_coast=e.max_coast)
     if cfg.estimator.base_bias:
-        return lambda: FusedKalman(q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
-                                   max_coast=e.max_coast, gate=gate, robust=robust)
-    return lambda: PointKalman(e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
-                               gate=gate, robust=robust)
+        return partial(FusedKalman, q=e.q, q_bias=e.q_bias, sigma_enc=sigma_enc, sigma=sigma, window=e.window,
+                       max_coast=e.max_coast, gate=gate, robust=robust)
+    return partial(PointKalman, e.model, q=e.q, sigma=sigma, window=e.window, max_coast=e.max_coast,
+                   gate=gate, robust=robust)
 
 
 class PointFilterKind:
