@@ -214,7 +214,7 @@ def test_a_columns_entry_is_the_column_its_name_says() -> None:
      r"with MODE one of vision, vision_only, fused"),
     ('[[columns]]\nmode = "vision"\nsensors = ["side"]\nestimator = "passthrough"',
      r"^cols: columns\[0\]: column 'vision@side:passthrough' must be .* and ESTIMATOR one of kalman, "
-     r"finite_difference, dynamics \(e\.g\. vision@mocap:dynamics\)$"),
+     r"finite_difference, dynamics(, \w+)* \(e\.g\. vision@mocap:dynamics\)$"),
     ('[[columns]]\nmode = "vision"\nsensors = []\nestimator = "kalman"', r"must be MODE@SENSOR"),
     ('[[columns]]\nmode = "vision"\nsensors = "side"\nestimator = "kalman"',
      r"^cols: columns\[0\]: expected mode and estimator as strings and sensors as a list of the config's "

@@ -168,8 +168,11 @@ def test_compare_refuses_an_unknown_estimator_before_any_run(
 ) -> None:
     assert main(["compare", "--estimators", "dynamics,sonar", "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
+    from visionsync.comparison.compare import estimator_kinds
+
+    assert estimator_kinds()[:3] == ("kalman", "finite_difference", "dynamics")  # then any kind added
     assert err == ["visionsync compare: error: --estimators 'dynamics,sonar': unknown estimator 'sonar'; "
-                   "valid: kalman, finite_difference, dynamics"]
+                   f"valid: {', '.join(estimator_kinds())}"]
     assert not (tmp_path / "c").exists()
 
 

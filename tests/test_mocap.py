@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import dataclasses as dc
 import logging
+import re
 from typing import Any
 
 import numpy as np
 import pytest
 
 from visionsync.config import ExperimentConfig, dumps_config, from_dict, loads_config, to_dict
-from visionsync.config.kinds import sensor_kinds
+from visionsync.config.kinds import estimator_kinds, sensor_kinds
 from visionsync.errors import ConfigError
 from visionsync.experiment import compiled
 from visionsync.experiment.runner import run_experiment, simulate
@@ -109,9 +110,9 @@ def test_its_measurements_arrive_after_its_latency() -> None:
 
 
 def test_an_estimator_that_cannot_take_points_is_one_line_naming_what_each_accepts() -> None:
+    takers = " or ".join(repr(n) for n, k in estimator_kinds().items() if "points" in k.accepts)
     with pytest.raises(ConfigError, match=r"^\[\[sensors\]\] 'mocap' \(points\) needs estimator.kind "
-                       r"'kalman' "
-                       r"or 'finite_difference' or 'dynamics', got 'passthrough'; .*sensors and what each "
+                       + re.escape(takers) + r", got 'passthrough'; .*sensors and what each "
                        r"measures: .*mocap \(points\)$") as info:
         _with((load_preset("pot_carry_vision").sensors[0], MocapConfig()), kind="passthrough")
     assert "\n" not in str(info.value)

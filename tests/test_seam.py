@@ -225,10 +225,10 @@ def _load_with(table: str, **values: object) -> object:
         ("link", {"loss": 2.0}, r"^link.loss must be a probability in \[0, 1\], got 2.0$"),
         ("link", {"delay": -1e-3}, r"^link.delay must be >= 0, got -0.001$"),
         ("link", {"missing": "guess"}, r"^link.missing must be one of 'hold', 'extrapolate'; got 'guess'$"),
-        ("estimator", {"kind": "magic"},
-         r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'; "
-         r"got 'magic' \(what each accepts: passthrough \(joint\), kalman \(points \+ joint\), "
-         r"finite_difference \(points \+ joint\), dynamics \(points \+ joint\)\)$"),
+        ("estimator", {"kind": "magic"},  # the registry's kinds, whichever are registered
+         r"^estimator.kind must be one of 'passthrough', 'kalman', 'finite_difference', 'dynamics'"
+         r"(, '\w+')*; got 'magic' \(what each accepts: passthrough \(joint\), kalman \(points \+ joint\), "
+         r"finite_difference \(points \+ joint\), dynamics \(points \+ joint\)(, \w+ \([a-z +]+\))*\)$"),
         ("estimator", {"kind": "kalman"},
          r"^estimator.kind 'kalman' filters camera points; \[\[sensors\]\] has no camera"),
         ("sensors", {"kind": "radar"},

@@ -16,7 +16,7 @@ from typing import Any
 from visionsync.comparison.headline import display_names
 from visionsync.comparison.rows import RunRow, encoder_of
 from visionsync.config import ExperimentConfig, LoopCameraConfig, to_dict
-from visionsync.config.kinds import entries_measuring, kind_of
+from visionsync.config.kinds import entries_measuring, estimator_kind, kind_of
 
 __all__ = ["ModeLine", "mode_lines", "config_differences", "camera_text"]
 
@@ -125,7 +125,7 @@ def _estimator(row: RunRow) -> str:
         if "joint" in row.config.measures and not e.base_bias and e.velocity == "encoder":
             text += ", the position carried by the encoders"
         return text
-    return f"{e.kind}"
+    return estimator_kind(e.kind).describe(row.config)  # a kind's own words
 
 
 def _offsets(cfg: ExperimentConfig) -> list[str]:

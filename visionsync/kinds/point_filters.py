@@ -90,13 +90,18 @@ class PointFilterKind:
     def prepare(self, cfg: ExperimentConfig, scene: Scene) -> None:
         return None
 
+    def factory(self, cfg: ExperimentConfig, sigma_enc: float) -> Callable[[], PointFilter]:
+        """What builds the filter of one point (:func:`point_filter_factory`; a kind of point filter
+        of its own overrides it)."""
+        return point_filter_factory(cfg, sigma_enc)
+
     def build(self, ctx: BuildContext, arm: ArmFacts, sources: Sources) -> CameraArmEstimator:
         from visionsync.estimation.arm import CameraArmEstimator
 
         cfg = ctx.config
         encoders, bias = sources.joint, sources.joint and cfg.estimator.base_bias
         reach = arm.kinematics.l1 + arm.kinematics.l2
-        factory = point_filter_factory(cfg, sigma_enc=max(reach * sources.resolution / math.sqrt(12.0), 1e-7))
+        factory = self.factory(cfg, sigma_enc=max(reach * sources.resolution / math.sqrt(12.0), 1e-7))
         return CameraArmEstimator(
             arm.name, arm.base, factory, encoders=encoders, bias=bias, fallback=cfg.estimator.fallback,
             kinematics=arm.kinematics, velocity=cfg.estimator.velocity if encoders and not bias else "filter",
