@@ -251,7 +251,8 @@ try:
 except SystemExit as exc:
     status = exc.code
 print(json.dumps({"status": status, "printed": len(out.getvalue()),
-                  "heavy": sorted(m for m in HEAVY if m in sys.modules)}))
+                  "heavy": sorted(m for m in HEAVY if m in sys.modules),
+                  "stack": sorted(m for m in ("numpy", "visionsync.config") if m in sys.modules)}))
 """.replace("HEAVY", repr(HEAVY))
 
 
@@ -277,6 +278,8 @@ def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], 
                           cwd=tmp_path, check=True, timeout=600)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report["heavy"] == [], report
+    if "missing.toml" in argv:  # a file that is not there: refused before NumPy and the config load
+        assert report["stack"] == [], report
     assert report["status"] == status
     assert report["printed"] > 0 or status != 0
 

@@ -20,6 +20,7 @@ except ModuleNotFoundError:  # Python 3.10
 from visionsync.commands.args import add_force, add_max_cases, add_out, add_quiet, add_workers, progress
 from visionsync.commands.run import EXIT_DIVERGED
 from visionsync.errors import ConfigError
+from visionsync.inputs import check_input_file
 from visionsync.sweep.backends import BACKENDS  # light: the parser is built before heavy imports
 
 if TYPE_CHECKING:
@@ -142,6 +143,8 @@ def sweep(args: argparse.Namespace) -> int:
     _check(args)
     if args.list:
         return _list()
+    if args.spec is not None and not args.study:  # refused before the spec's stack is imported
+        check_input_file(args.spec, "sweep spec", ConfigError)
     from visionsync.sweep.spec import spec_hash
     from visionsync.sweep.table import SweepFolder
 

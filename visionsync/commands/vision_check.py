@@ -36,7 +36,14 @@ from visionsync.commands.args import (
     seed,
 )
 from visionsync.errors import ConfigError
-from visionsync.inputs import CAMERA_BLUR_PX, CAMERA_MULTISAMPLE, MAX_BLUR_PX, MAX_MULTISAMPLE, MAX_POSES
+from visionsync.inputs import (
+    CAMERA_BLUR_PX,
+    CAMERA_MULTISAMPLE,
+    MAX_BLUR_PX,
+    MAX_MULTISAMPLE,
+    MAX_POSES,
+    check_input_file,
+)
 
 if TYPE_CHECKING:
     from visionsync.config import VisionConfig
@@ -244,6 +251,8 @@ def _auto_models(cfg: VisionConfig) -> tuple[VisionConfig, dict[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.config is not None:  # a file that is not there refused before the config's stack loads
+        check_input_file(args.config, "config file", ConfigError)
     cfg = _vision_config(args)
     # before anything is rendered, or the renderer imported
     target = output_target(args.out, args, owns=VISION_FILES, key=("report.json",))
