@@ -195,6 +195,17 @@ def test_sensors_see_the_plant_only_through_its_read_only_view() -> None:
     assert checked >= 7  # Sensor, IdealSensor, EncoderSensor, two cameras' sample and expose
 
 
+def test_the_plant_view_offers_what_a_hardware_plant_could() -> None:
+    """``PlantView`` names no MuJoCo type (time, joint state, named sites' positions, the state
+    handed to a simulated sensor's own renderer); the compiled scene is ``SimulatedPlantView``'s,
+    which only the simulated cameras' constructors take."""
+    tree = ast.parse((PACKAGE / "sim" / "view.py").read_text())
+    plant_view = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PlantView")
+    assert "mujoco" not in ast.unparse(plant_view)
+    takers = sorted(p.name for p in PACKAGE.rglob("*.py") if "SimulatedPlantView" in p.read_text())
+    assert takers == ["camera.py", "fast_camera.py", "view.py"], takers
+
+
 def test_the_tick_sees_the_physics_only_through_the_plant_seam() -> None:
     """The control tick imports neither MuJoCo nor the MuJoCo scene: it sees the ``Plant`` seam."""
     imports = _imports(PACKAGE / "experiment" / "tick.py")

@@ -82,7 +82,7 @@ def test_its_frames_carry_the_declared_noise_and_dropout() -> None:
                                  fallback="hold"))
     try:
         sensor = next(s.sensor for s in exp.sensors if isinstance(s.sensor, MocapSensor))
-        truth = exp.view.render_into(sensor)
+        truth = exp.view.site_positions(sensor.points)
         frames = [sensor.sample(0.0, exp.view) for _ in range(4000)]
     finally:
         exp.close()

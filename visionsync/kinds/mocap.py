@@ -34,7 +34,6 @@ from visionsync.kinds.base import BuildContext, PointSource, SensorGroup, Sensor
 from visionsync.measurements import PointMeasurement
 
 if TYPE_CHECKING:
-    import mujoco
 
     from visionsync.config import ExperimentConfig
     from visionsync.estimation.base import Estimator
@@ -96,18 +95,10 @@ class MocapSensor:
         self.name, self.period, self.phase, self.latency = cfg.name, cfg.period, cfg.phase, cfg.latency
         self.noise, self.dropout, self._rng = cfg.noise, cfg.dropout, rng
         self.points = [f"{a}/{p}" for a in arms for p in MOCAP_POINTS]
-        import mujoco  # the simulator, where a sensor is built (the config reads without it)
-
-        sites = [mujoco.mj_name2id(view.model, mujoco.mjtObj.mjOBJ_SITE, p) for p in self.points]
-        missing = [p for p, s in zip(self.points, sites) if s < 0]
+        missing = [p for p in self.points if p not in view.site_names]
         if missing:
             raise SceneError(f"{cfg.key}: the scene has no site {missing[0]!r} (a mocap marker sits on each "
                              f"arm's {' and '.join(MOCAP_POINTS)} sites)")
-        self._sites = np.array(sites, dtype=int)
-
-    def render(self, data: mujoco.MjData) -> np.ndarray:
-        """The markers' true positions [m], shape (P, 3) (what :meth:`PlantView.render_into` hands)."""
-        return np.array(data.site_xpos[self._sites])
 
     def sample(self, t: float, view: PlantView) -> tuple[PointMeasurement, ...]:
         """One frame at capture time ``t`` [s]: each point with its error, or missing (p None)."""
@@ -115,8 +106,7 @@ class MocapSensor:
 
     def frame(self, t: float, view: PlantView, rng: np.random.Generator) -> tuple[PointMeasurement, ...]:
         """One frame at ``t`` [s], its errors drawn from ``rng``."""
-        truth = view.render_into(self)
-        assert isinstance(truth, np.ndarray)
+        truth = view.site_positions(self.points)  # the markers' true positions [m], (P, 3)
         err = np.zeros(truth.shape)
         if self.noise > 0:
             err = np.asarray(rng.normal(0.0, self.noise, truth.shape))

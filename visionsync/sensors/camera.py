@@ -57,7 +57,7 @@ from visionsync.rendering.render import FrameRenderer, RenderSettings, check_off
 from visionsync.sensors.camera_setup import camera_renderer, camera_setup
 from visionsync.sensors.startup import check_initial_visibility, startup_observations, vision_base_poses
 from visionsync.sim.markers import ARUCO_GROUP
-from visionsync.sim.view import PlantView
+from visionsync.sim.view import PlantView, SimulatedPlantView
 
 __all__ = [
     "CameraSensor",
@@ -218,7 +218,7 @@ class LoopCamera:
     #: the model's expected error of its point at its pose and the camera's pixel noise.
     error_model: CameraErrorModel | None = None
 
-    def _setup(self, cfg: LoopCameraConfig, view: PlantView, seed: int, scene: str | None,
+    def _setup(self, cfg: LoopCameraConfig, view: SimulatedPlantView, seed: int, scene: str | None,
                points: Sequence[str] | None, layout: MarkerLayout | None, index: int,
                check_size: Callable[[], None] | None = None,
                error_model: CameraErrorModel | None = None) -> Any:
@@ -379,7 +379,7 @@ class CameraSensor(LoopCamera):
     def __init__(
         self,
         cfg: LoopCameraConfig,
-        view: PlantView,
+        view: SimulatedPlantView,
         *,
         seed: int = 0,
         scene: str | None = None,
@@ -482,7 +482,7 @@ class CameraSensor(LoopCamera):
                 width=cfg.width, height=cfg.height, geom_groups=(ARUCO_GROUP,)))
         seen = cast(NDArray[np.int32], view.segment_into(self._live()))
         alone = cast(NDArray[np.int32], view.segment_into(self._markers_only))
-        n = view.model.ngeom
+        n = self._scene_model.ngeom
         full = np.bincount(seen[seen >= 0].ravel(), minlength=n)
         foot = np.bincount(alone[alone >= 0].ravel(), minlength=n)
         out = {}

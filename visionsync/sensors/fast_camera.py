@@ -60,7 +60,7 @@ from visionsync.perception.pipeline import FrameObservation
 from visionsync.perception.pose import PointMeasurement as MarkerMeasurement
 from visionsync.perception.pose import measure_markers
 from visionsync.sensors.camera import LoopCamera, check_error_model
-from visionsync.sim.view import PlantView
+from visionsync.sim.view import PlantView, SimulatedPlantView
 
 __all__ = ["MIN_COS", "EDGE_MARGIN_PX", "FastCameraSensor"]
 
@@ -167,7 +167,7 @@ class FastCameraSensor(LoopCamera):
     def __init__(
         self,
         cfg: LoopCameraConfig,
-        view: PlantView,
+        view: SimulatedPlantView,
         error_model: CameraErrorModel,
         *,
         seed: int = 0,
