@@ -148,32 +148,42 @@ def vision_base_poses(
         z = np.array(layout.by_point[f"{arm}/base"].plane_normal, dtype=float)  # a copy
         z /= np.linalg.norm(z)
         u, v = _in_plane_basis(z)
-        q1, q2 = q0[arm]
-        l1, l2 = kinematics[arm]
-        s1, c1, s12, c12 = trig(q1, q2)
-        model = {"elbow": np.array(elbow_from_trig(l1, s1, c1)),
-                 "ee": np.array(fk_from_trig(l1, l2, s1, c1, s12, c12))}
-        cross = dot = 0.0
-        used = 0
-        for name, a in model.items():
-            m: PointMeasurement | None = fused.get(f"{arm}/{name}")
-            if m is None or not m.seen:
-                continue
-            d = m.p_world - base.p_world
-            b = np.array([d @ u, d @ v])
-            w = 1.0 / (m.sigma**2 + base.sigma**2)
-            cross += w * float(a[0] * b[1] - a[1] * b[0])
-            dot += w * float(a @ b)
-            used += 1
-        if used == 0:
+        psi = _procrustes_heading(fused, arm, base, _arm_points(q0[arm], kinematics[arm]), u, v)
+        if psi is None:
             raise ConfigError(f"markers {arm + '/elbow'!r} and {arm + '/ee'!r} are seen by no camera at "
                               f"t = {view.t:g} s (the heading of base {arm!r} needs one); cameras "
                               f"tried: {tried}")
-        psi = math.atan2(cross, dot)
-        x_b = math.cos(psi) * u + math.sin(psi) * v
-        R = np.column_stack([x_b, np.cross(z, x_b), z])
-        out[arm] = BasePose(R, base.p_world.copy())
+        out[arm] = BasePose(_base_rotation(psi, u, v, z), base.p_world.copy())
     return out
+
+
+def _procrustes_heading(fused: Mapping[str, PointMeasurement], arm: str, base: PointMeasurement,
+                        model: Mapping[str, NDArray[np.float64]], u: NDArray[np.float64],
+                        v: NDArray[np.float64]) -> float | None:
+    """The base's heading psi [rad] by weighted 2-D Procrustes of the model offsets a_i (``model``,
+    in the base frame) onto the measured ones b_i (in the plane basis (u, v)); None: neither the
+    elbow nor the end effector seen (:func:`vision_base_poses`)."""
+    cross = dot = 0.0
+    used = 0
+    for name, a in model.items():
+        m: PointMeasurement | None = fused.get(f"{arm}/{name}")
+        if m is None or not m.seen:
+            continue
+        d = m.p_world - base.p_world
+        b = np.array([d @ u, d @ v])
+        w = 1.0 / (m.sigma**2 + base.sigma**2)
+        cross += w * float(a[0] * b[1] - a[1] * b[0])
+        dot += w * float(a @ b)
+        used += 1
+    return math.atan2(cross, dot) if used else None
+
+
+def _base_rotation(psi: float, u: NDArray[np.float64], v: NDArray[np.float64],
+                   z: NDArray[np.float64]) -> NDArray[np.float64]:
+    """R_world_base of a base with heading ``psi`` [rad] in the plane (u, v): its x axis at ``psi``
+    from u, its z axis the plane normal ``z``."""
+    x_b = math.cos(psi) * u + math.sin(psi) * v
+    return np.column_stack([x_b, np.cross(z, x_b), z])
 
 
 def _arm_points(q: tuple[float, float], kin: tuple[float, float]) -> dict[str, NDArray[np.float64]]:
@@ -240,8 +250,7 @@ def fit_base_pose(arm: str, kinematics: tuple[float, float], views: Sequence[Sur
         if float(np.abs(step).max()) < 1e-12:
             break
     psi = float(theta[2])
-    x_b = math.cos(psi) * u + math.sin(psi) * v
-    R = np.column_stack([x_b, np.cross(z, x_b), z])
+    R = _base_rotation(psi, u, v, z)
     p = theta[0] * u + theta[1] * v + float(p0 @ z) * z
     cov_uv = np.linalg.inv(H)
     rot = np.eye(3)  # (b_u, b_v) -> the base's (x, y): rotate by -psi
