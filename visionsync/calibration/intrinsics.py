@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import cast
+from typing import NamedTuple, cast
 
 import cv2
 import numpy as np
@@ -141,6 +141,38 @@ def calibrate_intrinsics(
             them and gives the reasons of the others), or a degenerate set of poses.
     """
     width, height = image_size
+    usable, rejected = _screen_views(detections, collinear)
+    if all(det.count == 0 for det in detections):
+        raise CalibrationError(
+            f"the board was never visible: no corner found in any of the {len(detections)} views; "
+            "check that the board lies in the camera's field of view and is lit"
+        )
+    _require_views(usable, rejected, len(detections), min_views)
+    check_pose_diversity([detections[i] for i in usable])
+    usable, sol = _solve_without_outliers(detections, usable, rejected, (width, height), min_views,
+                                          outlier_factor, outlier_floor_px)
+    std = np.asarray(sol.std_in, dtype=float).reshape(-1)[:9]
+    _check_focal_lengths(std, sol.K)
+    R = Rotation.from_rotvec(np.reshape(sol.rvecs, (-1, 3))).as_matrix()
+    return IntrinsicCalibration(
+        K=np.asarray(sol.K, dtype=float),
+        dist=np.asarray(sol.dist, dtype=float).reshape(-1)[:5],
+        width=width,
+        height=height,
+        rms_px=float(sol.rms),
+        used=np.asarray(usable, dtype=np.int64),
+        per_view_rms_px=sol.per_view,
+        rejected=rejected,
+        std_intrinsics=std,
+        R_cam_board=R,
+        p_cam_board=np.asarray(sol.tvecs, dtype=float).reshape(-1, 3),
+    )
+
+
+def _screen_views(detections: Sequence[BoardDetection],
+                  collinear: Sequence[bool] | None) -> tuple[list[int], dict[int, str]]:
+    """The views that enter the first solve, and why each other one is left out (board not found,
+    too few corners, corners collinear)."""
     rejected: dict[int, str] = {}
     usable = []
     for i, det in enumerate(detections):
@@ -152,24 +184,44 @@ def calibrate_intrinsics(
             rejected[i] = "corners collinear"
         else:
             usable.append(i)
-    if all(det.count == 0 for det in detections):
-        raise CalibrationError(
-            f"the board was never visible: no corner found in any of the {len(detections)} views; "
-            "check that the board lies in the camera's field of view and is lit"
-        )
-    _require_views(usable, rejected, len(detections), min_views)
-    check_pose_diversity([detections[i] for i in usable])
+    return usable, rejected
 
+
+class _Solve(NamedTuple):
+    """One ``cv2.calibrateCameraExtended`` over the usable views, as it returns them."""
+
+    rms: float
+    K: NDArray[np.float64]
+    dist: NDArray[np.float64]
+    rvecs: Sequence[NDArray[np.float64]]
+    tvecs: Sequence[NDArray[np.float64]]
+    std_in: NDArray[np.float64]
+    per_view: NDArray[np.float64]  # RMS error of each view, shape (V,), [px]
+
+
+def _solve(detections: Sequence[BoardDetection], usable: Sequence[int], size: tuple[int, int]) -> _Solve:
+    """Intrinsics, distortion and board poses from the ``usable`` views' corners."""
     flags = 0
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    obj = [detections[i].points_board.astype(np.float32) for i in usable]
+    img = [detections[i].pixels.astype(np.float32).reshape(-1, 1, 2) for i in usable]
+    # The stubs require cameraMatrix / distCoeffs; None (OpenCV allocates them) is valid.
+    rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
+        obj, img, size, None, None, flags=flags, criteria=criteria
+    )
+    return _Solve(rms, K, dist, rvecs, tvecs, std_in, np.asarray(per_view, dtype=float).reshape(-1))
+
+
+def _solve_without_outliers(
+    detections: Sequence[BoardDetection], usable: list[int], rejected: dict[int, str],
+    size: tuple[int, int], min_views: int, outlier_factor: float, outlier_floor_px: float,
+) -> tuple[list[int], _Solve]:
+    """Solve, leave out the views whose RMS error exceeds ``max(outlier_factor * median,
+    outlier_floor_px)`` (entered in ``rejected``) and solve again, at most four solves; returns the
+    views left and the last solve."""
     for _ in range(4):
-        obj = [detections[i].points_board.astype(np.float32) for i in usable]
-        img = [detections[i].pixels.astype(np.float32).reshape(-1, 1, 2) for i in usable]
-        # The stubs require cameraMatrix / distCoeffs; None (OpenCV allocates them) is valid.
-        rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
-            obj, img, (width, height), None, None, flags=flags, criteria=criteria
-        )
-        per_view = np.asarray(per_view, dtype=float).reshape(-1)
+        sol = _solve(detections, usable, size)
+        per_view = sol.per_view
         limit = max(outlier_factor * float(np.median(per_view)), outlier_floor_px)
         bad = [usable[k] for k in np.flatnonzero(per_view > limit)]
         if not bad:
@@ -179,7 +231,11 @@ def calibrate_intrinsics(
             rejected[i] = f"reprojection error {per_view[k]:.2f} px > {limit:.2f} px"
         usable = [i for i in usable if i not in bad]
         _require_views(usable, rejected, len(detections), min_views)
-    std = np.asarray(std_in, dtype=float).reshape(-1)[:9]
+    return usable, sol
+
+
+def _check_focal_lengths(std: NDArray[np.float64], K: NDArray[np.float64]) -> None:
+    """Raise if the solve leaves a focal length poorly determined (its sigma above 1 %)."""
     rel_f = std[:2] / np.diag(K)[:2]
     if not np.all(np.isfinite(rel_f)) or np.max(rel_f) > 0.01:
         raise CalibrationError(
@@ -187,20 +243,6 @@ def calibrate_intrinsics(
             f"{100 * rel_f[0]:.2f} %, fy = {100 * rel_f[1]:.2f} %); add views with the board "
             "tilted about two axes"
         )
-    R = Rotation.from_rotvec(np.reshape(rvecs, (-1, 3))).as_matrix()
-    return IntrinsicCalibration(
-        K=np.asarray(K, dtype=float),
-        dist=np.asarray(dist, dtype=float).reshape(-1)[:5],
-        width=width,
-        height=height,
-        rms_px=float(rms),
-        used=np.asarray(usable, dtype=np.int64),
-        per_view_rms_px=per_view,
-        rejected=rejected,
-        std_intrinsics=std,
-        R_cam_board=R,
-        p_cam_board=np.asarray(tvecs, dtype=float).reshape(-1, 3),
-    )
 
 
 def _require_views(usable: list[int], rejected: dict[int, str], total: int, need: int) -> None:
