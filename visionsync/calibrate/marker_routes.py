@@ -15,6 +15,7 @@ image and brings it to ~0.02 deg and ~0.4 mm.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any, cast
 
 import cv2
@@ -29,7 +30,7 @@ from visionsync.geometry.camera import CameraModel
 from visionsync.geometry.lens import Rectifier
 from visionsync.perception.detect import ArucoMarkerDetector
 from visionsync.perception.edges import refine_square_corners
-from visionsync.perception.markers import MarkerLayout
+from visionsync.perception.markers import MarkerLayout, MarkerSpec
 
 __all__ = ["marker_routes", "PARK_Q", "CORNER_SIGMA_PX"]
 
@@ -83,6 +84,78 @@ def _solve_route(points: list[NDArray[np.float64]], pixels: list[NDArray[np.floa
     }
 
 
+@dataclass
+class _Sightings:
+    """What the frames of the start-up sequence showed of the markers.
+
+    Attributes:
+        base: per base marker (by id), its corners (4, 2) in each frame where it was found [px].
+        arm_points, arm_pixels: the corners of every arm marker seen with the arms parked at a
+            :data:`PARK_Q` configuration, one (4, 3) world [m] and one (4, 2) image [px] per sighting.
+        frames: frames rendered.
+    """
+
+    base: dict[int, list[NDArray[np.float64]]]
+    arm_points: list[NDArray[np.float64]] = field(default_factory=list)
+    arm_pixels: list[NDArray[np.float64]] = field(default_factory=list)
+    frames: int = 0
+
+
+def _park(m: mujoco.MjModel, d: mujoco.MjData, arms: list[str], q: tuple[float, float]) -> None:
+    """Set every arm's (shoulder, elbow) joint angles to ``q`` [rad] (kinematics not updated)."""
+    for arm in arms:
+        for joint, qj in zip(("shoulder", "elbow"), q, strict=True):
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
+            d.qpos[m.jnt_qposadr[j]] = qj
+
+
+def _watch_startup(stage: CalibrationStage, layout: MarkerLayout, rectifier: Rectifier,
+                   detector: ArucoMarkerDetector, base: list[MarkerSpec],
+                   moving: list[MarkerSpec]) -> _Sightings:
+    """The markers' corners (rectified canvas) in the frames of the start-up sequence: the arms as
+    the scene parks them, then at each :data:`PARK_Q` in turn (the joint angles restored after)."""
+    m, d = stage.model, stage.data
+    cells = layout.square_cells
+    sightings = _Sightings(base={mk.marker_id: [] for mk in base})
+    qpos0 = d.qpos.copy()
+    try:
+        for park in (None, *PARK_Q):
+            if park is not None:
+                _park(m, d, layout.arms, park)
+            mujoco.mj_kinematics(m, d)
+            seen = _marker_corners(stage.renderer.render(d), rectifier, detector, layout, cells)
+            sightings.frames += 1
+            for mk in base:
+                if mk.marker_id in seen:
+                    sightings.base[mk.marker_id].append(seen[mk.marker_id])
+            if park is None:
+                continue
+            for mk in moving:
+                if mk.marker_id in seen:
+                    sightings.arm_points.append(mk.corners_world(d))
+                    sightings.arm_pixels.append(seen[mk.marker_id])
+    finally:
+        d.qpos[:] = qpos0
+        mujoco.mj_kinematics(m, d)
+    return sightings
+
+
+def _accumulated_base_corners(
+    base: list[MarkerSpec], seen: dict[int, list[NDArray[np.float64]]], d: mujoco.MjData,
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]], float]:
+    """Per base marker seen, its corners' world positions and their median image over the frames;
+    and the largest deviation of a frame from that median (``corner_scatter_px``)."""
+    base_pts, base_pix, scatter = [], [], 0.0
+    for mk in base:
+        obs = seen[mk.marker_id]
+        if obs:
+            med = np.median(np.array(obs), axis=0)
+            scatter = max(scatter, float(np.max(np.linalg.norm(np.array(obs) - med, axis=2))))
+            base_pts.append(mk.corners_world(d))
+            base_pix.append(med)
+    return base_pts, base_pix, scatter
+
+
 def marker_routes(
     stage: CalibrationStage, K: NDArray[np.float64], dist: NDArray[np.float64]
 ) -> dict[str, dict[str, Any]]:
@@ -110,7 +183,6 @@ def marker_routes(
     if not layout.markers:
         raise CalibrationError("the scene has no ArUco markers for the marker routes")
     detector = ArucoMarkerDetector(layout.dictionary, ids=set(layout.by_id))
-    cells = layout.square_cells
     calibrated = CameraModel(stage.truth.name, stage.truth.width, stage.truth.height, K, dist,
                              np.eye(3), np.zeros(3))
     rectifier = Rectifier(calibrated)
@@ -118,55 +190,20 @@ def marker_routes(
     base = [mk for mk in layout.markers if mk.point.endswith("/base")]
     on_arm = [mk for mk in layout.markers if any(mk.point.startswith(f"{a}/") for a in layout.arms)]
     moving = [mk for mk in on_arm if mk not in base]
-
-    base_seen: dict[int, list[NDArray[np.float64]]] = {mk.marker_id: [] for mk in base}
-    arm_pts: list[NDArray[np.float64]] = []
-    arm_pix: list[NDArray[np.float64]] = []
-    qpos0 = d.qpos.copy()
-    frames = 0
-    try:
-        for park in (None, *PARK_Q):
-            if park is not None:
-                for arm in layout.arms:
-                    for joint, q in zip(("shoulder", "elbow"), park, strict=True):
-                        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{arm}/{joint}")
-                        d.qpos[m.jnt_qposadr[j]] = q
-            mujoco.mj_kinematics(m, d)
-            seen = _marker_corners(stage.renderer.render(d), rectifier, detector, layout, cells)
-            frames += 1
-            for mk in base:
-                if mk.marker_id in seen:
-                    base_seen[mk.marker_id].append(seen[mk.marker_id])
-            if park is None:
-                continue
-            for mk in moving:
-                if mk.marker_id in seen:
-                    arm_pts.append(mk.corners_world(d))
-                    arm_pix.append(seen[mk.marker_id])
-    finally:
-        d.qpos[:] = qpos0
-        mujoco.mj_kinematics(m, d)
-
-    base_pts, base_pix, scatter = [], [], 0.0
-    for mk in base:
-        obs = base_seen[mk.marker_id]
-        if obs:
-            med = np.median(np.array(obs), axis=0)
-            scatter = max(scatter, float(np.max(np.linalg.norm(np.array(obs) - med, axis=2))))
-            base_pts.append(mk.corners_world(d))
-            base_pix.append(med)
+    seen = _watch_startup(stage, layout, rectifier, detector, base, moving)
+    base_pts, base_pix, scatter = _accumulated_base_corners(base, seen.base, d)
     out: dict[str, dict[str, Any]] = {}
     try:
         out["base_markers"] = _solve_route(base_pts, base_pix, canvas) if base_pts else {
             "error": f"no base marker seen by camera {stage.truth.name!r}"}
         if base_pts:
             out["base_markers"].update(
-                frames=frames, markers=len(base_pts), corner_scatter_px=scatter,
-                frames_per_marker=[len(base_seen[mk.marker_id]) for mk in base])
+                frames=seen.frames, markers=len(base_pts), corner_scatter_px=scatter,
+                frames_per_marker=[len(seen.base[mk.marker_id]) for mk in base])
     except CalibrationError as exc:
         out["base_markers"] = {"error": str(exc)}
     try:
-        out["arm_markers"] = _solve_route(base_pts + arm_pts, base_pix + arm_pix, canvas)
+        out["arm_markers"] = _solve_route(base_pts + seen.arm_points, base_pix + seen.arm_pixels, canvas)
         out["arm_markers"]["configurations"] = len(PARK_Q)
     except (CalibrationError, ValueError) as exc:
         out["arm_markers"] = {"error": str(exc)}
