@@ -162,41 +162,72 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
     stage = CalibrationStage(cfg, target)
     try:
         truth = stage.truth
-        rng = np.random.default_rng(cfg.seed)
-        poses = plan_views(truth, cfg.board, cfg.views, rng, max_tilt_deg=cfg.max_tilt_deg)
-        detections: list[BoardDetection] = []
-        collinear: list[bool] = []
-        for pose in tqdm(poses, desc=f"render+detect {cfg.camera}", unit="view",
-                         disable=not progress, leave=False):
-            det = target.detect(stage.show(pose))
-            detections.append(det)
-            collinear.append(
-                det.count > 0
-                and bool(target.board.checkCharucoCornersCollinear(det.ids.reshape(-1, 1)))
-            )
+        detections, collinear = _board_views(cfg, stage, target, progress)
         intr = calibrate_intrinsics(detections, (cfg.width, cfg.height), collinear,
                                     min_views=cfg.min_views)
         t_intr = time.perf_counter() - t0
-
-        # Route 1: a board laid over the working plane at a known world pose.
-        known = stage.survey_pose
-        det_known = stage.survey.detect(stage.show(known, SURVEY_NAME))
-        R_b, p_b = pose_from_board(det_known, known, intr.K, intr.dist)
-        routes: dict[str, dict[str, Any]] = {
-            "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
-        }
-        # Route 2: scene markers at their known world positions.
-        stage.park()
-        try:
-            routes.update(marker_routes(stage, intr.K, intr.dist))
-        except CalibrationError as exc:
-            routes["base_markers"] = {"error": str(exc)}
-        for name, r in routes.items():
-            if "error" in r:
-                log.warning("%s extrinsics unavailable: %s", name, r["error"])
+        routes = _extrinsic_routes(stage, intr)
     finally:
         stage.close()
 
+    extrinsics = _scored_routes(routes, truth)
+    est = CameraModel(name=cfg.camera, width=cfg.width, height=cfg.height, K=intr.K,
+                      dist=intr.dist, R_world_cam=routes["board"]["R_world_cam"],
+                      p_world_cam=routes["board"]["p_world_cam"])
+    calibration = CameraCalibration(camera=est, has_pose=True, meta=_meta(cfg, intr))
+    paths = _write(targets, calibration, cfg, detections, intr)
+    check = None
+    if cfg.check_poses > 0:
+        from visionsync.calibrate.check import compare_camera_models
+
+        check = compare_camera_models(cfg.scene, cfg.camera, {"calibrated": est}, dist=cfg.dist,
+                                      n_poses=cfg.check_poses, seed=cfg.seed,
+                                      settings=RenderSettings(multisample=cfg.multisample, blur=cfg.blur))
+    report = _report(cfg, intr, est, truth, extrinsics, check, paths, t0, t_intr)
+    return CalibrationRun(report, calibration, intr, detections, paths)
+
+
+def _board_views(cfg: CalibrateConfig, stage: CalibrationStage, target: CharucoTarget,
+                 progress: bool) -> tuple[list[BoardDetection], list[bool]]:
+    """Each planned board view rendered and detected, and whether its corners are collinear."""
+    rng = np.random.default_rng(cfg.seed)
+    poses = plan_views(stage.truth, cfg.board, cfg.views, rng, max_tilt_deg=cfg.max_tilt_deg)
+    detections: list[BoardDetection] = []
+    collinear: list[bool] = []
+    for pose in tqdm(poses, desc=f"render+detect {cfg.camera}", unit="view",
+                     disable=not progress, leave=False):
+        det = target.detect(stage.show(pose))
+        detections.append(det)
+        collinear.append(
+            det.count > 0
+            and bool(target.board.checkCharucoCornersCollinear(det.ids.reshape(-1, 1)))
+        )
+    return detections, collinear
+
+
+def _extrinsic_routes(stage: CalibrationStage, intr: IntrinsicCalibration) -> dict[str, dict[str, Any]]:
+    """The camera's pose in the world by each route, or why a route has none (logged)."""
+    # Route 1: a board laid over the working plane at a known world pose.
+    known = stage.survey_pose
+    det_known = stage.survey.detect(stage.show(known, SURVEY_NAME))
+    R_b, p_b = pose_from_board(det_known, known, intr.K, intr.dist)
+    routes: dict[str, dict[str, Any]] = {
+        "board": {"R_world_cam": R_b, "p_world_cam": p_b, "points": det_known.count}
+    }
+    # Route 2: scene markers at their known world positions.
+    stage.park()
+    try:
+        routes.update(marker_routes(stage, intr.K, intr.dist))
+    except CalibrationError as exc:
+        routes["base_markers"] = {"error": str(exc)}
+    for name, r in routes.items():
+        if "error" in r:
+            log.warning("%s extrinsics unavailable: %s", name, r["error"])
+    return routes
+
+
+def _scored_routes(routes: dict[str, dict[str, Any]], truth: CameraModel) -> dict[str, Any]:
+    """Each route's camera pose against the truth (the report's ``extrinsics``)."""
     extrinsics: dict[str, Any] = {}
     for name, r in routes.items():
         if "error" in r:
@@ -209,14 +240,15 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
             "camera_orientation_error_deg": rotation_error_deg(r["R_world_cam"], truth.R_world_cam),
             **{k: v for k, v in r.items() if k not in ("R_world_cam", "p_world_cam", "points")},
         }
-    est = CameraModel(name=cfg.camera, width=cfg.width, height=cfg.height, K=intr.K,
-                      dist=intr.dist, R_world_cam=routes["board"]["R_world_cam"],
-                      p_world_cam=routes["board"]["p_world_cam"])
-    scene_name = Path(cfg.scene).stem
-    meta: dict[str, object] = {
+    return extrinsics
+
+
+def _meta(cfg: CalibrateConfig, intr: IntrinsicCalibration) -> dict[str, object]:
+    """The calibration file's ``meta``: who made it, when, and from what."""
+    return {
         "produced_by": PRODUCED_BY,
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "scene": scene_name,
+        "scene": Path(cfg.scene).stem,
         "views_requested": cfg.views,
         "views_used": int(intr.used.size),
         "seed": cfg.seed,
@@ -227,32 +259,35 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         "optics": {"multisample": cfg.multisample, "blur_px": cfg.blur},
         "extrinsics_route": "board",
     }
-    calibration = CameraCalibration(camera=est, has_pose=True, meta=meta)
-    paths: list[Path] = []
-    if targets:
-        writers = calibration_writers(calibration, cfg.fmt)
-        manifest = {"produced_by": PRODUCED_BY, "date": meta["date"], "versions": versions()}
-        with atomic_files(targets, manifest=manifest) as temps:
-            for write, tmp in zip(writers, temps):
-                write(tmp)
-            if cfg.figure:
-                from visionsync.plots.calibration import coverage_figure
 
-                coverage_figure(detections, intr, (cfg.width, cfg.height), temps[len(writers)],
-                                title=f"{scene_name} / {cfg.camera}: {intr.used.size} views, "
-                                      f"RMS {intr.rms_px:.3f} px")
-        paths = [t.path for t in targets]  # the manifest last
 
-    check = None
-    if cfg.check_poses > 0:
-        from visionsync.calibrate.check import compare_camera_models
+def _write(targets: list[OutputTarget], calibration: CameraCalibration, cfg: CalibrateConfig,
+           detections: list[BoardDetection], intr: IntrinsicCalibration) -> list[Path]:
+    """Publish the calibration file(s), the coverage figure and the manifest together (none
+    without ``targets``); returns the files written, the manifest last."""
+    if not targets:
+        return []
+    writers = calibration_writers(calibration, cfg.fmt)
+    manifest = {"produced_by": PRODUCED_BY, "date": calibration.meta["date"], "versions": versions()}
+    with atomic_files(targets, manifest=manifest) as temps:
+        for write, tmp in zip(writers, temps):
+            write(tmp)
+        if cfg.figure:
+            from visionsync.plots.calibration import coverage_figure
 
-        check = compare_camera_models(cfg.scene, cfg.camera, {"calibrated": est}, dist=cfg.dist,
-                                      n_poses=cfg.check_poses, seed=cfg.seed,
-                                      settings=RenderSettings(multisample=cfg.multisample, blur=cfg.blur))
+            coverage_figure(detections, intr, (cfg.width, cfg.height), temps[len(writers)],
+                            title=f"{Path(cfg.scene).stem} / {cfg.camera}: {intr.used.size} views, "
+                                  f"RMS {intr.rms_px:.3f} px")
+    return [t.path for t in targets]
 
-    report: dict[str, Any] = {
-        "scene": scene_name,
+
+def _report(cfg: CalibrateConfig, intr: IntrinsicCalibration, est: CameraModel, truth: CameraModel,
+            extrinsics: dict[str, Any], check: dict[str, Any] | None, paths: list[Path],
+            t0: float, t_intr: float) -> dict[str, Any]:
+    """The JSON-ready report of :func:`run_calibration` (``t0``: when it started, ``t_intr``: how
+    long the intrinsics took [s])."""
+    return {
+        "scene": Path(cfg.scene).stem,
         "camera": cfg.camera,
         "image_size": [cfg.width, cfg.height],
         "applied_distortion": list(cfg.dist),
@@ -281,4 +316,3 @@ def run_calibration(cfg: CalibrateConfig, progress: bool = True) -> CalibrationR
         "intrinsics_time_s": t_intr,
         "wall_time_s": time.perf_counter() - t0,
     }
-    return CalibrationRun(report, calibration, intr, detections, paths)
