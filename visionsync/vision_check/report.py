@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from visionsync.config import VisionConfig
 from visionsync.perception.edges import fit_shift_inset
-from visionsync.perception.markers import MarkerLayout
+from visionsync.perception.markers import MarkerLayout, MarkerSpec
 from visionsync.rendering.render import gl_info
 from visionsync.sensors.camera_setup import CameraSetup
 from visionsync.vision_check.timing import FrameTimes
@@ -131,6 +131,79 @@ def _fit(chunks: list[NDArray[np.float64]]) -> dict[str, Any]:
             "n": int(len(a))}
 
 
+def _point_in_camera(tally: VisionTally, c: str, p: str) -> dict[str, Any]:
+    """Point ``p`` through camera ``c``: its detection rate and its errors by each route [mm]."""
+    st = _stats_mm(tally.err[c][p])
+    pnp = _stats_mm(tally.err[c][p + "#pnp"])
+    blob = _stats_mm(tally.err[c][p + "#blob"])
+    return {
+        "detection_rate": (tally.seen[c][p] / tally.full[c][p]) if tally.full[c][p] else None,
+        "fully_visible_frames": tally.full[c][p],
+        "error_mm_mean": st["mean"], "error_mm_p95": st["p95"], "error_mm_max": st["max"],
+        "pnp_error_mm_mean": pnp["mean"], "pnp_error_mm_max": pnp["max"],
+        "blob_error_mm_mean": blob["mean"], "blob_error_mm_max": blob["max"],
+        "blob_detection_rate": _rate(blob["n"], len(tally.err[c][p + "#blob_missing"])),
+    }
+
+
+def _point(tally: VisionTally, mk: MarkerSpec, names: list[str], rate: float | None) -> dict[str, Any]:
+    """The ``points`` entry of marker ``mk``: the camera-fused errors [mm], the best single camera,
+    and each camera's entry (``rate``: its detection rate in some camera)."""
+    p = mk.point
+    per_camera = {c: _point_in_camera(tally, c, p) for c in names}
+    fz = _stats_mm(tally.fused_err[p])
+    any_full = max(tally.full[c][p] for c in names)
+    best = min((per_camera[c]["error_mm_mean"] for c in names
+                if per_camera[c]["error_mm_mean"] is not None), default=None)
+    return {
+        "detection_rate": rate,
+        "error_mm_mean": fz["mean"], "error_mm_p95": fz["p95"], "error_mm_max": fz["max"],
+        "best_single_camera_error_mm_mean": best,
+        "frames_fully_visible_in_some_camera": any_full,
+        "marker_side_m": mk.side,
+        "per_camera": per_camera,
+    }
+
+
+def _joint_angle_error(tally: VisionTally, arm: str, names: list[str]) -> dict[str, Any]:
+    """The ``joint_angle_error_deg`` entry of ``arm``: from the fused points, and per camera the
+    largest from that camera's points [deg]."""
+    qe = np.array(tally.q_err[arm]).reshape(-1, 2)
+    entry: dict[str, Any] = {
+        "q1_deg_mean": float(qe[:, 0].mean()) if len(qe) else None,
+        "q1_deg_max": float(qe[:, 0].max()) if len(qe) else None,
+        "q2_deg_mean": float(qe[:, 1].mean()) if len(qe) else None,
+        "q2_deg_max": float(qe[:, 1].max()) if len(qe) else None,
+        "frames": int(len(qe)), "per_camera": {},
+    }
+    for c in names:
+        qc = np.array(tally.q_err_cam[arm][c]).reshape(-1, 2)
+        if len(qc):
+            entry["per_camera"][c] = {"q1_deg_max": float(qc[:, 0].max()),
+                                      "q2_deg_max": float(qc[:, 1].max()),
+                                      "frames": int(len(qc))}
+    return entry
+
+
+def _timing(times: FrameTimes, names: list[str]) -> dict[str, Any]:
+    """The frame times [ms]: the first camera's (render and detect, medians, against a bare
+    render), then every camera's."""
+    render = {c: float(np.median(times.render_ms[c])) for c in names}
+    detect = {c: float(np.median(times.detect_ms[c])) for c in names}
+    first = names[0]
+    return {
+        "render_ms": render[first],
+        "detect_ms": detect[first],
+        "bare_render_ms": times.bare_ms[first],
+        "render_detect_ms": render[first] + detect[first],
+        "ratio_render_detect_to_bare": (render[first] + detect[first]) / times.bare_ms[first],
+        "ratio_render_to_bare": render[first] / times.bare_ms[first],
+        "timing_camera": first,
+        "per_camera_timing_ms": {c: {"render": render[c], "detect": detect[c], "bare": times.bare_ms[c]}
+                                 for c in names},
+    }
+
+
 def build_report(cfg: VisionConfig, setups: dict[str, CameraSetup], names: list[str],
                  layout: MarkerLayout, arms: list[str], frames: int, tally: VisionTally,
                  times: FrameTimes, rejected: list[int], codec: str | None) -> dict[str, Any]:
@@ -138,54 +211,10 @@ def build_report(cfg: VisionConfig, setups: dict[str, CameraSetup], names: list[
     ``model_comparison``)."""
     any_rate = {p: (len(tally.seen_any[p] & tally.full_any[p]) / len(tally.full_any[p]))
                 if tally.full_any[p] else None for p in layout.by_point}
-    points: dict[str, Any] = {}
-    for mk in sorted(layout.markers, key=lambda x: x.marker_id):
-        p = mk.point
-        per_camera: dict[str, dict[str, Any]] = {}
-        for c in names:
-            st = _stats_mm(tally.err[c][p])
-            pnp = _stats_mm(tally.err[c][p + "#pnp"])
-            blob = _stats_mm(tally.err[c][p + "#blob"])
-            per_camera[c] = {
-                "detection_rate": (tally.seen[c][p] / tally.full[c][p]) if tally.full[c][p] else None,
-                "fully_visible_frames": tally.full[c][p],
-                "error_mm_mean": st["mean"], "error_mm_p95": st["p95"], "error_mm_max": st["max"],
-                "pnp_error_mm_mean": pnp["mean"], "pnp_error_mm_max": pnp["max"],
-                "blob_error_mm_mean": blob["mean"], "blob_error_mm_max": blob["max"],
-                "blob_detection_rate": _rate(blob["n"], len(tally.err[c][p + "#blob_missing"])),
-            }
-        fz = _stats_mm(tally.fused_err[p])
-        any_full = max(tally.full[c][p] for c in names)
-        best = min((per_camera[c]["error_mm_mean"] for c in names
-                    if per_camera[c]["error_mm_mean"] is not None), default=None)
-        points[p] = {
-            "detection_rate": any_rate[p],
-            "error_mm_mean": fz["mean"], "error_mm_p95": fz["p95"], "error_mm_max": fz["max"],
-            "best_single_camera_error_mm_mean": best,
-            "frames_fully_visible_in_some_camera": any_full,
-            "marker_side_m": mk.side,
-            "per_camera": per_camera,
-        }
-    render = {c: float(np.median(times.render_ms[c])) for c in names}
-    detect = {c: float(np.median(times.detect_ms[c])) for c in names}
-    first = names[0]
-    joint: dict[str, Any] = {}
-    for arm in arms:
-        qe = np.array(tally.q_err[arm]).reshape(-1, 2)
-        entry: dict[str, Any] = {
-            "q1_deg_mean": float(qe[:, 0].mean()) if len(qe) else None,
-            "q1_deg_max": float(qe[:, 0].max()) if len(qe) else None,
-            "q2_deg_mean": float(qe[:, 1].mean()) if len(qe) else None,
-            "q2_deg_max": float(qe[:, 1].max()) if len(qe) else None,
-            "frames": int(len(qe)), "per_camera": {},
-        }
-        for c in names:
-            qc = np.array(tally.q_err_cam[arm][c]).reshape(-1, 2)
-            if len(qc):
-                entry["per_camera"][c] = {"q1_deg_max": float(qc[:, 0].max()),
-                                          "q2_deg_max": float(qc[:, 1].max()),
-                                          "frames": int(len(qc))}
-        joint[arm] = entry
+    points = {mk.point: _point(tally, mk, names, any_rate[mk.point])
+              for mk in sorted(layout.markers, key=lambda x: x.marker_id)}
+    timing = _timing(times, names)
+    joint = {arm: _joint_angle_error(tally, arm, names) for arm in arms}
     return {
         "scene": cfg.scene,
         "resolution": [setups[names[0]].truth.width, setups[names[0]].truth.height],
@@ -201,15 +230,7 @@ def build_report(cfg: VisionConfig, setups: dict[str, CameraSetup], names: list[
         },
         "gl": gl_info(),
         "points": points,
-        "render_ms": render[first],
-        "detect_ms": detect[first],
-        "bare_render_ms": times.bare_ms[first],
-        "render_detect_ms": render[first] + detect[first],
-        "ratio_render_detect_to_bare": (render[first] + detect[first]) / times.bare_ms[first],
-        "ratio_render_to_bare": render[first] / times.bare_ms[first],
-        "timing_camera": first,
-        "per_camera_timing_ms": {c: {"render": render[c], "detect": detect[c], "bare": times.bare_ms[c]}
-                                 for c in names},
+        **timing,
         "wrong_ids": int(tally.wrong_ids) + len(rejected),
         "corner_fit": {c: _fit(tally.corner_fit[c]) for c in names},
         "edge_fit": {c: _fit(tally.edge_fit[c]) for c in names},
