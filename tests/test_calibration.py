@@ -135,6 +135,29 @@ def test_exact_corners_recover_the_camera() -> None:
     assert np.allclose(intr.dist, cam.dist, atol=1e-5)
 
 
+def test_outliers_that_persist_leave_a_solve_of_the_views_returned(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A view that stays an outlier after every round (here the newest usable view each time, its
+    error set to 50 px): three rounds leave three out, the fourth solve is of the views returned
+    (each view its own RMS error), not of the views before the last rejection."""
+    from visionsync.calibration import intrinsics
+
+    real, calls = intrinsics._solve, []
+
+    def inflated(detections, usable, size):  # type: ignore[no-untyped-def]
+        sol = real(detections, usable, size)
+        calls.append(list(usable))
+        per_view = sol.per_view.copy()
+        per_view[-1] = 50.0  # px: above any outlier limit of the others
+        return sol._replace(per_view=per_view)
+
+    monkeypatch.setattr(intrinsics, "_solve", inflated)
+    intr = calibrate_intrinsics(_synthetic_detections(_camera(), 30.0, n=15), (W, H))
+    assert len(calls) == 4 and calls[-1] == list(intr.used)
+    assert len(intr.used) == 12 and len(intr.per_view_rms_px) == 12
+    assert sorted(intr.rejected) == [12, 13, 14]
+    assert all(why.startswith("reprojection error") for why in intr.rejected.values())
+
+
 def test_fronto_parallel_views_are_degenerate() -> None:
     dets = _synthetic_detections(_camera(), 0.0)
     with pytest.raises(CalibrationError, match="fronto-parallel.*focal length is unobservable"):

@@ -217,10 +217,11 @@ def _solve_without_outliers(
     size: tuple[int, int], min_views: int, outlier_factor: float, outlier_floor_px: float,
 ) -> tuple[list[int], _Solve]:
     """Solve, leave out the views whose RMS error exceeds ``max(outlier_factor * median,
-    outlier_floor_px)`` (entered in ``rejected``) and solve again, at most four solves; returns the
-    views left and the last solve."""
-    for _ in range(4):
-        sol = _solve(detections, usable, size)
+    outlier_floor_px)`` (entered in ``rejected``) and solve again: at most three rounds, four
+    solves; returns the views left and the solve over them (the last solve's views are kept, its
+    outliers left as they are: a solve is always of the views returned)."""
+    sol = _solve(detections, usable, size)
+    for _ in range(3):
         per_view = sol.per_view
         limit = max(outlier_factor * float(np.median(per_view)), outlier_floor_px)
         bad = [usable[k] for k in np.flatnonzero(per_view > limit)]
@@ -231,6 +232,7 @@ def _solve_without_outliers(
             rejected[i] = f"reprojection error {per_view[k]:.2f} px > {limit:.2f} px"
         usable = [i for i in usable if i not in bad]
         _require_views(usable, rejected, len(detections), min_views)
+        sol = _solve(detections, usable, size)
     return usable, sol
 
 
