@@ -340,11 +340,12 @@ def run_vision_check(cfg: VisionConfig, video: Path | None = None, progress: boo
     """
     rig = _rig(cfg)
     m, d, layout = rig.plant.model, rig.plant.data, rig.layout
-    renderers, blob_renderers = _open_renderers(m, rig.cam_cfgs, bool(cfg.blobs and layout.blobs))
     blob_detector = BlobDetector({p: b.hue for p, b in layout.blobs.items()})
     frames = {p: layout.arm_frame(p) for p in rig.arms}
     rng = np.random.default_rng(cfg.seed)
     poses = workspace_poses(rig.plant, rig.arms, list(rig.cams.values()), layout, rng, cfg.poses)
+    # the renderers last: each one opened is closed below, whatever raises
+    renderers, blob_renderers = _open_renderers(m, rig.cam_cfgs, bool(cfg.blobs and layout.blobs))
     s = _Scoring(rig, renderers, blob_renderers, blob_detector, frames, VisionTally(), layout.square_cells)
     writer: VideoFile | None = None
     try:
