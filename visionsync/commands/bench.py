@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 from visionsync.commands.args import count
 from visionsync.inputs import MAX_CASES, MAX_REPEATS, MAX_TICKS
@@ -29,6 +31,156 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="also time a camera-loop run against its frames (render + detect) + the encoder run")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
+
+
+class Row(NamedTuple):
+    """A line of a bench section: ``label`` in the section's label column, the section's number
+    ``key`` in format ``spec``, then ``tail`` (``label`` and ``tail`` are templates over the
+    section's numbers). A row whose number is missing is left out, or replaced by ``otherwise``."""
+
+    label: str
+    key: str
+    spec: str
+    tail: str = ""
+    otherwise: str | None = None
+
+
+# Each section of the text: its head line and its rows, templates over the section's numbers.
+
+#: In place of a compiled number when the compiled hot path is not built.
+NOT_COMPILED = "compiled hot path: not available ({compiled_missing})"
+CONTROL_HEAD = (
+    "control loop ({scene}, {sensors} feedback, {control_hz:.0f} Hz control, physics step {physics_ms:g} ms, "
+    "{ticks} ticks, fastest of {repeats}):"
+)
+CONTROL_ROWS = (
+    Row("closed loop, Python hot path", "loop_us_per_tick", "8.2f",
+        " us/tick   ({real_time_factor:.0f}x real time)"),
+    Row("closed loop, compiled hot path", "compiled_us_per_tick", "8.2f",
+        " us/tick   ({compiled_real_time_factor:.0f}x real time)"),
+    Row("bare mj_step loop (Python)", "bare_mj_step_us_per_tick", "8.2f", " us/tick   (same simulated time)"),
+    Row("bare mj_step loop (C)", "bare_mj_step_from_c_us_per_tick", "8.2f", " us/tick"),
+    Row("ratio, Python hot path", "ratio", "8.2f"),
+    Row("ratio, compiled hot path", "compiled_ratio", "8.2f", "   (target <= 3)", otherwise=NOT_COMPILED),
+)
+REPRODUCE_HEAD = "reproduce --workers {workers} --no-figures, fastest of {repeats}:"
+REPRODUCE_ROWS = (
+    Row("Python hot path", "python_s", "7.1f", " s"),
+    Row("compiled hot path", "compiled_s", "7.1f", " s", otherwise=NOT_COMPILED),
+    Row("speed-up", "speedup", "7.2f", "   (target >= 2)"),
+    Row("largest relative difference of the {numbers} summary numbers between the paths:",
+        "largest_relative_difference", ".3g", " (tolerance {tolerance:g})"),
+)
+OPTICS_HEAD = (
+    "loop frame of the side camera (640x480, rendered and measured, {frames} frames of the carry, fastest "
+    "of 3, alternating):"
+)
+#: One row per optics setting, then the ratio.
+OPTICS_ROW = Row("{label}", "ms", "6.2f", " ms per frame   mean point error {error_mm:.4f} mm")
+OPTICS_ROWS = (Row("ratio", "ratio", "6.2f", "   (target <= 0.4)"),)
+#: The camera loops: report key -> what runs.
+CAMERA_LOOPS = {"vision_loop": "vision, encoder-carried, point filter",
+                "dynamics_loop": "vision_only, dynamics filter"}
+CAMERA_HEAD = "camera loop ({what}; pot carry, side camera 60 Hz, {duration_s:g} s, {frames} frames):"
+CAMERA_ROWS = (
+    Row("camera-loop run", "vision_run_s", "7.2f", " s"),
+    Row("frames x (render + detect)", "frames_render_detect_s", "7.2f",
+        " s   ({per_frame_ms:.1f} ms per frame)"),
+    Row("encoder run of the same task", "encoder_run_s", "7.2f", " s"),
+    Row("its estimators' calls, replayed", "estimator_s", "7.2f", " s"),
+    Row("ratio", "ratio", "7.2f", "   (target <= 1.15)"),
+)
+ESTIMATORS_HEAD = (
+    "estimator cost per arm per control tick (1 kHz), its calls of a run replayed, late frames' "
+    "re-filtering included (process time):"
+)
+ESTIMATOR_ROW = Row("{name}", "us_per_arm_tick", "7.1f", " us   ({ticks} ticks, {status})")
+ESTIMATORS_TARGET = "  (target for the dynamics filter: <= 50 us)"
+#: The sweep benchmark's case families: kind -> label.
+SWEEP_KINDS = {"encoder": "encoder", "fast": "fast-sensing camera"}
+SWEEP_HEAD = (
+    "sweep ({what} cases, local spawn pool, {cases} cases per pool, {cpus} CPUs, load average "
+    "{load_before:.1f} before):"
+)
+POOL_ROW = Row(
+    "{pool}", "cases_per_min", "7.1f",
+    " cases/min end to end ({wall_s:.1f} s, {startup_s:.1f} s to the first case)   "
+    "{steady_cases_per_min:7.1f} cases/min steady   {cpus_used:.2f} CPUs used   {tasks} tasks (up to "
+    "{largest_batch} cases each)",
+)
+SPEEDUP_ROWS = (
+    Row("end to end (start-up included): speed-up", "speedup", ".2f"),
+    Row("steady (after every worker's first case): speed-up", "steady_speedup", ".2f"),
+    Row("note: the 2-worker pool got", "starved", ".2f",
+        " CPUs (other processes were running): its speed-up is bounded by that, not by the pool"),
+)
+SWEEP_TARGET = "steady speed-up of 2 workers against 1, the smaller of {smaller} (target >= 1.8 for both):"
+#: Below this many CPUs the 2-worker pool's speed-up is bounded by the CPUs it got.
+STARVED_CPUS = 1.6
+
+
+def render(width: int, table: Sequence[Row], numbers: Mapping[str, Any]) -> list[str]:
+    """The lines of ``table`` over ``numbers``, each label padded to ``width`` and one space."""
+    out = []
+    for r in table:
+        if numbers.get(r.key) is not None:
+            out.append(f"  {r.label.format_map(numbers):<{width}} {numbers[r.key]:{r.spec}}"
+                       + r.tail.format_map(numbers))
+        elif r.otherwise is not None:
+            out.append("  " + r.otherwise.format_map(numbers))
+    return out
+
+
+def section(head: str, width: int, table: Sequence[Row], numbers: Mapping[str, Any]) -> list[str]:
+    """A bench section: its ``head`` line (a template over ``numbers``), then :func:`render`."""
+    return [head.format_map(numbers), *render(width, table, numbers)]
+
+
+def _optics(o: Mapping[str, Any]) -> list[str]:
+    frames = [x for k, ms in o["per_frame_ms"].items()
+              for x in render(38, (OPTICS_ROW,), {"label": k, "ms": ms, "error_mm": o["mean_error_mm"][k]})]
+    return [OPTICS_HEAD.format_map(o), *frames, *render(38, OPTICS_ROWS, o)]
+
+
+def _estimators(e: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = [x for name, v in e.items() for x in render(40, (ESTIMATOR_ROW,), {**v, "name": name})]
+    return [ESTIMATORS_HEAD, *lines, ESTIMATORS_TARGET]
+
+
+def _sweep(sweeps: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    out = []
+    for kind, s in sweeps.items():
+        out.append(SWEEP_HEAD.format_map({**s, "what": SWEEP_KINDS[kind]}))
+        for w, pool in s["pools"].items():
+            out += render(10, (POOL_ROW,), {**pool, "pool": f"{w} worker{'s' if w != '1' else ''}"})
+        got = s["pools"]["2"]["cpus_used"]
+        speedups = {"speedup": s["speedup"]["2"], "steady_speedup": s["steady_speedup"]["2"],
+                    "starved": got if got < STARVED_CPUS else None}
+        out += render(0, SPEEDUP_ROWS, speedups)
+    steady = {k: s["steady_speedup"]["2"] for k, s in sweeps.items()}
+    smaller = " and ".join(f"{SWEEP_KINDS[k]} {v:.2f}" for k, v in steady.items())
+    return out + [SWEEP_TARGET.format(smaller=smaller), f"speed-up {min(steady.values()):.2f}"]
+
+
+def text(report: Mapping[str, Any], repeats: int) -> list[str]:
+    """The lines ``visionsync bench`` prints for ``report`` (its ``--json`` document)."""
+    out = []
+    for key in ("control_loop", "control_loop_fine_physics"):
+        c = report[key]
+        out += section(CONTROL_HEAD, 31, CONTROL_ROWS, {**c, "physics_ms": c["physics_dt_s"] * 1e3,
+                                                        "repeats": repeats})
+    if "reproduce" in report:
+        out += section(REPRODUCE_HEAD, 18, REPRODUCE_ROWS, report["reproduce"])
+    if "optics" in report:
+        out += _optics(report["optics"])
+    for key, what in CAMERA_LOOPS.items():
+        if key in report:
+            out += section(CAMERA_HEAD, 32, CAMERA_ROWS, {**report[key], "what": what})
+    if "estimators" in report:
+        out += _estimators(report["estimators"])
+    if "sweep" in report:
+        out += _sweep(report["sweep"])
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,86 +211,5 @@ def run(args: argparse.Namespace) -> int:
         report["vision_loop"] = bench_vision_loop()
         report["dynamics_loop"] = bench_vision_loop(cfg=dynamics_loop_config(2.0))
         report["estimators"] = bench_estimators()
-    if args.json:
-        print(json.dumps(report, indent=2))
-        return 0
-    for key in ("control_loop", "control_loop_fine_physics"):
-        c = report[key]
-        print(
-            f"control loop ({c['scene']}, {c['sensors']} feedback, {c['control_hz']:.0f} Hz control, "
-            f"physics step {c['physics_dt_s'] * 1e3:g} ms, {c['ticks']} ticks, fastest of {args.repeats}):"
-        )
-        rtf = c["real_time_factor"]
-        print(f"  closed loop, Python hot path    {c['loop_us_per_tick']:8.2f} us/tick   "
-              f"({rtf:.0f}x real time)")
-        if c["compiled_us_per_tick"] is not None:
-            print(f"  closed loop, compiled hot path  {c['compiled_us_per_tick']:8.2f} us/tick   "
-                  f"({c['compiled_real_time_factor']:.0f}x real time)")
-        print(f"  bare mj_step loop (Python)      {c['bare_mj_step_us_per_tick']:8.2f} us/tick   "
-              "(same simulated time)")
-        if c["bare_mj_step_from_c_us_per_tick"] is not None:
-            print(f"  bare mj_step loop (C)           {c['bare_mj_step_from_c_us_per_tick']:8.2f} us/tick")
-        print(f"  ratio, Python hot path          {c['ratio']:8.2f}")
-        if c["compiled_ratio"] is not None:
-            print(f"  ratio, compiled hot path        {c['compiled_ratio']:8.2f}   (target <= 3)")
-        else:
-            print(f"  compiled hot path: not available ({c['compiled_missing']})")
-    if "reproduce" in report:
-        r = report["reproduce"]
-        print(f"reproduce --workers {r['workers']} --no-figures, fastest of {r['repeats']}:")
-        print(f"  Python hot path    {r['python_s']:7.1f} s")
-        if "compiled_s" in r:
-            print(f"  compiled hot path  {r['compiled_s']:7.1f} s")
-            print(f"  speed-up           {r['speedup']:7.2f}   (target >= 2)")
-            print(f"  largest relative difference of the {r['numbers']} summary numbers between the paths: "
-                  f"{r['largest_relative_difference']:.3g} (tolerance {r['tolerance']:g})")
-        else:
-            print(f"  compiled hot path: not available ({r['compiled_missing']})")
-    if "optics" in report:
-        o = report["optics"]
-        print(f"loop frame of the side camera (640x480, rendered and measured, {o['frames']} frames of the "
-              "carry, fastest of 3, alternating):")
-        for label, ms in o["per_frame_ms"].items():
-            print(f"  {label:<38s} {ms:6.2f} ms per frame   mean point error "
-                  f"{o['mean_error_mm'][label]:.4f} mm")
-        print(f"  ratio                                  {o['ratio']:6.2f}   (target <= 0.4)")
-    for key, what in (("vision_loop", "vision, encoder-carried, point filter"),
-                      ("dynamics_loop", "vision_only, dynamics filter")):
-        if key not in report:
-            continue
-        v = report[key]
-        print(f"camera loop ({what}; pot carry, side camera 60 Hz, {v['duration_s']:g} s, "
-              f"{v['frames']} frames):")
-        print(f"  camera-loop run                  {v['vision_run_s']:7.2f} s")
-        print(f"  frames x (render + detect)       {v['frames_render_detect_s']:7.2f} s   "
-              f"({v['per_frame_ms']:.1f} ms per frame)")
-        print(f"  encoder run of the same task     {v['encoder_run_s']:7.2f} s")
-        print(f"  its estimators' calls, replayed  {v['estimator_s']:7.2f} s")
-        print(f"  ratio                            {v['ratio']:7.2f}   (target <= 1.15)")
-    if "estimators" in report:
-        print("estimator cost per arm per control tick (1 kHz), its calls of a run replayed, late frames' "
-              "re-filtering included (process time):")
-        for name, e in report["estimators"].items():
-            print(f"  {name:<40s} {e['us_per_arm_tick']:7.1f} us   ({e['ticks']} ticks, {e['status']})")
-        print("  (target for the dynamics filter: <= 50 us)")
-    if "sweep" in report:
-        label = {"encoder": "encoder", "fast": "fast-sensing camera"}
-        for kind, s in report["sweep"].items():
-            print(f"sweep ({label[kind]} cases, local spawn pool, {s['cases']} cases per pool, {s['cpus']} "
-                  f"CPUs, load average {s['load_before']:.1f} before):")
-            for w, r in s["pools"].items():
-                print(f"  {w} worker{'s' if w != '1' else ' '}  {r['cases_per_min']:7.1f} cases/min end to "
-                      f"end ({r['wall_s']:.1f} s, {r['startup_s']:.1f} s to the first case)   "
-                      f"{r['steady_cases_per_min']:7.1f} cases/min steady   {r['cpus_used']:.2f} CPUs used   "
-                      f"{r['tasks']} tasks (up to {r['largest_batch']} cases each)")
-            print(f"  end to end (start-up included): speed-up {s['speedup']['2']:.2f}")
-            print(f"  steady (after every worker's first case): speed-up {s['steady_speedup']['2']:.2f}")
-            got = s["pools"]["2"]["cpus_used"]
-            if got < 1.6:
-                print(f"  note: the 2-worker pool got {got:.2f} CPUs (other processes were running): its "
-                      "speed-up is bounded by that, not by the pool")
-        steady = {k: s["steady_speedup"]["2"] for k, s in report["sweep"].items()}
-        print("steady speed-up of 2 workers against 1, the smaller of "
-              + " and ".join(f"{label[k]} {v:.2f}" for k, v in steady.items()) + " (target >= 1.8 for both):")
-        print(f"speed-up {min(steady.values()):.2f}")
+    print(json.dumps(report, indent=2) if args.json else "\n".join(text(report, args.repeats)))
     return 0
