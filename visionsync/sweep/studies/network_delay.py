@@ -30,6 +30,7 @@ from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, first_bad, mm, select
 from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.prose import Choice, Sentence, each, numbers, pick, prose
 
 __all__ = ["STUDY", "spec", "report", "K_EPS", "BETA", "DELAYS_MS"]
 
@@ -313,122 +314,178 @@ def _k_onset(lines: list[dict[str, Any]], tol: float = 0.05) -> float | None:
     return None
 
 
-def paragraph(f: dict[str, Any]) -> str:
-    """The study's section text, every number from ``f``."""
+#: The literature's optimum of the coupling gain x delay product.
+LITERATURE_GAIN_DELAY = 0.74
+
+#: The first paragraph: the case study's line against the delay.
+CASE_STUDY_TEXT: tuple[Sentence, ...] = (
+    "With the case study's gains (K_ε = {k0:g} N/m, β = {b0:g} 1/s) and encoders at 1 kHz, the max "
+    "synchronization error of the pot carry grows from {at_0} without delay to {at_mid} at {mid_ms:.0f} ms "
+    "one way; without synchronization it is {nosync} whatever the delay (the link is not used).",
+    Choice("crosses", {
+        False: "On this measure synchronization never stops paying up to {d_max_ms:.0f} ms: the line comes "
+        "closest to the no-synchronization error at {closest} ({closest_pct:.0f} % of it) and falls again "
+        "at longer delays{rms}",
+        True: "It stops paying at {crossing}, where it crosses the no-synchronization error.",
+    }),
+    Choice("any_line_crosses", {
+        False: "No line of the sweep crosses the no-synchronization error while it is stable: where "
+        "synchronization stops paying, it is by going unstable.",
+    }),
+    Choice("unstable", {
+        True: "The case study's loop goes unstable at {unstable_at}.",
+        False: "The case study's loop stays stable up to {d_max_ms:.0f} ms.",
+    }),
+)
+#: The end of the never-stops-paying sentence: where the line's RMS crosses no-sync's.
+RMS_TEXT = Choice("rms_crosses", {
+    True: ", and its RMS crosses at {rms_crossing}.",
+    False: ", its RMS staying below as well.",
+})
+#: The second paragraph (clauses, joined as they are): the β lines and the stability boundary.
+BETA_TEXT: tuple[Sentence, ...] = (
+    "β sets both the benefit and the risk: without delay a larger β synchronizes better ({ends})",
+    Choice("any_unstable", {True: "; {unstable}"}),
+    Choice("any_stable", {True: ", while β ≤ {stable_max:g} stays stable to {d_max_ms:.0f} ms"}),
+    Choice("any_boundary", {
+        True: ". The stability boundary ({brackets}) is a gain threshold more than a constant β τ: the "
+        "smallest unstable β τ is {products} (π/2 ≈ 1.57 bounds the scalar loop ẋ = −β x(t − τ))",
+    }),
+    ".",
+)
+BETA_END = "{at_0} at β = {beta:g}"
+BETA_UNSTABLE = "β = {beta:g} is unstable from {unstable}"
+BRACKET = Choice("bounded", {
+    True: "{delays}: {largest_stable:g} < β_crit ≤ {smallest_unstable:g}",
+    False: "{delays}: β_crit ≤ {smallest_unstable:g}",
+})
+BRACKET_PRODUCT = "{product:.2g} at {from_ms:.0f} ms"
+#: The third paragraph: the gain x delay optimum, with β and with K_ε.
+LITERATURE_TEXT: tuple[Sentence, ...] = (
+    "The literature's optimum of coupling gain × delay near {literature:g}:",
+    Choice("beta_optimum", {
+        True: "with β (a rate, so β τ is a number) the β of least max sync error at each delay gives "
+        "β τ = {median:.2f} (median over the {optima} delays {optima_delays} whose optimum lies inside the "
+        "β grid; range {lo:.2f}–{hi:.2f}; the β grid is coarse, {grid} 1/s), {times:.1f}× the literature's "
+        "value; beyond {last_ms:.0f} ms the least error is at the smallest β of the grid.",
+        False: "no delay of the grid has its least-error β inside the β grid, so β τ at the optimum "
+        "cannot be read from this sweep.",
+    }),
+    "{k_eps}",
+)
+#: The K_ε sentence of the third paragraph (clauses, joined as they are).
+K_EPS_TEXT: tuple[Sentence, ...] = (
+    Choice("onset", {
+        True: "K_ε acts only at large values: without delay the error changes by less than 5 % below "
+        "K_ε = {onset_k:g} N/m",
+        False: "K_ε barely changes the error on this grid",
+    }),
+    Choice("k_optimum", {
+        True: "; the K_ε of least error jumps between the ends and the middle of the grid from one delay "
+        "to the next (K_ε τ at the {k_optima} interior optima: {lo_k:.3g}–{hi_k:.3g} N s/m, a dimensional "
+        "product), so no K_ε × delay optimum shows here",
+    }),
+    ".",
+)
+
+
+def _case_study_values(f: dict[str, Any], d_max: float) -> dict[str, Any]:
+    """The numbers of :data:`CASE_STUDY_TEXT`."""
     cs = f["case_study"]
-    delays = cs["delays_s"]
-    d_max = max(delays) if delays else 0.0
-    mid = min(delays, key=lambda d: abs(d - 0.03)) if delays else 0.0
-    first = [
-        f"With the case study's gains (K_ε = {K0:g} N/m, β = {B0:g} 1/s) and encoders at 1 kHz, the "
-        f"max synchronization error of the pot carry grows from {mm(cs['max_sync_error_m_at_0'])} "
-        f"without delay to {mm(_at(cs, mid))} at {mid * 1e3:.0f} ms one way; without synchronization it "
-        f"is {mm(f['nosync_max_sync_error_m'])} whatever the delay (the link is not used)."
-    ]
+    mid = min(cs["delays_s"], key=lambda d: abs(d - 0.03)) if cs["delays_s"] else 0.0
     lines = f["k_eps_lines"] + f["beta_lines"]
-    crossed = [ln for ln in lines if ln["crossing_delay_s"] is not None]
-    if cs["crossing_delay_s"] is None:
-        first.append(
-            f"On this measure synchronization never stops paying up to {d_max * 1e3:.0f} ms: the line comes "
-            f"closest to the no-synchronization error at {_ms(cs['closest_delay_s'])} "
-            f"({(cs['closest_ratio_to_nosync'] or 0) * 100:.0f} % of it) and falls again at longer delays"
-            + (
-                f", and its RMS crosses at {_ms(cs['crossing_delay_rms_s'])}."
-                if cs["crossing_delay_rms_s"] is not None
-                else ", its RMS staying below as well."
-            )
-        )
-    else:
-        first.append(
-            f"It stops paying at {_ms(cs['crossing_delay_s'])}, where it crosses the "
-            "no-synchronization error."
-        )
-    if not crossed:
-        first.append(
-            "No line of the sweep crosses the no-synchronization error while it is stable: where "
-            "synchronization stops paying, it is by going unstable."
-        )
-    first.append(
-        "The case study's loop "
-        + (
-            f"goes unstable at {_ms(cs['unstable_delay_s'])}."
-            if cs["unstable_delay_s"] is not None
-            else f"stays stable up to {d_max * 1e3:.0f} ms."
-        )
-    )
-    out = [" ".join(first)]
+    v = {
+        "k0": K0,
+        "b0": B0,
+        "at_0": mm(cs["max_sync_error_m_at_0"]),
+        "at_mid": mm(_at(cs, mid)),
+        "mid_ms": mid * 1e3,
+        "nosync": mm(f["nosync_max_sync_error_m"]),
+        "d_max_ms": d_max * 1e3,
+        "crosses": cs["crossing_delay_s"] is not None,
+        "crossing": _ms(cs["crossing_delay_s"]),
+        "closest": _ms(cs["closest_delay_s"]),
+        "closest_pct": (cs["closest_ratio_to_nosync"] or 0) * 100,
+        "rms_crosses": cs["crossing_delay_rms_s"] is not None,
+        "rms_crossing": _ms(cs["crossing_delay_rms_s"]),
+        "any_line_crosses": any(ln["crossing_delay_s"] is not None for ln in lines),
+        "unstable": cs["unstable_delay_s"] is not None,
+        "unstable_at": _ms(cs["unstable_delay_s"]),
+    }
+    return {**v, "rms": pick(RMS_TEXT, v)}
 
+
+def _beta_values(f: dict[str, Any], d_max: float) -> dict[str, Any]:
+    """The numbers of :data:`BETA_TEXT`."""
     bl = f["beta_lines"]
-    stable_b = [ln["beta"] for ln in bl if ln["unstable_delay_s"] is None]
-    unstable_b = [ln for ln in bl if ln["unstable_delay_s"] is not None]
-    beta_text = (
-        "β sets both the benefit and the risk: without delay a larger β synchronizes better ("
-        + ", ".join(f"{mm(ln['max_sync_error_m_at_0'])} at β = {ln['beta']:g}" for ln in (bl[0], bl[-1]))
-        + ")"
-    )
-    if unstable_b:
-        beta_text += "; " + ", ".join(
-            f"β = {ln['beta']:g} is unstable from {_ms(ln['unstable_delay_s'])}" for ln in unstable_b
-        )
-    if stable_b:
-        beta_text += f", while β ≤ {max(stable_b):g} stays stable to {d_max * 1e3:.0f} ms"
-    ob = f["beta_times_delay"]
-    if ob["boundary"]:
-        parts = [
-            f"{_ms_range(b['from_s'], b['to_s'])}: "
-            f"{b['largest_stable']:g} < β_crit ≤ {b['smallest_unstable']:g}"
-            if b["largest_stable"] is not None
-            else f"{_ms_range(b['from_s'], b['to_s'])}: β_crit ≤ {b['smallest_unstable']:g}"
-            for b in ob["boundary"]
-        ]
-        beta_text += (
-            ". The stability boundary (" + "; ".join(parts) + ") is a gain threshold more than a "
-            "constant β τ: the smallest unstable β τ is "
-            + ", ".join(
-                f"{b['smallest_unstable'] * b['from_s']:.2g} at {b['from_s'] * 1e3:.0f} ms"
-                for b in ob["boundary"]
-            )
-            + " (π/2 ≈ 1.57 bounds the scalar loop ẋ = −β x(t − τ))"
-        )
-    out.append(beta_text + ".")
+    stable = [ln["beta"] for ln in bl if ln["unstable_delay_s"] is None]
+    unstable = [
+        {"beta": ln["beta"], "unstable": _ms(ln["unstable_delay_s"])}
+        for ln in bl
+        if ln["unstable_delay_s"] is not None
+    ]
+    brackets = [
+        {
+            **b,
+            "bounded": b["largest_stable"] is not None,
+            "delays": _ms_range(b["from_s"], b["to_s"]),
+            "product": b["smallest_unstable"] * b["from_s"],
+            "from_ms": b["from_s"] * 1e3,
+        }
+        for b in f["beta_times_delay"]["boundary"]
+    ]
+    ends = [{"at_0": mm(ln["max_sync_error_m_at_0"]), "beta": ln["beta"]} for ln in (bl[0], bl[-1])]
+    return {
+        "ends": each(BETA_END, ends),
+        "any_unstable": bool(unstable),
+        "unstable": each(BETA_UNSTABLE, unstable),
+        "any_stable": bool(stable),
+        "stable_max": max(stable, default=None),
+        "d_max_ms": d_max * 1e3,
+        "any_boundary": bool(brackets),
+        "brackets": each(BRACKET, brackets, "; "),
+        "products": each(BRACKET_PRODUCT, brackets),
+    }
 
-    lit = ["The literature's optimum of coupling gain × delay near 0.74:"]
-    if ob["best_times_delay_median"] is not None:
-        lo, hi = ob["best_times_delay_range"]
+
+def _literature_values(f: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`LITERATURE_TEXT` and :data:`K_EPS_TEXT`."""
+    ob, ok_ = f["beta_times_delay"], f["k_eps_times_delay"]
+    onset = _k_onset(f["k_eps_lines"])
+    v: dict[str, Any] = {
+        "literature": LITERATURE_GAIN_DELAY,
+        "beta_optimum": ob["best_times_delay_median"] is not None,
+        "onset": onset is not None,
+        "onset_k": onset,
+        "k_optimum": ok_["best_times_delay_range"] is not None,
+    }
+    if v["beta_optimum"]:
         ds = ob["interior_delays_s"]
-        grid_b = ", ".join(f"{ln['beta']:g}" for ln in bl)
-        lit.append(
-            f"with β (a rate, so β τ is a number) the β of least max sync error at each delay gives "
-            f"β τ = {ob['best_times_delay_median']:.2f} (median over the {ob['interior_optima']} delays "
-            f"{_ms_range(min(ds), max(ds))} whose optimum lies inside the β grid; range {lo:.2f}–{hi:.2f}; "
-            f"the β grid is coarse, {grid_b} 1/s), "
-            f"{ob['best_times_delay_median'] / 0.74:.1f}× the literature's value; beyond "
-            f"{max(ds) * 1e3:.0f} ms the least error is at the smallest β of the grid."
-        )
-    else:
-        lit.append(
-            "no delay of the grid has its least-error β inside the β grid, so β τ at the optimum "
-            "cannot be read from this sweep."
-        )
-    kl = f["k_eps_lines"]
-    onset = _k_onset(kl)
-    ok_ = f["k_eps_times_delay"]
-    ktext = (
-        "K_ε acts only at large values: without delay the error changes by less than 5 % below "
-        f"K_ε = {onset:g} N/m"
-        if onset is not None
-        else "K_ε barely changes the error on this grid"
-    )
-    if ok_["best_times_delay_range"] is not None:
-        lo_k, hi_k = ok_["best_times_delay_range"]
-        ktext += (
-            f"; the K_ε of least error jumps between the ends and the middle of the grid from one delay "
-            f"to the next (K_ε τ at the {ok_['interior_optima']} interior optima: {lo_k:.3g}–{hi_k:.3g} "
-            "N s/m, a dimensional product), so no K_ε × delay optimum shows here"
-        )
-    lit.append(ktext + ".")
-    out.append(" ".join(lit))
-    return "\n\n".join(out)
+        v["lo"], v["hi"] = ob["best_times_delay_range"]
+        v |= {
+            "median": ob["best_times_delay_median"],
+            "optima": ob["interior_optima"],
+            "optima_delays": _ms_range(min(ds), max(ds)),
+            "grid": numbers(ln["beta"] for ln in f["beta_lines"]),
+            "times": ob["best_times_delay_median"] / LITERATURE_GAIN_DELAY,
+            "last_ms": max(ds) * 1e3,
+        }
+    if v["k_optimum"]:
+        v["lo_k"], v["hi_k"] = ok_["best_times_delay_range"]
+        v["k_optima"] = ok_["interior_optima"]
+    return {**v, "k_eps": prose(K_EPS_TEXT, v, sep="")}
+
+
+def paragraph(f: dict[str, Any]) -> str:
+    """The study's section text, every number from ``f``: :data:`CASE_STUDY_TEXT`, :data:`BETA_TEXT`
+    and :data:`LITERATURE_TEXT` filled from the numbers measured there."""
+    delays = f["case_study"]["delays_s"]
+    d_max = max(delays) if delays else 0.0
+    return "\n\n".join((
+        prose(CASE_STUDY_TEXT, _case_study_values(f, d_max)),
+        prose(BETA_TEXT, _beta_values(f, d_max), sep=""),
+        prose(LITERATURE_TEXT, _literature_values(f)),
+    ))
 
 
 STUDY = Study(
