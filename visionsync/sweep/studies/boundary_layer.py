@@ -35,6 +35,7 @@ from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import Curve, crossing, curve, mm
 from visionsync.sweep.studies.base import Study, StudyReport, study_spec
+from visionsync.sweep.studies.prose import Choice, Sentence, each, numbers, pick, plural, prose
 from visionsync.sweep.studies.vision_noise import worst_arm
 
 __all__ = [
@@ -161,57 +162,60 @@ def _point(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def report(result: SweepResult, folder: Path) -> StudyReport:
-    """Figure, findings and the paragraph of the boundary-layer study."""
-    rows = [{**r, "metrics": {**r.get("metrics", {}), TRACK: worst_arm(r)}} for r in result.ordered_rows()]
-    folder.mkdir(parents=True, exist_ok=True)
-    fig = Figure(figsize=(12.0, 4.2), layout="constrained")
-    a_tv, a_trk, a_off = fig.subplots(1, 3)
-    none_rows = _kind(rows, "none")
-    none = _point(none_rows) if none_rows else None
-    gains = sorted({float(r["params"][K]) for r in rows if r["params"].get(KIND) != "none"})
-    lines: dict[str, dict[str, Any]] = {}
-    for n, k in enumerate(gains):
-        sgn_rows, sat_rows = _kind(rows, "sign", k), _kind(rows, "saturation", k)
-        if not sat_rows:
+def _against_sign(axes: Sequence[Any], colour: str, k: float, sgn: dict[str, Any], c_tv: Curve,
+                  c_trk: Curve) -> dict[str, Any]:
+    """A gain's ``sat`` points against its ``sgn`` reference (drawn: ``sgn``'s levels and the
+    trade-off): the TV reduction, the tracking change and :func:`tradeoff`."""
+    a_tv, a_trk, a_off = axes
+    a_tv.axhline(sgn["tv_Nm_per_s"], color=colour, ls="--", lw=1.0, label=f"sgn, k = {k:g} N m")
+    a_trk.axhline(sgn["rms_tracking_error_m"] * 1e3, color=colour, ls="--", lw=1.0)
+    ratio = np.where(c_tv.bad, np.nan, sgn["tv_Nm_per_s"] / c_tv.mean)
+    inc = np.where(c_trk.bad, np.nan, c_trk.mean / sgn["rms_tracking_error_m"] - 1.0)
+    good = np.isfinite(ratio) & np.isfinite(inc)
+    a_off.plot(inc[good] * 100.0, ratio[good], "o-", ms=3, color=colour, label=f"k = {k:g} N m")
+    for x, y, p in zip(inc[good] * 100.0, ratio[good], c_tv.x[good]):
+        if p < 0.1:  # the thin layers crowd near (0 %, 1x): left unlabelled
             continue
-        sgn = _point(sgn_rows) if sgn_rows else None
-        c_tv, c_trk, c_hf, c_zc = (curve(sat_rows, PHI, m) for m in (TV, TRACK, HF, ZC))
-        colour = f"C{n}"
-        ok = ~c_tv.bad
-        a_tv.plot(c_tv.x[ok], c_tv.mean[ok], "o-", ms=3, color=colour, label=f"sat, k = {k:g} N m")
-        a_trk.plot(c_trk.x[ok], c_trk.mean[ok] * 1e3, "o-", ms=3, color=colour, label=f"sat, k = {k:g} N m")
-        for ax, c, scale in ((a_tv, c_tv, 1.0), (a_trk, c_trk, 1e3)):
-            ax.fill_between(c.x[ok], c.lo[ok] * scale, c.hi[ok] * scale, color=colour, alpha=0.15, lw=0)
-            _mark_bad(ax, c, colour, n)
-        entry: dict[str, Any] = {
-            "k_Nm": k,
-            "phi": c_tv.x.tolist(),
-            "tv_Nm_per_s": _clean(c_tv.mean),
-            "hf_share_pct": _clean(c_hf.mean),
-            "zero_crossings_per_s": _clean(c_zc.mean),
-            "rms_tracking_error_m": _clean(c_trk.mean),
-            "stopped": c_tv.bad.tolist(),
-            "sign": sgn,
-        }
-        if sgn is not None and not sgn["stopped"] and sgn["tv_Nm_per_s"] and sgn["rms_tracking_error_m"]:
-            a_tv.axhline(sgn["tv_Nm_per_s"], color=colour, ls="--", lw=1.0, label=f"sgn, k = {k:g} N m")
-            a_trk.axhline(sgn["rms_tracking_error_m"] * 1e3, color=colour, ls="--", lw=1.0)
-            ratio = np.where(c_tv.bad, np.nan, sgn["tv_Nm_per_s"] / c_tv.mean)
-            inc = np.where(c_trk.bad, np.nan, c_trk.mean / sgn["rms_tracking_error_m"] - 1.0)
-            entry["tv_ratio"] = _clean(ratio)
-            entry["track_increase"] = _clean(inc)
-            entry["tradeoff"] = tradeoff(c_tv.x, ratio, inc)
-            good = np.isfinite(ratio) & np.isfinite(inc)
-            a_off.plot(inc[good] * 100.0, ratio[good], "o-", ms=3, color=colour, label=f"k = {k:g} N m")
-            for x, y, p in zip(inc[good] * 100.0, ratio[good], c_tv.x[good]):
-                if p < 0.1:  # the thin layers crowd near (0 %, 1x): left unlabelled
-                    continue
-                a_off.annotate(f"{p:g}", (x, y), fontsize=6, xytext=(2, 2), textcoords="offset points")
-        else:
-            entry["tv_ratio"] = entry["track_increase"] = None
-            entry["tradeoff"] = None
-        lines[f"{k:g}"] = entry
+        a_off.annotate(f"{p:g}", (x, y), fontsize=6, xytext=(2, 2), textcoords="offset points")
+    return {
+        "tv_ratio": _clean(ratio),
+        "track_increase": _clean(inc),
+        "tradeoff": tradeoff(c_tv.x, ratio, inc),
+    }
+
+
+def _gain_line(axes: Sequence[Any], n: int, k: float, sgn_rows: Sequence[dict[str, Any]],
+               sat_rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Gain ``k``'s ``sat`` line over Φ (the ``n``-th colour), its ``sgn`` reference and, where that
+    finished, the points against it (:func:`_against_sign`); drawn on the TV and tracking axes."""
+    a_tv, a_trk, _ = axes
+    sgn = _point(sgn_rows) if sgn_rows else None
+    c_tv, c_trk, c_hf, c_zc = (curve(sat_rows, PHI, m) for m in (TV, TRACK, HF, ZC))
+    colour = f"C{n}"
+    ok = ~c_tv.bad
+    a_tv.plot(c_tv.x[ok], c_tv.mean[ok], "o-", ms=3, color=colour, label=f"sat, k = {k:g} N m")
+    a_trk.plot(c_trk.x[ok], c_trk.mean[ok] * 1e3, "o-", ms=3, color=colour, label=f"sat, k = {k:g} N m")
+    for ax, c, scale in ((a_tv, c_tv, 1.0), (a_trk, c_trk, 1e3)):
+        ax.fill_between(c.x[ok], c.lo[ok] * scale, c.hi[ok] * scale, color=colour, alpha=0.15, lw=0)
+        _mark_bad(ax, c, colour, n)
+    entry: dict[str, Any] = {
+        "k_Nm": k,
+        "phi": c_tv.x.tolist(),
+        "tv_Nm_per_s": _clean(c_tv.mean),
+        "hf_share_pct": _clean(c_hf.mean),
+        "zero_crossings_per_s": _clean(c_zc.mean),
+        "rms_tracking_error_m": _clean(c_trk.mean),
+        "stopped": c_tv.bad.tolist(),
+        "sign": sgn,
+    }
+    if sgn is not None and not sgn["stopped"] and sgn["tv_Nm_per_s"] and sgn["rms_tracking_error_m"]:
+        return entry | _against_sign(axes, colour, k, sgn, c_tv, c_trk)
+    return entry | {"tv_ratio": None, "track_increase": None, "tradeoff": None}
+
+
+def _frame(axes: Sequence[Any], none: dict[str, Any] | None) -> None:
+    """The axes' labels, the no-robust-term levels and the trade-off's target region."""
+    a_tv, a_trk, a_off = axes
     if none is not None and none["tv_Nm_per_s"] is not None:
         a_tv.axhline(none["tv_Nm_per_s"], color="k", ls=":", lw=1.0, label="no robust term")
     if none is not None and none["rms_tracking_error_m"] is not None:
@@ -242,6 +246,23 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     )
     a_off.grid(True, which="both", alpha=0.3)
     a_off.legend(fontsize=6)
+
+
+def report(result: SweepResult, folder: Path) -> StudyReport:
+    """Figure, findings and the paragraph of the boundary-layer study."""
+    rows = [{**r, "metrics": {**r.get("metrics", {}), TRACK: worst_arm(r)}} for r in result.ordered_rows()]
+    folder.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(12.0, 4.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    none_rows = _kind(rows, "none")
+    none = _point(none_rows) if none_rows else None
+    gains = sorted({float(r["params"][K]) for r in rows if r["params"].get(KIND) != "none"})
+    lines: dict[str, dict[str, Any]] = {}
+    for n, k in enumerate(gains):
+        sat_rows = _kind(rows, "saturation", k)
+        if sat_rows:
+            lines[f"{k:g}"] = _gain_line(axes, n, k, _kind(rows, "sign", k), sat_rows)
+    _frame(axes, none)
     fig.suptitle(
         f"pot carry through the side camera, {PIXEL_NOISE:g} grey levels of pixel noise (fast sensing): "
         "boundary layer sat(s/Φ) against sgn(s)",
@@ -304,105 +325,126 @@ def _tv(v: float | None) -> str:
     return "n/a" if v is None else f"{v:,.0f} N m/s".replace(",", " ")
 
 
-def paragraph(f: dict[str, Any]) -> str:
-    """The study's section text, every number from ``f``."""
-    n = f["seeds"]
-    fac, inc = f["tv_factor"], f["track_increase"]
-    out = [
-        f"The pot carry through the 60 Hz `side` camera, {f['pixel_noise']:g} grey levels of pixel noise "
-        f"(fast sensing), `vision` encoder-carried with the thesis's gains; torque total variation (TV) "
-        f"per second and RMS tracking error of the worse arm, mean over {n} seed{'s' if n != 1 else ''}. "
-        f"The target: TV at least {fac:g}× below `sgn`'s for at most {inc * 100:g} % more tracking error."
-    ]
-    none = f["none"]
-    if none is not None and not none["stopped"]:
-        out.append(
-            f"Without a robust term: TV {_tv(none['tv_Nm_per_s'])}, RMS tracking "
-            f"{mm(none['rms_tracking_error_m'])} — the floor of TV that a thick layer tends to, and the "
-            "tracking it gives back."
-        )
-    for e in f["lines"].values():
-        k, sgn, to = e["k_Nm"], e["sign"], e["tradeoff"]
-        if sgn is None:
-            continue
-        if sgn["stopped"]:
-            stops = [p for p, s in zip(e["phi"], e["stopped"]) if s]
-            held = [
-                f"Φ = {p:g}: TV {_tv(tv)}, RMS tracking {mm(t)}"
-                for p, tv, t, bad in zip(e["phi"], e["tv_Nm_per_s"], e["rms_tracking_error_m"], e["stopped"])
-                if not bad
-            ]
-            out.append(
-                f"**k = {k:g} N m**: `sgn` diverges (no reference at this gain)"
-                + (f"; `sat` diverges too at Φ = {', '.join(f'{p:g}' for p in stops)}" if stops else "")
-                + (f"; it holds at {'; '.join(held)}" if held else "")
-                + "."
-            )
-            continue
-        text = (
-            f"**k = {k:g} N m**: `sgn` TV {_tv(sgn['tv_Nm_per_s'])} ({sgn['hf_share_pct']:.1f} % above "
-            f"20 Hz, {sgn['zero_crossings_per_s']:.0f} zero crossings of s per second), RMS tracking "
-            f"{mm(sgn['rms_tracking_error_m'])}."
-        )
-        pts = []
-        for p, r, t, bad in zip(e["phi"], e["tv_ratio"], e["track_increase"], e["stopped"]):
-            pts.append(
-                f"Φ = {p:g}: stops"
-                if bad or r is None or t is None
-                else f"Φ = {p:g}: {r:.1f}×, {t * 100:+.1f} %"
-            )
-        text += " `sat` (TV reduction, tracking change): " + "; ".join(pts) + "."
-        if to is not None:
-            if to["window"] is not None:
-                lo, hi = to["window"]
-                text += (
-                    f" The target holds for Φ ≈ {lo:.3g}–{hi:.3g} rad/s (interpolated in log Φ)"
-                    + (
-                        f"; on the grid at Φ = {', '.join(f'{p:g}' for p in to['grid'])}"
-                        if to["grid"]
-                        else "; no grid point meets both"
-                    )
-                    + "."
-                )
-            elif to["phi_tv"] is None:
-                best = max((r for r in e["tv_ratio"] if r is not None), default=None)
-                text += (
-                    f" No Φ of the grid cuts TV {fac:g}× (at most {best:.1f}×): the target is not met."
-                    if best is not None
-                    else " No run finished."
-                )
-            else:
-                text += (
-                    f" The target is not met at any Φ: TV falls {fac:g}× only from Φ ≈ "
-                    f"{to['phi_tv']:.3g} rad/s, while tracking is already +{inc * 100:g} % from Φ ≈ "
-                    f"{to['phi_track']:.3g} rad/s."
-                )
-        out.append(text)
-    judged = {e["k_Nm"]: e["tradeoff"]["window"] for e in f["lines"].values() if e.get("tradeoff")}
-    if judged:
-        met = [k for k, w in judged.items() if w is not None]
-        out.append(
-            f"The target is met at k = {', '.join(f'{k:g}' for k in met)} N m."
-            if met
-            else f"The target is met at none of the gains with a `sgn` reference "
-            f"(k = {', '.join(f'{k:g}' for k in judged)} N m): no Φ both cuts the chatter {fac:g}× "
-            f"and keeps the tracking error within +{inc * 100:g} %."
-        )
-    groups = f.get("equal_slope") or []
-    if groups:
-        parts = [
-            f"k/Φ = {g['slope']:g}: TV "
-            + " vs ".join(f"{_tv(tv)} (k {k:g})" for k, tv in zip(g["k"], g["tv"]))
-            + ", tracking "
-            + " vs ".join(mm(t) for t in g["track"])
-            for g in groups
+#: The paragraphs: the setting, no robust term, each gain's (:data:`GAIN_TEXT`), the verdict over
+#: the gains and the runs of equal k / Φ.
+TEXT: tuple[Sentence, ...] = (
+    "The pot carry through the 60 Hz `side` camera, {pixel_noise:g} grey levels of pixel noise (fast "
+    "sensing), `vision` encoder-carried with the thesis's gains; torque total variation (TV) per second and "
+    "RMS tracking error of the worse arm, mean over {seeds}. The target: TV at least {fac:g}× below "
+    "`sgn`'s for at most {inc_pct:g} % more tracking error.",
+    Choice("none_held", {
+        True: "Without a robust term: TV {none_tv}, RMS tracking {none_track} — the floor of TV that a thick "
+        "layer tends to, and the tracking it gives back.",
+    }),
+    "{gains}",
+    Choice("met", {
+        True: "The target is met at k = {met_k} N m.",
+        False: "The target is met at none of the gains with a `sgn` reference (k = {judged_k} N m): no Φ "
+        "both cuts the chatter {fac:g}× and keeps the tracking error within +{inc_pct:g} %.",
+    }),
+    Choice("slopes", {
+        True: "Inside the layer `sat` is a linear gain k/Φ on s: where |s| stays below Φ, runs of equal k/Φ "
+        "should match whatever k is, and where it does not, k itself acts. Measured, by k/Φ [N m s/rad]: "
+        "{groups}.",
+    }),
+)
+#: A gain's paragraph: its ``sgn`` diverged, or ``sgn``, the ``sat`` points against it and the verdict.
+GAIN_TEXT = Choice("sign_stopped", {
+    True: "**k = {k:g} N m**: `sgn` diverges (no reference at this gain){sat_stops}{sat_holds}.",
+    False: "**k = {k:g} N m**: `sgn` TV {sgn_tv} ({hf:.1f} % above 20 Hz, {zc:.0f} zero crossings of s per "
+    "second), RMS tracking {sgn_track}. `sat` (TV reduction, tracking change): {points}.{verdict}",
+})
+SAT_STOPS = "; `sat` diverges too at Φ = {phis}"
+SAT_HOLDS = "; it holds at {held}"
+HELD_POINT = "Φ = {phi:g}: TV {tv}, RMS tracking {track}"
+POINT = Choice("stops", {True: "Φ = {phi:g}: stops", False: "Φ = {phi:g}: {ratio:.1f}×, {change:+.1f} %"})
+#: Whether a gain's ``sat`` meets the target (none when it has no trade-off).
+VERDICT = Choice("verdict", {
+    "window": " The target holds for Φ ≈ {lo:.3g}–{hi:.3g} rad/s (interpolated in log Φ){on_grid}.",
+    "short": " No Φ of the grid cuts TV {fac:g}× (at most {best:.1f}×): the target is not met.",
+    "no_run": " No run finished.",
+    "apart": " The target is not met at any Φ: TV falls {fac:g}× only from Φ ≈ {phi_tv:.3g} rad/s, while "
+    "tracking is already +{inc_pct:g} % from Φ ≈ {phi_track:.3g} rad/s.",
+})
+ON_GRID = Choice("grid_meets", {True: "; on the grid at Φ = {grid}", False: "; no grid point meets both"})
+SLOPE_GROUP = "k/Φ = {slope:g}: TV {tvs}, tracking {tracks}"
+SLOPE_TV = "{tv} (k {k:g})"
+
+
+def _verdict(e: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`VERDICT` for a gain's line ``e``."""
+    to = e["tradeoff"]
+    if to is None:
+        return {"verdict": None}
+    if to["window"] is not None:
+        on_grid = pick(ON_GRID, {"grid_meets": bool(to["grid"]), "grid": numbers(to["grid"])})
+        return {"verdict": "window", "lo": to["window"][0], "hi": to["window"][1], "on_grid": on_grid}
+    if to["phi_tv"] is None:
+        best = max((r for r in e["tv_ratio"] if r is not None), default=None)
+        return {"verdict": "no_run" if best is None else "short", "best": best}
+    return {"verdict": "apart", "phi_tv": to["phi_tv"], "phi_track": to["phi_track"]}
+
+
+def _gain_values(e: dict[str, Any], v: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`GAIN_TEXT` for a gain's line ``e`` (``v``: the paragraph's)."""
+    sgn = e["sign"]
+    g = {**v, "k": e["k_Nm"], "sign_stopped": sgn["stopped"]}
+    if sgn["stopped"]:
+        stops = [p for p, s in zip(e["phi"], e["stopped"]) if s]
+        held = [
+            {"phi": p, "tv": _tv(tv), "track": mm(t)}
+            for p, tv, t, bad in zip(e["phi"], e["tv_Nm_per_s"], e["rms_tracking_error_m"], e["stopped"])
+            if not bad
         ]
-        out.append(
-            "Inside the layer `sat` is a linear gain k/Φ on s: where |s| stays below Φ, runs of equal k/Φ "
-            "should match whatever k is, and where it does not, k itself acts. Measured, by k/Φ "
-            "[N m s/rad]: " + "; ".join(parts) + "."
-        )
-    return "\n\n".join(out)
+        g["sat_stops"] = SAT_STOPS.format(phis=numbers(stops)) if stops else ""
+        g["sat_holds"] = SAT_HOLDS.format(held=each(HELD_POINT, held, "; ")) if held else ""
+        return g
+    points = [
+        {
+            "phi": p,
+            "stops": bad or r is None or t is None,
+            "ratio": r,
+            "change": None if t is None else t * 100,
+        }
+        for p, r, t, bad in zip(e["phi"], e["tv_ratio"], e["track_increase"], e["stopped"])
+    ]
+    g |= {"sgn_tv": _tv(sgn["tv_Nm_per_s"]), "hf": sgn["hf_share_pct"], "zc": sgn["zero_crossings_per_s"],
+          "sgn_track": mm(sgn["rms_tracking_error_m"]), "points": each(POINT, points, "; ")}
+    return {**g, "verdict": pick(VERDICT, {**g, **_verdict(e)})}
+
+
+def _values(f: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`TEXT`."""
+    none = f["none"]
+    v: dict[str, Any] = {
+        "pixel_noise": f["pixel_noise"],
+        "seeds": plural(f["seeds"], "seed"),
+        "fac": f["tv_factor"],
+        "inc_pct": f["track_increase"] * 100,
+        "none_held": none is not None and not none["stopped"],
+    }
+    if v["none_held"]:
+        v |= {"none_tv": _tv(none["tv_Nm_per_s"]), "none_track": mm(none["rms_tracking_error_m"])}
+    lines = f["lines"].values()
+    v["gains"] = each(GAIN_TEXT, (_gain_values(e, v) for e in lines if e["sign"] is not None), "\n\n")
+    judged = {e["k_Nm"]: e["tradeoff"]["window"] for e in lines if e.get("tradeoff")}
+    met = [k for k, w in judged.items() if w is not None]
+    v |= {"met": bool(met) if judged else None, "met_k": numbers(met), "judged_k": numbers(judged)}
+    groups = [
+        {
+            "slope": g["slope"],
+            "tvs": each(SLOPE_TV, ({"tv": _tv(tv), "k": k} for k, tv in zip(g["k"], g["tv"])), " vs "),
+            "tracks": " vs ".join(mm(t) for t in g["track"]),
+        }
+        for g in f.get("equal_slope") or []
+    ]
+    return v | {"slopes": bool(groups), "groups": each(SLOPE_GROUP, groups, "; ")}
+
+
+def paragraph(f: dict[str, Any]) -> str:
+    """The study's section text, every number from ``f``: :data:`TEXT` filled from the numbers
+    measured there."""
+    return prose(TEXT, _values(f), "\n\n")
 
 
 STUDY = Study(
