@@ -39,6 +39,7 @@ from visionsync.sweep.run import SweepResult
 from visionsync.sweep.spec import SweepSpec
 from visionsync.sweep.studies.analysis import curve, draw_curve, mm
 from visionsync.sweep.studies.base import BIAS, Study, StudyReport, study_spec
+from visionsync.sweep.studies.prose import Choice, Sentence, each, numbers, pick, plural, prose
 
 __all__ = [
     "STUDY",
@@ -278,7 +279,60 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     return StudyReport(findings, paragraph(findings), [fig_path])
 
 
-def _values(line: dict[str, Any], key: str) -> str:
+#: The setting, before the paragraphs of :data:`TEXT`.
+HEAD = (
+    "The pot carry through the 60 Hz `side` camera on the lumped scene with the thesis's gains; mean over "
+    "{seeds}."
+)
+#: The paragraphs: the noise lines by sensing mode (:data:`NOISE_TEXT`), rendered against fast
+#: (:data:`RENDERED_VS_FAST`), the tracking error, the lens cases (:data:`LENS_CASE`).
+TEXT: tuple[Sentence, ...] = (
+    "{noise}",
+    "{rendered_vs_fast}",
+    Choice("tracking", {
+        True: "The RMS tracking error (worse arm) stays within {track_lo}–{track_hi} over every noise line: "
+        "it is the offset the unmodelled gravity leaves (docs/camera_loop.md), which the camera noise hardly "
+        "moves.",
+    }),
+    Choice("lens", {
+        True: "Lens distortion k1 = {k1:g}, k2 = {k2:g} (barrel; fast sensing only, which projects through "
+        "the true lens), max sync error by the camera model the pipeline measures with — the true lens, the "
+        'lens ignored (`sensors.side.model = "pinhole"`: the true intrinsics and pose without distortion, an '
+        "uncalibrated camera) and the calibration: {lens_cases}.{calibration}",
+    }),
+)
+#: How each sensing mode's frames see the noise.
+SENSING = {
+    "rendered": "rendered frames, the ArUco detector seeing the noise",
+    "fast": "fast sensing, its errors drawn from the camera's error model measured on rendered frames at "
+    "each level",
+}
+NOISE_TEXT = "Pixel noise, {how}: {lines}."
+NOISE_LINE = "**{label}**: RMS sync error {rms}{peak}"
+PEAK = Choice("peaks", {True: "; max sync error at most {peak_mm} (at σ = {peak_sigma:g})"})
+#: A noise line's finished points (and where it stops).
+POINTS = Choice("finished", {True: "{values} mm at σ = {sigmas}"})
+STOPS = Choice("stops", {True: " (stops at σ = {stop_sigmas})"})
+RENDERED_VS_FAST = "Rendered against fast, {label}, RMS sync error: {ratios}."
+RATIO = "{ratio:.2f}× at σ = {sigma:g}"
+LENS_CASE = "**{label}** ({seeds}): {models}{pinhole}{calibrated}"
+LENS_MODEL = "{model} {max_sync} (RMS tracking {track})"
+#: The lens ignored and the calibration against the true lens (where both numbers are there).
+PINHOLE = Choice("pinhole_known", {
+    True: "; ignoring the lens multiplies the max sync error by {pinhole_ratio:.1f}",
+})
+CALIBRATED = Choice("calibrated_known", {
+    True: ", the calibration leaves it {calibrated_pct:+.0f} % from the true lens's",
+})
+#: The shipped calibration (where it can be read).
+CALIBRATION = Choice("calibration_read", {
+    True: " The calibration is `calibration/{file}`, made by `visionsync calibrate` from {views} rendered "
+    "ChArUco views through this lens (k1 = {cal_k1:.4f}, k2 = {cal_k2:.4f}, k3 = {cal_k3:.4f}; reprojection "
+    "RMS {rms_px:.3f} px): `{command}`.",
+})
+
+
+def _points(line: dict[str, Any], key: str) -> str:
     """``"a / b / c mm at σ = x / y / z"`` over the finished points of a line (and where it stops)."""
     pts = [
         (s, v)
@@ -286,16 +340,14 @@ def _values(line: dict[str, Any], key: str) -> str:
         if v is not None and not bad
     ]
     stops = [s for s, bad in zip(line["pixel_noise"], line["stopped"]) if bad]
-    text = ""
-    if pts:
-        text = (
-            " / ".join(f"{v * 1e3:.3f}" for _, v in pts)
-            + " mm at σ = "
-            + " / ".join(f"{s:g}" for s, _ in pts)
-        )
-    if stops:
-        text += f" (stops at σ = {', '.join(f'{s:g}' for s in stops)})"
-    return text or "no run finished"
+    v = {
+        "finished": bool(pts),
+        "values": numbers((v * 1e3 for _, v in pts), ".3f", " / "),
+        "sigmas": numbers((s for s, _ in pts), "g", " / "),
+        "stops": bool(stops),
+        "stop_sigmas": numbers(stops),
+    }
+    return prose((POINTS, STOPS), v, "") or "no run finished"
 
 
 def _peak(line: dict[str, Any], key: str) -> tuple[float, float] | None:
@@ -307,101 +359,98 @@ def _peak(line: dict[str, Any], key: str) -> tuple[float, float] | None:
     return max(pts) if pts else None
 
 
-def paragraph(f: dict[str, Any]) -> str:
-    """The study's section text, every number from ``f``."""
-    n = f["seeds"]
-    lines = f["noise_lines"]
-    out = []
-    for sensing, how in (
-        ("rendered", "rendered frames, the ArUco detector seeing the noise"),
-        (
-            "fast",
-            "fast sensing, its errors drawn from the camera's error model measured on rendered frames "
-            "at each level",
-        ),
-    ):
+def _noise_values(lines: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The numbers of :data:`NOISE_TEXT` (each sensing mode's lines) and :data:`RENDERED_VS_FAST`."""
+    by_sensing = []
+    for sensing, how in SENSING.items():
         parts = []
-        for line in lines.values():
-            if line["sensing"] != sensing:
-                continue
+        for line in (ln for ln in lines.values() if ln["sensing"] == sensing):
             p = _peak(line, "max_sync_error_m")
-            parts.append(
-                f"**{VARIANTS[line['variant']][0]}**: RMS sync error {_values(line, 'rms_sync_error_m')}"
-                + (f"; max sync error at most {mm(p[0], 3)} (at σ = {p[1]:g})" if p is not None else "")
-            )
+            peak = {"peaks": p is not None, "peak_mm": mm(p[0], 3) if p else None,
+                    "peak_sigma": p[1] if p else None}
+            parts.append({
+                "label": VARIANTS[line["variant"]][0],
+                "rms": _points(line, "rms_sync_error_m"),
+                "peak": pick(PEAK, peak),
+            })
         if parts:
-            out.append(f"Pixel noise, {how}: " + "; ".join(parts) + ".")
+            by_sensing.append({"how": how, "lines": each(NOISE_LINE, parts, "; ")})
+    compared = []
     for v, (vlabel, _) in VARIANTS.items():
         r, fa = lines.get(f"rendered/{v}"), lines.get(f"fast/{v}")
         if r is None or fa is None:
             continue
         both = [
-            (s, a, b)
+            {"ratio": a / b, "sigma": s}
             for s, a, bad in zip(r["pixel_noise"], r["rms_sync_error_m"], r["stopped"])
             for t, b, bad2 in zip(fa["pixel_noise"], fa["rms_sync_error_m"], fa["stopped"])
             if math.isclose(s, t) and a is not None and b is not None and not bad and not bad2 and b > 0
         ]
         if both:
-            out.append(
-                f"Rendered against fast, {vlabel}, RMS sync error: "
-                + ", ".join(f"{a / b:.2f}× at σ = {s:g}" for s, a, b in both)
-                + "."
-            )
+            compared.append({"label": vlabel, "ratios": each(RATIO, both)})
+    return {
+        "noise": each(NOISE_TEXT, by_sensing, "\n\n"),
+        "rendered_vs_fast": each(RENDERED_VS_FAST, compared, "\n\n"),
+    }
+
+
+def _lens_case(entry: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`LENS_CASE` for one estimator's lens cases."""
+    mods = entry["models"]
+    models = [
+        {
+            "model": MODELS[m],
+            "max_sync": mm(v["max_sync_error_m"], 3) if not v["stopped"] else "stops",
+            "track": mm(v["rms_tracking_error_m"]),
+        }
+        for m, v in mods.items()
+    ]
+    t, p, c = (mods.get(m, {}).get("max_sync_error_m") for m in ("truth", "pinhole", "calibration"))
+    v = {
+        "label": entry["label"],
+        "seeds": plural(entry["seeds"], "seed"),
+        "models": each(LENS_MODEL, models),
+        "pinhole_known": bool(t and p),
+        "pinhole_ratio": p / t if t and p else None,
+        "calibrated_known": bool(t and c),
+        "calibrated_pct": 100.0 * (c / t - 1.0) if t and c else None,
+    }
+    return v | {"pinhole": pick(PINHOLE, v), "calibrated": pick(CALIBRATED, v)}
+
+
+def _values(f: dict[str, Any]) -> dict[str, Any]:
+    """The numbers of :data:`HEAD` and :data:`TEXT`."""
     trk = [
         v
-        for line in lines.values()
+        for line in f["noise_lines"].values()
         for v, bad in zip(line["rms_tracking_error_m"], line["stopped"])
         if v is not None and not bad
     ]
-    if trk:
-        out.append(
-            f"The RMS tracking error (worse arm) stays within {mm(min(trk))}–{mm(max(trk))} over every noise "
-            "line: it is the offset the unmodelled gravity leaves (docs/camera_loop.md), which the camera "
-            "noise hardly moves."
-        )
-    head = (
-        f"The pot carry through the 60 Hz `side` camera on the lumped scene with the thesis's gains; "
-        f"mean over {n} seed{'s' if n != 1 else ''}."
-    )
-    lens_txt = []
     cal = f["calibration"]
-    for entry in f["lens_cases"].values():
-        mods = entry["models"]
-        pts = [
-            f"{MODELS[m]} {mm(v['max_sync_error_m'], 3) if not v['stopped'] else 'stops'}"
-            f" (RMS tracking {mm(v['rms_tracking_error_m'])})"
-            for m, v in mods.items()
-        ]
-        txt = (
-            f"**{entry['label']}** ({entry['seeds']} seed{'s' if entry['seeds'] != 1 else ''}): "
-            + ", ".join(pts)
-        )
-        t, p, c = (mods.get(m, {}).get("max_sync_error_m") for m in ("truth", "pinhole", "calibration"))
-        if t and p:
-            txt += f"; ignoring the lens multiplies the max sync error by {p / t:.1f}"
-        if t and c:
-            txt += f", the calibration leaves it {100.0 * (c / t - 1.0):+.0f} % from the true lens's"
-        lens_txt.append(txt)
-    if lens_txt:
-        k = f["lens"]
-        cal_txt = ""
-        if cal is not None:
-            d = cal["dist"]
-            cal_txt = (
-                f" The calibration is `calibration/{cal['file']}`, made by `visionsync calibrate` from "
-                f"{cal['views']} rendered ChArUco views through this lens (k1 = {d[0]:.4f}, k2 = {d[1]:.4f}, "
-                f"k3 = {d[4]:.4f}; reprojection RMS {cal['rms_px']:.3f} px): `{f['calibrate_command']}`."
-            )
-        out.append(
-            f"Lens distortion k1 = {k[0]:g}, k2 = {k[1]:g} (barrel; fast sensing only, which projects "
-            "through the true lens), max sync error by the camera model the "
-            'pipeline measures with — the true lens, the lens ignored (`sensors.side.model = "pinhole"`: the '
-            "true intrinsics and pose without distortion, an uncalibrated camera) and the calibration: "
-            + "; ".join(lens_txt)
-            + "."
-            + cal_txt
-        )
-    return head + "\n\n" + "\n\n".join(out)
+    cal_values = {"calibration_read": cal is not None}
+    if cal is not None:
+        d = cal["dist"]
+        cal_values |= {**cal, "cal_k1": d[0], "cal_k2": d[1], "cal_k3": d[4],
+                       "command": f["calibrate_command"]}
+    return {
+        "seeds": plural(f["seeds"], "seed"),
+        **_noise_values(f["noise_lines"]),
+        "tracking": bool(trk),
+        "track_lo": mm(min(trk, default=None)),
+        "track_hi": mm(max(trk, default=None)),
+        "lens": bool(f["lens_cases"]),
+        "k1": f["lens"][0],
+        "k2": f["lens"][1],
+        "lens_cases": each(LENS_CASE, (_lens_case(e) for e in f["lens_cases"].values()), "; "),
+        "calibration": pick(CALIBRATION, cal_values),
+    }
+
+
+def paragraph(f: dict[str, Any]) -> str:
+    """The study's section text, every number from ``f``: :data:`HEAD`, then :data:`TEXT` filled
+    from the numbers measured there."""
+    v = _values(f)
+    return pick(HEAD, v) + "\n\n" + prose(TEXT, v, "\n\n")
 
 
 STUDY = Study(
