@@ -13,7 +13,7 @@
 8. commands, cli.
 
 And the plant seam: sensors see the plant only as a read-only ``PlantView``, the control tick
-never imports MuJoCo or the scene, and no function of ``experiment`` is longer than 80 lines.
+never imports MuJoCo or the scene, and no function of the package is longer than 80 lines.
 """
 
 from __future__ import annotations
@@ -212,13 +212,13 @@ def test_the_tick_sees_the_physics_only_through_the_plant_seam() -> None:
     assert not {m for m in imports if m.split(".")[0] == "mujoco" or m == "visionsync.sim.scene"}
 
 
-#: The longest a function of the experiment layer may be (the loop is a tick over its parts).
+#: The longest a function of the package may be (the loop is a tick over its parts, a paragraph
+#: a template filled from its numbers, a command its phases).
 MAX_FUNCTION_LINES = 80
 
 
-@pytest.mark.parametrize("path", sorted((PACKAGE / "experiment").rglob("*.py")),
-                         ids=lambda p: str(p.relative_to(PACKAGE)))
-def test_no_function_of_the_experiment_layer_is_longer_than_80_lines(path: Path) -> None:
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_function_is_longer_than_80_lines(path: Path) -> None:
     long = [f"{fn.name} ({fn.end_lineno - fn.lineno + 1} lines)" for fn in _functions(path)
             if fn.end_lineno is not None and fn.end_lineno - fn.lineno + 1 > MAX_FUNCTION_LINES]
     assert not long, f"{path.name}: {', '.join(long)} > {MAX_FUNCTION_LINES} lines"
