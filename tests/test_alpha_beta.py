@@ -1,4 +1,5 @@
-"""The α-β tracker (``estimator.kind = "alpha_beta"``, one file: ``visionsync/kinds/alpha_beta.py``):
+"""The α-β tracker (``estimator.kind = "alpha_beta"``: the filter ``visionsync/estimation/alpha_beta.py``,
+its kind ``visionsync/kinds/alpha_beta.py``):
 its gains solve the constant-velocity Kalman filter's Riccati equation, the Kalman filter's
 estimate converges to the tracker's on the same frames, a ramp is tracked without lag, and in the
 loop it holds the encoder-carried camera as the Kalman filter does."""
@@ -12,8 +13,8 @@ import pytest
 
 from visionsync.config import LoopCameraConfig
 from visionsync.errors import ConfigError
+from visionsync.estimation.alpha_beta import AlphaBetaTracker, steady_gains
 from visionsync.estimation.kalman import PointKalman
-from visionsync.kinds.alpha_beta import AlphaBetaTracker, steady_gains
 from visionsync.presets import load_preset
 
 

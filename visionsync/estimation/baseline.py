@@ -18,12 +18,13 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from visionsync.estimation.replay import Counters, PointEstimate, positive
+from visionsync.estimation.lost import CoastClock
+from visionsync.estimation.replay import PointEstimate, positive
 
 __all__ = ["FiniteDifferenceLowPass"]
 
 
-class FiniteDifferenceLowPass:
+class FiniteDifferenceLowPass(CoastClock):
     """Newest position, low-passed backward-difference velocity, zero-order hold to any time.
 
     ``predict_to(t)`` returns the newest measurement and the filtered velocity unchanged (a
@@ -45,19 +46,12 @@ class FiniteDifferenceLowPass:
         self._z: NDArray[np.float64] | None = None
         self._v: NDArray[np.float64] | None = None
         self._first = False  # True until the first difference initialises the velocity
-        self._t_seen = -math.inf
-        self._seen_ok = False
-        self._n = [0, 0, 0, 0]
+        self._start_clock()
 
     @property
     def t_last(self) -> float | None:
         """Capture time of the newest accepted measurement [s]; None before the first."""
         return self._t
-
-    @property
-    def counters(self) -> Counters:
-        """accepted, rejected (always 0), too_late (older than the newest), missing (None)."""
-        return Counters(*self._n)
 
     def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
         """Fold in the position ``z``, shape (n,), [m] captured at ``t`` [s]; None: not seen.
@@ -66,9 +60,7 @@ class FiniteDifferenceLowPass:
         """
         t = float(t)
         if z is None:
-            self._n[3] += 1
-            if t >= self._t_seen:
-                self._t_seen, self._seen_ok = t, False
+            self._missing(t)
             return
         zv = np.array(z, dtype=float).ravel()
         if self._t is not None and self.lost(t):
@@ -77,7 +69,7 @@ class FiniteDifferenceLowPass:
             self._t, self._z, self._v = t, zv, np.zeros_like(zv)
             self._first = True
         elif t <= self._t:
-            self._n[2] += 1
+            self._too_late()
             return
         else:
             dt = t - self._t
@@ -88,9 +80,7 @@ class FiniteDifferenceLowPass:
                 alpha = 1.0 - math.exp(-2.0 * math.pi * self.f_c * dt)
                 self._v = self._v + alpha * (v_raw - self._v)
             self._t, self._z = t, zv
-        self._n[0] += 1
-        if t >= self._t_seen:
-            self._t_seen, self._seen_ok = t, True
+        self._accepted(t)
 
     def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
         """The newest position and the filtered velocity (held), stamped ``t``; no covariance
@@ -98,17 +88,3 @@ class FiniteDifferenceLowPass:
         if self._z is None or self._v is None:
             return None
         return PointEstimate(float(t), self._z.copy(), self._v.copy(), None)
-
-    def coast_time(self, t: float) -> float:
-        """``t`` minus the newest accepted capture time [s]; inf before the first."""
-        return math.inf if self._t is None else t - self._t
-
-    def lost(self, t: float) -> bool:
-        """Coasted longer than ``max_coast`` (or never acquired)."""
-        return self.coast_time(t) > self.max_coast
-
-    def status(self, t: float) -> str:
-        """``"lost"``, ``"coasting"`` (the newest delivered measurement was missing) or ``"tracking"``."""
-        if self.lost(t):
-            return "lost"
-        return "tracking" if self._seen_ok else "coasting"

@@ -12,14 +12,15 @@ the fallback: ``"encoder"`` (the encoders' joint state; x, x' left to the contro
 from __future__ import annotations
 
 import logging
+import math
 from typing import NamedTuple, Protocol
 
 from visionsync.errors import ConfigError
 from visionsync.estimation.base import EstimatorLost
-from visionsync.estimation.replay import choice
+from visionsync.estimation.replay import Counters, choice
 from visionsync.measurements import ArmState
 
-__all__ = ["LostPoint", "FALLBACKS", "Tracked", "LostPolicy"]
+__all__ = ["LostPoint", "FALLBACKS", "Tracked", "CoastClock", "LostPolicy"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,54 @@ class Tracked(Protocol):
 
     def coast_time(self, t: float) -> float:
         """``t`` minus the capture time of the newest accepted measurement [s] (inf before)."""
+
+
+class CoastClock:
+    """The bookkeeping of a point filter without covariance, the part the finite difference and
+    the α-β tracker share: its counters (accepted, rejected, too late, missing), its newest
+    accepted capture time ``_t`` [s] (None before the first, kept by the filter), its
+    ``max_coast`` [s] and whether the newest measurement delivered saw the point."""
+
+    _t: float | None
+    max_coast: float
+
+    def _start_clock(self) -> None:
+        self._t_seen, self._seen_ok = -math.inf, False
+        self._n = [0, 0, 0, 0]
+
+    @property
+    def counters(self) -> Counters:
+        """accepted, rejected (always 0: no gate), too_late (older than the newest), missing."""
+        return Counters(*self._n)
+
+    def _missing(self, t: float) -> None:
+        """A measurement captured at ``t`` [s] that did not see the point."""
+        self._n[3] += 1
+        if t >= self._t_seen:
+            self._t_seen, self._seen_ok = t, False
+
+    def _too_late(self) -> None:
+        self._n[2] += 1
+
+    def _accepted(self, t: float) -> None:
+        """A measurement captured at ``t`` [s] folded in."""
+        self._n[0] += 1
+        if t >= self._t_seen:
+            self._t_seen, self._seen_ok = t, True
+
+    def coast_time(self, t: float) -> float:
+        """``t`` minus the newest accepted capture time [s]; inf before the first."""
+        return math.inf if self._t is None else t - self._t
+
+    def lost(self, t: float) -> bool:
+        """Coasted longer than ``max_coast`` (or never acquired)."""
+        return self.coast_time(t) > self.max_coast
+
+    def status(self, t: float) -> str:
+        """``"lost"``, ``"coasting"`` (the newest delivered measurement was missing) or ``"tracking"``."""
+        if self.lost(t):
+            return "lost"
+        return "tracking" if self._seen_ok else "coasting"
 
 
 class LostPolicy:

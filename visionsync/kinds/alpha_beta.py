@@ -1,37 +1,15 @@
-"""The α-β tracker's kind (``estimator.kind = "alpha_beta"``): a fixed-gain filter of each camera
-point, the steady state of the ``kalman`` kind's constant-velocity filter.
-
-Per tracked point and axis, at a frame captured T after the last one folded in,
-
-    x⁻ = x + T v,   v⁻ = v,   r = z − x⁻,   x = x⁻ + α r,   v = v⁻ + (β / T) r,
-
-with α = K₀ and β = T K₁ the gain K = P H' (H P H' + σ²)⁻¹ of the prior covariance P that solves
-the discrete algebraic Riccati equation of the ``kalman`` kind's ``cv`` model,
-
-    P = F P F' − F P H' (H P H' + σ²)⁻¹ H P F' + Q,   F = [[1, T], [0, 1]],   H = [1, 0],
-    Q = q [[T³/3, T²/2], [T²/2, T]]
-
-(``estimator.q`` a continuous spectral density [m²/s³], so Kalata's closed form of the discrete
-white-noise acceleration model does not apply; σ the configured ``estimator.R`` or each frame's own
-1-σ). So, on frames at a steady rate and σ, the Kalman filter's estimate converges to the
-tracker's (``tests/test_alpha_beta.py``: within 1e-9 σ after ten frames at 60 Hz). The tracker
-keeps no covariance and no history, its gains computed once per (T, σ), T to the nanosecond and σ
-to 3 significant digits: the cost of a fixed-gain filter, at the price of a start from two frames
-(the newest position and their difference, no prior to weigh them against), of late frames (one
-captured before the newest folded in is counted too late, where the Kalman filter re-filters its
-window) and of any gate. ``predict_to`` carries the newest estimate to the control time at
-constant velocity, which compensates the camera's latency as the Kalman filter's prediction does.
+"""The α-β tracker's kind (``estimator.kind = "alpha_beta"``): each arm's
+:class:`~visionsync.estimation.arm.CameraArmEstimator` of an
+:class:`~visionsync.estimation.alpha_beta.AlphaBetaTracker` per tracked point, the fixed-gain
+steady state of the ``kalman`` kind's constant-velocity filter for its ``q`` and σ (``estimator.R``
+a number, or each frame's own 1-σ). No gate, no bias state, the C loop does not run it.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from functools import lru_cache, partial
+from functools import partial
 from typing import TYPE_CHECKING
-
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from visionsync.config.kinds import register_estimator_kind
 from visionsync.errors import ConfigError
@@ -40,125 +18,8 @@ from visionsync.kinds.point_filters import PointFilterKind
 if TYPE_CHECKING:
     from visionsync.config import ExperimentConfig
     from visionsync.estimation.kalman import PointFilter
-    from visionsync.estimation.replay import Counters, PointEstimate
 
-__all__ = ["ALPHA_BETA", "AlphaBetaTracker", "steady_gains"]
-
-
-@lru_cache(maxsize=256)
-def steady_gains(T: float, q: float, sigma: float) -> tuple[float, float]:
-    """(α, β) of the constant-velocity Kalman filter in its steady state (see the module) for
-    frames ``T`` [s] apart, spectral density ``q`` [m²/s³] and measurement 1-σ ``sigma`` [m]."""
-    from scipy.linalg import solve_discrete_are
-
-    F = np.array([[1.0, T], [0.0, 1.0]])
-    H = np.array([[1.0], [0.0]])
-    Q = q * np.array([[T**3 / 3.0, T**2 / 2.0], [T**2 / 2.0, T]])
-    P = solve_discrete_are(F.T, H, Q, np.array([[sigma * sigma]]))  # the prior covariance
-    K = P[:, 0] / (P[0, 0] + sigma * sigma)
-    return float(K[0]), float(T * K[1])
-
-
-class AlphaBetaTracker:
-    """The α-β tracker of one point (see the module): the :class:`~visionsync.estimation.kalman.
-    PointFilter` interface.
-
-    Args:
-        q: white-noise acceleration spectral density [m²/s³].
-        sigma: the measurement 1-σ per axis [m]; None: each measurement's own.
-        max_coast: coast time after which the point is lost [s] (the next frame starts again).
-    """
-
-    def __init__(self, *, q: float, sigma: float | None = None, max_coast: float = 0.25) -> None:
-        from visionsync.estimation.replay import positive
-
-        self.q = positive("q", q, "m^2/s^3")
-        self.sigma = None if sigma is None else positive("sigma", sigma, "m")
-        self.max_coast = positive("max_coast", max_coast, "s")
-        self._t: float | None = None
-        self._x: NDArray[np.float64] | None = None
-        self._v: NDArray[np.float64] | None = None
-        self._frames = 0  # folded in since the start: the velocity is the first difference at 2
-        self._t_seen, self._seen_ok = -math.inf, False
-        self._n = [0, 0, 0, 0]
-
-    @property
-    def t_last(self) -> float | None:
-        """Capture time of the newest accepted measurement [s]; None before the first."""
-        return self._t
-
-    @property
-    def t_posterior(self) -> float | None:
-        """The time of the newest estimate folded in [s] (the capture time of the newest frame):
-        where ``velocity = "encoder"`` carries it from by the encoders."""
-        return self._t
-
-    @property
-    def counters(self) -> Counters:
-        """accepted, rejected (always 0: no gate), too_late (older than the newest), missing."""
-        from visionsync.estimation.replay import Counters
-
-        return Counters(*self._n)
-
-    def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
-        """Fold in the position ``z``, shape (n,), [m] captured at ``t`` [s] (None: not seen), of
-        1-σ ``sigma`` [m] where none is configured."""
-        t = float(t)
-        if z is None:
-            self._n[3] += 1
-            if t >= self._t_seen:
-                self._t_seen, self._seen_ok = t, False
-            return
-        zv = np.array(z, dtype=float).ravel()
-        if self._t is not None and self.lost(t):
-            self._t = self._x = self._v = None
-        if self._t is None or self._x is None or self._v is None:
-            self._t, self._x, self._v, self._frames = t, zv, np.zeros_like(zv), 1
-        elif t <= self._t:
-            self._n[2] += 1
-            return
-        else:
-            T = t - self._t
-            if self._frames == 1:  # two frames: the newest position, their difference
-                self._v, self._x = (zv - self._x) / T, zv
-            else:
-                alpha, beta = steady_gains(round(T, 9), self.q, self._sigma(sigma))  # T to the ns
-                x_prior = self._x + T * self._v
-                r = zv - x_prior
-                self._x, self._v = x_prior + alpha * r, self._v + (beta / T) * r
-            self._t, self._frames = t, self._frames + 1
-        self._n[0] += 1
-        if t >= self._t_seen:
-            self._t_seen, self._seen_ok = t, True
-
-    def _sigma(self, sigma: float | None) -> float:
-        s = self.sigma if self.sigma is not None else sigma
-        if s is None or not (math.isfinite(s) and s > 0):
-            raise ConfigError(f"the α-β tracker needs a measurement 1-σ > 0 [m]: none configured, the "
-                              f"measurement gave {s!r}")
-        return float(f"{s:.3g}")
-
-    def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
-        """The newest estimate carried to ``t`` at constant velocity; no covariance (``P`` None)."""
-        from visionsync.estimation.replay import PointEstimate
-
-        if self._t is None or self._x is None or self._v is None:
-            return None
-        return PointEstimate(float(t), self._x + (t - self._t) * self._v, self._v.copy(), None)
-
-    def coast_time(self, t: float) -> float:
-        """``t`` minus the newest accepted capture time [s]; inf before the first."""
-        return math.inf if self._t is None else t - self._t
-
-    def lost(self, t: float) -> bool:
-        """Coasted longer than ``max_coast`` (or never acquired)."""
-        return self.coast_time(t) > self.max_coast
-
-    def status(self, t: float) -> str:
-        """``"lost"``, ``"coasting"`` (the newest delivered measurement was missing) or ``"tracking"``."""
-        if self.lost(t):
-            return "lost"
-        return "tracking" if self._seen_ok else "coasting"
+__all__ = ["ALPHA_BETA", "AlphaBetaKind"]
 
 
 class AlphaBetaKind(PointFilterKind):
@@ -173,6 +34,8 @@ class AlphaBetaKind(PointFilterKind):
                               f"estimator.model must be 'cv', got {e.model!r}")
 
     def factory(self, cfg: ExperimentConfig, sigma_enc: float) -> Callable[[], PointFilter]:
+        from visionsync.estimation.alpha_beta import AlphaBetaTracker
+
         e = cfg.estimator
         return partial(AlphaBetaTracker, q=e.q, sigma=e.constant_sigma, max_coast=e.max_coast)
 
