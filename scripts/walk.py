@@ -13,15 +13,13 @@ imports done before it, the scene's MuJoCo compile included, are not calls of th
 from __future__ import annotations
 
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "visionsync"
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's package, whatever is installed
-
-from test_layers import LAYER  # noqa: E402  (the layers as the tests hold them)
 
 
 def _module(frame: FrameType | None) -> str | None:
@@ -36,8 +34,9 @@ def _module(frame: FrameType | None) -> str | None:
     return ".".join(rel.with_suffix("").parts)
 
 
-def walk(cfg: Any) -> tuple[list[str], list[tuple[str, str]]]:
-    """(the rooms entered in order, the climbs as (caller, callee) modules) of ``build_experiment(cfg)``."""
+def walk(cfg: Any, layer: Mapping[str, int]) -> tuple[list[str], list[tuple[str, str]]]:
+    """(the rooms entered in order, the climbs as (caller, callee) modules) of
+    ``build_experiment(cfg)``, by the layers ``layer`` (each room's)."""
     from visionsync.experiment.setup import build_experiment
 
     rooms: dict[str, None] = {}
@@ -52,7 +51,7 @@ def walk(cfg: Any) -> tuple[list[str], list[tuple[str, str]]]:
         room = callee.split(".")[0]
         rooms.setdefault(room, None)
         caller = _module(frame.f_back)
-        if caller is not None and LAYER.get(caller.split(".")[0], 0) < LAYER.get(room, 0):
+        if caller is not None and layer.get(caller.split(".")[0], 0) < layer.get(room, 0):
             climbs.setdefault((caller, callee), None)
 
     sys.setprofile(profile)
@@ -67,12 +66,15 @@ def walk(cfg: Any) -> tuple[list[str], list[tuple[str, str]]]:
 
 
 def main(argv: list[str]) -> int:
+    sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # this checkout's package, whatever is installed
+    from test_layers import LAYER  # the layers as the tests hold them
+
     from visionsync.commands.run import config_from_argument
 
     cfg = config_from_argument(argv[0] if argv else "pot_carry_vision")
     import visionsync.experiment.setup  # noqa: F401  (imported before the walk, as a run has it)
 
-    rooms, climbs = walk(cfg)
+    rooms, climbs = walk(cfg, LAYER)
     print(f"build_experiment({cfg.name}): {len(rooms)} rooms, {len(climbs)} climbs")
     print("rooms: " + ", ".join(f"{r} ({LAYER.get(r, '?')})" for r in rooms))
     for caller, callee in climbs:

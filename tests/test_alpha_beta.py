@@ -41,7 +41,7 @@ def test_the_kalman_filter_converges_to_the_tracker() -> None:
     5 frames, 1e-9 σ from 10 on, the floor of the tracker's frame interval rounded to the
     nanosecond; the spectral radius of (I − K H) F is 0.11 per frame here)."""
     rng = np.random.default_rng(3)
-    T, q, sigma = 1 / 60, 1.0, 2e-4
+    T, q, sigma = 1 / 60, 1.0, 1.23456e-4  # a configured σ is used as it is, every digit
     kf = PointKalman("cv", q=q, sigma=sigma, gate=None, robust="none", v0_sigma=1.0)
     ab = AlphaBetaTracker(q=q, sigma=sigma)
     x_true = np.array([0.1, 0.3])
@@ -58,15 +58,26 @@ def test_the_kalman_filter_converges_to_the_tracker() -> None:
 
 
 def test_a_ramp_is_tracked_without_lag() -> None:
-    """Noise-free frames of a constant velocity: an α-β tracker is of type 2, its error on a ramp
-    goes to zero (below 1e-12 m after 300 frames), and it predicts to any later time exactly."""
+    """Frames of a constant velocity after a first frame 1 mm off: an α-β tracker is of type 2, its
+    error on a ramp decays to zero at the rate of (I − K H) F's eigenvalues (below 1e-12 m after
+    300 frames, and shrinking frame by frame once the start is past), and it predicts to any later
+    time exactly. Gains of zero, or a β of zero, would leave the start's error for ever."""
     ab = AlphaBetaTracker(q=1.0, sigma=1e-4)
     T = 1 / 60
+    truth = lambda t: np.array([0.2 + 0.1 * t, -0.05 * t])  # noqa: E731
+    errors = []
     for k in range(300):
-        ab.update(k * T, [0.2 + 0.1 * k * T, -0.05 * k * T])
+        ab.update(k * T, truth(k * T) + (np.array([1e-3, 0.0]) if k == 0 else 0.0))
+        est = ab.predict_to(k * T)
+        assert est is not None
+        errors.append(float(np.max(np.abs(est.p - truth(k * T)))))
+    assert errors[2] > 1e-6  # the start's error is there to be removed (3.4e-6 m measured)
+    alpha, beta = steady_gains(T, 1.0, 1e-4)
+    rho = max(abs(np.linalg.eigvals((np.eye(2) - np.outer([alpha, beta / T], [1, 0])) @ [[1, T], [0, 1]])))
+    assert rho < 0.3 and errors[12] <= 2 * rho**10 * errors[2]  # 0.23 per frame measured
     est = ab.predict_to(299 * T + 0.02)
     assert est is not None
-    np.testing.assert_allclose(est.p, [0.2 + 0.1 * (299 * T + 0.02), -0.05 * (299 * T + 0.02)], atol=1e-12)
+    np.testing.assert_allclose(est.p, truth(299 * T + 0.02), atol=1e-12)
     np.testing.assert_allclose(est.v, [0.1, -0.05], atol=1e-10)
 
 
@@ -96,15 +107,15 @@ def _carry(kind: str, duration: float = 1.0):  # type: ignore[no-untyped-def]
 
 def test_in_the_loop_it_holds_the_encoder_carried_camera_as_the_kalman_filter_does() -> None:
     """The pot carry, 1 s, the camera (fast sensing) carried by the encoders: both finish, the
-    tracker's max sync error within 10 % of the Kalman filter's (its steady state; measured over
-    2 s: 0.344 against 0.345 mm)."""
+    tracker's max sync error within 2 % of the Kalman filter's, the budget of a filter that is the
+    other's steady state from the tenth frame on (measured: 0.3435 against 0.3449 mm, 0.4 %)."""
     from visionsync.experiment.runner import run_experiment
     from visionsync.experiment.store import result_metrics
 
     out = {k: run_experiment(_carry(k)) for k in ("kalman", "alpha_beta")}
     assert {k: r.status for k, r in out.items()} == {"kalman": "ok", "alpha_beta": "ok"}
     m = {k: result_metrics(r)["max_abs_sync_error_m"] for k, r in out.items()}
-    assert m["alpha_beta"] == pytest.approx(m["kalman"], rel=0.10)
+    assert m["alpha_beta"] == pytest.approx(m["kalman"], rel=0.02)
 
 
 @pytest.mark.parametrize(("change", "message"), [
@@ -126,9 +137,18 @@ def test_what_the_tracker_cannot_do_is_refused_at_load(change: dict[str, object]
     assert loads_config(text).estimator.kind == "alpha_beta"
 
 
-def test_it_is_a_camera_estimator_of_compare() -> None:
-    from visionsync.comparison.compare import check_estimators, columns
+def test_it_is_a_camera_estimator_of_compare_that_keeps_the_encoder_carry() -> None:
+    """compare's columns under alpha_beta keep ``velocity = "encoder"`` as kalman's do (the kind
+    says it takes it); the finite difference, which gives its own rates, is refused it at load."""
+    from visionsync.comparison.compare import check_estimators, columns, compare_plan
+    from visionsync.config import dumps_config, loads_config
 
     assert check_estimators(["alpha_beta"]) == ("alpha_beta",)
     assert [c.name for c in columns(("alpha_beta",))] == [
         "ideal", "encoder", "vision:alpha_beta", "vision_only:alpha_beta", "fused:alpha_beta"]
+    configs, _ = compare_plan(_carry("kalman"), ("alpha_beta", "kalman"))
+    assert {c: cfg.estimator.velocity for (c, r), cfg in configs.items() if c.startswith("vision:")
+            and r == "sync"} == {"vision:alpha_beta": "encoder", "vision:kalman": "encoder"}
+    with pytest.raises(ConfigError, match=r"^estimator.velocity 'encoder' needs estimator.kind 'kalman' or "
+                       r"'alpha_beta' \(.*\); 'finite_difference' gives its own rates: use 'filter'$"):
+        loads_config(dumps_config(_carry("finite_difference")))

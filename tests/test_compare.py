@@ -215,10 +215,22 @@ def test_a_columns_entry_is_the_column_its_name_says() -> None:
     ('[[columns]]\nmode = "vision"\nsensors = ["side"]\nestimator = "passthrough"',
      r"^cols: columns\[0\]: column 'vision@side:passthrough' must be .* and ESTIMATOR one of kalman, "
      r"finite_difference, dynamics(, \w+)* \(e\.g\. vision@mocap:dynamics\)$"),
-    ('[[columns]]\nmode = "vision"\nsensors = []\nestimator = "kalman"', r"must be MODE@SENSOR"),
+    ('[[columns]]\nmode = "vision"\nsensors = []\nestimator = "kalman"',
+     r"^cols: columns\[0\].sensors must be a list of at least one of the config's sensors of points, "
+     r"got \[\]$"),
     ('[[columns]]\nmode = "vision"\nsensors = "side"\nestimator = "kalman"',
-     r"^cols: columns\[0\]: expected mode and estimator as strings and sensors as a list of the config's "
-     r"sensor names, got \{'mode': 'vision', 'sensors': 'side', 'estimator': 'kalman'\}$"),
+     r"^cols: columns\[0\].sensors must be a list of at least one .*, got 'side'$"),
+    ('[[columns]]\nmode = true\nsensors = ["side"]\nestimator = "kalman"',
+     r"^cols: columns\[0\].mode must be a string, got True$"),
+    ('[[columns]]\nmode = "vision"\nsensors = ["side"]', r"^cols: columns\[0\]: no key 'estimator'; valid: "),
+    ('[[columns]]\nmode = "vision"\nsensors = ["side", "side"]\nestimator = "kalman"',
+     r"^cols: columns\[0\].sensors names 'side' twice$"),
+    ('[[columns]]\nmode = "vision"\nsensors = ["a,b"]\nestimator = "kalman"',
+     r"^cols: columns\[0\].sensors: 'a,b' is no sensor name"),
+    ('[[columns]]\nmode = "vision"\nsensors = [" side"]\nestimator = "kalman"',
+     r"^cols: columns\[0\].sensors: ' side' is no sensor name"),
+    ('[[columns]]\nmode = "vision"\nsensors = ["side"]\nestimator = "kalman"\n' * 2,
+     r"^cols: columns\[1\] repeats columns\[0\] \(vision@side:kalman\)$"),
     ("[[columns]\n", r"^cols: not TOML: "),
 ])
 def test_a_bad_columns_file_is_one_line_naming_what_is_valid(text: str, message: str) -> None:
@@ -448,7 +460,10 @@ def test_a_bad_columns_file_is_refused_before_any_run(tmp_path: Path, capsys: py
                    "sensors, estimator"]
     missing = tmp_path / "no"
     assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--columns", str(missing)]) == 2
-    assert f"--columns {missing}: cannot read it (No such file or directory)" in capsys.readouterr().err
+    assert f"columns file '{missing}' does not exist" in capsys.readouterr().err
+    cols.write_bytes(b"[[columns]]\nmode = \"vision\xff\"\n")
+    assert main(["compare", _cli_config(tmp_path), "--out", str(out), "--columns", str(cols)]) == 2
+    assert f"columns file '{cols}' is not UTF-8 text: byte 0xff on line 2" in capsys.readouterr().err
     assert not out.exists()
 
 

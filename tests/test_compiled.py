@@ -324,7 +324,9 @@ def test_the_array_layout_is_the_c_loops() -> None:
     assert enums["W_JOINT"] == compiled.JOINT_WIDTH == 4
     # the recorded row's widths are the slots' own, not literals that could drift from them
     source = re.sub(r"/\*.*?\*/", "", Path(compiled.__file__).with_name("hotloop.c").read_text(), flags=re.S)
-    assert not re.search(r"\b15\b|\b4 \+ ", source), "a literal width of the recorded row in hotloop.c"
+    row = source[source.index("double *r = rec + row * width;"):source.index("row++;")]
+    assert "W_JOINT + W_RAW + np" in row and "j < W_RAW" in row, "the recorded row's widths are the slots'"
+    assert not re.search(r"< *\d|\b\d+ *\+", row), "a literal width of the recorded row in hotloop.c"
     shared = [n for n in enums if n.startswith(("AI_", "AF_", "S_", "SG_")) and hasattr(compiled, n)]
     assert len(shared) == 68  # 22 arm ints, 22 arm floats, 23 state slots, the log's row count
     for n in shared:

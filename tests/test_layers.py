@@ -19,6 +19,7 @@ never imports MuJoCo or the scene, and no function of the package is longer than
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -45,6 +46,12 @@ SIBLINGS = {"sim", "rendering", "perception", "calibration", "control", "estimat
 PURE = {"control", "estimation"}
 
 
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    """The module's syntax tree, parsed once per session (many tests walk every module)."""
+    return ast.parse(path.read_text())
+
+
 def _modules() -> list[Path]:
     return sorted(p for p in PACKAGE.rglob("*.py"))
 
@@ -55,7 +62,7 @@ def _group(path: Path) -> str:
 
 
 def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
+    tree = _tree(path)
     out = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -173,7 +180,7 @@ SENSORS = PACKAGE / "sensors"
 
 
 def _functions(path: Path) -> list[ast.FunctionDef | ast.AsyncFunctionDef]:
-    tree = ast.parse(path.read_text())
+    tree = _tree(path)
     return [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
 
 
@@ -202,8 +209,9 @@ def test_the_plant_view_offers_what_a_hardware_plant_could() -> None:
     tree = ast.parse((PACKAGE / "sim" / "view.py").read_text())
     plant_view = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "PlantView")
     assert "mujoco" not in ast.unparse(plant_view)
-    takers = sorted(p.name for p in PACKAGE.rglob("*.py") if "SimulatedPlantView" in p.read_text())
-    assert takers == ["camera.py", "fast_camera.py", "view.py"], takers
+    takers = sorted(str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")
+                    if "SimulatedPlantView" in p.read_text())
+    assert takers == ["sensors/camera.py", "sensors/fast_camera.py", "sim/view.py"], takers
 
 
 def test_the_tick_sees_the_physics_only_through_the_plant_seam() -> None:
@@ -295,7 +303,7 @@ def test_no_module_decides_by_a_feedback_modes_name_outside_the_presets_and_the_
     of the five modes it is given."""
     found = {str(p.relative_to(PACKAGE)): checks for p in sorted(PACKAGE.rglob("*.py"))
              if not str(p.relative_to(PACKAGE)).startswith(MODE_HOMES)
-             and (checks := mode_checks(ast.parse(p.read_text())))}
+             and (checks := mode_checks(_tree(p)))}
     assert not found, found
 
 
@@ -304,13 +312,14 @@ def test_building_an_experiment_climbs_only_where_the_config_asks_its_kinds() ->
     config's registry asks a kind of its entries (the schedule's ticks: the one reference of the
     config layer that points up); the estimators build from their own layer (no callback of a
     kind's closure from estimation)."""
-    import sys
-
-    sys.path.insert(0, str(PACKAGE.parent / "scripts"))
-    from walk import walk
+    import importlib.util
 
     from visionsync.presets import load_preset
 
-    rooms, climbs = walk(load_preset("pot_carry_vision"))
+    spec = importlib.util.spec_from_file_location("walk", PACKAGE.parent / "scripts" / "walk.py")
+    assert spec is not None and spec.loader is not None
+    walk = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(walk)
+    rooms, climbs = walk.walk(load_preset("pot_carry_vision"), LAYER)
     assert {"experiment", "config", "kinds", "sensors", "estimation", "control", "sim"} <= set(rooms)
     assert climbs and all(a.startswith("config.") and b.startswith("kinds.") for a, b in climbs), climbs

@@ -163,17 +163,12 @@ def _estimators(text: str) -> tuple[str, ...]:
 
 def _columns_file(path: str | None) -> tuple[str, ...]:
     """The names of the user's columns of ``--columns FILE`` (none without it)."""
-    from pathlib import Path
-
     from visionsync.comparison.compare import columns_from_toml
+    from visionsync.inputs import read_text
 
     if path is None:
         return ()
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"--columns {path}: cannot read it ({exc.strerror or exc})") from None
-    return columns_from_toml(text, f"--columns {path}")
+    return columns_from_toml(read_text(path, "columns file", ConfigError), f"--columns {path}")
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -195,7 +190,10 @@ def compare(args: argparse.Namespace) -> int:
     if args.no_video and videos:
         raise ConfigError("--no-video and --video contradict each other: give one")
     seeds = check_seeds(args.seeds)
-    estimators = _estimators(",".join([args.estimators, *args.column, *_columns_file(args.columns)]))
+    estimators = _estimators(",".join([args.estimators, *args.column]))
+    from visionsync.comparison.compare import check_estimators
+
+    estimators = check_estimators((*estimators, *_columns_file(args.columns)))  # each entry checked
     cfg = default_config() if args.config is None else config_from_argument(args.config)
     cfg = with_pixel_noise(cfg, args.pixel_noise)
     check_transient(cfg, args.transient)  # refused at load, before the output is touched

@@ -71,7 +71,7 @@ from visionsync.config import (
     dumps_config,
     to_dict,
 )
-from visionsync.config.kinds import entries_measuring
+from visionsync.config.kinds import entries_measuring, estimator_kind
 from visionsync.config.kinds import estimator_kinds as registered_estimators
 from visionsync.environment import versions
 from visionsync.errors import ConfigError, VisionSyncError
@@ -185,7 +185,8 @@ def columns_from_toml(text: str, source: str = "columns") -> tuple[str, ...]:
 
     Raises:
         ConfigError: not TOML, a key besides ``columns`` or :data:`COLUMN_KEYS` (the valid ones
-            listed), a value of the wrong type, or a column :func:`check_column` refuses.
+            listed) or one missing, a value of the wrong type, a sensor named twice or not a name,
+            an entry that repeats another, or a column :func:`check_column` refuses.
     """
     import tomllib
 
@@ -199,20 +200,37 @@ def columns_from_toml(text: str, source: str = "columns") -> tuple[str, ...]:
         what = f"unknown key {extra[0]!r}" if extra else "no [[columns]] entry"
         raise ConfigError(f"{source}: {what}; it holds [[columns]] entries, each with the keys "
                           f"{', '.join(COLUMN_KEYS)}")
-    return tuple(_column_entry(e, f"{source}: columns[{i}]").name for i, e in enumerate(entries))
+    names: list[str] = []
+    for i, entry in enumerate(entries):
+        name = _column_entry(entry, f"{source}: columns[{i}]").name
+        if name in names:
+            raise ConfigError(f"{source}: columns[{i}] repeats columns[{names.index(name)}] ({name})")
+        names.append(name)
+    return tuple(names)
 
 
 def _column_entry(entry: Any, where: str) -> Column:
+    """One ``[[columns]]`` entry as a column, each fault named."""
     if not isinstance(entry, dict):
         raise ConfigError(f"{where}: expected a table with the keys {', '.join(COLUMN_KEYS)}")
     unknown = sorted(set(entry) - set(COLUMN_KEYS))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(COLUMN_KEYS)}")
-    mode, sensors, est = (entry.get(k) for k in COLUMN_KEYS)
-    if not (isinstance(mode, str) and isinstance(est, str) and isinstance(sensors, list)
-            and all(isinstance(n, str) and n and "+" not in n and ":" not in n for n in sensors)):
-        raise ConfigError(f"{where}: expected mode and estimator as strings and sensors as a list of the "
-                          f"config's sensor names, got {entry!r}")
+    missing = [k for k in COLUMN_KEYS if k not in entry]
+    if unknown or missing:
+        what = f"unknown key {unknown[0]!r}" if unknown else f"no key {missing[0]!r}"
+        raise ConfigError(f"{where}: {what}; valid: {', '.join(COLUMN_KEYS)}")
+    mode, sensors, est = (entry[k] for k in COLUMN_KEYS)
+    for key, value in (("mode", mode), ("estimator", est)):
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}.{key} must be a string, got {value!r}")
+    if not isinstance(sensors, list) or not sensors:
+        raise ConfigError(f"{where}.sensors must be a list of at least one of the config's sensors of "
+                          f"points, got {sensors!r}")
+    for n in sensors:
+        if not isinstance(n, str) or not n or n != n.strip() or any(c in n for c in "+:,"):
+            raise ConfigError(f"{where}.sensors: {n!r} is no sensor name (a name, without spaces at its "
+                              "ends and without '+', ':' or ',')")
+        if sensors.count(n) > 1:
+            raise ConfigError(f"{where}.sensors names {n!r} twice")
     try:
         return check_column(Column(mode, est, tuple(sensors)))
     except ConfigError as exc:
@@ -258,7 +276,7 @@ def mode_config(base: ExperimentConfig, mode: str, run: str, estimator: str = "k
     """
     if not Column(mode).preset.points:
         return column_config(base, Column(mode), run)
-    return column_config(base, Column(mode, check_estimators([estimator])[0], tuple(points or ())), run)
+    return column_config(base, Column(mode, estimator, tuple(points or ())), run)
 
 
 def column_config(base: ExperimentConfig, col: Column, run: str) -> ExperimentConfig:
@@ -275,10 +293,13 @@ def column_config(base: ExperimentConfig, col: Column, run: str) -> ExperimentCo
         raise ConfigError(f"unknown run {run!r}; valid: {', '.join(RUNS)}")
     preset = col.preset
     if preset.points:
-        estimator_cfg = dc.replace(base.estimator, kind=check_estimators([col.estimator or "none"])[0])
+        if col.estimator is None:
+            raise ConfigError(f"column {col.name!r} reads points: it needs an estimator ({col.mode}:KIND)")
+        kind = check_estimators([col.estimator])[0]
+        estimator_cfg = dc.replace(base.estimator, kind=kind)
         if preset.joint is None:  # no encoders to fall back on
             estimator_cfg = dc.replace(estimator_cfg, fallback="hold")
-        if col.estimator != "kalman":  # the encoder-carried velocity belongs to the point filter
+        if not estimator_kind(kind).encoder_velocity:  # a filter that gives its own rates
             estimator_cfg = dc.replace(estimator_cfg, velocity="filter")
     else:
         estimator_cfg = dc.replace(base.estimator, kind="passthrough")

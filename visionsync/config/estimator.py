@@ -32,6 +32,8 @@ class EstimatorConfig:
       stops with its cause);
     * ``finite_difference`` — the baseline: newest camera point, its rate by a backward
       difference through a first-order low-pass of ``cutoff_hz``;
+    * ``alpha_beta`` — a fixed-gain α-β tracker per camera point, its gains the steady state of
+      ``kalman``'s ``cv`` filter for ``q`` and σ (:mod:`visionsync.estimation.alpha_beta`);
     * ``dynamics`` — one extended Kalman filter per arm of [q, q̇, d] (and, for ``fused``, the
       camera's bias from the hand-measured base) whose process model is the arm's nominal
       rigid-body dynamics driven by the torque the controller applied, d a joint-torque
@@ -62,7 +64,7 @@ class EstimatorConfig:
     ``kalman``, ``mixture`` for ``dynamics`` (a model error shows as innovations beyond a gate:
     refusing those frames lets the prediction drift until the arm is lost, while the tail's weight
     acts only where the camera has a tail), ``none`` where there is no innovation
-    (``passthrough``, ``finite_difference``, which refuse any other).
+    (``passthrough``, ``finite_difference``, ``alpha_beta``, which refuse any other).
 
     ``base_survey``: how many known joint configurations of each arm the cameras measure the
     bases from at start-up (a 3 x 3 grid about the start-up pose for 9; 1: the start-up pose

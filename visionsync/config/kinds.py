@@ -148,6 +148,12 @@ class EstimatorKind(Protocol):
     @property
     def robust(self) -> tuple[str, ...]: ...
 
+    @property
+    def encoder_velocity(self) -> bool:
+        """Whether ``estimator.velocity = "encoder"`` applies: the camera's point carried to the
+        control time by the encoders from each frame's capture time, x' = J(q) q'."""
+        ...
+
     def validate(self, cfg: ExperimentConfig) -> None:
         """Its checks against the rest of the config (a one-line ConfigError)."""
 
@@ -219,6 +225,12 @@ def estimator_kinds() -> Mapping[str, EstimatorKind]:
 def sensor_kinds_line() -> str:
     """The valid sensor kinds and what each measures, for a message."""
     return ", ".join(f"{k.name} ({k.measures})" for k in sensor_kinds().values())
+
+
+def encoder_carriers() -> str:
+    """The estimator kinds that take ``estimator.velocity = "encoder"``, for a message
+    (``'kalman' or 'alpha_beta'``)."""
+    return " or ".join(repr(n) for n, k in estimator_kinds().items() if k.encoder_velocity)
 
 
 def estimator_kinds_line() -> str:

@@ -16,12 +16,13 @@ the discrete algebraic Riccati equation of the ``cv`` model,
 acceleration model does not apply; σ the configured 1-σ or each frame's own). So, on frames at a
 steady rate and σ, the Kalman filter's estimate converges to the tracker's
 (``tests/test_alpha_beta.py``: within 1e-9 σ after ten frames at 60 Hz). The tracker keeps no
-covariance and no history, its gains computed once per (T, σ), T to the nanosecond and σ to 3
-significant digits: the cost of a fixed-gain filter, at the price of a start from two frames (the
-newest position and their difference, no prior to weigh them against), of late frames (one
-captured before the newest folded in is counted too late, where the Kalman filter re-filters its
-window) and of any gate. ``predict_to`` carries the newest estimate to the control time at
-constant velocity, which compensates the camera's latency as the Kalman filter's prediction does.
+covariance and no history, its gains computed once per (T, σ), T to the nanosecond and each
+frame's own σ to 3 significant digits (a configured σ as it is): the cost of a fixed-gain filter,
+at the price of a start from two frames (the newest position and their difference, no prior to
+weigh them against), of late frames (one captured before the newest folded in is counted too
+late, where the Kalman filter re-filters its window) and of any gate. ``predict_to`` carries the
+newest estimate to the control time at constant velocity, which compensates the camera's latency
+as the Kalman filter's prediction does.
 """
 
 from __future__ import annotations
@@ -73,11 +74,6 @@ class AlphaBetaTracker(CoastClock):
         self._start_clock()
 
     @property
-    def t_last(self) -> float | None:
-        """Capture time of the newest accepted measurement [s]; None before the first."""
-        return self._t
-
-    @property
     def t_posterior(self) -> float | None:
         """The time of the newest estimate folded in [s] (the capture time of the newest frame):
         where ``velocity = "encoder"`` carries it from by the encoders."""
@@ -111,11 +107,13 @@ class AlphaBetaTracker(CoastClock):
         self._accepted(t)
 
     def _sigma(self, sigma: float | None) -> float:
-        s = self.sigma if self.sigma is not None else sigma
-        if s is None or not (math.isfinite(s) and s > 0):
+        """The configured σ as it is, else the frame's own to 3 significant digits (the gains' cache)."""
+        if self.sigma is not None:
+            return self.sigma
+        if sigma is None or not (math.isfinite(sigma) and sigma > 0):
             raise ConfigError(f"the α-β tracker needs a measurement 1-σ > 0 [m]: none configured, the "
-                              f"measurement gave {s!r}")
-        return float(f"{s:.3g}")
+                              f"measurement gave {sigma!r}")
+        return float(f"{sigma:.3g}")
 
     def predict_to(self, t: float, cov: bool = False) -> PointEstimate | None:
         """The newest estimate carried to ``t`` at constant velocity; no covariance (``P`` None)."""

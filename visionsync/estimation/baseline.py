@@ -48,11 +48,6 @@ class FiniteDifferenceLowPass(CoastClock):
         self._first = False  # True until the first difference initialises the velocity
         self._start_clock()
 
-    @property
-    def t_last(self) -> float | None:
-        """Capture time of the newest accepted measurement [s]; None before the first."""
-        return self._t
-
     def update(self, t: float, z: ArrayLike | None, sigma: float | None = None) -> None:
         """Fold in the position ``z``, shape (n,), [m] captured at ``t`` [s]; None: not seen.
 

@@ -66,6 +66,11 @@ class CoastClock:
     _t: float | None
     max_coast: float
 
+    @property
+    def t_last(self) -> float | None:
+        """Capture time of the newest accepted measurement [s]; None before the first."""
+        return self._t
+
     def _start_clock(self) -> None:
         self._t_seen, self._seen_ok = -math.inf, False
         self._n = [0, 0, 0, 0]

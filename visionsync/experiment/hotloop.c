@@ -53,6 +53,7 @@ enum {
 };
 /* A recorded row's widths per arm: the state's q, q' and the controller's raw state (its channels). */
 enum { W_JOINT = S_ERR - S_ST_Q, W_RAW = S_HASRAW - S_RAW };
+_Static_assert(W_JOINT == 4, "a recorded row stores q and q' of two joints, one by one below");
 enum { SG_POSTED = 0, SG_LOGROWS = 1, SG_ARMS = 8 };
 enum { HL_OK = 0, HL_NONFINITE = 1, HL_TORQUE = 2, HL_SINGULAR = 3 };
 

@@ -42,4 +42,4 @@ class AlphaBetaKind(PointFilterKind):
 
 ALPHA_BETA = register_estimator_kind(AlphaBetaKind(
     "alpha_beta", False, "an α-β tracker per point (the steady-state gains of the cv Kalman filter)", 4,
-    ("none",)))
+    ("none",), encoder_velocity=True))

@@ -10,7 +10,13 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from visionsync.config.kinds import entries_measuring, kind_of, measured, register_estimator_kind
+from visionsync.config.kinds import (
+    encoder_carriers,
+    entries_measuring,
+    kind_of,
+    measured,
+    register_estimator_kind,
+)
 from visionsync.errors import ConfigError
 from visionsync.kinds.base import ArmFacts, BuildContext, Sources
 from visionsync.kinds.point_filters import check_fallback, gate_of
@@ -94,6 +100,7 @@ class DynamicsKind:
     order = 3
     #: What ``estimator.robust`` it acts on (``"auto"``: the first).
     robust = ("mixture", "huber", "reject", "none")
+    encoder_velocity = False
     #: The C loop does not run the dynamics filter.
     compiled = None
 
@@ -115,8 +122,8 @@ class DynamicsKind:
                               f"{est.encoder_period!r}")
         if est.velocity != "filter":
             raise ConfigError(
-                f"estimator.velocity {est.velocity!r} needs estimator.kind 'kalman' (the dynamics filter "
-                "gives its own rates); use 'filter'"
+                f"estimator.velocity {est.velocity!r} needs estimator.kind {encoder_carriers()} (the "
+                "dynamics filter gives its own rates); use 'filter'"
             )
         for s in entries_measuring(cfg.sensors, "points"):
             late = [(k, v) for k, v in kind_of(s).delays(s) if k != "phase"]

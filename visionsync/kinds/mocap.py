@@ -34,7 +34,6 @@ from visionsync.kinds.base import BuildContext, PointSource, SensorGroup, Sensor
 from visionsync.measurements import PointMeasurement
 
 if TYPE_CHECKING:
-
     from visionsync.config import ExperimentConfig
     from visionsync.estimation.base import Estimator
     from visionsync.geometry.base_pose import BasePose

@@ -29,6 +29,7 @@ class PassThroughKind:
     order = 0
     #: What ``estimator.robust`` it acts on (``"auto"``: the first).
     robust = ("none",)
+    encoder_velocity = False
     #: The C loop was taught it (hold the newest joint measurement): it reads none of
     #: ``[estimator]``'s other fields, each named here so that a field added since is refused.
     compiled = {**fields_of(EstimatorConfig, ANY), "kind": ("passthrough",)}

@@ -70,13 +70,19 @@ class PointFilterKind:
     #: The C loop does not run the point filters.
     compiled = None
 
-    def __init__(self, name: str, bias: bool, what: str, order: int, robust: tuple[str, ...]) -> None:
+    def __init__(self, name: str, bias: bool, what: str, order: int, robust: tuple[str, ...],
+                 encoder_velocity: bool) -> None:
         self.name, self.bias, self._what, self.order, self.robust = name, bias, what, order, robust
+        self.encoder_velocity = encoder_velocity
 
     def validate(self, cfg: ExperimentConfig) -> None:
-        from visionsync.config.kinds import measured
+        from visionsync.config.kinds import encoder_carriers, measured
 
         check_fallback(cfg, "joint" in measured(cfg.sensors))
+        if cfg.estimator.velocity == "encoder" and not self.encoder_velocity:
+            raise ConfigError(f"estimator.velocity 'encoder' needs estimator.kind {encoder_carriers()} (a "
+                              f"filter whose estimate the encoders carry from its frame's capture time); "
+                              f"{self.name!r} gives its own rates: use 'filter'")
 
     def describe(self, cfg: ExperimentConfig) -> str:
         return self._what
@@ -109,7 +115,7 @@ class PointFilterKind:
 
 
 KALMAN = register_estimator_kind(PointFilterKind("kalman", True, "a Kalman filter per point", 1,
-                                                 ("reject", "huber", "none")))
+                                                 ("reject", "huber", "none"), encoder_velocity=True))
 FINITE_DIFFERENCE = register_estimator_kind(
     PointFilterKind("finite_difference", False, "the newest point, a low-passed finite difference", 2,
-                    ("none",)))
+                    ("none",), encoder_velocity=False))
