@@ -97,7 +97,7 @@ def report(result: SweepResult, folder: Path) -> StudyReport:
     ax.set_xlabel("model error of every mass and inertia [%]")
     ax.set_ylabel("max |sync error| [mm]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower right")  # the stops at -50 % sit top left
     ax.set_title("camera-only pot carry, dynamics filter, rendered 60 Hz frames (x, +: stopped)", fontsize=9)
     fig_path = save_figure(fig, folder / "model_error.png")
     findings = {"metric": METRIC, "lines": lines, "gravity_sigma0_Nm": GRAVITY_SIGMA0,
