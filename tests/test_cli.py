@@ -265,6 +265,7 @@ print(json.dumps({"status": status, "printed": len(out.getvalue()),
     (["run", "missing.toml", "--out", "o"], 2), (["consistency", "missing.toml"], 2),
     (["camera-error", "missing.toml", "--camera", "side"], 2), (["sweep", "missing.toml", "--out", "o"], 2),
     (["vision-check", "--config", "missing.toml"], 2), (["tune", "missing.toml"], 2),
+    (["compare", "missing.toml", "--out", "o"], 2),
 ])
 def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], status: int,
                                                                tmp_path: Path) -> None:

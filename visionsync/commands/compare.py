@@ -174,14 +174,6 @@ def _columns_file(path: str | None) -> tuple[str, ...]:
 def compare(args: argparse.Namespace) -> int:
     """``--quiet``: errors only, here and in the workers (they log at this process's level, which
     :func:`visionsync.commands.args.quiet_logging` sets for the command)."""
-    from visionsync.comparison.compare import (
-        COMPARE_FILES,
-        all_ok,
-        any_sync_finished,
-        check_transient,
-        run_compare,
-        with_pixel_noise,
-    )
     from visionsync.comparison.seeds import check_seeds
 
     videos = args.video or []
@@ -190,11 +182,20 @@ def compare(args: argparse.Namespace) -> int:
     if args.no_video and videos:
         raise ConfigError("--no-video and --video contradict each other: give one")
     seeds = check_seeds(args.seeds)
-    estimators = _estimators(",".join([args.estimators, *args.column]))
-    from visionsync.comparison.compare import check_estimators
-
-    estimators = check_estimators((*estimators, *_columns_file(args.columns)))  # each entry checked
+    # a config that is not there is refused before the comparison's stack is imported
     cfg = default_config() if args.config is None else config_from_argument(args.config)
+    from visionsync.comparison.compare import (
+        COMPARE_FILES,
+        all_ok,
+        any_sync_finished,
+        check_estimators,
+        check_transient,
+        run_compare,
+        with_pixel_noise,
+    )
+
+    estimators = _estimators(",".join([args.estimators, *args.column]))
+    estimators = check_estimators((*estimators, *_columns_file(args.columns)))  # each entry checked
     cfg = with_pixel_noise(cfg, args.pixel_noise)
     check_transient(cfg, args.transient)  # refused at load, before the output is touched
     target = output_target(args.out, args, owns=COMPARE_FILES, key=("compare.json",))
