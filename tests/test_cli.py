@@ -266,6 +266,7 @@ print(json.dumps({"status": status, "printed": len(out.getvalue()),
     (["camera-error", "missing.toml", "--camera", "side"], 2), (["sweep", "missing.toml", "--out", "o"], 2),
     (["vision-check", "--config", "missing.toml"], 2), (["tune", "missing.toml"], 2),
     (["compare", "missing.toml", "--out", "o"], 2),
+    (["calibrate", "--scene", "missing", "--camera", "side"], 2),  # a scene that is not there
 ])
 def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], status: int,
                                                                tmp_path: Path) -> None:
@@ -279,7 +280,7 @@ def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], 
                           cwd=tmp_path, check=True, timeout=600)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report["heavy"] == [], report
-    if "missing.toml" in argv:  # a file that is not there: refused before NumPy and the config load
+    if any(a.startswith("missing") for a in argv):  # not there: refused before NumPy and the config
         assert report["stack"] == [], report
     assert report["status"] == status
     assert report["printed"] > 0 or status != 0

@@ -12,7 +12,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["SCENE_DIR", "CALIBRATION_DIR", "IN_CHECKOUT", "calibration_file"]
+from visionsync.errors import SceneError
+from visionsync.inputs import MAX_SCENE_BYTES, check_input_file
+
+__all__ = ["SCENE_DIR", "CALIBRATION_DIR", "IN_CHECKOUT", "calibration_file", "available_scenes",
+           "resolve_scene_path"]
 
 _PACKAGE = Path(__file__).resolve().parent
 _SHIPPED = _PACKAGE / "_data"
@@ -42,3 +46,25 @@ def calibration_file(name: str) -> Path:
     if not path.is_file() and not IN_CHECKOUT and shipped.is_file():
         return shipped
     return path
+
+
+def available_scenes(directory: Path = SCENE_DIR) -> list[str]:
+    """Names of the scenes shipped in ``scenes/``."""
+    return sorted(p.stem for p in directory.glob("*.xml"))
+
+
+def resolve_scene_path(scene: str | Path) -> Path:
+    """Path of a scene given by name (``"pot_carry"``) or by file path.
+
+    Raises:
+        SceneError: if no such file exists (the message lists the shipped scenes), or the path is
+            a folder or cannot be read.
+    """
+    path = Path(scene)
+    if path.suffix == ".xml" or path.parent != Path("."):
+        # missing, a folder, a device, too large, unreadable
+        return check_input_file(path, "scene file", SceneError, limit=MAX_SCENE_BYTES)
+    candidate = SCENE_DIR / f"{scene}.xml"
+    if candidate.is_file():
+        return candidate
+    raise SceneError(f"unknown scene {str(scene)!r}; available: {', '.join(available_scenes())}")

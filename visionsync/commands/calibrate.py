@@ -64,6 +64,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from visionsync.paths import resolve_scene_path
+
+    resolve_scene_path(args.scene)  # an unknown scene refused before the renderer's stack is imported
     from visionsync.calibrate.driver import CalibrateConfig, output_targets, run_calibration
     from visionsync.geometry.lens import parse_distortion
 

@@ -19,8 +19,7 @@ from numpy.typing import NDArray
 
 from visionsync.dynamics.arm import ArmParams
 from visionsync.errors import SceneError
-from visionsync.inputs import MAX_SCENE_BYTES, check_input_file
-from visionsync.sim.scenes import SCENE_DIR
+from visionsync.paths import available_scenes, resolve_scene_path
 
 __all__ = ["ArmHandle", "Scene", "available_scenes", "resolve_scene_path"]
 
@@ -33,28 +32,6 @@ def _route_mujoco_warnings() -> None:
     """Send MuJoCo's warnings to logging instead of MUJOCO_LOG.TXT in the working directory."""
     if mujoco.get_mju_user_warning() is None:
         mujoco.set_mju_user_warning(lambda msg: log.warning("mujoco: %s", msg))
-
-
-def available_scenes(directory: Path = SCENE_DIR) -> list[str]:
-    """Names of the scenes shipped in ``scenes/``."""
-    return sorted(p.stem for p in directory.glob("*.xml"))
-
-
-def resolve_scene_path(scene: str | Path) -> Path:
-    """Path of a scene given by name (``"pot_carry"``) or by file path.
-
-    Raises:
-        SceneError: if no such file exists (the message lists the shipped scenes), or the path is
-            a folder or cannot be read.
-    """
-    path = Path(scene)
-    if path.suffix == ".xml" or path.parent != Path("."):
-        # missing, a folder, a device, too large, unreadable
-        return check_input_file(path, "scene file", SceneError, limit=MAX_SCENE_BYTES)
-    candidate = SCENE_DIR / f"{scene}.xml"
-    if candidate.is_file():
-        return candidate
-    raise SceneError(f"unknown scene {str(scene)!r}; available: {', '.join(available_scenes())}")
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str) -> int:
