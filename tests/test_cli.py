@@ -267,6 +267,7 @@ print(json.dumps({"status": status, "printed": len(out.getvalue()),
     (["vision-check", "--config", "missing.toml"], 2), (["tune", "missing.toml"], 2),
     (["compare", "missing.toml", "--out", "o"], 2),
     (["calibrate", "--scene", "missing", "--camera", "side"], 2),  # a scene that is not there
+    (["presets", "show", "missing"], 2),  # a preset that is not there
 ])
 def test_the_commands_that_answer_at_once_import_nothing_heavy(argv: list[str], status: int,
                                                                tmp_path: Path) -> None:

@@ -23,6 +23,9 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "show":
         if not args.name:
             raise ConfigError(f"`presets show` needs a NAME; available: {', '.join(preset_names())}")
+        from visionsync.presets import preset_text
+
+        preset_text(args.name)  # an unknown name refused before the config's stack is imported
         from visionsync.config import dumps_config
         from visionsync.presets import load_preset
 
