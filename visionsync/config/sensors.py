@@ -26,7 +26,8 @@ from visionsync.inputs import (
 )
 
 __all__ = ["SensorEntry", "IdealSensorConfig", "EncoderConfig", "CAMERA_MODEL_SOURCES", "CameraConfig",
-           "LoopCameraConfig", "SensorConfig", "JointSensorConfig", "subframe_offsets", "sensor_kind_names"]
+           "LoopCameraConfig", "SensorConfig", "JointSensorConfig", "subframe_offsets", "sensor_kind_names",
+           "Scheduled", "Framed"]
 
 
 def sensor_kind_names() -> tuple[str, ...]:
@@ -48,8 +49,30 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+class Scheduled:
+    """What every ``[[sensors]]`` entry has: its name on the run's schedule."""
+
+    name: str
+
+    @property
+    def key(self) -> str:
+        """Its name on the run's schedule (and in the messages about its timing)."""
+        return f"sensors[{self.name}]"
+
+
+class Framed(Scheduled):
+    """An entry that samples at a ``rate`` [Hz]: a camera, a motion-capture system."""
+
+    rate: float
+
+    @property
+    def period(self) -> float:
+        """Frame period [s]."""
+        return 1.0 / self.rate
+
+
 @dataclass(frozen=True)
-class IdealSensorConfig:
+class IdealSensorConfig(Scheduled):
     """``[[sensors]]`` kind ``ideal``: the true joint state of each arm (the reference).
 
     It samples every ``period`` s (0: the control period) from ``phase``; its measurements reach
@@ -62,14 +85,9 @@ class IdealSensorConfig:
     phase: float = field(default=0.0, metadata=meta("time of the first sample [s]", nonneg=True))
     latency: float = field(default=0.0, metadata=meta("capture to arrival [s]", nonneg=True))
 
-    @property
-    def key(self) -> str:
-        """Its name on the run's schedule (and in the messages about its timing)."""
-        return f"sensors[{self.name}]"
-
 
 @dataclass(frozen=True)
-class EncoderConfig:
+class EncoderConfig(Scheduled):
     """``[[sensors]]`` kind ``encoder``: each arm's joint angles quantized to ``counts_per_rev``
     counts, the rates a filtered difference (first-order low-pass of ``velocity_cutoff_hz``).
     Positions in the task frame come from the hand-measured base poses (``arms[].base_error``).
@@ -84,11 +102,6 @@ class EncoderConfig:
     latency: float = field(default=0.0, metadata=meta("capture to arrival [s]", nonneg=True))
     counts_per_rev: int = field(default=1 << 19, metadata=meta("encoder counts", positive=True))
     velocity_cutoff_hz: float = field(default=200.0, metadata=meta("rate filter [Hz]", positive=True))
-
-    @property
-    def key(self) -> str:
-        """Its name on the run's schedule (and in the messages about its timing)."""
-        return f"sensors[{self.name}]"
 
 
 
@@ -172,7 +185,7 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class LoopCameraConfig(CameraConfig):
+class LoopCameraConfig(CameraConfig, Framed):
     """A camera in the control loop (``[[cameras]]`` of an experiment): a scene camera rendered
     at its own rate, its measurements late by its processing latency.
 
@@ -217,15 +230,6 @@ class LoopCameraConfig(CameraConfig):
                 f"period {1.0 / self.rate:g} s"
             )
 
-    @property
-    def period(self) -> float:
-        """Frame period [s]."""
-        return 1.0 / self.rate
-
-    @property
-    def key(self) -> str:
-        """Its name on the run's schedule (and in the messages about its timing)."""
-        return f"sensors[{self.name}]"
 
     @property
     def where(self) -> str:

@@ -28,6 +28,7 @@ import numpy as np
 
 from visionsync.config.kinds import register_sensor_kind
 from visionsync.config.reader import meta
+from visionsync.config.sensors import Framed
 from visionsync.delay import DelayLine, DelayModel, component_rng
 from visionsync.errors import ConfigError, SceneError
 from visionsync.kinds.base import BuildContext, PointSource, SensorGroup, SensorSetup, stamp
@@ -48,7 +49,7 @@ BASE_SPAN = 0.1
 
 
 @dataclass(frozen=True)
-class MocapConfig:
+class MocapConfig(Framed):
     """``[[sensors]]`` kind ``mocap``: an optical motion-capture system (see the module).
 
     Attributes:
@@ -74,16 +75,6 @@ class MocapConfig:
         if not math.isfinite(self.noise) or self.noise > 0.01:
             raise ConfigError(f"{self.key}.noise = {self.noise!r} m: a motion-capture error is sub-mm to a "
                               "few mm (0..0.01 m)")
-
-    @property
-    def period(self) -> float:
-        """Frame period [s]."""
-        return 1.0 / self.rate
-
-    @property
-    def key(self) -> str:
-        """Its name on the run's schedule (and in the messages about its timing)."""
-        return f"sensors[{self.name}]"
 
 
 class MocapSensor:
